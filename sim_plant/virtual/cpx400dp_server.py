@@ -1,0 +1,458 @@
+"""A virtual AimTTi CPX400DP: the command set of ``shared/spec/rig.md`` over a loopback TCP socket.
+
+Owns the instrument model (set points, protection, CV/CC against a resistive load,
+trips, limit status, error registers, interface lock) and a threaded TCP server
+speaking it like the LAN port (port 9221 on the real instrument): commands end in
+``\\n``, replies in ``\\r\\n``, set commands get no reply.
+
+Output model per output: ``V_out = min(V_set, I_set * R)``, ``I_out = V_out / R``,
+with ``R`` from ``load()`` (ohms; output 1 only, output 2 is open circuit).  The
+``on_output(V_out, I_out, enabled)`` hook is called after every change of output 1 so
+that a simulated plant can follow it; ``output()`` gives the same values on demand
+(the load changes as the wire heats, so a plant should poll it every step).
+
+Fault injection for tests: ``inject("mute" | "garbage" | "partial" | "late", ...)``
+and ``kill()`` (drop every connection and stop listening, like a pulled cable).
+"""
+from __future__ import annotations
+
+import math
+import socket
+import socketserver
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+IDN = "THURLBY THANDAR, CPX400DP, 0, 1.00-4.00"
+
+V_MAX, I_MAX = 60.0, 20.0
+OVP_RANGE, OCP_RANGE = (1.0, 66.0), (0.1, 22.0)
+
+LSR_CV, LSR_CC, LSR_OVP, LSR_OCP = 0x01, 0x02, 0x04, 0x08
+ESR_QUERY, ESR_EXEC, ESR_CMD = 0x04, 0x10, 0x20
+EER_RANGE, EER_OUTPUT_ON, EER_LOCKED = 100, 104, 200
+
+
+@dataclass
+class _Output:
+    V_set: float = 0.0
+    I_set: float = 0.0
+    ovp: float = OVP_RANGE[1]
+    ocp: float = OCP_RANGE[1]
+    enabled: bool = False
+    trip: int = 0          # latched LSR_OVP / LSR_OCP bits, cleared by TRIPRST
+
+
+@dataclass
+class _Injection:
+    kind: str
+    data: bytes = b""
+    delay_s: float = 0.0
+
+
+class VirtualCPX400DP:
+    """The instrument model; thread-safe (one lock, never held while calling out)."""
+
+    def __init__(self, load: Callable[[], float] | None = None,
+                 on_output: Callable[[float, float, bool], None] | None = None,
+                 idn: str = IDN) -> None:
+        self.load = load or (lambda: 1.0)
+        self.on_output = on_output
+        self.idn = idn
+        self._lock = threading.Lock()
+        self.out = {1: _Output(), 2: _Output()}
+        self.config = 2
+        self.lock_owner: object | None = None
+        self.esr = 0
+        self.eer = 0
+        self.qer = 0
+        self.received: list[str] = []
+        self._injections: list[_Injection] = []
+
+    # model --------------------------------------------------------------------
+    def _resistance(self, ch: int) -> float:
+        if ch != 1:
+            return math.inf
+        R = float(self.load())
+        # A zero or broken load is a short: keep the arithmetic finite.
+        return R if math.isfinite(R) and R > 1e-6 else 1e-6
+
+    def _evaluate(self, ch: int) -> tuple[float, float, int]:
+        """(V_out, I_out, mode bits), applying OVP/OCP trips; call with the lock held."""
+        o = self.out[ch]
+        if not o.enabled or o.trip:
+            return 0.0, 0.0, 0
+        R = self._resistance(ch)
+        if o.V_set <= o.I_set * R:
+            V, mode = o.V_set, LSR_CV
+        else:
+            V, mode = o.I_set * R, LSR_CC
+        I = V / R if math.isfinite(R) else 0.0
+        trip = (LSR_OVP if V > o.ovp else 0) | (LSR_OCP if I > o.ocp else 0)
+        if trip:
+            o.trip |= trip
+            o.enabled = False
+            return 0.0, 0.0, 0
+        return V, I, mode
+
+    def output(self, ch: int = 1) -> tuple[float, float, bool]:
+        """(V_out, I_out, enabled) now, against the present load."""
+        with self._lock:
+            V, I, _ = self._evaluate(ch)
+            return V, I, self.out[ch].enabled
+
+    def _notify(self) -> None:
+        if self.on_output is not None:
+            V, I, en = self.output(1)
+            self.on_output(V, I, en)
+
+    # injection ----------------------------------------------------------------
+    def inject(self, kind: str, data: bytes = b"", delay_s: float = 0.0) -> None:
+        """Spoil the next reply: ``mute`` (none), ``garbage`` (``data`` instead), ``partial``
+        (first half, no terminator), ``late`` (sent after ``delay_s``)."""
+        if kind not in ("mute", "garbage", "partial", "late"):
+            raise ValueError(f"kind: {kind!r}; allowed values mute, garbage, partial, late")
+        with self._lock:
+            self._injections.append(_Injection(kind, data, delay_s))
+
+    def take_injection(self) -> _Injection | None:
+        with self._lock:
+            return self._injections.pop(0) if self._injections else None
+
+    # protocol -----------------------------------------------------------------
+    def handle(self, line: str, conn: object) -> str | None:
+        """Execute one command line from connection ``conn``; return the reply or None."""
+        line = line.strip()
+        if not line:
+            return None
+        with self._lock:
+            self.received.append(line)
+            reply, changed = self._dispatch(line, conn)
+        if changed:
+            self._notify()
+        return reply
+
+    def release(self, conn: object) -> None:
+        """A connection closed: its interface lock goes with it."""
+        with self._lock:
+            if self.lock_owner is conn:
+                self.lock_owner = None
+
+    def _locked_out(self, conn: object) -> bool:
+        if self.lock_owner is not None and self.lock_owner is not conn:
+            self.eer = EER_LOCKED
+            self.esr |= ESR_EXEC
+            return True
+        return False
+
+    def _number(self, text: str, lo: float, hi: float) -> float | None:
+        try:
+            v = float(text)
+        except ValueError:
+            self.esr |= ESR_CMD
+            return None
+        if not math.isfinite(v) or v < lo or v > hi:
+            self.eer = EER_RANGE
+            self.esr |= ESR_EXEC
+            return None
+        return v
+
+    def _dispatch(self, line: str, conn: object) -> tuple[str | None, bool]:
+        head, _, arg = line.partition(" ")
+        head = head.upper()
+        arg = arg.strip()
+        # Queries ------------------------------------------------------------
+        if head == "*IDN?":
+            return self.idn, False
+        if head == "*ESR?":
+            v, self.esr = self.esr, 0
+            return str(v), False
+        if head == "EER?":
+            v, self.eer = self.eer, 0
+            return str(v), False
+        if head == "QER?":
+            v, self.qer = self.qer, 0
+            return str(v), False
+        if head == "*OPC?":
+            return "1", False
+        if head == "CONFIG?":
+            return str(self.config), False
+        if head == "IFLOCK?":
+            return ("1" if self.lock_owner is conn else "0" if self.lock_owner is None else "-1"), False
+        if head == "IFLOCK":
+            if self.lock_owner is None or self.lock_owner is conn:
+                self.lock_owner = conn
+                return "1", False
+            return "-1", False
+        if head == "IFUNLOCK":
+            if self.lock_owner is conn:
+                self.lock_owner = None
+                return "0", False
+            self.eer = EER_LOCKED
+            self.esr |= ESR_EXEC
+            return "-1", False
+        for ch in (1, 2):
+            o = self.out[ch]
+            if head == f"V{ch}?":
+                return f"V{ch} {o.V_set:.3f}", False
+            if head == f"I{ch}?":
+                return f"I{ch} {o.I_set:.3f}", False
+            if head == f"OVP{ch}?":
+                return f"VP{ch} {o.ovp:.3f}", False
+            if head == f"OCP{ch}?":
+                return f"CP{ch} {o.ocp:.3f}", False
+            if head == f"V{ch}O?":
+                return f"{self._evaluate(ch)[0]:.3f}V", False
+            if head == f"I{ch}O?":
+                return f"{self._evaluate(ch)[1]:.3f}A", False
+            if head == f"OP{ch}?":
+                self._evaluate(ch)
+                return ("1" if o.enabled else "0"), False
+            if head == f"LSR{ch}?":
+                _, _, mode = self._evaluate(ch)
+                return str(mode | o.trip), False
+        if head.endswith("?"):
+            self.esr |= ESR_CMD
+            return None, False
+        # Commands (no reply) ---------------------------------------------------
+        if head in ("*CLS",):
+            self.esr = self.eer = self.qer = 0
+            return None, False
+        if head == "LOCAL":
+            return None, False
+        if self._locked_out(conn):
+            return None, False
+        if head == "*RST":
+            self.out = {1: _Output(), 2: _Output()}
+            return None, True
+        if head == "TRIPRST":
+            for o in self.out.values():
+                o.trip = 0
+            return None, True
+        if head == "CONFIG":
+            if any(o.enabled for o in self.out.values()):
+                self.eer = EER_OUTPUT_ON
+                self.esr |= ESR_EXEC
+                return None, False
+            v = self._number(arg, 0, 3)
+            if v is not None:
+                self.config = int(v)
+            return None, False
+        if head == "OPALL":
+            if arg not in ("0", "1"):
+                self.esr |= ESR_CMD
+                return None, False
+            for ch in (1, 2):
+                self._set_output(ch, arg == "1")
+            return None, True
+        for ch in (1, 2):
+            o = self.out[ch]
+            if head in (f"V{ch}", f"V{ch}V"):
+                v = self._number(arg, 0.0, V_MAX)
+                if v is not None:
+                    o.V_set = v
+                    self._evaluate(ch)
+                return None, v is not None
+            if head == f"I{ch}":
+                v = self._number(arg, 0.0, I_MAX)
+                if v is not None:
+                    o.I_set = v
+                    self._evaluate(ch)
+                return None, v is not None
+            if head == f"OVP{ch}":
+                v = self._number(arg, *OVP_RANGE)
+                if v is not None:
+                    o.ovp = v
+                    self._evaluate(ch)
+                return None, v is not None
+            if head == f"OCP{ch}":
+                v = self._number(arg, *OCP_RANGE)
+                if v is not None:
+                    o.ocp = v
+                    self._evaluate(ch)
+                return None, v is not None
+            if head == f"OP{ch}":
+                if arg not in ("0", "1"):
+                    self.esr |= ESR_CMD
+                    return None, False
+                self._set_output(ch, arg == "1")
+                return None, True
+        self.esr |= ESR_CMD
+        return None, False
+
+    def _set_output(self, ch: int, on: bool) -> None:
+        o = self.out[ch]
+        if on and o.trip:
+            # A latched trip keeps the output off until TRIPRST.
+            return
+        o.enabled = on
+        if on:
+            self._evaluate(ch)
+
+
+class _Handler(socketserver.BaseRequestHandler):
+    server: "_TCPServer"
+
+    def handle(self) -> None:
+        sock: socket.socket = self.request
+        srv = self.server
+        with srv.clients_lock:
+            srv.clients.add(sock)
+        buf = b""
+        try:
+            while True:
+                try:
+                    data = sock.recv(4096)
+                except OSError:
+                    return
+                if not data:
+                    return
+                buf += data
+                while b"\n" in buf:
+                    raw, buf = buf.split(b"\n", 1)
+                    try:
+                        line = raw.decode("ascii").strip("\r")
+                    except UnicodeDecodeError:
+                        srv.instrument.esr |= ESR_CMD
+                        continue
+                    reply = srv.instrument.handle(line, sock)
+                    if reply is None:
+                        continue
+                    if srv.reply_delay_s:
+                        time.sleep(srv.reply_delay_s)
+                    if not self._send(sock, reply):
+                        return
+        finally:
+            srv.instrument.release(sock)
+            with srv.clients_lock:
+                srv.clients.discard(sock)
+
+    def _send(self, sock: socket.socket, reply: str) -> bool:
+        inj = self.server.instrument.take_injection()
+        payload = (reply + "\r\n").encode("ascii")
+        try:
+            if inj is None:
+                sock.sendall(payload)
+            elif inj.kind == "mute":
+                pass
+            elif inj.kind == "garbage":
+                sock.sendall(inj.data)
+            elif inj.kind == "partial":
+                sock.sendall(payload[: max(1, len(reply) // 2)])
+            elif inj.kind == "late":
+                # Answer after the client has given up: the reply a naive driver
+                # would read as the answer to its next query.
+                def later() -> None:
+                    time.sleep(inj.delay_s)
+                    try:
+                        sock.sendall(payload)
+                    except OSError:
+                        pass
+                threading.Thread(target=later, daemon=True).start()
+        except OSError:
+            return False
+        return True
+
+
+class _TCPServer(socketserver.ThreadingTCPServer):
+    daemon_threads = True
+    allow_reuse_address = True
+    instrument: VirtualCPX400DP
+    reply_delay_s: float
+
+    def __init__(self, addr: tuple[str, int]) -> None:
+        self.clients: set[socket.socket] = set()
+        self.clients_lock = threading.Lock()
+        super().__init__(addr, _Handler)
+
+    def server_bind(self) -> None:
+        # Replies are single short lines: send them now, not after Nagle's delay.
+        self.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        super().server_bind()
+
+    def process_request(self, request: socket.socket, client_address: tuple) -> None:
+        request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        super().process_request(request, client_address)
+
+
+class VirtualSupplyServer:
+    """Serve a ``VirtualCPX400DP`` on ``host:port`` (port 0 picks a free one).
+
+    Usable as a context manager.  ``resource`` is the VISA resource name to give the
+    real driver (``TCPIP0::127.0.0.1::<port>::SOCKET``).
+    """
+
+    def __init__(self, load: Callable[[], float] | None = None, *, host: str = "127.0.0.1",
+                 port: int = 0, on_output: Callable[[float, float, bool], None] | None = None,
+                 reply_delay_s: float = 0.0, instrument: VirtualCPX400DP | None = None) -> None:
+        if not 0 <= int(port) <= 65535:
+            raise ValueError(f"port: {port!r}; allowed range [0, 65535]")
+        if not 0.0 <= reply_delay_s <= 10.0:
+            raise ValueError(f"reply_delay_s: {reply_delay_s!r} s; allowed range [0, 10] s")
+        self.instrument = instrument or VirtualCPX400DP(load, on_output)
+        self.host = host
+        self._port = int(port)
+        self.reply_delay_s = reply_delay_s
+        self._server: _TCPServer | None = None
+        self._thread: threading.Thread | None = None
+
+    @property
+    def port(self) -> int:
+        if self._server is None:
+            return self._port
+        return self._server.server_address[1]
+
+    @property
+    def resource(self) -> str:
+        return f"TCPIP0::{self.host}::{self.port}::SOCKET"
+
+    def start(self) -> "VirtualSupplyServer":
+        if self._server is not None:
+            return self
+        srv = _TCPServer((self.host, self._port))
+        srv.instrument = self.instrument
+        srv.reply_delay_s = self.reply_delay_s
+        self._server = srv
+        self._thread = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05},
+                                        name="virtual-cpx400dp", daemon=True)
+        self._thread.start()
+        return self
+
+    def _drop_clients(self) -> None:
+        srv = self._server
+        if srv is None:
+            return
+        with srv.clients_lock:
+            clients = list(srv.clients)
+        for s in clients:
+            try:
+                s.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+            try:
+                s.close()
+            except OSError:
+                pass
+
+    def kill(self) -> None:
+        """Drop every connection and stop listening (the instrument vanished)."""
+        self.stop()
+
+    def stop(self) -> None:
+        srv, self._server = self._server, None
+        if srv is None:
+            return
+        srv.shutdown()
+        self._server = srv
+        self._drop_clients()
+        self._server = None
+        srv.server_close()
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    def __enter__(self) -> "VirtualSupplyServer":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
