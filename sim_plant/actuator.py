@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .materials import MATRICES
 from .physics import layout as L
+from .physics.derived import fill
 
 MatrixName = Literal["plain", "modified", "gnp0", "gnp2", "gnp3", "gnp5", "gnp10"]
 
@@ -116,7 +117,7 @@ class Actuator(BaseModel):
         p[L.P_SUB_DT] = self.substep_dT
         p[L.P_SUB_DSIG] = self.substep_dsigma
         p[L.P_R_LEADS] = self.R_leads
-        return p
+        return fill(p)
 
     # Derived values at the actuator's stress (physics.md §6 "worth testing").
     @property

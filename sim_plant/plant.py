@@ -6,7 +6,6 @@ the same kernels serve the estimator.  ``model`` is "lumped" (two nodes) or
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -37,11 +36,12 @@ class WirePlant:
         self.p = self.actuator.to_params()
         if model == "radial":
             self.n_wire = int(n_wire)
-            self.faces, self.centers, self.vol = radial_mesh(self.p, n_wire, n_sheath)
+            self.faces, self.halves, self.vol = radial_mesh(self.p, n_wire, n_sheath)
             n = n_wire + n_sheath
         else:
             self.n_wire = 1
-            self.faces = self.centers = self.vol = np.ones(2)
+            self.faces = self.vol = np.ones(2)
+            self.halves = np.ones((2, 2))
             n = 2
         self.T = np.empty(n)
         self.work = np.empty((4, n))
@@ -83,7 +83,7 @@ class WirePlant:
     def step(self, u: float) -> None:
         """Advance ``dt`` with supply voltage (or current, per ``drive``) ``u``."""
         K.plant_step(float(u), self.drive_code, self.dt, self.model_code, self.T, self.s, self.q,
-                     self.n_wire, self.faces, self.centers, self.vol, self.work, self.p)
+                     self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
 
     def run(self, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step through ``u_seq`` in one compiled loop; returns T1, T2, eps per step."""
@@ -91,7 +91,7 @@ class WirePlant:
         n = u_seq.shape[0]
         T1, T2, eps = np.empty(n), np.empty(n), np.empty(n)
         K.plant_run(u_seq, self.drive_code, self.dt, self.model_code, self.T, self.s, self.q,
-                    self.n_wire, self.faces, self.centers, self.vol, self.work, self.p, T1, T2, eps)
+                    self.n_wire, self.faces, self.halves, self.vol, self.work, self.p, T1, T2, eps)
         return T1, T2, eps
 
     # -- externals -----------------------------------------------------------

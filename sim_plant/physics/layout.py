@@ -40,7 +40,13 @@ P_XIDOT_FC = 29    # Hz, low-pass cut-off of dxi/dt in the heat balance (5 Hz)
 P_SUB_DT = 30      # degC, largest T1 change per SMA sub-step
 P_SUB_DSIG = 31    # MPa, largest stress change per SMA sub-step
 P_R_LEADS = 32     # Ohm, series resistance of leads (0 for the bare wire)
-N_P = 33
+# derived once from the above by physics.derived.fill (not set by hand)
+P_M1 = 33          # kg, wire mass
+P_C1 = 34          # J/K, wire heat capacity m1 c1
+P_C2 = 35          # J/K, sheath heat capacity m2 c2
+P_LN_H1 = 36       # ln(r_h / r1)
+P_LN_2H = 37       # ln(r2 / r_h)
+N_P = 38
 
 # --- SMA state vector s -------------------------------------------------
 S_XI_S = 0     # accepted detwinned fraction (before the two-way split)

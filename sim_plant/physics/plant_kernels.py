@@ -8,10 +8,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import kernel
 
 from .layout import (
-    P_C_W, P_DENS_W, P_L0, P_L_H, P_M_F, P_R1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_XIDOT,
+    P_L0, P_L_H, P_M1, P_M_F, P_R_LEADS, P_XIDOT_FC, S_EPS, S_XIDOT,
     S_XI_S, S_XI_T,
 )
 from .sma import A_f_star, M_f_star, M_s_star, resistance, sma_advance
@@ -38,8 +38,8 @@ MODEL_LUMPED = 0
 MODEL_RADIAL = 1
 
 
-@njit(cache=True)
-def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, centers, vol, work, p):
+@kernel
+def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):
     """Advance the plant by dt with supply voltage (or current) u."""
     xi = s[S_XI_S] + s[S_XI_T]
     eps = s[S_EPS]
@@ -49,12 +49,11 @@ def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, centers, vol, work, 
     else:
         I = u
     P = I * I * R
-    m1 = p[P_DENS_W] * math.pi * p[P_R1] * p[P_R1] * p[P_L0]
-    Q_lat = m1 * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
+    Q_lat = p[P_M1] * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
     L = p[P_L0] * (1.0 + eps)
     h = q[Q_H]
     if model == MODEL_RADIAL:
-        loss = radial_step(T, P + Q_lat, xi, h, L, dt, n_wire, faces, centers, vol, work, p)
+        loss = radial_step(T, P + Q_lat, xi, h, L, dt, n_wire, faces, halves, vol, work, p)
         T1, T2 = radial_means(T, n_wire, vol)
     else:
         loss = lumped_step(T, P + Q_lat, h, L, dt, p)
@@ -76,12 +75,12 @@ def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, centers, vol, work, 
     q[Q_T2] = T2
 
 
-@njit(cache=True)
-def plant_run(u_seq, drive, dt, model, T, s, q, n_wire, faces, centers, vol, work, p,
+@kernel
+def plant_run(u_seq, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p,
               out_T1, out_T2, out_eps):
     """Step through an input sequence, recording T1, T2 and strain after each step."""
     for k in range(u_seq.shape[0]):
-        plant_step(u_seq[k], drive, dt, model, T, s, q, n_wire, faces, centers, vol, work, p)
+        plant_step(u_seq[k], drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
         out_T1[k] = q[Q_T1]
         out_T2[k] = q[Q_T2]
         out_eps[k] = s[S_EPS]
@@ -102,9 +101,9 @@ C_END_PHASE = 10     # phase reached (1..4, 5 = done)
 N_C = 11
 
 
-@njit(cache=True)
+@kernel
 def run_cycle(V_act, t_hold, do_reset, t_max, K_TC, T_AH, V_sat, dt, model, T, s, q,
-              n_wire, faces, centers, vol, work, p, rec_every, rec, metrics):
+              n_wire, faces, halves, vol, work, p, rec_every, rec, metrics):
     """The wire-cycle routine (scenes.md) and, with t_hold = 0 and no reset, the
     wire-pulse protocol.  Phases: 1 activation at V_act until T1 >= A_f*;
     2 holding for t_hold with the A_H law V = K_TC / (T1 - (M_s* + T_AH)),
@@ -141,7 +140,7 @@ def run_cycle(V_act, t_hold, do_reset, t_max, K_TC, T_AH, V_sat, dt, model, T, s
                 u = K_TC / gap
         else:
             u = 0.0
-        plant_step(u, DRIVE_VOLTAGE, dt, model, T, s, q, n_wire, faces, centers, vol, work, p)
+        plant_step(u, DRIVE_VOLTAGE, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
         k += 1
         t += dt
         t_phase += dt

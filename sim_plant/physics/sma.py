@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from .jit import kernel
 
 from .layout import (
     P_A_F, P_A_S, P_C_A, P_C_M, P_CHI, P_D_A, P_D_M, P_EPS_L, P_L0, P_M_F, P_M_S,
@@ -22,7 +22,7 @@ _TINY = 1e-12
 _MAX_SUBSTEPS = 4096
 
 
-@njit(cache=True)
+@kernel
 def _clamp_arg(x):
     # The cosine is periodic: a state past the end of its band must read as
     # finished, not as partly untransformed again.
@@ -33,7 +33,7 @@ def _clamp_arg(x):
     return x
 
 
-@njit(cache=True)
+@kernel
 def M_s_star(sigma, p):
     """degC, start of the martensitic transformation on cooling at ``sigma``."""
     if sigma > p[P_SIG_S_CR]:
@@ -41,7 +41,7 @@ def M_s_star(sigma, p):
     return p[P_M_S]
 
 
-@njit(cache=True)
+@kernel
 def M_f_star(sigma, p):
     """degC, end of the martensitic transformation on cooling at ``sigma``."""
     if sigma > p[P_SIG_F_CR]:
@@ -49,18 +49,18 @@ def M_f_star(sigma, p):
     return p[P_M_F]
 
 
-@njit(cache=True)
+@kernel
 def A_s_star(sigma, p):
     return p[P_A_S] + sigma / p[P_C_A]
 
 
-@njit(cache=True)
+@kernel
 def A_f_star(sigma, p):
     """degC, end of the austenitic transformation on heating at ``sigma``."""
     return p[P_A_F] + sigma / p[P_C_A]
 
 
-@njit(cache=True)
+@kernel
 def classify_zone(T1, sigma, dir_T, dir_sig, p):
     """Model zone of the sigma-T1 plane (0..7).
 
@@ -100,7 +100,7 @@ def classify_zone(T1, sigma, dir_T, dir_sig, p):
     return 0
 
 
-@njit(cache=True)
+@kernel
 def set_memory(s):
     """Zone change: the memory takes the values of the previous step."""
     s[S_M_T1] = s[S_T1_PREV]
@@ -110,13 +110,13 @@ def set_memory(s):
     s[S_M_EPS] = s[S_EPS]
 
 
-@njit(cache=True)
+@kernel
 def _xi_S_detwin(x_i, arg):
     # zones 2 and 4: xi_S from its memory value (arg = pi) to 1 (arg = 0)
     return 0.5 * (1.0 + x_i) + 0.5 * (1.0 - x_i) * math.cos(arg)
 
 
-@njit(cache=True)
+@kernel
 def _xi_T_follow(xT_i, xS_i, xS):
     # twinned martensite converted in proportion to the detwinned growth;
     # xi_S_i = 1 leaves no twinned martensite to convert (0/0 hazard)
@@ -126,7 +126,7 @@ def _xi_T_follow(xT_i, xS_i, xS):
     return xT_i / room * (1.0 - xS)
 
 
-@njit(cache=True)
+@kernel
 def _arg_TM(T1, s, p):
     den = s[S_M_T1] - p[P_M_F]
     if den <= _TINY:          # T1_i = M_f (entered from below): nothing to transform
@@ -134,7 +134,7 @@ def _arg_TM(T1, s, p):
     return _clamp_arg(math.pi * (T1 - p[P_M_F]) / den)
 
 
-@njit(cache=True)
+@kernel
 def _arg_S(sigma, s, p):
     den = s[S_M_SIG] - p[P_SIG_F_CR]
     if den >= -_TINY:         # sigma_i = sigma_f_cr: band already finished
@@ -142,7 +142,7 @@ def _arg_S(sigma, s, p):
     return _clamp_arg(math.pi * (sigma - p[P_SIG_F_CR]) / den)
 
 
-@njit(cache=True)
+@kernel
 def transform(zone, T1, sigma, s, p):
     """Candidate fractions of ``zone`` from the memory, accepted only if the
     transformation goes its one way (physics.md §1).  Updates s[S_XI_S], s[S_XI_T]."""
@@ -201,13 +201,13 @@ def transform(zone, T1, sigma, s, p):
         s[S_XI_T] = xT
 
 
-@njit(cache=True)
+@kernel
 def modulus(xi, p):
     """MPa, D(xi) = D_A + xi (D_M - D_A)."""
     return p[P_D_A] + xi * (p[P_D_M] - p[P_D_A])
 
 
-@njit(cache=True)
+@kernel
 def strain(T1, sigma, s, p):
     """Incremental constitutive law from the zone memory (physics.md §2), with the
     effective (two-way) detwinned fraction in both Omega terms so that the strain
@@ -225,7 +225,7 @@ def strain(T1, sigma, s, p):
             - p[P_THETA] * (T1 - s[S_M_T1])) / D
 
 
-@njit(cache=True)
+@kernel
 def resistance(eps, xi, p):
     """Ohm, wire resistance from strain and martensite fraction (physics.md §3)."""
     r1 = p[P_R1]
@@ -235,7 +235,7 @@ def resistance(eps, xi, p):
             * (p[P_RHO_A] + xi * (p[P_RHO_M] - p[P_RHO_A])))
 
 
-@njit(cache=True)
+@kernel
 def _step_to(zone, T1, sigma, s, p):
     old = int(s[S_ZONE])
     if zone != old:
@@ -258,7 +258,7 @@ def _step_to(zone, T1, sigma, s, p):
     s[S_SIG_PREV] = sigma
 
 
-@njit(cache=True)
+@kernel
 def sma_advance(T1, sigma, s, p):
     """Plant update from the last (T1, sigma) to the new one.
 
@@ -286,13 +286,13 @@ def sma_advance(T1, sigma, s, p):
         _step_to(classify_zone(Tk, sk, dir_T, dir_sig, p), Tk, sk, s, p)
 
 
-@njit(cache=True)
+@kernel
 def sma_advance_in_zone(zone, T1, sigma, s, p):
     """Estimator update: the zone is chosen outside (filtered, held selector)."""
     _step_to(zone, T1, sigma, s, p)
 
 
-@njit(cache=True)
+@kernel
 def sma_init(T1, sigma, xi_S, xi_T, s, p):
     """Start from a consistent state: fractions given, strain from the total law
     eps = sigma/D(xi) + eps_L xi_S_eff (Theta measured from here), memory = state."""

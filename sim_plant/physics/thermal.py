@@ -11,46 +11,40 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from .jit import kernel
 
 from .layout import (
-    P_C_MAT, P_C_W, P_DENS_MAT, P_DENS_W, P_K_A, P_K_M, P_K_MAT, P_L0, P_R1, P_R_C,
+    P_C1, P_C2, P_LN_2H, P_LN_H1, P_C_MAT, P_C_W, P_DENS_MAT, P_DENS_W, P_K_A, P_K_M, P_K_MAT, P_L0, P_R1, P_R_C,
     P_T_AMB, P_T_M,
 )
 
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@kernel
 def wire_conductivity(xi, p):
     """W/(m K), k_w = k_A + xi (k_M - k_A)."""
     return p[P_K_A] + xi * (p[P_K_M] - p[P_K_A])
 
 
-@njit(cache=True)
+@kernel
 def lumped_capacities(p):
     """J/K, (m1 c1, m2 c2)."""
-    r1 = p[P_R1]
-    r2 = r1 + p[P_T_M]
-    L0 = p[P_L0]
-    C1 = p[P_DENS_W] * math.pi * r1 * r1 * L0 * p[P_C_W]
-    C2 = p[P_DENS_MAT] * math.pi * (r2 * r2 - r1 * r1) * L0 * p[P_C_MAT]
-    return C1, C2
+    return p[P_C1], p[P_C2]
 
 
-@njit(cache=True)
+@kernel
 def lumped_resistances(h, L, p):
     """K/W, (R_t1 wire->matrix node, R_t2 matrix node->air) of physics.md §4."""
     r1 = p[P_R1]
     r2 = r1 + p[P_T_M]
-    r_h = r1 + 0.5 * p[P_T_M]
     k_m = p[P_K_MAT]
-    R_t1 = (p[P_R_C] / (TWO_PI * r1) + math.log(r_h / r1) / (TWO_PI * k_m)) / L
-    R_t2 = (math.log(r2 / r_h) / (TWO_PI * k_m) + 1.0 / (TWO_PI * r2 * h)) / L
+    R_t1 = (p[P_R_C] / (TWO_PI * r1) + p[P_LN_H1] / (TWO_PI * k_m)) / L
+    R_t2 = (p[P_LN_2H] / (TWO_PI * k_m) + 1.0 / (TWO_PI * r2 * h)) / L
     return R_t1, R_t2
 
 
-@njit(cache=True)
+@kernel
 def lumped_step(T, Q1, h, L, dt, p):
     """Advance the two nodes T[0] = T1, T[1] = T2 by dt with heat Q1 (W) into the wire.
     Returns the heat lost to air during the step (J), evaluated implicitly so the
@@ -76,7 +70,7 @@ def lumped_step(T, Q1, h, L, dt, p):
 def radial_mesh(p, n_wire, n_sheath):
     """Cell faces (m) and per-unit-length geometry of the radial mesh.
 
-    Returns (r_faces, r_centers, vol_per_len) with n_wire cells in the wire
+    Returns (r_faces, halves, vol_per_len) with n_wire cells in the wire
     (uniform in r) and n_sheath in the sheath.  Allocates: call once.
     """
     if n_wire < 1 or n_sheath < 1:
@@ -87,11 +81,17 @@ def radial_mesh(p, n_wire, n_sheath):
                             np.linspace(r1, r2, n_sheath + 1)[1:]))
     centers = 0.5 * (faces[:-1] + faces[1:])
     vol = math.pi * (faces[1:] ** 2 - faces[:-1] ** 2)
-    return faces, centers, vol
+    # Log factors of the half-cell resistances, once per mesh (not per step):
+    # halves[0, j] = ln(r_out/r_P) (outer half of cell j), halves[1, j] = ln(r_P/r_in).
+    halves = np.empty((2, faces.size - 1))
+    halves[0] = np.log(faces[1:] / centers)
+    halves[1, 0] = 0.0                      # core cell: see radial_step
+    halves[1, 1:] = np.log(centers[1:] / faces[1:-1])
+    return faces, halves, vol
 
 
-@njit(cache=True)
-def radial_step(T, Q_wire, xi, h, L, dt, n_wire, faces, centers, vol, work, p):
+@kernel
+def radial_step(T, Q_wire, xi, h, L, dt, n_wire, faces, halves, vol, work, p):
     """Advance the radial temperatures T (n cells) by dt with Q_wire (W) spread
     uniformly over the wire.  ``work`` is scratch of shape (4, n).
     Returns the heat lost to air (J), implicit like the solve.
@@ -122,20 +122,19 @@ def radial_step(T, Q_wire, xi, h, L, dt, n_wire, faces, centers, vol, work, p):
         k_P = k_w if in_wire else k_m
         C = (rc_w if in_wire else rc_m) * vol[j] * L0 / dt
         if j < n - 1:
-            r_f = faces[j + 1]
             k_E = k_w if j + 1 < n_wire else k_m
             if j == 0:
                 R_P = 1.0 / (4.0 * TWO_PI * k_P)
             else:
-                R_P = math.log(r_f / centers[j]) / (TWO_PI * k_P)
-            R_E = math.log(centers[j + 1] / r_f) / (TWO_PI * k_E)
+                R_P = halves[0, j] / (TWO_PI * k_P)
+            R_E = halves[1, j + 1] / (TWO_PI * k_E)
             R = R_P + R_E
             if j == n_wire - 1:
                 R += p[P_R_C] / (TWO_PI * r1)
             G_next = L / R
         else:
             r2 = faces[n]
-            R = math.log(r2 / centers[j]) / (TWO_PI * k_m) + 1.0 / (TWO_PI * r2 * h)
+            R = halves[0, j] / (TWO_PI * k_m) + 1.0 / (TWO_PI * r2 * h)
             G_out = L / R
             G_next = G_out
         a[j] = -G_prev
@@ -158,7 +157,7 @@ def radial_step(T, Q_wire, xi, h, L, dt, n_wire, faces, centers, vol, work, p):
     return G_out * (T[n - 1] - T_amb) * dt
 
 
-@njit(cache=True)
+@kernel
 def radial_means(T, n_wire, vol):
     """Volume means (T1 over the wire cells, T2 over the sheath cells)."""
     s1 = 0.0

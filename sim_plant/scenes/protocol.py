@@ -27,7 +27,7 @@ def run_cycle(plant: WirePlant, V_act: float, t_hold: float, do_reset: bool, t_m
     m = np.empty(K.N_C)
     K.run_cycle(float(V_act), float(t_hold), bool(do_reset), float(t_max), K_TC, T_AH, float(V_sat),
                 plant.dt, plant.model_code, plant.T, plant.s, plant.q, plant.n_wire, plant.faces,
-                plant.centers, plant.vol, plant.work, plant.p, int(record_every), rec, m)
+                plant.halves, plant.vol, plant.work, plant.p, int(record_every), rec, m)
     nrec = int(m[K.C_N_REC])
     metrics = {
         "activation_time_s": m[K.C_ACT_TIME],

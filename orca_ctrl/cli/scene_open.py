@@ -1,0 +1,105 @@
+"""Open-loop scenes on the command line: wire-pulse, wire-recovery, wire-cycle."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from .common import bad_input, emit, validation_message
+
+
+def _actuator(**kw):
+    from pydantic import ValidationError
+
+    from sim_plant.actuator import Actuator
+
+    fields = {k: v for k, v in kw.items() if v is not None}
+    try:
+        return Actuator(**fields)
+    except ValidationError as e:
+        raise bad_input(validation_message(e))
+
+
+_MODEL = typer.Option("auto", "--model", help="thermal model: lumped | radial | auto (lumped only where valid)")
+_JSON = typer.Option(False, "--json", help="print exactly one JSON object")
+_PLOT = typer.Option(None, "--plot", help="write a PNG of the run")
+
+
+def register(app: typer.Typer, scene_app: typer.Typer) -> None:
+    @scene_app.command("wire-pulse")
+    def wire_pulse_cmd(
+        voltage: float = typer.Option(2.0, "--voltage", help="V, pulse voltage (0, 60]"),
+        h: float = typer.Option(15.0, "--h", help="W/(m^2 K), convection [1, 200]"),
+        thickness_mm: float = typer.Option(1.0, "--thickness-mm", help="mm, sheath thickness [0.1, 30]"),
+        rc: float = typer.Option(1.5e-3, "--rc", help="K m^2/W, contact resistance [1e-6, 0.1]"),
+        k_matrix: Optional[float] = typer.Option(None, "--k-matrix", help="W/(m K), matrix conductivity [0.05, 5]"),
+        sigma: float = typer.Option(200.0, "--sigma", help="MPa, wire stress [0, 600]"),
+        t_max: float = typer.Option(600.0, "--t-max", help="s, time limit [1, 36000]"),
+        compare: bool = typer.Option(False, "--compare", help="also run the other model and compare"),
+        n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
+        dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),
+        model: str = _MODEL, json: bool = _JSON, plot: Optional[str] = _PLOT,
+    ):
+        """Open-loop voltage pulse until T1 >= A_f*, then 0 V until T1 <= M_f*."""
+        from sim_plant.scenes.wire_pulse import wire_pulse
+
+        act = _actuator(h=h, thickness_mm=thickness_mm, R_c=rc, k_matrix=k_matrix, sigma=sigma)
+        try:
+            res = wire_pulse(act, voltage, model=model, t_max=t_max, compare=compare, dt=dt, n_sheath=n_sheath)
+        except ValueError as e:
+            raise bad_input(str(e))
+        records = res.pop("_records")
+        if plot:
+            from sim_plant.scenes.figures import plot_records
+            plot_records(records, plot, f"wire-pulse {voltage:g} V, h = {h:g}, t_M = {thickness_mm:g} mm",
+                         {"A_f*": act.A_f_star, "M_f*": act.M_f_star})
+        emit(res, json)
+
+    @scene_app.command("wire-recovery")
+    def wire_recovery_cmd(
+        sigma: list[float] = typer.Option([50.0, 100.0, 125.0, 150.0, 200.0, 300.0], "--sigma",
+                                          help="MPa, constant stress [0, 600] (repeatable)"),
+        rate: float = typer.Option(10.0, "--rate-C-per-min", help="degC/min, ramp rate [0.1, 1000]"),
+        json: bool = _JSON, plot: Optional[str] = _PLOT,
+    ):
+        """Isotonic strain recovery: T1 ramps 20 -> 100 -> 20 degC at constant stress."""
+        from sim_plant.actuator import Actuator
+        from sim_plant.scenes.wire_recovery import wire_recovery
+
+        try:
+            runs = [wire_recovery(Actuator(), s, rate) for s in sigma]
+        except ValueError as e:
+            raise bad_input(str(e))
+        if plot:
+            from sim_plant.scenes.figures import plot_recovery
+            plot_recovery({r["sigma_MPa"]: r["loop"] for r in runs}, plot)
+        res = runs[0] if len(runs) == 1 else {"runs": runs}
+        emit(res, json)
+
+    @scene_app.command("wire-cycle")
+    def wire_cycle_cmd(
+        k_matrix: float = typer.Option(0.28, "--k-matrix", help="W/(m K), matrix conductivity [0.05, 5]"),
+        rc: float = typer.Option(1.5e-3, "--rc", help="K m^2/W, contact resistance [1e-6, 0.1]"),
+        h: float = typer.Option(15.0, "--h", help="W/(m^2 K), convection [1, 200]"),
+        hold_s: float = typer.Option(6.0, "--hold-s", help="s, holding time [0, 600]"),
+        thickness_mm: float = typer.Option(4.0, "--thickness-mm", help="mm, sheath thickness [0.1, 30]"),
+        t0: float = typer.Option(25.0, "--t0", help="degC, initial uniform temperature [-20, 80]"),
+        n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
+        dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),
+        model: str = typer.Option("radial", "--model", help="lumped | radial | auto"),
+        json: bool = _JSON, plot: Optional[str] = _PLOT,
+    ):
+        """Activation (2 V) -> holding (A_H law) -> deactivation -> reset, on the radial model."""
+        from sim_plant.scenes.wire_cycle import wire_cycle
+
+        act = _actuator(h=h, thickness_mm=thickness_mm, R_c=rc, k_matrix=k_matrix)
+        try:
+            res = wire_cycle(act, hold_s, t0=t0, model=model, dt=dt, n_sheath=n_sheath)
+        except ValueError as e:
+            raise bad_input(str(e))
+        rec = res.pop("_record")
+        if plot:
+            from sim_plant.scenes.figures import plot_records
+            plot_records({res["model"]: rec}, plot, f"wire-cycle t_H = {hold_s:g} s, t_M = {thickness_mm:g} mm",
+                         {"A_f*": act.A_f_star, "M_s*+T_AH": act.M_s_star + 2.0, "M_f*": act.M_f_star})
+        emit(res, json)
