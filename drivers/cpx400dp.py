@@ -727,7 +727,8 @@ class SupplyWorker:
     def _on_fault(self, e: Exception) -> None:
         self.errors += 1
         msg = str(e) if isinstance(e, DriverError) else f"{type(e).__name__}: {e}"
-        self.fault = msg
+        notes = getattr(e, "__notes__", None)
+        self.fault = "; ".join([msg, *notes]) if notes else msg
         # Output off on any fault, before anything else.
         self.output_off_confirmed = self.driver.safe_off()
 

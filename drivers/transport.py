@@ -157,6 +157,15 @@ class VisaTransport:
         res.read_termination = self.read_termination
         if self.resource_name.upper().endswith("::SOCKET"):
             _set_tcp_nodelay(res)
+            try:
+                from pyvisa import constants
+
+                # pyvisa-py then hands over a line cut short when the socket goes
+                # quiet, instead of dropping it on timeout: read_line can say
+                # "partial line" rather than a bare timeout.
+                res.set_visa_attribute(constants.ResourceAttribute.suppress_end_enabled, constants.VI_FALSE)
+            except Exception:
+                pass
         self._res = res
 
     def close(self) -> None:
