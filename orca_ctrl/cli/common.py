@@ -56,15 +56,49 @@ def bad_input(msg: str) -> "typer.Exit":
     return typer.Exit(EXIT_BAD_INPUT)
 
 
-def validation_message(err: Exception) -> str:
-    """Turn a pydantic ValidationError into 'field: message (value)' lines."""
+def field_range(model: Any, loc: tuple) -> str | None:
+    """'allowed [lo, hi]' for a pydantic field with numeric bounds, following ``loc``."""
+    cls = model
+    info = None
+    for part in loc:
+        fields = getattr(cls, "model_fields", None)
+        if not fields or part not in fields:
+            return None
+        info = fields[part]
+        cls = info.annotation
+    if info is None:
+        return None
+    lo = hi = None
+    lo_open = hi_open = False
+    for m in info.metadata:
+        if getattr(m, "ge", None) is not None:
+            lo = m.ge
+        if getattr(m, "gt", None) is not None:
+            lo, lo_open = m.gt, True
+        if getattr(m, "le", None) is not None:
+            hi = m.le
+        if getattr(m, "lt", None) is not None:
+            hi, hi_open = m.lt, True
+    if lo is None and hi is None:
+        return None
+    return (f"allowed {'(' if lo_open else '['}{'-inf' if lo is None else lo}, "
+            f"{'inf' if hi is None else hi}{')' if hi_open else ']'}")
+
+
+def validation_message(err: Exception, model: Any = None) -> str:
+    """Turn a pydantic ValidationError into 'field: message (got value; allowed range)' lines."""
     try:
         errors = err.errors()  # type: ignore[attr-defined]
     except AttributeError:
         return str(err)
+    if model is None:
+        model = getattr(err, "_orca_model", None)
     lines = []
     for e in errors:
-        loc = ".".join(str(p) for p in e.get("loc", ()))
+        loc_t = tuple(e.get("loc", ()))
+        loc = ".".join(str(p) for p in loc_t)
         val = e.get("input")
-        lines.append(f"{loc or '<root>'}: {e.get('msg')} (got {val!r})")
+        rng = field_range(model, loc_t) if model is not None else None
+        extra = f"; {rng}" if rng else ""
+        lines.append(f"{loc or '<root>'}: {e.get('msg')} (got {val!r}{extra})")
     return "; ".join(lines)

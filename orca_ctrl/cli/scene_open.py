@@ -17,7 +17,7 @@ def _actuator(**kw):
     try:
         return Actuator(**fields)
     except ValidationError as e:
-        raise bad_input(validation_message(e))
+        raise bad_input(validation_message(e, Actuator))
 
 
 _MODEL = typer.Option("auto", "--model", help="thermal model: lumped | radial | auto (lumped only where valid)")

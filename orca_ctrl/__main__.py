@@ -1,0 +1,3 @@
+from orca_ctrl.cli import main
+
+main()

@@ -1,0 +1,66 @@
+"""The open-loop scenes and benches through the real command line (subprocess)."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_wire_pulse_json_and_compare(tmp_path):
+    png = tmp_path / "pulse.png"
+    r = cli("scene", "wire-pulse", "--voltage", "2", "--compare", "--json", "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["model"] == "lumped" and "Biot" in out["model_reason"]
+    assert 0.5 < out["actuation_time_s"] < 3.0
+    assert out["energy_J"] > 10.5 + 3.4            # at least sensible + latent to A_f*
+    assert set(out["compare"]) >= {"T1_max_abs_C", "T1_mean_abs_C", "T2_mean_abs_C"}
+    assert png.stat().st_size > 10_000
+
+
+def test_wire_pulse_never_reaching_is_null():
+    r = cli("scene", "wire-pulse", "--voltage", "0.3", "--h", "35", "--t-max", "60", "--json")
+    out = json.loads(r.stdout)
+    assert out["actuation_time_s"] is None and out["cooling_time_s"] is None
+
+
+def test_auto_picks_radial_for_thick_sheath():
+    out = json.loads(cli("scene", "wire-pulse", "--thickness-mm", "4", "--json").stdout)
+    assert out["model"] == "radial" and "t_M = 4 mm" in out["model_reason"]
+
+
+def test_wire_cycle_json_has_the_eight_metrics():
+    out = json.loads(cli("scene", "wire-cycle", "--hold-s", "6", "--json").stdout)
+    for k in ("activation_energy_J", "activation_time_s", "T2_after_activation_C", "holding_energy_J",
+              "T2_after_holding_C", "deactivation_time_s", "T2_after_deactivation_C", "reset_time_s"):
+        assert isinstance(out[k], float), k
+    assert out["T2_after_holding_C"] > out["T2_after_activation_C"]
+
+
+def test_wire_recovery_json():
+    out = json.loads(cli("scene", "wire-recovery", "--sigma", "150", "--json").stdout)
+    assert out["sigma_MPa"] == 150 and len(out["loop"]) > 100
+    assert abs(out["unrecovered_strain"]) < 1e-3
+
+
+@pytest.mark.parametrize("args,field", [
+    (("scene", "wire-pulse", "--rc", "5"), "R_c"),
+    (("scene", "wire-pulse", "--voltage", "-1"), "voltage"),
+    (("scene", "wire-cycle", "--thickness-mm", "0"), "thickness_mm"),
+    (("scene", "wire-cycle", "--hold-s", "-3"), "hold_s"),
+    (("bench", "nonsense"), "NAME"),
+])
+def test_bad_input_exits_2_naming_the_field(args, field):
+    r = cli(*args)
+    assert r.returncode == 2
+    assert field in r.stderr
+
+
+def test_bench_plant_json_keys():
+    out = json.loads(cli("bench", "plant", "--json").stdout)
+    assert out["lumped_realtime_factor"] > 0 and out["radial32_realtime_factor"] > 0
+    assert {r["model"] for r in out["rows"]} == {"lumped", "radial"}
