@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID,
                                RigFault)
@@ -52,20 +53,32 @@ class SimRig:
         self._rigfault = False
         self._frozen = np.zeros(8)
         self._t_origin = 0.0
+        self._truth = np.full(8, np.nan)   # true state at the instant of the last read
+        self._kst = np.zeros(2)          # read kernel state: delay-line index, plant time origin
+        try:
+            from sim_plant.plant import WirePlant
+            self._fast = isinstance(plant, WirePlant)
+        except ImportError:
+            self._fast = False
 
     # -- lifecycle ---------------------------------------------------------------
     def start(self) -> None:
         self.plant.reset(T0=self.T0)
         self._t_origin = float(self.plant.t)
         self._hist[:] = self.plant.eps
+        self._kst[:] = (0.0, self._t_origin)
         self.u = 0.0
         self.safe = False
         self.started = True
 
     def warm(self) -> None:
+        """Compile/load the plant's kernels and the read kernel (on scratch arrays)."""
         w = getattr(self.plant, "warm", None)
         if callable(w):
             w()
+        if self._fast:
+            _read_kernel(np.zeros(8), self.plant.s.copy(), self.plant.q.copy(), np.zeros(len(self._hist)),
+                         np.zeros(2), self._noise.copy(), 0, False, 0.0, np.zeros(8), np.zeros(8))
 
     def arm(self) -> None:
         self.safe = False
@@ -95,12 +108,16 @@ class SimRig:
             raise ValueError(f"inject kind {kind!r}: allowed one of: nan, stale, rigfault")
 
     # -- the loop's calls --------------------------------------------------------------
+    def _refill(self) -> None:
+        if self.noise_strain_std > 0.0:
+            self._noise[:] = self._rng.normal(0.0, self.noise_strain_std, len(self._noise))
+        self._noise_i = 0
+
     def _noise_draw(self) -> float:
         if self.noise_strain_std == 0.0:
             return 0.0
         if self._noise_i >= len(self._noise):
-            self._noise = self._rng.normal(0.0, self.noise_strain_std, len(self._noise))
-            self._noise_i = 0
+            self._refill()
         v = self._noise[self._noise_i]
         self._noise_i += 1
         return v
@@ -121,6 +138,14 @@ class SimRig:
             out[:] = self._frozen
             out[S_AGE] = (self.plant.t - self._t_origin) - self._frozen[S_T]
             return
+        if self._fast:
+            # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
+            if self._noise_i >= len(self._noise):
+                self._refill()
+            _read_kernel(out, self.plant.s, self.plant.q, self._hist, self._kst, self._noise, self._noise_i,
+                         self._nan, self.delay_ticks * self.plant.dt, self._frozen, self._truth)
+            self._noise_i += 1
+            return
         p = self.plant
         # delay line of true strain, one entry per read (= per tick)
         self._hist[self._hist_i] = p.eps
@@ -133,6 +158,7 @@ class SimRig:
         out[S_AGE] = self.delay_ticks * p.dt
         out[S_VALID] = 1.0
         self._frozen[:] = out
+        p.truth(self._truth)
 
     def write(self, u: float) -> None:
         self.u = 0.0 if self.safe else float(u)
@@ -143,7 +169,15 @@ class SimRig:
         self.steps += 1
 
     def truth(self, out: np.ndarray) -> None:
-        self.plant.truth(out)
+        """The plant's true state at the instant of the last reading (pairs with the estimate)."""
+        if self._fast:
+            out[:] = self._truth
+        else:
+            self.plant.truth(out)
+
+    def truth_view(self) -> np.ndarray | None:
+        """The rig's own truth buffer (updated by every read), for the loop's record without a copy."""
+        return self._truth if self._fast else None
 
 
 def make_sim_rig(cfg, plant_factory=None) -> SimRig:
@@ -157,29 +191,72 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
                   T0=p.T0_C)
 
 
-def make_plant(cfg):
-    """WirePlant from the configuration (true actuator: mismatch factors applied)."""
-    import inspect
+from sim_plant.physics.layout import S_EPS as _P_EPS, S_XI_S as _P_XI_S, S_XI_T as _P_XI_T  # noqa: E402
+from sim_plant.physics.plant_kernels import (Q_H as _Q_H, Q_I as _Q_I, Q_R_EL as _Q_R_EL,  # noqa: E402
+                                             Q_SIGMA as _Q_SIGMA, Q_T as _Q_T, Q_T1 as _Q_T1, Q_T2 as _Q_T2,
+                                             Q_V as _Q_V)
 
+
+@njit(cache=True)
+def _read_kernel(out, s, q, hist, kst, noise, noise_i, nan_flag, age, frozen, truth):  # pragma: no cover
+    """Fill a sample from the plant's state arrays (delayed true strain + noise, V, I) and the
+    plant's true state at the same instant (WirePlant.truth order)."""
+    truth[0] = q[_Q_T1]
+    truth[1] = q[_Q_T2]
+    truth[2] = s[_P_XI_S]
+    truth[3] = s[_P_XI_T]
+    truth[4] = s[_P_EPS]
+    truth[5] = q[_Q_R_EL]
+    truth[6] = q[_Q_SIGMA]
+    truth[7] = q[_Q_H]
+    i = int(kst[0])
+    hist[i] = s[_P_EPS]
+    i = (i + 1) % hist.shape[0]
+    kst[0] = i
+    out[S_T] = q[_Q_T] - kst[1]
+    out[S_STRAIN] = np.nan if nan_flag else hist[i] + noise[noise_i]
+    out[S_V] = q[_Q_V]
+    out[S_I] = q[_Q_I]
+    out[S_AGE] = age
+    out[S_VALID] = 1.0
+    for k in range(out.shape[0]):
+        frozen[k] = out[k]
+
+
+def choose_model(cfg) -> tuple[str, str]:
+    """'auto' -> lumped for thin sheaths (two-node model valid), radial otherwise; with the reason."""
+    m = cfg.plant.model
+    if m != "auto":
+        return m, "configured"
+    t = cfg.actuator.thickness_mm
+    if t <= 2.0:
+        return "lumped", f"auto: sheath t_M = {t} mm <= 2 mm, the two-node lumped model holds (low Biot number)"
+    return "radial", f"auto: sheath t_M = {t} mm > 2 mm, thick sheath needs the radial model"
+
+
+def make_plant(cfg):
+    """WirePlant from the configuration (the true actuator: mismatch factors applied)."""
     from sim_plant.actuator import Actuator
     from sim_plant.plant import WirePlant
 
-    kwargs = _actuator_kwargs(cfg, Actuator)
-    actuator = Actuator(**kwargs)
-    pk = {"model": cfg.plant.model, "dt": cfg.plant.dt_s, "drive": cfg.controller.drive}
-    params = inspect.signature(WirePlant).parameters
-    if "n_sheath" in params:
-        pk["n_sheath"] = cfg.plant.n_sheath
-    return WirePlant(actuator, **pk)
+    actuator = Actuator(**actuator_kwargs(cfg, for_plant=True))
+    model, _why = choose_model(cfg)
+    return WirePlant(actuator, model=model, dt=cfg.plant.dt_s, drive=cfg.controller.drive,
+                     n_wire=cfg.plant.n_wire, n_sheath=cfg.plant.n_sheath)
 
 
-def _actuator_kwargs(cfg, Actuator) -> dict:
-    # Layering: sim_plant may not import orca_ctrl, so the mapping is done here on
-    # plain attributes of the config object it is handed.
+def actuator_kwargs(cfg, for_plant: bool = True) -> dict:
+    """Actuator fields from ``cfg.actuator``; with ``for_plant`` the mismatch factors are applied.
+
+    Layering: sim_plant may not import orca_ctrl, so this works on the plain
+    attributes of the config object it is handed.
+    """
     a = cfg.actuator
     m = cfg.plant.mismatch
-    values = {"length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
-              "R_c": a.R_c * m.R_c_factor, "h": a.h * m.h_factor, "T_amb": a.T_amb,
-              "sigma": a.sigma_MPa * m.sigma_factor, "matrix": a.matrix}
-    fields = getattr(Actuator, "model_fields", {})
-    return {k: v for k, v in values.items() if k in fields}
+    fh, fs, fr = (m.h_factor, m.sigma_factor, m.R_c_factor) if for_plant else (1.0, 1.0, 1.0)
+    out = {"length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
+           "R_c": a.R_c * fr, "h": a.h * fh, "T_amb": a.T_amb, "sigma": a.sigma_MPa * fs,
+           "matrix": a.matrix, "R_leads": a.R_leads}
+    if a.k_matrix is not None:
+        out["k_matrix"] = a.k_matrix
+    return out

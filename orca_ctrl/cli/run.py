@@ -1,0 +1,104 @@
+"""``orca-ctrl run``: the service's main job (cli.md, runtime.md).
+
+No options: the default scene on the sim rig, in real time, publishing over zenoh,
+logging to a run folder, printing a summary.  ``--duration 0`` serves until
+SIGINT/SIGTERM.  Exit 0 on success (a signal is a clean stop), 2 on bad
+arguments/configuration, 1 when a fault put the rig in the safe state.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+from typing import List, Optional
+
+import typer
+
+from orca_ctrl.cli.common import EXIT_FAULT, bad_input, emit
+
+SUMMARY_KEYS = ("ticks", "missed_deadlines", "lateness_us_p50", "lateness_us_p99", "lateness_us_max",
+                "compute_us_p99", "published", "dropped_telemetry", "faults", "safe_state", "log_path")
+
+
+def _human(s: dict) -> str:
+    def f(v, fmt="{:.1f}"):
+        return "null" if v is None else fmt.format(v)
+
+    lines = [
+        f"ticks {s['ticks']}  missed deadlines {s['missed_deadlines']}  "
+        f"lateness p50 {f(s['lateness_us_p50'])} µs  p99 {f(s['lateness_us_p99'])} µs  max {f(s['lateness_us_max'])} µs",
+        f"compute p99 {f(s['compute_us_p99'])} µs  published {s['published']}  dropped telemetry {s['dropped_telemetry']}",
+        f"faults: {', '.join(x['fault'] + '@' + format(x['t'], '.3f') for x in s['faults']) or 'none'}  "
+        f"safe state: {s['safe_state']}",
+        f"stop: {s.get('stop_reason')}  log: {s['log_path']}",
+    ]
+    return "\n".join(lines)
+
+
+def run_cmd(
+    config: Optional[str] = typer.Option(None, "--config", help="TOML configuration file"),
+    rig: Optional[str] = typer.Option(None, "--rig", help="sim | hil | hardware (overrides rig.kind)"),
+    scene: Optional[str] = typer.Option(None, "--scene", help="protocol to run (default wire-track)"),
+    duration: Optional[float] = typer.Option(None, "--duration", help="s; 0 = serve until SIGINT/SIGTERM"),
+    pace: Optional[str] = typer.Option(None, "--pace", help="realtime | fast"),
+    no_zenoh: bool = typer.Option(False, "--no-zenoh", help="no telemetry/commands"),
+    log_dir: Optional[str] = typer.Option(None, "--log", help="parent folder of the run folder (default runs/)"),
+    inject: Optional[List[str]] = typer.Option(None, "--inject", help="FAULT@SECONDS: stale, nan, overtemp, rigfault, deadline"),
+    listen: Optional[str] = typer.Option(None, "--listen", help="zenoh listen endpoint (default tcp/127.0.0.1:7447)"),
+    commands: bool = typer.Option(False, "--commands", help="accept zenoh commands (telemetry.commands_enabled)"),
+    as_json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
+) -> None:
+    """Run the controller service on a rig (default: the simulated rig, real time, ~60 s)."""
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+    from orca_ctrl.config import ConfigError, load_config
+    from orca_ctrl.loop import parse_injections
+    from orca_ctrl.rigs import RigUnavailable
+
+    overrides: dict = {}
+    if rig is not None:
+        if rig not in ("sim", "hil", "hardware"):
+            raise bad_input(f"--rig = {rig!r}: allowed one of: sim, hil, hardware")
+        overrides.setdefault("rig", {})["kind"] = rig
+    if pace is not None:
+        if pace not in ("realtime", "fast"):
+            raise bad_input(f"--pace = {pace!r}: allowed one of: realtime, fast")
+        overrides.setdefault("loop", {})["pace"] = pace
+    if scene is not None:
+        overrides.setdefault("run", {})["scene"] = scene
+    if duration is not None:
+        if not (duration >= 0.0 and duration <= 1e7):
+            raise bad_input(f"--duration = {duration!r}: allowed range [0, 1e7] s (0 = until stopped)")
+        overrides.setdefault("run", {})["duration_s"] = duration
+    if listen is not None:
+        overrides.setdefault("telemetry", {})["listen"] = listen
+    if commands:
+        overrides.setdefault("telemetry", {})["commands_enabled"] = True
+    try:
+        cfg = load_config(config, overrides)
+    except ConfigError as e:
+        raise bad_input(str(e)) from None
+    try:
+        parse_injections(inject)
+        from orca_ctrl.protocols import make_protocol
+
+        make_protocol(cfg.run.scene)
+    except ValueError as e:
+        raise bad_input(str(e)) from None
+    if inject and cfg.rig.kind == "hardware":
+        raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
+
+    from orca_ctrl.loop import run_service
+
+    try:
+        summary = run_service(cfg, duration_s=cfg.run.duration_s, injections=inject,
+                              telemetry=False if no_zenoh else None, log_dir=log_dir)
+    except RigUnavailable as e:
+        raise bad_input(str(e)) from None
+    # --json: exactly the cli.md keys; the full summary is in the run folder (summary.json).
+    out = {k: summary.get(k) for k in SUMMARY_KEYS}
+    emit(out, as_json, None if as_json else _human({**summary, **out}))
+    if summary.get("faults"):
+        raise typer.Exit(EXIT_FAULT)
+
+
+def register(app: typer.Typer, scene_app: typer.Typer) -> None:
+    app.command("run")(run_cmd)

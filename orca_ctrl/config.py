@@ -1,0 +1,386 @@
+"""The service configuration: one TOML file, validated by pydantic (runtime.md "Configuration").
+
+Owns the schema (every field with units, a description and its allowed range),
+the loader that turns validation errors into messages naming field, value and
+range, and the dump of the resolved configuration saved with every run.
+
+Unknown keys are errors everywhere (``extra="forbid"``); nothing is clamped.
+"""
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+SCHEMA_VERSION = 1
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+# --- actuator -------------------------------------------------------------------------
+class ActuatorConfig(_Section):
+    """Geometry and materials of the wire actuator (physics.md reference actuator).
+
+    Kept thin: these are passed through to ``sim_plant.actuator.Actuator`` when that
+    model accepts them (see :func:`actuator_kwargs`).
+    """
+
+    length_mm: float = Field(100.0, ge=5.0, le=2000.0, description="wire length L, mm")
+    diameter_mm: float = Field(0.65, ge=0.05, le=3.0, description="wire diameter d, mm")
+    thickness_mm: float = Field(1.0, ge=0.1, le=30.0, description="matrix (sheath) thickness t_M, mm")
+    R_c: float = Field(1.5e-3, ge=1e-6, le=0.1, description="wire/matrix contact resistance R_c, K·m²/W")
+    h: float = Field(15.0, ge=1.0, le=200.0, description="convection coefficient h, W/(m²·K)")
+    T_amb: float = Field(25.0, ge=-20.0, le=60.0, description="ambient temperature T_amb, °C")
+    sigma_MPa: float = Field(200.0, ge=0.0, le=600.0, description="wire stress sigma, MPa")
+    matrix: Literal["plain", "gnp0", "gnp2", "gnp3", "gnp5", "gnp10", "modified"] = Field(
+        "plain", description="matrix material from the physics.md tables (plain Ecoflex, GNP wt%, or 'modified' k=0.65)")
+    k_matrix: float | None = Field(None, ge=0.05, le=5.0, description="matrix conductivity override, W/(m·K)")
+    R_leads: float = Field(0.0, ge=0.0, le=5.0, description="series lead resistance, Ohm")
+
+
+# --- plant (sim rig) ------------------------------------------------------------------
+class MismatchConfig(_Section):
+    """Parameter mismatch of the simulated plant against the filter's model: factors on the truth."""
+
+    h_factor: float = Field(1.0, ge=0.05, le=10.0, description="plant h = factor * actuator.h, dimensionless")
+    sigma_factor: float = Field(1.0, ge=0.0, le=3.0, description="plant sigma = factor * actuator.sigma_MPa, dimensionless")
+    R_c_factor: float = Field(1.0, gt=0.0, le=100.0, description="plant R_c = factor * actuator.R_c, dimensionless")
+
+
+class PlantConfig(_Section):
+    model: Literal["lumped", "radial", "auto"] = Field("lumped", description="heat-transfer model of the simulated plant")
+    n_sheath: int = Field(32, ge=1, le=512, description="radial model: cells across the sheath, count")
+    n_wire: int = Field(4, ge=1, le=64, description="radial model: cells across the wire, count")
+    dt_s: float = Field(0.005, ge=1e-5, le=0.1, description="plant integration step, s (the loop steps it once per tick)")
+    T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial uniform temperature, °C")
+    noise_strain_std: float = Field(5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction")
+    delay_ticks: int = Field(0, ge=0, le=1000, description="measurement delay, ticks")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="noise seed, integer")
+    mismatch: MismatchConfig = Field(default_factory=MismatchConfig)
+
+
+# --- estimator ------------------------------------------------------------------------
+class EstimatorConfig(_Section):
+    """Carried as data for the estimator (control.md §1)."""
+
+    kind: Literal["ekf", "passthrough"] = Field("ekf", description="estimator kind (falls back to passthrough if absent)")
+    Q_diag: list[float] = Field(
+        default_factory=lambda: [1e-2, 1e-2, 1e-6, 1e-6, 1e-8, 1e-6, 1.0, 1e-2],
+        min_length=8, max_length=8,
+        description="process noise covariance diagonal, state units² per step (T1,T2,xi_S,xi_T,eps,R_el,sigma,h)")
+    R: float = Field(2.5e-9, gt=0.0, le=1.0, description="measurement noise variance of strain, (plain fraction)²")
+    sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial estimate of sigma, MPa")
+    h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial estimate of h, W/(m²·K)")
+    T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial estimate of T1 and T2, °C")
+    eps0: float = Field(0.0555, ge=0.0, le=0.1, description="initial estimate of strain, plain fraction")
+    innovation_gate: float = Field(25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless")
+
+    @field_validator("Q_diag")
+    @classmethod
+    def _q_nonneg(cls, v: list[float]) -> list[float]:
+        for i, q in enumerate(v):
+            if not (q >= 0.0 and q < 1e6):
+                raise ValueError(f"Q_diag[{i}] = {q!r} must be in [0, 1e6)")
+        return v
+
+
+# --- controller -----------------------------------------------------------------------
+class ControllerConfig(_Section):
+    kind: Literal["spi", "vpi", "pi"] = Field("spi", description="spi: standard PI, vpi: variable PI, pi: plain PI (passthrough)")
+    K_P: float = Field(-2000.0, ge=-1e6, le=0.0, description="proportional gain, V per unit strain (negative: heat to shorten)")
+    K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="integral gain, V/s per unit strain")
+    V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
+    I_max: float = Field(2.0, gt=0.0, le=20.0, description="output saturation (current drive), A")
+    I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (or A in current drive)")
+    drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")
+
+
+# --- rig ------------------------------------------------------------------------------
+class DaqChannel(_Section):
+    name: Literal["force", "current", "voltage", "strain"] = Field(description="quantity measured on this channel")
+    physical: str = Field(min_length=1, max_length=128, description="NI-DAQmx physical channel, e.g. cDAQ1Mod1/ai0")
+    scale: float = Field(1.0, description="engineering units per volt (e.g. N/V, A/V)")
+    offset: float = Field(0.0, description="engineering units at 0 V")
+
+
+class RigConfig(_Section):
+    kind: Literal["sim", "hil", "hardware"] = Field("sim", description="which rig drives the wire")
+    id: str = Field("sim", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
+                    description="rig id, used in zenoh keys orca/<id>/... (letters, digits, _ -)")
+    supply_resource: str = Field("ASRL/dev/ttyACM0::INSTR", min_length=1, max_length=256,
+                                 description="VISA resource of the CPX400DP, e.g. ASRL/dev/ttyACM0::INSTR or TCPIP0::192.168.1.50::9221::SOCKET")
+    supply_channel: int = Field(1, ge=1, le=2, description="CPX400DP output number")
+    supply_timeout_s: float = Field(0.5, gt=0.0, le=10.0, description="instrument I/O timeout, s")
+    hil_port: int = Field(0, ge=0, le=65535, description="hil: TCP port of the virtual supply on loopback (0 = start one)")
+    daq_rate_hz: float = Field(100.0, gt=0.0, le=100000.0, description="DAQ sample rate, Hz")
+    daq_channels: list[DaqChannel] = Field(default_factory=list, description="DAQ channels with scaling")
+
+
+# --- safety ---------------------------------------------------------------------------
+class SafetyConfig(_Section):
+    max_current_A: float = Field(10.0, gt=0.0, le=20.0, description="maximum supply current (also OCP), A")
+    max_voltage_V: float = Field(5.0, gt=0.0, le=60.0, description="maximum supply voltage (also OVP), V")
+    max_T1_C: float = Field(120.0, ge=0.0, le=300.0, description="maximum estimated wire temperature T1, °C")
+    max_T2_C: float = Field(90.0, ge=0.0, le=300.0, description="maximum estimated matrix temperature T2, °C")
+    max_heating_s: float = Field(600.0, gt=0.0, le=86400.0,
+                                 description="maximum continuous heating time (command above heating_threshold), s")
+    heating_threshold: float = Field(0.0, ge=0.0, le=60.0,
+                                     description="a command above this counts as heating, V (or A in current drive)")
+    stale_s: float = Field(0.05, gt=0.0, le=10.0, description="a sample older than this is stale (a fault), s")
+    stale_ticks: int = Field(3, ge=1, le=1000, description="consecutive invalid/stale samples before a fault, ticks")
+    missed_deadline_streak: int = Field(20, ge=1, le=100000, description="consecutive missed deadlines before a fault, ticks")
+    strain_min: float = Field(-0.01, ge=-1.0, le=1.0, description="lowest plausible strain reading, plain fraction")
+    strain_max: float = Field(0.09, ge=-1.0, le=1.0, description="highest plausible strain reading, plain fraction")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "SafetyConfig":
+        if self.strain_min >= self.strain_max:
+            raise ValueError(f"strain_min ({self.strain_min}) must be below strain_max ({self.strain_max})")
+        return self
+
+
+# --- loop -----------------------------------------------------------------------------
+class LoopConfig(_Section):
+    rate_hz: float = Field(200.0, ge=1.0, le=2000.0, description="loop rate, Hz")
+    pace: Literal["realtime", "fast"] = Field("realtime", description="realtime: wall clock; fast: virtual clock, no sleeping")
+    spin_us: float = Field(1000.0, ge=0.0, le=100000.0, description="sleep until this long before the deadline, then spin, µs")
+    switch_interval_s: float = Field(0.0005, ge=1e-5, le=0.1, description="sys.setswitchinterval (GIL hand-over), s")
+    cpu_affinity: list[int] | None = Field(None, description="CPU ids to pin the process to (optional, fails soft)")
+    sched_fifo: int | None = Field(None, ge=1, le=99, description="SCHED_FIFO priority (optional, fails soft)")
+    gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
+    mlock: bool = Field(False, description="mlockall (optional, fails soft; about 240 MB with zenoh)")
+    overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")
+
+    @field_validator("cpu_affinity")
+    @classmethod
+    def _cpus(cls, v: list[int] | None) -> list[int] | None:
+        if v is not None:
+            if not v:
+                raise ValueError("cpu_affinity must name at least one CPU or be omitted")
+            for c in v:
+                if not 0 <= c <= 1023:
+                    raise ValueError(f"cpu id {c} must be in [0, 1023]")
+        return v
+
+
+# --- telemetry ------------------------------------------------------------------------
+class TelemetryConfig(_Section):
+    enabled: bool = Field(True, description="publish over zenoh")
+    zenoh_config: str | None = Field(None, description="zenoh JSON5 config file; overrides every session setting below")
+    listen: str = Field("tcp/127.0.0.1:7447", min_length=3, max_length=256, description="zenoh listen endpoint (peer mode)")
+    decimation: int = Field(1, ge=1, le=10000, description="publish every n-th tick's state, ticks")
+    queue_size: int = Field(1024, ge=8, le=1_000_000, description="bounded publish queue (drop oldest), records")
+    commands_enabled: bool = Field(False, description="accept cmd/reference, cmd/arm, cmd/stop")
+    ref_min: float = Field(0.0, ge=0.0, le=0.1, description="lowest strain reference a command may set, plain fraction")
+    ref_max: float = Field(0.06, ge=0.0, le=0.1, description="highest strain reference a command may set, plain fraction")
+
+
+# --- logging --------------------------------------------------------------------------
+class LoggingConfig(_Section):
+    enabled: bool = Field(True, description="write a run folder")
+    dir: str = Field("runs", min_length=1, description="parent folder of run folders")
+    flush_s: float = Field(0.5, gt=0.0, le=1.0, description="per-tick log flush interval (at most this is lost on a kill), s")
+    queue_size: int = Field(4096, ge=16, le=10_000_000, description="bounded log queue, records")
+
+
+# --- run ------------------------------------------------------------------------------
+class RunConfig(_Section):
+    scene: str = Field("wire-track", min_length=1, description="protocol (reference) to run")
+    duration_s: float | None = Field(None, ge=0.0, le=1e7, description="run length, s (None: the protocol's, 0: until stopped)")
+
+
+class OrcaConfig(_Section):
+    schema_version: int = Field(SCHEMA_VERSION, ge=1, le=SCHEMA_VERSION, description="configuration schema version")
+    actuator: ActuatorConfig = Field(default_factory=ActuatorConfig)
+    plant: PlantConfig = Field(default_factory=PlantConfig)
+    estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
+    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    rig: RigConfig = Field(default_factory=RigConfig)
+    safety: SafetyConfig = Field(default_factory=SafetyConfig)
+    loop: LoopConfig = Field(default_factory=LoopConfig)
+    telemetry: TelemetryConfig = Field(default_factory=TelemetryConfig)
+    logging: LoggingConfig = Field(default_factory=LoggingConfig)
+    run: RunConfig = Field(default_factory=RunConfig)
+
+    @model_validator(mode="after")
+    def _limits_consistent(self) -> "OrcaConfig":
+        c, s = self.controller, self.safety
+        if c.drive == "voltage" and c.V_sat > s.max_voltage_V:
+            raise ValueError(f"controller.V_sat = {c.V_sat} V must not exceed safety.max_voltage_V = {s.max_voltage_V} V")
+        if c.drive == "current" and c.I_max > s.max_current_A:
+            raise ValueError(f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A")
+        _check_actuator(self)
+        if self.telemetry.ref_min >= self.telemetry.ref_max:
+            raise ValueError(f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})")
+        return self
+
+
+def _check_actuator(cfg: "OrcaConfig") -> None:
+    """The plant's own Actuator model must accept the section (true and estimator's view)."""
+    try:
+        from sim_plant.actuator import Actuator
+        from sim_plant.rig import actuator_kwargs
+    except ImportError:
+        return
+    for for_plant in (True, False):
+        try:
+            Actuator(**actuator_kwargs(cfg, for_plant=for_plant))
+        except ValidationError as e:
+            what = "actuator (with plant.mismatch applied)" if for_plant else "actuator"
+            msgs = "; ".join(f"{'.'.join(str(p) for p in er['loc'])} = {er.get('input')!r}: {er['msg']}"
+                             for er in e.errors())
+            raise ValueError(f"{what} rejected by the actuator model: {msgs}") from None
+
+
+class ConfigError(ValueError):
+    """Bad configuration; the message names the field, the value and the allowed range."""
+
+
+def _field_info(loc: tuple) -> Any:
+    """The pydantic FieldInfo at ``loc`` (for the allowed range), or None."""
+    model: Any = OrcaConfig
+    info = None
+    for part in loc:
+        if isinstance(part, int) or model is None:
+            continue
+        fields = getattr(model, "model_fields", None)
+        if not fields or part not in fields:
+            return None
+        info = fields[part]
+        ann = info.annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if model is None:
+            args = getattr(ann, "__args__", ())
+            model = next((a for a in args if isinstance(a, type) and issubclass(a, BaseModel)), None)
+    return info
+
+
+def allowed_range(info: Any) -> str:
+    """'[lo, hi]' style description of a field's bounds from its metadata."""
+    if info is None:
+        return ""
+    lo = hi = None
+    lo_inc = hi_inc = True
+    for m in info.metadata:
+        for attr, inc in (("ge", True), ("gt", False)):
+            if getattr(m, attr, None) is not None:
+                lo, lo_inc = getattr(m, attr), inc
+        for attr, inc in (("le", True), ("lt", False)):
+            if getattr(m, attr, None) is not None:
+                hi, hi_inc = getattr(m, attr), inc
+    if lo is None and hi is None:
+        ann = info.annotation
+        if getattr(ann, "__origin__", None) is Literal:
+            return "one of: " + ", ".join(repr(a) for a in ann.__args__)
+        return ""
+    left = ("[" if lo_inc else "(") + (str(lo) if lo is not None else "-inf")
+    right = (str(hi) if hi is not None else "inf") + ("]" if hi_inc else ")")
+    return f"{left}, {right}"
+
+
+def format_validation_error(err: ValidationError, source: str = "") -> str:
+    """One line per error: 'section.field = value: message; allowed range [lo, hi] (unit)'."""
+    lines = []
+    for e in err.errors():
+        loc = tuple(e.get("loc", ()))
+        name = ".".join(str(p) for p in loc) or "<root>"
+        info = _field_info(loc)
+        rng = allowed_range(info)
+        desc = getattr(info, "description", None) or ""
+        if e.get("type") == "extra_forbidden":
+            line = f"{name}: unknown key (got {e.get('input')!r})"
+        else:
+            line = f"{name} = {e.get('input')!r}: {e.get('msg')}"
+            if rng:
+                line += f"; allowed {rng}" if rng.startswith("one of") else f"; allowed range {rng}"
+            if desc:
+                line += f" ({desc})"
+        lines.append(line)
+    prefix = f"{source}: " if source else ""
+    return prefix + "; ".join(lines)
+
+
+def config_from_dict(data: dict, source: str = "") -> OrcaConfig:
+    try:
+        return OrcaConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, source)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> OrcaConfig:
+    """Load and validate a TOML file (None: all defaults), with optional nested overrides."""
+    data: dict = {}
+    source = ""
+    if path is not None:
+        p = Path(path)
+        source = str(p)
+        try:
+            with p.open("rb") as fh:
+                data = tomllib.load(fh)
+        except FileNotFoundError:
+            raise ConfigError(f"{p}: configuration file not found") from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{p}: not valid TOML: {err}") from None
+    if overrides:
+        data = _merge(data, overrides)
+    return config_from_dict(data, source)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def to_json(cfg: OrcaConfig) -> str:
+    return json.dumps(cfg.model_dump(mode="json"), indent=2)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def to_toml(cfg: OrcaConfig) -> str:
+    """The resolved configuration as TOML (None values omitted: they mean 'not set')."""
+    data = cfg.model_dump(mode="json")
+    out: list[str] = []
+
+    def section(prefix: str, d: dict) -> None:
+        scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and v is not None
+                   and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        tables = {k: v for k, v in d.items() if isinstance(v, dict)}
+        arrays = {k: v for k, v in d.items() if isinstance(v, list) and v and isinstance(v[0], dict)}
+        if prefix:
+            out.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            out.append(f"{k} = {_toml_value(v)}")
+        out.append("")
+        for k, v in tables.items():
+            section(f"{prefix}.{k}" if prefix else k, v)
+        for k, rows in arrays.items():
+            for row in rows:
+                out.append(f"[[{prefix}.{k}]]" if prefix else f"[[{k}]]")
+                for rk, rv in row.items():
+                    if rv is not None:
+                        out.append(f"{rk} = {_toml_value(rv)}")
+                out.append("")
+
+    section("", data)
+    return "\n".join(out).strip() + "\n"

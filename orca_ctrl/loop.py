@@ -1,0 +1,781 @@
+"""The loop owner: one fixed-rate loop on absolute deadlines (runtime.md "Loop").
+
+Each tick: rig.read -> estimator.update -> controller.update -> safety -> rig.write
+-> rig.advance -> one row into the preallocated :class:`RecordRing`, which the
+telemetry publisher and the run logger drain from their own threads (each with its
+own cursor; a consumer that falls behind loses the oldest rows and counts them).
+The loop never waits on them: it takes no lock and allocates nothing per tick.
+
+Two paces, one code path: the clock object decides.  :class:`WallClock` sleeps to
+~spin_us before the deadline and spins; :class:`VirtualClock` (``fast``) just jumps
+to the deadline.  Deadline rules: ``next += period``; a tick that starts later than
+one period after its deadline is a missed deadline, and the schedule skips ahead to
+the latest deadline not in the future instead of bursting through the backlog.
+"""
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
+from numba import njit
+
+from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
+from orca_ctrl.interfaces import N_X, X_T1
+from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
+
+log = logging.getLogger("orca_ctrl.loop")
+
+# --- record layout ----------------------------------------------------------------------
+STATE_COLS = ("T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h")
+COLUMNS = (("tick", "t", "ref", "y", "u") + STATE_COLS
+           + ("zone", "controller_zone", "V", "I", "valid", "lateness_us", "compute_us", "fault", "armed")
+           + tuple("true_" + c for c in STATE_COLS))
+COL = {name: i for i, name in enumerate(COLUMNS)}
+N_COLS = len(COLUMNS)
+C_TRUE0 = COL["true_T1"]
+C_STATE0 = COL["T1"]
+
+STAGES = ("read", "estimate", "control", "safety", "write", "record")
+
+
+@njit(cache=True)
+def _record(row, sc, x, sample, truth, times, lat_arr, stage_arr):  # pragma: no cover - compiled
+    """One ring row and the tick's statistics.
+
+    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index;
+    times: perf_counter at tick start and after each stage.  Few arguments on purpose:
+    numba's dispatch cost grows with each one.
+    """
+    row[0] = sc[0]
+    row[1] = sc[1]
+    row[2] = sc[2]
+    row[3] = sc[3]
+    row[4] = sc[4]
+    for k in range(8):
+        row[5 + k] = x[k]
+        row[22 + k] = truth[k]
+    row[13] = sc[5]
+    row[14] = sc[6]
+    row[15] = sample[4]     # S_V
+    row[16] = sample[5]     # S_I
+    row[17] = sample[1]     # S_VALID
+    row[18] = sc[7] * 1e6
+    row[19] = (times[5] - times[0]) * 1e6
+    row[20] = sc[8]
+    row[21] = sc[9]
+    i = int(sc[10])
+    lat_arr[i] = sc[7]
+    for k in range(5):
+        stage_arr[i, k] = times[k + 1] - times[k]
+
+
+class RecordRing:
+    """Single-producer, many-consumer ring of float64 rows; no locks.
+
+    The loop writes row ``seq % capacity`` and then publishes ``seq + 1`` as
+    ``written`` (under the GIL the order is kept).  A consumer copies rows and
+    re-checks ``written`` afterwards: rows that may have been overwritten while it
+    copied are dropped and counted (seqlock pattern).
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.buf = np.full((self.capacity, N_COLS), np.nan)
+        self.written = 0
+
+    def slot(self) -> np.ndarray:
+        return self.buf[self.written % self.capacity]
+
+    def commit(self) -> None:
+        self.written += 1
+
+    def consumer(self, max_lag: int | None = None) -> "RingCursor":
+        return RingCursor(self, max_lag)
+
+
+class RingCursor:
+    def __init__(self, ring: RecordRing, max_lag: int | None):
+        self.ring = ring
+        self.max_lag = min(int(max_lag or ring.capacity), ring.capacity)
+        self.pos = ring.written
+        self.dropped = 0
+
+    def take(self, limit: int | None = None) -> np.ndarray:
+        """Copy out the rows not yet taken (oldest first), dropping any beyond ``max_lag``."""
+        r = self.ring
+        end = r.written
+        if end - self.pos > self.max_lag:
+            self.dropped += end - self.max_lag - self.pos
+            self.pos = end - self.max_lag
+        if limit is not None and end - self.pos > limit:
+            end = self.pos + limit
+        n = end - self.pos
+        if n <= 0:
+            return r.buf[:0].copy()
+        idx = np.arange(self.pos, end) % r.capacity
+        rows = r.buf[idx]
+        # Rows overwritten during the copy (producer lapped us) are unreliable.
+        safe_from = r.written - r.capacity
+        if safe_from > self.pos:
+            cut = min(safe_from - self.pos, n)
+            self.dropped += cut
+            rows = rows[cut:]
+        self.pos = end
+        return rows
+
+
+class EventBus:
+    """Rare events (lifecycle, faults, zone changes, commands) fanned out to consumers.
+
+    ``emit`` appends a small dict to bounded deques (atomic under the GIL); this is
+    the one place the loop allocates, and only when something happens.
+    """
+
+    def __init__(self, maxlen: int = 10000):
+        self._sinks: list[deque] = []
+        self.maxlen = maxlen
+        self.history: deque = deque(maxlen=1000)
+
+    def subscribe(self) -> deque:
+        q: deque = deque(maxlen=self.maxlen)
+        self._sinks.append(q)
+        return q
+
+    def emit(self, kind: str, t: float | None = None, **fields: Any) -> dict:
+        ev = {"kind": kind, "t": t, "wall": time.time(), **fields}
+        self.history.append(ev)
+        for q in self._sinks:
+            q.append(ev)
+        return ev
+
+
+# --- clocks -----------------------------------------------------------------------------
+class WallClock:
+    """perf_counter (monotonic); sleep until ``spin_s`` before the deadline, then spin."""
+
+    virtual = False
+
+    def __init__(self, spin_s: float = 1e-3):
+        self.spin_s = spin_s
+        self.now = time.perf_counter
+
+    def sleep_until(self, deadline: float) -> None:
+        now = time.perf_counter
+        remaining = deadline - now() - self.spin_s
+        if remaining > 0.0:
+            time.sleep(remaining)
+        while now() < deadline:
+            pass
+
+    def stall(self, seconds: float) -> None:
+        """Burn wall time (deadline fault injection)."""
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+
+
+class VirtualClock:
+    """The fast pace: time is whatever the loop's schedule says it is."""
+
+    virtual = True
+
+    def __init__(self, t0: float = 0.0):
+        self.t = t0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, deadline: float) -> None:
+        if deadline > self.t:
+            self.t = deadline
+
+    def stall(self, seconds: float) -> None:
+        self.t += seconds
+
+
+# --- fault injection ----------------------------------------------------------------------
+INJECTABLE = ("stale", "nan", "overtemp", "rigfault", "deadline")
+
+
+@dataclass
+class Injection:
+    kind: str
+    at_s: float
+    active: bool = False
+
+
+def parse_injections(specs: list[str] | None) -> list[Injection]:
+    """``FAULT@SECONDS`` strings -> injections; raises ValueError naming the bad one."""
+    out = []
+    for s in specs or []:
+        kind, sep, at = s.partition("@")
+        if not sep or kind not in INJECTABLE:
+            raise ValueError(f"--inject {s!r}: expected FAULT@SECONDS with FAULT one of: {', '.join(INJECTABLE)}")
+        try:
+            t = float(at)
+        except ValueError:
+            raise ValueError(f"--inject {s!r}: SECONDS = {at!r} is not a number (allowed range [0, inf))") from None
+        if not (t >= 0.0 and math.isfinite(t)):
+            raise ValueError(f"--inject {s!r}: SECONDS = {t} out of range [0, inf)")
+        out.append(Injection(kind, t))
+    return out
+
+
+# --- statistics ---------------------------------------------------------------------------
+class LoopStats:
+    """Preallocated per-tick lateness and stage timings (a ring for unbounded runs)."""
+
+    def __init__(self, capacity: int):
+        self.capacity = max(int(capacity), 16)
+        self.lateness = np.zeros(self.capacity)
+        self.stage = np.zeros((self.capacity, len(STAGES)))
+        self.compute = np.zeros(self.capacity)
+        self.ticks = 0
+        self.missed = 0
+        self.skipped = 0
+        self.max_lateness = 0.0
+
+    def summary(self) -> dict:
+        n = min(self.ticks, self.capacity)
+        if n == 0:
+            return {"ticks": 0, "missed_deadlines": 0, "skipped_ticks": 0, "lateness_us_p50": None,
+                    "lateness_us_p99": None, "lateness_us_max": None, "compute_us_p99": None,
+                    "stage_us_p99": {s: None for s in STAGES}}
+        lat = self.lateness[:n] * 1e6
+        return {
+            "ticks": self.ticks,
+            "missed_deadlines": self.missed,
+            "skipped_ticks": self.skipped,
+            "lateness_us_p50": float(np.percentile(lat, 50)),
+            "lateness_us_p99": float(np.percentile(lat, 99)),
+            "lateness_us_max": float(self.max_lateness * 1e6),
+            "compute_us_p99": float(np.percentile(self.compute[:n] * 1e6, 99)),
+            "stage_us_p99": {s: float(np.percentile(self.stage[:n, i] * 1e6, 99)) for i, s in enumerate(STAGES)},
+        }
+
+
+# --- real-time niceties -------------------------------------------------------------------
+def apply_niceties(loop_cfg, events: EventBus | None = None) -> dict:
+    """CPU affinity, SCHED_FIFO, mlockall, gc freeze, switch interval; each fails soft.
+
+    Call before the zenoh session opens so its threads inherit the scheduling policy.
+    Returns {nicety: "ok" | reason}.
+    """
+    out: dict[str, str] = {}
+
+    def note(name: str, result: str) -> None:
+        out[name] = result
+        if result != "ok":
+            log.warning("real-time nicety %s not applied: %s", name, result)
+            if events is not None:
+                events.emit("nicety_failed", nicety=name, reason=result)
+
+    sys.setswitchinterval(loop_cfg.switch_interval_s)
+    out["switch_interval_s"] = "ok"
+    if loop_cfg.cpu_affinity is not None:
+        try:
+            os.sched_setaffinity(0, set(loop_cfg.cpu_affinity))
+            note("cpu_affinity", "ok")
+        except (OSError, AttributeError, ValueError) as e:
+            note("cpu_affinity", f"{type(e).__name__}: {e}")
+    if loop_cfg.sched_fifo is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_cfg.sched_fifo))
+            note("sched_fifo", "ok")
+        except (OSError, AttributeError) as e:
+            note("sched_fifo", f"{type(e).__name__}: {e} (needs CAP_SYS_NICE / rtprio limit)")
+    if loop_cfg.mlock:
+        try:
+            import ctypes
+            import ctypes.util
+
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            MCL_CURRENT, MCL_FUTURE = 1, 2
+            if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+                err = ctypes.get_errno()
+                note("mlock", f"mlockall failed: {os.strerror(err)} (raise RLIMIT_MEMLOCK)")
+            else:
+                note("mlock", "ok")
+        except (OSError, AttributeError) as e:
+            note("mlock", f"{type(e).__name__}: {e}")
+    return out
+
+
+# --- the loop ---------------------------------------------------------------------------
+@dataclass
+class LoopResult:
+    stats: dict
+    faults: list = field(default_factory=list)
+    safe_state: dict = field(default_factory=dict)
+    stop_reason: str = ""
+
+
+class ControlLoop:
+    """Owns the rig, estimator, controller and safety for one run.
+
+    ``ref`` is a callable t -> reference; ``ring`` receives one row per tick.
+    """
+
+    def __init__(self, rig, estimator, controller, safety: Safety, ref: Callable[[float], float],
+                 rate_hz: float = 200.0, pace: str = "realtime", spin_us: float = 1000.0,
+                 ring: RecordRing | None = None, events: EventBus | None = None,
+                 injections: list[Injection] | None = None, clock=None,
+                 overrun_log_s: float = 1.0, stats_capacity: int = 1 << 20,
+                 commands: deque | None = None, gc_freeze: bool = False):
+        if pace not in ("realtime", "fast"):
+            raise ValueError(f"pace = {pace!r}: allowed one of: realtime, fast")
+        self.rig = rig
+        self.estimator = estimator
+        self.controller = controller
+        self.safety = safety
+        self.ref_fn = ref
+        self.period = 1.0 / rate_hz
+        self.pace = pace
+        self.clock = clock if clock is not None else (VirtualClock() if pace == "fast" else WallClock(spin_us * 1e-6))
+        self.ring = ring if ring is not None else RecordRing(4096)
+        self.events = events if events is not None else EventBus()
+        self.injections = injections or []
+        self.overrun_log_s = overrun_log_s
+        self.stats = LoopStats(stats_capacity)
+        self.commands = commands if commands is not None else deque(maxlen=64)
+        self.gc_freeze = gc_freeze
+        self.sample = new_sample()
+        self.truth = np.full(N_X, np.nan)
+        self._has_truth = hasattr(rig, "truth")
+        self.stop_reason = ""
+        self._stop = False
+        self.ref_override: float | None = None
+        self.armed = True
+        self.t = 0.0
+        self.u = 0.0
+        self.fault_tick: int | None = None
+        self.safe_tick: int | None = None
+        self.faults: list[dict] = []
+        self._zone = -1
+        self._czone = -1
+        self._T_inject = 0.0
+        self._deadline_inject = 0
+        self._stalled = False
+        self.status_snapshot: dict = {}
+        self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
+
+    # -- control from other threads / signal handlers (set flags only) --------------
+    def request_stop(self, reason: str) -> None:
+        if not self._stop:
+            self.stop_reason = reason
+            self._stop = True
+
+    def install_signal_handlers(self) -> None:
+        def handler(signum, frame):  # runs in the main thread between bytecodes
+            self.request_stop(signal.Signals(signum).name)
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+
+    # -- warm-up ------------------------------------------------------------------------
+    def warm(self) -> None:
+        """Exercise every stage once before the first tick (numba compile/cache load).
+
+        The estimator and controller are reset afterwards so the warm call leaves no
+        trace; the rig is not stepped (plant.warm() compiles its kernels itself).
+        """
+        for obj in (self.rig, getattr(self.rig, "plant", None), self.estimator, self.controller):
+            w = getattr(obj, "warm", None) if obj is not None else None
+            if callable(w):
+                w()
+        s = new_sample()
+        s[S_VALID] = 1.0
+        s[S_STRAIN] = 0.05
+        s[S_T] = 0.0
+        s[S_AGE] = 0.0
+        for _ in range(3):
+            self.estimator.update(0.0, s, self.period)
+            self.controller.update(0.03, 0.05, self.estimator.x, self.estimator.zone, self.period)
+            self.safety.check(0.0, s, self.estimator.x, 0.0, 0, self.period, self.estimator)
+        row = np.zeros(N_COLS)
+        _record(row, np.zeros(11), self.estimator.x, s, self.truth, np.zeros(6), np.zeros(1),
+                np.zeros((1, len(STAGES))))
+        self.estimator.reset()
+        self.controller.reset()
+        self.safety.reset()
+        self.stats.summary()   # numpy percentile path warmed too
+
+    # -- commands (applied at the top of a tick) -----------------------------------------
+    def _apply_commands(self, t: float) -> None:
+        while self.commands:
+            cmd = self.commands.popleft()
+            kind = cmd.get("kind")
+            if kind == "reference":
+                self.ref_override = float(cmd["value"])
+                self.events.emit("command_applied", t, command="reference", value=self.ref_override)
+            elif kind == "arm":
+                self.arm(t)
+            elif kind == "stop":
+                self.events.emit("command_applied", t, command="stop")
+                self.request_stop("stop command")
+
+    def arm(self, t: float) -> bool:
+        arm = getattr(self.rig, "arm", None)
+        if arm is None:
+            self.events.emit("command_rejected", t, command="arm", reason=f"rig {self.rig.kind!r} cannot be re-armed while running")
+            return False
+        if self.safety.active_fault() and self.safety.condition_present:
+            self.events.emit("command_rejected", t, command="arm", reason="fault condition still present")
+            return False
+        arm()
+        self.safety.clear()
+        self.controller.reset()
+        self.armed = True
+        self.events.emit("armed", t)
+        return True
+
+    # -- fault handling ------------------------------------------------------------------
+    def _go_safe(self, tick: int, t: float, code: int, detail: str) -> None:
+        self.rig.safe_state()
+        self.u = 0.0
+        first = self.armed
+        self.armed = False
+        name = FAULT_NAMES.get(code, str(code))
+        if first:
+            rec = {"fault": name, "t": t, "tick": tick, "detail": detail}
+            self.faults.append(rec)
+            if self.fault_tick is None:
+                self.fault_tick = tick
+                self.safe_tick = tick
+            self.events.emit("fault", t, fault=name, detail=detail, tick=tick)
+            self.events.emit("safe_state", t, tick=tick)
+            log.error("fault %s at t=%.3f s: %s; output off", name, t, detail)
+
+    def _injections(self, t: float) -> None:
+        for inj in self.injections:
+            if not inj.active and t >= inj.at_s:
+                inj.active = True
+                self.events.emit("inject", t, fault=inj.kind)
+                if inj.kind == "overtemp":
+                    self._T_inject = 1000.0
+                elif inj.kind == "deadline":
+                    self._deadline_inject = self.safety.cfg.missed_deadline_streak + 1
+                else:
+                    hook = getattr(self.rig, "inject", None)
+                    if hook is not None:
+                        hook(inj.kind)
+                    elif inj.kind == "rigfault":
+                        self._inject_rigfault = True
+                    else:
+                        self._inject_sample = inj.kind
+
+    _inject_rigfault = False
+    _inject_sample = ""
+
+    # -- the loop -------------------------------------------------------------------------
+    def run(self, duration_s: float) -> LoopResult:
+        """Run until ``duration_s`` of loop time has passed (0: until stopped)."""
+        period = self.period
+        clock = self.clock
+        now = clock.now
+        perf = time.perf_counter
+        rig, est, ctl, safety = self.rig, self.estimator, self.controller, self.safety
+        sample, ring, stats = self.sample, self.ring, self.stats
+        truth = self.truth
+        view = getattr(rig, "truth_view", None)
+        view = view() if view is not None else None
+        if view is not None:
+            truth = view             # the rig updates it on every read: no per-tick copy
+        copy_truth = self._has_truth and view is None
+        times = np.zeros(6)
+        sc = np.zeros(11)
+        ring_cap = ring.capacity
+        backpressure = self.backpressure if self.clock.virtual else ()
+        cap = stats.capacity
+        lat_arr, comp_arr, stage_arr = stats.lateness, stats.compute, stats.stage
+        n_ticks_max = int(round(duration_s / period)) if duration_s > 0 else -1
+        events = self.events
+        has_injections = bool(self.injections)
+        last_overrun_log = -1e9
+        overruns_since_log = 0
+        missed_streak = 0
+
+        if self.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
+        t0 = now()
+        deadline = t0
+        prev_start = t0 - period
+        tick = 0
+        try:
+            while not self._stop and tick != n_ticks_max:
+                clock.sleep_until(deadline)
+                start = now()
+                times[0] = perf()
+                late = start - deadline
+                if late > period:
+                    # Missed deadline: skip ahead to the latest deadline not in the future.
+                    skip = int(late // period)
+                    deadline += skip * period
+                    stats.missed += 1
+                    stats.skipped += skip
+                    missed_streak += 1
+                    overruns_since_log += 1
+                    if start - last_overrun_log >= self.overrun_log_s:
+                        log.warning("loop overrun: tick %d started %.0f µs late (%d overruns since last report)",
+                                    tick, late * 1e6, overruns_since_log)
+                        last_overrun_log = start
+                        overruns_since_log = 0
+                else:
+                    missed_streak = 0
+                dt = start - prev_start           # the measured period, passed to every stage
+                prev_start = start
+                t = start - t0
+                self.t = t
+                if has_injections:
+                    self._injections(t)
+                if self.commands:
+                    self._apply_commands(t)
+
+                # read
+                fault = 0
+                detail = ""
+                try:
+                    if self._inject_rigfault:
+                        raise RigFault("injected rig fault")
+                    rig.read(sample)
+                    if self._inject_sample == "nan":
+                        sample[S_STRAIN] = math.nan
+                    elif self._inject_sample == "stale":
+                        sample[S_AGE] = 1e9
+                except RigFault as e:
+                    fault = safety.rig_fault()
+                    detail = str(e)
+                times[1] = perf()
+                # estimate
+                est.update(self.u, sample, dt)
+                x = est.x
+                times[2] = perf()
+                # control
+                ref = self.ref_override if self.ref_override is not None else self.ref_fn(t)
+                y = sample[S_STRAIN]
+                u = ctl.update(ref, y, x, est.zone, dt)
+                times[3] = perf()
+                # safety
+                if not fault:
+                    fault = safety.check(t, sample, x, u, missed_streak, dt, est, self._T_inject)
+                    if fault:
+                        detail = safety.detail
+                if self._stop and self.armed:
+                    fault = F_SIGNAL
+                    detail = self.stop_reason
+                if fault and (self.armed or fault == F_SIGNAL):
+                    self._go_safe(tick, t, fault, detail)
+                if not self.armed:
+                    u = 0.0
+                times[4] = perf()
+                # write and advance
+                try:
+                    rig.write(u)
+                    rig.advance(t, dt)
+                except RigFault as e:
+                    safety.rig_fault()
+                    self._go_safe(tick, t, safety.last_code, str(e))
+                    u = 0.0
+                self.u = u
+                times[5] = perf()
+                # record (one preallocated row; consumers drain it from their threads)
+                if copy_truth:
+                    rig.truth(truth)
+                i = tick % cap
+                sc[0] = tick
+                sc[1] = t
+                sc[2] = ref
+                sc[3] = y
+                sc[4] = u
+                sc[5] = est.zone
+                sc[6] = ctl.controller_zone
+                sc[7] = late
+                if self.armed:
+                    sc[8] = 0.0
+                    sc[9] = 1.0
+                else:
+                    sc[8] = safety.last_code
+                    sc[9] = 0.0
+                sc[10] = i
+                _record(ring.buf[ring.written % ring_cap], sc, x, sample, truth, times, lat_arr, stage_arr)
+                ring.written += 1
+                for c in backpressure:
+                    # fast pace only: a lossless consumer (the run log) about to be lapped is
+                    # drained inline; in real time the ring drops and counts instead.
+                    if ring.written - c.cursor.pos >= ring_cap - 1:
+                        c.flush()
+                z = est.zone
+                if z != self._zone:
+                    if self._zone >= 0:
+                        events.emit("zone", t, zone=int(z), previous=int(self._zone))
+                    self._zone = z
+                cz = ctl.controller_zone
+                if cz != self._czone:
+                    if self._czone >= 0:
+                        events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))
+                    self._czone = cz
+                w6 = perf()
+                comp_arr[i] = w6 - times[0]
+                stage_arr[i, 5] = w6 - times[5]
+                if late > stats.max_lateness:
+                    stats.max_lateness = late
+                tick += 1
+                stats.ticks = tick
+                if self._deadline_inject > 0:
+                    self._deadline_inject -= 1
+                    clock.stall(1.5 * period)
+                deadline += period
+        finally:
+            # On exit by any path: output off.
+            try:
+                rig.safe_state()
+            finally:
+                if self.gc_freeze:
+                    gc.enable()
+                    gc.unfreeze()
+                if self._stop and self.fault_tick is None:
+                    self.safe_tick = tick
+                events.emit("stopped", self.t, reason=self.stop_reason or "duration reached", ticks=tick)
+        return self.result()
+
+    def result(self) -> LoopResult:
+        real = [f for f in self.faults if f["fault"] != FAULT_NAMES[F_SIGNAL]]
+        reached = self.fault_tick is not None
+        return LoopResult(
+            stats=self.stats.summary(),
+            faults=real,
+            safe_state={"reached": reached,
+                        "ticks_after_detection": (self.safe_tick - self.fault_tick) if reached else None},
+            stop_reason=self.stop_reason or ("fault" if real else "duration reached"),
+        )
+
+    def status(self) -> dict:
+        """A snapshot for the status queryable (read from another thread: plain values only)."""
+        return {"t": self.t, "ticks": self.stats.ticks, "missed_deadlines": self.stats.missed,
+                "armed": self.armed, "faults": list(self.faults), "pace": self.pace,
+                "ref_override": self.ref_override, "stop_reason": self.stop_reason}
+
+
+# --- one run of the service ------------------------------------------------------------------
+def run_service(cfg, duration_s: float | None = None, injections: list[str] | None = None,
+                telemetry: bool | None = None, log_dir: str | None = None, plant_factory=None,
+                install_signals: bool = True, ref=None, state_congestion: str = "drop",
+                on_ready: Callable[[dict], None] | None = None) -> dict:
+    """Build everything from ``cfg``, run the loop, tear down; return the run summary (cli.md keys).
+
+    Order: niceties (SCHED_FIFO before zenoh so its threads inherit it) -> rig, estimator,
+    controller -> warm-up -> run folder + writer thread -> zenoh -> rig.start -> loop.
+    Teardown on every path: output off, telemetry closed, log closed.
+    """
+    from orca_ctrl import factory
+    from orca_ctrl.config import to_json, to_toml
+    from orca_ctrl.protocols import make_protocol
+    from orca_ctrl.rigs import make_rig
+
+    inj = parse_injections(injections)
+    events = EventBus()
+    log_events = events.subscribe() if cfg.logging.enabled else None
+    tel_events = None
+    notices: list[str] = []
+    niceties = apply_niceties(cfg.loop, events)
+
+    protocol = ref if ref is not None else make_protocol(cfg.run.scene)
+    if duration_s is None:
+        duration_s = cfg.run.duration_s if cfg.run.duration_s is not None else protocol.duration_s
+    rig = make_rig(cfg, plant_factory)
+    est = factory.make_estimator(cfg, notices)
+    ctl = factory.make_controller(cfg, notices)
+    for n in notices:
+        events.emit("notice", 0.0, message=n)
+    safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=factory.u_limit(cfg))
+    capacity = max(cfg.telemetry.queue_size, cfg.logging.queue_size, 256)
+    ring = RecordRing(capacity)
+    commands: deque = deque(maxlen=64)
+    rate = cfg.loop.rate_hz
+    stats_cap = int(duration_s * rate) + 16 if duration_s > 0 else 1 << 20
+    loop = ControlLoop(rig, est, ctl, safety, protocol.ref, rate_hz=rate, pace=cfg.loop.pace,
+                       spin_us=cfg.loop.spin_us, ring=ring, events=events, injections=inj,
+                       overrun_log_s=cfg.loop.overrun_log_s, stats_capacity=min(stats_cap, 1 << 22),
+                       commands=commands, gc_freeze=cfg.loop.gc_freeze)
+    loop.warm()
+
+    from orca_ctrl.runlog import RunLog, make_run_dir
+
+    runlog = None
+    tel = None
+    log_path = None
+    use_tel = cfg.telemetry.enabled if telemetry is None else telemetry
+    cfg_json = to_json(cfg)
+    summary: dict = {}
+    try:
+        if cfg.logging.enabled:
+            run_dir = make_run_dir(log_dir or cfg.logging.dir, cfg.rig.id)
+            runlog = RunLog(run_dir, ring, log_events, flush_s=cfg.logging.flush_s, queue_size=cfg.logging.queue_size)
+            runlog.write_static(to_toml(cfg), cfg_json, {"niceties": niceties})
+            runlog.start()
+            loop.backpressure.append(runlog)
+            log_path = str(run_dir)
+        if use_tel:
+            from orca_ctrl.telemetry import Telemetry
+
+            tel_events = events.subscribe()
+            tel = Telemetry(cfg.telemetry, cfg.rig.id, ring, tel_events, commands, loop.status, cfg_json,
+                            with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion)
+            tel.open()
+            tel.start()
+        if install_signals and threading.current_thread() is threading.main_thread():
+            loop.install_signal_handlers()
+        rig.start()
+        if on_ready is not None:
+            on_ready({"log_path": log_path})
+        result = loop.run(duration_s)
+        summary = {
+            "ticks": result.stats["ticks"],
+            "missed_deadlines": result.stats["missed_deadlines"],
+            "lateness_us_p50": result.stats["lateness_us_p50"],
+            "lateness_us_p99": result.stats["lateness_us_p99"],
+            "lateness_us_max": result.stats["lateness_us_max"],
+            "compute_us_p99": result.stats["compute_us_p99"],
+            "published": 0,
+            "dropped_telemetry": 0,
+            "faults": result.faults,
+            "safe_state": result.safe_state,
+            "log_path": log_path,
+            "stage_us_p99": result.stats["stage_us_p99"],
+            "skipped_ticks": result.stats["skipped_ticks"],
+            "stop_reason": result.stop_reason,
+            "pace": cfg.loop.pace,
+            "duration_s": duration_s,
+            "sim_time_s": loop.t + loop.period if result.stats["ticks"] else 0.0,
+            "notices": notices,
+            "niceties": niceties,
+            "estimator": est.stats() if hasattr(est, "stats") else {},
+            "rig": rig.health(),
+        }
+    finally:
+        try:
+            rig.safe_state()
+            rig.stop()
+        finally:
+            if tel is not None:
+                tel.close()
+                summary["published"] = tel.published
+                summary["dropped_telemetry"] = tel.dropped
+                summary["commands"] = {"accepted": tel.accepted, "rejected": tel.rejected}
+            if runlog is not None:
+                runlog.close(summary if summary.get("ticks") is not None else None)
+    return summary

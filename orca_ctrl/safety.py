@@ -1,0 +1,180 @@
+"""Safety limits checked every tick (runtime.md "Safety").
+
+Owns the limit checks only; the loop owner acts on a non-zero fault code by calling
+``rig.safe_state()`` in the same tick and latching the fault until re-armed.
+Checks: sample validity/NaN/out-of-range and staleness (after ``stale_ticks``
+consecutive bad samples; per-tick checks in one njit kernel, limits as an array), voltage/current readback and command above the maxima,
+estimated T1/T2 above the maxima, continuous heating too long, estimator
+divergence (its ``stats()`` flag, polled at a low rate), missed-deadline streak,
+rig faults (RigFault raised by the rig) and SIGINT/SIGTERM (flagged by the loop).
+"""
+from __future__ import annotations
+
+import numpy as np
+import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
+from numba import njit
+
+from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID
+from orca_ctrl.interfaces import X_T1, X_T2
+
+F_NONE = 0
+F_INVALID = 1
+F_STALE = 2
+F_OVERCURRENT = 3
+F_OVERVOLTAGE = 4
+F_OVERTEMP_T1 = 5
+F_OVERTEMP_T2 = 6
+F_HEATING_TIME = 7
+F_DIVERGED = 8
+F_DEADLINE = 9
+F_RIG = 10
+F_SIGNAL = 11
+
+FAULT_NAMES = {
+    F_INVALID: "invalid_reading", F_STALE: "stale", F_OVERCURRENT: "overcurrent",
+    F_OVERVOLTAGE: "overvoltage", F_OVERTEMP_T1: "overtemp_T1", F_OVERTEMP_T2: "overtemp_T2",
+    F_HEATING_TIME: "heating_time", F_DIVERGED: "estimator_diverged", F_DEADLINE: "deadline_streak",
+    F_RIG: "rig_fault", F_SIGNAL: "signal",
+}
+
+_DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
+
+
+class Safety:
+    def __init__(self, cfg, drive_current: bool = False, u_max: float | None = None):
+        """``cfg``: a SafetyConfig.  ``u_max``: largest command allowed (V or A)."""
+        self.cfg = cfg
+        self.drive_current = drive_current
+        self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
+        self.reset()
+
+    def reset(self) -> None:
+        c = self.cfg
+        self._lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
+                              c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
+                              c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak],
+                             dtype=np.float64)
+        self._st = np.zeros(4)
+        self._st[ST_LAST_T] = np.nan
+        self.last_code = F_NONE
+        self.detail = ""
+        self.condition_present = False
+        self._latched = F_NONE
+        self._ticks = 0
+
+    def clear(self) -> None:
+        """Re-arm: forget the latched fault and the streaks."""
+        self.reset()
+
+    def active_fault(self) -> int:
+        return self._latched
+
+    def _fault(self, code: int, detail: str) -> int:
+        self.last_code = code
+        self.detail = detail
+        self.condition_present = True
+        if self._latched == F_NONE:
+            self._latched = code
+        return code
+
+    def rig_fault(self) -> int:
+        return self._fault(F_RIG, "rig fault")
+
+    def check(self, t: float, sample: np.ndarray, x: np.ndarray, u: float, missed_streak: int,
+              dt: float, estimator=None, T_offset: float = 0.0) -> int:
+        """Return a fault code (0: none).  The per-tick checks are one compiled kernel;
+        Python only runs to word the detail of a fault and to poll the estimator."""
+        self._ticks += 1
+        code = _check_kernel(sample, x, float(u), int(missed_streak), float(dt), float(T_offset),
+                             self._lim, self._st)
+        self.condition_present = False
+        if code:
+            return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
+        if estimator is not None and self._ticks % _DIVERGENCE_POLL_TICKS == 0:
+            st = getattr(estimator, "stats", None)
+            if st is not None:
+                s = st()
+                if s.get("diverged") or s.get("divergence"):
+                    return self._fault(F_DIVERGED, f"estimator reports divergence: {s}")
+        return F_NONE
+
+    @property
+    def bad_streak(self) -> int:
+        return int(self._st[ST_BAD])
+
+    @property
+    def heating_s(self) -> float:
+        return float(self._st[ST_HEAT])
+
+    def _describe(self, code, sample, x, u, missed_streak, T_offset) -> str:
+        c = self.cfg
+        if code == F_STALE:
+            return f"sample age {sample[S_AGE]:.3f} s > stale_s {c.stale_s} s for {c.stale_ticks} ticks"
+        if code == F_INVALID:
+            return (f"invalid reading: strain={float(sample[S_STRAIN])!r}, valid={float(sample[S_VALID])}, "
+                    f"allowed range [{c.strain_min}, {c.strain_max}] for at most {c.stale_ticks - 1} ticks")
+        if code == F_OVERVOLTAGE:
+            return f"voltage readback {sample[S_V]:.3f} V or command {u!r} above max_voltage_V {c.max_voltage_V} / limit {self.u_max}"
+        if code == F_OVERCURRENT:
+            return f"current readback {sample[S_I]:.3f} A or command {u!r} above max_current_A {c.max_current_A} / limit {self.u_max}"
+        if code == F_OVERTEMP_T1:
+            return f"estimated T1 {x[X_T1] + T_offset:.1f} °C > max_T1_C {c.max_T1_C}"
+        if code == F_OVERTEMP_T2:
+            return f"estimated T2 {x[X_T2] + T_offset:.1f} °C > max_T2_C {c.max_T2_C}"
+        if code == F_HEATING_TIME:
+            return f"heating for {self._st[ST_HEAT]:.1f} s > max_heating_s {c.max_heating_s}"
+        if code == F_DEADLINE:
+            return f"{missed_streak} missed deadlines in a row >= missed_deadline_streak {c.missed_deadline_streak}"
+        return FAULT_NAMES.get(code, str(code))
+
+
+# kernel state and limit slots
+ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T = range(4)
+(L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
+ L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED) = range(13)
+
+
+@njit(cache=True)
+def _check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
+    # readings: invalid, NaN, out of range, stale (a streak of stale_ticks makes a fault)
+    y = sample[S_STRAIN]
+    age = sample[S_AGE]
+    ts = sample[S_T]
+    if ts == st[ST_LAST_T]:
+        st[ST_SAME_T] += 1.0
+    else:
+        st[ST_SAME_T] = 0.0
+        st[ST_LAST_T] = ts
+    bad = 0
+    if sample[S_VALID] != 1.0 or not (y == y) or y < lim[L_STRAIN_MIN] or y > lim[L_STRAIN_MAX]:
+        bad = F_INVALID
+    elif age > lim[L_STALE_S] or (not (age == age) and st[ST_SAME_T] * dt > lim[L_STALE_S]):
+        bad = F_STALE
+    if bad != 0:
+        st[ST_BAD] += 1.0
+        if st[ST_BAD] >= lim[L_STALE_TICKS]:
+            return bad
+    else:
+        st[ST_BAD] = 0.0
+    # supply readback and command (NaN command is a fault too)
+    if sample[S_V] > lim[L_MAX_V]:
+        return F_OVERVOLTAGE
+    if sample[S_I] > lim[L_MAX_I]:
+        return F_OVERCURRENT
+    if not (u <= lim[L_U_MAX]):
+        return F_OVERCURRENT if lim[L_DRIVE_I] > 0.0 else F_OVERVOLTAGE
+    # estimated temperatures
+    if x[X_T1] + T_offset > lim[L_MAX_T1]:
+        return F_OVERTEMP_T1
+    if x[X_T2] + T_offset > lim[L_MAX_T2]:
+        return F_OVERTEMP_T2
+    # continuous heating
+    if u > lim[L_HEAT_THR]:
+        st[ST_HEAT] += dt
+        if st[ST_HEAT] > lim[L_MAX_HEAT]:
+            return F_HEATING_TIME
+    else:
+        st[ST_HEAT] = 0.0
+    if missed_streak >= lim[L_MISSED]:
+        return F_DEADLINE
+    return F_NONE

@@ -1,0 +1,295 @@
+"""Zenoh telemetry and commands (runtime.md "Telemetry and commands").
+
+One thread (``orca-telemetry``) does all zenoh work: it drains the loop's
+RecordRing (its cursor drops the oldest rows beyond ``queue_size`` and counts
+them), publishes ``orca/<rig>/state`` (JSON, congestion DROP, express) and
+``orca/<rig>/event`` (JSON, BLOCK), polls the command subscribers and the
+queryables.  Those are declared with zenoh ring/FIFO channels, so zenoh's single
+dispatch thread never runs Python code of ours and never waits on us.  Commands are
+validated with pydantic here; valid ones are appended to the loop's command deque
+(applied at the top of the next tick), everything else is rejected with an event.
+The loop never calls zenoh.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections import deque
+from typing import Any, Callable, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES, ZONE_NAMES
+from orca_ctrl.loop import COL, COLUMNS, STATE_COLS, RecordRing
+
+log = logging.getLogger("orca_ctrl.telemetry")
+
+STATE_SCHEMA = "orca.state.v1"
+EVENT_SCHEMA = "orca.event.v1"
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+# --- commands ---------------------------------------------------------------------------
+class _Cmd(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ReferenceCmd(_Cmd):
+    value: float = Field(description="strain reference, plain fraction")
+
+
+class ArmCmd(_Cmd):
+    confirm: Literal[True] = Field(True, description="must be true")
+
+
+class StopCmd(_Cmd):
+    reason: str = Field("remote stop", max_length=200)
+
+
+def validate_command(kind: str, payload: bytes, ref_min: float, ref_max: float) -> dict:
+    """Parse and validate one command; raises ValueError with a message naming field and range."""
+    text = payload.decode("utf-8", errors="strict") if payload else ""
+    if kind in ("arm", "stop") and text.strip() == "":
+        data: Any = {}
+    else:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"cmd/{kind}: payload is not JSON ({e.msg})") from None
+        if kind == "reference" and isinstance(data, (int, float)) and not isinstance(data, bool):
+            data = {"value": data}
+        if not isinstance(data, dict):
+            raise ValueError(f"cmd/{kind}: payload must be a JSON object")
+    model = {"reference": ReferenceCmd, "arm": ArmCmd, "stop": StopCmd}[kind]
+    try:
+        cmd = model.model_validate(data)
+    except ValidationError as e:
+        parts = []
+        for err in e.errors():
+            loc = ".".join(str(p) for p in err["loc"]) or "<root>"
+            parts.append(f"{loc} = {err.get('input')!r}: {err['msg']}")
+        raise ValueError(f"cmd/{kind}: " + "; ".join(parts)) from None
+    if kind == "reference":
+        v = cmd.value
+        if not (math.isfinite(v) and ref_min <= v <= ref_max):
+            raise ValueError(f"cmd/reference: value = {v!r} out of range [{ref_min}, {ref_max}] (strain, plain fraction)")
+        return {"kind": "reference", "value": float(v)}
+    if kind == "stop":
+        return {"kind": "stop", "reason": cmd.reason}
+    return {"kind": "arm"}
+
+
+# --- state records -----------------------------------------------------------------------
+def _f(v: float):
+    return float(v) if v == v and v not in (math.inf, -math.inf) else None
+
+
+def _name(names: tuple, v: float):
+    if v != v:
+        return None
+    i = int(v)
+    return names[i] if 0 <= i < len(names) else str(i)
+
+
+def state_message(row: np.ndarray, with_truth: bool) -> dict:
+    """The JSON object published on orca/<rig>/state for one ring row."""
+    msg = {
+        "schema": STATE_SCHEMA,
+        "tick": int(row[COL["tick"]]),
+        "t": _f(row[COL["t"]]),
+        "ref": _f(row[COL["ref"]]),
+        "y": _f(row[COL["y"]]),
+        "u": _f(row[COL["u"]]),
+    }
+    for name in STATE_COLS:
+        msg[name] = _f(row[COL[name]])
+    msg["zone"] = _name(ZONE_NAMES, row[COL["zone"]])
+    msg["controller_zone"] = _name(CONTROLLER_ZONE_NAMES, row[COL["controller_zone"]])
+    msg["V"] = _f(row[COL["V"]])
+    msg["I"] = _f(row[COL["I"]])
+    msg["armed"] = bool(row[COL["armed"]] == 1.0)
+    msg["lateness_us"] = _f(row[COL["lateness_us"]])
+    if with_truth:
+        msg["true"] = {name: _f(row[COL["true_" + name]]) for name in STATE_COLS}
+    return msg
+
+
+def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = None, mode: str = "peer",
+                      connect: list[str] | None = None):
+    """The service's session config: a JSON5 file overrides everything; otherwise peer mode,
+    listening only on ``listen`` (zenoh's own default listens on all interfaces), scouting off."""
+    import zenoh
+
+    if config_file:
+        return zenoh.Config.from_file(config_file)
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
+    conf.insert_json5("connect/endpoints", json.dumps(connect or []))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    return conf
+
+
+def client_config(connect: str = DEFAULT_ENDPOINT):
+    """A subscriber on the same machine: client mode to the service's endpoint."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([connect]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    return conf
+
+
+class Telemetry:
+    """The zenoh side of one run."""
+
+    def __init__(self, tcfg, rig_id: str, ring: RecordRing, events: deque, commands: deque,
+                 status: Callable[[], dict], config_json: str, with_truth: bool, publish_events=None,
+                 poll_s: float = 0.01, state_congestion: str = "drop"):
+        self.cfg = tcfg
+        self.rig_id = rig_id
+        self.prefix = f"orca/{rig_id}"
+        self.ring = ring
+        self.cursor = ring.consumer(tcfg.queue_size)
+        self.events = events
+        self.commands = commands
+        self.status_fn = status
+        self.config_json = config_json
+        self.with_truth = with_truth
+        self.poll_s = poll_s
+        self.state_congestion = state_congestion
+        self.published = 0
+        self.events_published = 0
+        self.rejected = 0
+        self.accepted = 0
+        self.put_errors = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.session = None
+        self._cmd_subs: dict[str, Any] = {}
+        self._queryables: dict[str, Any] = {}
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def open(self) -> None:
+        import zenoh
+
+        conf = make_zenoh_config(self.cfg.listen, self.cfg.zenoh_config)
+        self.session = zenoh.open(conf)
+        s = self.session
+        cc = zenoh.CongestionControl.DROP if self.state_congestion == "drop" else zenoh.CongestionControl.BLOCK
+        self._state_pub = s.declare_publisher(
+            f"{self.prefix}/state", encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATE_SCHEMA),
+            congestion_control=cc, express=True)
+        self._event_pub = s.declare_publisher(
+            f"{self.prefix}/event", encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(EVENT_SCHEMA),
+            congestion_control=zenoh.CongestionControl.BLOCK)
+        for kind in ("reference", "arm", "stop"):
+            # Ring channel: zenoh's dispatch thread enqueues (dropping the oldest), never waits.
+            self._cmd_subs[kind] = s.declare_subscriber(f"{self.prefix}/cmd/{kind}", zenoh.handlers.RingChannel(16))
+        for name in ("status", "config"):
+            self._queryables[name] = s.declare_queryable(f"{self.prefix}/{name}", zenoh.handlers.RingChannel(16))
+        self._token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        self._zenoh = zenoh
+
+    def start(self) -> None:
+        if self.session is None:
+            self.open()
+        self._thread = threading.Thread(target=self._run, name="orca-telemetry", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self.session is not None:
+            try:
+                self._pump()    # last rows and the final events
+            except Exception as e:  # noqa: BLE001 - closing must go on
+                log.warning("telemetry: final publish failed: %s", e)
+            try:
+                self._token.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+            self.session.close()
+            self.session = None
+
+    @property
+    def dropped(self) -> int:
+        return self.cursor.dropped
+
+    # -- the thread ------------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._pump()
+            except Exception as e:  # noqa: BLE001 - telemetry must never take the service down
+                self.put_errors += 1
+                log.warning("telemetry error: %s", e)
+            self._stop.wait(self.poll_s)
+
+    def _pump(self) -> None:
+        self._poll_commands()
+        self._poll_queries()
+        self._publish_events()
+        rows = self.cursor.take()
+        dec = self.cfg.decimation
+        dumps = json.dumps
+        for row in rows:
+            if dec > 1 and int(row[0]) % dec:
+                continue
+            self._state_pub.put(dumps(state_message(row, self.with_truth)))
+            self.published += 1
+
+    def _publish_events(self) -> None:
+        while self.events:
+            ev = self.events.popleft()
+            payload = dict(ev)
+            payload["schema"] = EVENT_SCHEMA
+            self._event_pub.put(json.dumps(payload, default=str))
+            self.events_published += 1
+
+    def _poll_commands(self) -> None:
+        for kind, sub in self._cmd_subs.items():
+            while (sample := sub.try_recv()) is not None:
+                raw = sample.payload.to_bytes()
+                if not self.cfg.commands_enabled:
+                    self._reject(kind, raw, "commands are disabled (telemetry.commands_enabled = false)")
+                    continue
+                try:
+                    cmd = validate_command(kind, raw, self.cfg.ref_min, self.cfg.ref_max)
+                except (ValueError, UnicodeDecodeError) as e:
+                    self._reject(kind, raw, str(e))
+                    continue
+                self.accepted += 1
+                self.commands.append(cmd)
+
+    def _reject(self, kind: str, raw: bytes, reason: str) -> None:
+        self.rejected += 1
+        self._event_pub.put(json.dumps({"schema": EVENT_SCHEMA, "kind": "command_rejected", "command": kind,
+                                        "payload": raw[:200].decode("utf-8", "replace"), "reason": reason,
+                                        "wall": time.time()}))
+        self.events_published += 1
+        log.warning("rejected cmd/%s: %s", kind, reason)
+
+    def _poll_queries(self) -> None:
+        for name, q in self._queryables.items():
+            while (query := q.try_recv()) is not None:
+                try:
+                    if name == "status":
+                        body = json.dumps({"schema": "orca.status.v1", **self.status_fn(),
+                                           "published": self.published, "dropped_telemetry": self.dropped,
+                                           "commands_enabled": self.cfg.commands_enabled,
+                                           "commands_accepted": self.accepted, "commands_rejected": self.rejected},
+                                          default=str)
+                    else:
+                        body = self.config_json
+                    query.reply(query.key_expr, body, encoding=self._zenoh.Encoding.APPLICATION_JSON)
+                finally:
+                    query.drop()
