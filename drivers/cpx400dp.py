@@ -541,6 +541,8 @@ class SupplyWorker:
       this is how the worker knows the instrument has taken them, and it checks them).
     - Every ``1/poll_hz`` s it reads V<n>O? and I<n>O?, every ``lsr_every`` polls
       LSR<n>?; a trip or any driver error is a fault: output off, thread ends.
+    - ``request_off()``: output off (confirmed by OP<n>?), later set points dropped,
+      polling continues; an unconfirmed off is a fault.
     - ``latest()`` returns the newest ``Readback`` without blocking.
     """
 
@@ -648,7 +650,7 @@ class SupplyWorker:
             # wake-up is lost.
             self._wake.clear()
             delay = self.step()
-            if self.faulted or (self._off_requested and self.output_off_confirmed is not None):
+            if self.faulted:
                 return
             if delay > 0:
                 self._wake.wait(delay)
@@ -656,11 +658,16 @@ class SupplyWorker:
     def step(self) -> float:
         """One unit of I/O; returns seconds until the next scheduled poll (0: more work now)."""
         try:
-            if self._off_requested:
+            if self._off_requested and self.output_off_confirmed is None:
                 self.output_off_confirmed = self.driver.safe_off()
+                if not self.output_off_confirmed:
+                    raise InstrumentError(f"{self.driver.transport.resource_name}: output off not "
+                                          f"confirmed ({self.driver.last_error})")
                 return 0.0
             seq = self._cmd[1]
-            if seq != self._sent_seq:
+            # After request_off set points are dropped (safe until re-armed); polling goes on
+            # so that the readback shows the output really is off.
+            if seq != self._sent_seq and not self._off_requested:
                 value = float(self._cmd[0])
                 self.coalesced += max(0, int(seq - self._sent_seq) - 1)
                 self._sent_seq = seq
@@ -717,7 +724,8 @@ class SupplyWorker:
             if lsr.tripped:
                 raise InstrumentError(f"{self.driver.transport.resource_name}: output "
                                       f"{self.driver.channel} tripped ({lsr.describe()})")
-            if self.drive == DRIVE_CURRENT and self._sent_value > 0 and not lsr.cc:
+            if self.drive == DRIVE_CURRENT and self._sent_value > 0 and not lsr.cc \
+                    and not self._off_requested:
                 # Compliance voltage too low for the load: the wire is not getting
                 # the commanded current.  Counted; the rig decides what it means.
                 self.cv_in_current_drive += 1

@@ -1,0 +1,271 @@
+"""The ``hardware`` rig: a CPX400DP (through its I/O worker) and a load-cell reader.
+
+Owns the mapping from the instruments' newest values to the loop's sample slots,
+staleness and validity, the hand-over of set points, the safe state and the
+counters.  The same class is the HIL rig (``kind="hil"``): a TCP resource on the
+virtual CPX400DP and a virtual load cell with the reader's small interface.
+
+Threading contract (drivers/interface.py): ``read``, ``write``, ``advance`` and
+``safe_state`` are called from the loop thread and never block; ``start`` and
+``stop`` block (owner thread, outside the loop).
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.cpx400dp import I_MAX, OCP_RANGE, OVP_RANGE, V_MAX, CPX400DP, SupplyWorker, open_cpx400dp
+from drivers.interface import (
+    DRIVE_CURRENT,
+    DRIVE_VOLTAGE,
+    S_AGE,
+    S_FORCE,
+    S_I,
+    S_STRAIN,
+    S_T,
+    S_V,
+    S_VALID,
+    RigFault,
+)
+from drivers.ni_daq import LoadCellSource
+from drivers.transport import SetpointRangeError, strict_range
+
+
+class HardwareRig:
+    """CPX400DP + load cell behind ``drivers.interface.Rig``.
+
+    Current drive (default): the supply's voltage set point is ``compliance_V`` and
+    ``write(u)`` commands the current, u in [0, max_current_A] A.  Voltage drive:
+    the current set point is ``current_limit_A`` and u in [0, max_voltage_V] V.
+    OVP/OCP (``ovp_V``, ``ocp_A``) are programmed before the output is enabled and
+    must lie above every value the loop may command.
+
+    ``vi_source``: ``"daq"`` takes V and I from the load-cell reader's hardware-timed
+    shunt and voltage channels (fresher), falling back to the supply readback when
+    they are NaN; ``"supply"`` always uses the supply readback.
+    """
+
+    def __init__(self, supply: CPX400DP, daq: LoadCellSource, *, kind: str = "hardware",
+                 drive: int = DRIVE_CURRENT, ovp_V: float = 12.0, ocp_A: float = 3.0,
+                 compliance_V: float = 10.0, max_current_A: float = 2.5,
+                 current_limit_A: float = 2.5, max_voltage_V: float = 10.0,
+                 poll_hz: float = 10.0, sync_every: int = 4, supply_stale_s: float = 0.5,
+                 daq_stale_s: float = 0.1, vi_source: str = "daq", tare_samples: int = 0,
+                 force_range_N: tuple[float, float] = (-50.0, 250.0),
+                 first_sample_timeout_s: float = 2.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if kind not in ("hardware", "hil"):
+            raise SetpointRangeError(f"kind: {kind!r}; allowed values hardware, hil")
+        if drive not in (DRIVE_CURRENT, DRIVE_VOLTAGE):
+            raise SetpointRangeError(f"drive: {drive!r}; allowed values DRIVE_CURRENT, DRIVE_VOLTAGE")
+        if vi_source not in ("daq", "supply"):
+            raise SetpointRangeError(f"vi_source: {vi_source!r}; allowed values daq, supply")
+        self.ovp_V = strict_range("ovp_V", ovp_V, *OVP_RANGE, "V")
+        self.ocp_A = strict_range("ocp_A", ocp_A, *OCP_RANGE, "A")
+        # Strictly below the trip points: a commanded value must never trip the supply.
+        below_ovp = min(V_MAX, math.nextafter(self.ovp_V, 0.0))
+        below_ocp = min(I_MAX, math.nextafter(self.ocp_A, 0.0))
+        if drive == DRIVE_CURRENT:
+            self.v_set = strict_range("compliance_V", compliance_V, 0.0, below_ovp, "V")
+            self.u_max = strict_range("max_current_A", max_current_A, 0.0, below_ocp, "A")
+            self.i_set0, self.v_set0 = 0.0, self.v_set
+        else:
+            self.i_set0 = strict_range("current_limit_A", current_limit_A, 0.0, below_ocp, "A")
+            self.u_max = strict_range("max_voltage_V", max_voltage_V, 0.0, below_ovp, "V")
+            self.v_set0 = 0.0
+        strict_range("poll_hz", poll_hz, 0.1, 1000.0, "Hz")
+        # The readback cannot be fresher than one poll period: a shorter timeout would
+        # flag every sample stale.
+        self.supply_stale_s = strict_range("supply_stale_s", supply_stale_s, 2.0 / poll_hz, 60.0, "s")
+        self.daq_stale_s = strict_range("daq_stale_s", daq_stale_s, 1e-3, 60.0, "s")
+        self.tare_samples = int(strict_range("tare_samples", tare_samples, 0, 1e6, "samples"))
+        lo, hi = force_range_N
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise SetpointRangeError(f"force_range_N: {force_range_N!r}; need finite lo < hi (N)")
+        self.force_lo, self.force_hi = float(lo), float(hi)
+        self.first_sample_timeout_s = first_sample_timeout_s
+        self.kind = kind
+        self.drive = drive
+        self.supply = supply
+        self.daq = daq
+        self.clock = clock
+        self.poll_hz = poll_hz
+        self.sync_every = sync_every
+        self.vi_from_daq = vi_source == "daq"
+        self.worker: SupplyWorker | None = None
+        self.started = False
+        self._stopped = False
+        self.safe_requested = False
+        self.reads = 0
+        self.invalid_reads = 0
+        self.stale_supply = 0
+        self.stale_daq = 0
+        self.writes = 0
+
+    @classmethod
+    def from_resource(cls, resource: str, daq: LoadCellSource, *, timeout_s: float = 0.5,
+                      channel: int = 1, **kw: Any) -> "HardwareRig":
+        """From a VISA resource: ``ASRL/dev/ttyACM0::INSTR`` or ``TCPIP0::<host>::9221::SOCKET``."""
+        return cls(open_cpx400dp(resource, channel=channel, timeout_s=timeout_s), daq, **kw)
+
+    # lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the DAQ (and tare), program and enable the supply, start the worker.
+
+        Blocks until both sources have produced a sample (up to first_sample_timeout_s),
+        so that the first tick reads a valid sample.  Any failure: everything stopped,
+        output off, error raised.
+        """
+        if self.started:
+            return
+        self._stopped = False
+        try:
+            self.daq.start()
+            if self.tare_samples:
+                self.daq.tare(self.tare_samples)
+            self.supply.start(ovp_V=self.ovp_V, ocp_A=self.ocp_A, voltage_V=self.v_set0,
+                              current_A=self.i_set0)
+            self.worker = SupplyWorker(self.supply, drive=self.drive, max_setpoint=self.u_max,
+                                       poll_hz=self.poll_hz, sync_every=self.sync_every,
+                                       clock=self.clock)
+            self.worker.start()
+            t_end = time.monotonic() + self.first_sample_timeout_s
+            while self.worker.latest() is None or self.daq.latest() is None:
+                if self.fault:
+                    raise RigFault(f"{self.kind} rig: {self.fault}")
+                if time.monotonic() > t_end:
+                    raise RigFault(f"{self.kind} rig: no first sample within {self.first_sample_timeout_s:g} s "
+                                   f"(supply readback: {self.worker.latest() is not None}, "
+                                   f"load cell: {self.daq.latest() is not None})")
+                time.sleep(0.002)
+        except BaseException:
+            self.stop()
+            raise
+        self.started = True
+
+    def stop(self) -> None:
+        """Output off, worker ended, instruments released.  Idempotent, never raises."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.started = False
+        if self.worker is not None:
+            self.worker.request_off()
+            self.worker.stop()
+        self.supply.stop()      # switches off again and unlocks, on the owner thread
+        try:
+            self.daq.stop()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "HardwareRig":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # loop side -------------------------------------------------------------------
+    @property
+    def fault(self) -> str | None:
+        w = self.worker
+        if w is not None and w.fault:
+            return f"supply: {w.fault}"
+        if self.daq.fault:
+            return f"load cell: {self.daq.fault}"
+        return None
+
+    def read(self, out: np.ndarray) -> None:
+        """Newest force, V, I with age and validity; never blocks."""
+        now = self.clock()
+        valid = True
+        w = self.worker
+        rb = w.latest() if w is not None else None
+        lc = self.daq.latest()
+        if lc is None:
+            force = Vd = Id = math.nan
+            t_lc = -math.inf
+            valid = False
+        else:
+            force, Vd, Id, t_lc = lc.force_N, lc.voltage_V, lc.current_A, lc.t
+            if not lc.valid:
+                valid = False
+        age_lc = now - t_lc
+        if age_lc > self.daq_stale_s:
+            self.stale_daq += 1
+            valid = False
+        if rb is None:
+            Vs = Is = math.nan
+            age_rb = math.inf
+            valid = False
+        else:
+            Vs, Is = rb.V, rb.I
+            age_rb = now - rb.t
+            if age_rb > self.supply_stale_s:
+                self.stale_supply += 1
+                valid = False
+        if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
+            V, I = Vd, Id
+        else:
+            V, I = Vs, Is
+        if not (self.force_lo <= force <= self.force_hi):   # also catches NaN
+            valid = False
+        if w is None or w.fault is not None or self.daq.fault is not None:
+            valid = False
+        out[S_T] = t_lc if lc is not None else now
+        out[S_FORCE] = force
+        out[S_V] = V
+        out[S_I] = I
+        out[S_STRAIN] = math.nan
+        out[S_AGE] = age_lc if age_lc > age_rb else age_rb
+        out[S_VALID] = 1.0 if valid else 0.0
+        self.reads += 1
+        if not valid:
+            self.invalid_reads += 1
+
+    def write(self, u: float) -> None:
+        """Hand ``u`` (A or V per ``drive``) to the worker; never blocks.
+
+        Out of [0, u_max] raises SetpointRangeError (a RigFault: the loop goes safe).
+        After safe_state the request is ignored: the rig stays safe until restarted.
+        """
+        w = self.worker
+        if w is None:
+            raise RigFault(f"{self.kind} rig: write before start")
+        if self.safe_requested:
+            return
+        w.set(u)
+        self.writes += 1
+
+    def advance(self, t: float, dt: float) -> None:
+        """Real instruments advance by themselves."""
+
+    def safe_state(self) -> None:
+        """Output off as soon as the worker can send it; never blocks, never raises."""
+        self.safe_requested = True
+        w = self.worker
+        if w is not None:
+            try:
+                w.request_off()
+            except Exception:
+                pass
+
+    def health(self) -> dict:
+        w = self.worker
+        ws = w.stats() if w is not None else {}
+        return {
+            "kind": self.kind,
+            "supply_idn": self.supply.idn,
+            "supply_commands": ws.get("commands", 0),
+            "supply_errors": ws.get("errors", self.supply.errors),
+            "supply": ws,
+            "load_cell": self.daq.health(),
+            "reads": self.reads, "invalid_reads": self.invalid_reads,
+            "stale_supply": self.stale_supply, "stale_load_cell": self.stale_daq,
+            "writes": self.writes, "safe_requested": self.safe_requested,
+            "output_off_confirmed": ws.get("output_off_confirmed"),
+            "fault": self.fault,
+        }
