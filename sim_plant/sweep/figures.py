@@ -1,0 +1,278 @@
+"""Figures and the generated design summary of a sweep table.
+
+The source's views: maps over (k_m, R_c) (R_c on a log axis) of each metric, one
+panel per (t_M, h) and one PNG per remaining combination (t_H, T_0), with the
+realistic contact band 1-4e-3 K m^2/W marked.  ``summary_markdown`` derives the
+design lessons (which thickness, how much conductivity helps, when a better
+interface hurts, where the sheath overheats) from the table itself: every number in
+it is computed here, none is typed in.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from .grid import REALISTIC_RC, SCENE_GRIDS
+
+X, Y = "k_matrix", "rc"
+PANEL_ROWS, PANEL_COLS = "thickness_mm", "h"
+LABELS = {
+    "k_matrix": "k_m [W/(m K)]", "rc": "R_c [K m²/W]", "h": "h [W/(m² K)]", "hold_s": "t_H [s]",
+    "thickness_mm": "t_M [mm]", "t0": "T_0 [°C]", "sigma": "σ [MPa]", "voltage": "V [V]",
+}
+UNITS = {"_J": "J", "_s": "s", "_C": "°C", "_C_per_s": "°C/s"}
+
+
+def load(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns as numpy arrays; nulls of numeric columns become NaN."""
+    t = pq.read_table(path)
+    cols = {}
+    for name in t.column_names:
+        c = t.column(name)
+        if c.type in ("double", "float", "int32", "int64"):
+            cols[name] = np.array([np.nan if v is None else v for v in c.to_pylist()], dtype=float)
+        else:
+            cols[name] = np.array(c.to_pylist(), dtype=object)
+    return cols
+
+
+def _unit(metric: str) -> str:
+    for suf in ("_C_per_s", "_J", "_s", "_C"):
+        if metric.endswith(suf):
+            return UNITS[suf]
+    return ""
+
+
+def _edges_log(v: np.ndarray) -> np.ndarray:
+    lv = np.log10(v)
+    mid = 0.5 * (lv[1:] + lv[:-1])
+    first = lv[0] - (mid[0] - lv[0]) if len(lv) > 1 else lv[0] - 0.5
+    last = lv[-1] + (lv[-1] - mid[-1]) if len(lv) > 1 else lv[-1] + 0.5
+    return 10 ** np.concatenate([[first], mid, [last]])
+
+
+def _edges_lin(v: np.ndarray) -> np.ndarray:
+    if len(v) == 1:
+        return np.array([v[0] - 0.1, v[0] + 0.1])
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def _scene(cols: dict[str, np.ndarray]) -> str:
+    scenes = set(cols["scene"].tolist()) if "scene" in cols else {"wire-cycle"}
+    if len(scenes) != 1:
+        raise ValueError(f"table holds more than one scene: {sorted(scenes)}")
+    return scenes.pop()
+
+
+def _uniq(a: np.ndarray) -> np.ndarray:
+    return np.unique(a[np.isfinite(a)])
+
+
+def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
+                 metrics: list[str] | None = None) -> dict[str, Any]:
+    """PNG maps of every metric for every facet combination, plus ``summary.md``."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm, Normalize
+
+    cols = load(table)
+    scene = _scene(cols)
+    axes = list(SCENE_GRIDS[scene].axes)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    xs, ys = _uniq(cols[X]), _uniq(cols[Y])
+    if len(xs) < 2 or len(ys) < 2:
+        raise ValueError("figures need at least two values of k_matrix and of rc")
+    rows_v, cols_v = _uniq(cols[PANEL_ROWS]), _uniq(cols[PANEL_COLS])
+    file_axes = [a for a in axes if a not in (X, Y, PANEL_ROWS, PANEL_COLS) and len(_uniq(cols[a])) > 1]
+    combos = [()] if not file_axes else list(np.array(np.meshgrid(*[_uniq(cols[a]) for a in file_axes],
+                                                                  indexing="ij")).reshape(len(file_axes), -1).T)
+    xe, ye = _edges_lin(xs), _edges_log(ys)
+    pngs = []
+    for metric in metrics or SCENE_GRIDS[scene].metrics:
+        for combo in combos:
+            sel = np.ones(len(cols[X]), bool)
+            for a, v in zip(file_axes, combo):
+                sel &= cols[a] == v
+            vals = cols[metric][sel]
+            fin = vals[np.isfinite(vals)]
+            if fin.size == 0 or (metric == "holding_energy_J" and np.all(fin == 0)):
+                continue        # nothing to show (no reset from 56 degC; no hold at t_H = 0)
+            lo, hi = float(fin.min()), float(fin.max())
+            norm = LogNorm(max(lo, 1e-9), hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi if hi > lo else lo + 1)
+            fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(2.6 * len(cols_v) + 1.2, 2.2 * len(rows_v) + 0.6),
+                                    squeeze=False, sharex=True, sharey=True)
+            # Fixed margins: constrained_layout costs ~1 s a figure, and 40+ figures make a sweep.
+            fig.subplots_adjust(left=0.09, right=0.86, bottom=0.1, top=0.88, wspace=0.08, hspace=0.3)
+            mesh = None
+            for i, rv in enumerate(rows_v):
+                for j, cv in enumerate(cols_v):
+                    ax = axs[i, j]
+                    Z = np.full((len(ys), len(xs)), np.nan)
+                    m = sel & (cols[PANEL_ROWS] == rv) & (cols[PANEL_COLS] == cv)
+                    for x, y, z in zip(cols[X][m], cols[Y][m], cols[metric][m]):
+                        Z[np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
+                    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), norm=norm, cmap="viridis", shading="flat")
+                    ax.set_yscale("log")
+                    ax.set_facecolor("0.85")            # grey = no value (never reached)
+                    for b in REALISTIC_RC:
+                        ax.axhline(b, color="w", lw=1.0, ls="--")
+                    ax.set_title(f"t_M = {rv:g} mm, h = {cv:g}", fontsize=8)
+                    if i == len(rows_v) - 1:
+                        ax.set_xlabel(LABELS[X], fontsize=8)
+                    if j == 0:
+                        ax.set_ylabel(LABELS[Y], fontsize=8)
+                    ax.tick_params(labelsize=7)
+            tag = ", ".join(f"{LABELS[a].split(' ')[0]} = {v:g}" for a, v in zip(file_axes, combo))
+            fig.suptitle(f"{metric} [{_unit(metric)}]  {tag}   (dashed: realistic R_c 1-4e-3)", fontsize=9)
+            fig.colorbar(mesh, cax=fig.add_axes([0.88, 0.15, 0.018, 0.68]), label=f"{metric} [{_unit(metric)}]")
+            name = metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
+            fig.savefig(out / name, dpi=dpi)
+            plt.close(fig)
+            pngs.append(str(out / name))
+    summary = out / "summary.md"
+    summary.write_text(summary_markdown(cols, scene))
+    return {"dir": str(out), "pngs": len(pngs), "files": pngs, "summary": str(summary)}
+
+
+# -- the generated summary ------------------------------------------------------------
+
+def _fmt(x: float, nd: int = 3) -> str:
+    if x is None or not math.isfinite(x):
+        return "–"
+    return f"{x:.{nd}g}"
+
+
+def _med(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else math.nan
+
+
+def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> str:
+    scene = scene or _scene(cols)
+    n = len(cols["run_id"])
+    failed = int(sum(e is not None for e in cols["error"]))
+    lines = [f"# Design summary ({scene}, {n} runs, {failed} failed)", "",
+             "Generated from the sweep table by `sim_plant.sweep.figures`; every number below is "
+             "computed from the table.", ""]
+    if scene != "wire-cycle":
+        lines.append("Design lessons are derived for the wire-cycle scene only.")
+        return "\n".join(lines) + "\n"
+    from ..actuator import Actuator
+    sig = _uniq(cols["sigma"])
+    mfs = {s: Actuator(sigma=float(s)).M_f_star for s in sig}
+    ok = np.array([e is None for e in cols["error"]])
+    rc, k, tm, h = cols["rc"], cols["k_matrix"], cols["thickness_mm"], cols["h"]
+    band = ok & (rc >= REALISTIC_RC[0] - 1e-12) & (rc <= REALISTIC_RC[1] + 1e-12)
+    cold = cols["t0"] == 25.0
+    E, tact = cols["activation_energy_J"], cols["activation_time_s"]
+    tde, tre = cols["deactivation_time_s"], cols["reset_time_s"]
+    T2h = cols["T2_after_holding_C"]
+    ks, rcs, tms = _uniq(k), _uniq(rc), _uniq(tm)
+
+    # 1. thickness
+    lines += ["## Which thickness", "",
+              f"Medians over the realistic contact band (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g}), "
+              "all k_m, h, t_H; T_0 = 25 °C unless stated.", "",
+              "| t_M [mm] | activation energy [J] | activation time [s] | deactivation time [s] | "
+              "reset time [s] | deactivation time from 56 °C [s] | max T2 after holding [°C] |",
+              "|---|---|---|---|---|---|---|"]
+    best = {}
+    for t in tms:
+        m = band & (tm == t)
+        best[t] = (_med(E[m & cold]), _med(tde[m & cold]) + _med(tre[m & cold]))
+        lines.append(f"| {t:g} | {_fmt(_med(E[m & cold]))} | {_fmt(_med(tact[m & cold]))} | "
+                     f"{_fmt(_med(tde[m & cold]))} | {_fmt(_med(tre[m & cold]))} | "
+                     f"{_fmt(_med(tde[m & ~cold]))} | {_fmt(float(np.nanmax(T2h[m])) if m.any() else math.nan)} |")
+    lines += [""]
+    for what, i in (("median activation energy", 0), ("median cool-down (deactivation + reset) from 25 °C", 1)):
+        v = {t: b[i] for t, b in best.items() if math.isfinite(b[i])}
+        if v:
+            t_best, lo, hi_ = min(v, key=v.get), min(v.values()), max(v.values())
+            spread = (hi_ - lo) / lo if lo > 0 else math.inf
+            lines.append(f"- {what}: lowest at t_M = {t_best:g} mm; thicknesses differ by "
+                         f"{100 * spread:.1f} %" + (" (no real difference)." if spread < 0.02 else "."))
+    lines.append("")
+
+    # 2. conductivity
+    lines += ["## How much conductivity helps", "",
+              f"Realistic band, T_0 = 25 °C: median over h and t_H at k_m = {ks[0]:g} vs {ks[-1]:g} W/(m K).", "",
+              "| t_M [mm] | deactivation time [s] | reset time [s] | activation energy [J] |", "|---|---|---|---|"]
+    for t in tms:
+        m0 = band & cold & (tm == t) & (k == ks[0])
+        m1 = band & cold & (tm == t) & (k == ks[-1])
+        lines.append(f"| {t:g} | {_fmt(_med(tde[m0]))} → {_fmt(_med(tde[m1]))} | "
+                     f"{_fmt(_med(tre[m0]))} → {_fmt(_med(tre[m1]))} | {_fmt(_med(E[m0]))} → {_fmt(_med(E[m1]))} |")
+    lines.append("")
+
+    # 3. when a better interface hurts
+    keys = ["k_matrix", "h", "hold_s", "thickness_mm", "t0", "sigma"]
+    groups: dict[tuple, dict[float, int]] = {}
+    for i in np.flatnonzero(ok):
+        groups.setdefault(tuple(cols[a][i] for a in keys), {})[rc[i]] = i
+    ratios, hurt, n_g = [], 0, 0
+    ref_rc = min(rcs, key=lambda r: abs(r - REALISTIC_RC[0]))
+    for g in groups.values():
+        if rcs[0] in g and ref_rc in g:
+            e_lo, e_ref = E[g[rcs[0]]], E[g[ref_rc]]
+            if math.isfinite(e_lo) and math.isfinite(e_ref) and e_ref > 0:
+                n_g += 1
+                ratios.append(e_lo / e_ref)
+                hurt += e_lo > e_ref
+    ratios = np.array(ratios)
+    lines += ["## When a better interface hurts", "",
+              f"Activation energy at the best contact (R_c = {rcs[0]:g}) against R_c = {ref_rc:g}, "
+              f"same k_m, h, t_H, t_M, T_0: higher in {hurt} of {n_g} cases "
+              f"({100 * hurt / max(n_g, 1):.0f} %), median ratio {_fmt(_med(ratios))}, "
+              f"up to {_fmt(float(ratios.max()) if ratios.size else math.nan)}. A good interface lets the "
+              "sheath soak up the heat the wire needs to reach A_f*.", ""]
+    lines += ["| t_M [mm] | k_m [W/(m K)] | E(R_c best) / E(R_c 1e-3), median over h, t_H, T_0 |", "|---|---|---|"]
+    for t in tms:
+        for kk in (ks[0], ks[-1]):
+            rr = [E[g[rcs[0]]] / E[g[ref_rc]] for key, g in groups.items()
+                  if key[3] == t and key[0] == kk and rcs[0] in g and ref_rc in g and E[g[ref_rc]] > 0]
+            lines.append(f"| {t:g} | {kk:g} | {_fmt(_med(np.array(rr, float)))} |")
+    lines.append("")
+
+    # 4. the high-R_c plateau
+    hi = ok & (rc == rcs[-1]) & cold
+    e_hi = E[hi][np.isfinite(E[hi])]
+    if e_hi.size:
+        lines += ["## Highest contact resistance", "",
+                  f"At R_c = {rcs[-1]:g} from 25 °C the wire is nearly insulated from the sheath: activation energy "
+                  f"{_fmt(float(e_hi.min()))}–{_fmt(float(e_hi.max()))} J over all k_m, h, t_M, t_H "
+                  f"(mean {_fmt(float(e_hi.mean()))} J, coefficient of variation "
+                  f"{_fmt(float(e_hi.std() / e_hi.mean()), 2)}); activation time median {_fmt(_med(tact[hi]))} s; "
+                  f"deactivation time {_fmt(float(np.nanmin(tde[hi])))}–{_fmt(float(np.nanmax(tde[hi])))} s.", ""]
+
+    # 5. overheating
+    mf = np.array([mfs.get(s, math.nan) for s in cols["sigma"]])
+    hot = ok & (T2h >= mf)
+    lines += ["## Overheating", "",
+              f"A sheath that ends the hold above M_f* ({', '.join(f'{v:.1f} °C at {s:g} MPa' for s, v in mfs.items())}) "
+              "cannot let the wire finish its martensitic transformation until the sheath itself has cooled.", "",
+              f"T2 after holding >= M_f*: {int(hot.sum())} of {int(ok.sum())} runs "
+              f"({100 * hot.sum() / max(int(ok.sum()), 1):.1f} %); highest T2 after holding "
+              f"{_fmt(float(np.nanmax(T2h[ok])))} °C.", ""]
+    if hot.any():
+        lines += ["| T_0 [°C] | t_M [mm] | runs with T2 >= M_f* | their R_c range | their k_m range | "
+                  "median deactivation time, hot / others [s] |", "|---|---|---|---|---|---|"]
+        for t0 in _uniq(cols["t0"]):
+            for t in tms:
+                m = hot & (cols["t0"] == t0) & (tm == t)
+                o = ok & ~hot & (cols["t0"] == t0) & (tm == t)
+                if m.any():
+                    lines.append(f"| {t0:g} | {t:g} | {int(m.sum())} | {rc[m].min():g}–{rc[m].max():g} | "
+                                 f"{k[m].min():g}–{k[m].max():g} | {_fmt(_med(tde[m]))} / {_fmt(_med(tde[o]))} |")
+        lines.append("")
+    unfinished = ok & ~np.array([bool(f) for f in cols.get("finished", np.ones(n, bool))])
+    if unfinished.any():
+        lines += [f"{int(unfinished.sum())} runs did not finish the protocol within the time limit "
+                  "(their missing metrics are null).", ""]
+    return "\n".join(lines) + "\n"
