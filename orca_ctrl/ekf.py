@@ -1,0 +1,486 @@
+"""Extended Kalman filter kernels over the 8-state SMA actuator model (control.md §1).
+
+State x (``orca_ctrl.interfaces.X_*``): T1, T2 (degC), xi_S, xi_T, eps, R_el (Ohm),
+sigma (MPa), h (W/(m^2 K)).  The process model ``f`` is one step of the lumped plant
+built from the physics kernels of ``sim_plant.physics`` (never a second copy):
+resistance -> Joule power (voltage or current drive) -> latent heat -> ``lumped_step``
+-> ``sma_advance_in_zone`` in the zone chosen by ``orca_ctrl.zone_selector``; sigma and
+h are random walks.  The SMA zone memory, the previous-step values and the low-passed
+dxi/dt live in the SMA state vector ``s`` beside the filter (deterministic auxiliary
+state, not estimated).
+
+R_el is "the wire resistance during the step just taken": the value the Joule power
+of that step used, i.e. exactly what the supply's readback V/I measures over the same
+period.  It is computed from (eps, xi), so f's column for R_el is zero (skipped).
+
+Everything is plain float64 arrays, preallocated by the wrapper
+(``orca_ctrl.estimator``); no kernel allocates per step.  Layout:
+
+- ``W`` (NW, 8) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
+  Q diagonal, finite-difference steps, the linear test model (F_lin, B_lin);
+- ``S`` (3, N_S) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
+- ``c`` (N_C) configuration (measurement kind, R, gate, ranges ...), measurement
+  parameters from ``C_MP`` on;
+- ``k`` (N_K) counters and health.
+
+Numerically stable forms: the covariance update is the Joseph form
+(I - K H) P (I - K H)' + K R K' (a sum of PSD terms, robust to round-off and to a
+sub-optimal gain), evaluated in O(n^2) for a scalar measurement and symmetrised.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drivers.interface import S_FORCE, S_I, S_STRAIN, S_V, S_VALID
+from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_R_EL, X_SIGMA, X_T1, X_T2, X_XI_S, X_XI_T
+from orca_ctrl.zone_selector import select_zone
+from sim_plant.physics.jit import kernel
+from sim_plant.physics.layout import (
+    N_S, P_L0, P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_SIG_PREV, S_T1_PREV, S_XIDOT,
+    S_XI_S, S_XI_T,
+)
+from sim_plant.physics.sma import resistance, sma_advance_in_zone
+from sim_plant.physics.thermal import lumped_step
+
+# process models
+MODEL_SMA = 0        # the lumped SMA actuator (the service)
+MODEL_LINEAR = 1     # x' = F_lin x + B_lin u (tests: the EKF equals a textbook KF)
+
+# measurement kernels (c[C_KIND])
+MEAS_STRAIN = 0      # y = eps, from sample[S_STRAIN]
+MEAS_RESISTANCE = 1  # y = V/I = R_el + R_leads, from sample[S_V], sample[S_I]
+MEAS_FORCE = 2       # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
+MEAS_NAMES = ("strain", "resistance", "force")
+
+DRIVE_VOLTAGE = 0
+DRIVE_CURRENT = 1
+
+JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
+JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
+
+# workspace rows of W (each N_X wide)
+W_P = 0              # rows 0..7: covariance
+W_F = 8              # rows 8..15: Jacobian of f
+W_A = 16             # rows 16..23: scratch matrix
+W_X = 24             # estimate
+W_XB = 25            # f(x) (and f(x - d) scratch for central differences)
+W_XP = 26            # perturbed x
+W_FX = 27            # f(perturbed x)
+W_K = 28             # gain
+W_PH = 29            # P H'
+W_H = 30             # measurement Jacobian
+W_Q = 31             # process noise diagonal (state units^2 per step)
+W_FD = 32            # finite-difference steps (0: column known to be zero)
+W_T = 33             # [0:2] thermal node scratch, [2] y, [3] R of the current reading
+W_BLIN = 34          # linear model input vector
+W_FLIN = 35          # rows 35..42: linear model matrix
+NW = 43
+
+# rows of S
+S_PERSIST = 0
+S_BASE = 1
+S_PERT = 2
+
+# configuration c
+C_MODEL = 0          # MODEL_*
+C_KIND = 1           # MEAS_*
+C_DRIVE = 2          # DRIVE_*
+C_R = 3              # measurement noise variance (strain^2, Ohm^2 floor, N^2)
+C_GATE = 4           # NIS gate (chi-square, 1 dof)
+C_GATE_CONSEC = 5    # this many consecutive gated readings, then the next is taken
+C_Y_MIN = 6          # plausible range of a reading (outside: rejected)
+C_Y_MAX = 7
+C_I_MIN = 8          # A, resistance: below this current there is no reading
+C_SIGMA_V = 9        # V, resistance: readback noise std of V
+C_SIGMA_I = 10       # A, resistance: readback noise std of I
+C_H_MIN = 11         # W/(m^2 K), lower bound of h (h > 0)
+C_NIS_TAU = 12       # s, time constant of the NIS average (health)
+C_NIS_DIVERGE = 13   # NIS average above this: diverged
+C_JAC = 14           # JAC_*
+C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
+C_MP = 16            # measurement parameters from here (N_MP of them)
+N_MP = 16
+N_C = C_MP + N_MP
+
+# counters and health k
+K_UPDATES = 0        # calls
+K_CORRECTED = 1      # readings folded in
+K_REJECTED = 2       # NaN / invalid / out-of-range readings (predict only)
+K_NO_SIGNAL = 3      # resistance with too little current to read (predict only)
+K_GATED = 4          # readings refused by the innovation gate
+K_REACQUIRED = 5     # readings taken after C_GATE_CONSEC consecutive gated ones
+K_CONSEC_GATED = 6
+K_BOUND_HITS = 7     # state bounds applied
+K_NIS = 8            # NIS of the last reading
+K_NIS_AVG = 9        # exponential average of NIS
+K_DIVERGED = 10      # 1.0 while unhealthy (non-finite, P not positive, NIS average high)
+K_DIVERGED_TICKS = 11
+K_INNOV = 12         # last innovation
+K_ZONE = 13          # zone used by the last prediction
+N_K = 14
+
+
+@kernel
+def f_sma(x, u, drive, zone, dt, s, p, T, xo):
+    """One lumped-plant step from state x with input u (V or A) in ``zone``.
+
+    ``s`` is a scratch copy of the SMA state (zone memory etc.); it is advanced in
+    place.  Writes f(x) to ``xo``.
+    """
+    T1 = x[X_T1]
+    sig = x[X_SIGMA]
+    xi0 = x[X_XI_S] + x[X_XI_T]
+    eps = x[X_EPS]
+    s[S_XI_S] = x[X_XI_S]
+    s[S_XI_T] = x[X_XI_T]
+    s[S_EPS] = eps
+    s[S_T1_PREV] = T1
+    s[S_SIG_PREV] = sig
+    R = resistance(eps, xi0, p)
+    if drive == DRIVE_VOLTAGE:
+        I = u / (R + p[P_R_LEADS])
+    else:
+        I = u
+    P_in = I * I * R
+    Q_lat = p[P_M1] * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
+    T[0] = T1
+    T[1] = x[X_T2]
+    lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps), dt, p)
+    sma_advance_in_zone(zone, T[0], sig, s, p)
+    xi1 = s[S_XI_S] + s[S_XI_T]
+    # the plant's 5 Hz low-pass of dxi/dt (backward Euler, as plant_step)
+    a = 2.0 * math.pi * p[P_XIDOT_FC] * dt
+    s[S_XIDOT] = (s[S_XIDOT] + a * (xi1 - xi0) / dt) / (1.0 + a)
+    xo[X_T1] = T[0]
+    xo[X_T2] = T[1]
+    xo[X_XI_S] = s[S_XI_S]
+    xo[X_XI_T] = s[S_XI_T]
+    xo[X_EPS] = s[S_EPS]
+    xo[X_R_EL] = R
+    xo[X_SIGMA] = sig
+    xo[X_H] = x[X_H]
+
+
+@kernel
+def f_linear(x, u, W, xo):
+    n = x.shape[0]
+    for i in range(n):
+        acc = W[W_BLIN, i] * u
+        for j in range(n):
+            acc += W[W_FLIN + i, j] * x[j]
+        xo[i] = acc
+
+
+@kernel
+def f_eval(model, x, u, drive, zone, dt, s, p, W, xo):
+    if model == MODEL_LINEAR:
+        f_linear(x, u, W, xo)
+    else:
+        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo)
+
+
+@kernel
+def copy_row(S, dst, src):
+    # explicit loop: a slice assignment within one array may take a temporary copy
+    for i in range(S.shape[1]):
+        S[dst, i] = S[src, i]
+
+
+@kernel
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central):
+    """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
+    the SMA state after the unperturbed step."""
+    n = N_X
+    x = W[W_X]
+    xb = W[W_XB]
+    xp = W[W_XP]
+    fx = W[W_FX]
+    copy_row(S, S_BASE, S_PERSIST)
+    f_eval(model, x, u, drive, zone, dt, S[S_BASE], p, W, xb)
+    for j in range(n):
+        d = W[W_FD, j]
+        if d == 0.0:
+            for i in range(n):
+                W[W_F + i, j] = 0.0
+            continue
+        for i in range(n):
+            xp[i] = x[i]
+        xp[j] = x[j] + d
+        copy_row(S, S_PERT, S_PERSIST)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, fx)
+        if central:
+            # f(x - d) into the K row (free until the update)
+            xm = W[W_K]
+            xp[j] = x[j] - d
+            copy_row(S, S_PERT, S_PERSIST)
+            f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, xm)
+            for i in range(n):
+                W[W_F + i, j] = (fx[i] - xm[i]) / (2.0 * d)
+        else:
+            for i in range(n):
+                W[W_F + i, j] = (fx[i] - xb[i]) / d
+
+
+@kernel
+def symmetrise(W, r0):
+    n = N_X
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (W[r0 + i, j] + W[r0 + j, i])
+            W[r0 + i, j] = v
+            W[r0 + j, i] = v
+
+
+@kernel
+def cov_predict(W):
+    """P <- F P F' + diag(Q), symmetrised (generic: any F in W[W_F])."""
+    n = N_X
+    for i in range(n):              # A = F P
+        for j in range(n):
+            acc = 0.0
+            for l in range(n):
+                acc += W[W_F + i, l] * W[W_P + l, j]
+            W[W_A + i, j] = acc
+    for i in range(n):              # P = A F' + Q
+        for j in range(n):
+            acc = 0.0
+            for l in range(n):
+                acc += W[W_A + i, l] * W[W_F + j, l]
+            W[W_P + i, j] = acc
+        W[W_P + i, i] += W[W_Q, i]
+    symmetrise(W, W_P)
+
+
+@kernel
+def joseph_update(W, nu, s_inn, Rm):
+    """x <- x + K nu, P <- (I - K H) P (I - K H)' + K R K' for a scalar reading.
+
+    W[W_PH] must hold a = P H' and s_inn = H a + R.  The two products with (I - K H)
+    are rank-one corrections, so the Joseph form costs O(n^2) here.
+    """
+    n = N_X
+    for i in range(n):
+        W[W_K, i] = W[W_PH, i] / s_inn
+        W[W_X, i] += W[W_K, i] * nu
+    # A = (I - K H) P = P - K (H P),  H P = a' (P symmetric)
+    for i in range(n):
+        for j in range(n):
+            W[W_A + i, j] = W[W_P + i, j] - W[W_K, i] * W[W_PH, j]
+    # P = A (I - K H)' + K R K' = A - (A H') K' + R K K'
+    for i in range(n):
+        ah = 0.0
+        for l in range(n):
+            ah += W[W_A + i, l] * W[W_H, l]
+        for j in range(n):
+            W[W_P + i, j] = W[W_A + i, j] - ah * W[W_K, j] + Rm * W[W_K, i] * W[W_K, j]
+    symmetrise(W, W_P)
+
+
+@kernel
+def force_model(x, mp, H):
+    """Gripper force hook: y = force(x), H = dy/dx.  Placeholder kernel until the
+    gripper model lands: affine in the state, y = mp[0] + sum_j mp[1 + j] x_j.
+    Replace the body (same signature; parameters in mp) for a nonlinear model."""
+    y = mp[0]
+    for j in range(N_X):
+        H[j] = mp[1 + j]
+        y += mp[1 + j] * x[j]
+    return y
+
+
+@kernel
+def measure(kind, x, c, H):
+    """Predicted reading h(x) of the configured kind; fills H = dh/dx."""
+    for j in range(N_X):
+        H[j] = 0.0
+    if kind == MEAS_STRAIN:
+        H[X_EPS] = 1.0
+        return x[X_EPS]
+    if kind == MEAS_RESISTANCE:
+        H[X_R_EL] = 1.0
+        return x[X_R_EL] + c[C_MP]          # mp[0] = series lead resistance, Ohm
+    return force_model(x, c[C_MP:], H)
+
+
+@kernel
+def read_measurement(kind, sample, c, out):
+    """Reading and its noise variance into out[2], out[3].  Returns 0 usable,
+    1 rejected (invalid flag, NaN, out of range), 2 no signal (resistance at too
+    little current: not an error, just nothing to read)."""
+    if sample[S_VALID] != 1.0:
+        return 1
+    Rm = c[C_R]
+    if kind == MEAS_STRAIN:
+        y = sample[S_STRAIN]
+    elif kind == MEAS_RESISTANCE:
+        V = sample[S_V]
+        I = sample[S_I]
+        if not (math.isfinite(V) and math.isfinite(I)):
+            return 1
+        if abs(I) < c[C_I_MIN]:
+            return 2
+        y = V / I
+        # propagate the readback noise of V and I to V/I (first order)
+        if V != 0.0:
+            rv = c[C_SIGMA_V] / V
+        else:
+            rv = 0.0
+        ri = c[C_SIGMA_I] / I
+        Rm = Rm + y * y * (rv * rv + ri * ri)
+    else:
+        y = sample[S_FORCE]
+    if not math.isfinite(y) or y < c[C_Y_MIN] or y > c[C_Y_MAX]:
+        return 1
+    out[2] = y
+    out[3] = Rm
+    return 0
+
+
+@kernel
+def apply_bounds(x, c, k):
+    """h > 0 (>= C_H_MIN), sigma >= 0, 0 <= xi_S, xi_T, xi_S + xi_T <= 1.  Counted."""
+    hit = False
+    if x[X_H] < c[C_H_MIN]:
+        x[X_H] = c[C_H_MIN]
+        hit = True
+    if x[X_SIGMA] < 0.0:
+        x[X_SIGMA] = 0.0
+        hit = True
+    if x[X_XI_S] < 0.0:
+        x[X_XI_S] = 0.0
+        hit = True
+    elif x[X_XI_S] > 1.0:
+        x[X_XI_S] = 1.0
+        hit = True
+    if x[X_XI_T] < 0.0:
+        x[X_XI_T] = 0.0
+        hit = True
+    elif x[X_XI_T] > 1.0 - x[X_XI_S]:
+        x[X_XI_T] = 1.0 - x[X_XI_S]
+        hit = True
+    if hit:
+        k[K_BOUND_HITS] += 1.0
+
+
+@kernel
+def correct(kind, y, Rm, dt, W, c, k):
+    """Gated scalar update with the reading y (variance Rm).  Returns True if folded in."""
+    n = N_X
+    x = W[W_X]
+    hx = measure(kind, x, c, W[W_H])
+    s_inn = Rm
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += W[W_P + i, j] * W[W_H, j]
+        W[W_PH, i] = acc
+        s_inn += W[W_H, i] * acc
+    nu = y - hx
+    k[K_INNOV] = nu
+    if not (s_inn > 0.0) or not math.isfinite(nu):
+        k[K_REJECTED] += 1.0
+        return False
+    nis = nu * nu / s_inn
+    k[K_NIS] = nis
+    if c[C_NIS_TAU] > 0.0:
+        k[K_NIS_AVG] += (min(nis, 1e6) - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
+    if nis > c[C_GATE]:
+        if k[K_CONSEC_GATED] < c[C_GATE_CONSEC]:
+            k[K_CONSEC_GATED] += 1.0
+            k[K_GATED] += 1.0
+            return False
+        # a persistent innovation is not a spike: take it (re-acquire)
+        k[K_REACQUIRED] += 1.0
+    k[K_CONSEC_GATED] = 0.0
+    joseph_update(W, nu, s_inn, Rm)
+    k[K_CORRECTED] += 1.0
+    return True
+
+
+@kernel
+def health(W, c, k):
+    ok = True
+    for i in range(N_X):
+        if not math.isfinite(W[W_X, i]) or not (W[W_P + i, i] > 0.0):
+            ok = False
+        for j in range(N_X):
+            if not math.isfinite(W[W_P + i, j]):
+                ok = False
+    if k[K_NIS_AVG] > c[C_NIS_DIVERGE]:
+        ok = False
+    if ok:
+        k[K_DIVERGED] = 0.0
+    else:
+        k[K_DIVERGED] = 1.0
+        k[K_DIVERGED_TICKS] += 1.0
+
+
+@kernel
+def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
+    """One filter tick: select the zone, predict over dt with input u (the command
+    applied during the last period), correct with ``sample`` (drivers S_* slots)."""
+    k[K_UPDATES] += 1.0
+    model = int(c[C_MODEL])
+    x = W[W_X]
+    if model == MODEL_SMA:
+        zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
+    else:
+        zone = 0
+    k[K_ZONE] = zone
+    # predict
+    fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL)
+    copy_row(S, S_PERSIST, S_BASE)
+    for i in range(N_X):
+        x[i] = W[W_XB, i]
+    cov_predict(W)
+    # correct
+    kind = int(c[C_KIND])
+    st = read_measurement(kind, sample, c, W[W_T])
+    if st == 1:
+        k[K_REJECTED] += 1.0
+    elif st == 2:
+        k[K_NO_SIGNAL] += 1.0
+    else:
+        correct(kind, W[W_T, 2], W[W_T, 3], dt, W, c, k)
+    if c[C_BOUNDS] != 0.0:
+        apply_bounds(x, c, k)
+        s = S[S_PERSIST]
+        s[S_XI_S] = x[X_XI_S]
+        s[S_XI_T] = x[X_XI_T]
+        s[S_EPS] = x[X_EPS]
+        s[S_T1_PREV] = x[X_T1]
+        s[S_SIG_PREV] = x[X_SIGMA]
+    health(W, c, k)
+
+
+@kernel
+def is_spd(W, scratch):
+    """Cholesky test of P (W rows W_P..) in ``scratch`` (N_X, N_X): True if symmetric
+    positive definite."""
+    n = N_X
+    for i in range(n):
+        for j in range(n):
+            if W[W_P + i, j] != W[W_P + j, i]:
+                return False
+            scratch[i, j] = W[W_P + i, j]
+    for j in range(n):
+        d = scratch[j, j]
+        for l in range(j):
+            d -= scratch[j, l] * scratch[j, l]
+        if not (d > 0.0):
+            return False
+        d = math.sqrt(d)
+        scratch[j, j] = d
+        for i in range(j + 1, n):
+            v = scratch[i, j]
+            for l in range(j):
+                v -= scratch[i, l] * scratch[j, l]
+            scratch[i, j] = v / d
+    return True
+
+
+def new_workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Allocate (W, S, c, k) once."""
+    return np.zeros((NW, N_X)), np.zeros((3, N_S)), np.zeros(N_C), np.zeros(N_K)

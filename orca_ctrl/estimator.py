@@ -1,0 +1,274 @@
+"""The estimator the loop calls: a thin Python wrapper over the EKF kernels.
+
+``EKFEstimator`` implements ``orca_ctrl.interfaces.Estimator``: it validates its
+settings, allocates every array once, and each ``update`` is one call of the
+compiled ``ekf_update`` (zone selection + predict + gated Joseph update + bounds +
+health).  ``make_estimator(cfg)`` accepts the service configuration
+(``orca_ctrl.config.OrcaConfig``), a plain dict, or ``EKFSettings``.
+
+Initial state: T1 = T2 = T0, fractions (xi_S0, xi_T0) (cold loaded wire: fully
+detwinned martensite), strain from the total constitutive law at sigma0 via
+``sim_plant.physics.sma.sma_init`` -- not a configured strain: a strain consistent
+with the filter's own sigma0 is what lets the first strain readings correct sigma.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from orca_ctrl import ekf as E
+from orca_ctrl import zone_selector as Z
+from orca_ctrl.interfaces import N_X, STATE_NAMES, X_EPS, X_H, X_R_EL, X_SIGMA, X_T1, X_T2, X_XI_S, X_XI_T
+from sim_plant.actuator import Actuator
+from sim_plant.physics import layout as L
+from sim_plant.physics.sma import resistance, sma_init
+
+# Per-step (5 ms) process noise, state units^2: chosen on the wire-track scenes
+# (docs/control.md): temperatures absorb the lumped model's error, sigma and h walk
+# slowly enough to average strain noise but fast enough to converge in ~120 s.
+DEFAULT_Q = (1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4)
+DEFAULT_P0 = (1.0, 1.0, 1e-4, 1e-4, 1e-8, 1e-8, 400.0, 100.0)
+# Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
+DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
+DEFAULT_RANGES = {"strain": (-0.01, 0.09), "resistance": (0.01, 100.0), "force": (-100.0, 100.0)}
+DEFAULT_R = {"strain": 2.5e-9, "resistance": 1e-10, "force": 1e-4}
+
+
+class EKFSettings(BaseModel):
+    """Filter settings (units in the descriptions; every range enforced)."""
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    measurement: Literal["strain", "resistance", "force"] = Field(
+        "strain", description="strain: y = eps from S_STRAIN; resistance: y = V/I from S_V/S_I "
+        "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE")
+    drive: Literal["voltage", "current"] = Field("voltage", description="unit of the input u")
+    Q_diag: tuple[float, ...] = Field(DEFAULT_Q, min_length=8, max_length=8,
+                                      description="process noise per step, state units^2 (T1,T2,xi_S,xi_T,eps,R_el,sigma,h)")
+    P0_diag: tuple[float, ...] = Field(DEFAULT_P0, min_length=8, max_length=8,
+                                       description="initial covariance diagonal, state units^2")
+    R: float | None = Field(None, gt=0.0, le=1e6, description="measurement noise variance (strain^2, "
+                            "Ohm^2 floor added to the propagated readback noise, N^2); None: kind default")
+    T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial T1 and T2, degC")
+    sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial sigma, MPa")
+    h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial h, W/(m^2 K)")
+    xi_S0: float = Field(1.0, ge=0.0, le=1.0, description="initial detwinned fraction")
+    xi_T0: float = Field(0.0, ge=0.0, le=1.0, description="initial twinned fraction")
+    gate: float = Field(25.0, gt=0.0, le=1e6, description="innovation gate on NIS (chi-square, 1 dof); 25 = 5 sigma")
+    gate_consecutive: int = Field(10, ge=0, le=100000,
+                                  description="after this many consecutive gated readings the next one is taken, count")
+    y_min: float | None = Field(None, description="lowest plausible reading (None: kind default)")
+    y_max: float | None = Field(None, description="highest plausible reading (None: kind default)")
+    I_min_A: float = Field(0.05, ge=0.0, le=20.0, description="resistance: minimum current for a reading, A")
+    sigma_V: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of V, V")
+    sigma_I: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of I, A")
+    h_min: float = Field(0.1, gt=0.0, le=100.0, description="lower bound of h, W/(m^2 K)")
+    nis_tau_s: float = Field(1.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
+    nis_diverge: float = Field(100.0, gt=0.0, le=1e9, description="NIS average above this flags divergence")
+    jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
+    fd_steps: tuple[float, ...] = Field(DEFAULT_FD, min_length=8, max_length=8,
+                                        description="finite-difference steps, state units (0: column known zero)")
+    measurement_params: tuple[float, ...] = Field((), max_length=E.N_MP,
+                                                  description="force hook parameters (ekf.force_model); "
+                                                  "resistance: [R_leads] (default: the actuator's)")
+    selector_fc_Hz: float = Field(50.0, ge=0.1, le=1e4, description="zone selector low-pass cut-off, Hz")
+    selector_hold_s: float = Field(0.1, ge=0.0, le=10.0, description="minimum hold of a new zone, s")
+    selector_deadband_T: float = Field(0.5, ge=0.0, le=1e4, description="deadband of dT1/dt, degC/s")
+    selector_deadband_sigma: float = Field(5.0, ge=0.0, le=1e5, description="deadband of dsigma/dt, MPa/s")
+
+    @model_validator(mode="after")
+    def _check(self):
+        for name in ("Q_diag", "P0_diag", "fd_steps"):
+            for i, v in enumerate(getattr(self, name)):
+                if not (math.isfinite(v) and 0.0 <= v < 1e9):
+                    raise ValueError(f"{name}[{i}] ({STATE_NAMES[i]}) = {v!r}: allowed range [0, 1e9)")
+        for i, v in enumerate(self.P0_diag):
+            if v <= 0.0:
+                raise ValueError(f"P0_diag[{i}] ({STATE_NAMES[i]}) = {v!r}: must be > 0")
+        if self.xi_S0 + self.xi_T0 > 1.0:
+            raise ValueError(f"xi_S0 + xi_T0 = {self.xi_S0 + self.xi_T0}: allowed range [0, 1]")
+        lo, hi = self.ranges()
+        if not lo < hi:
+            raise ValueError(f"y_min ({lo}) must be below y_max ({hi})")
+        return self
+
+    def ranges(self) -> tuple[float, float]:
+        lo, hi = DEFAULT_RANGES[self.measurement]
+        return (lo if self.y_min is None else self.y_min, hi if self.y_max is None else self.y_max)
+
+
+def _validated(cls, data: dict, what: str):
+    try:
+        return cls.model_validate(data)
+    except ValidationError as err:
+        lines = []
+        for e in err.errors():
+            loc = ".".join(str(p) for p in e.get("loc", ()))
+            lines.append(f"{what}.{loc}: {e.get('msg')} (got {e.get('input')!r})" if loc
+                         else f"{what}: {e.get('msg')}")
+        raise ValueError("; ".join(lines)) from None
+
+
+class EKFEstimator:
+    """Estimator protocol over ``orca_ctrl.ekf``.  ``x`` is a view of the kernel's
+    workspace (always current, never reallocated)."""
+
+    def __init__(self, settings: EKFSettings | None = None, actuator: Actuator | None = None,
+                 *, model: int = E.MODEL_SMA):
+        self.settings = settings or EKFSettings()
+        self.actuator = actuator or Actuator()
+        self.model = model
+        self.p = self.actuator.to_params()
+        self.W, self.S, self.c, self.k = E.new_workspace()
+        self.zs = Z.new_state()
+        st = self.settings
+        self.zp = Z.default_params(st.selector_fc_Hz, st.selector_hold_s, st.selector_deadband_T,
+                                   st.selector_deadband_sigma)
+        self.x = self.W[E.W_X]
+        self._spd_scratch = np.zeros((N_X, N_X))
+        self._configure()
+        self.reset()
+
+    # -- configuration ------------------------------------------------------------
+    def _configure(self) -> None:
+        st, c = self.settings, self.c
+        kind = E.MEAS_NAMES.index(st.measurement)
+        c[E.C_MODEL] = self.model
+        c[E.C_KIND] = kind
+        c[E.C_DRIVE] = E.DRIVE_CURRENT if st.drive == "current" else E.DRIVE_VOLTAGE
+        c[E.C_R] = st.R if st.R is not None else DEFAULT_R[st.measurement]
+        c[E.C_GATE] = st.gate
+        c[E.C_GATE_CONSEC] = st.gate_consecutive
+        c[E.C_Y_MIN], c[E.C_Y_MAX] = st.ranges()
+        c[E.C_I_MIN] = st.I_min_A
+        c[E.C_SIGMA_V] = st.sigma_V
+        c[E.C_SIGMA_I] = st.sigma_I
+        c[E.C_H_MIN] = st.h_min
+        c[E.C_NIS_TAU] = st.nis_tau_s
+        c[E.C_NIS_DIVERGE] = st.nis_diverge
+        c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
+        c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
+        mp = list(st.measurement_params)
+        if st.measurement == "resistance" and not mp:
+            mp = [self.p[L.P_R_LEADS]]
+        c[E.C_MP:E.C_MP + len(mp)] = mp
+
+    def _static_rows(self) -> None:
+        W = self.W
+        W[E.W_Q] = self.settings.Q_diag
+        W[E.W_FD] = self.settings.fd_steps
+
+    # -- protocol -------------------------------------------------------------------
+    @property
+    def zone(self) -> int:
+        return int(self.zs[Z.ZS_ZONE])
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.W[E.W_P:E.W_P + N_X]
+
+    def reset(self) -> None:
+        st = self.settings
+        flin = self.W[E.W_FLIN:E.W_FLIN + N_X].copy()
+        blin = self.W[E.W_BLIN].copy()
+        self.W[:] = 0.0
+        self.W[E.W_FLIN:E.W_FLIN + N_X] = flin
+        self.W[E.W_BLIN] = blin
+        self._static_rows()
+        self.S[:] = 0.0
+        self.k[:] = 0.0
+        Z.selector_reset(self.zs)
+        if self.model == E.MODEL_SMA:
+            s = self.S[E.S_PERSIST]
+            sma_init(st.T0_C, st.sigma0_MPa, st.xi_S0, st.xi_T0, s, self.p)
+            x = self.x
+            x[X_T1] = x[X_T2] = st.T0_C
+            x[X_XI_S], x[X_XI_T] = st.xi_S0, st.xi_T0
+            x[X_EPS] = s[L.S_EPS]
+            x[X_R_EL] = resistance(s[L.S_EPS], st.xi_S0 + st.xi_T0, self.p)
+            x[X_SIGMA] = st.sigma0_MPa
+            x[X_H] = st.h0
+        np.fill_diagonal(self.P, st.P0_diag)
+
+    def update(self, u: float, sample: np.ndarray, dt: float) -> None:
+        E.ekf_update(u, dt, sample, self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
+
+    def is_spd(self) -> bool:
+        """Covariance symmetric positive definite (Cholesky in a kernel)."""
+        return bool(E.is_spd(self.W, self._spd_scratch))
+
+    def stats(self) -> dict:
+        k = self.k
+        return {
+            "kind": "ekf", "measurement": self.settings.measurement,
+            "updates": int(k[E.K_UPDATES]), "corrected": int(k[E.K_CORRECTED]),
+            "rejected": int(k[E.K_REJECTED]), "no_signal": int(k[E.K_NO_SIGNAL]),
+            "gated": int(k[E.K_GATED]), "reacquired": int(k[E.K_REACQUIRED]),
+            "bound_hits": int(k[E.K_BOUND_HITS]), "nis_last": float(k[E.K_NIS]),
+            "nis_avg": float(k[E.K_NIS_AVG]), "diverged": bool(k[E.K_DIVERGED] != 0.0),
+            "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "zone": self.zone,
+            "zone_changes": int(self.zs[Z.ZS_CHANGES]),
+        }
+
+    def warm(self) -> None:
+        """Compile (or load) the kernels; leaves no trace."""
+        from drivers.interface import S_I, S_STRAIN, S_V, S_VALID, new_sample
+        saved = [a.copy() for a in (self.W, self.S, self.k, self.zs)]
+        smp = new_sample()
+        smp[S_VALID] = 1.0
+        smp[S_STRAIN] = self.x[X_EPS]
+        smp[S_V], smp[S_I] = 1.0, 3.0
+        for _ in range(3):
+            self.update(0.5, smp, 0.005)
+        self.is_spd()
+        for a, b in zip((self.W, self.S, self.k, self.zs), saved):
+            a[:] = b
+
+
+def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0,
+                       gate: float = 1e12) -> EKFEstimator:
+    """The same kernels with a linear process model x' = F x + B u and the force hook
+    as a linear reading y = H x (from S_FORCE): the textbook-KF special case."""
+    st = EKFSettings(measurement="force", Q_diag=tuple(Q_diag), P0_diag=tuple(np.diag(P0)), R=R,
+                     gate=gate, y_min=-1e300, y_max=1e300, fd_steps=(1e-3,) * N_X,
+                     measurement_params=(0.0, *[float(h) for h in H]))
+    est = EKFEstimator(st, model=E.MODEL_LINEAR)
+    est.W[E.W_FLIN:E.W_FLIN + N_X] = F
+    est.W[E.W_BLIN] = B
+    est.reset()
+    est.x[:] = x0
+    est.P[:] = P0
+    return est
+
+
+def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
+    e, a = cfg.estimator, cfg.actuator
+    settings = _validated(EKFSettings, {
+        "Q_diag": tuple(e.Q_diag), "R": e.R, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
+        "gate": e.innovation_gate, "drive": cfg.controller.drive}, "estimator")
+    actuator = _validated(Actuator, {
+        "length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
+        "R_c": a.R_c, "h": a.h, "T_amb": a.T_amb, "sigma": a.sigma_MPa, "matrix": a.matrix}, "actuator")
+    return settings, actuator
+
+
+def make_estimator(cfg: Any = None, actuator: Actuator | None = None) -> EKFEstimator:
+    """Build the EKF from an ``OrcaConfig``, a dict of ``EKFSettings`` fields (plus an
+    optional ``actuator``: an ``Actuator`` or its fields), or ``EKFSettings``.
+    Raises ValueError naming the field and its allowed range."""
+    if cfg is None:
+        return EKFEstimator(EKFSettings(), actuator)
+    if isinstance(cfg, EKFSettings):
+        return EKFEstimator(cfg, actuator)
+    if isinstance(cfg, dict):
+        data = dict(cfg)
+        act = data.pop("actuator", actuator)
+        if isinstance(act, dict):
+            act = _validated(Actuator, act, "actuator")
+        return EKFEstimator(_validated(EKFSettings, data, "estimator"), act)
+    if hasattr(cfg, "estimator") and hasattr(cfg, "actuator"):
+        settings, act = _from_orca_config(cfg)
+        return EKFEstimator(settings, actuator or act)
+    raise TypeError(f"make_estimator: cfg must be OrcaConfig, dict or EKFSettings (got {type(cfg).__name__})")
