@@ -220,3 +220,82 @@ def test_measure_supply_reports_rate_and_latency(server):
     assert s["fault"] is None and s["commands"] > 50
     assert s["command_rate_hz"] > 100
     assert 0 < s["rtt_s"]["p50"] < 0.02
+
+
+# CLI: instruments, serve-virtual-supply ------------------------------------------
+import json
+import re
+import signal
+import subprocess
+import sys
+
+import typer
+from typer.testing import CliRunner
+
+from orca_ctrl.cli import instruments as cli_instruments
+
+
+def _app():
+    app = typer.Typer()
+    cli_instruments.register(app, typer.Typer())
+    return app
+
+
+def test_instruments_json_identifies_named_resources(server, monkeypatch):
+    # Keep the test hermetic: no probing of this machine's serial ports.
+    monkeypatch.setattr(cli_instruments, "_serial_resources", lambda: ([], []))
+    dead = "TCPIP0::127.0.0.1::1::SOCKET"
+    r = CliRunner().invoke(_app(), ["instruments", "--json", "--resource", server.resource,
+                                    "--resource", dead, "--timeout", "0.2"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    assert set(out) == {"visa_resources", "ni_devices", "ni_runtime", "messages"}
+    by = {v["resource"]: v for v in out["visa_resources"]}
+    assert by[server.resource]["idn"] == IDN
+    assert "error" in by[dead] and dead in by[dead]["error"]
+    if not out["ni_runtime"]:
+        assert out["ni_devices"] == []
+        assert any("NI-DAQmx runtime not found" in m for m in out["messages"])
+
+
+def test_instruments_nothing_found_message(monkeypatch):
+    monkeypatch.setattr(cli_instruments, "_serial_resources", lambda: ([], []))
+    r = CliRunner().invoke(_app(), ["instruments", "--json"])
+    out = json.loads(r.stdout)
+    assert out["visa_resources"] == []
+    assert any("No VISA resources found" in m and "--resource" in m for m in out["messages"])
+    r = CliRunner().invoke(_app(), ["instruments", "--timeout", "50"])
+    assert r.exit_code == 2 and "--timeout" in r.output and "[0.01, 10]" in r.output
+
+
+def test_serve_virtual_supply_runs_until_sigterm():
+    p = subprocess.Popen([sys.executable, "-c", "from orca_ctrl.cli import main; main()",
+                          "serve-virtual-supply", "--port", "0", "--resistance", "2.5"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stderr.readline()
+        m = re.search(r"(TCPIP0::127\.0\.0\.1::\d+::SOCKET)", line)
+        assert m, line
+        with open_cpx400dp(m.group(1), timeout_s=0.5) as d:
+            d.start(ovp_V=12, ocp_A=3, voltage_V=10, current_A=1.2)
+            assert d.voltage == pytest.approx(3.0) and d.limit_status().cc
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(5) == 0
+        assert time.monotonic() - t0 < 2.0
+        assert "stopped after" in p.stderr.read()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        p.stdout.close()
+        p.stderr.close()
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--port", "70000"], r"--port: 70000 is out of range; allowed range \[0, 65535\]"),
+    (["--port", "0", "--resistance", "0"], r"--resistance: 0.0 ohm is out of range"),
+])
+def test_serve_virtual_supply_bad_input(args, match):
+    r = CliRunner().invoke(_app(), ["serve-virtual-supply", *args])
+    assert r.exit_code == 2 and re.search(match, r.output)
