@@ -499,7 +499,9 @@ class ControlLoop:
         backpressure = self.backpressure if self.clock.virtual else ()
         cap = stats.capacity
         lat_arr, comp_arr, stage_arr = stats.lateness, stats.compute, stats.stage
-        n_ticks_max = int(round(duration_s / period)) if duration_s > 0 else -1
+        # The run lasts n_slots schedule slots; skipped slots count toward it.
+        n_slots = int(round(duration_s / period)) if duration_s > 0 else -1
+        slot = 0
         events = self.events
         has_injections = bool(self.injections)
         last_overrun_log = -1e9
@@ -516,7 +518,7 @@ class ControlLoop:
         prev_start = t0 - period
         tick = 0
         try:
-            while not self._stop and tick != n_ticks_max:
+            while not self._stop and slot != n_slots:
                 clock.sleep_until(deadline)
                 start = now()
                 times[0] = perf()
@@ -524,7 +526,10 @@ class ControlLoop:
                 if late > period:
                     # Missed deadline: skip ahead to the latest deadline not in the future.
                     skip = int(late // period)
+                    if n_slots > 0 and slot + skip >= n_slots:
+                        skip = n_slots - 1 - slot
                     deadline += skip * period
+                    slot += skip
                     stats.missed += 1
                     stats.skipped += skip
                     missed_streak += 1
@@ -634,10 +639,11 @@ class ControlLoop:
                 if late > stats.max_lateness:
                     stats.max_lateness = late
                 tick += 1
+                slot += 1
                 stats.ticks = tick
                 if self._deadline_inject > 0:
                     self._deadline_inject -= 1
-                    clock.stall(1.5 * period)
+                    clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
                 deadline += period
         finally:
             # On exit by any path: output off.

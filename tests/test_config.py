@@ -1,0 +1,125 @@
+"""Configuration: defaults, the example file, strict keys, messages naming field/value/range, CLI exit 2."""
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from orca_ctrl.config import ConfigError, OrcaConfig, config_from_dict, load_config, to_json, to_toml
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "deploy" / "orca.example.toml"
+
+
+def cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_defaults_are_the_spec_values():
+    c = OrcaConfig()
+    assert c.loop.rate_hz == 200.0 and c.loop.pace == "realtime"
+    assert c.rig.kind == "sim" and c.rig.id == "sim"
+    assert c.telemetry.listen == "tcp/127.0.0.1:7447"
+    assert c.telemetry.commands_enabled is False
+    assert (c.controller.K_P, c.controller.K_I, c.controller.V_sat, c.controller.I_clamp) == (-2000.0, -40.0, 2.0, 0.6)
+    assert c.actuator.length_mm == 100.0 and c.actuator.diameter_mm == 0.65 and c.actuator.sigma_MPa == 200.0
+    assert c.logging.flush_s <= 1.0
+
+
+def test_every_field_has_a_description():
+    def walk(model, prefix=""):
+        for name, f in model.model_fields.items():
+            assert f.description or isinstance(getattr(f.annotation, "model_fields", None), dict), f"{prefix}{name}"
+            ann = f.annotation
+            if isinstance(ann, type) and hasattr(ann, "model_fields"):
+                walk(ann, f"{prefix}{name}.")
+    walk(OrcaConfig)
+
+
+def test_example_file_loads_and_matches_defaults_where_given():
+    c = load_config(EXAMPLE)
+    raw = tomllib.loads(EXAMPLE.read_text())
+    assert c.controller.K_P == raw["controller"]["K_P"]
+    assert c.safety.max_T2_C == raw["safety"]["max_T2_C"]
+    assert c.rig.supply_resource == "ASRL/dev/ttyACM0::INSTR"
+
+
+def test_dump_round_trips_through_toml_and_json():
+    c = load_config(EXAMPLE, {"loop": {"cpu_affinity": [0]}, "rig": {"daq_channels": [
+        {"name": "force", "physical": "cDAQ1Mod1/ai0", "scale": 33.3}]}})
+    again = config_from_dict(tomllib.loads(to_toml(c)))
+    assert again == c
+    assert config_from_dict(json.loads(to_json(c))) == c
+
+
+@pytest.mark.parametrize("section,key", [("loop", "bogus"), ("", "nonsense"), ("plant.mismatch", "h_fctor")])
+def test_unknown_key_rejected(section, key):
+    data: dict = {key: 1}
+    for part in reversed([p for p in section.split(".") if p]):
+        data = {part: data}
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(data)
+    assert key in str(e.value) and "unknown key" in str(e.value)
+
+
+def test_out_of_range_names_field_value_and_range():
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"loop": {"rate_hz": 5000}})
+    msg = str(e.value)
+    assert "loop.rate_hz" in msg and "5000" in msg and "[1.0, 2000.0]" in msg and "Hz" in msg
+
+
+def test_choice_error_lists_the_choices():
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"rig": {"kind": "robot"}})
+    assert "rig.kind" in str(e.value) and "'sim', 'hil', 'hardware'" in str(e.value)
+
+
+def test_cross_field_limits_checked():
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"controller": {"V_sat": 4.0}, "safety": {"max_voltage_V": 3.0}})
+    assert "V_sat" in str(e.value) and "max_voltage_V" in str(e.value)
+
+
+def test_actuator_model_rejection_is_reported():
+    # The plant's own Actuator must accept the truth (with mismatch applied).
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"actuator": {"h": 150.0}, "plant": {"mismatch": {"h_factor": 2.0}}})
+    assert "h" in str(e.value) and "300" in str(e.value)
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[loop\nrate_hz = 1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "missing.toml")
+
+
+def test_cli_bad_config_exits_2_naming_the_field(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[safety]\nmax_T1_C = 900\n")
+    r = cli("run", "--config", str(p), "--pace", "fast", "--duration", "1", "--no-zenoh", "--json")
+    assert r.returncode == 2, r.stderr
+    assert "safety.max_T1_C" in r.stderr and "900" in r.stderr and "[0.0, 300.0]" in r.stderr
+    assert r.stdout == ""
+
+
+def test_cli_unknown_key_and_bad_options_exit_2(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[telemetry]\ncommand_enabled = true\n")
+    r = cli("run", "--config", str(p), "--no-zenoh")
+    assert r.returncode == 2 and "telemetry.command_enabled" in r.stderr
+    r = cli("run", "--pace", "slow", "--no-zenoh")
+    assert r.returncode == 2 and "--pace" in r.stderr
+    r = cli("run", "--inject", "boom@1", "--pace", "fast", "--no-zenoh")
+    assert r.returncode == 2 and "boom@1" in r.stderr
+    import importlib.util
+
+    if importlib.util.find_spec("drivers.hardware_rig") is None:     # the hardware builder lands separately
+        r = cli("run", "--rig", "hardware", "--pace", "fast", "--no-zenoh", "--duration", "1")
+        assert r.returncode == 2 and "rig.kind = 'hardware'" in r.stderr

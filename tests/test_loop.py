@@ -1,0 +1,240 @@
+"""The loop owner: fast-pace determinism, deadline accounting on a scripted clock, skip-ahead,
+faults -> safe state within two ticks, and SIGTERM during a real subprocess run."""
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.interface import S_STRAIN
+from orca_ctrl.config import OrcaConfig, config_from_dict
+from orca_ctrl.factory import make_controller, make_estimator
+from orca_ctrl.loop import COL, ControlLoop, RecordRing, VirtualClock, parse_injections
+from orca_ctrl.passthrough import PassthroughEstimator, PIController
+from orca_ctrl.protocols import SquareReference
+from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.safety import Safety
+from sim_plant.rig import SimRig, make_sim_rig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class FakePlant:
+    """A first-order stand-in: strain relaxes towards 5.5 % minus 1 % per volt (tests only)."""
+
+    drive = "voltage"
+
+    def __init__(self, dt=0.005):
+        self.dt = dt
+        self.reset()
+
+    def reset(self, T0=25.0):
+        self.t, self.eps, self.V, self.I, self.T1 = 0.0, 0.0555, 0.0, 0.0, T0
+
+    def step(self, u):
+        self.V, self.I = u, u / 0.3
+        target = 0.0555 - 0.01 * u
+        self.eps += (target - self.eps) * self.dt / 0.5
+        self.T1 += (25.0 + 20.0 * u - self.T1) * self.dt / 2.0
+        self.t += self.dt
+
+    def truth(self, out):
+        out[:] = (self.T1, self.T1, 1.0, 0.0, self.eps, 0.3, 200.0, 15.0)
+
+
+def build(cfg=None, plant=None, clock=None, injections=None, ring=4096):
+    cfg = cfg or config_from_dict({"loop": {"pace": "fast"}})
+    rig = SimRig(plant or FakePlant(), noise_strain_std=cfg.plant.noise_strain_std, seed=cfg.plant.seed)
+    est = PassthroughEstimator()
+    ctl = PIController()
+    safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
+    loop = ControlLoop(rig, est, ctl, safety, SquareReference().ref, pace="fast", ring=RecordRing(ring),
+                       injections=parse_injections(injections), clock=clock)
+    loop.warm()
+    rig.start()
+    return loop, rig
+
+
+def rows(loop):
+    n = loop.ring.written
+    assert n <= loop.ring.capacity
+    return loop.ring.buf[:n]
+
+
+def test_fast_pace_is_deterministic_with_the_real_plant():
+    cfg = config_from_dict({"loop": {"pace": "fast"}, "plant": {"noise_strain_std": 5e-5, "seed": 3}})
+    runs = []
+    for _ in range(2):
+        rig = make_sim_rig(cfg)
+        loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
+                           SquareReference().ref, pace="fast", ring=RecordRing(2048))
+        loop.warm()
+        rig.start()
+        res = loop.run(10.0)
+        assert res.stats["ticks"] == 2000 and res.stats["missed_deadlines"] == 0 and not res.faults
+        runs.append(rows(loop).copy())
+    a, b = runs
+    cols = [COL[c] for c in ("t", "ref", "y", "u", "eps", "true_T1", "true_eps")]
+    np.testing.assert_array_equal(a[:, cols], b[:, cols])
+    # the dt passed to the stages is exactly the period in fast pace, and t advances by it
+    assert np.allclose(np.diff(a[:, COL["t"]]), 0.005)
+    # the controller actually acted: heated to contract, reached the 1 % band
+    assert a[:, COL["u"]].max() == pytest.approx(2.0)
+    assert a[300:400, COL["true_eps"]].mean() == pytest.approx(0.01, abs=0.002)
+
+
+class ScriptedClock(VirtualClock):
+    """Virtual time, with the tick at given indices starting late by a given number of seconds."""
+
+    def __init__(self, late_at):
+        super().__init__()
+        self.late_at = dict(late_at)
+        self.calls = 0
+
+    def sleep_until(self, deadline):
+        super().sleep_until(deadline)
+        self.t += self.late_at.get(self.calls, 0.0)
+        self.calls += 1
+
+
+def test_deadline_accounting_and_skip_ahead_on_a_scripted_clock():
+    period = 0.005
+    # tick 10 starts 0.4 periods late (not missed), tick 20 2.5 periods late (missed, skips 2 slots),
+    # tick 30 0.99 period late (not missed), tick 40 1.01 periods late (missed, skips 1 slot).
+    clock = ScriptedClock({10: 0.4 * period, 20: 2.5 * period, 30: 0.99 * period, 40: 1.01 * period})
+    loop, _ = build(clock=clock)
+    res = loop.run(1.0)                       # 200 slots
+    st = res.stats
+    assert st["missed_deadlines"] == 2
+    assert st["skipped_ticks"] == 3
+    assert st["ticks"] == 200 - 3            # skipped slots are not burst through
+    lat = loop.stats.lateness[:st["ticks"]] / period
+    assert lat[10] == pytest.approx(0.4) and lat[20] == pytest.approx(2.5)
+    # after the skip the schedule is realigned on the original grid: the next tick is on time,
+    # half a period after the late one (no burst of catch-up ticks)
+    assert lat[21] == pytest.approx(0.0, abs=1e-9)
+    assert np.count_nonzero(lat > 1.0) == 2
+    assert st["lateness_us_max"] == pytest.approx(2.5 * period * 1e6)
+    # the measured period is what the stages got: the late tick saw a 3.5-period gap, then 0.5
+    t = rows(loop)[:, COL["t"]]
+    assert (t[20] - t[19]) / period == pytest.approx(3.5)
+    assert (t[21] - t[20]) / period == pytest.approx(0.5)
+
+
+def test_missed_deadline_streak_is_a_fault():
+    cfg = config_from_dict({"loop": {"pace": "fast"}, "safety": {"missed_deadline_streak": 5}})
+    period = 0.005
+    clock = ScriptedClock({i: 1.5 * period for i in range(50, 60)})
+    loop, rig = build(cfg=cfg, clock=clock)
+    res = loop.run(1.0)
+    assert [f["fault"] for f in res.faults] == ["deadline_streak"]
+    assert res.safe_state == {"reached": True, "ticks_after_detection": 0}
+    assert rig.safe and rig.u == 0.0
+
+
+@pytest.mark.parametrize("kind,expect", [("nan", "invalid_reading"), ("stale", "stale"), ("overtemp", "overtemp_T1"),
+                                         ("rigfault", "rig_fault"), ("deadline", "deadline_streak")])
+def test_injected_faults_reach_the_safe_state_within_two_ticks(kind, expect):
+    cfg = config_from_dict({"loop": {"pace": "fast"}})
+    loop, rig = build(cfg=cfg, plant=None, injections=[f"{kind}@1.0"])
+    res = loop.run(3.0)
+    assert [f["fault"] for f in res.faults] == [expect]
+    f = res.faults[0]
+    assert res.safe_state["reached"] and res.safe_state["ticks_after_detection"] <= 2
+    # detection itself is prompt: within the configured streak (+ the deadline injection's own streak)
+    onset = int(round(1.0 / 0.005))
+    stale_ticks_by_age = int(round(cfg.safety.stale_s / 0.005)) + 1
+    budget = {"nan": cfg.safety.stale_ticks, "stale": stale_ticks_by_age + cfg.safety.stale_ticks,
+              "deadline": cfg.safety.missed_deadline_streak}.get(kind, 0)
+    assert onset <= f["tick"] <= onset + budget + 2
+    r = rows(loop)
+    after = r[r[:, COL["tick"]] >= f["tick"] + 2]
+    assert len(after) > 100
+    assert np.all(after[:, COL["u"]] == 0.0) and np.all(after[:, COL["armed"]] == 0.0)
+    assert rig.safe and rig.u == 0.0         # and it stays safe: nothing re-armed it
+    kinds = [e["kind"] for e in loop.events.history]
+    assert "fault" in kinds and "safe_state" in kinds and kinds[-1] == "stopped"
+
+
+def test_rearm_after_a_transient_fault():
+    loop, rig = build(injections=["rigfault@0.5"])
+    loop.run(1.0)
+    assert not loop.armed
+    # an arm while the condition is still present is refused ...
+    loop.commands.append({"kind": "arm"})
+    loop.run(0.1)
+    assert not loop.armed
+    assert any(
+        e["kind"] == "command_rejected" for e in loop.events.history)
+    # ... once it has cleared (one healthy tick), arm works
+    rig.inject("rigfault", False)
+    loop.run(0.1)
+    loop.commands.append({"kind": "arm"})
+    start = loop.ring.written
+    loop.run(1.0)
+    assert loop.armed
+    assert any(e["kind"] == "armed" for e in loop.events.history)
+    second = loop.ring.buf[start:loop.ring.written]
+    assert np.all(second[:, COL["armed"]] == 1.0) and second[:, COL["u"]].max() > 0.0
+    assert rig.safe and rig.u == 0.0           # the end of the run switched it off again
+
+
+def test_output_off_on_exit_by_exception():
+    loop, rig = build()
+
+    def boom(ref, y, x, zone, dt):
+        raise RuntimeError("controller bug")
+
+    loop.controller.update = boom
+    with pytest.raises(RuntimeError):
+        loop.run(1.0)
+    assert rig.safe and rig.u == 0.0
+
+
+def test_parse_injections_rejects_bad_specs():
+    assert parse_injections(["nan@3", "stale@0.5"])[1].at_s == 0.5
+    for bad in ("nan", "boom@1", "nan@x", "nan@-1"):
+        with pytest.raises(ValueError):
+            parse_injections([bad])
+
+
+def test_sigterm_during_a_subprocess_run_turns_output_off_and_closes_the_log(tmp_path):
+    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json",
+           "--log", str(tmp_path)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        ticks = None
+        while time.monotonic() < deadline:
+            found = list(tmp_path.glob("*/ticks.arrows"))
+            if found and found[0].stat().st_size > 20_000:
+                ticks = found[0]
+                break
+            time.sleep(0.1)
+        assert ticks is not None, "the run never started logging"
+        time.sleep(0.5)
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["faults"] == [] and summary["safe_state"]["reached"] is True
+    assert summary["safe_state"]["ticks_after_detection"] == 0
+    run_dir = Path(summary["log_path"])
+    tab = read_ticks(run_dir)
+    assert tab.num_rows == summary["ticks"] > 100
+    # closed cleanly: the stream ends with the end-of-stream marker
+    assert ticks.read_bytes()[-8:] == b"\xff\xff\xff\xff\x00\x00\x00\x00"
+    last = {c: tab.column(c)[-1].as_py() for c in ("u", "armed")}
+    assert last == {"u": 0.0, "armed": 0.0}
+    full = json.loads((run_dir / "summary.json").read_text())
+    assert full["stop_reason"] == "SIGTERM" and full["rig"]["u"] == 0.0 and full["rig"]["safe"] is True
+    kinds = [e["kind"] for e in read_events(run_dir)]
+    assert "started" in kinds and "safe_state" in kinds and kinds[-1] == "stopped"
