@@ -1,0 +1,449 @@
+"""The reduced model of the Orca gripper (rig.md, scenes.md gripper-grasp).
+
+Owns: the device description (``GripperDevice``, validated, with the calibrated
+defaults), the plant (``GripperPlant``: the NiTiCu6 wire in its silicone body with
+the jaws blocked by the fixtures, current drive, leads in series), the load-cell
+channel model (5 Hz RC low-pass), the calibrated constant current (bisection),
+the source's protocol with its 10 Hz P force loop, and the device's maximum force.
+
+Reduced model (docs/gripper.md):
+- the wire: the SMA model of ``physics/sma.py`` (same NiTiCu6 parameters; the
+  +20 % ageing of the jig has no published effect on them, so none is applied);
+- the body and fixtures: one linear spring in strain seen by the wire,
+  ``sigma = sigma_pre + K_s (eps_pre - eps)``; the cold wire is fully twinned
+  martensite at ``sigma_pre`` (its strain ``eps_pre`` is the two-way shape);
+- force: ``F = g A0 (sigma - sigma_pre)`` (0 when cold, below 0 when cooling leaves
+  the wire longer than at the start: the two-way effect of rig.md);
+- heat: the radial finite-volume model of ``physics/thermal.py``, wire + body as a
+  cylinder of equivalent thickness, effective convection ``h`` (the body has open
+  holes, so ``h`` is an effective value, calibrated).  The lumped model is not used:
+  physics.md admits it for 1 mm sheaths only and the body is a few millimetres.
+- leads: a series resistance taking ``lead_loss_fraction`` (9.5 %) of the electrical
+  power at the cold wire's resistance; in current drive they change the supply
+  voltage and energy, not the wire's heating.
+
+The plain device is calibrated (``sim_plant.gripper_calibration``); the graphene
+device changes only the matrix material (k, c, density of the measured table).
+"""
+from __future__ import annotations
+
+import functools
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from .actuator import Actuator
+from .materials import MATRICES
+from .physics import gripper_kernels as GK
+from .physics import layout as L
+from .physics import plant_kernels as K
+from .physics.sma import M_f_star, resistance, sma_init
+from .physics.thermal import radial_mesh
+
+GripperMatrix = Literal["plain", "gnp5"]
+
+# Both devices take their matrix from the same measured table (physics.md, GNP 0 and
+# 5 wt %), so the prediction plain -> gnp5 is the measured effect of the filler and not
+# partly the difference between a measurement and the source's rounded model value.
+MATRIX_MATERIAL = {"plain": "gnp0", "gnp5": "gnp5"}
+
+# Protocol constants of the source (rig.md, scenes.md)
+F_TARGET_N = 1.0          # N, grasp force
+T_TO_TARGET_S = 6.0       # s, constant-current phase chosen to take this long (plain device)
+HOLD_S = 6.0              # s, holding at 1 N
+K_P_A_PER_N = 60.0        # A/N, the source's proportional force gain
+SUPPLY_PERIOD_S = 0.1     # s, the source's LabVIEW loop updated the supply at 10 Hz
+LOAD_CELL_FC_HZ = 5.0     # Hz, RC low-pass of the Burster 9243 amplifier
+T_MAX_FORCE_C = 90.0      # degC, top of the spring measurements' thermal cycles (rig.md)
+
+
+class GripperDevice(BaseModel):
+    """The Orca device on its rig; defaults are the calibrated plain device.
+
+    Calibrated on the plain device (``python -m sim_plant.gripper_calibration``):
+    ``g`` (maximum force 1.5 N), ``body_thickness_mm`` and ``h`` (zero force 88 s and
+    full reset 175 s after power off); the current comes from the 1 N / 6 s target by
+    bisection.  Chosen, not fitted (the four figures do not identify them; their
+    effect is in docs/gripper.md): ``K_s_MPa``, ``sigma_pre_MPa``, ``wire_length_mm``
+    (geometry; in current drive it scales energy and voltage only), ``R_c`` (the
+    reference actuator's), the lead loss (rig.md).
+    """
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    matrix: GripperMatrix = Field("plain", description="body material: plain Ecoflex 00-30 or with 5 wt % GNP")
+    wire_length_mm: float = Field(60.0, ge=10.0, le=500.0, description="mm, active wire length (arch + tails)")
+    diameter_mm: float = Field(0.65, ge=0.1, le=2.0, description="mm, wire diameter (NiTiCu6, 0.65 mm)")
+    body_thickness_mm: float = Field(2.08298, ge=0.5, le=15.0,
+                                     description="mm, equivalent body thickness around the wire (calibrated)")
+    h: float = Field(4.85512, ge=1.0, le=100.0, description="W/(m^2 K), effective convection (calibrated)")
+    R_c: float = Field(1.5e-3, ge=1e-5, le=0.07, description="K m^2/W, wire/body contact resistance")
+    K_s_MPa: float = Field(4000.0, ge=50.0, le=50000.0,
+                           description="MPa per unit strain, body+fixture spring seen by the wire (chosen)")
+    sigma_pre_MPa: float = Field(25.0, ge=0.0, lt=36.7,
+                                 description="MPa, bias stress of the body on the cold wire (below sigma_s_cr)")
+    g: float = Field(0.0357214507, gt=0.0, le=1.0, description="gripping force per wire force increment (calibrated)")
+    lead_loss_fraction: float = Field(0.095, ge=0.0, lt=0.5,
+                                      description="share of the electrical power lost in the leads (rig.md)")
+    T_amb: float = Field(25.0, ge=-10.0, le=50.0, description="degC, ambient")
+    fixture_gap_mm: float = Field(8.0, ge=8.0, le=8.0,
+                                  description="mm, jaw gap set by the fixtures; the calibration holds for 8 mm only")
+    n_wire: int = Field(4, ge=1, le=32, description="radial cells in the wire")
+    n_body: int = Field(24, ge=2, le=256, description="radial cells in the body")
+    dt: float = Field(0.005, ge=1e-4, le=0.02, description="s, plant step")
+
+    @property
+    def material(self):
+        return MATRICES[MATRIX_MATERIAL[self.matrix]]
+
+    @property
+    def A0(self) -> float:
+        """m^2, wire cross-section."""
+        return math.pi * (0.5e-3 * self.diameter_mm) ** 2
+
+    def actuator(self, R_leads: float = 0.0) -> Actuator:
+        return Actuator(length_mm=self.wire_length_mm, diameter_mm=self.diameter_mm,
+                        thickness_mm=self.body_thickness_mm, R_c=self.R_c, h=self.h, T_amb=self.T_amb,
+                        sigma=self.sigma_pre_MPa, matrix=MATRIX_MATERIAL[self.matrix], R_leads=R_leads)
+
+    def with_matrix(self, matrix: str) -> "GripperDevice":
+        """The same device with another body material: the no-refit prediction."""
+        return GripperDevice(**{**self.model_dump(), "matrix": matrix})
+
+
+class GripperPlant:
+    """The gripper plant: wire + body + blocked jaws, current drive, stepped by ``dt``."""
+
+    drive = "current"
+
+    def __init__(self, device: GripperDevice | None = None):
+        self.device = device or GripperDevice()
+        d = self.device
+        self.dt = d.dt
+        p0 = d.actuator().to_params()
+        R_cold = float(resistance(d.sigma_pre_MPa / d.actuator().wire.D_M
+                                  + d.actuator().wire.eps_L * d.actuator().wire.chi, 1.0, p0))
+        # leads take lead_loss_fraction of the power at the cold wire: R_l / (R_l + R_w) = f
+        self.R_leads = d.lead_loss_fraction / (1.0 - d.lead_loss_fraction) * R_cold
+        self.actuator = d.actuator(self.R_leads)
+        self.p = self.actuator.to_params()
+        self.n_wire = d.n_wire
+        self.faces, self.halves, self.vol = radial_mesh(self.p, d.n_wire, d.n_body)
+        n = d.n_wire + d.n_body
+        self.T = np.empty(n)
+        self.work = np.empty((4, n))
+        self.s = np.zeros(L.N_S)
+        self.s_tmp = np.zeros(L.N_S)
+        self.q = np.zeros(K.N_Q)
+        self.gq = np.zeros(GK.N_GQ)
+        self.gp = np.zeros(GK.N_GP)
+        self.gp[GK.GP_K_S] = d.K_s_MPa
+        self.gp[GK.GP_SIG_PRE] = d.sigma_pre_MPa
+        self.gp[GK.GP_G] = d.g
+        self.gp[GK.GP_A0] = d.A0
+        self.gp[GK.GP_TOL] = 1e-6
+        self.reset()
+
+    # -- lifecycle ---------------------------------------------------------------
+    def reset(self, T0: float | None = None) -> None:
+        """Cold start: uniform T0 (default ambient), wire fully twinned at sigma_pre."""
+        d = self.device
+        T0 = d.T_amb if T0 is None else float(T0)
+        if not (-10.0 <= T0 <= 40.0):
+            raise ValueError(f"T0: {T0} degC; allowed range [-10, 40] degC (the cold, martensitic start)")
+        self.T[:] = T0
+        self.q[:] = 0.0
+        self.gq[:] = 0.0
+        self.q[K.Q_SIGMA] = d.sigma_pre_MPa
+        self.q[K.Q_H] = d.h
+        self.q[K.Q_T1] = self.q[K.Q_T2] = T0
+        sma_init(T0, d.sigma_pre_MPa, 0.0, 1.0, self.s, self.p)
+        self.gp[GK.GP_EPS_PRE] = self.s[L.S_EPS]
+        self.q[K.Q_R_EL] = self.R_el
+
+    def warm(self) -> None:
+        """Compile (or load) every kernel on a copy of the state."""
+        saved = (self.T.copy(), self.s.copy(), self.q.copy(), self.gq.copy())
+        self.step(0.0)
+        self.run(np.zeros(2))
+        out = np.empty(5)
+        GK.run_release(self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
+                       self.faces, self.halves, self.vol, self.work, self.p, out)
+        GK.run_to_force(0.0, 1.0, self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp,
+                        self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+        self.T[:], self.s[:], self.q[:], self.gq[:] = saved
+
+    def _check_current(self, I: float) -> float:
+        I = float(I)
+        if not (0.0 <= I <= 20.0):   # also rejects NaN
+            raise ValueError(f"I: {I!r} A; allowed range [0, 20] A (CPX400DP output)")
+        return I
+
+    def step(self, I: float) -> None:
+        """Advance ``dt`` with supply current ``I`` (A)."""
+        GK.gripper_step(self._check_current(I), self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp,
+                        self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+
+    def run(self, u_seq: np.ndarray) -> np.ndarray:
+        """Step through currents ``u_seq`` in one compiled loop; returns rec (n, 8):
+        t, F, T1, T2, xi, sigma, eps, T_surface."""
+        u_seq = np.ascontiguousarray(u_seq, dtype=np.float64)
+        if u_seq.size and (not np.all(np.isfinite(u_seq)) or u_seq.min() < 0.0 or u_seq.max() > 20.0):
+            raise ValueError("u_seq: currents must be finite and in [0, 20] A")
+        rec = np.empty((u_seq.shape[0], 8))
+        GK.gripper_run(u_seq, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
+                       self.faces, self.halves, self.vol, self.work, self.p, rec)
+        return rec
+
+    def run_to_force(self, I: float, F_target: float = F_TARGET_N, t_max: float = 60.0) -> float:
+        """Constant current until the true force reaches ``F_target``; time (s) or NaN."""
+        return float(GK.run_to_force(self._check_current(I), float(F_target), float(t_max), self.dt, self.T,
+                                     self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire, self.faces,
+                                     self.halves, self.vol, self.work, self.p))
+
+    def release(self, t_max: float = 600.0) -> dict:
+        """Power off until the martensitic transformation is complete (or ``t_max``)."""
+        out = np.empty(5)
+        GK.run_release(float(t_max), self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
+                       self.faces, self.halves, self.vol, self.work, self.p, out)
+        nan2none = lambda v: None if not math.isfinite(v) else float(v)  # noqa: E731
+        return {"release_time_s": nan2none(out[0]), "reset_time_s": nan2none(out[1]),
+                "F_end_N": float(out[2]), "F_min_N": float(out[3]), "xi_at_reset": nan2none(out[4])}
+
+    # -- readouts ------------------------------------------------------------------
+    t = property(lambda self: float(self.q[K.Q_T]))
+    F = property(lambda self: float(self.gq[GK.GQ_F]))
+    T1 = property(lambda self: float(self.q[K.Q_T1]))
+    T2 = property(lambda self: float(self.q[K.Q_T2]))
+    sigma = property(lambda self: float(self.q[K.Q_SIGMA]))
+    eps = property(lambda self: float(self.s[L.S_EPS]))
+    xi_S = property(lambda self: float(self.s[L.S_XI_S]))
+    xi_T = property(lambda self: float(self.s[L.S_XI_T]))
+    xi = property(lambda self: float(self.s[L.S_XI_S] + self.s[L.S_XI_T]))
+    zone = property(lambda self: int(self.s[L.S_ZONE]))
+    I = property(lambda self: float(self.q[K.Q_I]))
+    V = property(lambda self: float(self.q[K.Q_V]))
+    P_in = property(lambda self: float(self.q[K.Q_P]))
+    h = property(lambda self: float(self.q[K.Q_H]))
+    energy_wire = property(lambda self: float(self.q[K.Q_E_EL]))
+    energy_leads = property(lambda self: float(self.gq[GK.GQ_E_LEADS]))
+    energy_supply = property(lambda self: float(self.q[K.Q_E_EL] + self.gq[GK.GQ_E_LEADS]))
+    energy_latent = property(lambda self: float(self.q[K.Q_E_LAT]))
+    energy_air = property(lambda self: float(self.q[K.Q_E_AIR]))
+    eps_pre = property(lambda self: float(self.gp[GK.GP_EPS_PRE]))
+
+    @property
+    def R_el(self) -> float:
+        """Ohm, wire resistance now."""
+        return float(resistance(self.eps, self.xi, self.p))
+
+    @property
+    def R_load(self) -> float:
+        """Ohm, what the supply sees: wire + leads."""
+        return self.R_el + self.R_leads
+
+    @property
+    def M_f_star(self) -> float:
+        return float(M_f_star(self.sigma, self.p))
+
+    def truth(self, out: np.ndarray) -> None:
+        """out[0:8] = T1, T2, xi_S, xi_T, eps, R_el, sigma, h (orca_ctrl.interfaces order)."""
+        out[0] = self.q[K.Q_T1]
+        out[1] = self.q[K.Q_T2]
+        out[2] = self.s[L.S_XI_S]
+        out[3] = self.s[L.S_XI_T]
+        out[4] = self.s[L.S_EPS]
+        out[5] = self.q[K.Q_R_EL]
+        out[6] = self.q[K.Q_SIGMA]
+        out[7] = self.q[K.Q_H]
+
+    def capacities(self) -> np.ndarray:
+        """J/K per radial cell (for energy checks)."""
+        p = self.p
+        rc = np.where(np.arange(self.T.size) < self.n_wire, p[L.P_DENS_W] * p[L.P_C_W],
+                      p[L.P_DENS_MAT] * p[L.P_C_MAT])
+        return rc * self.vol * p[L.P_L0]
+
+    def stored_heat(self) -> float:
+        """J, sensible heat above ambient in wire and body."""
+        return float(np.dot(self.capacities(), self.T - self.device.T_amb))
+
+
+class LoadCellChannel:
+    """The force channel as the source measured it: Burster amplifier with a 5 Hz RC
+    low-pass (first order, backward Euler: stable at any step), sampled by the DAQ."""
+
+    def __init__(self, fc_hz: float = LOAD_CELL_FC_HZ, dt: float = 0.005):
+        if not (0.01 <= fc_hz <= 1000.0):
+            raise ValueError(f"fc_hz: {fc_hz!r} Hz; allowed range [0.01, 1000] Hz")
+        self.a = 2.0 * math.pi * fc_hz * dt
+        self.y = 0.0
+
+    def reset(self, y: float = 0.0) -> None:
+        self.y = float(y)
+
+    def update(self, F: float) -> float:
+        self.y = (self.y + self.a * F) / (1.0 + self.a)
+        return self.y
+
+
+def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, rate_C_per_s: float = 0.05) -> dict:
+    """The device's maximum blocked force: quasi-static heating of the wire from ambient
+    to ``T_max`` (the spring measurements' 25-90 degC cycles), then back to ambient.
+
+    Returns max_force_N, the force at T_max and the force back at ambient (two-way:
+    slightly negative)."""
+    plant = GripperPlant(device)
+    dT = rate_C_per_s * 1.0
+    up = np.arange(device.T_amb, T_max + 1e-9, dT)
+    path = np.concatenate((up, up[::-1]))
+    out = np.empty((path.size, 4))
+    GK.quasi_static(path, plant.s, plant.s_tmp, plant.gp, plant.p, out)
+    return {"max_force_N": float(out[:, 0].max()), "force_at_T_max_N": float(out[up.size - 1, 0]),
+            "force_after_cycle_N": float(out[-1, 0]), "sigma_max_MPa": float(out[:, 1].max()),
+            "_path": path, "_out": out}
+
+
+@functools.lru_cache(maxsize=32)
+def device_current(device: GripperDevice) -> float:
+    """The constant current of ``device`` for 1 N in 6 s (cached: the device is frozen)."""
+    return calibrated_current(device)
+
+
+def plain_current(device: GripperDevice | None = None) -> float:
+    """The calibrated current of the plain device (also used for gnp5: the same supply
+    setting on both devices, so the difference is the material's)."""
+    d = device or GripperDevice()
+    return device_current(d.with_matrix("plain"))
+
+
+def calibrated_current(device: GripperDevice, F_target: float = F_TARGET_N, t_target: float = T_TO_TARGET_S,
+                       I_lo: float = 0.5, I_hi: float = 15.0, tol_s: float = 1e-3) -> float:
+    """Constant current (A) under which the force reaches ``F_target`` in ``t_target`` s
+    from the cold start (the source's choice, by construction): bisection on I, the
+    time to target being decreasing in I."""
+    def t_of(I: float) -> float:
+        pl = GripperPlant(device)
+        t = pl.run_to_force(I, F_target, t_max=4.0 * t_target)
+        return math.inf if math.isnan(t) else t
+    if t_of(I_hi) > t_target:
+        raise ValueError(f"device cannot reach {F_target} N in {t_target} s below {I_hi} A")
+    if t_of(I_lo) < t_target:
+        raise ValueError(f"device reaches {F_target} N faster than {t_target} s already at {I_lo} A")
+    lo, hi = I_lo, I_hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        t = t_of(mid)
+        if t > t_target:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-5:
+            break
+    I = hi
+    # the force is tracked every step: the crossing time is quantised to dt
+    if abs(t_of(I) - t_target) > max(tol_s, device.dt):
+        raise RuntimeError(f"bisection on the current did not reach {t_target} s (got {t_of(I)} s)")
+    return I
+
+
+def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PER_N,
+                    F_ref: float = F_TARGET_N, hold_s: float = HOLD_S, supply_period_s: float = SUPPLY_PERIOD_S,
+                    I_max: float = 10.0, t_grasp_max: float = 60.0, t_release_max: float = 600.0,
+                    record_every: int = 4) -> dict:
+    """The source's gripper protocol with its LabVIEW P loop (rig.md):
+
+    1. constant current ``I_const`` until the measured force reaches ``F_ref``;
+    2. ``hold_s`` of proportional force control, I = K_p (F_ref - F_measured), the
+       supply updated every ``supply_period_s`` (zero-order hold between updates),
+       saturated to [0, I_max] (the one deliberate clamp: the supply's range; the
+       number of saturated updates is reported);
+    3. power off until the martensitic transformation is complete.
+
+    Metrics on the true force; the loop sees the load cell's filtered force.
+    """
+    if not (0.0 < I_const <= 20.0):
+        raise ValueError(f"I_const: {I_const!r} A; allowed range (0, 20] A")
+    if not (0.0 <= K_p <= 1000.0):
+        raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
+    plant = GripperPlant(device)
+    dt = plant.dt
+    ticks = int(round(supply_period_s / dt))
+    if ticks < 1 or abs(ticks * dt - supply_period_s) > 1e-9:
+        raise ValueError(f"supply_period_s: {supply_period_s!r} s must be a multiple of dt = {dt} s")
+    cell = LoadCellChannel(dt=dt)
+    recs = []
+    # 1. constant current; the source's program stops it on the measured force
+    t_target = None
+    n_max = int(t_grasp_max / dt)
+    k = 0
+    while k < n_max:
+        plant.step(I_const)
+        k += 1
+        Fm = cell.update(plant.F)
+        if t_target is None and plant.F >= F_ref:
+            t_target = plant.t
+        if k % record_every == 0:
+            recs.append((plant.t, plant.F, Fm, plant.I, plant.V, plant.T1, plant.T2, plant.xi, plant.sigma))
+        if Fm >= F_ref:
+            break
+    if t_target is None and plant.F < F_ref:
+        return {"time_to_target_s": None, "reached": False}
+    t_switch = plant.t
+    E_grasp = plant.energy_supply
+    # 2. P hold at 10 Hz
+    err2 = 0.0
+    n_err = 0
+    saturated = 0
+    peak = plant.F
+    n_hold = int(round(hold_s / dt))
+    I_cmd = 0.0
+    for j in range(n_hold):
+        if j % ticks == 0:
+            I_cmd = K_p * (F_ref - cell.y)
+            if I_cmd < 0.0 or I_cmd > I_max:
+                saturated += 1
+                I_cmd = min(max(I_cmd, 0.0), I_max)
+        plant.step(I_cmd)
+        Fm = cell.update(plant.F)
+        err2 += (plant.F - F_ref) ** 2
+        n_err += 1
+        peak = max(peak, plant.F)
+        if (k + j + 1) % record_every == 0:
+            recs.append((plant.t, plant.F, Fm, plant.I, plant.V, plant.T1, plant.T2, plant.xi, plant.sigma))
+    E_total = plant.energy_supply
+    t_off = plant.t
+    # 3. power off, recorded in one compiled run
+    n_rel = int(t_release_max / dt)
+    rec_rel = plant.run(np.zeros(n_rel))
+    F_rel = rec_rel[:, 1]
+    idx0 = np.nonzero(F_rel <= 0.0)[0]
+    release = float(rec_rel[idx0[0], 0] - t_off) if idx0.size else None
+    w = plant.actuator.wire
+    sig = rec_rel[:, 5]
+    Mf = np.where(sig > w.sigma_f_cr, w.M_s + (sig - w.sigma_f_cr) / w.C_M, w.M_f)   # M_f*(sigma)
+    idx1 = np.nonzero(rec_rel[:, 2] <= Mf)[0]
+    reset = float(rec_rel[idx1[0], 0] - t_off) if idx1.size else None
+    peak = max(peak, float(F_rel.max()))
+    rel_rec = rec_rel[::record_every]
+    for r in rel_rec:
+        recs.append((r[0], r[1], math.nan, 0.0, 0.0, r[2], r[3], r[4], r[5]))
+    return {
+        "time_to_target_s": t_target,
+        "switch_time_s": t_switch,
+        "holding_rms_error_N": math.sqrt(err2 / max(n_err, 1)),
+        "energy_J": E_total,
+        "energy_grasp_J": E_grasp,
+        "energy_hold_J": E_total - E_grasp,
+        "release_time_s": release,
+        "reset_time_s": reset,
+        "peak_force_N": peak,
+        "min_force_after_release_N": float(F_rel.min()),
+        "saturated_updates": saturated,
+        "reached": True,
+        "_records": np.array(recs),
+    }
+
+
+RECORD_COLUMNS = ("t", "F", "F_measured", "I", "V", "T1", "T2", "xi", "sigma")
