@@ -440,12 +440,11 @@ class VirtualSupplyServer:
         self.stop()
 
     def stop(self) -> None:
-        srv, self._server = self._server, None
+        srv = self._server
         if srv is None:
             return
-        srv.shutdown()
-        self._server = srv
-        self._drop_clients()
+        srv.shutdown()              # no new connections
+        self._drop_clients()        # existing ones see EOF / reset
         self._server = None
         srv.server_close()
         if self._thread is not None:
