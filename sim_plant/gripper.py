@@ -447,3 +447,69 @@ def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PE
 
 
 RECORD_COLUMNS = ("t", "F", "F_measured", "I", "V", "T1", "T2", "xi", "sigma")
+
+
+class GripperSimRig:
+    """The gripper plant behind ``drivers.interface.Rig`` (kind ``sim``), current drive.
+
+    ``read`` gives the load cell's filtered force (S_FORCE), the supply's V and I, and
+    the true wire strain (S_STRAIN, for the wire-track scene); ``advance`` steps the
+    plant one ``dt`` with the last ``write`` held.  The loop owner calls read ->
+    write -> advance once per tick (pace ``fast``: no clock involved).
+    """
+
+    kind = "sim"
+
+    def __init__(self, plant: GripperPlant | None = None, T0: float | None = None):
+        from drivers.interface import DRIVE_CURRENT
+        self.plant = plant or GripperPlant()
+        self.drive = DRIVE_CURRENT
+        self.cell = LoadCellChannel(dt=self.plant.dt)
+        self.T0 = T0
+        self.u = 0.0
+        self.safe = True
+        self.reads = 0
+        self.steps = 0
+
+    def start(self) -> None:
+        self.plant.reset(self.T0)
+        self.cell.reset(0.0)
+        self.u = 0.0
+        self.safe = False
+
+    def read(self, out: np.ndarray) -> None:
+        from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID
+        pl = self.plant
+        out[S_T] = pl.t
+        out[S_FORCE] = self.cell.y
+        out[S_STRAIN] = pl.eps
+        out[S_V] = pl.V
+        out[S_I] = pl.I
+        out[S_AGE] = 0.0
+        out[S_VALID] = 1.0
+        self.reads += 1
+
+    def write(self, u: float) -> None:
+        u = float(u)
+        if not (0.0 <= u <= 20.0):
+            raise ValueError(f"u: {u!r} A; allowed range [0, 20] A")
+        self.u = 0.0 if self.safe else u
+
+    def advance(self, t: float, dt: float) -> None:
+        self.plant.step(self.u)
+        self.cell.update(self.plant.F)
+        self.steps += 1
+
+    def safe_state(self) -> None:
+        self.u = 0.0
+        self.safe = True
+
+    def stop(self) -> None:
+        self.safe_state()
+
+    def health(self) -> dict:
+        return {"kind": self.kind, "u": self.u, "safe": self.safe, "reads": self.reads, "steps": self.steps,
+                "plant_t_s": self.plant.t}
+
+    def truth(self, out: np.ndarray) -> None:
+        self.plant.truth(out)

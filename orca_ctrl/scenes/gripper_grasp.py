@@ -1,0 +1,301 @@
+"""The gripper-grasp scene (scenes.md): the Orca gripper on its rig, the source's protocol.
+
+Protocol (rig.md): start cold at 25 degC, jaws blocked by the fixtures 8 mm apart;
+constant current until the measured force reaches 1 N (the plain device's calibrated
+current, 1 N in 6 s; the graphene device gets the same current, so the difference
+is the material's); 6 s holding 1 N; power off and release.
+
+Holding controllers:
+- ``p``: the source's proportional force loop, I = K_p (1 N - F_measured) with
+  K_p = 60 A/N, the supply updated at 10 Hz (the service's force controller,
+  ``orca_ctrl.controllers`` kind ``force``, recomputed every 20 ticks of 5 ms and
+  held).  K_p is read as A/N: the loop commands the supply in current and reads
+  the force in newtons; the steady error it leaves (I_hold / K_p, a few 10 mN) is
+  what a P loop without bias must leave.
+- ``vpi``: our filter + variable PI at 200 Hz.  The EKF (``orca_ctrl.estimator``,
+  force measurement through its affine force hook F = g A0 (sigma - sigma_pre))
+  estimates the state from the load cell; the force error is mapped to the strain
+  error of the spring model (eps = eps_pre - (sigma - sigma_pre)/K_s), so the
+  variable PI's zone logic and gains act on the same quantity as on the wire
+  (gains converted from V to A at equal Joule power, see docs/gripper.md).
+
+Metrics (scenes.md), on the plant's true force where a plant exists (sim, HIL twin),
+else on the measured force: time_to_target_s, holding_rms_error_N, energy_J (supply
+energy during grasp and hold, leads included), release_time_s (power off to zero
+force), reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
+null on hardware, where T1 is not known), peak_force_N.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.interface import S_FORCE, S_I, S_V, new_sample
+from orca_ctrl.interfaces import N_X, X_EPS, X_SIGMA
+from sim_plant import gripper as G
+
+CONTROLLERS = ("p", "vpi")
+MATRICES = ("plain", "gnp5")
+RIGS = ("sim", "hil")
+
+DT = 0.005
+P_EVERY = 20                 # ticks: 10 Hz supply update of the source's loop
+I_MAX_A = 10.0               # A, controller saturation (CPX400DP range 20 A; the wire needs < 10 A)
+# V -> A at equal Joule power per length: the reference actuator's 2 V saturation
+# (100 mm, ~0.27 Ohm) gives the same W/m as about 7.8 A in the 0.65 mm wire.
+A_PER_V = 3.9
+
+
+def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name}: {value!r}; allowed one of {', '.join(allowed)}")
+
+
+class _ForceTruth:
+    """What only a plant knows (sim plant or HIL twin): true force, T1, M_f*, energy."""
+
+    def __init__(self, plant: G.GripperPlant):
+        self.plant = plant
+
+    F = property(lambda self: self.plant.F)
+    reset_done = property(lambda self: self.plant.T1 <= self.plant.M_f_star)
+    energy = property(lambda self: self.plant.energy_supply)
+
+
+def make_p_controller(K_p: float = G.K_P_A_PER_N, I_max: float = I_MAX_A):
+    from orca_ctrl.controllers import make_controller
+    return make_controller({"kind": "force", "K_p_force": K_p, "u0_force": 0.0, "u_sat": I_max,
+                            "force_every": P_EVERY})
+
+
+class VPIForce:
+    """Filter + variable PI on force (200 Hz).  ``update(F_ref, sample, u_prev, dt)``."""
+
+    def __init__(self, device: G.GripperDevice, plant_for_params: G.GripperPlant, I_max: float = I_MAX_A):
+        from orca_ctrl.controllers import VPI_GAINS, make_controller
+        from orca_ctrl.estimator import EKFSettings, make_estimator
+        from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES
+
+        d = device
+        self.gA = d.g * d.A0 * 1e6          # N per MPa
+        self.K_s = d.K_s_MPa
+        self.sigma_pre = d.sigma_pre_MPa
+        self.eps_pre = plant_for_params.eps_pre
+        mp = [0.0] * (1 + N_X)
+        mp[0] = -self.gA * self.sigma_pre
+        mp[1 + X_SIGMA] = self.gA
+        Q = list((1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4))
+        Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
+        Q[7] = 0.0             # h: known from the calibration
+        st = EKFSettings(measurement="force", drive="current", Q_diag=tuple(Q), R=1e-4, T0_C=d.T_amb,
+                         sigma0_MPa=self.sigma_pre, h0=d.h, xi_S0=0.0, xi_T0=1.0,
+                         measurement_params=tuple(mp), y_min=-5.0, y_max=5.0)
+        self.est = make_estimator(st, actuator=plant_for_params.actuator)
+        gains = {CONTROLLER_ZONE_NAMES[cz]: (kp * A_PER_V, ki * A_PER_V) for cz, (kp, ki) in VPI_GAINS.items()}
+        self.ctrl = make_controller({"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains,
+                                     "K_TC": 0.5 * A_PER_V}, actuator=plant_for_params.actuator)
+        self.x = np.zeros(N_X)
+
+    def eps_of_force(self, F: float) -> float:
+        """Wire strain the spring model gives at force F."""
+        return self.eps_pre - (F / self.gA) / self.K_s
+
+    def observe(self, u_prev: float, sample: np.ndarray, dt: float) -> None:
+        self.est.update(u_prev, sample, dt)
+
+    def command(self, F_ref: float, dt: float) -> float:
+        x = self.x
+        x[:] = self.est.x
+        # feedback: the strain the spring implies at the filtered force (sigma estimate)
+        x[X_EPS] = self.eps_pre - (x[X_SIGMA] - self.sigma_pre) / self.K_s
+        return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, self.est.zone, dt))
+
+    def force_estimate(self) -> float:
+        return self.gA * (self.est.x[X_SIGMA] - self.sigma_pre)
+
+
+def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDevice, *,
+                 truth: _ForceTruth | None = None, pace: str = "fast", dt: float = DT, K_p: float = G.K_P_A_PER_N,
+                 F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
+                 t_release_max: float = 400.0, record_every: int = 4,
+                 params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None) -> dict:
+    """The protocol on any ``drivers.interface.Rig`` in current drive (sim fast, HIL realtime).
+
+    The loop owner calls read -> control -> write -> advance every ``dt``; in
+    ``realtime`` it sleeps to absolute deadlines (the HIL twin steps itself)."""
+    _check("controller", controller, CONTROLLERS)
+    _check("pace", pace, ("fast", "realtime"))
+    sample = new_sample()
+    vpi = VPIForce(device, params_plant or G.GripperPlant(device)) if controller == "vpi" else None
+    pc = make_p_controller(K_p) if controller == "p" else None
+    x_dummy = np.zeros(N_X)
+    rec = []
+    phase = 1
+    k = 0
+    t = 0.0
+    u = 0.0
+    t_target = t_switch = t_off = None
+    t_release = t_reset = None
+    E_meas = 0.0
+    E_at_off = None
+    err2 = 0.0
+    n_err = 0
+    peak = -math.inf
+    F_min_after = math.inf
+    rig.start()
+    E0 = truth.energy if truth is not None else 0.0
+    next_t = time.monotonic()
+    try:
+        while True:
+            if pace == "realtime":
+                next_t += dt
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            rig.read(sample)
+            Fm = float(sample[S_FORCE])
+            F = truth.F if truth is not None else Fm
+            if math.isfinite(sample[S_V]) and math.isfinite(sample[S_I]):
+                E_meas += sample[S_V] * sample[S_I] * dt
+            if vpi is not None:
+                vpi.observe(u, sample, dt)
+            peak = max(peak, F)
+            if phase == 1:
+                if t_target is None and F >= F_ref:
+                    t_target = t
+                if Fm >= F_ref:
+                    phase, t_switch = 2, t
+                elif t >= t_grasp_max:
+                    break
+            if phase == 2:
+                if t - t_switch >= hold_s - 0.5 * dt:
+                    phase, t_off = 3, t
+                    E_at_off = (truth.energy - E0) if truth is not None else E_meas
+                else:
+                    err2 += (F - F_ref) ** 2
+                    n_err += 1
+            if phase == 3:
+                F_min_after = min(F_min_after, F)
+                ts = t - t_off
+                if t_release is None and F <= 0.0:
+                    t_release = ts
+                if t_reset is None and truth is not None and truth.reset_done:
+                    t_reset = ts
+                if (t_release is not None and (t_reset is not None or truth is None)) or ts >= t_release_max:
+                    break
+            if phase == 1:
+                u = I_const
+            elif phase == 2:
+                if pc is not None:
+                    u = float(pc.update(F_ref, Fm, x_dummy, 0, dt))
+                else:
+                    u = vpi.command(F_ref, dt)
+            else:
+                u = 0.0
+            rig.write(u)
+            rig.advance(t, dt)
+            if k % record_every == 0:
+                rec.append((t, F, Fm, u, sample[S_V], sample[S_I],
+                            vpi.force_estimate() if vpi is not None else math.nan))
+            if on_tick is not None:
+                on_tick(t, phase)
+            k += 1
+            t = k * dt
+    finally:
+        rig.safe_state()
+        rig.stop()
+    return {
+        "time_to_target_s": t_target,
+        "switch_time_s": t_switch,
+        "holding_rms_error_N": math.sqrt(err2 / n_err) if n_err else None,
+        "energy_J": E_at_off,
+        "release_time_s": t_release,
+        "reset_time_s": t_reset,
+        "peak_force_N": peak if math.isfinite(peak) else None,
+        "min_force_after_release_N": F_min_after if math.isfinite(F_min_after) else None,
+        "estimator": vpi.est.stats() if vpi is not None else None,
+        "controller_stats": (vpi.ctrl.stats() if vpi is not None else pc.stats()),
+        "rig_health": rig.health(),
+        "_records": np.array(rec),
+    }
+
+
+def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim", *,
+                  K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
+                  hil_options: dict | None = None) -> dict:
+    """Run the scene; returns the metrics (and ``_records`` for the plot)."""
+    _check("matrix", matrix, MATRICES)
+    _check("controller", controller, CONTROLLERS)
+    _check("rig", rig, RIGS)
+    if not (0.0 <= K_p <= 1000.0):
+        raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
+    base = device or G.GripperDevice()
+    dev = base.with_matrix(matrix)
+    I_cal = G.plain_current(base)
+    t0 = time.perf_counter()
+    if rig == "sim":
+        plant = G.GripperPlant(dev)
+        r = run_protocol(G.GripperSimRig(plant), I_cal, controller, dev, truth=_ForceTruth(plant), K_p=K_p,
+                         t_release_max=t_release_max)
+        rig_block = {"kind": "sim"}
+    else:
+        from orca_ctrl.hil import build_hil_rig
+        plant = G.GripperPlant(dev)
+        hil = build_hil_rig(plant=plant, **(hil_options or {}))
+        r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", K_p=K_p,
+                         t_release_max=t_release_max)
+        h = r["rig_health"]
+        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors")}
+    mf = G.max_force(dev)
+    out = {
+        "matrix": matrix, "controller": controller, "rig": rig_block,
+        "current_A": I_cal,
+        "current_note": "calibrated on the plain device (1 N in 6 s); the gnp5 device runs the same current",
+        "time_to_target_s": r["time_to_target_s"],
+        "holding_rms_error_N": r["holding_rms_error_N"],
+        "energy_J": r["energy_J"],
+        "release_time_s": r["release_time_s"],
+        "reset_time_s": r["reset_time_s"],
+        "peak_force_N": r["peak_force_N"],
+        "max_force_N": mf["max_force_N"],
+        "min_force_after_release_N": r["min_force_after_release_N"],
+        "K_p_A_per_N": K_p if controller == "p" else None,
+        "supply_update_hz": 1.0 / (P_EVERY * DT) if controller == "p" else 1.0 / DT,
+        "controller_stats": r["controller_stats"],
+        "estimator": r["estimator"],
+        "model": "radial",
+        "model_reason": (f"body {dev.body_thickness_mm:.2f} mm thick: physics.md admits the lumped model "
+                         "for 1 mm sheaths only"),
+        "wall_s": time.perf_counter() - t0,
+        "_records": r["_records"],
+    }
+    return out
+
+
+RECORD_COLUMNS = ("t", "F", "F_measured", "u", "V", "I", "F_estimate")
+
+
+def plot(res: dict, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rec = res["_records"]
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax[0].plot(rec[:, 0], rec[:, 1], label="F (true)")
+    ax[0].plot(rec[:, 0], rec[:, 2], label="F (load cell)", alpha=0.7)
+    if np.isfinite(rec[:, 6]).any():
+        ax[0].plot(rec[:, 0], rec[:, 6], label="F (filter)", alpha=0.7)
+    ax[0].axhline(1.0, color="k", lw=0.5)
+    ax[0].set_ylabel("force, N")
+    ax[0].legend()
+    ax[1].plot(rec[:, 0], rec[:, 3], label="I command")
+    ax[1].set_ylabel("current, A")
+    ax[1].set_xlabel("t, s")
+    fig.suptitle(f"gripper-grasp {res['matrix']} / {res['controller']} ({res['rig']['kind']})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
