@@ -137,13 +137,14 @@ class _Setting:
 
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
+        # Reply patterns per channel, compiled once (the worker polls these).
+        self._pat = {ch: re.compile(rf"^{self.prefix.format(ch=ch)} {_NUM}$") for ch in (1, 2)}
 
     def __get__(self, obj: "CPX400DP | None", owner: type) -> Any:
         if obj is None:
             return self
         ch = obj.channel
-        pat = re.compile(rf"^{self.prefix.format(ch=ch)} {_NUM}$")
-        return obj._query_float(self.get_cmd.format(ch=ch), pat, f"{self.prefix.format(ch=ch)} 1.000")
+        return obj._query_float(self.get_cmd.format(ch=ch), self._pat[ch], f"{self.prefix.format(ch=ch)} 1.000")
 
     def __set__(self, obj: "CPX400DP", value: float) -> None:
         v = strict_range(self.field, value, self.lo, self.hi, self.unit)
@@ -230,7 +231,8 @@ class CPX400DP:
         try:
             self.transport.write(cmd)
         except DriverError as e:
-            raise self._fail(e)
+            self._fail(e)
+            raise
         self.writes += 1
 
     def _query(self, cmd: str) -> str:
@@ -248,7 +250,8 @@ class CPX400DP:
             self._try_resync(e)
             raise
         except DriverError as e:
-            raise self._fail(e)
+            self._fail(e)
+            raise
         self.last_query_s = time.perf_counter() - t0
         self.queries += 1
         return reply

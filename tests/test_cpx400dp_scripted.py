@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -402,4 +403,31 @@ def test_worker_request_off():
     w.step()
     assert w.output_off_confirmed is True
     d.stop()
+    fake.assert_done()
+
+
+OFF = [("OP1 0", None), ("OP1?", "0")]
+
+
+@pytest.mark.parametrize("fault_steps,match", [
+    ([("V1O?", "#$%")] + RESYNC, "unexpected reply"),
+    ([("V1O?", b"12.0")] + RESYNC, "partial line"),
+    ([("V1O?", b"12.000V\n")] + RESYNC, "ends without"),
+    ([("V1O?", DROP), REOPEN], "connection lost"),     # off is sent on the reopened link
+])
+def test_worker_fault_paths_switch_output_off(fault_steps, match):
+    w, d, fake, clk = worker(fault_steps + OFF + STOP)
+    w.step()
+    assert w.faulted and re.search(match, w.fault)
+    assert w.output_off_confirmed is True
+    d.stop()
+    fake.assert_done()
+
+
+def test_worker_drop_without_reopen_reports_off_unconfirmed():
+    w, d, fake, clk = worker([("V1O?", DROP), REOPEN_FAIL])
+    w.step()
+    assert w.faulted and "connection lost" in w.fault
+    assert w.output_off_confirmed is False
+    d.stop()          # link gone: nothing to send, must not raise or hang
     fake.assert_done()

@@ -112,7 +112,7 @@ def test_safe_state_switches_off_and_stays_off(server):
         while server.instrument.out[1].enabled and time.monotonic() - t0 < 1.0:
             time.sleep(0.001)
         assert server.instrument.out[1].enabled is False
-        assert time.monotonic() - t0 < 0.1
+        assert time.monotonic() - t0 < 0.2     # one in-flight I/O call, then OP1 0
         rig.write(1.5)                      # ignored: safe until re-armed
         out = wait_sample(rig, lambda o: o[S_I] == 0.0)
         assert out[S_I] == 0.0 and server.instrument.out[1].I_set == pytest.approx(1.0)

@@ -147,7 +147,7 @@ def test_lowpass_step_response_is_first_order():
     # After one time constant, 63 % of the step (the exact discretisation has no lag error).
     k = int(round(tau_samples))
     assert y[k] == pytest.approx(1 - math.exp(-k / tau_samples), rel=1e-6)
-    assert all(b >= a for a, b in zip(y, y[1:]))   # monotone: no overshoot
+    assert all(b >= a for a, b in zip(y[:-1], y[1:], strict=True))   # monotone: no overshoot
     assert LowPass(1, None, fs).alpha == 1.0
 
 

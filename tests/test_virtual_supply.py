@@ -7,7 +7,6 @@ import pytest
 
 from drivers.cpx400dp import (
     InstrumentError,
-    ReplyError,
     SupplyWorker,
     TransportTimeout,
     measure_supply,

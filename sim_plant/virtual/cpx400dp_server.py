@@ -21,7 +21,7 @@ import socket
 import socketserver
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 IDN = "THURLBY THANDAR, CPX400DP, 0, 1.00-4.00"
