@@ -1,0 +1,55 @@
+"""``orca-ctrl scene gripper-grasp``: the Orca gripper protocol (scenes.md, rig.md)."""
+from __future__ import annotations
+
+from typing import Optional
+
+import typer
+
+from .common import EXIT_FAULT, bad_input, emit, log
+
+
+def _choice(field: str, value: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise bad_input(f"{field}: {value!r} is not allowed; allowed one of: {', '.join(allowed)}")
+    return value
+
+
+def register(app: typer.Typer, scene_app: typer.Typer) -> None:
+    @scene_app.command("gripper-grasp")
+    def gripper_grasp_cmd(
+        matrix: str = typer.Option("plain", "--matrix", help="body material: plain | gnp5 (5 wt % graphene)"),
+        controller: str = typer.Option("p", "--controller",
+                                       help="holding controller: p (source's 10 Hz P loop, K_p = 60 A/N) | "
+                                            "vpi (our filter + variable PI at 200 Hz)"),
+        rig: str = typer.Option("sim", "--rig", help="sim (fast, simulated plant) | hil (real driver stack "
+                                "against the virtual CPX400DP and load cell on loopback, real time)"),
+        k_p: float = typer.Option(60.0, "--kp", help="A/N, gain of the P loop [0, 1000]"),
+        t_release_max: float = typer.Option(400.0, "--t-release-max",
+                                            help="s, longest wait after power off [1, 3600]"),
+        json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
+        plot: Optional[str] = typer.Option(None, "--plot", help="write a PNG of the run"),
+    ):
+        """Grasp to 1 N at the calibrated constant current, hold 6 s, power off and release."""
+        _choice("matrix", matrix, ("plain", "gnp5"))
+        _choice("controller", controller, ("p", "vpi"))
+        _choice("rig", rig, ("sim", "hil"))
+        if not (0.0 <= k_p <= 1000.0):
+            raise bad_input(f"kp: {k_p!r} A/N is out of range; allowed range [0, 1000] A/N")
+        if not (1.0 <= t_release_max <= 3600.0):
+            raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
+        from orca_ctrl.scenes.gripper_grasp import gripper_grasp, plot as plot_run
+        from drivers.interface import RigFault
+
+        if rig == "hil":
+            log("gripper-grasp on the HIL rig runs in real time (grasp + hold + release: a few minutes)")
+        try:
+            res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max)
+        except ValueError as e:
+            raise bad_input(str(e))
+        except RigFault as e:
+            log(f"error: rig fault: {e}")
+            raise typer.Exit(EXIT_FAULT)
+        if plot:
+            plot_run(res, plot)
+        res.pop("_records", None)
+        emit(res, json)
