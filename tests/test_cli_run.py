@@ -1,0 +1,58 @@
+"""``orca-ctrl run`` through the real command line (subprocess)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from orca_ctrl.runlog import read_ticks
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = {"ticks", "missed_deadlines", "lateness_us_p50", "lateness_us_p99", "lateness_us_max", "compute_us_p99",
+        "published", "dropped_telemetry", "faults", "safe_state", "log_path"}
+
+
+def cli(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_run_fast_json_summary(tmp_path):
+    r = cli("run", "--pace", "fast", "--duration", "5", "--no-zenoh", "--json", "--log", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)                      # exactly one JSON object on stdout
+    assert set(out) == KEYS
+    assert out["ticks"] == 1000 and out["missed_deadlines"] == 0
+    assert out["lateness_us_p50"] == 0.0 and out["lateness_us_max"] == 0.0     # virtual clock: never late
+    assert 0.0 < out["compute_us_p99"] < 5000.0
+    assert out["published"] == 0 and out["dropped_telemetry"] == 0            # --no-zenoh
+    assert out["faults"] == [] and out["safe_state"] == {"reached": False, "ticks_after_detection": None}
+    tab = read_ticks(out["log_path"])
+    assert tab.num_rows == 1000                     # fast pace logs every tick (no drops)
+    eps = tab.column("true_eps").to_numpy()
+    assert eps[0] > 0.05 and abs(eps[380] - 0.01) < 0.003   # heated from 5.5 % to the 1 % reference
+    assert Path(out["log_path"]).parent == tmp_path
+
+
+def test_run_with_injected_fault_reports_it_and_exits_1(tmp_path):
+    r = cli("run", "--pace", "fast", "--duration", "3", "--no-zenoh", "--json", "--log", str(tmp_path),
+            "--inject", "nan@1.5")
+    assert r.returncode == 1, r.stderr
+    out = json.loads(r.stdout)
+    assert [f["fault"] for f in out["faults"]] == ["invalid_reading"]
+    assert 1.5 <= out["faults"][0]["t"] <= 1.6
+    assert out["safe_state"]["reached"] is True and out["safe_state"]["ticks_after_detection"] <= 2
+    u = read_ticks(out["log_path"]).column("u").to_numpy()
+    assert u[int(1.6 / 0.005):].max() == 0.0
+
+
+def test_plot_from_the_run_log(tmp_path):
+    r = cli("run", "--pace", "fast", "--duration", "4", "--no-zenoh", "--json", "--log", str(tmp_path))
+    log = json.loads(r.stdout)["log_path"]
+    png = tmp_path / "run.png"
+    r = cli("plot", log, "-o", str(png), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["ticks"] == 800 and res["energy_J"] > 1.0
+    assert png.stat().st_size > 20_000
+    r = cli("plot", str(tmp_path / "nope"), "-o", str(png))
+    assert r.returncode == 2 and "LOGFILE" in r.stderr

@@ -1,0 +1,110 @@
+"""Run folder: contents, readability by pyarrow/polars-style readers, and crash safety under SIGKILL."""
+import json
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+from orca_ctrl.config import OrcaConfig, config_from_dict, to_json, to_toml
+from orca_ctrl.loop import COL, COLUMNS, RecordRing
+from orca_ctrl.runlog import RunLog, make_run_dir, read_events, read_ticks
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fill(ring, n, start=0):
+    for k in range(start, start + n):
+        row = ring.buf[ring.written % ring.capacity]
+        row[:] = k
+        row[COL["tick"]] = k
+        row[COL["t"]] = k * 0.005
+        ring.written += 1
+
+
+def test_run_folder_contents_and_round_trip(tmp_path):
+    ring = RecordRing(256)
+    events = deque()
+    d = make_run_dir(tmp_path, "sim")
+    assert d.name.endswith("-sim")
+    cfg = OrcaConfig()
+    log = RunLog(d, ring, events, flush_s=0.2)
+    log.write_static(to_toml(cfg), to_json(cfg))
+    log.start()
+    fill(ring, 100)
+    events.append({"kind": "started", "t": 0.0})
+    time.sleep(0.5)
+    fill(ring, 50, 100)
+    events.append({"kind": "stopped", "t": 0.75, "x": np.float64(1.5)})
+    log.close({"ticks": 150})
+    tab = read_ticks(d)
+    assert tab.column_names == list(COLUMNS)
+    assert tab.num_rows == 150 and log.batches >= 2
+    assert tab.column("tick").to_pylist() == list(range(150))
+    assert tab.schema.field("tick").type == pa.int64() and tab.schema.field("u").type == pa.float64()
+    # the plain pyarrow stream reader reads it too (what pandas/polars use underneath)
+    with pa.OSFile(str(d / "ticks.arrows")) as f:
+        assert pa.ipc.open_stream(f).read_all().num_rows == 150
+    assert [e["kind"] for e in read_events(d)] == ["started", "stopped"]
+    assert OrcaConfig.model_validate(tomllib.loads((d / "config.toml").read_text())) == cfg
+    v = json.loads((d / "versions.json").read_text())
+    assert {"python", "numpy", "numba", "zenoh", "pyarrow", "orca-ctrl"} <= set(v)
+    assert json.loads((d / "summary.json").read_text())["log_rows"] == 150
+
+
+def test_lagging_writer_drops_oldest_and_counts(tmp_path):
+    ring = RecordRing(64)
+    log = RunLog(make_run_dir(tmp_path, "x"), ring, deque(), flush_s=1.0, queue_size=32)
+    fill(ring, 100)                    # nobody drained: only the newest 32 survive
+    log.flush()
+    log.close()
+    tab = read_ticks(log.dir)
+    assert tab.column("tick").to_pylist() == list(range(68, 100))
+    assert log.dropped == 68
+
+
+def test_flush_interval_is_validated(tmp_path):
+    with pytest.raises(ValueError, match="flush_s"):
+        RunLog(tmp_path, RecordRing(16), deque(), flush_s=2.0)
+
+
+def test_sigkill_loses_at_most_about_one_second(tmp_path):
+    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json", "--log", str(tmp_path)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        ticks = None
+        while time.monotonic() < deadline and ticks is None:
+            found = list(tmp_path.glob("*/ticks.arrows"))
+            if found and found[0].stat().st_size > 30_000:
+                ticks = found[0]
+            time.sleep(0.05)
+        assert ticks is not None, "the run never started logging"
+        time.sleep(2.3)
+        kill_wall = time.time()
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        p.stdout.close()
+        p.stderr.close()
+    assert p.returncode == -signal.SIGKILL
+    run_dir = ticks.parent
+    tab = read_ticks(run_dir)                  # no end-of-stream marker: still readable
+    assert ticks.read_bytes()[-8:] != b"\xff\xff\xff\xff\x00\x00\x00\x00"
+    started = next(e for e in read_events(run_dir) if e["kind"] == "started")
+    t = tab.column("t").to_numpy()
+    assert np.all(np.diff(t) > 0)
+    run_time_at_kill = kill_wall - started["wall"]
+    lost_s = run_time_at_kill - t[-1]
+    assert tab.num_rows > 400
+    assert -0.05 < lost_s <= 1.1, f"lost {lost_s:.3f} s of ticks"
+    # the folder is usable as it is: config and versions were written up front
+    assert (run_dir / "config.toml").exists() and (run_dir / "versions.json").exists()

@@ -1,0 +1,221 @@
+"""Telemetry and commands over a real zenoh session on loopback (a unique port per test)."""
+import json
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from orca_ctrl.config import config_from_dict
+from orca_ctrl.loop import run_service
+from orca_ctrl.telemetry import client_config, validate_command
+
+ROOT = Path(__file__).resolve().parents[1]
+STATE_FIELDS = {"t", "ref", "y", "u", "T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h", "zone",
+                "controller_zone", "true", "schema"}
+TRUE_FIELDS = {"T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h"}
+
+SLOW_SUBSCRIBER = r"""
+import json, sys, time, zenoh
+from orca_ctrl.telemetry import client_config
+port, delay, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+n = 0
+def cb(sample):
+    global n
+    n += 1
+    time.sleep(delay)          # a subscriber far slower than 200 Hz
+with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
+    sub = s.declare_subscriber("orca/sim/state", cb)
+    print("ready", flush=True)
+    time.sleep(seconds)
+    print(json.dumps({"received": n}), flush=True)
+"""
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(autouse=True)
+def _restore_switch_interval():
+    old = sys.getswitchinterval()
+    yield
+    sys.setswitchinterval(old)
+
+
+def service_thread(cfg, **kw):
+    """run_service in a thread (the test thread stays free); returns (thread, box)."""
+    box = {"ready": threading.Event()}
+
+    def target():
+        try:
+            box["summary"] = run_service(cfg, install_signals=False,
+                                         on_ready=lambda info: box["ready"].set(), **kw)
+        except BaseException as e:  # noqa: BLE001 - surfaced by the test
+            box["error"] = e
+            box["ready"].set()
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    assert box["ready"].wait(60), "service did not start"
+    assert "error" not in box, box.get("error")
+    return th, box
+
+
+def cfg_for(port, **sections):
+    base = {"telemetry": {"listen": f"tcp/127.0.0.1:{port}"}, "logging": {"enabled": False},
+            "loop": {"gc_freeze": False}}
+    for k, v in sections.items():
+        base.setdefault(k, {}).update(v)
+    return config_from_dict(base)
+
+
+def test_subscriber_process_receives_every_state_field_and_disabled_commands_are_rejected(tmp_path):
+    port = free_port()
+    svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json",
+                            "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path)],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end:      # wait until the service listens
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                break
+            except OSError:
+                time.sleep(0.1)
+        mon = subprocess.run([sys.executable, "-m", "orca_ctrl", "monitor", "--connect", f"tcp/127.0.0.1:{port}",
+                              "--key", "orca/sim/state", "--count", "40", "--timeout", "10", "--json"],
+                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert mon.returncode == 0, mon.stderr
+        msgs = [json.loads(line) for line in mon.stdout.splitlines()]
+        assert len(msgs) == 40
+        for m in msgs:
+            assert STATE_FIELDS <= set(m), STATE_FIELDS - set(m)
+            assert set(m["true"]) == TRUE_FIELDS
+            assert m["schema"] == "orca.state.v1" and m["_key"] == "orca/sim/state"
+            assert m["zone"] in ("0", "1", "2", "3", "4", "5'", "5''", "5'''")
+            assert isinstance(m["true"]["eps"], float) and 0.0 < m["true"]["eps"] < 0.07
+        ticks = [m["tick"] for m in msgs]
+        assert ticks == sorted(ticks) and len(set(ticks)) == 40
+        # commands are off by default: a valid reference is rejected, with an event
+        with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
+            events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(256))
+            time.sleep(0.3)
+            s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
+            got = None
+            t_end = time.monotonic() + 5
+            while time.monotonic() < t_end and got is None:
+                ev = events.try_recv()
+                if ev is None:
+                    time.sleep(0.02)
+                    continue
+                e = json.loads(ev.payload.to_string())
+                if e["kind"] == "command_rejected":
+                    got = e
+            assert got is not None and "disabled" in got["reason"]
+        svc.send_signal(signal.SIGINT)          # --duration 0 serves until SIGINT/SIGTERM
+        out, err = svc.communicate(timeout=60)
+    finally:
+        if svc.poll() is None:
+            svc.kill()
+    assert svc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["published"] == summary["ticks"] - summary["dropped_telemetry"] > 0
+
+
+def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness():
+    port = free_port()
+    cfg = cfg_for(port, telemetry={"commands_enabled": True})
+    th, box = service_thread(cfg, duration_s=6.0)
+    with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
+        events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(1024))
+        states = s.declare_subscriber("orca/sim/state", zenoh.handlers.RingChannel(64))
+        time.sleep(0.5)
+        alive = [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok]
+        assert [str(k) for k in alive] == ["orca/sim/alive"]
+        status = [json.loads(r.ok.payload.to_string()) for r in s.get("orca/sim/status", timeout=3) if r.ok]
+        assert status and status[0]["armed"] is True and status[0]["commands_enabled"] is True
+        conf = [json.loads(r.ok.payload.to_string()) for r in s.get("orca/sim/config", timeout=3) if r.ok]
+        assert conf and conf[0]["telemetry"]["listen"] == f"tcp/127.0.0.1:{port}"
+        for bad in ("not json", json.dumps({"value": 0.5}), json.dumps({"valu": 0.02}), json.dumps({"value": "x"})):
+            s.put("orca/sim/cmd/reference", bad)
+        s.put("orca/sim/cmd/arm", json.dumps({"confirm": False}))
+        time.sleep(0.3)
+        s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
+        rejected, applied = [], []
+        t_end = time.monotonic() + 5
+        while time.monotonic() < t_end and not (len(rejected) >= 5 and applied):
+            ev = events.try_recv()
+            if ev is None:
+                time.sleep(0.02)
+                continue
+            e = json.loads(ev.payload.to_string())
+            if e["kind"] == "command_rejected":
+                rejected.append(e)
+            elif e["kind"] == "command_applied":
+                applied.append(e)
+        assert len(rejected) == 5, rejected
+        reasons = " | ".join(e["reason"] for e in rejected)
+        assert "not JSON" in reasons and "out of range [0.0, 0.06]" in reasons and "valu" in reasons
+        assert applied and applied[0]["command"] == "reference" and applied[0]["value"] == 0.02
+        time.sleep(0.3)
+        latest = None
+        while (smp := states.try_recv()) is not None:
+            latest = json.loads(smp.payload.to_string())
+        assert latest is not None and latest["ref"] == 0.02
+        s.put("orca/sim/cmd/stop", json.dumps({"reason": "test done"}))
+        th.join(30)
+    summary = box["summary"]
+    assert summary["stop_reason"] == "stop command" and summary["faults"] == []
+    assert summary["commands"] == {"accepted": 2, "rejected": 5}
+
+
+def test_validate_command_unit():
+    assert validate_command("reference", b"0.03", 0.0, 0.06) == {"kind": "reference", "value": 0.03}
+    assert validate_command("arm", b"", 0.0, 0.06) == {"kind": "arm"}
+    for bad in (b"NaN", b"[1]", b'{"value": 1e9}', b'{"value": true}'):
+        with pytest.raises(ValueError):
+            validate_command("reference", bad, 0.0, 0.06)
+
+
+def test_slow_subscriber_never_delays_the_loop():
+    port = free_port()
+    cfg = cfg_for(port)
+    sub = {}
+
+    def start_sub():
+        sub["p"] = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, str(port), "0.05", "4"], cwd=ROOT,
+                                    stdout=subprocess.PIPE, text=True)
+
+    th, box = service_thread(cfg, duration_s=5.0)
+    start_sub()
+    th.join(60)
+    out, _ = sub["p"].communicate(timeout=30)
+    received = json.loads(out.splitlines()[-1])["received"]
+    s = box["summary"]
+    assert s["ticks"] > 900
+    # the subscriber took a fraction of what was published (it sleeps 50 ms per sample) ...
+    assert 0 < received < 0.5 * s["published"]
+    # ... but every tick was either published or counted as dropped, and the loop kept its pace
+    assert s["published"] + s["dropped_telemetry"] == s["ticks"]
+    assert s["missed_deadlines"] <= 0.02 * s["ticks"]
+
+
+def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
+    # fast pace produces ticks far faster than anyone can publish them: the bounded queue
+    # (8 records) overflows, the loop does not wait, drops are counted.
+    port = free_port()
+    cfg = cfg_for(port, telemetry={"queue_size": 8}, loop={"pace": "fast"})
+    th, box = service_thread(cfg, duration_s=120.0)
+    th.join(120)
+    s = box["summary"]
+    assert s["ticks"] == 24000
+    assert s["dropped_telemetry"] > 0
+    assert s["published"] + s["dropped_telemetry"] == s["ticks"]
