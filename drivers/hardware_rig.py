@@ -30,7 +30,7 @@ from drivers.interface import (
     S_VALID,
     RigFault,
 )
-from drivers.ni_daq import LoadCellSource
+from drivers.ni_daq import CH_FORCE, CH_SHUNT, CH_VOLTAGE, DaqConfig, LoadCellSource, NiDaqLoadCell
 from drivers.transport import SetpointRangeError, strict_range
 
 
@@ -209,8 +209,12 @@ class HardwareRig:
                 valid = False
         if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
             V, I = Vd, Id
+            # Every reported value comes from the load-cell block: its age is the sample's.
+            # The supply readback (polled at a few Hz) still gates validity above.
+            age = age_lc
         else:
             V, I = Vs, Is
+            age = age_lc if age_lc > age_rb else age_rb
         if not (self.force_lo <= force <= self.force_hi):   # also catches NaN
             valid = False
         if w is None or w.fault is not None or self.daq.fault is not None:
@@ -220,7 +224,7 @@ class HardwareRig:
         out[S_V] = V
         out[S_I] = I
         out[S_STRAIN] = math.nan
-        out[S_AGE] = age_lc if age_lc > age_rb else age_rb
+        out[S_AGE] = age
         out[S_VALID] = 1.0 if valid else 0.0
         self.reads += 1
         if not valid:
@@ -269,3 +273,72 @@ class HardwareRig:
             "output_off_confirmed": ws.get("output_off_confirmed"),
             "fault": self.fault,
         }
+
+
+# Builder used by orca_ctrl.rigs for ``rig.kind = "hardware"`` ------------------------
+# Protection limits sit this far above the configured maxima: a commanded maximum must
+# never trip the supply, but a runaway output must.
+PROTECTION_MARGIN = 0.05      # relative
+PROTECTION_MARGIN_V = 0.1     # V, absolute floor of the OVP margin
+PROTECTION_MARGIN_A = 0.05    # A, absolute floor of the OCP margin
+
+
+def daq_config_from(rig_cfg: Any, stale_s: float) -> DaqConfig:
+    """DaqConfig from ``rig.daq_rate_hz`` and ``rig.daq_channels`` ({name, physical, scale, offset}).
+
+    Scales are engineering units per volt (N/V, A/V, V/V); offsets are units at 0 V.
+    No channels given: the rig of rig.md (cDAQ1Mod1 ai0..ai2, 30 mV/N, 200 mOhm, 1:1).
+    """
+    rate = float(rig_cfg.daq_rate_hz)
+    # Blocks of ~10 ms: fresh enough for a 200 Hz loop, few enough reads for the GIL.
+    chunk = max(1, int(round(rate * 0.01)))
+    kw: dict[str, Any] = dict(rate_hz=rate, chunk=chunk, read_timeout_s=max(0.1, 4.0 * chunk / rate),
+                              lowpass_hz=min(20.0, rate / 4.0), stale_s=stale_s)
+    chans = {c.name: c for c in getattr(rig_cfg, "daq_channels", []) or []}
+    bad = set(chans) - {"force", "current", "voltage"}
+    if bad:
+        raise SetpointRangeError(f"rig.daq_channels: {sorted(bad)} not measured by the NI-9223 load-cell "
+                                 f"reader; allowed names force, current, voltage")
+    for name, field, ch_field in (("force", "force_V_per_N", "force_channel"),
+                                  ("current", "shunt_ohm", "shunt_channel"),
+                                  ("voltage", "voltage_ratio", "voltage_channel")):
+        c = chans.get(name)
+        if c is None:
+            continue
+        scale = float(c.scale)
+        if not math.isfinite(scale) or scale <= 0:
+            raise SetpointRangeError(f"rig.daq_channels[{name}].scale: {scale!r}; allowed range (0, inf) units/V")
+        kw[ch_field] = c.physical
+        kw[field] = scale if name == "voltage" else 1.0 / scale
+    return DaqConfig(**kw)
+
+
+def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
+    """The ``hardware`` rig from an OrcaConfig (duck-typed: drivers does not import orca_ctrl).
+
+    Uses rig.supply_resource/supply_channel/supply_timeout_s, rig.daq_*, controller.drive
+    and its saturation (V_sat or I_max) as the command range, safety.max_voltage_V and
+    max_current_A as compliance and current limit, OVP/OCP 5 % above them, and
+    safety.stale_s for the load cell.  Nothing is opened until ``start()``.
+    """
+    r, s, c = cfg.rig, cfg.safety, cfg.controller
+    ovp = s.max_voltage_V * (1 + PROTECTION_MARGIN)
+    ovp = max(ovp, s.max_voltage_V + PROTECTION_MARGIN_V)
+    ocp = s.max_current_A * (1 + PROTECTION_MARGIN)
+    ocp = max(ocp, s.max_current_A + PROTECTION_MARGIN_A)
+    if daq is None:
+        dcfg = daq_config_from(r, float(s.stale_s))
+        lc = NiDaqLoadCell(dcfg)
+        for ch, name in ((CH_FORCE, "force"), (CH_SHUNT, "current"), (CH_VOLTAGE, "voltage")):
+            for dc in getattr(r, "daq_channels", []) or []:
+                if dc.name == name and dc.offset:
+                    # units at 0 V -> the input voltage that reads as zero
+                    lc.set_offset_V(ch, -float(dc.offset) / float(dc.scale))
+        daq = lc
+    current = c.drive == "current"
+    return HardwareRig.from_resource(
+        r.supply_resource, daq, timeout_s=float(r.supply_timeout_s), channel=int(r.supply_channel),
+        kind="hardware", drive=DRIVE_CURRENT if current else DRIVE_VOLTAGE, ovp_V=ovp, ocp_A=ocp,
+        compliance_V=float(s.max_voltage_V), max_current_A=float(c.I_max),
+        current_limit_A=float(s.max_current_A), max_voltage_V=float(c.V_sat),
+        daq_stale_s=float(s.stale_s))

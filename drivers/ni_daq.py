@@ -102,7 +102,8 @@ class DaqConfig:
         strict_range("max_overflow_restarts", self.max_overflow_restarts, 0, 1000, "restarts")
 
     def physical_channel(self, ch: str) -> str:
-        return f"{self.device}/{ch}"
+        """``ai0`` -> ``<device>/ai0``; a full name (``cDAQ1Mod2/ai3``) is used as given."""
+        return ch if "/" in ch else f"{self.device}/{ch}"
 
 
 class LowPass:
@@ -276,7 +277,13 @@ class NiDaqLoadCell:
 
     def set_tare(self, offset_V: float) -> None:
         """Set the force-channel zero directly (V at the input, [-10, 10])."""
-        self._offset_V[CH_FORCE] = strict_range("offset_V", offset_V, -10.0, 10.0, "V")
+        self.set_offset_V(CH_FORCE, offset_V)
+
+    def set_offset_V(self, channel: int, offset_V: float) -> None:
+        """Input voltage that reads as zero on channel 0 (force), 1 (shunt) or 2 (voltage); [-10, 10] V."""
+        if channel not in (CH_FORCE, CH_SHUNT, CH_VOLTAGE):
+            raise SetpointRangeError(f"channel: {channel!r}; allowed values 0 (force), 1 (shunt), 2 (voltage)")
+        self._offset_V[channel] = strict_range("offset_V", offset_V, -10.0, 10.0, "V")
 
     # the reader -----------------------------------------------------------------
     def _run(self) -> None:

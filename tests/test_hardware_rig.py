@@ -197,3 +197,62 @@ def test_config_validation(server, kw, match):
     kw.setdefault("poll_hz", 50.0)
     with pytest.raises(SetpointRangeError, match=match):
         HardwareRig.from_resource(server.resource, plant_cell(server), **kw)
+
+
+# Builder used by orca_ctrl.rigs ------------------------------------------------------
+def _cfg(resource, **over):
+    from orca_ctrl.config import OrcaConfig
+
+    rig = {"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 0.3}
+    rig.update(over.pop("rig", {}))
+    return OrcaConfig(rig=rig, controller={"drive": "current", "I_max": 1.5},
+                      safety={"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1}, **over)
+
+
+def test_make_rig_from_config_runs_against_the_virtual_supply(server):
+    from drivers.hardware_rig import make_rig
+
+    rig = make_rig(_cfg(server.resource), daq=plant_cell(server))
+    assert rig.kind == "hardware" and rig.drive == DRIVE_CURRENT
+    # OVP/OCP 5 % above the configured maxima; the command range is the controller's.
+    assert rig.ovp_V == pytest.approx(10.5) and rig.ocp_A == pytest.approx(2.1)
+    assert rig.u_max == 1.5 and rig.v_set == 10.0
+    with rig:
+        assert server.instrument.out[1].ovp == pytest.approx(10.5)
+        assert server.instrument.out[1].ocp == pytest.approx(2.1)
+        rig.write(1.0)
+        out = wait_sample(rig, lambda o: abs(o[S_I] - 1.0) < 1e-6)
+        assert out[S_VALID] == 1.0 and out[S_AGE] < 0.1
+        with pytest.raises(SetpointRangeError):
+            rig.write(1.6)
+    assert server.instrument.out[1].enabled is False
+
+
+def test_make_rig_daq_channels_and_missing_runtime(server):
+    from drivers.hardware_rig import make_rig
+    from drivers.ni_daq import DaqRuntimeMissing, list_ni_devices
+
+    cfg = _cfg(server.resource, rig={"daq_rate_hz": 1000.0, "daq_channels": [
+        {"name": "force", "physical": "cDAQ2Mod1/ai3", "scale": 1 / 0.03, "offset": -0.2},
+        {"name": "current", "physical": "cDAQ2Mod1/ai1", "scale": 5.0}]})
+    rig = make_rig(cfg)
+    d = rig.daq.config
+    assert d.force_channel == "cDAQ2Mod1/ai3" and d.physical_channel(d.force_channel) == "cDAQ2Mod1/ai3"
+    assert d.force_V_per_N == pytest.approx(0.03) and d.shunt_ohm == pytest.approx(0.2)
+    assert d.rate_hz == 1000.0 and d.chunk == 10 and d.stale_s == 0.1
+    assert rig.daq._offset_V[0] == pytest.approx(0.006)     # -0.2 N at 0 V
+    if list_ni_devices()[0]:
+        pytest.skip("NI-DAQmx runtime present")
+    with pytest.raises(DaqRuntimeMissing, match="NI-DAQmx runtime not found"):
+        rig.start()
+    # The DAQ starts first: the supply was never touched.
+    assert server.instrument.received == []
+
+
+def test_make_rig_rejects_strain_channel(server):
+    from drivers.hardware_rig import make_rig
+
+    cfg = _cfg(server.resource, rig={"daq_channels": [
+        {"name": "strain", "physical": "cDAQ1Mod1/ai3", "scale": 1.0}]})
+    with pytest.raises(SetpointRangeError, match="rig.daq_channels.*allowed names force, current, voltage"):
+        make_rig(cfg)
