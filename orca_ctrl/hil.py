@@ -1,0 +1,320 @@
+"""The ``hil`` rig: the real driver stack against virtual instruments backed by a digital twin.
+
+Owns the assembly (runtime.md "Rig interface", issue 6):
+- a virtual CPX400DP (``sim_plant.virtual.cpx400dp_server``) on a free 127.0.0.1
+  port, whose load is the twin's wire resistance plus its leads;
+- the digital twin: a plant (``sim_plant.gripper.GripperPlant`` or a
+  ``sim_plant.plant.WirePlant``) stepped in real time by its own thread from the
+  supply's output (current or voltage, as the plant is driven);
+- a virtual load cell (``sim_plant.virtual.load_cell``) reading the twin's force
+  through the load cell's 5 Hz RC channel, and the supply current and voltage;
+- the REAL rig: ``drivers.hardware_rig.HardwareRig(kind="hil")`` with the CPX400DP
+  driver over ``TCPIP0::127.0.0.1::<port>::SOCKET`` (pyvisa-py ``@py``).
+
+Thin adapter (``HilRig``, here rather than in the drivers): ``HardwareRig.read`` sets
+S_STRAIN to NaN (a real rig has no strain sensor); the twin's true strain is
+exposed as S_STRAIN through a virtual strain sensor sampled at the load cell's
+rate, so the wire-track default scene runs on HIL.  A WirePlant twin has no force:
+its load cell reads 0 N (an unloaded cell).  ``truth`` gives the twin's state.
+
+Threading: the twin thread wakes every ``dt`` on absolute deadlines, polls the
+supply model's output (the load changes as the wire heats: the ``on_output``
+hook alone would miss that) and steps the plant (a few microseconds in a numba
+kernel).  If it falls behind it catches up by at most ``max_catchup`` steps and
+counts the rest as lost.  The loop thread only reads floats from the twin.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.interface import DRIVE_CURRENT, DRIVE_VOLTAGE, S_STRAIN, RigFault
+
+LOOPBACK = "127.0.0.1"
+
+
+class DigitalTwin:
+    """A plant stepped in real time from a ``VirtualCPX400DP``'s output 1."""
+
+    def __init__(self, plant: Any, *, dt: float | None = None, max_catchup: int = 20):
+        from sim_plant.gripper import LoadCellChannel
+
+        self.plant = plant
+        self.dt = float(dt if dt is not None else plant.dt)
+        if not (1e-4 <= self.dt <= 0.05):
+            raise ValueError(f"dt: {self.dt!r} s; allowed range [1e-4, 0.05] s")
+        self.current_drive = getattr(plant, "drive", "voltage") == "current"
+        self.has_force = hasattr(plant, "F")
+        self.cell = LoadCellChannel(dt=self.dt)
+        self.instrument = None
+        self.max_catchup = int(max_catchup)
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.steps = 0
+        self.lost_steps = 0
+        self.outputs_seen = 0
+        self.enabled = False
+        self.fault: str | None = None
+
+    # what the instruments read --------------------------------------------------
+    def load(self) -> float:
+        """Ohm, the supply's load: wire + leads."""
+        p = self.plant
+        if hasattr(p, "R_load"):
+            return p.R_load
+        from sim_plant.physics import layout as L
+        return p.R_el + float(p.p[L.P_R_LEADS])
+
+    def force(self) -> float:
+        return self.cell.y if self.has_force else 0.0
+
+    def current(self) -> float:
+        return float(self.plant.I)
+
+    def voltage(self) -> float:
+        return float(self.plant.V)
+
+    def strain(self) -> float:
+        return float(self.plant.eps)
+
+    def on_output(self, V: float, I: float, enabled: bool) -> None:
+        """Supply hook: counts output changes (the step itself polls the output)."""
+        self.outputs_seen += 1
+        self.enabled = enabled
+
+    # stepping ------------------------------------------------------------------
+    def step_once(self) -> None:
+        V, I, en = self.instrument.output(1)
+        u = (I if self.current_drive else V) if en else 0.0
+        self.plant.step(u)
+        if self.has_force:
+            self.cell.update(self.plant.F)
+        self.steps += 1
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                next_t += self.dt
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    self._stop.wait(delay)
+                    continue_steps = 1
+                else:
+                    behind = int(-delay / self.dt) + 1
+                    continue_steps = min(behind, self.max_catchup)
+                    if behind > self.max_catchup:
+                        self.lost_steps += behind - self.max_catchup
+                        next_t = time.monotonic()     # skip ahead rather than burst
+                for _ in range(continue_steps):
+                    self.step_once()
+        except Exception as e:   # the twin must not die silently: the rig reports it
+            self.fault = f"{type(e).__name__}: {e}"
+
+    def start(self, instrument) -> None:
+        self.instrument = instrument
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="hil-twin", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self._thread = None
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def stats(self) -> dict:
+        return {"steps": self.steps, "lost_steps": self.lost_steps, "plant_t_s": float(self.plant.t),
+                "outputs_seen": self.outputs_seen, "fault": self.fault, "alive": self.alive}
+
+
+class _StrainSensor:
+    """Virtual strain sensor: sample-and-hold of the twin's strain at ``rate_hz``."""
+
+    def __init__(self, twin: DigitalTwin, rate_hz: float):
+        self.twin = twin
+        self.period = 1.0 / rate_hz
+        self.t = -math.inf
+        self.value = math.nan
+
+    def latest(self, now: float) -> float:
+        if now - self.t >= self.period:
+            self.value = self.twin.strain()
+            self.t = now
+        return self.value
+
+
+class HilRig:
+    """``HardwareRig(kind="hil")`` + virtual supply server + virtual load cell + twin."""
+
+    kind = "hil"
+
+    def __init__(self, plant: Any, *, drive: int | None = None, u_max: float | None = None,
+                 ovp_V: float = 6.0, ocp_A: float = 11.0, compliance_V: float = 5.0,
+                 current_limit_A: float = 10.0, poll_hz: float = 50.0, daq_rate_hz: float = 1000.0,
+                 noise_force_N: float = 0.0, port: int = 0, timeout_s: float = 0.5, T0: float | None = None):
+        from drivers.cpx400dp import open_cpx400dp
+        from drivers.hardware_rig import HardwareRig
+        from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
+        from sim_plant.virtual.load_cell import VirtualLoadCell
+
+        self.twin = DigitalTwin(plant)
+        if drive is None:
+            drive = DRIVE_CURRENT if self.twin.current_drive else DRIVE_VOLTAGE
+        if (drive == DRIVE_CURRENT) != self.twin.current_drive:
+            raise ValueError(f"drive: the supply must drive the twin the way its plant is driven "
+                             f"({'current' if self.twin.current_drive else 'voltage'})")
+        self.drive = drive
+        self.T0 = T0
+        self.server = VirtualSupplyServer(self.twin.load, host=LOOPBACK, port=port, on_output=self.twin.on_output)
+        self.cell = VirtualLoadCell(self.twin.force, self.twin.current, self.twin.voltage, rate_hz=daq_rate_hz,
+                                    noise_force_N=noise_force_N)
+        self.strain_sensor = _StrainSensor(self.twin, daq_rate_hz)
+        self._open = open_cpx400dp
+        self._HardwareRig = HardwareRig
+        if drive == DRIVE_CURRENT:
+            u_max = 10.0 if u_max is None else u_max
+            self._kw = dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
+                            max_current_A=u_max, poll_hz=poll_hz, vi_source="daq")
+        else:
+            u_max = 2.0 if u_max is None else u_max
+            self._kw = dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, current_limit_A=current_limit_A,
+                            max_voltage_V=u_max, poll_hz=poll_hz, vi_source="daq")
+        self.u_max = u_max
+        self.timeout_s = timeout_s
+        self.hw = None
+        self._stopped = True
+
+    @property
+    def resource(self) -> str:
+        return self.server.resource
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    @property
+    def plant(self):
+        return self.twin.plant
+
+    # lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        """Reset the twin (cold start), start server and twin, then the real driver stack."""
+        if self.hw is not None and self.hw.started:
+            return
+        self._stopped = False
+        try:
+            self.twin.plant.reset(T0=self.T0) if self.T0 is not None else self.twin.plant.reset()
+            warm = getattr(self.twin.plant, "warm", None)
+            if callable(warm):
+                warm()
+            self.twin.cell.reset(0.0)
+            self.server.start()
+            self.twin.start(self.server.instrument)
+            supply = self._open(self.server.resource, timeout_s=self.timeout_s)
+            self.hw = self._HardwareRig(supply, self.cell, **self._kw)
+            self.hw.start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def stop(self) -> None:
+        """Output off (real driver), twin and server stopped.  Idempotent, never raises."""
+        if self._stopped:
+            return
+        self._stopped = True
+        if self.hw is not None:
+            try:
+                self.hw.stop()
+            except Exception:
+                pass
+        self.twin.stop()
+        try:
+            self.server.stop()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "HilRig":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # loop side ---------------------------------------------------------------------
+    def read(self, out: np.ndarray) -> None:
+        if self.hw is None:
+            raise RigFault("hil rig: read before start")
+        self.hw.read(out)
+        out[S_STRAIN] = self.strain_sensor.latest(time.monotonic())
+        if self.twin.fault is not None:
+            raise RigFault(f"hil rig: digital twin failed: {self.twin.fault}")
+
+    def write(self, u: float) -> None:
+        if self.hw is None:
+            raise RigFault("hil rig: write before start")
+        self.hw.write(u)
+
+    def advance(self, t: float, dt: float) -> None:
+        """The twin steps itself in real time."""
+
+    def safe_state(self) -> None:
+        if self.hw is not None:
+            self.hw.safe_state()
+
+    def truth(self, out: np.ndarray) -> None:
+        self.twin.plant.truth(out)
+
+    def health(self) -> dict:
+        h = self.hw.health() if self.hw is not None else {"kind": "hil", "supply_idn": None,
+                                                           "supply_commands": 0, "supply_errors": 0}
+        h["kind"] = "hil"
+        h["resource"] = self.server.resource
+        h["twin"] = self.twin.stats()
+        h["virtual_output"] = dict(zip(("V", "I", "enabled"), self.server.instrument.output(1)))
+        return h
+
+
+def build_hil_rig(cfg: Any = None, plant: Any = None, **kw: Any) -> HilRig:
+    """The HIL rig for ``orca-ctrl run --rig hil`` (``cfg``: OrcaConfig) or a scene (``plant``).
+
+    Without ``plant`` the twin is the configured simulated plant (``sim_plant.rig.make_plant``);
+    drive, output limit and protection come from the configuration's controller and
+    safety sections.  Extra keyword arguments go to ``HilRig``.
+    """
+    if plant is None:
+        if cfg is None:
+            from sim_plant.gripper import GripperPlant
+            plant = GripperPlant()
+        else:
+            from sim_plant.rig import make_plant
+            plant = make_plant(cfg)
+    if cfg is not None:
+        c, s = cfg.controller, cfg.safety
+        kw.setdefault("port", cfg.rig.hil_port)
+        kw.setdefault("timeout_s", cfg.rig.supply_timeout_s)
+        kw.setdefault("T0", cfg.plant.T0_C)
+        kw.setdefault("ovp_V", s.max_voltage_V)
+        kw.setdefault("ocp_A", s.max_current_A)
+        if c.drive == "current":
+            kw.setdefault("u_max", c.I_max)
+            kw.setdefault("compliance_V", 0.9 * s.max_voltage_V)
+        else:
+            kw.setdefault("u_max", c.V_sat)
+            kw.setdefault("current_limit_A", 0.95 * s.max_current_A)
+    return HilRig(plant, **kw)
+
+
+def make_hil_rig(cfg: Any = None) -> HilRig:
+    """The name ``orca_ctrl.rigs`` looks for."""
+    return build_hil_rig(cfg)
