@@ -38,11 +38,20 @@ from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_R_EL, X_SIGMA, X_T1, X_T2, X
 from orca_ctrl.zone_selector import select_zone
 from sim_plant.physics.jit import kernel
 from sim_plant.physics.layout import (
-    N_S, P_L0, P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_SIG_PREV, S_T1_PREV, S_XIDOT,
-    S_XI_S, S_XI_T,
+    N_S, P_L0, P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_M_EPS, S_M_XI_S, S_M_XI_T, S_SIG_PREV,
+    S_T1_PREV, S_XIDOT, S_XI_S, S_XI_T,
 )
-from sim_plant.physics.sma import resistance, sma_advance_in_zone
+from numba import njit
+
+from sim_plant.physics.sma import modulus, resistance, sma_advance_in_zone, strain
 from sim_plant.physics.thermal import lumped_step
+
+# Small helpers called 8 times per tick are inlined at numba-IR level: a plain call
+# into a separately cached kernel measured ~100 ns each here (vs ~30 ns inlined).
+inline_kernel = njit(cache=True, error_model="numpy", inline="always")
+# The physics kernel itself, compiled once more from the *same* Python function (no
+# second copy of the model), inlined into f.
+_sma_advance_in_zone = inline_kernel(sma_advance_in_zone.py_func)
 
 # process models
 MODEL_SMA = 0        # the lumped SMA actuator (the service)
@@ -100,7 +109,8 @@ C_NIS_TAU = 12       # s, time constant of the NIS average (health)
 C_NIS_DIVERGE = 13   # NIS average above this: diverged
 C_JAC = 14           # JAC_*
 C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
-C_MP = 16            # measurement parameters from here (N_MP of them)
+C_ANCHOR = 16        # 1: re-anchor the strain memory on the filter's eps (see f_sma)
+C_MP = 17            # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -122,8 +132,8 @@ K_ZONE = 13          # zone used by the last prediction
 N_K = 14
 
 
-@kernel
-def f_sma(x, u, drive, zone, dt, s, p, T, xo):
+@inline_kernel
+def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
     """One lumped-plant step from state x with input u (V or A) in ``zone``.
 
     ``s`` is a scratch copy of the SMA state (zone memory etc.); it is advanced in
@@ -138,6 +148,12 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo):
     s[S_EPS] = eps
     s[S_T1_PREV] = T1
     s[S_SIG_PREV] = sig
+    # Re-anchor the zone memory's strain so that the incremental law returns the
+    # filter's strain at the current point: corrections of eps persist, and the model
+    # predicts the *change* of strain over the step (eps_next = eps + increment).
+    if anchor:
+        m0 = strain(T1, sig, s, p)
+        s[S_M_EPS] += (eps - m0) * modulus(xi0, p) / modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
     R = resistance(eps, xi0, p)
     if drive == DRIVE_VOLTAGE:
         I = u / (R + p[P_R_LEADS])
@@ -148,7 +164,7 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo):
     T[0] = T1
     T[1] = x[X_T2]
     lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps), dt, p)
-    sma_advance_in_zone(zone, T[0], sig, s, p)
+    _sma_advance_in_zone(zone, T[0], sig, s, p)
     xi1 = s[S_XI_S] + s[S_XI_T]
     # the plant's 5 Hz low-pass of dxi/dt (backward Euler, as plant_step)
     a = 2.0 * math.pi * p[P_XIDOT_FC] * dt
@@ -163,7 +179,7 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo):
     xo[X_H] = x[X_H]
 
 
-@kernel
+@inline_kernel
 def f_linear(x, u, W, xo):
     n = x.shape[0]
     for i in range(n):
@@ -173,15 +189,15 @@ def f_linear(x, u, W, xo):
         xo[i] = acc
 
 
-@kernel
-def f_eval(model, x, u, drive, zone, dt, s, p, W, xo):
+@inline_kernel
+def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, anchor):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
     else:
-        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo)
+        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor)
 
 
-@kernel
+@inline_kernel
 def copy_row(S, dst, src):
     # explicit loop: a slice assignment within one array may take a temporary copy
     for i in range(S.shape[1]):
@@ -189,7 +205,7 @@ def copy_row(S, dst, src):
 
 
 @kernel
-def fd_jacobian(model, u, drive, zone, dt, W, S, p, central):
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
     """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
     the SMA state after the unperturbed step."""
     n = N_X
@@ -198,7 +214,7 @@ def fd_jacobian(model, u, drive, zone, dt, W, S, p, central):
     xp = W[W_XP]
     fx = W[W_FX]
     copy_row(S, S_BASE, S_PERSIST)
-    f_eval(model, x, u, drive, zone, dt, S[S_BASE], p, W, xb)
+    f_eval(model, x, u, drive, zone, dt, S[S_BASE], p, W, xb, anchor)
     for j in range(n):
         d = W[W_FD, j]
         if d == 0.0:
@@ -209,13 +225,13 @@ def fd_jacobian(model, u, drive, zone, dt, W, S, p, central):
             xp[i] = x[i]
         xp[j] = x[j] + d
         copy_row(S, S_PERT, S_PERSIST)
-        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, fx)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, fx, anchor)
         if central:
             # f(x - d) into the K row (free until the update)
             xm = W[W_K]
             xp[j] = x[j] - d
             copy_row(S, S_PERT, S_PERSIST)
-            f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, xm)
+            f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, xm, anchor)
             for i in range(n):
                 W[W_F + i, j] = (fx[i] - xm[i]) / (2.0 * d)
         else:
@@ -278,7 +294,7 @@ def joseph_update(W, nu, s_inn, Rm):
     symmetrise(W, W_P)
 
 
-@kernel
+@inline_kernel
 def force_model(x, mp, H):
     """Gripper force hook: y = force(x), H = dy/dx.  Placeholder kernel until the
     gripper model lands: affine in the state, y = mp[0] + sum_j mp[1 + j] x_j.
@@ -290,7 +306,7 @@ def force_model(x, mp, H):
     return y
 
 
-@kernel
+@inline_kernel
 def measure(kind, x, c, H):
     """Predicted reading h(x) of the configured kind; fills H = dh/dx."""
     for j in range(N_X):
@@ -430,7 +446,8 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         zone = 0
     k[K_ZONE] = zone
     # predict
-    fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL)
+    fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL,
+                c[C_ANCHOR] != 0.0)
     copy_row(S, S_PERSIST, S_BASE)
     for i in range(N_X):
         x[i] = W[W_XB, i]

@@ -29,8 +29,8 @@ from sim_plant.physics.sma import resistance, sma_init
 # Per-step (5 ms) process noise, state units^2: chosen on the wire-track scenes
 # (docs/control.md): temperatures absorb the lumped model's error, sigma and h walk
 # slowly enough to average strain noise but fast enough to converge in ~120 s.
-DEFAULT_Q = (1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4)
-DEFAULT_P0 = (1.0, 1.0, 1e-4, 1e-4, 1e-8, 1e-8, 400.0, 100.0)
+DEFAULT_Q = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
+DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
 DEFAULT_RANGES = {"strain": (-0.01, 0.09), "resistance": (0.01, 100.0), "force": (-100.0, 100.0)}
@@ -67,6 +67,8 @@ class EKFSettings(BaseModel):
     h_min: float = Field(0.1, gt=0.0, le=100.0, description="lower bound of h, W/(m^2 K)")
     nis_tau_s: float = Field(1.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
     nis_diverge: float = Field(100.0, gt=0.0, le=1e9, description="NIS average above this flags divergence")
+    strain_anchor: bool = Field(False, description="re-anchor the zone memory's strain on the filter's eps each step "
+                                "(the model predicts strain increments; corrections of eps persist)")
     jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
     fd_steps: tuple[float, ...] = Field(DEFAULT_FD, min_length=8, max_length=8,
                                         description="finite-difference steps, state units (0: column known zero)")
@@ -149,6 +151,7 @@ class EKFEstimator:
         c[E.C_NIS_TAU] = st.nis_tau_s
         c[E.C_NIS_DIVERGE] = st.nis_diverge
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
+        c[E.C_ANCHOR] = 1.0 if st.strain_anchor else 0.0
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
         mp = list(st.measurement_params)
         if st.measurement == "resistance" and not mp:

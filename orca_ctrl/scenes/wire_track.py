@@ -97,7 +97,10 @@ def validate_params(data: dict) -> TrackParams:
                     hi = getattr(m, "le", None) if getattr(m, "le", None) is not None else hi
                 if lo is not None or hi is not None:
                     rng = f"; allowed range [{lo}, {hi}]"
-            lines.append(f"{loc or 'wire-track'}: {e.get('msg')} (got {e.get('input')!r}){rng}")
+            if loc:
+                lines.append(f"{loc}: {e.get('msg')} (got {e.get('input')!r}){rng}")
+            else:
+                lines.append(f"wire-track: {e.get('msg')}")
         raise ValueError("; ".join(lines)) from None
 
 
