@@ -748,7 +748,9 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
         rig.start()
         if on_ready is not None:
             on_ready({"log_path": log_path})
+        wall0 = time.perf_counter()
         result = loop.run(duration_s)
+        wall_s = time.perf_counter() - wall0
         summary = {
             "ticks": result.stats["ticks"],
             "missed_deadlines": result.stats["missed_deadlines"],
@@ -767,6 +769,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             "pace": cfg.loop.pace,
             "duration_s": duration_s,
             "sim_time_s": loop.t + loop.period if result.stats["ticks"] else 0.0,
+            "wall_s": wall_s,
+            "realtime_factor": ((loop.t + loop.period) / wall_s) if wall_s > 0 and result.stats["ticks"] else None,
             "notices": notices,
             "niceties": niceties,
             "estimator": est.stats() if hasattr(est, "stats") else {},
