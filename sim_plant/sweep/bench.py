@@ -27,24 +27,37 @@ _ABS_METRICS = ("T2_after_activation_C", "T2_after_holding_C", "T2_after_deactiv
 
 
 def bench_grid(workers_list=(2, 1), out_dir: str | Path | None = None, n_sheath: int | None = None,
-               dt: float | None = None, limit: int | None = None, progress: bool = False) -> dict[str, Any]:
-    """Full thesis grid once per worker count, each from an empty table."""
+               dt: float | None = None, limit: int | None = None, progress: bool = False,
+               repeat: int = 1) -> dict[str, Any]:
+    """Full thesis grid per worker count (``repeat`` times, alternating), each from an empty
+    table.  The load average is recorded: on a shared machine a worker can wait for a core,
+    which ``worker_cpu_s`` against ``wall_s * workers`` shows."""
+    import os
     kw = {k: v for k, v in (("n_sheath", n_sheath), ("dt", dt)) if v is not None}
     s = Settings(**kw)
     pts = thesis_grid().points()[: limit or None]
     out_dir = Path(out_dir or tempfile.mkdtemp(prefix="orca-sweep-bench-"))
     rows = []
-    for w in workers_list:
-        out = out_dir / f"bench-{w}w.parquet"
-        out.unlink(missing_ok=True)
-        r = run_sweep(pts, s, out, workers=w, progress=progress)
-        rows.append({"workers": w, "runs": r.ran, "failed": r.failed, "wall_s": r.wall_s,
-                     "runs_per_s": r.runs_per_s, "cluster_start_s": r.cluster_start_s,
-                     "compile_s": r.compile_s, "consolidate_s": r.consolidate_s, "total_s": r.total_s,
-                     "batch_size": r.batch_size, "out": str(out)})
-    by = {r["workers"]: r for r in rows}
+    for _ in range(repeat):
+        for w in workers_list:
+            out = out_dir / f"bench-{w}w.parquet"
+            out.unlink(missing_ok=True)
+            load0 = os.getloadavg()[0]
+            r = run_sweep(pts, s, out, workers=w, progress=progress)
+            rows.append({"workers": w, "runs": r.ran, "failed": r.failed, "wall_s": r.wall_s,
+                         "runs_per_s": r.runs_per_s, "cluster_start_s": r.cluster_start_s,
+                         "compile_s": r.compile_s, "consolidate_s": r.consolidate_s, "total_s": r.total_s,
+                         "worker_cpu_s": r.extra.get("worker_cpu_s"), "batch_size": r.batch_size,
+                         "loadavg_1min_before": load0, "loadavg_1min_after": os.getloadavg()[0],
+                         "out": str(out)})
+    by = {}
+    for r in rows:                      # best of the repeats per worker count
+        if r["workers"] not in by or r["wall_s"] < by[r["workers"]]["wall_s"]:
+            by[r["workers"]] = r
     scaling = (by[1]["wall_s"] / by[2]["wall_s"]) if 1 in by and 2 in by else None
-    return {"n_sheath": s.n_sheath, "dt_s": s.dt, "runs": len(pts), "rows": rows,
+    return {"n_sheath": s.n_sheath, "dt_s": s.dt, "runs": len(pts), "cpus": os.cpu_count(), "rows": rows,
+            "best": {w: {k: r[k] for k in ("wall_s", "runs_per_s", "cluster_start_s", "compile_s", "worker_cpu_s")}
+                     for w, r in by.items()},
             "speedup_2_over_1": scaling,
             "efficiency_2": scaling / 2 if scaling else None}
 
@@ -65,21 +78,27 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
     for i, p in enumerate(pts):
         p["run_id"] = str(i)
     metrics = SCENE_GRIDS["wire-cycle"].metrics
-    results = {}
+    results, cpu = {}, {}
     with start_cluster(workers) as cluster, Client(cluster) as client:
         for ns, dt in (REFERENCE, *candidates):
             s = Settings(n_sheath=ns, dt=dt)
             client.register_plugin(WarmupPlugin(s), name=f"warm-{ns}-{dt}")
             chunks = [pts[i::workers * 4] for i in range(workers * 4)]
+            cpu0 = client.run(time.process_time)
             rows = [r for f in client.map(run_batch, chunks, s=s, pure=False) for r in f.result()]
+            cpu1 = client.run(time.process_time)
             results[(ns, dt)] = {r["run_id"]: r for r in rows}
+            cpu[(ns, dt)] = sum(cpu1[w] - cpu0[w] for w in cpu1) / len(pts)
     ref = results[REFERENCE]
     ref_cost = statistics.fmean(r["wall_s"] for r in ref.values())
     table = []
     for (ns, dt), rows in results.items():
         entry = {"n_sheath": ns, "dt_s": dt, "cost_ms_per_run": 1e3 * statistics.fmean(
             r["wall_s"] for r in rows.values()), "failed": sum(r["error"] is not None for r in rows.values())}
-        entry["speedup_vs_reference"] = ref_cost / (entry["cost_ms_per_run"] / 1e3)
+        # CPU time per run is the cost to compare: wall time inflates when the machine is shared.
+        entry["cpu_ms_per_run"] = 1e3 * cpu[(ns, dt)]
+        entry["speedup_vs_reference"] = cpu[REFERENCE] / cpu[(ns, dt)]
+        entry["wall_speedup_vs_reference"] = ref_cost / (entry["cost_ms_per_run"] / 1e3)
         for m in metrics:
             errs, mismatch = [], 0
             for rid, rr in ref.items():
@@ -121,6 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--n-sheath", type=int, default=None)
     g.add_argument("--dt", type=float, default=None)
     g.add_argument("--limit", type=int, default=None)
+    g.add_argument("--repeat", type=int, default=1)
     a = sub.add_parser("accuracy")
     a.add_argument("--points", type=int, default=150)
     a.add_argument("--seed", type=int, default=0)
@@ -128,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     t = time.perf_counter()
     if args.what == "grid":
-        r = bench_grid(args.workers, args.out, args.n_sheath, args.dt, args.limit)
+        r = bench_grid(args.workers, args.out, args.n_sheath, args.dt, args.limit, repeat=args.repeat)
     else:
         r = accuracy(args.points, seed=args.seed, workers=args.workers)
     r["bench_total_s"] = time.perf_counter() - t

@@ -105,6 +105,13 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
             if fin.size == 0 or (metric == "holding_energy_J" and np.all(fin == 0)):
                 continue        # nothing to show (no reset from 56 degC; no hold at t_H = 0)
             lo, hi = float(fin.min()), float(fin.max())
+            # Sheath temperatures: a red line where T2 = M_f* (above it the sheath holds the
+            # wire austenitic: overheating).
+            mf_star = None
+            sig = _uniq(cols["sigma"][sel]) if "sigma" in cols else np.array([])
+            if metric.startswith("T2") and len(sig) == 1:
+                from ..actuator import Actuator
+                mf_star = Actuator(sigma=float(sig[0])).M_f_star
             norm = LogNorm(max(lo, 1e-9), hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi if hi > lo else lo + 1)
             fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(2.6 * len(cols_v) + 1.2, 2.2 * len(rows_v) + 0.6),
                                     squeeze=False, sharex=True, sharey=True)
@@ -119,6 +126,8 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
                     for x, y, z in zip(cols[X][m], cols[Y][m], cols[metric][m]):
                         Z[np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
                     mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), norm=norm, cmap="viridis", shading="flat")
+                    if mf_star is not None and np.nanmin(Z) < mf_star < np.nanmax(Z):
+                        ax.contour(xs, ys, Z, levels=[mf_star], colors="r", linewidths=1.2)
                     ax.set_yscale("log")
                     ax.set_facecolor("0.85")            # grey = no value (never reached)
                     for b in REALISTIC_RC:
@@ -130,7 +139,8 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
                         ax.set_ylabel(LABELS[Y], fontsize=8)
                     ax.tick_params(labelsize=7)
             tag = ", ".join(f"{LABELS[a].split(' ')[0]} = {v:g}" for a, v in zip(file_axes, combo))
-            fig.suptitle(f"{metric} [{_unit(metric)}]  {tag}   (dashed: realistic R_c 1-4e-3)", fontsize=9)
+            note = "dashed: realistic R_c 1-4e-3" + (f"; red: T2 = M_f* = {mf_star:.1f} °C" if mf_star else "")
+            fig.suptitle(f"{metric} [{_unit(metric)}]  {tag}   ({note})", fontsize=9)
             fig.colorbar(mesh, cax=fig.add_axes([0.88, 0.15, 0.018, 0.68]), label=f"{metric} [{_unit(metric)}]")
             name = metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
             fig.savefig(out / name, dpi=dpi)
@@ -195,9 +205,11 @@ def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> s
         v = {t: b[i] for t, b in best.items() if math.isfinite(b[i])}
         if v:
             t_best, lo, hi_ = min(v, key=v.get), min(v.values()), max(v.values())
-            spread = (hi_ - lo) / lo if lo > 0 else math.inf
-            lines.append(f"- {what}: lowest at t_M = {t_best:g} mm; thicknesses differ by "
-                         f"{100 * spread:.1f} %" + (" (no real difference)." if spread < 0.02 else "."))
+            spread = hi_ / lo if lo > 0 else math.inf
+            t_worst = max(v, key=v.get)
+            lines.append(f"- {what}: lowest at t_M = {t_best:g} mm" + (
+                f"; all thicknesses within {100 * (spread - 1):.1f} % (no real difference)." if spread < 1.02 else
+                f"; t_M = {t_worst:g} mm takes {spread:.2g} times as much."))
     lines.append("")
 
     # 2. conductivity
@@ -232,13 +244,20 @@ def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> s
               f"({100 * hurt / max(n_g, 1):.0f} %), median ratio {_fmt(_med(ratios))}, "
               f"up to {_fmt(float(ratios.max()) if ratios.size else math.nan)}. A good interface lets the "
               "sheath soak up the heat the wire needs to reach A_f*.", ""]
-    lines += ["| t_M [mm] | k_m [W/(m K)] | E(R_c best) / E(R_c 1e-3), median over h, t_H, T_0 |", "|---|---|---|"]
+    lines += [f"| t_M [mm] | k_m [W/(m K)] | E(R_c {rcs[0]:g}) / E(R_c {ref_rc:g}) | "
+              f"deactivation time, R_c {rcs[0]:g} / {ref_rc:g} (T_0 = 25 °C) |", "|---|---|---|---|"]
+
+    def ratio(metric, t, kk, t0=None):
+        rr = [metric[g[rcs[0]]] / metric[g[ref_rc]] for key, g in groups.items()
+              if key[3] == t and key[0] == kk and (t0 is None or key[4] == t0) and rcs[0] in g and ref_rc in g
+              and metric[g[ref_rc]] > 0]
+        return _med(np.array(rr, float))
+
     for t in tms:
         for kk in (ks[0], ks[-1]):
-            rr = [E[g[rcs[0]]] / E[g[ref_rc]] for key, g in groups.items()
-                  if key[3] == t and key[0] == kk and rcs[0] in g and ref_rc in g and E[g[ref_rc]] > 0]
-            lines.append(f"| {t:g} | {kk:g} | {_fmt(_med(np.array(rr, float)))} |")
-    lines.append("")
+            lines.append(f"| {t:g} | {kk:g} | {_fmt(ratio(E, t, kk))} | {_fmt(ratio(tde, t, kk, 25.0))} |")
+    lines += ["", "(medians over h, t_H and, for the energy, T_0; a deactivation ratio above 1 means the "
+              "better interface also slows the cool-down: the sheath it heated holds the wire warm.)", ""]
 
     # 4. the high-R_c plateau
     hi = ok & (rc == rcs[-1]) & cold
@@ -246,24 +265,34 @@ def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> s
     if e_hi.size:
         lines += ["## Highest contact resistance", "",
                   f"At R_c = {rcs[-1]:g} from 25 °C the wire is nearly insulated from the sheath: activation energy "
-                  f"{_fmt(float(e_hi.min()))}–{_fmt(float(e_hi.max()))} J over all k_m, h, t_M, t_H "
+                  f"{_fmt(float(e_hi.min()), 4)}–{_fmt(float(e_hi.max()), 4)} J over all k_m, h, t_M, t_H "
                   f"(mean {_fmt(float(e_hi.mean()))} J, coefficient of variation "
                   f"{_fmt(float(e_hi.std() / e_hi.mean()), 2)}); activation time median {_fmt(_med(tact[hi]))} s; "
                   f"deactivation time {_fmt(float(np.nanmin(tde[hi])))}–{_fmt(float(np.nanmax(tde[hi])))} s.", ""]
 
     # 5. overheating
     mf = np.array([mfs.get(s, math.nan) for s in cols["sigma"]])
-    hot = ok & (T2h >= mf)
+    # Overheating: the wire heated the sheath past M_f*.  From a warm start (T_0 near or
+    # above M_f*) the sheath is there already, so only runs starting below M_f* count.
+    starts_cold = cols["t0"] < mf - 1.0
+    hot = ok & (T2h >= mf) & starts_cold
     lines += ["## Overheating", "",
               f"A sheath that ends the hold above M_f* ({', '.join(f'{v:.1f} °C at {s:g} MPa' for s, v in mfs.items())}) "
               "cannot let the wire finish its martensitic transformation until the sheath itself has cooled.", "",
-              f"T2 after holding >= M_f*: {int(hot.sum())} of {int(ok.sum())} runs "
-              f"({100 * hot.sum() / max(int(ok.sum()), 1):.1f} %); highest T2 after holding "
+              f"Starting below M_f*: T2 after holding >= M_f* in {int(hot.sum())} of {int((ok & starts_cold).sum())} runs "
+              f"({100 * hot.sum() / max(int((ok & starts_cold).sum()), 1):.1f} %); highest T2 after holding "
               f"{_fmt(float(np.nanmax(T2h[ok])))} °C.", ""]
+    warm_start = ok & ~starts_cold
+    if warm_start.any():
+        lines += [f"Warm starts (T_0 = {', '.join(f'{v:g}' for v in _uniq(cols['t0'][warm_start]))} °C, within 1 °C "
+                  "of M_f* or above) begin with the sheath already at the transformation: median deactivation time "
+                  f"{_fmt(_med(tde[warm_start]))} s (range {_fmt(float(np.nanmin(tde[warm_start])))}–"
+                  f"{_fmt(float(np.nanmax(tde[warm_start])))} s) against {_fmt(_med(tde[ok & starts_cold]))} s "
+                  "from a cold start.", ""]
     if hot.any():
         lines += ["| T_0 [°C] | t_M [mm] | runs with T2 >= M_f* | their R_c range | their k_m range | "
                   "median deactivation time, hot / others [s] |", "|---|---|---|---|---|---|"]
-        for t0 in _uniq(cols["t0"]):
+        for t0 in _uniq(cols["t0"][starts_cold]):
             for t in tms:
                 m = hot & (cols["t0"] == t0) & (tm == t)
                 o = ok & ~hot & (cols["t0"] == t0) & (tm == t)

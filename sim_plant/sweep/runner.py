@@ -289,9 +289,14 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
             res.workers = len(client.scheduler_info()["workers"])
             bs = batch_size or default_batch_size(len(todo), res.workers)
             res.batch_size = bs
+            cpu0 = client.run(time.process_time)
             t = time.perf_counter()
             res.ran = _execute(client, todo, settings, sch, pdir, bs, progress, on_batch, as_completed)
             res.wall_s = time.perf_counter() - t
+            cpu1 = client.run(time.process_time)
+            # CPU seconds the workers spent in the sweep: wall_s * workers much above this
+            # means the workers waited for a core (a shared machine), not for the scheduler.
+            res.extra["worker_cpu_s"] = sum(cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0)
             res.runs_per_s = res.ran / res.wall_s if res.wall_s > 0 else None
     finally:
         if own_client is not None:
