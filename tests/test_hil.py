@@ -1,0 +1,111 @@
+"""The HIL rig end to end on loopback: the real CPX400DP driver (pyvisa-py, TCP socket)
+and HardwareRig against the virtual supply and load cell, backed by the twin."""
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from drivers.interface import S_FORCE, S_I, S_STRAIN, S_V, S_VALID, RigFault, new_sample
+from orca_ctrl.hil import build_hil_rig
+from sim_plant.gripper import GripperPlant
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def _read_for(rig, seconds, out):
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        time.sleep(0.005)
+        rig.read(out)
+    return out
+
+
+def test_hil_rig_end_to_end():
+    t0 = time.monotonic()
+    plant = GripperPlant()
+    plant.warm()
+    rig = build_hil_rig(plant=plant)
+    rig.start()
+    try:
+        assert rig.resource.startswith("TCPIP0::127.0.0.1::") and rig.resource.endswith("::SOCKET")
+        s = new_sample()
+        rig.read(s)
+        assert s[S_VALID] == 1.0 and abs(s[S_FORCE]) < 1e-6 and s[S_I] == 0.0     # cold, output at 0 A
+        steps0, t_twin = rig.twin.steps, time.monotonic()
+        rig.write(3.7)
+        _read_for(rig, 1.5, s)
+        # the command went through the driver to the virtual supply and into the twin
+        V_out, I_out, enabled = rig.server.instrument.output(1)
+        assert enabled and I_out == pytest.approx(3.7, abs=1e-9)
+        assert s[S_VALID] == 1.0
+        assert s[S_I] == pytest.approx(3.7, abs=1e-6)
+        assert s[S_V] == pytest.approx(3.7 * plant.R_load, rel=0.02)            # wire + leads is the load
+        assert 0.05 < s[S_FORCE] < 1.5 and s[S_FORCE] == pytest.approx(rig.twin.cell.y, abs=0.02)
+        assert s[S_STRAIN] == pytest.approx(plant.eps, abs=1e-3) and s[S_STRAIN] < plant.eps_pre
+        assert plant.T1 > 35.0
+        # the twin runs in real time
+        rate = (rig.twin.steps - steps0) / (time.monotonic() - t_twin)
+        assert 150.0 < rate < 250.0
+        h = rig.health()
+        assert h["kind"] == "hil" and "CPX400DP" in h["supply_idn"]
+        assert h["supply_commands"] >= 1 and h["supply_errors"] == 0
+        # safe state: the virtual output goes off, later writes are ignored
+        rig.safe_state()
+        t_end = time.monotonic() + 1.0
+        while rig.server.instrument.output(1)[2] and time.monotonic() < t_end:
+            time.sleep(0.005)
+        assert rig.server.instrument.output(1)[2] is False
+        rig.write(2.0)
+        time.sleep(0.1)
+        assert rig.server.instrument.output(1) == (0.0, 0.0, False)
+        F_off = plant.F
+        _read_for(rig, 0.5, s)
+        assert plant.F < F_off                                   # twin cools with the output off
+    finally:
+        port = rig.port
+        rig.stop()
+    rig.stop()                                                   # idempotent
+    assert not rig.twin.alive
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=0.5).close()
+    assert time.monotonic() - t0 < 30.0
+
+
+def test_hil_rig_read_before_start_is_a_fault():
+    rig = build_hil_rig(plant=GripperPlant())
+    with pytest.raises(RigFault):
+        rig.read(new_sample())
+    rig.stop()
+
+
+def test_hil_rig_rejects_out_of_range_current():
+    from drivers.transport import SetpointRangeError
+
+    rig = build_hil_rig(plant=GripperPlant(), u_max=5.0)
+    rig.start()
+    try:
+        with pytest.raises(SetpointRangeError, match=r"allowed range \[0, 5\] A"):
+            rig.write(6.0)
+        assert rig.server.instrument.output(1)[1] == 0.0          # nothing reached the supply
+    finally:
+        rig.stop()
+
+
+def test_run_on_hil_with_the_default_scene(tmp_path):
+    """``orca-ctrl run --rig hil``: the default (wire-track) scene on a WirePlant twin in
+    voltage drive; the run folder's summary carries the rig block."""
+    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--rig", "hil", "--duration", "2", "--no-zenoh",
+                        "--log", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["faults"] == [] and out["ticks"] >= 390
+    summary = json.loads(next(tmp_path.rglob("summary.json")).read_text())
+    rig = summary["rig"]
+    assert rig["kind"] == "hil" and "CPX400DP" in rig["supply_idn"]
+    assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
+    assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 390
+    assert np.isfinite(rig["twin"]["plant_t_s"])
