@@ -369,6 +369,8 @@ class ControlLoop:
         self._stalled = False
         self.status_snapshot: dict = {}
         self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
+        self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
+        self.quiet_offset_s = 0.5e-3       # background work starts this long after a deadline
 
     # -- control from other threads / signal handlers (set flags only) --------------
     def request_stop(self, reason: str) -> None:
@@ -453,9 +455,13 @@ class ControlLoop:
             if self.fault_tick is None:
                 self.fault_tick = tick
                 self.safe_tick = tick
-            self.events.emit("fault", t, fault=name, detail=detail, tick=tick)
+            if code == F_SIGNAL:
+                self.events.emit("stop_requested", t, reason=detail, tick=tick)
+                log.info("stop requested (%s) at t=%.3f s; output off", detail, t)
+            else:
+                self.events.emit("fault", t, fault=name, detail=detail, tick=tick)
+                log.error("fault %s at t=%.3f s: %s; output off", name, t, detail)
             self.events.emit("safe_state", t, tick=tick)
-            log.error("fault %s at t=%.3f s: %s; output off", name, t, detail)
 
     def _injections(self, t: float) -> None:
         for inj in self.injections:
@@ -514,6 +520,8 @@ class ControlLoop:
             gc.disable()
         events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
         t0 = now()
+        if not clock.virtual:
+            self.t0_perf = t0
         deadline = t0
         prev_start = t0 - period
         tick = 0
@@ -669,6 +677,18 @@ class ControlLoop:
             stop_reason=self.stop_reason or ("fault" if real else "duration reached"),
         )
 
+    def quiet_wait(self, at_least_s: float, stop: threading.Event) -> bool:
+        """For background threads: wait at least ``at_least_s``, waking just after a tick, when
+        the loop has finished its compute and sleeps: their GIL time then never meets a tick.
+        Returns stop.is_set() like Event.wait."""
+        t0 = self.t0_perf
+        if t0 is None:
+            return stop.wait(at_least_s)
+        p = self.period
+        now = time.perf_counter()
+        k = math.ceil((now + at_least_s - t0 - self.quiet_offset_s) / p)
+        return stop.wait(max(0.0, t0 + k * p + self.quiet_offset_s - now))
+
     def status(self) -> dict:
         """A snapshot for the status queryable (read from another thread: plain values only)."""
         return {"t": self.t, "ticks": self.stats.ticks, "missed_deadlines": self.stats.missed,
@@ -730,7 +750,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     try:
         if cfg.logging.enabled:
             run_dir = make_run_dir(log_dir or cfg.logging.dir, cfg.rig.id)
-            runlog = RunLog(run_dir, ring, log_events, flush_s=cfg.logging.flush_s, queue_size=cfg.logging.queue_size)
+            runlog = RunLog(run_dir, ring, log_events, flush_s=cfg.logging.flush_s, queue_size=cfg.logging.queue_size,
+                            waiter=loop.quiet_wait)
             runlog.write_static(to_toml(cfg), cfg_json, {"niceties": niceties})
             runlog.start()
             loop.backpressure.append(runlog)
@@ -740,7 +761,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
 
             tel_events = events.subscribe()
             tel = Telemetry(cfg.telemetry, cfg.rig.id, ring, tel_events, commands, loop.status, cfg_json,
-                            with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion)
+                            with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion,
+                            waiter=loop.quiet_wait)
             tel.open()
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():

@@ -86,7 +86,7 @@ class RunLog:
     """Writer thread for one run folder."""
 
     def __init__(self, run_dir: Path, ring: RecordRing, events: deque, flush_s: float = 0.5,
-                 queue_size: int | None = None):
+                 queue_size: int | None = None, waiter=None):
         if not 0.0 < flush_s <= 1.0:
             raise ValueError(f"flush_s = {flush_s}: allowed range (0, 1] s")
         self.dir = Path(run_dir)
@@ -94,6 +94,8 @@ class RunLog:
         self.cursor = ring.consumer(queue_size)
         self.events = events
         self.flush_s = flush_s
+        # waiter(seconds, stop_event) -> stopped: the loop's quiet_wait keeps us between ticks
+        self._wait = waiter or (lambda s, ev: ev.wait(s))
         self.rows_written = 0
         self.batches = 0
         self._stop = threading.Event()
@@ -123,7 +125,8 @@ class RunLog:
         self._thread.start()
 
     def _run(self) -> None:
-        while not self._stop.wait(self.flush_s):
+        # flush_s minus a little so phase alignment never stretches the interval past flush_s
+        while not self._wait(max(self.flush_s - 0.01, 0.001), self._stop):
             self.flush()
         self.flush()
 

@@ -152,7 +152,7 @@ class Telemetry:
 
     def __init__(self, tcfg, rig_id: str, ring: RecordRing, events: deque, commands: deque,
                  status: Callable[[], dict], config_json: str, with_truth: bool, publish_events=None,
-                 poll_s: float = 0.01, state_congestion: str = "drop"):
+                 poll_s: float = 0.01, state_congestion: str = "drop", waiter=None):
         self.cfg = tcfg
         self.rig_id = rig_id
         self.prefix = f"orca/{rig_id}"
@@ -164,6 +164,7 @@ class Telemetry:
         self.config_json = config_json
         self.with_truth = with_truth
         self.poll_s = poll_s
+        self._wait = waiter or (lambda s, ev: ev.wait(s))
         self.state_congestion = state_congestion
         self.published = 0
         self.events_published = 0
@@ -232,7 +233,7 @@ class Telemetry:
             except Exception as e:  # noqa: BLE001 - telemetry must never take the service down
                 self.put_errors += 1
                 log.warning("telemetry error: %s", e)
-            self._stop.wait(self.poll_s)
+            self._wait(self.poll_s, self._stop)
 
     def _pump(self) -> None:
         self._poll_commands()

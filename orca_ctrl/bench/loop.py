@@ -6,6 +6,7 @@ disturbed); the run folder goes to a temporary directory that is removed afterwa
 """
 from __future__ import annotations
 
+import os
 import socket
 import sys
 import tempfile
@@ -23,28 +24,55 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _get_sched():
+    try:
+        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return None
+
+
+def _set_sched(old) -> None:
+    if old is None:
+        return
+    try:
+        os.sched_setscheduler(0, old[0], os.sched_param(old[1]))
+    except OSError:
+        pass
+
+
 def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: float = 600.0,
-               config: dict | None = None) -> dict:
+               config: dict | None = None, sched_fifo: int | None = 10) -> dict:
     """Run ``duration_s`` in real time (telemetry + logging on), then ``fast_duration_s`` of
-    simulated time in the fast pace; return the run summary figures and ``fast_realtime_factor``."""
+    simulated time in the fast pace; return the run summary figures and ``fast_realtime_factor``.
+
+    ``sched_fifo``: the real-time priority asked for (as ``loop.sched_fifo`` would); where it is
+    not permitted the run goes on without it and ``niceties`` says why.  None: not asked.
+    On a shared 2-core host it is what keeps other processes from delaying ticks by
+    milliseconds (measured here: p99 6 µs with it, 2-4 ms without, under load 3).
+    """
     if not (1.0 <= duration_s <= 3600.0):
         raise ValueError(f"duration_s = {duration_s}: allowed range [1, 3600] s")
-    base = {"plant": {"model": "lumped"}, "run": {"scene": "wire-track"}}
+    base: dict = {"plant": {"model": "lumped"}, "run": {"scene": "wire-track"}}
+    if sched_fifo is not None:
+        base["loop"] = {"sched_fifo": sched_fifo}
     if config:
         for k, v in config.items():
             base.setdefault(k, {}).update(v)
     old_switch = sys.getswitchinterval()
+    old_sched = _get_sched()
     try:
         with tempfile.TemporaryDirectory(prefix="orca-bench-") as tmp:
             rt_cfg = config_from_dict({**base, "loop": {"pace": "realtime", **base.get("loop", {})},
                                        "telemetry": {"enabled": True, "listen": f"tcp/127.0.0.1:{_free_port()}"},
                                        "logging": {"enabled": True, "dir": tmp}})
             rt = run_service(rt_cfg, duration_s=duration_s, install_signals=False)
-            fast_cfg = config_from_dict({**base, "loop": {"pace": "fast"}, "telemetry": {"enabled": False},
+            fast_cfg = config_from_dict({**base, "loop": {**base.get("loop", {}), "pace": "fast"},
+                                         "telemetry": {"enabled": False},
                                          "logging": {"enabled": True, "dir": tmp}})
             fast = run_service(fast_cfg, duration_s=fast_duration_s, install_signals=False)
     finally:
         sys.setswitchinterval(old_switch)
+        _set_sched(old_sched)
     out = {k: rt.get(k) for k in KEYS}
     ticks = rt["ticks"] or 1
     out.update({

@@ -76,6 +76,8 @@ def run_cmd(
         cfg = load_config(config, overrides)
     except ConfigError as e:
         raise bad_input(str(e)) from None
+    if rig is not None and "id" not in cfg.rig.model_fields_set:
+        cfg.rig.id = rig           # keys orca/<kind>/... unless the file names the rig
     try:
         parse_injections(inject)
         from orca_ctrl.protocols import make_protocol
