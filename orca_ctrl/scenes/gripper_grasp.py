@@ -299,3 +299,97 @@ def plot(res: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+# --- the results of docs/gripper.md, generated ------------------------------------------
+SOURCE_PLAIN = {"time_to_target_s": 6.0, "max_force_N": 1.5, "release_time_s": 88.0, "reset_time_s": 175.0}
+BEGIN, END = "<!-- BEGIN GENERATED: python -m orca_ctrl.scenes.gripper_grasp --write-docs -->", "<!-- END GENERATED -->"
+
+
+def _f(v, nd=2):
+    return "—" if v is None else f"{v:.{nd}f}"
+
+
+def results_markdown(sensitivity: bool = True) -> str:
+    """The calibration and results tables of docs/gripper.md (sim rig, fast pace)."""
+    from sim_plant import gripper_calibration as C
+
+    d = G.GripperDevice()
+    lines = []
+    cal = C.evaluate(d)
+    lines += ["### Calibration (plain device, stored defaults)", "",
+              "| quantity | target (source) | achieved |", "|---|---|---|",
+              f"| constant current, A | chosen for 1 N in 6 s | {cal['current_A']:.4f} |",
+              f"| time to 1 N, s | 6 (by construction) | {_f(cal['time_to_target_s'], 3)} |",
+              f"| maximum force (25 -> 90 degC, blocked), N | about 1.5 | {_f(cal['max_force_N'], 3)} |",
+              f"| zero force after power off, s | 88 | {_f(cal['release_time_s'])} |",
+              f"| full reset after power off, s | about 175 | {_f(cal['reset_time_s'])} |",
+              f"| smallest force after release, N | slightly negative | {_f(cal['min_force_after_release_N'], 3)} |",
+              "", "| parameter | value | how |", "|---|---|---|",
+              f"| g (force per wire force) | {d.g:.6f} | fitted: maximum force 1.5 N (closed form, F linear in g) |",
+              f"| equivalent body thickness, mm | {d.body_thickness_mm:.5f} | fitted: release 88 s, reset 175 s |",
+              f"| effective convection h, W/(m^2 K) | {d.h:.5f} | fitted: release 88 s, reset 175 s |",
+              f"| spring K_s, MPa | {d.K_s_MPa:g} | chosen (see sensitivity) |",
+              f"| bias sigma_pre, MPa | {d.sigma_pre_MPa:g} | chosen, below sigma_s_cr = 36.7 MPa |",
+              f"| wire length, mm | {d.wire_length_mm:g} | chosen (geometry; energy and voltage only) |",
+              f"| R_c, K m^2/W | {d.R_c:g} | reference actuator (physics.md) |",
+              f"| lead loss | {d.lead_loss_fraction:g} | rig.md (series resistance at the cold wire) |",
+              f"| body k, W/(m K): plain / gnp5 | 0.256 / 0.399 | physics.md table, 0 and 5 wt % |", ""]
+    lines += ["### Results: both devices x both controllers (sim rig)", "",
+              "Same constant current on both devices (the plain device's). Metrics on the plant's true force.", "",
+              "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
+              "| release (F <= 0), s | reset (T1 <= M_f*), s | peak force, N | max force, N |",
+              "|---|---|---|---|---|---|---|---|---|---|",
+              f"| source, plain | LabVIEW P, 10 Hz | — | 6 (by construction) | — | — | 88 | about 175 | — | about 1.5 |"]
+    for m in MATRICES:
+        for c in CONTROLLERS:
+            r = gripper_grasp(m, c)
+            lines.append(f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
+                         f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
+                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} | {_f(r['max_force_N'], 3)} |")
+    # the rig.md reading: current chosen per device for 6 s
+    d5 = d.with_matrix("gnp5")
+    I5 = G.device_current(d5)
+    r5 = G.source_protocol(d5, I5)
+    lines += ["", "Variant (rig.md: current chosen per device to take 6 s), gnp5 with the P loop: "
+              f"current {I5:.3f} A, time to 1 N {_f(r5['time_to_target_s'], 3)} s, holding RMS "
+              f"{_f(r5['holding_rms_error_N'], 4)} N, energy {_f(r5['energy_J'])} J, release "
+              f"{_f(r5['release_time_s'])} s, reset {_f(r5['reset_time_s'])} s.", ""]
+    if sensitivity:
+        lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
+                  "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
+                  "gnp5: time to 1 N, s | gnp5: release, s | gnp5: reset, s |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for row in C.sensitivity():
+            pl, g5 = row["plain"], row["gnp5"]
+            lines.append(f"| {row['K_s_MPa']:g} | {row['sigma_pre_MPa']:g} | {row['g']:.4f} | "
+                         f"{row['body_thickness_mm']:.3f} | {row['h']:.3f} | {pl['current_A']:.3f} | "
+                         f"{_f(pl['energy_J'])} | {_f(g5['time_to_target_s'], 3)} | {_f(g5['release_time_s'])} | "
+                         f"{_f(g5['reset_time_s'])} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_docs(path: str, sensitivity: bool = True) -> None:
+    """Replace the generated block of ``path`` (between BEGIN and END) with fresh numbers."""
+    from pathlib import Path
+
+    p = Path(path)
+    text = p.read_text()
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"{path}: no generated block ({BEGIN!r} ... {END!r})")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    p.write_text(head + BEGIN + "\n\n" + results_markdown(sensitivity) + "\n" + END + tail)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m orca_ctrl.scenes.gripper_grasp")
+    ap.add_argument("--write-docs", metavar="MD", default=None, help="rewrite the generated block of this file")
+    ap.add_argument("--no-sensitivity", action="store_true")
+    a = ap.parse_args()
+    if a.write_docs:
+        write_docs(a.write_docs, not a.no_sensitivity)
+    else:
+        print(results_markdown(not a.no_sensitivity))
