@@ -150,19 +150,25 @@ def test_failing_run_is_a_row_with_its_error(client, tmp_path):
 def test_scheduler_address_and_json_keys(client, tmp_path):
     out = tmp_path / "viasched.parquet"
     f = tmp_path / "g.toml"
-    f.write_text('[grid]\nk_matrix = [0.4, 1.0]\nrc = [1e-3]\nthickness_mm = 4\n')
+    f.write_text('[grid]\nk_matrix = [0.4, 1.0]\nrc = [1e-3, 4e-3]\nthickness_mm = 4\n')
     addr = client.scheduler.address
     assert addr.startswith("tcp://127.0.0.1:")
-    r = CliRunner().invoke(_isolated_app(), ["sweep", "--grid", str(f), "--out", str(out), "--scheduler", addr,
-                                             "--n-sheath", "8", "--dt", "0.02", "--json", "--no-progress"])
+    base = ["sweep", "--grid", str(f), "--out", str(out), "--scheduler", addr, "--n-sheath", "8", "--dt", "0.02",
+            "--json", "--no-progress"]
+    first = CliRunner().invoke(_isolated_app(), [*base, "--limit", "1"])
+    assert first.exit_code == 0, first.output
+    assert json.loads(first.stdout)["rows"] == 1
+    r = CliRunner().invoke(_isolated_app(), [*base, "--figures", str(tmp_path / "fig")])
     assert r.exit_code == 0, r.output
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]
     assert len(lines) == 1
     d = json.loads(lines[0])
     for k in ("rows", "failed", "wall_s", "runs_per_s", "out", "skipped", "resumed", "cluster_start_s", "compile_s"):
         assert k in d, k
-    assert (d["rows"], d["failed"], d["skipped"], d["resumed"], d["out"]) == (2, 0, 0, False, str(out))
+    assert (d["rows"], d["failed"], d["ran"], d["skipped"], d["resumed"], d["out"]) == (4, 0, 3, 1, True, str(out))
     assert d["runs_per_s"] > 0 and d["wall_s"] > 0 and d["workers"] == 2
+    # 8 metrics, no holding-energy map (t_H = 0 only: all zero)
+    assert d["figures"]["pngs"] == 7 and (tmp_path / "fig" / "summary.md").exists()
     assert client.scheduler_info()["workers"]      # the CLI did not shut the shared cluster down
 
 
