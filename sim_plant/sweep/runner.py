@@ -275,7 +275,7 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
             t = time.perf_counter()
             if client is None:
                 if scheduler:
-                    client = own_client = Client(scheduler, timeout="30s")
+                    client = own_client = Client(scheduler, timeout="10s")
                 else:
                     cluster = start_cluster(workers or os.cpu_count() or 1)
                     client = own_client = Client(cluster)
@@ -298,6 +298,10 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
             # means the workers waited for a core (a shared machine), not for the scheduler.
             res.extra["worker_cpu_s"] = sum(cpu1[w] - cpu0[w] for w in cpu1 if w in cpu0)
             res.runs_per_s = res.ran / res.wall_s if res.wall_s > 0 else None
+    except BaseException:
+        if not any(pdir.iterdir()):
+            pdir.rmdir()                # nothing written: leave no empty parts folder behind
+        raise
     finally:
         if own_client is not None:
             own_client.close()
