@@ -29,7 +29,14 @@ from sim_plant.physics.sma import resistance, sma_init
 # Per-step (5 ms) process noise, state units^2: chosen on the wire-track scenes
 # (docs/control.md): temperatures absorb the lumped model's error, sigma and h walk
 # slowly enough to average strain noise but fast enough to converge in ~120 s.
-DEFAULT_Q = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
+DEFAULT_Q = {
+    # strain is measured: the fractions follow from the zone formulas and need almost no
+    # process noise (more lets strain innovations leak into xi and blur the zone logic)
+    "strain": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
+    # V/I sees the fractions through the resistivity: they must be free to follow it
+    "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
+    "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
+}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
@@ -45,8 +52,9 @@ class EKFSettings(BaseModel):
         "strain", description="strain: y = eps from S_STRAIN; resistance: y = V/I from S_V/S_I "
         "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE")
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the input u")
-    Q_diag: tuple[float, ...] = Field(DEFAULT_Q, min_length=8, max_length=8,
-                                      description="process noise per step, state units^2 (T1,T2,xi_S,xi_T,eps,R_el,sigma,h)")
+    Q_diag: tuple[float, ...] | None = Field(None, min_length=8, max_length=8,
+                                             description="process noise per step, state units^2 (T1,T2,xi_S,xi_T,eps,"
+                                             "R_el,sigma,h); None: the measurement kind's default (DEFAULT_Q)")
     P0_diag: tuple[float, ...] = Field(DEFAULT_P0, min_length=8, max_length=8,
                                        description="initial covariance diagonal, state units^2")
     R: float | None = Field(None, gt=0.0, le=1e6, description="measurement noise variance (strain^2, "
@@ -56,7 +64,7 @@ class EKFSettings(BaseModel):
     h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial h, W/(m^2 K)")
     xi_S0: float = Field(1.0, ge=0.0, le=1.0, description="initial detwinned fraction")
     xi_T0: float = Field(0.0, ge=0.0, le=1.0, description="initial twinned fraction")
-    gate: float = Field(25.0, gt=0.0, le=1e6, description="innovation gate on NIS (chi-square, 1 dof); 25 = 5 sigma")
+    gate: float = Field(25.0, gt=0.0, le=1e300, description="innovation gate on NIS (chi-square, 1 dof); 25 = 5 sigma")
     gate_consecutive: int = Field(10, ge=0, le=100000,
                                   description="after this many consecutive gated readings the next one is taken, count")
     y_min: float | None = Field(None, description="lowest plausible reading (None: kind default)")
@@ -83,7 +91,7 @@ class EKFSettings(BaseModel):
     @model_validator(mode="after")
     def _check(self):
         for name in ("Q_diag", "P0_diag", "fd_steps"):
-            for i, v in enumerate(getattr(self, name)):
+            for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({STATE_NAMES[i]}) = {v!r}: allowed range [0, 1e9)")
         for i, v in enumerate(self.P0_diag):
@@ -95,6 +103,9 @@ class EKFSettings(BaseModel):
         if not lo < hi:
             raise ValueError(f"y_min ({lo}) must be below y_max ({hi})")
         return self
+
+    def q(self) -> tuple[float, ...]:
+        return self.Q_diag if self.Q_diag is not None else DEFAULT_Q[self.measurement]
 
     def ranges(self) -> tuple[float, float]:
         lo, hi = DEFAULT_RANGES[self.measurement]
@@ -160,7 +171,7 @@ class EKFEstimator:
 
     def _static_rows(self) -> None:
         W = self.W
-        W[E.W_Q] = self.settings.Q_diag
+        W[E.W_Q] = self.settings.q()
         W[E.W_FD] = self.settings.fd_steps
 
     # -- protocol -------------------------------------------------------------------
@@ -248,9 +259,13 @@ def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: f
 
 def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     e, a = cfg.estimator, cfg.actuator
-    settings = _validated(EKFSettings, {
-        "Q_diag": tuple(e.Q_diag), "R": e.R, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
-        "gate": e.innovation_gate, "drive": cfg.controller.drive}, "estimator")
+    data = {"R": e.R, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
+            "gate": e.innovation_gate, "drive": cfg.controller.drive}
+    # Q set explicitly in the file wins; left unset, the filter's tuned default applies
+    # (the schema's placeholder default diverges on the wire-track scenes: docs/control.md)
+    if "Q_diag" in e.model_fields_set:
+        data["Q_diag"] = tuple(e.Q_diag)
+    settings = _validated(EKFSettings, data, "estimator")
     actuator = _validated(Actuator, {
         "length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
         "R_c": a.R_c, "h": a.h, "T_amb": a.T_amb, "sigma": a.sigma_MPa, "matrix": a.matrix}, "actuator")
