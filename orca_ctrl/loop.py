@@ -763,7 +763,15 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             tel = Telemetry(cfg.telemetry, cfg.rig.id, ring, tel_events, commands, loop.status, cfg_json,
                             with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion,
                             waiter=loop.quiet_wait)
-            tel.open()
+            try:
+                tel.open()
+            except Exception as e:  # zenoh.ZError: port in use, bad endpoint, bad config file
+                from orca_ctrl.rigs import RigUnavailable
+
+                where = (f"telemetry.zenoh_config = {cfg.telemetry.zenoh_config!r}" if cfg.telemetry.zenoh_config
+                         else f"telemetry.listen = {cfg.telemetry.listen!r}")
+                raise RigUnavailable(f"{where}: cannot open the zenoh session ({e}); "
+                                     "is another service listening there? (or run with --no-zenoh)") from None
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
             loop.install_signal_handlers()

@@ -56,3 +56,16 @@ def test_plot_from_the_run_log(tmp_path):
     assert png.stat().st_size > 20_000
     r = cli("plot", str(tmp_path / "nope"), "-o", str(png))
     assert r.returncode == 2 and "LOGFILE" in r.stderr
+
+
+def test_telemetry_port_in_use_is_a_clear_exit_2(tmp_path):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = cli("run", "--pace", "fast", "--duration", "1", "--json", "--log", str(tmp_path),
+                "--listen", f"tcp/127.0.0.1:{port}")
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert f"telemetry.listen = 'tcp/127.0.0.1:{port}'" in r.stderr and r.stdout == ""

@@ -75,13 +75,16 @@ def test_flush_interval_is_validated(tmp_path):
 
 
 def test_sigkill_loses_at_most_about_one_second(tmp_path):
-    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json", "--log", str(tmp_path)]
+    conf = tmp_path / "standin.toml"          # the loop and log under test, not the EKF
+    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
+    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json", "--log",
+           str(tmp_path / "runs"), "--config", str(conf)]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
         ticks = None
         while time.monotonic() < deadline and ticks is None:
-            found = list(tmp_path.glob("*/ticks.arrows"))
+            found = list(tmp_path.glob("runs/*/ticks.arrows"))
             if found and found[0].stat().st_size > 30_000:
                 ticks = found[0]
             time.sleep(0.05)

@@ -21,7 +21,7 @@ STATE_FIELDS = {"t", "ref", "y", "u", "T1", "T2", "xi_S", "xi_T", "eps", "R_el",
 TRUE_FIELDS = {"T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h"}
 
 SLOW_SUBSCRIBER = r"""
-import json, sys, time, zenoh
+import json, os, sys, time, zenoh
 from orca_ctrl.telemetry import client_config
 port, delay, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 n = 0
@@ -34,6 +34,7 @@ with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
     print("ready", flush=True)
     time.sleep(seconds)
     print(json.dumps({"received": n}), flush=True)
+    os._exit(0)                # do not wait for the backlog of slow callbacks on close
 """
 
 
@@ -71,7 +72,7 @@ def service_thread(cfg, **kw):
 
 def cfg_for(port, **sections):
     base = {"telemetry": {"listen": f"tcp/127.0.0.1:{port}"}, "logging": {"enabled": False},
-            "loop": {"gc_freeze": False}}
+            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"}}
     for k, v in sections.items():
         base.setdefault(k, {}).update(v)
     return config_from_dict(base)
@@ -79,8 +80,10 @@ def cfg_for(port, **sections):
 
 def test_subscriber_process_receives_every_state_field_and_disabled_commands_are_rejected(tmp_path):
     port = free_port()
-    svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json",
-                            "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path)],
+    conf = tmp_path / "standin.toml"          # telemetry under test, not the EKF
+    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
+    svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json", "--config", str(conf),
+                            "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path / "runs")],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t_end = time.monotonic() + 40
