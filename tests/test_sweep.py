@@ -158,6 +158,10 @@ def test_scheduler_address_and_json_keys(client, tmp_path):
     first = CliRunner().invoke(_isolated_app(), [*base, "--limit", "1"])
     assert first.exit_code == 0, first.output
     assert json.loads(first.stdout)["rows"] == 1
+    # the same table with another step: refused (exit 2), the table untouched
+    other = CliRunner().invoke(_isolated_app(), [*base[:-4], "--dt", "0.01", "--json", "--no-progress"])
+    assert other.exit_code == 2 and "out: " in other.stderr and "dt 0.01 s" in other.stderr, other.output
+    assert len(_rows(out)) == 1 and not (tmp_path / "viasched.parquet.parts").exists()
     r = CliRunner().invoke(_isolated_app(), [*base, "--figures", str(tmp_path / "fig")])
     assert r.exit_code == 0, r.output
     lines = [ln for ln in r.stdout.splitlines() if ln.strip()]

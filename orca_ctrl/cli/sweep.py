@@ -41,7 +41,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     ):
         """Run a design grid (wire-cycle on the radial model by default) and write one Parquet table."""
         from sim_plant.sweep import grid as G
-        from sim_plant.sweep.runner import DEFAULT_DT, DEFAULT_N_SHEATH, Settings, run_sweep
+        from sim_plant.sweep.runner import DEFAULT_DT, DEFAULT_N_SHEATH, Settings, TableConflict, run_sweep
 
         if model not in ("radial", "lumped", "auto"):
             raise bad_input(f"model: must be one of radial, lumped, auto (got {model!r})")
@@ -64,17 +64,21 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
                 g = G.load_grid(grid)
             except G.GridError as e:
                 raise bad_input(str(e))
-        points = g.points()[: limit or None]
+        grid_points = g.points()
+        points = grid_points[: limit or None]
         settings = Settings(scene=g.scene, model=model, n_sheath=n_sheath or DEFAULT_N_SHEATH,
                             dt=dt or DEFAULT_DT, t_max=t_max)
         try:
             res = run_sweep(points, settings, out, workers=workers, scheduler=scheduler,
-                            batch_size=batch_size, retry_failed=retry_failed, progress=progress)
+                            batch_size=batch_size, retry_failed=retry_failed, progress=progress,
+                            grid_points=grid_points)
+        except TableConflict as e:
+            raise bad_input(str(e))
         except (OSError, TimeoutError) as e:
             log(f"error: sweep failed: {type(e).__name__}: {e}")
             raise typer.Exit(EXIT_FAULT)
         summary = res.summary()
-        summary.update({"grid": grid, "scene": g.scene, "points": len(points), "model": model,
+        summary.update({"grid": grid, "scene": g.scene, "points": len(points), "grid_points": len(grid_points), "model": model,
                         "n_sheath": settings.n_sheath, "dt_s": settings.dt})
         if figures is not None:
             from sim_plant.sweep.figures import make_figures

@@ -169,6 +169,10 @@ class SweepResult:
                 "workers": self.workers, "batch_size": self.batch_size, **self.extra}
 
 
+class TableConflict(ValueError):
+    """The output already holds runs of another grid or other settings."""
+
+
 def parts_dir(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
@@ -240,13 +244,17 @@ def start_cluster(workers: int):
 def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Path, *,
               workers: int | None = None, scheduler: str | None = None, client=None,
               batch_size: int | None = None, retry_failed: bool = False, progress: bool = True,
-              on_batch: Callable[[int, int], None] | None = None) -> SweepResult:
+              on_batch: Callable[[int, int], None] | None = None,
+              grid_points: list[dict[str, float]] | None = None) -> SweepResult:
     """Run ``points`` (parameter dicts of ``settings.scene``) and write ``out``.
 
     Cluster: ``client`` (an existing dask Client), else ``scheduler`` (address of a
     running scheduler), else a LocalCluster of ``workers`` processes.  ``points`` are
     not validated here (grids are validated when built); a point the scene rejects
-    becomes an error row.
+    becomes an error row.  ``grid_points`` (default ``points``) is the whole study
+    ``points`` belong to (``--limit`` runs a prefix): the table keeps its rows, in its
+    order.  A table or parts folder holding runs outside it (another grid, or other
+    settings) raises TableConflict rather than being merged or dropped.
     """
     from distributed import Client, as_completed
 
@@ -254,16 +262,25 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
     out = Path(out)
     if out.suffix == "":
         out = out.with_suffix(".parquet")
+    res = SweepResult(out=str(out))
+    key = settings.key()
+    ids = [run_id(settings.scene, p, key) for p in points]
+    all_ids = ids if grid_points is None else [run_id(settings.scene, p, key) for p in grid_points]
+    if len(set(ids)) != len(ids) or len(set(all_ids)) != len(all_ids):
+        raise ValueError("points: duplicate parameter combinations")
+    if not set(ids) <= set(all_ids):
+        raise ValueError("points: must be part of grid_points")
+    foreign = done_ids(out) - set(all_ids)
+    if foreign:
+        raise TableConflict(
+            f"out: {out} already holds {len(foreign)} runs that are not in this grid with these settings "
+            f"(scene {settings.scene}, model {settings.model}, n_sheath {settings.n_sheath}, dt {settings.dt:g} s, "
+            f"t_max {settings.t_max:g} s); write to another --out or remove it")
     out.parent.mkdir(parents=True, exist_ok=True)
     pdir = parts_dir(out)
     pdir.mkdir(exist_ok=True)
     for tmp in pdir.glob("*.tmp"):
         tmp.unlink()                    # a part the kill interrupted: its runs are redone
-    res = SweepResult(out=str(out))
-    key = settings.key()
-    ids = [run_id(settings.scene, p, key) for p in points]
-    if len(set(ids)) != len(ids):
-        raise ValueError("points: duplicate parameter combinations")
     done = done_ids(out, retry_failed)
     todo = [{**p, "run_id": i} for p, i in zip(points, ids) if i not in done]
     res.skipped = len(points) - len(todo)
@@ -308,7 +325,7 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
         if cluster is not None:
             cluster.close()
     t = time.perf_counter()
-    res.rows, res.failed = consolidate(out, settings.scene, ids)
+    res.rows, res.failed = consolidate(out, settings.scene, all_ids)
     res.consolidate_s = time.perf_counter() - t
     res.total_s = time.perf_counter() - t_all
     return res
