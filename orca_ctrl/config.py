@@ -152,6 +152,7 @@ class LoopConfig(_Section):
     switch_interval_s: float = Field(0.0005, ge=1e-5, le=0.1, description="sys.setswitchinterval (GIL hand-over), s")
     cpu_affinity: list[int] | None = Field(None, description="CPU ids to pin the process to (optional, fails soft)")
     sched_fifo: int | None = Field(None, ge=1, le=99, description="SCHED_FIFO priority (optional, fails soft)")
+    nice: int | None = Field(None, ge=-20, le=19, description="process nice value, e.g. -10 (optional, fails soft; ignored under SCHED_FIFO)")
     gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
     mlock: bool = Field(False, description="mlockall (optional, fails soft; about 240 MB with zenoh)")
     overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")

@@ -289,6 +289,12 @@ def apply_niceties(loop_cfg, events: EventBus | None = None) -> dict:
             note("cpu_affinity", "ok")
         except (OSError, AttributeError, ValueError) as e:
             note("cpu_affinity", f"{type(e).__name__}: {e}")
+    if getattr(loop_cfg, "nice", None) is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, loop_cfg.nice)
+            note("nice", "ok")
+        except (OSError, AttributeError) as e:
+            note("nice", f"{type(e).__name__}: {e} (needs CAP_SYS_NICE for negative values)")
     if loop_cfg.sched_fifo is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(loop_cfg.sched_fifo))
@@ -755,7 +761,7 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             runlog.write_static(to_toml(cfg), cfg_json, {"niceties": niceties})
             runlog.start()
             loop.backpressure.append(runlog)
-            log_path = str(run_dir)
+            log_path = str(run_dir.resolve())
         if use_tel:
             from orca_ctrl.telemetry import Telemetry
 
