@@ -107,7 +107,7 @@ def test_results_match_direct_wire_cycle_calls(client, tmp_path):
     # the reset step runs only from 25 degC (scenes.md)
     assert all((r["reset_time_s"] is None) == (r["t0"] == 56.0) for r in rows)
 
-    figs = make_figures(out, tmp_path / "fig", dpi=40)
+    figs = make_figures(out, tmp_path / "fig", dpi=40, processes=2)     # the spawned-pool path
     assert figs["pngs"] >= 8 and all(Path(p).stat().st_size > 1000 for p in figs["files"])
     text = Path(figs["summary"]).read_text()
     assert "16 runs, 0 failed" in text and "When a better interface hurts" in text

@@ -10,6 +10,7 @@ it is computed here, none is typed in.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -74,13 +75,12 @@ def _uniq(a: np.ndarray) -> np.ndarray:
 
 
 def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
-                 metrics: list[str] | None = None) -> dict[str, Any]:
-    """PNG maps of every metric for every facet combination, plus ``summary.md``."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm, Normalize
+                 metrics: list[str] | None = None, processes: int | None = None) -> dict[str, Any]:
+    """PNG maps of every metric for every facet combination, plus ``summary.md``.
 
+    The maps are drawn in ``processes`` spawned processes (default: one per CPU for
+    a dozen maps or more): matplotlib is single-threaded and a thesis grid makes 43.
+    """
     cols = load(table)
     scene = _scene(cols)
     axes = list(SCENE_GRIDS[scene].axes)
@@ -93,8 +93,7 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
     file_axes = [a for a in axes if a not in (X, Y, PANEL_ROWS, PANEL_COLS) and len(_uniq(cols[a])) > 1]
     combos = [()] if not file_axes else list(np.array(np.meshgrid(*[_uniq(cols[a]) for a in file_axes],
                                                                   indexing="ij")).reshape(len(file_axes), -1).T)
-    xe, ye = _edges_lin(xs), _edges_log(ys)
-    pngs = []
+    jobs = []
     for metric in metrics or SCENE_GRIDS[scene].metrics:
         for combo in combos:
             sel = np.ones(len(cols[X]), bool)
@@ -104,7 +103,6 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
             fin = vals[np.isfinite(vals)]
             if fin.size == 0 or (metric == "holding_energy_J" and np.all(fin == 0)):
                 continue        # nothing to show (no reset from 56 degC; no hold at t_H = 0)
-            lo, hi = float(fin.min()), float(fin.max())
             # Sheath temperatures: a red line where T2 = M_f* (above it the sheath holds the
             # wire austenitic: overheating).
             mf_star = None
@@ -112,43 +110,70 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
             if metric.startswith("T2") and len(sig) == 1:
                 from ..actuator import Actuator
                 mf_star = Actuator(sigma=float(sig[0])).M_f_star
-            norm = LogNorm(max(lo, 1e-9), hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi if hi > lo else lo + 1)
-            fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(2.6 * len(cols_v) + 1.2, 2.2 * len(rows_v) + 0.6),
-                                    squeeze=False, sharex=True, sharey=True)
-            # Fixed margins: constrained_layout costs ~1 s a figure, and 40+ figures make a sweep.
-            fig.subplots_adjust(left=0.09, right=0.86, bottom=0.1, top=0.88, wspace=0.08, hspace=0.3)
-            mesh = None
+            Z = np.full((len(rows_v), len(cols_v), len(ys), len(xs)), np.nan)
             for i, rv in enumerate(rows_v):
                 for j, cv in enumerate(cols_v):
-                    ax = axs[i, j]
-                    Z = np.full((len(ys), len(xs)), np.nan)
                     m = sel & (cols[PANEL_ROWS] == rv) & (cols[PANEL_COLS] == cv)
                     for x, y, z in zip(cols[X][m], cols[Y][m], cols[metric][m]):
-                        Z[np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
-                    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(Z), norm=norm, cmap="viridis", shading="flat")
-                    if mf_star is not None and np.nanmin(Z) < mf_star < np.nanmax(Z):
-                        ax.contour(xs, ys, Z, levels=[mf_star], colors="r", linewidths=1.2)
-                    ax.set_yscale("log")
-                    ax.set_facecolor("0.85")            # grey = no value (never reached)
-                    for b in REALISTIC_RC:
-                        ax.axhline(b, color="w", lw=1.0, ls="--")
-                    ax.set_title(f"t_M = {rv:g} mm, h = {cv:g}", fontsize=8)
-                    if i == len(rows_v) - 1:
-                        ax.set_xlabel(LABELS[X], fontsize=8)
-                    if j == 0:
-                        ax.set_ylabel(LABELS[Y], fontsize=8)
-                    ax.tick_params(labelsize=7)
+                        Z[i, j, np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
             tag = ", ".join(f"{LABELS[a].split(' ')[0]} = {v:g}" for a, v in zip(file_axes, combo))
-            note = "dashed: realistic R_c 1-4e-3" + (f"; red: T2 = M_f* = {mf_star:.1f} °C" if mf_star else "")
-            fig.suptitle(f"{metric} [{_unit(metric)}]  {tag}   ({note})", fontsize=9)
-            fig.colorbar(mesh, cax=fig.add_axes([0.88, 0.15, 0.018, 0.68]), label=f"{metric} [{_unit(metric)}]")
             name = metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
-            fig.savefig(out / name, dpi=dpi)
-            plt.close(fig)
-            pngs.append(str(out / name))
+            jobs.append({"Z": Z, "xs": xs, "ys": ys, "rows_v": rows_v, "cols_v": cols_v, "metric": metric,
+                         "lo": float(fin.min()), "hi": float(fin.max()), "mf_star": mf_star, "tag": tag,
+                         "path": str(out / name), "dpi": dpi})
+    if processes is None:
+        processes = (os.cpu_count() or 1) if len(jobs) >= 12 else 1
+    if processes > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+        # spawn, not fork: the caller may hold threads (a Dask client) that fork would copy mid-state.
+        with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as ex:
+            pngs = list(ex.map(_draw, jobs))
+    else:
+        pngs = [_draw(j) for j in jobs]
     summary = out / "summary.md"
     summary.write_text(summary_markdown(cols, scene))
     return {"dir": str(out), "pngs": len(pngs), "files": pngs, "summary": str(summary)}
+
+
+def _draw(job: dict[str, Any]) -> str:
+    """One PNG: a (k_m, R_c) map per (t_M, h) panel, one colour scale for all panels."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm, Normalize
+
+    Z, xs, ys, metric, mf_star = job["Z"], job["xs"], job["ys"], job["metric"], job["mf_star"]
+    rows_v, cols_v, lo, hi = job["rows_v"], job["cols_v"], job["lo"], job["hi"]
+    xe, ye = _edges_lin(xs), _edges_log(ys)
+    norm = LogNorm(max(lo, 1e-9), hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi if hi > lo else lo + 1)
+    fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(2.6 * len(cols_v) + 1.2, 2.2 * len(rows_v) + 0.6),
+                            squeeze=False, sharex=True, sharey=True)
+    # Fixed margins: constrained_layout costs ~1 s a figure, and 40+ figures make a sweep.
+    fig.subplots_adjust(left=0.09, right=0.86, bottom=0.1, top=0.88, wspace=0.08, hspace=0.3)
+    mesh = None
+    for i, rv in enumerate(rows_v):
+        for j, cv in enumerate(cols_v):
+            ax, z = axs[i, j], Z[i, j]
+            mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(z), norm=norm, cmap="viridis", shading="flat")
+            if mf_star is not None and np.isfinite(z).any() and np.nanmin(z) < mf_star < np.nanmax(z):
+                ax.contour(xs, ys, z, levels=[mf_star], colors="r", linewidths=1.2)
+            ax.set_yscale("log")
+            ax.set_facecolor("0.85")            # grey = no value (never reached)
+            for b in REALISTIC_RC:
+                ax.axhline(b, color="w", lw=1.0, ls="--")
+            ax.set_title(f"t_M = {rv:g} mm, h = {cv:g}", fontsize=8)
+            if i == len(rows_v) - 1:
+                ax.set_xlabel(LABELS[X], fontsize=8)
+            if j == 0:
+                ax.set_ylabel(LABELS[Y], fontsize=8)
+            ax.tick_params(labelsize=7)
+    note = "dashed: realistic R_c 1-4e-3" + (f"; red: T2 = M_f* = {mf_star:.1f} °C" if mf_star else "")
+    fig.suptitle(f"{metric} [{_unit(metric)}]  {job['tag']}   ({note})", fontsize=9)
+    fig.colorbar(mesh, cax=fig.add_axes([0.88, 0.15, 0.018, 0.68]), label=f"{metric} [{_unit(metric)}]")
+    fig.savefig(job["path"], dpi=job["dpi"])
+    plt.close(fig)
+    return job["path"]
 
 
 # -- the generated summary ------------------------------------------------------------
