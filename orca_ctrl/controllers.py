@@ -302,6 +302,7 @@ class CompiledController:
             cp[CP_GAINS + 2 * cz + 1] = ki
         self.cp = cp
         self.cs = np.zeros(N_CS)
+        self._kernel = controller_update
         self.reset()
 
     @property
@@ -312,7 +313,7 @@ class CompiledController:
         controller_reset(self.cs)
 
     def update(self, ref: float, y: float, x_hat: np.ndarray, zone: int, dt: float) -> float:
-        return controller_update(ref, y, x_hat, zone, dt, self.cp, self.cs)
+        return self._kernel(ref, y, x_hat, zone, dt, self.cp, self.cs)
 
     @property
     def integral(self) -> float:

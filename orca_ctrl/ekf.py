@@ -251,22 +251,26 @@ def symmetrise(W, r0):
 
 @kernel
 def cov_predict(W):
-    """P <- F P F' + diag(Q), symmetrised (generic: any F in W[W_F])."""
+    """P <- F P F' + diag(Q), symmetrised (generic: any F in W[W_F]).  Only the
+    upper triangle of A F' is formed (P is symmetric by construction), and a zero
+    entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
     n = N_X
     for i in range(n):              # A = F P
         for j in range(n):
-            acc = 0.0
-            for l in range(n):
-                acc += W[W_F + i, l] * W[W_P + l, j]
-            W[W_A + i, j] = acc
-    for i in range(n):              # P = A F' + Q
-        for j in range(n):
+            W[W_A + i, j] = 0.0
+        for l in range(n):
+            f = W[W_F + i, l]
+            if f != 0.0:
+                for j in range(n):
+                    W[W_A + i, j] += f * W[W_P + l, j]
+    for i in range(n):              # P = A F' + Q, upper triangle, mirrored
+        for j in range(i, n):
             acc = 0.0
             for l in range(n):
                 acc += W[W_A + i, l] * W[W_F + j, l]
             W[W_P + i, j] = acc
+            W[W_P + j, i] = acc
         W[W_P + i, i] += W[W_Q, i]
-    symmetrise(W, W_P)
 
 
 @kernel
@@ -475,6 +479,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         s[S_T1_PREV] = x[X_T1]
         s[S_SIG_PREV] = x[X_SIGMA]
     health(W, c, k)
+    return zone
 
 
 @kernel

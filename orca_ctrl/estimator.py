@@ -141,6 +141,9 @@ class EKFEstimator:
                                    st.selector_deadband_sigma)
         self.x = self.W[E.W_X]
         self._spd_scratch = np.zeros((N_X, N_X))
+        self._kernel = E.ekf_update
+        self._args = (self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
+        self.zone = 0
         self._configure()
         self.reset()
 
@@ -175,9 +178,6 @@ class EKFEstimator:
         W[E.W_FD] = self.settings.fd_steps
 
     # -- protocol -------------------------------------------------------------------
-    @property
-    def zone(self) -> int:
-        return int(self.zs[Z.ZS_ZONE])
 
     @property
     def P(self) -> np.ndarray:
@@ -205,9 +205,12 @@ class EKFEstimator:
             x[X_SIGMA] = st.sigma0_MPa
             x[X_H] = st.h0
         np.fill_diagonal(self.P, st.P0_diag)
+        self.zone = int(self.zs[Z.ZS_ZONE])
 
     def update(self, u: float, sample: np.ndarray, dt: float) -> None:
-        E.ekf_update(u, dt, sample, self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
+        # one compiled call; the arrays are bound once in _args (attribute lookups cost
+        # as much as the arithmetic of a small step)
+        self.zone = self._kernel(u, dt, sample, *self._args)
 
     def is_spd(self) -> bool:
         """Covariance symmetric positive definite (Cholesky in a kernel)."""
@@ -239,6 +242,7 @@ class EKFEstimator:
         self.is_spd()
         for a, b in zip((self.W, self.S, self.k, self.zs), saved):
             a[:] = b
+        self.zone = int(self.zs[Z.ZS_ZONE])
 
 
 def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0,
