@@ -96,21 +96,21 @@ class DigitalTwin:
         self.steps += 1
 
     def _run(self) -> None:
-        next_t = time.monotonic()
+        # Absolute deadlines: the plant time advances by exactly dt per deadline passed,
+        # so the twin keeps the wall clock (no drift from early or late wake-ups).
+        next_t = time.monotonic() + self.dt
         try:
             while not self._stop.is_set():
-                next_t += self.dt
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    self._stop.wait(delay)
-                    continue_steps = 1
-                else:
-                    behind = int(-delay / self.dt) + 1
-                    continue_steps = min(behind, self.max_catchup)
-                    if behind > self.max_catchup:
-                        self.lost_steps += behind - self.max_catchup
-                        next_t = time.monotonic()     # skip ahead rather than burst
-                for _ in range(continue_steps):
+                now = time.monotonic()
+                if now < next_t:
+                    self._stop.wait(next_t - now)
+                    continue
+                due = int((now - next_t) / self.dt) + 1
+                n = min(due, self.max_catchup)
+                if due > n:
+                    self.lost_steps += due - n     # skip ahead rather than burst
+                next_t += due * self.dt
+                for _ in range(n):
                     self.step_once()
         except Exception as e:   # the twin must not die silently: the rig reports it
             self.fault = f"{type(e).__name__}: {e}"

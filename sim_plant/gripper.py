@@ -56,6 +56,7 @@ HOLD_S = 6.0              # s, holding at 1 N
 K_P_A_PER_N = 60.0        # A/N, the source's proportional force gain
 SUPPLY_PERIOD_S = 0.1     # s, the source's LabVIEW loop updated the supply at 10 Hz
 LOAD_CELL_FC_HZ = 5.0     # Hz, RC low-pass of the Burster 9243 amplifier
+ADC_QUANTUM_N = 20.0 / 65536 / 0.030   # N, one NI-9223 step (16 bit, +-10 V) at 30 mV/N
 T_MAX_FORCE_C = 90.0      # degC, top of the spring measurements' thermal cycles (rig.md)
 
 
@@ -288,15 +289,18 @@ class LoadCellChannel:
         return self.y
 
 
-def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, rate_C_per_s: float = 0.05) -> dict:
+def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, dT_C: float = 0.05) -> dict:
     """The device's maximum blocked force: quasi-static heating of the wire from ambient
     to ``T_max`` (the spring measurements' 25-90 degC cycles), then back to ambient.
 
     Returns max_force_N, the force at T_max and the force back at ambient (two-way:
     slightly negative)."""
+    if not (device.T_amb < T_max <= 150.0):
+        raise ValueError(f"T_max: {T_max!r} degC; allowed range (T_amb, 150] degC")
+    if not (1e-3 <= dT_C <= 1.0):
+        raise ValueError(f"dT_C: {dT_C!r} degC; allowed range [0.001, 1] degC per point")
     plant = GripperPlant(device)
-    dT = rate_C_per_s * 1.0
-    up = np.arange(device.T_amb, T_max + 1e-9, dT)
+    up = np.arange(device.T_amb, T_max + 1e-9, dT_C)
     path = np.concatenate((up, up[::-1]))
     out = np.empty((path.size, 4))
     GK.quasi_static(path, plant.s, plant.s_tmp, plant.gp, plant.p, out)
@@ -460,12 +464,21 @@ class GripperSimRig:
 
     kind = "sim"
 
-    def __init__(self, plant: GripperPlant | None = None, T0: float | None = None):
+    def __init__(self, plant: GripperPlant | None = None, T0: float | None = None, noise_force_N: float = 0.0,
+                 adc_quantum_N: float = 0.0, seed: int = 0):
         from drivers.interface import DRIVE_CURRENT
+        if not (0.0 <= noise_force_N <= 1.0):
+            raise ValueError(f"noise_force_N: {noise_force_N!r} N; allowed range [0, 1] N")
+        if not (0.0 <= adc_quantum_N <= 0.1):
+            raise ValueError(f"adc_quantum_N: {adc_quantum_N!r} N; allowed range [0, 0.1] N")
         self.plant = plant or GripperPlant()
         self.drive = DRIVE_CURRENT
         self.cell = LoadCellChannel(dt=self.plant.dt)
         self.T0 = T0
+        # the NI-9223's 16 bits over +-10 V at 30 mV/N: one step is 0.0102 N (ADC_QUANTUM_N)
+        self.noise_force_N = float(noise_force_N)
+        self.adc_quantum_N = float(adc_quantum_N)
+        self._rng = np.random.default_rng(seed)
         self.u = 0.0
         self.safe = True
         self.reads = 0
@@ -481,7 +494,12 @@ class GripperSimRig:
         from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID
         pl = self.plant
         out[S_T] = pl.t
-        out[S_FORCE] = self.cell.y
+        F = self.cell.y
+        if self.noise_force_N > 0.0:
+            F += self.noise_force_N * self._rng.standard_normal()
+        if self.adc_quantum_N > 0.0:
+            F = self.adc_quantum_N * round(F / self.adc_quantum_N)
+        out[S_FORCE] = F
         out[S_STRAIN] = pl.eps
         out[S_V] = pl.V
         out[S_I] = pl.I

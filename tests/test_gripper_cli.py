@@ -44,7 +44,8 @@ def test_gnp5_vpi_runs_with_the_same_current():
 
 @pytest.mark.parametrize("opt,value,field", [("--matrix", "gnp10", "matrix"), ("--controller", "pid", "controller"),
                                              ("--rig", "hardware", "rig"), ("--kp", "-1", "kp"),
-                                             ("--t-release-max", "0", "t-release-max")])
+                                             ("--t-release-max", "0", "t-release-max"),
+                                             ("--noise-N", "2", "noise-N")])
 def test_bad_option_exits_2_naming_the_field(opt, value, field):
     r = cli(opt, value, "--json")
     assert r.returncode == 2
@@ -76,6 +77,16 @@ def test_vpi_holds_closer_than_p():
     assert v["time_to_target_s"] == p["time_to_target_s"]      # same constant-current grasp
 
 
+def test_vpi_still_holds_closer_with_a_noisy_quantised_load_cell():
+    from orca_ctrl.scenes.gripper_grasp import gripper_grasp
+
+    p = gripper_grasp("plain", "p", noise_force_N=0.005, adc=True)
+    v = gripper_grasp("plain", "vpi", noise_force_N=0.005, adc=True)
+    assert v["load_cell"]["adc_quantum_N"] == pytest.approx(0.01017, abs=1e-4)
+    assert v["holding_rms_error_N"] < 0.5 * p["holding_rms_error_N"]
+    assert v["estimator"]["diverged"] is False and v["estimator"]["corrected"] > 1000
+
+
 def test_scene_rejects_bad_names():
     from orca_ctrl.scenes.gripper_grasp import gripper_grasp
 
@@ -85,3 +96,24 @@ def test_scene_rejects_bad_names():
         gripper_grasp("plain", "spi")
     with pytest.raises(ValueError, match="K_p"):
         gripper_grasp("plain", "p", K_p=2000.0)
+
+
+def test_invalid_sample_streak_is_a_fault_and_leaves_the_rig_safe():
+    from drivers.interface import S_VALID, RigFault
+    from orca_ctrl.scenes.gripper_grasp import run_protocol
+    from sim_plant import gripper as G
+
+    class DyingLoadCell(G.GripperSimRig):
+        """The sim rig with the load cell failing 2 s into the grasp (injected fault)."""
+
+        def read(self, out):
+            super().read(out)
+            if self.plant.t > 2.0:
+                out[S_VALID] = 0.0
+
+    d = G.GripperDevice()
+    rig = DyingLoadCell(G.GripperPlant(d))
+    with pytest.raises(RigFault, match="11 consecutive invalid samples"):
+        run_protocol(rig, G.plain_current(d), "p", d)
+    assert rig.safe and rig.u == 0.0
+    assert rig.plant.t == pytest.approx(2.0 + 11 * 0.005, abs=0.011)       # stopped within the streak

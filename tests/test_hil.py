@@ -47,9 +47,9 @@ def test_hil_rig_end_to_end():
         assert 0.05 < s[S_FORCE] < 1.5 and s[S_FORCE] == pytest.approx(rig.twin.cell.y, abs=0.02)
         assert s[S_STRAIN] == pytest.approx(plant.eps, abs=1e-3) and s[S_STRAIN] < plant.eps_pre
         assert plant.T1 > 35.0
-        # the twin runs in real time
+        # the twin keeps the wall clock (absolute deadlines: no drift from catch-up steps)
         rate = (rig.twin.steps - steps0) / (time.monotonic() - t_twin)
-        assert 150.0 < rate < 250.0
+        assert rate == pytest.approx(200.0, rel=0.03)
         h = rig.health()
         assert h["kind"] == "hil" and "CPX400DP" in h["supply_idn"]
         assert h["supply_commands"] >= 1 and h["supply_errors"] == 0

@@ -26,6 +26,9 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         k_p: float = typer.Option(60.0, "--kp", help="A/N, gain of the P loop [0, 1000]"),
         t_release_max: float = typer.Option(400.0, "--t-release-max",
                                             help="s, longest wait after power off [1, 3600]"),
+        noise_n: float = typer.Option(0.0, "--noise-N", help="N, load-cell noise std [0, 1] (after the 5 Hz RC)"),
+        adc: bool = typer.Option(False, "--adc", help="quantise the force like the NI-9223 (16 bit, 30 mV/N: 10 mN)"),
+        seed: int = typer.Option(0, "--seed", help="noise seed"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
         plot: Optional[str] = typer.Option(None, "--plot", help="write a PNG of the run"),
     ):
@@ -37,13 +40,16 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"kp: {k_p!r} A/N is out of range; allowed range [0, 1000] A/N")
         if not (1.0 <= t_release_max <= 3600.0):
             raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
+        if not (0.0 <= noise_n <= 1.0):
+            raise bad_input(f"noise-N: {noise_n!r} N is out of range; allowed range [0, 1] N")
         from orca_ctrl.scenes.gripper_grasp import gripper_grasp, plot as plot_run
         from drivers.interface import RigFault
 
         if rig == "hil":
             log("gripper-grasp on the HIL rig runs in real time (grasp + hold + release: a few minutes)")
         try:
-            res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max)
+            res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max,
+                                noise_force_N=noise_n, adc=adc, seed=seed)
         except ValueError as e:
             raise bad_input(str(e))
         except RigFault as e:

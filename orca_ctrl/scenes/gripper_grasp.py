@@ -33,7 +33,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from drivers.interface import S_FORCE, S_I, S_V, new_sample
+from drivers.interface import S_FORCE, S_I, S_V, S_VALID, RigFault, new_sample
 from orca_ctrl.interfaces import N_X, X_EPS, X_SIGMA
 from sim_plant import gripper as G
 
@@ -121,7 +121,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
                  truth: _ForceTruth | None = None, pace: str = "fast", dt: float = DT, K_p: float = G.K_P_A_PER_N,
                  F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
                  t_release_max: float = 400.0, record_every: int = 4,
-                 params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None) -> dict:
+                 params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None,
+                 max_invalid_ticks: int = 10) -> dict:
     """The protocol on any ``drivers.interface.Rig`` in current drive (sim fast, HIL realtime).
 
     The loop owner calls read -> control -> write -> advance every ``dt``; in
@@ -145,6 +146,7 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
     n_err = 0
     peak = -math.inf
     F_min_after = math.inf
+    invalid = 0
     rig.start()
     E0 = truth.energy if truth is not None else 0.0
     next_t = time.monotonic()
@@ -156,6 +158,15 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
                 if delay > 0:
                     time.sleep(delay)
             rig.read(sample)
+            if sample[S_VALID] != 1.0:
+                # stale or invalid: a short streak is tolerated (the controller holds its
+                # last output), a longer one is a fault (runtime.md: stale is a fault)
+                invalid += 1
+                if invalid > max_invalid_ticks:
+                    raise RigFault(f"{getattr(rig, 'kind', 'rig')} rig: {invalid} consecutive invalid samples "
+                                   f"at t = {t:.3f} s")
+            else:
+                invalid = 0
             Fm = float(sample[S_FORCE])
             F = truth.F if truth is not None else Fm
             if math.isfinite(sample[S_V]) and math.isfinite(sample[S_I]):
@@ -225,7 +236,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
 
 def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim", *,
                   K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
-                  hil_options: dict | None = None) -> dict:
+                  hil_options: dict | None = None, noise_force_N: float = 0.0, adc: bool = False,
+                  seed: int = 0) -> dict:
     """Run the scene; returns the metrics (and ``_records`` for the plot)."""
     _check("matrix", matrix, MATRICES)
     _check("controller", controller, CONTROLLERS)
@@ -238,13 +250,15 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     t0 = time.perf_counter()
     if rig == "sim":
         plant = G.GripperPlant(dev)
-        r = run_protocol(G.GripperSimRig(plant), I_cal, controller, dev, truth=_ForceTruth(plant), K_p=K_p,
+        sim = G.GripperSimRig(plant, noise_force_N=noise_force_N, adc_quantum_N=G.ADC_QUANTUM_N if adc else 0.0,
+                              seed=seed)
+        r = run_protocol(sim, I_cal, controller, dev, truth=_ForceTruth(plant), K_p=K_p,
                          t_release_max=t_release_max)
         rig_block = {"kind": "sim"}
     else:
         from orca_ctrl.hil import build_hil_rig
         plant = G.GripperPlant(dev)
-        hil = build_hil_rig(plant=plant, **(hil_options or {}))
+        hil = build_hil_rig(plant=plant, **{"noise_force_N": noise_force_N, **(hil_options or {})})
         r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", K_p=K_p,
                          t_release_max=t_release_max)
         h = r["rig_health"]
@@ -262,6 +276,8 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         "peak_force_N": r["peak_force_N"],
         "max_force_N": mf["max_force_N"],
         "min_force_after_release_N": r["min_force_after_release_N"],
+        "load_cell": {"noise_N": noise_force_N, "adc_quantum_N": G.ADC_QUANTUM_N if adc else 0.0,
+                      "lowpass_Hz": G.LOAD_CELL_FC_HZ},
         "K_p_A_per_N": K_p if controller == "p" else None,
         "supply_update_hz": 1.0 / (P_EVERY * DT) if controller == "p" else 1.0 / DT,
         "controller_stats": r["controller_stats"],
@@ -310,7 +326,7 @@ def _f(v, nd=2):
     return "—" if v is None else f"{v:.{nd}f}"
 
 
-def results_markdown(sensitivity: bool = True) -> str:
+def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
     """The calibration and results tables of docs/gripper.md (sim rig, fast pace)."""
     from sim_plant import gripper_calibration as C
 
@@ -347,6 +363,15 @@ def results_markdown(sensitivity: bool = True) -> str:
             lines.append(f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
                          f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
                          f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} | {_f(r['max_force_N'], 3)} |")
+    lines += ["", "With a realistic force channel (5 mN noise after the 5 Hz RC, NI-9223 quantisation 10.2 mN, "
+              "seed 0; `--noise-N 0.005 --adc`):", "",
+              "| device | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s |",
+              "|---|---|---|---|---|---|---|"]
+    for m in MATRICES:
+        for c in CONTROLLERS:
+            r = gripper_grasp(m, c, noise_force_N=0.005, adc=True)
+            lines.append(f"| {m} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
+                         f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} |")
     # the rig.md reading: current chosen per device for 6 s
     d5 = d.with_matrix("gnp5")
     I5 = G.device_current(d5)
@@ -355,6 +380,18 @@ def results_markdown(sensitivity: bool = True) -> str:
               f"current {I5:.3f} A, time to 1 N {_f(r5['time_to_target_s'], 3)} s, holding RMS "
               f"{_f(r5['holding_rms_error_N'], 4)} N, energy {_f(r5['energy_J'])} J, release "
               f"{_f(r5['release_time_s'])} s, reset {_f(r5['reset_time_s'])} s.", ""]
+    if hil:
+        lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device, P loop)", "",
+                  "| rig | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s | supply commands "
+                  "| supply errors |", "|---|---|---|---|---|---|---|---|"]
+        for rig_kind in ("sim", "hil"):
+            r = gripper_grasp("plain", "p", rig_kind)
+            rb = r["rig"]
+            lines.append(f"| {rig_kind} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
+                         f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
+                         f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} |")
+        lines += ["", "HIL differs from sim by the supply's 1 mA set-point resolution (`I1 3.695`), the driver's "
+                  "latency between set point and output, and the twin running on the wall clock.", ""]
     if sensitivity:
         lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
                   "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
@@ -369,7 +406,7 @@ def results_markdown(sensitivity: bool = True) -> str:
     return "\n".join(lines)
 
 
-def write_docs(path: str, sensitivity: bool = True) -> None:
+def write_docs(path: str, sensitivity: bool = True, hil: bool = False) -> None:
     """Replace the generated block of ``path`` (between BEGIN and END) with fresh numbers."""
     from pathlib import Path
 
@@ -379,7 +416,7 @@ def write_docs(path: str, sensitivity: bool = True) -> None:
         raise ValueError(f"{path}: no generated block ({BEGIN!r} ... {END!r})")
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    p.write_text(head + BEGIN + "\n\n" + results_markdown(sensitivity) + "\n" + END + tail)
+    p.write_text(head + BEGIN + "\n\n" + results_markdown(sensitivity, hil) + "\n" + END + tail)
 
 
 if __name__ == "__main__":
@@ -388,8 +425,9 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(prog="python -m orca_ctrl.scenes.gripper_grasp")
     ap.add_argument("--write-docs", metavar="MD", default=None, help="rewrite the generated block of this file")
     ap.add_argument("--no-sensitivity", action="store_true")
+    ap.add_argument("--hil", action="store_true", help="also run the plain/P protocol on the HIL rig (real time)")
     a = ap.parse_args()
     if a.write_docs:
-        write_docs(a.write_docs, not a.no_sensitivity)
+        write_docs(a.write_docs, not a.no_sensitivity, a.hil)
     else:
-        print(results_markdown(not a.no_sensitivity))
+        print(results_markdown(not a.no_sensitivity, a.hil))
