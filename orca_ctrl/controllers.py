@@ -16,7 +16,11 @@ Decisions (docs/control.md):
   filter"; the only choice with self-sensing resistance); ``feedback="measurement"``
   uses the measured y when it is finite.
 - The integral accumulates K_I e dt with the gain of the zone it is in (a gain
-  switch never makes the output jump through the integral).
+  switch between integrating zones never makes the output jump through the
+  integral).  In the zones whose K_I is 0 (A_H, A_100) the integral term is 0, as
+  control.md's I = K_I * integral(e) reads; it restarts from 0 on leaving them.
+  (``integral_in_KI0_zones="frozen"`` keeps it instead: measured worse, the frozen
+  0.6 V of zone A keeps heating through A_H -- docs/control.md.)
 - Latch rule (the resolved ambiguity of control.md §3): a latch belongs to the
   segment of its direction; A_H may set only while the last reference step went
   down (contraction), M_H only while it went up (extension).  Before the first
@@ -77,8 +81,9 @@ N_CP = CP_GAINS + 14
 # the table entries that are formulas (A_100: num / sigma; M_H: k (T_ref - T2))
 CP_A100_NUM = CP_GAINS + 2 * CZ_A100
 CP_MH_K = CP_GAINS + 2 * CZ_MH
-N_CP_ALL = N_CP + 1
 CP_MH_T = N_CP        # degC, reference temperature of the M_H gain (90)
+CP_KI0_CLEARS = N_CP + 1   # 1: in a zone with K_I = 0 the integral term is 0 (else frozen)
+N_CP_ALL = N_CP + 2
 
 # state cs
 CS_I = 0              # integral term, V
@@ -205,7 +210,10 @@ def controller_update(ref, y, x, zone, dt, cp, cs):
     cs[CS_CZ] = cz
     cs[CS_KP] = K_P
     cs[CS_KI] = K_I
-    I = cs[CS_I] + K_I * e * dt
+    if K_I == 0.0 and cp[CP_KI0_CLEARS] != 0.0:
+        I = 0.0            # a zone without integral action has no integral term
+    else:
+        I = cs[CS_I] + K_I * e * dt
     if I < 0.0:
         I = 0.0
     elif I > cp[CP_I_CLAMP]:
@@ -253,6 +261,9 @@ class ControllerSettings(BaseModel):
     K_p_force: float = Field(60.0, ge=0.0, le=1e4, description="force controller gain, u per N")
     u0_force: float = Field(0.0, ge=0.0, le=60.0, description="force controller bias, u")
     force_every: int = Field(20, ge=1, le=100000, description="force controller update period, ticks (20 = 10 Hz at 200 Hz)")
+    integral_in_KI0_zones: Literal["cleared", "frozen"] = Field(
+        "cleared", description="variable PI zones with K_I = 0 (A_H, A_100): integral term 0 (control.md's "
+        "I = K_I * integral of e, read literally) or kept at its value")
     gains: dict[str, tuple[float, float]] | None = Field(
         None, description="variable PI (K_P, K_I) per zone name; A_100's K_P is the numerator of "
         "K_P/sigma and M_H's the factor of (T_ref - T2); None: control.md §3")
@@ -294,6 +305,7 @@ class CompiledController:
         cp[CP_U0_FORCE] = st.u0_force
         cp[CP_EVERY] = st.force_every
         cp[CP_MH_T] = st.MH_T_ref
+        cp[CP_KI0_CLEARS] = 1.0 if st.integral_in_KI0_zones == "cleared" else 0.0
         gains = dict(VPI_GAINS)
         for name, g in (st.gains or {}).items():
             gains[CONTROLLER_ZONE_NAMES.index(name)] = g

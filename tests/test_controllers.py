@@ -209,9 +209,17 @@ def _in_A_H(T1, eps=0.0099):
 def test_A_H_law_above_threshold():
     T1 = MS_STAR + 2.0 + 5.0                        # gap 5 degC
     c, x, u = _in_A_H(T1, eps=0.0099)
-    # K_I = 0 in A_H: the integral keeps what F_H left (4e-5 V... reset only by a reference change)
-    assert u == pytest.approx(-500.0 * 1e-4 + c.integral + 0.5 / 5.0, rel=1e-9)
-    assert 0.0 < c.integral < 1e-3
+    # K_I = 0 in A_H: no integral term (what F_H had accumulated is cleared)
+    assert c.integral == 0.0
+    assert u == pytest.approx(-500.0 * 1e-4 + 0.5 / 5.0, rel=1e-9)
+    # the "frozen" variant keeps it
+    c2 = make_controller({"kind": "vpi", "integral_in_KI0_zones": "frozen"})
+    x = _x(eps=0.0105, T1=T1)
+    _step_down(c2, x)
+    x[X_EPS] = 0.0099
+    u2 = c2.update(0.01, math.nan, x, 1, DT)
+    assert c2.controller_zone == CZ_AH and 0.0 < c2.integral < 1e-3
+    assert u2 == pytest.approx(-500.0 * 1e-4 + c2.integral + 0.5 / 5.0, rel=1e-9)
     c, x, u = _in_A_H(T1, eps=0.0099 - 0.003)        # large positive error: law + K_P e < 0 -> 0 V
     assert u == 0.0
 
