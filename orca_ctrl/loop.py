@@ -50,13 +50,14 @@ STAGES = ("read", "estimate", "control", "safety", "write", "record")
 
 
 @njit(cache=True)
-def _record(row, sc, x, sample, truth, times, lat_arr, stage_arr):  # pragma: no cover - compiled
+def _record(buf, sc, x, sample, truth, times, lat_arr, stage_arr):  # pragma: no cover - compiled
     """One ring row and the tick's statistics.
 
-    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index;
+    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index, ring row;
     times: perf_counter at tick start and after each stage.  Few arguments on purpose:
     numba's dispatch cost grows with each one.
     """
+    row = buf[int(sc[11])]
     row[0] = sc[0]
     row[1] = sc[1]
     row[2] = sc[2]
@@ -411,8 +412,7 @@ class ControlLoop:
             self.estimator.update(0.0, s, self.period)
             self.controller.update(0.03, 0.05, self.estimator.x, self.estimator.zone, self.period)
             self.safety.check(0.0, s, self.estimator.x, 0.0, 0, self.period, self.estimator)
-        row = np.zeros(N_COLS)
-        _record(row, np.zeros(11), self.estimator.x, s, self.truth, np.zeros(6), np.zeros(1),
+        _record(np.zeros((1, N_COLS)), np.zeros(12), self.estimator.x, s, self.truth, np.zeros(6), np.zeros(1),
                 np.zeros((1, len(STAGES))))
         self.estimator.reset()
         self.controller.reset()
@@ -506,7 +506,9 @@ class ControlLoop:
             truth = view             # the rig updates it on every read: no per-tick copy
         copy_truth = self._has_truth and view is None
         times = np.zeros(6)
-        sc = np.zeros(11)
+        sc = np.zeros(12)
+        ring_buf = ring.buf
+        commands = self.commands
         ring_cap = ring.capacity
         backpressure = self.backpressure if self.clock.virtual else ()
         cap = stats.capacity
@@ -561,20 +563,21 @@ class ControlLoop:
                 self.t = t
                 if has_injections:
                     self._injections(t)
-                if self.commands:
+                if commands:
                     self._apply_commands(t)
 
                 # read
                 fault = 0
                 detail = ""
                 try:
-                    if self._inject_rigfault:
+                    if has_injections and self._inject_rigfault:
                         raise RigFault("injected rig fault")
                     rig.read(sample)
-                    if self._inject_sample == "nan":
-                        sample[S_STRAIN] = math.nan
-                    elif self._inject_sample == "stale":
-                        sample[S_AGE] = 1e9
+                    if has_injections and self._inject_sample:
+                        if self._inject_sample == "nan":
+                            sample[S_STRAIN] = math.nan
+                        else:
+                            sample[S_AGE] = 1e9
                 except RigFault as e:
                     fault = safety.rig_fault()
                     detail = str(e)
@@ -586,7 +589,8 @@ class ControlLoop:
                 # control
                 ref = self.ref_override if self.ref_override is not None else self.ref_fn(t)
                 y = sample[S_STRAIN]
-                u = ctl.update(ref, y, x, est.zone, dt)
+                z = est.zone
+                u = ctl.update(ref, y, x, z, dt)
                 times[3] = perf()
                 # safety
                 if not fault:
@@ -620,8 +624,9 @@ class ControlLoop:
                 sc[2] = ref
                 sc[3] = y
                 sc[4] = u
-                sc[5] = est.zone
-                sc[6] = ctl.controller_zone
+                cz = ctl.controller_zone
+                sc[5] = z
+                sc[6] = cz
                 sc[7] = late
                 if self.armed:
                     sc[8] = 0.0
@@ -630,19 +635,19 @@ class ControlLoop:
                     sc[8] = safety.last_code
                     sc[9] = 0.0
                 sc[10] = i
-                _record(ring.buf[ring.written % ring_cap], sc, x, sample, truth, times, lat_arr, stage_arr)
+                sc[11] = ring.written % ring_cap
+                _record(ring_buf, sc, x, sample, truth, times, lat_arr, stage_arr)
                 ring.written += 1
-                for c in backpressure:
-                    # fast pace only: a lossless consumer (the run log) about to be lapped is
-                    # drained inline; in real time the ring drops and counts instead.
-                    if ring.written - c.cursor.pos >= ring_cap - 1:
-                        c.flush()
-                z = est.zone
+                if backpressure:
+                    for c in backpressure:
+                        # fast pace only: a lossless consumer (the run log) about to be lapped is
+                        # drained inline; in real time the ring drops and counts instead.
+                        if ring.written - c.cursor.pos >= ring_cap - 1:
+                            c.flush()
                 if z != self._zone:
                     if self._zone >= 0:
                         events.emit("zone", t, zone=int(z), previous=int(self._zone))
                     self._zone = z
-                cz = ctl.controller_zone
                 if cz != self._czone:
                     if self._czone >= 0:
                         events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))

@@ -54,6 +54,10 @@ class SimRig:
         self._frozen = np.zeros(8)
         self._t_origin = 0.0
         self._truth = np.full(8, np.nan)   # true state at the instant of the last read
+        self._injected = False
+        self._ps = getattr(plant, "s", None)
+        self._pq = getattr(plant, "q", None)
+        self._age = self.delay_ticks * float(plant.dt)
         self._kst = np.zeros(2)          # read kernel state: delay-line index, plant time origin
         try:
             from sim_plant.plant import WirePlant
@@ -98,6 +102,10 @@ class SimRig:
 
     # -- fault hooks ---------------------------------------------------------------
     def inject(self, kind: str, on: bool = True) -> None:
+        self._set_injection(kind, on)
+        self._injected = self._nan or self._stale or self._rigfault
+
+    def _set_injection(self, kind: str, on: bool) -> None:
         if kind == "nan":
             self._nan = on
         elif kind == "stale":
@@ -131,9 +139,17 @@ class SimRig:
             self.steps += 1
 
     def read(self, out: np.ndarray) -> None:
+        self.reads += 1
+        if self._fast and not self._injected:
+            # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
+            if self._noise_i >= 4096:
+                self._refill()
+            _read_kernel(out, self._ps, self._pq, self._hist, self._kst, self._noise, self._noise_i,
+                         False, self._age, self._frozen, self._truth)
+            self._noise_i += 1
+            return
         if self._rigfault:
             raise RigFault("sim rig: injected fault")
-        self.reads += 1
         if self._stale:
             out[:] = self._frozen
             out[S_AGE] = (self.plant.t - self._t_origin) - self._frozen[S_T]
