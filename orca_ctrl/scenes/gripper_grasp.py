@@ -390,8 +390,9 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
             lines.append(f"| {rig_kind} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
                          f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
                          f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} |")
-        lines += ["", "HIL differs from sim by the supply's 1 mA set-point resolution (`I1 3.695`), the driver's "
-                  "latency between set point and output, and the twin running on the wall clock.", ""]
+        lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution (`I1 3.695`) and "
+                  "the driver's latency between a set point and the output; the twin keeps the wall clock "
+                  "(absolute deadlines) and the loop counts ticks.", ""]
     if sensitivity:
         lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
                   "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
