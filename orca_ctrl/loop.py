@@ -394,11 +394,16 @@ class ControlLoop:
 
     # -- warm-up ------------------------------------------------------------------------
     def warm(self) -> None:
-        """Exercise every stage once before the first tick (numba compile/cache load).
+        """Exercise every stage before the first tick (numba compile / cache load), so the
+        first tick is as fast as the thousandth.
 
-        The estimator and controller are reset afterwards so the warm call leaves no
-        trace; the rig is not stepped (plant.warm() compiles its kernels itself).
+        ``warm()`` hooks of the rig, its plant, the estimator and the controller are called;
+        then the estimator, controller and safety are run on deep copies (the compiled
+        kernels are shared, the copies' state is thrown away).  Objects that cannot be
+        copied are exercised in place and reset.  The rig is not stepped.
         """
+        import copy
+
         for obj in (self.rig, getattr(self.rig, "plant", None), self.estimator, self.controller):
             w = getattr(obj, "warm", None) if obj is not None else None
             if callable(w):
@@ -408,15 +413,24 @@ class ControlLoop:
         s[S_STRAIN] = 0.05
         s[S_T] = 0.0
         s[S_AGE] = 0.0
-        for _ in range(3):
-            self.estimator.update(0.0, s, self.period)
-            self.controller.update(0.03, 0.05, self.estimator.x, self.estimator.zone, self.period)
-            self.safety.check(0.0, s, self.estimator.x, 0.0, 0, self.period, self.estimator)
-        _record(np.zeros((1, N_COLS)), np.zeros(12), self.estimator.x, s, self.truth, np.zeros(6), np.zeros(1),
+        s[S_V] = 0.0
+        s[S_I] = 0.0
+        try:
+            est, ctl, saf = copy.deepcopy((self.estimator, self.controller, self.safety))
+            in_place = False
+        except Exception:  # noqa: BLE001 - e.g. an object holding a compiled handle
+            est, ctl, saf = self.estimator, self.controller, self.safety
+            in_place = True
+        for k in range(3):
+            est.update(0.0, s, self.period)
+            ctl.update(0.03, 0.05, est.x, est.zone, self.period)
+            saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
+        _record(np.zeros((1, N_COLS)), np.zeros(12), est.x, s, self.truth, np.zeros(6), np.zeros(1),
                 np.zeros((1, len(STAGES))))
-        self.estimator.reset()
-        self.controller.reset()
-        self.safety.reset()
+        if in_place:
+            self.estimator.reset()
+            self.controller.reset()
+            self.safety.reset()
         self.stats.summary()   # numpy percentile path warmed too
 
     # -- commands (applied at the top of a tick) -----------------------------------------

@@ -71,6 +71,9 @@ class SimRig:
         self._t_origin = float(self.plant.t)
         self._hist[:] = self.plant.eps
         self._kst[:] = (0.0, self._t_origin)
+        self._refill()          # first noise block now, not in the first tick
+        self._ps = getattr(self.plant, "s", None)   # the plant's state arrays, for the read kernel
+        self._pq = getattr(self.plant, "q", None)
         self.u = 0.0
         self.safe = False
         self.started = True

@@ -84,6 +84,8 @@ def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
         rig.start()
         res = loop.run(10.0)
         assert res.stats["ticks"] == 2000 and res.stats["missed_deadlines"] == 0
+        # warm-up worked: no compile (hundreds of ms) or first-call cost in the first tick
+        assert loop.stats.compute[0] < 2e-3, loop.stats.stage[0]
         runs.append(rows(loop).copy())
     a, b = runs
     cols = [COL[c] for c in ("t", "ref", "y", "u", "eps", "true_T1", "true_eps")]
@@ -249,3 +251,79 @@ def test_sigterm_during_a_subprocess_run_turns_output_off_and_closes_the_log(tmp
     assert full["stop_reason"] == "SIGTERM" and full["rig"]["u"] == 0.0 and full["rig"]["safe"] is True
     kinds = [e["kind"] for e in read_events(run_dir)]
     assert "started" in kinds and "safe_state" in kinds and kinds[-1] == "stopped"
+
+
+# --- the sim rig ---------------------------------------------------------------------------
+def _rig(**kw):
+    from sim_plant.plant import WirePlant
+
+    rig = SimRig(WirePlant(), **kw)
+    rig.warm()
+    rig.start()
+    return rig
+
+
+def test_sim_rig_delay_noise_and_truth():
+    from drivers.interface import S_AGE, S_T, S_VALID, new_sample
+
+    exact, delayed, noisy = _rig(), _rig(delay_ticks=3), _rig(noise_strain_std=1e-4, seed=7)
+    noisy2 = _rig(noise_strain_std=1e-4, seed=7)
+    s, truth = new_sample(), np.zeros(8)
+    true_eps, got = [], {"d": [], "n": [], "n2": []}
+    for k in range(200):
+        t = k * 0.005
+        exact.read(s)
+        exact.truth(truth)
+        true_eps.append(truth[4])
+        assert s[S_STRAIN] == truth[4] and s[S_VALID] == 1.0 and s[S_T] == pytest.approx(t)
+        for name, r in (("d", delayed), ("n", noisy), ("n2", noisy2)):
+            r.read(s)
+            got[name].append(s[S_STRAIN])
+            assert s[S_AGE] == pytest.approx(0.015 if name == "d" else 0.0)
+        for r in (exact, delayed, noisy, noisy2):
+            r.write(2.0)
+            r.advance(t, 0.005)
+    true_eps = np.array(true_eps)
+    assert true_eps[-1] < true_eps[0] - 0.01          # 2 V contracts the wire
+    np.testing.assert_array_equal(np.array(got["d"])[3:], true_eps[:-3])
+    resid = np.array(got["n"]) - true_eps
+    assert 0.7e-4 < resid.std() < 1.3e-4
+    np.testing.assert_array_equal(got["n"], got["n2"])     # seeded
+
+
+def test_sim_rig_catches_up_after_a_late_tick_and_hooks_fault():
+    from drivers.interface import RigFault, S_AGE, new_sample
+
+    rig = _rig()
+    s = new_sample()
+    rig.read(s)
+    rig.write(1.0)
+    rig.advance(0.0, 0.005)
+    rig.read(s)                        # nothing to catch up
+    steps = rig.steps
+    rig.write(1.0)
+    rig.advance(0.025, 0.025)          # a tick 20 ms late: the plant is caught up with the held command
+    assert rig.steps - steps == 5 and rig.plant.t == pytest.approx(0.030)
+    rig.inject("nan")
+    rig.read(s)
+    assert math.isnan(s[S_STRAIN])
+    rig.inject("nan", False)
+    rig.inject("stale")
+    rig.read(s)
+    t_frozen = s[S_AGE]
+    rig.write(0.0)
+    rig.advance(0.03, 0.005)
+    rig.advance(0.035, 0.005)
+    rig.read(s)
+    assert s[S_AGE] > t_frozen
+    rig.inject("rigfault")
+    with pytest.raises(RigFault):
+        rig.read(s)
+    rig.safe_state()
+    rig.write(2.0)
+    assert rig.u == 0.0                # safe until armed
+    rig.arm()
+    rig.write(2.0)
+    assert rig.u == 2.0
+    with pytest.raises(ValueError):
+        rig.inject("smoke")
