@@ -408,17 +408,22 @@ def correct(kind, y, Rm, dt, W, c, k):
         if k[K_CONSEC_GATED] < c[C_GATE_CONSEC]:
             k[K_CONSEC_GATED] += 1.0
             k[K_GATED] += 1.0
+            if c[C_NIS_TAU] > 0.0:
+                k[K_NIS_AVG] += (c[C_GATE] - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
             return False
         # A persistent innovation is not a spike: take it (re-acquire), clipped to the
         # gate (Huber-type) so a misfit is followed at a bounded rate and can never
         # throw a weakly observed state (T1 through Theta) far off in one step.
         k[K_REACQUIRED] += 1.0
         nu = math.copysign(math.sqrt(c[C_GATE] * s_inn), nu)
+        nis = c[C_GATE]
     k[K_CONSEC_GATED] = 0.0
-    # health: average NIS of the readings folded in (a gated spike says nothing about
-    # the filter; a persistent misfit enters through the re-acquired readings)
+    # health: average NIS over the readings, each clipped at the gate (a gated one
+    # counts as the gate) -- isolated spikes move it little, a persistent misfit holds
+    # it near the gate; a healthy filter sits near 1 with brief excursions at zone
+    # changes
     if c[C_NIS_TAU] > 0.0:
-        k[K_NIS_AVG] += (min(nis, 1e6) - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
+        k[K_NIS_AVG] += (nis - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
     joseph_update(W, nu, s_inn, Rm)
     k[K_CORRECTED] += 1.0
     return True

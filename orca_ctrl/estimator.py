@@ -73,8 +73,9 @@ class EKFSettings(BaseModel):
     sigma_V: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of V, V")
     sigma_I: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of I, A")
     h_min: float = Field(0.1, gt=0.0, le=100.0, description="lower bound of h, W/(m^2 K)")
-    nis_tau_s: float = Field(1.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
-    nis_diverge: float = Field(100.0, gt=0.0, le=1e9, description="NIS average above this flags divergence")
+    nis_tau_s: float = Field(5.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
+    nis_diverge: float = Field(15.0, gt=0.0, le=1e9, description="average NIS (each clipped at the gate) above "
+                               "this flags divergence (healthy: about 1)")
     strain_anchor: bool = Field(False, description="re-anchor the zone memory's strain on the filter's eps each step "
                                 "(the model predicts strain increments; corrections of eps persist)")
     jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")

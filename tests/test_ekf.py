@@ -105,6 +105,24 @@ def test_persistent_innovation_is_reacquired_after_the_gate_limit():
     assert est.k[E.K_NIS] > 25.0
 
 
+def test_divergence_flag_on_a_persistent_misfit_and_not_on_spikes():
+    _, F, B, H, Q, R, x0, P0 = _linear_case(7)
+    args = (np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-12), 1e-6, x0, np.eye(N_X) * 1e-8)
+    est = make_linear_filter(*args, gate=25.0)
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    for k in range(4000):                     # 20 s of isolated 1000-sigma spikes every 10th reading
+        smp[S_FORCE] = float(H @ est.x) + (1.0 if k % 10 == 0 else 0.0)
+        est.update(0.0, smp, DT)
+    st = est.stats()
+    assert st["gated"] == 400 and not st["diverged"] and st["diverged_ticks"] == 0
+    for _ in range(4000):                     # then the reading walks away for good
+        smp[S_FORCE] = float(H @ x0) + 10.0
+        est.update(0.0, smp, DT)
+    st = est.stats()
+    assert st["diverged"] and st["diverged_ticks"] > 0 and st["reacquired"] > 100
+
+
 def _one_hour(seed=0, hours=1.0):
     """Closed loop (lumped truth, standard PI) with noise, dropouts, NaN, out-of-range
     readings and spikes; returns counters and the health record."""
@@ -160,7 +178,7 @@ def test_one_hour_with_noise_dropouts_and_bad_readings_stays_healthy():
     # spikes (0.4 % strain, 80 sigma) are gated
     assert st["gated"] >= 0.9 * int(np.sum(kind == 4))
     assert st["updates"] == kind.size
-    assert not st["diverged"]
+    assert not st["diverged"] and st["diverged_ticks"] == 0      # no false alarm for the safety layer
     # strain tracked throughout; the largest errors are the brief lags at zone
     # changes (the selector's 0.1 s hold) right after a reference step
     assert eps_err.mean() < 2e-4
