@@ -275,3 +275,23 @@ def test_make_estimator_from_service_config():
     assert est.settings.measurement == "strain"
     assert est.x[X_T1] == 25.0 and est.x[X_SIGMA] == 200.0
     assert est.stats()["kind"] == "ekf"
+
+
+def test_current_drive_model_tracks_a_current_driven_plant():
+    """f with DRIVE_CURRENT: P = I^2 R (the rig's supply is set in current)."""
+    plant = WirePlant(Actuator(), dt=DT, drive="current")
+    est = make_estimator({"drive": "current"})
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    errT = []
+    eps_min = 1.0
+    for k in range(int(20 / DT)):
+        I = 7.0 if k * DT < 1.5 else 2.5        # contract, then a lower current
+        smp[S_STRAIN] = plant.eps
+        est.update(I, smp, DT)
+        plant.step(I)
+        errT.append(abs(est.x[X_T1] - plant.T1))
+        eps_min = min(eps_min, plant.eps)
+    assert eps_min < 0.03                        # it did contract
+    assert abs(est.x[X_EPS] - plant.eps) < 2e-4
+    assert np.mean(errT) < 1.0 and max(errT) < 5.0
