@@ -31,7 +31,7 @@ import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from numba import njit
 
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
-from orca_ctrl.interfaces import N_X, X_T1
+from orca_ctrl.interfaces import N_X
 from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
 
 log = logging.getLogger("orca_ctrl.loop")

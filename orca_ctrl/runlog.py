@@ -16,11 +16,9 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import logging
-import os
 import platform
 import sys
 import threading
-import time
 from collections import deque
 from pathlib import Path
 

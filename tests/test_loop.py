@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from drivers.interface import S_STRAIN
-from orca_ctrl.config import OrcaConfig, config_from_dict
+from orca_ctrl.config import config_from_dict
 from orca_ctrl.factory import make_controller, make_estimator
 from orca_ctrl.loop import COL, ControlLoop, RecordRing, VirtualClock, parse_injections
 from orca_ctrl.passthrough import PassthroughEstimator, PIController

@@ -12,7 +12,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from orca_ctrl.config import OrcaConfig, config_from_dict, to_json, to_toml
+from orca_ctrl.config import OrcaConfig, to_json, to_toml
 from orca_ctrl.loop import COL, COLUMNS, RecordRing
 from orca_ctrl.runlog import RunLog, make_run_dir, read_events, read_ticks
 
