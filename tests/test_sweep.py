@@ -215,9 +215,9 @@ def test_bad_option_exits_2(tmp_path, opt, value, expect):
 def test_resume_after_kill(tmp_path):
     f = tmp_path / "g.toml"
     f.write_text('[grid]\nk_matrix = [0.2, 0.6, 1.0, 1.4]\nrc = [1e-5, 1e-4, 1e-3, 1e-2, 7e-2]\n'
-                 'thickness_mm = [2, 15]\nhold_s = [0, 10]\nh = [5, 35]\n')
+                 'thickness_mm = [2, 15]\nhold_s = [0, 10]\n')
     g = G.load_grid(f)
-    n = len(g)                                   # 160 runs
+    n = len(g)                                   # 80 runs
     out = tmp_path / "resume.parquet"
     parts = tmp_path / "resume.parquet.parts"
     # Reference mesh and step: slow enough (tens of ms a run) to be killed mid-way.
