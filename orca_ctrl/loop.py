@@ -722,6 +722,10 @@ class ControlLoop:
 
 
 # --- one run of the service ------------------------------------------------------------------
+class RigStartFailed(RuntimeError):
+    """The rig could not be started (instrument missing, driver runtime absent...): exit 1."""
+
+
 def run_service(cfg, duration_s: float | None = None, injections: list[str] | None = None,
                 telemetry: bool | None = None, log_dir: str | None = None, plant_factory=None,
                 install_signals: bool = True, ref=None, state_congestion: str = "drop",
@@ -800,7 +804,11 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
             loop.install_signal_handlers()
-        rig.start()
+        try:
+            rig.start()
+        except Exception as e:  # noqa: BLE001 - any instrument/driver error: report it plainly
+            raise RigStartFailed(f"rig.kind = {cfg.rig.kind!r}: could not start the rig: "
+                                 f"{type(e).__name__}: {e}") from e
         if on_ready is not None:
             on_ready({"log_path": log_path})
         wall0 = time.perf_counter()

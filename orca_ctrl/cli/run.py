@@ -88,13 +88,16 @@ def run_cmd(
     if inject and cfg.rig.kind == "hardware":
         raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
 
-    from orca_ctrl.loop import run_service
+    from orca_ctrl.loop import RigStartFailed, run_service
 
     try:
         summary = run_service(cfg, duration_s=cfg.run.duration_s, injections=inject,
                               telemetry=False if no_zenoh else None, log_dir=log_dir)
     except RigUnavailable as e:
         raise bad_input(str(e)) from None
+    except RigStartFailed as e:
+        print(f"error: {e}; output off", file=sys.stderr)
+        raise typer.Exit(EXIT_FAULT) from None
     # --json: exactly the cli.md keys; the full summary is in the run folder (summary.json).
     out = {k: summary.get(k) for k in SUMMARY_KEYS}
     emit(out, as_json, None if as_json else _human({**summary, **out}))
