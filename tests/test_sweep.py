@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -35,7 +36,13 @@ SMALL = G.WireCycleGrid(k_matrix=[0.2, 1.4], rc=[1e-5, 4e-3], hold_s=[0.0, 6.0],
 def client():
     from distributed import Client
 
-    with start_cluster(2) as cluster, Client(cluster) as c:
+    with warnings.catch_warnings():
+        # distributed times the creation of its scratch folder and warns past 1 s, which
+        # happens on a loaded machine; a timing remark, not a fault of the code under test.
+        warnings.filterwarnings("ignore", message="Creating scratch directories is taking a surprisingly long time",
+                                category=UserWarning)
+        cluster = start_cluster(2)
+    with cluster, Client(cluster) as c:
         yield c
 
 
