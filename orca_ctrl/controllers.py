@@ -47,8 +47,20 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from orca_ctrl.interfaces import (
-    CONTROLLER_ZONE_NAMES, CZ_A, CZ_A100, CZ_AH, CZ_FC, CZ_FH, CZ_M, CZ_MH, X_EPS, X_SIGMA, X_T1, X_T2,
-    X_XI_S, X_XI_T,
+    CONTROLLER_ZONE_NAMES,
+    CZ_A,
+    CZ_A100,
+    CZ_AH,
+    CZ_FC,
+    CZ_FH,
+    CZ_M,
+    CZ_MH,
+    X_EPS,
+    X_SIGMA,
+    X_T1,
+    X_T2,
+    X_XI_S,
+    X_XI_T,
 )
 from sim_plant.physics.jit import kernel
 

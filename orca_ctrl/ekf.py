@@ -32,17 +32,39 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from drivers.interface import S_FORCE, S_I, S_STRAIN, S_V, S_VALID
-from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_R_EL, X_SIGMA, X_T1, X_T2, X_XI_S, X_XI_T
+from orca_ctrl.interfaces import (
+    N_X,
+    X_EPS,
+    X_H,
+    X_R_EL,
+    X_SIGMA,
+    X_T1,
+    X_T2,
+    X_XI_S,
+    X_XI_T,
+)
 from orca_ctrl.zone_selector import select_zone
 from sim_plant.physics.jit import kernel
 from sim_plant.physics.layout import (
-    N_S, P_L0, P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_M_EPS, S_M_XI_S, S_M_XI_T, S_SIG_PREV,
-    S_T1_PREV, S_XIDOT, S_XI_S, S_XI_T,
+    N_S,
+    P_L0,
+    P_L_H,
+    P_M1,
+    P_R_LEADS,
+    P_XIDOT_FC,
+    S_EPS,
+    S_M_EPS,
+    S_M_XI_S,
+    S_M_XI_T,
+    S_SIG_PREV,
+    S_T1_PREV,
+    S_XI_S,
+    S_XI_T,
+    S_XIDOT,
 )
-from numba import njit
-
 from sim_plant.physics.sma import modulus, resistance, sma_advance_in_zone, strain
 from sim_plant.physics.thermal import lumped_step
 

@@ -21,7 +21,18 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from orca_ctrl import ekf as E
 from orca_ctrl import zone_selector as Z
-from orca_ctrl.interfaces import N_X, STATE_NAMES, X_EPS, X_H, X_R_EL, X_SIGMA, X_T1, X_T2, X_XI_S, X_XI_T
+from orca_ctrl.interfaces import (
+    N_X,
+    STATE_NAMES,
+    X_EPS,
+    X_H,
+    X_R_EL,
+    X_SIGMA,
+    X_T1,
+    X_T2,
+    X_XI_S,
+    X_XI_T,
+)
 from sim_plant.actuator import Actuator
 from sim_plant.physics import layout as L
 from sim_plant.physics.sma import resistance, sma_init

@@ -9,7 +9,19 @@ import pytest
 
 from orca_ctrl.controllers import ControllerSettings, make_controller
 from orca_ctrl.interfaces import (
-    CZ_A, CZ_A100, CZ_AH, CZ_FC, CZ_FH, CZ_M, CZ_MH, X_EPS, X_SIGMA, X_T1, X_T2, X_XI_S, X_XI_T,
+    CZ_A,
+    CZ_A100,
+    CZ_AH,
+    CZ_FC,
+    CZ_FH,
+    CZ_M,
+    CZ_MH,
+    X_EPS,
+    X_SIGMA,
+    X_T1,
+    X_T2,
+    X_XI_S,
+    X_XI_T,
 )
 
 DT = 0.005

@@ -8,7 +8,17 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES, CZ_A, CZ_A100, CZ_AH, CZ_FC, CZ_FH, CZ_M, CZ_MH, X_EPS
+from orca_ctrl.interfaces import (
+    CONTROLLER_ZONE_NAMES,
+    CZ_A,
+    CZ_A100,
+    CZ_AH,
+    CZ_FC,
+    CZ_FH,
+    CZ_M,
+    CZ_MH,
+    X_EPS,
+)
 from orca_ctrl.scenes.wire_track import _segment, run_wire_track, validate_params
 
 

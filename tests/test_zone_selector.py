@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 
 from orca_ctrl import ekf as E
 from orca_ctrl import zone_selector as Z
-from orca_ctrl.interfaces import X_SIGMA, X_T1
 from sim_plant.actuator import Actuator
 from sim_plant.physics import layout as L
 from sim_plant.physics.sma import classify_zone, sma_init

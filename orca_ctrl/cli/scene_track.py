@@ -1,8 +1,6 @@
 """``orca-ctrl scene wire-track``: closed-loop strain tracking (scenes.md, cli.md)."""
 from __future__ import annotations
 
-from typing import Optional
-
 import typer
 
 from .common import bad_input, emit, log
@@ -43,15 +41,15 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         h: float = typer.Option(15.0, "--h", help="W/(m^2 K), true convection [1, 200]"),
         k_matrix: float = typer.Option(0.28, "--k-matrix", help="W/(m K), matrix conductivity [0.05, 5]"),
         sigma: float = typer.Option(200.0, "--sigma", help="MPa, true wire stress [0, 600]"),
-        sigma0_estimate: Optional[float] = typer.Option(None, "--sigma0-estimate", help="MPa, filter's initial sigma [0, 600] (default: --sigma)"),
-        h0_estimate: Optional[float] = typer.Option(None, "--h0-estimate", help="W/(m^2 K), filter's initial h (0, 200] (default: --h)"),
+        sigma0_estimate: float | None = typer.Option(None, "--sigma0-estimate", help="MPa, filter's initial sigma [0, 600] (default: --sigma)"),
+        h0_estimate: float | None = typer.Option(None, "--h0-estimate", help="W/(m^2 K), filter's initial h (0, 200] (default: --h)"),
         noise: float = typer.Option(5e-5, "--noise", help="strain measurement noise std, plain fraction [0, 0.01]"),
         seed: int = typer.Option(0, "--seed", help="noise seed [0, 2^32-1]"),
         sensing: str = typer.Option("strain", "--sensing", help="strain | resistance (self-sensing V/I)"),
         probe_v: float = typer.Option(0.1, "--probe-V", help="V, resistance sensing: lowest output [0, 1]"),
         model: str = typer.Option("lumped", "--model", help="lumped | auto (the scene's t_M = 1 mm is lumped)"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
-        plot: Optional[str] = typer.Option(None, "--plot", help="PNG: strain+reference, error, T1/T2, power; zones shaded"),
+        plot: str | None = typer.Option(None, "--plot", help="PNG: strain+reference, error, T1/T2, power; zones shaded"),
     ):
         """Closed-loop square strain reference through the EKF (plant = truth)."""
         from orca_ctrl.scenes.wire_track import plot as plot_run

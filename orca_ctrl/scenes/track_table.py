@@ -135,7 +135,7 @@ def bench_markdown(b: dict) -> str:
 
 
 def _replace(text: str, name: str, body: str) -> str:
-    pat = re.compile(rf"(<!-- {name}:begin -->\n).*?(<!-- {name}:end -->)", re.S)
+    pat = re.compile(rf"(<!-- {name}:begin -->\n).*?(<!-- {name}:end -->)", re.DOTALL)
     if not pat.search(text):
         raise SystemExit(f"markers <!-- {name}:begin/end --> not found")
     return pat.sub(lambda m: m.group(1) + body + m.group(2), text)

@@ -28,7 +28,6 @@ h, eps and the share of ticks whose filter zone differs from the plant's.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Literal
 
