@@ -109,3 +109,21 @@ def test_run_on_hil_with_the_default_scene(tmp_path):
     assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
     assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 390
     assert np.isfinite(rig["twin"]["plant_t_s"])
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_grasp_scene_on_hil_matches_sim():
+    """Grasp + hold through the real driver stack in real time (release cut at 2 s)
+    against the same scene on the sim rig."""
+    from orca_ctrl.scenes.gripper_grasp import gripper_grasp
+
+    sim = gripper_grasp("plain", "p", "sim", t_release_max=2.0)
+    hil = gripper_grasp("plain", "p", "hil", t_release_max=2.0)
+    assert hil["rig"]["kind"] == "hil" and hil["rig"]["supply_errors"] == 0
+    assert 40 <= hil["rig"]["supply_commands"] <= 80          # 10 Hz updates over 6 s, plus the grasp current
+    assert hil["rig"]["twin"]["lost_steps"] < 10                 # the twin kept the wall clock
+    assert hil["time_to_target_s"] == pytest.approx(sim["time_to_target_s"], abs=0.05)
+    assert hil["holding_rms_error_N"] == pytest.approx(sim["holding_rms_error_N"], rel=0.1)
+    assert hil["energy_J"] == pytest.approx(sim["energy_J"], rel=0.02)
+    assert hil["missed_deadlines"] < 0.02 * hil["ticks"]

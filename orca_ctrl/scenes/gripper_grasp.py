@@ -113,6 +113,10 @@ class VPIForce:
         x[X_EPS] = self.eps_pre - (x[X_SIGMA] - self.sigma_pre) / self.K_s
         return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, self.est.zone, dt))
 
+    def warm(self) -> None:
+        self.est.warm()
+        self.ctrl.warm()
+
     def force_estimate(self) -> float:
         return self.gA * (self.est.x[X_SIGMA] - self.sigma_pre)
 
@@ -147,16 +151,29 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
     peak = -math.inf
     F_min_after = math.inf
     invalid = 0
+    # compile (or load) every kernel before the first tick: a compile stall inside the
+    # real-time loop would hold the rig at its last output for seconds (runtime.md)
+    (vpi if vpi is not None else pc).warm()
     rig.start()
     E0 = truth.energy if truth is not None else 0.0
-    next_t = time.monotonic()
+    missed = 0
+    t_start = next_t = time.monotonic()
+    t_prev = 0.0
+    dt_tick = dt
     try:
         while True:
             if pace == "realtime":
+                # absolute deadlines; a tick later than one period skips ahead (no burst)
                 next_t += dt
-                delay = next_t - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                now = time.monotonic()
+                if now < next_t:
+                    time.sleep(next_t - now)
+                elif now - next_t > dt:
+                    missed += 1
+                    next_t = now
+                t = time.monotonic() - t_start
+                dt_tick = t - t_prev if k else dt
+                t_prev = t
             rig.read(sample)
             if sample[S_VALID] != 1.0:
                 # stale or invalid: a short streak is tolerated (the controller holds its
@@ -172,7 +189,7 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
             if math.isfinite(sample[S_V]) and math.isfinite(sample[S_I]):
                 E_meas += sample[S_V] * sample[S_I] * dt
             if vpi is not None:
-                vpi.observe(u, sample, dt)
+                vpi.observe(u, sample, dt_tick)
             peak = max(peak, F)
             if phase == 1:
                 if t_target is None and F >= F_ref:
@@ -201,9 +218,9 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
                 u = I_const
             elif phase == 2:
                 if pc is not None:
-                    u = float(pc.update(F_ref, Fm, x_dummy, 0, dt))
+                    u = float(pc.update(F_ref, Fm, x_dummy, 0, dt_tick))
                 else:
-                    u = vpi.command(F_ref, dt)
+                    u = vpi.command(F_ref, dt_tick)
             else:
                 u = 0.0
             rig.write(u)
@@ -214,7 +231,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
             if on_tick is not None:
                 on_tick(t, phase)
             k += 1
-            t = k * dt
+            if pace == "fast":
+                t = k * dt
     finally:
         rig.safe_state()
         rig.stop()
@@ -230,6 +248,7 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
         "estimator": vpi.est.stats() if vpi is not None else None,
         "controller_stats": (vpi.ctrl.stats() if vpi is not None else pc.stats()),
         "rig_health": rig.health(),
+        "ticks": k, "missed_deadlines": missed,
         "_records": np.array(rec),
     }
 
@@ -262,7 +281,8 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", K_p=K_p,
                          t_release_max=t_release_max)
         h = r["rig_health"]
-        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors")}
+        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors", "twin",
+                                           "invalid_reads", "stale_supply", "stale_load_cell")}
     mf = G.max_force(dev)
     out = {
         "matrix": matrix, "controller": controller, "rig": rig_block,
@@ -285,6 +305,7 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         "model": "radial",
         "model_reason": (f"body {dev.body_thickness_mm:.2f} mm thick: physics.md admits the lumped model "
                          "for 1 mm sheaths only"),
+        "ticks": r["ticks"], "missed_deadlines": r["missed_deadlines"],
         "wall_s": time.perf_counter() - t0,
         "_records": r["_records"],
     }
@@ -381,15 +402,17 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
               f"{_f(r5['holding_rms_error_N'], 4)} N, energy {_f(r5['energy_J'])} J, release "
               f"{_f(r5['release_time_s'])} s, reset {_f(r5['reset_time_s'])} s.", ""]
     if hil:
-        lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device, P loop)", "",
-                  "| rig | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s | supply commands "
-                  "| supply errors |", "|---|---|---|---|---|---|---|---|"]
-        for rig_kind in ("sim", "hil"):
-            r = gripper_grasp("plain", "p", rig_kind)
-            rb = r["rig"]
-            lines.append(f"| {rig_kind} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
-                         f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
-                         f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} |")
+        lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device)", "",
+                  "| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
+                  "| supply commands | supply errors | missed deadlines / ticks |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for c in CONTROLLERS:
+            for rig_kind in ("sim", "hil"):
+                r = gripper_grasp("plain", c, rig_kind)
+                rb = r["rig"]
+                lines.append(f"| {rig_kind} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
+                             f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
+                             f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
+                             f"{r['missed_deadlines']} / {r['ticks']} |")
         lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution (`I1 3.695`) and "
                   "the driver's latency between a set point and the output; the twin keeps the wall clock "
                   "(absolute deadlines) and the loop counts ticks.", ""]
