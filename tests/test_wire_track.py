@@ -103,6 +103,17 @@ def test_self_sensing_resistance_tracks_without_a_strain_sensor():
     assert np.all(run.u >= 0.1)                   # the probe floor keeps a reading
 
 
+def test_radial_truth_with_the_lumped_filter_still_tracks():
+    """Model mismatch: the plant radial, the filter lumped; the filter absorbs the
+    difference in h and sigma and the loop still holds both ends."""
+    run = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"})
+    m = run.metrics
+    assert m["model"] == "radial"
+    c = m["cycles"][-1]
+    assert c["heating"]["steady_error"] < 5e-4 and c["cooling"]["steady_error"] < 5e-4
+    assert np.mean(np.abs(run.x_hat[:, X_EPS] - run.truth[:, X_EPS])) < 2e-4
+
+
 def test_true_strain_not_the_noisy_measurement_drives_the_metrics():
     a = run_wire_track({"cycles": 1, "noise": 0.0})
     b = run_wire_track({"cycles": 1, "noise": 5e-4, "seed": 3})

@@ -47,7 +47,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="noise seed [0, 2^32-1]"),
         sensing: str = typer.Option("strain", "--sensing", help="strain | resistance (self-sensing V/I)"),
         probe_v: float = typer.Option(0.1, "--probe-V", help="V, resistance sensing: lowest output [0, 1]"),
-        model: str = typer.Option("lumped", "--model", help="lumped | auto (the scene's t_M = 1 mm is lumped)"),
+        model: str = typer.Option("lumped", "--model", help="plant model: lumped | auto (= lumped: t_M = 1 mm) | radial "
+                                  "(truth radial, filter lumped: a mismatch test)"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
         plot: str | None = typer.Option(None, "--plot", help="PNG: strain+reference, error, T1/T2, power; zones shaded"),
     ):
@@ -55,13 +56,10 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         from orca_ctrl.scenes.wire_track import plot as plot_run
         from orca_ctrl.scenes.wire_track import run_wire_track, validate_params
 
-        if model not in ("lumped", "auto"):
-            raise bad_input(f"--model: allowed one of lumped, auto for wire-track (got {model!r}); "
-                            "t_M = 1 mm: the lumped model is valid (Biot <= 0.14)")
         opts = {"controller": controller, "low": low, "high": high, "period": period, "activation": activation,
                 "delay": delay, "cycles": cycles, "h": h, "k_matrix": k_matrix, "sigma": sigma,
                 "sigma0_estimate": sigma0_estimate, "h0_estimate": h0_estimate, "noise": noise, "seed": seed,
-                "sensing": sensing, "probe_V": probe_v}
+                "sensing": sensing, "probe_V": probe_v, "model": model}
         try:
             params = validate_params(opts)
         except ValueError as e:

@@ -13,7 +13,8 @@ Per configuration: rise times, overshoots and steady errors averaged over cycles
 2..N (the first starts from the cold wire at 5.5 % and is not representative; a
 never-settled segment counts in ``unsettled``), mean energy per cycle over 2..N, peak
 T2 over the run, and the estimator's mean absolute errors after 120 s.
-Also the source's estimator test (sigma0 180, h0 30 against 200 / 15).
+Also the source's estimator test (sigma0 180, h0 30 against 200 / 15), and a model
+mismatch test (the truth radial, the filter lumped).
 
 ``--write FILE`` replaces the text between ``<!-- track-table:begin -->`` and
 ``<!-- track-table:end -->`` (and, with ``--bench``, between the ``bench-ekf``
@@ -82,30 +83,40 @@ def source_test() -> list[dict]:
     return [dict(base, sensing="strain"), dict(base, sensing="resistance")]
 
 
+def mismatch_test(cycles: int) -> list[dict]:
+    """The truth radial (t_M = 1 mm, 4 + 32 cells), the filter lumped: model mismatch."""
+    return [{"controller": ctl, "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": sensing,
+             "cycles": cycles, "model": "radial"} for sensing in GRID_SENSING for ctl in GRID_CTL]
+
+
 def _f(v, fmt="{:.2f}"):
     return "–" if v is None else fmt.format(v)
 
 
-def markdown(rows: list[dict], src: list[dict]) -> str:
+def _rows_md(rows: list[dict], lines: list[str], with_sensing: bool = False) -> None:
+    lines.append(("| sensing " if with_sensing else "") +
+                 "| h | ref % | k | ctl | rise heat s | rise cool s | over heat % | over cool % | steady heat % "
+                 "| steady cool % | E/cycle J | peak T2 °C | err T1 °C | err T2 °C | err σ MPa | err h | err ε % | wrong zone |")
+    lines.append(("|---" if with_sensing else "") + "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        uns = f" ({r['unsettled']} unsettled)" if r["unsettled"] else ""
+        lines.append(
+            (f"| {r['sensing']} " if with_sensing else "") +
+            f"| {r['h']:g} | {r['low']:g}–{r['high']:g} | {r['k_matrix']:g} | {r['controller']}{uns} "
+            f"| {_f(r['heating_rise_s'])} | {_f(r['cooling_rise_s'])} "
+            f"| {_f(r['heating_overshoot_pct'], '{:.3f}')} | {_f(r['cooling_overshoot_pct'], '{:.3f}')} "
+            f"| {_f(r['heating_steady_pct'], '{:.3f}')} | {_f(r['cooling_steady_pct'], '{:.3f}')} "
+            f"| {r['energy_J_per_cycle']:.2f} | {r['T2_peak_C']:.1f} "
+            f"| {_f(r['est_T1_mean'])} | {_f(r['est_T2_mean'])} | {_f(r['est_sigma_mean'])} | {_f(r['est_h_mean'])} "
+            f"| {_f(None if r['est_eps_mean'] is None else 100 * r['est_eps_mean'], '{:.4f}')} "
+            f"| {_f(r['wrong_zone_share'], '{:.3f}')} |")
+
+
+def markdown(rows: list[dict], src: list[dict], mism: list[dict] | None = None) -> str:
     lines = []
     for sensing in GRID_SENSING:
         lines.append(f"\n**Measurement: {sensing}**" + (" (self-sensing V/I, 0.1 V probe floor)" if sensing == "resistance" else "") + "\n")
-        lines.append("| h | ref % | k | ctl | rise heat s | rise cool s | over heat % | over cool % | steady heat % "
-                     "| steady cool % | E/cycle J | peak T2 °C | err T1 °C | err T2 °C | err σ MPa | err h | err ε % | wrong zone |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for r in rows:
-            if r["sensing"] != sensing:
-                continue
-            uns = f" ({r['unsettled']} unsettled)" if r["unsettled"] else ""
-            lines.append(
-                f"| {r['h']:g} | {r['low']:g}–{r['high']:g} | {r['k_matrix']:g} | {r['controller']}{uns} "
-                f"| {_f(r['heating_rise_s'])} | {_f(r['cooling_rise_s'])} "
-                f"| {_f(r['heating_overshoot_pct'], '{:.3f}')} | {_f(r['cooling_overshoot_pct'], '{:.3f}')} "
-                f"| {_f(r['heating_steady_pct'], '{:.3f}')} | {_f(r['cooling_steady_pct'], '{:.3f}')} "
-                f"| {r['energy_J_per_cycle']:.2f} | {r['T2_peak_C']:.1f} "
-                f"| {_f(r['est_T1_mean'])} | {_f(r['est_T2_mean'])} | {_f(r['est_sigma_mean'])} | {_f(r['est_h_mean'])} "
-                f"| {_f(None if r['est_eps_mean'] is None else 100 * r['est_eps_mean'], '{:.4f}')} "
-                f"| {_f(r['wrong_zone_share'], '{:.3f}')} |")
+        _rows_md([r for r in rows if r["sensing"] == sensing], lines)
     lines.append("\n**The source's estimator test** (delay 120 s, 36 s at 1 %, period 120 s at 3 %, standard PI, "
                  "filter started at σ 180 MPa / h 30 against 200 / 15; errors after 120 s: mean / max)\n")
     lines.append("| measurement | T1 °C | T2 °C | σ MPa | h W/(m²K) | ε % | wrong zone |")
@@ -117,6 +128,9 @@ def markdown(rows: list[dict], src: list[dict]) -> str:
                      f"| {_f(r['est_h_mean'])} / {_f(r['est_h_max'])} "
                      f"| {_f(100 * r['est_eps_mean'], '{:.4f}')} / {_f(100 * r['est_eps_max'], '{:.3f}')} "
                      f"| {_f(r['wrong_zone_share'], '{:.3f}')} |")
+    if mism:
+        lines.append("\n**Model mismatch**: the truth radial (4 + 32 cells), the filter lumped (h = 15, 1–3 %)\n")
+        _rows_md(mism, lines, with_sensing=True)
     return "\n".join(lines) + "\n"
 
 
@@ -155,15 +169,16 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= a.workers <= 64:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
         return 2
-    jobs = grid(a.cycles) + source_test()
+    g, mm = grid(a.cycles), mismatch_test(a.cycles)
+    jobs = g + mm + source_test()
     with ProcessPoolExecutor(max_workers=a.workers) as ex:
-        rows = list(ex.map(summarise, jobs))
-    src, rows = rows[-2:], rows[:-2]
-    md = markdown(rows, src)
+        out = list(ex.map(summarise, jobs))
+    rows, mism, src = out[:len(g)], out[len(g):len(g) + len(mm)], out[len(g) + len(mm):]
+    md = markdown(rows, src, mism)
     print(md)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"rows": rows, "source_test": src}, fh, indent=1)
+            json.dump({"rows": rows, "mismatch": mism, "source_test": src}, fh, indent=1)
     bench_md = None
     if a.bench:
         from orca_ctrl.bench.ekf import bench_ekf

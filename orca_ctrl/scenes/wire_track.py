@@ -1,7 +1,8 @@
 """Scene wire-track (scenes.md): closed-loop strain tracking of a square reference.
 
 The plant (``sim_plant.plant.WirePlant``, lumped: t_M = 1 mm, the source's case, Biot
-h t_M / k_m <= 0.14 over the scene's range) is the truth with its own actuator
+h t_M / k_m <= 0.14 over the scene's range; ``model="radial"`` makes the truth the
+radial model while the filter stays lumped -- a model-mismatch test) is the truth with its own actuator
 (``sigma``, ``h``); the filter starts from its own estimates (``sigma0_estimate``,
 ``h0_estimate``) and sees only the noisy measurement (strain, or the supply's V/I
 readback for self-sensing); the controller (standard or variable PI) drives the plant
@@ -70,6 +71,9 @@ class TrackParams(BaseModel):
     noise_V: float = Field(1e-3, ge=0.0, le=0.1, description="resistance sensing: V readback noise std, V")
     noise_I: float = Field(1e-3, ge=0.0, le=0.1, description="resistance sensing: I readback noise std, A")
     thickness_mm: float = Field(1.0, ge=0.1, le=2.0, description="sheath thickness (lumped model: thin sheaths), mm")
+    model: Literal["lumped", "radial", "auto"] = Field(
+        "lumped", description="the plant's (truth's) heat-transfer model; the filter is always lumped. auto: "
+        "lumped (t_M <= 2 mm, Biot <= 0.3 over the scene's range); radial: a model-mismatch test")
 
     @model_validator(mode="after")
     def _check(self):
@@ -132,7 +136,7 @@ def reference(params: TrackParams, t: np.ndarray) -> np.ndarray:
 def build(params: TrackParams, estimator_overrides: dict | None = None):
     """(plant, estimator, controller) of the scene."""
     truth = Actuator(h=params.h, sigma=params.sigma, k_matrix=params.k_matrix, thickness_mm=params.thickness_mm)
-    plant = WirePlant(truth, model="lumped", dt=DT, drive="voltage")
+    plant = WirePlant(truth, model="radial" if params.model == "radial" else "lumped", dt=DT, drive="voltage")
     model_act = truth   # p carries neither sigma nor h: the filter's differ only in its estimates
     est_cfg = {
         "measurement": params.sensing,
@@ -257,7 +261,8 @@ def metrics(run: TrackRun, energy_end: float) -> dict:
     est["wrong_zone_share"] = (float(np.mean(run.zone_est[after] != run.zone_true[after]))
                                if after.any() else None)
     est["stats"] = run.estimator_stats
-    return {"scene": "wire-track", "controller": p.controller, "sensing": p.sensing, "model": "lumped",
+    return {"scene": "wire-track", "controller": p.controller, "sensing": p.sensing,
+            "model": "radial" if p.model == "radial" else "lumped",
             "cycles": cycles, "energy_J": float(energy_end), "estimator": est,
             "controller_stats": run.controller_stats}
 
