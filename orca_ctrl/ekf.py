@@ -46,7 +46,7 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
-from orca_ctrl.zone_selector import select_zone
+from orca_ctrl.zone_selector import ZS_ZONE, select_zone
 from sim_plant.physics.jit import kernel
 from sim_plant.physics.layout import (
     N_S,
@@ -151,7 +151,8 @@ K_DIVERGED = 10      # 1.0 while unhealthy (non-finite, P not positive, NIS aver
 K_DIVERGED_TICKS = 11
 K_INNOV = 12         # last innovation
 K_ZONE = 13          # zone used by the last prediction
-N_K = 14
+K_BAD_DT = 14        # ticks skipped for a period outside (0, 1) s
+N_K = 15
 
 
 @inline_kernel
@@ -474,8 +475,13 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     """One filter tick: select the zone, predict over dt with input u (the command
     applied during the last period), correct with ``sample`` (drivers S_* slots)."""
     k[K_UPDATES] += 1.0
-    model = int(c[C_MODEL])
     x = W[W_X]
+    if not (dt > 0.0 and dt < 1.0):
+        # a non-positive or absurd period would poison f (rates divide by dt): skip the
+        # tick, counted; the estimate and covariance are left as they were
+        k[K_BAD_DT] += 1.0
+        return int(zs[ZS_ZONE])
+    model = int(c[C_MODEL])
     if model == MODEL_SMA:
         zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
     else:

@@ -235,7 +235,7 @@ class EKFEstimator:
             "updates": int(k[E.K_UPDATES]), "corrected": int(k[E.K_CORRECTED]),
             "rejected": int(k[E.K_REJECTED]), "no_signal": int(k[E.K_NO_SIGNAL]),
             "gated": int(k[E.K_GATED]), "reacquired": int(k[E.K_REACQUIRED]),
-            "bound_hits": int(k[E.K_BOUND_HITS]), "nis_last": float(k[E.K_NIS]),
+            "bound_hits": int(k[E.K_BOUND_HITS]), "bad_dt": int(k[E.K_BAD_DT]), "nis_last": float(k[E.K_NIS]),
             "nis_avg": float(k[E.K_NIS_AVG]), "diverged": bool(k[E.K_DIVERGED] != 0.0),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "zone": self.zone,
             "zone_changes": int(self.zs[Z.ZS_CHANGES]),

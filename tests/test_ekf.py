@@ -89,6 +89,21 @@ def test_bad_readings_are_rejected_counted_and_change_nothing():
     assert est.stats()["corrected"] == 1
 
 
+def test_a_bad_period_skips_the_tick_and_is_counted():
+    est = make_estimator({})
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    smp[S_STRAIN] = est.x[X_EPS]
+    x0, P0 = est.x.copy(), est.P.copy()
+    for dt in (0.0, -0.005, math.nan, 5.0):
+        est.update(1.0, smp, dt)
+    assert est.stats()["bad_dt"] == 4
+    np.testing.assert_array_equal(est.x, x0)
+    np.testing.assert_array_equal(est.P, P0)
+    est.update(1.0, smp, DT)
+    assert est.stats()["corrected"] == 1 and np.all(np.isfinite(est.x))
+
+
 def test_persistent_innovation_is_reacquired_after_the_gate_limit():
     _, F, B, H, Q, R, x0, P0 = _linear_case(7)
     est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-9), 1e-6, x0, np.eye(N_X) * 1e-6,
