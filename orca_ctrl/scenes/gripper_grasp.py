@@ -414,8 +414,8 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
                              f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
                              f"{r['missed_deadlines']} / {r['ticks']} |")
         lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution (`I1 3.695`) and "
-                  "the driver's latency between a set point and the output; the twin keeps the wall clock "
-                  "(absolute deadlines) and the loop counts ticks.", ""]
+                  "the driver's latency between a set point and the output; twin and loop both keep the wall "
+                  "clock (absolute deadlines).", ""]
     if sensitivity:
         lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
                   "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
