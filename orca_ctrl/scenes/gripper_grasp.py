@@ -371,13 +371,13 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
               f"| wire length, mm | {d.wire_length_mm:g} | chosen (geometry; energy and voltage only) |",
               f"| R_c, K m^2/W | {d.R_c:g} | reference actuator (physics.md) |",
               f"| lead loss | {d.lead_loss_fraction:g} | rig.md (series resistance at the cold wire) |",
-              f"| body k, W/(m K): plain / gnp5 | 0.256 / 0.399 | physics.md table, 0 and 5 wt % |", ""]
+              "| body k, W/(m K): plain / gnp5 | 0.256 / 0.399 | physics.md table, 0 and 5 wt % |", ""]
     lines += ["### Results: both devices x both controllers (sim rig)", "",
               "Same constant current on both devices (the plain device's). Metrics on the plant's true force.", "",
               "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
               "| release (F <= 0), s | reset (T1 <= M_f*), s | peak force, N | max force, N |",
               "|---|---|---|---|---|---|---|---|---|---|",
-              f"| source, plain | LabVIEW P, 10 Hz | — | 6 (by construction) | — | — | 88 | about 175 | — | about 1.5 |"]
+              "| source, plain | LabVIEW P, 10 Hz | — | 6 (by construction) | — | — | 88 | about 175 | — | about 1.5 |"]
     for m in MATRICES:
         for c in CONTROLLERS:
             r = gripper_grasp(m, c)
