@@ -371,7 +371,8 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
               f"| wire length, mm | {d.wire_length_mm:g} | chosen (geometry; energy and voltage only) |",
               f"| R_c, K m^2/W | {d.R_c:g} | reference actuator (physics.md) |",
               f"| lead loss | {d.lead_loss_fraction:g} | rig.md (series resistance at the cold wire) |",
-              "| body k, W/(m K): plain / gnp5 | 0.256 / 0.399 | physics.md table, 0 and 5 wt % |", ""]
+              f"| body k, W/(m K): plain / gnp5 | {d.with_matrix('plain').material.k:g} / "
+              f"{d.with_matrix('gnp5').material.k:g} | physics.md table, 0 and 5 wt % |", ""]
     lines += ["### Results: both devices x both controllers (sim rig)", "",
               "Same constant current on both devices (the plain device's). Metrics on the plant's true force.", "",
               "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
