@@ -69,10 +69,10 @@ class EstimatorConfig(_Section):
     """Carried as data for the estimator (control.md §1)."""
 
     kind: Literal["ekf", "passthrough"] = Field("ekf", description="estimator kind (falls back to passthrough if absent)")
-    Q_diag: list[float] = Field(
-        default_factory=lambda: [1e-2, 1e-2, 1e-6, 1e-6, 1e-8, 1e-6, 1.0, 1e-2],
-        min_length=8, max_length=8,
-        description="process noise covariance diagonal, state units² per step (T1,T2,xi_S,xi_T,eps,R_el,sigma,h)")
+    Q_diag: list[float] | None = Field(
+        None, min_length=8, max_length=8,
+        description="process noise covariance diagonal, state units² per step (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
+                    "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)")
     R: float = Field(2.5e-9, gt=0.0, le=1.0, description="measurement noise variance of strain, (plain fraction)²")
     sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial estimate of sigma, MPa")
     h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial estimate of h, W/(m²·K)")
@@ -82,8 +82,8 @@ class EstimatorConfig(_Section):
 
     @field_validator("Q_diag")
     @classmethod
-    def _q_nonneg(cls, v: list[float]) -> list[float]:
-        for i, q in enumerate(v):
+    def _q_nonneg(cls, v: list[float] | None) -> list[float] | None:
+        for i, q in enumerate(v or ()):
             if not (q >= 0.0 and q < 1e6):
                 raise ValueError(f"Q_diag[{i}] = {q!r} must be in [0, 1e6)")
         return v

@@ -1,4 +1,4 @@
-"""Build the rig named by the configuration: ``sim`` here, ``hil``/``hardware`` from the driver work.
+"""Build the rig named by the configuration: ``sim`` (sim_plant.rig), ``hil`` (orca_ctrl.hil), ``hardware`` (drivers.hardware_rig).
 
 The hardware and HIL builders are imported lazily (they pull in pyvisa/nidaqmx and
 are written in parallel); a missing builder is a configuration error (exit 2).
@@ -9,7 +9,7 @@ import importlib
 
 # (module, function) candidates per rig kind, tried in order.
 BUILDERS = {
-    "hil": (("drivers.hil_rig", "make_rig"), ("orca_ctrl.hil", "make_hil_rig"), ("sim_plant.virtual.hil", "make_rig")),
+    "hil": (("orca_ctrl.hil", "make_hil_rig"),),
     "hardware": (("drivers.hardware_rig", "make_rig"),),
 }
 
