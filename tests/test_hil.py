@@ -127,3 +127,18 @@ def test_grasp_scene_on_hil_matches_sim():
     assert hil["holding_rms_error_N"] == pytest.approx(sim["holding_rms_error_N"], rel=0.1)
     assert hil["energy_J"] == pytest.approx(sim["energy_J"], rel=0.02)
     assert hil["missed_deadlines"] < 0.02 * hil["ticks"]
+
+
+def test_run_cli_on_hil_reports_the_rig_block(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--rig", "hil", "--duration", "2", "--no-zenoh",
+                        "--json", "--log", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["rig"]["kind"] == "hil"
+    assert "CPX400DP" in out["rig"]["supply_idn"]
+    assert out["rig"]["supply_commands"] > 10 and out["rig"]["supply_errors"] == 0
+    assert out["ticks"] == 400

@@ -100,8 +100,10 @@ def run_cmd(
         raise typer.Exit(EXIT_FAULT) from None
     # --json: exactly the cli.md keys; the full summary is in the run folder (summary.json).
     out = {k: summary.get(k) for k in SUMMARY_KEYS}
-    if summary.get("rig") is not None:
-        out["rig"] = summary["rig"]      # issue 6: kind, supply_idn, supply_commands, supply_errors
+    rig_block = summary.get("rig") or {}
+    if rig_block.get("kind", "sim") != "sim":
+        # instrument rigs (issue 6): kind, supply_idn, supply_commands, supply_errors
+        out["rig"] = rig_block
     emit(out, as_json, None if as_json else _human({**summary, **out}))
     if summary.get("faults"):
         raise typer.Exit(EXIT_FAULT)
