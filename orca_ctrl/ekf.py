@@ -47,14 +47,11 @@ from orca_ctrl.interfaces import (
     X_XI_T,
 )
 from orca_ctrl.zone_selector import ZS_ZONE, select_zone
+from sim_plant.physics.electrothermal import filter_xidot, joule, latent_source
 from sim_plant.physics.jit import kernel
 from sim_plant.physics.layout import (
     N_S,
     P_L0,
-    P_L_H,
-    P_M1,
-    P_R_LEADS,
-    P_XIDOT_FC,
     S_EPS,
     S_M_EPS,
     S_M_XI_S,
@@ -63,7 +60,6 @@ from sim_plant.physics.layout import (
     S_T1_PREV,
     S_XI_S,
     S_XI_T,
-    S_XIDOT,
 )
 from sim_plant.physics.sma import modulus, resistance, sma_advance_in_zone, strain
 from sim_plant.physics.thermal import lumped_step
@@ -85,8 +81,7 @@ MEAS_RESISTANCE = 1  # y = V/I = R_el + R_leads, from sample[S_V], sample[S_I]
 MEAS_FORCE = 2       # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
 MEAS_NAMES = ("strain", "resistance", "force")
 
-DRIVE_VOLTAGE = 0
-DRIVE_CURRENT = 1
+from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: E402,F401  (one definition)
 
 JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
 JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
@@ -178,20 +173,13 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
         m0 = strain(T1, sig, s, p)
         s[S_M_EPS] += (eps - m0) * modulus(xi0, p) / modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
     R = resistance(eps, xi0, p)
-    if drive == DRIVE_VOLTAGE:
-        I = u / (R + p[P_R_LEADS])
-    else:
-        I = u
-    P_in = I * I * R
-    Q_lat = p[P_M1] * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
+    _, P_in = joule(u, drive, R, p)
+    Q_lat = latent_source(s, p)
     T[0] = T1
     T[1] = x[X_T2]
     lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps), dt, p)
     _sma_advance_in_zone(zone, T[0], sig, s, p)
-    xi1 = s[S_XI_S] + s[S_XI_T]
-    # the plant's 5 Hz low-pass of dxi/dt (backward Euler, as plant_step)
-    a = 2.0 * math.pi * p[P_XIDOT_FC] * dt
-    s[S_XIDOT] = (s[S_XIDOT] + a * (xi1 - xi0) / dt) / (1.0 + a)
+    filter_xidot(s, xi0, s[S_XI_S] + s[S_XI_T], dt, p)     # the plant's 5 Hz low-pass of dxi/dt
     xo[X_T1] = T[0]
     xo[X_T2] = T[1]
     xo[X_XI_S] = s[S_XI_S]

@@ -837,12 +837,14 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             "notices": notices,
             "niceties": niceties,
             "estimator": est.stats() if hasattr(est, "stats") else {},
-            "rig": rig.health(),
         }
     finally:
         try:
             rig.safe_state()
             rig.stop()
+            if summary.get("ticks") is not None:
+                # after stop: an instrument rig's health then confirms the output is off
+                summary["rig"] = rig.health()
         finally:
             if tel is not None:
                 tel.close()

@@ -142,3 +142,4 @@ def test_run_cli_on_hil_reports_the_rig_block(tmp_path):
     assert "CPX400DP" in out["rig"]["supply_idn"]
     assert out["rig"]["supply_commands"] > 10 and out["rig"]["supply_errors"] == 0
     assert out["ticks"] == 400
+    assert out["rig"]["virtual_output"]["enabled"] is False      # output off at exit, seen by the instrument

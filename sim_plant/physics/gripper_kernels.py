@@ -23,12 +23,11 @@ from __future__ import annotations
 import math
 
 from .jit import kernel
-from .layout import (N_S, P_L0, P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_EPS, S_M_EPS, S_M_SIG, S_M_T1,
-                     S_M_XI_S, S_M_XI_T, S_XIDOT, S_XI_S, S_XI_T, P_CHI, P_EPS_L, P_THETA)
-from .plant_kernels import (Q_E_AIR, Q_E_EL, Q_E_LAT, Q_I, Q_P, Q_R_EL, Q_SIGMA, Q_T, Q_T1, Q_T2,
-                            Q_V, Q_H)
-from .sma import M_f_star, modulus, resistance, sma_advance
-from .thermal import radial_means, radial_step
+from .layout import (N_S, P_R_LEADS, S_EPS, S_M_EPS, S_M_SIG, S_M_T1,
+                     S_M_XI_S, S_M_XI_T, S_XI_S, S_XI_T, P_CHI, P_EPS_L, P_THETA)
+from .electrothermal import DRIVE_CURRENT, filter_xidot
+from .plant_kernels import (MODEL_RADIAL, electro_thermal_half, Q_SIGMA, Q_T, Q_T1, Q_T2)
+from .sma import M_f_star, modulus, sma_advance
 
 # spring / force parameters gp
 GP_K_S = 0        # MPa per unit strain, spring stiffness seen by the wire
@@ -172,31 +171,14 @@ def solve_sigma(T1, s, s_tmp, gp, p):
 
 @kernel
 def gripper_step(I, dt, T, s, s_tmp, q, gq, gp, n_wire, faces, halves, vol, work, p):
-    """Advance the gripper by dt with the supply current I (A)."""
-    xi = s[S_XI_S] + s[S_XI_T]
-    eps = s[S_EPS]
-    R = resistance(eps, xi, p)
-    P = I * I * R
-    Q_lat = p[P_M1] * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
-    L = p[P_L0] * (1.0 + eps)
-    loss = radial_step(T, P + Q_lat, xi, q[Q_H], L, dt, n_wire, faces, halves, vol, work, p)
-    T1, T2 = radial_means(T, n_wire, vol)
+    """Advance the gripper by dt with the supply current I (A): the shared
+    electro-thermal half step, then the wire's stress solved against the body spring."""
+    xi, T1 = electro_thermal_half(I, DRIVE_CURRENT, dt, MODEL_RADIAL, T, s, q, n_wire, faces, halves, vol,
+                                  work, p)
     sigma, it, res = solve_sigma(T1, s, s_tmp, gp, p)
     sma_advance(T1, sigma, s, p)
-    rate = (s[S_XI_S] + s[S_XI_T] - xi) / dt
-    a = 2.0 * math.pi * p[P_XIDOT_FC] * dt
-    s[S_XIDOT] = (s[S_XIDOT] + a * rate) / (1.0 + a)    # backward Euler: stable at any dt
-    q[Q_T] += dt
+    filter_xidot(s, xi, s[S_XI_S] + s[S_XI_T], dt, p)
     q[Q_SIGMA] = sigma
-    q[Q_V] = I * (R + p[P_R_LEADS])
-    q[Q_I] = I
-    q[Q_P] = P
-    q[Q_R_EL] = R
-    q[Q_E_EL] += P * dt
-    q[Q_E_LAT] += Q_lat * dt
-    q[Q_E_AIR] += loss
-    q[Q_T1] = T1
-    q[Q_T2] = T2
     gq[GQ_F] = gp[GP_G] * gp[GP_A0] * 1e6 * (sigma - gp[GP_SIG_PRE])   # MPa * m^2 * 1e6 = N
     gq[GQ_E_LEADS] += I * I * p[P_R_LEADS] * dt
     gq[GQ_ITER] = it

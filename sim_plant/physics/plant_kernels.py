@@ -5,14 +5,13 @@ nodes for the lumped model, cells for the radial one); the SMA state in ``s``.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
+from .electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE, filter_xidot, inline_kernel, joule, latent_source  # noqa: F401
 from .jit import kernel
 
 from .layout import (
-    P_L0, P_L_H, P_M1, P_M_F, P_R_LEADS, P_XIDOT_FC, S_EPS, S_XIDOT,
-    S_XI_S, S_XI_T,
+    P_L0, P_M_F, P_R_LEADS, S_EPS, S_XI_S, S_XI_T,
 )
 from .sma import A_f_star, M_f_star, M_s_star, resistance, sma_advance
 from .thermal import lumped_step, radial_means, radial_step
@@ -32,24 +31,21 @@ Q_T1 = 10      # degC, wire mean temperature
 Q_T2 = 11      # degC, sheath mean temperature
 N_Q = 12
 
-DRIVE_VOLTAGE = 0
-DRIVE_CURRENT = 1
+# DRIVE_VOLTAGE / DRIVE_CURRENT: see electrothermal
 MODEL_LUMPED = 0
 MODEL_RADIAL = 1
 
 
-@kernel
-def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):
-    """Advance the plant by dt with supply voltage (or current) u."""
+@inline_kernel
+def electro_thermal_half(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):
+    """The part of a step every plant shares: Joule power from the drive, latent heat,
+    the thermal solve, and the bookkeeping of q.  Returns (xi before the step, new T1);
+    the caller then advances the SMA at its own stress and filters dxi/dt."""
     xi = s[S_XI_S] + s[S_XI_T]
     eps = s[S_EPS]
     R = resistance(eps, xi, p)
-    if drive == DRIVE_VOLTAGE:
-        I = u / (R + p[P_R_LEADS])
-    else:
-        I = u
-    P = I * I * R
-    Q_lat = p[P_M1] * p[P_L_H] * s[S_XIDOT]   # absorbed on heating (dxi/dt < 0)
+    I, P = joule(u, drive, R, p)
+    Q_lat = latent_source(s, p)
     L = p[P_L0] * (1.0 + eps)
     h = q[Q_H]
     if model == MODEL_RADIAL:
@@ -59,10 +55,6 @@ def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p
         loss = lumped_step(T, P + Q_lat, h, L, dt, p)
         T1 = T[0]
         T2 = T[1]
-    sma_advance(T1, q[Q_SIGMA], s, p)
-    rate = (s[S_XI_S] + s[S_XI_T] - xi) / dt
-    a = 2.0 * math.pi * p[P_XIDOT_FC] * dt
-    s[S_XIDOT] = (s[S_XIDOT] + a * rate) / (1.0 + a)    # backward Euler: stable at any dt
     q[Q_T] += dt
     q[Q_V] = I * (R + p[P_R_LEADS])
     q[Q_I] = I
@@ -73,6 +65,15 @@ def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p
     q[Q_E_AIR] += loss
     q[Q_T1] = T1
     q[Q_T2] = T2
+    return xi, T1
+
+
+@kernel
+def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):
+    """Advance the plant by dt with supply voltage (or current) u, at the stress q[Q_SIGMA]."""
+    xi, T1 = electro_thermal_half(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
+    sma_advance(T1, q[Q_SIGMA], s, p)
+    filter_xidot(s, xi, s[S_XI_S] + s[S_XI_T], dt, p)
 
 
 @kernel
