@@ -41,6 +41,7 @@ from .physics import layout as L
 from .physics import plant_kernels as K
 from .physics.sma import M_f_star, resistance, sma_init
 from .physics.thermal import radial_mesh
+from .plant import fill_truth
 
 GripperMatrix = Literal["plain", "gnp5"]
 
@@ -250,14 +251,7 @@ class GripperPlant:
 
     def truth(self, out: np.ndarray) -> None:
         """out[0:8] = T1, T2, xi_S, xi_T, eps, R_el, sigma, h (orca_ctrl.interfaces order)."""
-        out[0] = self.q[K.Q_T1]
-        out[1] = self.q[K.Q_T2]
-        out[2] = self.s[L.S_XI_S]
-        out[3] = self.s[L.S_XI_T]
-        out[4] = self.s[L.S_EPS]
-        out[5] = self.q[K.Q_R_EL]
-        out[6] = self.q[K.Q_SIGMA]
-        out[7] = self.q[K.Q_H]
+        fill_truth(out, self.q, self.s)
 
     def capacities(self) -> np.ndarray:
         """J/K per radial cell (for energy checks)."""

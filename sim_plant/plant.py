@@ -16,6 +16,19 @@ from .physics.sma import sma_init
 from .physics.thermal import radial_mesh
 
 
+def fill_truth(out: np.ndarray, q: np.ndarray, s: np.ndarray) -> None:
+    """out[0:8] = T1, T2, xi_S, xi_T, eps, R_el, sigma, h (orca_ctrl.interfaces order)
+    from a plant's quantities ``q`` and SMA state ``s``."""
+    out[0] = q[K.Q_T1]
+    out[1] = q[K.Q_T2]
+    out[2] = s[L.S_XI_S]
+    out[3] = s[L.S_XI_T]
+    out[4] = s[L.S_EPS]
+    out[5] = q[K.Q_R_EL]
+    out[6] = q[K.Q_SIGMA]
+    out[7] = q[K.Q_H]
+
+
 class WirePlant:
     def __init__(self, actuator: Actuator | None = None, model: str = "lumped", dt: float = 0.005,
                  drive: str = "voltage", n_wire: int = 4, n_sheath: int = 32):
@@ -132,14 +145,7 @@ class WirePlant:
 
     def truth(self, out: np.ndarray) -> None:
         """out[0:8] = T1, T2, xi_S, xi_T, eps, R_el, sigma, h (orca_ctrl.interfaces order)."""
-        out[0] = self.q[K.Q_T1]
-        out[1] = self.q[K.Q_T2]
-        out[2] = self.s[L.S_XI_S]
-        out[3] = self.s[L.S_XI_T]
-        out[4] = self.s[L.S_EPS]
-        out[5] = self.q[K.Q_R_EL]
-        out[6] = self.q[K.Q_SIGMA]
-        out[7] = self.q[K.Q_H]
+        fill_truth(out, self.q, self.s)
 
     def capacities(self) -> np.ndarray:
         """J/K per thermal node/cell (for energy checks)."""
