@@ -327,6 +327,8 @@ class CompiledController:
         self.cp = cp
         self.cs = np.zeros(N_CS)
         self._kernel = controller_update
+        self._entry = None          # controller_update's entry point, bound to one state vector
+        self._entry_x = None
         self.reset()
 
     @property
@@ -337,7 +339,23 @@ class CompiledController:
         controller_reset(self.cs)
 
     def update(self, ref: float, y: float, x_hat: np.ndarray, zone: int, dt: float) -> float:
-        return self._kernel(ref, y, x_hat, zone, dt, self.cp, self.cs)
+        # for the estimator's own state vector (the loop passes the same one every tick) the
+        # kernel's entry point skips numba's type dispatch (it takes zone as an integer)
+        if x_hat is self._entry_x:
+            return self._entry(ref, y, x_hat, zone, dt, self.cp, self.cs)
+        return self._bind(x_hat)(ref, y, x_hat, zone, dt, self.cp, self.cs)
+
+    def _bind(self, x_hat):
+        """The kernel for ``x_hat``: its entry point (remembered) when ``x_hat`` is a float64
+        state vector, else the dispatcher (which type-checks every call)."""
+        if (isinstance(x_hat, np.ndarray) and x_hat.dtype == np.float64 and x_hat.ndim == 1
+                and x_hat.flags.c_contiguous):
+            from sim_plant.rig import compiled_entry
+
+            self._entry = compiled_entry(self._kernel, 0.0, 0.0, x_hat, 0, 0.0, self.cp, self.cs)
+            self._entry_x = x_hat
+            return self._entry
+        return self._kernel
 
     @property
     def integral(self) -> float:

@@ -155,6 +155,8 @@ class EKFEstimator:
         self._spd_scratch = np.zeros((N_X, N_X))
         self._kernel = E.ekf_update
         self._args = (self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
+        self._entry = None          # ekf_update's entry point, bound to one sample buffer
+        self._entry_sample = None
         self.zone = 0
         self._configure()
         self.reset()
@@ -221,8 +223,24 @@ class EKFEstimator:
 
     def update(self, u: float, sample: np.ndarray, dt: float) -> None:
         # one compiled call; the arrays are bound once in _args (attribute lookups cost
-        # as much as the arithmetic of a small step)
-        self.zone = self._kernel(u, dt, sample, *self._args)
+        # as much as the arithmetic of a small step), and for the loop's own sample buffer
+        # the kernel's entry point skips numba's type dispatch
+        if sample is self._entry_sample:
+            self.zone = self._entry(u, dt, sample, *self._args)
+        else:
+            self.zone = self._bind(sample)(u, dt, sample, *self._args)
+
+    def _bind(self, sample):
+        """The kernel for ``sample``: its entry point (remembered) when ``sample`` is a float64
+        sample vector, else the dispatcher (which type-checks every call)."""
+        if (isinstance(sample, np.ndarray) and sample.dtype == np.float64 and sample.ndim == 1
+                and sample.flags.c_contiguous):
+            from sim_plant.rig import compiled_entry
+
+            self._entry = compiled_entry(self._kernel, 0.0, 0.0, sample, *self._args)
+            self._entry_sample = sample
+            return self._entry
+        return self._kernel
 
     def is_spd(self) -> bool:
         """Covariance symmetric positive definite (Cholesky in a kernel)."""

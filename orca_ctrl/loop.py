@@ -49,14 +49,21 @@ C_STATE0 = COL["T1"]
 STAGES = ("read", "estimate", "control", "safety", "write", "record")
 
 
+# the tick scratch vector handed to _record: 12 record slots, then perf_counter at tick
+# start (TK_T0 = 12) and after each of the first five stages (13..17)
+TK_T0 = 12
+N_TK = TK_T0 + 6
+
+
 @njit(cache=True)
-def _record(buf, sc, x, sample, truth, times, lat_arr, stage_arr):  # pragma: no cover - compiled
+def _record(buf, sc, x, sample, truth, lat_arr, stage_arr):  # pragma: no cover - compiled
     """One ring row and the tick's statistics.
 
-    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index, ring row;
-    times: perf_counter at tick start and after each stage.  Few arguments on purpose:
-    numba's dispatch cost grows with each one.
+    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index, ring row,
+    then (from TK_T0) perf_counter at tick start and after each stage.  Few arguments on
+    purpose: numba's dispatch cost grows with each one.
     """
+    times = sc[TK_T0:]
     row = buf[int(sc[11])]
     row[0] = sc[0]
     row[1] = sc[1]
@@ -425,7 +432,7 @@ class ControlLoop:
             est.update(0.0, s, self.period)
             ctl.update(0.03, 0.05, est.x, est.zone, self.period)
             saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
-        _record(np.zeros((1, N_COLS)), np.zeros(12), est.x, s, self.truth, np.zeros(6), np.zeros(1),
+        _record(np.zeros((1, N_COLS)), np.zeros(N_TK), est.x, s, self.truth, np.zeros(1),
                 np.zeros((1, len(STAGES))))
         if in_place:
             self.estimator.reset()
@@ -519,8 +526,7 @@ class ControlLoop:
         if view is not None:
             truth = view             # the rig updates it on every read: no per-tick copy
         copy_truth = self._has_truth and view is None
-        times = np.zeros(6)
-        sc = np.zeros(12)
+        sc = np.zeros(N_TK)
         ring_buf = ring.buf
         commands = self.commands
         ring_cap = ring.capacity
@@ -535,6 +541,18 @@ class ControlLoop:
         last_overrun_log = -1e9
         overruns_since_log = 0
         missed_streak = 0
+        # Bound once: a method lookup costs about as much as a small stage's arithmetic.
+        sleep_until = clock.sleep_until
+        rig_read, rig_write, rig_advance = rig.read, rig.write, rig.advance
+        est_update, ctl_update, safety_check = est.update, ctl.update, safety.check
+        ref_fn = self.ref_fn
+        # _record's entry point for the estimator's state vector (the dispatcher otherwise)
+        x_rec = est.x
+        record = _record
+        if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
+            from sim_plant.rig import compiled_entry
+
+            record = compiled_entry(_record, ring_buf, sc, x_rec, sample, truth, lat_arr, stage_arr)
 
         if self.gc_freeze:
             gc.collect()
@@ -549,9 +567,9 @@ class ControlLoop:
         tick = 0
         try:
             while not self._stop and slot != n_slots:
-                clock.sleep_until(deadline)
+                sleep_until(deadline)
                 start = now()
-                times[0] = perf()
+                sc[12] = perf()
                 late = start - deadline
                 if late > period:
                     # Missed deadline: skip ahead to the latest deadline not in the future.
@@ -586,7 +604,7 @@ class ControlLoop:
                 try:
                     if has_injections and self._inject_rigfault:
                         raise RigFault("injected rig fault")
-                    rig.read(sample)
+                    rig_read(sample)
                     if has_injections and self._inject_sample:
                         if self._inject_sample == "nan":
                             sample[S_STRAIN] = math.nan
@@ -595,20 +613,20 @@ class ControlLoop:
                 except RigFault as e:
                     fault = safety.rig_fault()
                     detail = str(e)
-                times[1] = perf()
+                sc[13] = perf()
                 # estimate
-                est.update(self.u, sample, dt)
+                est_update(self.u, sample, dt)
                 x = est.x
-                times[2] = perf()
+                sc[14] = perf()
                 # control
-                ref = self.ref_override if self.ref_override is not None else self.ref_fn(t)
+                ref = self.ref_override if self.ref_override is not None else ref_fn(t)
                 y = sample[S_STRAIN]
                 z = est.zone
-                u = ctl.update(ref, y, x, z, dt)
-                times[3] = perf()
+                u = ctl_update(ref, y, x, z, dt)
+                sc[15] = perf()
                 # safety
                 if not fault:
-                    fault = safety.check(t, sample, x, u, missed_streak, dt, est, self._T_inject)
+                    fault = safety_check(t, sample, x, u, missed_streak, dt, est, self._T_inject)
                     if fault:
                         detail = safety.detail
                 if self._stop and self.armed:
@@ -618,17 +636,17 @@ class ControlLoop:
                     self._go_safe(tick, t, fault, detail)
                 if not self.armed:
                     u = 0.0
-                times[4] = perf()
+                sc[16] = perf()
                 # write and advance
                 try:
-                    rig.write(u)
-                    rig.advance(t, dt)
+                    rig_write(u)
+                    rig_advance(t, dt)
                 except RigFault as e:
                     safety.rig_fault()
                     self._go_safe(tick, t, safety.last_code, str(e))
                     u = 0.0
                 self.u = u
-                times[5] = perf()
+                sc[17] = perf()
                 # record (one preallocated row; consumers drain it from their threads)
                 if copy_truth:
                     rig.truth(truth)
@@ -650,7 +668,10 @@ class ControlLoop:
                     sc[9] = 0.0
                 sc[10] = i
                 sc[11] = ring.written % ring_cap
-                _record(ring_buf, sc, x, sample, truth, times, lat_arr, stage_arr)
+                if x is x_rec:
+                    record(ring_buf, sc, x, sample, truth, lat_arr, stage_arr)
+                else:
+                    _record(ring_buf, sc, x, sample, truth, lat_arr, stage_arr)
                 ring.written += 1
                 if backpressure:
                     for c in backpressure:
@@ -667,8 +688,8 @@ class ControlLoop:
                         events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))
                     self._czone = cz
                 w6 = perf()
-                comp_arr[i] = w6 - times[0]
-                stage_arr[i, 5] = w6 - times[5]
+                comp_arr[i] = w6 - sc[12]
+                stage_arr[i, 5] = w6 - sc[17]
                 if late > stats.max_lateness:
                     stats.max_lateness = late
                 tick += 1

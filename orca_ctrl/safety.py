@@ -46,6 +46,8 @@ class Safety:
         self.cfg = cfg
         self.drive_current = drive_current
         self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
+        self._entry = None          # _check_kernel's entry point, bound to one (sample, x) pair
+        self._entry_sample = self._entry_x = None
         self.reset()
 
     def reset(self) -> None:
@@ -85,8 +87,14 @@ class Safety:
         """Return a fault code (0: none).  The per-tick checks are one compiled kernel;
         Python only runs to word the detail of a fault and to poll the estimator."""
         self._ticks += 1
-        code = _check_kernel(sample, x, float(u), int(missed_streak), float(dt), float(T_offset),
-                             self._lim, self._st)
+        # the loop passes the same sample and estimate every tick: for them the kernel's entry
+        # point skips numba's type dispatch (its float arguments take any real number; the
+        # integer one is converted here, as the entry point would truncate silently)
+        if sample is self._entry_sample and x is self._entry_x:
+            code = self._entry(sample, x, u, int(missed_streak), dt, T_offset, self._lim, self._st)
+        else:
+            code = self._bind(sample, x)(sample, x, float(u), int(missed_streak), float(dt), float(T_offset),
+                                         self._lim, self._st)
         self.condition_present = False
         if code:
             return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
@@ -97,6 +105,18 @@ class Safety:
                 if s.get("diverged") or s.get("divergence"):
                     return self._fault(F_DIVERGED, f"estimator reports divergence: {s}")
         return F_NONE
+
+    def _bind(self, sample, x):
+        """The check kernel for these arrays: its entry point (remembered) when both are float64
+        vectors, else the dispatcher (which type-checks every call)."""
+        if all(isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
+               for a in (sample, x)):
+            from sim_plant.rig import compiled_entry
+
+            self._entry = compiled_entry(_check_kernel, sample, x, 0.0, 0, 0.0, 0.0, self._lim, self._st)
+            self._entry_sample, self._entry_x = sample, x
+            return self._entry
+        return _check_kernel
 
     @property
     def bad_streak(self) -> int:

@@ -20,6 +20,27 @@ from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, S_AGE, S_I, S_STRAI
                                RigFault)
 
 
+def compiled_entry(dispatcher, *args):
+    """The compiled entry point of a numba ``dispatcher`` for exactly the types of ``args``
+    (compiled, or loaded from the cache, now).
+
+    Calling it skips numba's per-call type dispatch, about 0.2 µs of a 1-3 µs kernel call,
+    and with it every type check: an int array or a strided view would be read as the
+    bound type and a float given for an integer is truncated.  Callers bind it only to
+    arrays they own or checked (and fall back to the dispatcher for anything else).
+    """
+    from numba import typeof
+
+    return dispatcher.compile(tuple(typeof(a) for a in args))
+
+
+_NOISE_BLOCK = 4096
+# the read kernel's state, one array so the kernel takes few arguments (numba's dispatch
+# costs about 0.06 µs per array): delay-line index, plant time origin, the last sample
+# (for the stale hook), the true state at the last read, then the delay line, then noise
+R_IDX, R_ORIGIN, R_FROZEN, R_TRUTH, R_HIST = 0, 1, 2, 10, 18
+
+
 class SimRig:
     kind = "sim"
 
@@ -38,10 +59,13 @@ class SimRig:
             drive = DRIVE_CURRENT if getattr(plant, "drive", "voltage") == "current" else DRIVE_VOLTAGE
         self.drive = drive
         self._rng = np.random.default_rng(seed)
+        n_hist = self.delay_ticks + 1
+        self._rs = np.zeros(R_HIST + n_hist + _NOISE_BLOCK)
+        self._n_hist = n_hist
         # Noise drawn in blocks so read() does not call the generator every tick.
-        self._noise = np.zeros(4096)
+        self._noise = self._rs[R_HIST + n_hist:]
         self._noise_i = len(self._noise)
-        self._hist = np.zeros(self.delay_ticks + 1)
+        self._hist = self._rs[R_HIST:R_HIST + n_hist]
         self._hist_i = 0
         self.u = 0.0
         self.safe = True
@@ -51,14 +75,17 @@ class SimRig:
         self._nan = False
         self._stale = False
         self._rigfault = False
-        self._frozen = np.zeros(8)
+        self._frozen = self._rs[R_FROZEN:R_TRUTH]
         self._t_origin = 0.0
-        self._truth = np.full(8, np.nan)   # true state at the instant of the last read
+        self._truth = self._rs[R_TRUTH:R_HIST]   # true state at the instant of the last read
+        self._truth[:] = np.nan
         self._injected = False
         self._ps = getattr(plant, "s", None)
         self._pq = getattr(plant, "q", None)
         self._age = self.delay_ticks * float(plant.dt)
-        self._kst = np.zeros(2)          # read kernel state: delay-line index, plant time origin
+        self._read_out = None            # the sample buffer the read entry point is bound to
+        self._read_ep = None
+        self._advance_ep = None
         try:
             from sim_plant.plant import WirePlant
             self._fast = isinstance(plant, WirePlant)
@@ -70,7 +97,8 @@ class SimRig:
         self.plant.reset(T0=self.T0)
         self._t_origin = float(self.plant.t)
         self._hist[:] = self.plant.eps
-        self._kst[:] = (0.0, self._t_origin)
+        self._rs[R_IDX] = 0.0
+        self._rs[R_ORIGIN] = self._t_origin
         self._refill()          # first noise block now, not in the first tick
         self._ps = getattr(self.plant, "s", None)   # the plant's state arrays, for the read kernel
         self._pq = getattr(self.plant, "q", None)
@@ -84,8 +112,14 @@ class SimRig:
         if callable(w):
             w()
         if self._fast:
-            _read_kernel(np.zeros(8), self.plant.s.copy(), self.plant.q.copy(), np.zeros(len(self._hist)),
-                         np.zeros(2), self._noise.copy(), 0, False, 0.0, np.zeros(8), np.zeros(8))
+            from drivers.interface import new_sample
+
+            p = self.plant
+            self._read_ep = compiled_entry(_read_kernel, new_sample(), p.s, p.q, self._rs, 0, False, 0.0, 1)
+            # the plant's own arrays (fixed for its lifetime: reset writes into them)
+            self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
+                                  p.vol, p.work, p.p)
+            self._advance_ep = compiled_entry(_advance_kernel, 0.0, 0.0, 0.0, *self._advance_args)
 
     def arm(self) -> None:
         self.safe = False
@@ -141,14 +175,23 @@ class SimRig:
             p.step(u)
             self.steps += 1
 
+    def _bind_read(self, out: np.ndarray):
+        """The read kernel for ``out``: its entry point once ``out`` is known to be the sample
+        type it was compiled for (the loop passes the same buffer every tick)."""
+        if (self._read_ep is not None and isinstance(out, np.ndarray) and out.dtype == np.float64
+                and out.ndim == 1 and out.flags.c_contiguous and out.shape[0] > S_VALID):
+            self._read_out = out
+            return self._read_ep
+        return _read_kernel
+
     def read(self, out: np.ndarray) -> None:
         self.reads += 1
         if self._fast and not self._injected:
             # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
-            if self._noise_i >= 4096:
+            if self._noise_i >= _NOISE_BLOCK:
                 self._refill()
-            _read_kernel(out, self._ps, self._pq, self._hist, self._kst, self._noise, self._noise_i,
-                         False, self._age, self._frozen, self._truth)
+            k = self._read_ep if out is self._read_out else self._bind_read(out)
+            k(out, self._ps, self._pq, self._rs, self._noise_i, False, self._age, self._n_hist)
             self._noise_i += 1
             return
         if self._rigfault:
@@ -161,8 +204,8 @@ class SimRig:
             # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
             if self._noise_i >= len(self._noise):
                 self._refill()
-            _read_kernel(out, self.plant.s, self.plant.q, self._hist, self._kst, self._noise, self._noise_i,
-                         self._nan, self.delay_ticks * self.plant.dt, self._frozen, self._truth)
+            _read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan,
+                         self.delay_ticks * self.plant.dt, self._n_hist)
             self._noise_i += 1
             return
         p = self.plant
@@ -183,6 +226,11 @@ class SimRig:
         self.u = 0.0 if self.safe else float(u)
 
     def advance(self, t: float, dt: float) -> None:
+        if self._advance_ep is not None:
+            # WirePlant: catch-up and step in one compiled call (the Python catch-up test and
+            # plant.step's 13-argument dispatch cost more than the lumped step itself)
+            self.steps += self._advance_ep(self.u, t, self._t_origin, *self._advance_args)
+            return
         self._catch_up(t)
         self.plant.step(self.u)
         self.steps += 1
@@ -211,15 +259,22 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
 
 
 from sim_plant.physics.layout import S_EPS as _P_EPS, S_XI_S as _P_XI_S, S_XI_T as _P_XI_T  # noqa: E402
+from sim_plant.physics.jit import kernel  # noqa: E402
 from sim_plant.physics.plant_kernels import (Q_H as _Q_H, Q_I as _Q_I, Q_R_EL as _Q_R_EL,  # noqa: E402
                                              Q_SIGMA as _Q_SIGMA, Q_T as _Q_T, Q_T1 as _Q_T1, Q_T2 as _Q_T2,
                                              Q_V as _Q_V)
+from sim_plant.physics.plant_kernels import plant_step as _plant_step  # noqa: E402
 
 
 @njit(cache=True)
-def _read_kernel(out, s, q, hist, kst, noise, noise_i, nan_flag, age, frozen, truth):  # pragma: no cover
+def _read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no cover
     """Fill a sample from the plant's state arrays (delayed true strain + noise, V, I) and the
-    plant's true state at the same instant (WirePlant.truth order)."""
+    plant's true state at the same instant (WirePlant.truth order).  ``rs``: the R_* layout."""
+    kst = rs[R_IDX:R_FROZEN]
+    frozen = rs[R_FROZEN:R_TRUTH]
+    truth = rs[R_TRUTH:R_HIST]
+    hist = rs[R_HIST:R_HIST + n_hist]
+    noise = rs[R_HIST + n_hist:]
     truth[0] = q[_Q_T1]
     truth[1] = q[_Q_T2]
     truth[2] = s[_P_XI_S]
@@ -240,6 +295,19 @@ def _read_kernel(out, s, q, hist, kst, noise, noise_i, nan_flag, age, frozen, tr
     out[S_VALID] = 1.0
     for k in range(out.shape[0]):
         frozen[k] = out[k]
+
+
+@kernel
+def _advance_kernel(u, t, origin, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):  # pragma: no cover
+    """SimRig.advance for a WirePlant: catch the plant up to loop time ``t`` with ``u`` held
+    (zero-order hold, as ``_catch_up``), then one step; returns the steps taken."""
+    n = 1
+    half = 0.5 * dt
+    while q[_Q_T] - origin < t - half:
+        _plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
+        n += 1
+    _plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
+    return n
 
 
 def choose_model(cfg) -> tuple[str, str]:
