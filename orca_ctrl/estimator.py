@@ -246,6 +246,10 @@ class EKFEstimator:
         """Covariance symmetric positive definite (Cholesky in a kernel)."""
         return bool(E.is_spd(self.W, self._spd_scratch))
 
+    def diverged(self) -> bool:
+        """``stats()["diverged"]`` without building the dict (Safety polls it)."""
+        return bool(self.k[E.K_DIVERGED] != 0.0)
+
     def stats(self) -> dict:
         k = self.k
         return {

@@ -49,43 +49,43 @@ C_STATE0 = COL["T1"]
 STAGES = ("read", "estimate", "control", "safety", "write", "record")
 
 
-# the tick scratch vector handed to _record: 12 record slots, then perf_counter at tick
-# start (TK_T0 = 12) and after each of the first five stages (13..17)
-TK_T0 = 12
-N_TK = TK_T0 + 6
-
-
 @njit(cache=True)
-def _record(buf, sc, x, sample, truth, lat_arr, stage_arr):  # pragma: no cover - compiled
-    """One ring row and the tick's statistics.
+def _record(buf, row_i, stat_i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone, czone,
+            late, fault, armed, t0, t1, t2, t3, t4, t5):  # pragma: no cover - compiled
+    """One ring row (``buf[row_i]``) and the tick's statistics (index ``stat_i``).
 
-    sc: tick, t, ref, y, u, zone, controller_zone, lateness_s, fault, armed, stats index, ring row,
-    then (from TK_T0) perf_counter at tick start and after each stage.  Few arguments on
-    purpose: numba's dispatch cost grows with each one.
+    t0..t5: perf_counter at tick start and after each of the first five stages.  The loop
+    calls it through its compiled entry point, where a scalar argument costs less than
+    storing it into a scratch array first (an array argument costs several times more).
     """
-    times = sc[TK_T0:]
-    row = buf[int(sc[11])]
-    row[0] = sc[0]
-    row[1] = sc[1]
-    row[2] = sc[2]
-    row[3] = sc[3]
-    row[4] = sc[4]
+    row = buf[row_i]
+    row[0] = tick
+    row[1] = t
+    row[2] = ref
+    row[3] = y
+    row[4] = u
     for k in range(8):
         row[5 + k] = x[k]
         row[22 + k] = truth[k]
-    row[13] = sc[5]
-    row[14] = sc[6]
+    row[13] = zone
+    row[14] = czone
     row[15] = sample[4]     # S_V
     row[16] = sample[5]     # S_I
     row[17] = sample[1]     # S_VALID
-    row[18] = sc[7] * 1e6
-    row[19] = (times[5] - times[0]) * 1e6
-    row[20] = sc[8]
-    row[21] = sc[9]
-    i = int(sc[10])
-    lat_arr[i] = sc[7]
-    for k in range(5):
-        stage_arr[i, k] = times[k + 1] - times[k]
+    row[18] = late * 1e6
+    row[19] = (t5 - t0) * 1e6
+    row[20] = fault
+    row[21] = armed
+    lat_arr[stat_i] = late
+    stage_arr[stat_i, 0] = t1 - t0
+    stage_arr[stat_i, 1] = t2 - t1
+    stage_arr[stat_i, 2] = t3 - t2
+    stage_arr[stat_i, 3] = t4 - t3
+    stage_arr[stat_i, 4] = t5 - t4
+
+
+# a tick's _record arguments after the arrays, typed as the loop passes them (for its entry point)
+_RECORD_SCALARS = (0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 class RecordRing:
@@ -259,7 +259,8 @@ class LoopStats:
         if n == 0:
             return {"ticks": 0, "missed_deadlines": 0, "skipped_ticks": 0, "lateness_us_p50": None,
                     "lateness_us_p99": None, "lateness_us_max": None, "compute_us_p99": None,
-                    "stage_us_p99": {s: None for s in STAGES}}
+                    "compute_us_p50": None, "stage_us_p99": {s: None for s in STAGES},
+                    "stage_us_p50": {s: None for s in STAGES}}
         lat = self.lateness[:n] * 1e6
         return {
             "ticks": self.ticks,
@@ -269,7 +270,10 @@ class LoopStats:
             "lateness_us_p99": float(np.percentile(lat, 99)),
             "lateness_us_max": float(self.max_lateness * 1e6),
             "compute_us_p99": float(np.percentile(self.compute[:n] * 1e6, 99)),
+            "compute_us_p50": float(np.percentile(self.compute[:n] * 1e6, 50)),
             "stage_us_p99": {s: float(np.percentile(self.stage[:n, i] * 1e6, 99)) for i, s in enumerate(STAGES)},
+            # medians: what a stage costs in the fast pace's steady state (p99 is host noise)
+            "stage_us_p50": {s: float(np.percentile(self.stage[:n, i] * 1e6, 50)) for i, s in enumerate(STAGES)},
         }
 
 
@@ -432,8 +436,8 @@ class ControlLoop:
             est.update(0.0, s, self.period)
             ctl.update(0.03, 0.05, est.x, est.zone, self.period)
             saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
-        _record(np.zeros((1, N_COLS)), np.zeros(N_TK), est.x, s, self.truth, np.zeros(1),
-                np.zeros((1, len(STAGES))))
+        _record(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
+                *_RECORD_SCALARS)
         if in_place:
             self.estimator.reset()
             self.controller.reset()
@@ -526,7 +530,6 @@ class ControlLoop:
         if view is not None:
             truth = view             # the rig updates it on every read: no per-tick copy
         copy_truth = self._has_truth and view is None
-        sc = np.zeros(N_TK)
         ring_buf = ring.buf
         commands = self.commands
         ring_cap = ring.capacity
@@ -552,7 +555,8 @@ class ControlLoop:
         if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
             from sim_plant.rig import compiled_entry
 
-            record = compiled_entry(_record, ring_buf, sc, x_rec, sample, truth, lat_arr, stage_arr)
+            record = compiled_entry(_record, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
+                                    *_RECORD_SCALARS)
 
         if self.gc_freeze:
             gc.collect()
@@ -569,7 +573,7 @@ class ControlLoop:
             while not self._stop and slot != n_slots:
                 sleep_until(deadline)
                 start = now()
-                sc[12] = perf()
+                t0_perf = perf()
                 late = start - deadline
                 if late > period:
                     # Missed deadline: skip ahead to the latest deadline not in the future.
@@ -613,17 +617,17 @@ class ControlLoop:
                 except RigFault as e:
                     fault = safety.rig_fault()
                     detail = str(e)
-                sc[13] = perf()
+                t1_perf = perf()
                 # estimate
                 est_update(self.u, sample, dt)
                 x = est.x
-                sc[14] = perf()
+                t2_perf = perf()
                 # control
                 ref = self.ref_override if self.ref_override is not None else ref_fn(t)
                 y = sample[S_STRAIN]
                 z = est.zone
                 u = ctl_update(ref, y, x, z, dt)
-                sc[15] = perf()
+                t3_perf = perf()
                 # safety
                 if not fault:
                     fault = safety_check(t, sample, x, u, missed_streak, dt, est, self._T_inject)
@@ -636,7 +640,7 @@ class ControlLoop:
                     self._go_safe(tick, t, fault, detail)
                 if not self.armed:
                     u = 0.0
-                sc[16] = perf()
+                t4_perf = perf()
                 # write and advance
                 try:
                     rig_write(u)
@@ -646,32 +650,19 @@ class ControlLoop:
                     self._go_safe(tick, t, safety.last_code, str(e))
                     u = 0.0
                 self.u = u
-                sc[17] = perf()
+                t5_perf = perf()
                 # record (one preallocated row; consumers drain it from their threads)
                 if copy_truth:
                     rig.truth(truth)
                 i = tick % cap
-                sc[0] = tick
-                sc[1] = t
-                sc[2] = ref
-                sc[3] = y
-                sc[4] = u
                 cz = ctl.controller_zone
-                sc[5] = z
-                sc[6] = cz
-                sc[7] = late
                 if self.armed:
-                    sc[8] = 0.0
-                    sc[9] = 1.0
+                    code, armed = 0, 1.0
                 else:
-                    sc[8] = safety.last_code
-                    sc[9] = 0.0
-                sc[10] = i
-                sc[11] = ring.written % ring_cap
-                if x is x_rec:
-                    record(ring_buf, sc, x, sample, truth, lat_arr, stage_arr)
-                else:
-                    _record(ring_buf, sc, x, sample, truth, lat_arr, stage_arr)
+                    code, armed = safety.last_code, 0.0
+                (record if x is x_rec else _record)(
+                    ring_buf, ring.written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y,
+                    u, z, cz, late, code, armed, t0_perf, t1_perf, t2_perf, t3_perf, t4_perf, t5_perf)
                 ring.written += 1
                 if backpressure:
                     for c in backpressure:
@@ -688,8 +679,8 @@ class ControlLoop:
                         events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))
                     self._czone = cz
                 w6 = perf()
-                comp_arr[i] = w6 - sc[12]
-                stage_arr[i, 5] = w6 - sc[17]
+                comp_arr[i] = w6 - t0_perf
+                stage_arr[i, 5] = w6 - t5_perf
                 if late > stats.max_lateness:
                     stats.max_lateness = late
                 tick += 1
@@ -848,6 +839,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             "safe_state": result.safe_state,
             "log_path": log_path,
             "stage_us_p99": result.stats["stage_us_p99"],
+            "compute_us_p50": result.stats["compute_us_p50"],
+            "stage_us_p50": result.stats["stage_us_p50"],
             "skipped_ticks": result.stats["skipped_ticks"],
             "stop_reason": result.stop_reason,
             "pace": cfg.loop.pace,

@@ -99,6 +99,11 @@ class Safety:
         if code:
             return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
         if estimator is not None and self._ticks % _DIVERGENCE_POLL_TICKS == 0:
+            # an estimator's cheap flag, where it has one, spares building its stats() dict
+            # (several µs) on every poll; the dict is built to word a fault
+            quick = getattr(estimator, "diverged", None)
+            if quick is not None and not quick():
+                return F_NONE
             st = getattr(estimator, "stats", None)
             if st is not None:
                 s = st()

@@ -16,8 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
-from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID,
-                               RigFault)
+from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, N_SAMPLE, S_AGE, S_I, S_STRAIN, S_T, S_V,
+                               S_VALID, RigFault)
 
 
 def compiled_entry(dispatcher, *args):
@@ -38,7 +38,9 @@ _NOISE_BLOCK = 4096
 # the read kernel's state, one array so the kernel takes few arguments (numba's dispatch
 # costs about 0.06 µs per array): delay-line index, plant time origin, the last sample
 # (for the stale hook), the true state at the last read, then the delay line, then noise
-R_IDX, R_ORIGIN, R_FROZEN, R_TRUTH, R_HIST = 0, 1, 2, 10, 18
+R_IDX, R_ORIGIN, R_FROZEN = 0, 1, 2
+R_TRUTH = R_FROZEN + N_SAMPLE
+R_HIST = R_TRUTH + 8
 
 
 class SimRig:
@@ -89,8 +91,10 @@ class SimRig:
         try:
             from sim_plant.plant import WirePlant
             self._fast = isinstance(plant, WirePlant)
+            # advance's one-kernel step only where step() is WirePlant's own (not overridden)
+            self._fast_step = self._fast and type(plant).step is WirePlant.step
         except ImportError:
-            self._fast = False
+            self._fast = self._fast_step = False
 
     # -- lifecycle ---------------------------------------------------------------
     def start(self) -> None:
@@ -107,7 +111,8 @@ class SimRig:
         self.started = True
 
     def warm(self) -> None:
-        """Compile/load the plant's kernels and the read kernel (on scratch arrays)."""
+        """Compile/load the plant's kernels, and bind the compiled entry points of the read
+        kernel and (for WirePlant's own step) the advance kernel."""
         w = getattr(self.plant, "warm", None)
         if callable(w):
             w()
@@ -116,6 +121,8 @@ class SimRig:
 
             p = self.plant
             self._read_ep = compiled_entry(_read_kernel, new_sample(), p.s, p.q, self._rs, 0, False, 0.0, 1)
+        if self._fast_step:
+            p = self.plant
             # the plant's own arrays (fixed for its lifetime: reset writes into them)
             self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
                                   p.vol, p.work, p.p)
@@ -179,7 +186,7 @@ class SimRig:
         """The read kernel for ``out``: its entry point once ``out`` is known to be the sample
         type it was compiled for (the loop passes the same buffer every tick)."""
         if (self._read_ep is not None and isinstance(out, np.ndarray) and out.dtype == np.float64
-                and out.ndim == 1 and out.flags.c_contiguous and out.shape[0] > S_VALID):
+                and out.ndim == 1 and out.flags.c_contiguous and out.shape[0] == N_SAMPLE):
             self._read_out = out
             return self._read_ep
         return _read_kernel

@@ -87,6 +87,10 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
         "fast_sim_s": fast.get("sim_time_s"),
         "fast_wall_s": fast.get("wall_s"),
         "fast_compute_us_p99": fast.get("compute_us_p99"),
+        "fast_compute_us_p50": fast.get("compute_us_p50"),
+        "fast_stage_us_p50": fast.get("stage_us_p50"),
+        # all-inclusive cost of a simulated tick (loop bookkeeping and logging too)
+        "fast_wall_us_per_tick": (fast["wall_s"] / fast["ticks"] * 1e6) if fast.get("ticks") else None,
         "fast_log_rows": fast.get("log_rows"),
     })
     return out
