@@ -18,7 +18,7 @@ def configure() -> None:
         return
     root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha1()
-    for pkg in ("sim_plant", "orca_ctrl"):
+    for pkg in ("drivers", "sim_plant", "orca_ctrl"):   # drivers: sample-slot constants are baked in
         for f in sorted((root / pkg).rglob("*.py")):
             digest.update(f.name.encode())
             digest.update(f.read_bytes())

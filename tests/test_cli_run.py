@@ -69,3 +69,17 @@ def test_telemetry_port_in_use_is_a_clear_exit_2(tmp_path):
                 "--listen", f"tcp/127.0.0.1:{port}")
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert f"telemetry.listen = 'tcp/127.0.0.1:{port}'" in r.stderr and r.stdout == ""
+
+
+def test_fast_pace_only_on_the_sim_rig():
+    r = cli("run", "--rig", "hil", "--pace", "fast", "--duration", "1", "--no-zenoh")
+    assert r.returncode == 2 and "loop.pace" in r.stderr and "rig.kind" in r.stderr
+
+
+def test_several_injections_after_one_flag_and_stray_arguments_rejected(tmp_path):
+    r = cli("run", "--pace", "fast", "--duration", "3", "--no-zenoh", "--json", "--log", str(tmp_path),
+            "--inject", "nan@1", "stale@2")
+    assert r.returncode == 1                       # the first injected fault ends the run armed=off
+    assert json.loads(r.stdout)["faults"][0]["fault"] == "invalid_reading"
+    r = cli("run", "--pace", "fast", "--duration", "1", "--no-zenoh", "bogus")
+    assert r.returncode == 2 and "bogus" in r.stderr

@@ -64,3 +64,13 @@ def test_bench_plant_json_keys():
     out = json.loads(cli("bench", "plant", "--json").stdout)
     assert out["lumped_realtime_factor"] > 0 and out["radial32_realtime_factor"] > 0
     assert {r["model"] for r in out["rows"]} == {"lumped", "radial"}
+
+
+def test_wire_recovery_has_one_shape_for_one_or_several_stresses():
+    one = json.loads(cli("scene", "wire-recovery", "--json").stdout)
+    two = json.loads(cli("scene", "wire-recovery", "--sigma", "100", "--sigma", "300", "--json").stdout)
+    assert set(one) == set(two) >= {"loop", "unrecovered_strain", "runs", "model"}
+    assert one["sigma_MPa"] == 200 and [r["sigma_MPa"] for r in two["runs"]] == [100, 300]
+    assert two["loop"] == two["runs"][0]["loop"]
+    r = cli("scene", "wire-recovery", "--model", "radial")
+    assert r.returncode == 2 and "--model" in r.stderr

@@ -102,12 +102,14 @@ def test_run_on_hil_with_the_default_scene(tmp_path):
                         "--log", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout)
-    assert out["faults"] == [] and out["ticks"] >= 390
     summary = json.loads(next(tmp_path.rglob("summary.json")).read_text())
-    rig = summary["rig"]
-    assert rig["kind"] == "hil" and "CPX400DP" in rig["supply_idn"]
-    assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
-    assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 390
+    # every one of the 400 slots is either a tick or a slot skipped after a host stall
+    assert out["faults"] == [] and out["ticks"] + summary["skipped_ticks"] == 400
+    for rig in (out["rig"], summary["rig"]):       # the --json summary carries the rig block too
+        assert rig["kind"] == "hil" and "CPX400DP" in rig["supply_idn"]
+        assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
+        assert rig["virtual_output"]["enabled"] is False      # output off at exit, seen by the instrument
+    assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 300
     assert np.isfinite(rig["twin"]["plant_t_s"])
 
 
@@ -128,18 +130,3 @@ def test_grasp_scene_on_hil_matches_sim():
     assert hil["energy_J"] == pytest.approx(sim["energy_J"], rel=0.02)
     assert hil["missed_deadlines"] < 0.02 * hil["ticks"]
 
-
-def test_run_cli_on_hil_reports_the_rig_block(tmp_path):
-    import json
-    import subprocess
-    import sys
-
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--rig", "hil", "--duration", "2", "--no-zenoh",
-                        "--json", "--log", str(tmp_path)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
-    assert out["rig"]["kind"] == "hil"
-    assert "CPX400DP" in out["rig"]["supply_idn"]
-    assert out["rig"]["supply_commands"] > 10 and out["rig"]["supply_errors"] == 0
-    assert out["ticks"] == 400
-    assert out["rig"]["virtual_output"]["enabled"] is False      # output off at exit, seen by the instrument

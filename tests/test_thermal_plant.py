@@ -172,3 +172,27 @@ def test_radial_step_rejects_nothing_and_conserves_with_zero_input():
     U0 = C @ pl.T
     loss = radial_step(pl.T, 0.0, 0.0, 15.0, 0.1, 0.005, pl.n_wire, pl.faces, pl.halves, pl.vol, pl.work, pl.p)
     assert U0 - C @ pl.T == pytest.approx(loss, rel=1e-9)
+
+
+def test_radial_steady_state_against_the_analytic_cylinder():
+    """Mesh-independent closed form: uniform generation in the wire (mean-to-surface
+    P/(8 pi k_w L)), contact R_c/(2 pi r1 L), log conduction through the sheath,
+    convection 1/(2 pi r2 h L); sheath mean from the log profile."""
+    I = 3.2
+    for n_sheath in (8, 64):
+        a = Actuator()
+        pl = WirePlant(a, model="radial", drive="current", dt=0.05, n_wire=1, n_sheath=n_sheath)
+        pl.reset(T0=100.0)
+        pl.run(np.full(int(4000 / pl.dt), I))
+        P, Lw = pl.P_in, pl.length_m
+        r1 = a.r1
+        r2 = r1 + a.thickness_mm * 1e-3
+        k_w, k_m = a.wire.k_A, a.k_m                     # austenite (xi = 0)
+        T_r2 = a.T_amb + P / (2 * math.pi * r2 * a.h * Lw)
+        T_m_r1 = T_r2 + P * math.log(r2 / r1) / (2 * math.pi * k_m * Lw)
+        T1 = T_m_r1 + P * a.R_c / (2 * math.pi * r1 * Lw) + P / (8 * math.pi * k_w * Lw)
+        mean_log = 0.5 - r1 ** 2 * math.log(r2 / r1) / (r2 ** 2 - r1 ** 2)
+        T2 = T_r2 + P / (2 * math.pi * k_m * Lw) * mean_log
+        assert pl.T1 == pytest.approx(T1, rel=1e-9)             # exact on any sheath mesh
+        tol = 2e-3 if n_sheath == 64 else 0.05                  # cell-centre sampling of the mean (2nd order)
+        assert pl.T2 == pytest.approx(T2, abs=tol)

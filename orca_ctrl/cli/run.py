@@ -35,6 +35,7 @@ def _human(s: dict) -> str:
 
 
 def run_cmd(
+    ctx: typer.Context,
     config: Optional[str] = typer.Option(None, "--config", help="TOML configuration file"),
     rig: Optional[str] = typer.Option(None, "--rig", help="sim | hil | hardware (overrides rig.kind)"),
     scene: Optional[str] = typer.Option(None, "--scene", help="protocol to run (default wire-track)"),
@@ -49,6 +50,14 @@ def run_cmd(
 ) -> None:
     """Run the controller service on a rig (default: the simulated rig, real time, ~60 s)."""
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+    if ctx.args:
+        # cli.md writes `--inject FAULT@SECONDS ...`: values after one --inject are accepted
+        # too; anything else left over is an error, never silently ignored.
+        stray = [a for a in ctx.args if "@" not in a or a.startswith("-")]
+        if stray or not inject:
+            raise bad_input(f"unexpected argument(s) {' '.join(ctx.args)!r}: allowed extra values are "
+                            "FAULT@SECONDS after --inject")
+        inject = list(inject) + list(ctx.args)
     from orca_ctrl.config import ConfigError, load_config
     from orca_ctrl.loop import parse_injections
     from orca_ctrl.rigs import RigUnavailable
@@ -85,6 +94,9 @@ def run_cmd(
         make_protocol(cfg.run.scene)
     except ValueError as e:
         raise bad_input(str(e)) from None
+    if cfg.loop.pace == "fast" and cfg.rig.kind != "sim":
+        # a virtual clock against instruments (or a wall-clock twin) would drive them unsynchronised
+        raise bad_input(f"loop.pace = 'fast': allowed only with rig.kind = 'sim' (got rig.kind = {cfg.rig.kind!r})")
     if inject and cfg.rig.kind == "hardware":
         raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
 
@@ -110,4 +122,4 @@ def run_cmd(
 
 
 def register(app: typer.Typer, scene_app: typer.Typer) -> None:
-    app.command("run")(run_cmd)
+    app.command("run", context_settings={"allow_extra_args": True})(run_cmd)

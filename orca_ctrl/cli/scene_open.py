@@ -57,15 +57,22 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
 
     @scene_app.command("wire-recovery")
     def wire_recovery_cmd(
-        sigma: list[float] = typer.Option([50.0, 100.0, 125.0, 150.0, 200.0, 300.0], "--sigma",
-                                          help="MPa, constant stress [0, 600] (repeatable)"),
+        sigma: list[float] = typer.Option([200.0], "--sigma",
+                                          help="MPa, constant stress [0, 600]; repeat for several loops "
+                                               "(scenes.md: 50, 100, 125, 150, 200, 300)"),
         rate: float = typer.Option(10.0, "--rate-C-per-min", help="degC/min, ramp rate [0.1, 1000]"),
+        model: str = typer.Option("auto", "--model", help="auto only: T1 is imposed, no thermal model runs"),
         json: bool = _JSON, plot: Optional[str] = _PLOT,
     ):
-        """Isotonic strain recovery: T1 ramps 20 -> 100 -> 20 degC at constant stress."""
+        """Isotonic strain recovery: T1 ramps 20 -> 100 -> 20 degC at constant stress.
+
+        JSON, one shape whatever the number of stresses: the first stress's ``loop`` and
+        ``unrecovered_strain`` (cli.md) at the top level, every stress under ``runs``."""
         from sim_plant.actuator import Actuator
         from sim_plant.scenes.wire_recovery import wire_recovery
 
+        if model != "auto":
+            raise bad_input(f"--model = {model!r}: wire-recovery imposes T1 (no thermal model); allowed: auto")
         try:
             runs = [wire_recovery(Actuator(), s, rate) for s in sigma]
         except ValueError as e:
@@ -73,7 +80,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         if plot:
             from sim_plant.scenes.figures import plot_recovery
             plot_recovery({r["sigma_MPa"]: r["loop"] for r in runs}, plot)
-        res = runs[0] if len(runs) == 1 else {"runs": runs}
+        res = {**runs[0], "model": "none", "model_reason": "T1 is imposed: the scene needs no thermal model",
+               "runs": runs}
         emit(res, json)
 
     @scene_app.command("wire-cycle")
@@ -86,7 +94,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         t0: float = typer.Option(25.0, "--t0", help="degC, initial uniform temperature [-20, 80]"),
         n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
         dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),
-        model: str = typer.Option("radial", "--model", help="lumped | radial | auto"),
+        model: str = typer.Option("radial", "--model", help="lumped | radial | auto (default radial: scenes.md runs wire-cycle on the radial model)"),
         json: bool = _JSON, plot: Optional[str] = _PLOT,
     ):
         """Activation (2 V) -> holding (A_H law) -> deactivation -> reset, on the radial model."""

@@ -21,6 +21,8 @@ def wire_cycle(actuator: Actuator, hold_s: float, t0: float = 25.0, model: str =
     if not (-20.0 <= t0 <= 80.0):
         raise ValueError(f"t0: must be in [-20, 80] degC (got {t0})")
     choice = choose_model(actuator, model)
+    if model == "radial":
+        choice = type(choice)("radial", "radial: scenes.md runs wire-cycle on the radial model", choice.biot)
     plant = WirePlant(actuator, model=choice.model, dt=dt, n_sheath=n_sheath, n_wire=n_wire)
     plant.reset(T0=t0)
     do_reset = abs(t0 - T0_RESET) < 1e-9
