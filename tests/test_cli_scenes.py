@@ -74,3 +74,16 @@ def test_wire_recovery_has_one_shape_for_one_or_several_stresses():
     assert two["loop"] == two["runs"][0]["loop"]
     r = cli("scene", "wire-recovery", "--model", "radial")
     assert r.returncode == 2 and "--model" in r.stderr
+
+
+def test_bench_ekf_and_tradeoff_json_keys():
+    ekf = json.loads(cli("bench", "ekf", "--json").stdout)
+    assert {"orca_tick_us_median", "ekf_step_us_median", "filterpy_step_us_median", "speedup"} <= set(ekf)
+    assert ekf["speedup"] == pytest.approx(ekf["filterpy_step_us_median"] / ekf["orca_tick_us_median"], rel=1e-6)
+    tr = json.loads(cli("bench", "tradeoff", "--json").stdout)
+    rows = tr["rows"]
+    assert {r["model"] for r in rows} == {"lumped", "radial"}
+    for r in rows:
+        assert {"model", "cells", "dt_s", "error_T1_max_C", "error_T1_mean_C", "wall_s_per_sim_s"} <= set(r)
+    radial_1ms = [r["error_T1_mean_C"] for r in rows if r["model"] == "radial" and r["dt_s"] == 0.001]
+    assert radial_1ms == sorted(radial_1ms, reverse=True)      # more cells: smaller error

@@ -123,8 +123,9 @@ def test_A_H_sets_only_while_contracting_in_A_with_positive_error():
     # resolved ambiguity: after a step UP the same situation must not set A_H
     c2 = _vpi()
     _step_up(c2, x)
-    x[X_EPS] = 0.0099
-    c2.update(0.03 - 0.0201, math.nan, x, 1, DT)    # (any) reference above the strain, last step up
+    x[X_EPS] = 0.0099                               # e = 0.03 - 0.0099 > 0, still in zone 1
+    c2.update(0.03, math.nan, x, 1, DT)             # last step was up: the wire must be released
+    assert not c2.latches()["A_H"] and c2.controller_zone != CZ_AH
     c3 = _vpi()
     _step_up(c3, x)
     x[X_EPS] = 0.031

@@ -95,8 +95,7 @@ def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
     # the controller actually acted: heated to contract, reached the 1 % band
     assert a[:, COL["u"]].max() == pytest.approx(2.0)
     assert a[300:400, COL["true_eps"]].mean() == pytest.approx(0.01, abs=0.002)
-    if kinds[0] == "passthrough":
-        assert not res.faults
+    assert not res.faults          # passthrough and the real EKF + SPI alike
 
 
 class ScriptedClock(VirtualClock):
