@@ -319,7 +319,8 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
     Uses rig.supply_resource/supply_channel/supply_timeout_s, rig.daq_*, controller.drive
     and its saturation (V_sat or I_max) as the command range, safety.max_voltage_V and
     max_current_A as compliance and current limit, OVP/OCP 5 % above them, and
-    safety.stale_s for the load cell.  Nothing is opened until ``start()``.
+    safety.stale_s for the load cell, safety.force_min_N/force_max_N as the plausible force
+    range.  Nothing is opened until ``start()``.
     """
     r, s, c = cfg.rig, cfg.safety, cfg.controller
     ovp = s.max_voltage_V * (1 + PROTECTION_MARGIN)
@@ -341,4 +342,6 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         kind="hardware", drive=DRIVE_CURRENT if current else DRIVE_VOLTAGE, ovp_V=ovp, ocp_A=ocp,
         compliance_V=float(s.max_voltage_V), max_current_A=float(c.I_max),
         current_limit_A=float(s.max_current_A), max_voltage_V=float(c.V_sat),
-        daq_stale_s=float(s.stale_s))
+        daq_stale_s=float(s.stale_s),
+        # the plausible force range of the safety section (the reading the service judges)
+        force_range_N=(float(getattr(s, "force_min_N", -50.0)), float(getattr(s, "force_max_N", 250.0))))

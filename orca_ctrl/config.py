@@ -73,11 +73,22 @@ class EstimatorConfig(_Section):
         None, min_length=8, max_length=8,
         description="process noise covariance diagonal, state units² per step (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
                     "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)")
-    R: float = Field(2.5e-9, gt=0.0, le=1.0, description="measurement noise variance of strain, (plain fraction)²")
+    measurement: Literal["strain", "resistance", "force"] = Field(
+        "strain", description="what the filter reads: strain (S_STRAIN, a strain sensor: sim rig, HIL twin), "
+        "resistance (self-sensing y = V/I from S_V/S_I), force (S_FORCE, the load cell of the hardware rig; "
+        "through the filter's force hook). The safety reading-validity check follows the same choice")
+    R: float | None = Field(None, gt=0.0, le=1.0,
+                            description="measurement noise variance in the measurement's units squared "
+                                        "(strain: plain fraction², resistance: Ohm² floor, force: N²); "
+                                        "unset: the kind's default (strain 2.5e-9, resistance 1e-10, force 1e-4)")
     sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial estimate of sigma, MPa")
     h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial estimate of h, W/(m²·K)")
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial estimate of T1 and T2, °C")
-    eps0: float = Field(0.0555, ge=0.0, le=0.1, description="initial estimate of strain, plain fraction")
+    eps0: float = Field(0.0555, ge=0.0, le=0.1,
+                        description="initial strain of the pass-through estimator (kind = 'passthrough'), plain "
+                                    "fraction. The EKF does not take it: its initial strain follows from T0_C and "
+                                    "sigma0_MPa through the constitutive law (a strain consistent with its own "
+                                    "sigma0 is what lets the first readings correct sigma)")
     innovation_gate: float = Field(25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless")
 
     @field_validator("Q_diag")
@@ -102,10 +113,12 @@ class ControllerConfig(_Section):
 
 # --- rig ------------------------------------------------------------------------------
 class DaqChannel(_Section):
-    name: Literal["force", "current", "voltage", "strain"] = Field(description="quantity measured on this channel")
+    # the names the hardware rig's NI-9223 load-cell reader measures (drivers.hardware_rig.daq_config_from)
+    name: Literal["force", "current", "voltage"] = Field(description="quantity measured on this channel")
     physical: str = Field(min_length=1, max_length=128, description="NI-DAQmx physical channel, e.g. cDAQ1Mod1/ai0")
-    scale: float = Field(1.0, description="engineering units per volt (e.g. N/V, A/V)")
-    offset: float = Field(0.0, description="engineering units at 0 V")
+    scale: float = Field(1.0, gt=0.0, le=1e9, allow_inf_nan=False,
+                         description="engineering units per volt (N/V, A/V, V/V), finite and > 0")
+    offset: float = Field(0.0, ge=-1e9, le=1e9, allow_inf_nan=False, description="engineering units at 0 V, finite")
 
 
 class RigConfig(_Section):
@@ -118,7 +131,16 @@ class RigConfig(_Section):
     supply_timeout_s: float = Field(0.5, gt=0.0, le=10.0, description="instrument I/O timeout, s")
     hil_port: int = Field(0, ge=0, le=65535, description="hil: TCP port of the virtual supply on loopback (0 = start one)")
     daq_rate_hz: float = Field(100.0, gt=0.0, le=100000.0, description="DAQ sample rate, Hz")
-    daq_channels: list[DaqChannel] = Field(default_factory=list, description="DAQ channels with scaling")
+    daq_channels: list[DaqChannel] = Field(default_factory=list, description="DAQ channels with scaling (each name at most once)")
+
+    @field_validator("daq_channels")
+    @classmethod
+    def _unique_channels(cls, v: list[DaqChannel]) -> list[DaqChannel]:
+        names = [c.name for c in v]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"channel name(s) {dup} given more than once; each of force, current, voltage at most once")
+        return v
 
 
 # --- safety ---------------------------------------------------------------------------
@@ -136,11 +158,20 @@ class SafetyConfig(_Section):
     missed_deadline_streak: int = Field(20, ge=1, le=100000, description="consecutive missed deadlines before a fault, ticks")
     strain_min: float = Field(-0.01, ge=-1.0, le=1.0, description="lowest plausible strain reading, plain fraction")
     strain_max: float = Field(0.09, ge=-1.0, le=1.0, description="highest plausible strain reading, plain fraction")
+    force_min_N: float = Field(-50.0, ge=-1000.0, le=1000.0,
+                               description="estimator.measurement = 'force': lowest plausible force reading, N")
+    force_max_N: float = Field(250.0, ge=-1000.0, le=1000.0,
+                               description="estimator.measurement = 'force': highest plausible force reading, N")
+    current_min_A: float = Field(0.05, ge=0.0, le=20.0,
+                                 description="estimator.measurement = 'resistance': while heating (command above "
+                                             "heating_threshold) the current must reach this for a V/I reading, A")
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafetyConfig":
         if self.strain_min >= self.strain_max:
             raise ValueError(f"strain_min ({self.strain_min}) must be below strain_max ({self.strain_max})")
+        if self.force_min_N >= self.force_max_N:
+            raise ValueError(f"force_min_N ({self.force_min_N}) must be below force_max_N ({self.force_max_N})")
         return self
 
 

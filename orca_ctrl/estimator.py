@@ -296,17 +296,34 @@ def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: f
 
 
 def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
-    e, a = cfg.estimator, cfg.actuator
-    data = {"R": e.R, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
+    """Filter settings and the filter's Actuator from an ``OrcaConfig``.
+
+    The Actuator comes from the same fields as the plant's (``sim_plant.rig.actuator_kwargs``
+    with ``for_plant=False``: the nominal view, without plant.mismatch), so k_matrix and
+    R_leads reach the filter.  ``estimator.eps0`` is not used here (the pass-through
+    estimator's): the EKF's initial strain follows from T0 and sigma0 (module docstring).
+    """
+    from sim_plant.rig import actuator_kwargs
+
+    e = cfg.estimator
+    measurement = getattr(e, "measurement", "strain")
+    data = {"measurement": measurement, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
             "gate": e.innovation_gate, "drive": cfg.controller.drive}
+    if e.R is not None:
+        data["R"] = e.R
+    if measurement == "resistance":
+        # the filter takes a V/I reading from the same current floor the safety check uses
+        data["I_min_A"] = cfg.safety.current_min_A
+    elif measurement == "force":
+        data["y_min"], data["y_max"] = cfg.safety.force_min_N, cfg.safety.force_max_N
+    if measurement == "strain":
+        data["y_min"], data["y_max"] = cfg.safety.strain_min, cfg.safety.strain_max
     # Q set explicitly in the file wins; left unset, the filter's tuned default applies
     # (the schema's placeholder default diverges on the wire-track scenes: docs/control.md)
-    if "Q_diag" in e.model_fields_set:
+    if "Q_diag" in e.model_fields_set and e.Q_diag is not None:
         data["Q_diag"] = tuple(e.Q_diag)
     settings = _validated(EKFSettings, data, "estimator")
-    actuator = _validated(Actuator, {
-        "length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
-        "R_c": a.R_c, "h": a.h, "T_amb": a.T_amb, "sigma": a.sigma_MPa, "matrix": a.matrix}, "actuator")
+    actuator = _validated(Actuator, actuator_kwargs(cfg, for_plant=False), "actuator")
     return settings, actuator
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from numba import njit
 
-from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID
+from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID
 from orca_ctrl.interfaces import X_T1, X_T2
 
 F_NONE = 0
@@ -39,11 +39,35 @@ FAULT_NAMES = {
 
 _DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
 
+# which reading the validity check judges: the one the estimator uses (estimator.measurement)
+MEASUREMENTS = ("strain", "resistance", "force")
+M_STRAIN, M_RESISTANCE, M_FORCE = range(3)
+
+
+def measurement_of(estimator) -> str | None:
+    """The measurement an estimator reads (``settings.measurement`` or ``measurement``), or None."""
+    st = getattr(estimator, "settings", None)
+    m = getattr(st, "measurement", None) or getattr(estimator, "measurement", None)
+    return m if m in MEASUREMENTS else None
+
 
 class Safety:
-    def __init__(self, cfg, drive_current: bool = False, u_max: float | None = None):
-        """``cfg``: a SafetyConfig.  ``u_max``: largest command allowed (V or A)."""
+    def __init__(self, cfg, drive_current: bool = False, u_max: float | None = None,
+                 measurement: str | None = None):
+        """``cfg``: a SafetyConfig.  ``u_max``: largest command allowed (V or A).
+
+        ``measurement`` (strain | resistance | force): the reading the validity check
+        judges -- strain: S_STRAIN finite and in [strain_min, strain_max]; force: S_FORCE
+        finite and in [force_min_N, force_max_N]; resistance: S_V and S_I finite and, while
+        heating (command above heating_threshold), S_I >= current_min_A.  None: taken from
+        the estimator handed to ``check`` (the measurement it actually uses), strain if it
+        names none."""
+        if measurement is not None and measurement not in MEASUREMENTS:
+            raise ValueError(f"measurement = {measurement!r}: allowed one of {', '.join(MEASUREMENTS)}")
         self.cfg = cfg
+        self.measurement_fixed = measurement
+        self.measurement = measurement or "strain"
+        self._meas_est = None
         self.drive_current = drive_current
         self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
         self._entry = None          # _check_kernel's entry point, bound to one (sample, x) pair
@@ -54,7 +78,9 @@ class Safety:
         c = self.cfg
         self._lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
                               c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
-                              c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak],
+                              c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
+                              float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
+                              getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05)],
                              dtype=np.float64)
         self._st = np.zeros(4)
         self._st[ST_LAST_T] = np.nan
@@ -87,6 +113,8 @@ class Safety:
         """Return a fault code (0: none).  The per-tick checks are one compiled kernel;
         Python only runs to word the detail of a fault and to poll the estimator."""
         self._ticks += 1
+        if estimator is not self._meas_est:
+            self._follow(estimator)
         # the loop passes the same sample and estimate every tick: for them the kernel's entry
         # point skips numba's type dispatch (its float arguments take any real number; the
         # integer one is converted here, as the entry point would truncate silently)
@@ -110,6 +138,13 @@ class Safety:
                 if s.get("diverged") or s.get("divergence"):
                     return self._fault(F_DIVERGED, f"estimator reports divergence: {s}")
         return F_NONE
+
+    def _follow(self, estimator) -> None:
+        """Judge the reading ``estimator`` uses (unless fixed at construction)."""
+        self._meas_est = estimator
+        if self.measurement_fixed is None:
+            self.measurement = measurement_of(estimator) or "strain"
+            self._lim[L_MEAS] = float(MEASUREMENTS.index(self.measurement))
 
     def _bind(self, sample, x):
         """The check kernel for these arrays: its entry point (remembered) when both are float64
@@ -136,8 +171,16 @@ class Safety:
         if code == F_STALE:
             return f"sample age {sample[S_AGE]:.3f} s > stale_s {c.stale_s} s for {c.stale_ticks} ticks"
         if code == F_INVALID:
+            n = f"for at most {c.stale_ticks - 1} ticks"
+            if self.measurement == "force":
+                return (f"invalid reading: force={float(sample[S_FORCE])!r} N, valid={float(sample[S_VALID])}, "
+                        f"allowed range [{self._lim[L_FORCE_MIN]}, {self._lim[L_FORCE_MAX]}] N {n}")
+            if self.measurement == "resistance":
+                return (f"invalid reading: V={float(sample[S_V])!r} V, I={float(sample[S_I])!r} A, "
+                        f"valid={float(sample[S_VALID])}, need finite V and I and I >= "
+                        f"{self._lim[L_I_MIN]} A while heating {n}")
             return (f"invalid reading: strain={float(sample[S_STRAIN])!r}, valid={float(sample[S_VALID])}, "
-                    f"allowed range [{c.strain_min}, {c.strain_max}] for at most {c.stale_ticks - 1} ticks")
+                    f"allowed range [{c.strain_min}, {c.strain_max}] {n}")
         if code == F_OVERVOLTAGE:
             return f"voltage readback {sample[S_V]:.3f} V or command {u!r} above max_voltage_V {c.max_voltage_V} / limit {self.u_max}"
         if code == F_OVERCURRENT:
@@ -156,13 +199,26 @@ class Safety:
 # kernel state and limit slots
 ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T = range(4)
 (L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
- L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED) = range(13)
+ L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN) = range(17)
 
 
 @njit(cache=True)
 def _check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
-    # readings: invalid, NaN, out of range, stale (a streak of stale_ticks makes a fault)
-    y = sample[S_STRAIN]
+    # readings: invalid, NaN, out of range (of the measurement the estimator uses), stale
+    # (a streak of stale_ticks makes a fault)
+    meas = lim[L_MEAS]
+    if meas == M_FORCE:
+        y = sample[S_FORCE]
+        y_bad = not (y >= lim[L_FORCE_MIN] and y <= lim[L_FORCE_MAX])      # NaN too
+    elif meas == M_RESISTANCE:
+        V = sample[S_V]
+        I = sample[S_I]
+        y_bad = not (V == V and I == I and abs(V) < np.inf and abs(I) < np.inf)
+        if not y_bad and u > lim[L_HEAT_THR] and not (I >= lim[L_I_MIN]):
+            y_bad = True                    # heating, yet too little current for a V/I reading
+    else:
+        y = sample[S_STRAIN]
+        y_bad = not (y >= lim[L_STRAIN_MIN] and y <= lim[L_STRAIN_MAX])   # NaN too
     age = sample[S_AGE]
     ts = sample[S_T]
     if ts == st[ST_LAST_T]:
@@ -171,7 +227,7 @@ def _check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma
         st[ST_SAME_T] = 0.0
         st[ST_LAST_T] = ts
     bad = 0
-    if sample[S_VALID] != 1.0 or not (y == y) or y < lim[L_STRAIN_MIN] or y > lim[L_STRAIN_MAX]:
+    if sample[S_VALID] != 1.0 or y_bad:
         bad = F_INVALID
     elif age > lim[L_STALE_S] or (not (age == age) and st[ST_SAME_T] * dt > lim[L_STALE_S]):
         bad = F_STALE

@@ -123,3 +123,100 @@ def test_cli_unknown_key_and_bad_options_exit_2(tmp_path):
     if importlib.util.find_spec("drivers.hardware_rig") is None:     # the hardware builder lands separately
         r = cli("run", "--rig", "hardware", "--pace", "fast", "--no-zenoh", "--duration", "1")
         assert r.returncode == 2 and "rig.kind = 'hardware'" in r.stderr
+
+
+# --- rig.daq_channels: scaling and names validated in the model (exit 2, not a traceback) ---------
+@pytest.mark.parametrize("field,value", [("scale", 0.0), ("scale", -30.0), ("scale", float("nan")),
+                                         ("scale", float("inf")), ("offset", float("nan")),
+                                         ("offset", float("-inf"))])
+def test_daq_channel_scale_and_offset_finite(field, value):
+    ch = {"name": "force", "physical": "cDAQ1Mod1/ai0", field: value}
+    with pytest.raises(ConfigError, match=rf"rig\.daq_channels\.0\.{field} = "):
+        load_config(None, {"rig": {"daq_channels": [ch]}})
+
+
+def test_daq_channel_names_are_those_the_hardware_rig_measures():
+    with pytest.raises(ConfigError, match=r"rig\.daq_channels\.0\.name = 'strain'.*'force', 'current', 'voltage'"):
+        load_config(None, {"rig": {"daq_channels": [{"name": "strain", "physical": "cDAQ1Mod1/ai3"}]}})
+    two = [{"name": "force", "physical": "cDAQ1Mod1/ai0"}, {"name": "force", "physical": "cDAQ1Mod1/ai1"}]
+    with pytest.raises(ConfigError, match=r"rig\.daq_channels.*\['force'\] given more than once"):
+        load_config(None, {"rig": {"daq_channels": two}})
+    ok = load_config(None, {"rig": {"daq_channels": [{"name": "force", "physical": "a/ai0", "scale": 33.3,
+                                                       "offset": -0.2}]}})
+    assert ok.rig.daq_channels[0].scale == 33.3
+
+
+@pytest.mark.parametrize("line,field,allowed", [
+    ("scale = 0.0", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+    ("scale = nan", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+    ("scale = inf", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+    ("offset = nan", "rig.daq_channels.0.offset", "allowed range [-1000000000.0, 1000000000.0]"),
+    ('name = "strain"', "rig.daq_channels.0.name", "allowed one of: 'force', 'current', 'voltage'"),
+])
+def test_cli_run_bad_daq_channel_exits_2(tmp_path, line, field, allowed):
+    p = tmp_path / "bad.toml"
+    base = {"name": '"force"', "physical": '"cDAQ1Mod1/ai0"'}
+    key = line.split(" = ")[0]
+    base[key] = line.split(" = ")[1]
+    p.write_text("[rig]\nkind = \"hardware\"\n\n[[rig.daq_channels]]\n"
+                 + "".join(f"{k} = {v}\n" for k, v in base.items()))
+    r = cli("run", "--config", str(p), "--no-zenoh", "--json")
+    assert r.returncode == 2, r.stderr
+    assert r.stdout == "" and "Traceback" not in r.stderr
+    assert field in r.stderr and allowed in r.stderr
+
+
+# --- estimator.measurement and the filter's view of the actuator ------------------------------------
+def test_estimator_measurement_field_validated_and_passed_to_the_filter():
+    from orca_ctrl.estimator import DEFAULT_R, make_estimator
+    from orca_ctrl import ekf as E
+
+    assert load_config().estimator.measurement == "strain"
+    with pytest.raises(ConfigError, match=r"estimator\.measurement = 'voltage'.*'strain', 'resistance', 'force'"):
+        load_config(None, {"estimator": {"measurement": "voltage"}})
+    for m in ("strain", "resistance", "force"):
+        est = make_estimator(load_config(None, {"estimator": {"measurement": m}}))
+        assert est.settings.measurement == m
+        assert est.c[E.C_KIND] == E.MEAS_NAMES.index(m)
+        assert est.c[E.C_R] == DEFAULT_R[m]        # R unset: the kind's own default, not strain's
+    cfg = load_config(None, {"estimator": {"measurement": "force", "R": 4e-4},
+                             "safety": {"force_min_N": -2.0, "force_max_N": 5.0}})
+    est = make_estimator(cfg)
+    assert est.c[E.C_R] == 4e-4 and (est.c[E.C_Y_MIN], est.c[E.C_Y_MAX]) == (-2.0, 5.0)
+    est = make_estimator(load_config(None, {"estimator": {"measurement": "resistance"},
+                                            "safety": {"current_min_A": 0.2}}))
+    assert est.c[E.C_I_MIN] == 0.2
+
+
+def test_filter_actuator_built_from_the_same_fields_as_the_plant():
+    import numpy as np
+
+    from orca_ctrl.estimator import make_estimator
+    from sim_plant.actuator import Actuator
+    from sim_plant.physics import layout as L
+    from sim_plant.rig import actuator_kwargs
+
+    cfg = load_config(None, {"actuator": {"k_matrix": 0.65, "R_leads": 0.3},
+                             "plant": {"mismatch": {"h_factor": 2.0, "sigma_factor": 0.9}}})
+    est = make_estimator(cfg)
+    nominal = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
+    assert np.array_equal(est.p, nominal)
+    assert est.p[L.P_R_LEADS] == 0.3
+    plain = make_estimator(load_config()).p
+    assert not np.array_equal(est.p, plain)                          # k_matrix/R_leads reached the filter
+    # the filter takes the nominal view: the plant's mismatch factors stay the plant's
+    assert est.actuator == Actuator(**actuator_kwargs(cfg, for_plant=False))
+    assert est.actuator.h == 15.0 and est.actuator.sigma == 200.0
+    assert est.actuator != Actuator(**actuator_kwargs(cfg, for_plant=True))
+
+
+def test_eps0_is_the_passthrough_estimators_and_documented_so():
+    from orca_ctrl.config import EstimatorConfig
+    from orca_ctrl.factory import make_passthrough_estimator
+    from orca_ctrl.interfaces import X_EPS
+
+    desc = EstimatorConfig.model_fields["eps0"].description
+    assert "passthrough" in desc and "EKF does not take it" in desc
+    est = make_passthrough_estimator(load_config(None, {"estimator": {"kind": "passthrough", "eps0": 0.04}}))
+    est.reset()
+    assert est.x[X_EPS] == 0.04

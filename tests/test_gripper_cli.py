@@ -43,7 +43,7 @@ def test_gnp5_vpi_runs_with_the_same_current():
 
 
 @pytest.mark.parametrize("opt,value,field", [("--matrix", "gnp10", "matrix"), ("--controller", "pid", "controller"),
-                                             ("--rig", "hardware", "rig"), ("--kp", "-1", "kp"),
+                                             ("--rig", "lab", "rig"), ("--kp", "-1", "kp"),
                                              ("--t-release-max", "0", "t-release-max"),
                                              ("--noise-N", "2", "noise-N")])
 def test_bad_option_exits_2_naming_the_field(opt, value, field):

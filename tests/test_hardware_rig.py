@@ -250,9 +250,28 @@ def test_make_rig_daq_channels_and_missing_runtime(server):
 
 
 def test_make_rig_rejects_strain_channel(server):
-    from drivers.hardware_rig import make_rig
+    from types import SimpleNamespace
 
-    cfg = _cfg(server.resource, rig={"daq_channels": [
-        {"name": "strain", "physical": "cDAQ1Mod1/ai3", "scale": 1.0}]})
+    from drivers.hardware_rig import make_rig
+    from orca_ctrl.config import ConfigError
+
+    # the configuration model rejects it first (exit 2 naming the field) ...
+    with pytest.raises(ConfigError, match=r"rig\.daq_channels\.0\.name = 'strain'"):
+        _cfg_checked(server.resource, rig={"daq_channels": [
+            {"name": "strain", "physical": "cDAQ1Mod1/ai3", "scale": 1.0}]})
+    # ... and the driver keeps its own guard for duck-typed configurations
+    cfg = _cfg(server.resource)
+    cfg = SimpleNamespace(rig=SimpleNamespace(**{**cfg.rig.__dict__, "daq_channels": [
+        SimpleNamespace(name="strain", physical="cDAQ1Mod1/ai3", scale=1.0, offset=0.0)]}),
+        safety=cfg.safety, controller=cfg.controller)
     with pytest.raises(SetpointRangeError, match="rig.daq_channels.*allowed names force, current, voltage"):
         make_rig(cfg)
+
+
+def _cfg_checked(resource, **over):
+    from orca_ctrl.config import config_from_dict
+
+    rig = {"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 0.3}
+    rig.update(over.pop("rig", {}))
+    return config_from_dict({"rig": rig, "controller": {"drive": "current", "I_max": 1.5},
+                             "safety": {"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1}, **over})

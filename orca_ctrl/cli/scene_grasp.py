@@ -22,7 +22,10 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
                                        help="holding controller: p (source's 10 Hz P loop, K_p = 60 A/N) | "
                                             "vpi (our filter + variable PI at 200 Hz)"),
         rig: str = typer.Option("sim", "--rig", help="sim (fast, simulated plant) | hil (real driver stack "
-                                "against the virtual CPX400DP and load cell on loopback, real time)"),
+                                "against the virtual CPX400DP and load cell on loopback, real time) | hardware "
+                                "(the CPX400DP and NI load cell of --config's rig section, real time)"),
+        config: Optional[str] = typer.Option(None, "--config", help="TOML configuration (hardware: rig, safety "
+                                             "and controller.I_max; the scene drives in current)"),
         k_p: float = typer.Option(60.0, "--kp", help="A/N, gain of the P loop [0, 1000]"),
         t_release_max: float = typer.Option(400.0, "--t-release-max",
                                             help="s, longest wait after power off [1, 3600]"),
@@ -35,21 +38,24 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         """Grasp to 1 N at the calibrated constant current, hold 6 s, power off and release."""
         _choice("matrix", matrix, ("plain", "gnp5"))
         _choice("controller", controller, ("p", "vpi"))
-        _choice("rig", rig, ("sim", "hil"))
+        _choice("rig", rig, ("sim", "hil", "hardware"))
+        if config is not None and rig != "hardware":
+            raise bad_input(f"config: --config is used with --rig hardware only (got --rig {rig})")
         if not (0.0 <= k_p <= 1000.0):
             raise bad_input(f"kp: {k_p!r} A/N is out of range; allowed range [0, 1000] A/N")
         if not (1.0 <= t_release_max <= 3600.0):
             raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
         if not (0.0 <= noise_n <= 1.0):
             raise bad_input(f"noise-N: {noise_n!r} N is out of range; allowed range [0, 1] N")
-        from orca_ctrl.scenes.gripper_grasp import gripper_grasp, plot as plot_run
+        from orca_ctrl.scenes.gripper_grasp import gripper_grasp, hardware_config, plot as plot_run
         from drivers.interface import RigFault
 
-        if rig == "hil":
-            log("gripper-grasp on the HIL rig runs in real time (grasp + hold + release: a few minutes)")
+        if rig in ("hil", "hardware"):
+            log(f"gripper-grasp on the {rig} rig runs in real time (grasp + hold + release: up to a few minutes)")
         try:
+            cfg = hardware_config(config) if rig == "hardware" else None
             res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max,
-                                noise_force_N=noise_n, adc=adc, seed=seed)
+                                noise_force_N=noise_n, adc=adc, seed=seed, cfg=cfg)
         except ValueError as e:
             raise bad_input(str(e))
         except RigFault as e:

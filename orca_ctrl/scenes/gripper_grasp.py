@@ -39,7 +39,7 @@ from sim_plant import gripper as G
 
 CONTROLLERS = ("p", "vpi")
 MATRICES = ("plain", "gnp5")
-RIGS = ("sim", "hil")
+RIGS = ("sim", "hil", "hardware")
 
 DT = 0.005
 P_EVERY = 20                 # ticks: 10 Hz supply update of the source's loop
@@ -126,7 +126,7 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
                  F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
                  t_release_max: float = 400.0, record_every: int = 4,
                  params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None,
-                 max_invalid_ticks: int = 10) -> dict:
+                 max_invalid_ticks: int = 10, I_max: float = I_MAX_A) -> dict:
     """The protocol on any ``drivers.interface.Rig`` in current drive (sim fast, HIL realtime).
 
     The loop owner calls read -> control -> write -> advance every ``dt``; in
@@ -134,8 +134,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
     _check("controller", controller, CONTROLLERS)
     _check("pace", pace, ("fast", "realtime"))
     sample = new_sample()
-    vpi = VPIForce(device, params_plant or G.GripperPlant(device)) if controller == "vpi" else None
-    pc = make_p_controller(K_p) if controller == "p" else None
+    vpi = VPIForce(device, params_plant or G.GripperPlant(device), I_max=I_max) if controller == "vpi" else None
+    pc = make_p_controller(K_p, I_max) if controller == "p" else None
     x_dummy = np.zeros(N_X)
     rec = []
     phase = 1
@@ -253,36 +253,84 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
     }
 
 
+def hardware_config(cfg: Any = None, I_cal: float | None = None) -> Any:
+    """The service configuration for the scene on the hardware rig (``rig.kind = 'hardware'``).
+
+    ``cfg``: an ``OrcaConfig``, a TOML path or None (defaults).  The protocol commands the
+    supply in current, so ``controller.drive`` is set to ``current``; ``controller.I_max``
+    (the command range, A) is the file's if it sets one, else the scene's ``I_MAX_A`` capped
+    at ``safety.max_current_A``, and must reach the calibrated constant current.
+    Raises ValueError (a ConfigError) naming the field and its allowed range."""
+    from orca_ctrl.config import ConfigError, OrcaConfig, config_from_dict, load_config
+
+    if cfg is None or isinstance(cfg, (str, bytes)) or hasattr(cfg, "__fspath__"):
+        cfg = load_config(cfg)
+    if not isinstance(cfg, OrcaConfig):
+        raise TypeError(f"cfg: an OrcaConfig or a TOML path (got {type(cfg).__name__})")
+    data = cfg.model_dump()
+    ctl = data["controller"]
+    ctl["drive"] = "current"
+    if "I_max" not in cfg.controller.model_fields_set:
+        ctl["I_max"] = min(I_MAX_A, cfg.safety.max_current_A)
+    data["rig"]["kind"] = "hardware"
+    out = config_from_dict(data, "gripper-grasp (hardware)")
+    if I_cal is not None and not out.controller.I_max >= I_cal:
+        raise ConfigError(f"controller.I_max = {out.controller.I_max} A: the grasp's constant current is "
+                          f"{I_cal:.4f} A; allowed range [{I_cal:.4f}, {out.safety.max_current_A}] A "
+                          f"(up to safety.max_current_A)")
+    return out
+
+
 def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim", *,
                   K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
                   hil_options: dict | None = None, noise_force_N: float = 0.0, adc: bool = False,
-                  seed: int = 0) -> dict:
-    """Run the scene; returns the metrics (and ``_records`` for the plot)."""
+                  seed: int = 0, cfg: Any = None, daq: Any = None, hold_s: float = G.HOLD_S,
+                  t_grasp_max: float = 60.0) -> dict:
+    """Run the scene; returns the metrics (and ``_records`` for the plot).
+
+    ``rig="hardware"``: ``drivers.hardware_rig.make_rig`` on ``hardware_config(cfg)`` (the
+    CPX400DP at ``rig.supply_resource``, the NI load cell of ``rig.daq_*``, or ``daq``: any
+    load-cell source with the reader's interface), real time; the metrics are then on the
+    measured force and ``reset_time_s`` is null (T1 is not measured)."""
     _check("matrix", matrix, MATRICES)
     _check("controller", controller, CONTROLLERS)
     _check("rig", rig, RIGS)
     if not (0.0 <= K_p <= 1000.0):
         raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
+    if not (0.0 < hold_s <= 3600.0):
+        raise ValueError(f"hold_s: {hold_s!r} s; allowed range (0, 3600] s")
+    if not (0.0 < t_grasp_max <= 3600.0):
+        raise ValueError(f"t_grasp_max: {t_grasp_max!r} s; allowed range (0, 3600] s")
     base = device or G.GripperDevice()
     dev = base.with_matrix(matrix)
     I_cal = G.plain_current(base)
     t0 = time.perf_counter()
+    proto = dict(K_p=K_p, t_release_max=t_release_max, hold_s=hold_s, t_grasp_max=t_grasp_max)
     if rig == "sim":
         plant = G.GripperPlant(dev)
         sim = G.GripperSimRig(plant, noise_force_N=noise_force_N, adc_quantum_N=G.ADC_QUANTUM_N if adc else 0.0,
                               seed=seed)
-        r = run_protocol(sim, I_cal, controller, dev, truth=_ForceTruth(plant), K_p=K_p,
-                         t_release_max=t_release_max)
+        r = run_protocol(sim, I_cal, controller, dev, truth=_ForceTruth(plant), **proto)
         rig_block = {"kind": "sim"}
-    else:
+    elif rig == "hil":
         from orca_ctrl.hil import build_hil_rig
         plant = G.GripperPlant(dev)
         hil = build_hil_rig(plant=plant, **{"noise_force_N": noise_force_N, **(hil_options or {})})
-        r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", K_p=K_p,
-                         t_release_max=t_release_max)
+        r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", **proto)
         h = r["rig_health"]
         rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors", "twin",
                                            "invalid_reads", "stale_supply", "stale_load_cell")}
+    else:
+        from drivers.hardware_rig import make_rig
+        hcfg = hardware_config(cfg, I_cal)
+        hw = make_rig(hcfg, daq=daq)
+        r = run_protocol(hw, I_cal, controller, dev, truth=None, pace="realtime",
+                         I_max=float(hcfg.controller.I_max), **proto)
+        h = r["rig_health"]
+        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors",
+                                           "invalid_reads", "stale_supply", "stale_load_cell",
+                                           "output_off_confirmed")}
+        rig_block["resource"] = hcfg.rig.supply_resource
     mf = G.max_force(dev)
     out = {
         "matrix": matrix, "controller": controller, "rig": rig_block,
@@ -296,6 +344,7 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         "peak_force_N": r["peak_force_N"],
         "max_force_N": mf["max_force_N"],
         "min_force_after_release_N": r["min_force_after_release_N"],
+        "metrics_on": "measured force (load cell)" if rig == "hardware" else "true force (plant)",
         "load_cell": {"noise_N": noise_force_N, "adc_quantum_N": G.ADC_QUANTUM_N if adc else 0.0,
                       "lowpass_Hz": G.LOAD_CELL_FC_HZ},
         "K_p_A_per_N": K_p if controller == "p" else None,
