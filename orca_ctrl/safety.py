@@ -245,9 +245,10 @@ def _check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma
     if not (u <= lim[L_U_MAX]):
         return F_OVERCURRENT if lim[L_DRIVE_I] > 0.0 else F_OVERVOLTAGE
     # estimated temperatures
-    if x[X_T1] + T_offset > lim[L_MAX_T1]:
+    # written as not(x <= lim) so that a NaN estimate faults too (NaN > lim is False)
+    if not (x[X_T1] + T_offset <= lim[L_MAX_T1]):
         return F_OVERTEMP_T1
-    if x[X_T2] + T_offset > lim[L_MAX_T2]:
+    if not (x[X_T2] + T_offset <= lim[L_MAX_T2]):
         return F_OVERTEMP_T2
     # continuous heating
     if u > lim[L_HEAT_THR]:
