@@ -4,7 +4,6 @@ for the instrument), and a load cell with the NI reader's interface whose force 
 supply's actual output current (a fast stand-in device, so the real-time protocol takes ~2 s)."""
 from __future__ import annotations
 
-import json
 import math
 import subprocess
 import sys

@@ -5,7 +5,6 @@ The rig reports S_STRAIN = NaN; with ``estimator.measurement = "force"`` the fil
 load cell and the safety validity check judges the force, so the run is not a fault."""
 from __future__ import annotations
 
-import pytest
 
 from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
 from sim_plant.virtual.load_cell import VirtualLoadCell

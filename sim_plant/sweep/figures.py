@@ -203,7 +203,7 @@ def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> s
     sig = _uniq(cols["sigma"])
     mfs = {s: Actuator(sigma=float(s)).M_f_star for s in sig}
     ok = np.array([e is None for e in cols["error"]])
-    rc, k, tm, h = cols["rc"], cols["k_matrix"], cols["thickness_mm"], cols["h"]
+    rc, k, tm = cols["rc"], cols["k_matrix"], cols["thickness_mm"]
     band = ok & (rc >= REALISTIC_RC[0] - 1e-12) & (rc <= REALISTIC_RC[1] + 1e-12)
     cold = cols["t0"] == 25.0
     E, tact = cols["activation_energy_J"], cols["activation_time_s"]
