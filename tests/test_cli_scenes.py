@@ -87,3 +87,10 @@ def test_bench_ekf_and_tradeoff_json_keys():
         assert {"model", "cells", "dt_s", "error_T1_max_C", "error_T1_mean_C", "wall_s_per_sim_s"} <= set(r)
     radial_1ms = [r["error_T1_mean_C"] for r in rows if r["model"] == "radial" and r["dt_s"] == 0.001]
     assert radial_1ms == sorted(radial_1ms, reverse=True)      # more cells: smaller error
+
+
+def test_gripper_grasp_takes_model_and_names_bad_seed():
+    r = cli("scene", "gripper-grasp", "--model", "lumped")
+    assert r.returncode == 2 and "model" in r.stderr
+    r = cli("scene", "gripper-grasp", "--seed", "-1")
+    assert r.returncode == 2 and "--seed" in r.stderr

@@ -31,7 +31,9 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
                                             help="s, longest wait after power off [1, 3600]"),
         noise_n: float = typer.Option(0.0, "--noise-N", help="N, load-cell noise std [0, 1] (after the 5 Hz RC)"),
         adc: bool = typer.Option(False, "--adc", help="quantise the force like the NI-9223 (16 bit, 30 mV/N: 10 mN)"),
-        seed: int = typer.Option(0, "--seed", help="noise seed"),
+        seed: int = typer.Option(0, "--seed", min=0, help="noise seed, integer >= 0"),
+        model: str = typer.Option("auto", "--model", help="auto | radial: the gripper body is modelled radially "
+                                  "(its t_M > 1 mm puts it outside the lumped model's validity)"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
         plot: Optional[str] = typer.Option(None, "--plot", help="write a PNG of the run"),
     ):
@@ -39,6 +41,9 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         _choice("matrix", matrix, ("plain", "gnp5"))
         _choice("controller", controller, ("p", "vpi"))
         _choice("rig", rig, ("sim", "hil", "hardware"))
+        if model not in ("auto", "radial"):
+            raise bad_input(f"model: {model!r}; allowed: auto, radial (the gripper body is thicker than the "
+                            "1 mm the lumped model is valid for)")
         if config is not None and rig != "hardware":
             raise bad_input(f"config: --config is used with --rig hardware only (got --rig {rig})")
         if not (0.0 <= k_p <= 1000.0):
@@ -64,4 +69,6 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         if plot:
             plot_run(res, plot)
         res.pop("_records", None)
+        res.setdefault("model", "radial")
+        res.setdefault("model_reason", "the body (t_M > 1 mm) is outside the lumped model's validity")
         emit(res, json)
