@@ -145,3 +145,24 @@ def test_estimator_zone_follows_the_selector():
     gaps, _ = _change_gaps(zones)
     assert gaps.size == 0 or gaps.min() >= HOLD_TICKS
     assert est.stats()["zone_changes"] == int(np.count_nonzero(np.diff(zones))) + (zones[0] != 0)
+
+
+def test_direction_flag_flips_on_a_real_reversal_and_zone_follows_the_path():
+    """A falling ramp must flip the temperature flag to -1 (a flag stuck at +1 would pass
+    the plateau test), and the cooling band at 80 MPa (M_f < T1 < M_s, loading absent)
+    must then read as 5''' (cooling) rather than heating's zone 0."""
+    zs = Z.new_state()
+    zp = Z.default_params(deadband_T_C_per_s=2.0)
+    dirs, zones = [], []
+    for k in range(600):                       # 46 -> 40 degC in 1 s, then 40 -> 34 degC in 1 s
+        T = 46.0 - 6.0 * DT * k / 1.0 if k < 200 else (40.0 if k < 300 else 40.0 - 6.0 * DT * (k - 300))
+        zones.append(Z.select_zone(T, 80.0, DT, zs, zp, P))
+        dirs.append(zs[Z.ZS_DIR_T])
+    dirs = np.array(dirs)
+    assert np.all(dirs[20:200] == -1.0)        # cooling at 6 degC/s, well past the deadband
+    assert set(zones[20:200]) == {L.ZONE_5_COOL_UNLOAD}
+    # heating back up through the same band flips the flag and transforms nothing (zone 0)
+    zs2 = Z.new_state()
+    for k in range(200):
+        z = Z.select_zone(34.0 + 6.0 * DT * k, 80.0, DT, zs2, zp, P)
+    assert zs2[Z.ZS_DIR_T] == 1.0 and z == 0
