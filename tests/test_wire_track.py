@@ -115,12 +115,18 @@ def test_radial_truth_with_the_lumped_filter_still_tracks():
 
 
 def test_true_strain_not_the_noisy_measurement_drives_the_metrics():
-    a = run_wire_track({"cycles": 1, "noise": 0.0})
-    b = run_wire_track({"cycles": 1, "noise": 5e-4, "seed": 3})
-    assert np.all(np.isfinite(b.truth[:, X_EPS]))
-    # metrics are computed on the plant strain: the heavier noise changes them a little, not by its std
-    ea, eb = a.metrics["cycles"][0]["cooling"]["steady_error"], b.metrics["cycles"][0]["cooling"]["steady_error"]
-    assert eb < 5e-4 and ea < 5e-4
+    from orca_ctrl.scenes.wire_track import _segment
+
+    run = run_wire_track({"cycles": 1, "noise": 5e-4, "seed": 3})
+    p = run.params
+    lo, hi = p.low / 100.0, p.high / 100.0
+    ta, t1 = p.delay + p.activation, p.delay + p.period
+    eps = run.truth[:, X_EPS]
+    got = run.metrics["cycles"][0]["cooling"]
+    assert got == _segment(run.t, eps, hi, lo, ta, t1)          # exactly the plant-strain metric
+    noisy = eps + np.random.default_rng(3).normal(0.0, 5e-4, eps.size)
+    on_noisy = _segment(run.t, noisy, hi, lo, ta, t1)
+    assert on_noisy["steady_error"] > 2 * got["steady_error"]     # what a measurement-based metric would say
 
 
 def test_validation_names_field_and_range():
