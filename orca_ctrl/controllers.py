@@ -62,7 +62,9 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
+from sim_plant.physics.holding import holding_action
 from sim_plant.physics.jit import kernel
+from sim_plant.physics.sma import M_s_star_of
 
 KIND_SPI = 0
 KIND_VPI = 1
@@ -131,9 +133,7 @@ def _saturate(v, cp, cs):
 
 @kernel
 def M_s_star_cp(sigma, cp):
-    if sigma > cp[CP_SIG_S_CR]:
-        return cp[CP_M_S] + (sigma - cp[CP_SIG_S_CR]) / cp[CP_C_M]
-    return cp[CP_M_S]
+    return M_s_star_of(sigma, cp[CP_M_S], cp[CP_SIG_S_CR], cp[CP_C_M])
 
 
 @kernel
@@ -234,11 +234,12 @@ def controller_update(ref, y, x, zone, dt, cp, cs):
     v = K_P * e + I
     if kind == KIND_VPI and cz == CZ_AH:
         gap = x[X_T1] - (M_s_star_cp(x[X_SIGMA], cp) + cp[CP_T_AH])
-        if gap <= cp[CP_K_TC] / cp[CP_U_SAT]:
+        saturated, action = holding_action(gap, cp[CP_K_TC], cp[CP_U_SAT])
+        if saturated:
             cs[CS_SAT] += 1.0
-            cs[CS_U] = cp[CP_U_SAT]        # at/below the threshold: drive hard
+            cs[CS_U] = action              # at/below the threshold: drive hard (u_sat)
             return cs[CS_U]
-        v += cp[CP_K_TC] / gap
+        v += action
     cs[CS_U] = _saturate(v, cp, cs)
     return cs[CS_U]
 
@@ -350,7 +351,7 @@ class CompiledController:
         state vector, else the dispatcher (which type-checks every call)."""
         if (isinstance(x_hat, np.ndarray) and x_hat.dtype == np.float64 and x_hat.ndim == 1
                 and x_hat.flags.c_contiguous):
-            from sim_plant.rig import compiled_entry
+            from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(self._kernel, 0.0, 0.0, x_hat, 0, 0.0, self.cp, self.cs)
             self._entry_x = x_hat

@@ -32,7 +32,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from drivers.interface import S_FORCE, S_I, S_STRAIN, S_V, S_VALID
 from orca_ctrl.interfaces import (
@@ -48,7 +47,7 @@ from orca_ctrl.interfaces import (
 )
 from orca_ctrl.zone_selector import ZS_ZONE, select_zone
 from sim_plant.physics.electrothermal import filter_xidot, joule, latent_source
-from sim_plant.physics.jit import kernel
+from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.physics.layout import (
     N_S,
     P_L0,
@@ -66,7 +65,6 @@ from sim_plant.physics.thermal import lumped_step
 
 # Small helpers called 8 times per tick are inlined at numba-IR level: a plain call
 # into a separately cached kernel measured ~100 ns each here (vs ~30 ns inlined).
-inline_kernel = njit(cache=True, error_model="numpy", inline="always")
 # The physics kernel itself, compiled once more from the *same* Python function (no
 # second copy of the model), inlined into f.
 _sma_advance_in_zone = inline_kernel(sma_advance_in_zone.py_func)

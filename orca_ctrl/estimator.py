@@ -235,7 +235,7 @@ class EKFEstimator:
         sample vector, else the dispatcher (which type-checks every call)."""
         if (isinstance(sample, np.ndarray) and sample.dtype == np.float64 and sample.ndim == 1
                 and sample.flags.c_contiguous):
-            from sim_plant.rig import compiled_entry
+            from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(self._kernel, 0.0, 0.0, sample, *self._args)
             self._entry_sample = sample

@@ -553,7 +553,7 @@ class ControlLoop:
         x_rec = est.x
         record = _record
         if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
-            from sim_plant.rig import compiled_entry
+            from sim_plant.physics.jit import compiled_entry
 
             record = compiled_entry(_record, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
                                     *_RECORD_SCALARS)

@@ -151,7 +151,7 @@ class Safety:
         vectors, else the dispatcher (which type-checks every call)."""
         if all(isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
                for a in (sample, x)):
-            from sim_plant.rig import compiled_entry
+            from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(_check_kernel, sample, x, 0.0, 0, 0.0, 0.0, self._lim, self._st)
             self._entry_sample, self._entry_x = sample, x

@@ -20,20 +20,6 @@ from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, N_SAMPLE, S_AGE, S_
                                S_VALID, RigFault)
 
 
-def compiled_entry(dispatcher, *args):
-    """The compiled entry point of a numba ``dispatcher`` for exactly the types of ``args``
-    (compiled, or loaded from the cache, now).
-
-    Calling it skips numba's per-call type dispatch, about 0.2 µs of a 1-3 µs kernel call,
-    and with it every type check: an int array or a strided view would be read as the
-    bound type and a float given for an integer is truncated.  Callers bind it only to
-    arrays they own or checked (and fall back to the dispatcher for anything else).
-    """
-    from numba import typeof
-
-    return dispatcher.compile(tuple(typeof(a) for a in args))
-
-
 _NOISE_BLOCK = 4096
 # the read kernel's state, one array so the kernel takes few arguments (numba's dispatch
 # costs about 0.06 µs per array): delay-line index, plant time origin, the last sample
@@ -266,7 +252,7 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
 
 
 from sim_plant.physics.layout import S_EPS as _P_EPS, S_XI_S as _P_XI_S, S_XI_T as _P_XI_T  # noqa: E402
-from sim_plant.physics.jit import kernel  # noqa: E402
+from sim_plant.physics.jit import compiled_entry, kernel  # noqa: E402
 from sim_plant.physics.plant_kernels import (Q_H as _Q_H, Q_I as _Q_I, Q_R_EL as _Q_R_EL,  # noqa: E402
                                              Q_SIGMA as _Q_SIGMA, Q_T as _Q_T, Q_T1 as _Q_T1, Q_T2 as _Q_T2,
                                              Q_V as _Q_V)

@@ -2,21 +2,18 @@
 latent-heat source, and the 5 Hz low-pass of dxi/dt.  Plant, gripper and estimator
 all call these, so the electro-thermal coupling is written once.
 
-They are inlined at numba-IR level (a call into a separately cached kernel costs
-about 100 ns, more than the arithmetic).
+They are inlined at numba-IR level (``jit.inline_kernel``).
 """
 from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from .jit import inline_kernel
 from .layout import P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_XIDOT
 
 DRIVE_VOLTAGE = 0
 DRIVE_CURRENT = 1
 
-inline_kernel = njit(cache=True, error_model="numpy", inline="always")
 
 
 @inline_kernel

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from .electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE, filter_xidot, inline_kernel, joule, latent_source  # noqa: F401
+from .holding import holding_action
 from .jit import kernel
 
 from .layout import (
@@ -134,11 +135,7 @@ def run_cycle(V_act, t_hold, do_reset, t_max, K_TC, T_AH, V_sat, dt, model, T, s
         if phase == 1:
             u = V_act
         elif phase == 2:
-            gap = T1_old - Mth
-            if gap <= K_TC / V_sat:
-                u = V_sat
-            else:
-                u = K_TC / gap
+            _, u = holding_action(T1_old - Mth, K_TC, V_sat)
         else:
             u = 0.0
         plant_step(u, DRIVE_VOLTAGE, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)

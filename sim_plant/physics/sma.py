@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 from .layout import (
     P_A_F, P_A_S, P_C_A, P_C_M, P_CHI, P_D_A, P_D_M, P_EPS_L, P_L0, P_M_F, P_M_S,
@@ -33,12 +33,18 @@ def _clamp_arg(x):
     return x
 
 
+@inline_kernel
+def M_s_star_of(sigma, M_s, sigma_s_cr, C_M):
+    """degC, M_s* from the three constants (for callers that carry their own copies)."""
+    if sigma > sigma_s_cr:
+        return M_s + (sigma - sigma_s_cr) / C_M
+    return M_s
+
+
 @kernel
 def M_s_star(sigma, p):
     """degC, start of the martensitic transformation on cooling at ``sigma``."""
-    if sigma > p[P_SIG_S_CR]:
-        return p[P_M_S] + (sigma - p[P_SIG_S_CR]) / p[P_C_M]
-    return p[P_M_S]
+    return M_s_star_of(sigma, p[P_M_S], p[P_SIG_S_CR], p[P_C_M])
 
 
 @kernel
