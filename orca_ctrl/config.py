@@ -187,6 +187,11 @@ class LoopConfig(_Section):
     gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
     mlock: bool = Field(False, description="mlockall (optional, fails soft; about 240 MB with zenoh)")
     overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")
+    compiled_tick: bool = Field(True, description="run each tick as one compiled kernel where the rig, estimator, "
+                                "controller and safety are all compiled (the sim rig with the EKF); false: stage by "
+                                "stage from Python, same rows (for comparison, docs/runtime.md)")
+    segment_ticks: int = Field(200, ge=1, le=100000, description="fast pace, compiled tick: most ticks per kernel "
+                               "call (commands and stop requests are taken between calls), ticks")
 
     @field_validator("cpu_affinity")
     @classmethod

@@ -358,6 +358,10 @@ class CompiledController:
             return self._entry
         return self._kernel
 
+    def compiled_stage(self) -> tuple | None:
+        """(cp, cs) of ``controller_update`` for the compiled tick (orca_ctrl.tick_kernel)."""
+        return (self.cp, self.cs) if self._kernel is controller_update else None
+
     @property
     def integral(self) -> float:
         return float(self.cs[CS_I])

@@ -242,6 +242,11 @@ class EKFEstimator:
             return self._entry
         return self._kernel
 
+    def compiled_stage(self) -> tuple | None:
+        """The arrays of ``ekf_update`` for the compiled tick (orca_ctrl.tick_kernel), which
+        sets ``zone`` afterwards; None if this filter's kernel is another one."""
+        return self._args if self._kernel is E.ekf_update else None
+
     def is_spd(self) -> bool:
         """Covariance symmetric positive definite (Cholesky in a kernel)."""
         return bool(E.is_spd(self.W, self._spd_scratch))

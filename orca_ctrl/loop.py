@@ -28,11 +28,11 @@ from typing import Any, Callable
 
 import numpy as np
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
-from numba import njit
-
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
 from orca_ctrl.interfaces import N_X
 from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
+from orca_ctrl import tick_kernel as TK
+from orca_ctrl.tick_kernel import record_row
 
 log = logging.getLogger("orca_ctrl.loop")
 
@@ -49,39 +49,8 @@ C_STATE0 = COL["T1"]
 STAGES = ("read", "estimate", "control", "safety", "write", "record")
 
 
-@njit(cache=True)
-def _record(buf, row_i, stat_i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone, czone,
-            late, fault, armed, t0, t1, t2, t3, t4, t5):  # pragma: no cover - compiled
-    """One ring row (``buf[row_i]``) and the tick's statistics (index ``stat_i``).
-
-    t0..t5: perf_counter at tick start and after each of the first five stages.  The loop
-    calls it through its compiled entry point, where a scalar argument costs less than
-    storing it into a scratch array first (an array argument costs several times more).
-    """
-    row = buf[row_i]
-    row[0] = tick
-    row[1] = t
-    row[2] = ref
-    row[3] = y
-    row[4] = u
-    for k in range(8):
-        row[5 + k] = x[k]
-        row[22 + k] = truth[k]
-    row[13] = zone
-    row[14] = czone
-    row[15] = sample[4]     # S_V
-    row[16] = sample[5]     # S_I
-    row[17] = sample[1]     # S_VALID
-    row[18] = late * 1e6
-    row[19] = (t5 - t0) * 1e6
-    row[20] = fault
-    row[21] = armed
-    lat_arr[stat_i] = late
-    stage_arr[stat_i, 0] = t1 - t0
-    stage_arr[stat_i, 1] = t2 - t1
-    stage_arr[stat_i, 2] = t3 - t2
-    stage_arr[stat_i, 3] = t4 - t3
-    stage_arr[stat_i, 4] = t5 - t4
+# one ring row and the tick's statistics (the compiled tick writes its rows with the same kernel)
+_record = record_row
 
 
 # a tick's _record arguments after the arrays, typed as the loop passes them (for its entry point)
@@ -350,7 +319,8 @@ class ControlLoop:
                  ring: RecordRing | None = None, events: EventBus | None = None,
                  injections: list[Injection] | None = None, clock=None,
                  overrun_log_s: float = 1.0, stats_capacity: int = 1 << 20,
-                 commands: deque | None = None, gc_freeze: bool = False):
+                 commands: deque | None = None, gc_freeze: bool = False, compiled_tick: bool = True,
+                 segment_ticks: int = 200):
         if pace not in ("realtime", "fast"):
             raise ValueError(f"pace = {pace!r}: allowed one of: realtime, fast")
         self.rig = rig
@@ -368,6 +338,19 @@ class ControlLoop:
         self.stats = LoopStats(stats_capacity)
         self.commands = commands if commands is not None else deque(maxlen=64)
         self.gc_freeze = gc_freeze
+        if segment_ticks < 1:
+            raise ValueError(f"segment_ticks = {segment_ticks!r}: allowed range [1, 100000]")
+        self.compiled_tick = compiled_tick
+        self.segment_ticks = int(segment_ticks)
+        self._ls = np.zeros(TK.N_L)                  # the compiled tick's loop state (L_*)
+        self._ls[TK.L_PERIOD] = self.period
+        self._refs = np.zeros(self.segment_ticks)    # references of a segment's ticks
+        self._ts = np.zeros(self.segment_ticks)
+        self._chg = np.zeros((2 * self.segment_ticks, 5))   # a segment's zone changes (TK.C_*)
+        self._tick_entry = None
+        self._tick_args: tuple = ()
+        self.compiled_segments = 0                   # calls of the compiled tick (0: stage by stage)
+        self.wall_s = 0.0                            # wall time of the last run's ticks
         self.sample = new_sample()
         self.truth = np.full(N_X, np.nan)
         self._has_truth = hasattr(rig, "truth")
@@ -442,7 +425,67 @@ class ControlLoop:
             self.estimator.reset()
             self.controller.reset()
             self.safety.reset()
+        self._bind_compiled_tick()   # compiled (or loaded from the cache) now, run with n = 0
         self.stats.summary()   # numpy percentile path warmed too
+
+    # -- the compiled tick (orca_ctrl.tick_kernel) -------------------------------------------
+    def _bind_compiled_tick(self) -> bool:
+        """Bind ``run_ticks`` to this loop's arrays where every stage has a compiled form: the
+        rig (``lockstep``, the sim rig over a WirePlant), the estimator and controller
+        (``compiled_stage``) and :class:`Safety`.  Else (an instrument rig, the pass-through
+        estimator, a test double) the tick runs stage by stage.  Returns whether it is bound."""
+        self._tick_entry = None
+        if not self.compiled_tick or not isinstance(self.safety, Safety):
+            return False
+        lock = getattr(self.rig, "lockstep", None)
+        view = getattr(self.rig, "truth_view", None)
+        e_stage = getattr(self.estimator, "compiled_stage", None)
+        c_stage = getattr(self.controller, "compiled_stage", None)
+        if not all(callable(f) for f in (lock, view, e_stage, c_stage)):
+            return False
+        rig_part, est_part, ctl_part, truth = lock(), e_stage(), c_stage(), view()
+        if rig_part is None or est_part is None or ctl_part is None or truth is None:
+            return False
+        io, rig_arrays, _room = rig_part
+        st = self.stats
+        args = (self.sample, truth, io, *rig_arrays, *est_part, *ctl_part,
+                *self.safety.compiled_stage(self.estimator), self.ring.buf, st.lateness, st.stage, st.compute,
+                self._chg)
+        from sim_plant.physics.jit import compiled_entry
+
+        ls = self._ls.copy()
+        entry = compiled_entry(TK.run_ticks, 0, 0.0, 0, ls, self._refs, *args)
+        entry(0, 0.0, 0, ls, self._refs, *args)        # n = 0: loaded and exercised, no tick run
+        TK.segment_times(0, 0.0, 0.0, self.period, 0.0, self._ts)
+        self._tick_entry, self._tick_args = entry, args
+        return True
+
+    def _emit_changes(self, k: int, n: int, before_j: int) -> int:
+        """Emit the segment's zone changes k.. (up to n) of ticks before ``before_j``; returns
+        the index of the first one not emitted."""
+        chg, emit = self._chg, self.events.emit
+        while k < n and chg[k, TK.C_J] < before_j:
+            row = chg[k]
+            name = "zone" if row[TK.C_KIND] == TK.CHG_ZONE else "controller_zone"
+            emit(name, float(row[TK.C_T]), **{name: int(row[TK.C_NEW]), "previous": int(row[TK.C_PREV])})
+            k += 1
+        return k
+
+    def _segment_refs(self, n: int, start: float, deadline: float, t0: float) -> None:
+        """``self._refs[:n]``: the reference at each tick of the segment, as ref(t) gives it."""
+        refs = self._refs
+        if self.ref_override is not None:
+            refs[:n] = self.ref_override
+            return
+        ts = self._ts
+        TK.segment_times(n, start, deadline, self.period, t0, ts)
+        many = getattr(getattr(self.ref_fn, "__self__", None), "ref_array", None)
+        if many is not None and n > 1:
+            refs[:n] = many(ts[:n])
+        else:
+            ref_fn = self.ref_fn
+            for j in range(n):
+                refs[j] = ref_fn(ts[j])
 
     # -- commands (applied at the top of a tick) -----------------------------------------
     def _apply_commands(self, t: float) -> None:
@@ -558,11 +601,21 @@ class ControlLoop:
             record = compiled_entry(_record, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
                                     *_RECORD_SCALARS)
 
+        # the compiled tick, where every stage has one (bound by warm(); bound here if not warmed)
+        if self.compiled_tick and self._tick_entry is None:
+            self._bind_compiled_tick()
+        tick_entry, tick_args = self._tick_entry, self._tick_args
+        rig_lockstep = getattr(rig, "lockstep", None)
+        ls, refs, segment = self._ls, self._refs, self.segment_ticks
+        # several ticks per call only on the plain virtual clock, whose next tick starts on its
+        # deadline by definition (what the kernel assumes); any other clock is asked every tick
+        segmented = type(clock) is VirtualClock
         if self.gc_freeze:
             gc.collect()
             gc.freeze()
             gc.disable()
         events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
+        wall0 = perf()      # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
         t0 = now()
         if not clock.virtual:
             self.t0_perf = t0
@@ -593,6 +646,7 @@ class ControlLoop:
                         overruns_since_log = 0
                 else:
                     missed_streak = 0
+                prev_old = prev_start
                 dt = start - prev_start           # the measured period, passed to every stage
                 prev_start = start
                 t = start - t0
@@ -601,6 +655,69 @@ class ControlLoop:
                     self._injections(t)
                 if commands:
                     self._apply_commands(t)
+                if tick_entry is not None and not has_injections and not self._stop:
+                    lk = rig_lockstep()
+                    if lk is not None:
+                        # the compiled tick: this tick, and in virtual time the next ones too
+                        n = 1
+                        if segmented:
+                            n = min(segment, lk[2])
+                            if n_slots > 0:
+                                n = min(n, n_slots - slot)
+                            for c in backpressure:
+                                room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+                                if room <= 0:
+                                    c.flush()
+                                    room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+                                n = min(n, max(room, 1))
+                        ls[TK.L_TICK] = tick
+                        ls[TK.L_START] = start
+                        ls[TK.L_DEADLINE] = deadline
+                        ls[TK.L_PREV] = prev_old
+                        ls[TK.L_T0] = t0
+                        ls[TK.L_U] = self.u
+                        ls[TK.L_ARMED] = 1.0 if self.armed else 0.0
+                        ls[TK.L_CODE] = safety.last_code
+                        ls[TK.L_ZONE] = self._zone
+                        ls[TK.L_CZONE] = self._czone
+                        ls[TK.L_SAFETY_TICKS] = safety.checks
+                        ls[TK.L_T_OFFSET] = self._T_inject
+                        ls[TK.L_MAX_LATE] = stats.max_lateness
+                        ls[TK.L_RING] = ring.written
+                        ls[TK.L_T] = t
+                        self._segment_refs(n, start, deadline, t0)
+                        done = tick_entry(n, late, missed_streak, ls, refs, *tick_args)
+                        self.compiled_segments += 1
+                        rig.lockstep_done(done)
+                        tick = int(ls[TK.L_TICK])
+                        slot += done
+                        stats.ticks = tick
+                        ring.written = int(ls[TK.L_RING])
+                        stats.max_lateness = ls[TK.L_MAX_LATE]
+                        if done > 1:
+                            missed_streak = 0
+                        deadline = ls[TK.L_DEADLINE]
+                        prev_start = ls[TK.L_START]
+                        if segmented:
+                            sleep_until(prev_start)       # the virtual clock at the last tick's start
+                        t = ls[TK.L_T]
+                        self.t = t
+                        self.u = ls[TK.L_U]
+                        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), sample, est.x,
+                                                     ls[TK.L_U_CMD], missed_streak, self._T_inject, est)
+                        # events in the order of the per-stage tick: a fault before its tick's zone changes
+                        last_j = done - 1 if fault and self.armed else done
+                        n_chg = int(ls[TK.L_N_CHG])
+                        k_chg = self._emit_changes(0, n_chg, last_j)
+                        if fault and self.armed:
+                            self._go_safe(tick - 1, t, fault, safety.detail)
+                            self._emit_changes(k_chg, n_chg, done)
+                        for c in backpressure:
+                            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
+                                c.flush()
+                        self._zone = est.zone = int(ls[TK.L_ZONE])
+                        self._czone = int(ls[TK.L_CZONE])
+                        continue
 
                 # read
                 fault = 0
@@ -668,7 +785,7 @@ class ControlLoop:
                     for c in backpressure:
                         # fast pace only: a lossless consumer (the run log) about to be lapped is
                         # drained inline; in real time the ring drops and counts instead.
-                        if ring.written - c.cursor.pos >= ring_cap - 1:
+                        if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
                             c.flush()
                 if z != self._zone:
                     if self._zone >= 0:
@@ -691,6 +808,7 @@ class ControlLoop:
                     clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
                 deadline += period
         finally:
+            self.wall_s = perf() - wall0
             # On exit by any path: output off.
             try:
                 rig.safe_state()
@@ -777,7 +895,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     loop = ControlLoop(rig, est, ctl, safety, protocol.ref, rate_hz=rate, pace=cfg.loop.pace,
                        spin_us=cfg.loop.spin_us, ring=ring, events=events, injections=inj,
                        overrun_log_s=cfg.loop.overrun_log_s, stats_capacity=min(stats_cap, 1 << 22),
-                       commands=commands, gc_freeze=cfg.loop.gc_freeze)
+                       commands=commands, gc_freeze=cfg.loop.gc_freeze, compiled_tick=cfg.loop.compiled_tick,
+                       segment_ticks=cfg.loop.segment_ticks)
     loop.warm()
 
     from orca_ctrl.runlog import RunLog, make_run_dir
@@ -825,7 +944,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             on_ready({"log_path": log_path})
         wall0 = time.perf_counter()
         result = loop.run(duration_s)
-        wall_s = time.perf_counter() - wall0
+        run_wall_s = time.perf_counter() - wall0
+        wall_s = loop.wall_s
         summary = {
             "ticks": result.stats["ticks"],
             "missed_deadlines": result.stats["missed_deadlines"],
@@ -846,11 +966,14 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             "pace": cfg.loop.pace,
             "duration_s": duration_s,
             "sim_time_s": loop.t + loop.period if result.stats["ticks"] else 0.0,
-            "wall_s": wall_s,
+            "wall_s": wall_s,                 # the ticks (first to last)
+            "run_wall_s": run_wall_s,         # loop.run with its set-up (gc pass) and teardown
             "realtime_factor": ((loop.t + loop.period) / wall_s) if wall_s > 0 and result.stats["ticks"] else None,
             "notices": notices,
             "niceties": niceties,
             "estimator": est.stats() if hasattr(est, "stats") else {},
+            # the tick ran as one compiled kernel (orca_ctrl.tick_kernel) or stage by stage
+            "tick": "compiled" if loop.compiled_segments else "stages",
         }
     finally:
         try:

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class SquareReference:
@@ -43,6 +45,14 @@ class SquareReference:
             return self.high
         return self.low if math.fmod(tc, self.period_s) < self.activation_s else self.high
 
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        """``ref`` at each of the times ``t`` (the same IEEE operations, element-wise)."""
+        tc = t - self.delay_s
+        low = np.fmod(tc, self.period_s) < self.activation_s
+        out = np.where(low, self.low, self.high)
+        out[(tc < 0.0) | (tc >= self.cycles * self.period_s)] = self.high
+        return out
+
 
 @dataclass(frozen=True)
 class ConstantReference:
@@ -51,6 +61,9 @@ class ConstantReference:
 
     def ref(self, t: float) -> float:
         return self.value
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        return np.full(len(t), self.value)
 
 
 SCENES = {

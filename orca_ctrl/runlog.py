@@ -80,6 +80,11 @@ def _json_default(o):
     return str(o)
 
 
+# one encoder for every event line: json.dumps(..., default=...) builds a new one per call,
+# which cost several times the encoding of a small event (a fast run writes thousands)
+_EVENT_ENCODER = json.JSONEncoder(default=_json_default)
+
+
 class RunLog:
     """Writer thread for one run folder."""
 
@@ -153,9 +158,10 @@ class RunLog:
 
     def _drain_events(self) -> None:
         wrote = False
+        encode = _EVENT_ENCODER.encode
         while self.events:
             ev = self.events.popleft()
-            self._ev.write(json.dumps(ev, default=_json_default) + "\n")
+            self._ev.write(encode(ev) + "\n")
             wrote = True
         if wrote:
             self._ev.flush()

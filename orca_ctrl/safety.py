@@ -37,7 +37,7 @@ FAULT_NAMES = {
     F_RIG: "rig_fault", F_SIGNAL: "signal",
 }
 
-_DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
+DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
 
 # which reading the validity check judges: the one the estimator uses (estimator.measurement)
 MEASUREMENTS = ("strain", "resistance", "force")
@@ -70,7 +70,7 @@ class Safety:
         self._meas_est = None
         self.drive_current = drive_current
         self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
-        self._entry = None          # _check_kernel's entry point, bound to one (sample, x) pair
+        self._entry = None          # check_kernel's entry point, bound to one (sample, x) pair
         self._entry_sample = self._entry_x = None
         self.reset()
 
@@ -126,7 +126,7 @@ class Safety:
         self.condition_present = False
         if code:
             return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
-        if estimator is not None and self._ticks % _DIVERGENCE_POLL_TICKS == 0:
+        if estimator is not None and self._ticks % DIVERGENCE_POLL_TICKS == 0:
             # an estimator's cheap flag, where it has one, spares building its stats() dict
             # (several µs) on every poll; the dict is built to word a fault
             quick = getattr(estimator, "diverged", None)
@@ -138,6 +138,27 @@ class Safety:
                 if s.get("diverged") or s.get("divergence"):
                     return self._fault(F_DIVERGED, f"estimator reports divergence: {s}")
         return F_NONE
+
+    def compiled_stage(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+        """(limits, state) of ``check_kernel`` for the compiled tick (orca_ctrl.tick_kernel),
+        which also polls the estimator's divergence flag every DIVERGENCE_POLL_TICKS checks;
+        hand the outcome back with :meth:`compiled_done`."""
+        if estimator is not self._meas_est:
+            self._follow(estimator)
+        return self._lim, self._st
+
+    def compiled_done(self, checks: int, code: int, sample: np.ndarray, x: np.ndarray, u: float,
+                      missed_streak: int, T_offset: float, estimator=None) -> int:
+        """The compiled tick ran the checks up to ``checks`` in all; ``code``: the last one's
+        fault (0: none), worded and latched here exactly as :meth:`check` does."""
+        self._ticks = int(checks)
+        self.condition_present = False
+        if not code:
+            return F_NONE
+        if code == F_DIVERGED:
+            st = estimator.stats() if estimator is not None and hasattr(estimator, "stats") else {}
+            return self._fault(F_DIVERGED, f"estimator reports divergence: {st}")
+        return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
 
     def _follow(self, estimator) -> None:
         """Judge the reading ``estimator`` uses (unless fixed at construction)."""
@@ -153,10 +174,15 @@ class Safety:
                for a in (sample, x)):
             from sim_plant.physics.jit import compiled_entry
 
-            self._entry = compiled_entry(_check_kernel, sample, x, 0.0, 0, 0.0, 0.0, self._lim, self._st)
+            self._entry = compiled_entry(check_kernel, sample, x, 0.0, 0, 0.0, 0.0, self._lim, self._st)
             self._entry_sample, self._entry_x = sample, x
             return self._entry
-        return _check_kernel
+        return check_kernel
+
+    @property
+    def checks(self) -> int:
+        """Checks run so far (the divergence poll counts them)."""
+        return self._ticks
 
     @property
     def bad_streak(self) -> int:
@@ -203,7 +229,7 @@ ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T = range(4)
 
 
 @njit(cache=True)
-def _check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
+def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
     # readings: invalid, NaN, out of range (of the measurement the estimator uses), stale
     # (a streak of stale_ticks makes a fault)
     meas = lim[L_MEAS]

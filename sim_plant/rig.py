@@ -28,6 +28,12 @@ R_IDX, R_ORIGIN, R_FROZEN = 0, 1, 2
 R_TRUTH = R_FROZEN + N_SAMPLE
 R_HIST = R_TRUTH + 8
 
+# the rig's mutable state as the compiled tick (orca_ctrl.tick_kernel) sees it, float64:
+# the output the plant sees (0 while safe), the safe flag, the plant time at start, the
+# next noise draw, the sample age, the delay-line length, plant steps taken in the call
+IO_U, IO_SAFE, IO_ORIGIN, IO_NOISE_I, IO_AGE, IO_N_HIST, IO_STEPS = range(7)
+N_IO = 7
+
 
 class SimRig:
     kind = "sim"
@@ -74,6 +80,8 @@ class SimRig:
         self._read_out = None            # the sample buffer the read entry point is bound to
         self._read_ep = None
         self._advance_ep = None
+        self._advance_args = None
+        self._io = np.zeros(N_IO)
         try:
             from sim_plant.plant import WirePlant
             self._fast = isinstance(plant, WirePlant)
@@ -106,13 +114,13 @@ class SimRig:
             from drivers.interface import new_sample
 
             p = self.plant
-            self._read_ep = compiled_entry(_read_kernel, new_sample(), p.s, p.q, self._rs, 0, False, 0.0, 1)
+            self._read_ep = compiled_entry(read_kernel, new_sample(), p.s, p.q, self._rs, 0, False, 0.0, 1)
         if self._fast_step:
             p = self.plant
             # the plant's own arrays (fixed for its lifetime: reset writes into them)
             self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
                                   p.vol, p.work, p.p)
-            self._advance_ep = compiled_entry(_advance_kernel, 0.0, 0.0, 0.0, *self._advance_args)
+            self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, *self._advance_args)
 
     def arm(self) -> None:
         self.safe = False
@@ -175,7 +183,7 @@ class SimRig:
                 and out.ndim == 1 and out.flags.c_contiguous and out.shape[0] == N_SAMPLE):
             self._read_out = out
             return self._read_ep
-        return _read_kernel
+        return read_kernel
 
     def read(self, out: np.ndarray) -> None:
         self.reads += 1
@@ -197,7 +205,7 @@ class SimRig:
             # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
             if self._noise_i >= len(self._noise):
                 self._refill()
-            _read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan,
+            read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan,
                          self.delay_ticks * self.plant.dt, self._n_hist)
             self._noise_i += 1
             return
@@ -227,6 +235,36 @@ class SimRig:
         self._catch_up(t)
         self.plant.step(self.u)
         self.steps += 1
+
+    # -- the compiled tick's view (orca_ctrl.tick_kernel) ------------------------------
+    def lockstep(self) -> tuple[np.ndarray, tuple, int] | None:
+        """(io, kernel arrays, ticks available) for the compiled tick, or None where read and
+        advance are not the compiled WirePlant ones (another plant, an overridden step, before
+        ``warm``, an injected fault).  ``io`` (IO_*) carries this rig's state into the kernel;
+        hand it back with :meth:`lockstep_done`.  Ticks available: draws left in the noise
+        block (a segment must not run past it)."""
+        if self._advance_ep is None or self._read_ep is None or self._injected or not self.started:
+            return None
+        if self._noise_i >= _NOISE_BLOCK:
+            self._refill()
+        io = self._io
+        io[IO_U] = self.u
+        io[IO_SAFE] = 1.0 if self.safe else 0.0
+        io[IO_ORIGIN] = self._t_origin
+        io[IO_NOISE_I] = self._noise_i
+        io[IO_AGE] = self._age
+        io[IO_N_HIST] = self._n_hist
+        io[IO_STEPS] = 0.0
+        return io, (self._rs, *self._advance_args), _NOISE_BLOCK - self._noise_i
+
+    def lockstep_done(self, ticks: int) -> None:
+        """Take back the state the compiled tick advanced over ``ticks`` ticks."""
+        io = self._io
+        self.u = float(io[IO_U])
+        self.safe = io[IO_SAFE] != 0.0
+        self._noise_i = int(io[IO_NOISE_I])
+        self.steps += int(io[IO_STEPS])
+        self.reads += ticks
 
     def truth(self, out: np.ndarray) -> None:
         """The plant's true state at the instant of the last reading (pairs with the estimate)."""
@@ -260,7 +298,7 @@ from sim_plant.physics.plant_kernels import plant_step as _plant_step  # noqa: E
 
 
 @njit(cache=True)
-def _read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no cover
+def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no cover
     """Fill a sample from the plant's state arrays (delayed true strain + noise, V, I) and the
     plant's true state at the same instant (WirePlant.truth order).  ``rs``: the R_* layout."""
     kst = rs[R_IDX:R_FROZEN]
@@ -291,7 +329,7 @@ def _read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no c
 
 
 @kernel
-def _advance_kernel(u, t, origin, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):  # pragma: no cover
+def advance_kernel(u, t, origin, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):  # pragma: no cover
     """SimRig.advance for a WirePlant: catch the plant up to loop time ``t`` with ``u`` held
     (zero-order hold, as ``_catch_up``), then one step; returns the steps taken."""
     n = 1

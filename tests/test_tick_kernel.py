@@ -1,0 +1,173 @@
+"""The compiled tick (orca_ctrl.tick_kernel) against the stage-by-stage Python tick: the
+same rows bit for bit (timings aside), the same events in the same order, the same faults,
+estimator, controller, safety and rig state -- in segments on the virtual clock, one tick
+per call on a clock with late and missed ticks, and through a fault and the safe state."""
+import math
+
+import numpy as np
+import pytest
+
+from orca_ctrl.config import config_from_dict
+from orca_ctrl.factory import make_controller, make_estimator
+from orca_ctrl.loop import COL, COLUMNS, ControlLoop, EventBus, RecordRing, VirtualClock, run_service
+from orca_ctrl.protocols import SquareReference
+from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.safety import Safety
+from orca_ctrl.tick_kernel import clock_now
+from sim_plant.rig import make_sim_rig
+
+TIMING = {"lateness_us", "compute_us"}
+SAME = [COL[c] for c in COLUMNS if c not in TIMING]
+
+
+class JitterClock(VirtualClock):
+    """Virtual time where some ticks start late (a few missed): the compiled tick then runs
+    one tick per call, its lateness and measured period taken from the clock."""
+
+    def __init__(self, late_at):
+        super().__init__()
+        self.late_at = dict(late_at)
+        self.calls = 0
+
+    def sleep_until(self, deadline):
+        super().sleep_until(deadline)
+        self.t += self.late_at.get(self.calls, 0.0)
+        self.calls += 1
+
+
+def _cfg(**over):
+    base = {"loop": {"pace": "fast"}, "plant": {"model": "lumped", "noise_strain_std": 5e-5, "delay_ticks": 1,
+                                                 "seed": 7},
+            "controller": {"kind": "vpi"}}
+    for k, v in over.items():
+        base.setdefault(k, {}).update(v)
+    return config_from_dict(base)
+
+
+def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15):
+    rig = make_sim_rig(cfg)
+    est, ctl = make_estimator(cfg), make_controller(cfg)
+    safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
+    events = EventBus()
+    seen = events.subscribe()
+    loop = ControlLoop(rig, est, ctl, safety, SquareReference(cycles=2).ref, pace="fast",
+                       ring=RecordRing(ring), events=events, clock=clock, compiled_tick=compiled,
+                       segment_ticks=segment_ticks)
+    loop.warm()
+    rig.start()
+    res = loop.run(seconds)
+    n = loop.ring.written
+    assert n <= loop.ring.capacity
+    evs = [{k: v for k, v in e.items() if k != "wall"} for e in seen]
+    return {"rows": loop.ring.buf[:n].copy(), "events": evs, "res": res, "loop": loop, "rig": rig, "est": est,
+            "ctl": ctl, "safety": safety}
+
+
+def _assert_same(a, b):
+    assert a["rows"].shape == b["rows"].shape
+    np.testing.assert_array_equal(a["rows"][:, SAME], b["rows"][:, SAME])
+    assert a["events"] == b["events"]
+    assert a["res"].stats["ticks"] == b["res"].stats["ticks"]
+    assert a["res"].stats["missed_deadlines"] == b["res"].stats["missed_deadlines"]
+    assert a["res"].stats["skipped_ticks"] == b["res"].stats["skipped_ticks"]
+    assert a["res"].faults == b["res"].faults and a["res"].safe_state == b["res"].safe_state
+    np.testing.assert_array_equal(a["est"].W, b["est"].W)
+    np.testing.assert_array_equal(a["est"].k, b["est"].k)
+    np.testing.assert_array_equal(a["ctl"].cs, b["ctl"].cs)
+    assert a["est"].zone == b["est"].zone
+    ra, rb = a["rig"], b["rig"]
+    assert (ra.steps, ra.reads, ra.u, ra.safe) == (rb.steps, rb.reads, rb.u, rb.safe)
+    np.testing.assert_array_equal(ra.plant.s, rb.plant.s)
+    sa, sb = a["safety"], b["safety"]
+    assert (sa.last_code, sa.detail, sa.checks, sa.condition_present) == (sb.last_code, sb.detail, sb.checks,
+                                                                        sb.condition_present)
+    for la, lb in ((a["loop"], b["loop"]),):
+        assert (la.t, la.u, la.armed) == (lb.t, lb.u, lb.armed)
+
+
+def test_segments_on_the_virtual_clock_give_the_stage_by_stage_rows_exactly():
+    cfg = _cfg()
+    # 64-tick segments: many segment ends inside transformations, zone changes and the
+    # noise block's refill (4096 draws) land mid-run
+    a = _run(cfg, compiled=True, seconds=40.0, segment_ticks=64)
+    b = _run(cfg, compiled=False, seconds=40.0)
+    assert a["loop"].compiled_segments > 0 and b["loop"].compiled_segments == 0
+    assert a["res"].stats["ticks"] == 8000
+    _assert_same(a, b)
+    kinds = {e["kind"] for e in a["events"]}
+    assert {"zone", "controller_zone"} <= kinds          # the run did change zones
+    # the run is a real closed loop: contracted to the 1 % reference, back to 3 %
+    eps = a["rows"][:, COL["true_eps"]]
+    assert eps[300:400].mean() == pytest.approx(0.01, abs=0.003)
+    assert eps[3500:3900].mean() == pytest.approx(0.03, abs=0.003)
+
+
+def test_one_tick_per_call_on_a_clock_with_late_and_missed_ticks():
+    p = 0.005
+    late = {50: 0.4 * p, 120: 2.5 * p, 121: 0.2 * p, 300: 1.01 * p, 301: 1.5 * p}
+    a = _run(_cfg(), compiled=True, seconds=5.0, clock=JitterClock(late))
+    b = _run(_cfg(), compiled=False, seconds=5.0, clock=JitterClock(late))
+    assert a["loop"].compiled_segments == a["res"].stats["ticks"]      # every tick its own call
+    assert a["res"].stats["missed_deadlines"] == 3
+    _assert_same(a, b)
+    lat = a["loop"].stats.lateness[:a["res"].stats["ticks"]]
+    assert lat[50] == pytest.approx(0.4 * p)
+
+
+def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_the_same():
+    # T1 limit below the heated wire's temperature: overtemp during the first contraction
+    cfg = _cfg(safety={"max_T1_C": 70.0})
+    a = _run(cfg, compiled=True, seconds=10.0)
+    b = _run(cfg, compiled=False, seconds=10.0)
+    _assert_same(a, b)
+    f = a["res"].faults
+    assert len(f) == 1 and f[0]["fault"] == "overtemp_T1" and "max_T1_C 70.0" in f[0]["detail"]
+    rows = a["rows"]
+    k = f[0]["tick"]
+    assert rows[k, COL["armed"]] == 0.0 and rows[k, COL["u"]] == 0.0 and rows[k - 1, COL["armed"]] == 1.0
+    assert rows[k, COL["fault"]] > 0 and (rows[k:, COL["u"]] == 0.0).all()
+    assert a["res"].safe_state == {"reached": True, "ticks_after_detection": 0}
+    kinds = [e["kind"] for e in a["events"]]
+    assert kinds.index("fault") < kinds.index("safe_state")
+
+
+def test_the_stage_by_stage_tick_remains_for_anything_not_compiled():
+    cfg = _cfg(estimator={"kind": "passthrough"}, controller={"kind": "pi"})
+    from orca_ctrl import factory
+
+    rig = make_sim_rig(cfg)
+    loop = ControlLoop(rig, factory.make_estimator(cfg, []), factory.make_controller(cfg, []),
+                       Safety(cfg.safety, u_max=2.0), SquareReference().ref, pace="fast")
+    loop.warm()
+    rig.start()
+    loop.run(1.0)
+    assert loop.compiled_segments == 0 and loop.stats.ticks == 200
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_service_summary_names_the_tick_and_the_log_holds_every_row(tmp_path, compiled):
+    # a log queue (256) shorter than the ring (1024, the telemetry queue): the fast pace drains
+    # the log before its own queue would drop, not just before the ring laps
+    cfg = config_from_dict({"loop": {"pace": "fast", "compiled_tick": compiled}, "telemetry": {"enabled": False},
+                            "logging": {"enabled": True, "queue_size": 256, "dir": str(tmp_path)}})
+    s = run_service(cfg, duration_s=30.0, install_signals=False)
+    assert s["tick"] == ("compiled" if compiled else "stages") and s["ticks"] == 6000
+    t = read_ticks(s["log_path"])
+    assert t.num_rows == 6000 and s["dropped_log"] == 0          # lossless through a 256-row ring
+    np.testing.assert_array_equal(t.column("tick").to_numpy(), np.arange(6000))
+    evs = read_events(s["log_path"])
+    z = [e for e in evs if e["kind"] == "zone"]
+    assert z and all(0.0 <= e["t"] < 30.0 for e in z)
+    # stage timings are measured in the kernel on perf_counter's clock: positive, below a tick
+    st = s["stage_us_p50"]
+    assert all(0.0 < v < 5000.0 for v in st.values()), st
+    assert s["realtime_factor"] > 1.0 and s["run_wall_s"] >= s["wall_s"]
+
+
+def test_kernel_clock_is_perf_counter():
+    import time
+
+    a = time.perf_counter()
+    b = clock_now()
+    c = time.perf_counter()
+    assert a <= b <= c and math.isfinite(b)
