@@ -29,7 +29,7 @@ from typing import Any, Callable
 import numpy as np
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
-from orca_ctrl.interfaces import N_X
+from orca_ctrl.interfaces import CZ_FC, N_X
 from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
 from orca_ctrl import tick_kernel as TK
 from orca_ctrl.tick_kernel import record_row
@@ -717,6 +717,10 @@ class ControlLoop:
                                 c.flush()
                         self._zone = est.zone = int(ls[TK.L_ZONE])
                         self._czone = int(ls[TK.L_CZONE])
+                        if done == 1:
+                            # one tick per call (real time): its compute includes the loop's own
+                            # Python around the kernel, as the stage-by-stage tick's does
+                            comp_arr[(tick - 1) % cap] = perf() - t0_perf
                         continue
 
                 # read
@@ -792,7 +796,7 @@ class ControlLoop:
                         events.emit("zone", t, zone=int(z), previous=int(self._zone))
                     self._zone = z
                 if cz != self._czone:
-                    if self._czone >= 0:
+                    if self._czone >= 0 and not (cz <= CZ_FC and self._czone <= CZ_FC):
                         events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))
                     self._czone = cz
                 w6 = perf()

@@ -27,6 +27,7 @@ from numba.extending import intrinsic
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.controllers import CS_CZ, controller_update
+from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
 from sim_plant.physics.jit import kernel
@@ -225,7 +226,9 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
                 n_chg += 1
             zone_prev = zone
         if cz != cz_prev:
-            if cz_prev >= 0:
+            # F_H <-> F_C is the sign of the error under the same gains (every tick near a held
+            # reference): the row has it, no event
+            if cz_prev >= 0 and not (cz <= CZ_FC and cz_prev <= CZ_FC):
                 chg[n_chg, C_J] = j
                 chg[n_chg, C_T] = t
                 chg[n_chg, C_KIND] = CHG_CONTROLLER_ZONE

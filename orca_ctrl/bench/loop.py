@@ -1,5 +1,9 @@
 """``bench loop``: the loop statistics of ``run`` on the sim rig, in real time with telemetry
-and logging on, plus the fast pace's realtime factor with the lumped plant.
+and logging on, plus the fast pace's realtime factor with the lumped plant (logging on):
+median of ``fast_repeats`` runs of the compiled tick, each beside a run of the same
+configuration stage by stage from Python (``loop.compiled_tick = false``), interleaved so
+host load hits both alike.  The factor is simulated time over the ticks' wall time
+(compile and set-up excluded: warmed first, gc pass before the first tick).
 
 Telemetry listens on a free loopback port (not 7447, so a running service is not
 disturbed); the run folder goes to a temporary directory that is removed afterwards.
@@ -40,8 +44,14 @@ def _set_sched(old) -> None:
         pass
 
 
+def _median_run(runs: list[dict]) -> dict:
+    """The run whose realtime factor is the median (lower middle of an even count)."""
+    ordered = sorted(runs, key=lambda r: r.get("realtime_factor") or 0.0)
+    return ordered[(len(ordered) - 1) // 2]
+
+
 def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: float = 600.0,
-               config: dict | None = None, sched_fifo: int | None = 10) -> dict:
+               config: dict | None = None, sched_fifo: int | None = 10, fast_repeats: int = 5) -> dict:
     """Run ``duration_s`` in real time (telemetry + logging on), then ``fast_duration_s`` of
     simulated time in the fast pace; return the run summary figures and ``fast_realtime_factor``.
 
@@ -66,10 +76,18 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
                                        "telemetry": {"enabled": True, "listen": f"tcp/127.0.0.1:{_free_port()}"},
                                        "logging": {"enabled": True, "dir": tmp}})
             rt = run_service(rt_cfg, duration_s=duration_s, install_signals=False)
-            fast_cfg = config_from_dict({**base, "loop": {**base.get("loop", {}), "pace": "fast"},
-                                         "telemetry": {"enabled": False},
-                                         "logging": {"enabled": True, "dir": tmp}})
-            fast = run_service(fast_cfg, duration_s=fast_duration_s, install_signals=False)
+            fast_runs: dict[bool, list] = {True: [], False: []}
+            for _ in range(fast_repeats):
+                # side by side, interleaved: the compiled tick and the stage-by-stage tick
+                for compiled in (True, False):
+                    fast_cfg = config_from_dict({**base, "loop": {**base.get("loop", {}), "pace": "fast",
+                                                                  "compiled_tick": compiled},
+                                                 "telemetry": {"enabled": False},
+                                                 "logging": {"enabled": True, "dir": tmp}})
+                    fast_runs[compiled].append(run_service(fast_cfg, duration_s=fast_duration_s,
+                                                           install_signals=False))
+            fast = _median_run(fast_runs[True])
+            stages = _median_run(fast_runs[False])
     finally:
         sys.setswitchinterval(old_switch)
         _set_sched(old_sched)
@@ -92,5 +110,14 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
         # all-inclusive cost of a simulated tick (loop bookkeeping and logging too)
         "fast_wall_us_per_tick": (fast["wall_s"] / fast["ticks"] * 1e6) if fast.get("ticks") else None,
         "fast_log_rows": fast.get("log_rows"),
+        "fast_tick": fast.get("tick"),
+        "fast_repeats": fast_repeats,
+        "fast_realtime_factors": [r.get("realtime_factor") for r in fast_runs[True]],
+        # the same fast run with every stage called from Python (loop.compiled_tick = false)
+        "fast_stages_realtime_factor": stages.get("realtime_factor"),
+        "fast_stages_realtime_factors": [r.get("realtime_factor") for r in fast_runs[False]],
+        "fast_stages_wall_us_per_tick": (stages["wall_s"] / stages["ticks"] * 1e6) if stages.get("ticks") else None,
+        "fast_speedup_compiled_tick": ((fast.get("realtime_factor") or 0.0) / stages["realtime_factor"]
+                                       if stages.get("realtime_factor") else None),
     })
     return out
