@@ -190,7 +190,7 @@ class LoopConfig(_Section):
     compiled_tick: bool = Field(True, description="run each tick as one compiled kernel where the rig, estimator, "
                                 "controller and safety are all compiled (the sim rig with the EKF); false: stage by "
                                 "stage from Python, same rows (for comparison, docs/runtime.md)")
-    segment_ticks: int = Field(200, ge=1, le=100000, description="fast pace, compiled tick: most ticks per kernel "
+    segment_ticks: int = Field(1000, ge=1, le=100000, description="fast pace, compiled tick: most ticks per kernel "
                                "call (commands and stop requests are taken between calls), ticks")
 
     @field_validator("cpu_affinity")

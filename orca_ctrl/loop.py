@@ -320,7 +320,7 @@ class ControlLoop:
                  injections: list[Injection] | None = None, clock=None,
                  overrun_log_s: float = 1.0, stats_capacity: int = 1 << 20,
                  commands: deque | None = None, gc_freeze: bool = False, compiled_tick: bool = True,
-                 segment_ticks: int = 200):
+                 segment_ticks: int = 1000):
         if pace not in ("realtime", "fast"):
             raise ValueError(f"pace = {pace!r}: allowed one of: realtime, fast")
         self.rig = rig
