@@ -693,18 +693,18 @@ class ControlLoop:
                         slot += done
                         stats.ticks = tick
                         ring.written = int(ls[TK.L_RING])
-                        stats.max_lateness = ls[TK.L_MAX_LATE]
+                        stats.max_lateness = float(ls[TK.L_MAX_LATE])
                         if done > 1:
                             missed_streak = 0
-                        deadline = ls[TK.L_DEADLINE]
-                        prev_start = ls[TK.L_START]
+                        deadline = float(ls[TK.L_DEADLINE])
+                        prev_start = float(ls[TK.L_START])
                         if segmented:
                             sleep_until(prev_start)       # the virtual clock at the last tick's start
-                        t = ls[TK.L_T]
+                        t = float(ls[TK.L_T])
                         self.t = t
-                        self.u = ls[TK.L_U]
+                        self.u = float(ls[TK.L_U])
                         fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), sample, est.x,
-                                                     ls[TK.L_U_CMD], missed_streak, self._T_inject, est)
+                                                     float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
                         # events in the order of the per-stage tick: a fault before its tick's zone changes
                         last_j = done - 1 if fault and self.armed else done
                         n_chg = int(ls[TK.L_N_CHG])

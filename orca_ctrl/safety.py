@@ -76,13 +76,19 @@ class Safety:
 
     def reset(self) -> None:
         c = self.cfg
-        self._lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
-                              c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
-                              c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
-                              float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
-                              getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05)],
-                             dtype=np.float64)
-        self._st = np.zeros(4)
+        lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
+                        c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
+                        c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
+                        float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
+                        getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05)],
+                       dtype=np.float64)
+        # in place once allocated: the compiled tick holds these arrays across a re-arm
+        if getattr(self, "_lim", None) is None:
+            self._lim = lim
+            self._st = np.zeros(4)
+        else:
+            self._lim[:] = lim
+            self._st[:] = 0.0
         self._st[ST_LAST_T] = np.nan
         self.last_code = F_NONE
         self.detail = ""

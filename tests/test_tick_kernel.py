@@ -171,3 +171,70 @@ def test_kernel_clock_is_perf_counter():
     b = clock_now()
     c = time.perf_counter()
     assert a <= b <= c and math.isfinite(b)
+
+
+class ArmAt:
+    """A command queue that offers one ``arm`` command once the loop time reaches ``at_s``."""
+
+    def __init__(self, at_s):
+        self.at_s = at_s
+        self.loop = None
+        self.sent = False
+
+    def __bool__(self):
+        return not self.sent and self.loop is not None and self.loop.t >= self.at_s
+
+    def popleft(self):
+        self.sent = True
+        return {"kind": "arm"}
+
+    def append(self, item):  # pragma: no cover - the loop only reads
+        raise AssertionError("not used")
+
+
+def _run_with_arm(cfg, compiled, seconds, at_s, segment_ticks=1000):
+    rig = make_sim_rig(cfg)
+    est, ctl = make_estimator(cfg), make_controller(cfg)
+    safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
+    events = EventBus()
+    seen = events.subscribe()
+    cmds = ArmAt(at_s)
+    loop = ControlLoop(rig, est, ctl, safety, SquareReference(cycles=2).ref, pace="fast",
+                       ring=RecordRing(1 << 15), events=events, commands=cmds, compiled_tick=compiled,
+                       segment_ticks=segment_ticks)
+    cmds.loop = loop
+    loop.warm()
+    rig.start()
+    res = loop.run(seconds)
+    evs = [{k: v for k, v in e.items() if k != "wall"} for e in seen]
+    return {"rows": loop.ring.buf[:loop.ring.written].copy(), "events": evs, "res": res, "loop": loop, "rig": rig,
+            "est": est, "ctl": ctl, "safety": safety}
+
+
+def test_rearm_after_a_fault_continues_the_same_in_both_ticks():
+    # overtemp at the first contraction, re-armed at 8 s once cooled: the safety state the
+    # compiled tick holds must be the one Safety resets (streaks, heating time).  Commands are
+    # taken between calls, so one tick per call here makes the arm land on the same tick as
+    # in the stage-by-stage loop (in segments it lands at the next segment's start)
+    cfg = _cfg(safety={"max_T1_C": 70.0})
+    a = _run_with_arm(cfg, True, 16.0, 8.0, segment_ticks=1)
+    b = _run_with_arm(cfg, False, 16.0, 8.0)
+    _assert_same(a, b)
+    kinds = [e["kind"] for e in a["events"]]
+    assert "armed" in kinds and kinds.count("fault") >= 1
+    rows = a["rows"]
+    k_arm = next(i for i, e in enumerate(a["events"]) if e["kind"] == "armed")
+    t_arm = a["events"][k_arm]["t"]
+    after = rows[rows[:, COL["t"]] > t_arm + 0.01]
+    assert after[0, COL["armed"]] == 1.0 and after[:, COL["u"]].max() > 0.0     # heating again
+
+
+def test_in_segments_a_command_waits_for_the_segment_end():
+    cfg = _cfg(safety={"max_T1_C": 70.0})
+    a = _run_with_arm(cfg, True, 16.0, 8.0, segment_ticks=1000)
+    b = _run_with_arm(cfg, False, 16.0, 8.0)
+    t_a = next(e for e in a["events"] if e["kind"] == "armed")["t"]
+    t_b = next(e for e in b["events"] if e["kind"] == "armed")["t"]
+    assert t_b == pytest.approx(8.0, abs=0.005)             # stage by stage: the next tick
+    assert 8.0 <= t_a <= 8.0 + 1000 * 0.005 and t_a > t_b   # segments: the next segment's start
+    assert a["rows"][int(round(t_a / 0.005)), COL["armed"]] == 1.0
