@@ -460,6 +460,71 @@ class ControlLoop:
         self._tick_entry, self._tick_args = entry, args
         return True
 
+    def _segment_length(self, noise_room: int, slots_left: int | None) -> int:
+        """Ticks for the next compiled call on the virtual clock: at most ``segment_ticks``, the
+        run's remaining slots and the rig's noise block, and never more than a lossless
+        consumer (the run log) can take before its queue would drop (it is drained first if full)."""
+        n = min(self.segment_ticks, noise_room)
+        if slots_left is not None:
+            n = min(n, slots_left)
+        ring = self.ring
+        for c in self.backpressure:
+            room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+            if room <= 0:
+                c.flush()
+                room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+            n = min(n, max(room, 1))
+        return n
+
+    def _put_state(self, tick: int, start: float, deadline: float, prev: float, t0: float, t: float) -> None:
+        """The loop's state into the compiled tick's ``ls`` (TK.L_*)."""
+        ls, safety = self._ls, self.safety
+        ls[TK.L_TICK] = tick
+        ls[TK.L_START] = start
+        ls[TK.L_DEADLINE] = deadline
+        ls[TK.L_PREV] = prev
+        ls[TK.L_T0] = t0
+        ls[TK.L_U] = self.u
+        ls[TK.L_ARMED] = 1.0 if self.armed else 0.0
+        ls[TK.L_CODE] = safety.last_code
+        ls[TK.L_ZONE] = self._zone
+        ls[TK.L_CZONE] = self._czone
+        ls[TK.L_SAFETY_TICKS] = safety.checks
+        ls[TK.L_T_OFFSET] = self._T_inject
+        ls[TK.L_MAX_LATE] = self.stats.max_lateness
+        ls[TK.L_RING] = self.ring.written
+        ls[TK.L_T] = t
+
+    def _take_state(self, done: int, missed_streak: int) -> tuple[int, float, float, float]:
+        """Back from the compiled tick after ``done`` ticks: rig, ring, statistics, estimator
+        zone, loop state; then what Python does after a tick -- word and latch a fault and go
+        safe, emit zone changes (in the stage-by-stage tick's order), drain a lossless consumer
+        about to drop.  Returns (next tick, next deadline, last start, last t)."""
+        ls, safety, est, stats, ring = self._ls, self.safety, self.estimator, self.stats, self.ring
+        self.compiled_segments += 1
+        self.rig.lockstep_done(done)
+        tick = int(ls[TK.L_TICK])
+        stats.ticks = tick
+        ring.written = int(ls[TK.L_RING])
+        stats.max_lateness = float(ls[TK.L_MAX_LATE])
+        t = float(ls[TK.L_T])
+        self.t = t
+        self.u = float(ls[TK.L_U])
+        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), self.sample, est.x,
+                                     float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
+        go_safe = bool(fault) and self.armed
+        n_chg = int(ls[TK.L_N_CHG])
+        k = self._emit_changes(0, n_chg, done - 1 if go_safe else done)
+        if go_safe:
+            self._go_safe(tick - 1, t, fault, safety.detail)
+            self._emit_changes(k, n_chg, done)
+        for c in self.backpressure:
+            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
+                c.flush()
+        self._zone = est.zone = int(ls[TK.L_ZONE])
+        self._czone = int(ls[TK.L_CZONE])
+        return tick, float(ls[TK.L_DEADLINE]), float(ls[TK.L_START]), t
+
     def _emit_changes(self, k: int, n: int, before_j: int) -> int:
         """Emit the segment's zone changes k.. (up to n) of ticks before ``before_j``; returns
         the index of the first one not emitted."""
@@ -606,7 +671,7 @@ class ControlLoop:
             self._bind_compiled_tick()
         tick_entry, tick_args = self._tick_entry, self._tick_args
         rig_lockstep = getattr(rig, "lockstep", None)
-        ls, refs, segment = self._ls, self._refs, self.segment_ticks
+        ls, refs = self._ls, self._refs
         # several ticks per call only on the plain virtual clock, whose next tick starts on its
         # deadline by definition (what the kernel assumes); any other clock is asked every tick
         segmented = type(clock) is VirtualClock
@@ -658,66 +723,18 @@ class ControlLoop:
                 if tick_entry is not None and not has_injections and not self._stop:
                     lk = rig_lockstep()
                     if lk is not None:
-                        # the compiled tick: this tick, and in virtual time the next ones too
-                        n = 1
-                        if segmented:
-                            n = min(segment, lk[2])
-                            if n_slots > 0:
-                                n = min(n, n_slots - slot)
-                            for c in backpressure:
-                                room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
-                                if room <= 0:
-                                    c.flush()
-                                    room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
-                                n = min(n, max(room, 1))
-                        ls[TK.L_TICK] = tick
-                        ls[TK.L_START] = start
-                        ls[TK.L_DEADLINE] = deadline
-                        ls[TK.L_PREV] = prev_old
-                        ls[TK.L_T0] = t0
-                        ls[TK.L_U] = self.u
-                        ls[TK.L_ARMED] = 1.0 if self.armed else 0.0
-                        ls[TK.L_CODE] = safety.last_code
-                        ls[TK.L_ZONE] = self._zone
-                        ls[TK.L_CZONE] = self._czone
-                        ls[TK.L_SAFETY_TICKS] = safety.checks
-                        ls[TK.L_T_OFFSET] = self._T_inject
-                        ls[TK.L_MAX_LATE] = stats.max_lateness
-                        ls[TK.L_RING] = ring.written
-                        ls[TK.L_T] = t
+                        # the compiled tick: this tick, and on the virtual clock the next ones too
+                        n = self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None) if segmented else 1
+                        self._put_state(tick, start, deadline, prev_old, t0, t)
                         self._segment_refs(n, start, deadline, t0)
                         done = tick_entry(n, late, missed_streak, ls, refs, *tick_args)
-                        self.compiled_segments += 1
-                        rig.lockstep_done(done)
-                        tick = int(ls[TK.L_TICK])
-                        slot += done
-                        stats.ticks = tick
-                        ring.written = int(ls[TK.L_RING])
-                        stats.max_lateness = float(ls[TK.L_MAX_LATE])
                         if done > 1:
                             missed_streak = 0
-                        deadline = float(ls[TK.L_DEADLINE])
-                        prev_start = float(ls[TK.L_START])
+                        tick, deadline, prev_start, t = self._take_state(done, missed_streak)
+                        slot += done
                         if segmented:
                             sleep_until(prev_start)       # the virtual clock at the last tick's start
-                        t = float(ls[TK.L_T])
-                        self.t = t
-                        self.u = float(ls[TK.L_U])
-                        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), sample, est.x,
-                                                     float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
-                        # events in the order of the per-stage tick: a fault before its tick's zone changes
-                        last_j = done - 1 if fault and self.armed else done
-                        n_chg = int(ls[TK.L_N_CHG])
-                        k_chg = self._emit_changes(0, n_chg, last_j)
-                        if fault and self.armed:
-                            self._go_safe(tick - 1, t, fault, safety.detail)
-                            self._emit_changes(k_chg, n_chg, done)
-                        for c in backpressure:
-                            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
-                                c.flush()
-                        self._zone = est.zone = int(ls[TK.L_ZONE])
-                        self._czone = int(ls[TK.L_CZONE])
-                        if done == 1:
+                        else:
                             # one tick per call (real time): its compute includes the loop's own
                             # Python around the kernel, as the stage-by-stage tick's does
                             comp_arr[(tick - 1) % cap] = perf() - t0_perf
