@@ -238,3 +238,25 @@ def test_in_segments_a_command_waits_for_the_segment_end():
     assert t_b == pytest.approx(8.0, abs=0.005)             # stage by stage: the next tick
     assert 8.0 <= t_a <= 8.0 + 1000 * 0.005 and t_a > t_b   # segments: the next segment's start
     assert a["rows"][int(round(t_a / 0.005)), COL["armed"]] == 1.0
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(controller=st.sampled_from(["spi", "vpi"]), drive=st.sampled_from(["voltage", "current"]),
+       measurement=st.sampled_from(["strain", "resistance"]), noise=st.sampled_from([0.0, 5e-5, 1e-3]),
+       delay=st.integers(0, 3), h_factor=st.sampled_from([0.5, 1.0, 2.0]), seed=st.integers(0, 2**32 - 1),
+       segment=st.sampled_from([1, 7, 1000]))
+def test_compiled_tick_equals_stage_tick_across_configurations(controller, drive, measurement, noise, delay,
+                                                               h_factor, seed, segment):
+    cfg = config_from_dict({"loop": {"pace": "fast"},
+                            "plant": {"model": "lumped", "noise_strain_std": noise, "delay_ticks": delay,
+                                      "seed": seed, "mismatch": {"h_factor": h_factor}},
+                            "controller": {"kind": controller, "drive": drive},
+                            "estimator": {"measurement": measurement}})
+    a = _run(cfg, compiled=True, seconds=6.0, segment_ticks=segment)
+    b = _run(cfg, compiled=False, seconds=6.0)
+    assert a["loop"].compiled_segments > 0
+    _assert_same(a, b)
