@@ -25,3 +25,13 @@ def test_systemd_unit_runs_the_service_and_stops_with_sigterm():
     unit = (DEPLOY / "orca-ctrl.service").read_text()
     assert "ExecStart=" in unit and "orca-ctrl run" in unit
     assert "KillSignal=SIGTERM" in unit or "KillSignal" not in unit     # default is SIGTERM
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    block = readme.split("Set up and run the tests:", 1)[1]
+    cmd = next(line.strip() for line in block.splitlines() if line.strip())
+    ci = [ln.strip() for ln in (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+          if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
+    assert ci == [cmd]
