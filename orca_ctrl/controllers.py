@@ -359,7 +359,10 @@ class CompiledController:
         return self._kernel
 
     def compiled_stage(self) -> tuple | None:
-        """(cp, cs) of ``controller_update`` for the compiled tick (orca_ctrl.tick_kernel)."""
+        """(cp, cs) of ``controller_update`` for the compiled tick (orca_ctrl.tick_kernel); None
+        if ``update`` is wrapped or overridden (the stage-by-stage tick then runs it)."""
+        if "update" in vars(self) or type(self).update is not CompiledController.update:
+            return None
         return (self.cp, self.cs) if self._kernel is controller_update else None
 
     @property

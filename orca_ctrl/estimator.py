@@ -244,7 +244,10 @@ class EKFEstimator:
 
     def compiled_stage(self) -> tuple | None:
         """The arrays of ``ekf_update`` for the compiled tick (orca_ctrl.tick_kernel), which
-        sets ``zone`` afterwards; None if this filter's kernel is another one."""
+        sets ``zone`` afterwards; None if this filter's kernel is another one or ``update`` is
+        wrapped or overridden (the stage-by-stage tick then runs it)."""
+        if "update" in vars(self) or type(self).update is not EKFEstimator.update:
+            return None
         return self._args if self._kernel is E.ekf_update else None
 
     def is_spd(self) -> bool:

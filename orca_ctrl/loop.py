@@ -70,6 +70,10 @@ class RecordRing:
         self.capacity = int(capacity)
         self.buf = np.full((self.capacity, N_COLS), np.nan)
         self.written = 0
+        # rows up to here may already be overwritten: the compiled tick writes a whole segment
+        # before ``written`` moves, and a consumer can run between the two (at the GIL hand-over
+        # after the kernel returns)
+        self.claimed = 0
 
     def slot(self) -> np.ndarray:
         return self.buf[self.written % self.capacity]
@@ -103,7 +107,7 @@ class RingCursor:
         idx = np.arange(self.pos, end) % r.capacity
         rows = r.buf[idx]
         # Rows overwritten during the copy (producer lapped us) are unreliable.
-        safe_from = r.written - r.capacity
+        safe_from = max(r.written, r.claimed) - r.capacity
         if safe_from > self.pos:
             cut = min(safe_from - self.pos, n)
             self.dropped += cut
@@ -311,7 +315,9 @@ class LoopResult:
 class ControlLoop:
     """Owns the rig, estimator, controller and safety for one run.
 
-    ``ref`` is a callable t -> reference; ``ring`` receives one row per tick.
+    ``ref`` is a callable t -> reference, a pure function of t (the compiled tick evaluates a
+    segment's references ahead, and again after a segment ended early); ``ring`` receives one
+    row per tick.
     """
 
     def __init__(self, rig, estimator, controller, safety: Safety, ref: Callable[[float], float],
@@ -350,6 +356,7 @@ class ControlLoop:
         self._tick_entry = None
         self._tick_args: tuple = ()
         self.compiled_segments = 0                   # calls of the compiled tick (0: stage by stage)
+        self._ref_many = None
         self.wall_s = 0.0                            # wall time of the last run's ticks
         self.sample = new_sample()
         self.truth = np.full(N_X, np.nan)
@@ -435,7 +442,9 @@ class ControlLoop:
         (``compiled_stage``) and :class:`Safety`.  Else (an instrument rig, the pass-through
         estimator, a test double) the tick runs stage by stage.  Returns whether it is bound."""
         self._tick_entry = None
-        if not self.compiled_tick or not isinstance(self.safety, Safety):
+        sf = self.safety
+        if (not self.compiled_tick or not isinstance(sf, Safety) or "check" in vars(sf)
+                or type(sf).check is not Safety.check):
             return False
         lock = getattr(self.rig, "lockstep", None)
         view = getattr(self.rig, "truth_view", None)
@@ -443,7 +452,7 @@ class ControlLoop:
         c_stage = getattr(self.controller, "compiled_stage", None)
         if not all(callable(f) for f in (lock, view, e_stage, c_stage)):
             return False
-        rig_part, est_part, ctl_part, truth = lock(), e_stage(), c_stage(), view()
+        rig_part, est_part, ctl_part, truth = lock(binding=True), e_stage(), c_stage(), view()
         if rig_part is None or est_part is None or ctl_part is None or truth is None:
             return False
         io, rig_arrays, _room = rig_part
@@ -510,6 +519,7 @@ class ControlLoop:
         t = float(ls[TK.L_T])
         self.t = t
         self.u = float(ls[TK.L_U])
+        est.zone = int(ls[TK.L_ZONE])        # before the fault is worded: its stats() name the zone
         fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), self.sample, est.x,
                                      float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
         go_safe = bool(fault) and self.armed
@@ -518,10 +528,11 @@ class ControlLoop:
         if go_safe:
             self._go_safe(tick - 1, t, fault, safety.detail)
             self._emit_changes(k, n_chg, done)
-        for c in self.backpressure:
+        # fast pace only, as in the stage-by-stage tick: in real time the ring drops and counts
+        for c in (self.backpressure if self.clock.virtual else ()):
             if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
                 c.flush()
-        self._zone = est.zone = int(ls[TK.L_ZONE])
+        self._zone = est.zone
         self._czone = int(ls[TK.L_CZONE])
         return tick, float(ls[TK.L_DEADLINE]), float(ls[TK.L_START]), t
 
@@ -536,6 +547,18 @@ class ControlLoop:
             k += 1
         return k
 
+    def _find_ref_many(self):
+        """The protocol's vectorised ``ref_array`` where ``ref_fn`` is its ``ref`` and both come
+        from the same class (a subclass overriding only ``ref`` must not get its parent's
+        ``ref_array``); else None (``ref_fn`` is called tick by tick)."""
+        obj = getattr(self.ref_fn, "__self__", None)
+        if obj is None or getattr(self.ref_fn, "__name__", "") != "ref":
+            return None
+        for klass in type(obj).__mro__:
+            if "ref" in vars(klass):
+                return getattr(obj, "ref_array") if "ref_array" in vars(klass) else None
+        return None
+
     def _segment_refs(self, n: int, start: float, deadline: float, t0: float) -> None:
         """``self._refs[:n]``: the reference at each tick of the segment, as ref(t) gives it."""
         refs = self._refs
@@ -544,7 +567,7 @@ class ControlLoop:
             return
         ts = self._ts
         TK.segment_times(n, start, deadline, self.period, t0, ts)
-        many = getattr(getattr(self.ref_fn, "__self__", None), "ref_array", None)
+        many = self._ref_many
         if many is not None and n > 1:
             refs[:n] = many(ts[:n])
         else:
@@ -672,6 +695,7 @@ class ControlLoop:
         tick_entry, tick_args = self._tick_entry, self._tick_args
         rig_lockstep = getattr(rig, "lockstep", None)
         ls, refs = self._ls, self._refs
+        self._ref_many = self._find_ref_many()
         # several ticks per call only on the plain virtual clock, whose next tick starts on its
         # deadline by definition (what the kernel assumes); any other clock is asked every tick
         segmented = type(clock) is VirtualClock
@@ -727,6 +751,7 @@ class ControlLoop:
                         n = self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None) if segmented else 1
                         self._put_state(tick, start, deadline, prev_old, t0, t)
                         self._segment_refs(n, start, deadline, t0)
+                        ring.claimed = ring.written + n
                         done = tick_entry(n, late, missed_streak, ls, refs, *tick_args)
                         if done > 1:
                             missed_streak = 0
@@ -830,6 +855,10 @@ class ControlLoop:
                 deadline += period
         finally:
             self.wall_s = perf() - wall0
+            if self._stop and self.armed:
+                # the stop request arrived after the last tick began (between two ticks, or during
+                # a compiled segment): the safe state is taken, recorded and published here
+                self._go_safe(tick, self.t, F_SIGNAL, self.stop_reason)
             # On exit by any path: output off.
             try:
                 rig.safe_state()

@@ -38,7 +38,9 @@ from sim_plant.rig import IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_SAFE, IO_
 def monotonic_s(typingctx):
     """CLOCK_MONOTONIC in seconds, from compiled code (~20 ns): the clock behind
     ``time.perf_counter`` on Linux, so kernel and Python timings compare directly.
-    ``clock_gettime`` is resolved by name when the code is loaded, so it caches."""
+    ``clock_gettime`` is resolved by name when the code is loaded, so it caches.  Linux
+    (CLOCK_MONOTONIC = 1, 64-bit timespec): the service's platform; its return code is not
+    checked (it cannot fail for a valid clock id and pointer)."""
 
     def codegen(context, builder, sig, args):
         i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()

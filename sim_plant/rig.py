@@ -237,16 +237,24 @@ class SimRig:
         self.steps += 1
 
     # -- the compiled tick's view (orca_ctrl.tick_kernel) ------------------------------
-    def lockstep(self) -> tuple[np.ndarray, tuple, int] | None:
+    def lockstep(self, binding: bool = False) -> tuple[np.ndarray, tuple, int] | None:
         """(io, kernel arrays, ticks available) for the compiled tick, or None where read and
         advance are not the compiled WirePlant ones (another plant, an overridden step, before
-        ``warm``, an injected fault).  ``io`` (IO_*) carries this rig's state into the kernel;
+        ``warm``, an injected fault, read/write/advance wrapped or overridden).  ``io`` (IO_*) carries this rig's state into the kernel;
         hand it back with :meth:`lockstep_done`.  Ticks available: draws left in the noise
-        block (a segment must not run past it)."""
-        if self._advance_ep is None or self._read_ep is None or self._injected or not self.started:
+        block (a segment must not run past it).  ``binding``: only to bind the kernel (before
+        ``start``): no noise is drawn, the state is not to be stepped."""
+        if self._advance_ep is None or self._read_ep is None or self._injected:
             return None
-        if self._noise_i >= _NOISE_BLOCK:
-            self._refill()
+        cls = type(self)
+        if any(name in vars(self) for name in ("read", "write", "advance")) or not (
+                cls.read is SimRig.read and cls.write is SimRig.write and cls.advance is SimRig.advance):
+            return None      # a wrapped or overridden read/write/advance: the stage-by-stage tick runs it
+        if not binding:
+            if not self.started:
+                return None
+            if self._noise_i >= _NOISE_BLOCK:
+                self._refill()
         io = self._io
         io[IO_U] = self.u
         io[IO_SAFE] = 1.0 if self.safe else 0.0
@@ -255,13 +263,13 @@ class SimRig:
         io[IO_AGE] = self._age
         io[IO_N_HIST] = self._n_hist
         io[IO_STEPS] = 0.0
-        return io, (self._rs, *self._advance_args), _NOISE_BLOCK - self._noise_i
+        return io, (self._rs, *self._advance_args), max(_NOISE_BLOCK - self._noise_i, 0)
 
     def lockstep_done(self, ticks: int) -> None:
         """Take back the state the compiled tick advanced over ``ticks`` ticks."""
         io = self._io
         self.u = float(io[IO_U])
-        self.safe = io[IO_SAFE] != 0.0
+        self.safe = bool(io[IO_SAFE] != 0.0)
         self._noise_i = int(io[IO_NOISE_I])
         self.steps += int(io[IO_STEPS])
         self.reads += ticks

@@ -260,3 +260,118 @@ def test_compiled_tick_equals_stage_tick_across_configurations(controller, drive
     b = _run(cfg, compiled=False, seconds=6.0)
     assert a["loop"].compiled_segments > 0
     _assert_same(a, b)
+
+
+def _loop(cfg, compiled=True, ring=4096, clock=None, segment_ticks=1000, warm=True):
+    rig = make_sim_rig(cfg)
+    est, ctl = make_estimator(cfg), make_controller(cfg)
+    events = EventBus()
+    seen = events.subscribe()
+    loop = ControlLoop(rig, est, ctl, Safety(cfg.safety, u_max=cfg.controller.V_sat), SquareReference().ref,
+                       pace="fast", ring=RecordRing(ring), events=events, clock=clock, compiled_tick=compiled,
+                       segment_ticks=segment_ticks)
+    if warm:
+        loop.warm()
+    return loop, rig, seen
+
+
+def test_a_consumer_between_the_kernel_and_the_ring_update_never_gets_overwritten_rows():
+    # a 512-row ring, 300-tick segments and a consumer that reads every other segment: right
+    # after the kernel returns (at the GIL hand-over), before ``written`` moves, 88 of the 300
+    # rows it has not read are already overwritten; it must drop them, not take later ticks'
+    # rows for earlier ones (and keep the 212 intact ones)
+    loop, rig, _ = _loop(_cfg(), ring=512, segment_ticks=300)
+    cur = loop.ring.consumer(512)
+    seen_types, checked = [], []
+    done_orig = rig.lockstep_done
+
+    def lockstep_done(ticks):
+        if len(seen_types) % 2 == 0:
+            done_orig(ticks)
+            seen_types.append(type(rig.safe))
+            return
+        rows = cur.take()
+        end = cur.pos
+        np.testing.assert_array_equal(rows[:, COL["tick"]], np.arange(end - len(rows), end))
+        checked.append(len(rows))
+        done_orig(ticks)
+        seen_types.append(type(rig.safe))
+
+    rig.lockstep_done = lockstep_done
+    rig.start()
+    loop.run(20.0)
+    assert loop.compiled_segments >= 10 and min(checked) > 0 and cur.dropped > 0
+    assert 212 in checked
+    assert set(seen_types) == {bool}          # the rig's health stays JSON-ready mid-run
+
+
+class FakeWall(VirtualClock):
+    """A wall-clock stand-in (virtual = False) that never really sleeps."""
+
+    virtual = False
+
+
+class Lossless:
+    """A lossless consumer as the run log is: drained inline by the fast pace only."""
+
+    def __init__(self, ring):
+        self.cursor = ring.consumer(32)
+        self.flushes = 0
+
+    def flush(self):
+        self.flushes += 1
+        self.cursor.take()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_in_real_time_the_loop_thread_never_writes_the_log(compiled):
+    loop, rig, _ = _loop(_cfg(), compiled=compiled, clock=FakeWall())
+    c = Lossless(loop.ring)
+    loop.backpressure.append(c)
+    rig.start()
+    loop.run(2.0)
+    assert (loop.compiled_segments > 0) == compiled
+    assert c.flushes == 0 and c.cursor.pos == 0     # left to its own thread; the ring drops instead
+
+
+def test_divergence_fault_is_worded_with_the_zone_of_its_tick():
+    cfg = _cfg()
+    runs = []
+    for compiled in (True, False):
+        rig = make_sim_rig(cfg)
+        est, ctl = make_estimator(cfg), make_controller(cfg)
+        from orca_ctrl import ekf as E
+
+        est.c[E.C_NIS_DIVERGE] = 0.5          # a healthy filter's NIS average trips this soon
+        loop = ControlLoop(rig, est, ctl, Safety(cfg.safety, u_max=2.0), SquareReference().ref, pace="fast",
+                           ring=RecordRing(1 << 14), compiled_tick=compiled)
+        loop.warm()
+        rig.start()
+        res = loop.run(5.0)
+        runs.append(res.faults)
+    a, b = runs
+    assert a and a[0]["fault"] == "estimator_diverged" and a == b
+
+
+def test_warm_binds_the_compiled_tick_before_the_rig_starts():
+    loop, rig, _ = _loop(_cfg())
+    assert loop._tick_entry is not None        # compiled (or loaded) in warm(), not in run()
+
+
+def test_a_stop_request_between_segments_is_recorded_as_the_safe_state():
+    loop, rig, seen = _loop(_cfg())
+    done_orig = rig.lockstep_done
+    calls = []
+
+    def lockstep_done(ticks):
+        done_orig(ticks)
+        calls.append(ticks)
+        if len(calls) == 2:
+            loop.request_stop("SIGTERM")       # as the signal handler does, between bytecodes
+
+    rig.lockstep_done = lockstep_done
+    rig.start()
+    res = loop.run(30.0)
+    kinds = [e["kind"] for e in seen]
+    assert "stop_requested" in kinds and "safe_state" in kinds
+    assert res.safe_state["reached"] and res.stop_reason == "SIGTERM" and rig.safe and rig.u == 0.0

@@ -62,6 +62,8 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
     """
     if not (1.0 <= duration_s <= 3600.0):
         raise ValueError(f"duration_s = {duration_s}: allowed range [1, 3600] s")
+    if not (1 <= fast_repeats <= 100):
+        raise ValueError(f"fast_repeats = {fast_repeats}: allowed range [1, 100]")
     base: dict = {"plant": {"model": "lumped"}, "run": {"scene": "wire-track"}}
     if sched_fifo is not None:
         base["loop"] = {"sched_fifo": sched_fifo}
