@@ -10,13 +10,15 @@ from Python pays ~0.4 µs per compiled call (argument unboxing, ~40 ns an array)
 1 000x asked; the maths of a tick is ~3 µs.
 
 The kernel calls the very kernels the per-stage tick calls (``ekf_update``,
-``controller_update``, the safety ``_check_kernel``, the sim rig's read and advance,
+``controller_update``, the safety ``check_kernel``, the sim rig's read and advance,
 ``record_row``) in the same order with the same arguments, so the two give the same
 rows bit for bit (tests/test_tick_kernel.py); only the stage timings differ, taken here
 from CLOCK_MONOTONIC -- the clock of ``time.perf_counter`` -- without the Python calls.
 
 A segment ends early after a tick with a fault (the loop words it and goes safe or
-records it); zone changes are listed in ``chg`` for the loop to emit as events.
+records it); zone changes are listed in ``chg`` for the loop to emit as events.  The
+GIL is held throughout (no ``nogil``): ring readers and the run log see the loop's
+arrays only between calls (``RecordRing.claimed`` covers the rows a call wrote).
 """
 from __future__ import annotations
 
@@ -27,11 +29,12 @@ from numba.extending import intrinsic
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.controllers import CS_CZ, controller_update
-from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
+from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
 from sim_plant.physics.jit import kernel
-from sim_plant.rig import IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_SAFE, IO_STEPS, IO_U, advance_kernel, read_kernel
+from sim_plant.rig import (IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_SAFE, IO_STEPS, IO_U, advance_kernel,
+                           read_kernel)
 
 
 @intrinsic
@@ -120,6 +123,7 @@ N_L = 20
 C_J, C_T, C_KIND, C_NEW, C_PREV = range(5)
 CHG_ZONE = 0
 CHG_CONTROLLER_ZONE = 1
+
 
 @kernel
 def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
