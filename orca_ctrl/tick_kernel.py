@@ -33,8 +33,8 @@ from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
 from sim_plant.physics.jit import kernel
-from sim_plant.rig import (IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_SAFE, IO_STEPS, IO_U, advance_kernel,
-                           read_kernel)
+from sim_plant.rig import (IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_PERIOD, IO_SAFE, IO_STEPS, IO_U,
+                           advance_kernel, read_kernel)
 
 
 @intrinsic
@@ -204,8 +204,8 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
         w4 = monotonic_s()
         # write and advance
         io[IO_U] = 0.0 if io[IO_SAFE] != 0.0 else u
-        io[IO_STEPS] += advance_kernel(io[IO_U], t, io[IO_ORIGIN], drive, plant_dt, model, T, s, q, n_wire,
-                                       faces, halves, vol, work, pp)
+        io[IO_STEPS] += advance_kernel(io[IO_U], t, io[IO_ORIGIN], io[IO_PERIOD], drive, plant_dt, model, T, s, q,
+                                       n_wire, faces, halves, vol, work, pp)
         u_prev = u
         w5 = monotonic_s()
         # record

@@ -31,20 +31,26 @@ R_HIST = R_TRUTH + 8
 # the rig's mutable state as the compiled tick (orca_ctrl.tick_kernel) sees it, float64:
 # the output the plant sees (0 while safe), the safe flag, the plant time at start, the
 # next noise draw, the sample age, the delay-line length, plant steps taken in the call
-IO_U, IO_SAFE, IO_ORIGIN, IO_NOISE_I, IO_AGE, IO_N_HIST, IO_STEPS = range(7)
-N_IO = 7
+IO_U, IO_SAFE, IO_ORIGIN, IO_NOISE_I, IO_AGE, IO_N_HIST, IO_STEPS, IO_PERIOD = range(8)
+N_IO = 8
 
 
 class SimRig:
     kind = "sim"
 
     def __init__(self, plant, noise_strain_std: float = 0.0, delay_ticks: int = 0, seed: int = 0,
-                 T0: float = 25.0, drive: int | None = None):
+                 T0: float = 25.0, drive: int | None = None, period_s: float | None = None):
+        """``period_s``: the loop's tick period (default: the plant's step).  ``advance`` brings
+        the plant to the next tick's time, so the plant keeps the loop's time whatever the
+        ratio of the two (a 1 kHz loop over a 5 ms plant steps it every fifth tick)."""
         if noise_strain_std < 0.0 or not math.isfinite(noise_strain_std):
             raise ValueError(f"noise_strain_std = {noise_strain_std!r}: allowed range [0, inf)")
         if delay_ticks < 0:
             raise ValueError(f"delay_ticks = {delay_ticks!r}: allowed range [0, inf)")
         self.plant = plant
+        self.period_s = float(plant.dt if period_s is None else period_s)
+        if not (self.period_s > 0.0 and math.isfinite(self.period_s)):
+            raise ValueError(f"period_s = {period_s!r}: allowed range (0, inf) s")
         self.noise_strain_std = float(noise_strain_std)
         self.delay_ticks = int(delay_ticks)
         self.seed = seed
@@ -120,7 +126,7 @@ class SimRig:
             # the plant's own arrays (fixed for its lifetime: reset writes into them)
             self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
                                   p.vol, p.work, p.p)
-            self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, *self._advance_args)
+            self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, 0.0, *self._advance_args)
 
     def arm(self) -> None:
         self.safe = False
@@ -168,13 +174,6 @@ class SimRig:
         self._noise_i += 1
         return v
 
-    def _catch_up(self, t: float) -> None:
-        p = self.plant
-        half = 0.5 * p.dt
-        u = self.u
-        while p.t - self._t_origin < t - half:
-            p.step(u)
-            self.steps += 1
 
     def _bind_read(self, out: np.ndarray):
         """The read kernel for ``out``: its entry point once ``out`` is known to be the sample
@@ -230,11 +229,17 @@ class SimRig:
         if self._advance_ep is not None:
             # WirePlant: catch-up and step in one compiled call (the Python catch-up test and
             # plant.step's 13-argument dispatch cost more than the lumped step itself)
-            self.steps += self._advance_ep(self.u, t, self._t_origin, *self._advance_args)
+            self.steps += self._advance_ep(self.u, t, self._t_origin, self.period_s, *self._advance_args)
             return
-        self._catch_up(t)
-        self.plant.step(self.u)
-        self.steps += 1
+        # the command held (zero-order hold) until the plant reaches the next tick's time,
+        # within half a plant step: a late tick is caught up, a plant step longer than the
+        # period is taken only on the ticks where it falls due
+        p = self.plant
+        target = t + self.period_s - 0.5 * p.dt
+        u = self.u
+        while p.t - self._t_origin < target:
+            p.step(u)
+            self.steps += 1
 
     # -- the compiled tick's view (orca_ctrl.tick_kernel) ------------------------------
     def lockstep(self, binding: bool = False) -> tuple[np.ndarray, tuple, int] | None:
@@ -263,6 +268,7 @@ class SimRig:
         io[IO_AGE] = self._age
         io[IO_N_HIST] = self._n_hist
         io[IO_STEPS] = 0.0
+        io[IO_PERIOD] = self.period_s
         return io, (self._rs, *self._advance_args), max(_NOISE_BLOCK - self._noise_i, 0)
 
     def lockstep_done(self, ticks: int) -> None:
@@ -294,6 +300,7 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
         plant = make_plant(cfg)
     p = cfg.plant
     return SimRig(plant, noise_strain_std=p.noise_strain_std, delay_ticks=p.delay_ticks, seed=p.seed,
+                  period_s=1.0 / cfg.loop.rate_hz,
                   T0=p.T0_C)
 
 
@@ -337,15 +344,15 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
 
 
 @kernel
-def advance_kernel(u, t, origin, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p):  # pragma: no cover
-    """SimRig.advance for a WirePlant: catch the plant up to loop time ``t`` with ``u`` held
-    (zero-order hold, as ``_catch_up``), then one step; returns the steps taken."""
-    n = 1
-    half = 0.5 * dt
-    while q[_Q_T] - origin < t - half:
+def advance_kernel(u, t, origin, period, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work,
+                   p):  # pragma: no cover
+    """SimRig.advance for a WirePlant: ``u`` held (zero-order hold) until the plant reaches the
+    next tick's time ``t + period`` within half a plant step ``dt``; returns the steps taken."""
+    n = 0
+    target = t + period - 0.5 * dt
+    while q[_Q_T] - origin < target:
         _plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
         n += 1
-    _plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
     return n
 
 

@@ -375,3 +375,37 @@ def test_a_stop_request_between_segments_is_recorded_as_the_safe_state():
     kinds = [e["kind"] for e in seen]
     assert "stop_requested" in kinds and "safe_state" in kinds
     assert res.safe_state["reached"] and res.stop_reason == "SIGTERM" and rig.safe and rig.u == 0.0
+
+
+@pytest.mark.parametrize("rate, plant_dt", [(1000.0, 0.005), (50.0, 0.005), (200.0, 0.001), (200.0, 0.005)])
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_plant_keeps_the_loop_time_whatever_the_rate(rate, plant_dt, compiled):
+    # a 1 kHz loop over a 5 ms plant steps it every fifth tick; a 50 Hz loop four times a tick:
+    # after each tick the plant stands at the next tick's time (it used to run one plant step
+    # per tick whatever the rate: five times too fast at 1 kHz)
+    cfg = config_from_dict({"loop": {"pace": "fast", "rate_hz": rate, "compiled_tick": compiled},
+                            "plant": {"dt_s": plant_dt}, "telemetry": {"enabled": False},
+                            "logging": {"enabled": False}})
+    s = run_service(cfg, duration_s=3.0, install_signals=False)
+    assert s["ticks"] == round(3.0 * rate)
+    assert s["rig"]["plant_t_s"] == pytest.approx(3.0, abs=0.5 * plant_dt + 1e-9)
+    assert s["rig"]["steps"] == round(3.0 / plant_dt)
+    assert (s["tick"] == "compiled") == compiled
+
+
+def test_a_fast_loop_over_a_slow_plant_gives_the_same_rows_in_both_ticks():
+    cfg = _cfg(loop={"rate_hz": 1000.0})
+    rig_a, rig_b = make_sim_rig(cfg), make_sim_rig(cfg)
+    assert rig_a.period_s == 0.001
+    runs = []
+    for rig, compiled in ((rig_a, True), (rig_b, False)):
+        loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
+                           SquareReference(cycles=1).ref, rate_hz=1000.0, pace="fast", ring=RecordRing(1 << 14),
+                           compiled_tick=compiled)
+        loop.warm()
+        rig.start()
+        loop.run(8.0)
+        runs.append(loop.ring.buf[:loop.ring.written].copy())
+    np.testing.assert_array_equal(runs[0][:, SAME], runs[1][:, SAME])
+    eps = runs[0][:, COL["true_eps"]]
+    assert eps[1500:2000].mean() == pytest.approx(0.01, abs=0.003)     # tracked the 1 % step at 1 kHz
