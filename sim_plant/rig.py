@@ -82,7 +82,7 @@ class SimRig:
         self._injected = False
         self._ps = getattr(plant, "s", None)
         self._pq = getattr(plant, "q", None)
-        self._age = self.delay_ticks * float(plant.dt)
+        self._age = self.delay_ticks * self.period_s   # the delay line moves one entry a read (a tick)
         self._read_out = None            # the sample buffer the read entry point is bound to
         self._read_ep = None
         self._advance_ep = None
@@ -205,7 +205,7 @@ class SimRig:
             if self._noise_i >= len(self._noise):
                 self._refill()
             read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan,
-                         self.delay_ticks * self.plant.dt, self._n_hist)
+                         self._age, self._n_hist)
             self._noise_i += 1
             return
         p = self.plant
@@ -217,7 +217,7 @@ class SimRig:
         out[S_STRAIN] = math.nan if self._nan else eps_delayed + self._noise_draw()
         out[S_V] = p.V
         out[S_I] = p.I
-        out[S_AGE] = self.delay_ticks * p.dt
+        out[S_AGE] = self._age
         out[S_VALID] = 1.0
         self._frozen[:] = out
         p.truth(self._truth)
