@@ -71,7 +71,7 @@ class EstimatorConfig(_Section):
     kind: Literal["ekf", "passthrough"] = Field("ekf", description="estimator kind (falls back to passthrough if absent)")
     Q_diag: list[float] | None = Field(
         None, min_length=8, max_length=8,
-        description="process noise covariance diagonal, state units² per step (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
+        description="process noise covariance diagonal, state units² per 5 ms (the filter scales it with the loop period) (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
                     "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)")
     measurement: Literal["strain", "resistance", "force"] = Field(
         "strain", description="what the filter reads: strain (S_STRAIN, a strain sensor: sim rig, HIL twin), "

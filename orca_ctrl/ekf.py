@@ -144,8 +144,14 @@ K_DIVERGED = 10      # 1.0 while unhealthy (non-finite, P not positive, NIS aver
 K_DIVERGED_TICKS = 11
 K_INNOV = 12         # last innovation
 K_ZONE = 13          # zone used by the last prediction
-K_BAD_DT = 14        # ticks skipped for a period outside (0, 1) s
+K_BAD_DT = 14        # ticks skipped for a period outside (0, DT_MAX] s
 N_K = 15
+
+# s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
+# tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
+DT_MAX = 2.0
+# s, the period the process noise Q (W[W_Q]) is given for
+DT_Q = 0.005
 
 
 @inline_kernel
@@ -259,8 +265,8 @@ def symmetrise(W, r0):
 
 
 @kernel
-def cov_predict(W):
-    """P <- F P F' + diag(Q), symmetrised (generic: any F in W[W_F]).  Only the
+def cov_predict(W, q_scale):
+    """P <- F P F' + q_scale diag(Q), symmetrised (generic: any F in W[W_F]).  Only the
     upper triangle of A F' is formed (P is symmetric by construction), and a zero
     entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
     n = N_X
@@ -279,7 +285,7 @@ def cov_predict(W):
                 acc += W[W_A + i, l] * W[W_F + j, l]
             W[W_P + i, j] = acc
             W[W_P + j, i] = acc
-        W[W_P + i, i] += W[W_Q, i]
+        W[W_P + i, i] += W[W_Q, i] * q_scale
 
 
 @kernel
@@ -462,7 +468,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     applied during the last period), correct with ``sample`` (drivers S_* slots)."""
     k[K_UPDATES] += 1.0
     x = W[W_X]
-    if not (dt > 0.0 and dt < 1.0):
+    if not (dt > 0.0 and dt <= DT_MAX):
         # a non-positive or absurd period would poison f (rates divide by dt): skip the
         # tick, counted; the estimate and covariance are left as they were
         k[K_BAD_DT] += 1.0
@@ -479,7 +485,9 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     copy_row(S, S_PERSIST, S_BASE)
     for i in range(N_X):
         x[i] = W[W_XB, i]
-    cov_predict(W)
+    # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
+    # scales with the period (exactly 1 at 200 Hz)
+    cov_predict(W, dt / DT_Q)
     # correct
     kind = int(c[C_KIND])
     st = read_measurement(kind, sample, c, W[W_T])

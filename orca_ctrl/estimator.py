@@ -64,7 +64,7 @@ class EKFSettings(BaseModel):
         "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE")
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the input u")
     Q_diag: tuple[float, ...] | None = Field(None, min_length=8, max_length=8,
-                                             description="process noise per step, state units^2 (T1,T2,xi_S,xi_T,eps,"
+                                             description="process noise per 5 ms (scaled with the period), state units^2 (T1,T2,xi_S,xi_T,eps,"
                                              "R_el,sigma,h); None: the measurement kind's default (DEFAULT_Q)")
     P0_diag: tuple[float, ...] = Field(DEFAULT_P0, min_length=8, max_length=8,
                                        description="initial covariance diagonal, state units^2")

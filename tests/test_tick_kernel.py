@@ -409,3 +409,27 @@ def test_a_fast_loop_over_a_slow_plant_gives_the_same_rows_in_both_ticks():
     np.testing.assert_array_equal(runs[0][:, SAME], runs[1][:, SAME])
     eps = runs[0][:, COL["true_eps"]]
     assert eps[1500:2000].mean() == pytest.approx(0.01, abs=0.003)     # tracked the 1 % step at 1 kHz
+
+
+@pytest.mark.parametrize("rate", [20.0, 2000.0])
+def test_the_service_tracks_at_the_extremes_of_the_loop_rate(rate):
+    # the filter's Q is given per 5 ms and scales with the period: with a per-tick Q the filter
+    # diverged at 20 Hz (too little process noise per second) and drove the wire into the T1
+    # limit at 2 kHz (ten times too much)
+    cfg = config_from_dict({"loop": {"pace": "fast", "rate_hz": rate}, "telemetry": {"enabled": False},
+                            "logging": {"enabled": False}})
+    rig = make_sim_rig(cfg)
+    loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
+                       SquareReference().ref, rate_hz=rate, pace="fast", ring=RecordRing(1 << 17))
+    loop.warm()
+    rig.start()
+    res = loop.run(60.0)
+    assert not res.faults and not loop.estimator.stats()["diverged"]
+    rows = loop.ring.buf[:loop.ring.written]
+    t, eps, ref = rows[:, COL["t"]], rows[:, COL["true_eps"]], rows[:, COL["ref"]]
+    for lo, hi in ((15.0, 20.0), (35.0, 40.0)):                     # holding 3 %
+        m = (t > lo) & (t < hi)
+        assert np.mean(np.abs(eps[m] - ref[m])) < 5e-4
+    m = (t > 21.5) & (t < 22.0)        # contracted near 1 % (a 20 Hz loop overshoots to ~0.65 %)
+    assert np.mean(np.abs(eps[m] - 0.01)) < 4e-3
+    assert np.mean(np.abs(rows[:, COL["T1"]] - rows[:, COL["true_T1"]])) < 4.0
