@@ -252,6 +252,17 @@ class OrcaConfig(_Section):
         if c.drive == "current" and c.I_max > s.max_current_A:
             raise ValueError(f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A")
         _check_actuator(self)
+        if self.rig.kind == "sim":
+            # the sim rig's readings are delay_ticks loop periods old: beyond stale_s every one
+            # of them is stale and the run faults on its first ticks
+            period = 1.0 / self.loop.rate_hz
+            age = self.plant.delay_ticks * period
+            if age > s.stale_s:
+                most = int(s.stale_s / period + 1e-9)
+                raise ValueError(f"plant.delay_ticks = {self.plant.delay_ticks} makes every reading "
+                                 f"{age * 1e3:.0f} ms old, beyond safety.stale_s = {s.stale_s} s at "
+                                 f"loop.rate_hz = {self.loop.rate_hz}: allowed range [0, {most}] ticks "
+                                 f"(or raise safety.stale_s)")
         if self.telemetry.ref_min >= self.telemetry.ref_max:
             raise ValueError(f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})")
         return self

@@ -84,6 +84,17 @@ def test_cross_field_limits_checked():
     assert "V_sat" in str(e.value) and "max_voltage_V" in str(e.value)
 
 
+def test_sim_delay_beyond_the_staleness_limit_is_refused_with_the_allowed_range():
+    # 11 ticks at 200 Hz = 55 ms > stale_s 50 ms: every reading would be stale
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"plant": {"delay_ticks": 11}})
+    msg = str(e.value)
+    assert "plant.delay_ticks = 11" in msg and "safety.stale_s = 0.05" in msg and "[0, 10]" in msg
+    config_from_dict({"plant": {"delay_ticks": 10}})
+    config_from_dict({"plant": {"delay_ticks": 11}, "safety": {"stale_s": 0.06}})
+    config_from_dict({"plant": {"delay_ticks": 11}, "rig": {"kind": "hardware"}})   # no sim delay there
+
+
 def test_actuator_model_rejection_is_reported():
     # The plant's own Actuator must accept the truth (with mismatch applied).
     with pytest.raises(ConfigError) as e:
