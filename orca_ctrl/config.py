@@ -106,8 +106,10 @@ class ControllerConfig(_Section):
     K_P: float = Field(-2000.0, ge=-1e6, le=0.0, description="proportional gain, V per unit strain (negative: heat to shorten)")
     K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="integral gain, V/s per unit strain")
     V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
-    I_max: float = Field(2.0, gt=0.0, le=20.0, description="output saturation (current drive), A")
-    I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (or A in current drive)")
+    I_max: float = Field(7.0, gt=0.0, le=20.0, description="output saturation (current drive), A (7 A: about "
+                         "what V_sat = 2 V drives through the wire and leads)")
+    I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (in current drive "
+                           "converted to A by the nominal resistance, as the gains are)")
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")
 
 

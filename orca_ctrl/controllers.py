@@ -277,6 +277,10 @@ class ControllerSettings(BaseModel):
     integral_in_KI0_zones: Literal["cleared", "frozen"] = Field(
         "cleared", description="variable PI zones with K_I = 0 (A_H, A_100): integral term 0 (control.md's "
         "I = K_I * integral of e, read literally) or kept at its value")
+    volts_per_unit: float = Field(1.0, gt=0.0, le=1e3, description="V per unit of the output: 1 in voltage "
+                                  "drive; in current drive the nominal resistance at the supply, Ohm, which the "
+                                  "V-denominated gains (K_P, K_I, the variable PI table, K_TC) and the integral "
+                                  "clamp are divided by (control.md writes the laws in volts)")
     gains: dict[str, tuple[float, float]] | None = Field(
         None, description="variable PI (K_P, K_I) per zone name; A_100's K_P is the numerator of "
         "K_P/sigma and M_H's the factor of (T_ref - T2); None: control.md §3")
@@ -302,11 +306,12 @@ class CompiledController:
         cp[CP_KIND] = KIND_NAMES.index(st.kind)
         cp[CP_U_SAT] = st.u_sat
         cp[CP_U_MIN] = st.u_min
-        cp[CP_I_CLAMP] = st.I_clamp
-        cp[CP_KP] = st.K_P
-        cp[CP_KI] = st.K_I
+        per_volt = 1.0 / st.volts_per_unit   # V-denominated settings -> units of the output
+        cp[CP_I_CLAMP] = st.I_clamp * per_volt
+        cp[CP_KP] = st.K_P * per_volt
+        cp[CP_KI] = st.K_I * per_volt
         cp[CP_FB] = 1.0 if st.feedback == "measurement" else 0.0
-        cp[CP_K_TC] = st.K_TC
+        cp[CP_K_TC] = st.K_TC * per_volt
         cp[CP_T_AH] = st.T_AH
         cp[CP_K_H] = st.K_H
         cp[CP_XI_A100] = st.xi_A100
@@ -323,8 +328,8 @@ class CompiledController:
         for name, g in (st.gains or {}).items():
             gains[CONTROLLER_ZONE_NAMES.index(name)] = g
         for cz, (kp, ki) in gains.items():
-            cp[CP_GAINS + 2 * cz] = kp
-            cp[CP_GAINS + 2 * cz + 1] = ki
+            cp[CP_GAINS + 2 * cz] = kp * per_volt
+            cp[CP_GAINS + 2 * cz + 1] = ki * per_volt
         self.cp = cp
         self.cs = np.zeros(N_CS)
         self._kernel = controller_update
@@ -397,6 +402,19 @@ def _validated(data: dict) -> ControllerSettings:
         raise ValueError("; ".join(lines)) from None
 
 
+def nominal_resistance(cfg: Any) -> float:
+    """Ohm at the supply for current drive's V -> A conversion: the filter's wire (no mismatch)
+    austenitic and unstrained, plus the leads.  The wire's resistance moves with strain and
+    phase (rho 1.0 vs 0.8 µOhm m, L0 (1 + eps)) by about a tenth around it."""
+    from sim_plant.actuator import Actuator
+    from sim_plant.physics.layout import P_R_LEADS
+    from sim_plant.physics.sma import resistance
+    from sim_plant.rig import actuator_kwargs
+
+    p = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
+    return float(resistance(0.0, 0.0, p) + p[P_R_LEADS])
+
+
 def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController:
     """Build a controller from an ``OrcaConfig`` (controller section), a dict of
     ``ControllerSettings`` fields, or ``ControllerSettings``.  ``actuator`` (an
@@ -412,7 +430,8 @@ def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController
         if c.kind not in ("spi", "vpi"):
             raise ValueError(f"controller.kind = {c.kind!r}: allowed one of 'spi', 'vpi' here")
         st = _validated({"kind": c.kind, "u_sat": c.V_sat if c.drive == "voltage" else c.I_max,
-                         "I_clamp": c.I_clamp, "K_P": c.K_P, "K_I": c.K_I})
+                         "I_clamp": c.I_clamp, "K_P": c.K_P, "K_I": c.K_I,
+                         "volts_per_unit": 1.0 if c.drive == "voltage" else nominal_resistance(cfg)})
     else:
         raise TypeError(f"make_controller: cfg must be OrcaConfig, dict or ControllerSettings (got {type(cfg).__name__})")
     if actuator is not None:

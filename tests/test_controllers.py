@@ -282,3 +282,44 @@ def test_make_controller_from_service_config():
     cfg = OrcaConfig.model_validate({"controller": {"kind": "vpi"}})
     c = make_controller(cfg)
     assert c.settings.kind == "vpi" and c.settings.u_sat == 2.0
+
+
+def test_current_drive_converts_the_volt_gains_by_the_nominal_resistance():
+    from orca_ctrl.config import config_from_dict
+    from orca_ctrl.controllers import CP_GAINS, CP_I_CLAMP, CP_K_TC, CP_KI, CP_KP, make_controller, nominal_resistance
+
+    v = make_controller(config_from_dict({"controller": {"kind": "vpi"}}))
+    i = make_controller(config_from_dict({"controller": {"kind": "vpi", "drive": "current"}}))
+    R = nominal_resistance(config_from_dict({}))
+    assert 0.25 < R < 0.35                       # 0.65 mm x 100 mm NiTiCu, austenitic: ~0.30 Ohm
+    for slot in (CP_KP, CP_KI, CP_I_CLAMP, CP_K_TC, CP_GAINS, CP_GAINS + 1):
+        assert i.cp[slot] == pytest.approx(v.cp[slot] / R)
+    assert i.settings.u_sat == 7.0 and v.settings.u_sat == 2.0
+
+
+def test_current_drive_service_tracks_the_square_reference():
+    import numpy as np
+
+    from orca_ctrl.config import config_from_dict
+    from orca_ctrl.loop import COL, ControlLoop, RecordRing
+    from orca_ctrl.factory import make_controller as mk_ctl
+    from orca_ctrl.factory import make_estimator as mk_est
+    from orca_ctrl.protocols import SquareReference
+    from orca_ctrl.safety import Safety
+    from sim_plant.rig import make_sim_rig
+
+    # with the volt gains read as amps and a 2 A ceiling the wire never left 28 degC
+    cfg = config_from_dict({"loop": {"pace": "fast"}, "controller": {"drive": "current"}})
+    rig = make_sim_rig(cfg)
+    loop = ControlLoop(rig, mk_est(cfg), mk_ctl(cfg), Safety(cfg.safety, drive_current=True, u_max=7.0),
+                       SquareReference().ref, pace="fast", ring=RecordRing(1 << 14))
+    loop.warm()
+    rig.start()
+    res = loop.run(60.0)
+    assert not res.faults
+    rows = loop.ring.buf[:loop.ring.written]
+    t, eps, ref = rows[:, COL["t"]], rows[:, COL["true_eps"]], rows[:, COL["ref"]]
+    for lo, hi in ((15.0, 20.0), (35.0, 40.0), (41.5, 42.0)):
+        m = (t > lo) & (t < hi)
+        assert np.mean(np.abs(eps[m] - ref[m])) < 2e-3
+    assert rows[:, COL["u"]].max() == pytest.approx(7.0)
