@@ -153,8 +153,12 @@ class SafetyConfig(_Section):
     max_T2_C: float = Field(90.0, ge=0.0, le=300.0, description="maximum estimated matrix temperature T2, °C")
     max_heating_s: float = Field(600.0, gt=0.0, le=86400.0,
                                  description="maximum continuous heating time (command above heating_threshold), s")
-    heating_threshold: float = Field(0.0, ge=0.0, le=60.0,
-                                     description="a command above this counts as heating, V (or A in current drive)")
+    heating_threshold: float | None = Field(
+        None, ge=0.0, le=60.0,
+        description="a command above this counts as heating (for max_heating_s and the V/I reading check), V (or A "
+                    "in current drive); unset: a quarter of the output limit (0.5 V at V_sat 2 V, 1.75 A at "
+                    "I_max 7 A), above the level that holds a partly contracted wire (~0.2-0.4 V, ~1 A at 3 %), so "
+                    "a held position can be served for hours")
     stale_s: float = Field(0.05, gt=0.0, le=10.0, description="a sample older than this is stale (a fault), s")
     stale_ticks: int = Field(3, ge=1, le=1000, description="consecutive invalid/stale samples before a fault, ticks")
     missed_deadline_streak: int = Field(20, ge=1, le=100000, description="consecutive missed deadlines before a fault, ticks")
@@ -255,9 +259,19 @@ class OrcaConfig(_Section):
             raise ValueError(f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A")
         _check_actuator(self)
         if self.rig.kind == "sim":
+            period = 1.0 / self.loop.rate_hz
+            if self.estimator.kind == "ekf" and self.estimator.measurement == "force":
+                raise ValueError("estimator.measurement = 'force' needs a load cell: allowed with rig.kind = "
+                                 "'hardware' (the sim rig measures strain and the supply's V/I: 'strain' or "
+                                 "'resistance')")
+            if self.plant.dt_s > period * (1.0 + 1e-9):
+                # a plant step longer than the tick leaves ticks with no new reading (the same
+                # sample time: stale) and the supply readback at its old value
+                raise ValueError(f"plant.dt_s = {self.plant.dt_s} s is longer than the loop period "
+                                 f"{period} s (loop.rate_hz = {self.loop.rate_hz}): allowed range "
+                                 f"[1e-05, {period}] s, the plant steps at least once a tick")
             # the sim rig's readings are delay_ticks loop periods old: beyond stale_s every one
             # of them is stale and the run faults on its first ticks
-            period = 1.0 / self.loop.rate_hz
             age = self.plant.delay_ticks * period
             if age > s.stale_s:
                 most = int(s.stale_s / period + 1e-9)

@@ -70,6 +70,10 @@ class Safety:
         self._meas_est = None
         self.drive_current = drive_current
         self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
+        thr = getattr(cfg, "heating_threshold", None)
+        # unset: a quarter of the output limit -- above what holds a partly contracted wire, so
+        # a held position is not "continuous heating" (config.SafetyConfig.heating_threshold)
+        self.heating_threshold = float(thr) if thr is not None else 0.25 * self.u_max
         self._entry = None          # check_kernel's entry point, bound to one (sample, x) pair
         self._entry_sample = self._entry_x = None
         self.reset()
@@ -78,7 +82,7 @@ class Safety:
         c = self.cfg
         lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
                         c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
-                        c.max_T2_C, c.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
+                        c.max_T2_C, self.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
                         float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
                         getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05)],
                        dtype=np.float64)

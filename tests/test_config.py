@@ -186,12 +186,15 @@ def test_estimator_measurement_field_validated_and_passed_to_the_filter():
     with pytest.raises(ConfigError, match=r"estimator\.measurement = 'voltage'.*'strain', 'resistance', 'force'"):
         load_config(None, {"estimator": {"measurement": "voltage"}})
     for m in ("strain", "resistance", "force"):
-        est = make_estimator(load_config(None, {"estimator": {"measurement": m}}))
+        rig = {"kind": "hardware"} if m == "force" else {}      # the sim rig has no load cell
+        est = make_estimator(load_config(None, {"estimator": {"measurement": m}, "rig": rig}))
         assert est.settings.measurement == m
         assert est.c[E.C_KIND] == E.MEAS_NAMES.index(m)
         assert est.c[E.C_R] == DEFAULT_R[m]        # R unset: the kind's own default, not strain's
-    cfg = load_config(None, {"estimator": {"measurement": "force", "R": 4e-4},
+    cfg = load_config(None, {"estimator": {"measurement": "force", "R": 4e-4}, "rig": {"kind": "hardware"},
                              "safety": {"force_min_N": -2.0, "force_max_N": 5.0}})
+    with pytest.raises(ConfigError, match=r"estimator\.measurement = 'force' needs a load cell"):
+        load_config(None, {"estimator": {"measurement": "force"}})
     est = make_estimator(cfg)
     assert est.c[E.C_R] == 4e-4 and (est.c[E.C_Y_MIN], est.c[E.C_Y_MAX]) == (-2.0, 5.0)
     est = make_estimator(load_config(None, {"estimator": {"measurement": "resistance"},

@@ -86,7 +86,7 @@ def test_invalid_flag_still_faults_whatever_the_measurement():
 def test_unfixed_safety_follows_the_estimators_measurement():
     from orca_ctrl.estimator import make_estimator
 
-    cfg = load_config(None, {"estimator": {"measurement": "force"}})
+    cfg = load_config(None, {"estimator": {"measurement": "force"}, "rig": {"kind": "hardware"}})
     est = make_estimator(cfg)
     s = Safety(cfg.safety)
     assert run(s, hardware_sample(), estimator=est)[0] == F_NONE and s.measurement == "force"
@@ -100,3 +100,31 @@ def test_unfixed_safety_follows_the_estimators_measurement():
 def test_bad_measurement_name_rejected():
     with pytest.raises(ValueError, match="allowed one of strain, resistance, force"):
         Safety(CFG, measurement="voltage")
+
+
+def test_holding_a_partly_contracted_wire_is_not_continuous_heating():
+    # unset heating_threshold: a quarter of the output limit.  The default service holds 3 %
+    # with 0.2-0.4 V for as long as it runs; a stuck 0.6 V (or more) is still caught
+    from orca_ctrl.config import OrcaConfig
+    from orca_ctrl.safety import F_HEATING_TIME, F_NONE
+
+    cfg = OrcaConfig().safety
+    x = np.zeros(8)
+    x[0] = x[1] = 40.0
+    for u, fault_at in ((0.45, None), (0.55, 600.0)):
+        s = Safety(cfg, u_max=2.0)
+        assert s.heating_threshold == 0.5
+        smp = new_sample()
+        smp[S_VALID], smp[S_STRAIN], smp[S_AGE] = 1.0, 0.03, 0.0
+        code, t = F_NONE, 0.0
+        for k in range(int(700.0 / 0.005)):
+            smp[S_T] = t = k * 0.005
+            code = s.check(t, smp, x, u, 0, 0.005)
+            if code:
+                break
+        if fault_at is None:
+            assert code == F_NONE
+        else:
+            assert code == F_HEATING_TIME and t == pytest.approx(fault_at, abs=0.01)
+    assert Safety(cfg, drive_current=True, u_max=7.0).heating_threshold == 1.75
+    assert Safety(SafetyConfig(heating_threshold=0.05), u_max=2.0).heating_threshold == 0.05

@@ -377,12 +377,13 @@ def test_a_stop_request_between_segments_is_recorded_as_the_safe_state():
     assert res.safe_state["reached"] and res.stop_reason == "SIGTERM" and rig.safe and rig.u == 0.0
 
 
-@pytest.mark.parametrize("rate, plant_dt", [(1000.0, 0.005), (50.0, 0.005), (200.0, 0.001), (200.0, 0.005)])
+@pytest.mark.parametrize("rate, plant_dt", [(1000.0, 0.001), (50.0, 0.005), (200.0, 0.001), (200.0, 0.005),
+                                            (1.0, 0.1)])
 @pytest.mark.parametrize("compiled", [True, False])
 def test_the_plant_keeps_the_loop_time_whatever_the_rate(rate, plant_dt, compiled):
-    # a 1 kHz loop over a 5 ms plant steps it every fifth tick; a 50 Hz loop four times a tick:
-    # after each tick the plant stands at the next tick's time (it used to run one plant step
-    # per tick whatever the rate: five times too fast at 1 kHz)
+    # a 50 Hz loop over a 5 ms plant steps it four times a tick, a 200 Hz loop over a 1 ms plant
+    # five: after each tick the plant stands at the next tick's time (the rig used to take one
+    # plant step per tick whatever the rate: a 50 Hz loop read a plant 15 ms behind)
     cfg = config_from_dict({"loop": {"pace": "fast", "rate_hz": rate, "compiled_tick": compiled},
                             "plant": {"dt_s": plant_dt}, "telemetry": {"enabled": False},
                             "logging": {"enabled": False}})
@@ -393,14 +394,22 @@ def test_the_plant_keeps_the_loop_time_whatever_the_rate(rate, plant_dt, compile
     assert (s["tick"] == "compiled") == compiled
 
 
-def test_a_fast_loop_over_a_slow_plant_gives_the_same_rows_in_both_ticks():
-    cfg = _cfg(loop={"rate_hz": 1000.0})
+def test_the_plant_may_not_step_slower_than_the_loop():
+    from orca_ctrl.config import ConfigError
+
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"loop": {"rate_hz": 1000.0}})          # 1 ms ticks over the 5 ms plant
+    assert "plant.dt_s = 0.005" in str(e.value) and "[1e-05, 0.001]" in str(e.value)
+
+
+def test_a_slow_loop_over_a_fine_plant_gives_the_same_rows_in_both_ticks():
+    cfg = _cfg(loop={"rate_hz": 100.0}, plant={"dt_s": 0.001})    # ten plant steps a tick
     rig_a, rig_b = make_sim_rig(cfg), make_sim_rig(cfg)
-    assert rig_a.period_s == 0.001
+    assert rig_a.period_s == 0.01
     runs = []
     for rig, compiled in ((rig_a, True), (rig_b, False)):
         loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
-                           SquareReference(cycles=1).ref, rate_hz=1000.0, pace="fast", ring=RecordRing(1 << 14),
+                           SquareReference(cycles=1).ref, rate_hz=100.0, pace="fast", ring=RecordRing(1 << 14),
                            compiled_tick=compiled)
         loop.warm()
         rig.start()
@@ -408,7 +417,7 @@ def test_a_fast_loop_over_a_slow_plant_gives_the_same_rows_in_both_ticks():
         runs.append(loop.ring.buf[:loop.ring.written].copy())
     np.testing.assert_array_equal(runs[0][:, SAME], runs[1][:, SAME])
     eps = runs[0][:, COL["true_eps"]]
-    assert eps[1500:2000].mean() == pytest.approx(0.01, abs=0.003)     # tracked the 1 % step at 1 kHz
+    assert eps[150:200].mean() == pytest.approx(0.01, abs=0.003)       # tracked the 1 % step at 100 Hz
 
 
 @pytest.mark.parametrize("rate", [20.0, 2000.0])
@@ -417,7 +426,7 @@ def test_the_service_tracks_at_the_extremes_of_the_loop_rate(rate):
     # diverged at 20 Hz (too little process noise per second) and drove the wire into the T1
     # limit at 2 kHz (ten times too much)
     cfg = config_from_dict({"loop": {"pace": "fast", "rate_hz": rate}, "telemetry": {"enabled": False},
-                            "logging": {"enabled": False}})
+                            "plant": {"dt_s": min(0.005, 1.0 / rate)}, "logging": {"enabled": False}})
     rig = make_sim_rig(cfg)
     loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
                        SquareReference().ref, rate_hz=rate, pace="fast", ring=RecordRing(1 << 17))
