@@ -3,6 +3,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 
@@ -53,6 +54,8 @@ def test_wire_recovery_json():
     (("scene", "wire-cycle", "--thickness-mm", "0"), "thickness_mm"),
     (("scene", "wire-cycle", "--hold-s", "-3"), "hold_s"),
     (("bench", "nonsense"), "NAME"),
+    # one 0.1 s step at 60 V heated the model wire to ~7 300 °C: refused with the allowed --dt
+    (("scene", "wire-pulse", "--voltage", "60", "--dt", "0.1"), "--dt"),
 ])
 def test_bad_input_exits_2_naming_the_field(args, field):
     r = cli(*args)
@@ -94,3 +97,20 @@ def test_gripper_grasp_takes_model_and_names_bad_seed():
     assert r.returncode == 2 and "model" in r.stderr
     r = cli("scene", "gripper-grasp", "--seed", "-1")
     assert r.returncode == 2 and "--seed" in r.stderr
+
+
+def test_a_long_fine_run_records_every_kth_step_instead_of_running_out_of_memory():
+    from sim_plant.actuator import Actuator
+    from sim_plant.plant import WirePlant
+    from sim_plant.scenes import protocol
+
+    plant = WirePlant(Actuator(), model="lumped", dt=0.005)
+    keep = protocol.MAX_RECORD_ROWS
+    protocol.MAX_RECORD_ROWS = 1000
+    try:
+        res = protocol.run_cycle(plant, 2.0, 0.0, False, 60.0)     # 12 000 steps, 12 per row
+    finally:
+        protocol.MAX_RECORD_ROWS = keep
+    rec = res.record
+    assert len(rec) <= 1002 and rec[-1, 0] > 3.0
+    assert np.all(np.diff(rec[:, 0]) == pytest.approx(12 * 0.005))

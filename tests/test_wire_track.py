@@ -138,6 +138,21 @@ def test_validation_names_field_and_range():
         validate_params({"activation": 30.0, "period": 20.0})
     with pytest.raises(ValueError, match="sensing"):
         validate_params({"sensing": "force"})
+    # an open lower end is printed open
+    with pytest.raises(ValueError, match=r"period.*\(0\.0, 3600\.0\]"):
+        validate_params({"period": 0.0})
+
+
+@pytest.mark.parametrize("data, what", [
+    ({"cycles": 1, "activation": 19.999}, "activation"),           # a cooling segment with no tick
+    ({"period": 0.005, "activation": 0.001}, "activation"),
+    ({"delay": 0.001}, "delay"),
+    ({"cycles": 1000, "period": 3600.0}, "at most 20000 s"),     # 7.2e8 recorded ticks (was killed for memory)
+])
+def test_segments_hold_a_tick_and_runs_fit_in_memory(data, what):
+    with pytest.raises(ValueError, match=what):
+        validate_params(data)
+    validate_params({"cycles": 1, "activation": 19.995, "delay": 0.005})
 
 
 def test_cli_json_contract_exit_codes_and_plot(tmp_path):

@@ -43,6 +43,9 @@ from sim_plant.actuator import Actuator
 from sim_plant.plant import WirePlant
 
 DT = 0.005
+# s, the longest run: every tick is recorded (~60 float64 a tick: 4e6 ticks ~ 2 GB); 20 000 s
+# is over five hours of tracking
+MAX_TRACK_S = 20000.0
 ERROR_AFTER_S = 120.0
 BAND = 0.05
 STEADY_WINDOW_S = 0.5
@@ -79,8 +82,16 @@ class TrackParams(BaseModel):
     def _check(self):
         if not self.low < self.high:
             raise ValueError(f"low ({self.low} %) must be below high ({self.high} %)")
-        if not self.activation < self.period:
-            raise ValueError(f"activation ({self.activation} s) must be in (0, period = {self.period} s)")
+        # every segment holds at least one tick (its metrics need a sample)
+        if not DT <= self.activation <= self.period - DT:
+            raise ValueError(f"activation ({self.activation} s) must be in [{DT}, period - {DT}] s = "
+                             f"[{DT}, {self.period - DT:.6g}] s: each segment at least one {DT * 1e3:.0f} ms tick")
+        if 0.0 < self.delay < DT:
+            raise ValueError(f"delay ({self.delay} s) must be 0 or at least one tick ({DT} s)")
+        total = self.delay + self.cycles * self.period
+        if total > MAX_TRACK_S:
+            raise ValueError(f"delay + cycles x period = {total:.6g} s: allowed at most {MAX_TRACK_S:.0f} s "
+                             f"({int(MAX_TRACK_S / DT)} ticks, recorded tick by tick)")
         return self
 
 
@@ -95,11 +106,16 @@ def validate_params(data: dict) -> TrackParams:
             rng = ""
             if info is not None:
                 lo = hi = None
+                lo_open = False
                 for m in info.metadata:
-                    lo = getattr(m, "ge", None) if getattr(m, "ge", None) is not None else (getattr(m, "gt", None) if lo is None else lo)
-                    hi = getattr(m, "le", None) if getattr(m, "le", None) is not None else hi
+                    if getattr(m, "ge", None) is not None:
+                        lo = m.ge
+                    elif getattr(m, "gt", None) is not None:
+                        lo, lo_open = m.gt, True
+                    if getattr(m, "le", None) is not None:
+                        hi = m.le
                 if lo is not None or hi is not None:
-                    rng = f"; allowed range [{lo}, {hi}]"
+                    rng = f"; allowed range {'(' if lo_open else '['}{lo}, {hi}]"
             if loc:
                 lines.append(f"{loc}: {e.get('msg')} (got {e.get('input')!r}){rng}")
             else:

@@ -20,8 +20,15 @@ class CycleResult:
     finished: bool
 
 
+# rows of a cycle's record at most (x 6 float64: 96 MB); a longer run records every k-th step
+MAX_RECORD_ROWS = 2_000_000
+
+
 def run_cycle(plant: WirePlant, V_act: float, t_hold: float, do_reset: bool, t_max: float,
               V_sat: float = 2.0, record_every: int = 1) -> CycleResult:
+    if record_every > 0:
+        # the record is preallocated for t_max: 36 000 s at dt = 1e-5 s would be 161 GiB
+        record_every = max(record_every, -(-int(t_max / plant.dt) // MAX_RECORD_ROWS))
     n_rec = int(t_max / plant.dt / max(record_every, 1)) + 2 if record_every > 0 else 1
     rec = np.zeros((n_rec, 6))
     m = np.empty(K.N_C)
