@@ -49,7 +49,10 @@ def test_wire_recovery_json():
 
 
 @pytest.mark.parametrize("args,field", [
-    (("scene", "wire-pulse", "--rc", "5"), "R_c"),
+    (("scene", "wire-pulse", "--rc", "5"), "--rc (R_c)"),
+    (("scene", "wire-cycle", "--thickness-mm", "40"), "--thickness-mm (thickness_mm)"),
+    (("scene", "wire-pulse", "--model", "lumped", "--n-sheath", "0"), "--n-sheath = 0: allowed range [1, 512]"),
+    (("scene", "wire-cycle", "--n-sheath", "513"), "--n-sheath"),
     (("scene", "wire-pulse", "--voltage", "-1"), "voltage"),
     (("scene", "wire-cycle", "--thickness-mm", "0"), "thickness_mm"),
     (("scene", "wire-cycle", "--hold-s", "-3"), "hold_s"),

@@ -17,7 +17,23 @@ def _actuator(**kw):
     try:
         return Actuator(**fields)
     except ValidationError as e:
-        raise bad_input(validation_message(e, Actuator))
+        msg = validation_message(e, Actuator)
+        # name the option the user typed, with the model's field beside it
+        for field, option in _OPTION_OF.items():
+            if msg.startswith(f"{field}: "):
+                msg = f"{option} ({field}): " + msg[len(field) + 2:]
+            msg = msg.replace(f"; {field}: ", f"; {option} ({field}): ")
+        raise bad_input(msg)
+
+
+_OPTION_OF = {"R_c": "--rc", "thickness_mm": "--thickness-mm", "k_matrix": "--k-matrix", "h": "--h",
+              "sigma": "--sigma"}
+
+
+def _check_cells(n_sheath: int) -> None:
+    """--n-sheath is checked whatever model the run picks (auto may pick lumped, which has none)."""
+    if not 1 <= n_sheath <= 512:
+        raise bad_input(f"--n-sheath = {n_sheath}: allowed range [1, 512] cells")
 
 
 _MODEL = typer.Option("auto", "--model", help="thermal model: lumped | radial | auto (lumped only where valid)")
@@ -43,6 +59,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         """Open-loop voltage pulse until T1 >= A_f*, then 0 V until T1 <= M_f*."""
         from sim_plant.scenes.wire_pulse import wire_pulse
 
+        _check_cells(n_sheath)
         act = _actuator(h=h, thickness_mm=thickness_mm, R_c=rc, k_matrix=k_matrix, sigma=sigma)
         try:
             res = wire_pulse(act, voltage, model=model, t_max=t_max, compare=compare, dt=dt, n_sheath=n_sheath)
@@ -100,6 +117,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         """Activation (2 V) -> holding (A_H law) -> deactivation -> reset, on the radial model."""
         from sim_plant.scenes.wire_cycle import wire_cycle
 
+        _check_cells(n_sheath)
         act = _actuator(h=h, thickness_mm=thickness_mm, R_c=rc, k_matrix=k_matrix)
         try:
             res = wire_cycle(act, hold_s, t0=t0, model=model, dt=dt, n_sheath=n_sheath)
