@@ -358,6 +358,13 @@ def format_validation_error(err: ValidationError, source: str = "") -> str:
         desc = getattr(info, "description", None) or ""
         if e.get("type") == "extra_forbidden":
             line = f"{name}: unknown key (got {e.get('input')!r})"
+        elif e.get("type") == "value_error" and isinstance(e.get("input"), dict):
+            # a cross-field rule: its own message names the fields; the section's whole input
+            # in front of it would bury that
+            msg = str(e.get("msg", ""))
+            line = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
+            if loc:
+                line = f"{name}: {line}"
         else:
             line = f"{name} = {e.get('input')!r}: {e.get('msg')}"
             if rng:

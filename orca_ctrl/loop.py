@@ -934,6 +934,10 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     rig = make_rig(cfg, plant_factory)
     est = factory.make_estimator(cfg, notices)
     ctl = factory.make_controller(cfg, notices)
+    for i in inj:
+        if duration_s > 0 and i.at_s >= duration_s:
+            notices.append(f"--inject {i.kind}@{i.at_s:g}: after the run's end ({duration_s:g} s); it will not fire")
+            log.warning(notices[-1])
     for n in notices:
         events.emit("notice", 0.0, message=n)
     safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=factory.u_limit(cfg))

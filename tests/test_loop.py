@@ -326,3 +326,15 @@ def test_sim_rig_catches_up_after_a_late_tick_and_hooks_fault():
     assert rig.u == 2.0
     with pytest.raises(ValueError):
         rig.inject("smoke")
+
+
+def test_an_injection_after_the_runs_end_is_named_not_silently_dropped(tmp_path, caplog):
+    from orca_ctrl.loop import run_service
+
+    cfg = config_from_dict({"loop": {"pace": "fast"}, "telemetry": {"enabled": False},
+                            "logging": {"enabled": False}})
+    with caplog.at_level("WARNING", logger="orca_ctrl.loop"):
+        s = run_service(cfg, duration_s=2.0, injections=["nan@100"], install_signals=False)
+    assert not s["faults"]
+    assert any("nan@100" in n and "will not fire" in n for n in s["notices"])
+    assert "will not fire" in caplog.text
