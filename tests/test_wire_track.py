@@ -143,6 +143,14 @@ def test_validation_names_field_and_range():
         validate_params({"period": 0.0})
 
 
+def test_a_reference_above_the_cold_wires_strain_is_refused():
+    # heating only shortens the wire: at 200 MPa it starts at 5.55 %, so 8 % cannot be reached
+    # (the run used to report the 2.35 % shortfall as an overshoot)
+    with pytest.raises(ValueError, match=r"high \(8\.0 %\) is above the cold wire's strain.*5\.553"):
+        validate_params({"low": 7.9, "high": 8.0})
+    validate_params({"low": 1.0, "high": 5.5})
+
+
 @pytest.mark.parametrize("data, what", [
     ({"cycles": 1, "activation": 19.999}, "activation"),           # a cooling segment with no tick
     ({"period": 0.005, "activation": 0.001}, "activation"),

@@ -97,7 +97,7 @@ class TrackParams(BaseModel):
 
 def validate_params(data: dict) -> TrackParams:
     try:
-        return TrackParams.model_validate(data)
+        params = TrackParams.model_validate(data)
     except ValidationError as err:
         lines = []
         for e in err.errors():
@@ -121,6 +121,20 @@ def validate_params(data: dict) -> TrackParams:
             else:
                 lines.append(f"wire-track: {e.get('msg')}")
         raise ValueError("; ".join(lines)) from None
+    _check_reachable(params)
+    return params
+
+
+def _check_reachable(params: TrackParams) -> None:
+    """Heating only shortens the wire: a reference above the cold wire's strain under the
+    scene's stress cannot be reached (the strain would sit below it, reported as overshoot)."""
+    act = Actuator(h=params.h, sigma=params.sigma, k_matrix=params.k_matrix, thickness_mm=params.thickness_mm)
+    plant = WirePlant(act, model="lumped", dt=DT)      # its initial state is the scene's start
+    plant.reset(T0=act.T_amb)
+    cold = 100.0 * float(plant.eps)
+    if params.high > cold + 1e-6:
+        raise ValueError(f"high ({params.high} %) is above the cold wire's strain at sigma = {params.sigma} MPa "
+                         f"({cold:.3f} %): heating only shortens the wire; allowed range [low, {cold:.3f}] %")
 
 
 @dataclass
