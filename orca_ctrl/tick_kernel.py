@@ -32,7 +32,7 @@ from orca_ctrl.controllers import CS_CZ, controller_update
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
-from sim_plant.physics.jit import kernel
+from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.rig import (IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_PERIOD, IO_SAFE, IO_STEPS, IO_U,
                            advance_kernel, read_kernel)
 
@@ -123,6 +123,17 @@ N_L = 20
 C_J, C_T, C_KIND, C_NEW, C_PREV = range(5)
 CHG_ZONE = 0
 CHG_CONTROLLER_ZONE = 1
+
+
+@inline_kernel
+def _list_change(chg, n_chg, j, t, kind, new, prev):  # pragma: no cover - compiled
+    """Row ``n_chg`` of ``chg``: a zone change at tick ``j`` of the segment; returns the count."""
+    chg[n_chg, C_J] = j
+    chg[n_chg, C_T] = t
+    chg[n_chg, C_KIND] = kind
+    chg[n_chg, C_NEW] = new
+    chg[n_chg, C_PREV] = prev
+    return n_chg + 1
 
 
 @kernel
@@ -224,23 +235,13 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
         done += 1
         if zone != zone_prev:
             if zone_prev >= 0:
-                chg[n_chg, C_J] = j
-                chg[n_chg, C_T] = t
-                chg[n_chg, C_KIND] = CHG_ZONE
-                chg[n_chg, C_NEW] = zone
-                chg[n_chg, C_PREV] = zone_prev
-                n_chg += 1
+                n_chg = _list_change(chg, n_chg, j, t, CHG_ZONE, zone, zone_prev)
             zone_prev = zone
         if cz != cz_prev:
             # F_H <-> F_C is the sign of the error under the same gains (every tick near a held
             # reference): the row has it, no event
             if cz_prev >= 0 and not (cz <= CZ_FC and cz_prev <= CZ_FC):
-                chg[n_chg, C_J] = j
-                chg[n_chg, C_T] = t
-                chg[n_chg, C_KIND] = CHG_CONTROLLER_ZONE
-                chg[n_chg, C_NEW] = cz
-                chg[n_chg, C_PREV] = cz_prev
-                n_chg += 1
+                n_chg = _list_change(chg, n_chg, j, t, CHG_CONTROLLER_ZONE, cz, cz_prev)
             cz_prev = cz
         if fault != 0:
             break

@@ -14,11 +14,12 @@ import pytest
 from drivers.interface import S_STRAIN
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.factory import make_controller, make_estimator
-from orca_ctrl.loop import COL, ControlLoop, RecordRing, VirtualClock, parse_injections
+from orca_ctrl.loop import COL, ControlLoop, RecordRing, parse_injections
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
 from orca_ctrl.protocols import SquareReference
 from orca_ctrl.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
+from clocks import ScriptedClock
 from sim_plant.rig import SimRig, make_sim_rig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,20 +97,6 @@ def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
     assert a[:, COL["u"]].max() == pytest.approx(2.0)
     assert a[300:400, COL["true_eps"]].mean() == pytest.approx(0.01, abs=0.002)
     assert not res.faults          # passthrough and the real EKF + SPI alike
-
-
-class ScriptedClock(VirtualClock):
-    """Virtual time, with the tick at given indices starting late by a given number of seconds."""
-
-    def __init__(self, late_at):
-        super().__init__()
-        self.late_at = dict(late_at)
-        self.calls = 0
-
-    def sleep_until(self, deadline):
-        super().sleep_until(deadline)
-        self.t += self.late_at.get(self.calls, 0.0)
-        self.calls += 1
 
 
 def test_deadline_accounting_and_skip_ahead_on_a_scripted_clock():

@@ -14,25 +14,11 @@ from orca_ctrl.protocols import SquareReference
 from orca_ctrl.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
 from orca_ctrl.tick_kernel import clock_now
+from clocks import ScriptedClock as JitterClock   # late ticks: one compiled tick per call
 from sim_plant.rig import make_sim_rig
 
 TIMING = {"lateness_us", "compute_us"}
 SAME = [COL[c] for c in COLUMNS if c not in TIMING]
-
-
-class JitterClock(VirtualClock):
-    """Virtual time where some ticks start late (a few missed): the compiled tick then runs
-    one tick per call, its lateness and measured period taken from the clock."""
-
-    def __init__(self, late_at):
-        super().__init__()
-        self.late_at = dict(late_at)
-        self.calls = 0
-
-    def sleep_until(self, deadline):
-        super().sleep_until(deadline)
-        self.t += self.late_at.get(self.calls, 0.0)
-        self.calls += 1
 
 
 def _cfg(**over):

@@ -66,23 +66,12 @@ def field_range(model: Any, loc: tuple) -> str | None:
             return None
         info = fields[part]
         cls = info.annotation
-    if info is None:
+    if info is None or not any(getattr(m, a, None) is not None for m in info.metadata
+                               for a in ("ge", "gt", "le", "lt")):
         return None
-    lo = hi = None
-    lo_open = hi_open = False
-    for m in info.metadata:
-        if getattr(m, "ge", None) is not None:
-            lo = m.ge
-        if getattr(m, "gt", None) is not None:
-            lo, lo_open = m.gt, True
-        if getattr(m, "le", None) is not None:
-            hi = m.le
-        if getattr(m, "lt", None) is not None:
-            hi, hi_open = m.lt, True
-    if lo is None and hi is None:
-        return None
-    return (f"allowed {'(' if lo_open else '['}{'-inf' if lo is None else lo}, "
-            f"{'inf' if hi is None else hi}{')' if hi_open else ']'}")
+    from orca_ctrl.config import allowed_range
+
+    return f"allowed {allowed_range(info)}"
 
 
 def validation_message(err: Exception, model: Any = None) -> str:

@@ -36,6 +36,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from drivers.interface import S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
+from orca_ctrl.config import allowed_range
 from orca_ctrl.controllers import make_controller
 from orca_ctrl.estimator import make_estimator
 from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_SIGMA, X_T1, X_T2
@@ -103,19 +104,8 @@ def validate_params(data: dict) -> TrackParams:
         for e in err.errors():
             loc = ".".join(str(p) for p in e.get("loc", ()))
             info = TrackParams.model_fields.get(loc)
-            rng = ""
-            if info is not None:
-                lo = hi = None
-                lo_open = False
-                for m in info.metadata:
-                    if getattr(m, "ge", None) is not None:
-                        lo = m.ge
-                    elif getattr(m, "gt", None) is not None:
-                        lo, lo_open = m.gt, True
-                    if getattr(m, "le", None) is not None:
-                        hi = m.le
-                if lo is not None or hi is not None:
-                    rng = f"; allowed range {'(' if lo_open else '['}{lo}, {hi}]"
+            rng = allowed_range(info) if info is not None else ""
+            rng = f"; allowed range {rng}" if rng and not rng.startswith("one of") else ""
             if loc:
                 lines.append(f"{loc}: {e.get('msg')} (got {e.get('input')!r}){rng}")
             else:
