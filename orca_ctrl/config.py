@@ -56,7 +56,9 @@ class PlantConfig(_Section):
     model: Literal["lumped", "radial", "auto"] = Field("lumped", description="heat-transfer model of the simulated plant")
     n_sheath: int = Field(32, ge=1, le=512, description="radial model: cells across the sheath, count")
     n_wire: int = Field(4, ge=1, le=64, description="radial model: cells across the wire, count")
-    dt_s: float = Field(0.005, ge=1e-5, le=0.1, description="plant integration step, s (the loop steps it once per tick)")
+    dt_s: float | None = Field(None, ge=1e-5, le=0.1, description="plant integration step, s, at most the loop "
+                               "period (the rig steps the plant to each tick's time); unset: 5 ms, or the loop "
+                               "period if shorter")
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial uniform temperature, °C")
     noise_strain_std: float = Field(5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction")
     delay_ticks: int = Field(0, ge=0, le=1000, description="measurement delay, ticks")
@@ -156,9 +158,10 @@ class SafetyConfig(_Section):
     heating_threshold: float | None = Field(
         None, ge=0.0, le=60.0,
         description="a command above this counts as heating (for max_heating_s and the V/I reading check), V (or A "
-                    "in current drive); unset: a quarter of the output limit (0.5 V at V_sat 2 V, 1.75 A at "
-                    "I_max 7 A), above the level that holds a partly contracted wire (~0.2-0.4 V, ~1 A at 3 %), so "
-                    "a held position can be served for hours")
+                    "in current drive); unset: for max_heating_s a quarter of the output limit (0.5 V at V_sat "
+                    "2 V, 1.75 A at I_max 7 A), above the level that holds a partly contracted wire (~0.2-0.4 V, "
+                    "~1 A at 3 %), so a held position can be served for hours; for the V/I check any command "
+                    "above 0")
     stale_s: float = Field(0.05, gt=0.0, le=10.0, description="a sample older than this is stale (a fault), s")
     stale_ticks: int = Field(3, ge=1, le=1000, description="consecutive invalid/stale samples before a fault, ticks")
     missed_deadline_streak: int = Field(20, ge=1, le=100000, description="consecutive missed deadlines before a fault, ticks")
@@ -264,7 +267,7 @@ class OrcaConfig(_Section):
                 raise ValueError("estimator.measurement = 'force' needs a load cell: allowed with rig.kind = "
                                  "'hardware' (the sim rig measures strain and the supply's V/I: 'strain' or "
                                  "'resistance')")
-            if self.plant.dt_s > period * (1.0 + 1e-9):
+            if self.plant.dt_s is not None and self.plant.dt_s > period * (1.0 + 1e-9):
                 # a plant step longer than the tick leaves ticks with no new reading (the same
                 # sample time: stale) and the supply readback at its old value
                 raise ValueError(f"plant.dt_s = {self.plant.dt_s} s is longer than the loop period "
@@ -275,6 +278,8 @@ class OrcaConfig(_Section):
             age = self.plant.delay_ticks * period
             if age > s.stale_s:
                 most = int(s.stale_s / period + 1e-9)
+                while most > 0 and most * period > s.stale_s:   # the same test as the safety kernel's
+                    most -= 1
                 raise ValueError(f"plant.delay_ticks = {self.plant.delay_ticks} makes every reading "
                                  f"{age * 1e3:.0f} ms old, beyond safety.stale_s = {s.stale_s} s at "
                                  f"loop.rate_hz = {self.loop.rate_hz}: allowed range [0, {most}] ticks "

@@ -402,17 +402,13 @@ def _validated(data: dict) -> ControllerSettings:
         raise ValueError("; ".join(lines)) from None
 
 
-def nominal_resistance(cfg: Any) -> float:
-    """Ohm at the supply for current drive's V -> A conversion: the filter's wire (no mismatch)
-    austenitic and unstrained, plus the leads.  The wire's resistance moves with strain and
-    phase (rho 1.0 vs 0.8 µOhm m, L0 (1 + eps)) by about a tenth around it."""
-    from sim_plant.actuator import Actuator
-    from sim_plant.physics.layout import P_R_LEADS
-    from sim_plant.physics.sma import resistance
-    from sim_plant.rig import actuator_kwargs
+def volts_per_unit(cfg: Any) -> float:
+    """1 in voltage drive; the nominal resistance at the supply in current drive."""
+    if cfg.controller.drive == "voltage":
+        return 1.0
+    from orca_ctrl.factory import nominal_resistance
 
-    p = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
-    return float(resistance(0.0, 0.0, p) + p[P_R_LEADS])
+    return nominal_resistance(cfg)
 
 
 def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController:
@@ -431,7 +427,7 @@ def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController
             raise ValueError(f"controller.kind = {c.kind!r}: allowed one of 'spi', 'vpi' here")
         st = _validated({"kind": c.kind, "u_sat": c.V_sat if c.drive == "voltage" else c.I_max,
                          "I_clamp": c.I_clamp, "K_P": c.K_P, "K_I": c.K_I,
-                         "volts_per_unit": 1.0 if c.drive == "voltage" else nominal_resistance(cfg)})
+                         "volts_per_unit": volts_per_unit(cfg)})
     else:
         raise TypeError(f"make_controller: cfg must be OrcaConfig, dict or ControllerSettings (got {type(cfg).__name__})")
     if actuator is not None:

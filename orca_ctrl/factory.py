@@ -38,9 +38,26 @@ def make_passthrough_estimator(cfg: OrcaConfig) -> PassthroughEstimator:
     return PassthroughEstimator(T0=e.T0_C, eps0=e.eps0, sigma0=e.sigma0_MPa, h0=e.h0)
 
 
+def nominal_resistance(cfg: OrcaConfig) -> float:
+    """Ohm at the supply, for current drive's V -> A conversion of the controllers' volt laws:
+    the filter's wire (no mismatch) austenitic and unstrained, plus the leads.  The wire's
+    resistance moves with strain and phase (rho 1.0 vs 0.8 µOhm m, L0 (1 + eps)) by about a
+    tenth around it."""
+    from sim_plant.actuator import Actuator
+    from sim_plant.physics.layout import P_R_LEADS
+    from sim_plant.physics.sma import resistance
+    from sim_plant.rig import actuator_kwargs
+
+    p = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
+    return float(resistance(0.0, 0.0, p) + p[P_R_LEADS])
+
+
 def make_pi_controller(cfg: OrcaConfig) -> PIController:
     c = cfg.controller
-    return PIController(K_P=c.K_P, K_I=c.K_I, u_sat=u_limit(cfg), I_clamp=c.I_clamp)
+    # the gains and the clamp are in volts (control.md): amps per volt in current drive
+    per_volt = 1.0 if c.drive == "voltage" else 1.0 / nominal_resistance(cfg)
+    return PIController(K_P=c.K_P * per_volt, K_I=c.K_I * per_volt, u_sat=u_limit(cfg),
+                        I_clamp=c.I_clamp * per_volt)
 
 
 def make_estimator(cfg: OrcaConfig, notices: list[str] | None = None):

@@ -80,11 +80,16 @@ class Safety:
 
     def reset(self) -> None:
         c = self.cfg
+        # the V/I reading check: a command above the configured threshold, or above 0 if unset --
+        # a probe-level or holding command must still draw current (an open wire is caught while
+        # holding too), unlike continuous heating, which starts at a quarter of the limit
+        thr = getattr(c, "heating_threshold", None)
+        vi_thr = float(thr) if thr is not None else 0.0
         lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
                         c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
                         c.max_T2_C, self.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
                         float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
-                        getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05)],
+                        getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05), vi_thr],
                        dtype=np.float64)
         # in place once allocated: the compiled tick holds these arrays across a re-arm
         if getattr(self, "_lim", None) is None:
@@ -235,7 +240,7 @@ class Safety:
 # kernel state and limit slots
 ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T = range(4)
 (L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
- L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN) = range(17)
+ L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN, L_VI_THR) = range(18)
 
 
 @njit(cache=True)
@@ -250,7 +255,7 @@ def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma:
         V = sample[S_V]
         I = sample[S_I]
         y_bad = not (V == V and I == I and abs(V) < np.inf and abs(I) < np.inf)
-        if not y_bad and u > lim[L_HEAT_THR] and not (I >= lim[L_I_MIN]):
+        if not y_bad and u > lim[L_VI_THR] and not (I >= lim[L_I_MIN]):
             y_bad = True                    # heating, yet too little current for a V/I reading
     else:
         y = sample[S_STRAIN]

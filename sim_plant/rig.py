@@ -367,6 +367,12 @@ def choose_model(cfg) -> tuple[str, str]:
     return "radial", f"auto: sheath t_M = {t} mm > 2 mm, thick sheath needs the radial model"
 
 
+def plant_dt(cfg) -> float:
+    """s, the plant's step: ``plant.dt_s``, or unset 5 ms or the loop period if that is shorter."""
+    dt = cfg.plant.dt_s
+    return float(dt) if dt is not None else min(0.005, 1.0 / cfg.loop.rate_hz)
+
+
 def make_plant(cfg):
     """WirePlant from the configuration (the true actuator: mismatch factors applied)."""
     from sim_plant.actuator import Actuator
@@ -374,7 +380,7 @@ def make_plant(cfg):
 
     actuator = Actuator(**actuator_kwargs(cfg, for_plant=True))
     model, _why = choose_model(cfg)
-    return WirePlant(actuator, model=model, dt=cfg.plant.dt_s, drive=cfg.controller.drive,
+    return WirePlant(actuator, model=model, dt=plant_dt(cfg), drive=cfg.controller.drive,
                      n_wire=cfg.plant.n_wire, n_sheath=cfg.plant.n_sheath)
 
 

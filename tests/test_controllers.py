@@ -286,7 +286,8 @@ def test_make_controller_from_service_config():
 
 def test_current_drive_converts_the_volt_gains_by_the_nominal_resistance():
     from orca_ctrl.config import config_from_dict
-    from orca_ctrl.controllers import CP_GAINS, CP_I_CLAMP, CP_K_TC, CP_KI, CP_KP, make_controller, nominal_resistance
+    from orca_ctrl.controllers import CP_GAINS, CP_I_CLAMP, CP_K_TC, CP_KI, CP_KP, make_controller
+    from orca_ctrl.factory import make_pi_controller, nominal_resistance
 
     v = make_controller(config_from_dict({"controller": {"kind": "vpi"}}))
     i = make_controller(config_from_dict({"controller": {"kind": "vpi", "drive": "current"}}))
@@ -295,6 +296,10 @@ def test_current_drive_converts_the_volt_gains_by_the_nominal_resistance():
     for slot in (CP_KP, CP_KI, CP_I_CLAMP, CP_K_TC, CP_GAINS, CP_GAINS + 1):
         assert i.cp[slot] == pytest.approx(v.cp[slot] / R)
     assert i.settings.u_sat == 7.0 and v.settings.u_sat == 2.0
+    # the plain PI (controller.kind = "pi", and the fallback) converts the same way
+    pv = make_pi_controller(config_from_dict({"controller": {"kind": "pi"}}))
+    pi = make_pi_controller(config_from_dict({"controller": {"kind": "pi", "drive": "current"}}))
+    assert (pi.K_P, pi.K_I, pi.I_clamp) == pytest.approx((pv.K_P / R, pv.K_I / R, pv.I_clamp / R))
 
 
 def test_current_drive_service_tracks_the_square_reference():

@@ -128,3 +128,13 @@ def test_holding_a_partly_contracted_wire_is_not_continuous_heating():
             assert code == F_HEATING_TIME and t == pytest.approx(fault_at, abs=0.01)
     assert Safety(cfg, drive_current=True, u_max=7.0).heating_threshold == 1.75
     assert Safety(SafetyConfig(heating_threshold=0.05), u_max=2.0).heating_threshold == 0.05
+
+
+def test_an_open_wire_while_holding_is_still_an_invalid_reading():
+    # the V/I check keeps "any command above 0" when heating_threshold is unset: holding at
+    # 0.3 V with no current is an open circuit, although it is not "continuous heating"
+    from orca_ctrl.config import OrcaConfig
+
+    s = Safety(OrcaConfig().safety, u_max=2.0, measurement="resistance")
+    code, k = run(s, hardware_sample(V=0.3, I=0.0), u=0.3)
+    assert code == F_INVALID and "I >=" in s.detail

@@ -384,8 +384,23 @@ def test_the_plant_may_not_step_slower_than_the_loop():
     from orca_ctrl.config import ConfigError
 
     with pytest.raises(ConfigError) as e:
-        config_from_dict({"loop": {"rate_hz": 1000.0}})          # 1 ms ticks over the 5 ms plant
+        config_from_dict({"loop": {"rate_hz": 1000.0}, "plant": {"dt_s": 0.005}})   # 1 ms ticks, 5 ms plant
     assert "plant.dt_s = 0.005" in str(e.value) and "[1e-05, 0.001]" in str(e.value)
+    # unset, the plant's step follows a loop faster than 200 Hz
+    from sim_plant.rig import plant_dt
+
+    assert plant_dt(config_from_dict({"loop": {"rate_hz": 1000.0}})) == 0.001
+    assert plant_dt(config_from_dict({"loop": {"rate_hz": 50.0}})) == 0.005
+
+
+def test_the_delay_limit_named_is_the_one_accepted():
+    from orca_ctrl.config import ConfigError
+
+    # 6 ticks at 20 Hz are 0.30000000000000004 s: beyond stale_s = 0.3 by rounding, and the
+    # safety kernel would call every reading stale; the message must not offer 6
+    with pytest.raises(ConfigError, match=r"allowed range \[0, 5\] ticks"):
+        config_from_dict({"loop": {"rate_hz": 20.0}, "safety": {"stale_s": 0.3}, "plant": {"delay_ticks": 6}})
+    config_from_dict({"loop": {"rate_hz": 20.0}, "safety": {"stale_s": 0.3}, "plant": {"delay_ticks": 5}})
 
 
 def test_a_slow_loop_over_a_fine_plant_gives_the_same_rows_in_both_ticks():
@@ -412,7 +427,7 @@ def test_the_service_tracks_at_the_extremes_of_the_loop_rate(rate):
     # diverged at 20 Hz (too little process noise per second) and drove the wire into the T1
     # limit at 2 kHz (ten times too much)
     cfg = config_from_dict({"loop": {"pace": "fast", "rate_hz": rate}, "telemetry": {"enabled": False},
-                            "plant": {"dt_s": min(0.005, 1.0 / rate)}, "logging": {"enabled": False}})
+                            "logging": {"enabled": False}})      # the plant's step follows the rate
     rig = make_sim_rig(cfg)
     loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
                        SquareReference().ref, rate_hz=rate, pace="fast", ring=RecordRing(1 << 17))

@@ -124,7 +124,7 @@ def _check_reachable(params: TrackParams) -> None:
     cold = 100.0 * float(plant.eps)
     if params.high > cold + 1e-6:
         raise ValueError(f"high ({params.high} %) is above the cold wire's strain at sigma = {params.sigma} MPa "
-                         f"({cold:.3f} %): heating only shortens the wire; allowed range [low, {cold:.3f}] %")
+                         f"({cold:.3f} %): heating only shortens the wire; allowed: low < high <= {cold:.3f} %")
 
 
 @dataclass

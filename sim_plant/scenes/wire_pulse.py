@@ -11,6 +11,12 @@ from .protocol import run_cycle
 DEFAULT_T_MAX = 600.0
 
 
+def _span(rec: np.ndarray, dt: float) -> float:
+    """s covered by a record (its rows may be every k-th step of a long run)."""
+    step = float(rec[1, 0] - rec[0, 0]) if len(rec) > 1 else dt
+    return float(rec[-1, 0] + step) if len(rec) else 0.0
+
+
 def _nan_to_none(x: float):
     return None if not np.isfinite(x) else float(x)
 
@@ -73,6 +79,6 @@ def wire_pulse(actuator: Actuator, voltage: float, model: str = "auto", t_max: f
         dT2 = np.abs(records["lumped"][:n, 2] - records["radial"][:n, 2])
         # Over the common span of both runs (each ends when its own T1 <= M_f*).
         result["compare"] = {"T1_max_abs_C": float(dT1.max()), "T1_mean_abs_C": float(dT1.mean()),
-                             "T2_mean_abs_C": float(dT2.mean()), "span_s": float(records["lumped"][n - 1, 0] + dt)}
+                             "T2_mean_abs_C": float(dT2.mean()), "span_s": _span(records["lumped"][:n], dt)}
     result["_records"] = records
     return result
