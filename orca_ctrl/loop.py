@@ -29,10 +29,12 @@ from typing import Any, Callable
 import numpy as np
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
-from orca_ctrl.interfaces import CZ_FC, N_X
+from orca_ctrl.interfaces import N_X
 from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
 from orca_ctrl import tick_kernel as TK
 from orca_ctrl.tick_kernel import record_row
+
+_is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
 
 log = logging.getLogger("orca_ctrl.loop")
 
@@ -49,11 +51,7 @@ C_STATE0 = COL["T1"]
 STAGES = ("read", "estimate", "control", "safety", "write", "record")
 
 
-# one ring row and the tick's statistics (the compiled tick writes its rows with the same kernel)
-_record = record_row
-
-
-# a tick's _record arguments after the arrays, typed as the loop passes them (for its entry point)
+# a tick's record_row arguments after the arrays, typed as the loop passes them (for its entry point)
 _RECORD_SCALARS = (0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -426,7 +424,7 @@ class ControlLoop:
             est.update(0.0, s, self.period)
             ctl.update(0.03, 0.05, est.x, est.zone, self.period)
             saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
-        _record(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
+        record_row(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
                 *_RECORD_SCALARS)
         if in_place:
             self.estimator.reset()
@@ -528,17 +526,30 @@ class ControlLoop:
         if go_safe:
             self._go_safe(tick - 1, t, fault, safety.detail)
             self._emit_changes(k, n_chg, done)
-        # fast pace only, as in the stage-by-stage tick: in real time the ring drops and counts
-        for c in (self.backpressure if self.clock.virtual else ()):
-            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
-                c.flush()
+        if self.clock.virtual:
+            self._drain_lossless()
         self._zone = est.zone
         self._czone = int(ls[TK.L_CZONE])
         return tick, float(ls[TK.L_DEADLINE]), float(ls[TK.L_START]), t
 
+    def _zone_change(self, name: str, t: float, new: int, prev: int) -> None:
+        """The event for a change of the model or controller zone, where the kernel's rule
+        (``tick_kernel.is_zone_event``, run here as Python) makes it one."""
+        kind = TK.CHG_ZONE if name == "zone" else TK.CHG_CONTROLLER_ZONE
+        if _is_zone_event(kind, new, prev):
+            self.events.emit(name, t, **{name: int(new), "previous": int(prev)})
+
+    def _drain_lossless(self) -> None:
+        """Fast pace: a lossless consumer (the run log) whose queue is about to drop is drained
+        here, inline; in real time its own thread drains it and the ring drops and counts."""
+        ring = self.ring
+        for c in self.backpressure:
+            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
+                c.flush()
+
     def _emit_changes(self, k: int, n: int, before_j: int) -> int:
-        """Emit the segment's zone changes k.. (up to n) of ticks before ``before_j``; returns
-        the index of the first one not emitted."""
+        """Emit the segment's zone events k.. (up to n, listed by the kernel) of ticks before
+        ``before_j``; returns the index of the first one not emitted."""
         chg, emit = self._chg, self.events.emit
         while k < n and chg[k, TK.C_J] < before_j:
             row = chg[k]
@@ -680,13 +691,13 @@ class ControlLoop:
         rig_read, rig_write, rig_advance = rig.read, rig.write, rig.advance
         est_update, ctl_update, safety_check = est.update, ctl.update, safety.check
         ref_fn = self.ref_fn
-        # _record's entry point for the estimator's state vector (the dispatcher otherwise)
+        # record_row's entry point for the estimator's state vector (the dispatcher otherwise)
         x_rec = est.x
-        record = _record
+        record = record_row
         if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
             from sim_plant.physics.jit import compiled_entry
 
-            record = compiled_entry(_record, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
+            record = compiled_entry(record_row, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
                                     *_RECORD_SCALARS)
 
         # the compiled tick, where every stage has one (bound by warm(); bound here if not warmed)
@@ -823,23 +834,17 @@ class ControlLoop:
                     code, armed = 0, 1.0
                 else:
                     code, armed = safety.last_code, 0.0
-                (record if x is x_rec else _record)(
+                (record if x is x_rec else record_row)(
                     ring_buf, ring.written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y,
                     u, z, cz, late, code, armed, t0_perf, t1_perf, t2_perf, t3_perf, t4_perf, t5_perf)
                 ring.written += 1
                 if backpressure:
-                    for c in backpressure:
-                        # fast pace only: a lossless consumer (the run log) about to be lapped is
-                        # drained inline; in real time the ring drops and counts instead.
-                        if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
-                            c.flush()
+                    self._drain_lossless()
                 if z != self._zone:
-                    if self._zone >= 0:
-                        events.emit("zone", t, zone=int(z), previous=int(self._zone))
+                    self._zone_change("zone", t, int(z), self._zone)
                     self._zone = z
                 if cz != self._czone:
-                    if self._czone >= 0 and not (cz <= CZ_FC and self._czone <= CZ_FC):
-                        events.emit("controller_zone", t, controller_zone=int(cz), previous=int(self._czone))
+                    self._zone_change("controller_zone", t, int(cz), self._czone)
                     self._czone = cz
                 w6 = perf()
                 comp_arr[i] = w6 - t0_perf

@@ -151,7 +151,7 @@ class Safety:
             if st is not None:
                 s = st()
                 if s.get("diverged") or s.get("divergence"):
-                    return self._fault(F_DIVERGED, f"estimator reports divergence: {s}")
+                    return self._divergence_fault(s)
         return F_NONE
 
     def compiled_stage(self, estimator) -> tuple[np.ndarray, np.ndarray]:
@@ -171,9 +171,11 @@ class Safety:
         if not code:
             return F_NONE
         if code == F_DIVERGED:
-            st = estimator.stats() if estimator is not None and hasattr(estimator, "stats") else {}
-            return self._fault(F_DIVERGED, f"estimator reports divergence: {st}")
+            return self._divergence_fault(estimator.stats() if hasattr(estimator, "stats") else {})
         return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
+
+    def _divergence_fault(self, stats: dict) -> int:
+        return self._fault(F_DIVERGED, f"estimator reports divergence: {stats}")
 
     def _follow(self, estimator) -> None:
         """Judge the reading ``estimator`` uses (unless fixed at construction)."""

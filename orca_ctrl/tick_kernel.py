@@ -126,6 +126,16 @@ CHG_CONTROLLER_ZONE = 1
 
 
 @inline_kernel
+def is_zone_event(kind, new, prev):
+    """Whether a zone change is an event (one rule for both ticks; the loop calls ``py_func``).
+    Not a zone's first value; not F_H <-> F_C, the sign of the error under the same gains
+    (every few ticks near a held reference, ~26 a second): the row carries it."""
+    if prev < 0:
+        return False
+    return not (kind == CHG_CONTROLLER_ZONE and new <= CZ_FC and prev <= CZ_FC)
+
+
+@inline_kernel
 def _list_change(chg, n_chg, j, t, kind, new, prev):  # pragma: no cover - compiled
     """Row ``n_chg`` of ``chg``: a zone change at tick ``j`` of the segment; returns the count."""
     chg[n_chg, C_J] = j
@@ -146,8 +156,9 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
     The first tick starts at ls[L_START] with lateness ``first_late`` and missed-deadline
     streak ``first_missed`` (the loop's wall or virtual clock decided them); later ticks
     start on their deadline (virtual time).  ``refs[j]``: the reference of tick j.
-    ``chg`` (2 n, 5): the zone changes, one row each (C_*: tick of the segment, t, which
-    zone, new, previous); ls[L_N_CHG] counts them.  A zone's first value is no change.
+    ``chg`` (2 n, 5): the zone changes that are events (:func:`is_zone_event`, the rule the
+    stage-by-stage tick applies too), one row each (C_*: tick of the segment, t, which zone,
+    new, previous); ls[L_N_CHG] counts them.
     """
     n_chg = 0
     x = W[W_X]
@@ -234,13 +245,11 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
         deadline += period
         done += 1
         if zone != zone_prev:
-            if zone_prev >= 0:
+            if is_zone_event(CHG_ZONE, zone, zone_prev):
                 n_chg = _list_change(chg, n_chg, j, t, CHG_ZONE, zone, zone_prev)
             zone_prev = zone
         if cz != cz_prev:
-            # F_H <-> F_C is the sign of the error under the same gains (every tick near a held
-            # reference): the row has it, no event
-            if cz_prev >= 0 and not (cz <= CZ_FC and cz_prev <= CZ_FC):
+            if is_zone_event(CHG_CONTROLLER_ZONE, cz, cz_prev):
                 n_chg = _list_change(chg, n_chg, j, t, CHG_CONTROLLER_ZONE, cz, cz_prev)
             cz_prev = cz
         if fault != 0:
