@@ -119,6 +119,7 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
         "fast_stages_realtime_factor": stages.get("realtime_factor"),
         "fast_stages_realtime_factors": [r.get("realtime_factor") for r in fast_runs[False]],
         "fast_stages_wall_us_per_tick": (stages["wall_s"] / stages["ticks"] * 1e6) if stages.get("ticks") else None,
+        "fast_stages_stage_us_p50": stages.get("stage_us_p50"),
         "fast_speedup_compiled_tick": ((fast.get("realtime_factor") or 0.0) / stages["realtime_factor"]
                                        if stages.get("realtime_factor") else None),
     })
