@@ -25,6 +25,8 @@ _COMMAND_MODULES = [
     "orca_ctrl.cli.plot",            # plot
     "orca_ctrl.cli.sweep",           # sweep
     "orca_ctrl.cli.instruments",     # instruments, serve-virtual-supply
+    "orca_ctrl.cli.dashboard",       # dashboard
+    "orca_ctrl.cli.export",          # export
 ]
 
 for _name in _COMMAND_MODULES:
