@@ -188,9 +188,11 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
         }
         seq = {k: 0 for k in ch}
 
-        def put(kind: str, log_s: float, obj: Any, pub_s: float | None = None) -> None:
+        base_ns = _ns(base)
+
+        def put(kind: str, ln: int, obj: Any, pub_s: float | None = None) -> None:
+            # integer ns from the base: epoch seconds as a float resolve only ~0.25 µs
             nonlocal first_ns, last_ns
-            ln = _ns(log_s)
             w.add_message(ch[kind], log_time=ln, data=_dumps(obj), publish_time=_ns(pub_s) if pub_s else ln,
                           sequence=seq[kind])
             seq[kind] += 1
@@ -199,18 +201,18 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
             last_ns = ln if last_ns is None else max(last_ns, ln)
 
         if config is not None:
-            put("config", base, config)
+            put("config", base_ns, config)
         for ev in events:
             t = ev.get("t")
             wall = ev.get("wall")
             if isinstance(t, (int, float)) and math.isfinite(t):
-                log_s = base + float(t)
+                ln = base_ns + _ns(float(t))
             elif isinstance(wall, (int, float)):
-                log_s = float(wall)
+                ln = _ns(float(wall))
             else:
-                log_s = base
-            put("event", log_s, ev, wall if isinstance(wall, (int, float)) else None)
-        t_end = base
+                ln = base_ns
+            put("event", ln, ev, wall if isinstance(wall, (int, float)) else None)
+        t_end = base_ns
         if table is not None:
             c_valid, c_comp, c_fault, c_t = COL["valid"], COL["compute_us"], COL["fault"], COL["t"]
             for row in _state_rows(table):
@@ -221,10 +223,10 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
                 msg["compute_us"] = None if math.isnan(cu) else float(cu)
                 f = row[c_fault]
                 msg["fault"] = None if (math.isnan(f) or int(f) == 0) else FAULT_NAMES.get(int(f), str(int(f)))
-                t_end = base + float(row[c_t])
+                t_end = base_ns + _ns(float(row[c_t]))
                 put("state", t_end, msg)
         if summary is not None:
-            put("summary", max(t_end, last_ns / 1e9 if last_ns is not None else base), summary)
+            put("summary", max(t_end, last_ns if last_ns is not None else base_ns), summary)
         if versions is not None:
             w.add_metadata("versions", {str(k): json.dumps(v) if not isinstance(v, str) else v
                                         for k, v in versions.items()})
@@ -232,7 +234,7 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
                                "time_base_from": base_from, "state_columns": ",".join(STATE_COLS)})
         toml = rd / "config.toml"
         if toml.is_file():
-            w.add_attachment(create_time=_ns(toml.stat().st_mtime), log_time=_ns(base), name="config.toml",
+            w.add_attachment(create_time=_ns(toml.stat().st_mtime), log_time=base_ns, name="config.toml",
                              media_type="application/toml", data=toml.read_bytes())
         w.finish()
     return {"mcap": str(out_p), "run_dir": str(rd), "rig": rig, "messages": counts,

@@ -23,6 +23,8 @@ def export_cmd(
 
     if not mcap.endswith(".mcap"):
         raise bad_input(f"--mcap = {mcap!r}: allowed a file name ending in .mcap")
+    if compression not in ("zstd", "lz4", "none"):
+        raise bad_input(f"--compression = {compression!r}: allowed one of zstd, lz4, none")
     if Path(mcap).is_dir():
         raise bad_input(f"--mcap = {mcap!r}: is a folder, allowed a file name ending in .mcap")
     try:

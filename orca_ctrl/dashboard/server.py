@@ -58,6 +58,10 @@ async def index(request: web.Request) -> web.FileResponse:
     return web.FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
 
 
+async def no_icon(request: web.Request) -> web.Response:
+    return web.Response(status=204)
+
+
 async def stream(request: web.Request) -> web.StreamResponse:
     hub = request.app[HUB_KEY]
     bridge = request.app[BRIDGE_KEY]
@@ -167,7 +171,7 @@ def make_app(hub: Hub, bridge: Bridge, controls: bool = False) -> web.Applicatio
     app[BRIDGE_KEY] = bridge
     app[OPTS_KEY] = {"controls": bool(controls)}
     app.router.add_get("/", index)
-    app.router.add_get("/favicon.ico", lambda request: web.Response(status=204))
+    app.router.add_get("/favicon.ico", no_icon)
     app.router.add_get("/api/stream", stream)
     app.router.add_get("/api/events", events_json)
     app.router.add_get("/api/stats", stats_json)

@@ -127,8 +127,9 @@
           }
           i = j + 1;
         }
-        ctx.fillStyle = "#000"; ctx.font = "11px sans-serif";
-        ctx.fillText(label, bb.left + 4, bb.top + li * laneH + 13);
+        ctx.font = "11px sans-serif"; ctx.lineWidth = 3; ctx.strokeStyle = "#fff"; ctx.fillStyle = "#000";
+        ctx.strokeText(label, bb.left + 4, bb.top + li * laneH + 14);
+        ctx.fillText(label, bb.left + 4, bb.top + li * laneH + 14);
       });
       ctx.restore();
     };
@@ -317,6 +318,7 @@
       alive: S.alive, status: S.status, controlsShown: !$("controls").hidden,
       bannerText: $("fault-banner").hidden ? null : $("fault-banner").textContent,
     }),
+    lastRef: () => (S.lastState ? num(S.lastState.ref) : null),
   };
 
   window.addEventListener("resize", () => { for (const ch of S.charts) ch.plot.setSize({ width: chartWidth(), height: ch.plot.height }); });
