@@ -6,6 +6,7 @@ from pathlib import Path
 import zenoh
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
+CI_SYSTEM_PACKAGES = ["apt-get update -q", "DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium"]
 
 
 def test_remote_zenoh_config_parses_and_denies_by_default():
@@ -34,4 +35,5 @@ def test_ci_runs_exactly_the_readme_test_command():
     cmd = next(line.strip() for line in block.splitlines() if line.strip())
     ci = [ln.strip() for ln in (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
           if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
-    assert ci == [cmd]
+    # before it only the system package the browser test needs (the README's command is the test run)
+    assert ci == [*CI_SYSTEM_PACKAGES, cmd]

@@ -33,7 +33,7 @@ CHROMIUM_PATHS = ("/usr/bin/chromium", "/usr/bin/chromium-browser")
 ROOT = Path(__file__).resolve().parents[2]
 
 PROBE_KEYS = ("pages", "points_per_page", "points_new_in_1s", "latency_ms_p50", "latency_ms_p95", "latency_ms_max",
-              "latency_samples", "rx_latency_ms_p95", "fault_shown_s", "fault_shown_s_max", "events_logged_after_attach",
+              "latency_samples", "rx_latency_ms_p95", "zenoh_hop_ms_p50", "zenoh_hop_ms_p95", "fault_shown_s", "fault_shown_s_max", "events_logged_after_attach",
               "events_missing", "hub", "bridge", "service", "screenshot", "command")
 
 
@@ -242,6 +242,7 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
         missing += [{"page": i, **e} for e in after_attach if (e["kind"], e.get("t"), e.get("wall")) not in seen]
     lat = [v for st in final for v in st["drawLatMs"]]
     rx = [v for st in final for v in st["rxLatMs"]]
+    hop = [v for st in final for v in st["hopLatMs"]]
     shown = []
     for st in final:
         f = next((e for e in st["events"] if e["kind"] == "fault"), None)
@@ -252,6 +253,8 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
         "latency_ms_p50": _pctl(lat, 0.50), "latency_ms_p95": _pctl(lat, 0.95),
         "latency_ms_max": max(lat) if lat else None, "latency_samples": len(lat),
         "rx_latency_ms_p95": _pctl(rx, 0.95),
+        # of which service publish -> dashboard process (zenoh, over loopback)
+        "zenoh_hop_ms_p50": _pctl(hop, 0.50), "zenoh_hop_ms_p95": _pctl(hop, 0.95),
         "fault_shown_s": shown,
         "fault_shown_s_max": max(s for s in shown if s is not None) if all(s is not None for s in shown) else None,
         "events_logged_after_attach": len(after_attach),

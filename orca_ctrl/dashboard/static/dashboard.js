@@ -12,7 +12,7 @@
     cols: null, dirty: false, charts: [], built: null,
     lastSeq: 0, events: [], faults: [],
     points: 0, batches: 0, lastT: null, lastState: null,
-    rxLat: [], drawLat: [], pendingPub: [], pendingShown: [],
+    rxLat: [], drawLat: [], hopLat: [], pendingPub: [], pendingShown: [],
     es: null, connected: false, reconnects: 0,
   };
 
@@ -301,10 +301,12 @@
         push(p);
         if (typeof p._pub === "number") {
           S.rxLat.push(now - p._pub * 1000);
+          if (typeof p._rx === "number") S.hopLat.push((p._rx - p._pub) * 1000);
           S.pendingPub.push(p._pub);
         }
       }
       if (S.rxLat.length > LAT_KEEP) S.rxLat.splice(0, S.rxLat.length - LAT_KEEP);
+      if (S.hopLat.length > LAT_KEEP) S.hopLat.splice(0, S.hopLat.length - LAT_KEEP);
     });
   }
 
@@ -312,7 +314,7 @@
   window.orcaDash = {
     stats: () => ({
       points: S.points, batches: S.batches, lastT: S.lastT, connected: S.connected, reconnects: S.reconnects,
-      chartPoints: S.cols.t.length, rxLatMs: S.rxLat.slice(), drawLatMs: S.drawLat.slice(),
+      chartPoints: S.cols.t.length, rxLatMs: S.rxLat.slice(), drawLatMs: S.drawLat.slice(), hopLatMs: S.hopLat.slice(),
       events: S.events.map((e) => ({ seq: e._seq, kind: e.kind, t: e.t, wall: e.wall, fault: e.fault,
                                     pub: e._pub, rx: e._rx, added: e._added, shown: e._shown })),
       alive: S.alive, status: S.status, controlsShown: !$("controls").hidden,
