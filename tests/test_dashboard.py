@@ -260,3 +260,27 @@ def test_dashboard_cli_bad_input_names_the_option_and_range():
         port = s.getsockname()[1]                   # bound, not listening: nothing to connect to
         r = cli("dashboard", "--connect", f"tcp/127.0.0.1:{port}", "--port", "0")
     assert r.returncode == 2 and f"--connect = 'tcp/127.0.0.1:{port}'" in r.stderr
+
+
+# --- docs ---------------------------------------------------------------------------------------
+def test_docs_quote_the_published_probe_figures_and_screenshot():
+    from orca_ctrl.dashboard.probe import BENCH_KEYS, PROBE_KEYS, docs_tables
+
+    figs = json.loads((ROOT / "docs" / "dashboard.json").read_text(encoding="utf-8"))
+    doc = (ROOT / "docs" / "dashboard.md").read_text(encoding="utf-8")
+    p = figs["probe"]
+    assert set(PROBE_KEYS) <= set(p)
+    assert docs_tables(figs) in doc                            # the tables are the JSON's, verbatim
+    assert figs["command"].split()[:3] == ["python", "-m", "orca_ctrl.dashboard.probe"]
+    assert " ".join(figs["command"].split()[3:]) in " ".join(doc.split())   # the command that made them
+    # what the published run showed (the targets)
+    assert 0.0 < p["latency_ms_p95"] < 200.0 and p["events_missing"] == [] and p["fault_shown_s_max"] < 1.0
+    runs = figs["bench_loop"]["runs"]
+    assert [r["attached"] for r in runs] == [False, True] * figs["bench_loop"]["repeats"]
+    for r in runs:
+        assert set(BENCH_KEYS) <= set(r)
+        if r["attached"]:
+            assert r["dashboard_states_rx"] > 0.5 * r["published"] and r["page_points"] > 0
+    png = ROOT / "docs" / "dashboard.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 30_000
+    assert "](dashboard.png)" in doc

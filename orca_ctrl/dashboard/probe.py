@@ -408,3 +408,43 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def _f(v, fmt="{:.0f}"):
+    return "–" if v is None else fmt.format(v)
+
+
+def docs_tables(figures: dict) -> str:
+    """The tables docs/dashboard.md quotes, rendered from the probe's JSON (a test checks
+    the doc holds exactly this text for docs/dashboard.json)."""
+    p = figures["probe"]
+    lines = [
+        "| measured in the page (all pages, live points) | value |",
+        "|---|---|",
+        (f"| publish → drawn latency p50 / p95 / max | {_f(p['latency_ms_p50'])} / **{_f(p['latency_ms_p95'])} ms** "
+        f"/ {_f(p['latency_ms_max'])} ms ({p['latency_samples']} points) |"),
+        f"| publish → received by the page, p95 | {_f(p['rx_latency_ms_p95'])} ms |",
+        (f"| of which publish → dashboard process (zenoh), p50 / p95 | {_f(p['zenoh_hop_ms_p50'], '{:.1f}')} / "
+        f"{_f(p['zenoh_hop_ms_p95'], '{:.1f}')} ms |"),
+        f"| injected fault raised → shown, per page | {', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_shown_s'])} |",
+        f"| new points per page in 1 s (30 Hz throttle) | {', '.join(str(n) for n in p['points_new_in_1s'])} |",
+        f"| state samples in / sent to pages | {p['hub']['states_in']} / {p['hub']['states_out']} |",
+        (f"| events logged after attach / missing on a page | {p['events_logged_after_attach']} / "
+        f"{len(p['events_missing'])} |"),
+        (f"| service: ticks, missed deadlines, published, dropped | {p['service']['ticks']}, "
+        f"{p['service']['missed_deadlines']}, {p['service']['published']}, {p['service']['dropped_telemetry']} |"),
+    ]
+    b = figures.get("bench_loop")
+    if b:
+        lines += ["", ("| `bench loop --json` | ticks | missed deadlines | lateness p50 / p99 / max (µs) | "
+                      "compute p99 (µs) | published / dropped | fast realtime factor | dashboard got / page points |"),
+                  "|---|---|---|---|---|---|---|---|"]
+        for r in b["runs"]:
+            att = (f"{r.get('dashboard_states_rx')} / {r.get('page_points')}" if r["attached"] else "–")
+            lines.append(
+                f"| {'with dashboard + browser' if r['attached'] else 'alone'} | {r['ticks']} | "
+                f"{r['missed_deadlines']} ({_f(100 * r['missed_deadline_share'], '{:.2f}')} %) | "
+                f"{_f(r['lateness_us_p50'], '{:.1f}')} / {_f(r['lateness_us_p99'], '{:.1f}')} / "
+                f"{_f(r['lateness_us_max'])} | {_f(r['compute_us_p99'], '{:.1f}')} | "
+                f"{r['published']} / {r['dropped_telemetry']} | {_f(r['fast_realtime_factor'])}x | {att} |")
+    return "\n".join(lines) + "\n"
