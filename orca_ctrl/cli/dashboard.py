@@ -37,6 +37,7 @@ def dashboard_cmd(
     if not 1.0 <= window_s <= 3600.0:
         raise bad_input(f"--window-s = {window_s}: allowed range [1, 3600] s")
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("aiohttp.access").setLevel(logging.WARNING)     # a line per request drowns the log
     import zenoh
 
     from orca_ctrl.dashboard.server import serve

@@ -145,10 +145,14 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
         proc.wait(5)
 
 
-def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float = 2.0, pages: int = 2,
+def run_probe(workdir: str | Path, fault_at_s: float = 15.0, after_fault_s: float = 1.0, pages: int = 2,
               screenshot: str | Path | None = None, command_ref: float | None = 0.02,
               viewport: tuple[int, int] = (1400, 1000), startup_timeout_s: float = 90.0) -> dict:
     """One service + one dashboard + ``pages`` browser pages; returns the figures (PROBE_KEYS).
+
+    The service serves until stopped (``--duration 0``) with a fault injected at ``fault_at_s``
+    of its run time; the pages must be live before then (else RuntimeError: the host was too
+    slow for the chosen time).  ``after_fault_s`` after the fault shows the service is stopped.
 
     ``command_ref``: with a value, the service accepts commands, the dashboard offers controls
     and the first page sets that reference through its form (None: controls stay off)."""
@@ -158,20 +162,23 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
     wd.mkdir(parents=True, exist_ok=True)
     zport, hport = free_port(), free_port()
     conf = zenoh_files(wd, zport, commands=command_ref is not None)
-    duration = fault_at_s + after_fault_s + 1.0
-    svc = _popen(["run", "--rig", "sim", "--duration", f"{duration:g}", "--config", str(conf), "--log",
+    t0 = time.monotonic()
+    timings: dict = {}
+    svc = _popen(["run", "--rig", "sim", "--duration", "0", "--config", str(conf), "--log",
                   str(wd / "runs"), "--inject", f"overtemp@{fault_at_s:g}", "--json"])
     svc_err = _Stderr(svc)
     dash = None
     out: dict = {}
     try:
         _wait_port(zport, startup_timeout_s, svc)
+        timings["service_listening_s"] = time.monotonic() - t0
         dash_args = ["dashboard", "--connect", f"tcp/127.0.0.1:{zport}", "--port", str(hport), "--rig", "sim"]
         if command_ref is not None:
             dash_args.append("--controls")
         dash = _popen(dash_args)
         dash_err = _Stderr(dash)
         attached_wall = dash_err.first("dashboard: serving", 60.0, dash)
+        timings["dashboard_serving_s"] = time.monotonic() - t0
         url = f"http://127.0.0.1:{hport}/"
         with sync_playwright() as p:
             browser = _launch(p)
@@ -192,6 +199,9 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
                 t_end = time.monotonic() + 20
                 while time.monotonic() < t_end and min(stats(pg)["points"] for pg in pgs) < 10:
                     time.sleep(0.1)
+                timings["pages_live_s"] = time.monotonic() - t0
+                live_t = max(stats(pg)["lastT"] or 0.0 for pg in pgs)
+                timings["pages_live_at_run_t_s"] = live_t
                 before = [stats(pg)["points"] for pg in pgs]
                 time.sleep(1.0)
                 after = [stats(pg)["points"] for pg in pgs]
@@ -199,20 +209,26 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
                 out["command"] = None
                 if command_ref is not None:
                     out["command"] = _command_through_page(pgs[0], stats, command_ref)
+                ready_t = max(stats(pg)["lastT"] or 0.0 for pg in pgs)
+                if ready_t >= fault_at_s:
+                    raise RuntimeError(f"the pages were ready only at run time {ready_t:.1f} s, after the fault "
+                                       f"at {fault_at_s:g} s: the host is too slow for this fault time")
                 # the injected fault on every page
                 t_end = time.monotonic() + fault_at_s + 30
                 while time.monotonic() < t_end:
                     if all(any(e["kind"] == "fault" and e.get("shown") for e in stats(pg)["events"]) for pg in pgs):
                         break
                     time.sleep(0.1)
-                time.sleep(0.5)
+                timings["fault_on_pages_s"] = time.monotonic() - t0
                 if screenshot is not None:
                     pgs[0].screenshot(path=str(screenshot), full_page=True)
                     out["screenshot"] = str(screenshot)
                 else:
                     out["screenshot"] = None
-                # the service ends (its last events still come), then the pages are read
-                svc.wait(duration + 60)
+                # the service is stopped (its last events still come), then the pages are read
+                time.sleep(after_fault_s)
+                svc.send_signal(signal.SIGINT)
+                svc.wait(60)
                 time.sleep(1.0)
                 final = [stats(pg) for pg in pgs]
                 import urllib.request
@@ -265,6 +281,7 @@ def run_probe(workdir: str | Path, fault_at_s: float = 8.0, after_fault_s: float
         "chart_points_last": [st["chartPoints"] for st in final],
         "controls_shown": [st["controlsShown"] for st in final],
         "banner": final[0]["bannerText"],
+        "timings": {**timings, "total_s": time.monotonic() - t0},
     })
     return out
 

@@ -160,7 +160,7 @@
       for (const pub of S.pendingPub) S.drawLat.push(now - pub * 1000);
       S.pendingPub = [];
       if (S.drawLat.length > LAT_KEEP) S.drawLat.splice(0, S.drawLat.length - LAT_KEEP);
-      $("clock").textContent = "t = " + S.lastT.toFixed(2) + " s";
+      $("clock").textContent = S.lastT === null ? "t = –" : "t = " + S.lastT.toFixed(2) + " s";
       const st = S.lastState;
       const a = $("armed");
       a.textContent = st && st.armed ? "armed" : "not armed";
