@@ -188,6 +188,8 @@ def test_sse_stream_snapshot_live_state_and_resume_after_last_event_id():
         return snap, live, resumed, bad.status
 
     snap, live, resumed, bad = with_client(go, hub=hub)
+    assert snap[0] == {"retry": "1000"}                    # the browser reconnects after 1 s
+    snap = snap[1:]
     names = [m["event"] for m in snap]
     assert names[0] == "hello" and "alive" in names and names[-1] == "history"
     hello = json.loads(snap[0]["data"])
@@ -197,8 +199,33 @@ def test_sse_stream_snapshot_live_state_and_resume_after_last_event_id():
     assert [s["tick"] for s in json.loads(snap[-1]["data"])] == [1]
     st = next(m for m in live if m["event"] == "state")
     assert [s["tick"] for s in json.loads(st["data"])] == [5]
-    assert [m["id"] for m in resumed if m["event"] == "event"] == ["2"]
+    assert [m["id"] for m in resumed if m.get("event") == "event"] == ["2"]
     assert bad == 400
+
+
+def test_a_client_far_behind_is_closed_and_gets_every_event_on_reconnect():
+    hub = Hub(client_backlog=3)
+
+    async def go(client, hub, bridge):
+        resp = await client.get("/api/stream")
+        await _read_sse(resp, lambda ms: any(m.get("event") == "history" for m in ms))
+        for i in range(10):                        # faster than this client's writer runs
+            hub.on_event({"kind": "zone", "n": i})
+        rest = b""
+        while chunk := await asyncio.wait_for(resp.content.readany(), 5):
+            rest += chunk                          # the server ends the stream ...
+        resp2 = await client.get("/api/stream", headers={"Last-Event-ID": "0"})
+        again = await _read_sse(resp2, lambda ms: any(m.get("event") == "history" for m in ms))
+        resp2.close()
+        for i in range(5):                         # the next writes find the browser gone
+            hub.on_state(state(100 + i, t=1.0 + i))
+            await asyncio.sleep(0.1)
+        return rest, again, len(hub.clients)
+
+    rest, again, clients = with_client(go, hub=hub)
+    assert b"event: event" not in rest                   # ... without writing the backlog
+    assert [json.loads(m["data"])["n"] for m in again if m.get("event") == "event"] == list(range(10))
+    assert clients == 0
 
 
 def _post(kind, body, content_type="application/json", origin=None):

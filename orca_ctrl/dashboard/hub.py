@@ -41,6 +41,10 @@ class Client:
         self.closed = False
         self.states_lost = 0
 
+    def take_info(self) -> dict[str, str]:
+        info, self.info = self.info, {}
+        return info
+
     def take(self) -> tuple[dict[str, str], list[tuple[int, str]], list[str]]:
         info, self.info = self.info, {}
         events = list(self.events)

@@ -79,9 +79,9 @@ async def stream(request: web.Request) -> web.StreamResponse:
         hello = {"rig": bridge.rig, "controls": opts["controls"], "rate_hz": hub.rate_hz, "window_s": hub.window_s,
                  "zone_names": list(ZONE_NAMES), "controller_zone_names": list(CONTROLLER_ZONE_NAMES),
                  "server_wall": time.time(), "server_boot": BOOT, "resumed_after": last_id}
-        parts = [_sse("hello", json.dumps(hello))]
-        info, _, _ = client.take()          # the current info (the snapshot's states/events are above)
-        parts += [_sse(name, text) for name, text in info.items()]
+        # retry: EventSource reconnects after 1 s (its default is about 3 s)
+        parts = ["retry: 1000\n\n", _sse("hello", json.dumps(hello))]
+        parts += [_sse(name, text) for name, text in client.take_info().items()]
         parts += [_sse("event", text, seq) for seq, text in events]
         # the last window of state, apart from live ``state`` so the page does not count it
         # in its publish-to-page latency
