@@ -31,7 +31,7 @@
     const c = S.cols, tr = p.true || {};
     const t = num(p.t);
     if (t === null) return;
-    if (S.lastT !== null && t < S.lastT) { S.cols = emptyCols(); return push(p); }   // service restarted
+    if (S.lastT !== null && t < S.lastT) { S.cols = emptyCols(); S.lastT = null; }   // the service restarted
     const pct = measurement() === "strain" ? 100 : 1;
     const sc = (v, k) => (num(v) === null ? null : v * k);
     c.t.push(t); c.y.push(sc(p.y, pct)); c.ref.push(sc(p.ref, pct));
