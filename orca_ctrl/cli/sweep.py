@@ -1,4 +1,4 @@
-"""``orca-ctrl sweep``: a design grid on Dask into one resumable Parquet table (issue 5).
+"""``orca-ctrl sweep``: a design grid on Dask into one resumable Parquet table.
 
 The work is in ``sim_plant.sweep``; this module validates the options (exit 2 with
 the field and its range), runs the sweep and prints the summary.
@@ -25,13 +25,17 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("sweep")
     def sweep_cmd(
         out: Path = typer.Option(..., "--out", help="Parquet table to write (resumes from it and from <out>.parts/)"),
-        grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs) or a TOML grid file"),
+        grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (672 "
+                                                          "wire-cycles runs: the energy / cycle-rate front) or a TOML grid file"),
         model: str = typer.Option("radial", "--model", help="thermal model: radial | lumped | auto"),
         scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"),
         workers: Optional[int] = typer.Option(None, "--workers", help="local cluster: worker processes, 1 thread each [1, 256] (default: CPU count)"),
         n_sheath: Optional[int] = typer.Option(None, "--n-sheath", help="radial sheath cells (uniform) [1, 512], default 32"),
         dt: Optional[float] = typer.Option(None, "--dt", help="s, step [1e-5, 0.1], default 0.02"),
-        t_max: float = typer.Option(1800.0, "--t-max", help="s, time limit of one run [1, 36000]"),
+        t_max: Optional[float] = typer.Option(None, "--t-max", help="s, time limit of one run [1, 36000] "
+                                              "(default 1800; wire-cycles: simulated time of the whole cycling "
+                                              "[1, 360000], default 7200)"),
+        tol_C: float = typer.Option(0.01, "--tol-C", help="degC, wire-cycles: periodic steady state tolerance (0, 10]"),
         figures: Optional[Path] = typer.Option(None, "--figures", help="folder for the (k_m, R_c) maps and summary.md"),
         limit: Optional[int] = typer.Option(None, "--limit", help="run only the first N points of the grid [1, 10^7]"),
         batch_size: Optional[int] = typer.Option(None, "--batch-size", help="runs per Dask task [1, 10000] (default: ~24 tasks per worker)"),
@@ -41,14 +45,16 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     ):
         """Run a design grid (wire-cycle on the radial model by default) and write one Parquet table."""
         from sim_plant.sweep import grid as G
-        from sim_plant.sweep.runner import DEFAULT_DT, DEFAULT_N_SHEATH, Settings, TableConflict, run_sweep
+        from sim_plant.sweep.runner import (DEFAULT_DT, DEFAULT_N_SHEATH, DEFAULT_T_MAX, DEFAULT_T_MAX_CYCLES, Settings,
+                                            TableConflict, run_sweep)
 
         if model not in ("radial", "lumped", "auto"):
             raise bad_input(f"model: must be one of radial, lumped, auto (got {model!r})")
         _check("workers", workers, 1, 256)
         _check("n_sheath", n_sheath, 1, 512, "cells")
         _check("dt", dt, 1e-5, 0.1, "s")
-        _check("t_max", t_max, 1.0, 36000.0, "s")
+        if not (0.0 < tol_C <= 10.0):
+            raise bad_input(f"tol_C: {tol_C!r} is outside the allowed range (0, 10] degC")
         _check("limit", limit, 1, 10**7, "runs")
         _check("batch_size", batch_size, 1, 10000, "runs")
         if scheduler is not None and workers is not None:
@@ -57,8 +63,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"scheduler: expected an address such as tcp://127.0.0.1:8786 (got {scheduler!r})")
         if out.exists() and out.is_dir():
             raise bad_input(f"out: {out} is a directory; expected a .parquet file")
-        if grid == "thesis":
-            g = G.thesis_grid()
+        if grid in G.BUILTIN_GRIDS:
+            g = G.BUILTIN_GRIDS[grid]()
         else:
             try:
                 g = G.load_grid(grid)
@@ -66,8 +72,12 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
                 raise bad_input(str(e))
         grid_points = g.points()
         points = grid_points[: limit or None]
+        cycles = g.scene == "wire-cycles"
+        _check("t_max", t_max, 1.0, 360000.0 if cycles else 36000.0, "s")
+        if t_max is None:
+            t_max = DEFAULT_T_MAX_CYCLES if cycles else DEFAULT_T_MAX
         settings = Settings(scene=g.scene, model=model, n_sheath=n_sheath or DEFAULT_N_SHEATH,
-                            dt=dt or DEFAULT_DT, t_max=t_max)
+                            dt=dt or DEFAULT_DT, t_max=t_max, tol_C=tol_C)
         try:
             res = run_sweep(points, settings, out, workers=workers, scheduler=scheduler,
                             batch_size=batch_size, retry_failed=retry_failed, progress=progress,

@@ -8,7 +8,7 @@ field and the allowed range before any run starts; nothing is clamped.
 
 Grid file (TOML)::
 
-    scene = "wire-cycle"          # or "wire-pulse"
+    scene = "wire-cycle"          # or "wire-cycles", "wire-pulse"
     [grid]
     k_matrix = [0.2, 0.6, 1.0]    # W/(m K); a scalar is a one-value axis
     rc = [1e-3, 4e-3]             # K m^2/W
@@ -74,6 +74,20 @@ _T0 = Axis("t0", "degC", -20.0, 80.0)
 _V = Axis("voltage", "V", 0.0, 60.0, lo_open=True)
 
 
+class _PeriodAxis(Axis):
+    """0 (back to back: each cycle starts when the last deactivation ends) or a fixed period."""
+
+    def range_text(self) -> str:
+        return f"0 (back to back) or [{self.lo:g}, {self.hi:g}] {self.unit}"
+
+    def check(self, v: float) -> None:
+        if not (v == 0.0 or (self.lo <= v <= self.hi and math.isfinite(v))):
+            raise ValueError(f"{v!r} is outside the allowed range {self.range_text()}")
+
+
+_PERIOD = _PeriodAxis("period", "s", 0.1, 3600.0)
+
+
 def _as_list(v: Any) -> Any:
     return [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
 
@@ -84,6 +98,7 @@ class _GridBase(BaseModel):
     scene: ClassVar[str]
     axes: ClassVar[dict[str, Axis]]
     metrics: ClassVar[tuple[str, ...]]
+    bool_metrics: ClassVar[tuple[str, ...]] = ()     # metrics stored as booleans (the rest float64)
 
     @field_validator("*", mode="before")
     @classmethod
@@ -132,6 +147,27 @@ class WireCycleGrid(_GridBase):
     sigma: list[float] = Field([200.0], description="MPa, wire stress")
 
 
+class WireCyclesGrid(_GridBase):
+    """wire-cycles: the wire-cycle routine repeated until the periodic steady state, from T_amb.
+    No T_0 axis: the steady state does not depend on where the cycling started."""
+    scene: ClassVar[str] = "wire-cycles"
+    axes: ClassVar[dict[str, Axis]] = {a.name: a for a in (_K, _RC, _H, _HOLD, _TM, _SIGMA, _PERIOD)}
+    metrics: ClassVar[tuple[str, ...]] = (
+        "energy_per_cycle_J", "activation_energy_J", "holding_energy_J", "activation_time_s",
+        "deactivation_time_s", "T2_max_C", "T2_after_activation_C", "T2_start_C", "period_s", "min_period_s",
+        "max_cycle_rate_per_min", "cycles_to_steady", "sustainable", "converged",
+        "first_energy_per_cycle_J", "first_deactivation_time_s", "first_T2_max_C")
+    bool_metrics: ClassVar[tuple[str, ...]] = ("sustainable", "converged")
+
+    k_matrix: list[float] = Field([0.28], description="W/(m K), matrix conductivity k_m")
+    rc: list[float] = Field([1.5e-3], description="K m^2/W, contact resistance R_c")
+    h: list[float] = Field([15.0], description="W/(m^2 K), convection")
+    hold_s: list[float] = Field([6.0], description="s, holding time t_H")
+    thickness_mm: list[float] = Field([4.0], description="mm, sheath thickness t_M")
+    sigma: list[float] = Field([200.0], description="MPa, wire stress")
+    period: list[float] = Field([0.0], description="s, cycle period; 0 = back to back")
+
+
 class WirePulseGrid(_GridBase):
     """wire-pulse (scenes.md): open-loop pulse at T_0 = T_amb = 25 degC."""
     scene: ClassVar[str] = "wire-pulse"
@@ -147,8 +183,9 @@ class WirePulseGrid(_GridBase):
     sigma: list[float] = Field([200.0], description="MPa")
 
 
-SCENE_GRIDS: dict[str, type[_GridBase]] = {"wire-cycle": WireCycleGrid, "wire-pulse": WirePulseGrid}
-Grid = WireCycleGrid | WirePulseGrid
+SCENE_GRIDS: dict[str, type[_GridBase]] = {"wire-cycle": WireCycleGrid, "wire-cycles": WireCyclesGrid,
+                                            "wire-pulse": WirePulseGrid}
+Grid = WireCycleGrid | WireCyclesGrid | WirePulseGrid
 
 # scenes.md design grid: 7 x 16 x 3 x 3 x 3 x 2 = 6048 runs.
 THESIS_K = [round(0.2 * i, 10) for i in range(1, 8)]
@@ -162,10 +199,20 @@ def thesis_grid() -> WireCycleGrid:
                          thickness_mm=[2.0, 4.0, 15.0], t0=[25.0, 56.0])
 
 
+def cycles_grid() -> WireCyclesGrid:
+    """The designs of the thesis grid (k_m, R_c, t_M) cycled back to back at h = 15 W/(m^2 K),
+    with no hold and with the 6 s hold: 672 runs, the points of the energy / cycle-rate front."""
+    return WireCyclesGrid(k_matrix=THESIS_K, rc=THESIS_RC, h=[15.0], hold_s=[0.0, 6.0],
+                          thickness_mm=[2.0, 4.0, 15.0], period=[0.0])
+
+
+BUILTIN_GRIDS = {"thesis": thesis_grid, "cycles": cycles_grid}
+
+
 class GridFile(BaseModel):
     """The TOML file: ``scene`` and a ``[grid]`` table of axes."""
     model_config = ConfigDict(extra="forbid")
-    scene: Literal["wire-cycle", "wire-pulse"] = "wire-cycle"
+    scene: Literal["wire-cycle", "wire-cycles", "wire-pulse"] = "wire-cycle"
     grid: dict[str, Any] = Field(default_factory=dict)
 
 

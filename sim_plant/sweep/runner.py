@@ -34,6 +34,7 @@ from .grid import SCENE_GRIDS, run_id
 DEFAULT_N_SHEATH = 32
 DEFAULT_DT = 0.02
 DEFAULT_T_MAX = 1800.0
+DEFAULT_T_MAX_CYCLES = 7200.0       # s, simulated time of a whole wire-cycles run (thick sheaths need ~3600)
 PARAM_COLS_ORDER = ("scene", "model", "n_sheath", "dt_s", "error", "run_id", "wall_s", "finished")
 
 
@@ -45,10 +46,14 @@ class Settings:
     n_sheath: int = DEFAULT_N_SHEATH
     dt: float = DEFAULT_DT
     t_max: float = DEFAULT_T_MAX
+    tol_C: float = 0.01             # wire-cycles: periodic steady state tolerance
 
     def key(self) -> dict[str, Any]:
-        return {"model": self.model, "n_sheath": int(self.n_sheath), "dt": float(self.dt),
-                "t_max": float(self.t_max)}
+        k = {"model": self.model, "n_sheath": int(self.n_sheath), "dt": float(self.dt),
+             "t_max": float(self.t_max)}
+        if self.scene == "wire-cycles":
+            k["tol_C"] = float(self.tol_C)
+        return k
 
 
 # -- one run -----------------------------------------------------------------
@@ -67,6 +72,15 @@ def run_point(params: dict[str, float], s: Settings) -> dict[str, Any]:
                        n_sheath=s.n_sheath, t_max=s.t_max, record_every=0)
         return {**{m: r[m] for m in SCENE_GRIDS["wire-cycle"].metrics}, "model": r["model"],
                 "finished": bool(r["finished"])}
+    if s.scene == "wire-cycles":
+        from ..scenes.wire_cycles import wire_cycles
+        r = wire_cycles(_actuator(params), params["hold_s"], params["period"], model=s.model, dt=s.dt,
+                        n_sheath=s.n_sheath, t_max=s.t_max, tol_C=s.tol_C, per_cycle=False)
+        first = r["first"]
+        out = {m: r.get(m) for m in SCENE_GRIDS["wire-cycles"].metrics if not m.startswith("first_")}
+        out.update({"first_energy_per_cycle_J": first["energy_per_cycle_J"],
+                    "first_deactivation_time_s": first["deactivation_time_s"], "first_T2_max_C": first["T2_max_C"]})
+        return {**out, "model": r["model"], "finished": bool(r["converged"])}
     if s.scene == "wire-pulse":
         from ..scenes.wire_pulse import wire_pulse
         r = wire_pulse(_actuator(params), params["voltage"], model=s.model, t_max=min(s.t_max, 600.0),
@@ -102,7 +116,7 @@ def _row(pt: dict[str, Any], r: dict[str, Any], s: Settings, err: str | None, wa
 def schema(scene: str) -> pa.Schema:
     g = SCENE_GRIDS[scene]
     fields = [pa.field(a, pa.float64()) for a in g.axes]
-    fields += [pa.field(m, pa.float64()) for m in g.metrics]
+    fields += [pa.field(m, pa.bool_() if m in g.bool_metrics else pa.float64()) for m in g.metrics]
     fields += [pa.field("scene", pa.string()), pa.field("model", pa.string()),
                pa.field("n_sheath", pa.int32()), pa.field("dt_s", pa.float64()),
                pa.field("error", pa.string()), pa.field("run_id", pa.string()),
@@ -116,7 +130,7 @@ def warm(s: Settings) -> float:
     """Compile (or load from numba's cache) the kernels a run uses; returns seconds."""
     t = time.perf_counter()
     g = SCENE_GRIDS[s.scene]()
-    run_point(g.points()[0], Settings(**{**s.__dict__, "t_max": 2.0}))
+    run_point(g.points()[0], Settings(**{**s.__dict__, "t_max": 2.0 if s.scene != "wire-cycles" else 30.0}))
     return time.perf_counter() - t
 
 
