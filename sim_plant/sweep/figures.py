@@ -21,11 +21,56 @@ from .grid import REALISTIC_RC, SCENE_GRIDS
 
 X, Y = "k_matrix", "rc"
 PANEL_ROWS, PANEL_COLS = "thickness_mm", "h"
+# Axis names as an engineer reads them (symbol, unit).
 LABELS = {
-    "k_matrix": "k_m [W/(m K)]", "rc": "R_c [K m²/W]", "h": "h [W/(m² K)]", "hold_s": "t_H [s]",
-    "thickness_mm": "t_M [mm]", "t0": "T_0 [°C]", "sigma": "σ [MPa]", "voltage": "V [V]",
+    "k_matrix": "matrix conductivity k_m [W/(m K)]", "rc": "contact resistance R_c [K m²/W]",
+    "h": "convection h [W/(m² K)]", "hold_s": "hold t_H [s]", "thickness_mm": "sheath thickness t_M [mm]",
+    "t0": "start temperature T_0 [°C]", "sigma": "stress σ [MPa]", "voltage": "pulse voltage V [V]",
+    "period": "period [s]",
 }
+SHORT = {"k_matrix": ("k_m", "W/(m K)"), "rc": ("R_c", "K m²/W"), "h": ("h", "W/(m² K)"), "hold_s": ("t_H", "s"),
+         "thickness_mm": ("t_M", "mm"), "t0": ("T_0", "°C"), "sigma": ("σ", "MPa"), "voltage": ("V", "V"),
+         "period": ("period", "s")}
+# metric -> (physical name, unit, quantity).  Maps of one quantity share one colour range.
+METRICS = {
+    "activation_energy_J": ("activation energy (2 V until T1 = A_f*)", "J", "activation energy"),
+    "activation_time_s": ("activation time (2 V until T1 = A_f*)", "s", "activation time"),
+    "T2_after_activation_C": ("sheath mean temperature T2 at the end of activation", "°C", "sheath temperature"),
+    "holding_energy_J": ("holding energy (A_H law over t_H)", "J", "holding energy"),
+    "T2_after_holding_C": ("sheath mean temperature T2 at the end of the hold", "°C", "sheath temperature"),
+    "deactivation_time_s": ("deactivation time (power off until T1 = M_f*)", "s", "deactivation time"),
+    "T2_after_deactivation_C": ("sheath mean temperature T2 at the end of deactivation", "°C", "sheath temperature"),
+    "reset_time_s": ("reset time (T1 from M_f* to M_f)", "s", "reset time"),
+    "actuation_time_s": ("actuation time", "s", "actuation time"),
+    "max_heating_rate_C_per_s": ("largest heating rate", "°C/s", "heating rate"),
+    "energy_J": ("pulse energy", "J", "pulse energy"),
+    "cooling_time_s": ("cooling time", "s", "cooling time"),
+    # wire-cycles, at the periodic steady state
+    "energy_per_cycle_J": ("energy per cycle at the periodic steady state", "J", "energy per cycle"),
+    "max_cycle_rate_per_min": ("fastest sustainable cycle rate", "cycles/min", "cycle rate"),
+    "min_period_s": ("shortest sustainable period", "s", "period"),
+    "T2_max_C": ("highest sheath mean temperature T2 of the steady cycle", "°C", "sheath temperature"),
+    "T2_start_C": ("sheath mean temperature T2 at the start of the steady cycle", "°C", "sheath temperature"),
+    "cycles_to_steady": ("cycles to the periodic steady state", "cycles", "cycles"),
+}
+# the maps drawn of a wire-cycles table (the rest of its columns are in the table)
+CYCLES_MAPS = ("energy_per_cycle_J", "max_cycle_rate_per_min", "min_period_s", "deactivation_time_s",
+               "holding_energy_J", "T2_max_C", "T2_start_C", "cycles_to_steady")
+# colours with one meaning on every figure of the study (front.py uses the same)
+COLOR_BAND = "#e66100"       # realistic contact band edges
+COLOR_PLATEAU = "#c2a5cf"    # the insulated-wire plateau at the highest R_c
+COLOR_HOT = "#d7191c"        # overheating contour
+# the field whose M_f* contour marks overheating, per scene, and the metrics it bears on
+OVERHEAT_FIELD = {"wire-cycle": "T2_after_holding_C", "wire-cycles": "T2_max_C"}
+NOT_AFFECTED = {"activation_energy_J", "activation_time_s", "T2_after_activation_C"}   # before the hold
+
+
 UNITS = {"_J": "J", "_s": "s", "_C": "°C", "_C_per_s": "°C/s"}
+
+
+def metric_label(metric: str) -> str:
+    name, unit, _ = METRICS.get(metric, (metric, _unit(metric), metric))
+    return f"{name} [{unit}]" if unit else name
 
 
 def load(path: str | Path) -> dict[str, np.ndarray]:
@@ -74,18 +119,44 @@ def _uniq(a: np.ndarray) -> np.ndarray:
     return np.unique(a[np.isfinite(a)])
 
 
-def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
-                 metrics: list[str] | None = None, processes: int | None = None) -> dict[str, Any]:
-    """PNG maps of every metric for every facet combination, plus ``summary.md``.
+def _facet_tag(file_axes: list[str], combo) -> str:
+    return ", ".join(f"{SHORT[a][0]} = {v:g} {SHORT[a][1]}" + (" (back to back)" if a == "period" and v == 0 else "")
+                     for a, v in zip(file_axes, combo))
 
-    The maps are drawn in ``processes`` spawned processes (default: one per CPU for
-    a dozen maps or more): matplotlib is single-threaded and a thesis grid makes 43.
-    """
-    cols = load(table)
+
+def colour_ranges(tables: list[dict[str, np.ndarray]]) -> dict[str, tuple[float, float]]:
+    """quantity -> (lo, hi) over every finite value of every metric of that quantity in ``tables``:
+    one colour range per quantity on every panel and every figure."""
+    out: dict[str, tuple[float, float]] = {}
+    for cols in tables:
+        for metric, (_, _, quantity) in METRICS.items():
+            if metric not in cols:
+                continue
+            v = np.asarray(cols[metric], float)
+            v = v[np.isfinite(v)]
+            if metric == "holding_energy_J":
+                v = v[v > 0]            # t_H = 0 holds nothing: not part of the holding-energy scale
+            if v.size:
+                lo, hi = out.get(quantity, (math.inf, -math.inf))
+                out[quantity] = (min(lo, float(v.min())), max(hi, float(v.max())))
+    return out
+
+
+def _grid(cols, sel, metric, rows_v, cols_v, xs, ys) -> np.ndarray:
+    Z = np.full((len(rows_v), len(cols_v), len(ys), len(xs)), np.nan)
+    for i, rv in enumerate(rows_v):
+        for j, cv in enumerate(cols_v):
+            m = sel & (cols[PANEL_ROWS] == rv) & (cols[PANEL_COLS] == cv)
+            for x, y, z in zip(cols[X][m], cols[Y][m], np.asarray(cols[metric][m], float)):
+                Z[i, j, np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
+    return Z
+
+
+def map_jobs(cols: dict[str, np.ndarray], out: Path, ranges: dict[str, tuple[float, float]],
+             metrics: list[str] | None = None, dpi: int = 100, prefix: str = "") -> list[dict[str, Any]]:
+    """One job (a PNG) per metric and facet combination of the axes beyond the four on a map."""
     scene = _scene(cols)
     axes = list(SCENE_GRIDS[scene].axes)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     xs, ys = _uniq(cols[X]), _uniq(cols[Y])
     if len(xs) < 2 or len(ys) < 2:
         raise ValueError("figures need at least two values of k_matrix and of rc")
@@ -93,34 +164,37 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
     file_axes = [a for a in axes if a not in (X, Y, PANEL_ROWS, PANEL_COLS) and len(_uniq(cols[a])) > 1]
     combos = [()] if not file_axes else list(np.array(np.meshgrid(*[_uniq(cols[a]) for a in file_axes],
                                                                   indexing="ij")).reshape(len(file_axes), -1).T)
+    hot_field = OVERHEAT_FIELD.get(scene)
+    if metrics is None:
+        metrics = list(CYCLES_MAPS if scene == "wire-cycles" else SCENE_GRIDS[scene].metrics)
     jobs = []
-    for metric in metrics or SCENE_GRIDS[scene].metrics:
+    for metric in metrics:
         for combo in combos:
             sel = np.ones(len(cols[X]), bool)
             for a, v in zip(file_axes, combo):
                 sel &= cols[a] == v
-            vals = cols[metric][sel]
+            vals = np.asarray(cols[metric][sel], float)
             fin = vals[np.isfinite(vals)]
             if fin.size == 0 or (metric == "holding_energy_J" and np.all(fin == 0)):
                 continue        # nothing to show (no reset from 56 degC; no hold at t_H = 0)
-            # Sheath temperatures: a red line where T2 = M_f* (above it the sheath holds the
-            # wire austenitic: overheating).
-            mf_star = None
             sig = _uniq(cols["sigma"][sel]) if "sigma" in cols else np.array([])
-            if metric.startswith("T2") and len(sig) == 1:
+            mf_star = hot = None
+            if hot_field and hot_field in cols and metric not in NOT_AFFECTED and len(sig) == 1:
                 from ..actuator import Actuator
                 mf_star = Actuator(sigma=float(sig[0])).M_f_star
-            Z = np.full((len(rows_v), len(cols_v), len(ys), len(xs)), np.nan)
-            for i, rv in enumerate(rows_v):
-                for j, cv in enumerate(cols_v):
-                    m = sel & (cols[PANEL_ROWS] == rv) & (cols[PANEL_COLS] == cv)
-                    for x, y, z in zip(cols[X][m], cols[Y][m], cols[metric][m]):
-                        Z[i, j, np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
-            tag = ", ".join(f"{LABELS[a].split(' ')[0]} = {v:g}" for a, v in zip(file_axes, combo))
-            name = metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
-            jobs.append({"Z": Z, "xs": xs, "ys": ys, "rows_v": rows_v, "cols_v": cols_v, "metric": metric,
-                         "lo": float(fin.min()), "hi": float(fin.max()), "mf_star": mf_star, "tag": tag,
-                         "path": str(out / name), "dpi": dpi})
+                hot = _grid(cols, sel, hot_field, rows_v, cols_v, xs, ys)
+            quantity = METRICS.get(metric, (metric, "", metric))[2]
+            lo, hi = ranges.get(quantity, (float(fin.min()), float(fin.max())))
+            name = prefix + metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
+            jobs.append({"Z": _grid(cols, sel, metric, rows_v, cols_v, xs, ys), "hot": hot, "hot_field": hot_field,
+                         "xs": xs, "ys": ys, "rows_v": rows_v, "cols_v": cols_v, "metric": metric, "lo": lo, "hi": hi,
+                         "mf_star": mf_star, "tag": _facet_tag(file_axes, combo), "path": str(out / name), "dpi": dpi,
+                         "plateau": metric in ("activation_energy_J", "activation_time_s") and scene == "wire-cycle",
+                         "scene": scene, "facet": dict(zip(file_axes, (float(v) for v in combo)))})
+    return jobs
+
+
+def draw_jobs(jobs: list[dict[str, Any]], processes: int | None = None) -> list[str]:
     if processes is None:
         processes = (os.cpu_count() or 1) if len(jobs) >= 12 else 1
     if processes > 1:
@@ -128,49 +202,144 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 90,
         from concurrent.futures import ProcessPoolExecutor
         # spawn, not fork: the caller may hold threads (a Dask client) that fork would copy mid-state.
         with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as ex:
-            pngs = list(ex.map(_draw, jobs))
-    else:
-        pngs = [_draw(j) for j in jobs]
+            return list(ex.map(_draw, jobs))
+    return [_draw(j) for j in jobs]
+
+
+def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 100,
+                 metrics: list[str] | None = None, processes: int | None = None,
+                 ranges: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
+    """PNG maps of every metric for every facet combination, ``summary.md`` and ``index.md``
+    (and, for a wire-cycles table, ``front.png`` and ``front.md``).
+
+    The maps are drawn in ``processes`` spawned processes (default: one per CPU for
+    a dozen maps or more): matplotlib is single-threaded and a thesis grid makes 43.
+    """
+    cols = load(table)
+    scene = _scene(cols)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = map_jobs(cols, out, ranges or colour_ranges([cols]), metrics, dpi)
+    pngs = draw_jobs(jobs, processes)
+    extra = {}
+    if scene == "wire-cycles" and np.any(cols["period"] == 0.0):
+        from . import front as F
+        extra["front_png"] = F.plot_front(cols, out / "front.png")
+        (out / "front.md").write_text(F.front_markdown(cols))
+        extra["front_md"] = str(out / "front.md")
     summary = out / "summary.md"
     summary.write_text(summary_markdown(cols, scene))
-    return {"dir": str(out), "pngs": len(pngs), "files": pngs, "summary": str(summary)}
+    (out / "index.md").write_text(index_markdown({scene: jobs}, out))
+    return {"dir": str(out), "pngs": len(pngs), "files": pngs, "summary": str(summary),
+            "index": str(out / "index.md"), **extra}
+
+
+def index_markdown(jobs_by_scene: dict[str, list[dict[str, Any]]], out: Path, intro: str = "") -> str:
+    """The index page: every map, grouped by quantity, with what it shows and its facet."""
+    lines = ["# Design-study maps", "",
+             "Generated with the maps by `sim_plant.sweep.figures` (regenerate: see "
+             "[design-study.md](../design-study.md#reproduce)). Each map is a grid of panels, rows sheath "
+             "thickness t_M, columns convection h; inside a panel matrix conductivity k_m runs across and "
+             "contact resistance R_c (log) up. Orange lines: the realistic contact band edges, labelled; red "
+             "line: the overheating contour (sheath mean temperature T2 = M_f*) wherever it crosses the panel; "
+             "the numbers in the band-edge rows are the cell values; grey: no value (never reached). One colour "
+             "range per quantity on every map.", ""]
+    if intro:
+        lines += [intro, ""]
+    for scene, jobs in jobs_by_scene.items():
+        lines += [f"## {scene}", ""]
+        by_metric: dict[str, list[dict]] = {}
+        for j in jobs:
+            by_metric.setdefault(j["metric"], []).append(j)
+        for metric, js in by_metric.items():
+            lines.append(f"- **{metric_label(metric)}**: " + ", ".join(
+                f"[{j['tag'] or 'all'}]({Path(j['path']).relative_to(out).as_posix()})" for j in js))
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _log_ticks(lo: float, hi: float) -> list[float]:
+    """1-2-5 ticks inside [lo, hi], with the two ends, so a log colour bar has several labelled values."""
+    ticks = [m * 10.0 ** e for e in range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+             for m in (1, 2, 5) if lo <= m * 10.0 ** e <= hi]
+    ends = [e for e in (lo, hi) if all(abs(math.log10(e / t)) > 0.1 for t in ticks)]
+    return sorted(set([*ticks, *ends]))
 
 
 def _draw(job: dict[str, Any]) -> str:
-    """One PNG: a (k_m, R_c) map per (t_M, h) panel, one colour scale for all panels."""
+    """One PNG: a (k_m, R_c) map per (t_M, h) panel, one colour scale per quantity."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.ticker import FixedLocator, FuncFormatter
 
     Z, xs, ys, metric, mf_star = job["Z"], job["xs"], job["ys"], job["metric"], job["mf_star"]
     rows_v, cols_v, lo, hi = job["rows_v"], job["cols_v"], job["lo"], job["hi"]
     xe, ye = _edges_lin(xs), _edges_log(ys)
-    norm = LogNorm(max(lo, 1e-9), hi) if lo > 0 and hi / lo > 20 else Normalize(lo, hi if hi > lo else lo + 1)
-    fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(2.6 * len(cols_v) + 1.2, 2.2 * len(rows_v) + 0.6),
+    log = lo > 0 and hi / lo > 20
+    norm = LogNorm(lo, hi) if log else Normalize(lo, hi if hi > lo else lo + 1)
+    fig, axs = plt.subplots(len(rows_v), len(cols_v), figsize=(3.1 * len(cols_v) + 1.5, 2.6 * len(rows_v) + 1.0),
                             squeeze=False, sharex=True, sharey=True)
     # Fixed margins: constrained_layout costs ~1 s a figure, and 40+ figures make a sweep.
-    fig.subplots_adjust(left=0.09, right=0.86, bottom=0.1, top=0.88, wspace=0.08, hspace=0.3)
+    fig.subplots_adjust(left=0.1, right=0.83, bottom=0.09, top=0.84, wspace=0.08, hspace=0.32)
+    cmap = plt.get_cmap("viridis")
     mesh = None
+    band_rows = [i for i, y in enumerate(ys) if any(abs(y / b - 1) < 1e-9 for b in REALISTIC_RC)]
     for i, rv in enumerate(rows_v):
         for j, cv in enumerate(cols_v):
             ax, z = axs[i, j], Z[i, j]
-            mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(z), norm=norm, cmap="viridis", shading="flat")
-            if mf_star is not None and np.isfinite(z).any() and np.nanmin(z) < mf_star < np.nanmax(z):
-                ax.contour(xs, ys, z, levels=[mf_star], colors="r", linewidths=1.2)
+            mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(z), norm=norm, cmap=cmap, shading="flat")
             ax.set_yscale("log")
             ax.set_facecolor("0.85")            # grey = no value (never reached)
-            for b in REALISTIC_RC:
-                ax.axhline(b, color="w", lw=1.0, ls="--")
-            ax.set_title(f"t_M = {rv:g} mm, h = {cv:g}", fontsize=8)
+            if job["hot"] is not None:
+                zh = job["hot"][i, j]
+                if np.isfinite(zh).any() and np.nanmin(zh) < mf_star < np.nanmax(zh):
+                    ax.contour(xs, ys, zh, levels=[mf_star], colors=COLOR_HOT, linewidths=1.6)
+            # the band's edges drawn on the outer boundaries of its edge rows, so the values printed
+            # in those rows stay readable; the label names the R_c of the row
+            for r, side, lab in ((band_rows[0], 0, "low"), (band_rows[-1], 1, "high")) if band_rows else ():
+                ax.axhline(ye[r + side], color=COLOR_BAND, lw=1.4)
+                if j == len(cols_v) - 1:
+                    ax.text(xe[-1], ys[r], f" {lab} edge\n R_c {ys[r]:.0e}".replace("e-0", "e-"), color=COLOR_BAND,
+                            fontsize=6, va="center", ha="left", clip_on=False, linespacing=0.9)
+            value_rows = list(band_rows)
+            if job["plateau"]:
+                ax.axhline(ye[-2], color=COLOR_PLATEAU, lw=1.6, ls="--")
+                value_rows.append(len(ys) - 1)
+                if j == len(cols_v) - 1:
+                    ax.text(xe[-1], ys[-1], f" plateau\n R_c {ys[-1]:.0e}".replace("e-0", "e-"), color=COLOR_PLATEAU,
+                            fontsize=6, va="center", ha="left", clip_on=False, linespacing=0.9)
+            for r in value_rows:                # the values at the band edges (and the plateau), in the cells
+                for c_, x in enumerate(xs):
+                    v = z[r, c_]
+                    if np.isfinite(v):
+                        lum = np.dot(cmap(norm(v))[:3], (0.299, 0.587, 0.114))
+                        ax.text(x, ys[r], f"{v:.3g}", fontsize=5.2, ha="center", va="center",
+                                color="k" if lum > 0.5 else "w")
+            ax.set_title(f"t_M = {rv:g} mm, h = {cv:g} W/(m² K)", fontsize=8)
             if i == len(rows_v) - 1:
-                ax.set_xlabel(LABELS[X], fontsize=8)
+                ax.set_xlabel(LABELS[X], fontsize=7)
             if j == 0:
-                ax.set_ylabel(LABELS[Y], fontsize=8)
+                ax.set_ylabel(LABELS[Y], fontsize=7)
             ax.tick_params(labelsize=7)
-    note = "dashed: realistic R_c 1-4e-3" + (f"; red: T2 = M_f* = {mf_star:.1f} °C" if mf_star else "")
-    fig.suptitle(f"{metric} [{_unit(metric)}]  {job['tag']}   ({note})", fontsize=9)
-    fig.colorbar(mesh, cax=fig.add_axes([0.88, 0.15, 0.018, 0.68]), label=f"{metric} [{_unit(metric)}]")
+    notes = [f"orange: the realistic contact band R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W, "
+             "its edge rows' values printed"]
+    if job["hot"] is not None:
+        hot_name = METRICS[job["hot_field"]][0]
+        notes.append(f"red: {hot_name} = M_f* = {mf_star:.1f} °C (overheating on its low-R_c, high-k_m side)")
+    if job["plateau"]:
+        notes.append("purple: the highest R_c row, the insulated-wire plateau (values printed)")
+    title = metric_label(metric) + (f" — {job['tag']}" if job["tag"] else "")
+    fig.suptitle(title + "\n" + "\n".join(notes), fontsize=8.5)
+    cax = fig.add_axes([0.89, 0.15, 0.018, 0.66])
+    cb = fig.colorbar(mesh, cax=cax)
+    cb.set_label(metric_label(metric), fontsize=8)
+    if log:
+        cb.ax.yaxis.set_major_locator(FixedLocator(_log_ticks(lo, hi)))
+        cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+        cb.ax.yaxis.set_minor_locator(FixedLocator([]))
+    cb.ax.tick_params(labelsize=7)
     fig.savefig(job["path"], dpi=job["dpi"])
     plt.close(fig)
     return job["path"]
