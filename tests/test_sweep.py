@@ -117,7 +117,7 @@ def test_results_match_direct_wire_cycle_calls(client, tmp_path):
     figs = make_figures(out, tmp_path / "fig", dpi=40, processes=2)     # the spawned-pool path
     assert figs["pngs"] >= 8 and all(Path(p).stat().st_size > 1000 for p in figs["files"])
     text = Path(figs["summary"]).read_text()
-    assert "16 runs, 0 failed" in text and "When a better interface hurts" in text
+    assert "16 runs, 0 failed" in text and "**Holding energy.**" in text
 
 
 def test_wire_pulse_grid_matches_direct_calls(client, tmp_path):

@@ -144,7 +144,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         tol_C: float = typer.Option(0.01, "--tol-C", help="degC, periodic steady state: cycle-to-cycle change of the "
                                                           "temperature field and extrapolated distance to go (0, 10]"),
         max_cycles: int = typer.Option(5000, "--max-cycles", help="cycles at most [1, 100000]"),
-        t_max: float = typer.Option(7200.0, "--t-max", help="s, simulated time at most [1, 360000]"),
+        t_max: float = typer.Option(36000.0, "--t-max", help="s, simulated time at most [1, 360000]"),
         per_cycle: bool = typer.Option(True, "--per-cycle/--steady-only", help="report every cycle (JSON 'cycles')"),
         n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
         dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),

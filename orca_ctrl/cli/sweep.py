@@ -25,7 +25,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("sweep")
     def sweep_cmd(
         out: Path = typer.Option(..., "--out", help="Parquet table to write (resumes from it and from <out>.parts/)"),
-        grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (672 "
+        grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (1344 "
                                                           "wire-cycles runs: the energy / cycle-rate front) or a TOML grid file"),
         model: str = typer.Option("radial", "--model", help="thermal model: radial | lumped | auto"),
         scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"),
@@ -34,7 +34,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         dt: Optional[float] = typer.Option(None, "--dt", help="s, step [1e-5, 0.1], default 0.02"),
         t_max: Optional[float] = typer.Option(None, "--t-max", help="s, time limit of one run [1, 36000] "
                                               "(default 1800; wire-cycles: simulated time of the whole cycling "
-                                              "[1, 360000], default 7200)"),
+                                              "[1, 360000], default 36000)"),
         tol_C: float = typer.Option(0.01, "--tol-C", help="degC, wire-cycles: periodic steady state tolerance (0, 10]"),
         figures: Optional[Path] = typer.Option(None, "--figures", help="folder for the (k_m, R_c) maps and summary.md"),
         limit: Optional[int] = typer.Option(None, "--limit", help="run only the first N points of the grid [1, 10^7]"),

@@ -45,7 +45,7 @@ from .protocol import K_TC, T_AH
 V_ACT = 2.0
 DEFAULT_TOL_C = 0.01          # degC, periodic steady state: change and distance to go per cycle
 DEFAULT_MAX_CYCLES = 5000
-DEFAULT_T_MAX = 7200.0        # s, simulated time of the whole run
+DEFAULT_T_MAX = 36000.0       # s, simulated time of the whole run (a 15 mm sheath in still air settles over ~1e4 s)
 DEFAULT_CYCLE_T_MAX = 1800.0  # s, longest a back-to-back cycle may take
 
 # metrics of one cycle (cycle_kernel)

@@ -143,12 +143,11 @@ def colour_ranges(tables: list[dict[str, np.ndarray]]) -> dict[str, tuple[float,
 
 
 def _grid(cols, sel, metric, rows_v, cols_v, xs, ys) -> np.ndarray:
+    """(panel row, panel column, R_c, k_m) array of ``metric`` over the rows ``sel``; NaN where no run."""
     Z = np.full((len(rows_v), len(cols_v), len(ys), len(xs)), np.nan)
-    for i, rv in enumerate(rows_v):
-        for j, cv in enumerate(cols_v):
-            m = sel & (cols[PANEL_ROWS] == rv) & (cols[PANEL_COLS] == cv)
-            for x, y, z in zip(cols[X][m], cols[Y][m], np.asarray(cols[metric][m], float)):
-                Z[i, j, np.searchsorted(ys, y), np.searchsorted(xs, x)] = z
+    idx = tuple(np.searchsorted(v, np.asarray(cols[a], float)[sel])
+                for a, v in ((PANEL_ROWS, rows_v), (PANEL_COLS, cols_v), (Y, ys), (X, xs)))
+    Z[idx] = np.asarray(cols[metric], float)[sel]
     return Z
 
 
@@ -263,7 +262,7 @@ def _log_ticks(lo: float, hi: float) -> list[float]:
     ticks = [m * 10.0 ** e for e in range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
              for m in (1, 2, 5) if lo <= m * 10.0 ** e <= hi]
     ends = [e for e in (lo, hi) if all(abs(math.log10(e / t)) > 0.1 for t in ticks)]
-    return sorted(set([*ticks, *ends]))
+    return sorted({*ticks, *ends})
 
 
 def _draw(job: dict[str, Any]) -> str:
@@ -337,165 +336,35 @@ def _draw(job: dict[str, Any]) -> str:
     cb.set_label(metric_label(metric), fontsize=8)
     if log:
         cb.ax.yaxis.set_major_locator(FixedLocator(_log_ticks(lo, hi)))
-        cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+        cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}" if v < 1000 else f"{v:.0f}"))
         cb.ax.yaxis.set_minor_locator(FixedLocator([]))
     cb.ax.tick_params(labelsize=7)
     fig.savefig(job["path"], dpi=job["dpi"])
     plt.close(fig)
+    _palette(job["path"])
     return job["path"]
+
+
+def _palette(path: str) -> None:
+    """Rewrite a PNG with a 256-colour palette: a third of the size, no visible change for maps
+    drawn from one colour map (the study publishes some sixty of them)."""
+    from PIL import Image
+    with Image.open(path) as im:
+        q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    q.save(path, optimize=True)
 
 
 # -- the generated summary ------------------------------------------------------------
 
-def _fmt(x: float, nd: int = 3) -> str:
-    if x is None or not math.isfinite(x):
-        return "–"
-    return f"{x:.{nd}g}"
-
-
-def _med(a: np.ndarray) -> float:
-    a = a[np.isfinite(a)]
-    return float(np.median(a)) if a.size else math.nan
-
-
 def summary_markdown(cols: dict[str, np.ndarray], scene: str | None = None) -> str:
+    """The summary of one table (``sim_plant.sweep.summary`` computes it)."""
+    from . import summary as S
     scene = scene or _scene(cols)
+    if scene == "wire-cycle":
+        return S.summary_markdown(cols)
+    if scene == "wire-cycles":
+        return S.cycles_summary_markdown(cols)
     n = len(cols["run_id"])
     failed = int(sum(e is not None for e in cols["error"]))
-    lines = [f"# Design summary ({scene}, {n} runs, {failed} failed)", "",
-             "Generated from the sweep table by `sim_plant.sweep.figures`; every number below is "
-             "computed from the table.", ""]
-    if scene != "wire-cycle":
-        lines.append("Design lessons are derived for the wire-cycle scene only.")
-        return "\n".join(lines) + "\n"
-    from ..actuator import Actuator
-    sig = _uniq(cols["sigma"])
-    mfs = {s: Actuator(sigma=float(s)).M_f_star for s in sig}
-    ok = np.array([e is None for e in cols["error"]])
-    rc, k, tm = cols["rc"], cols["k_matrix"], cols["thickness_mm"]
-    band = ok & (rc >= REALISTIC_RC[0] - 1e-12) & (rc <= REALISTIC_RC[1] + 1e-12)
-    cold = cols["t0"] == 25.0
-    E, tact = cols["activation_energy_J"], cols["activation_time_s"]
-    tde, tre = cols["deactivation_time_s"], cols["reset_time_s"]
-    T2h = cols["T2_after_holding_C"]
-    ks, rcs, tms = _uniq(k), _uniq(rc), _uniq(tm)
-
-    # 1. thickness
-    lines += ["## Which thickness", "",
-              f"Medians over the realistic contact band (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g}), "
-              "all k_m, h, t_H; T_0 = 25 °C unless stated.", "",
-              "| t_M [mm] | activation energy [J] | activation time [s] | deactivation time [s] | "
-              "reset time [s] | deactivation time from 56 °C [s] | max T2 after holding [°C] |",
-              "|---|---|---|---|---|---|---|"]
-    best = {}
-    for t in tms:
-        m = band & (tm == t)
-        best[t] = (_med(E[m & cold]), _med(tde[m & cold]) + _med(tre[m & cold]))
-        lines.append(f"| {t:g} | {_fmt(_med(E[m & cold]))} | {_fmt(_med(tact[m & cold]))} | "
-                     f"{_fmt(_med(tde[m & cold]))} | {_fmt(_med(tre[m & cold]))} | "
-                     f"{_fmt(_med(tde[m & ~cold]))} | {_fmt(float(np.nanmax(T2h[m])) if m.any() else math.nan)} |")
-    lines += [""]
-    for what, i in (("median activation energy", 0), ("median cool-down (deactivation + reset) from 25 °C", 1)):
-        v = {t: b[i] for t, b in best.items() if math.isfinite(b[i])}
-        if v:
-            t_best, lo, hi_ = min(v, key=v.get), min(v.values()), max(v.values())
-            spread = hi_ / lo if lo > 0 else math.inf
-            t_worst = max(v, key=v.get)
-            lines.append(f"- {what}: lowest at t_M = {t_best:g} mm" + (
-                f"; all thicknesses within {100 * (spread - 1):.1f} % (no real difference)." if spread < 1.02 else
-                f"; t_M = {t_worst:g} mm takes {spread:.2g} times as much."))
-    lines.append("")
-
-    # 2. conductivity
-    lines += ["## How much conductivity helps", "",
-              f"Realistic band, T_0 = 25 °C: median over h and t_H at k_m = {ks[0]:g} vs {ks[-1]:g} W/(m K).", "",
-              "| t_M [mm] | deactivation time [s] | reset time [s] | activation energy [J] |", "|---|---|---|---|"]
-    for t in tms:
-        m0 = band & cold & (tm == t) & (k == ks[0])
-        m1 = band & cold & (tm == t) & (k == ks[-1])
-        lines.append(f"| {t:g} | {_fmt(_med(tde[m0]))} → {_fmt(_med(tde[m1]))} | "
-                     f"{_fmt(_med(tre[m0]))} → {_fmt(_med(tre[m1]))} | {_fmt(_med(E[m0]))} → {_fmt(_med(E[m1]))} |")
-    lines.append("")
-
-    # 3. when a better interface hurts
-    keys = ["k_matrix", "h", "hold_s", "thickness_mm", "t0", "sigma"]
-    groups: dict[tuple, dict[float, int]] = {}
-    for i in np.flatnonzero(ok):
-        groups.setdefault(tuple(cols[a][i] for a in keys), {})[rc[i]] = i
-    ratios, hurt, n_g = [], 0, 0
-    ref_rc = min(rcs, key=lambda r: abs(r - REALISTIC_RC[0]))
-    for g in groups.values():
-        if rcs[0] in g and ref_rc in g:
-            e_lo, e_ref = E[g[rcs[0]]], E[g[ref_rc]]
-            if math.isfinite(e_lo) and math.isfinite(e_ref) and e_ref > 0:
-                n_g += 1
-                ratios.append(e_lo / e_ref)
-                hurt += e_lo > e_ref
-    ratios = np.array(ratios)
-    lines += ["## When a better interface hurts", "",
-              f"Activation energy at the best contact (R_c = {rcs[0]:g}) against R_c = {ref_rc:g}, "
-              f"same k_m, h, t_H, t_M, T_0: higher in {hurt} of {n_g} cases "
-              f"({100 * hurt / max(n_g, 1):.0f} %), median ratio {_fmt(_med(ratios))}, "
-              f"up to {_fmt(float(ratios.max()) if ratios.size else math.nan)}. A good interface lets the "
-              "sheath soak up the heat the wire needs to reach A_f*.", ""]
-    lines += [f"| t_M [mm] | k_m [W/(m K)] | E(R_c {rcs[0]:g}) / E(R_c {ref_rc:g}) | "
-              f"deactivation time, R_c {rcs[0]:g} / {ref_rc:g} (T_0 = 25 °C) |", "|---|---|---|---|"]
-
-    def ratio(metric, t, kk, t0=None):
-        rr = [metric[g[rcs[0]]] / metric[g[ref_rc]] for key, g in groups.items()
-              if key[3] == t and key[0] == kk and (t0 is None or key[4] == t0) and rcs[0] in g and ref_rc in g
-              and metric[g[ref_rc]] > 0]
-        return _med(np.array(rr, float))
-
-    for t in tms:
-        for kk in (ks[0], ks[-1]):
-            lines.append(f"| {t:g} | {kk:g} | {_fmt(ratio(E, t, kk))} | {_fmt(ratio(tde, t, kk, 25.0))} |")
-    lines += ["", "(medians over h, t_H and, for the energy, T_0; a deactivation ratio above 1 means the "
-              "better interface also slows the cool-down: the sheath it heated holds the wire warm.)", ""]
-
-    # 4. the high-R_c plateau
-    hi = ok & (rc == rcs[-1]) & cold
-    e_hi = E[hi][np.isfinite(E[hi])]
-    if e_hi.size:
-        lines += ["## Highest contact resistance", "",
-                  f"At R_c = {rcs[-1]:g} from 25 °C the wire is nearly insulated from the sheath: activation energy "
-                  f"{_fmt(float(e_hi.min()), 4)}–{_fmt(float(e_hi.max()), 4)} J over all k_m, h, t_M, t_H "
-                  f"(mean {_fmt(float(e_hi.mean()))} J, coefficient of variation "
-                  f"{_fmt(float(e_hi.std() / e_hi.mean()), 2)}); activation time median {_fmt(_med(tact[hi]))} s; "
-                  f"deactivation time {_fmt(float(np.nanmin(tde[hi])))}–{_fmt(float(np.nanmax(tde[hi])))} s.", ""]
-
-    # 5. overheating
-    mf = np.array([mfs.get(s, math.nan) for s in cols["sigma"]])
-    # Overheating: the wire heated the sheath past M_f*.  From a warm start (T_0 near or
-    # above M_f*) the sheath is there already, so only runs starting below M_f* count.
-    starts_cold = cols["t0"] < mf - 1.0
-    hot = ok & (T2h >= mf) & starts_cold
-    lines += ["## Overheating", "",
-              f"A sheath that ends the hold above M_f* ({', '.join(f'{v:.1f} °C at {s:g} MPa' for s, v in mfs.items())}) "
-              "cannot let the wire finish its martensitic transformation until the sheath itself has cooled.", "",
-              f"Starting below M_f*: T2 after holding >= M_f* in {int(hot.sum())} of {int((ok & starts_cold).sum())} runs "
-              f"({100 * hot.sum() / max(int((ok & starts_cold).sum()), 1):.1f} %); highest T2 after holding "
-              f"{_fmt(float(np.nanmax(T2h[ok])))} °C.", ""]
-    warm_start = ok & ~starts_cold
-    if warm_start.any():
-        lines += [f"Warm starts (T_0 = {', '.join(f'{v:g}' for v in _uniq(cols['t0'][warm_start]))} °C, within 1 °C "
-                  "of M_f* or above) begin with the sheath already at the transformation: median deactivation time "
-                  f"{_fmt(_med(tde[warm_start]))} s (range {_fmt(float(np.nanmin(tde[warm_start])))}–"
-                  f"{_fmt(float(np.nanmax(tde[warm_start])))} s) against {_fmt(_med(tde[ok & starts_cold]))} s "
-                  "from a cold start.", ""]
-    if hot.any():
-        lines += ["| T_0 [°C] | t_M [mm] | runs with T2 >= M_f* | their R_c range | their k_m range | "
-                  "median deactivation time, hot / others [s] |", "|---|---|---|---|---|---|"]
-        for t0 in _uniq(cols["t0"][starts_cold]):
-            for t in tms:
-                m = hot & (cols["t0"] == t0) & (tm == t)
-                o = ok & ~hot & (cols["t0"] == t0) & (tm == t)
-                if m.any():
-                    lines.append(f"| {t0:g} | {t:g} | {int(m.sum())} | {rc[m].min():g}–{rc[m].max():g} | "
-                                 f"{k[m].min():g}–{k[m].max():g} | {_fmt(_med(tde[m]))} / {_fmt(_med(tde[o]))} |")
-        lines.append("")
-    unfinished = ok & ~np.array([bool(f) for f in cols.get("finished", np.ones(n, bool))])
-    if unfinished.any():
-        lines += [f"{int(unfinished.sum())} runs did not finish the protocol within the time limit "
-                  "(their missing metrics are null).", ""]
-    return "\n".join(lines) + "\n"
+    return (f"# Design summary ({scene}, {n} runs, {failed} failed)\n\n"
+            "Design lessons are derived for the wire-cycle and wire-cycles scenes only.\n")

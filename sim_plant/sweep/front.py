@@ -120,9 +120,15 @@ def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) ->
     import matplotlib.pyplot as plt
 
     ds = duties(cols)
-    fig, axs = plt.subplots(1, len(ds), figsize=(5.2 * len(ds), 4.6), squeeze=False)
+    holds = sorted({d["hold_s"] for d in ds})
+    hs = sorted({d["h"] for d in ds})
+    fig, axs = plt.subplots(len(holds), len(hs), figsize=(5.6 * len(hs), 4.2 * len(holds) + 1.2), squeeze=False)
+    for ax in axs.flat:
+        ax.set_visible(False)
     rc_max = float(np.nanmax(cols["rc"]))
-    for ax, duty in zip(axs[0], ds):
+    for duty in ds:
+        ax = axs[holds.index(duty["hold_s"]), hs.index(duty["h"])]
+        ax.set_visible(True)
         idx = select(cols, duty)
         rc = cols["rc"][idx]
         for tm in np.unique(cols["thickness_mm"][idx]):
@@ -148,10 +154,13 @@ def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) ->
         ax.set_ylabel("electrical energy per cycle [J]")
         ax.set_title(f"hold t_H = {duty['hold_s']:g} s, convection h = {duty['h']:g} W/(m² K)", fontsize=10)
         ax.grid(alpha=0.3, which="both")
-    handles, labels = axs[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
-    fig.suptitle("Energy per cycle against the fastest sustainable cycle rate, designs (k_m, R_c, t_M)", fontsize=11)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.88, bottom=0.3, wspace=0.22)
+    handles, labels = next(a for a in axs.flat if a.get_visible()).get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7.5, frameon=False)
+    fig.suptitle("Energy per cycle against the fastest sustainable cycle rate (back to back, periodic steady state);\n"
+                 "each point a design (k_m, R_c, t_M); lines: the non-dominated designs", fontsize=11)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.16, wspace=0.2, hspace=0.3)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
+    from .figures import _palette
+    _palette(str(path))
     return str(path)

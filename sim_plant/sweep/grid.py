@@ -200,9 +200,10 @@ def thesis_grid() -> WireCycleGrid:
 
 
 def cycles_grid() -> WireCyclesGrid:
-    """The designs of the thesis grid (k_m, R_c, t_M) cycled back to back at h = 15 W/(m^2 K),
-    with no hold and with the 6 s hold: 672 runs, the points of the energy / cycle-rate front."""
-    return WireCyclesGrid(k_matrix=THESIS_K, rc=THESIS_RC, h=[15.0], hold_s=[0.0, 6.0],
+    """The designs of the thesis grid (k_m, R_c, t_M) cycled back to back in still (h = 5) and
+    moving (h = 15 W/(m^2 K)) air, with no hold and with the 6 s hold: 1344 runs, the points
+    of the energy / cycle-rate front."""
+    return WireCyclesGrid(k_matrix=THESIS_K, rc=THESIS_RC, h=[5.0, 15.0], hold_s=[0.0, 6.0],
                           thickness_mm=[2.0, 4.0, 15.0], period=[0.0])
 
 

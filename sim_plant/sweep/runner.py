@@ -34,7 +34,7 @@ from .grid import SCENE_GRIDS, run_id
 DEFAULT_N_SHEATH = 32
 DEFAULT_DT = 0.02
 DEFAULT_T_MAX = 1800.0
-DEFAULT_T_MAX_CYCLES = 7200.0       # s, simulated time of a whole wire-cycles run (thick sheaths need ~3600)
+DEFAULT_T_MAX_CYCLES = 36000.0      # s, simulated time of a whole wire-cycles run (a 15 mm sheath in still air settles over ~1e4 s)
 PARAM_COLS_ORDER = ("scene", "model", "n_sheath", "dt_s", "error", "run_id", "wall_s", "finished")
 
 
