@@ -158,6 +158,10 @@ def test_back_to_back_period_is_the_shortest_sustainable_one():
     assert longer["min_period_s"] <= 1.1 * p_min
     assert shorter["converged"] and shorter["sustainable"] is False
     assert shorter["deactivation_time_s"] is None and shorter["completed"] is False
+    # held, the steady cycle travels nearly the first cycle's stroke (it re-extends at M_f*, not at
+    # 25 degC); not held, the wire never re-extends that far
+    assert 0.9 * longer["first"]["stroke"] < longer["stroke"] < longer["first"]["stroke"]
+    assert shorter["stroke"] < 0.95 * longer["stroke"]
 
 
 def test_energy_balance_of_the_steady_cycle():

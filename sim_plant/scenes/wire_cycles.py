@@ -61,7 +61,9 @@ M_DURATION = 8       # s, length of the cycle
 M_END_PHASE = 9      # 4 = deactivation finished within the cycle
 M_NREC = 10
 M_AIR = 11           # J, heat lost to the air during the cycle
-N_M = 12
+M_EPS_MIN = 12       # strain, shortest the wire got in the cycle (contracted)
+M_EPS_MAX = 13       # strain, longest (extended)
+N_M = 14
 
 
 @kernel
@@ -107,6 +109,8 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
     E_phase = E0
     T1_max = q[K.Q_T1]
     T2_max = q[K.Q_T2]
+    eps_min = s[S_EPS]
+    eps_max = s[S_EPS]
     t = 0.0
     t_act = 0.0
     t_off = 0.0
@@ -181,6 +185,8 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
         t = t_next
         T1_max = max(T1_max, q[K.Q_T1])
         T2_max = max(T2_max, q[K.Q_T2])
+        eps_min = min(eps_min, s[S_EPS])
+        eps_max = max(eps_max, s[S_EPS])
         if rec_every > 0 and k % rec_every == 0 and nrec < rec.shape[0]:
             rec[nrec, 0] = t
             rec[nrec, 1] = q[K.Q_T1]
@@ -195,6 +201,8 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
         m[M_ACT_ENERGY] = q[K.Q_E_EL] - E0
     m[M_ENERGY] = q[K.Q_E_EL] - E0
     m[M_AIR] = q[K.Q_E_AIR] - air0
+    m[M_EPS_MIN] = eps_min
+    m[M_EPS_MAX] = eps_max
     m[M_T1_MAX] = T1_max
     m[M_T2_MAX] = T2_max
     m[M_DURATION] = t
@@ -254,6 +262,7 @@ def _cycle_row(m: np.ndarray, T1_start: float, T2_start: float) -> dict:
         "T1_max_C": _nan_none(m[M_T1_MAX]),
         "T2_after_activation_C": _nan_none(m[M_T2_ACT]),
         "heat_to_air_J": _nan_none(m[M_AIR]),
+        "stroke": float(m[M_EPS_MAX] - m[M_EPS_MIN]),      # strain the wire travels in the cycle
         "T1_start_C": float(T1_start),
         "T2_start_C": float(T2_start),
         "period_s": float(m[M_DURATION]),

@@ -24,7 +24,7 @@ from typing import Any
 REFERENCE_CASES = [(t, hold, period) for t in (2.0, 4.0, 15.0) for hold, period in ((0.0, 0.0), (6.0, 0.0), (6.0, 20.0))]
 REFERENCE_SETTINGS = {"dt": 0.005, "n_sheath": 32, "tol_C": 0.01}
 ROW_KEYS = ("energy_per_cycle_J", "T2_max_C", "T2_start_C", "deactivation_time_s", "activation_time_s",
-            "holding_energy_J", "period_s", "completed")
+            "holding_energy_J", "period_s", "completed", "stroke")
 
 
 def reference_case(thickness_mm: float, hold_s: float, period_s: float, dt: float, n_sheath: int,
@@ -39,12 +39,20 @@ def reference_case(thickness_mm: float, hold_s: float, period_s: float, dt: floa
                                  "max_cycle_rate_per_min", "simulated_s", "model")}}
 
 
+# the thinnest and the thickest sheath back to back without a hold, on finer meshes and a finer
+# step: the thickness ranking must not be an artefact of the mesh
+MESH_CHECK = [(t, n, dt) for t in (2.0, 15.0) for n, dt in ((32, 0.005), (64, 0.005), (128, 0.005), (64, 0.0025))]
+
+
 def reference_table(settings: dict | None = None) -> dict[str, Any]:
     s = {**REFERENCE_SETTINGS, **(settings or {})}
     from ..actuator import Actuator
     a = Actuator()
+    mesh = [{"n_sheath": n, "dt": dt, **reference_case(t, 0.0, 0.0, dt=dt, n_sheath=n, tol_C=s["tol_C"])}
+            for t, n, dt in MESH_CHECK]
     return {"actuator": {"k_matrix": a.k_m, "rc": a.R_c, "h": a.h, "sigma": a.sigma, "T_amb": a.T_amb},
-            "settings": s, "rows": [reference_case(t, h, p, **s) for t, h, p in REFERENCE_CASES]}
+            "settings": s, "rows": [reference_case(t, h, p, **s) for t, h, p in REFERENCE_CASES],
+            "mesh_check": mesh}
 
 
 def _g(x, nd: int = 3) -> str:
@@ -61,8 +69,8 @@ def reference_markdown(ref: dict[str, Any]) -> str:
            "the steady one.", "",
            "| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
            "cycle rate [1/min] | energy per cycle, first → steady [J] | deactivation time, first → steady [s] | "
-           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in ref["rows"]:
         f, st = r["first"], r["steady"]
         period = "back to back" if r["period_s_requested"] == 0 else f"{r['period_s_requested']:g} s"
@@ -72,7 +80,16 @@ def reference_markdown(ref: dict[str, Any]) -> str:
         out.append(f"| {r['thickness_mm']:g} | {r['hold_s']:g} | {period} | {r['cycles_to_steady']} | "
                    f"{'yes' if r['sustainable'] else 'no' if r['sustainable'] is False else '–'} | "
                    f"{_g(r['min_period_s'])} | {rate} | {_g(f['energy_per_cycle_J'])} → {_g(st['energy_per_cycle_J'])} | "
-                   f"{deact} | {_g(f['T2_max_C'])} → {_g(st['T2_max_C'])} | {_g(st['T2_start_C'])} |")
+                   f"{deact} | {_g(f['T2_max_C'])} → {_g(st['T2_max_C'])} | {_g(st['T2_start_C'])} | "
+                   f"{_g(100 * f['stroke'])} → {_g(100 * st['stroke'])} |")
+    if ref.get("mesh_check"):
+        out += ["", "The same back-to-back cycling (t_H = 0) on finer sheath meshes and a finer step:", "",
+                "| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
+                "T2 at cycle start [°C] | cycles to steady |", "|---|---|---|---|---|---|---|"]
+        for r in ref["mesh_check"]:
+            st = r["steady"]
+            out.append(f"| {r['thickness_mm']:g} | {r['n_sheath']} | {r['dt']:g} | {_g(r['min_period_s'], 4)} | "
+                       f"{_g(st['energy_per_cycle_J'], 4)} | {_g(st['T2_start_C'], 4)} | {r['cycles_to_steady']} |")
     return "\n".join(out)
 
 

@@ -433,7 +433,8 @@ def _steady_cycling(T: Tables) -> list[Finding]:
          + " the first cycle and slows the steady cycling at " + (", ".join(f"{t:g} mm" for t in slows) or "no thickness")
          + " (medians over designs that reached their steady state"
          + (f"; none at {', '.join(f'{t:g} mm' for t in T.tms if t not in fin)}" if len(fin) < len(T.tms) else "")
-         + "): the better-conducting sheath spreads the wire's heat outward to the larger outer surface"),
+         + "): the better-conducting sheath spreads the wire's heat out to its outer surface. The source's remark "
+         "comes from its controller tests on a 1 mm sheath (control.md), thinner than any design of this grid."),
         {"first": first, "steady": steady}))
     return out
 
