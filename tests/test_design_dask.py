@@ -24,9 +24,10 @@ DASK = shutil.which("dask")
 
 def _spawn(args: list[str], log: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    fh = open(log, "w")
-    # own session: the group (a worker's nanny and its worker process) is ended by this id alone
-    return subprocess.Popen(args, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True, cwd=ROOT)
+    # own session: the group (a worker's nanny and its worker process) is ended by this id alone;
+    # the child keeps its own copy of the log's descriptor
+    with open(log, "w") as fh:
+        return subprocess.Popen(args, stdout=fh, stderr=subprocess.STDOUT, env=env, start_new_session=True, cwd=ROOT)
 
 
 def _stop(p: subprocess.Popen) -> None:

@@ -19,7 +19,13 @@ from sim_plant.sweep import grid as G
 from sim_plant.sweep import report as R
 from sim_plant.sweep import summary as S
 from sim_plant.sweep.figures import index_markdown, load, map_jobs
-from sim_plant.sweep.runner import DEFAULT_DT, DEFAULT_N_SHEATH, DEFAULT_T_MAX, DEFAULT_T_MAX_CYCLES, Settings
+from sim_plant.sweep.runner import (
+    DEFAULT_DT,
+    DEFAULT_N_SHEATH,
+    DEFAULT_T_MAX,
+    DEFAULT_T_MAX_CYCLES,
+    Settings,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs" / "design-study"
@@ -67,9 +73,8 @@ def _med(a):
     return float(np.median(a))
 
 
-def test_summary_figures_equal_the_tables(tables):
+def test_summary_figures_equal_the_tables():
     """Computed here from the raw columns, not through the summary's code."""
-    thesis, cycles = tables
     text = (DOCS / "summary.md").read_text()
     c = {k: np.array([np.nan if v is None else v for v in col], dtype=float) if k not in ("error", "scene", "model", "run_id")
          else col for k, col in pq.read_table(THESIS).to_pydict().items()}

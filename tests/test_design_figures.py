@@ -3,6 +3,7 @@ every figure, the overheating contour on every map it bears on, labelled band ed
 colour bars with several labelled values."""
 from __future__ import annotations
 
+import itertools
 import math
 import re
 from pathlib import Path
@@ -23,7 +24,7 @@ def _jobs(tmp_path):
 
 
 def test_one_colour_range_per_quantity_and_the_contour_where_it_bears(tmp_path):
-    ranges, jobs = _jobs(tmp_path)
+    _, jobs = _jobs(tmp_path)
     by_quantity: dict[str, set] = {}
     for j in jobs:
         name, unit, quantity = FG.METRICS[j["metric"]]
@@ -47,7 +48,7 @@ def test_log_colour_bars_label_several_values():
         ticks = FG._log_ticks(lo, hi)
         assert len(ticks) >= 2 * math.log10(hi / lo)      # two or more labelled values a decade
         assert ticks[0] >= lo and ticks[-1] <= hi
-        assert all(b / a > 1.2 for a, b in zip(ticks, ticks[1:]))   # no two labels on top of each other
+        assert all(b / a > 1.2 for a, b in itertools.pairwise(ticks))   # no two labels on top of each other
 
 
 def test_a_map_draws_with_its_band_labels(tmp_path):

@@ -58,3 +58,25 @@ def test_published_front_is_the_front_of_the_committed_table():
         band = F.front_rows(cols, duty, band_only=True)
         assert band and all(r["in_band"] for r in band)
     assert (ROOT / "docs" / "design-study" / "front.md").read_text() == F.front_markdown(cols)
+
+
+def test_sweep_figures_of_a_cycles_table_draw_the_front(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from sim_plant.sweep import grid as G
+    from sim_plant.sweep.figures import make_figures
+    from sim_plant.sweep.runner import Settings, run_batch, schema
+
+    g = G.WireCyclesGrid(k_matrix=[0.28, 0.65], rc=[1e-3, 4e-3], thickness_mm=[2.0, 4.0], hold_s=[0.0])
+    s = Settings(scene="wire-cycles", n_sheath=8, dt=0.02, t_max=36000.0)
+    rows = run_batch([{**p, "run_id": G.run_id(g.scene, p, s.key())} for p in g.points()], s)
+    assert all(r["error"] is None and r["converged"] for r in rows)
+    pq.write_table(pa.Table.from_pylist(rows, schema=schema(g.scene)), tmp_path / "c.parquet")
+    f = make_figures(tmp_path / "c.parquet", tmp_path / "fig", dpi=30, processes=1)
+    assert Path(f["front_png"]).stat().st_size > 2000 and f["pngs"] == 7     # no holding map at t_H = 0
+    cols = load(tmp_path / "c.parquet")
+    assert Path(f["front_md"]).read_text() == F.front_markdown(cols)
+    per = {t: np.median(cols["min_period_s"][cols["thickness_mm"] == t]) for t in (2.0, 4.0)}
+    first, last = sorted(per, key=per.get)
+    assert f"ranks {first:g} mm ({per[first]:.3g} s) < {last:g} mm ({per[last]:.3g} s)" in Path(f["summary"]).read_text()

@@ -124,6 +124,21 @@ def _facet_tag(file_axes: list[str], combo) -> str:
                      for a, v in zip(file_axes, combo))
 
 
+SCENE_TITLES = {"wire-cycle": "One cycle from a uniform start (wire-cycle)",
+                "wire-cycles": "The periodic steady state of repeated cycling (wire-cycles)",
+                "wire-pulse": "Open-loop pulse (wire-pulse)"}
+
+
+def _scene_tag(cols, scene: str, sel) -> str:
+    """What a wire-cycles map shows beyond its facet: the steady cycle and how it was timed."""
+    if scene != "wire-cycles":
+        return ""
+    periods = _uniq(np.asarray(cols["period"], float)[sel])
+    if len(periods) != 1:
+        return "steady cycle, "
+    return "steady cycle, " + ("back to back, " if periods[0] == 0 else f"every {periods[0]:g} s, ")
+
+
 def colour_ranges(tables: list[dict[str, np.ndarray]]) -> dict[str, tuple[float, float]]:
     """quantity -> (lo, hi) over every finite value of every metric of that quantity in ``tables``:
     one colour range per quantity on every panel and every figure."""
@@ -187,7 +202,8 @@ def map_jobs(cols: dict[str, np.ndarray], out: Path, ranges: dict[str, tuple[flo
             name = prefix + metric + "".join(f"__{a}_{v:g}" for a, v in zip(file_axes, combo)) + ".png"
             jobs.append({"Z": _grid(cols, sel, metric, rows_v, cols_v, xs, ys), "hot": hot, "hot_field": hot_field,
                          "xs": xs, "ys": ys, "rows_v": rows_v, "cols_v": cols_v, "metric": metric, "lo": lo, "hi": hi,
-                         "mf_star": mf_star, "tag": _facet_tag(file_axes, combo), "path": str(out / name), "dpi": dpi,
+                         "mf_star": mf_star, "tag": _scene_tag(cols, scene, sel) + _facet_tag(file_axes, combo),
+                         "path": str(out / name), "dpi": dpi,
                          "plateau": metric in ("activation_energy_J", "activation_time_s") and scene == "wire-cycle",
                          "scene": scene, "facet": dict(zip(file_axes, (float(v) for v in combo)))})
     return jobs
@@ -246,7 +262,7 @@ def index_markdown(jobs_by_scene: dict[str, list[dict[str, Any]]], out: Path, in
     if intro:
         lines += [intro, ""]
     for scene, jobs in jobs_by_scene.items():
-        lines += [f"## {scene}", ""]
+        lines += [f"## {SCENE_TITLES.get(scene, scene)}", ""]
         by_metric: dict[str, list[dict]] = {}
         for j in jobs:
             by_metric.setdefault(j["metric"], []).append(j)
