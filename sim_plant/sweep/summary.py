@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..scenes.protocol import T_AH
+from ..scenes.wire_cycle import V_ACT
 from .grid import REALISTIC_RC
 
 T_COLD, T_WARM = 25.0, 56.0
@@ -159,7 +161,7 @@ def _activation(T: Tables) -> Finding:
     k0, k1 = T.band & T.cold & (c["k_matrix"] == T.ks[0]), T.band & T.cold & (c["k_matrix"] == T.ks[-1])
     return Finding(
         "Activation in the realistic band",
-        f"With R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W, activation (2 V until T1 = A_f* = "
+        f"With R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W, activation ({V_ACT:g} V until T1 = A_f* = "
         f"{T.Af_star:.1f} °C) takes {g(lo)}–{g(hi)} J from 25 °C; medians by sheath thickness: "
         + "; ".join(rows) + f". The medians of the three thicknesses differ by {100 * spread:.1f} %: the wire "
         f"reaches A_f* before its heat gets far into the sheath, so the sheath mean warms by "
@@ -218,7 +220,7 @@ def _holding(T: Tables) -> Finding:
     lo_rc = T.ok & T.cold & (c["hold_s"] == th) & (c["rc"] == T.rcs[0])
     return Finding(
         "Holding energy",
-        f"Holding T1 just above M_s* + T_AH = {T.act.M_s_star + 2.0:.1f} °C with the A_H law costs, in the realistic "
+        f"Holding T1 just above M_s* + T_AH = {T.act.M_s_star + T_AH:.1f} °C with the A_H law costs, in the realistic "
         "band (medians over k_m and h): " + "; ".join(parts) + f". Over a {th:g} s hold from 25 °C it "
         + _more(k1, k0, "rises", "falls", "does not change") + f" with conductivity ({g(k0)} J at k_m = {T.ks[0]:g}, "
         f"{g(k1)} J at {T.ks[-1]:g} W/(m K)) and "
@@ -395,7 +397,7 @@ def _steady_cycling(T: Tables) -> list[Finding]:
             out.append(Finding(
                 f"Repeated cycling at the periodic steady state (t_H = {hold:g} s, h = {h:g} W/(m² K))",
                 f"Cycled back to back until the periodic steady state (the thermal field at the start of a cycle "
-                f"changing by at most 0.01 °C, median {', '.join(f'{g(ncyc[t])} cycles at {t:g} mm' for t in T.tms)}), "
+                f"changing by at most the sweep's tolerance, --tol-C, from one cycle to the next; median {', '.join(f'{g(ncyc[t])} cycles at {t:g} mm' for t in T.tms)}), "
                 f"the shortest sustainable period in the realistic band ranks {text}, and the energy per cycle "
                 f"{e_text}" + hot_text + ".",
                 SOURCE_CYCLING, "agrees" if agrees else "disagrees", why,
