@@ -605,8 +605,8 @@ class ControlLoop:
         if arm is None:
             self.events.emit("command_rejected", t, command="arm", reason=f"rig {self.rig.kind!r} cannot be re-armed while running")
             return False
-        if self.safety.active_fault() and self.safety.condition_present:
-            self.events.emit("command_rejected", t, command="arm", reason="fault condition still present")
+        if (refusal := self.safety.rearm_refusal(self.estimator)) is not None:
+            self.events.emit("command_rejected", t, command="arm", reason=refusal)
             return False
         arm()
         self.safety.clear()
@@ -945,7 +945,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             log.warning(notices[-1])
     for n in notices:
         events.emit("notice", 0.0, message=n)
-    safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=factory.u_limit(cfg))
+    safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=factory.u_limit(cfg),
+                    period_s=1.0 / cfg.loop.rate_hz)
     capacity = max(cfg.telemetry.queue_size, cfg.logging.queue_size, 256)
     ring = RecordRing(capacity)
     commands: deque = deque(maxlen=64)
@@ -981,7 +982,7 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             tel_events = events.subscribe()
             tel = Telemetry(cfg.telemetry, cfg.rig.id, ring, tel_events, commands, loop.status, cfg_json,
                             with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion,
-                            waiter=loop.quiet_wait)
+                            waiter=loop.quiet_wait, emit=events.emit)
             try:
                 tel.open()
             except Exception as e:  # zenoh.ZError: port in use, bad endpoint, bad config file

@@ -5,10 +5,20 @@ Owns the limit checks only; the loop owner acts on a non-zero fault code by call
 Checks: sample validity/NaN/out-of-range and staleness (after ``stale_ticks``
 consecutive bad samples; per-tick checks in one njit kernel, limits as an array), voltage/current readback and command above the maxima,
 estimated T1/T2 above the maxima, continuous heating too long, estimator
-divergence (its ``stats()`` flag, polled at a low rate), missed-deadline streak,
-rig faults (RigFault raised by the rig) and SIGINT/SIGTERM (flagged by the loop).
+divergence (its ``stats()`` flag, polled at a low rate), missed-deadline streak, a
+host stall (a gap between two tick starts above ``max_tick_gap_s``: the output was
+left as it was for that long), the supply's V/I readback implausible whatever the
+measurement (an open wire draws no current while heating, a short reads a resistance
+below ``vi_R_min_ohm``), rig faults (RigFault raised by the rig) and SIGINT/SIGTERM
+(flagged by the loop).
+
+Boundaries: a maximum is exceeded strictly above its value (``max_T1_C`` itself is
+allowed), a minimum strictly below it; a streak limit (``stale_ticks``,
+``missed_deadline_streak``) faults when the streak reaches it.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
@@ -29,12 +39,14 @@ F_DIVERGED = 8
 F_DEADLINE = 9
 F_RIG = 10
 F_SIGNAL = 11
+F_HOST_STALL = 12
+F_VI = 13
 
 FAULT_NAMES = {
     F_INVALID: "invalid_reading", F_STALE: "stale", F_OVERCURRENT: "overcurrent",
     F_OVERVOLTAGE: "overvoltage", F_OVERTEMP_T1: "overtemp_T1", F_OVERTEMP_T2: "overtemp_T2",
     F_HEATING_TIME: "heating_time", F_DIVERGED: "estimator_diverged", F_DEADLINE: "deadline_streak",
-    F_RIG: "rig_fault", F_SIGNAL: "signal",
+    F_RIG: "rig_fault", F_SIGNAL: "signal", F_HOST_STALL: "host_stall", F_VI: "implausible_vi",
 }
 
 DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
@@ -53,8 +65,10 @@ def measurement_of(estimator) -> str | None:
 
 class Safety:
     def __init__(self, cfg, drive_current: bool = False, u_max: float | None = None,
-                 measurement: str | None = None):
+                 measurement: str | None = None, period_s: float | None = None):
         """``cfg``: a SafetyConfig.  ``u_max``: largest command allowed (V or A).
+        ``period_s``: the loop period; with ``max_tick_gap_s`` unset the stall limit is
+        ``config.DEFAULT_TICK_GAP_S`` or ``TICK_GAP_PERIODS`` periods, whichever is longer.
 
         ``measurement`` (strain | resistance | force): the reading the validity check
         judges -- strain: S_STRAIN finite and in [strain_min, strain_max]; force: S_FORCE
@@ -70,31 +84,33 @@ class Safety:
         self._meas_est = None
         self.drive_current = drive_current
         self.u_max = u_max if u_max is not None else (cfg.max_current_A if drive_current else cfg.max_voltage_V)
-        thr = getattr(cfg, "heating_threshold", None)
+        thr = cfg.heating_threshold
         # unset: a quarter of the output limit -- above what holds a partly contracted wire, so
         # a held position is not "continuous heating" (config.SafetyConfig.heating_threshold)
         self.heating_threshold = float(thr) if thr is not None else 0.25 * self.u_max
+        self.max_tick_gap_s = tick_gap_limit(cfg, period_s)
         self._entry = None          # check_kernel's entry point, bound to one (sample, x) pair
         self._entry_sample = self._entry_x = None
         self.reset()
 
     def reset(self) -> None:
         c = self.cfg
-        # the V/I reading check: a command above the configured threshold, or above 0 if unset --
-        # a probe-level or holding command must still draw current (an open wire is caught while
-        # holding too), unlike continuous heating, which starts at a quarter of the limit
-        thr = getattr(c, "heating_threshold", None)
+        # the V/I reading check of the resistance measurement: a command above the configured
+        # threshold, or above 0 if unset -- a probe-level or holding command must still draw
+        # current (an open wire is caught while holding too), unlike continuous heating, which
+        # starts at a quarter of the limit
+        thr = c.heating_threshold
         vi_thr = float(thr) if thr is not None else 0.0
         lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
                         c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
                         c.max_T2_C, self.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
-                        float(MEASUREMENTS.index(self.measurement)), getattr(c, "force_min_N", -50.0),
-                        getattr(c, "force_max_N", 250.0), getattr(c, "current_min_A", 0.05), vi_thr],
+                        float(MEASUREMENTS.index(self.measurement)), c.force_min_N,
+                        c.force_max_N, c.current_min_A, vi_thr, self.max_tick_gap_s, c.vi_R_min_ohm],
                        dtype=np.float64)
         # in place once allocated: the compiled tick holds these arrays across a re-arm
-        if getattr(self, "_lim", None) is None:
+        if self.__dict__.get("_lim") is None:
             self._lim = lim
-            self._st = np.zeros(4)
+            self._st = np.zeros(N_ST)
         else:
             self._lim[:] = lim
             self._st[:] = 0.0
@@ -109,10 +125,24 @@ class Safety:
         """Re-arm: forget the latched fault and the streaks."""
         self.reset()
 
+    def rearm_refusal(self, estimator=None) -> str | None:
+        """Why a re-arm must be refused now (None: it may go ahead).
+
+        Refused while the latched fault's condition is still present (the last check found
+        it again: a hot wire, a stale or implausible reading, a deadline streak), or while
+        the estimator still reports divergence (a re-arm does not reset it)."""
+        if self._latched != F_NONE and self.condition_present:
+            return f"fault condition still present: {FAULT_NAMES.get(self.last_code, self.last_code)}: {self.detail}"
+        quick = getattr(estimator, "diverged", None)
+        if quick is not None and quick():
+            return "fault condition still present: the estimator reports divergence (restart the service)"
+        return None
+
     def active_fault(self) -> int:
         return self._latched
 
     def _fault(self, code: int, detail: str) -> int:
+        self._st[ST_OFF] = 1.0
         self.last_code = code
         self.detail = detail
         self.condition_present = True
@@ -236,17 +266,50 @@ class Safety:
             return f"heating for {self._st[ST_HEAT]:.1f} s > max_heating_s {c.max_heating_s}"
         if code == F_DEADLINE:
             return f"{missed_streak} missed deadlines in a row >= missed_deadline_streak {c.missed_deadline_streak}"
+        if code == F_HOST_STALL:
+            return (f"host stall: {self._st[ST_GAP]:.3f} s between two ticks > max_tick_gap_s "
+                    f"{self.max_tick_gap_s:g} s (the output was left as it was meanwhile)")
+        if code == F_VI:
+            V, I = float(sample[S_V]), float(sample[S_I])
+            if I < c.current_min_A:
+                return (f"implausible V/I: current {I!r} A below current_min_A {c.current_min_A} A while "
+                        f"commanding {u!r} {'A' if self.drive_current else 'V'} (open wire?), V = {V!r} V")
+            return (f"implausible V/I: resistance V/I = {V / I if I else math.nan:.4g} Ohm below vi_R_min_ohm "
+                    f"{c.vi_R_min_ohm} Ohm at I = {I!r} A (shorted wire?)")
         return FAULT_NAMES.get(code, str(code))
 
 
+TICK_GAP_PERIODS = 3.0   # the stall limit never sits below this many loop periods
+
+
+def tick_gap_limit(cfg, period_s: float | None) -> float:
+    """The host-stall limit, s: ``cfg.max_tick_gap_s``, or unset the default (longer of
+    ``DEFAULT_TICK_GAP_S`` and TICK_GAP_PERIODS loop periods)."""
+    from orca_ctrl.config import DEFAULT_TICK_GAP_S
+
+    if cfg.max_tick_gap_s is not None:
+        return float(cfg.max_tick_gap_s)
+    return max(DEFAULT_TICK_GAP_S, TICK_GAP_PERIODS * period_s) if period_s else DEFAULT_TICK_GAP_S
+
+
 # kernel state and limit slots
-ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T = range(4)
+ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T, ST_U_PREV, ST_GAP, ST_OFF = range(7)
+N_ST = 7
 (L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
- L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN, L_VI_THR) = range(18)
+ L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN, L_VI_THR,
+ L_MAX_GAP, L_VI_R_MIN) = range(20)
 
 
 @njit(cache=True)
 def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
+    code = _checks(sample, x, u, missed_streak, dt, T_offset, lim, st)
+    if code != F_NONE:
+        st[ST_OFF] = 1.0          # any fault takes the safe state (until re-armed: reset)
+    return code
+
+
+@njit(cache=True)
+def _checks(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
     # readings: invalid, NaN, out of range (of the measurement the estimator uses), stale
     # (a streak of stale_ticks makes a fault)
     meas = lim[L_MEAS]
@@ -262,6 +325,21 @@ def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma:
     else:
         y = sample[S_STRAIN]
         y_bad = not (y >= lim[L_STRAIN_MIN] and y <= lim[L_STRAIN_MAX])   # NaN too
+    # V/I plausibility whatever the measurement: heating on this tick and the last (the
+    # readback follows the command a tick late), yet no current (open wire); or current
+    # through a resistance below vi_R_min_ohm (short).  Unmeasured (NaN) V or I: no check;
+    # after a fault (ST_OFF: the output is off whatever the controller asks) no current is
+    # expected.
+    V = sample[S_V]
+    I = sample[S_I]
+    vi_bad = False
+    if I == I and abs(I) < np.inf:
+        vi_thr = lim[L_VI_THR] if meas == M_RESISTANCE else lim[L_HEAT_THR]
+        if u > vi_thr and st[ST_U_PREV] > vi_thr and I < lim[L_I_MIN] and st[ST_OFF] == 0.0:
+            vi_bad = True
+        elif I >= lim[L_I_MIN] and V == V and V < lim[L_VI_R_MIN] * I:
+            vi_bad = True
+    st[ST_U_PREV] = u
     age = sample[S_AGE]
     ts = sample[S_T]
     if ts == st[ST_LAST_T]:
@@ -274,12 +352,18 @@ def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma:
         bad = F_INVALID
     elif age > lim[L_STALE_S] or (not (age == age) and st[ST_SAME_T] * dt > lim[L_STALE_S]):
         bad = F_STALE
+    elif vi_bad:
+        bad = F_VI
     if bad != 0:
         st[ST_BAD] += 1.0
         if st[ST_BAD] >= lim[L_STALE_TICKS]:
             return bad
     else:
         st[ST_BAD] = 0.0
+    # a host stall: the previous tick's output stood for dt (a stopped or starved process)
+    st[ST_GAP] = dt
+    if dt > lim[L_MAX_GAP]:
+        return F_HOST_STALL
     # supply readback and command (NaN command is a fault too)
     if sample[S_V] > lim[L_MAX_V]:
         return F_OVERVOLTAGE
