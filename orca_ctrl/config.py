@@ -8,7 +8,10 @@ Unknown keys are errors everywhere (``extra="forbid"``); nothing is clamped.
 """
 from __future__ import annotations
 
+import ipaddress
 import json
+import os
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
@@ -17,9 +20,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 SCHEMA_VERSION = 1
 
+MAX_CONFIG_BYTES = 1 << 20      # a configuration is a few kB: anything larger is refused unread
+DEFAULT_TICK_GAP_S = 0.25       # host stall limit unless safety.max_tick_gap_s is set
+
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # strict: no coercion (true is not 1.0, "0.03" is not a number); an int is still a float
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
 
 
 # --- actuator -------------------------------------------------------------------------
@@ -172,8 +179,20 @@ class SafetyConfig(_Section):
     force_max_N: float = Field(250.0, ge=-1000.0, le=1000.0,
                                description="estimator.measurement = 'force': highest plausible force reading, N")
     current_min_A: float = Field(0.05, ge=0.0, le=20.0,
-                                 description="estimator.measurement = 'resistance': while heating (command above "
-                                             "heating_threshold) the current must reach this for a V/I reading, A")
+                                 description="while heating the current must reach this, A: with estimator."
+                                             "measurement = 'resistance' for a V/I reading (command above "
+                                             "heating_threshold, unset: above 0); for every measurement the V/I "
+                                             "plausibility check (an open wire) once the command has been above "
+                                             "the continuous-heating threshold for two ticks")
+    vi_R_min_ohm: float = Field(0.01, ge=0.0, le=100.0,
+                                description="lowest plausible V/I readback resistance while the current reaches "
+                                            "current_min_A (below: a shorted wire), Ohm; the default wire reads "
+                                            "about 0.25-0.35 Ohm; 0 turns the short check off")
+    max_tick_gap_s: float | None = Field(None, gt=0.0, le=60.0,
+                                         description="longest gap between two tick starts before it is a host "
+                                                     "stall (a fault: the output stood unattended), s; unset: "
+                                                     f"{DEFAULT_TICK_GAP_S} s or three loop periods, whichever "
+                                                     "is longer")
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafetyConfig":
@@ -284,9 +303,33 @@ class OrcaConfig(_Section):
                                  f"{age * 1e3:.0f} ms old, beyond safety.stale_s = {s.stale_s} s at "
                                  f"loop.rate_hz = {self.loop.rate_hz}: allowed range [0, {most}] ticks "
                                  f"(or raise safety.stale_s)")
+        gap = s.max_tick_gap_s
+        if gap is not None and gap <= 1.5 / self.loop.rate_hz:
+            raise ValueError(f"safety.max_tick_gap_s = {gap} s is not above one and a half loop periods at "
+                             f"loop.rate_hz = {self.loop.rate_hz} (a tick one period late is a missed "
+                             f"deadline, not a stall): allowed range ({1.5 / self.loop.rate_hz:g}, 60] s")
+        t = self.telemetry
+        if t.commands_enabled and t.zenoh_config is None and not is_loopback_endpoint(t.listen):
+            raise ValueError(f"telemetry.commands_enabled = true with telemetry.listen = {t.listen!r}: commands "
+                             "from beyond this machine need access control; allowed: a loopback listen endpoint "
+                             "(tcp/127.0.0.1:PORT, tcp/[::1]:PORT, tcp/localhost:PORT), or a telemetry.zenoh_config "
+                             "file with access_control (deploy/zenoh-remote.json5)")
         if self.telemetry.ref_min >= self.telemetry.ref_max:
             raise ValueError(f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})")
         return self
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """A zenoh endpoint ``proto/host:port`` on a loopback address (127.0.0.0/8, ::1, localhost)."""
+    _, _, addr = endpoint.partition("/")
+    host = addr.rsplit(":", 1)[0] if ":" in addr else addr
+    host = host.strip("[]").split("#")[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _check_actuator(cfg: "OrcaConfig") -> None:
@@ -393,18 +436,119 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     data: dict = {}
     source = ""
     if path is not None:
-        p = Path(path)
-        source = str(p)
-        try:
-            with p.open("rb") as fh:
-                data = tomllib.load(fh)
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: configuration file not found") from None
-        except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"{p}: not valid TOML: {err}") from None
+        source = str(path)
+        data = parse_toml(read_config_text(path), source)
     if overrides:
         data = _merge(data, overrides)
     return config_from_dict(data, source)
+
+
+def read_config_text(path: str | Path) -> str:
+    """The text of a configuration file: a regular file of at most MAX_CONFIG_BYTES, UTF-8.
+
+    Read with a bound (``--config /dev/zero`` would otherwise never end), never a
+    directory or a device; every refusal is a ConfigError naming the file."""
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: configuration file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory; --config names a TOML file") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot open the configuration file: {e.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise ConfigError(f"{p}: is a directory; --config names a TOML file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ConfigError(f"{p}: not a regular file (a device, pipe or socket); --config names a TOML file")
+        with os.fdopen(fd, "rb", closefd=True) as fh:
+            fd = -1
+            raw = fh.read(MAX_CONFIG_BYTES + 1)
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read the configuration file: {e.strerror}") from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{p}: larger than {MAX_CONFIG_BYTES} bytes; allowed size [0, {MAX_CONFIG_BYTES}] bytes")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not a text (UTF-8) file: byte {raw[e.start]:#04x} at offset {e.start}; "
+                          "a TOML configuration is UTF-8 text") from None
+
+
+MAX_NESTING = 16      # tables and arrays deep: the schema uses 3
+
+
+def parse_toml(text: str, source: str = "") -> dict:
+    """TOML text -> dict; syntax errors, and nesting beyond MAX_NESTING, as ConfigError."""
+    prefix = f"{source}: " if source else ""
+    depth = _bracket_depth(text)
+    if depth > MAX_NESTING:
+        raise ConfigError(f"{prefix}arrays or inline tables nested {depth} deep; allowed range [0, {MAX_NESTING}]")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{prefix}not valid TOML: {err}") from None
+    except RecursionError:
+        raise ConfigError(f"{prefix}nested too deeply; allowed range [0, {MAX_NESTING}]") from None
+
+
+def _bracket_depth(text: str) -> int:
+    """Deepest nesting of [ and { outside strings and comments (an upper bound of TOML's)."""
+    depth = most = 0
+    quote = ""
+    i, n = 0, len(text)
+    while i < n:
+        ch = text[i]
+        if quote:
+            if ch == "\\" and quote == '"':
+                i += 2
+                continue
+            if ch == quote:
+                quote = ""
+            elif ch == "\n":
+                quote = ""          # a basic string ends at the line (multi-line ones rarely nest)
+        elif ch in "\"'":
+            quote = ch
+        elif ch == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif ch in "[{":
+            depth += 1
+            most = max(most, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+    return most
+
+
+def check_log_dir(path: str | Path) -> str:
+    """The run folders' parent (``--log`` / logging.dir), checked before a run starts: an
+    existing directory, or one that can be created, writable, outside /proc, /sys and
+    /dev.  Returns the absolute path; raises ConfigError naming the field."""
+    p = Path(path).expanduser()
+    a = Path(os.path.abspath(p))
+    if a.parts[1:2] and a.parts[1] in ("proc", "sys", "dev"):
+        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: under /{a.parts[1]}, not a place for run "
+                          "folders; allowed: a writable directory (or one that can be created)")
+    probe = a
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        what = "is a file" if probe == a else f"has a file in its path ({probe})"
+        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: {what}; allowed: a writable directory "
+                          "(or one that can be created)")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: {probe} is not writable by this user; "
+                          "allowed: a writable directory (or one that can be created)")
+    return str(a)
 
 
 def _merge(base: dict, over: dict) -> dict:

@@ -18,10 +18,10 @@ import math
 import threading
 import time
 from collections import deque
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES, ZONE_NAMES
 from orca_ctrl.loop import COL, STATE_COLS, RecordRing
@@ -32,10 +32,19 @@ STATE_SCHEMA = "orca.state.v1"
 EVENT_SCHEMA = "orca.event.v1"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
+MAX_COMMAND_BYTES = 1024        # a command is a few dozen bytes; larger payloads are refused unread
+# what the service's own session accepts in one message (zenoh's default is 1 GiB): a client
+# sending more loses its link before the payload reaches us
+SESSION_RX_MAX_MESSAGE_BYTES = 64 * 1024
+COMMAND_RATE_HZ = 20.0          # per command key, sustained
+COMMAND_BURST = 10              # per command key, back to back
+REJECTION_EVENTS_PER_S = 5      # beyond this, rejections in a second are reported as one count
+
 
 # --- commands ---------------------------------------------------------------------------
 class _Cmd(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: false is not 0, "0.03" is not a number, 1 is not true
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class ReferenceCmd(_Cmd):
@@ -43,7 +52,15 @@ class ReferenceCmd(_Cmd):
 
 
 class ArmCmd(_Cmd):
-    confirm: Literal[True] = Field(True, description="must be true")
+    confirm: bool = Field(description="must be given, and true (JSON true, not 1)")
+
+    @field_validator("confirm")
+    @classmethod
+    def _true(cls, v: bool) -> bool:
+        # a Literal[True] field takes 1 as well (1 == True): the type is checked strictly above
+        if v is not True:
+            raise ValueError("must be true to re-arm")
+        return v
 
 
 class StopCmd(_Cmd):
@@ -51,19 +68,32 @@ class StopCmd(_Cmd):
 
 
 def validate_command(kind: str, payload: bytes, ref_min: float, ref_max: float) -> dict:
-    """Parse and validate one command; raises ValueError with a message naming field and range."""
-    text = payload.decode("utf-8", errors="strict") if payload else ""
-    if kind in ("arm", "stop") and text.strip() == "":
+    """Parse and validate one command; raises ValueError with a message naming field and range.
+
+    The payload is size-checked before it is decoded or parsed; arm needs an explicit
+    ``{"confirm": true}``; stop may be empty; reference is ``{"value": x}`` or a bare number."""
+    if len(payload) > MAX_COMMAND_BYTES:
+        raise ValueError(f"cmd/{kind}: payload of {len(payload)} bytes; allowed size [0, {MAX_COMMAND_BYTES}] bytes")
+    try:
+        text = payload.decode("utf-8", errors="strict") if payload else ""
+    except UnicodeDecodeError as e:
+        raise ValueError(f"cmd/{kind}: payload is not UTF-8 text (byte {payload[e.start]:#04x} at {e.start})") from None
+    if kind == "stop" and text.strip() == "":
         data: Any = {}
+    elif kind == "arm" and text.strip() == "":
+        raise ValueError('cmd/arm: empty payload; re-arming needs {"confirm": true}')
     else:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as e:
             raise ValueError(f"cmd/{kind}: payload is not JSON ({e.msg})") from None
-        if kind == "reference" and isinstance(data, (int, float)) and not isinstance(data, bool):
+        except RecursionError:
+            raise ValueError(f"cmd/{kind}: payload nested too deeply; a command is a flat JSON object") from None
+        if kind == "reference" and type(data) in (int, float):
             data = {"value": data}
         if not isinstance(data, dict):
-            raise ValueError(f"cmd/{kind}: payload must be a JSON object")
+            want = '{"confirm": true}' if kind == "arm" else "a JSON object"
+            raise ValueError(f"cmd/{kind}: payload must be {want} (got a JSON {type(data).__name__})")
     model = {"reference": ReferenceCmd, "arm": ArmCmd, "stop": StopCmd}[kind]
     try:
         cmd = model.model_validate(data)
@@ -75,7 +105,7 @@ def validate_command(kind: str, payload: bytes, ref_min: float, ref_max: float) 
         raise ValueError(f"cmd/{kind}: " + "; ".join(parts)) from None
     if kind == "reference":
         v = cmd.value
-        if not (math.isfinite(v) and ref_min <= v <= ref_max):
+        if not (math.isfinite(v) and ref_min <= v <= ref_max):    # JSON NaN/Infinity too
             raise ValueError(f"cmd/reference: value = {v!r} out of range [{ref_min}, {ref_max}] (strain, plain fraction)")
         return {"kind": "reference", "value": float(v)}
     if kind == "stop":
@@ -132,7 +162,28 @@ def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = 
     conf.insert_json5("connect/endpoints", json.dumps(connect or []))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("transport/link/rx/max_message_size", str(SESSION_RX_MAX_MESSAGE_BYTES))
     return conf
+
+
+class TokenBucket:
+    """``rate_hz`` sustained, ``burst`` back to back; ``take(now)`` False when over."""
+
+    def __init__(self, rate_hz: float, burst: int):
+        self.rate = float(rate_hz)
+        self.burst = float(burst)
+        self.tokens = float(burst)
+        self.t = -math.inf
+
+    def take(self, now: float) -> bool:
+        if self.t == -math.inf:
+            self.t = now
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
 
 
 def client_config(connect: str = DEFAULT_ENDPOINT):
@@ -152,7 +203,11 @@ class Telemetry:
 
     def __init__(self, tcfg, rig_id: str, ring: RecordRing, events: deque, commands: deque,
                  status: Callable[[], dict], config_json: str, with_truth: bool, publish_events=None,
-                 poll_s: float = 0.01, state_congestion: str = "drop", waiter=None):
+                 poll_s: float = 0.01, state_congestion: str = "drop", waiter=None,
+                 emit: Callable[..., Any] | None = None, clock: Callable[[], float] = time.monotonic):
+        """``emit``: the run's event bus (``EventBus.emit``): rejected commands go there, so the
+        run log records them and this thread publishes them with the other events; without
+        it they are published here only."""
         self.cfg = tcfg
         self.rig_id = rig_id
         self.prefix = f"orca/{rig_id}"
@@ -176,6 +231,12 @@ class Telemetry:
         self.session = None
         self._cmd_subs: dict[str, Any] = {}
         self._queryables: dict[str, Any] = {}
+        self._emit = emit
+        self._clock = clock
+        self._buckets = {k: TokenBucket(COMMAND_RATE_HZ, COMMAND_BURST) for k in ("reference", "arm", "stop")}
+        self._rej_window = -math.inf
+        self._rej_in_window = 0
+        self._rej_suppressed: dict[str, int] = {}
 
     # -- lifecycle -------------------------------------------------------------------------
     def open(self) -> None:
@@ -259,25 +320,67 @@ class Telemetry:
     def _poll_commands(self) -> None:
         for kind, sub in self._cmd_subs.items():
             while (sample := sub.try_recv()) is not None:
-                raw = sample.payload.to_bytes()
-                if not self.cfg.commands_enabled:
-                    self._reject(kind, raw, "commands are disabled (telemetry.commands_enabled = false)")
-                    continue
-                try:
-                    cmd = validate_command(kind, raw, self.cfg.ref_min, self.cfg.ref_max)
-                except (ValueError, UnicodeDecodeError) as e:
-                    self._reject(kind, raw, str(e))
-                    continue
-                self.accepted += 1
-                self.commands.append(cmd)
+                self.handle_command(kind, sample.payload)
+        self._flush_suppressed()
+
+    def handle_command(self, kind: str, payload: Any) -> dict | None:
+        """One received command (``payload``: bytes or a zenoh ZBytes): accepted onto the
+        loop's command deque, or rejected with its reason.  Returns the accepted command."""
+        n = len(payload)
+        if n > MAX_COMMAND_BYTES:          # refused before it is copied, decoded or parsed
+            self._reject(kind, b"", f"cmd/{kind}: payload of {n} bytes; allowed size [0, {MAX_COMMAND_BYTES}] bytes")
+            return None
+        raw = payload if isinstance(payload, bytes) else payload.to_bytes()
+        if not self.cfg.commands_enabled:
+            self._reject(kind, raw, "commands are disabled (telemetry.commands_enabled = false)")
+            return None
+        if not self._buckets[kind].take(self._clock()):
+            self._reject(kind, raw, f"cmd/{kind}: rate limit, more than {COMMAND_BURST} commands back to back "
+                                    f"or {COMMAND_RATE_HZ:g} per second")
+            return None
+        try:
+            cmd = validate_command(kind, raw, self.cfg.ref_min, self.cfg.ref_max)
+        except ValueError as e:
+            self._reject(kind, raw, str(e))
+            return None
+        self.accepted += 1
+        self.commands.append(cmd)
+        return cmd
 
     def _reject(self, kind: str, raw: bytes, reason: str) -> None:
+        """Every rejection is counted; up to REJECTION_EVENTS_PER_S a second each is logged and
+        published with its reason, the rest of that second as one count per reason (a flood
+        of bad commands must not become a flood of events)."""
         self.rejected += 1
-        self._event_pub.put(json.dumps({"schema": EVENT_SCHEMA, "kind": "command_rejected", "command": kind,
-                                        "payload": raw[:200].decode("utf-8", "replace"), "reason": reason,
+        now = self._clock()
+        if now - self._rej_window >= 1.0:
+            self._flush_suppressed(force=True)
+            self._rej_window, self._rej_in_window = now, 0
+        self._rej_in_window += 1
+        if self._rej_in_window > REJECTION_EVENTS_PER_S:
+            key = reason.split(":", 2)[1].strip() if reason.count(":") >= 2 else reason
+            self._rej_suppressed[f"cmd/{kind}: {key}"] = self._rej_suppressed.get(f"cmd/{kind}: {key}", 0) + 1
+            return
+        self._publish_rejection({"command": kind, "payload": raw[:200].decode("utf-8", "replace"),
+                                 "reason": reason})
+        log.warning("rejected cmd/%s: %s", kind, reason)
+
+    def _flush_suppressed(self, force: bool = False) -> None:
+        if not self._rej_suppressed or not (force or self._clock() - self._rej_window >= 1.0):
+            return
+        for what, count in self._rej_suppressed.items():
+            self._publish_rejection({"command": what.split(":", 1)[0][4:], "count": count,
+                                     "reason": f"{count} more rejected within a second ({what})"})
+            log.warning("rejected %d more commands within a second (%s)", count, what)
+        self._rej_suppressed = {}
+
+    def _publish_rejection(self, fields: dict) -> None:
+        if self._emit is not None:
+            self._emit("command_rejected", None, **fields)     # the bus: run log and this thread
+            return
+        self._event_pub.put(json.dumps({"schema": EVENT_SCHEMA, "kind": "command_rejected", **fields,
                                         "wall": time.time()}))
         self.events_published += 1
-        log.warning("rejected cmd/%s: %s", kind, reason)
 
     def _poll_queries(self) -> None:
         for name, q in self._queryables.items():

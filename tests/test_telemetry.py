@@ -6,6 +6,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import pytest
@@ -182,10 +183,99 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
 
 def test_validate_command_unit():
     assert validate_command("reference", b"0.03", 0.0, 0.06) == {"kind": "reference", "value": 0.03}
-    assert validate_command("arm", b"", 0.0, 0.06) == {"kind": "arm"}
+    assert validate_command("reference", b'{"value": 0}', 0.0, 0.06) == {"kind": "reference", "value": 0.0}
+    assert validate_command("arm", b'{"confirm": true}', 0.0, 0.06) == {"kind": "arm"}
+    assert validate_command("stop", b"", 0.0, 0.06) == {"kind": "stop", "reason": "remote stop"}
     for bad in (b"NaN", b"[1]", b'{"value": 1e9}', b'{"value": true}'):
         with pytest.raises(ValueError):
             validate_command("reference", bad, 0.0, 0.06)
+
+
+@pytest.mark.parametrize("kind,payload,match", [
+    ("arm", b"", r'needs \{"confirm": true\}'),                  # re-armed the output before
+    ("arm", b"{}", r"confirm.*Field required"),
+    ("arm", b'{"confirm": 1}', r"confirm = 1"),
+    ("arm", b'{"confirm": "true"}', r"confirm = 'true'"),
+    ("arm", b'{"confirm": false}', r"confirm = False"),
+    ("arm", b"true", r'must be \{"confirm": true\}'),
+    ("reference", b'{"value": false}', r"value = False"),           # was applied as reference 0
+    ("reference", b"false", r"JSON object"),
+    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # was accepted
+    ("reference", b'"0.03"', r"JSON object"),
+    ("reference", b"[" * 5000 + b"]" * 5000, r"allowed size \[0, 1024\] bytes"),
+    ("reference", b"[" * 500 + b"]" * 500, r"JSON object"),
+    ("reference", b'{"value": 0.03, "extra": 1}', r"extra.*Extra inputs"),
+    ("reference", b"\xff\xfe", r"not UTF-8"),
+    ("reference", b'{"value": Infinity}', r"out of range"),
+    ("stop", b'{"reason": 5}', r"reason = 5"),
+])
+def test_commands_are_strictly_typed_and_size_limited(kind, payload, match):
+    with pytest.raises(ValueError, match=match):
+        validate_command(kind, payload, 0.0, 0.06)
+
+
+class _FakeZBytes:
+    """Counts copies: an oversized payload must be refused by its length alone."""
+
+    def __init__(self, n):
+        self.n = n
+        self.copied = 0
+
+    def __len__(self):
+        return self.n
+
+    def to_bytes(self):
+        self.copied += 1
+        return b"x" * self.n
+
+
+def _telemetry(commands_enabled=True):
+    from orca_ctrl.config import TelemetryConfig
+    from orca_ctrl.loop import EventBus, RecordRing
+    from orca_ctrl.telemetry import Telemetry
+
+    bus = EventBus()
+    log_q = bus.subscribe()
+    clock = {"t": 0.0}
+    tel = Telemetry(TelemetryConfig(commands_enabled=commands_enabled), "sim", RecordRing(64), bus.subscribe(),
+                    deque(maxlen=64), dict, "{}", False, emit=bus.emit, clock=lambda: clock["t"])
+    return tel, log_q, clock
+
+
+def test_every_rejection_reaches_the_event_bus_with_its_reason_and_floods_are_counted():
+    from orca_ctrl.telemetry import COMMAND_BURST, REJECTION_EVENTS_PER_S
+
+    tel, log_q, clock = _telemetry()
+    big = _FakeZBytes(32 << 20)
+    assert tel.handle_command("reference", big) is None and big.copied == 0
+    assert tel.handle_command("reference", b'{"value": false}') is None
+    assert tel.handle_command("reference", b'{"value": 0.02}') == {"kind": "reference", "value": 0.02}
+    evs = [e for e in log_q if e["kind"] == "command_rejected"]
+    assert [("1024" in e["reason"], "value = False" in e["reason"]) for e in evs] == [(True, False), (False, True)]
+    # a flood within one second: every rejection counted, the events bounded
+    for _ in range(200):
+        tel.handle_command("arm", b"{}")
+    clock["t"] = 1.5
+    tel._flush_suppressed()
+    evs = [e for e in log_q if e["kind"] == "command_rejected"]
+    assert tel.rejected == 202
+    assert len(evs) <= REJECTION_EVENTS_PER_S + 3
+    assert sum(e.get("count", 1) for e in evs) == 202
+    # the rate limit: a burst is accepted, the rest of it rejected with the reason
+    clock["t"] = 10.0
+    got = [tel.handle_command("stop", b"") for _ in range(COMMAND_BURST + 5)]
+    assert sum(g is not None for g in got) == COMMAND_BURST
+    clock["t"] = 12.0
+    tel._flush_suppressed()
+    reasons = " ".join(e["reason"] for e in log_q if e["kind"] == "command_rejected")
+    assert "rate limit" in reasons
+
+
+def test_disabled_commands_are_rejected_on_the_bus_too():
+    tel, log_q, _ = _telemetry(commands_enabled=False)
+    assert tel.handle_command("stop", b"") is None
+    assert [e["reason"] for e in log_q if e["kind"] == "command_rejected"] == [
+        "commands are disabled (telemetry.commands_enabled = false)"]
 
 
 def test_slow_subscriber_never_delays_the_loop():
