@@ -85,6 +85,13 @@ def run_cmd(
         cfg = load_config(config, overrides)
     except ConfigError as e:
         raise bad_input(str(e)) from None
+    if cfg.logging.enabled:
+        from orca_ctrl.config import check_log_dir
+
+        try:
+            check_log_dir(log_dir or cfg.logging.dir)
+        except ConfigError as e:
+            raise bad_input(str(e)) from None
     if rig is not None and "id" not in cfg.rig.model_fields_set:
         cfg.rig.id = rig           # keys orca/<kind>/... unless the file names the rig
     try:
