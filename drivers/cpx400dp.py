@@ -646,6 +646,10 @@ class SupplyWorker:
         self._wake.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout_s)
+        if self._off_requested and self.output_off_confirmed is None and not self.alive:
+            # the thread ended before it took the request (a normal stop right after
+            # request_off): switch off here, so the outcome is known, not left None
+            self.output_off_confirmed = self.driver.safe_off()
 
     def _run(self) -> None:
         while not self._stop:

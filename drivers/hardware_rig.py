@@ -193,10 +193,13 @@ class HardwareRig:
             force, Vd, Id, t_lc = lc.force_N, lc.voltage_V, lc.current_A, lc.t
             if not lc.valid:
                 valid = False
+        # staleness is reported as the sample's age (the safety's stale check words it as
+        # stale); only a missing or bad value makes the sample invalid
         age_lc = now - t_lc
+        stale_age = 0.0
         if age_lc > self.daq_stale_s:
             self.stale_daq += 1
-            valid = False
+            stale_age = age_lc
         if rb is None:
             Vs = Is = math.nan
             age_rb = math.inf
@@ -206,7 +209,9 @@ class HardwareRig:
             age_rb = now - rb.t
             if age_rb > self.supply_stale_s:
                 self.stale_supply += 1
-                valid = False
+                # the supply readback is polled at a few Hz: its own limit, scaled to the
+                # sample's (so the safety's stale_s judges it)
+                stale_age = max(stale_age, self.daq_stale_s + (age_rb - self.supply_stale_s))
         if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
             V, I = Vd, Id
             # Every reported value comes from the load-cell block: its age is the sample's.
@@ -224,7 +229,7 @@ class HardwareRig:
         out[S_V] = V
         out[S_I] = I
         out[S_STRAIN] = math.nan
-        out[S_AGE] = age
+        out[S_AGE] = age if age > stale_age else stale_age
         out[S_VALID] = 1.0 if valid else 0.0
         self.reads += 1
         if not valid:

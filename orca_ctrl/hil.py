@@ -32,9 +32,29 @@ from typing import Any
 
 import numpy as np
 
-from drivers.interface import DRIVE_CURRENT, DRIVE_VOLTAGE, S_STRAIN, RigFault
+from drivers.interface import DRIVE_CURRENT, DRIVE_VOLTAGE, S_AGE, S_FORCE, S_STRAIN, S_T, RigFault
 
 LOOPBACK = "127.0.0.1"
+
+# What a real rig suffers, injectable on the HIL rig (``HilRig.inject(kind)``): the supply's
+# faults happen in the virtual instrument (the real driver meets them on the socket), the
+# readings' faults in the virtual sensors.  "nan", "stale" and "rigfault" are the loop's
+# older names for reading_nan, loadcell_stale and a rig fault.
+HIL_FAULTS = {
+    "supply_timeout": "the supply stops answering (every query times out)",
+    "supply_garbage": "the supply answers garbage to every query",
+    "supply_disconnect": "the supply's connection drops and it stops listening (a pulled cable)",
+    "supply_trip": "the supply's over-current protection trips (output off, LSR OCP bit)",
+    "supply_trip_ovp": "the supply's over-voltage protection trips (output off, LSR OVP bit)",
+    "open_wire": "the wire opens: no current whatever the set point",
+    "shorted_wire": "the wire is shorted at the supply: about zero volts at the current limit",
+    "loadcell_stale": "the load cell (and strain sensor) readings stop updating",
+    "reading_nan": "the force and strain readings are NaN",
+    "reading_spike": "the force and strain readings jump out of range and stay there",
+    "nan": "= reading_nan", "stale": "= loadcell_stale", "rigfault": "the rig raises RigFault on read",
+}
+SPIKE_FORCE_N = 1000.0
+SPIKE_STRAIN = 1.0
 
 
 class DigitalTwin:
@@ -194,6 +214,8 @@ class HilRig:
         self.timeout_s = timeout_s
         self.hw = None
         self._stopped = True
+        self._reading_fault: str | None = None
+        self._frozen = np.full(8, np.nan)
 
     @property
     def resource(self) -> str:
@@ -255,10 +277,51 @@ class HilRig:
     def read(self, out: np.ndarray) -> None:
         if self.hw is None:
             raise RigFault("hil rig: read before start")
+        rf = self._reading_fault
+        if rf == "rigfault":
+            raise RigFault("hil rig: injected rig fault")
         self.hw.read(out)
         out[S_STRAIN] = self.strain_sensor.latest(time.monotonic())
+        if rf is not None:
+            self._spoil(out, rf)
         if self.twin.fault is not None:
             raise RigFault(f"hil rig: digital twin failed: {self.twin.fault}")
+
+    def _spoil(self, out: np.ndarray, kind: str) -> None:
+        if kind == "reading_nan":
+            out[S_FORCE] = out[S_STRAIN] = math.nan
+        elif kind == "reading_spike":
+            out[S_FORCE] += SPIKE_FORCE_N
+            out[S_STRAIN] += SPIKE_STRAIN
+        elif kind == "loadcell_stale":
+            # the sensors' last values, their time stamp frozen: the age grows on the loop
+            # clock (the hardware rig stamps samples with time.monotonic)
+            if math.isnan(self._frozen[S_T]):
+                self._frozen[:] = out
+            age = out[S_AGE]
+            out[S_FORCE], out[S_STRAIN], out[S_T] = self._frozen[S_FORCE], self._frozen[S_STRAIN], self._frozen[S_T]
+            out[S_AGE] = max(age, time.monotonic() - self._frozen[S_T])
+
+    # fault injection ---------------------------------------------------------------
+    def inject(self, kind: str, on: bool = True) -> None:
+        """Start (``on``) or end one of ``HIL_FAULTS``; raises ValueError for another name."""
+        if kind not in HIL_FAULTS:
+            raise ValueError(f"hil fault {kind!r}; allowed one of: {', '.join(HIL_FAULTS)}")
+        kind = {"nan": "reading_nan", "stale": "loadcell_stale"}.get(kind, kind)
+        inst = self.server.instrument
+        if kind in ("reading_nan", "reading_spike", "loadcell_stale", "rigfault"):
+            self._reading_fault = kind if on else None
+            self._frozen[:] = math.nan          # loadcell_stale: frozen at the next read
+            return
+        if not on:
+            inst.fault("clear")
+            return
+        if kind == "supply_disconnect":
+            self.server.kill()
+        else:
+            inst.fault({"supply_timeout": "timeout", "supply_garbage": "garbage", "supply_trip": "trip_ocp",
+                        "supply_trip_ovp": "trip_ovp", "open_wire": "open_wire",
+                        "shorted_wire": "short"}[kind])
 
     def write(self, u: float) -> None:
         if self.hw is None:

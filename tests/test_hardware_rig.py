@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 from drivers.hardware_rig import HardwareRig
@@ -120,16 +121,22 @@ def test_safe_state_switches_off_and_stays_off(server):
         rig.safe_state()                    # idempotent
 
 
-def test_stale_load_cell_invalidates(server):
+def test_stale_load_cell_is_reported_as_stale(server):
+    # a frozen cell is stale, not invalid: its age says so and the safety words it so
+    from orca_ctrl.config import SafetyConfig
+    from orca_ctrl.safety import F_STALE, Safety
+
     cell = plant_cell(server, stale_s=0.05)
     with make_rig(server, cell, daq_stale_s=0.05) as rig:
-        assert wait_sample(rig, lambda o: o[S_VALID] == 1.0)[S_VALID] == 1.0
+        assert wait_sample(rig, lambda o: o[S_VALID] == 1.0 and o[S_AGE] < 0.05)[S_VALID] == 1.0
         cell.freeze()
-        out = wait_sample(rig, lambda o: o[S_VALID] == 0.0)
-        assert out[S_VALID] == 0.0 and out[S_AGE] > 0.05
+        out = wait_sample(rig, lambda o: o[S_AGE] > 0.05)
+        assert out[S_AGE] > 0.05
         assert rig.health()["stale_load_cell"] >= 1
+        s = Safety(SafetyConfig(stale_ticks=1), measurement="force")
+        assert s.check(0.0, out, np.full(8, 30.0), 0.0, 0, 0.005) == F_STALE and "sample age" in s.detail
         cell.freeze(False)
-        assert wait_sample(rig, lambda o: o[S_VALID] == 1.0)[S_VALID] == 1.0
+        assert wait_sample(rig, lambda o: o[S_VALID] == 1.0 and o[S_AGE] < 0.05)[S_AGE] < 0.05
 
 
 def test_force_out_of_range_is_invalid(server):
@@ -246,7 +253,7 @@ def test_make_rig_daq_channels_and_missing_runtime(server):
     with pytest.raises(DaqRuntimeMissing, match="NI-DAQmx runtime not found"):
         rig.start()
     # The DAQ starts first: the supply was never touched.
-    assert server.instrument.received == []
+    assert list(server.instrument.received) == []
 
 
 def test_make_rig_rejects_strain_channel(server):

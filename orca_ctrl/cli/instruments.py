@@ -107,7 +107,7 @@ def serve_virtual_supply(host: str, port: int, resistance: float, ready: threadi
             pass
     finally:
         srv.stop()
-        log(f"virtual CPX400DP stopped after {len(srv.instrument.received)} commands")
+        log(f"virtual CPX400DP stopped after {srv.instrument.commands_seen} commands")
     return 0
 
 

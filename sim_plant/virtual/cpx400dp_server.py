@@ -11,8 +11,24 @@ with ``R`` from ``load()`` (ohms; output 1 only, output 2 is open circuit).  The
 that a simulated plant can follow it; ``output()`` gives the same values on demand
 (the load changes as the wire heats, so a plant should poll it every step).
 
+The whole command set of the instrument is answered, the IEEE 488.2 common commands
+included (``*IDN?``, ``*RST``, ``*CLS``, ``*ESR?``, ``*ESE``/``*ESE?``, ``*SRE``/``*SRE?``,
+``*STB?``, ``*IST?``, ``*PRE``/``*PRE?``, ``*OPC``/``*OPC?``, ``*WAI``, ``*TST?``, ``*TRG``),
+and the instrument's own: set points with step sizes (``DELTAV<n>``, ``INCV<n>``...),
+``SAV``/``RCL`` stores, ``LSE<n>`` limit status enables, ``RATIO``, ``ADDRESS?``.
+Reply formats of the less used queries follow the manual's pattern (verify on the
+instrument).
+
 Fault injection for tests: ``inject("mute" | "garbage" | "partial" | "late", ...)``
-and ``kill()`` (drop every connection and stop listening, like a pulled cable).
+spoils the next reply; ``fault(kind)`` sets a lasting fault (``timeout``: no replies;
+``garbage``: every reply garbage; ``trip_ovp`` / ``trip_ocp``: the protection trips;
+``open_wire`` / ``short``: the load opens or shorts; ``clear``); ``kill()`` drops every
+connection and stops listening, like a pulled cable.
+
+The TCP side bounds what a client can do: a line longer than ``MAX_LINE`` bytes drops
+that client (the buffer is never re-scanned: only new bytes are searched for the
+terminator), as do more than ``MAX_LINES_PER_S`` lines in a second, and at most
+``MAX_CLIENTS`` connections are served.
 """
 from __future__ import annotations
 
@@ -21,6 +37,7 @@ import socket
 import socketserver
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -30,8 +47,16 @@ V_MAX, I_MAX = 60.0, 20.0
 OVP_RANGE, OCP_RANGE = (1.0, 66.0), (0.1, 22.0)
 
 LSR_CV, LSR_CC, LSR_OVP, LSR_OCP = 0x01, 0x02, 0x04, 0x08
-ESR_QUERY, ESR_EXEC, ESR_CMD = 0x04, 0x10, 0x20
+ESR_OPC, ESR_QUERY, ESR_EXEC, ESR_CMD = 0x01, 0x04, 0x10, 0x20
 EER_RANGE, EER_OUTPUT_ON, EER_LOCKED = 100, 104, 200
+STB_LIM1, STB_LIM2, STB_MAV, STB_ESB, STB_MSS = 0x01, 0x02, 0x10, 0x20, 0x40
+N_STORES = 10          # SAV<n>/RCL<n> 0..9
+
+MAX_LINE = 256         # bytes; the longest command is about 20
+MAX_LINES_PER_S = 2000  # per connection; the driver's worker sends a few hundred
+MAX_CLIENTS = 4
+
+FAULTS = ("timeout", "garbage", "trip_ovp", "trip_ocp", "open_wire", "short", "clear")
 
 
 @dataclass
@@ -42,6 +67,9 @@ class _Output:
     ocp: float = OCP_RANGE[1]
     enabled: bool = False
     trip: int = 0          # latched LSR_OVP / LSR_OCP bits, cleared by TRIPRST
+    dV: float = 0.01       # DELTAV step, V
+    dI: float = 0.01       # DELTAI step, A
+    lse: int = 0           # limit status enable register
 
 
 @dataclass
@@ -65,15 +93,25 @@ class VirtualCPX400DP:
         self.config = 2
         self.lock_owner: object | None = None
         self.esr = 0
+        self.ese = 0
+        self.sre = 0
+        self.pre = 0
         self.eer = 0
         self.qer = 0
-        self.received: list[str] = []
+        self.ratio = 100
+        self.stores: dict[tuple[int, int], tuple[float, float]] = {}
+        self.received: deque[str] = deque(maxlen=10000)
+        self.commands_seen = 0
         self._injections: list[_Injection] = []
+        self.lasting: str | None = None     # fault(): timeout | garbage
+        self.load_fault: str | None = None  # fault(): open_wire | short
 
     # model --------------------------------------------------------------------
     def _resistance(self, ch: int) -> float:
-        if ch != 1:
+        if ch != 1 or self.load_fault == "open_wire":
             return math.inf
+        if self.load_fault == "short":
+            return 1e-6
         R = float(self.load())
         # A zero or broken load is a short: keep the arithmetic finite.
         return R if math.isfinite(R) and R > 1e-6 else 1e-6
@@ -118,7 +156,32 @@ class VirtualCPX400DP:
 
     def take_injection(self) -> _Injection | None:
         with self._lock:
-            return self._injections.pop(0) if self._injections else None
+            if self._injections:
+                return self._injections.pop(0)
+            if self.lasting == "timeout":
+                return _Injection("mute")
+            if self.lasting == "garbage":
+                return _Injection("garbage", b"\x15#?\r\n")
+            return None
+
+    def fault(self, kind: str) -> None:
+        """A lasting fault until ``fault("clear")``: ``timeout`` (no replies), ``garbage``
+        (every reply garbage), ``trip_ovp`` / ``trip_ocp`` (output 1 trips as the protection
+        would: off, LSR bit latched until TRIPRST), ``open_wire`` / ``short`` (the load)."""
+        if kind not in FAULTS:
+            raise ValueError(f"kind: {kind!r}; allowed values {', '.join(FAULTS)}")
+        with self._lock:
+            if kind == "clear":
+                self.lasting = self.load_fault = None
+            elif kind in ("timeout", "garbage"):
+                self.lasting = kind
+            elif kind in ("open_wire", "short"):
+                self.load_fault = kind
+            else:
+                o = self.out[1]
+                o.trip |= LSR_OVP if kind == "trip_ovp" else LSR_OCP
+                o.enabled = False
+        self._notify()
 
     # protocol -----------------------------------------------------------------
     def handle(self, line: str, conn: object) -> str | None:
@@ -128,6 +191,7 @@ class VirtualCPX400DP:
             return None
         with self._lock:
             self.received.append(line)
+            self.commands_seen += 1
             reply, changed = self._dispatch(line, conn)
         if changed:
             self._notify()
@@ -176,6 +240,22 @@ class VirtualCPX400DP:
             return str(v), False
         if head == "*OPC?":
             return "1", False
+        if head == "*STB?":
+            return str(self._stb()), False
+        if head == "*ESE?":
+            return str(self.ese), False
+        if head == "*SRE?":
+            return str(self.sre), False
+        if head == "*PRE?":
+            return str(self.pre), False
+        if head == "*IST?":
+            return ("1" if self._stb() & self.pre else "0"), False
+        if head == "*TST?":
+            return "0", False
+        if head == "ADDRESS?":
+            return "11", False
+        if head == "RATIO?":
+            return str(self.ratio), False
         if head == "CONFIG?":
             return str(self.config), False
         if head == "IFLOCK?":
@@ -212,6 +292,12 @@ class VirtualCPX400DP:
             if head == f"LSR{ch}?":
                 _, _, mode = self._evaluate(ch)
                 return str(mode | o.trip), False
+            if head == f"LSE{ch}?":
+                return str(o.lse), False
+            if head == f"DELTAV{ch}?":
+                return f"DELTAV{ch} {o.dV:.3f}", False
+            if head == f"DELTAI{ch}?":
+                return f"DELTAI{ch} {o.dI:.3f}", False
         if head.endswith("?"):
             self.esr |= ESR_CMD
             return None, False
@@ -219,13 +305,27 @@ class VirtualCPX400DP:
         if head in ("*CLS",):
             self.esr = self.eer = self.qer = 0
             return None, False
-        if head == "LOCAL":
+        if head in ("LOCAL", "*WAI", "*TRG"):
             return None, False
+        if head == "*OPC":
+            self.esr |= ESR_OPC
+            return None, False
+        for reg in ("*ESE", "*SRE", "*PRE"):
+            if head == reg:
+                v = self._number(arg, 0, 255)
+                if v is not None:
+                    setattr(self, reg[1:].lower(), int(v))
+                return None, False
         if self._locked_out(conn):
             return None, False
         if head == "*RST":
             self.out = {1: _Output(), 2: _Output()}
             return None, True
+        if head == "RATIO":
+            v = self._number(arg, 0, 100)
+            if v is not None:
+                self.ratio = int(v)
+            return None, False
         if head == "TRIPRST":
             for o in self.out.values():
                 o.trip = 0
@@ -278,8 +378,59 @@ class VirtualCPX400DP:
                     return None, False
                 self._set_output(ch, arg == "1")
                 return None, True
+            if head in (f"DELTAV{ch}", f"DELTAI{ch}"):
+                v = self._number(arg, 0.0, V_MAX if head[5] == "V" else I_MAX)
+                if v is not None:
+                    if head[5] == "V":
+                        o.dV = v
+                    else:
+                        o.dI = v
+                return None, False
+            for verb, sign in (("INC", 1.0), ("DEC", -1.0)):
+                if head in (f"{verb}V{ch}", f"{verb}V{ch}V"):
+                    o.V_set = min(V_MAX, max(0.0, o.V_set + sign * o.dV))
+                    self._evaluate(ch)
+                    return None, True
+                if head == f"{verb}I{ch}":
+                    o.I_set = min(I_MAX, max(0.0, o.I_set + sign * o.dI))
+                    self._evaluate(ch)
+                    return None, True
+            if head == f"LSE{ch}":
+                v = self._number(arg, 0, 255)
+                if v is not None:
+                    o.lse = int(v)
+                return None, False
+            if head in (f"SAV{ch}", f"RCL{ch}"):
+                v = self._number(arg, 0, N_STORES - 1)
+                if v is None:
+                    return None, False
+                key = (ch, int(v))
+                if head.startswith("SAV"):
+                    self.stores[key] = (o.V_set, o.I_set)
+                    return None, False
+                if key not in self.stores:
+                    self.eer = 116       # the store is empty
+                    self.esr |= ESR_EXEC
+                    return None, False
+                o.V_set, o.I_set = self.stores[key]
+                self._evaluate(ch)
+                return None, True
         self.esr |= ESR_CMD
         return None, False
+
+    def _stb(self) -> int:
+        """Status byte: LIM1/LIM2 (limit status and its enable), ESB (event status and its
+        enable), MSS (any of them enabled by the service request enable)."""
+        b = 0
+        for ch, bit in ((1, STB_LIM1), (2, STB_LIM2)):
+            _, _, mode = self._evaluate(ch)
+            if (mode | self.out[ch].trip) & self.out[ch].lse:
+                b |= bit
+        if self.esr & self.ese:
+            b |= STB_ESB
+        if b & self.sre:
+            b |= STB_MSS
+        return b
 
     def _set_output(self, ch: int, on: bool) -> None:
         o = self.out[ch]
@@ -298,8 +449,13 @@ class _Handler(socketserver.BaseRequestHandler):
         sock: socket.socket = self.request
         srv = self.server
         with srv.clients_lock:
+            if len(srv.clients) >= MAX_CLIENTS:
+                srv.dropped_clients += 1
+                sock.close()
+                return
             srv.clients.add(sock)
-        buf = b""
+        buf = bytearray()
+        window_t, window_n = time.monotonic(), 0
         try:
             while True:
                 try:
@@ -308,9 +464,27 @@ class _Handler(socketserver.BaseRequestHandler):
                     return
                 if not data:
                     return
+                start = len(buf)
                 buf += data
-                while b"\n" in buf:
-                    raw, buf = buf.split(b"\n", 1)
+                lines = []
+                # search only the new bytes for the terminator: a stream without one costs
+                # each byte once, and is cut at MAX_LINE
+                k = buf.find(b"\n", start)
+                while k >= 0:
+                    lines.append(bytes(buf[:k]))
+                    del buf[:k + 1]
+                    k = buf.find(b"\n")
+                if len(buf) > MAX_LINE or any(len(x) > MAX_LINE for x in lines):
+                    srv.dropped_clients += 1
+                    return                  # a line no instrument command is that long: drop it
+                now = time.monotonic()
+                if now - window_t >= 1.0:
+                    window_t, window_n = now, 0
+                window_n += len(lines)
+                if window_n > MAX_LINES_PER_S:
+                    srv.dropped_clients += 1
+                    return
+                for raw in lines:
                     try:
                         line = raw.decode("ascii").strip("\r")
                     except UnicodeDecodeError:
@@ -364,6 +538,7 @@ class _TCPServer(socketserver.ThreadingTCPServer):
     def __init__(self, addr: tuple[str, int]) -> None:
         self.clients: set[socket.socket] = set()
         self.clients_lock = threading.Lock()
+        self.dropped_clients = 0
         super().__init__(addr, _Handler)
 
     def server_bind(self) -> None:
