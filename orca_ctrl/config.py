@@ -141,6 +141,9 @@ class RigConfig(_Section):
     supply_channel: int = Field(1, ge=1, le=2, description="CPX400DP output number")
     supply_timeout_s: float = Field(0.5, gt=0.0, le=10.0, description="instrument I/O timeout, s")
     hil_port: int = Field(0, ge=0, le=65535, description="hil: TCP port of the virtual supply on loopback (0 = start one)")
+    hil_external: bool = Field(False, description="hil: reach a virtual rig served by its own process "
+                               "(orca-ctrl serve-virtual-rig --port rig.hil_port: the supply at that port, its "
+                               "sensors at the next) instead of starting one in the service")
     daq_rate_hz: float = Field(100.0, gt=0.0, le=100000.0, description="DAQ sample rate, Hz")
     daq_channels: list[DaqChannel] = Field(default_factory=list, description="DAQ channels with scaling (each name at most once)")
 
@@ -314,6 +317,9 @@ class OrcaConfig(_Section):
                              "from beyond this machine need access control; allowed: a loopback listen endpoint "
                              "(tcp/127.0.0.1:PORT, tcp/[::1]:PORT, tcp/localhost:PORT), or a telemetry.zenoh_config "
                              "file with access_control (deploy/zenoh-remote.json5)")
+        if self.rig.hil_external and self.rig.hil_port == 0:
+            raise ValueError("rig.hil_external = true needs the virtual rig's port: rig.hil_port allowed range "
+                             "[1, 65534] (the port given to orca-ctrl serve-virtual-rig --port)")
         if self.telemetry.ref_min >= self.telemetry.ref_max:
             raise ValueError(f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})")
         return self

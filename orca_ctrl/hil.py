@@ -355,6 +355,8 @@ def build_hil_rig(cfg: Any = None, plant: Any = None, **kw: Any) -> HilRig:
     drive, output limit and protection come from the configuration's controller and
     safety sections.  Extra keyword arguments go to ``HilRig``.
     """
+    if cfg is not None and cfg.rig.hil_external:
+        return build_external_hil_rig(cfg)
     if plant is None:
         if cfg is None:
             from sim_plant.gripper import GripperPlant
@@ -378,6 +380,203 @@ def build_hil_rig(cfg: Any = None, plant: Any = None, **kw: Any) -> HilRig:
     return HilRig(plant, **kw)
 
 
+def build_external_hil_rig(cfg: Any) -> "ExternalHilRig":
+    """The HIL rig against ``orca-ctrl serve-virtual-rig --port rig.hil_port``: drive, output
+    limit and protection from the configuration, as for the in-process virtual rig."""
+    c, s = cfg.controller, cfg.safety
+    if c.drive == "current":
+        drive = DRIVE_CURRENT
+        hw_kw = dict(kind="hil", drive=drive, ovp_V=s.max_voltage_V, ocp_A=s.max_current_A,
+                     compliance_V=0.9 * s.max_voltage_V, max_current_A=c.I_max, poll_hz=50.0, vi_source="daq")
+    else:
+        drive = DRIVE_VOLTAGE
+        hw_kw = dict(kind="hil", drive=drive, ovp_V=s.max_voltage_V, ocp_A=s.max_current_A,
+                     current_limit_A=0.95 * s.max_current_A, max_voltage_V=c.V_sat, poll_hz=50.0,
+                     vi_source="daq")
+    return ExternalHilRig(cfg.rig.hil_port, drive=drive, hw_kw=hw_kw, timeout_s=cfg.rig.supply_timeout_s)
+
+
 def make_hil_rig(cfg: Any = None) -> HilRig:
     """The name ``orca_ctrl.rigs`` looks for."""
     return build_hil_rig(cfg)
+
+
+# --- the virtual rig as its own process ------------------------------------------------------
+# ``orca-ctrl serve-virtual-rig`` serves the virtual supply (CPX400DP protocol) on a port and
+# the twin's sensors on the next; a service with rig.hil_external reaches both over loopback,
+# so a killed or hung service can be observed from outside (the deadman test).
+SENSOR_QUERY = "READ?"
+SENSOR_MAX_LINE = 64
+N_TRUTH = 8
+
+
+class SensorServer:
+    """The twin's sensors on ``host:port``: ``READ?`` -> ``t F I V eps`` and the 8 true states."""
+
+    def __init__(self, twin: DigitalTwin, host: str = LOOPBACK, port: int = 0):
+        import socketserver
+
+        twin_ref = twin
+        truth = np.full(N_TRUTH, np.nan)
+
+        class Handler(socketserver.StreamRequestHandler):
+            def handle(self) -> None:
+                while True:
+                    line = self.rfile.readline(SENSOR_MAX_LINE + 1)
+                    if not line or len(line) > SENSOR_MAX_LINE:
+                        return          # closed, or a line no query is that long: drop the client
+                    if line.strip().decode("ascii", "replace") != SENSOR_QUERY:
+                        self.wfile.write(b"ERR\r\n")
+                        continue
+                    twin_ref.plant.truth(truth)
+                    vals = (time.monotonic(), twin_ref.force(), twin_ref.current(), twin_ref.voltage(),
+                            twin_ref.strain(), *truth)
+                    self.wfile.write((" ".join(repr(float(v)) for v in vals) + "\r\n").encode("ascii"))
+
+        class Server(socketserver.ThreadingTCPServer):
+            daemon_threads = True
+            allow_reuse_address = True
+
+        self._server = Server((host, port), Handler)
+        self.port = self._server.server_address[1]
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
+                                        name="virtual-sensors", daemon=True)
+
+    def start(self) -> "SensorServer":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()
+
+
+class RemoteSensors:
+    """The load cell (LoadCellSource) and strain sensor of a virtual rig in another process:
+    a thread polls ``READ?`` at ``rate_hz`` and keeps the newest reading (the loop never
+    waits on the socket); a lost link is a fault."""
+
+    def __init__(self, port: int, host: str = LOOPBACK, rate_hz: float = 500.0, timeout_s: float = 0.5):
+        self.addr = (host, int(port))
+        self.period = 1.0 / rate_hz
+        self.timeout_s = timeout_s
+        self.fault: str | None = None
+        self.samples = 0
+        self._latest = None
+        self.strain = math.nan
+        self.truth_values = np.full(N_TRUTH, np.nan)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        import socket
+
+        self._sock = socket.create_connection(self.addr, timeout=self.timeout_s)
+        self._file = self._sock.makefile("rwb")
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="remote-sensors", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from drivers.ni_daq import LoadCellReading
+
+        try:
+            while not self._stop.wait(self.period):
+                self._file.write(SENSOR_QUERY.encode("ascii") + b"\n")
+                self._file.flush()
+                line = self._file.readline(512)
+                if not line:
+                    raise ConnectionError("virtual rig closed the sensor link")
+                v = [float(x) for x in line.split()]
+                if len(v) != 5 + N_TRUTH:
+                    raise ValueError(f"sensor reply {line[:80]!r}: expected {5 + N_TRUTH} numbers")
+                self.strain = v[4]
+                self.truth_values[:] = v[5:]
+                self._latest = LoadCellReading(time.monotonic(), v[1], v[2], v[3], True)
+                self.samples += 1
+        except Exception as e:   # noqa: BLE001 - reported as the load cell's fault
+            if not self._stop.is_set():
+                self.fault = f"virtual rig sensors at {self.addr[0]}:{self.addr[1]}: {type(e).__name__}: {e}"
+
+    def latest(self):
+        return self._latest
+
+    def tare(self, n_samples: int = 50, timeout_s: float = 5.0) -> float:
+        return 0.0
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+        try:
+            self._sock.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def health(self) -> dict:
+        return {"device": f"virtual rig {self.addr[0]}:{self.addr[1]}", "samples": self.samples, "fault": self.fault}
+
+
+class ExternalHilRig:
+    """The HIL rig against ``orca-ctrl serve-virtual-rig`` in another process: the real
+    CPX400DP driver over TCP to its supply, its sensors through :class:`RemoteSensors`."""
+
+    kind = "hil"
+
+    def __init__(self, port: int, *, drive: int, hw_kw: dict, timeout_s: float = 0.5):
+        self.port = int(port)
+        self.drive = drive
+        self.hw_kw = hw_kw
+        self.timeout_s = timeout_s
+        self.sensors = RemoteSensors(self.port + 1)
+        self.hw = None
+
+    @property
+    def resource(self) -> str:
+        return f"TCPIP0::{LOOPBACK}::{self.port}::SOCKET"
+
+    def start(self) -> None:
+        from drivers.cpx400dp import open_cpx400dp
+        from drivers.hardware_rig import HardwareRig
+
+        try:
+            self.sensors.start()
+            self.hw = HardwareRig(open_cpx400dp(self.resource, timeout_s=self.timeout_s), self.sensors, **self.hw_kw)
+            self.hw.start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def stop(self) -> None:
+        if self.hw is not None:
+            self.hw.stop()
+        else:
+            self.sensors.stop()
+
+    def read(self, out: np.ndarray) -> None:
+        if self.hw is None:
+            raise RigFault("hil rig: read before start")
+        self.hw.read(out)
+        out[S_STRAIN] = self.sensors.strain
+
+    def write(self, u: float) -> None:
+        if self.hw is None:
+            raise RigFault("hil rig: write before start")
+        self.hw.write(u)
+
+    def advance(self, t: float, dt: float) -> None:
+        """The virtual rig steps itself in real time."""
+
+    def safe_state(self) -> None:
+        if self.hw is not None:
+            self.hw.safe_state()
+
+    def truth(self, out: np.ndarray) -> None:
+        out[:] = self.sensors.truth_values
+
+    def health(self) -> dict:
+        h = self.hw.health() if self.hw is not None else {"supply_idn": None, "supply_commands": 0, "supply_errors": 0}
+        h["kind"] = "hil"
+        h["resource"] = self.resource
+        h["external"] = True
+        return h

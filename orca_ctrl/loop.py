@@ -722,6 +722,8 @@ class ControlLoop:
         deadline = t0
         prev_start = t0 - period
         tick = 0
+        from orca_ctrl.watchdog import from_env as sd_watchdog   # systemd's watchdog, None outside it
+        wd = sd_watchdog()
         try:
             while not self._stop and slot != n_slots:
                 sleep_until(deadline)
@@ -751,6 +753,8 @@ class ControlLoop:
                 prev_start = start
                 t = start - t0
                 self.t = t
+                if wd is not None:
+                    wd.kick()
                 if has_injections:
                     self._injections(t)
                 if commands:

@@ -148,10 +148,26 @@ def state_message(row: np.ndarray, with_truth: bool) -> dict:
     return msg
 
 
+def own_keys_acl(rig_id: str) -> dict:
+    """Access control of the service's own session: nothing that arrives from another node may
+    publish, answer or declare liveliness under the service's keys (state, event, alive,
+    status, config); everything else (commands, subscriptions, queries) is allowed.  Every
+    local subscriber connects through this session, so a fake fault event, state or
+    liveliness token from another process reaches no one."""
+    keys = [f"orca/{rig_id}/{k}" for k in ("state", "event", "alive", "status", "config")]
+    return {"enabled": True, "default_permission": "allow",
+            "rules": [{"id": "service-keys", "messages": ["put", "delete", "declare_queryable", "reply",
+                                                          "liveliness_token"],
+                       "flows": ["ingress"], "permission": "deny", "key_exprs": keys}],
+            "subjects": [{"id": "anyone"}],
+            "policies": [{"rules": ["service-keys"], "subjects": ["anyone"]}]}
+
+
 def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = None, mode: str = "peer",
-                      connect: list[str] | None = None):
+                      connect: list[str] | None = None, rig_id: str | None = None):
     """The service's session config: a JSON5 file overrides everything; otherwise peer mode,
-    listening only on ``listen`` (zenoh's own default listens on all interfaces), scouting off."""
+    listening only on ``listen`` (zenoh's own default listens on all interfaces), scouting off,
+    and (with ``rig_id``) :func:`own_keys_acl`."""
     import zenoh
 
     if config_file:
@@ -163,6 +179,8 @@ def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = 
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("transport/link/rx/max_message_size", str(SESSION_RX_MAX_MESSAGE_BYTES))
+    if rig_id is not None:
+        conf.insert_json5("access_control", json.dumps(own_keys_acl(rig_id)))
     return conf
 
 
@@ -242,7 +260,7 @@ class Telemetry:
     def open(self) -> None:
         import zenoh
 
-        conf = make_zenoh_config(self.cfg.listen, self.cfg.zenoh_config)
+        conf = make_zenoh_config(self.cfg.listen, self.cfg.zenoh_config, rig_id=self.rig_id)
         self.session = zenoh.open(conf)
         s = self.session
         cc = zenoh.CongestionControl.DROP if self.state_congestion == "drop" else zenoh.CongestionControl.BLOCK

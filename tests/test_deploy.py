@@ -35,3 +35,110 @@ def test_ci_runs_exactly_the_readme_test_command():
     ci = [ln.strip() for ln in (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
           if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
     assert ci == [cmd]
+
+
+# --- the access control, live: only the service publishes its keys ------------------------------
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _client(port, user=None, pw=None):
+    k = zenoh.Config()
+    k.insert_json5("mode", '"client"')
+    k.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    k.insert_json5("scouting/multicast/enabled", "false")
+    if user:
+        k.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": pw}))
+    return zenoh.open(k)
+
+
+def _observe(port, observer, publishers, rig="lab"):
+    """Each publisher puts on state and event and declares the liveliness token; what the
+    observer receives, and the tokens it sees."""
+    import time
+
+    # one subscriber per key: the deploy ACL lets viewers subscribe to those keys, not orca/<rig>/**
+    subs = [observer.declare_subscriber(f"orca/{rig}/{k}", zenoh.handlers.FifoChannel(256))
+            for k in ("state", "event")]
+    time.sleep(0.4)
+    tokens = {}
+    for name, sess in publishers.items():
+        for key in ("state", "event"):
+            sess.put(f"orca/{rig}/{key}", name)
+    time.sleep(0.3)
+    seen_tokens = {}
+    for name, sess in publishers.items():
+        tokens[name] = sess.liveliness().declare_token(f"orca/{rig}/alive")
+        time.sleep(0.3)
+        seen_tokens[name] = len([r for r in observer.liveliness().get(f"orca/{rig}/alive", timeout=1) if r.ok])
+    got = set()
+    for sub in subs:
+        while (s := sub.try_recv()) is not None:
+            got.add((str(s.key_expr).rsplit("/", 1)[1], s.payload.to_string()))
+    for t in tokens.values():
+        t.undeclare()
+    return got, seen_tokens
+
+
+def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
+    port = _free_port()
+    users = tmp_path / "users.txt"
+    users.write_text("orca-ctrl:svc-pw\nviewer:view-pw\noperator:op-pw\n")
+    c = zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5"))
+    c.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
+    c.insert_json5("transport/auth/usrpwd/password", json.dumps("svc-pw"))   # the CHANGE-me one
+    with zenoh.open(c):
+        svc = _client(port, "orca-ctrl", "svc-pw")
+        viewer = _client(port, "viewer", "view-pw")
+        operator = _client(port, "operator", "op-pw")
+        observer = _client(port, "viewer", "view-pw")
+        try:
+            # a viewer or an operator publishing under the service's keys reaches no one;
+            # the tokens are declared in order: viewer, operator (none seen), then the service
+            got, tokens = _observe(port, observer, {"viewer": viewer, "operator": operator, "service": svc})
+            assert got == {("state", "service"), ("event", "service")}
+            assert tokens == {"viewer": 0, "operator": 0, "service": 1}
+        finally:
+            for s in (svc, viewer, operator, observer):
+                s.close()
+
+
+def test_default_session_refuses_other_processes_publishing_under_the_service_keys():
+    from orca_ctrl.telemetry import make_zenoh_config
+
+    port = _free_port()
+    with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="lab")) as svc:
+        attacker, observer = _client(port), _client(port)
+        try:
+            got, tokens = _observe(port, observer, {"attacker": attacker, "service": svc})
+            assert got == {("state", "service"), ("event", "service")}
+            assert tokens == {"attacker": 0, "service": 1}
+            # commands still reach the service from a local operator
+            sub = svc.declare_subscriber("orca/lab/cmd/stop", zenoh.handlers.FifoChannel(8))
+            import time
+
+            time.sleep(0.3)
+            attacker.put("orca/lab/cmd/stop", "{}")
+            time.sleep(0.3)
+            assert sub.try_recv() is not None
+        finally:
+            attacker.close()
+            observer.close()
+
+
+def test_systemd_unit_has_the_deadman_and_the_watchdog():
+    unit = (DEPLOY / "orca-ctrl.service").read_text()
+    lines = [ln.strip() for ln in unit.splitlines() if ln.strip() and not ln.startswith("#")]
+    assert "Type=notify" in lines and "NotifyAccess=main" in lines
+    wd = next(ln for ln in lines if ln.startswith("WatchdogSec="))
+    assert 0 < float(wd.split("=", 1)[1].rstrip("s")) <= 5
+    post = next(ln for ln in lines if ln.startswith("ExecStopPost="))
+    assert "orca-ctrl safe-off" in post and "--config /etc/orca-ctrl/orca.toml" in post
+    start = next(ln for ln in lines if ln.startswith("ExecStart="))
+    assert start.split("--config")[1].split()[0] == post.split("--config")[1].split()[0]   # the same supply
+    assert "Restart=no" in lines

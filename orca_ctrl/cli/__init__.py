@@ -25,6 +25,8 @@ _COMMAND_MODULES = [
     "orca_ctrl.cli.plot",            # plot
     "orca_ctrl.cli.sweep",           # sweep
     "orca_ctrl.cli.instruments",     # instruments, serve-virtual-supply
+    "orca_ctrl.cli.safe_off",        # safe-off (the deadman)
+    "orca_ctrl.cli.virtual_rig",     # serve-virtual-rig
 ]
 
 for _name in _COMMAND_MODULES:
