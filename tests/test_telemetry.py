@@ -314,3 +314,23 @@ def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
     assert s["ticks"] == 24000
     assert s["dropped_telemetry"] > 0
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
+
+
+def test_oversized_payloads_never_reach_the_service_session():
+    # the session bounds what it receives (transport/link/rx/max_message_size): 32 MB puts on
+    # cmd/reference used to reach the command handler and cost the loop its deadlines
+    from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
+
+    port = free_port()
+    with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="sim")) as svc:
+        sub = svc.declare_subscriber("orca/sim/cmd/reference", zenoh.handlers.RingChannel(16))
+        with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as att:
+            time.sleep(0.3)
+            for _ in range(3):
+                att.put("orca/sim/cmd/reference", b"x" * (8 * SESSION_RX_MAX_MESSAGE_BYTES))
+            att.put("orca/sim/cmd/reference", b"0.02")
+            time.sleep(0.5)
+            got = []
+            while (s := sub.try_recv()) is not None:
+                got.append(s.payload.to_bytes())
+    assert got == [b"0.02"]
