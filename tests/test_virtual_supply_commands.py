@@ -84,14 +84,13 @@ def test_steps_stores_limit_enables_and_reset(link, srv, n):
 def test_a_line_without_terminator_drops_the_client_not_the_server(srv):
     s = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
     t0 = time.monotonic()
-    sent = 0
     with pytest.raises(OSError):
         for _ in range(4096):                   # up to 16 MB; dropped after MAX_LINE + one recv
             s.sendall(b"V" * 4096)
-            sent += 4096
-    assert sent < 1 << 20 and time.monotonic() - t0 < 2.0
+    assert time.monotonic() - t0 < 5.0          # (the kernel buffers what the server has not read)
     s.close()
     assert srv._server.dropped_clients == 1
+    assert srv._server.max_pending <= MAX_LINE + 4096     # never more than one read beyond the bound
     t = VisaTransport(srv.resource, 0.5)        # the instrument serves the next client
     t.open()
     assert t.query("*IDN?") == IDN

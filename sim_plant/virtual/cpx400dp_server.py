@@ -474,6 +474,8 @@ class _Handler(socketserver.BaseRequestHandler):
                     lines.append(bytes(buf[:k]))
                     del buf[:k + 1]
                     k = buf.find(b"\n")
+                if len(buf) > srv.max_pending:
+                    srv.max_pending = len(buf)
                 if len(buf) > MAX_LINE or any(len(x) > MAX_LINE for x in lines):
                     srv.dropped_clients += 1
                     return                  # a line no instrument command is that long: drop it
@@ -539,6 +541,7 @@ class _TCPServer(socketserver.ThreadingTCPServer):
         self.clients: set[socket.socket] = set()
         self.clients_lock = threading.Lock()
         self.dropped_clients = 0
+        self.max_pending = 0        # the longest unterminated input held, bytes
         super().__init__(addr, _Handler)
 
     def server_bind(self) -> None:
