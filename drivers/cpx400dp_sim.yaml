@@ -1,4 +1,4 @@
-# pyvisa-sim definition of an AimTTi CPX400DP (output 1), for smoke tests of the
+# pyvisa-sim definition of an AimTTi CPX400DP (outputs 1 and 2), for smoke tests of the
 # driver's command set and framing.  No physics: readbacks are fixed; the virtual
 # CPX400DP (sim_plant/virtual/cpx400dp_server.py) is the one with CV/CC and trips.
 # Use: pyvisa.ResourceManager("<path>/cpx400dp_sim.yaml@sim")
@@ -33,12 +33,29 @@ devices:
         r: "0"
       - q: "*ESR?"
         r: "0"
+      - q: "*STB?"
+        r: "0"
+      - q: "*OPC?"
+        r: "1"
+      - q: "*TST?"
+        r: "0"
+      - q: "*ESE?"
+        r: "0"
+      - q: "*SRE?"
+        r: "0"
+      - q: "OPALL 0"
       - q: "LSR1?"
         r: "2"
       - q: "V1O?"
         r: "1.000V"
       - q: "I1O?"
         r: "0.500A"
+      - q: "LSR2?"
+        r: "2"
+      - q: "V2O?"
+        r: "2.000V"
+      - q: "I2O?"
+        r: "0.250A"
     properties:
       voltage:
         default: 0.0
@@ -91,6 +108,61 @@ devices:
           r: "{:d}"
         setter:
           q: "OP1 {:d}"
+        specs:
+          valid: [0, 1]
+          type: int
+
+      voltage2:
+        default: 0.0
+        getter:
+          q: "V2?"
+          r: "V2 {:.3f}"
+        setter:
+          q: "V2 {:.3f}"
+        specs:
+          min: 0
+          max: 60
+          type: float
+      current2:
+        default: 0.0
+        getter:
+          q: "I2?"
+          r: "I2 {:.3f}"
+        setter:
+          q: "I2 {:.3f}"
+        specs:
+          min: 0
+          max: 20
+          type: float
+      ovp2:
+        default: 66.0
+        getter:
+          q: "OVP2?"
+          r: "VP2 {:.3f}"
+        setter:
+          q: "OVP2 {:.3f}"
+        specs:
+          min: 1
+          max: 66
+          type: float
+      ocp2:
+        default: 22.0
+        getter:
+          q: "OCP2?"
+          r: "CP2 {:.3f}"
+        setter:
+          q: "OCP2 {:.3f}"
+        specs:
+          min: 0.1
+          max: 22
+          type: float
+      output2:
+        default: 0
+        getter:
+          q: "OP2?"
+          r: "{:d}"
+        setter:
+          q: "OP2 {:d}"
         specs:
           valid: [0, 1]
           type: int
