@@ -159,10 +159,14 @@ class RigConfig(_Section):
 
 # --- safety ---------------------------------------------------------------------------
 class SafetyConfig(_Section):
-    max_current_A: float = Field(10.0, gt=0.0, le=20.0, description="maximum supply current (also OCP), A")
-    max_voltage_V: float = Field(5.0, gt=0.0, le=60.0, description="maximum supply voltage (also OVP), V")
-    max_T1_C: float = Field(120.0, ge=0.0, le=300.0, description="maximum estimated wire temperature T1, °C")
-    max_T2_C: float = Field(90.0, ge=0.0, le=300.0, description="maximum estimated matrix temperature T2, °C")
+    max_current_A: float = Field(10.0, gt=0.0, le=20.0, description="maximum supply current (also OCP), A; a "
+                                 "readback above it faults (the value itself is allowed)")
+    max_voltage_V: float = Field(5.0, gt=0.0, le=60.0, description="maximum supply voltage (also OVP), V; a "
+                                 "readback above it faults (the value itself is allowed)")
+    max_T1_C: float = Field(120.0, ge=0.0, le=300.0, description="maximum estimated wire temperature T1, °C; "
+                            "above it faults (the value itself is allowed)")
+    max_T2_C: float = Field(90.0, ge=0.0, le=300.0, description="maximum estimated matrix temperature T2, °C; "
+                            "above it faults (the value itself is allowed)")
     max_heating_s: float = Field(600.0, gt=0.0, le=86400.0,
                                  description="maximum continuous heating time (command above heating_threshold), s")
     heating_threshold: float | None = Field(
@@ -173,8 +177,10 @@ class SafetyConfig(_Section):
                     "~1 A at 3 %), so a held position can be served for hours; for the V/I check any command "
                     "above 0")
     stale_s: float = Field(0.05, gt=0.0, le=10.0, description="a sample older than this is stale (a fault), s")
-    stale_ticks: int = Field(3, ge=1, le=1000, description="consecutive invalid/stale samples before a fault, ticks")
-    missed_deadline_streak: int = Field(20, ge=1, le=100000, description="consecutive missed deadlines before a fault, ticks")
+    stale_ticks: int = Field(3, ge=1, le=1000, description="this many consecutive invalid, stale or implausible "
+                             "(V/I) samples make a fault (the last of them faults), ticks")
+    missed_deadline_streak: int = Field(20, ge=1, le=100000, description="this many consecutive missed deadlines "
+                                        "make a fault (the last of them faults), ticks")
     strain_min: float = Field(-0.01, ge=-1.0, le=1.0, description="lowest plausible strain reading, plain fraction")
     strain_max: float = Field(0.09, ge=-1.0, le=1.0, description="highest plausible strain reading, plain fraction")
     force_min_N: float = Field(-50.0, ge=-1000.0, le=1000.0,
