@@ -365,9 +365,9 @@ class ConfigError(ValueError):
     """Bad configuration; the message names the field, the value and the allowed range."""
 
 
-def _field_info(loc: tuple) -> Any:
-    """The pydantic FieldInfo at ``loc`` (for the allowed range), or None."""
-    model: Any = OrcaConfig
+def _field_info(loc: tuple, root: Any = None) -> Any:
+    """The pydantic FieldInfo at ``loc`` in ``root`` (default OrcaConfig), or None."""
+    model: Any = root if root is not None else OrcaConfig
     info = None
     for part in loc:
         if isinstance(part, int) or model is None:
@@ -407,13 +407,16 @@ def allowed_range(info: Any) -> str:
     return f"{left}, {right}"
 
 
-def format_validation_error(err: ValidationError, source: str = "") -> str:
-    """One line per error: 'section.field = value: message; allowed range [lo, hi] (unit)'."""
+def format_validation_error(err: ValidationError, source: str = "", model: Any = None) -> str:
+    """One line per error: 'section.field = value: message; allowed range [lo, hi] (unit)'.
+
+    The one formatter of validation errors: the configuration's (``model`` unset: OrcaConfig)
+    and any other pydantic model's the CLI validates (``model``: its class)."""
     lines = []
     for e in err.errors():
         loc = tuple(e.get("loc", ()))
         name = ".".join(str(p) for p in loc) or "<root>"
-        info = _field_info(loc)
+        info = _field_info(loc, model)
         rng = allowed_range(info)
         desc = getattr(info, "description", None) or ""
         if e.get("type") == "extra_forbidden":

@@ -56,38 +56,11 @@ def bad_input(msg: str) -> "typer.Exit":
     return typer.Exit(EXIT_BAD_INPUT)
 
 
-def field_range(model: Any, loc: tuple) -> str | None:
-    """'allowed [lo, hi]' for a pydantic field with numeric bounds, following ``loc``."""
-    cls = model
-    info = None
-    for part in loc:
-        fields = getattr(cls, "model_fields", None)
-        if not fields or part not in fields:
-            return None
-        info = fields[part]
-        cls = info.annotation
-    if info is None or not any(getattr(m, a, None) is not None for m in info.metadata
-                               for a in ("ge", "gt", "le", "lt")):
-        return None
-    from orca_ctrl.config import allowed_range
-
-    return f"allowed {allowed_range(info)}"
-
-
 def validation_message(err: Exception, model: Any = None) -> str:
-    """Turn a pydantic ValidationError into 'field: message (got value; allowed range)' lines."""
-    try:
-        errors = err.errors()  # type: ignore[attr-defined]
-    except AttributeError:
+    """A pydantic ValidationError as 'field = value: message; allowed range [lo, hi] (description)'
+    lines (``orca_ctrl.config.format_validation_error``, the one formatter)."""
+    if not hasattr(err, "errors"):
         return str(err)
-    if model is None:
-        model = getattr(err, "_orca_model", None)
-    lines = []
-    for e in errors:
-        loc_t = tuple(e.get("loc", ()))
-        loc = ".".join(str(p) for p in loc_t)
-        val = e.get("input")
-        rng = field_range(model, loc_t) if model is not None else None
-        extra = f"; {rng}" if rng else ""
-        lines.append(f"{loc or '<root>'}: {e.get('msg')} (got {val!r}{extra})")
-    return "; ".join(lines)
+    from orca_ctrl.config import format_validation_error
+
+    return format_validation_error(err, model=model if model is not None else getattr(err, "_orca_model", None))

@@ -20,9 +20,9 @@ def _actuator(**kw):
         msg = validation_message(e, Actuator)
         # name the option the user typed, with the model's field beside it
         for field, option in _OPTION_OF.items():
-            if msg.startswith(f"{field}: "):
-                msg = f"{option} ({field}): " + msg[len(field) + 2:]
-            msg = msg.replace(f"; {field}: ", f"; {option} ({field}): ")
+            if msg.startswith(f"{field} = "):
+                msg = f"{option} ({field}) = " + msg[len(field) + 3:]
+            msg = msg.replace(f"; {field} = ", f"; {option} ({field}) = ")
         raise bad_input(msg)
 
 
