@@ -212,6 +212,10 @@ class CPX400DP:
         self.last_error: str | None = None
         self.last_query_s = math.nan
         self._resyncing = False
+        # the query awaiting its reply (None between queries), and since when (monotonic):
+        # read from the loop thread to name why the readback stopped
+        self.in_flight: str | None = None
+        self.in_flight_since = math.nan
 
     # context manager ---------------------------------------------------------
     def __enter__(self) -> "CPX400DP":
@@ -243,6 +247,7 @@ class CPX400DP:
         before the error propagates: the next query can never read a stale reply.
         """
         t0 = time.perf_counter()
+        self.in_flight, self.in_flight_since = cmd, time.monotonic()
         try:
             reply = self.transport.query(cmd)
         except (TransportTimeout, ReplyError) as e:
@@ -252,6 +257,7 @@ class CPX400DP:
         except DriverError as e:
             self._fail(e)
             raise
+        self.in_flight = None
         self.last_query_s = time.perf_counter() - t0
         self.queries += 1
         return reply

@@ -193,13 +193,14 @@ class HardwareRig:
             force, Vd, Id, t_lc = lc.force_N, lc.voltage_V, lc.current_A, lc.t
             if not lc.valid:
                 valid = False
-        # staleness is reported as the sample's age (the safety's stale check words it as
-        # stale); only a missing or bad value makes the sample invalid
+        # staleness clears S_VALID and is reported as the sample's age: the safety's stale
+        # check (which runs before the validity check) words it as stale
         age_lc = now - t_lc
         stale_age = 0.0
         if age_lc > self.daq_stale_s:
             self.stale_daq += 1
             stale_age = age_lc
+            valid = False
         if rb is None:
             Vs = Is = math.nan
             age_rb = math.inf
@@ -212,6 +213,7 @@ class HardwareRig:
                 # the supply readback is polled at a few Hz: its own limit, scaled to the
                 # sample's (so the safety's stale_s judges it)
                 stale_age = max(stale_age, self.daq_stale_s + (age_rb - self.supply_stale_s))
+                valid = False
         if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
             V, I = Vd, Id
             # Every reported value comes from the load-cell block: its age is the sample's.
@@ -234,6 +236,18 @@ class HardwareRig:
         self.reads += 1
         if not valid:
             self.invalid_reads += 1
+        fault = self.fault
+        if fault is None and rb is not None and age_rb > self.supply_stale_s:
+            # the worker is stuck in a query (a supply that stopped answering, a lost link):
+            # a fault naming what it waits for, before the timeout and resync end it
+            cmd = self.supply.in_flight
+            waiting = (f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
+                       if cmd is not None else "")
+            fault = f"supply: no readback for {age_rb:.2f} s (> {self.supply_stale_s:g} s){waiting}"
+        if fault is not None:
+            # an instrument that failed (timeout, garbage, lost link, trip) is a rig fault with
+            # its own words, not an invalid reading: the sample above is filled all the same
+            raise RigFault(f"{self.kind} rig: {fault}")
 
     def write(self, u: float) -> None:
         """Hand ``u`` (A or V per ``drive``) to the worker; never blocks.

@@ -197,6 +197,11 @@ class SafetyConfig(_Section):
                                 description="lowest plausible V/I readback resistance while the current reaches "
                                             "current_min_A (below: a shorted wire), Ohm; the default wire reads "
                                             "about 0.25-0.35 Ohm; 0 turns the short check off")
+    vi_window_s: float = Field(0.25, ge=0.0, le=10.0,
+                               description="an implausible V/I readback (open or shorted wire) for longer than "
+                                           "this is a fault, s; longer than the supply's limit-status poll (0.1 s "
+                                           "at 10 Hz) so that a protection trip, which also stops the current, is "
+                                           "reported as the trip")
     max_tick_gap_s: float | None = Field(None, gt=0.0, le=60.0,
                                          description="longest gap between two tick starts before it is a host "
                                                      "stall (a fault: the output stood unattended), s; unset: "

@@ -92,10 +92,19 @@ class DigitalTwin:
     def force(self) -> float:
         return self.cell.y if self.has_force else 0.0
 
+    def _load_fault(self) -> str | None:
+        return getattr(self.instrument, "load_fault", None) if self.instrument is not None else None
+
+    # the shunt is in series with the wire and the voltage taps across it: an open wire draws
+    # nothing and shows the supply's voltage, a short carries the supply's current at ~0 V
     def current(self) -> float:
+        if self._load_fault() is not None:
+            return 0.0 if self._load_fault() == "open_wire" else self.instrument.output(1)[1]
         return float(self.plant.I)
 
     def voltage(self) -> float:
+        if self._load_fault() is not None:
+            return self.instrument.output(1)[0]
         return float(self.plant.V)
 
     def strain(self) -> float:
@@ -109,7 +118,8 @@ class DigitalTwin:
     # stepping ------------------------------------------------------------------
     def step_once(self) -> None:
         V, I, en = self.instrument.output(1)
-        u = (I if self.current_drive else V) if en else 0.0
+        # an open or shorted wire carries no current through the wire itself
+        u = (I if self.current_drive else V) if en and self._load_fault() is None else 0.0
         self.plant.step(u)
         if self.has_force:
             self.cell.update(self.plant.F)

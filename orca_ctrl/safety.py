@@ -105,7 +105,8 @@ class Safety:
                         c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
                         c.max_T2_C, self.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
                         float(MEASUREMENTS.index(self.measurement)), c.force_min_N,
-                        c.force_max_N, c.current_min_A, vi_thr, self.max_tick_gap_s, c.vi_R_min_ohm],
+                        c.force_max_N, c.current_min_A, vi_thr, self.max_tick_gap_s, c.vi_R_min_ohm,
+                        c.vi_window_s],
                        dtype=np.float64)
         # in place once allocated: the compiled tick holds these arrays across a re-arm
         if self.__dict__.get("_lim") is None:
@@ -293,11 +294,11 @@ def tick_gap_limit(cfg, period_s: float | None) -> float:
 
 
 # kernel state and limit slots
-ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T, ST_U_PREV, ST_GAP, ST_OFF = range(7)
-N_ST = 7
+ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T, ST_U_PREV, ST_GAP, ST_OFF, ST_VI_T = range(8)
+N_ST = 8
 (L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
  L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN, L_VI_THR,
- L_MAX_GAP, L_VI_R_MIN) = range(20)
+ L_MAX_GAP, L_VI_R_MIN, L_VI_WINDOW) = range(21)
 
 
 @njit(cache=True)
@@ -347,19 +348,27 @@ def _checks(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no c
     else:
         st[ST_SAME_T] = 0.0
         st[ST_LAST_T] = ts
+    # stale first: a reading too old is stale whatever else is wrong with it (a frozen
+    # instrument also clears its sample's valid flag)
     bad = 0
-    if sample[S_VALID] != 1.0 or y_bad:
-        bad = F_INVALID
-    elif age > lim[L_STALE_S] or (not (age == age) and st[ST_SAME_T] * dt > lim[L_STALE_S]):
+    if age > lim[L_STALE_S] or (not (age == age) and st[ST_SAME_T] * dt > lim[L_STALE_S]):
         bad = F_STALE
-    elif vi_bad:
-        bad = F_VI
+    elif sample[S_VALID] != 1.0 or y_bad:
+        bad = F_INVALID
     if bad != 0:
         st[ST_BAD] += 1.0
         if st[ST_BAD] >= lim[L_STALE_TICKS]:
             return bad
     else:
         st[ST_BAD] = 0.0
+    # implausible V/I for longer than vi_window_s (longer than the supply's limit-status
+    # poll: a trip, which also stops the current, is then reported as the trip)
+    if vi_bad and bad == 0:
+        st[ST_VI_T] += dt
+        if st[ST_VI_T] > lim[L_VI_WINDOW]:
+            return F_VI
+    else:
+        st[ST_VI_T] = 0.0
     # a host stall: the previous tick's output stood for dt (a stopped or starved process)
     st[ST_GAP] = dt
     if dt > lim[L_MAX_GAP]:

@@ -131,7 +131,7 @@ def test_stale_load_cell_is_reported_as_stale(server):
         assert wait_sample(rig, lambda o: o[S_VALID] == 1.0 and o[S_AGE] < 0.05)[S_VALID] == 1.0
         cell.freeze()
         out = wait_sample(rig, lambda o: o[S_AGE] > 0.05)
-        assert out[S_AGE] > 0.05
+        assert out[S_AGE] > 0.05 and out[S_VALID] == 0.0
         assert rig.health()["stale_load_cell"] >= 1
         s = Safety(SafetyConfig(stale_ticks=1), measurement="force")
         assert s.check(0.0, out, np.full(8, 30.0), 0.0, 0, 0.005) == F_STALE and "sample age" in s.detail
@@ -147,14 +147,27 @@ def test_force_out_of_range_is_invalid(server):
         assert out[S_FORCE] == 400.0 and out[S_VALID] == 0.0
 
 
+def wait_for_fault(rig, timeout_s=5.0):
+    t_end = time.monotonic() + timeout_s
+    while rig.fault is None and time.monotonic() < t_end:
+        time.sleep(0.01)
+    return rig.fault is not None
+
+
 def test_supply_lost_invalidates_and_reports(server):
     rig = make_rig(server)
     rig.start()
     try:
         server.kill()
-        out = wait_sample(rig, lambda o: o[S_VALID] == 0.0 and rig.fault is not None, timeout_s=5.0)
-        assert out[S_VALID] == 0.0
-        assert rig.fault.startswith("supply:") and "SOCKET" in rig.fault
+        out = new_sample()
+        t_end = time.monotonic() + 5.0
+        with pytest.raises(RigFault, match=r"hil rig: supply: ") as e:
+            while time.monotonic() < t_end:      # the lost supply is a RigFault naming its cause
+                rig.read(out)
+                time.sleep(0.005)
+        # first what the worker waits for, or the worker's own fault, whichever comes first
+        assert "reply to" in str(e.value) or "SOCKET" in str(e.value)
+        assert wait_for_fault(rig) and rig.fault.startswith("supply:") and "SOCKET" in rig.fault
         assert rig.health()["supply_errors"] >= 1
     finally:
         t0 = time.monotonic()

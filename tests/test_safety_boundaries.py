@@ -26,6 +26,8 @@ from orca_ctrl.safety import (
     F_STALE,
     F_VI,
     ST_HEAT,
+    ST_U_PREV,
+    ST_VI_T,
     Safety,
 )
 
@@ -34,14 +36,15 @@ DT = 0.005
 CFG = dict(stale_ticks=1, heating_threshold=0.5, max_T1_C=120.0, max_T2_C=90.0, max_voltage_V=5.0,
            max_current_A=10.0, strain_min=-0.01, strain_max=0.09, force_min_N=-2.0, force_max_N=5.0,
            stale_s=0.05, max_heating_s=600.0, missed_deadline_streak=20, current_min_A=0.05,
-           vi_R_min_ohm=0.01, max_tick_gap_s=0.25)
+           vi_R_min_ohm=0.01, max_tick_gap_s=0.25, vi_window_s=0.0)   # V/I: the second heating tick decides
 
 
-def check(value, setter, measurement="strain", u=0.1, missed=0, dt=DT, u_max=2.0, pre=None, **cfg_kw):
+def check(value, setter, measurement="strain", u=0.1, missed=0, dt=DT, u_max=2.0, pre=None, VI=(1.0, 3.0),
+          **cfg_kw):
     s = Safety(SafetyConfig(**{**CFG, **cfg_kw}), u_max=u_max, measurement=measurement)
     smp = new_sample()
     smp[S_T], smp[S_VALID], smp[S_STRAIN], smp[S_FORCE], smp[S_AGE] = 1.0, 1.0, 0.03, 0.5, 0.0
-    smp[S_V], smp[S_I] = 1.0, 3.0           # 0.33 Ohm, as the default wire
+    smp[S_V], smp[S_I] = VI                 # default 0.33 Ohm, as the default wire
     x = np.full(8, 0.0)
     x[X_T1] = x[X_T2] = 40.0
     if pre is not None:
@@ -187,6 +190,19 @@ def test_vi_R_min_ohm_at_below_and_above():
             assert code == F_NONE, R
         else:
             assert code == F_VI and "shorted" in s.detail, R
+
+
+def test_vi_window_s_at_below_and_above():
+    w = 0.25
+
+    def pre(h):
+        def f(s):
+            s._st[ST_U_PREV], s._st[ST_VI_T] = 2.0, h
+        return f
+
+    for h, want in ((w, F_NONE), (np.nextafter(w, -np.inf), F_NONE), (np.nextafter(w, np.inf), F_VI)):
+        code = check(2.0, set_u, dt=0.0, pre=pre(h), VI=(1.0, 0.0), vi_window_s=w)   # heating, no current
+        assert code == want, h
 
 
 def test_unmeasured_vi_is_not_judged():
