@@ -184,6 +184,32 @@ def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = 
     return conf
 
 
+def check_command_exposure(conf, source: str | None) -> None:
+    """Commands on a session listening beyond loopback need access control in its config:
+    raises ValueError naming the file and the endpoints otherwise."""
+    from orca_ctrl.config import is_loopback_endpoint
+
+    try:
+        endpoints = json.loads(conf.get_json("listen/endpoints"))
+    except Exception:  # noqa: BLE001 - a config without the key listens on zenoh's default
+        endpoints = None
+    if isinstance(endpoints, dict):          # per-mode form {router: [...], peer: [...]}
+        endpoints = [e for v in endpoints.values() for e in (v or [])]
+    exposed = ["<zenoh default: all interfaces>"] if endpoints is None else \
+        [e for e in endpoints if not is_loopback_endpoint(e)]
+    if not exposed:
+        return
+    try:
+        acl = json.loads(conf.get_json("access_control"))
+    except Exception:  # noqa: BLE001
+        acl = {}
+    if not (acl.get("enabled") and acl.get("default_permission") == "deny"):
+        raise ValueError(f"telemetry.zenoh_config = {source!r} listens on {', '.join(exposed)} with "
+                         "telemetry.commands_enabled = true but without access control: allowed only with "
+                         "access_control {enabled: true, default_permission: 'deny'} (deploy/zenoh-remote.json5) "
+                         "or loopback endpoints")
+
+
 class TokenBucket:
     """``rate_hz`` sustained, ``burst`` back to back; ``take(now)`` False when over."""
 
@@ -261,6 +287,8 @@ class Telemetry:
         import zenoh
 
         conf = make_zenoh_config(self.cfg.listen, self.cfg.zenoh_config, rig_id=self.rig_id)
+        if self.cfg.commands_enabled:
+            check_command_exposure(conf, self.cfg.zenoh_config)
         self.session = zenoh.open(conf)
         s = self.session
         cc = zenoh.CongestionControl.DROP if self.state_congestion == "drop" else zenoh.CongestionControl.BLOCK

@@ -142,3 +142,18 @@ def test_systemd_unit_has_the_deadman_and_the_watchdog():
     start = next(ln for ln in lines if ln.startswith("ExecStart="))
     assert start.split("--config")[1].split()[0] == post.split("--config")[1].split()[0]   # the same supply
     assert "Restart=no" in lines
+
+
+def test_commands_beyond_loopback_need_access_control_in_the_zenoh_file(tmp_path):
+    import pytest
+
+    from orca_ctrl.telemetry import check_command_exposure
+
+    check_command_exposure(zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5")), "deploy")   # has the ACL
+    open_file = tmp_path / "open.json5"
+    open_file.write_text('{mode: "peer", listen: {endpoints: ["tcp/0.0.0.0:7447"]}}')
+    with pytest.raises(ValueError, match=r"tcp/0.0.0.0:7447 .* without access control"):
+        check_command_exposure(zenoh.Config.from_file(str(open_file)), str(open_file))
+    local = tmp_path / "local.json5"
+    local.write_text('{mode: "peer", listen: {endpoints: ["tcp/127.0.0.1:7447"]}}')
+    check_command_exposure(zenoh.Config.from_file(str(local)), str(local))
