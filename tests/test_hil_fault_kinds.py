@@ -60,3 +60,17 @@ def test_fault_kind_on_hil_reaches_the_safe_state_with_its_cause(kind):
         # cannot confirm it with OP1?: the rig reports it unconfirmed
         confirmed = kind not in ("supply_timeout", "supply_garbage")
         assert rig.health()["output_off_confirmed"] is confirmed
+
+
+def test_the_docs_table_lists_these_kinds_and_faults():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "drivers.md").read_text()
+    text = text.split("## Fault kinds of a real rig", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in text.splitlines():
+        if line.startswith("| `") and "` |" in line:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            kind = cells[0].strip("`")
+            rows[kind] = cells[2].split(":", 1)[0].strip("`")
+    assert rows == {k: v[0] for k, v in KINDS.items()}
