@@ -27,7 +27,9 @@ connection and stops listening, like a pulled cable.
 
 The TCP side bounds what a client can do: a line longer than ``MAX_LINE`` bytes drops
 that client (the buffer is never re-scanned: only new bytes are searched for the
-terminator), as do more than ``MAX_LINES_PER_S`` lines in a second, and at most
+terminator), as do more than ``MAX_LINES_PER_S`` lines in a second on one connection (new
+connections are then refused for a second: a flooder that reconnects gets no fresh
+allowance; a connected client is not affected), and at most
 ``MAX_CLIENTS`` connections are served.
 """
 from __future__ import annotations
@@ -449,7 +451,7 @@ class _Handler(socketserver.BaseRequestHandler):
         sock: socket.socket = self.request
         srv = self.server
         with srv.clients_lock:
-            if len(srv.clients) >= MAX_CLIENTS:
+            if len(srv.clients) >= MAX_CLIENTS or time.monotonic() < srv.flood_until:
                 srv.dropped_clients += 1
                 sock.close()
                 return
@@ -485,6 +487,7 @@ class _Handler(socketserver.BaseRequestHandler):
                 window_n += len(lines)
                 if window_n > MAX_LINES_PER_S:
                     srv.dropped_clients += 1
+                    srv.flood_until = now + 1.0      # and no new connection for a second
                     return
                 for raw in lines:
                     try:
@@ -542,6 +545,8 @@ class _TCPServer(socketserver.ThreadingTCPServer):
         self.clients_lock = threading.Lock()
         self.dropped_clients = 0
         self.max_pending = 0        # the longest unterminated input held, bytes
+        self.flood_until = 0.0      # monotonic time until which new connections are refused
+
         super().__init__(addr, _Handler)
 
     def server_bind(self) -> None:
