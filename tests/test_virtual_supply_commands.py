@@ -114,6 +114,9 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped(srv):
     for s in socks:
         s.close()
     assert srv._server.dropped_clients >= 2
+    again = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)   # within the second
+    assert again.recv(10) == b""                # refused: no fresh allowance by reconnecting
+    again.close()
 
 
 def test_lasting_faults(srv, link):
