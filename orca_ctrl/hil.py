@@ -188,6 +188,7 @@ class HilRig:
     """``HardwareRig(kind="hil")`` + virtual supply server + virtual load cell + twin."""
 
     kind = "hil"
+    fault_kinds = tuple(HIL_FAULTS)      # the names ``inject`` takes (for --inject)
 
     def __init__(self, plant: Any, *, drive: int | None = None, u_max: float | None = None,
                  ovp_V: float = 6.0, ocp_A: float = 11.0, compliance_V: float = 5.0,
