@@ -313,7 +313,7 @@ def daq_config_from(rig_cfg: Any, stale_s: float) -> DaqConfig:
     chunk = max(1, int(round(rate * 0.01)))
     kw: dict[str, Any] = dict(rate_hz=rate, chunk=chunk, read_timeout_s=max(0.1, 4.0 * chunk / rate),
                               lowpass_hz=min(20.0, rate / 4.0), stale_s=stale_s)
-    chans = {c.name: c for c in getattr(rig_cfg, "daq_channels", []) or []}
+    chans = {c.name: c for c in rig_cfg.daq_channels}
     bad = set(chans) - {"force", "current", "voltage"}
     if bad:
         raise SetpointRangeError(f"rig.daq_channels: {sorted(bad)} not measured by the NI-9223 load-cell "
@@ -350,7 +350,7 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         dcfg = daq_config_from(r, float(s.stale_s))
         lc = NiDaqLoadCell(dcfg)
         for ch, name in ((CH_FORCE, "force"), (CH_SHUNT, "current"), (CH_VOLTAGE, "voltage")):
-            for dc in getattr(r, "daq_channels", []) or []:
+            for dc in r.daq_channels:
                 if dc.name == name and dc.offset:
                     # units at 0 V -> the input voltage that reads as zero
                     lc.set_offset_V(ch, -float(dc.offset) / float(dc.scale))
@@ -363,4 +363,4 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         current_limit_A=float(s.max_current_A), max_voltage_V=float(c.V_sat),
         daq_stale_s=float(s.stale_s),
         # the plausible force range of the safety section (the reading the service judges)
-        force_range_N=(float(getattr(s, "force_min_N", -50.0)), float(getattr(s, "force_max_N", 250.0))))
+        force_range_N=(float(s.force_min_N), float(s.force_max_N)))

@@ -93,7 +93,7 @@ class DigitalTwin:
         return self.cell.y if self.has_force else 0.0
 
     def _load_fault(self) -> str | None:
-        return getattr(self.instrument, "load_fault", None) if self.instrument is not None else None
+        return self.instrument.load_fault if self.instrument is not None else None
 
     # the shunt is in series with the wire and the voltage taps across it: an open wire draws
     # nothing and shows the supply's voltage, a short carries the supply's current at ~0 V
