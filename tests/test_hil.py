@@ -109,6 +109,7 @@ def test_run_on_hil_with_the_default_scene(tmp_path):
         assert rig["kind"] == "hil" and "CPX400DP" in rig["supply_idn"]
         assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
         assert rig["virtual_output"]["enabled"] is False      # output off at exit, seen by the instrument
+        assert rig["output_off_confirmed"] is True            # and confirmed by OP1? (was null)
     assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 300
     assert np.isfinite(rig["twin"]["plant_t_s"])
 
