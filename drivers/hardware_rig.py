@@ -193,9 +193,13 @@ class HardwareRig:
             force, Vd, Id, t_lc = lc.force_N, lc.voltage_V, lc.current_A, lc.t
             if not lc.valid:
                 valid = False
+        # staleness clears S_VALID and is reported as the sample's age: the safety's stale
+        # check (which runs before the validity check) words it as stale
         age_lc = now - t_lc
+        stale_age = 0.0
         if age_lc > self.daq_stale_s:
             self.stale_daq += 1
+            stale_age = age_lc
             valid = False
         if rb is None:
             Vs = Is = math.nan
@@ -206,6 +210,9 @@ class HardwareRig:
             age_rb = now - rb.t
             if age_rb > self.supply_stale_s:
                 self.stale_supply += 1
+                # the supply readback is polled at a few Hz: its own limit, scaled to the
+                # sample's (so the safety's stale_s judges it)
+                stale_age = max(stale_age, self.daq_stale_s + (age_rb - self.supply_stale_s))
                 valid = False
         if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
             V, I = Vd, Id
@@ -224,11 +231,23 @@ class HardwareRig:
         out[S_V] = V
         out[S_I] = I
         out[S_STRAIN] = math.nan
-        out[S_AGE] = age
+        out[S_AGE] = age if age > stale_age else stale_age
         out[S_VALID] = 1.0 if valid else 0.0
         self.reads += 1
         if not valid:
             self.invalid_reads += 1
+        fault = self.fault
+        if fault is None and rb is not None and age_rb > self.supply_stale_s:
+            # the worker is stuck in a query (a supply that stopped answering, a lost link):
+            # a fault naming what it waits for, before the timeout and resync end it
+            cmd = self.supply.in_flight
+            waiting = (f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
+                       if cmd is not None else "")
+            fault = f"supply: no readback for {age_rb:.2f} s (> {self.supply_stale_s:g} s){waiting}"
+        if fault is not None:
+            # an instrument that failed (timeout, garbage, lost link, trip) is a rig fault with
+            # its own words, not an invalid reading: the sample above is filled all the same
+            raise RigFault(f"{self.kind} rig: {fault}")
 
     def write(self, u: float) -> None:
         """Hand ``u`` (A or V per ``drive``) to the worker; never blocks.
@@ -294,7 +313,7 @@ def daq_config_from(rig_cfg: Any, stale_s: float) -> DaqConfig:
     chunk = max(1, int(round(rate * 0.01)))
     kw: dict[str, Any] = dict(rate_hz=rate, chunk=chunk, read_timeout_s=max(0.1, 4.0 * chunk / rate),
                               lowpass_hz=min(20.0, rate / 4.0), stale_s=stale_s)
-    chans = {c.name: c for c in getattr(rig_cfg, "daq_channels", []) or []}
+    chans = {c.name: c for c in rig_cfg.daq_channels}
     bad = set(chans) - {"force", "current", "voltage"}
     if bad:
         raise SetpointRangeError(f"rig.daq_channels: {sorted(bad)} not measured by the NI-9223 load-cell "
@@ -331,7 +350,7 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         dcfg = daq_config_from(r, float(s.stale_s))
         lc = NiDaqLoadCell(dcfg)
         for ch, name in ((CH_FORCE, "force"), (CH_SHUNT, "current"), (CH_VOLTAGE, "voltage")):
-            for dc in getattr(r, "daq_channels", []) or []:
+            for dc in r.daq_channels:
                 if dc.name == name and dc.offset:
                     # units at 0 V -> the input voltage that reads as zero
                     lc.set_offset_V(ch, -float(dc.offset) / float(dc.scale))
@@ -344,4 +363,4 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         current_limit_A=float(s.max_current_A), max_voltage_V=float(c.V_sat),
         daq_stale_s=float(s.stale_s),
         # the plausible force range of the safety section (the reading the service judges)
-        force_range_N=(float(getattr(s, "force_min_N", -50.0)), float(getattr(s, "force_max_N", 250.0))))
+        force_range_N=(float(s.force_min_N), float(s.force_max_N)))

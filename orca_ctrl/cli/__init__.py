@@ -27,6 +27,8 @@ _COMMAND_MODULES = [
     "orca_ctrl.cli.instruments",     # instruments, serve-virtual-supply
     "orca_ctrl.cli.dashboard",       # dashboard
     "orca_ctrl.cli.export",          # export
+    "orca_ctrl.cli.safe_off",        # safe-off (the deadman)
+    "orca_ctrl.cli.virtual_rig",     # serve-virtual-rig
 ]
 
 for _name in _COMMAND_MODULES:
