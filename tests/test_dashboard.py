@@ -250,6 +250,7 @@ def _post(kind, body, content_type="application/json", origin=None):
     (True, FakeBridge(), _post("reference", json.dumps({"value": 0.06000000000000001})), 422, "out of range"),
     (True, FakeBridge(), _post("reference", json.dumps({"valu": 0.02})), 422, "valu"),
     (True, FakeBridge(), _post("arm", json.dumps({"confirm": False})), 422, "confirm"),
+    (True, FakeBridge(), _post("arm", "{}"), 422, "confirm"),
 ])
 def test_commands_refused_unless_controls_on_service_accepting_and_valid(controls, bridge, req, status, needle):
     code, body, sent = with_client(req, bridge=bridge, controls=controls)
@@ -260,7 +261,7 @@ def test_commands_refused_unless_controls_on_service_accepting_and_valid(control
 @pytest.mark.parametrize("kind,body,payload", [
     ("reference", json.dumps({"value": 0.06}), {"value": 0.06}),      # the limit itself is allowed
     ("reference", "0.0", {"value": 0.0}),
-    ("arm", "{}", {"confirm": True}),
+    ("arm", json.dumps({"confirm": True}), {"confirm": True}),
     ("stop", json.dumps({"reason": "operator"}), {"reason": "operator"}),
 ])
 def test_valid_commands_are_put_on_the_service_keys(kind, body, payload):
