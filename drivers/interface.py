@@ -32,6 +32,25 @@ N_SAMPLE = 8
 DRIVE_VOLTAGE = 0
 DRIVE_CURRENT = 1
 
+# Truth slots (sim and hil rigs: the plant's true values at the instant of the last reading;
+# NaN where a rig has no truth): the estimated state's eight (orca_ctrl.interfaces order),
+# then the plant's model zone and the electrical energy into the wire since start.
+TR_ZONE = 8      # plant model zone (physics.md numbering, as the estimator's)
+TR_E = 9         # J, electrical energy into the wire since the rig started
+N_TRUTH = 10
+
+# The lockstep interface: a rig whose read and advance are compiled kernels (the sim rig)
+# hands the compiled tick its mutable state as one float64 array of these slots.
+IO_U = 0         # the output the plant sees (0 while safe)
+IO_SAFE = 1      # 1.0: the rig is in the safe state
+IO_ORIGIN = 2    # plant time at start, s
+IO_NOISE_I = 3   # next noise draw of the current block
+IO_AGE = 4       # s, age of a reading (the delay line)
+IO_N_HIST = 5    # delay-line length, entries
+IO_STEPS = 6     # plant steps taken in the call
+IO_PERIOD = 7    # s, the loop period the plant is stepped to
+N_IO = 8
+
 
 def new_sample() -> np.ndarray:
     """A sample buffer for ``Rig.read`` (allocate once, outside the loop)."""
@@ -71,3 +90,21 @@ class Rig(Protocol):
 
     def health(self) -> dict:
         """Counters and status for the summary and the status queryable."""
+
+
+@runtime_checkable
+class LockstepRig(Protocol):
+    """A rig the compiled tick can step without Python in between (the sim rig).
+
+    ``lockstep()`` returns (io, arrays, ticks available) or None when the rig cannot be
+    stepped in lockstep now (not started, a fault hook set, a method wrapped); ``io``
+    holds the IO_* slots, ``arrays`` the read and advance kernels' state in the order the
+    compiled tick passes them; after the call ``lockstep_done(ticks)`` takes the state back.
+    ``truth_view()`` is the rig's truth buffer (N_TRUTH slots), updated by every read.
+    """
+
+    def lockstep(self, binding: bool = False) -> tuple[np.ndarray, tuple, int] | None: ...
+
+    def lockstep_done(self, ticks: int) -> None: ...
+
+    def truth_view(self) -> np.ndarray | None: ...

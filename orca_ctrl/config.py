@@ -61,6 +61,8 @@ class PlantConfig(_Section):
                                "period if shorter")
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial uniform temperature, °C")
     noise_strain_std: float = Field(5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction")
+    noise_V_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's voltage readback (std), V")
+    noise_I_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's current readback (std), A")
     delay_ticks: int = Field(0, ge=0, le=1000, description="measurement delay, ticks")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="noise seed, integer")
     mismatch: MismatchConfig = Field(default_factory=MismatchConfig)
@@ -110,6 +112,8 @@ class ControllerConfig(_Section):
     V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
     I_max: float = Field(7.0, gt=0.0, le=20.0, description="output saturation (current drive), A (7 A: about "
                          "what V_sat = 2 V drives through the wire and leads)")
+    u_min: float = Field(0.0, ge=0.0, le=60.0, description="lowest output while armed (0: heating only; above 0 keeps "
+                         "a probe current for self-sensing), V (or A in current drive)")
     I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (in current drive "
                            "converted to A by the nominal resistance, as the gains are)")
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")

@@ -1,31 +1,14 @@
-"""Pick the estimator and controller for a configuration.
+"""Build the estimator and controller a configuration names (no fallbacks: a kind that cannot
+be built is an error naming the field).
 
-Tries the real ones (``orca_ctrl.estimator.make_estimator`` and
-``orca_ctrl.controllers.make_controller``, written in parallel) and falls back to
-``orca_ctrl.passthrough`` with a logged notice, so the service runs end to end.
+``estimator.kind = 'passthrough'`` and ``controller.kind = 'pi'`` are the plain pass-through
+estimator and the standard PI of control.md §2 (``orca_ctrl.passthrough``), kept as the
+simplest baseline a bench or test can name; every other kind is the EKF / compiled controller.
 """
 from __future__ import annotations
 
-import importlib
-import logging
-
 from orca_ctrl.config import OrcaConfig
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
-
-log = logging.getLogger("orca_ctrl.factory")
-
-
-def _try(module: str, func: str):
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as e:
-        if e.name != module:
-            raise
-        return None, f"{module} not available"
-    fn = getattr(mod, func, None)
-    if fn is None:
-        return None, f"{module}.{func} not defined"
-    return fn, ""
 
 
 def u_limit(cfg: OrcaConfig) -> float:
@@ -60,25 +43,38 @@ def make_pi_controller(cfg: OrcaConfig) -> PIController:
                         I_clamp=c.I_clamp * per_volt)
 
 
-def make_estimator(cfg: OrcaConfig, notices: list[str] | None = None):
-    if cfg.estimator.kind != "passthrough":
-        fn, why = _try("orca_ctrl.estimator", "make_estimator")
-        if fn is not None:
-            return fn(cfg)
-        msg = f"estimator: {why}; using the pass-through estimator (measured strain only)"
-        log.warning(msg)
-        if notices is not None:
-            notices.append(msg)
-    return make_passthrough_estimator(cfg)
+def make_estimator(cfg: OrcaConfig, notices: list[str] | None = None, overrides: dict | None = None):
+    """The configured estimator; ``overrides``: EKFSettings fields (and ``actuator``) set on top
+    of the configuration's, validated as one (a scene's own filter settings)."""
+    if cfg.estimator.kind == "passthrough":
+        if overrides:
+            raise ValueError(f"estimator overrides {sorted(overrides)}: allowed only with estimator.kind = 'ekf'")
+        return make_passthrough_estimator(cfg)
+    from orca_ctrl.estimator import make_estimator as make_ekf
+
+    est = make_ekf(cfg)
+    if overrides:
+        data = {**est.settings.model_dump(), **overrides}
+        est = make_ekf(data, actuator=data.pop("actuator", est.actuator))
+    return est
 
 
 def make_controller(cfg: OrcaConfig, notices: list[str] | None = None):
-    if cfg.controller.kind != "pi":
-        fn, why = _try("orca_ctrl.controllers", "make_controller")
-        if fn is not None:
-            return fn(cfg)
-        msg = f"controller: {why}; using the plain PI of control.md §2"
-        log.warning(msg)
-        if notices is not None:
-            notices.append(msg)
-    return make_pi_controller(cfg)
+    """The configured controller, with the filter's actuator (M_s, sigma_s_cr, C_M of its wire)."""
+    if cfg.controller.kind == "pi":
+        return make_pi_controller(cfg)
+    from orca_ctrl.controllers import CompiledController, ControllerSettings
+    from orca_ctrl.controllers import make_controller as make_compiled
+    from sim_plant.actuator import Actuator
+    from sim_plant.rig import actuator_kwargs
+
+    act = Actuator(**actuator_kwargs(cfg, for_plant=False))
+    ctl = make_compiled(cfg, actuator=act)
+    if cfg.controller.u_min > 0.0:
+        try:
+            st = ControllerSettings.model_validate({**ctl.settings.model_dump(), "u_min": cfg.controller.u_min})
+        except ValueError as e:
+            raise ValueError(f"controller.u_min = {cfg.controller.u_min}: {e}") from None
+        w = act.wire
+        ctl = CompiledController(st, M_s=w.M_s, sigma_s_cr=w.sigma_s_cr, C_M=w.C_M)
+    return ctl

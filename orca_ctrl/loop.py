@@ -23,120 +23,56 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
 
 import numpy as np
+
 import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
-from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, RigFault, new_sample
-from orca_ctrl.interfaces import N_X
-from orca_ctrl.safety import FAULT_NAMES, F_SIGNAL, Safety
+from drivers.interface import (
+    N_TRUTH,
+    S_AGE,
+    S_I,
+    S_STRAIN,
+    S_T,
+    S_V,
+    S_VALID,
+    RigFault,
+    new_sample,
+)
 from orca_ctrl import tick_kernel as TK
-from orca_ctrl.tick_kernel import record_row
+from orca_ctrl.runtime.protocol import Protocol, as_protocol
+from orca_ctrl.runtime.records import (
+    COL,
+    COLUMNS,
+    N_COLS,
+    RECORD_SCALARS,
+    STAGES,
+    STATE_COLS,
+    EventBus,
+    RecordRing,
+    RingCursor,
+    record_row,
+)
+from orca_ctrl.safety import F_SIGNAL, FAULT_NAMES, Safety
+
+__all__ = [
+    "COL",
+    "COLUMNS",
+    "N_COLS",
+    "STAGES",
+    "STATE_COLS",
+    "ControlLoop",
+    "EventBus",
+    "RecordRing",
+    "RingCursor",
+    "run_protocol",
+    "run_service",
+]
 
 _is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
 
 log = logging.getLogger("orca_ctrl.loop")
-
-# --- record layout ----------------------------------------------------------------------
-STATE_COLS = ("T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h")
-COLUMNS = (("tick", "t", "ref", "y", "u") + STATE_COLS
-           + ("zone", "controller_zone", "V", "I", "valid", "lateness_us", "compute_us", "fault", "armed")
-           + tuple("true_" + c for c in STATE_COLS))
-COL = {name: i for i, name in enumerate(COLUMNS)}
-N_COLS = len(COLUMNS)
-C_TRUE0 = COL["true_T1"]
-C_STATE0 = COL["T1"]
-
-STAGES = ("read", "estimate", "control", "safety", "write", "record")
-
-
-# a tick's record_row arguments after the arrays, typed as the loop passes them (for its entry point)
-_RECORD_SCALARS = (0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-class RecordRing:
-    """Single-producer, many-consumer ring of float64 rows; no locks.
-
-    The loop writes row ``seq % capacity`` and then publishes ``seq + 1`` as
-    ``written`` (under the GIL the order is kept).  A consumer copies rows and
-    re-checks ``written`` afterwards: rows that may have been overwritten while it
-    copied are dropped and counted (seqlock pattern).
-    """
-
-    def __init__(self, capacity: int):
-        self.capacity = int(capacity)
-        self.buf = np.full((self.capacity, N_COLS), np.nan)
-        self.written = 0
-        # rows up to here may already be overwritten: the compiled tick writes a whole segment
-        # before ``written`` moves, and a consumer can run between the two (at the GIL hand-over
-        # after the kernel returns)
-        self.claimed = 0
-
-    def slot(self) -> np.ndarray:
-        return self.buf[self.written % self.capacity]
-
-    def commit(self) -> None:
-        self.written += 1
-
-    def consumer(self, max_lag: int | None = None) -> "RingCursor":
-        return RingCursor(self, max_lag)
-
-
-class RingCursor:
-    def __init__(self, ring: RecordRing, max_lag: int | None):
-        self.ring = ring
-        self.max_lag = min(int(max_lag or ring.capacity), ring.capacity)
-        self.pos = ring.written
-        self.dropped = 0
-
-    def take(self, limit: int | None = None) -> np.ndarray:
-        """Copy out the rows not yet taken (oldest first), dropping any beyond ``max_lag``."""
-        r = self.ring
-        end = r.written
-        if end - self.pos > self.max_lag:
-            self.dropped += end - self.max_lag - self.pos
-            self.pos = end - self.max_lag
-        if limit is not None and end - self.pos > limit:
-            end = self.pos + limit
-        n = end - self.pos
-        if n <= 0:
-            return r.buf[:0].copy()
-        idx = np.arange(self.pos, end) % r.capacity
-        rows = r.buf[idx]
-        # Rows overwritten during the copy (producer lapped us) are unreliable.
-        safe_from = max(r.written, r.claimed) - r.capacity
-        if safe_from > self.pos:
-            cut = min(safe_from - self.pos, n)
-            self.dropped += cut
-            rows = rows[cut:]
-        self.pos = end
-        return rows
-
-
-class EventBus:
-    """Rare events (lifecycle, faults, zone changes, commands) fanned out to consumers.
-
-    ``emit`` appends a small dict to bounded deques (atomic under the GIL); this is
-    the one place the loop allocates, and only when something happens.
-    """
-
-    def __init__(self, maxlen: int = 10000):
-        self._sinks: list[deque] = []
-        self.maxlen = maxlen
-        self.history: deque = deque(maxlen=1000)
-
-    def subscribe(self) -> deque:
-        q: deque = deque(maxlen=self.maxlen)
-        self._sinks.append(q)
-        return q
-
-    def emit(self, kind: str, t: float | None = None, **fields: Any) -> dict:
-        ev = {"kind": kind, "t": t, "wall": time.time(), **fields}
-        self.history.append(ev)
-        for q in self._sinks:
-            q.append(ev)
-        return ev
 
 
 # --- clocks -----------------------------------------------------------------------------
@@ -176,8 +112,7 @@ class VirtualClock:
         return self.t
 
     def sleep_until(self, deadline: float) -> None:
-        if deadline > self.t:
-            self.t = deadline
+        self.t = max(self.t, deadline)
 
     def stall(self, seconds: float) -> None:
         self.t += seconds
@@ -311,14 +246,16 @@ class LoopResult:
 
 
 class ControlLoop:
-    """Owns the rig, estimator, controller and safety for one run.
+    """Owns the rig, estimator, controller and safety for one run of a protocol.
 
-    ``ref`` is a callable t -> reference, a pure function of t (the compiled tick evaluates a
-    segment's references ahead, and again after a segment ended early); ``ring`` receives one
-    row per tick.
+    ``protocol``: a :class:`orca_ctrl.runtime.protocol.Protocol` (or a callable t -> reference).
+    A time-only protocol's ``ref(t)`` is a pure function of t (the compiled tick evaluates a
+    segment's references ahead, and again after a segment ended early); a feedback protocol
+    is asked each tick with the record of the tick before, one tick per compiled call, and
+    may end the run.  ``ring`` receives one row per tick.
     """
 
-    def __init__(self, rig, estimator, controller, safety: Safety, ref: Callable[[float], float],
+    def __init__(self, rig, estimator, controller, safety: Safety, protocol: Protocol | Callable[[float], float],
                  rate_hz: float = 200.0, pace: str = "realtime", spin_us: float = 1000.0,
                  ring: RecordRing | None = None, events: EventBus | None = None,
                  injections: list[Injection] | None = None, clock=None,
@@ -331,7 +268,10 @@ class ControlLoop:
         self.estimator = estimator
         self.controller = controller
         self.safety = safety
-        self.ref_fn = ref
+        self.protocol = as_protocol(protocol)
+        self.ref_fn = self.protocol.ref
+        self.feedback = bool(self.protocol.feedback)
+        self.finished = False            # the protocol ended the run
         self.period = 1.0 / rate_hz
         self.pace = pace
         self.clock = clock if clock is not None else (VirtualClock() if pace == "fast" else WallClock(spin_us * 1e-6))
@@ -357,7 +297,7 @@ class ControlLoop:
         self._ref_many = None
         self.wall_s = 0.0                            # wall time of the last run's ticks
         self.sample = new_sample()
-        self.truth = np.full(N_X, np.nan)
+        self.truth = np.full(N_TRUTH, np.nan)
         self._has_truth = hasattr(rig, "truth")
         self.stop_reason = ""
         self._stop = False
@@ -378,18 +318,25 @@ class ControlLoop:
         self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
         self.quiet_offset_s = 0.5e-3       # background work starts this long after a deadline
 
+    def _finish(self) -> None:
+        """The protocol ended the run (its stop condition): a normal end, not a stop request."""
+        self.finished = True
+        if not self.stop_reason:
+            self.stop_reason = "protocol finished"
+
     # -- control from other threads / signal handlers (set flags only) --------------
     def request_stop(self, reason: str) -> None:
         if not self._stop:
             self.stop_reason = reason
             self._stop = True
 
-    def install_signal_handlers(self) -> None:
+    def install_signal_handlers(self) -> dict:
+        """SIGINT and SIGTERM request a stop (the safe state in the next tick); returns the
+        handlers they replace, for :func:`restore_signal_handlers`."""
         def handler(signum, frame):  # runs in the main thread between bytecodes
             self.request_stop(signal.Signals(signum).name)
 
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+        return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     # -- warm-up ------------------------------------------------------------------------
     def warm(self) -> None:
@@ -425,7 +372,7 @@ class ControlLoop:
             ctl.update(0.03, 0.05, est.x, est.zone, self.period)
             saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
         record_row(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
-                *_RECORD_SCALARS)
+                *RECORD_SCALARS)
         if in_place:
             self.estimator.reset()
             self.controller.reset()
@@ -455,9 +402,8 @@ class ControlLoop:
             return False
         io, rig_arrays, _room = rig_part
         st = self.stats
-        args = (self.sample, truth, io, *rig_arrays, *est_part, *ctl_part,
-                *self.safety.compiled_stage(self.estimator), self.ring.buf, st.lateness, st.stage, st.compute,
-                self._chg)
+        args = ((self.sample, truth, self.ring.buf, st.lateness, st.stage, st.compute, self._chg),
+                (io, *rig_arrays), tuple(est_part), tuple(ctl_part), tuple(self.safety.compiled_stage(self.estimator)))
         from sim_plant.physics.jit import compiled_entry
 
         ls = self._ls.copy()
@@ -567,8 +513,13 @@ class ControlLoop:
             return None
         for klass in type(obj).__mro__:
             if "ref" in vars(klass):
-                return getattr(obj, "ref_array") if "ref_array" in vars(klass) else None
+                return obj.ref_array if "ref_array" in vars(klass) else None
         return None
+
+    def _last_row(self) -> np.ndarray | None:
+        """The record of the tick before (a view into the ring), or None before the first."""
+        ring = self.ring
+        return ring.buf[(ring.written - 1) % ring.capacity] if ring.written else None
 
     def _segment_refs(self, n: int, start: float, deadline: float, t0: float) -> None:
         """``self._refs[:n]``: the reference at each tick of the segment, as ref(t) gives it."""
@@ -578,6 +529,9 @@ class ControlLoop:
             return
         ts = self._ts
         TK.segment_times(n, start, deadline, self.period, t0, ts)
+        if self.feedback:            # one tick a call: the reference of the latest record
+            refs[0] = self.protocol.reference(ts[0], self._last_row())
+            return
         many = self._ref_many
         if many is not None and n > 1:
             refs[:n] = many(ts[:n])
@@ -691,6 +645,7 @@ class ControlLoop:
         rig_read, rig_write, rig_advance = rig.read, rig.write, rig.advance
         est_update, ctl_update, safety_check = est.update, ctl.update, safety.check
         ref_fn = self.ref_fn
+        protocol, feedback = self.protocol, self.feedback
         # record_row's entry point for the estimator's state vector (the dispatcher otherwise)
         x_rec = est.x
         record = record_row
@@ -698,7 +653,7 @@ class ControlLoop:
             from sim_plant.physics.jit import compiled_entry
 
             record = compiled_entry(record_row, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
-                                    *_RECORD_SCALARS)
+                                    *RECORD_SCALARS)
 
         # the compiled tick, where every stage has one (bound by warm(); bound here if not warmed)
         if self.compiled_tick and self._tick_entry is None:
@@ -723,7 +678,7 @@ class ControlLoop:
         prev_start = t0 - period
         tick = 0
         try:
-            while not self._stop and slot != n_slots:
+            while not self._stop and not self.finished and slot != n_slots:
                 sleep_until(deadline)
                 start = now()
                 t0_perf = perf()
@@ -759,7 +714,8 @@ class ControlLoop:
                     lk = rig_lockstep()
                     if lk is not None:
                         # the compiled tick: this tick, and on the virtual clock the next ones too
-                        n = self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None) if segmented else 1
+                        n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
+                             if segmented and not feedback else 1)
                         self._put_state(tick, start, deadline, prev_old, t0, t)
                         self._segment_refs(n, start, deadline, t0)
                         ring.claimed = ring.written + n
@@ -774,6 +730,8 @@ class ControlLoop:
                             # one tick per call (real time): its compute includes the loop's own
                             # Python around the kernel, as the stage-by-stage tick's does
                             comp_arr[(tick - 1) % cap] = perf() - t0_perf
+                        if feedback and protocol.finished(self._last_row()):
+                            self._finish()
                         continue
 
                 # read
@@ -797,7 +755,12 @@ class ControlLoop:
                 x = est.x
                 t2_perf = perf()
                 # control
-                ref = self.ref_override if self.ref_override is not None else ref_fn(t)
+                if self.ref_override is not None:
+                    ref = self.ref_override
+                elif feedback:
+                    ref = protocol.reference(t, self._last_row())
+                else:
+                    ref = ref_fn(t)
                 y = sample[S_STRAIN]
                 z = est.zone
                 u = ctl_update(ref, y, x, z, dt)
@@ -849,8 +812,7 @@ class ControlLoop:
                 w6 = perf()
                 comp_arr[i] = w6 - t0_perf
                 stage_arr[i, 5] = w6 - t5_perf
-                if late > stats.max_lateness:
-                    stats.max_lateness = late
+                stats.max_lateness = max(stats.max_lateness, late)
                 tick += 1
                 slot += 1
                 stats.ticks = tick
@@ -858,6 +820,8 @@ class ControlLoop:
                     self._deadline_inject -= 1
                     clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
                 deadline += period
+                if feedback and protocol.finished(self._last_row()):
+                    self._finish()
         finally:
             self.wall_s = perf() - wall0
             if self._stop and self.armed:
@@ -911,15 +875,41 @@ class RigStartFailed(RuntimeError):
     """The rig could not be started (instrument missing, driver runtime absent...): exit 1."""
 
 
+@dataclass
+class ServiceRun:
+    """One run of the service: the summary (cli.md keys and more) and, where the ring held
+    the whole run, every tick record (COLUMNS rows) the protocol's metrics came from."""
+    summary: dict
+    rows: np.ndarray | None = None
+
+
+# most ticks a run keeps whole for its protocol's metrics (20 000 s at 200 Hz, ~1.1 GB)
+MAX_RECORDED_TICKS = 4_000_002
+
+
 def run_service(cfg, duration_s: float | None = None, injections: list[str] | None = None,
                 telemetry: bool | None = None, log_dir: str | None = None, plant_factory=None,
                 install_signals: bool = True, ref=None, state_congestion: str = "drop",
-                on_ready: Callable[[dict], None] | None = None) -> dict:
-    """Build everything from ``cfg``, run the loop, tear down; return the run summary (cli.md keys).
+                on_ready: Callable[[dict], None] | None = None, protocol: Protocol | None = None,
+                estimator_overrides: dict | None = None) -> dict:
+    """:func:`run_protocol`'s summary (cli.md keys)."""
+    return run_protocol(cfg, protocol if protocol is not None else ref, duration_s=duration_s, injections=injections,
+                        telemetry=telemetry, log_dir=log_dir, plant_factory=plant_factory,
+                        install_signals=install_signals, state_congestion=state_congestion, on_ready=on_ready,
+                        estimator_overrides=estimator_overrides).summary
+
+
+def run_protocol(cfg, protocol=None, duration_s: float | None = None, injections: list[str] | None = None,
+                 telemetry: bool | None = None, log_dir: str | None = None, plant_factory=None,
+                 install_signals: bool = True, state_congestion: str = "drop",
+                 on_ready: Callable[[dict], None] | None = None,
+                 estimator_overrides: dict | None = None) -> ServiceRun:
+    """Build everything from ``cfg``, run ``protocol`` (default: ``cfg.run.scene``), tear down;
+    return the summary, with the protocol's metrics under ``metrics``, and the tick records.
 
     Order: niceties (SCHED_FIFO before zenoh so its threads inherit it) -> rig, estimator,
     controller -> warm-up -> run folder + writer thread -> zenoh -> rig.start -> loop.
-    Teardown on every path: output off, telemetry closed, log closed.
+    Teardown on every path: output off, telemetry closed, log closed, signal handlers back.
     """
     from orca_ctrl import factory
     from orca_ctrl.config import to_json, to_toml
@@ -933,11 +923,11 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     notices: list[str] = []
     niceties = apply_niceties(cfg.loop, events)
 
-    protocol = ref if ref is not None else make_protocol(cfg.run.scene)
+    protocol = as_protocol(protocol if protocol is not None else make_protocol(cfg.run.scene))
     if duration_s is None:
         duration_s = cfg.run.duration_s if cfg.run.duration_s is not None else protocol.duration_s
     rig = make_rig(cfg, plant_factory)
-    est = factory.make_estimator(cfg, notices)
+    est = factory.make_estimator(cfg, notices, overrides=estimator_overrides)
     ctl = factory.make_controller(cfg, notices)
     for i in inj:
         if duration_s > 0 and i.at_s >= duration_s:
@@ -946,12 +936,18 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     for n in notices:
         events.emit("notice", 0.0, message=n)
     safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=factory.u_limit(cfg))
-    capacity = max(cfg.telemetry.queue_size, cfg.logging.queue_size, 256)
-    ring = RecordRing(capacity)
-    commands: deque = deque(maxlen=64)
     rate = cfg.loop.rate_hz
+    capacity = max(cfg.telemetry.queue_size, cfg.logging.queue_size, 256)
+    # the whole run in the ring where the protocol computes metrics from it (no copy in the loop)
+    run_ticks = int(round(duration_s * rate)) + 2 if duration_s > 0 else 0
+    keep_all = type(protocol).metrics is not Protocol.metrics and 0 < run_ticks <= MAX_RECORDED_TICKS
+    if type(protocol).metrics is not Protocol.metrics and not keep_all:
+        notices.append(f"protocol {protocol.name!r}: no metrics for a run of {duration_s:g} s "
+                       f"(they are computed for runs of at most {MAX_RECORDED_TICKS - 2} ticks)")
+    ring = RecordRing(max(capacity, run_ticks) if keep_all else capacity)
+    commands: deque = deque(maxlen=64)
     stats_cap = int(duration_s * rate) + 16 if duration_s > 0 else 1 << 20
-    loop = ControlLoop(rig, est, ctl, safety, protocol.ref, rate_hz=rate, pace=cfg.loop.pace,
+    loop = ControlLoop(rig, est, ctl, safety, protocol, rate_hz=rate, pace=cfg.loop.pace,
                        spin_us=cfg.loop.spin_us, ring=ring, events=events, injections=inj,
                        overrun_log_s=cfg.loop.overrun_log_s, stats_capacity=min(stats_cap, 1 << 22),
                        commands=commands, gc_freeze=cfg.loop.gc_freeze, compiled_tick=cfg.loop.compiled_tick,
@@ -966,6 +962,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
     use_tel = cfg.telemetry.enabled if telemetry is None else telemetry
     cfg_json = to_json(cfg)
     summary: dict = {}
+    rows = None
+    previous_handlers: dict = {}
     try:
         if cfg.logging.enabled:
             run_dir = make_run_dir(log_dir or cfg.logging.dir, cfg.rig.id)
@@ -993,10 +991,10 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
                                      "is another service listening there? (or run with --no-zenoh)") from None
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
-            loop.install_signal_handlers()
+            previous_handlers = loop.install_signal_handlers()
         try:
             rig.start()
-        except Exception as e:  # noqa: BLE001 - any instrument/driver error: report it plainly
+        except Exception as e:
             raise RigStartFailed(f"rig.kind = {cfg.rig.kind!r}: could not start the rig: "
                                  f"{type(e).__name__}: {e}") from e
         if on_ready is not None:
@@ -1030,10 +1028,17 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
             "realtime_factor": ((loop.t + loop.period) / wall_s) if wall_s > 0 and result.stats["ticks"] else None,
             "notices": notices,
             "niceties": niceties,
+            "scene": protocol.name,
             "estimator": est.stats() if hasattr(est, "stats") else {},
+            "controller": ctl.stats() if hasattr(ctl, "stats") else {},
             # the tick ran as one compiled kernel (orca_ctrl.tick_kernel) or stage by stage
             "tick": "compiled" if loop.compiled_segments else "stages",
         }
+        if keep_all:
+            rows = ring.all_rows()
+            context = {"estimator": summary["estimator"], "controller": summary["controller"],
+                       "plant_model": getattr(rig, "model_choice", None)}
+            summary["metrics"] = protocol.metrics(rows, context) if rows is not None and len(rows) else None
     finally:
         try:
             rig.safe_state()
@@ -1042,6 +1047,8 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
                 # after stop: an instrument rig's health then confirms the output is off
                 summary["rig"] = rig.health()
         finally:
+            for sig, h in previous_handlers.items():
+                signal.signal(sig, h)
             if tel is not None:
                 tel.close()
                 summary["published"] = tel.published
@@ -1049,4 +1056,4 @@ def run_service(cfg, duration_s: float | None = None, injections: list[str] | No
                 summary["commands"] = {"accepted": tel.accepted, "rejected": tel.rejected}
             if runlog is not None:
                 runlog.close(summary if summary.get("ticks") is not None else None)
-    return summary
+    return ServiceRun(summary, rows)

@@ -1,8 +1,9 @@
-"""Reference protocols for ``run``: a tiny object with ``ref(t)`` and a duration.
+"""The protocols ``orca-ctrl run --scene NAME`` runs, by name.
 
-The default is the wire-track square strain reference of scenes.md: period 20 s,
-2 s at the low value (contracted, heated) then 18 s at the high value, 3 cycles
-(60 s), starting from the cold wire at about 5.5 % strain.
+``wire-track`` (the default) and ``estimator-test`` are the wire-track scene's protocol
+(``orca_ctrl.scenes.wire_track``: square strain reference, its metrics); ``hold`` a
+constant reference.  ``SquareReference`` / ``ConstantReference`` are the plain time-only
+references (tests, ad-hoc runs).
 """
 from __future__ import annotations
 
@@ -11,10 +12,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orca_ctrl.runtime.protocol import Protocol
+
+# a reference edge that falls on a tick within this (s) belongs to the later segment: loop
+# times are sums of periods and land a few ulp either side of a segment's start
+EDGE_S = 1e-9
+
 
 @dataclass(frozen=True)
-class SquareReference:
-    """Square strain reference (plain fractions, seconds)."""
+class SquareReference(Protocol):
+    """Square strain reference (plain fractions, seconds): ``delay_s`` at high, then per
+    period ``activation_s`` at low and the rest at high; after the last cycle, high."""
 
     low: float = 0.01
     high: float = 0.03
@@ -22,7 +30,8 @@ class SquareReference:
     activation_s: float = 2.0
     cycles: int = 3
     delay_s: float = 0.0
-    hold_after: str = "high"
+
+    name = "square"
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.low < self.high <= 0.1):
@@ -39,25 +48,27 @@ class SquareReference:
         return self.delay_s + self.cycles * self.period_s
 
     def ref(self, t: float) -> float:
-        """Reference strain at time t (s); before the delay and after the last cycle: high."""
+        """Reference strain at time t (s)."""
         tc = t - self.delay_s
-        if tc < 0.0 or tc >= self.cycles * self.period_s:
+        if tc < -EDGE_S or tc >= self.cycles * self.period_s - EDGE_S:
             return self.high
-        return self.low if math.fmod(tc, self.period_s) < self.activation_s else self.high
+        return self.low if math.fmod(max(tc, 0.0), self.period_s) < self.activation_s - EDGE_S else self.high
 
     def ref_array(self, t: np.ndarray) -> np.ndarray:
         """``ref`` at each of the times ``t`` (the same IEEE operations, element-wise)."""
         tc = t - self.delay_s
-        low = np.fmod(tc, self.period_s) < self.activation_s
+        low = np.fmod(np.maximum(tc, 0.0), self.period_s) < self.activation_s - EDGE_S
         out = np.where(low, self.low, self.high)
-        out[(tc < 0.0) | (tc >= self.cycles * self.period_s)] = self.high
+        out[(tc < -EDGE_S) | (tc >= self.cycles * self.period_s - EDGE_S)] = self.high
         return out
 
 
 @dataclass(frozen=True)
-class ConstantReference:
+class ConstantReference(Protocol):
     value: float = 0.03
     duration_s: float = 60.0
+
+    name = "hold"
 
     def ref(self, t: float) -> float:
         return self.value
@@ -66,15 +77,33 @@ class ConstantReference:
         return np.full(len(t), self.value)
 
 
+def _wire_track(**options):
+    from orca_ctrl.scenes.wire_track import WireTrackProtocol, validate_params
+
+    return WireTrackProtocol(validate_params(options))
+
+
+def _estimator_test():
+    from orca_ctrl.scenes.wire_track import (
+        ESTIMATOR_TEST,
+        WireTrackProtocol,
+        validate_params,
+    )
+
+    return WireTrackProtocol(validate_params(ESTIMATOR_TEST), estimator_test=True)
+
+
 SCENES = {
-    "wire-track": lambda: SquareReference(),
-    "wire-track-small": lambda: SquareReference(low=0.01, high=0.012),
+    "wire-track": _wire_track,
+    "wire-track-small": lambda: _wire_track(low=1.0, high=1.2),
+    "estimator-test": _estimator_test,
     "hold": lambda: ConstantReference(),
 }
 
 
-def make_protocol(name: str):
+def make_protocol(name: str) -> Protocol:
     try:
-        return SCENES[name]()
+        factory = SCENES[name]
     except KeyError:
         raise ValueError(f"scene = {name!r}: allowed one of: {', '.join(sorted(SCENES))}") from None
+    return factory()

@@ -1,7 +1,7 @@
 """The compiled tick: read -> estimate -> control -> safety -> write -> record in one kernel.
 
 The loop owner (``orca_ctrl.loop``) calls :func:`run_ticks` for a rig whose read and
-advance are compiled kernels (the ``sim`` rig over a WirePlant) with the compiled
+advance are compiled kernels (drivers.interface ``LockstepRig``: the ``sim`` rig over a WirePlant) with the compiled
 estimator, controller and safety checks -- the default service.  Both paces take it:
 ``realtime`` one tick per call after the wall-clock wait, ``fast`` a segment of ticks in
 virtual time (no wall deadline lies between them).  Why: a tick driven stage by stage
@@ -27,14 +27,24 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from drivers.interface import S_STRAIN
+from drivers.interface import (
+    IO_AGE,
+    IO_N_HIST,
+    IO_NOISE_I,
+    IO_ORIGIN,
+    IO_PERIOD,
+    IO_SAFE,
+    IO_STEPS,
+    IO_U,
+    S_STRAIN,
+)
 from orca_ctrl.controllers import CS_CZ, controller_update
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.interfaces import CZ_FC
+from orca_ctrl.runtime.records import record_row
 from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
 from sim_plant.physics.jit import inline_kernel, kernel
-from sim_plant.rig import (IO_AGE, IO_N_HIST, IO_NOISE_I, IO_ORIGIN, IO_PERIOD, IO_SAFE, IO_STEPS, IO_U,
-                           advance_kernel, read_kernel)
+from sim_plant.rig import advance_kernel, read_kernel
 
 
 @intrinsic
@@ -63,37 +73,6 @@ def monotonic_s(typingctx):
 @kernel
 def clock_now():  # pragma: no cover - compiled
     return monotonic_s()
-
-
-@kernel
-def record_row(buf, row_i, stat_i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone, czone,
-               late, fault, armed, t0, t1, t2, t3, t4, t5):  # pragma: no cover - compiled
-    """One ring row (``buf[row_i]``, orca_ctrl.loop.COLUMNS order) and the tick's statistics
-    (index ``stat_i``).  t0..t5: clock at tick start and after each of the first five stages."""
-    row = buf[row_i]
-    row[0] = tick
-    row[1] = t
-    row[2] = ref
-    row[3] = y
-    row[4] = u
-    for k in range(8):
-        row[5 + k] = x[k]
-        row[22 + k] = truth[k]
-    row[13] = zone
-    row[14] = czone
-    row[15] = sample[4]     # S_V
-    row[16] = sample[5]     # S_I
-    row[17] = sample[1]     # S_VALID
-    row[18] = late * 1e6
-    row[19] = (t5 - t0) * 1e6
-    row[20] = fault
-    row[21] = armed
-    lat_arr[stat_i] = late
-    stage_arr[stat_i, 0] = t1 - t0
-    stage_arr[stat_i, 1] = t2 - t1
-    stage_arr[stat_i, 2] = t3 - t2
-    stage_arr[stat_i, 3] = t4 - t3
-    stage_arr[stat_i, 4] = t5 - t4
 
 
 # the loop state handed in and out (``ls``, float64)
@@ -147,11 +126,14 @@ def _list_change(chg, n_chg, j, t, kind, new, prev):  # pragma: no cover - compi
 
 
 @kernel
-def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
-              io, rs, drive, plant_dt, model, T, s, q, n_wire, faces, halves, vol, work, pp,
-              W, S, p, c, k, zs, zp, cp, cs, lim, st,
-              ring, lat_arr, stage_arr, comp_arr, chg):  # pragma: no cover - compiled
+def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  # pragma: no cover - compiled
     """Run up to ``n`` ticks from the loop state ``ls`` (L_*); returns the ticks run.
+
+    The state comes as a few tuples of arrays, one per owner: ``rec`` the loop's (sample,
+    truth, ring rows, lateness, stage and compute statistics, zone changes), ``rig`` the
+    lockstep rig's (drivers.interface IO_* slots, then the read and advance kernels'
+    state), ``est`` the filter's ``ekf_update`` arrays, ``ctl`` the controller's (cp, cs),
+    ``saf`` the safety limits and state (lim, st).
 
     The first tick starts at ls[L_START] with lateness ``first_late`` and missed-deadline
     streak ``first_missed`` (the loop's wall or virtual clock decided them); later ticks
@@ -160,6 +142,11 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
     stage-by-stage tick applies too), one row each (C_*: tick of the segment, t, which zone,
     new, previous); ls[L_N_CHG] counts them.
     """
+    sample, truth, ring, lat_arr, stage_arr, comp_arr, chg = rec
+    io, rs, drive, plant_dt, model, T, s, q, n_wire, faces, halves, vol, work, pp = rig
+    W, S, p, c, k, zs, zp = est
+    cp, cs = ctl
+    lim, st = saf
     n_chg = 0
     x = W[W_X]
     period = ls[L_PERIOD]
@@ -236,8 +223,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, sample, truth,
         record_row(ring, written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone,
                    cz, late, code if armed == 0.0 else 0.0, armed, w0, w1, w2, w3, w4, w5)
         written += 1
-        if late > max_late:
-            max_late = late
+        max_late = max(max_late, late)
         w6 = monotonic_s()
         comp_arr[i] = w6 - w0
         stage_arr[i, 5] = w6 - w5

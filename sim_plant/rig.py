@@ -16,35 +16,61 @@ import math
 import numpy as np
 from numba import njit
 
-from drivers.interface import (DRIVE_CURRENT, DRIVE_VOLTAGE, N_SAMPLE, S_AGE, S_I, S_STRAIN, S_T, S_V,
-                               S_VALID, RigFault)
-
+from drivers.interface import (
+    DRIVE_CURRENT,
+    DRIVE_VOLTAGE,
+    IO_AGE,
+    IO_N_HIST,
+    IO_NOISE_I,
+    IO_ORIGIN,
+    IO_PERIOD,
+    IO_SAFE,
+    IO_STEPS,
+    IO_U,
+    N_IO,
+    N_SAMPLE,
+    N_TRUTH,
+    S_AGE,
+    S_I,
+    S_STRAIN,
+    S_T,
+    S_V,
+    S_VALID,
+    TR_E,
+    TR_ZONE,
+    RigFault,
+)
 
 _NOISE_BLOCK = 4096
 # the read kernel's state, one array so the kernel takes few arguments (numba's dispatch
 # costs about 0.06 µs per array): delay-line index, plant time origin, the last sample
-# (for the stale hook), the true state at the last read, then the delay line, then noise
+# (for the stale hook), the truth at the last read (drivers.interface TR_* slots), then the
+# delay line, then three noise blocks: strain, V readback, I readback
 R_IDX, R_ORIGIN, R_FROZEN = 0, 1, 2
 R_TRUTH = R_FROZEN + N_SAMPLE
-R_HIST = R_TRUTH + 8
-
-# the rig's mutable state as the compiled tick (orca_ctrl.tick_kernel) sees it, float64:
-# the output the plant sees (0 while safe), the safe flag, the plant time at start, the
-# next noise draw, the sample age, the delay-line length, plant steps taken in the call
-IO_U, IO_SAFE, IO_ORIGIN, IO_NOISE_I, IO_AGE, IO_N_HIST, IO_STEPS, IO_PERIOD = range(8)
-N_IO = 8
+R_HIST = R_TRUTH + N_TRUTH
+# the rig's mutable state as the compiled tick sees it: drivers.interface IO_* slots
 
 
 class SimRig:
     kind = "sim"
+    model_choice: str | None = None      # the plant's thermal model, where the rig built it
+    model_reason = ""
 
     def __init__(self, plant, noise_strain_std: float = 0.0, delay_ticks: int = 0, seed: int = 0,
-                 T0: float = 25.0, drive: int | None = None, period_s: float | None = None):
+                 T0: float = 25.0, drive: int | None = None, period_s: float | None = None,
+                 noise_V_std: float = 0.0, noise_I_std: float = 0.0):
         """``period_s``: the loop's tick period (default: the plant's step).  ``advance`` brings
         the plant to the next tick's time, so the plant keeps the loop's time whatever the
-        ratio of the two (a 1 kHz loop over a 5 ms plant steps it every fifth tick)."""
-        if noise_strain_std < 0.0 or not math.isfinite(noise_strain_std):
-            raise ValueError(f"noise_strain_std = {noise_strain_std!r}: allowed range [0, inf)")
+        ratio of the two (a 1 kHz loop over a 5 ms plant steps it every fifth tick).
+        ``noise_V_std`` / ``noise_I_std``: Gaussian noise on the supply's V and I readback
+        (V, A), drawn after the strain noise of each block (zero: not drawn)."""
+        for name, v in (("noise_strain_std", noise_strain_std), ("noise_V_std", noise_V_std),
+                        ("noise_I_std", noise_I_std)):
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise ValueError(f"{name} = {v!r}: allowed range [0, inf)")
+        self.noise_V_std = float(noise_V_std)
+        self.noise_I_std = float(noise_I_std)
         if delay_ticks < 0:
             raise ValueError(f"delay_ticks = {delay_ticks!r}: allowed range [0, inf)")
         self.plant = plant
@@ -60,10 +86,13 @@ class SimRig:
         self.drive = drive
         self._rng = np.random.default_rng(seed)
         n_hist = self.delay_ticks + 1
-        self._rs = np.zeros(R_HIST + n_hist + _NOISE_BLOCK)
+        self._rs = np.zeros(R_HIST + n_hist + 3 * _NOISE_BLOCK)
         self._n_hist = n_hist
         # Noise drawn in blocks so read() does not call the generator every tick.
-        self._noise = self._rs[R_HIST + n_hist:]
+        n0 = R_HIST + n_hist
+        self._noise = self._rs[n0:n0 + _NOISE_BLOCK]
+        self._noise_V = self._rs[n0 + _NOISE_BLOCK:n0 + 2 * _NOISE_BLOCK]
+        self._noise_I = self._rs[n0 + 2 * _NOISE_BLOCK:]
         self._noise_i = len(self._noise)
         self._hist = self._rs[R_HIST:R_HIST + n_hist]
         self._hist_i = 0
@@ -161,18 +190,12 @@ class SimRig:
 
     # -- the loop's calls --------------------------------------------------------------
     def _refill(self) -> None:
-        if self.noise_strain_std > 0.0:
-            self._noise[:] = self._rng.normal(0.0, self.noise_strain_std, len(self._noise))
+        # strain first: with no readback noise the strain draws are those of a rig without it
+        for block, std in ((self._noise, self.noise_strain_std), (self._noise_V, self.noise_V_std),
+                           (self._noise_I, self.noise_I_std)):
+            if std > 0.0:
+                block[:] = self._rng.normal(0.0, std, len(block))
         self._noise_i = 0
-
-    def _noise_draw(self) -> float:
-        if self.noise_strain_std == 0.0:
-            return 0.0
-        if self._noise_i >= len(self._noise):
-            self._refill()
-        v = self._noise[self._noise_i]
-        self._noise_i += 1
-        return v
 
 
     def _bind_read(self, out: np.ndarray):
@@ -213,14 +236,20 @@ class SimRig:
         self._hist[self._hist_i] = p.eps
         self._hist_i = (self._hist_i + 1) % len(self._hist)
         eps_delayed = self._hist[self._hist_i]   # oldest entry = delay_ticks ago
+        if self._noise_i >= _NOISE_BLOCK:
+            self._refill()
+        i = self._noise_i
+        self._noise_i += 1
         out[S_T] = p.t - self._t_origin
-        out[S_STRAIN] = math.nan if self._nan else eps_delayed + self._noise_draw()
-        out[S_V] = p.V
-        out[S_I] = p.I
+        out[S_STRAIN] = math.nan if self._nan else eps_delayed + self._noise[i]
+        out[S_V] = p.V + self._noise_V[i]
+        out[S_I] = p.I + self._noise_I[i]
         out[S_AGE] = self._age
         out[S_VALID] = 1.0
         self._frozen[:] = out
-        p.truth(self._truth)
+        p.truth(self._truth[:8])
+        self._truth[TR_ZONE] = float(getattr(p, "zone", math.nan))
+        self._truth[TR_E] = float(getattr(p, "energy_in", math.nan))
 
     def write(self, u: float) -> None:
         self.u = 0.0 if self.safe else float(u)
@@ -282,10 +311,12 @@ class SimRig:
 
     def truth(self, out: np.ndarray) -> None:
         """The plant's true state at the instant of the last reading (pairs with the estimate)."""
+        n = len(out)            # the state's eight, or every N_TRUTH slot
         if self._fast:
-            out[:] = self._truth
+            out[:] = self._truth[:n]
         else:
-            self.plant.truth(out)
+            self.plant.truth(out[:8])
+            out[8:] = self._truth[8:n]
 
     def truth_view(self) -> np.ndarray | None:
         """The rig's own truth buffer (updated by every read), for the loop's record without a copy."""
@@ -294,33 +325,51 @@ class SimRig:
 
 def make_sim_rig(cfg, plant_factory=None) -> SimRig:
     """Build the sim rig from an OrcaConfig; ``plant_factory(cfg)`` overrides the plant (tests)."""
+    model = None
     if plant_factory is not None:
         plant = plant_factory(cfg)
     else:
         plant = make_plant(cfg)
+        model = choose_model(cfg)
     p = cfg.plant
-    return SimRig(plant, noise_strain_std=p.noise_strain_std, delay_ticks=p.delay_ticks, seed=p.seed,
-                  period_s=1.0 / cfg.loop.rate_hz,
-                  T0=p.T0_C)
+    rig = SimRig(plant, noise_strain_std=p.noise_strain_std, delay_ticks=p.delay_ticks, seed=p.seed,
+                  period_s=1.0 / cfg.loop.rate_hz, T0=p.T0_C, noise_V_std=p.noise_V_std,
+                  noise_I_std=p.noise_I_std)
+    if model is not None:
+        rig.model_choice, rig.model_reason = model
+    return rig
 
 
-from sim_plant.physics.layout import S_EPS as _P_EPS, S_XI_S as _P_XI_S, S_XI_T as _P_XI_T  # noqa: E402
-from sim_plant.physics.jit import compiled_entry, kernel  # noqa: E402
-from sim_plant.physics.plant_kernels import (Q_H as _Q_H, Q_I as _Q_I, Q_R_EL as _Q_R_EL,  # noqa: E402
-                                             Q_SIGMA as _Q_SIGMA, Q_T as _Q_T, Q_T1 as _Q_T1, Q_T2 as _Q_T2,
-                                             Q_V as _Q_V)
-from sim_plant.physics.plant_kernels import plant_step as _plant_step  # noqa: E402
+from sim_plant.physics.jit import compiled_entry, kernel
+from sim_plant.physics.layout import S_EPS as _P_EPS
+from sim_plant.physics.layout import S_XI_S as _P_XI_S
+from sim_plant.physics.layout import S_XI_T as _P_XI_T
+from sim_plant.physics.layout import S_ZONE as _P_ZONE
+from sim_plant.physics.plant_kernels import Q_E_EL as _Q_E_EL
+from sim_plant.physics.plant_kernels import Q_H as _Q_H
+from sim_plant.physics.plant_kernels import Q_I as _Q_I
+from sim_plant.physics.plant_kernels import Q_R_EL as _Q_R_EL
+from sim_plant.physics.plant_kernels import Q_SIGMA as _Q_SIGMA
+from sim_plant.physics.plant_kernels import Q_T as _Q_T
+from sim_plant.physics.plant_kernels import Q_T1 as _Q_T1
+from sim_plant.physics.plant_kernels import Q_T2 as _Q_T2
+from sim_plant.physics.plant_kernels import Q_V as _Q_V
+from sim_plant.physics.plant_kernels import plant_step as _plant_step
 
 
 @njit(cache=True)
 def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no cover
-    """Fill a sample from the plant's state arrays (delayed true strain + noise, V, I) and the
-    plant's true state at the same instant (WirePlant.truth order).  ``rs``: the R_* layout."""
+    """Fill a sample from the plant's state arrays (delayed true strain + noise, V and I +
+    readback noise) and the plant's truth at the same instant (drivers.interface TR_*
+    slots).  ``rs``: the R_* layout."""
     kst = rs[R_IDX:R_FROZEN]
     frozen = rs[R_FROZEN:R_TRUTH]
     truth = rs[R_TRUTH:R_HIST]
     hist = rs[R_HIST:R_HIST + n_hist]
-    noise = rs[R_HIST + n_hist:]
+    n0 = R_HIST + n_hist
+    noise = rs[n0:n0 + _NOISE_BLOCK]
+    noise_V = rs[n0 + _NOISE_BLOCK:n0 + 2 * _NOISE_BLOCK]
+    noise_I = rs[n0 + 2 * _NOISE_BLOCK:n0 + 3 * _NOISE_BLOCK]
     truth[0] = q[_Q_T1]
     truth[1] = q[_Q_T2]
     truth[2] = s[_P_XI_S]
@@ -329,14 +378,16 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     truth[5] = q[_Q_R_EL]
     truth[6] = q[_Q_SIGMA]
     truth[7] = q[_Q_H]
+    truth[TR_ZONE] = s[_P_ZONE]
+    truth[TR_E] = q[_Q_E_EL]
     i = int(kst[0])
     hist[i] = s[_P_EPS]
     i = (i + 1) % hist.shape[0]
     kst[0] = i
     out[S_T] = q[_Q_T] - kst[1]
     out[S_STRAIN] = np.nan if nan_flag else hist[i] + noise[noise_i]
-    out[S_V] = q[_Q_V]
-    out[S_I] = q[_Q_I]
+    out[S_V] = q[_Q_V] + noise_V[noise_i]
+    out[S_I] = q[_Q_I] + noise_I[noise_i]
     out[S_AGE] = age
     out[S_VALID] = 1.0
     for k in range(out.shape[0]):
@@ -357,14 +408,13 @@ def advance_kernel(u, t, origin, period, drive, dt, model, T, s, q, n_wire, face
 
 
 def choose_model(cfg) -> tuple[str, str]:
-    """'auto' -> lumped for thin sheaths (two-node model valid), radial otherwise; with the reason."""
-    m = cfg.plant.model
-    if m != "auto":
-        return m, "configured"
-    t = cfg.actuator.thickness_mm
-    if t <= 2.0:
-        return "lumped", f"auto: sheath t_M = {t} mm <= 2 mm, the two-node lumped model holds (low Biot number)"
-    return "radial", f"auto: sheath t_M = {t} mm > 2 mm, thick sheath needs the radial model"
+    """The plant's thermal model and why: the one rule of ``sim_plant.scenes.model_choice``
+    (lumped while the sheath is thin and its Biot number small) applied to the true actuator."""
+    from sim_plant.actuator import Actuator
+    from sim_plant.scenes.model_choice import choose_model as rule
+
+    choice = rule(Actuator(**actuator_kwargs(cfg, for_plant=True)), cfg.plant.model)
+    return choice.model, choice.reason
 
 
 def plant_dt(cfg) -> float:

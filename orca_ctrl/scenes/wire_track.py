@@ -1,21 +1,20 @@
-"""Scene wire-track (scenes.md): closed-loop strain tracking of a square reference.
+"""Scene wire-track (scenes.md): closed-loop strain tracking of a square reference, as a
+protocol the service loop runs.
 
-The plant (``sim_plant.plant.WirePlant``, lumped: t_M = 1 mm, the source's case, Biot
-h t_M / k_m <= 0.14 over the scene's range; ``model="radial"`` makes the truth the
-radial model while the filter stays lumped -- a model-mismatch test) is the truth with its own actuator
-(``sigma``, ``h``); the filter starts from its own estimates (``sigma0_estimate``,
-``h0_estimate``) and sees only the noisy measurement (strain, or the supply's V/I
-readback for self-sensing); the controller (standard or variable PI) drives the plant
-through the filter.  Metrics use the plant's true strain.
+:class:`WireTrackProtocol` is the reference (``delay`` s at ``high``, then per period
+``activation`` s at ``low`` -- contracted, heated -- and the rest at ``high``) and the
+metrics, computed from the tick records; it never ticks.  :func:`run_wire_track` turns the
+scene's options into a service configuration (:func:`scene_config`: the true actuator
+``sigma``, ``h``, ``k_matrix`` on the sim rig, strain noise and V/I readback noise,
+the filter's own initial estimates) and runs the protocol through the service
+(``orca_ctrl.loop.run_protocol``, fast pace): the same rig, safety, compiled tick and
+deadline rules as ``orca-ctrl run``.  The thermal model of the truth follows the one
+rule of ``sim_plant.scenes.model_choice`` (``auto``: lumped for these sheaths); ``radial``
+makes the truth radial while the filter stays lumped -- a model-mismatch test.
 
-Tick order (as the loop): read the sample of the state at t -> ``estimator.update``
-with the command of the last period -> ``controller.update`` with ref(t) -> plant
-steps over [t, t + dt] with the new command.
-
-Reference: ``delay`` s at ``high``, then per period ``activation`` s at ``low``
-(contracted, heated) and the rest at ``high``.
-
-Metrics per cycle and segment (heating = the low segment, cooling = the high one):
+Metrics use the plant's true strain (the record's ``true_eps``; on a rig without a
+truth, the measurement), per cycle and segment (heating = the low segment, cooling =
+the high one):
 - ``rise_time_s``: reference change to the strain entering the band of +-5 % of the
   step |high - low| around the new reference and staying in it to the segment end;
   None if it is outside at the end.
@@ -23,7 +22,8 @@ Metrics per cycle and segment (heating = the low segment, cooling = the high one
   far side of the travel (below ``low`` while contracting, above ``high`` while
   extending), as a positive strain; 0 if it never passes.
 - ``steady_error``: mean |ref - eps| over the last 0.5 s of the segment.
-- per cycle ``energy_J`` (electrical into the wire), ``T1_max_C``, ``T2_max_C``.
+- per cycle ``energy_J`` (electrical into the wire, from the record's ``true_E_J``),
+  ``T1_max_C``, ``T2_max_C``.
 Estimator errors after max(120 s, delay): mean and max |x_hat - x| of T1, T2, sigma,
 h, eps and the share of ticks whose filter zone differs from the plant's.
 """
@@ -35,11 +35,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from drivers.interface import S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
 from orca_ctrl.config import allowed_range
-from orca_ctrl.controllers import make_controller
-from orca_ctrl.estimator import make_estimator
 from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_SIGMA, X_T1, X_T2
+from orca_ctrl.protocols import SquareReference
+from orca_ctrl.runtime.protocol import Protocol
+from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
 from sim_plant.actuator import Actuator
 from sim_plant.plant import WirePlant
 
@@ -143,85 +143,118 @@ class TrackRun:
     energy: np.ndarray = field(repr=False)      # J, electrical energy before the step from t
     estimator_stats: dict = field(default_factory=dict)
     controller_stats: dict = field(default_factory=dict)
+    energy_end: float = 0.0                     # J, electrical energy at the protocol's end
+    strain_source: str = "plant"                # "plant": the truth; "measurement": a rig without one
+    service: dict = field(default_factory=dict)  # the service's run summary (loop statistics, faults)
 
 
-def reference(params: TrackParams, t: np.ndarray) -> np.ndarray:
-    lo, hi = params.low / 100.0, params.high / 100.0
-    tc = t - params.delay
-    inside = (tc >= 0.0) & (tc < params.cycles * params.period)
-    low = inside & (np.fmod(np.maximum(tc, 0.0), params.period) < params.activation - 1e-9)
-    return np.where(low, lo, hi)
+# the source's estimator test (scenes.md): delay 120 s, 36 s contracted at 1 %, period 120 s
+# at 3 %, standard PI, the filter started at sigma 180 MPa / h 30 against the truth's 200 / 15
+ESTIMATOR_TEST = {"controller": "spi", "delay": 120.0, "activation": 36.0, "period": 120.0, "low": 1.0,
+                  "high": 3.0, "cycles": 2, "sigma0_estimate": 180.0, "h0_estimate": 30.0}
 
 
-def build(params: TrackParams, estimator_overrides: dict | None = None):
-    """(plant, estimator, controller) of the scene."""
-    truth = Actuator(h=params.h, sigma=params.sigma, k_matrix=params.k_matrix, thickness_mm=params.thickness_mm)
-    plant = WirePlant(truth, model="radial" if params.model == "radial" else "lumped", dt=DT, drive="voltage")
-    model_act = truth   # p carries neither sigma nor h: the filter's differ only in its estimates
-    est_cfg = {
-        "measurement": params.sensing,
-        "sigma0_MPa": params.sigma if params.sigma0_estimate is None else params.sigma0_estimate,
-        "h0": params.h if params.h0_estimate is None else params.h0_estimate,
-        "T0_C": truth.T_amb,
-        "actuator": model_act,
-    }
-    if params.sensing == "strain":
-        est_cfg["R"] = max(params.noise, 1e-6) ** 2
-    else:
-        est_cfg["sigma_V"] = max(params.noise_V, 1e-5)
-        est_cfg["sigma_I"] = max(params.noise_I, 1e-5)
-    est_cfg.update(estimator_overrides or {})
-    est = make_estimator(est_cfg)
-    ctl_cfg = {"kind": params.controller}
+def scene_config(params: TrackParams, pace: str = "fast"):
+    """The service configuration of the scene: the true actuator and the sim rig's noise,
+    the filter's initial estimates and measurement, the controller; no telemetry, no run
+    folder (``orca-ctrl run --scene`` has both)."""
+    from orca_ctrl.config import load_config
+
+    sensing = params.sensing
+    est = {"measurement": sensing,
+           "sigma0_MPa": params.sigma if params.sigma0_estimate is None else params.sigma0_estimate,
+           "h0": params.h if params.h0_estimate is None else params.h0_estimate}
+    if sensing == "strain":
+        est["R"] = max(params.noise, 1e-6) ** 2
+    return load_config(None, {
+        "actuator": {"h": params.h, "sigma_MPa": params.sigma, "k_matrix": params.k_matrix,
+                     "thickness_mm": params.thickness_mm},
+        "plant": {"model": params.model, "dt_s": DT, "noise_strain_std": params.noise, "seed": params.seed,
+                  "noise_V_std": params.noise_V if sensing == "resistance" else 0.0,
+                  "noise_I_std": params.noise_I if sensing == "resistance" else 0.0},
+        "estimator": est,
+        "controller": {"kind": params.controller, "u_min": params.probe_V if sensing == "resistance" else 0.0},
+        "loop": {"rate_hz": 1.0 / DT, "pace": pace},
+        "rig": {"kind": "sim"},
+        "telemetry": {"enabled": False},
+        "logging": {"enabled": False},
+    })
+
+
+def estimator_settings(params: TrackParams) -> dict:
+    """Filter settings the scene sets beyond the configuration: the readback noise it reads."""
     if params.sensing == "resistance":
-        ctl_cfg["u_min"] = params.probe_V
-    ctl = make_controller(ctl_cfg, actuator=model_act)
-    return plant, est, ctl
+        return {"sigma_V": max(params.noise_V, 1e-5), "sigma_I": max(params.noise_I, 1e-5)}
+    return {}
 
 
-def simulate(params: TrackParams, estimator_overrides: dict | None = None) -> TrackRun:
-    plant, est, ctl = build(params, estimator_overrides)
-    plant.warm()
-    est.warm()
-    ctl.warm()
-    n = int(round((params.delay + params.cycles * params.period) / DT))
-    t = np.arange(n) * DT
-    ref = reference(params, t)
-    rng = np.random.default_rng(params.seed)
-    n_eps = rng.standard_normal(n) * params.noise
-    n_V = rng.standard_normal(n) * params.noise_V
-    n_I = rng.standard_normal(n) * params.noise_I
-    truth = np.empty((n, N_X))
-    x_hat = np.empty((n, N_X))
-    zone_true = np.empty(n, dtype=np.int8)
-    zone_est = np.empty(n, dtype=np.int8)
-    czone = np.empty(n, dtype=np.int8)
-    u_rec = np.empty(n)
-    power = np.empty(n)
-    energy = np.empty(n)
-    sample = new_sample()
-    sample[S_VALID] = 1.0
-    x = est.x
-    u = 0.0
-    for k in range(n):
-        plant.truth(truth[k])
-        sample[S_T] = t[k]
-        sample[S_STRAIN] = truth[k, X_EPS] + n_eps[k]
-        sample[S_V] = plant.V + n_V[k]
-        sample[S_I] = plant.I + n_I[k]
-        est.update(u, sample, DT)
-        u = ctl.update(ref[k], sample[S_STRAIN], x, est.zone, DT)
-        x_hat[k] = x
-        zone_true[k] = plant.zone
-        zone_est[k] = est.zone
-        czone[k] = ctl.controller_zone
-        u_rec[k] = u
-        energy[k] = plant.energy_in
-        plant.step(u)
-        power[k] = plant.P_in
-    run = TrackRun(params, {}, t, ref, truth, x_hat, zone_true, zone_est, czone, u_rec, power, energy,
-                   est.stats(), ctl.stats())
-    run.metrics = metrics(run, plant.energy_in)
+class WireTrackProtocol(Protocol):
+    """The scene's square reference and its metrics (module docstring)."""
+
+    def __init__(self, params: TrackParams, estimator_test: bool = False):
+        self.params = params
+        self.name = "estimator-test" if estimator_test else "wire-track"
+        self.estimator_test = estimator_test
+        self.square = SquareReference(low=params.low / 100.0, high=params.high / 100.0, period_s=params.period,
+                                      activation_s=params.activation, cycles=params.cycles, delay_s=params.delay)
+        self.duration_s = self.square.duration_s
+
+    def ref(self, t: float) -> float:
+        return self.square.ref(t)
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        return self.square.ref_array(t)
+
+    def config_overrides(self) -> dict:
+        """The estimator test starts the filter away from the truth; wire-track needs nothing."""
+        if not self.estimator_test:
+            return {}
+        p = self.params
+        return {"estimator": {"sigma0_MPa": p.sigma0_estimate, "h0": p.h0_estimate},
+                "controller": {"kind": p.controller}}
+
+    def metrics(self, rows: np.ndarray, context: dict | None = None) -> dict:
+        ctx = context or {}
+        run = track_run(self.params, rows, ctx.get("estimator", {}), ctx.get("controller", {}))
+        out = metrics(run, run.energy_end)
+        out["scene"] = self.name
+        if ctx.get("plant_model"):
+            out["model"] = ctx["plant_model"]
+        return out
+
+
+def track_run(params: TrackParams, rows: np.ndarray, estimator_stats: dict | None = None,
+              controller_stats: dict | None = None) -> TrackRun:
+    """The scene's arrays from the tick records: the ticks before the protocol's end (a
+    closing tick at the end, if recorded, gives the final energy)."""
+    end = params.delay + params.cycles * params.period
+    t_all = rows[:, COL["t"]]
+    keep = t_all < end - 1e-9
+    r = rows[keep]
+    truth = r[:, C_TRUE0:C_TRUE0 + N_X]
+    measured = not np.isfinite(truth[:, X_EPS]).any()
+    if measured:                 # a rig without a truth: the metrics of the measurement
+        truth = truth.copy()
+        truth[:, X_EPS] = r[:, COL["y"]]
+    energy_all = rows[:, COL["true_E_J"]]
+    if not np.isfinite(energy_all).any():
+        # no true energy: the readback's V I over each period
+        p_all = np.nan_to_num(rows[:, COL["V"]] * rows[:, COL["I"]])
+        energy_all = np.concatenate(([0.0], np.cumsum(p_all[1:] * np.diff(t_all))))
+    energy = energy_all[keep]
+    closing = np.nonzero(~keep)[0]
+    energy_end = float(energy_all[closing[0]] if len(closing) else energy_all[-1])
+    # W, the power of the step from each tick (the last one's is unknown without a closing tick)
+    power = np.full(len(t_all), np.nan)
+    if len(t_all) > 1:
+        power[:-1] = np.diff(energy_all) / np.diff(t_all)
+    power = power[keep]
+    run = TrackRun(params, {}, r[:, COL["t"]].copy(), r[:, COL["ref"]].copy(), truth,
+                   r[:, C_STATE0:C_STATE0 + N_X].copy(), r[:, COL["true_zone"]].copy(), r[:, COL["zone"]].copy(),
+                   r[:, COL["controller_zone"]].copy(), r[:, COL["u"]].copy(), power, energy,
+                   estimator_stats or {}, controller_stats or {})
+    run.energy_end = energy_end
+    run.strain_source = "measurement" if measured else "plant"
     return run
 
 
@@ -244,7 +277,8 @@ def _segment(t, eps, ref_new, ref_old, t0, t1):
     else:
         over = float(max(0.0, np.max(es - ref_new)))
     w = ts >= t1 - STEADY_WINDOW_S - 1e-9
-    steady = float(np.mean(np.abs(ref_new - es[w])))
+    # a segment the run did not reach the end of (a shorter run, a fault) has no steady error
+    steady = float(np.mean(np.abs(ref_new - es[w]))) if w.any() and ts[-1] >= t1 - 2 * DT else None
     return {"rise_time_s": rise, "overshoot": over, "steady_error": steady}
 
 
@@ -267,6 +301,8 @@ def metrics(run: TrackRun, energy_end: float) -> dict:
         t1 = t0 + p.period
         m = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
         idx = np.nonzero(m)[0]
+        if idx.size == 0 or t[idx[-1]] < ta - 1e-9:
+            break                # the run ended (a fault) before this cycle's cooling segment
         cycles.append({
             "heating": _segment(t, eps, lo, hi, t0, ta),
             "cooling": _segment(t, eps, hi, lo, ta, t1),
@@ -287,10 +323,29 @@ def metrics(run: TrackRun, energy_end: float) -> dict:
             "controller_stats": run.controller_stats}
 
 
-def run_wire_track(options: dict | TrackParams | None = None, estimator_overrides: dict | None = None) -> TrackRun:
-    """Validate the options (ValueError naming field and range) and run the scene."""
+def run_wire_track(options: dict | TrackParams | None = None, estimator_overrides: dict | None = None,
+                   install_signals: bool = False) -> TrackRun:
+    """Validate the options (ValueError naming field and range) and run the scene's protocol
+    through the service on the sim rig (fast pace).  ``estimator_overrides``: EKFSettings
+    fields set on top of the scene's filter.  The run ends one tick after the protocol, so
+    the last record holds the energy at the end of the last cycle."""
+    from orca_ctrl.loop import run_protocol
+
     params = options if isinstance(options, TrackParams) else validate_params(dict(options or {}))
-    return simulate(params, estimator_overrides)
+    cfg = scene_config(params)
+    protocol = WireTrackProtocol(params)
+    res = run_protocol(cfg, protocol, duration_s=protocol.duration_s + DT, telemetry=False,
+                       install_signals=install_signals,
+                       estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})})
+    run = track_run(params, res.rows, res.summary.get("estimator", {}), res.summary.get("controller", {}))
+    run.metrics = res.summary["metrics"]
+    run.service = {k: v for k, v in res.summary.items() if k != "metrics"}
+    return run
+
+
+def simulate(params: TrackParams, estimator_overrides: dict | None = None) -> TrackRun:
+    """The scene for validated ``params`` (through the service, as :func:`run_wire_track`)."""
+    return run_wire_track(params, estimator_overrides)
 
 
 def plot(run: TrackRun, path: str) -> None:

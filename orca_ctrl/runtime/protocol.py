@@ -1,0 +1,67 @@
+"""What a protocol is to the loop: the reference (and phases) as a function of time and
+the latest record, a stop condition, and metrics computed from the tick records.
+
+A protocol never ticks: the loop owner (``orca_ctrl.loop.ControlLoop``) calls it.
+Time-only protocols (``feedback = False``) give ``ref(t)`` as a pure function of t, so the
+compiled tick can evaluate a segment's references ahead (``ref_array`` vectorised, the
+same IEEE operations).  Feedback protocols (``feedback = True``) are asked tick by tick
+with the record of the tick before (``reference(t, row)``, ``row`` a COLUMNS row or None
+before the first tick) and may end the run (``finished(row)``).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+
+class Protocol:
+    """Base of every protocol: override what the protocol needs."""
+
+    name = "protocol"
+    duration_s: float = 60.0
+    feedback = False
+
+    def ref(self, t: float) -> float:
+        """The reference at loop time ``t`` (s), for a time-only protocol."""
+        raise NotImplementedError
+
+    def reference(self, t: float, row: np.ndarray | None) -> float:
+        """The reference of the tick at ``t`` given the record of the tick before."""
+        return self.ref(t)
+
+    def finished(self, row: np.ndarray) -> bool:
+        """Whether the run ends after the tick recorded in ``row`` (besides the duration)."""
+        return False
+
+    def metrics(self, rows: np.ndarray, context: dict | None = None) -> dict | None:
+        """The protocol's metrics from every tick record of the run (COLUMNS rows), or None.
+        ``context``: what the records do not hold (the estimator's and controller's counters
+        under ``estimator`` / ``controller``, the plant model used under ``plant_model``)."""
+        return None
+
+    def config_overrides(self) -> dict:
+        """Configuration the protocol needs (nested dict, as a TOML file would set it)."""
+        return {}
+
+
+class TimeReference(Protocol):
+    """A plain function of time as a protocol (tests, ad-hoc references)."""
+
+    name = "reference"
+
+    def __init__(self, fn: Callable[[float], float], duration_s: float = 60.0):
+        self._fn = fn
+        self.duration_s = duration_s
+
+    def ref(self, t: float) -> float:
+        return self._fn(t)
+
+
+def as_protocol(obj) -> Protocol:
+    """A Protocol as is; a callable t -> reference wrapped in :class:`TimeReference`."""
+    if isinstance(obj, Protocol):
+        return obj
+    if callable(obj):
+        return TimeReference(obj)
+    raise TypeError(f"protocol: expected a Protocol or a callable t -> reference, got {type(obj).__name__}")
