@@ -38,7 +38,8 @@ def run_cmd(
     ctx: typer.Context,
     config: Optional[str] = typer.Option(None, "--config", help="TOML configuration file"),
     rig: Optional[str] = typer.Option(None, "--rig", help="sim | hil | hardware (overrides rig.kind)"),
-    scene: Optional[str] = typer.Option(None, "--scene", help="protocol to run (default wire-track)"),
+    scene: Optional[str] = typer.Option(None, "--scene", help="protocol to run: wire-track (default), "
+                                        "wire-track-small, estimator-test, hold"),
     duration: Optional[float] = typer.Option(None, "--duration", help="s; 0 = serve until SIGINT/SIGTERM"),
     pace: Optional[str] = typer.Option(None, "--pace", help="realtime | fast"),
     no_zenoh: bool = typer.Option(False, "--no-zenoh", help="no telemetry/commands"),
@@ -81,17 +82,23 @@ def run_cmd(
         overrides.setdefault("telemetry", {})["listen"] = listen
     if commands:
         overrides.setdefault("telemetry", {})["commands_enabled"] = True
+    from orca_ctrl.protocols import make_protocol
+
     try:
         cfg = load_config(config, overrides)
+        protocol = make_protocol(cfg.run.scene)
+        needs = protocol.config_overrides()
+        if needs:
+            # what the protocol needs (the estimator test's initial filter), under the options typed
+            cfg = load_config(config, _merged(needs, overrides))
     except ConfigError as e:
+        raise bad_input(str(e)) from None
+    except ValueError as e:
         raise bad_input(str(e)) from None
     if rig is not None and "id" not in cfg.rig.model_fields_set:
         cfg.rig.id = rig           # keys orca/<kind>/... unless the file names the rig
     try:
         parse_injections(inject)
-        from orca_ctrl.protocols import make_protocol
-
-        make_protocol(cfg.run.scene)
     except ValueError as e:
         raise bad_input(str(e)) from None
     if cfg.loop.pace == "fast" and cfg.rig.kind != "sim":
@@ -104,7 +111,7 @@ def run_cmd(
 
     try:
         summary = run_service(cfg, duration_s=cfg.run.duration_s, injections=inject,
-                              telemetry=False if no_zenoh else None, log_dir=log_dir)
+                              telemetry=False if no_zenoh else None, log_dir=log_dir, protocol=protocol)
     except RigUnavailable as e:
         raise bad_input(str(e)) from None
     except RigStartFailed as e:
@@ -112,13 +119,24 @@ def run_cmd(
         raise typer.Exit(EXIT_FAULT) from None
     # --json: exactly the cli.md keys; the full summary is in the run folder (summary.json).
     out = {k: summary.get(k) for k in SUMMARY_KEYS}
+    # the protocol's metrics beside the service summary (null where the run kept no records)
+    out["scene"] = summary.get("scene")
+    out["metrics"] = summary.get("metrics")
     rig_block = summary.get("rig") or {}
     if rig_block.get("kind", "sim") != "sim":
-        # instrument rigs (issue 6): kind, supply_idn, supply_commands, supply_errors
+        # instrument rigs: kind, supply_idn, supply_commands, supply_errors
         out["rig"] = rig_block
     emit(out, as_json, None if as_json else _human({**summary, **out}))
     if summary.get("faults"):
         raise typer.Exit(EXIT_FAULT)
+
+
+def _merged(base: dict, top: dict) -> dict:
+    """``top`` over ``base``, section by section (nested dicts of a configuration)."""
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def register(app: typer.Typer, scene_app: typer.Typer) -> None:

@@ -1,9 +1,10 @@
-"""``orca-ctrl scene wire-track``: closed-loop strain tracking (scenes.md, cli.md)."""
+"""``orca-ctrl scene wire-track``: closed-loop strain tracking (scenes.md, cli.md), a thin
+command over the service path (``orca_ctrl.scenes.wire_track.run_wire_track``)."""
 from __future__ import annotations
 
 import typer
 
-from .common import bad_input, emit, log
+from .common import EXIT_FAULT, bad_input, emit, log
 
 
 def _human(m: dict) -> str:
@@ -47,7 +48,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="noise seed [0, 2^32-1]"),
         sensing: str = typer.Option("strain", "--sensing", help="strain | resistance (self-sensing V/I)"),
         probe_v: float = typer.Option(0.1, "--probe-V", help="V, resistance sensing: lowest output [0, 1]"),
-        model: str = typer.Option("lumped", "--model", help="plant model: lumped | auto (= lumped: t_M = 1 mm) | radial "
+        model: str = typer.Option("lumped", "--model", help="plant model: lumped | auto (the one rule of "
+                                  "sim_plant.scenes.model_choice: lumped where t_M <= 1 mm and Biot <= 0.1) | radial "
                                   "(truth radial, filter lumped: a mismatch test)"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
         plot: str | None = typer.Option(None, "--plot", help="PNG: strain+reference, error, T1/T2, power; zones shaded"),
@@ -64,8 +66,13 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             params = validate_params(opts)
         except ValueError as e:
             raise bad_input(str(e))
-        run = run_wire_track(params)
+        run = run_wire_track(params, install_signals=True)
         if plot:
             plot_run(run, plot)
             log(f"plot written to {plot}")
-        emit(run.metrics, json, None if json else _human(run.metrics))
+        # the service's faults beside the metrics: a run the safety stopped exits 1
+        out = {**run.metrics, "faults": run.service.get("faults", []),
+               "stop_reason": run.service.get("stop_reason")}
+        emit(out, json, None if json else _human(run.metrics))
+        if out["faults"]:
+            raise typer.Exit(EXIT_FAULT)

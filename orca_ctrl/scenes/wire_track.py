@@ -77,7 +77,8 @@ class TrackParams(BaseModel):
     thickness_mm: float = Field(1.0, ge=0.1, le=2.0, description="sheath thickness (lumped model: thin sheaths), mm")
     model: Literal["lumped", "radial", "auto"] = Field(
         "lumped", description="the plant's (truth's) heat-transfer model; the filter is always lumped. auto: "
-        "lumped (t_M <= 2 mm, Biot <= 0.3 over the scene's range); radial: a model-mismatch test")
+        "the rule of sim_plant.scenes.model_choice (lumped where t_M <= 1 mm and Biot h t_M / k_m <= 0.1, so "
+        "radial at h = 35 with k = 0.28); radial: a model-mismatch test")
 
     @model_validator(mode="after")
     def _check(self):
