@@ -34,10 +34,11 @@ DRIVE_CURRENT = 1
 
 # Truth slots (sim and hil rigs: the plant's true values at the instant of the last reading;
 # NaN where a rig has no truth): the estimated state's eight (orca_ctrl.interfaces order),
-# then the plant's model zone and the electrical energy into the wire since start.
+# then the plant's model zone, the electrical energy since start and the gripping force.
 TR_ZONE = 8      # plant model zone (physics.md numbering, as the estimator's)
-TR_E = 9         # J, electrical energy into the wire since the rig started
-N_TRUTH = 10
+TR_E = 9         # J, electrical energy from the supply since the rig started (leads included where modelled)
+TR_F = 10        # N, true gripping force (a gripper plant; NaN for the bare wire)
+N_TRUTH = 11
 
 # The lockstep interface: a rig whose read and advance are compiled kernels (the sim rig)
 # hands the compiled tick its mutable state as one float64 array of these slots.

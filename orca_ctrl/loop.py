@@ -271,6 +271,7 @@ class ControlLoop:
         self.protocol = as_protocol(protocol)
         self.ref_fn = self.protocol.ref
         self.feedback = bool(self.protocol.feedback)
+        self.y_slot = int(self.protocol.measurement_slot)
         self.finished = False            # the protocol ended the run
         self.period = 1.0 / rate_hz
         self.pace = pace
@@ -321,7 +322,7 @@ class ControlLoop:
     def _finish(self) -> None:
         """The protocol ended the run (its stop condition): a normal end, not a stop request."""
         self.finished = True
-        if not self.stop_reason:
+        if not self.stop_reason and not self.faults:
             self.stop_reason = "protocol finished"
 
     # -- control from other threads / signal handlers (set flags only) --------------
@@ -388,6 +389,9 @@ class ControlLoop:
         estimator, a test double) the tick runs stage by stage.  Returns whether it is bound."""
         self._tick_entry = None
         sf = self.safety
+        # the compiled tick feeds the controller the strain and has no open-loop phases
+        if self.y_slot != S_STRAIN or type(self.protocol).command is not Protocol.command:
+            return False
         if (not self.compiled_tick or not isinstance(sf, Safety) or "check" in vars(sf)
                 or type(sf).check is not Safety.check):
             return False
@@ -645,7 +649,7 @@ class ControlLoop:
         rig_read, rig_write, rig_advance = rig.read, rig.write, rig.advance
         est_update, ctl_update, safety_check = est.update, ctl.update, safety.check
         ref_fn = self.ref_fn
-        protocol, feedback = self.protocol, self.feedback
+        protocol, feedback, y_slot = self.protocol, self.feedback, self.y_slot
         # record_row's entry point for the estimator's state vector (the dispatcher otherwise)
         x_rec = est.x
         record = record_row
@@ -761,9 +765,11 @@ class ControlLoop:
                     ref = protocol.reference(t, self._last_row())
                 else:
                     ref = ref_fn(t)
-                y = sample[S_STRAIN]
+                y = sample[y_slot]
                 z = est.zone
-                u = ctl_update(ref, y, x, z, dt)
+                u = protocol.command(t, sample) if feedback else math.nan
+                if u != u:           # NaN: the controller decides (an open-loop phase gives u)
+                    u = ctl_update(ref, y, x, z, dt)
                 t3_perf = perf()
                 # safety
                 if not fault:
@@ -926,9 +932,10 @@ def run_protocol(cfg, protocol=None, duration_s: float | None = None, injections
     protocol = as_protocol(protocol if protocol is not None else make_protocol(cfg.run.scene))
     if duration_s is None:
         duration_s = cfg.run.duration_s if cfg.run.duration_s is not None else protocol.duration_s
-    rig = make_rig(cfg, plant_factory)
-    est = factory.make_estimator(cfg, notices, overrides=estimator_overrides)
-    ctl = factory.make_controller(cfg, notices)
+    rig = protocol.build_rig(cfg) or make_rig(cfg, plant_factory)
+    est = factory.make_estimator(cfg, notices, overrides={**protocol.estimator_overrides(cfg),
+                                                          **(estimator_overrides or {})})
+    ctl = protocol.build_controller(cfg, est) or factory.make_controller(cfg, notices)
     for i in inj:
         if duration_s > 0 and i.at_s >= duration_s:
             notices.append(f"--inject {i.kind}@{i.at_s:g}: after the run's end ({duration_s:g} s); it will not fire")

@@ -1,8 +1,9 @@
 """The protocols ``orca-ctrl run --scene NAME`` runs, by name.
 
 ``wire-track`` (the default) and ``estimator-test`` are the wire-track scene's protocol
-(``orca_ctrl.scenes.wire_track``: square strain reference, its metrics); ``hold`` a
-constant reference.  ``SquareReference`` / ``ConstantReference`` are the plain time-only
+(``orca_ctrl.scenes.wire_track``: square strain reference, its metrics); ``gripper-grasp``
+the Orca gripper's grasp (``orca_ctrl.scenes.gripper_grasp``: its plant on sim and hil, the
+10 Hz P loop); ``hold`` a constant reference.  ``SquareReference`` / ``ConstantReference`` are the plain time-only
 references (tests, ad-hoc runs).
 """
 from __future__ import annotations
@@ -93,11 +94,18 @@ def _estimator_test():
     return WireTrackProtocol(validate_params(ESTIMATOR_TEST), estimator_test=True)
 
 
+def _gripper_grasp():
+    from orca_ctrl.scenes.gripper_grasp import GripperGraspProtocol
+
+    return GripperGraspProtocol()
+
+
 SCENES = {
     "wire-track": _wire_track,
     "wire-track-small": lambda: _wire_track(low=1.0, high=1.2),
     "estimator-test": _estimator_test,
     "hold": lambda: ConstantReference(),
+    "gripper-grasp": _gripper_grasp,
 }
 
 

@@ -37,6 +37,7 @@ from drivers.interface import (
     S_V,
     S_VALID,
     TR_E,
+    TR_F,
     TR_ZONE,
     RigFault,
 )
@@ -250,6 +251,7 @@ class SimRig:
         p.truth(self._truth[:8])
         self._truth[TR_ZONE] = float(getattr(p, "zone", math.nan))
         self._truth[TR_E] = float(getattr(p, "energy_in", math.nan))
+        self._truth[TR_F] = math.nan
 
     def write(self, u: float) -> None:
         self.u = 0.0 if self.safe else float(u)
@@ -323,6 +325,36 @@ class SimRig:
         return self._truth if self._fast else None
 
 
+class PlantTruthRig:
+    """A rig (the gripper's sim rig, or a HIL rig whose twin is a gripper plant) whose truth is
+    its plant's at the instant of each reading, in every drivers.interface TR_* slot: the
+    state, the zone, the supply's energy (leads included) and the true force.  Everything
+    else is the wrapped rig's."""
+
+    def __init__(self, rig, plant):
+        self._rig = rig
+        self._plant = plant
+        self._truth = np.full(N_TRUTH, np.nan)
+
+    def __getattr__(self, name):
+        return getattr(self._rig, name)
+
+    def read(self, out: np.ndarray) -> None:
+        self._rig.read(out)
+        p, tr = self._plant, self._truth
+        p.truth(tr[:8])
+        tr[TR_ZONE] = float(p.s[_P_ZONE])
+        tr[TR_E] = float(p.energy_supply)
+        tr[TR_F] = float(p.F)
+
+    def truth(self, out: np.ndarray) -> None:
+        out[:] = self._truth[:len(out)]
+
+    def truth_view(self) -> np.ndarray:
+        """The truth buffer (updated by every read), for the loop's record without a copy."""
+        return self._truth
+
+
 def make_sim_rig(cfg, plant_factory=None) -> SimRig:
     """Build the sim rig from an OrcaConfig; ``plant_factory(cfg)`` overrides the plant (tests)."""
     model = None
@@ -380,6 +412,7 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     truth[7] = q[_Q_H]
     truth[TR_ZONE] = s[_P_ZONE]
     truth[TR_E] = q[_Q_E_EL]
+    truth[TR_F] = np.nan
     i = int(kst[0])
     hist[i] = s[_P_EPS]
     i = (i + 1) % hist.shape[0]

@@ -99,21 +99,30 @@ def test_scene_rejects_bad_names():
 
 
 def test_invalid_sample_streak_is_a_fault_and_leaves_the_rig_safe():
-    from drivers.interface import S_VALID, RigFault
-    from orca_ctrl.scenes.gripper_grasp import run_protocol
+    """The load cell fails 2 s into the grasp: the service's safety (an invalid reading for
+    safety.stale_ticks ticks) puts the rig in the safe state and names the fault."""
+    from drivers.interface import S_VALID
+    from orca_ctrl.scenes.gripper_grasp import GripperGraspProtocol, gripper_grasp
     from sim_plant import gripper as G
+    from sim_plant.rig import PlantTruthRig
 
     class DyingLoadCell(G.GripperSimRig):
-        """The sim rig with the load cell failing 2 s into the grasp (injected fault)."""
-
         def read(self, out):
             super().read(out)
             if self.plant.t > 2.0:
                 out[S_VALID] = 0.0
 
-    d = G.GripperDevice()
-    rig = DyingLoadCell(G.GripperPlant(d))
-    with pytest.raises(RigFault, match="11 consecutive invalid samples"):
-        run_protocol(rig, G.plain_current(d), "p", d)
-    assert rig.safe and rig.u == 0.0
-    assert rig.plant.t == pytest.approx(2.0 + 11 * 0.005, abs=0.011)       # stopped within the streak
+    class Dying(GripperGraspProtocol):
+        def build_rig(self, cfg):
+            self.plant = G.GripperPlant(self.device)
+            self.rig = DyingLoadCell(self.plant)
+            return PlantTruthRig(self.rig, self.plant)
+
+    proto = Dying()
+    r = gripper_grasp(protocol=proto)
+    assert [f["fault"] for f in r["faults"]] == ["invalid_reading"]
+    assert r["safe_state"] == {"reached": True, "ticks_after_detection": 0}
+    assert proto.rig.safe and proto.rig.u == 0.0
+    # detected on the third invalid reading (safety.stale_ticks = 3), stopped there
+    assert proto.plant.t == pytest.approx(2.0 + 3 * 0.005, abs=0.006)
+    assert r["energy_J"] is None and r["stop_reason"] == "fault"

@@ -1,7 +1,6 @@
-"""``orca-ctrl scene gripper-grasp``: the Orca gripper protocol (scenes.md, rig.md)."""
+"""``orca-ctrl scene gripper-grasp``: the Orca gripper protocol (scenes.md, rig.md), a thin
+command over the service path (``orca_ctrl.scenes.gripper_grasp.gripper_grasp``)."""
 from __future__ import annotations
-
-from typing import Optional
 
 import typer
 
@@ -24,7 +23,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         rig: str = typer.Option("sim", "--rig", help="sim (fast, simulated plant) | hil (real driver stack "
                                 "against the virtual CPX400DP and load cell on loopback, real time) | hardware "
                                 "(the CPX400DP and NI load cell of --config's rig section, real time)"),
-        config: Optional[str] = typer.Option(None, "--config", help="TOML configuration (hardware: rig, safety "
+        config: str | None = typer.Option(None, "--config", help="TOML configuration (hardware: rig, safety "
                                              "and controller.I_max; the scene drives in current)"),
         k_p: float = typer.Option(60.0, "--kp", help="A/N, gain of the P loop [0, 1000]"),
         t_release_max: float = typer.Option(400.0, "--t-release-max",
@@ -34,8 +33,13 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="noise seed, integer >= 0"),
         model: str = typer.Option("auto", "--model", help="auto | radial: the gripper body is modelled radially "
                                   "(its t_M > 1 mm puts it outside the lumped model's validity)"),
+        log_dir: str | None = typer.Option(None, "--log", help="parent folder of the run folder (written on "
+                                              "the hil and hardware rigs by default, in runs/; on sim only with "
+                                              "--log)"),
+        zenoh: bool = typer.Option(False, "--zenoh/--no-zenoh", help="publish telemetry over zenoh "
+                                   "(telemetry section of --config; default off for a scene)"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
-        plot: Optional[str] = typer.Option(None, "--plot", help="write a PNG of the run"),
+        plot: str | None = typer.Option(None, "--plot", help="write a PNG of the run"),
     ):
         """Grasp to 1 N at the calibrated constant current, hold 6 s, power off and release."""
         _choice("matrix", matrix, ("plain", "gnp5"))
@@ -52,23 +56,28 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
         if not (0.0 <= noise_n <= 1.0):
             raise bad_input(f"noise-N: {noise_n!r} N is out of range; allowed range [0, 1] N")
-        from orca_ctrl.scenes.gripper_grasp import gripper_grasp, hardware_config, plot as plot_run
-        from drivers.interface import RigFault
+        from orca_ctrl.loop import RigStartFailed
+        from orca_ctrl.rigs import RigUnavailable
+        from orca_ctrl.scenes.gripper_grasp import gripper_grasp, hardware_config
+        from orca_ctrl.scenes.gripper_grasp import plot as plot_run
 
         if rig in ("hil", "hardware"):
             log(f"gripper-grasp on the {rig} rig runs in real time (grasp + hold + release: up to a few minutes)")
         try:
             cfg = hardware_config(config) if rig == "hardware" else None
+            # the service path: safety, run folder, telemetry and SIGINT/SIGTERM on every rig
             res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max,
-                                noise_force_N=noise_n, adc=adc, seed=seed, cfg=cfg)
-        except ValueError as e:
+                                noise_force_N=noise_n, adc=adc, seed=seed, cfg=cfg,
+                                logging=rig != "sim" or log_dir is not None, log_dir=log_dir, telemetry=zenoh,
+                                install_signals=True)
+        except (ValueError, RigUnavailable) as e:
             raise bad_input(str(e))
-        except RigFault as e:
-            log(f"error: rig fault: {e}")
+        except RigStartFailed as e:
+            log(f"error: rig fault: {e}; output off")
             raise typer.Exit(EXIT_FAULT)
         if plot:
             plot_run(res, plot)
         res.pop("_records", None)
-        res.setdefault("model", "radial")
-        res.setdefault("model_reason", "the body (t_M > 1 mm) is outside the lumped model's validity")
         emit(res, json)
+        if res["faults"]:
+            raise typer.Exit(EXIT_FAULT)

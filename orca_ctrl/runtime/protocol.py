@@ -4,15 +4,20 @@ the latest record, a stop condition, and metrics computed from the tick records.
 A protocol never ticks: the loop owner (``orca_ctrl.loop.ControlLoop``) calls it.
 Time-only protocols (``feedback = False``) give ``ref(t)`` as a pure function of t, so the
 compiled tick can evaluate a segment's references ahead (``ref_array`` vectorised, the
-same IEEE operations).  Feedback protocols (``feedback = True``) are asked tick by tick
-with the record of the tick before (``reference(t, row)``, ``row`` a COLUMNS row or None
-before the first tick) and may end the run (``finished(row)``).
+same IEEE operations).  Feedback protocols (``feedback = True``) are asked tick by tick:
+the reference with the record of the tick before (``reference(t, row)``, ``row`` a COLUMNS
+row or None before the first tick), the phase's output with this tick's reading
+(``command(t, sample)``: open loop, or NaN for the controller), and whether the run ends
+with this tick's record (``finished(row)``).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
+
+from drivers.interface import S_STRAIN
 
 
 class Protocol:
@@ -21,6 +26,8 @@ class Protocol:
     name = "protocol"
     duration_s: float = 60.0
     feedback = False
+    # the sample slot the controller is fed and the record's ``y`` holds (drivers.interface S_*)
+    measurement_slot = S_STRAIN
 
     def ref(self, t: float) -> float:
         """The reference at loop time ``t`` (s), for a time-only protocol."""
@@ -29,6 +36,12 @@ class Protocol:
     def reference(self, t: float, row: np.ndarray | None) -> float:
         """The reference of the tick at ``t`` given the record of the tick before."""
         return self.ref(t)
+
+    def command(self, t: float, sample: np.ndarray) -> float:
+        """A feedback protocol's phases on this tick's reading (``sample``, drivers.interface
+        S_* slots): the open-loop output (V or A) of the tick at ``t``, or NaN where the
+        controller decides.  Safety and the safe state apply either way."""
+        return math.nan
 
     def finished(self, row: np.ndarray) -> bool:
         """Whether the run ends after the tick recorded in ``row`` (besides the duration)."""
@@ -42,6 +55,20 @@ class Protocol:
 
     def config_overrides(self) -> dict:
         """Configuration the protocol needs (nested dict, as a TOML file would set it)."""
+        return {}
+
+    # what a protocol needs beyond the configuration (the gripper: its plant, its force loop);
+    # None / {}: the configured part
+    def build_rig(self, cfg):
+        """The rig for ``cfg`` where the protocol needs its own plant (sim, hil), else None."""
+        return
+
+    def build_controller(self, cfg, estimator):
+        """The protocol's controller, or None for the configured one."""
+        return
+
+    def estimator_overrides(self, cfg) -> dict:
+        """EKFSettings fields the protocol sets on top of the configuration's."""
         return {}
 
 

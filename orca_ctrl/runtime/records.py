@@ -17,9 +17,9 @@ from drivers.interface import S_I, S_V, S_VALID
 from sim_plant.physics.jit import kernel
 
 STATE_COLS = ("T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h")
-# the rig's truth beyond the state (sim and hil: the plant's model zone and the electrical
-# energy into the wire since start, J) -- what a protocol's metrics need from the truth
-TRUTH_EXTRA = ("zone", "E_J")
+# the rig's truth beyond the state (sim and hil: the plant's model zone, the electrical energy
+# since start, J, the gripping force, N; drivers.interface TR_*) -- what metrics need from the truth
+TRUTH_EXTRA = ("zone", "E_J", "F_N")
 TRUTH_COLS = STATE_COLS + TRUTH_EXTRA
 N_TRUTH = len(TRUTH_COLS)
 COLUMNS = (("tick", "t", "ref", "y", "u") + STATE_COLS

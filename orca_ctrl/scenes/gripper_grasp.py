@@ -29,12 +29,14 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from drivers.interface import S_FORCE, S_I, S_V, S_VALID, RigFault, new_sample
+from drivers.interface import S_FORCE
 from orca_ctrl.interfaces import N_X, X_EPS, X_SIGMA
+from orca_ctrl.runtime.protocol import Protocol
+from orca_ctrl.runtime.records import COL
 from sim_plant import gripper as G
 
 CONTROLLERS = ("p", "vpi")
@@ -54,203 +56,243 @@ def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"{name}: {value!r}; allowed one of {', '.join(allowed)}")
 
 
-class _ForceTruth:
-    """What only a plant knows (sim plant or HIL twin): true force, T1, M_f*, energy."""
-
-    def __init__(self, plant: G.GripperPlant):
-        self.plant = plant
-
-    F = property(lambda self: self.plant.F)
-    reset_done = property(lambda self: self.plant.T1 <= self.plant.M_f_star)
-    energy = property(lambda self: self.plant.energy_supply)
-
-
 def make_p_controller(K_p: float = G.K_P_A_PER_N, I_max: float = I_MAX_A):
     from orca_ctrl.controllers import make_controller
     return make_controller({"kind": "force", "K_p_force": K_p, "u0_force": 0.0, "u_sat": I_max,
                             "force_every": P_EVERY})
 
 
-class VPIForce:
-    """Filter + variable PI on force (200 Hz).  ``update(F_ref, sample, u_prev, dt)``."""
+def force_estimator_settings(device: G.GripperDevice, plant_for_params: G.GripperPlant) -> dict:
+    """The filter on force: EKF settings (``orca_ctrl.estimator.EKFSettings`` fields) with the
+    affine force hook F = g A0 (sigma - sigma_pre), and the plant's actuator."""
+    d = device
+    gA = d.g * d.A0 * 1e6          # N per MPa
+    mp = [0.0] * (1 + N_X)
+    mp[0] = -gA * d.sigma_pre_MPa
+    mp[1 + X_SIGMA] = gA
+    Q = list((1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4))
+    Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
+    Q[7] = 0.0             # h: known from the calibration
+    return {"measurement": "force", "drive": "current", "Q_diag": tuple(Q), "R": 1e-4, "T0_C": d.T_amb,
+            "sigma0_MPa": d.sigma_pre_MPa, "h0": d.h, "xi_S0": 0.0, "xi_T0": 1.0,
+            "measurement_params": tuple(mp), "y_min": -5.0, "y_max": 5.0,
+            "actuator": plant_for_params.actuator}
+
+
+class SpringForceVPI:
+    """Variable PI on force (200 Hz), a Controller: the force error mapped to the strain error
+    of the spring model (eps = eps_pre - (sigma - sigma_pre) / K_s), so the variable PI's
+    zone logic and gains act on the same quantity as on the wire (gains converted from V to
+    A at equal Joule power, docs/gripper.md).  ``update(F_ref, F_measured, x_hat, zone, dt)``."""
 
     def __init__(self, device: G.GripperDevice, plant_for_params: G.GripperPlant, I_max: float = I_MAX_A):
         from orca_ctrl.controllers import VPI_GAINS, make_controller
-        from orca_ctrl.estimator import EKFSettings, make_estimator
         from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES
 
         d = device
-        self.gA = d.g * d.A0 * 1e6          # N per MPa
+        self.gA = d.g * d.A0 * 1e6
         self.K_s = d.K_s_MPa
         self.sigma_pre = d.sigma_pre_MPa
         self.eps_pre = plant_for_params.eps_pre
-        mp = [0.0] * (1 + N_X)
-        mp[0] = -self.gA * self.sigma_pre
-        mp[1 + X_SIGMA] = self.gA
-        Q = list((1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4))
-        Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
-        Q[7] = 0.0             # h: known from the calibration
-        st = EKFSettings(measurement="force", drive="current", Q_diag=tuple(Q), R=1e-4, T0_C=d.T_amb,
-                         sigma0_MPa=self.sigma_pre, h0=d.h, xi_S0=0.0, xi_T0=1.0,
-                         measurement_params=tuple(mp), y_min=-5.0, y_max=5.0)
-        self.est = make_estimator(st, actuator=plant_for_params.actuator)
         gains = {CONTROLLER_ZONE_NAMES[cz]: (kp * A_PER_V, ki * A_PER_V) for cz, (kp, ki) in VPI_GAINS.items()}
         self.ctrl = make_controller({"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains,
                                      "K_TC": 0.5 * A_PER_V}, actuator=plant_for_params.actuator)
         self.x = np.zeros(N_X)
 
+    @property
+    def controller_zone(self) -> int:
+        return self.ctrl.controller_zone
+
     def eps_of_force(self, F: float) -> float:
         """Wire strain the spring model gives at force F."""
         return self.eps_pre - (F / self.gA) / self.K_s
 
-    def observe(self, u_prev: float, sample: np.ndarray, dt: float) -> None:
-        self.est.update(u_prev, sample, dt)
+    def reset(self) -> None:
+        self.ctrl.reset()
 
-    def command(self, F_ref: float, dt: float) -> float:
+    def update(self, F_ref: float, y: float, x_hat: np.ndarray, zone: int, dt: float) -> float:
         x = self.x
-        x[:] = self.est.x
+        x[:] = x_hat
         # feedback: the strain the spring implies at the filtered force (sigma estimate)
         x[X_EPS] = self.eps_pre - (x[X_SIGMA] - self.sigma_pre) / self.K_s
-        return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, self.est.zone, dt))
+        return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, zone, dt))
 
     def warm(self) -> None:
-        self.est.warm()
         self.ctrl.warm()
 
-    def force_estimate(self) -> float:
-        return self.gA * (self.est.x[X_SIGMA] - self.sigma_pre)
+    def stats(self) -> dict:
+        return self.ctrl.stats()
 
 
-def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDevice, *,
-                 truth: _ForceTruth | None = None, pace: str = "fast", dt: float = DT, K_p: float = G.K_P_A_PER_N,
+class GripperGraspProtocol(Protocol):
+    """The source's grasp (module docstring) as a protocol: constant current until the measured
+    force reaches ``F_ref``, ``hold_s`` of the holding controller, power off until the force is
+    zero and (where a plant exists) the martensitic transformation complete."""
+
+    name = "gripper-grasp"
+    feedback = True
+    measurement_slot = S_FORCE
+
+    def __init__(self, matrix: str = "plain", controller: str = "p", *, K_p: float = G.K_P_A_PER_N,
                  F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
-                 t_release_max: float = 400.0, record_every: int = 4,
-                 params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None,
-                 max_invalid_ticks: int = 10, I_max: float = I_MAX_A) -> dict:
-    """The protocol on any ``drivers.interface.Rig`` in current drive (sim fast, HIL realtime).
+                 t_release_max: float = 400.0, noise_force_N: float = 0.0, adc: bool = False, seed: int = 0,
+                 device: G.GripperDevice | None = None, hil_options: dict | None = None, daq: Any = None):
+        _check("matrix", matrix, MATRICES)
+        _check("controller", controller, CONTROLLERS)
+        if not (0.0 <= K_p <= 1000.0):
+            raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
+        if not (0.0 < hold_s <= 3600.0):
+            raise ValueError(f"hold_s: {hold_s!r} s; allowed range (0, 3600] s")
+        if not (0.0 < t_grasp_max <= 3600.0):
+            raise ValueError(f"t_grasp_max: {t_grasp_max!r} s; allowed range (0, 3600] s")
+        if not (0.0 < t_release_max <= 3600.0):
+            raise ValueError(f"t_release_max: {t_release_max!r} s; allowed range (0, 3600] s")
+        self.matrix, self.controller = matrix, controller
+        self.K_p, self.F_ref, self.hold_s = K_p, F_ref, hold_s
+        self.t_grasp_max, self.t_release_max = t_grasp_max, t_release_max
+        self.noise_force_N, self.adc, self.seed = noise_force_N, adc, seed
+        self.hil_options = dict(hil_options or {})
+        self.daq = daq
+        base = device or G.GripperDevice()
+        self.device = base.with_matrix(matrix)
+        self.I_const = G.plain_current(base)      # the plain device's calibrated current, on both devices
+        self.params_plant = G.GripperPlant(self.device)    # the model's parameters (M_f*, the filter's actuator)
+        self.plant = None                         # the simulated plant (sim, hil), made by build_rig
+        # an upper bound: the stop condition ends the run
+        self.duration_s = t_grasp_max + hold_s + t_release_max + 1.0
+        self.phase = 1
+        self.t_switch = self.t_off = None
+        self._released = self._reset_done = False
 
-    The loop owner calls read -> control -> write -> advance every ``dt``; in
-    ``realtime`` it sleeps to absolute deadlines (the HIL twin steps itself)."""
-    _check("controller", controller, CONTROLLERS)
-    _check("pace", pace, ("fast", "realtime"))
-    sample = new_sample()
-    vpi = VPIForce(device, params_plant or G.GripperPlant(device), I_max=I_max) if controller == "vpi" else None
-    pc = make_p_controller(K_p, I_max) if controller == "p" else None
-    x_dummy = np.zeros(N_X)
-    rec = []
-    phase = 1
-    k = 0
-    t = 0.0
-    u = 0.0
-    t_target = t_switch = t_off = None
-    t_release = t_reset = None
-    E_meas = 0.0
-    E_at_off = None
-    err2 = 0.0
-    n_err = 0
-    peak = -math.inf
-    F_min_after = math.inf
-    invalid = 0
-    # compile (or load) every kernel before the first tick: a compile stall inside the
-    # real-time loop would hold the rig at its last output for seconds (runtime.md)
-    (vpi if vpi is not None else pc).warm()
-    rig.start()
-    E0 = truth.energy if truth is not None else 0.0
-    missed = 0
-    t_start = next_t = time.monotonic()
-    t_prev = 0.0
-    dt_tick = dt
-    try:
-        while True:
-            if pace == "realtime":
-                # absolute deadlines; a tick later than one period skips ahead (no burst)
-                next_t += dt
-                now = time.monotonic()
-                if now < next_t:
-                    time.sleep(next_t - now)
-                elif now - next_t > dt:
-                    missed += 1
-                    next_t = now
-                t = time.monotonic() - t_start
-                dt_tick = t - t_prev if k else dt
-                t_prev = t
-            rig.read(sample)
-            if sample[S_VALID] != 1.0:
-                # stale or invalid: a short streak is tolerated (the controller holds its
-                # last output), a longer one is a fault (runtime.md: stale is a fault)
-                invalid += 1
-                if invalid > max_invalid_ticks:
-                    raise RigFault(f"{getattr(rig, 'kind', 'rig')} rig: {invalid} consecutive invalid samples "
-                                   f"at t = {t:.3f} s")
+    # -- what the protocol needs ---------------------------------------------------------------
+    def config_overrides(self) -> dict:
+        return {"controller": {"drive": "current", "I_max": I_MAX_A}}
+
+    def build_rig(self, cfg):
+        from sim_plant.rig import PlantTruthRig
+
+        kind = cfg.rig.kind
+        if kind == "sim":
+            self.plant = G.GripperPlant(self.device)
+            rig = G.GripperSimRig(self.plant, noise_force_N=self.noise_force_N,
+                                  adc_quantum_N=G.ADC_QUANTUM_N if self.adc else 0.0, seed=self.seed)
+            return PlantTruthRig(rig, self.plant)
+        if kind == "hil":
+            from orca_ctrl.hil import build_hil_rig
+
+            self.plant = G.GripperPlant(self.device)
+            # the virtual instruments' own protection (OCP 11 A above the 10 A command range)
+            hil = build_hil_rig(plant=self.plant, **{"noise_force_N": self.noise_force_N, **self.hil_options})
+            return PlantTruthRig(hil, self.plant)
+        if self.daq is not None:
+            from drivers.hardware_rig import make_rig
+
+            return make_rig(cfg, daq=self.daq)
+        return None
+
+    def estimator_overrides(self, cfg) -> dict:
+        return force_estimator_settings(self.device, self.params_plant)
+
+    def build_controller(self, cfg, estimator):
+        I_max = float(cfg.controller.I_max)
+        if self.controller == "p":
+            return make_p_controller(self.K_p, I_max)
+        return SpringForceVPI(self.device, self.params_plant, I_max=I_max)
+
+    # -- the phases ----------------------------------------------------------------------------
+    def reference(self, t: float, row) -> float:
+        return self.F_ref
+
+    def command(self, t: float, sample: np.ndarray) -> float:
+        if self.phase == 1:
+            if sample[S_FORCE] >= self.F_ref:       # the measured force, as the source's rig switched
+                self.phase, self.t_switch = 2, t
             else:
-                invalid = 0
-            Fm = float(sample[S_FORCE])
-            F = truth.F if truth is not None else Fm
-            if math.isfinite(sample[S_V]) and math.isfinite(sample[S_I]):
-                E_meas += sample[S_V] * sample[S_I] * dt
-            if vpi is not None:
-                vpi.observe(u, sample, dt_tick)
-            peak = max(peak, F)
-            if phase == 1:
-                if t_target is None and F >= F_ref:
-                    t_target = t
-                if Fm >= F_ref:
-                    phase, t_switch = 2, t
-                elif t >= t_grasp_max:
-                    break
-            if phase == 2:
-                if t - t_switch >= hold_s - 0.5 * dt:
-                    phase, t_off = 3, t
-                    E_at_off = (truth.energy - E0) if truth is not None else E_meas
-                else:
-                    err2 += (F - F_ref) ** 2
-                    n_err += 1
-            if phase == 3:
-                F_min_after = min(F_min_after, F)
-                ts = t - t_off
-                if t_release is None and F <= 0.0:
-                    t_release = ts
-                if t_reset is None and truth is not None and truth.reset_done:
-                    t_reset = ts
-                if (t_release is not None and (t_reset is not None or truth is None)) or ts >= t_release_max:
-                    break
-            if phase == 1:
-                u = I_const
-            elif phase == 2:
-                if pc is not None:
-                    u = float(pc.update(F_ref, Fm, x_dummy, 0, dt_tick))
-                else:
-                    u = vpi.command(F_ref, dt_tick)
-            else:
-                u = 0.0
-            rig.write(u)
-            rig.advance(t, dt)
-            if k % record_every == 0:
-                rec.append((t, F, Fm, u, sample[S_V], sample[S_I],
-                            vpi.force_estimate() if vpi is not None else math.nan))
-            if on_tick is not None:
-                on_tick(t, phase)
-            k += 1
-            if pace == "fast":
-                t = k * dt
-    finally:
-        rig.safe_state()
-        rig.stop()
-    return {
-        "time_to_target_s": t_target,
-        "switch_time_s": t_switch,
-        "holding_rms_error_N": math.sqrt(err2 / n_err) if n_err else None,
-        "energy_J": E_at_off,
-        "release_time_s": t_release,
-        "reset_time_s": t_reset,
-        "peak_force_N": peak if math.isfinite(peak) else None,
-        "min_force_after_release_N": F_min_after if math.isfinite(F_min_after) else None,
-        "estimator": vpi.est.stats() if vpi is not None else None,
-        "controller_stats": (vpi.ctrl.stats() if vpi is not None else pc.stats()),
-        "rig_health": rig.health(),
-        "ticks": k, "missed_deadlines": missed,
-        "_records": np.array(rec),
-    }
+                return self.I_const
+        if self.phase == 2:
+            if t - self.t_switch < self.hold_s - 0.5 * DT:
+                return math.nan                     # the holding controller
+            self.phase, self.t_off = 3, t
+        return 0.0
+
+    def finished(self, row: np.ndarray) -> bool:
+        t = row[COL["t"]]
+        if row[COL["armed"]] == 0.0:
+            return True              # a fault put the rig in the safe state: the grasp cannot go on
+        if self.phase == 1:
+            return t >= self.t_grasp_max
+        if self.phase != 3:
+            return False
+        F = _force(row[None, :])[0]
+        self._released = self._released or F <= 0.0
+        has_truth = math.isfinite(row[COL["true_T1"]])
+        if has_truth and not self._reset_done:
+            self._reset_done = bool(_reset(row[None, :], self.params_plant.p)[0])
+        return (self._released and (self._reset_done or not has_truth)) or t - self.t_off >= self.t_release_max
+
+    # -- metrics (from the tick records) ----------------------------------------------------------
+    def metrics(self, rows: np.ndarray, context: dict | None = None) -> dict:
+        t = rows[:, COL["t"]]
+        F = _force(rows)
+        has_truth = bool(np.isfinite(rows[:, COL["true_F_N"]]).any())
+        hit = np.nonzero(F >= self.F_ref)[0]
+        out = {"time_to_target_s": float(t[hit[0]]) if hit.size else None, "switch_time_s": self.t_switch,
+               "holding_rms_error_N": None, "energy_J": None, "release_time_s": None, "reset_time_s": None,
+               "peak_force_N": float(np.max(F)) if F.size else None, "min_force_after_release_N": None,
+               "metrics_on": "true force (plant)" if has_truth else "measured force (load cell)"}
+        if self.t_switch is not None:
+            hold = (t >= self.t_switch - 1e-9) & (t < (self.t_off if self.t_off is not None else np.inf) - 1e-9)
+            if hold.any():
+                out["holding_rms_error_N"] = float(np.sqrt(np.mean((F[hold] - self.F_ref) ** 2)))
+        if self.t_off is not None:
+            k_off = int(np.searchsorted(t, self.t_off - 1e-9))
+            E = _supply_energy(rows)
+            out["energy_J"] = float(E[k_off] - E[0])
+            after = slice(k_off, None)
+            F_rel, t_rel = F[after], t[after] - self.t_off
+            out["min_force_after_release_N"] = float(F_rel.min())
+            rel = np.nonzero(F_rel <= 0.0)[0]
+            out["release_time_s"] = float(t_rel[rel[0]]) if rel.size else None
+            if has_truth:
+                done = np.nonzero(_reset(rows[after], self.params_plant.p))[0]
+                out["reset_time_s"] = float(t_rel[done[0]]) if done.size else None
+        return out
+
+    def records(self, rows: np.ndarray, every: int = 4) -> np.ndarray:
+        """Every ``every``-th tick as RECORD_COLUMNS (the plot's data)."""
+        return np.column_stack([rows[:, COL["t"]], _force(rows), rows[:, COL["y"]], rows[:, COL["u"]],
+                                rows[:, COL["V"]], rows[:, COL["I"]], self._force_estimate(rows)])[::every]
+
+    def _force_estimate(self, rows: np.ndarray) -> np.ndarray:
+        if self.controller != "vpi":
+            return np.full(len(rows), np.nan)
+        d = self.device
+        return d.g * d.A0 * 1e6 * (rows[:, COL["sigma"]] - d.sigma_pre_MPa)
+
+
+def _force(rows: np.ndarray) -> np.ndarray:
+    """N: the plant's true force where the rig has a plant, else the measured force."""
+    F = rows[:, COL["true_F_N"]]
+    return F if np.isfinite(F).all() else rows[:, COL["y"]]
+
+
+def _supply_energy(rows: np.ndarray) -> np.ndarray:
+    """J since the first tick: the plant's supply energy, else the readback's V I over each period
+    (the tick's reading counts its period, as the source's LabVIEW integration did)."""
+    E = rows[:, COL["true_E_J"]]
+    if np.isfinite(E).all():
+        return E
+    P = np.nan_to_num(rows[:, COL["V"]] * rows[:, COL["I"]])
+    return np.cumsum(P * DT)
+
+
+def _reset(rows: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Whether the martensitic transformation is complete at each row (true T1 <= M_f* at the
+    true stress)."""
+    from sim_plant.physics.sma import M_f_star
+
+    T1, sig = rows[:, COL["true_T1"]], rows[:, COL["true_sigma"]]
+    return np.array([math.isfinite(a) and a <= M_f_star(b, p) for a, b in zip(T1, sig)], dtype=bool)
 
 
 def hardware_config(cfg: Any = None, I_cal: float | None = None) -> Any:
@@ -281,84 +323,93 @@ def hardware_config(cfg: Any = None, I_cal: float | None = None) -> Any:
     return out
 
 
+def scene_config(rig: str, cfg: Any = None, I_cal: float | None = None, logging: bool = False,
+                 telemetry: bool = False, log_dir: str | None = None) -> Any:
+    """The service configuration of the scene: current drive with the scene's command range,
+    200 Hz, fast pace on the sim rig and real time otherwise; the hardware rig from ``cfg``
+    (:func:`hardware_config`)."""
+    from orca_ctrl.config import config_from_dict
+
+    if rig == "hardware":
+        base = hardware_config(cfg, I_cal)
+    else:
+        from orca_ctrl.config import load_config
+
+        base = load_config(None, {"rig": {"kind": rig}, "controller": {"drive": "current", "I_max": I_MAX_A}})
+    data = base.model_dump()
+    data["loop"]["rate_hz"] = 1.0 / DT
+    data["loop"]["pace"] = "fast" if rig == "sim" else "realtime"
+    data["telemetry"]["enabled"] = telemetry
+    data["logging"]["enabled"] = logging
+    if log_dir is not None:
+        data["logging"]["dir"] = log_dir
+    return config_from_dict(data, f"gripper-grasp ({rig})")
+
+
 def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim", *,
                   K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
                   hil_options: dict | None = None, noise_force_N: float = 0.0, adc: bool = False,
                   seed: int = 0, cfg: Any = None, daq: Any = None, hold_s: float = G.HOLD_S,
-                  t_grasp_max: float = 60.0) -> dict:
-    """Run the scene; returns the metrics (and ``_records`` for the plot).
+                  t_grasp_max: float = 60.0, logging: bool = False, telemetry: bool = False,
+                  log_dir: str | None = None, install_signals: bool = False,
+                  protocol: GripperGraspProtocol | None = None) -> dict:
+    """Run the scene's protocol through the service (safety, run folder where ``logging``,
+    telemetry where ``telemetry``, SIGINT/SIGTERM with ``install_signals``); returns the
+    metrics (and ``_records`` for the plot) beside the service's ``faults``/``safe_state``.
 
     ``rig="hardware"``: ``drivers.hardware_rig.make_rig`` on ``hardware_config(cfg)`` (the
     CPX400DP at ``rig.supply_resource``, the NI load cell of ``rig.daq_*``, or ``daq``: any
     load-cell source with the reader's interface), real time; the metrics are then on the
     measured force and ``reset_time_s`` is null (T1 is not measured)."""
-    _check("matrix", matrix, MATRICES)
-    _check("controller", controller, CONTROLLERS)
+    from orca_ctrl.loop import run_protocol
+
     _check("rig", rig, RIGS)
-    if not (0.0 <= K_p <= 1000.0):
-        raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
-    if not (0.0 < hold_s <= 3600.0):
-        raise ValueError(f"hold_s: {hold_s!r} s; allowed range (0, 3600] s")
-    if not (0.0 < t_grasp_max <= 3600.0):
-        raise ValueError(f"t_grasp_max: {t_grasp_max!r} s; allowed range (0, 3600] s")
-    base = device or G.GripperDevice()
-    dev = base.with_matrix(matrix)
-    I_cal = G.plain_current(base)
+    proto = protocol or GripperGraspProtocol(matrix, controller, K_p=K_p, hold_s=hold_s, t_grasp_max=t_grasp_max,
+                                             t_release_max=t_release_max, noise_force_N=noise_force_N, adc=adc,
+                                             seed=seed, device=device, hil_options=hil_options, daq=daq)
+    scfg = scene_config(rig, cfg, proto.I_const, logging=logging, telemetry=telemetry, log_dir=log_dir)
     t0 = time.perf_counter()
-    proto = dict(K_p=K_p, t_release_max=t_release_max, hold_s=hold_s, t_grasp_max=t_grasp_max)
+    res = run_protocol(scfg, proto, install_signals=install_signals)
+    s, m = res.summary, res.summary.get("metrics") or {}
+    h = s.get("rig") or {}
     if rig == "sim":
-        plant = G.GripperPlant(dev)
-        sim = G.GripperSimRig(plant, noise_force_N=noise_force_N, adc_quantum_N=G.ADC_QUANTUM_N if adc else 0.0,
-                              seed=seed)
-        r = run_protocol(sim, I_cal, controller, dev, truth=_ForceTruth(plant), **proto)
         rig_block = {"kind": "sim"}
-    elif rig == "hil":
-        from orca_ctrl.hil import build_hil_rig
-        plant = G.GripperPlant(dev)
-        hil = build_hil_rig(plant=plant, **{"noise_force_N": noise_force_N, **(hil_options or {})})
-        r = run_protocol(hil, I_cal, controller, dev, truth=_ForceTruth(plant), pace="realtime", **proto)
-        h = r["rig_health"]
-        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors", "twin",
-                                           "invalid_reads", "stale_supply", "stale_load_cell")}
     else:
-        from drivers.hardware_rig import make_rig
-        hcfg = hardware_config(cfg, I_cal)
-        hw = make_rig(hcfg, daq=daq)
-        r = run_protocol(hw, I_cal, controller, dev, truth=None, pace="realtime",
-                         I_max=float(hcfg.controller.I_max), **proto)
-        h = r["rig_health"]
-        rig_block = {k: h.get(k) for k in ("kind", "supply_idn", "supply_commands", "supply_errors",
-                                           "invalid_reads", "stale_supply", "stale_load_cell",
-                                           "output_off_confirmed")}
-        rig_block["resource"] = hcfg.rig.supply_resource
+        keys = ("kind", "supply_idn", "supply_commands", "supply_errors", "invalid_reads", "stale_supply",
+                "stale_load_cell") + (("twin",) if rig == "hil" else ("output_off_confirmed",))
+        rig_block = {k: h.get(k) for k in keys}
+        if rig == "hardware":
+            rig_block["resource"] = scfg.rig.supply_resource
+    dev = proto.device
     mf = G.max_force(dev)
-    out = {
-        "matrix": matrix, "controller": controller, "rig": rig_block,
-        "current_A": I_cal,
+    return {
+        "matrix": proto.matrix, "controller": proto.controller, "rig": rig_block,
+        "current_A": proto.I_const,
         "current_note": "calibrated on the plain device (1 N in 6 s); the gnp5 device runs the same current",
-        "time_to_target_s": r["time_to_target_s"],
-        "holding_rms_error_N": r["holding_rms_error_N"],
-        "energy_J": r["energy_J"],
-        "release_time_s": r["release_time_s"],
-        "reset_time_s": r["reset_time_s"],
-        "peak_force_N": r["peak_force_N"],
+        "time_to_target_s": m.get("time_to_target_s"),
+        "holding_rms_error_N": m.get("holding_rms_error_N"),
+        "energy_J": m.get("energy_J"),
+        "release_time_s": m.get("release_time_s"),
+        "reset_time_s": m.get("reset_time_s"),
+        "peak_force_N": m.get("peak_force_N"),
         "max_force_N": mf["max_force_N"],
-        "min_force_after_release_N": r["min_force_after_release_N"],
-        "metrics_on": "measured force (load cell)" if rig == "hardware" else "true force (plant)",
+        "min_force_after_release_N": m.get("min_force_after_release_N"),
+        "metrics_on": m.get("metrics_on", "measured force (load cell)" if rig == "hardware" else "true force (plant)"),
         "load_cell": {"noise_N": noise_force_N, "adc_quantum_N": G.ADC_QUANTUM_N if adc else 0.0,
                       "lowpass_Hz": G.LOAD_CELL_FC_HZ},
-        "K_p_A_per_N": K_p if controller == "p" else None,
-        "supply_update_hz": 1.0 / (P_EVERY * DT) if controller == "p" else 1.0 / DT,
-        "controller_stats": r["controller_stats"],
-        "estimator": r["estimator"],
+        "K_p_A_per_N": proto.K_p if proto.controller == "p" else None,
+        "supply_update_hz": 1.0 / (P_EVERY * DT) if proto.controller == "p" else 1.0 / DT,
+        "controller_stats": s.get("controller"),
+        "estimator": s.get("estimator"),
         "model": "radial",
         "model_reason": (f"body {dev.body_thickness_mm:.2f} mm thick: physics.md admits the lumped model "
                          "for 1 mm sheaths only"),
-        "ticks": r["ticks"], "missed_deadlines": r["missed_deadlines"],
+        "ticks": s.get("ticks"), "missed_deadlines": s.get("missed_deadlines"),
+        "faults": s.get("faults", []), "safe_state": s.get("safe_state"), "stop_reason": s.get("stop_reason"),
+        "log_path": s.get("log_path"),
         "wall_s": time.perf_counter() - t0,
-        "_records": r["_records"],
+        "_records": proto.records(res.rows) if res.rows is not None else np.zeros((0, len(RECORD_COLUMNS))),
     }
-    return out
 
 
 RECORD_COLUMNS = ("t", "F", "F_measured", "u", "V", "I", "F_estimate")
