@@ -406,7 +406,7 @@ def volts_per_unit(cfg: Any) -> float:
     """1 in voltage drive; the nominal resistance at the supply in current drive."""
     if cfg.controller.drive == "voltage":
         return 1.0
-    from orca_ctrl.factory import nominal_resistance
+    from sim_plant.rig import nominal_resistance
 
     return nominal_resistance(cfg)
 

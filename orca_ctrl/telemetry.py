@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES, ZONE_NAMES
-from orca_ctrl.loop import COL, STATE_COLS, RecordRing
+from orca_ctrl.runtime.records import COL, STATE_COLS, RecordRing
 
 log = logging.getLogger("orca_ctrl.telemetry")
 

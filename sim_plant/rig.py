@@ -272,7 +272,7 @@ class SimRig:
             p.step(u)
             self.steps += 1
 
-    # -- the compiled tick's view (orca_ctrl.tick_kernel) ------------------------------
+    # -- the compiled tick's view (orca_ctrl.runtime.tick) ------------------------------
     def lockstep(self, binding: bool = False) -> tuple[np.ndarray, tuple, int] | None:
         """(io, kernel arrays, ticks available) for the compiled tick, or None where read and
         advance are not the compiled WirePlant ones (another plant, an overridden step, before
@@ -465,6 +465,19 @@ def make_plant(cfg):
     model, _why = choose_model(cfg)
     return WirePlant(actuator, model=model, dt=plant_dt(cfg), drive=cfg.controller.drive,
                      n_wire=cfg.plant.n_wire, n_sheath=cfg.plant.n_sheath)
+
+
+def nominal_resistance(cfg) -> float:
+    """Ohm at the supply, for current drive's V -> A conversion of the controllers' volt laws:
+    the filter's wire (no mismatch) austenitic and unstrained, plus the leads.  The wire's
+    resistance moves with strain and phase (rho 1.0 vs 0.8 µOhm m, L0 (1 + eps)) by about a
+    tenth around it."""
+    from sim_plant.actuator import Actuator
+    from sim_plant.physics.layout import P_R_LEADS
+    from sim_plant.physics.sma import resistance
+
+    p = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
+    return float(resistance(0.0, 0.0, p) + p[P_R_LEADS])
 
 
 def actuator_kwargs(cfg, for_plant: bool = True) -> dict:

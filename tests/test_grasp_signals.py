@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.runtime.runlog import read_events, read_ticks
 from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
 
 CHILD = textwrap.dedent("""

@@ -13,11 +13,12 @@ import pytest
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.config import config_from_dict
-from orca_ctrl.factory import make_controller, make_estimator
-from orca_ctrl.loop import COL, ControlLoop, RecordRing, parse_injections
+from orca_ctrl.runtime.service import make_controller, make_estimator
+from orca_ctrl.runtime.loop import ControlLoop, parse_injections
+from orca_ctrl.runtime.records import COL, RecordRing
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
 from orca_ctrl.protocols import SquareReference
-from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.runtime.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
 from clocks import ScriptedClock
 from sim_plant.rig import SimRig, make_sim_rig
@@ -320,7 +321,7 @@ def test_an_injection_after_the_runs_end_is_named_not_silently_dropped(tmp_path,
 
     cfg = config_from_dict({"loop": {"pace": "fast"}, "telemetry": {"enabled": False},
                             "logging": {"enabled": False}})
-    with caplog.at_level("WARNING", logger="orca_ctrl.loop"):
+    with caplog.at_level("WARNING", logger="orca_ctrl.service"):
         s = run_service(cfg, duration_s=2.0, injections=["nan@100"], install_signals=False)
     assert not s["faults"]
     assert any("nan@100" in n and "will not fire" in n for n in s["notices"])

@@ -11,7 +11,7 @@ from sim_plant.virtual.load_cell import VirtualLoadCell
 
 
 def _run(tmp_path, monkeypatch, measurement, force=0.3, **safety):
-    import orca_ctrl.rigs as rigs
+    import orca_ctrl.runtime.service as rigs
     from drivers.hardware_rig import make_rig
     from orca_ctrl.config import load_config
     from orca_ctrl.loop import run_service

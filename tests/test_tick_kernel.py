@@ -1,4 +1,4 @@
-"""The compiled tick (orca_ctrl.tick_kernel) against the stage-by-stage Python tick: the
+"""The compiled tick (orca_ctrl.runtime.tick) against the stage-by-stage Python tick: the
 same rows bit for bit (timings aside), the same events in the same order, the same faults,
 estimator, controller, safety and rig state -- in segments on the virtual clock, one tick
 per call on a clock with late and missed ticks, and through a fault and the safe state."""
@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 
 from orca_ctrl.config import config_from_dict
-from orca_ctrl.factory import make_controller, make_estimator
-from orca_ctrl.loop import COL, COLUMNS, ControlLoop, EventBus, RecordRing, VirtualClock, run_service
+from orca_ctrl.runtime.service import make_controller, make_estimator
+from orca_ctrl.loop import run_service
+from orca_ctrl.runtime.clocks import VirtualClock
+from orca_ctrl.runtime.loop import ControlLoop
+from orca_ctrl.runtime.records import COL, COLUMNS, EventBus, RecordRing
 from orca_ctrl.protocols import SquareReference
-from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.runtime.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
-from orca_ctrl.tick_kernel import clock_now
+from orca_ctrl.runtime.tick import clock_now
 from clocks import ScriptedClock as JitterClock   # late ticks: one compiled tick per call
 from sim_plant.rig import make_sim_rig
 
@@ -119,7 +122,7 @@ def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_t
 
 def test_the_stage_by_stage_tick_remains_for_anything_not_compiled():
     cfg = _cfg(estimator={"kind": "passthrough"}, controller={"kind": "pi"})
-    from orca_ctrl import factory
+    from orca_ctrl.runtime import service as factory
 
     rig = make_sim_rig(cfg)
     loop = ControlLoop(rig, factory.make_estimator(cfg, []), factory.make_controller(cfg, []),

@@ -60,8 +60,8 @@ def run_cmd(
                             "FAULT@SECONDS after --inject")
         inject = list(inject) + list(ctx.args)
     from orca_ctrl.config import ConfigError, load_config
-    from orca_ctrl.loop import parse_injections
-    from orca_ctrl.rigs import RigUnavailable
+    from orca_ctrl.runtime.loop import parse_injections
+    from orca_ctrl.runtime.service import RigUnavailable
 
     overrides: dict = {}
     if rig is not None:
@@ -107,7 +107,8 @@ def run_cmd(
     if inject and cfg.rig.kind == "hardware":
         raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
 
-    from orca_ctrl.loop import RigStartFailed, run_service
+    from orca_ctrl.loop import run_service
+    from orca_ctrl.runtime.service import RigStartFailed
 
     try:
         summary = run_service(cfg, duration_s=cfg.run.duration_s, injections=inject,

@@ -56,8 +56,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
         if not (0.0 <= noise_n <= 1.0):
             raise bad_input(f"noise-N: {noise_n!r} N is out of range; allowed range [0, 1] N")
-        from orca_ctrl.loop import RigStartFailed
-        from orca_ctrl.rigs import RigUnavailable
+        from orca_ctrl.runtime.service import RigStartFailed, RigUnavailable
         from orca_ctrl.scenes.gripper_grasp import gripper_grasp, hardware_config
         from orca_ctrl.scenes.gripper_grasp import plot as plot_run
 

@@ -1,7 +1,7 @@
 """What a protocol is to the loop: the reference (and phases) as a function of time and
 the latest record, a stop condition, and metrics computed from the tick records.
 
-A protocol never ticks: the loop owner (``orca_ctrl.loop.ControlLoop``) calls it.
+A protocol never ticks: the loop owner (``orca_ctrl.runtime.loop.ControlLoop``) calls it.
 Time-only protocols (``feedback = False``) give ``ref(t)`` as a pure function of t, so the
 compiled tick can evaluate a segment's references ahead (``ref_array`` vectorised, the
 same IEEE operations).  Feedback protocols (``feedback = True``) are asked tick by tick:
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -92,3 +93,66 @@ def as_protocol(obj) -> Protocol:
     if callable(obj):
         return TimeReference(obj)
     raise TypeError(f"protocol: expected a Protocol or a callable t -> reference, got {type(obj).__name__}")
+
+
+# a reference edge that falls on a tick within this (s) belongs to the later segment: loop
+# times are sums of periods and land a few ulp either side of a segment's start
+EDGE_S = 1e-9
+
+
+@dataclass(frozen=True)
+class SquareReference(Protocol):
+    """Square strain reference (plain fractions, seconds): ``delay_s`` at high, then per
+    period ``activation_s`` at low and the rest at high; after the last cycle, high."""
+
+    low: float = 0.01
+    high: float = 0.03
+    period_s: float = 20.0
+    activation_s: float = 2.0
+    cycles: int = 3
+    delay_s: float = 0.0
+
+    name = "square"
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.low < self.high <= 0.1):
+            raise ValueError(f"need 0 <= low < high <= 0.1 (strain), got low={self.low}, high={self.high}")
+        if not (0.0 < self.activation_s < self.period_s):
+            raise ValueError(f"activation_s = {self.activation_s} must be in (0, period_s = {self.period_s})")
+        if self.cycles < 1:
+            raise ValueError(f"cycles = {self.cycles} must be >= 1")
+        if self.delay_s < 0.0:
+            raise ValueError(f"delay_s = {self.delay_s} must be >= 0")
+
+    @property
+    def duration_s(self) -> float:
+        return self.delay_s + self.cycles * self.period_s
+
+    def ref(self, t: float) -> float:
+        """Reference strain at time t (s)."""
+        tc = t - self.delay_s
+        if tc < -EDGE_S or tc >= self.cycles * self.period_s - EDGE_S:
+            return self.high
+        return self.low if math.fmod(max(tc, 0.0), self.period_s) < self.activation_s - EDGE_S else self.high
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        """``ref`` at each of the times ``t`` (the same IEEE operations, element-wise)."""
+        tc = t - self.delay_s
+        low = np.fmod(np.maximum(tc, 0.0), self.period_s) < self.activation_s - EDGE_S
+        out = np.where(low, self.low, self.high)
+        out[(tc < -EDGE_S) | (tc >= self.cycles * self.period_s - EDGE_S)] = self.high
+        return out
+
+
+@dataclass(frozen=True)
+class ConstantReference(Protocol):
+    value: float = 0.03
+    duration_s: float = 60.0
+
+    name = "hold"
+
+    def ref(self, t: float) -> float:
+        return self.value
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        return np.full(len(t), self.value)

@@ -361,7 +361,7 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     CPX400DP at ``rig.supply_resource``, the NI load cell of ``rig.daq_*``, or ``daq``: any
     load-cell source with the reader's interface), real time; the metrics are then on the
     measured force and ``reset_time_s`` is null (T1 is not measured)."""
-    from orca_ctrl.loop import run_protocol
+    from orca_ctrl.runtime.service import run_protocol
 
     _check("rig", rig, RIGS)
     proto = protocol or GripperGraspProtocol(matrix, controller, K_p=K_p, hold_s=hold_s, t_grasp_max=t_grasp_max,

@@ -7,7 +7,7 @@ metrics, computed from the tick records; it never ticks.  :func:`run_wire_track`
 scene's options into a service configuration (:func:`scene_config`: the true actuator
 ``sigma``, ``h``, ``k_matrix`` on the sim rig, strain noise and V/I readback noise,
 the filter's own initial estimates) and runs the protocol through the service
-(``orca_ctrl.loop.run_protocol``, fast pace): the same rig, safety, compiled tick and
+(``orca_ctrl.runtime.service.run_protocol``, fast pace): the same rig, safety, compiled tick and
 deadline rules as ``orca-ctrl run``.  The thermal model of the truth follows the one
 rule of ``sim_plant.scenes.model_choice`` (``auto``: lumped for these sheaths); ``radial``
 makes the truth radial while the filter stays lumped -- a model-mismatch test.
@@ -37,8 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from orca_ctrl.config import allowed_range
 from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_SIGMA, X_T1, X_T2
-from orca_ctrl.protocols import SquareReference
-from orca_ctrl.runtime.protocol import Protocol
+from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
 from sim_plant.actuator import Actuator
 from sim_plant.plant import WirePlant
@@ -330,7 +329,7 @@ def run_wire_track(options: dict | TrackParams | None = None, estimator_override
     through the service on the sim rig (fast pace).  ``estimator_overrides``: EKFSettings
     fields set on top of the scene's filter.  The run ends one tick after the protocol, so
     the last record holds the energy at the end of the last cycle."""
-    from orca_ctrl.loop import run_protocol
+    from orca_ctrl.runtime.service import run_protocol
 
     params = options if isinstance(options, TrackParams) else validate_params(dict(options or {}))
     cfg = scene_config(params)

@@ -1,6 +1,6 @@
 """The compiled tick: read -> estimate -> control -> safety -> write -> record in one kernel.
 
-The loop owner (``orca_ctrl.loop``) calls :func:`run_ticks` for a rig whose read and
+The loop owner (``orca_ctrl.runtime.loop``) calls :func:`run_ticks` for a rig whose read and
 advance are compiled kernels (drivers.interface ``LockstepRig``: the ``sim`` rig over a WirePlant) with the compiled
 estimator, controller and safety checks -- the default service.  Both paces take it:
 ``realtime`` one tick per call after the wall-clock wait, ``fast`` a segment of ticks in

@@ -1,0 +1,762 @@
+"""The loop owner: one fixed-rate loop on absolute deadlines (runtime.md "Loop").
+
+Each tick: rig.read -> estimator.update -> controller.update -> safety -> rig.write
+-> rig.advance -> one row into the preallocated :class:`RecordRing`, which the
+telemetry publisher and the run logger drain from their own threads (each with its
+own cursor; a consumer that falls behind loses the oldest rows and counts them).
+The loop never waits on them: it takes no lock and allocates nothing per tick.
+Where every stage has a compiled form (the sim rig with the EKF) the tick is one
+compiled kernel (``orca_ctrl.runtime.tick``), otherwise stage by stage: the same rows.
+
+The clock object decides the pace and :func:`orca_ctrl.runtime.clocks.skip_ahead` the
+deadline rule.  What to run is a protocol (``orca_ctrl.runtime.protocol``).
+"""
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
+from drivers.interface import (
+    N_TRUTH,
+    S_AGE,
+    S_I,
+    S_STRAIN,
+    S_T,
+    S_V,
+    S_VALID,
+    RigFault,
+    new_sample,
+)
+from orca_ctrl.runtime import tick as TK
+from orca_ctrl.runtime.clocks import VirtualClock, WallClock, skip_ahead
+from orca_ctrl.runtime.protocol import Protocol, as_protocol
+from orca_ctrl.runtime.records import (
+    N_COLS,
+    RECORD_SCALARS,
+    STAGES,
+    EventBus,
+    RecordRing,
+    record_row,
+)
+from orca_ctrl.safety import F_SIGNAL, FAULT_NAMES, Safety
+
+_is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
+
+log = logging.getLogger("orca_ctrl.runtime.loop")
+
+
+# --- fault injection ----------------------------------------------------------------------
+INJECTABLE = ("stale", "nan", "overtemp", "rigfault", "deadline")
+
+
+@dataclass
+class Injection:
+    kind: str
+    at_s: float
+    active: bool = False
+
+
+def parse_injections(specs: list[str] | None) -> list[Injection]:
+    """``FAULT@SECONDS`` strings -> injections; raises ValueError naming the bad one."""
+    out = []
+    for s in specs or []:
+        kind, sep, at = s.partition("@")
+        if not sep or kind not in INJECTABLE:
+            raise ValueError(f"--inject {s!r}: expected FAULT@SECONDS with FAULT one of: {', '.join(INJECTABLE)}")
+        try:
+            t = float(at)
+        except ValueError:
+            raise ValueError(f"--inject {s!r}: SECONDS = {at!r} is not a number (allowed range [0, inf))") from None
+        if not (t >= 0.0 and math.isfinite(t)):
+            raise ValueError(f"--inject {s!r}: SECONDS = {t} out of range [0, inf)")
+        out.append(Injection(kind, t))
+    return out
+
+
+# --- statistics ---------------------------------------------------------------------------
+class LoopStats:
+    """Preallocated per-tick lateness and stage timings (a ring for unbounded runs)."""
+
+    def __init__(self, capacity: int):
+        self.capacity = max(int(capacity), 16)
+        self.lateness = np.zeros(self.capacity)
+        self.stage = np.zeros((self.capacity, len(STAGES)))
+        self.compute = np.zeros(self.capacity)
+        self.ticks = 0
+        self.missed = 0
+        self.skipped = 0
+        self.max_lateness = 0.0
+
+    def summary(self) -> dict:
+        n = min(self.ticks, self.capacity)
+        if n == 0:
+            return {"ticks": 0, "missed_deadlines": 0, "skipped_ticks": 0, "lateness_us_p50": None,
+                    "lateness_us_p99": None, "lateness_us_max": None, "compute_us_p99": None,
+                    "compute_us_p50": None, "stage_us_p99": {s: None for s in STAGES},
+                    "stage_us_p50": {s: None for s in STAGES}}
+        lat = self.lateness[:n] * 1e6
+        return {
+            "ticks": self.ticks,
+            "missed_deadlines": self.missed,
+            "skipped_ticks": self.skipped,
+            "lateness_us_p50": float(np.percentile(lat, 50)),
+            "lateness_us_p99": float(np.percentile(lat, 99)),
+            "lateness_us_max": float(self.max_lateness * 1e6),
+            "compute_us_p99": float(np.percentile(self.compute[:n] * 1e6, 99)),
+            "compute_us_p50": float(np.percentile(self.compute[:n] * 1e6, 50)),
+            "stage_us_p99": {s: float(np.percentile(self.stage[:n, i] * 1e6, 99)) for i, s in enumerate(STAGES)},
+            # medians: what a stage costs in the fast pace's steady state (p99 is host noise)
+            "stage_us_p50": {s: float(np.percentile(self.stage[:n, i] * 1e6, 50)) for i, s in enumerate(STAGES)},
+        }
+
+
+# --- the loop ---------------------------------------------------------------------------
+@dataclass
+class LoopResult:
+    stats: dict
+    faults: list = field(default_factory=list)
+    safe_state: dict = field(default_factory=dict)
+    stop_reason: str = ""
+
+
+class ControlLoop:
+    """Owns the rig, estimator, controller and safety for one run of a protocol.
+
+    ``protocol``: a :class:`orca_ctrl.runtime.protocol.Protocol` (or a callable t -> reference).
+    A time-only protocol's ``ref(t)`` is a pure function of t (the compiled tick evaluates a
+    segment's references ahead, and again after a segment ended early); a feedback protocol
+    is asked each tick with the record of the tick before, one tick per compiled call, and
+    may end the run.  ``ring`` receives one row per tick.
+    """
+
+    def __init__(self, rig, estimator, controller, safety: Safety, protocol: Protocol | Callable[[float], float],
+                 rate_hz: float = 200.0, pace: str = "realtime", spin_us: float = 1000.0,
+                 ring: RecordRing | None = None, events: EventBus | None = None,
+                 injections: list[Injection] | None = None, clock=None,
+                 overrun_log_s: float = 1.0, stats_capacity: int = 1 << 20,
+                 commands: deque | None = None, gc_freeze: bool = False, compiled_tick: bool = True,
+                 segment_ticks: int = 1000):
+        if pace not in ("realtime", "fast"):
+            raise ValueError(f"pace = {pace!r}: allowed one of: realtime, fast")
+        self.rig = rig
+        self.estimator = estimator
+        self.controller = controller
+        self.safety = safety
+        self.protocol = as_protocol(protocol)
+        self.ref_fn = self.protocol.ref
+        self.feedback = bool(self.protocol.feedback)
+        self.y_slot = int(self.protocol.measurement_slot)
+        self.finished = False            # the protocol ended the run
+        self.period = 1.0 / rate_hz
+        self.pace = pace
+        self.clock = clock if clock is not None else (VirtualClock() if pace == "fast" else WallClock(spin_us * 1e-6))
+        self.ring = ring if ring is not None else RecordRing(4096)
+        self.events = events if events is not None else EventBus()
+        self.injections = injections or []
+        self.overrun_log_s = overrun_log_s
+        self.stats = LoopStats(stats_capacity)
+        self.commands = commands if commands is not None else deque(maxlen=64)
+        self.gc_freeze = gc_freeze
+        if segment_ticks < 1:
+            raise ValueError(f"segment_ticks = {segment_ticks!r}: allowed range [1, 100000]")
+        self.compiled_tick = compiled_tick
+        self.segment_ticks = int(segment_ticks)
+        self._ls = np.zeros(TK.N_L)                  # the compiled tick's loop state (L_*)
+        self._ls[TK.L_PERIOD] = self.period
+        self._refs = np.zeros(self.segment_ticks)    # references of a segment's ticks
+        self._ts = np.zeros(self.segment_ticks)
+        self._chg = np.zeros((2 * self.segment_ticks, 5))   # a segment's zone changes (TK.C_*)
+        self._tick_entry = None
+        self._tick_args: tuple = ()
+        self.compiled_segments = 0                   # calls of the compiled tick (0: stage by stage)
+        self._ref_many = None
+        self.wall_s = 0.0                            # wall time of the last run's ticks
+        self.sample = new_sample()
+        self.truth = np.full(N_TRUTH, np.nan)
+        self._has_truth = hasattr(rig, "truth")
+        self.stop_reason = ""
+        self._stop = False
+        self.ref_override: float | None = None
+        self.armed = True
+        self.t = 0.0
+        self.u = 0.0
+        self.fault_tick: int | None = None
+        self.safe_tick: int | None = None
+        self.faults: list[dict] = []
+        self._zone = -1
+        self._czone = -1
+        self._T_inject = 0.0
+        self._deadline_inject = 0
+        self._stalled = False
+        self.status_snapshot: dict = {}
+        self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
+        self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
+        self.quiet_offset_s = 0.5e-3       # background work starts this long after a deadline
+
+    def _finish(self) -> None:
+        """The protocol ended the run (its stop condition): a normal end, not a stop request."""
+        self.finished = True
+        if not self.stop_reason and not self.faults:
+            self.stop_reason = "protocol finished"
+
+    # -- control from other threads / signal handlers (set flags only) --------------
+    def request_stop(self, reason: str) -> None:
+        if not self._stop:
+            self.stop_reason = reason
+            self._stop = True
+
+    def install_signal_handlers(self) -> dict:
+        """SIGINT and SIGTERM request a stop (the safe state in the next tick); returns the
+        handlers they replace, for :func:`restore_signal_handlers`."""
+        def handler(signum, frame):  # runs in the main thread between bytecodes
+            self.request_stop(signal.Signals(signum).name)
+
+        return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    # -- warm-up ------------------------------------------------------------------------
+    def warm(self) -> None:
+        """Exercise every stage before the first tick (numba compile / cache load), so the
+        first tick is as fast as the thousandth.
+
+        ``warm()`` hooks of the rig, its plant, the estimator and the controller are called;
+        then the estimator, controller and safety are run on deep copies (the compiled
+        kernels are shared, the copies' state is thrown away).  Objects that cannot be
+        copied are exercised in place and reset.  The rig is not stepped.
+        """
+        import copy
+
+        for obj in (self.rig, getattr(self.rig, "plant", None), self.estimator, self.controller):
+            w = getattr(obj, "warm", None) if obj is not None else None
+            if callable(w):
+                w()
+        s = new_sample()
+        s[S_VALID] = 1.0
+        s[S_STRAIN] = 0.05
+        s[S_T] = 0.0
+        s[S_AGE] = 0.0
+        s[S_V] = 0.0
+        s[S_I] = 0.0
+        try:
+            est, ctl, saf = copy.deepcopy((self.estimator, self.controller, self.safety))
+            in_place = False
+        except Exception:  # noqa: BLE001 - e.g. an object holding a compiled handle
+            est, ctl, saf = self.estimator, self.controller, self.safety
+            in_place = True
+        for k in range(3):
+            est.update(0.0, s, self.period)
+            ctl.update(0.03, 0.05, est.x, est.zone, self.period)
+            saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
+        record_row(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
+                *RECORD_SCALARS)
+        if in_place:
+            self.estimator.reset()
+            self.controller.reset()
+            self.safety.reset()
+        self._bind_compiled_tick()   # compiled (or loaded from the cache) now, run with n = 0
+        self.stats.summary()   # numpy percentile path warmed too
+
+    # -- the compiled tick (orca_ctrl.runtime.tick) -------------------------------------------
+    def _bind_compiled_tick(self) -> bool:
+        """Bind ``run_ticks`` to this loop's arrays where every stage has a compiled form: the
+        rig (``lockstep``, the sim rig over a WirePlant), the estimator and controller
+        (``compiled_stage``) and :class:`Safety`.  Else (an instrument rig, the pass-through
+        estimator, a test double) the tick runs stage by stage.  Returns whether it is bound."""
+        self._tick_entry = None
+        sf = self.safety
+        # the compiled tick feeds the controller the strain and has no open-loop phases
+        if self.y_slot != S_STRAIN or type(self.protocol).command is not Protocol.command:
+            return False
+        if (not self.compiled_tick or not isinstance(sf, Safety) or "check" in vars(sf)
+                or type(sf).check is not Safety.check):
+            return False
+        lock = getattr(self.rig, "lockstep", None)
+        view = getattr(self.rig, "truth_view", None)
+        e_stage = getattr(self.estimator, "compiled_stage", None)
+        c_stage = getattr(self.controller, "compiled_stage", None)
+        if not all(callable(f) for f in (lock, view, e_stage, c_stage)):
+            return False
+        rig_part, est_part, ctl_part, truth = lock(binding=True), e_stage(), c_stage(), view()
+        if rig_part is None or est_part is None or ctl_part is None or truth is None:
+            return False
+        io, rig_arrays, _room = rig_part
+        st = self.stats
+        args = ((self.sample, truth, self.ring.buf, st.lateness, st.stage, st.compute, self._chg),
+                (io, *rig_arrays), tuple(est_part), tuple(ctl_part), tuple(self.safety.compiled_stage(self.estimator)))
+        from sim_plant.physics.jit import compiled_entry
+
+        ls = self._ls.copy()
+        entry = compiled_entry(TK.run_ticks, 0, 0.0, 0, ls, self._refs, *args)
+        entry(0, 0.0, 0, ls, self._refs, *args)        # n = 0: loaded and exercised, no tick run
+        TK.segment_times(0, 0.0, 0.0, self.period, 0.0, self._ts)
+        self._tick_entry, self._tick_args = entry, args
+        return True
+
+    def _segment_length(self, noise_room: int, slots_left: int | None) -> int:
+        """Ticks for the next compiled call on the virtual clock: at most ``segment_ticks``, the
+        run's remaining slots and the rig's noise block, and never more than a lossless
+        consumer (the run log) can take before its queue would drop (it is drained first if full)."""
+        n = min(self.segment_ticks, noise_room)
+        if slots_left is not None:
+            n = min(n, slots_left)
+        ring = self.ring
+        for c in self.backpressure:
+            room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+            if room <= 0:
+                c.flush()
+                room = c.cursor.max_lag - 1 - (ring.written - c.cursor.pos)
+            n = min(n, max(room, 1))
+        return n
+
+    def _put_state(self, tick: int, start: float, deadline: float, prev: float, t0: float, t: float) -> None:
+        """The loop's state into the compiled tick's ``ls`` (TK.L_*)."""
+        ls, safety = self._ls, self.safety
+        ls[TK.L_TICK] = tick
+        ls[TK.L_START] = start
+        ls[TK.L_DEADLINE] = deadline
+        ls[TK.L_PREV] = prev
+        ls[TK.L_T0] = t0
+        ls[TK.L_U] = self.u
+        ls[TK.L_ARMED] = 1.0 if self.armed else 0.0
+        ls[TK.L_CODE] = safety.last_code
+        ls[TK.L_ZONE] = self._zone
+        ls[TK.L_CZONE] = self._czone
+        ls[TK.L_SAFETY_TICKS] = safety.checks
+        ls[TK.L_T_OFFSET] = self._T_inject
+        ls[TK.L_MAX_LATE] = self.stats.max_lateness
+        ls[TK.L_RING] = self.ring.written
+        ls[TK.L_T] = t
+
+    def _take_state(self, done: int, missed_streak: int) -> tuple[int, float, float, float]:
+        """Back from the compiled tick after ``done`` ticks: rig, ring, statistics, estimator
+        zone, loop state; then what Python does after a tick -- word and latch a fault and go
+        safe, emit zone changes (in the stage-by-stage tick's order), drain a lossless consumer
+        about to drop.  Returns (next tick, next deadline, last start, last t)."""
+        ls, safety, est, stats, ring = self._ls, self.safety, self.estimator, self.stats, self.ring
+        self.compiled_segments += 1
+        self.rig.lockstep_done(done)
+        tick = int(ls[TK.L_TICK])
+        stats.ticks = tick
+        ring.written = int(ls[TK.L_RING])
+        stats.max_lateness = float(ls[TK.L_MAX_LATE])
+        t = float(ls[TK.L_T])
+        self.t = t
+        self.u = float(ls[TK.L_U])
+        est.zone = int(ls[TK.L_ZONE])        # before the fault is worded: its stats() name the zone
+        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), self.sample, est.x,
+                                     float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
+        go_safe = bool(fault) and self.armed
+        n_chg = int(ls[TK.L_N_CHG])
+        k = self._emit_changes(0, n_chg, done - 1 if go_safe else done)
+        if go_safe:
+            self._go_safe(tick - 1, t, fault, safety.detail)
+            self._emit_changes(k, n_chg, done)
+        if self.clock.virtual:
+            self._drain_lossless()
+        self._zone = est.zone
+        self._czone = int(ls[TK.L_CZONE])
+        return tick, float(ls[TK.L_DEADLINE]), float(ls[TK.L_START]), t
+
+    def _zone_change(self, name: str, t: float, new: int, prev: int) -> None:
+        """The event for a change of the model or controller zone, where the kernel's rule
+        (``tick.is_zone_event``, run here as Python) makes it one."""
+        kind = TK.CHG_ZONE if name == "zone" else TK.CHG_CONTROLLER_ZONE
+        if _is_zone_event(kind, new, prev):
+            self.events.emit(name, t, **{name: int(new), "previous": int(prev)})
+
+    def _drain_lossless(self) -> None:
+        """Fast pace: a lossless consumer (the run log) whose queue is about to drop is drained
+        here, inline; in real time its own thread drains it and the ring drops and counts."""
+        ring = self.ring
+        for c in self.backpressure:
+            if ring.written - c.cursor.pos >= c.cursor.max_lag - 1:
+                c.flush()
+
+    def _emit_changes(self, k: int, n: int, before_j: int) -> int:
+        """Emit the segment's zone events k.. (up to n, listed by the kernel) of ticks before
+        ``before_j``; returns the index of the first one not emitted."""
+        chg, emit = self._chg, self.events.emit
+        while k < n and chg[k, TK.C_J] < before_j:
+            row = chg[k]
+            name = "zone" if row[TK.C_KIND] == TK.CHG_ZONE else "controller_zone"
+            emit(name, float(row[TK.C_T]), **{name: int(row[TK.C_NEW]), "previous": int(row[TK.C_PREV])})
+            k += 1
+        return k
+
+    def _find_ref_many(self):
+        """The protocol's vectorised ``ref_array`` where ``ref_fn`` is its ``ref`` and both come
+        from the same class (a subclass overriding only ``ref`` must not get its parent's
+        ``ref_array``); else None (``ref_fn`` is called tick by tick)."""
+        obj = getattr(self.ref_fn, "__self__", None)
+        if obj is None or getattr(self.ref_fn, "__name__", "") != "ref":
+            return None
+        for klass in type(obj).__mro__:
+            if "ref" in vars(klass):
+                return obj.ref_array if "ref_array" in vars(klass) else None
+        return None
+
+    def _last_row(self) -> np.ndarray | None:
+        """The record of the tick before (a view into the ring), or None before the first."""
+        ring = self.ring
+        return ring.buf[(ring.written - 1) % ring.capacity] if ring.written else None
+
+    def _segment_refs(self, n: int, start: float, deadline: float, t0: float) -> None:
+        """``self._refs[:n]``: the reference at each tick of the segment, as ref(t) gives it."""
+        refs = self._refs
+        if self.ref_override is not None:
+            refs[:n] = self.ref_override
+            return
+        ts = self._ts
+        TK.segment_times(n, start, deadline, self.period, t0, ts)
+        if self.feedback:            # one tick a call: the reference of the latest record
+            refs[0] = self.protocol.reference(ts[0], self._last_row())
+            return
+        many = self._ref_many
+        if many is not None and n > 1:
+            refs[:n] = many(ts[:n])
+        else:
+            ref_fn = self.ref_fn
+            for j in range(n):
+                refs[j] = ref_fn(ts[j])
+
+    # -- commands (applied at the top of a tick) -----------------------------------------
+    def _apply_commands(self, t: float) -> None:
+        while self.commands:
+            cmd = self.commands.popleft()
+            kind = cmd.get("kind")
+            if kind == "reference":
+                self.ref_override = float(cmd["value"])
+                self.events.emit("command_applied", t, command="reference", value=self.ref_override)
+            elif kind == "arm":
+                self.arm(t)
+            elif kind == "stop":
+                self.events.emit("command_applied", t, command="stop")
+                self.request_stop("stop command")
+
+    def arm(self, t: float) -> bool:
+        arm = getattr(self.rig, "arm", None)
+        if arm is None:
+            self.events.emit("command_rejected", t, command="arm", reason=f"rig {self.rig.kind!r} cannot be re-armed while running")
+            return False
+        if self.safety.active_fault() and self.safety.condition_present:
+            self.events.emit("command_rejected", t, command="arm", reason="fault condition still present")
+            return False
+        arm()
+        self.safety.clear()
+        self.controller.reset()
+        self.armed = True
+        self.events.emit("armed", t)
+        return True
+
+    # -- fault handling ------------------------------------------------------------------
+    def _go_safe(self, tick: int, t: float, code: int, detail: str) -> None:
+        self.rig.safe_state()
+        self.u = 0.0
+        first = self.armed
+        self.armed = False
+        name = FAULT_NAMES.get(code, str(code))
+        if first:
+            rec = {"fault": name, "t": t, "tick": tick, "detail": detail}
+            self.faults.append(rec)
+            if self.fault_tick is None:
+                self.fault_tick = tick
+                self.safe_tick = tick
+            if code == F_SIGNAL:
+                self.events.emit("stop_requested", t, reason=detail, tick=tick)
+                log.info("stop requested (%s) at t=%.3f s; output off", detail, t)
+            else:
+                self.events.emit("fault", t, fault=name, detail=detail, tick=tick)
+                log.error("fault %s at t=%.3f s: %s; output off", name, t, detail)
+            self.events.emit("safe_state", t, tick=tick)
+
+    def _injections(self, t: float) -> None:
+        for inj in self.injections:
+            if not inj.active and t >= inj.at_s:
+                inj.active = True
+                self.events.emit("inject", t, fault=inj.kind)
+                if inj.kind == "overtemp":
+                    self._T_inject = 1000.0
+                elif inj.kind == "deadline":
+                    self._deadline_inject = self.safety.cfg.missed_deadline_streak + 1
+                else:
+                    hook = getattr(self.rig, "inject", None)
+                    if hook is not None:
+                        hook(inj.kind)
+                    elif inj.kind == "rigfault":
+                        self._inject_rigfault = True
+                    else:
+                        self._inject_sample = inj.kind
+
+    _inject_rigfault = False
+    _inject_sample = ""
+
+    # -- the loop -------------------------------------------------------------------------
+    def run(self, duration_s: float) -> LoopResult:
+        """Run until ``duration_s`` of loop time has passed (0: until stopped)."""
+        period = self.period
+        clock = self.clock
+        now = clock.now
+        perf = time.perf_counter
+        rig, est, ctl, safety = self.rig, self.estimator, self.controller, self.safety
+        sample, ring, stats = self.sample, self.ring, self.stats
+        truth = self.truth
+        view = getattr(rig, "truth_view", None)
+        view = view() if view is not None else None
+        if view is not None:
+            truth = view             # the rig updates it on every read: no per-tick copy
+        copy_truth = self._has_truth and view is None
+        ring_buf = ring.buf
+        commands = self.commands
+        ring_cap = ring.capacity
+        backpressure = self.backpressure if self.clock.virtual else ()
+        cap = stats.capacity
+        lat_arr, comp_arr, stage_arr = stats.lateness, stats.compute, stats.stage
+        # The run lasts n_slots schedule slots; skipped slots count toward it.
+        n_slots = int(round(duration_s / period)) if duration_s > 0 else -1
+        slot = 0
+        events = self.events
+        has_injections = bool(self.injections)
+        last_overrun_log = -1e9
+        overruns_since_log = 0
+        missed_streak = 0
+        # Bound once: a method lookup costs about as much as a small stage's arithmetic.
+        sleep_until = clock.sleep_until
+        rig_read, rig_write, rig_advance = rig.read, rig.write, rig.advance
+        est_update, ctl_update, safety_check = est.update, ctl.update, safety.check
+        ref_fn = self.ref_fn
+        protocol, feedback, y_slot = self.protocol, self.feedback, self.y_slot
+        # record_row's entry point for the estimator's state vector (the dispatcher otherwise)
+        x_rec = est.x
+        record = record_row
+        if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
+            from sim_plant.physics.jit import compiled_entry
+
+            record = compiled_entry(record_row, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
+                                    *RECORD_SCALARS)
+
+        # the compiled tick, where every stage has one (bound by warm(); bound here if not warmed)
+        if self.compiled_tick and self._tick_entry is None:
+            self._bind_compiled_tick()
+        tick_entry, tick_args = self._tick_entry, self._tick_args
+        rig_lockstep = getattr(rig, "lockstep", None)
+        ls, refs = self._ls, self._refs
+        self._ref_many = self._find_ref_many()
+        # several ticks per call only on the plain virtual clock, whose next tick starts on its
+        # deadline by definition (what the kernel assumes); any other clock is asked every tick
+        segmented = type(clock) is VirtualClock
+        if self.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+        events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
+        wall0 = perf()      # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
+        t0 = now()
+        if not clock.virtual:
+            self.t0_perf = t0
+        deadline = t0
+        prev_start = t0 - period
+        tick = 0
+        try:
+            while not self._stop and not self.finished and slot != n_slots:
+                sleep_until(deadline)
+                start = now()
+                t0_perf = perf()
+                late = start - deadline
+                skip = skip_ahead(late, period)
+                if skip:
+                    # Missed deadline: skip ahead to the latest deadline not in the future.
+                    if n_slots > 0 and slot + skip >= n_slots:
+                        skip = n_slots - 1 - slot
+                    deadline += skip * period
+                    slot += skip
+                    stats.missed += 1
+                    stats.skipped += skip
+                    missed_streak += 1
+                    overruns_since_log += 1
+                    if start - last_overrun_log >= self.overrun_log_s:
+                        log.warning("loop overrun: tick %d started %.0f µs late (%d overruns since last report)",
+                                    tick, late * 1e6, overruns_since_log)
+                        last_overrun_log = start
+                        overruns_since_log = 0
+                else:
+                    missed_streak = 0
+                prev_old = prev_start
+                dt = start - prev_start           # the measured period, passed to every stage
+                prev_start = start
+                t = start - t0
+                self.t = t
+                if has_injections:
+                    self._injections(t)
+                if commands:
+                    self._apply_commands(t)
+                if tick_entry is not None and not has_injections and not self._stop:
+                    lk = rig_lockstep()
+                    if lk is not None:
+                        # the compiled tick: this tick, and on the virtual clock the next ones too
+                        n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
+                             if segmented and not feedback else 1)
+                        self._put_state(tick, start, deadline, prev_old, t0, t)
+                        self._segment_refs(n, start, deadline, t0)
+                        ring.claimed = ring.written + n
+                        done = tick_entry(n, late, missed_streak, ls, refs, *tick_args)
+                        if done > 1:
+                            missed_streak = 0
+                        tick, deadline, prev_start, t = self._take_state(done, missed_streak)
+                        slot += done
+                        if segmented:
+                            sleep_until(prev_start)       # the virtual clock at the last tick's start
+                        else:
+                            # one tick per call (real time): its compute includes the loop's own
+                            # Python around the kernel, as the stage-by-stage tick's does
+                            comp_arr[(tick - 1) % cap] = perf() - t0_perf
+                        if feedback and protocol.finished(self._last_row()):
+                            self._finish()
+                        continue
+
+                # read
+                fault = 0
+                detail = ""
+                try:
+                    if has_injections and self._inject_rigfault:
+                        raise RigFault("injected rig fault")
+                    rig_read(sample)
+                    if has_injections and self._inject_sample:
+                        if self._inject_sample == "nan":
+                            sample[S_STRAIN] = math.nan
+                        else:
+                            sample[S_AGE] = 1e9
+                except RigFault as e:
+                    fault = safety.rig_fault()
+                    detail = str(e)
+                t1_perf = perf()
+                # estimate
+                est_update(self.u, sample, dt)
+                x = est.x
+                t2_perf = perf()
+                # control
+                if self.ref_override is not None:
+                    ref = self.ref_override
+                elif feedback:
+                    ref = protocol.reference(t, self._last_row())
+                else:
+                    ref = ref_fn(t)
+                y = sample[y_slot]
+                z = est.zone
+                u = protocol.command(t, sample) if feedback else math.nan
+                if u != u:           # NaN: the controller decides (an open-loop phase gives u)
+                    u = ctl_update(ref, y, x, z, dt)
+                t3_perf = perf()
+                # safety
+                if not fault:
+                    fault = safety_check(t, sample, x, u, missed_streak, dt, est, self._T_inject)
+                    if fault:
+                        detail = safety.detail
+                if self._stop and self.armed:
+                    fault = F_SIGNAL
+                    detail = self.stop_reason
+                if fault and (self.armed or fault == F_SIGNAL):
+                    self._go_safe(tick, t, fault, detail)
+                if not self.armed:
+                    u = 0.0
+                t4_perf = perf()
+                # write and advance
+                try:
+                    rig_write(u)
+                    rig_advance(t, dt)
+                except RigFault as e:
+                    safety.rig_fault()
+                    self._go_safe(tick, t, safety.last_code, str(e))
+                    u = 0.0
+                self.u = u
+                t5_perf = perf()
+                # record (one preallocated row; consumers drain it from their threads)
+                if copy_truth:
+                    rig.truth(truth)
+                i = tick % cap
+                cz = ctl.controller_zone
+                if self.armed:
+                    code, armed = 0, 1.0
+                else:
+                    code, armed = safety.last_code, 0.0
+                (record if x is x_rec else record_row)(
+                    ring_buf, ring.written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y,
+                    u, z, cz, late, code, armed, t0_perf, t1_perf, t2_perf, t3_perf, t4_perf, t5_perf)
+                ring.written += 1
+                if backpressure:
+                    self._drain_lossless()
+                if z != self._zone:
+                    self._zone_change("zone", t, int(z), self._zone)
+                    self._zone = z
+                if cz != self._czone:
+                    self._zone_change("controller_zone", t, int(cz), self._czone)
+                    self._czone = cz
+                w6 = perf()
+                comp_arr[i] = w6 - t0_perf
+                stage_arr[i, 5] = w6 - t5_perf
+                stats.max_lateness = max(stats.max_lateness, late)
+                tick += 1
+                slot += 1
+                stats.ticks = tick
+                if self._deadline_inject > 0:
+                    self._deadline_inject -= 1
+                    clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
+                deadline += period
+                if feedback and protocol.finished(self._last_row()):
+                    self._finish()
+        finally:
+            self.wall_s = perf() - wall0
+            if self._stop and self.armed:
+                # the stop request arrived after the last tick began (between two ticks, or during
+                # a compiled segment): the safe state is taken, recorded and published here
+                self._go_safe(tick, self.t, F_SIGNAL, self.stop_reason)
+            # On exit by any path: output off.
+            try:
+                rig.safe_state()
+            finally:
+                if self.gc_freeze:
+                    gc.enable()
+                    gc.unfreeze()
+                if self._stop and self.fault_tick is None:
+                    self.safe_tick = tick
+                events.emit("stopped", self.t, reason=self.stop_reason or "duration reached", ticks=tick)
+        return self.result()
+
+    def result(self) -> LoopResult:
+        real = [f for f in self.faults if f["fault"] != FAULT_NAMES[F_SIGNAL]]
+        reached = self.fault_tick is not None
+        return LoopResult(
+            stats=self.stats.summary(),
+            faults=real,
+            safe_state={"reached": reached,
+                        "ticks_after_detection": (self.safe_tick - self.fault_tick) if reached else None},
+            stop_reason=self.stop_reason or ("fault" if real else "duration reached"),
+        )
+
+    def quiet_wait(self, at_least_s: float, stop: threading.Event) -> bool:
+        """For background threads: wait at least ``at_least_s``, waking just after a tick, when
+        the loop has finished its compute and sleeps: their GIL time then never meets a tick.
+        Returns stop.is_set() like Event.wait."""
+        t0 = self.t0_perf
+        if t0 is None:
+            return stop.wait(at_least_s)
+        p = self.period
+        now = time.perf_counter()
+        k = math.ceil((now + at_least_s - t0 - self.quiet_offset_s) / p)
+        return stop.wait(max(0.0, t0 + k * p + self.quiet_offset_s - now))
+
+    def status(self) -> dict:
+        """A snapshot for the status queryable (read from another thread: plain values only)."""
+        return {"t": self.t, "ticks": self.stats.ticks, "missed_deadlines": self.stats.missed,
+                "armed": self.armed, "faults": list(self.faults), "pace": self.pace,
+                "ref_override": self.ref_override, "stop_reason": self.stop_reason}
+
+

@@ -1,0 +1,226 @@
+"""The run folder (runtime.md "Run data").
+
+``runs/<timestamp>-<rig>/`` holds ``config.toml`` + ``config.json`` (resolved),
+``versions.json``, ``events.jsonl`` (one JSON object a line) and ``ticks.arrows``:
+the per-tick records as an Arrow IPC *stream*, one record batch per flush.  Each
+batch is serialised in memory and handed to the OS in a single write, so a SIGKILL
+loses at most the rows since the last flush (``flush_s`` <= 1 s); a stream without
+its end-of-stream marker is still read by pyarrow, pandas (via pyarrow) and polars
+(``pl.read_ipc_stream``).  :func:`read_ticks` also tolerates a torn last batch.
+
+The writer runs in its own thread and drains the loop's RecordRing; it sleeps
+between flushes so it barely touches the GIL.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import platform
+import sys
+import threading
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from orca_ctrl.runtime.records import COLUMNS, RecordRing
+
+log = logging.getLogger("orca_ctrl.runlog")
+
+TICKS_FILE = "ticks.arrows"
+EVENTS_FILE = "events.jsonl"
+
+_INT_COLS = {"tick", "zone", "controller_zone", "fault"}
+SCHEMA = pa.schema([(c, pa.int64() if c in _INT_COLS else pa.float64()) for c in COLUMNS],
+                   metadata={"orca.schema": "ticks.v1"})
+
+
+def versions() -> dict:
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for name, mod in (("numpy", "numpy"), ("numba", "numba"), ("pyarrow", "pyarrow"),
+                      ("pydantic", "pydantic"), ("zenoh", "zenoh")):
+        try:
+            from importlib.metadata import version
+
+            out[name] = version({"zenoh": "eclipse-zenoh"}.get(name, name))
+        except Exception:  # noqa: BLE001 - a missing package is recorded, not fatal
+            out[name] = None
+    try:
+        from importlib.metadata import version
+
+        out["orca-ctrl"] = version("orca-ctrl")
+    except Exception:  # noqa: BLE001
+        from orca_ctrl import __dict__ as _d
+
+        out["orca-ctrl"] = _d.get("__version__", "0.1.0+src")
+    return out
+
+
+def make_run_dir(parent: str | Path, rig_id: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path(parent) / f"{stamp}-{rig_id}"
+    p = base
+    n = 1
+    while p.exists():
+        p = Path(f"{base}-{n}")
+        n += 1
+    p.mkdir(parents=True)
+    return p
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+# one encoder for every event line: json.dumps(..., default=...) builds a new one per call,
+# which cost several times the encoding of a small event (a fast run writes thousands)
+_EVENT_ENCODER = json.JSONEncoder(default=_json_default)
+
+
+class RunLog:
+    """Writer thread for one run folder."""
+
+    def __init__(self, run_dir: Path, ring: RecordRing, events: deque, flush_s: float = 0.5,
+                 queue_size: int | None = None, waiter=None):
+        if not 0.0 < flush_s <= 1.0:
+            raise ValueError(f"flush_s = {flush_s}: allowed range (0, 1] s")
+        self.dir = Path(run_dir)
+        self.ring = ring
+        self.cursor = ring.consumer(queue_size)
+        self.events = events
+        self.flush_s = flush_s
+        # waiter(seconds, stop_event) -> stopped: the loop's quiet_wait keeps us between ticks
+        self._wait = waiter or (lambda s, ev: ev.wait(s))
+        self.rows_written = 0
+        self.batches = 0
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        # OSFile writes straight to the file descriptor (no user-space buffer): what
+        # write_batch returned from is in the kernel and survives a SIGKILL.
+        self._fh = pa.OSFile(str(self.dir / TICKS_FILE), "wb")
+        self._writer = pa.ipc.new_stream(self._fh, SCHEMA)
+        self._ev = open(self.dir / EVENTS_FILE, "a", encoding="utf-8")
+        self.closed = False
+
+    @property
+    def path(self) -> Path:
+        return self.dir / TICKS_FILE
+
+    def write_static(self, config_toml: str, config_json: str, extra_versions: dict | None = None) -> None:
+        (self.dir / "config.toml").write_text(config_toml, encoding="utf-8")
+        (self.dir / "config.json").write_text(config_json, encoding="utf-8")
+        v = versions()
+        if extra_versions:
+            v.update(extra_versions)
+        (self.dir / "versions.json").write_text(json.dumps(v, indent=2), encoding="utf-8")
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="orca-runlog", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        # flush_s minus a little so phase alignment never stretches the interval past flush_s
+        while not self._wait(max(self.flush_s - 0.01, 0.001), self._stop):
+            self.flush()
+        self.flush()
+
+    def flush(self) -> None:
+        """Append everything the loop produced since the last flush (batch + events)."""
+        with self._lock:
+            if self._writer is None:
+                return
+            rows = self.cursor.take()
+            if len(rows):
+                self._write_rows(rows)
+            self._drain_events()
+
+    def _write_rows(self, rows: np.ndarray) -> None:
+        arrays = []
+        for i, name in enumerate(COLUMNS):
+            col = rows[:, i]
+            if name in _INT_COLS:
+                arrays.append(pa.array(np.nan_to_num(col, nan=-1).astype(np.int64)))
+            else:
+                arrays.append(pa.array(col))
+        batch = pa.RecordBatch.from_arrays(arrays, schema=SCHEMA)
+        self._writer.write_batch(batch)
+        self.rows_written += len(rows)
+        self.batches += 1
+
+    def _drain_events(self) -> None:
+        wrote = False
+        encode = _EVENT_ENCODER.encode
+        while self.events:
+            ev = self.events.popleft()
+            self._ev.write(encode(ev) + "\n")
+            wrote = True
+        if wrote:
+            self._ev.flush()
+
+    def close(self, summary: dict | None = None) -> None:
+        if self.closed:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        else:
+            self.flush()
+        self.flush()
+        with self._lock:
+            self._writer.close()          # end-of-stream marker: a clean close is distinguishable
+            self._writer = None
+            self._fh.close()
+        self._ev.flush()
+        self._ev.close()
+        if summary is not None:
+            summary["log_rows"] = self.rows_written
+            summary["dropped_log"] = self.dropped
+            (self.dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default),
+                                                   encoding="utf-8")
+        self.closed = True
+
+    @property
+    def dropped(self) -> int:
+        return self.cursor.dropped
+
+
+def read_ticks(path: str | Path) -> pa.Table:
+    """Read a ticks file, also one cut short by a kill (a torn last batch is ignored)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / TICKS_FILE
+    batches = []
+    with pa.OSFile(str(p), "rb") as f:
+        reader = pa.ipc.open_stream(f)
+        schema = reader.schema
+        while True:
+            try:
+                batches.append(reader.read_next_batch())
+            except StopIteration:
+                break
+            except (pa.ArrowInvalid, OSError) as e:
+                log.warning("%s: ignoring a torn batch at the end (%s)", p, e)
+                break
+    return pa.Table.from_batches(batches, schema=schema)
+
+
+def read_events(path: str | Path) -> list[dict]:
+    p = Path(path)
+    if p.is_dir():
+        p = p / EVENTS_FILE
+    out = []
+    for line in p.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            break   # a torn last line after a kill
+    return out
