@@ -195,10 +195,12 @@ class LoopConfig(_Section):
     spin_us: float = Field(1000.0, ge=0.0, le=100000.0, description="sleep until this long before the deadline, then spin, µs")
     switch_interval_s: float = Field(0.0005, ge=1e-5, le=0.1, description="sys.setswitchinterval (GIL hand-over), s")
     cpu_affinity: list[int] | None = Field(None, description="CPU ids to pin the process to (optional, fails soft)")
-    sched_fifo: int | None = Field(None, ge=1, le=99, description="SCHED_FIFO priority (optional, fails soft)")
+    sched_fifo: int | None = Field(10, ge=0, le=99, description="SCHED_FIFO priority asked for at start in the "
+                                   "real-time pace (fails soft, the reason logged; docs/runtime.md); 0: not asked")
     nice: int | None = Field(None, ge=-20, le=19, description="process nice value, e.g. -10 (optional, fails soft; ignored under SCHED_FIFO)")
     gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
-    mlock: bool = Field(False, description="mlockall (optional, fails soft; about 240 MB with zenoh)")
+    mlock: bool = Field(True, description="mlockall at start in the real-time pace (fails soft, the reason logged; "
+                        "about 240 MB with zenoh); false: not asked")
     overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")
     compiled_tick: bool = Field(True, description="run each tick as one compiled kernel where the rig, estimator, "
                                 "controller and safety are all compiled (the sim rig with the EKF); false: stage by "

@@ -3,8 +3,8 @@ controller, safety, loop, run folder, telemetry -- and runs a protocol with them
 (:func:`run_protocol`), tearing everything down on every path (output off, telemetry
 closed, log closed, signal handlers restored).
 
-Order: niceties (SCHED_FIFO before zenoh so its threads inherit it) -> rig, estimator,
-controller -> warm-up -> run folder + writer thread -> zenoh -> rig.start -> loop.
+Order: rig, estimator, controller -> warm-up -> niceties (SCHED_FIFO before any thread of
+the run starts, so they inherit it) -> run folder + writer thread -> zenoh -> rig.start -> loop.
 """
 from __future__ import annotations
 
@@ -135,9 +135,8 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
     """Build everything from ``cfg``, run ``protocol`` (a Protocol, or a callable t -> reference), tear down;
     return the summary, with the protocol's metrics under ``metrics``, and the tick records.
 
-    Order: niceties (SCHED_FIFO before zenoh so its threads inherit it) -> rig, estimator,
-    controller -> warm-up -> run folder + writer thread -> zenoh -> rig.start -> loop.
-    Teardown on every path: output off, telemetry closed, log closed, signal handlers back.
+    Order: rig, estimator, controller -> warm-up -> niceties -> run folder + writer thread ->
+    zenoh -> rig.start -> loop.  Teardown on every path: output off, telemetry closed, log closed, signal handlers back.
     """
     from orca_ctrl.config import to_json, to_toml
 
@@ -146,7 +145,6 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
     log_events = events.subscribe() if cfg.logging.enabled else None
     tel_events = None
     notices: list[str] = []
-    niceties = apply_niceties(cfg.loop, events)
 
     protocol = as_protocol(protocol)
     if duration_s is None:
@@ -188,6 +186,8 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
     summary: dict = {}
     rows = None
     previous_handlers: dict = {}
+    # before any thread of the run starts (run log, zenoh, the rig's I/O): they inherit the policy
+    niceties, restore_niceties = apply_niceties(cfg.loop, events, cfg.loop.pace)
     try:
         if cfg.logging.enabled:
             run_dir = make_run_dir(log_dir or cfg.logging.dir, cfg.rig.id)
@@ -271,6 +271,7 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
         finally:
             for sig, h in previous_handlers.items():
                 signal.signal(sig, h)
+            restore_niceties()
             if tel is not None:
                 tel.close()
                 summary["published"] = tel.published
