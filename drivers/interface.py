@@ -50,7 +50,11 @@ IO_AGE = 4       # s, age of a reading (the delay line)
 IO_N_HIST = 5    # delay-line length, entries
 IO_STEPS = 6     # plant steps taken in the call
 IO_PERIOD = 7    # s, the loop period the plant is stepped to
-N_IO = 8
+# fault hooks (nonzero: on), so an injected fault runs on the compiled tick too
+IO_NAN = 8       # the strain reading is NaN
+IO_STALE = 9     # the reading is frozen at the last one (its age grows)
+IO_RIGFAULT = 10  # the rig cannot read: the tick's fault is a rig fault (``lockstep_fault`` words it)
+N_IO = 11
 
 
 def new_sample() -> np.ndarray:
@@ -107,5 +111,8 @@ class LockstepRig(Protocol):
     def lockstep(self, binding: bool = False) -> tuple[np.ndarray, tuple, int] | None: ...
 
     def lockstep_done(self, ticks: int) -> None: ...
+
+    def lockstep_fault(self) -> str:
+        """What an IO_RIGFAULT tick means, as the rig's read would raise it (RigFault text)."""
 
     def truth_view(self) -> np.ndarray | None: ...

@@ -21,10 +21,13 @@ from drivers.interface import (
     DRIVE_VOLTAGE,
     IO_AGE,
     IO_N_HIST,
+    IO_NAN,
     IO_NOISE_I,
     IO_ORIGIN,
     IO_PERIOD,
+    IO_RIGFAULT,
     IO_SAFE,
+    IO_STALE,
     IO_STEPS,
     IO_U,
     N_IO,
@@ -219,10 +222,13 @@ class SimRig:
             self._noise_i += 1
             return
         if self._rigfault:
-            raise RigFault("sim rig: injected fault")
+            raise RigFault(self.lockstep_fault())
         if self._stale:
-            out[:] = self._frozen
-            out[S_AGE] = (self.plant.t - self._t_origin) - self._frozen[S_T]
+            if self._fast:
+                stale_kernel(out, self._rs, self.plant.q, self._t_origin)
+            else:
+                out[:] = self._frozen
+                out[S_AGE] = (self.plant.t - self._t_origin) - self._frozen[S_T]
             return
         if self._fast:
             # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
@@ -280,7 +286,7 @@ class SimRig:
         hand it back with :meth:`lockstep_done`.  Ticks available: draws left in the noise
         block (a segment must not run past it).  ``binding``: only to bind the kernel (before
         ``start``): no noise is drawn, the state is not to be stepped."""
-        if self._advance_ep is None or self._read_ep is None or self._injected:
+        if self._advance_ep is None or self._read_ep is None:
             return None
         cls = type(self)
         if any(name in vars(self) for name in ("read", "write", "advance")) or not (
@@ -300,7 +306,13 @@ class SimRig:
         io[IO_N_HIST] = self._n_hist
         io[IO_STEPS] = 0.0
         io[IO_PERIOD] = self.period_s
+        io[IO_NAN] = 1.0 if self._nan else 0.0
+        io[IO_STALE] = 1.0 if self._stale else 0.0
+        io[IO_RIGFAULT] = 1.0 if self._rigfault else 0.0
         return io, (self._rs, *self._advance_args), max(_NOISE_BLOCK - self._noise_i, 0)
+
+    def lockstep_fault(self) -> str:
+        return "sim rig: injected fault"
 
     def lockstep_done(self, ticks: int) -> None:
         """Take back the state the compiled tick advanced over ``ticks`` ticks."""
@@ -425,6 +437,16 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     out[S_VALID] = 1.0
     for k in range(out.shape[0]):
         frozen[k] = out[k]
+
+
+@kernel
+def stale_kernel(out, rs, q, origin):  # pragma: no cover
+    """The stale hook: the last sample again, aged to the plant's time (the delay line, the
+    noise and the truth stand still)."""
+    frozen = rs[R_FROZEN:R_TRUTH]
+    for k in range(out.shape[0]):
+        out[k] = frozen[k]
+    out[S_AGE] = (q[_Q_T] - origin) - frozen[S_T]
 
 
 @kernel

@@ -11,7 +11,7 @@ from orca_ctrl.config import config_from_dict
 from orca_ctrl.runtime.service import make_controller, make_estimator
 from orca_ctrl.loop import run_service
 from orca_ctrl.runtime.clocks import VirtualClock
-from orca_ctrl.runtime.loop import ControlLoop
+from orca_ctrl.runtime.loop import INJECTABLE, ControlLoop, parse_injections
 from orca_ctrl.runtime.records import COL, COLUMNS, EventBus, RecordRing
 from orca_ctrl.protocols import SquareReference
 from orca_ctrl.runtime.runlog import read_events, read_ticks
@@ -33,7 +33,7 @@ def _cfg(**over):
     return config_from_dict(base)
 
 
-def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15):
+def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15, injections=None):
     rig = make_sim_rig(cfg)
     est, ctl = make_estimator(cfg), make_controller(cfg)
     safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
@@ -41,7 +41,7 @@ def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15):
     seen = events.subscribe()
     loop = ControlLoop(rig, est, ctl, safety, SquareReference(cycles=2).ref, pace="fast",
                        ring=RecordRing(ring), events=events, clock=clock, compiled_tick=compiled,
-                       segment_ticks=segment_ticks)
+                       segment_ticks=segment_ticks, injections=parse_injections(injections))
     loop.warm()
     rig.start()
     res = loop.run(seconds)
@@ -118,6 +118,25 @@ def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_t
     assert a["res"].safe_state == {"reached": True, "ticks_after_detection": 0}
     kinds = [e["kind"] for e in a["events"]]
     assert kinds.index("fault") < kinds.index("safe_state")
+
+
+@pytest.mark.parametrize("kind", INJECTABLE)
+def test_every_fault_injection_runs_on_the_compiled_tick_with_the_same_rows(kind):
+    """An injected fault (2.0 s into a segment of 200 ticks) on the default path: the compiled
+    tick keeps running through it and gives the stage-by-stage rows, events, fault wording,
+    safety, estimator and rig state exactly."""
+    cfg = _cfg()
+    a = _run(cfg, compiled=True, seconds=4.0, injections=[f"{kind}@2.0025"])
+    b = _run(cfg, compiled=False, seconds=4.0, injections=[f"{kind}@2.0025"])
+    assert b["loop"].compiled_segments == 0
+    assert a["loop"].compiled_segments > 20            # through the fault: not stage by stage
+    _assert_same(a, b)
+    f = a["res"].faults
+    assert len(f) == 1 and f[0]["t"] >= 2.0025
+    assert a["res"].safe_state["reached"] and a["res"].safe_state["ticks_after_detection"] == 0
+    k = f[0]["tick"]
+    assert a["rows"][k, COL["armed"]] == 0.0 and a["rows"][k - 1, COL["armed"]] == 1.0
+    assert [e["fault"] for e in a["events"] if e["kind"] == "inject"] == [kind]
 
 
 def test_the_stage_by_stage_tick_remains_for_anything_not_compiled():

@@ -78,6 +78,16 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
                                        "telemetry": {"enabled": True, "listen": f"tcp/127.0.0.1:{_free_port()}"},
                                        "logging": {"enabled": True, "dir": tmp}})
             rt = run_service(rt_cfg, duration_s=duration_s, install_signals=False)
+            # the service never asks for SCHED_FIFO in the fast pace (it would starve the host);
+            # the bench holds it for its fast runs where permitted, so the figures measure the
+            # code rather than the other processes on the host (given back in ``finally``)
+            fast_sched = "not asked"
+            if sched_fifo:
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(sched_fifo))
+                    fast_sched = "ok"
+                except (AttributeError, OSError) as e:
+                    fast_sched = f"{type(e).__name__}: {e}"
             fast_runs: dict[bool, list] = {True: [], False: []}
             for _ in range(fast_repeats):
                 # side by side, interleaved: the compiled tick and the stage-by-stage tick
@@ -101,6 +111,7 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
         "stage_us_p99": rt.get("stage_us_p99"),
         "switch_interval_s": rt_cfg.loop.switch_interval_s,
         "niceties": rt.get("niceties"),
+        "fast_sched_fifo": fast_sched,
         "estimator": (rt.get("estimator") or {}).get("kind"),
         "notices": rt.get("notices"),
         "fast_realtime_factor": fast.get("realtime_factor"),

@@ -48,7 +48,7 @@ from orca_ctrl.runtime.records import (
     RecordRing,
     record_row,
 )
-from orca_ctrl.safety import F_SIGNAL, FAULT_NAMES, Safety
+from orca_ctrl.safety import F_RIG, F_SIGNAL, FAULT_NAMES, Safety
 
 _is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
 
@@ -317,6 +317,16 @@ class ControlLoop:
             n = min(n, max(room, 1))
         return n
 
+    def _before_injection(self, n: int, start: float, deadline: float, t0: float) -> int:
+        """At most ``n`` ticks, none at or after the next pending injection's time (it fires
+        before the tick that reaches it, as in the stage-by-stage tick)."""
+        pending = [i.at_s for i in self.injections if not i.active]
+        if not pending:
+            return n
+        ts = self._ts
+        TK.segment_times(n, start, deadline, self.period, t0, ts)
+        return max(1, int(np.searchsorted(ts[:n], min(pending), side="left")))
+
     def _put_state(self, tick: int, start: float, deadline: float, prev: float, t0: float, t: float) -> None:
         """The loop's state into the compiled tick's ``ls`` (TK.L_*)."""
         ls, safety = self._ls, self.safety
@@ -352,13 +362,20 @@ class ControlLoop:
         self.t = t
         self.u = float(ls[TK.L_U])
         est.zone = int(ls[TK.L_ZONE])        # before the fault is worded: its stats() name the zone
-        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], int(ls[TK.L_FAULT]), self.sample, est.x,
+        code = int(ls[TK.L_FAULT])
+        rig_fault = code == F_RIG
+        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], 0 if rig_fault else code, self.sample, est.x,
                                      float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
+        detail = safety.detail
+        if rig_fault:
+            # the rig's read failed in the last tick: worded as its Python read raises it
+            fault = safety.rig_fault()
+            detail = self.rig.lockstep_fault()
         go_safe = bool(fault) and self.armed
         n_chg = int(ls[TK.L_N_CHG])
         k = self._emit_changes(0, n_chg, done - 1 if go_safe else done)
         if go_safe:
-            self._go_safe(tick - 1, t, fault, safety.detail)
+            self._go_safe(tick - 1, t, fault, detail)
             self._emit_changes(k, n_chg, done)
         if self.clock.virtual:
             self._drain_lossless()
@@ -598,12 +615,15 @@ class ControlLoop:
                     self._injections(t)
                 if commands:
                     self._apply_commands(t)
-                if tick_entry is not None and not has_injections and not self._stop:
+                if tick_entry is not None and not self._stop:
                     lk = rig_lockstep()
                     if lk is not None:
                         # the compiled tick: this tick, and on the virtual clock the next ones too
+                        # (up to the next injection, which fires between calls)
                         n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
-                             if segmented and not feedback else 1)
+                             if segmented and not feedback and not self._deadline_inject else 1)
+                        if n > 1 and has_injections:
+                            n = self._before_injection(n, start, deadline, t0)
                         self._put_state(tick, start, deadline, prev_old, t0, t)
                         self._segment_refs(n, start, deadline, t0)
                         ring.claimed = ring.written + n
@@ -618,6 +638,9 @@ class ControlLoop:
                             # one tick per call (real time): its compute includes the loop's own
                             # Python around the kernel, as the stage-by-stage tick's does
                             comp_arr[(tick - 1) % cap] = perf() - t0_perf
+                        if self._deadline_inject > 0:
+                            self._deadline_inject -= 1
+                            clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
                         if feedback and protocol.finished(self._last_row()):
                             self._finish()
                         continue

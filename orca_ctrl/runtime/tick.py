@@ -30,10 +30,13 @@ from numba.extending import intrinsic
 from drivers.interface import (
     IO_AGE,
     IO_N_HIST,
+    IO_NAN,
     IO_NOISE_I,
     IO_ORIGIN,
     IO_PERIOD,
+    IO_RIGFAULT,
     IO_SAFE,
+    IO_STALE,
     IO_STEPS,
     IO_U,
     S_STRAIN,
@@ -42,9 +45,9 @@ from orca_ctrl.controllers import CS_CZ, controller_update
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.runtime.records import record_row
-from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, check_kernel
+from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, F_RIG, check_kernel
 from sim_plant.physics.jit import inline_kernel, kernel
-from sim_plant.rig import advance_kernel, read_kernel
+from sim_plant.rig import advance_kernel, read_kernel, stale_kernel
 
 
 @intrinsic
@@ -184,9 +187,15 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         dt = start - prev
         prev = start
         t = start - t0
-        # read
-        read_kernel(sample, s, q, rs, noise_i, False, io[IO_AGE], n_hist)
-        noise_i += 1
+        # read (the rig's fault hooks as its Python read applies them: a rig fault reads nothing)
+        rigfault = io[IO_RIGFAULT] != 0.0
+        if rigfault:
+            pass
+        elif io[IO_STALE] != 0.0:
+            stale_kernel(sample, rs, q, io[IO_ORIGIN])
+        else:
+            read_kernel(sample, s, q, rs, noise_i, io[IO_NAN] != 0.0, io[IO_AGE], n_hist)
+            noise_i += 1
         w1 = monotonic_s()
         # estimate
         zone = ekf_update(u_prev, dt, sample, W, S, p, c, k, zs, zp)
@@ -198,10 +207,13 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         u_cmd = u
         w3 = monotonic_s()
         # safety (Safety.check: the kernel, then the divergence flag every few ticks)
-        safety_ticks += 1
-        fault = check_kernel(sample, x, u, missed, dt, t_offset, lim, st)
-        if fault == 0 and safety_ticks % DIVERGENCE_POLL_TICKS == 0 and k[K_DIVERGED] != 0.0:
-            fault = F_DIVERGED
+        if rigfault:
+            fault = F_RIG              # no reading to check (the Python tick skips the checks too)
+        else:
+            safety_ticks += 1
+            fault = check_kernel(sample, x, u, missed, dt, t_offset, lim, st)
+            if fault == 0 and safety_ticks % DIVERGENCE_POLL_TICKS == 0 and k[K_DIVERGED] != 0.0:
+                fault = F_DIVERGED
         if fault != 0:
             code = fault
             if armed != 0.0:
