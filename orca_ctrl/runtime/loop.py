@@ -50,6 +50,10 @@ from orca_ctrl.runtime.records import (
 )
 from orca_ctrl.safety import F_RIG, F_SIGNAL, FAULT_NAMES, Safety
 
+# faults the loop itself detects (outside the safety checks' codes)
+F_LOG_WRITE = 100
+LOOP_FAULT_NAMES = {F_LOG_WRITE: "log_write_failed"}
+
 _is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
 
 log = logging.getLogger("orca_ctrl.runtime.loop")
@@ -202,6 +206,14 @@ class ControlLoop:
         self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
         self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
         self.quiet_offset_s = 0.5e-3       # background work starts this long after a deadline
+
+    def request_fault(self, code: int, detail: str) -> None:
+        """From any thread (the run log's): a fault outside the tick's checks -- the loop takes
+        the safe state before its next tick and ends the run (flags only here)."""
+        if self._ext_fault is None:
+            self._ext_fault = (code, detail)
+
+    _ext_fault: tuple[int, str] | None = None
 
     def _finish(self) -> None:
         """The protocol ended the run (its stop condition): a normal end, not a stop request."""
@@ -480,7 +492,7 @@ class ControlLoop:
         self.u = 0.0
         first = self.armed
         self.armed = False
-        name = FAULT_NAMES.get(code, str(code))
+        name = FAULT_NAMES.get(code) or LOOP_FAULT_NAMES.get(code, str(code))
         if first:
             rec = {"fault": name, "t": t, "tick": tick, "detail": detail}
             self.faults.append(rec)
@@ -610,6 +622,12 @@ class ControlLoop:
                 dt = start - prev_start           # the measured period, passed to every stage
                 prev_start = start
                 t = start - t0
+                if self._ext_fault is not None:
+                    # a run that cannot record is a fault: output off before this tick, and the end
+                    code, detail = self._ext_fault
+                    self._go_safe(tick, self.t, code, detail)
+                    self.finished = True
+                    break
                 self.t = t
                 if has_injections:
                     self._injections(t)

@@ -110,6 +110,11 @@ class RunLog:
         self._writer = pa.ipc.new_stream(self._fh, SCHEMA)
         self._ev = open(self.dir / EVENTS_FILE, "a", encoding="utf-8")
         self.closed = False
+        # a write that failed (disk full, quota, file size limit): nothing more is written, and
+        # ``on_failure(detail)`` tells the loop, which takes the safe state -- a run that cannot
+        # record is a fault; the rows of the batches written before stay readable
+        self.failed: str | None = None
+        self.on_failure = None
 
     @property
     def path(self) -> Path:
@@ -136,12 +141,22 @@ class RunLog:
     def flush(self) -> None:
         """Append everything the loop produced since the last flush (batch + events)."""
         with self._lock:
-            if self._writer is None:
+            if self._writer is None or self.failed is not None:
                 return
-            rows = self.cursor.take()
-            if len(rows):
-                self._write_rows(rows)
-            self._drain_events()
+            try:
+                rows = self.cursor.take()
+                if len(rows):
+                    self._write_rows(rows)
+                self._drain_events()
+            except Exception as e:  # noqa: BLE001 - OSError, pyarrow's IOError: whatever stops the write
+                self._fail(e)
+
+    def _fail(self, e: BaseException) -> None:
+        self.failed = f"{type(e).__name__}: {e}"
+        log.error("run log %s: cannot record (%s); %d rows recorded before", self.dir, self.failed,
+                  self.rows_written)
+        if self.on_failure is not None:
+            self.on_failure(self.failed)
 
     def _write_rows(self, rows: np.ndarray) -> None:
         arrays = []
@@ -176,16 +191,24 @@ class RunLog:
             self.flush()
         self.flush()
         with self._lock:
-            self._writer.close()          # end-of-stream marker: a clean close is distinguishable
+            for step in (self._writer.close, self._fh.close, self._ev.flush, self._ev.close):
+                # the end-of-stream marker tells a clean close apart; after a failed write each
+                # step may fail too: the close goes on (what was written stays readable)
+                try:
+                    step()
+                except Exception as e:  # noqa: BLE001
+                    if self.failed is None:
+                        self._fail(e)
             self._writer = None
-            self._fh.close()
-        self._ev.flush()
-        self._ev.close()
         if summary is not None:
             summary["log_rows"] = self.rows_written
             summary["dropped_log"] = self.dropped
-            (self.dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default),
-                                                   encoding="utf-8")
+            summary["log_failed"] = self.failed
+            try:
+                (self.dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default),
+                                                       encoding="utf-8")
+            except OSError as e:
+                log.error("run log %s: summary.json not written (%s: %s)", self.dir, type(e).__name__, e)
         self.closed = True
 
     @property

@@ -20,7 +20,7 @@ import numpy as np
 
 from orca_ctrl.config import OrcaConfig
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
-from orca_ctrl.runtime.loop import ControlLoop, parse_injections
+from orca_ctrl.runtime.loop import F_LOG_WRITE, ControlLoop, parse_injections
 from orca_ctrl.runtime.protocol import Protocol, as_protocol
 from orca_ctrl.runtime.realtime import apply_niceties
 from orca_ctrl.runtime.records import EventBus, RecordRing
@@ -194,6 +194,7 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             runlog = RunLog(run_dir, ring, log_events, flush_s=cfg.logging.flush_s, queue_size=cfg.logging.queue_size,
                             waiter=loop.quiet_wait)
             runlog.write_static(to_toml(cfg), cfg_json, {"niceties": niceties})
+            runlog.on_failure = lambda detail: loop.request_fault(F_LOG_WRITE, f"run log: cannot record ({detail})")
             runlog.start()
             loop.backpressure.append(runlog)
             log_path = str(run_dir.resolve())
