@@ -48,7 +48,7 @@ from orca_ctrl.runtime.records import (
     RecordRing,
     record_row,
 )
-from orca_ctrl.safety import F_RIG, F_SIGNAL, FAULT_NAMES, Safety
+from orca_ctrl.safety import F_INVALID, F_RIG, F_SIGNAL, F_STALE, FAULT_NAMES, Safety
 
 # faults the loop itself detects (outside the safety checks' codes)
 F_LOG_WRITE = 100
@@ -214,6 +214,7 @@ class ControlLoop:
             self._ext_fault = (code, detail)
 
     _ext_fault: tuple[int, str] | None = None
+    _health0: dict = {}          # the rig's counters when the run started or was last armed
 
     def _finish(self) -> None:
         """The protocol ended the run (its stop condition): a normal end, not a stop request."""
@@ -480,6 +481,7 @@ class ControlLoop:
             self.events.emit("command_rejected", t, command="arm", reason="fault condition still present")
             return False
         arm()
+        self._health0 = self._rig_counters()
         self.safety.clear()
         self.controller.reset()
         self.armed = True
@@ -487,11 +489,46 @@ class ControlLoop:
         return True
 
     # -- fault handling ------------------------------------------------------------------
+    def _rig_counters(self) -> dict:
+        try:
+            return {k: v for k, v in self.rig.health().items() if isinstance(v, int)}
+        except Exception:  # noqa: BLE001 - a rig without a working health() has no counters
+            return {}
+
+    def _real_cause(self, code: int, detail: str) -> tuple[int, str]:
+        """The fault as what caused it: a reading the rig marked invalid because an instrument
+        failed (a supply timeout, a garbled reply, a lost load cell -- the ``fault`` its health
+        reports) is a rig fault naming that failure; one marked invalid because it is old (a
+        frozen load cell) is stale.  Called once, when the fault is first taken."""
+        if code not in (F_INVALID, F_STALE):
+            return code, detail
+        try:
+            h = self.rig.health()
+        except Exception:  # noqa: BLE001 - the safe state must not wait on a broken health()
+            h = {}
+        for part in (h, h.get("supply"), h.get("load_cell")):
+            cause = part.get("fault") if isinstance(part, dict) else None
+            if cause:
+                return F_RIG, f"{self.rig.kind} rig: {cause} (the reading: {detail})"
+        age, stale_s = float(self.sample[S_AGE]), float(self.safety.cfg.stale_s)
+        if code == F_INVALID and age > stale_s:
+            return F_STALE, (f"sample age {age:.3f} s > stale_s {stale_s} s: the reading is frozen "
+                             f"(the rig marked it invalid: {detail})")
+        base = self._health0
+        for key, what in (("stale_supply", "the supply's readback stopped (no reply from the instrument)"),
+                          ("stale_load_cell", "the load cell's samples stopped")):
+            n = h.get(key)
+            if isinstance(n, int) and n > base.get(key, 0):
+                return F_STALE, f"{self.rig.kind} rig: {what}; {n - base.get(key, 0)} stale reads (the reading: {detail})"
+        return code, detail
+
     def _go_safe(self, tick: int, t: float, code: int, detail: str) -> None:
         self.rig.safe_state()
         self.u = 0.0
         first = self.armed
         self.armed = False
+        if first:
+            code, detail = self._real_cause(code, detail)
         name = FAULT_NAMES.get(code) or LOOP_FAULT_NAMES.get(code, str(code))
         if first:
             rec = {"fault": name, "t": t, "tick": tick, "detail": detail}
@@ -586,6 +623,7 @@ class ControlLoop:
             gc.collect()
             gc.freeze()
             gc.disable()
+        self._health0 = self._rig_counters()
         events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
         wall0 = perf()      # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
         t0 = now()
