@@ -731,7 +731,7 @@ class ControlLoop:
                 y = sample[y_slot]
                 z = est.zone
                 u = protocol.command(t, sample) if feedback else math.nan
-                if u != u:           # NaN: the controller decides (an open-loop phase gives u)
+                if math.isnan(u):    # the controller decides (an open-loop phase gives u)
                     u = ctl_update(ref, y, x, z, dt)
                 t3_perf = perf()
                 # safety
