@@ -25,8 +25,10 @@ CHILD = textwrap.dedent("""
     t0 = time.monotonic()
     # the force ramps at 0.05 N/s: the grasp (constant current until 1 N) lasts 20 s
     cell = VirtualLoadCell(lambda: 0.05 * (time.monotonic() - t0), rate_hz=1000)
-    cfg = OrcaConfig(rig={"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 0.3},
-                     safety={"stale_s": 0.1})
+    # generous staleness: the virtual supply runs in the test's process, which a loaded host
+    # may stall for a while (the signal, not a stale reading, is under test here)
+    cfg = OrcaConfig(rig={"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 2.0},
+                     safety={"stale_s": 1.0, "stale_ticks": 100})
     r = gripper_grasp("plain", "p", "hardware", cfg=cfg, daq=cell, logging=True, log_dir=log_dir,
                       install_signals=True)
     print(json.dumps({k: r[k] for k in ("faults", "stop_reason", "safe_state", "log_path", "ticks")}))
@@ -61,7 +63,7 @@ def test_a_signal_during_a_hardware_grasp_leaves_output_off_lock_released_log_cl
         assert after.index("OP1 0") < after.index("IFUNLOCK")
         assert inst.lock_owner is None
     res = json.loads(out.strip().splitlines()[-1])
-    assert res["stop_reason"] == sig.name and res["faults"] == []
+    assert res["faults"] == [] and res["stop_reason"] == sig.name, res
     run = tmp_path / res["log_path"].rsplit("/", 1)[-1]
     summary = json.loads((run / "summary.json").read_text())     # the log was closed with its summary
     assert summary["stop_reason"] == sig.name
