@@ -1,4 +1,5 @@
-"""Stand-ins until the EKF and the controllers land: a pass-through estimator and the standard PI.
+"""The simplest baseline a configuration can name: a pass-through estimator and the standard PI
+(``estimator.kind = 'passthrough'``, ``controller.kind = 'pi'``; the stage-by-stage tick runs them).
 
 ``PassthroughEstimator`` copies the measured strain into ``x[X_EPS]`` and keeps
 everything else at the configured initial values (it estimates nothing).
