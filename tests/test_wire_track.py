@@ -186,3 +186,26 @@ def test_cli_json_contract_exit_codes_and_plot(tmp_path):
     assert "h" in r.output and "[1.0, 200.0]" in r.output
     r = CliRunner().invoke(app, ["scene", "wire-track", "--controller", "pid", "--json"])
     assert r.exit_code == 2 and "controller" in r.output
+
+
+def test_the_scene_and_orca_ctrl_run_are_one_path():
+    """``scene wire-track`` and ``run --scene wire-track`` on the default configuration run the
+    same protocol through the same service: the same metrics, bit for bit, but for the last
+    cycle's energy (the scene records one closing tick for it, the run ends with the protocol)."""
+    from orca_ctrl.config import load_config
+    from orca_ctrl.loop import run_service
+    from orca_ctrl.protocols import make_protocol
+
+    scene = run_wire_track({}).metrics
+    cfg = load_config(None, {"loop": {"pace": "fast"}, "telemetry": {"enabled": False},
+                             "logging": {"enabled": False}})
+    run = run_service(cfg, protocol=make_protocol("wire-track"), install_signals=False)
+    assert run["ticks"] == 12000 and run["scene"] == "wire-track"
+    got = run["metrics"]
+    for a, b in zip(scene["cycles"], got["cycles"], strict=True):
+        assert a["heating"] == b["heating"] and a["cooling"] == b["cooling"]
+        assert (a["T1_max_C"], a["T2_max_C"]) == (b["T1_max_C"], b["T2_max_C"])
+    assert [c["energy_J"] for c in scene["cycles"][:-1]] == [c["energy_J"] for c in got["cycles"][:-1]]
+    assert scene["cycles"][-1]["energy_J"] > got["cycles"][-1]["energy_J"]   # one more step of the last
+    assert {k: v for k, v in scene["estimator"].items() if k != "stats"} == \
+        {k: v for k, v in got["estimator"].items() if k != "stats"}
