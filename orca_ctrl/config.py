@@ -68,6 +68,8 @@ class PlantConfig(_Section):
                                "period if shorter")
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial uniform temperature, °C")
     noise_strain_std: float = Field(5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction")
+    noise_V_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's voltage readback (std), V")
+    noise_I_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's current readback (std), A")
     delay_ticks: int = Field(0, ge=0, le=1000, description="measurement delay, ticks")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="noise seed, integer")
     mismatch: MismatchConfig = Field(default_factory=MismatchConfig)
@@ -117,6 +119,8 @@ class ControllerConfig(_Section):
     V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
     I_max: float = Field(7.0, gt=0.0, le=20.0, description="output saturation (current drive), A (7 A: about "
                          "what V_sat = 2 V drives through the wire and leads)")
+    u_min: float = Field(0.0, ge=0.0, le=60.0, description="lowest output while armed (0: heating only; above 0 keeps "
+                         "a probe current for self-sensing), V (or A in current drive)")
     I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (in current drive "
                            "converted to A by the nominal resistance, as the gains are)")
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")
@@ -224,10 +228,12 @@ class LoopConfig(_Section):
     spin_us: float = Field(1000.0, ge=0.0, le=100000.0, description="sleep until this long before the deadline, then spin, µs")
     switch_interval_s: float = Field(0.0005, ge=1e-5, le=0.1, description="sys.setswitchinterval (GIL hand-over), s")
     cpu_affinity: list[int] | None = Field(None, description="CPU ids to pin the process to (optional, fails soft)")
-    sched_fifo: int | None = Field(None, ge=1, le=99, description="SCHED_FIFO priority (optional, fails soft)")
+    sched_fifo: int | None = Field(10, ge=0, le=99, description="SCHED_FIFO priority asked for at start in the "
+                                   "real-time pace (fails soft, the reason logged; docs/runtime.md); 0: not asked")
     nice: int | None = Field(None, ge=-20, le=19, description="process nice value, e.g. -10 (optional, fails soft; ignored under SCHED_FIFO)")
     gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
-    mlock: bool = Field(False, description="mlockall (optional, fails soft; about 240 MB with zenoh)")
+    mlock: bool = Field(True, description="mlockall at start in the real-time pace (fails soft, the reason logged; "
+                        "about 240 MB with zenoh); false: not asked")
     overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")
     compiled_tick: bool = Field(True, description="run each tick as one compiled kernel where the rig, estimator, "
                                 "controller and safety are all compiled (the sim rig with the EKF); false: stage by "

@@ -1,80 +1,50 @@
-"""Reference protocols for ``run``: a tiny object with ``ref(t)`` and a duration.
+"""The protocols ``orca-ctrl run --scene NAME`` runs, by name.
 
-The default is the wire-track square strain reference of scenes.md: period 20 s,
-2 s at the low value (contracted, heated) then 18 s at the high value, 3 cycles
-(60 s), starting from the cold wire at about 5.5 % strain.
+``wire-track`` (the default) and ``estimator-test`` are the wire-track scene's protocol
+(``orca_ctrl.scenes.wire_track``: square strain reference, its metrics); ``gripper-grasp``
+the Orca gripper's grasp (``orca_ctrl.scenes.gripper_grasp``: its plant on sim and hil, the
+10 Hz P loop); ``hold`` a constant reference (``orca_ctrl.runtime.protocol`` holds the plain time-only references).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from orca_ctrl.runtime.protocol import ConstantReference, Protocol, SquareReference
 
-import numpy as np
+__all__ = ["SCENES", "ConstantReference", "SquareReference", "make_protocol"]
 
+def _wire_track(**options):
+    from orca_ctrl.scenes.wire_track import WireTrackProtocol, validate_params
 
-@dataclass(frozen=True)
-class SquareReference:
-    """Square strain reference (plain fractions, seconds)."""
-
-    low: float = 0.01
-    high: float = 0.03
-    period_s: float = 20.0
-    activation_s: float = 2.0
-    cycles: int = 3
-    delay_s: float = 0.0
-    hold_after: str = "high"
-
-    def __post_init__(self) -> None:
-        if not (0.0 <= self.low < self.high <= 0.1):
-            raise ValueError(f"need 0 <= low < high <= 0.1 (strain), got low={self.low}, high={self.high}")
-        if not (0.0 < self.activation_s < self.period_s):
-            raise ValueError(f"activation_s = {self.activation_s} must be in (0, period_s = {self.period_s})")
-        if self.cycles < 1:
-            raise ValueError(f"cycles = {self.cycles} must be >= 1")
-        if self.delay_s < 0.0:
-            raise ValueError(f"delay_s = {self.delay_s} must be >= 0")
-
-    @property
-    def duration_s(self) -> float:
-        return self.delay_s + self.cycles * self.period_s
-
-    def ref(self, t: float) -> float:
-        """Reference strain at time t (s); before the delay and after the last cycle: high."""
-        tc = t - self.delay_s
-        if tc < 0.0 or tc >= self.cycles * self.period_s:
-            return self.high
-        return self.low if math.fmod(tc, self.period_s) < self.activation_s else self.high
-
-    def ref_array(self, t: np.ndarray) -> np.ndarray:
-        """``ref`` at each of the times ``t`` (the same IEEE operations, element-wise)."""
-        tc = t - self.delay_s
-        low = np.fmod(tc, self.period_s) < self.activation_s
-        out = np.where(low, self.low, self.high)
-        out[(tc < 0.0) | (tc >= self.cycles * self.period_s)] = self.high
-        return out
+    return WireTrackProtocol(validate_params(options))
 
 
-@dataclass(frozen=True)
-class ConstantReference:
-    value: float = 0.03
-    duration_s: float = 60.0
+def _estimator_test():
+    from orca_ctrl.scenes.wire_track import (
+        ESTIMATOR_TEST,
+        WireTrackProtocol,
+        validate_params,
+    )
 
-    def ref(self, t: float) -> float:
-        return self.value
+    return WireTrackProtocol(validate_params(ESTIMATOR_TEST), estimator_test=True)
 
-    def ref_array(self, t: np.ndarray) -> np.ndarray:
-        return np.full(len(t), self.value)
+
+def _gripper_grasp():
+    from orca_ctrl.scenes.gripper_grasp import GripperGraspProtocol
+
+    return GripperGraspProtocol()
 
 
 SCENES = {
-    "wire-track": lambda: SquareReference(),
-    "wire-track-small": lambda: SquareReference(low=0.01, high=0.012),
+    "wire-track": _wire_track,
+    "wire-track-small": lambda: _wire_track(low=1.0, high=1.2),
+    "estimator-test": _estimator_test,
     "hold": lambda: ConstantReference(),
+    "gripper-grasp": _gripper_grasp,
 }
 
 
-def make_protocol(name: str):
+def make_protocol(name: str) -> Protocol:
     try:
-        return SCENES[name]()
+        factory = SCENES[name]
     except KeyError:
         raise ValueError(f"scene = {name!r}: allowed one of: {', '.join(sorted(SCENES))}") from None
+    return factory()

@@ -1,4 +1,4 @@
-"""The compiled tick (orca_ctrl.tick_kernel) against the stage-by-stage Python tick: the
+"""The compiled tick (orca_ctrl.runtime.tick) against the stage-by-stage Python tick: the
 same rows bit for bit (timings aside), the same events in the same order, the same faults,
 estimator, controller, safety and rig state -- in segments on the virtual clock, one tick
 per call on a clock with late and missed ticks, and through a fault and the safe state."""
@@ -8,12 +8,15 @@ import numpy as np
 import pytest
 
 from orca_ctrl.config import config_from_dict
-from orca_ctrl.factory import make_controller, make_estimator
-from orca_ctrl.loop import COL, COLUMNS, ControlLoop, EventBus, RecordRing, VirtualClock, run_service
+from orca_ctrl.runtime.service import make_controller, make_estimator
+from orca_ctrl.loop import run_service
+from orca_ctrl.runtime.clocks import VirtualClock
+from orca_ctrl.runtime.loop import INJECTABLE, ControlLoop, parse_injections
+from orca_ctrl.runtime.records import COL, COLUMNS, EventBus, RecordRing
 from orca_ctrl.protocols import SquareReference
-from orca_ctrl.runlog import read_events, read_ticks
+from orca_ctrl.runtime.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
-from orca_ctrl.tick_kernel import clock_now
+from orca_ctrl.runtime.tick import clock_now
 from clocks import ScriptedClock as JitterClock   # late ticks: one compiled tick per call
 from sim_plant.rig import make_sim_rig
 
@@ -30,7 +33,7 @@ def _cfg(**over):
     return config_from_dict(base)
 
 
-def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15):
+def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15, injections=None):
     rig = make_sim_rig(cfg)
     est, ctl = make_estimator(cfg), make_controller(cfg)
     safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
@@ -38,7 +41,7 @@ def _run(cfg, compiled, seconds, clock=None, segment_ticks=200, ring=1 << 15):
     seen = events.subscribe()
     loop = ControlLoop(rig, est, ctl, safety, SquareReference(cycles=2).ref, pace="fast",
                        ring=RecordRing(ring), events=events, clock=clock, compiled_tick=compiled,
-                       segment_ticks=segment_ticks)
+                       segment_ticks=segment_ticks, injections=parse_injections(injections))
     loop.warm()
     rig.start()
     res = loop.run(seconds)
@@ -117,9 +120,28 @@ def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_t
     assert kinds.index("fault") < kinds.index("safe_state")
 
 
+@pytest.mark.parametrize("kind", INJECTABLE)
+def test_every_fault_injection_runs_on_the_compiled_tick_with_the_same_rows(kind):
+    """An injected fault (2.0 s into a segment of 200 ticks) on the default path: the compiled
+    tick keeps running through it and gives the stage-by-stage rows, events, fault wording,
+    safety, estimator and rig state exactly."""
+    cfg = _cfg()
+    a = _run(cfg, compiled=True, seconds=4.0, injections=[f"{kind}@2.0025"])
+    b = _run(cfg, compiled=False, seconds=4.0, injections=[f"{kind}@2.0025"])
+    assert b["loop"].compiled_segments == 0
+    assert a["loop"].compiled_segments > 20            # through the fault: not stage by stage
+    _assert_same(a, b)
+    f = a["res"].faults
+    assert len(f) == 1 and f[0]["t"] >= 2.0025
+    assert a["res"].safe_state["reached"] and a["res"].safe_state["ticks_after_detection"] == 0
+    k = f[0]["tick"]
+    assert a["rows"][k, COL["armed"]] == 0.0 and a["rows"][k - 1, COL["armed"]] == 1.0
+    assert [e["fault"] for e in a["events"] if e["kind"] == "inject"] == [kind]
+
+
 def test_the_stage_by_stage_tick_remains_for_anything_not_compiled():
     cfg = _cfg(estimator={"kind": "passthrough"}, controller={"kind": "pi"})
-    from orca_ctrl import factory
+    from orca_ctrl.runtime import service as factory
 
     rig = make_sim_rig(cfg)
     loop = ControlLoop(rig, factory.make_estimator(cfg, []), factory.make_controller(cfg, []),
