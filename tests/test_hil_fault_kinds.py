@@ -8,7 +8,8 @@ import pytest
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.factory import make_controller, make_estimator, u_limit
 from orca_ctrl.hil import build_hil_rig
-from orca_ctrl.loop import ControlLoop, Injection, RecordRing
+from orca_ctrl.runtime.loop import ControlLoop, Injection
+from orca_ctrl.runtime.records import RecordRing
 from orca_ctrl.protocols import make_protocol
 from orca_ctrl.safety import Safety
 
