@@ -1,29 +1,31 @@
 """The reduced model of the Orca gripper (rig.md, scenes.md gripper-grasp).
 
 Owns: the device description (``GripperDevice``, validated, with the calibrated
-defaults), the plant (``GripperPlant``: the NiTiCu6 wire in its silicone body with
-the jaws blocked by the fixtures, current drive, leads in series), the load-cell
-channel model (5 Hz RC low-pass), the calibrated constant current (bisection),
-the source's protocol with its 10 Hz P force loop, and the device's maximum force.
+defaults), the plant (``GripperPlant``: the NiTiCu6 wire in its silicone body, free
+stroke then one-sided contact with the fixtures, current drive, leads in series), the
+load-cell channel (5 Hz RC low-pass, NI-9223 quantisation), each device's constant
+current (the 1 N in 6 s search), the source's protocol with its 10 Hz P force loop,
+the release criterion and its threshold sensitivity, and the device's maximum force.
 
 Reduced model (docs/gripper.md):
-- the wire: the SMA model of ``physics/sma.py`` (same NiTiCu6 parameters; the
-  +20 % ageing of the jig has no published effect on them, so none is applied);
-- the body and fixtures: one linear spring in strain seen by the wire,
-  ``sigma = sigma_pre + K_s (eps_pre - eps)``; the cold wire is fully twinned
-  martensite at ``sigma_pre`` (its strain ``eps_pre`` is the two-way shape);
-- force: ``F = g A0 (sigma - sigma_pre)`` (0 when cold, below 0 when cooling leaves
-  the wire longer than at the start: the two-way effect of rig.md);
-- heat: the radial finite-volume model of ``physics/thermal.py``, wire + body as a
-  cylinder of equivalent thickness, effective convection ``h`` (the body has open
-  holes, so ``h`` is an effective value, calibrated).  The lumped model is not used:
-  physics.md admits it for 1 mm sheaths only and the body is a few millimetres.
+- the wire: the SMA model of ``physics/sma.py`` (same NiTiCu6 parameters);
+- the body: a spring-back on the wire, ``sigma_pre + K_b (eps_pre - eps)``, its bias
+  and stiffness scaled per matrix from the measured tensile figures (E and the stress
+  at 100 %, through a Mooney-Rivlin law at the body's working strain);
+- the jaws travel freely until the wire has shortened by ``stroke``, then touch the
+  fixtures: a one-sided contact of stiffness ``K_c``; the force is the contact's,
+  ``F = g A0 K_c max(0, eps_c - eps)`` >= 0;
+- heat: the radial finite-volume model of ``physics/thermal.py`` (wire + body as a
+  cylinder of equivalent thickness: volume and surface from that geometry), the surface
+  cooled by free convection (Churchill-Chu, horizontal cylinder) plus radiation at its
+  own temperature; nothing about h is fitted;
 - leads: a series resistance taking ``lead_loss_fraction`` (9.5 %) of the electrical
   power at the cold wire's resistance; in current drive they change the supply
   voltage and energy, not the wire's heating.
 
 The plain device is calibrated (``sim_plant.gripper_calibration``); the graphene
-device changes only the matrix material (k, c, density of the measured table).
+device changes the matrix only: k, c and density (thermal) and E, stress at 100 %
+(the body's spring-back), all from the measured table of physics.md.
 """
 from __future__ import annotations
 
@@ -32,10 +34,10 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .actuator import Actuator
-from .materials import MATRICES
+from .materials import MATRICES, MECHANICS
 from .physics import gripper_kernels as GK
 from .physics import layout as L
 from .physics import plant_kernels as K
@@ -52,40 +54,57 @@ MATRIX_MATERIAL = {"plain": "gnp0", "gnp5": "gnp5"}
 
 # Protocol constants of the source (rig.md, scenes.md)
 F_TARGET_N = 1.0          # N, grasp force
-T_TO_TARGET_S = 6.0       # s, constant-current phase chosen to take this long (plain device)
+T_TO_TARGET_S = 6.0       # s, constant-current phase chosen to take this long (each device)
 HOLD_S = 6.0              # s, holding at 1 N
 K_P_A_PER_N = 60.0        # A/N, the source's proportional force gain
 SUPPLY_PERIOD_S = 0.1     # s, the source's LabVIEW loop updated the supply at 10 Hz
 LOAD_CELL_FC_HZ = 5.0     # Hz, RC low-pass of the Burster 9243 amplifier
 ADC_QUANTUM_N = 20.0 / 65536 / 0.030   # N, one NI-9223 step (16 bit, +-10 V) at 30 mV/N
+# Release: the filtered, quantised reading below one ADC step, i.e. the reading shows
+# zero (the filtered force below half a step, 5.1 mN): "zero force" as a rig can see it.
+RELEASE_THRESHOLD_N = ADC_QUANTUM_N
 T_MAX_FORCE_C = 90.0      # degC, top of the spring measurements' thermal cycles (rig.md)
+T_CONTACT_S = 2.0         # s, the source's jaws closed on the fixtures about 2 s into the grasp
+H_NOMINAL_DT_K = 20.0     # K, surface excess at which ``GripperDevice.h`` quotes the correlation
 
 
 class GripperDevice(BaseModel):
     """The Orca device on its rig; defaults are the calibrated plain device.
 
     Calibrated on the plain device (``python -m sim_plant.gripper_calibration``):
-    ``g`` (maximum force 1.5 N), ``body_thickness_mm`` and ``h`` (zero force 88 s and
-    full reset 175 s after power off); the current comes from the 1 N / 6 s target by
-    bisection.  Chosen, not fitted (the four figures do not identify them; their
-    effect is in docs/gripper.md): ``K_s_MPa``, ``sigma_pre_MPa``, ``wire_length_mm``
-    (geometry; in current drive it scales energy and voltage only), ``R_c`` (the
-    reference actuator's), the lead loss (rig.md).
+    ``g`` (maximum force 1.5 N), ``stroke`` (jaws on the fixtures 2 s into the grasp),
+    ``body_thickness_mm`` and ``K_body_plain_MPa`` (zero force 88 s and full reset 175 s
+    after power off); each device's current comes from the 1 N / 6 s target.  Chosen,
+    not fitted (the figures do not identify them; their effect is in docs/gripper.md):
+    ``K_contact_MPa``, ``sigma_pre_plain_MPa``, ``body_strain``, ``emissivity``,
+    ``wire_length_mm`` (in current drive it scales energy and voltage only), ``R_c``
+    (the reference actuator's), the lead loss (rig.md).
     """
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     matrix: GripperMatrix = Field("plain", description="body material: plain Ecoflex 00-30 or with 5 wt % GNP")
     wire_length_mm: float = Field(60.0, ge=10.0, le=500.0, description="mm, active wire length (arch + tails)")
     diameter_mm: float = Field(0.65, ge=0.1, le=2.0, description="mm, wire diameter (NiTiCu6, 0.65 mm)")
-    body_thickness_mm: float = Field(2.08298, ge=0.5, le=15.0,
+    body_thickness_mm: float = Field(1.740127, ge=0.5, le=15.0,
                                      description="mm, equivalent body thickness around the wire (calibrated)")
-    h: float = Field(4.85512, ge=1.0, le=100.0, description="W/(m^2 K), effective convection (calibrated)")
+    h_fixed: float | None = Field(None, ge=1.0, le=100.0,
+                                  description="W/(m^2 K), a fixed h instead of the correlation (checks only)")
+    exposed_area: float = Field(0.3893271, gt=0.0, le=1.0,
+                                description="share of the equivalent cylinder's surface open to the air (calibrated)")
+    emissivity: float = Field(0.9, ge=0.0, le=1.0, description="silicone surface, thermal infrared (chosen)")
     R_c: float = Field(1.5e-3, ge=1e-5, le=0.07, description="K m^2/W, wire/body contact resistance")
-    K_s_MPa: float = Field(4000.0, ge=50.0, le=50000.0,
-                           description="MPa per unit strain, body+fixture spring seen by the wire (chosen)")
-    sigma_pre_MPa: float = Field(25.0, ge=0.0, lt=36.7,
-                                 description="MPa, bias stress of the body on the cold wire (below sigma_s_cr)")
-    g: float = Field(0.0357214507, gt=0.0, le=1.0, description="gripping force per wire force increment (calibrated)")
+    K_body_plain_MPa: float = Field(300.0, ge=0.0, le=50000.0,
+                                    description="MPa per unit strain, plain body's spring-back seen by the wire "
+                                                "(calibrated)")
+    sigma_pre_plain_MPa: float = Field(10.0, ge=0.0, le=30.0,
+                                       description="MPa, plain body's bias on the cold wire (chosen)")
+    body_strain: float = Field(0.25, ge=0.0, le=1.0,
+                               description="the body's working strain, where its law is read per matrix (chosen)")
+    K_contact_MPa: float = Field(4000.0, ge=50.0, le=50000.0,
+                                 description="MPa per unit strain, fixtures + jaw tips seen by the wire (chosen)")
+    stroke: float = Field(0.00228407, ge=0.0, le=0.03,
+                          description="wire strain recovered in free travel before the jaws touch (calibrated)")
+    g: float = Field(0.03946994, gt=0.0, le=1.0, description="gripping force per contact force of the wire (calibrated)")
     lead_loss_fraction: float = Field(0.095, ge=0.0, lt=0.5,
                                       description="share of the electrical power lost in the leads (rig.md)")
     T_amb: float = Field(25.0, ge=-10.0, le=50.0, description="degC, ambient")
@@ -95,37 +114,97 @@ class GripperDevice(BaseModel):
     n_body: int = Field(24, ge=2, le=256, description="radial cells in the body")
     dt: float = Field(0.005, ge=1e-4, le=0.02, description="s, plant step")
 
+    @model_validator(mode="after")
+    def _bias_below_detwinning(self):
+        if not self.sigma_pre_MPa < 36.7:
+            raise ValueError(f"sigma_pre_plain_MPa: {self.sigma_pre_plain_MPa} MPa gives a {self.matrix} bias of "
+                             f"{self.sigma_pre_MPa:.2f} MPa; allowed below sigma_s_cr = 36.7 MPa (the cold wire "
+                             "must stay twinned)")
+        return self
+
     @property
     def material(self):
         return MATRICES[MATRIX_MATERIAL[self.matrix]]
+
+    @property
+    def mechanics(self):
+        return MECHANICS[MATRIX_MATERIAL[self.matrix]]
+
+    def _law_ratio(self) -> tuple[float, float]:
+        """(stress, tangent) of this matrix's law over the plain one's at ``body_strain``."""
+        a = GK.mooney_rivlin_from_table(MECHANICS["gnp0"].E, MECHANICS["gnp0"].sigma_100)
+        b = GK.mooney_rivlin_from_table(self.mechanics.E, self.mechanics.sigma_100)
+        e = self.body_strain
+        s_a, s_b = GK.mooney_rivlin_stress(e, *a), GK.mooney_rivlin_stress(e, *b)
+        # at zero working strain the stress ratio is the modulus ratio (the limit of s_b/s_a)
+        r_s = s_b / s_a if s_a > 0.0 else GK.mooney_rivlin_tangent(0.0, *b) / GK.mooney_rivlin_tangent(0.0, *a)
+        return r_s, GK.mooney_rivlin_tangent(e, *b) / GK.mooney_rivlin_tangent(e, *a)
+
+    @property
+    def sigma_pre_MPa(self) -> float:
+        """MPa, this matrix's bias on the cold wire (the plain one's times the law's stress ratio)."""
+        return self.sigma_pre_plain_MPa * self._law_ratio()[0]
+
+    @property
+    def K_body_MPa(self) -> float:
+        """MPa per unit strain, this matrix's spring-back stiffness (the plain one's times the tangent ratio)."""
+        return self.K_body_plain_MPa * self._law_ratio()[1]
 
     @property
     def A0(self) -> float:
         """m^2, wire cross-section."""
         return math.pi * (0.5e-3 * self.diameter_mm) ** 2
 
+    @property
+    def D_out(self) -> float:
+        """m, outer diameter of the body's equivalent cylinder."""
+        return 1e-3 * (self.diameter_mm + 2.0 * self.body_thickness_mm)
+
+    def h_at(self, T_surface: float) -> float:
+        """W/(m^2 K), the coefficient on the exposed surface at ``T_surface`` (correlation, or ``h_fixed``)."""
+        if self.h_fixed is not None:
+            return float(self.h_fixed)
+        return float(GK.h_natural(float(T_surface), self.T_amb, self.D_out, self.emissivity))
+
+    def h_eff_at(self, T_surface: float) -> float:
+        """W/(m^2 K), per unit of the whole cylinder surface (the plant's boundary): exposed share x h."""
+        return self.exposed_area * self.h_at(T_surface)
+
+    @property
+    def h(self) -> float:
+        """W/(m^2 K), a representative boundary value (per unit of the whole cylinder surface,
+        the plant's ``h``): the exposed share of the correlation at a surface 20 K above
+        ambient (the plant evaluates it at its surface temperature every step)."""
+        return self.h_eff_at(self.T_amb + H_NOMINAL_DT_K)
+
     def actuator(self, R_leads: float = 0.0) -> Actuator:
         return Actuator(length_mm=self.wire_length_mm, diameter_mm=self.diameter_mm,
                         thickness_mm=self.body_thickness_mm, R_c=self.R_c, h=self.h, T_amb=self.T_amb,
                         sigma=self.sigma_pre_MPa, matrix=MATRIX_MATERIAL[self.matrix], R_leads=R_leads)
 
-    def with_matrix(self, matrix: str) -> "GripperDevice":
+    def with_matrix(self, matrix: str) -> GripperDevice:
         """The same device with another body material: the no-refit prediction."""
         return GripperDevice(**{**self.model_dump(), "matrix": matrix})
 
 
 class GripperPlant:
-    """The gripper plant: wire + body + blocked jaws, current drive, stepped by ``dt``."""
+    """The gripper plant: wire + body, free stroke then one-sided contact, current drive."""
 
     drive = "current"
 
-    def __init__(self, device: GripperDevice | None = None):
+    def __init__(self, device: GripperDevice | None = None, release_threshold_N: float = RELEASE_THRESHOLD_N,
+                 adc_quantum_N: float = ADC_QUANTUM_N):
         self.device = device or GripperDevice()
         d = self.device
+        if not (0.0 <= adc_quantum_N <= 0.1):
+            raise ValueError(f"adc_quantum_N: {adc_quantum_N!r} N; allowed range [0, 0.1] N")
+        if not (0.0 < release_threshold_N <= 1.0):
+            raise ValueError(f"release_threshold_N: {release_threshold_N!r} N; allowed range (0, 1] N")
         self.dt = d.dt
-        p0 = d.actuator().to_params()
-        R_cold = float(resistance(d.sigma_pre_MPa / d.actuator().wire.D_M
-                                  + d.actuator().wire.eps_L * d.actuator().wire.chi, 1.0, p0))
+        act = d.actuator()
+        p0 = act.to_params()
+        eps_cold = d.sigma_pre_MPa / act.wire.D_M + act.wire.eps_L * act.wire.chi
+        R_cold = float(resistance(eps_cold, 1.0, p0))
         # leads take lead_loss_fraction of the power at the cold wire: R_l / (R_l + R_w) = f
         self.R_leads = d.lead_loss_fraction / (1.0 - d.lead_loss_fraction) * R_cold
         self.actuator = d.actuator(self.R_leads)
@@ -140,16 +219,24 @@ class GripperPlant:
         self.q = np.zeros(K.N_Q)
         self.gq = np.zeros(GK.N_GQ)
         self.gp = np.zeros(GK.N_GP)
-        self.gp[GK.GP_K_S] = d.K_s_MPa
+        self.gp[GK.GP_K_B] = d.K_body_MPa
         self.gp[GK.GP_SIG_PRE] = d.sigma_pre_MPa
         self.gp[GK.GP_G] = d.g
         self.gp[GK.GP_A0] = d.A0
         self.gp[GK.GP_TOL] = 1e-6
+        self.gp[GK.GP_K_C] = d.K_contact_MPa
+        self.gp[GK.GP_EMISS] = d.emissivity
+        self.gp[GK.GP_AREA_FRAC] = d.exposed_area
+        self.gp[GK.GP_H_FIXED] = d.h_fixed or 0.0
+        self.gp[GK.GP_CELL_A] = 2.0 * math.pi * LOAD_CELL_FC_HZ * d.dt
+        self.gp[GK.GP_ADC_Q] = adc_quantum_N
+        self.gp[GK.GP_THRESH] = release_threshold_N
         self.reset()
 
     # -- lifecycle ---------------------------------------------------------------
     def reset(self, T0: float | None = None) -> None:
-        """Cold start: uniform T0 (default ambient), wire fully twinned at sigma_pre."""
+        """Cold start: uniform T0 (default ambient), wire fully twinned under the body's bias,
+        jaws open (not in contact)."""
         d = self.device
         T0 = d.T_amb if T0 is None else float(T0)
         if not (-10.0 <= T0 <= 40.0):
@@ -157,11 +244,15 @@ class GripperPlant:
         self.T[:] = T0
         self.q[:] = 0.0
         self.gq[:] = 0.0
+        self.gq[GK.GQ_T_CONTACT] = math.nan
         self.q[K.Q_SIGMA] = d.sigma_pre_MPa
-        self.q[K.Q_H] = d.h
         self.q[K.Q_T1] = self.q[K.Q_T2] = T0
         sma_init(T0, d.sigma_pre_MPa, 0.0, 1.0, self.s, self.p)
         self.gp[GK.GP_EPS_PRE] = self.s[L.S_EPS]
+        self.gp[GK.GP_EPS_C] = self.s[L.S_EPS] - d.stroke
+        h, T_s = GK.surface_h(self.T, self.faces, self.halves, self.gp, self.p)
+        self.q[K.Q_H] = h
+        self.gq[GK.GQ_T_S] = T_s
         self.q[K.Q_R_EL] = self.R_el
 
     def warm(self) -> None:
@@ -169,11 +260,13 @@ class GripperPlant:
         saved = (self.T.copy(), self.s.copy(), self.q.copy(), self.gq.copy())
         self.step(0.0)
         self.run(np.zeros(2))
-        out = np.empty(5)
+        out = np.empty(6)
         GK.run_release(self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
                        self.faces, self.halves, self.vol, self.work, self.p, out)
         GK.run_to_force(0.0, 1.0, self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp,
                         self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+        GK.rc_lowpass(0.0, 0.0, 0.1)
+        GK.quantise(0.0, ADC_QUANTUM_N)
         self.T[:], self.s[:], self.q[:], self.gq[:] = saved
 
     def _check_current(self, I: float) -> float:
@@ -188,12 +281,12 @@ class GripperPlant:
                         self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
 
     def run(self, u_seq: np.ndarray) -> np.ndarray:
-        """Step through currents ``u_seq`` in one compiled loop; returns rec (n, 8):
-        t, F, T1, T2, xi, sigma, eps, T_surface."""
+        """Step through currents ``u_seq`` in one compiled loop; returns rec (n, 11):
+        t, F, T1, T2, xi, sigma, eps, T_surface, h, F_cell (filtered), reading (quantised)."""
         u_seq = np.ascontiguousarray(u_seq, dtype=np.float64)
         if u_seq.size and (not np.all(np.isfinite(u_seq)) or u_seq.min() < 0.0 or u_seq.max() > 20.0):
             raise ValueError("u_seq: currents must be finite and in [0, 20] A")
-        rec = np.empty((u_seq.shape[0], 8))
+        rec = np.empty((u_seq.shape[0], GK.N_REC))
         GK.gripper_run(u_seq, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
                        self.faces, self.halves, self.vol, self.work, self.p, rec)
         return rec
@@ -205,19 +298,23 @@ class GripperPlant:
                                      self.halves, self.vol, self.work, self.p))
 
     def release(self, t_max: float = 600.0) -> dict:
-        """Power off until the martensitic transformation is complete (or ``t_max``)."""
-        out = np.empty(5)
+        """Power off until released (reading below the threshold), contact lost and the
+        martensitic transformation complete (or ``t_max``)."""
+        out = np.empty(6)
         GK.run_release(float(t_max), self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
                        self.faces, self.halves, self.vol, self.work, self.p, out)
-        nan2none = lambda v: None if not math.isfinite(v) else float(v)  # noqa: E731
+        nan2none = lambda v: None if not math.isfinite(v) else float(v)
         return {"release_time_s": nan2none(out[0]), "reset_time_s": nan2none(out[1]),
-                "F_end_N": float(out[2]), "F_min_N": float(out[3]), "xi_at_reset": nan2none(out[4])}
+                "F_end_N": float(out[2]), "F_min_N": float(out[3]), "xi_at_reset": nan2none(out[4]),
+                "contact_lost_s": nan2none(out[5])}
 
     # -- readouts ------------------------------------------------------------------
     t = property(lambda self: float(self.q[K.Q_T]))
     F = property(lambda self: float(self.gq[GK.GQ_F]))
+    F_cell = property(lambda self: float(self.gq[GK.GQ_F_CELL]))
     T1 = property(lambda self: float(self.q[K.Q_T1]))
     T2 = property(lambda self: float(self.q[K.Q_T2]))
+    T_surface = property(lambda self: float(self.gq[GK.GQ_T_S]))
     sigma = property(lambda self: float(self.q[K.Q_SIGMA]))
     eps = property(lambda self: float(self.s[L.S_EPS]))
     xi_S = property(lambda self: float(self.s[L.S_XI_S]))
@@ -234,6 +331,24 @@ class GripperPlant:
     energy_latent = property(lambda self: float(self.q[K.Q_E_LAT]))
     energy_air = property(lambda self: float(self.q[K.Q_E_AIR]))
     eps_pre = property(lambda self: float(self.gp[GK.GP_EPS_PRE]))
+    eps_c = property(lambda self: float(self.gp[GK.GP_EPS_C]))
+    release_threshold_N = property(lambda self: float(self.gp[GK.GP_THRESH]))
+
+    @property
+    def t_contact(self) -> float | None:
+        """s, when the jaws first touched the fixtures since reset (None before)."""
+        v = float(self.gq[GK.GQ_T_CONTACT])
+        return v if math.isfinite(v) else None
+
+    @property
+    def reading(self) -> float:
+        """N, the load cell's filtered force as the DAQ quantises it (noise free)."""
+        return float(GK.quantise(self.gq[GK.GQ_F_CELL], self.gp[GK.GP_ADC_Q]))
+
+    @property
+    def released(self) -> bool:
+        """The release criterion on ``reading`` (below ``release_threshold_N``)."""
+        return bool(GK.released(self.reading, self.gp[GK.GP_THRESH]))
 
     @property
     def R_el(self) -> float:
@@ -248,6 +363,37 @@ class GripperPlant:
     @property
     def M_f_star(self) -> float:
         return float(M_f_star(self.sigma, self.p))
+
+    # -- the force map, for observers and controllers ---------------------------------
+    @property
+    def gA(self) -> float:
+        """N per MPa of contact stress."""
+        return self.device.g * self.device.A0 * 1e6
+
+    def force_hook(self) -> list[float]:
+        """Coefficients mp of the estimator's affine force hook, F = mp[0] + sum_j mp[1+j] x_j
+        (orca_ctrl.interfaces state order: T1, T2, xi_S, xi_T, eps, R_el, sigma, h): the
+        wire's stress above what the body takes at its strain,
+        F = gA (sigma - sigma_pre - K_b (eps_pre - eps)); exact for this plant in contact
+        and out of it (out of contact the wire stress is the body's: F = 0)."""
+        d, gA = self.device, self.gA
+        mp = [0.0] * 9
+        mp[0] = -gA * (d.sigma_pre_MPa + d.K_body_MPa * self.eps_pre)
+        mp[1 + 4] = gA * d.K_body_MPa
+        mp[1 + 6] = gA
+        return mp
+
+    def eps_at_force(self, F: float) -> float:
+        """Wire strain at gripping force F >= 0 (in contact): eps_c - F / (gA K_c)."""
+        return self.eps_c - F / (self.gA * self.device.K_contact_MPa)
+
+    def eps_at_sigma(self, sigma: float) -> float:
+        """Wire strain the body and fixtures impose at wire stress sigma (inverse of the spring)."""
+        d = self.device
+        sig_c = d.sigma_pre_MPa + d.K_body_MPa * (self.eps_pre - self.eps_c)
+        if sigma <= sig_c:
+            return self.eps_pre - (sigma - d.sigma_pre_MPa) / d.K_body_MPa if d.K_body_MPa > 0 else self.eps_c
+        return self.eps_c - (sigma - sig_c) / (d.K_body_MPa + d.K_contact_MPa)
 
     def truth(self, out: np.ndarray) -> None:
         """out[0:8] = T1, T2, xi_S, xi_T, eps, R_el, sigma, h (orca_ctrl.interfaces order)."""
@@ -267,28 +413,46 @@ class GripperPlant:
 
 class LoadCellChannel:
     """The force channel as the source measured it: Burster amplifier with a 5 Hz RC
-    low-pass (first order, backward Euler: stable at any step), sampled by the DAQ."""
+    low-pass (first order, backward Euler: stable at any step), sampled by the DAQ;
+    ``reading`` quantises like the NI-9223 (the same kernels as the plant's channel)."""
 
-    def __init__(self, fc_hz: float = LOAD_CELL_FC_HZ, dt: float = 0.005):
+    def __init__(self, fc_hz: float = LOAD_CELL_FC_HZ, dt: float = 0.005, adc_quantum_N: float = ADC_QUANTUM_N):
         if not (0.01 <= fc_hz <= 1000.0):
             raise ValueError(f"fc_hz: {fc_hz!r} Hz; allowed range [0.01, 1000] Hz")
+        if not (0.0 <= adc_quantum_N <= 0.1):
+            raise ValueError(f"adc_quantum_N: {adc_quantum_N!r} N; allowed range [0, 0.1] N")
         self.a = 2.0 * math.pi * fc_hz * dt
+        self.q = float(adc_quantum_N)
         self.y = 0.0
 
     def reset(self, y: float = 0.0) -> None:
         self.y = float(y)
 
     def update(self, F: float) -> float:
-        self.y = (self.y + self.a * F) / (1.0 + self.a)
+        self.y = float(GK.rc_lowpass(self.y, float(F), self.a))
         return self.y
+
+    @property
+    def reading(self) -> float:
+        return float(GK.quantise(self.y, self.q))
+
+
+def reading_of(F_filtered: float, adc_quantum_N: float = ADC_QUANTUM_N) -> float:
+    """N, the DAQ's quantised reading of a filtered force."""
+    return float(GK.quantise(float(F_filtered), adc_quantum_N))
+
+
+def is_released(reading: float, threshold_N: float = RELEASE_THRESHOLD_N) -> bool:
+    """The release criterion: the load cell's filtered, quantised reading below ``threshold_N``."""
+    return bool(GK.released(float(reading), threshold_N))
 
 
 def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, dT_C: float = 0.05) -> dict:
-    """The device's maximum blocked force: quasi-static heating of the wire from ambient
-    to ``T_max`` (the spring measurements' 25-90 degC cycles), then back to ambient.
+    """The device's maximum force on the fixtures: quasi-static heating of the wire from
+    ambient to ``T_max`` (the spring measurements' 25-90 degC cycles), then back to ambient.
 
-    Returns max_force_N, the force at T_max and the force back at ambient (two-way:
-    slightly negative)."""
+    Returns max_force_N, the force at T_max, the force back at ambient (0: the jaws leave
+    the fixtures, a one-sided contact cannot pull) and the largest wire stress."""
     if not (device.T_amb < T_max <= 150.0):
         raise ValueError(f"T_max: {T_max!r} degC; allowed range (T_amb, 150] degC")
     if not (1e-3 <= dT_C <= 1.0):
@@ -303,53 +467,83 @@ def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, dT_C: float =
             "_path": path, "_out": out}
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=64)
 def device_current(device: GripperDevice) -> float:
-    """The constant current of ``device`` for 1 N in 6 s (cached: the device is frozen)."""
+    """The device's own constant current for 1 N in 6 s (cached: the device is frozen)."""
     return calibrated_current(device)
 
 
 def plain_current(device: GripperDevice | None = None) -> float:
-    """The calibrated current of the plain device (also used for gnp5: the same supply
-    setting on both devices, so the difference is the material's)."""
+    """The plain device's own current (the gnp5 device at the plain device's supply setting
+    is a comparison, not the source's protocol)."""
     d = device or GripperDevice()
     return device_current(d.with_matrix("plain"))
 
 
+def time_to_force(device: GripperDevice, I: float, F_target: float = F_TARGET_N, t_max: float = 24.0) -> float:
+    """s, from the cold start to the true force ``F_target`` at constant current ``I`` (inf if not by t_max)."""
+    t = GripperPlant(device).run_to_force(I, F_target, t_max=t_max)
+    return math.inf if math.isnan(t) else t
+
+
 def calibrated_current(device: GripperDevice, F_target: float = F_TARGET_N, t_target: float = T_TO_TARGET_S,
-                       I_lo: float = 0.5, I_hi: float = 15.0, tol_s: float = 1e-3) -> float:
+                       I_lo: float = 0.5, I_hi: float = 15.0, tol_A: float = 2e-5) -> float:
     """Constant current (A) under which the force reaches ``F_target`` in ``t_target`` s
-    from the cold start (the source's choice, by construction): bisection on I, the
-    time to target being decreasing in I."""
+    from the cold start (the source's choice, per device): bisection on I, the time to
+    target being non-increasing in I.  Returns the smallest current found (within
+    ``tol_A``) whose time is at most ``t_target``; the time is quantised to ``dt``."""
+    plant = GripperPlant(device)
+
     def t_of(I: float) -> float:
-        pl = GripperPlant(device)
-        t = pl.run_to_force(I, F_target, t_max=4.0 * t_target)
+        plant.reset()
+        t = plant.run_to_force(I, F_target, t_max=4.0 * t_target)
         return math.inf if math.isnan(t) else t
+
     if t_of(I_hi) > t_target:
         raise ValueError(f"device cannot reach {F_target} N in {t_target} s below {I_hi} A")
-    if t_of(I_lo) < t_target:
-        raise ValueError(f"device reaches {F_target} N faster than {t_target} s already at {I_lo} A")
+    if t_of(I_lo) <= t_target:
+        raise ValueError(f"device reaches {F_target} N in {t_target} s already at {I_lo} A")
     lo, hi = I_lo, I_hi
-    for _ in range(60):
+    while hi - lo > tol_A:
         mid = 0.5 * (lo + hi)
-        t = t_of(mid)
-        if t > t_target:
+        if t_of(mid) > t_target:
             lo = mid
         else:
             hi = mid
-        if hi - lo < 1e-5:
-            break
-    I = hi
-    # the force is tracked every step: the crossing time is quantised to dt
-    if abs(t_of(I) - t_target) > max(tol_s, device.dt):
-        raise RuntimeError(f"bisection on the current did not reach {t_target} s (got {t_of(I)} s)")
-    return I
+    return hi
+
+
+def release_metrics(rec: np.ndarray, t_off: float, threshold_N: float, M_f_star_of) -> dict:
+    """Release and reset from a power-off record of ``GripperPlant.run`` (columns t, F, T1, ...,
+    sigma (5), ..., reading (10)): release = first reading below ``threshold_N``, contact
+    lost = first true F <= 0, reset = first T1 <= M_f*(sigma); times after ``t_off``."""
+    def first(mask):
+        i = np.flatnonzero(mask)
+        return float(rec[i[0], 0] - t_off) if i.size else None
+    return {"release_time_s": first(rec[:, 10] < threshold_N), "contact_lost_s": first(rec[:, 1] <= 0.0),
+            "reset_time_s": first(rec[:, 2] <= M_f_star_of(rec[:, 5]))}
+
+
+def release_time_by_threshold(rec: np.ndarray, t_off: float, thresholds) -> list[tuple[float, float | None]]:
+    """(threshold N, release time s) for each threshold, from one power-off record: the
+    first instant the filtered, quantised reading is below it."""
+    out = []
+    for th in thresholds:
+        i = np.flatnonzero(rec[:, 10] < float(th))
+        out.append((float(th), float(rec[i[0], 0] - t_off) if i.size else None))
+    return out
+
+
+def _M_f_star_array(w):
+    """M_f*(sigma) over an array: M_f below sigma_f_cr, M_s + (sigma - sigma_f_cr)/C_M above."""
+    return lambda sig: np.where(sig > w.sigma_f_cr, w.M_s + (sig - w.sigma_f_cr) / w.C_M, w.M_f)
 
 
 def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PER_N,
                     F_ref: float = F_TARGET_N, hold_s: float = HOLD_S, supply_period_s: float = SUPPLY_PERIOD_S,
                     I_max: float = 10.0, t_grasp_max: float = 60.0, t_release_max: float = 600.0,
-                    record_every: int = 4) -> dict:
+                    record_every: int = 4, release_threshold_N: float = RELEASE_THRESHOLD_N,
+                    thresholds=None) -> dict:
     """The source's gripper protocol with its LabVIEW P loop (rig.md):
 
     1. constant current ``I_const`` until the measured force reaches ``F_ref``;
@@ -357,15 +551,17 @@ def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PE
        supply updated every ``supply_period_s`` (zero-order hold between updates),
        saturated to [0, I_max] (the one deliberate clamp: the supply's range; the
        number of saturated updates is reported);
-    3. power off until the martensitic transformation is complete.
+    3. power off until released and the martensitic transformation is complete.
 
-    Metrics on the true force; the loop sees the load cell's filtered force.
+    Metrics on the true force, except the release: the load cell's filtered, quantised
+    reading below ``release_threshold_N``; ``thresholds`` adds the release time at each
+    of them (same run).  The loop sees the load cell's filtered force.
     """
     if not (0.0 < I_const <= 20.0):
         raise ValueError(f"I_const: {I_const!r} A; allowed range (0, 20] A")
     if not (0.0 <= K_p <= 1000.0):
         raise ValueError(f"K_p: {K_p!r} A/N; allowed range [0, 1000] A/N")
-    plant = GripperPlant(device)
+    plant = GripperPlant(device, release_threshold_N=release_threshold_N)
     dt = plant.dt
     ticks = int(round(supply_period_s / dt))
     if ticks < 1 or abs(ticks * dt - supply_period_s) > 1e-9:
@@ -387,7 +583,7 @@ def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PE
         if Fm >= F_ref:
             break
     if t_target is None and plant.F < F_ref:
-        return {"time_to_target_s": None, "reached": False}
+        return {"time_to_target_s": None, "reached": False, "contact_time_s": plant.t_contact}
     t_switch = plant.t
     E_grasp = plant.energy_supply
     # 2. P hold at 10 Hz
@@ -412,36 +608,36 @@ def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PE
             recs.append((plant.t, plant.F, Fm, plant.I, plant.V, plant.T1, plant.T2, plant.xi, plant.sigma))
     E_total = plant.energy_supply
     t_off = plant.t
+    state_off = {"T1_C": plant.T1, "T2_C": plant.T2, "T_surface_C": plant.T_surface, "h": plant.h,
+                 "sigma_MPa": plant.sigma, "xi": plant.xi}
     # 3. power off, recorded in one compiled run
-    n_rel = int(t_release_max / dt)
-    rec_rel = plant.run(np.zeros(n_rel))
-    F_rel = rec_rel[:, 1]
-    idx0 = np.nonzero(F_rel <= 0.0)[0]
-    release = float(rec_rel[idx0[0], 0] - t_off) if idx0.size else None
-    w = plant.actuator.wire
-    sig = rec_rel[:, 5]
-    Mf = np.where(sig > w.sigma_f_cr, w.M_s + (sig - w.sigma_f_cr) / w.C_M, w.M_f)   # M_f*(sigma)
-    idx1 = np.nonzero(rec_rel[:, 2] <= Mf)[0]
-    reset = float(rec_rel[idx1[0], 0] - t_off) if idx1.size else None
-    peak = max(peak, float(F_rel.max()))
-    rel_rec = rec_rel[::record_every]
-    for r in rel_rec:
-        recs.append((r[0], r[1], math.nan, 0.0, 0.0, r[2], r[3], r[4], r[5]))
-    return {
+    rec_rel = plant.run(np.zeros(int(t_release_max / dt)))
+    rel = release_metrics(rec_rel, t_off, release_threshold_N, _M_f_star_array(plant.actuator.wire))
+    peak = max(peak, float(rec_rel[:, 1].max()))
+    for r in rec_rel[::record_every]:
+        recs.append((r[0], r[1], r[9], 0.0, 0.0, r[2], r[3], r[4], r[5]))
+    out = {
         "time_to_target_s": t_target,
+        "contact_time_s": plant.t_contact,
         "switch_time_s": t_switch,
         "holding_rms_error_N": math.sqrt(err2 / max(n_err, 1)),
         "energy_J": E_total,
         "energy_grasp_J": E_grasp,
         "energy_hold_J": E_total - E_grasp,
-        "release_time_s": release,
-        "reset_time_s": reset,
+        "release_time_s": rel["release_time_s"],
+        "contact_lost_s": rel["contact_lost_s"],
+        "reset_time_s": rel["reset_time_s"],
+        "release_threshold_N": release_threshold_N,
         "peak_force_N": peak,
-        "min_force_after_release_N": float(F_rel.min()),
+        "min_force_after_release_N": float(rec_rel[:, 1].min()),
+        "at_power_off": state_off,
         "saturated_updates": saturated,
         "reached": True,
         "_records": np.array(recs),
     }
+    if thresholds is not None:
+        out["release_by_threshold"] = release_time_by_threshold(rec_rel, t_off, thresholds)
+    return out
 
 
 RECORD_COLUMNS = ("t", "F", "F_measured", "I", "V", "T1", "T2", "xi", "sigma")

@@ -26,6 +26,18 @@ GNP_TABLE = {
 # Young's modulus (MPa) and stress at 100 % strain (MPa) where measured.
 GNP_MECHANICS = {0: (0.115, 0.063), 2: (0.157, 0.094), 3: (0.160, 0.101), 5: (0.168, 0.125)}
 
+
+@dataclass(frozen=True)
+class MatrixMechanics:
+    """A silicone matrix's measured tensile figures: Young's modulus E and the nominal
+    stress at 100 % strain, both MPa."""
+    name: str
+    E: float
+    sigma_100: float
+
+
+MECHANICS = {f"gnp{wt}": MatrixMechanics(f"gnp{wt}", E, s100) for wt, (E, s100) in GNP_MECHANICS.items()}
+
 MATRICES = {
     # the source's models use a rounded measurement for plain silicone ...
     "plain": MatrixMaterial("plain", 0.28, 1220.0, 1028.0, "source model value, plain Ecoflex 00-30"),

@@ -22,7 +22,7 @@ def plain_run():
 @pytest.fixture(scope="module")
 def gnp5_run():
     d = G.GripperDevice().with_matrix("gnp5")
-    I = G.plain_current()
+    I = G.device_current(d)
     return d, I, G.source_protocol(d, I, record_every=1)
 
 
@@ -39,11 +39,12 @@ def test_max_force_about_1_5_N():
     assert mf["force_at_T_max_N"] == pytest.approx(mf["max_force_N"], rel=0.05)   # saturated by 90 degC
 
 
-def test_release_88_s_and_reset_175_s(plain_run):
+def test_release_88_s_and_reset_175_s_within_5_percent(plain_run):
     _, _, r = plain_run
-    assert r["release_time_s"] == pytest.approx(88.0, abs=10.0)
-    assert r["reset_time_s"] == pytest.approx(175.0, abs=20.0)
+    assert r["release_time_s"] == pytest.approx(88.0, rel=0.05)
+    assert r["reset_time_s"] == pytest.approx(175.0, rel=0.05)
     assert r["release_time_s"] < r["reset_time_s"]
+    assert r["contact_time_s"] == pytest.approx(G.T_CONTACT_S, rel=0.05)     # jaws on the fixtures at ~2 s
 
 
 def test_calibration_script_reproduces_the_stored_defaults(capsys):
@@ -57,6 +58,7 @@ def test_calibration_script_reproduces_the_stored_defaults(capsys):
     a = out["stored_defaults_achieved"]
     assert a["release_time_s"] == pytest.approx(88.0, abs=1.0)
     assert a["reset_time_s"] == pytest.approx(175.0, abs=1.0)
+    assert a["contact_time_s"] == pytest.approx(2.0, abs=0.05)
 
 
 def test_bisection_current_is_by_construction():
@@ -68,6 +70,8 @@ def test_bisection_current_is_by_construction():
     assert p.run_to_force(0.97 * I) > 6.0 + 0.1      # time to target falls with the current
     with pytest.raises(ValueError, match="cannot reach"):
         G.calibrated_current(d, I_hi=1.0)
+    with pytest.raises(ValueError, match="already at"):
+        G.calibrated_current(d, I_lo=5.0)
 
 
 # --- graphene device: predicted, no refit --------------------------------------------
@@ -77,6 +81,10 @@ def test_gnp5_changes_only_the_matrix():
     assert {k for k in a if a[k] != b[k]} == {"matrix"}
     assert gnp5.material.k == 0.399 and plain.material.k == 0.256      # physics.md table, 5 and 0 wt %
     assert G.GripperPlant(gnp5).p[23] == 0.399                          # P_K_MAT reaches the kernels
+    assert (plain.mechanics.E, gnp5.mechanics.E) == (0.115, 0.168)      # the mechanical table
+    assert gnp5.K_body_MPa > 1.4 * plain.K_body_MPa                     # the stiffer body returns harder
+    assert gnp5.sigma_pre_MPa > 1.4 * plain.sigma_pre_MPa
+    assert G.GripperPlant(gnp5).gp[GK.GP_K_B] == gnp5.K_body_MPa
 
 
 def test_gnp5_body_draws_heat_from_the_wire_faster():
@@ -96,17 +104,16 @@ def test_gnp5_body_draws_heat_from_the_wire_faster():
     assert 70.0 - T1["gnp5"] > 1.05 * (70.0 - T1["plain"])
 
 
-def test_gnp5_prediction_direction(plain_run, gnp5_run):
-    """At the plain device's current, the graphene body (k 0.399 vs 0.256) takes heat
-    from the wire faster: 1 N comes later and costs more energy; the body stores that
-    heat, and since its surface loss (h, area) is unchanged it cools more slowly, so
-    zero force and the full reset come later (docs/gripper.md discusses why)."""
-    _, _, rp = plain_run
-    _, _, r5 = gnp5_run
-    assert r5["time_to_target_s"] > rp["time_to_target_s"] + 0.5
+def test_gnp5_prediction_at_its_own_current(plain_run, gnp5_run):
+    """Each device at its own current (1 N in 6 s): the graphene body takes more current
+    and more energy (as the source measured); its release and reset are predicted, with
+    no refit - docs/gripper.md compares them with the source."""
+    _, Ip, rp = plain_run
+    _, I5, r5 = gnp5_run
+    assert r5["time_to_target_s"] == pytest.approx(6.0, abs=0.01)
+    assert I5 > Ip + 0.05
     assert r5["energy_J"] > rp["energy_J"]
-    assert r5["release_time_s"] > rp["release_time_s"]
-    assert r5["reset_time_s"] > rp["reset_time_s"]
+    assert r5["release_time_s"] is not None and r5["reset_time_s"] is not None
 
 
 # --- force at rest, after cooling -------------------------------------------------------
@@ -118,11 +125,15 @@ def test_force_zero_when_cold():
     assert p.xi == pytest.approx(1.0)
 
 
-def test_force_slightly_negative_after_cooling(plain_run):
+def test_force_never_negative_after_release(plain_run):
+    """One-sided contact: after power off the force falls to exactly 0 and stays there
+    (the jaws leave the fixtures), the quasi-static cycle likewise."""
     _, _, r = plain_run
-    assert -0.2 < r["min_force_after_release_N"] < 0.0
+    rec = r["_records"]
+    assert r["min_force_after_release_N"] == 0.0
+    assert rec[:, 1].min() == 0.0
     mf = G.max_force(G.GripperDevice())
-    assert -0.2 < mf["force_after_cycle_N"] < 0.0      # quasi-static 25 -> 90 -> 25 degC, two-way
+    assert mf["force_after_cycle_N"] == 0.0 and mf["_out"][:, 0].min() == 0.0
 
 
 def test_hold_is_a_p_loop_with_its_steady_error(plain_run):
@@ -138,17 +149,24 @@ def test_hold_is_a_p_loop_with_its_steady_error(plain_run):
 
 # --- the stress solve and the spring ---------------------------------------------------
 def test_stress_solve_holds_the_spring_relation():
+    """Wire and spring agree to 1e-5 MPa at every step but where a change of sigma changes
+    the SMA zone and the wire's strain jumps (no exact balance exists there): then the
+    solve brackets the jump and its residual is the jump's, a few mN-equivalent at most."""
     d = G.GripperDevice()
     p = G.GripperPlant(d)
     I = G.plain_current(d)
-    worst = 0.0
-    for k in range(3000):               # 15 s: heating through the austenite band, then cooling
+    off = []
+    for k in range(3000):               # 15 s: free stroke, contact, the austenite band, then cooling
         p.step(I if k < 1800 else 0.0)
-        spring = d.sigma_pre_MPa + d.K_s_MPa * (p.eps_pre - p.eps)
-        worst = max(worst, abs(spring - p.sigma))
-        assert p.gq[GK.GQ_ITER] < 30
-    assert worst < 1e-5
-    assert p.gq[GK.GQ_MAX_ITER] < 30
+        spring = (d.sigma_pre_MPa + d.K_body_MPa * (p.eps_pre - p.eps)
+                  + d.K_contact_MPa * max(0.0, p.eps_c - p.eps))
+        off.append(abs(spring - p.sigma))
+        assert abs(spring - p.sigma) == pytest.approx(abs(p.gq[GK.GQ_RESID]), abs=1e-9)
+        assert p.gq[GK.GQ_ITER] < GK._MAX_ITER
+    off = np.array(off)
+    assert np.sum(off > 1e-5) <= 3
+    assert off.max() < 0.01                   # MPa: 0.01 MPa is 0.13 mN of force
+    assert p.gq[GK.GQ_MAX_ITER] < GK._MAX_ITER
 
 
 def test_force_proportional_to_g():
@@ -188,8 +206,9 @@ def test_reset_time_uses_M_f_star(plain_run):
 
 
 # --- validation ---------------------------------------------------------------------------
-@pytest.mark.parametrize("field,value", [("h", 0.5), ("body_thickness_mm", 20.0), ("sigma_pre_MPa", 40.0),
-                                         ("matrix", "gnp10"), ("K_s_MPa", -1.0), ("fixture_gap_mm", 12.0)])
+@pytest.mark.parametrize("field,value", [("h_fixed", 0.5), ("body_thickness_mm", 20.0), ("sigma_pre_plain_MPa", 40.0),
+                                         ("matrix", "gnp10"), ("K_contact_MPa", -1.0), ("fixture_gap_mm", 12.0),
+                                         ("stroke", -0.001), ("exposed_area", 0.0), ("emissivity", 1.01)])
 def test_device_rejects_out_of_range(field, value):
     with pytest.raises(ValidationError) as e:
         G.GripperDevice(**{field: value})

@@ -23,19 +23,22 @@ def test_json_keys_plain_p(tmp_path):
     for k in METRICS:
         assert isinstance(out[k], float), k
     assert out["matrix"] == "plain" and out["controller"] == "p" and out["rig"] == {"kind": "sim"}
-    assert 1.0 < out["current_A"] < 10.0 and "same current" in out["current_note"]
+    assert 1.0 < out["current_A"] < 10.0 and "own current" in out["current_note"]
+    assert out["release_threshold_N"] == pytest.approx(0.0101725, rel=1e-5)
     assert out["time_to_target_s"] == pytest.approx(6.0, abs=0.2)
     assert out["K_p_A_per_N"] == 60.0 and out["supply_update_hz"] == 10.0
     assert png.stat().st_size > 10_000
 
 
-def test_gnp5_vpi_runs_with_the_same_current():
+def test_gnp5_vpi_runs_at_its_own_current():
     plain = json.loads(cli("--json").stdout)
     r = cli("--matrix", "gnp5", "--controller", "vpi", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["matrix"] == "gnp5" and out["controller"] == "vpi"
-    assert out["current_A"] == plain["current_A"]
+    assert out["current_A"] > plain["current_A"]                       # the graphene device needs more
+    assert out["time_to_target_s"] == pytest.approx(6.0, abs=0.01)     # ... to reach 1 N in 6 s
+    assert out["energy_J"] > plain["energy_J"]
     assert out["supply_update_hz"] == 200.0
     assert out["estimator"]["measurement"] == "force" and out["estimator"]["diverged"] is False
     for k in METRICS:
@@ -45,12 +48,22 @@ def test_gnp5_vpi_runs_with_the_same_current():
 @pytest.mark.parametrize("opt,value,field", [("--matrix", "gnp10", "matrix"), ("--controller", "pid", "controller"),
                                              ("--rig", "lab", "rig"), ("--kp", "-1", "kp"),
                                              ("--t-release-max", "0", "t-release-max"),
-                                             ("--noise-N", "2", "noise-N")])
+                                             ("--noise-N", "2", "noise-N"), ("--current", "0", "current"),
+                                             ("--current", "20.5", "current"),
+                                             ("--release-threshold-N", "0", "release-threshold-N")])
 def test_bad_option_exits_2_naming_the_field(opt, value, field):
     r = cli(opt, value, "--json")
     assert r.returncode == 2
     assert r.stdout == ""
     assert field in r.stderr and "allowed" in r.stderr
+
+
+def test_current_overrides_the_device_current():
+    r = cli("--current", "4.0", "--t-release-max", "5", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["current_A"] == 4.0 and "--current" in out["current_note"]
+    assert out["time_to_target_s"] < 6.0 - 0.5                        # more current: 1 N sooner
 
 
 def test_rig_loop_matches_the_compiled_protocol():
@@ -60,7 +73,7 @@ def test_rig_loop_matches_the_compiled_protocol():
     from sim_plant import gripper as G
 
     d = G.GripperDevice()
-    ref = G.source_protocol(d, G.plain_current(d))
+    ref = G.source_protocol(d, G.device_current(d))
     got = gripper_grasp("plain", "p")
     assert got["energy_J"] == pytest.approx(ref["energy_J"], rel=1e-9)
     assert got["holding_rms_error_N"] == pytest.approx(ref["holding_rms_error_N"], rel=1e-2)

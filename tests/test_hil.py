@@ -37,7 +37,7 @@ def test_hil_rig_end_to_end():
         assert s[S_VALID] == 1.0 and abs(s[S_FORCE]) < 1e-6 and s[S_I] == 0.0     # cold, output at 0 A
         steps0, t_twin = rig.twin.steps, time.monotonic()
         rig.write(3.7)
-        _read_for(rig, 1.5, s)
+        _read_for(rig, 3.0, s)          # the jaws travel freely for ~2 s before they touch the fixtures
         # the command went through the driver to the virtual supply and into the twin
         V_out, I_out, enabled = rig.server.instrument.output(1)
         assert enabled and I_out == pytest.approx(3.7, abs=1e-9)

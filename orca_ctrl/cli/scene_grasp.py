@@ -27,6 +27,13 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         config: Optional[str] = typer.Option(None, "--config", help="TOML configuration (hardware: rig, safety "
                                              "and controller.I_max; the scene drives in current)"),
         k_p: float = typer.Option(60.0, "--kp", help="A/N, gain of the P loop [0, 1000]"),
+        current: Optional[float] = typer.Option(None, "--current",
+                                                help="A, the grasp's constant current (0, 20]; default each "
+                                                     "device's own (1 N in 6 s from cold, as the source chose it)"),
+        release_threshold: Optional[float] = typer.Option(None, "--release-threshold-N",
+                                                help="N, release = the load cell's filtered, quantised reading "
+                                                     "below this (0, 1]; default one NI-9223 step (the reading "
+                                                     "shows 0)"),
         t_release_max: float = typer.Option(400.0, "--t-release-max",
                                             help="s, longest wait after power off [1, 3600]"),
         noise_n: float = typer.Option(0.0, "--noise-N", help="N, load-cell noise std [0, 1] (after the 5 Hz RC)"),
@@ -48,6 +55,10 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"config: --config is used with --rig hardware only (got --rig {rig})")
         if not (0.0 <= k_p <= 1000.0):
             raise bad_input(f"kp: {k_p!r} A/N is out of range; allowed range [0, 1000] A/N")
+        if current is not None and not (0.0 < current <= 20.0):
+            raise bad_input(f"current: {current!r} A is out of range; allowed range (0, 20] A (CPX400DP output)")
+        if release_threshold is not None and not (0.0 < release_threshold <= 1.0):
+            raise bad_input(f"release-threshold-N: {release_threshold!r} N is out of range; allowed range (0, 1] N")
         if not (1.0 <= t_release_max <= 3600.0):
             raise bad_input(f"t-release-max: {t_release_max!r} s is out of range; allowed range [1, 3600] s")
         if not (0.0 <= noise_n <= 1.0):
@@ -60,7 +71,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         try:
             cfg = hardware_config(config) if rig == "hardware" else None
             res = gripper_grasp(matrix, controller, rig, K_p=k_p, t_release_max=t_release_max,
-                                noise_force_N=noise_n, adc=adc, seed=seed, cfg=cfg)
+                                noise_force_N=noise_n, adc=adc, seed=seed, cfg=cfg, current_A=current,
+                                **({} if release_threshold is None else {"release_threshold_N": release_threshold}))
         except ValueError as e:
             raise bad_input(str(e))
         except RigFault as e:

@@ -61,6 +61,7 @@ class _ForceTruth:
         self.plant = plant
 
     F = property(lambda self: self.plant.F)
+    reading = property(lambda self: self.plant.reading)      # filtered, quantised (rig.md), noise free
     reset_done = property(lambda self: self.plant.T1 <= self.plant.M_f_star)
     energy = property(lambda self: self.plant.energy_supply)
 
@@ -80,13 +81,10 @@ class VPIForce:
         from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES
 
         d = device
-        self.gA = d.g * d.A0 * 1e6          # N per MPa
-        self.K_s = d.K_s_MPa
+        self.plant = plant_for_params        # the force map: F(sigma, eps), eps(F), eps(sigma)
+        self.gA = plant_for_params.gA        # N per MPa
         self.sigma_pre = d.sigma_pre_MPa
-        self.eps_pre = plant_for_params.eps_pre
-        mp = [0.0] * (1 + N_X)
-        mp[0] = -self.gA * self.sigma_pre
-        mp[1 + X_SIGMA] = self.gA
+        mp = plant_for_params.force_hook()
         Q = list((1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4))
         Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
         Q[7] = 0.0             # h: known from the calibration
@@ -94,14 +92,15 @@ class VPIForce:
                          sigma0_MPa=self.sigma_pre, h0=d.h, xi_S0=0.0, xi_T0=1.0,
                          measurement_params=tuple(mp), y_min=-5.0, y_max=5.0)
         self.est = make_estimator(st, actuator=plant_for_params.actuator)
+        self.est_mp = mp
         gains = {CONTROLLER_ZONE_NAMES[cz]: (kp * A_PER_V, ki * A_PER_V) for cz, (kp, ki) in VPI_GAINS.items()}
         self.ctrl = make_controller({"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains,
                                      "K_TC": 0.5 * A_PER_V}, actuator=plant_for_params.actuator)
         self.x = np.zeros(N_X)
 
     def eps_of_force(self, F: float) -> float:
-        """Wire strain the spring model gives at force F."""
-        return self.eps_pre - (F / self.gA) / self.K_s
+        """Wire strain at gripping force F (in contact with the fixtures)."""
+        return self.plant.eps_at_force(F)
 
     def observe(self, u_prev: float, sample: np.ndarray, dt: float) -> None:
         self.est.update(u_prev, sample, dt)
@@ -109,8 +108,8 @@ class VPIForce:
     def command(self, F_ref: float, dt: float) -> float:
         x = self.x
         x[:] = self.est.x
-        # feedback: the strain the spring implies at the filtered force (sigma estimate)
-        x[X_EPS] = self.eps_pre - (x[X_SIGMA] - self.sigma_pre) / self.K_s
+        # feedback: the strain the contact implies at the filtered force estimate
+        x[X_EPS] = self.plant.eps_at_force(self.force_estimate())
         return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, self.est.zone, dt))
 
     def warm(self) -> None:
@@ -118,7 +117,8 @@ class VPIForce:
         self.ctrl.warm()
 
     def force_estimate(self) -> float:
-        return self.gA * (self.est.x[X_SIGMA] - self.sigma_pre)
+        mp = self.est_mp
+        return mp[0] + sum(mp[1 + j] * self.est.x[j] for j in range(N_X))
 
 
 def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDevice, *,
@@ -126,7 +126,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
                  F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
                  t_release_max: float = 400.0, record_every: int = 4,
                  params_plant: G.GripperPlant | None = None, on_tick: Callable | None = None,
-                 max_invalid_ticks: int = 10, I_max: float = I_MAX_A) -> dict:
+                 max_invalid_ticks: int = 10, I_max: float = I_MAX_A,
+                 release_threshold_N: float = G.RELEASE_THRESHOLD_N) -> dict:
     """The protocol on any ``drivers.interface.Rig`` in current drive (sim fast, HIL realtime).
 
     The loop owner calls read -> control -> write -> advance every ``dt``; in
@@ -208,7 +209,8 @@ def run_protocol(rig: Any, I_const: float, controller: str, device: G.GripperDev
             if phase == 3:
                 F_min_after = min(F_min_after, F)
                 ts = t - t_off
-                if t_release is None and F <= 0.0:
+                if t_release is None and G.is_released(truth.reading if truth is not None else G.reading_of(Fm),
+                                                       release_threshold_N):
                     t_release = ts
                 if t_reset is None and truth is not None and truth.reset_done:
                     t_reset = ts
@@ -285,8 +287,13 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
                   K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
                   hil_options: dict | None = None, noise_force_N: float = 0.0, adc: bool = False,
                   seed: int = 0, cfg: Any = None, daq: Any = None, hold_s: float = G.HOLD_S,
-                  t_grasp_max: float = 60.0) -> dict:
+                  t_grasp_max: float = 60.0, current_A: float | None = None,
+                  release_threshold_N: float = G.RELEASE_THRESHOLD_N) -> dict:
     """Run the scene; returns the metrics (and ``_records`` for the plot).
+
+    ``current_A``: the grasp's constant current; default each device's own (1 N in 6 s,
+    as the source chose it).  ``release_threshold_N``: release is the load cell's
+    filtered, quantised reading below it (default one ADC step: the reading shows 0).
 
     ``rig="hardware"``: ``drivers.hardware_rig.make_rig`` on ``hardware_config(cfg)`` (the
     CPX400DP at ``rig.supply_resource``, the NI load cell of ``rig.daq_*``, or ``daq``: any
@@ -301,11 +308,16 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         raise ValueError(f"hold_s: {hold_s!r} s; allowed range (0, 3600] s")
     if not (0.0 < t_grasp_max <= 3600.0):
         raise ValueError(f"t_grasp_max: {t_grasp_max!r} s; allowed range (0, 3600] s")
+    if current_A is not None and not (0.0 < current_A <= 20.0):
+        raise ValueError(f"current_A: {current_A!r} A; allowed range (0, 20] A (CPX400DP output)")
+    if not (0.0 < release_threshold_N <= 1.0):
+        raise ValueError(f"release_threshold_N: {release_threshold_N!r} N; allowed range (0, 1] N")
     base = device or G.GripperDevice()
     dev = base.with_matrix(matrix)
-    I_cal = G.plain_current(base)
+    I_cal = G.device_current(dev) if current_A is None else float(current_A)
     t0 = time.perf_counter()
-    proto = dict(K_p=K_p, t_release_max=t_release_max, hold_s=hold_s, t_grasp_max=t_grasp_max)
+    proto = dict(K_p=K_p, t_release_max=t_release_max, hold_s=hold_s, t_grasp_max=t_grasp_max,
+                 release_threshold_N=release_threshold_N)
     if rig == "sim":
         plant = G.GripperPlant(dev)
         sim = G.GripperSimRig(plant, noise_force_N=noise_force_N, adc_quantum_N=G.ADC_QUANTUM_N if adc else 0.0,
@@ -335,7 +347,10 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     out = {
         "matrix": matrix, "controller": controller, "rig": rig_block,
         "current_A": I_cal,
-        "current_note": "calibrated on the plain device (1 N in 6 s); the gnp5 device runs the same current",
+        "current_note": (f"the {matrix} device's own current: 1 N in 6 s from cold, as the source chose it"
+                         if current_A is None else "set by --current"),
+        "release_threshold_N": release_threshold_N,
+        "release_on": "load-cell reading (5 Hz RC, NI-9223 quantised) below release_threshold_N",
         "time_to_target_s": r["time_to_target_s"],
         "holding_rms_error_N": r["holding_rms_error_N"],
         "energy_J": r["energy_J"],
