@@ -85,26 +85,27 @@ class GripperDevice(BaseModel):
     matrix: GripperMatrix = Field("plain", description="body material: plain Ecoflex 00-30 or with 5 wt % GNP")
     wire_length_mm: float = Field(60.0, ge=10.0, le=500.0, description="mm, active wire length (arch + tails)")
     diameter_mm: float = Field(0.65, ge=0.1, le=2.0, description="mm, wire diameter (NiTiCu6, 0.65 mm)")
-    body_thickness_mm: float = Field(1.740127, ge=0.5, le=15.0,
+    body_thickness_mm: float = Field(1.751336, ge=0.5, le=15.0,
                                      description="mm, equivalent body thickness around the wire (calibrated)")
     h_fixed: float | None = Field(None, ge=1.0, le=100.0,
                                   description="W/(m^2 K), a fixed h instead of the correlation (checks only)")
-    exposed_area: float = Field(0.3893271, gt=0.0, le=1.0,
+    exposed_area: float = Field(0.3702067, gt=0.0, le=1.0,
                                 description="share of the equivalent cylinder's surface open to the air (calibrated)")
     emissivity: float = Field(0.9, ge=0.0, le=1.0, description="silicone surface, thermal infrared (chosen)")
     R_c: float = Field(1.5e-3, ge=1e-5, le=0.07, description="K m^2/W, wire/body contact resistance")
-    K_body_plain_MPa: float = Field(300.0, ge=0.0, le=50000.0,
-                                    description="MPa per unit strain, plain body's spring-back seen by the wire "
-                                                "(calibrated)")
-    sigma_pre_plain_MPa: float = Field(10.0, ge=0.0, le=30.0,
-                                       description="MPa, plain body's bias on the cold wire (chosen)")
+    K_body_plain_MPa: float | None = Field(None, ge=0.0, le=50000.0,
+                                           description="MPa per unit strain, the plain body's spring-back seen by the "
+                                                       "wire; None: from the law and the geometry (bending estimate)")
+    sigma_pre_plain_MPa: float | None = Field(None, ge=0.0, le=30.0,
+                                              description="MPa, the plain body's bias on the cold wire; None: from "
+                                                          "the law and the geometry (bending estimate)")
     body_strain: float = Field(0.25, ge=0.0, le=1.0,
-                               description="the body's working strain, where its law is read per matrix (chosen)")
+                               description="the body's outer-fibre strain on the cold, open device (chosen)")
     K_contact_MPa: float = Field(4000.0, ge=50.0, le=50000.0,
                                  description="MPa per unit strain, fixtures + jaw tips seen by the wire (chosen)")
-    stroke: float = Field(0.00228407, ge=0.0, le=0.03,
+    stroke: float = Field(0.00226578, ge=0.0, le=0.03,
                           description="wire strain recovered in free travel before the jaws touch (calibrated)")
-    g: float = Field(0.03946994, gt=0.0, le=1.0, description="gripping force per contact force of the wire (calibrated)")
+    g: float = Field(0.03953023, gt=0.0, le=1.0, description="gripping force per contact force of the wire (calibrated)")
     lead_loss_fraction: float = Field(0.095, ge=0.0, lt=0.5,
                                       description="share of the electrical power lost in the leads (rig.md)")
     T_amb: float = Field(25.0, ge=-10.0, le=50.0, description="degC, ambient")
@@ -117,7 +118,7 @@ class GripperDevice(BaseModel):
     @model_validator(mode="after")
     def _bias_below_detwinning(self):
         if not self.sigma_pre_MPa < 36.7:
-            raise ValueError(f"sigma_pre_plain_MPa: {self.sigma_pre_plain_MPa} MPa gives a {self.matrix} bias of "
+            raise ValueError(f"sigma_pre_plain_MPa / body_strain: the {self.matrix} body's bias is "
                              f"{self.sigma_pre_MPa:.2f} MPa; allowed below sigma_s_cr = 36.7 MPa (the cold wire "
                              "must stay twinned)")
         return self
@@ -130,25 +131,39 @@ class GripperDevice(BaseModel):
     def mechanics(self):
         return MECHANICS[MATRIX_MATERIAL[self.matrix]]
 
-    def _law_ratio(self) -> tuple[float, float]:
-        """(stress, tangent) of this matrix's law over the plain one's at ``body_strain``."""
-        a = GK.mooney_rivlin_from_table(MECHANICS["gnp0"].E, MECHANICS["gnp0"].sigma_100)
-        b = GK.mooney_rivlin_from_table(self.mechanics.E, self.mechanics.sigma_100)
-        e = self.body_strain
-        s_a, s_b = GK.mooney_rivlin_stress(e, *a), GK.mooney_rivlin_stress(e, *b)
-        # at zero working strain the stress ratio is the modulus ratio (the limit of s_b/s_a)
-        r_s = s_b / s_a if s_a > 0.0 else GK.mooney_rivlin_tangent(0.0, *b) / GK.mooney_rivlin_tangent(0.0, *a)
-        return r_s, GK.mooney_rivlin_tangent(e, *b) / GK.mooney_rivlin_tangent(e, *a)
+    def _law(self, name: str) -> tuple[float, float]:
+        """(stress, tangent) MPa of matrix ``name``'s Mooney-Rivlin law at ``body_strain``."""
+        m = MECHANICS[name]
+        C = GK.mooney_rivlin_from_table(m.E, m.sigma_100)
+        return GK.mooney_rivlin_stress(self.body_strain, *C), GK.mooney_rivlin_tangent(self.body_strain, *C)
+
+    @property
+    def bending_ratio(self) -> float:
+        """(r2/r1)^4 - 1: the body's bending stiffness over the wire's, for a coaxial body."""
+        return ((0.5 * self.diameter_mm + self.body_thickness_mm) / (0.5 * self.diameter_mm)) ** 4 - 1.0
 
     @property
     def sigma_pre_MPa(self) -> float:
-        """MPa, this matrix's bias on the cold wire (the plain one's times the law's stress ratio)."""
-        return self.sigma_pre_plain_MPa * self._law_ratio()[0]
+        """MPa, this matrix's bias on the cold wire.  From the geometry: a coaxial body bent
+        with the wire carries the moment of its law at the outer-fibre strain e0, which the
+        wire balances at its surface stress, sigma_pre = s(e0) ((r2/r1)^4 - 1) r1/r2; or the
+        plain override scaled by the laws' stress ratio."""
+        s_m, _ = self._law(MATRIX_MATERIAL[self.matrix])
+        if self.sigma_pre_plain_MPa is None:
+            r = (0.5 * self.diameter_mm) / (0.5 * self.diameter_mm + self.body_thickness_mm)
+            return s_m * self.bending_ratio * r
+        s_0, E_0 = self._law("gnp0")
+        ratio = s_m / s_0 if s_0 > 0.0 else self._law(MATRIX_MATERIAL[self.matrix])[1] / E_0
+        return self.sigma_pre_plain_MPa * ratio
 
     @property
     def K_body_MPa(self) -> float:
-        """MPa per unit strain, this matrix's spring-back stiffness (the plain one's times the tangent ratio)."""
-        return self.K_body_plain_MPa * self._law_ratio()[1]
+        """MPa per unit strain, this matrix's spring-back stiffness seen by the wire: the law's
+        tangent at e0 times the bending ratio, or the plain override scaled by the tangent ratio."""
+        _, E_m = self._law(MATRIX_MATERIAL[self.matrix])
+        if self.K_body_plain_MPa is None:
+            return E_m * self.bending_ratio
+        return self.K_body_plain_MPa * E_m / self._law("gnp0")[1]
 
     @property
     def A0(self) -> float:

@@ -403,7 +403,6 @@ def plot(res: dict, path: str) -> None:
 
 
 # --- the results of docs/gripper.md, generated ------------------------------------------
-SOURCE_PLAIN = {"time_to_target_s": 6.0, "max_force_N": 1.5, "release_time_s": 88.0, "reset_time_s": 175.0}
 BEGIN, END = "<!-- BEGIN GENERATED: python -m orca_ctrl.scenes.gripper_grasp --write-docs -->", "<!-- END GENERATED -->"
 
 
@@ -412,45 +411,24 @@ def _f(v, nd=2):
 
 
 def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
-    """The calibration and results tables of docs/gripper.md (sim rig, fast pace)."""
+    """The tables of docs/gripper.md: the model's (``sim_plant.gripper_calibration.report_markdown``),
+    then both devices x both controllers through the scene's rig loop (sim rig, fast pace)."""
     from sim_plant import gripper_calibration as C
 
-    d = G.GripperDevice()
-    lines = []
-    cal = C.evaluate(d)
-    lines += ["### Calibration (plain device, stored defaults)", "",
-              "| quantity | target (source) | achieved |", "|---|---|---|",
-              f"| constant current, A | chosen for 1 N in 6 s | {cal['current_A']:.4f} |",
-              f"| time to 1 N, s | 6 (by construction) | {_f(cal['time_to_target_s'], 3)} |",
-              f"| maximum force (25 -> 90 degC, blocked), N | about 1.5 | {_f(cal['max_force_N'], 3)} |",
-              f"| zero force after power off, s | 88 | {_f(cal['release_time_s'])} |",
-              f"| full reset after power off, s | about 175 | {_f(cal['reset_time_s'])} |",
-              f"| smallest force after release, N | slightly negative | {_f(cal['min_force_after_release_N'], 3)} |",
-              "", "| parameter | value | how |", "|---|---|---|",
-              f"| g (force per wire force) | {d.g:.6f} | fitted: maximum force 1.5 N (closed form, F linear in g) |",
-              f"| equivalent body thickness, mm | {d.body_thickness_mm:.5f} | fitted: release 88 s, reset 175 s |",
-              f"| effective convection h, W/(m^2 K) | {d.h:.5f} | fitted: release 88 s, reset 175 s |",
-              f"| spring K_s, MPa | {d.K_s_MPa:g} | chosen (see sensitivity) |",
-              f"| bias sigma_pre, MPa | {d.sigma_pre_MPa:g} | chosen, below sigma_s_cr = 36.7 MPa |",
-              f"| wire length, mm | {d.wire_length_mm:g} | chosen (geometry; energy and voltage only) |",
-              f"| R_c, K m^2/W | {d.R_c:g} | reference actuator (physics.md) |",
-              f"| lead loss | {d.lead_loss_fraction:g} | rig.md (series resistance at the cold wire) |",
-              f"| body k, W/(m K): plain / gnp5 | {d.with_matrix('plain').material.k:g} / "
-              f"{d.with_matrix('gnp5').material.k:g} | physics.md table, 0 and 5 wt % |", ""]
-    lines += ["### Results: both devices x both controllers (sim rig)", "",
-              "Same constant current on both devices (the plain device's). Metrics on the plant's true force.", "",
+    lines = [C.report_markdown(sensitivity_rows=sensitivity), ""]
+    lines += ["### Both devices x both controllers (the scene: sim rig, each device at its own current)", "",
+              "Metrics on the plant's true force; release on the load-cell reading (one ADC step).", "",
               "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
-              "| release (F <= 0), s | reset (T1 <= M_f*), s | peak force, N | max force, N |",
-              "|---|---|---|---|---|---|---|---|---|---|",
-              "| source, plain | LabVIEW P, 10 Hz | — | 6 (by construction) | — | — | 88 | about 175 | — | about 1.5 |"]
+              "| release, s | reset (T1 <= M_f*), s | peak force, N |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for m in MATRICES:
         for c in CONTROLLERS:
             r = gripper_grasp(m, c)
             lines.append(f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
                          f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
-                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} | {_f(r['max_force_N'], 3)} |")
-    lines += ["", "With a realistic force channel (5 mN noise after the 5 Hz RC, NI-9223 quantisation 10.2 mN, "
-              "seed 0; `--noise-N 0.005 --adc`):", "",
+                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} |")
+    lines += ["", "With a realistic force channel for the controllers (5 mN noise after the 5 Hz RC, NI-9223 "
+              "quantisation 10.2 mN, seed 0; `--noise-N 0.005 --adc`):", "",
               "| device | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s |",
               "|---|---|---|---|---|---|---|"]
     for m in MATRICES:
@@ -458,14 +436,7 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
             r = gripper_grasp(m, c, noise_force_N=0.005, adc=True)
             lines.append(f"| {m} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
                          f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} |")
-    # the rig.md reading: current chosen per device for 6 s
-    d5 = d.with_matrix("gnp5")
-    I5 = G.device_current(d5)
-    r5 = G.source_protocol(d5, I5)
-    lines += ["", "Variant (rig.md: current chosen per device to take 6 s), gnp5 with the P loop: "
-              f"current {I5:.3f} A, time to 1 N {_f(r5['time_to_target_s'], 3)} s, holding RMS "
-              f"{_f(r5['holding_rms_error_N'], 4)} N, energy {_f(r5['energy_J'])} J, release "
-              f"{_f(r5['release_time_s'])} s, reset {_f(r5['reset_time_s'])} s.", ""]
+    lines.append("")
     if hil:
         lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device)", "",
                   "| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
@@ -478,20 +449,9 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
                              f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
                              f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
                              f"{r['missed_deadlines']} / {r['ticks']} |")
-        lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution (`I1 3.695`) and "
-                  "the driver's latency between a set point and the output; twin and loop both keep the wall "
-                  "clock (absolute deadlines).", ""]
-    if sensitivity:
-        lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
-                  "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
-                  "gnp5: time to 1 N, s | gnp5: release, s | gnp5: reset, s |", "|---|---|---|---|---|---|---|---|---|---|"]
-        for row in C.sensitivity():
-            pl, g5 = row["plain"], row["gnp5"]
-            lines.append(f"| {row['K_s_MPa']:g} | {row['sigma_pre_MPa']:g} | {row['g']:.4f} | "
-                         f"{row['body_thickness_mm']:.3f} | {row['h']:.3f} | {pl['current_A']:.3f} | "
-                         f"{_f(pl['energy_J'])} | {_f(g5['time_to_target_s'], 3)} | {_f(g5['release_time_s'])} | "
-                         f"{_f(g5['reset_time_s'])} |")
-        lines.append("")
+        lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution and the driver's "
+                  "latency between a set point and the output; twin and loop both keep the wall clock (absolute "
+                  "deadlines).", ""]
     return "\n".join(lines)
 
 
