@@ -41,7 +41,14 @@ import time
 
 from scipy.optimize import least_squares
 
-from .gripper import ADC_QUANTUM_N, GripperDevice, calibrated_current, device_current, max_force, source_protocol
+from .gripper import (
+    ADC_QUANTUM_N,
+    GripperDevice,
+    calibrated_current,
+    device_current,
+    max_force,
+    source_protocol,
+)
 
 TARGETS = {"time_to_target_s": 6.0, "max_force_N": 1.5, "contact_time_s": 2.0, "release_time_s": 88.0,
            "reset_time_s": 175.0}
@@ -211,6 +218,17 @@ def report_markdown(sensitivity_rows: bool = True) -> str:
     for th, me in (("plain", "plain"), ("gnp5", "plain"), ("plain", "gnp5"), ("gnp5", "gnp5")):
         e = evaluate(_mixed(d, th, me))
         L.append(f"| {th} | {me} | {e['current_A']:.3f} | {_f(e['energy_J'])} | {e['at_power_off']['T2_C']:.2f} | "
+                 f"{_f(e['release_time_s'])} | {_f(e['reset_time_s'])} |")
+    L.append("")
+    # the correlation over the whole surface
+    L += ["### The whole equivalent surface exposed (exposed share 1; g and the current re-derived, stroke kept)", "",
+          "| body thickness, mm | h at 45 degC, W/(m^2 K) | current, A | body mean at power off, degC | release, s "
+          "| reset, s |", "|---|---|---|---|---|---|"]
+    for t in (1.0, 1.5, 2.0, 2.5, 3.0):
+        dd = GripperDevice(**{**d.model_dump(), "exposed_area": 1.0, "body_thickness_mm": t})
+        dd = GripperDevice(**{**dd.model_dump(), "g": g_for_max_force(dd)})
+        e = evaluate(dd)
+        L.append(f"| {t:g} | {dd.h_at(45.0):.2f} | {e['current_A']:.3f} | {e['at_power_off']['T2_C']:.2f} | "
                  f"{_f(e['release_time_s'])} | {_f(e['reset_time_s'])} |")
     L.append("")
     # release threshold

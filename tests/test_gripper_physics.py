@@ -83,7 +83,7 @@ def test_force_hook_is_exact_for_the_plant():
 def test_churchill_chu_against_the_reference(T_s, D):
     """Our kernel against an independent implementation of Churchill & Chu (ht) with air
     properties from our Sutherland fits; and those fits against tabulated dry air."""
-    ht = pytest.importorskip("ht")
+    import ht      # Caleb Bell's heat-transfer library: an implementation independent of ours
     T_amb = 25.0
     k, nu, alpha = GK.air_properties(0.5 * (T_s + T_amb))
     Pr = nu / alpha
@@ -174,13 +174,25 @@ def test_mooney_rivlin_through_the_table(name):
     assert GK.mooney_rivlin_tangent(e, C10, C01) == pytest.approx(num, rel=1e-7)
 
 
-def test_body_ratios_per_matrix_and_working_strain():
+def test_body_stiffness_and_bias_from_the_law_and_the_geometry():
+    """A coaxial body bent with the wire: K_b = E_t(e0) ((r2/r1)^4 - 1), sigma_pre =
+    s(e0) ((r2/r1)^4 - 1) r1/r2; at e0 = 0 (body moulded on the cold wire) no bias and the
+    small-strain modulus; per matrix the table's figures, nothing else."""
     plain, gnp5 = G.GripperDevice(body_strain=0.0), G.GripperDevice(body_strain=0.0, matrix="gnp5")
-    assert gnp5.K_body_MPa / plain.K_body_MPa == pytest.approx(0.168 / 0.115, rel=1e-12)   # small strain: E
-    assert gnp5.sigma_pre_MPa / plain.sigma_pre_MPa == pytest.approx(0.168 / 0.115, rel=1e-12)
-    plain, gnp5 = G.GripperDevice(body_strain=1.0), G.GripperDevice(body_strain=1.0, matrix="gnp5")
-    assert gnp5.sigma_pre_MPa / plain.sigma_pre_MPa == pytest.approx(0.125 / 0.063, rel=1e-12)  # at 100 %
-    assert plain.K_body_MPa == plain.K_body_plain_MPa and plain.sigma_pre_MPa == plain.sigma_pre_plain_MPa
+    r1, r2 = 0.325, 0.325 + plain.body_thickness_mm
+    assert plain.bending_ratio == pytest.approx((r2 / r1) ** 4 - 1.0, rel=1e-12)
+    assert plain.K_body_MPa == pytest.approx(0.115 * plain.bending_ratio, rel=1e-12)
+    assert gnp5.K_body_MPa == pytest.approx(0.168 * plain.bending_ratio, rel=1e-12)
+    assert plain.sigma_pre_MPa == 0.0 and gnp5.sigma_pre_MPa == 0.0
+    for m in ("plain", "gnp5"):
+        d = G.GripperDevice(body_strain=1.0, matrix=m)         # e0 = 1: the stress at 100 % itself
+        s100 = d.mechanics.sigma_100
+        assert d.sigma_pre_MPa == pytest.approx(s100 * d.bending_ratio * r1 / r2, rel=1e-12)
+    # overrides of the plain values scale by the laws' ratios at e0
+    o = dict(K_body_plain_MPa=500.0, sigma_pre_plain_MPa=5.0, body_strain=1.0)
+    p, g = G.GripperDevice(**o), G.GripperDevice(**o, matrix="gnp5")
+    assert (p.K_body_MPa, p.sigma_pre_MPa) == (500.0, 5.0)
+    assert g.sigma_pre_MPa == pytest.approx(5.0 * 0.125 / 0.063, rel=1e-12)
 
 
 def test_bias_at_or_above_detwinning_is_refused():
@@ -190,6 +202,9 @@ def test_bias_at_or_above_detwinning_is_refused():
     G.GripperDevice(sigma_pre_plain_MPa=25.0)
     with pytest.raises(ValidationError, match="sigma_s_cr"):
         G.GripperDevice(sigma_pre_plain_MPa=25.0, matrix="gnp5")
+    # and from the geometry: a thick body bent with the wire would detwin the cold wire
+    with pytest.raises(ValidationError, match="sigma_s_cr"):
+        G.GripperDevice(body_thickness_mm=4.0)
 
 
 # --- the current search ------------------------------------------------------------------------

@@ -1,9 +1,9 @@
 """The gripper-grasp scene (scenes.md): the Orca gripper on its rig, the source's protocol.
 
-Protocol (rig.md): start cold at 25 degC, jaws blocked by the fixtures 8 mm apart;
-constant current until the measured force reaches 1 N (the plain device's calibrated
-current, 1 N in 6 s; the graphene device gets the same current, so the difference
-is the material's); 6 s holding 1 N; power off and release.
+Protocol (rig.md): start cold at 25 degC, jaws open, the fixtures 8 mm apart;
+constant current until the measured force reaches 1 N (each device's own current,
+1 N in 6 s, as the source chose it; ``current_A`` / ``--current`` overrides); 6 s
+holding 1 N; power off and release.
 
 Holding controllers:
 - ``p``: the source's proportional force loop, I = K_p (1 N - F_measured) with
@@ -13,16 +13,18 @@ Holding controllers:
   the force in newtons; the steady error it leaves (I_hold / K_p, a few 10 mN) is
   what a P loop without bias must leave.
 - ``vpi``: our filter + variable PI at 200 Hz.  The EKF (``orca_ctrl.estimator``,
-  force measurement through its affine force hook F = g A0 (sigma - sigma_pre))
-  estimates the state from the load cell; the force error is mapped to the strain
-  error of the spring model (eps = eps_pre - (sigma - sigma_pre)/K_s), so the
+  force measurement through the plant's affine force hook,
+  F = g A0 (sigma - sigma_pre - K_b (eps_pre - eps))) estimates the state from the
+  load cell; the force error is mapped to the strain error of the contact
+  (eps = eps_c - F / (g A0 K_c), ``GripperPlant.eps_at_force``), so the
   variable PI's zone logic and gains act on the same quantity as on the wire
   (gains converted from V to A at equal Joule power, see docs/gripper.md).
 
 Metrics (scenes.md), on the plant's true force where a plant exists (sim, HIL twin),
 else on the measured force: time_to_target_s, holding_rms_error_N, energy_J (supply
 energy during grasp and hold, leads included), release_time_s (power off to zero
-force), reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
+force: the load cell's filtered, quantised reading below ``release_threshold_N``),
+reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
 null on hardware, where T1 is not known), peak_force_N.
 """
 from __future__ import annotations
