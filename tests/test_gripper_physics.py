@@ -256,3 +256,17 @@ def test_release_is_on_the_quantised_filtered_reading():
     assert k["contact_lost_s"] == pytest.approx(m["contact_lost_s"], abs=1e-9)
     assert G.is_released(0.0) and not G.is_released(G.ADC_QUANTUM_N)
     assert G.reading_of(0.4999 * G.ADC_QUANTUM_N) == 0.0 and G.reading_of(0.5001 * G.ADC_QUANTUM_N) > 0.0
+
+
+# --- numerics -------------------------------------------------------------------------------------
+def test_release_and_reset_converged_in_mesh_and_step():
+    """The published figures do not depend on the discretisation: the body mesh doubled and
+    the step halved move the current, release and reset by less than their tolerances."""
+    from sim_plant import gripper_calibration as C
+
+    base = C.evaluate(G.GripperDevice())
+    fine = C.evaluate(G.GripperDevice(n_wire=8, n_body=48, dt=0.0025))
+    assert fine["current_A"] == pytest.approx(base["current_A"], rel=1e-3)
+    assert fine["release_time_s"] == pytest.approx(base["release_time_s"], abs=0.2)
+    assert fine["reset_time_s"] == pytest.approx(base["reset_time_s"], abs=0.2)
+    assert fine["energy_J"] == pytest.approx(base["energy_J"], rel=2e-3)
