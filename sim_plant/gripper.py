@@ -73,12 +73,15 @@ class GripperDevice(BaseModel):
 
     Calibrated on the plain device (``python -m sim_plant.gripper_calibration``):
     ``g`` (maximum force 1.5 N), ``stroke`` (jaws on the fixtures 2 s into the grasp),
-    ``body_thickness_mm`` and ``K_body_plain_MPa`` (zero force 88 s and full reset 175 s
-    after power off); each device's current comes from the 1 N / 6 s target.  Chosen,
-    not fitted (the figures do not identify them; their effect is in docs/gripper.md):
-    ``K_contact_MPa``, ``sigma_pre_plain_MPa``, ``body_strain``, ``emissivity``,
-    ``wire_length_mm`` (in current drive it scales energy and voltage only), ``R_c``
-    (the reference actuator's), the lead loss (rig.md).
+    ``body_thickness_mm`` and ``exposed_area`` (zero force 88 s and full reset 175 s
+    after power off); each device's current comes from the 1 N / 6 s target.  Derived:
+    h (free convection + radiation at the surface temperature), the body's stiffness
+    and bias on the wire (the matrix's tensile figures and the geometry; the
+    ``*_plain_*`` fields override them for sensitivity studies).  Chosen, not fitted
+    (the figures do not identify them; their effect is in docs/gripper.md):
+    ``K_contact_MPa``, ``body_strain``, ``emissivity``, ``wire_length_mm`` (in current
+    drive it scales energy and voltage only), ``R_c`` (the reference actuator's), the
+    lead loss (rig.md).
     """
     model_config = ConfigDict(extra="forbid", frozen=True)
 
