@@ -170,7 +170,9 @@ def report_markdown(sensitivity_rows: bool = True) -> str:
         src, got = SOURCE["plain"][k], cal[k]
         L.append(f"| {label} | {src:g} | {_f(got, 3)} | {_f(None if got is None else got / src, 4)} |")
     L += ["", f"Plain current {cal['current_A']:.4f} A; at power off T1 {cal['at_power_off']['T1_C']:.1f} degC, "
-          f"body mean {cal['at_power_off']['T2_C']:.1f} degC, surface {cal['at_power_off']['T_surface_C']:.1f} degC.",
+          f"body mean {cal['at_power_off']['T2_C']:.1f} degC, surface {cal['at_power_off']['T_surface_C']:.1f} degC; "
+          f"boundary h {cal['at_power_off']['h']:.2f} W/(m^2 K), Biot number h t / k = "
+          f"{cal['at_power_off']['h'] * 1e-3 * d.body_thickness_mm / d.material.k:.3f} (surface-limited).",
           "", "| parameter | plain | gnp5 | how |", "|---|---|---|---|",
           f"| g (gripping force per contact force of the wire) | {d.g:.5f} | same | fitted: maximum force 1.5 N "
           "(closed form) |",
