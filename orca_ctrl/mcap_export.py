@@ -17,9 +17,11 @@ Time: a message's log time is the run's start on the wall clock (the ``started``
 ``wall``) plus its run time ``t``, so ticks and events share one timeline also for a
 ``fast`` run (whose simulated seconds pass faster than wall seconds); an event without
 ``t`` is placed at its own ``wall``.  Publish time is the wall time when it is known.
+Messages are written in log-time order across channels (ticks and events interleaved).
 """
 from __future__ import annotations
 
+import heapq
 import json
 import math
 from collections.abc import Iterator
@@ -200,20 +202,25 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
             first_ns = ln if first_ns is None else min(first_ns, ln)
             last_ns = ln if last_ns is None else max(last_ns, ln)
 
-        if config is not None:
-            put("config", base_ns, config)
-        for ev in events:
-            t = ev.get("t")
-            wall = ev.get("wall")
-            if isinstance(t, (int, float)) and math.isfinite(t):
-                ln = base_ns + _ns(float(t))
-            elif isinstance(wall, (int, float)):
-                ln = _ns(float(wall))
-            else:
-                ln = base_ns
-            put("event", ln, ev, wall if isinstance(wall, (int, float)) else None)
-        t_end = base_ns
-        if table is not None:
+        def event_msgs() -> list[tuple[int, str, Any, float | None]]:
+            out = []
+            for ev in events:
+                t = ev.get("t")
+                wall = ev.get("wall")
+                if isinstance(t, (int, float)) and math.isfinite(t):
+                    ln = base_ns + _ns(float(t))
+                elif isinstance(wall, (int, float)):
+                    ln = _ns(float(wall))
+                else:
+                    ln = base_ns
+                out.append((ln, "event", ev, wall if isinstance(wall, (int, float)) else None))
+            # stable: events at one time keep the log's order
+            out.sort(key=lambda m: m[0])
+            return out
+
+        def state_msgs() -> Iterator[tuple[int, str, Any, None]]:
+            if table is None:
+                return
             c_valid, c_comp, c_fault, c_t = COL["valid"], COL["compute_us"], COL["fault"], COL["t"]
             for row in _state_rows(table):
                 msg = state_message(row, with_truth)
@@ -223,8 +230,17 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
                 msg["compute_us"] = None if math.isnan(cu) else float(cu)
                 f = row[c_fault]
                 msg["fault"] = None if (math.isnan(f) or int(f) == 0) else FAULT_NAMES.get(int(f), str(int(f)))
-                t_end = base_ns + _ns(float(row[c_t]))
-                put("state", t_end, msg)
+                yield base_ns + _ns(float(row[c_t])), "state", msg, None
+
+        # One timeline in the file: readers that stream in file order (and the summary
+        # index's chunk times) see ticks and events interleaved by log time, as they happened.
+        # Ticks stream from the table; merge keeps the earlier source first on equal times.
+        config_msgs = [(base_ns, "config", config, None)] if config is not None else []
+        t_end = base_ns
+        for ln, kind, obj, pub in heapq.merge(config_msgs, event_msgs(), state_msgs(), key=lambda m: m[0]):
+            put(kind, ln, obj, pub)
+            if kind == "state":
+                t_end = ln
         if summary is not None:
             put("summary", max(t_end, last_ns if last_ns is not None else base_ns), summary)
         if versions is not None:
@@ -245,13 +261,14 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
 
 def read_mcap(path: str | Path) -> dict:
     """Read an MCAP file back: ``{"messages": {topic: [decoded JSON, ...]}, "schemas":
-    {name: (encoding, parsed schema)}, "log_times": {topic: [ns, ...]}, "metadata": {name: dict},
-    "attachments": {name: bytes}}``."""
+    {name: (encoding, parsed schema)}, "log_times": {topic: [ns, ...]}, "file_order": [(topic, ns),
+    ...] (every message as written), "metadata": {name: dict}, "attachments": {name: bytes}}``."""
     from mcap.reader import make_reader
 
     msgs: dict[str, list] = {}
     times: dict[str, list] = {}
     schemas: dict[str, tuple] = {}
+    order: list[tuple[str, int]] = []
     with open(path, "rb") as fh:
         reader = make_reader(fh)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
@@ -259,11 +276,12 @@ def read_mcap(path: str | Path) -> dict:
                 schemas[schema.name] = (schema.encoding, json.loads(schema.data))
             msgs.setdefault(channel.topic, []).append(json.loads(message.data))
             times.setdefault(channel.topic, []).append(message.log_time)
+            order.append((channel.topic, message.log_time))
         fh.seek(0)
         reader = make_reader(fh)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         fh.seek(0)
         reader = make_reader(fh)
         attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
-    return {"messages": msgs, "schemas": schemas, "log_times": times, "metadata": metadata,
+    return {"messages": msgs, "schemas": schemas, "log_times": times, "file_order": order, "metadata": metadata,
             "attachments": attachments}

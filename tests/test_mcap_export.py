@@ -134,3 +134,22 @@ def test_export_bad_input_is_exit_2_naming_the_argument(run_dir, tmp_path):
     r = cli("export", str(run_dir), "--mcap", str(tmp_path / "x.mcap"), "--compression", "gzip")
     assert r.returncode == 2 and "--compression = 'gzip'" in r.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_messages_are_written_in_log_time_order_ticks_and_events_interleaved(run_dir, exported):
+    _, back = exported
+    order = back["file_order"]
+    times = [ln for _, ln in order]
+    assert times == sorted(times)                                  # one timeline, in the file's order
+    topics = [topic for topic, _ in order]
+    assert topics[0] == "/orca/sim/config" and topics[-1] == "/orca/sim/summary"
+    # the fault event sits among the ticks: after every tick before its time, before the rest
+    # (at its own tick's time the event comes first: events are merged ahead on equal times)
+    st = back["messages"]["/orca/sim/state"]
+    ev = iter(back["messages"]["/orca/sim/event"])
+    kinds = [next(ev)["kind"] if topic == "/orca/sim/event" else topic for topic, _ in order]
+    i_fault = kinds.index("fault")
+    fault = next(e for e in read_events(run_dir) if e["kind"] == "fault")
+    ticks_before = kinds[:i_fault].count("/orca/sim/state")
+    assert ticks_before == sum(1 for m in st if m["t"] < fault["t"])
+    assert 0 < ticks_before < len(st)
