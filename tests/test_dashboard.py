@@ -7,8 +7,10 @@ import re
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from aiohttp.test_utils import TestClient, TestServer
 
@@ -23,37 +25,96 @@ def state(i, t=None):
 
 
 # --- hub ----------------------------------------------------------------------------------------
-def test_hub_throttles_state_to_rate_keeps_the_newest_and_every_event():
-    async def main():
-        hub = Hub(rate_hz=20.0)
-        c, _, _ = hub.attach()
-        loop = asyncio.get_running_loop()
-        got_states, got_events = [], []
-        t0 = loop.time()
-        for i in range(200):                      # 200 Hz for about a second
-            hub.on_state(state(i))
-            if i % 10 == 0:
-                hub.on_event({"kind": "zone", "t": i * 0.005, "n": i})
-            await asyncio.sleep(0.005)
-            _, ev, st = c.take()
-            got_events += ev
-            got_states += st
-        elapsed = loop.time() - t0
-        await asyncio.sleep(0.1)                  # the pending sample goes out when its period is up
-        _, ev, st = c.take()
-        got_events += ev
-        got_states += st
-        return hub, elapsed, [json.loads(s) for s in got_states], [(n, json.loads(e)) for n, e in got_events]
+class FakeTimer:
+    """The hub's clock and timer without the asyncio loop: time moves only by ``advance``,
+    which runs what fell due in order (times in binary fractions: the counts are exact)."""
 
-    hub, elapsed, states, events = asyncio.run(main())
-    assert hub.states_in == 200
-    expected = elapsed * 20.0
-    assert expected - 3 <= len(states) <= expected + 2, (len(states), elapsed)
-    assert states[-1]["tick"] == 199                          # the newest is never held back
-    ticks = [s["tick"] for s in states]
-    assert ticks == sorted(ticks) and len(set(ticks)) == len(ticks)
-    assert [n for n, _ in events] == list(range(1, 21))        # all 20 events, numbered in order
-    assert [e["n"] for _, e in events] == list(range(0, 200, 10))
+    def __init__(self):
+        self.now = 0.0
+        self.due: list[list] = []          # [when, fn, cancelled]
+
+    def time(self):
+        return self.now
+
+    def call_at(self, when, fn):
+        entry = [when, fn, False]
+        self.due.append(entry)
+
+        class Handle:
+            def cancel(self_inner):
+                entry[2] = True
+        return Handle()
+
+    def advance(self, dt):
+        t_end = self.now + dt
+        while True:
+            ready = sorted((e for e in self.due if not e[2] and e[0] <= t_end), key=lambda e: e[0])
+            if not ready:
+                break
+            e = ready[0]
+            self.due.remove(e)
+            self.now = max(self.now, e[0])
+            e[1]()
+        self.now = t_end
+
+
+def fake_hub(**kw):
+    clock = FakeTimer()
+    return Hub(clock=clock.time, call_at=clock.call_at, **kw), clock
+
+
+def test_hub_throttles_state_to_rate_keeps_the_newest_and_every_event():
+    hub, clock = fake_hub(rate_hz=16.0)
+    c, _, _ = hub.attach()
+    dt = 1.0 / 256                                  # 256 Hz input for exactly one second
+    for i in range(256):
+        hub.on_state(state(i))
+        if i % 16 == 0:
+            hub.on_event({"kind": "zone", "t": i * dt, "n": i})
+        clock.advance(dt)
+    _, events, states = c.take()
+    states = [json.loads(s) for s in states]
+    # the first at once; then, every period, the newest input when the period is up (the
+    # timer fires before the input of the same instant): 15, 31, ..., 255 at t = 1 s
+    assert [s["tick"] for s in states] == [0, *range(15, 256, 16)]
+    assert [s["_out"] for s in states] == [k / 16 for k in range(17)]
+    assert hub.states_in == 256 and hub.states_out == 17
+    assert [n for n, _ in events] == list(range(1, 17))                    # every event, numbered
+    assert [json.loads(e)["n"] for _, e in events] == list(range(0, 256, 16))
+    # input slower than the rate: each sample goes out at once, none waits
+    hub, clock = fake_hub(rate_hz=16.0)
+    c, _, _ = hub.attach()
+    for i in range(5):
+        hub.on_state(state(i))
+        assert [json.loads(s)["_out"] for s in c.take()[2]] == [i / 8]
+        clock.advance(1 / 8)
+    assert clock.due == []
+    # a burst inside one period: one out at once, the newest of the rest one period later
+    hub, clock = fake_hub(rate_hz=16.0)
+    c, _, _ = hub.attach()
+    for i in range(10):
+        hub.on_state(state(i))
+    assert [json.loads(s)["tick"] for s in c.take()[2]] == [0]
+    clock.advance(1 / 16 - 1 / 1024)
+    assert c.take()[2] == []
+    clock.advance(1 / 1024)
+    assert [json.loads(s)["tick"] for s in c.take()[2]] == [9]
+
+
+def test_hub_on_the_asyncio_loop_spaces_states_a_period_apart():
+    async def main():
+        hub = Hub(rate_hz=50.0)
+        c, _, _ = hub.attach()
+        for i in range(60):
+            hub.on_state(state(i))
+            await asyncio.sleep(0.002)
+        await asyncio.sleep(0.05)
+        return [json.loads(s) for s in c.take()[2]]
+
+    states = asyncio.run(main())
+    outs = [s["_out"] for s in states]
+    assert len(states) >= 2 and states[-1]["tick"] == 59
+    assert min(np.diff(outs)) >= 1 / 50.0 - 1e-6
 
 
 def test_a_slow_client_loses_old_states_never_events_and_resumes_from_the_log():
@@ -92,12 +153,28 @@ def test_history_keeps_the_window_and_restarts_with_the_service():
     assert after == [0.0]
 
 
-def test_hub_rejects_rates_and_windows_out_of_range():
-    for kw, field in (({"rate_hz": 0.5}, "rate_hz"), ({"rate_hz": 201.0}, "rate_hz"), ({"window_s": 0.0}, "window_s")):
-        with pytest.raises(ValueError, match=field):
-            Hub(**kw)
-    Hub(rate_hz=1.0, window_s=1.0)
-    Hub(rate_hz=200.0, window_s=3600.0)
+@pytest.mark.parametrize("field,lo,hi", [("rate_hz", 1.0, 200.0), ("window_s", 1.0, 3600.0)])
+def test_hub_rate_and_window_limits_at_just_inside_and_just_outside(field, lo, hi):
+    for ok in (lo, np.nextafter(lo, np.inf), np.nextafter(hi, -np.inf), hi):
+        Hub(**{field: float(ok)})
+    for bad in (np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf), float("nan")):
+        with pytest.raises(ValueError, match=f"{field} = .*allowed range"):
+            Hub(**{field: float(bad)})
+
+
+def test_hub_keeps_max_events_and_counts_what_it_let_go():
+    for ok in (1, 2, 10_000_000):
+        assert Hub(max_events=ok).max_events == ok
+    for bad in (0, 10_000_001, 2.5, True):
+        with pytest.raises(ValueError, match="max_events"):
+            Hub(max_events=bad)
+    hub, _ = fake_hub(max_events=3)
+    for i in range(5):
+        hub.on_event({"kind": "zone", "n": i})
+    assert [seq for seq, _ in hub.event_log] == [3, 4, 5]
+    assert hub.stats()["events_dropped_from_log"] == 2 and hub.stats()["max_events"] == 3
+    _, events, _ = hub.attach(last_event_id=0)        # a page back after 5 events gets the last 3
+    assert [seq for seq, _ in events] == [3, 4, 5]
 
 
 # --- the web application -----------------------------------------------------------------------
@@ -228,10 +305,15 @@ def test_a_client_far_behind_is_closed_and_gets_every_event_on_reconnect():
     assert clients == 0
 
 
-def _post(kind, body, content_type="application/json", origin=None):
+SAME_ORIGIN = object()
+
+
+def _post(kind, body, content_type="application/json", origin=SAME_ORIGIN):
     async def go(client, hub, bridge):
         headers = {"Content-Type": content_type}
-        if origin is not None:
+        if origin is SAME_ORIGIN:                  # what a browser sends from the dashboard's page
+            headers["Origin"] = f"http://{client.server.host}:{client.server.port}"
+        elif origin is not None:
             headers["Origin"] = origin
         r = await client.post(f"/api/cmd/{kind}", data=body, headers=headers)
         return r.status, await r.json(), bridge.sent
@@ -244,6 +326,8 @@ def _post(kind, body, content_type="application/json", origin=None):
     (True, FakeBridge(), _post("launch", "{}"), 404, "allowed one of"),
     (True, FakeBridge(), _post("arm", "{}", content_type="text/plain"), 415, "application/json"),
     (True, FakeBridge(), _post("arm", "{}", origin="http://evil.example"), 403, "Origin"),
+    (True, FakeBridge(), _post("stop", "{}", origin=None), 403, "Origin header missing"),
+    (True, FakeBridge(), _post("stop", "{}", origin="null"), 403, "Origin"),
     (True, FakeBridge(alive=False), _post("arm", "{}"), 409, "not alive"),
     (True, FakeBridge(commands_enabled=False), _post("arm", "{}"), 409, "commands_enabled = false"),
     (True, FakeBridge(), _post("reference", json.dumps({"value": 0.5})), 422, "out of range [0.0, 0.06]"),
@@ -276,18 +360,72 @@ def cli(*args, timeout=60):
                           timeout=timeout, cwd=ROOT)
 
 
+def _opts(**kw):
+    base = {"port": 8080, "host": "127.0.0.1", "rig": None, "controls": False, "rate_hz": 30.0, "window_s": 60.0,
+            "wait_s": 30.0, "max_events": 10000, "allow_remote_controls": False}
+    return {**base, **kw}
+
+
+def _edges(lo, hi):
+    """(allowed, refused) values at a float range's limits: at, just inside, just outside."""
+    ok = [lo, np.nextafter(lo, np.inf), np.nextafter(hi, -np.inf), hi]
+    return [float(v) for v in ok], [float(np.nextafter(lo, -np.inf)), float(np.nextafter(hi, np.inf)), float("nan")]
+
+
+@pytest.mark.parametrize("option,field,allowed,refused", [
+    ("--port", "port", [0, 1, 65534, 65535], [-1, 65536]),
+    ("--max-events", "max_events", [1, 2, 9_999_999, 10_000_000], [0, 10_000_001]),
+    ("--rate-hz", "rate_hz", *_edges(1.0, 200.0)),
+    ("--window-s", "window_s", *_edges(1.0, 3600.0)),
+    ("--wait-s", "wait_s", *_edges(0.0, 86400.0)),
+])
+def test_dashboard_option_limits_at_just_inside_and_just_outside(option, field, allowed, refused):
+    from orca_ctrl.cli.dashboard import option_error
+
+    for v in allowed:
+        assert option_error(**_opts(**{field: v})) is None, (field, v)
+    for v in refused:
+        why = option_error(**_opts(**{field: v}))
+        assert why is not None and why.startswith(f"{option} = {v}: allowed range ["), (field, v, why)
+
+
+@pytest.mark.parametrize("host,allow,refused", [
+    ("127.0.0.1", False, False), ("127.1.2.3", False, False), ("::1", False, False), ("localhost", False, False),
+    ("0.0.0.0", False, True), ("::", False, True), ("192.168.1.20", False, True), ("rig-pc.lab", False, True),
+    ("0.0.0.0", True, False),
+])
+def test_controls_beyond_loopback_need_allow_remote_controls(host, allow, refused):
+    from orca_ctrl.cli.dashboard import option_error
+
+    why = option_error(**_opts(host=host, controls=True, allow_remote_controls=allow))
+    assert (why is not None) == refused, why
+    if refused:
+        assert why.startswith(f"--host = {host!r}") and "--allow-remote-controls" in why
+    assert option_error(**_opts(host=host)) is None                   # without controls any host is fine
+
+
 def test_dashboard_cli_bad_input_names_the_option_and_range():
     for args, needle in ((["--port", "65536"], "--port = 65536: allowed range [0, 65535]"),
                          (["--rate-hz", "0.5"], "--rate-hz = 0.5: allowed range [1, 200]"),
                          (["--window-s", "4000"], "--window-s = 4000.0: allowed range [1, 3600]"),
-                         (["--rig", "a/b"], "--rig = 'a/b'")):
+                         (["--rig", "a/b"], "--rig = 'a/b'"),
+                         (["--host", "0.0.0.0", "--controls"], "--host = '0.0.0.0'")):
         r = cli("dashboard", *args)
         assert r.returncode == 2 and needle in r.stderr, (args, r.stderr)
+
+
+def test_dashboard_waits_for_the_service_then_gives_up_naming_connect_and_wait():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]                   # bound, not listening: nothing to connect to
-        r = cli("dashboard", "--connect", f"tcp/127.0.0.1:{port}", "--port", "0")
-    assert r.returncode == 2 and f"--connect = 'tcp/127.0.0.1:{port}'" in r.stderr
+        t0 = time.monotonic()
+        r = cli("dashboard", "--connect", f"tcp/127.0.0.1:{port}", "--port", "0", "--wait-s", "1.5")
+        elapsed = time.monotonic() - t0
+    assert r.returncode == 2, r.stderr
+    assert f"--connect = 'tcp/127.0.0.1:{port}'" in r.stderr and "--wait-s = 1.5 s" in r.stderr
+    attempts = int(re.search(r"\((\d+) attempts", r.stderr).group(1))
+    assert attempts >= 2 and elapsed >= 1.5                       # it retried for the wait, then gave up
+    assert "dashboard: serving http://127.0.0.1:" in r.stderr      # the page was up meanwhile
 
 
 # --- docs ---------------------------------------------------------------------------------------

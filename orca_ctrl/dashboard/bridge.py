@@ -9,6 +9,11 @@ events wait in an unbounded one, since they must not be lost.
 
 Without ``rig`` the dashboard follows the first rig it hears of (liveliness token or
 first sample) and lists the others it sees.
+
+The dashboard may start before the service: ``connect`` retries opening the client
+session (zenoh's client mode fails at once when nothing listens) every
+``CONNECT_RETRY_S`` until ``wait_s`` has passed.  Once open, zenoh's client session
+reconnects to a restarted service by itself.
 """
 from __future__ import annotations
 
@@ -25,6 +30,11 @@ log = logging.getLogger("orca_ctrl.dashboard")
 
 STATUS_POLL_S = 1.0
 QUERY_TIMEOUT_S = 1.0
+CONNECT_RETRY_S = 0.25
+
+
+class ServiceUnreachable(RuntimeError):
+    """No zenoh session could be opened to the endpoint within the wait."""
 
 
 def publish_time(sample) -> float | None:
@@ -63,24 +73,44 @@ class Bridge:
         self._config_for: str | None = None
         self.last_status: dict | None = None
         self.config: dict | None = None
+        self.connect_attempts = 0
+        self.first_state_pub: float | None = None
 
     # -- lifecycle (loop thread) -----------------------------------------------------------
-    def open(self, loop: asyncio.AbstractEventLoop) -> None:
+    async def open(self, wait_s: float = 0.0, clock=time.monotonic) -> None:
+        """Open the client session, retrying until ``wait_s`` seconds have passed (0: once);
+        raises ServiceUnreachable naming the endpoint and the wait."""
         import zenoh
 
         from orca_ctrl.telemetry import client_config
 
-        self._loop = loop
+        self._loop = asyncio.get_running_loop()
         self._zenoh = zenoh
-        self.session = zenoh.open(client_config(self.connect))
+        t_end = clock() + wait_s
+        while True:
+            self.connect_attempts += 1
+            try:
+                self.session = await asyncio.to_thread(zenoh.open, client_config(self.connect))
+                break
+            except zenoh.ZError as e:
+                if clock() >= t_end:
+                    raise ServiceUnreachable(
+                        f"--connect = {self.connect!r}: cannot open a zenoh session within --wait-s = {wait_s:g} s "
+                        f"({self.connect_attempts} attempts; last: {e})") from None
+                if self.connect_attempts == 1:
+                    log.info("dashboard: nothing at %s yet; retrying for up to %g s", self.connect, wait_s)
+                await asyncio.sleep(CONNECT_RETRY_S)
+        log.info("dashboard: zenoh session open to %s", self.connect)
         pre = f"orca/{self.rig or '*'}"
         s = self.session
+        # events before state: the routing of the two declarations follows their order, so
+        # once a state sample arrives, every event published after it arrives too
         self._subs = [
-            s.declare_subscriber(f"{pre}/state", self._on_state),
             s.declare_subscriber(f"{pre}/event", self._on_event),
+            s.declare_subscriber(f"{pre}/state", self._on_state),
             s.liveliness().declare_subscriber(f"{pre}/alive", self._on_alive, history=True),
         ]
-        self._poll_task = loop.create_task(self._poll())
+        self._poll_task = self._loop.create_task(self._poll())
 
     async def close(self) -> None:
         if self._poll_task is not None:
@@ -117,7 +147,7 @@ class Bridge:
         self._kick()
 
     def _kick(self) -> None:
-        if not self._scheduled:
+        if not self._scheduled and self._loop is not None:
             self._scheduled = True
             try:
                 self._loop.call_soon_threadsafe(self._drain)
@@ -159,6 +189,8 @@ class Bridge:
             if obj is None:
                 continue
             self.states_rx += 1
+            if self.first_state_pub is None:
+                self.first_state_pub = pub
             obj["_pub"] = pub
             obj["_rx"] = rx
             self.hub.on_state(obj)
@@ -217,6 +249,8 @@ class Bridge:
 
     # -- commands --------------------------------------------------------------------------
     async def send_command(self, kind: str, payload: str) -> str:
+        if self.session is None:
+            raise ServiceUnreachable(f"--connect = {self.connect!r}: no zenoh session yet")
         z = self._zenoh
         key = f"orca/{self.rig}/cmd/{kind}"
         await asyncio.to_thread(self.session.put, key, payload, encoding=z.Encoding.APPLICATION_JSON,
@@ -226,4 +260,5 @@ class Bridge:
     def stats(self) -> dict:
         return {"rig": self.rig, "alive": self.alive.get(self.rig, False) if self.rig else False,
                 "states_rx": self.states_rx, "states_dropped": self.states_dropped, "events_rx": self.events_rx,
-                "bad_payloads": self.bad_payloads}
+                "bad_payloads": self.bad_payloads, "connected": self.session is not None,
+                "connect_attempts": self.connect_attempts, "first_state_pub": self.first_state_pub}

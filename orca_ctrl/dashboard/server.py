@@ -137,11 +137,15 @@ async def command(request: web.Request) -> web.Response:
         return _error(403, "controls are off: start the dashboard with --controls")
     # A page from another site may POST here from the operator's browser: only a JSON body
     # (which a cross-origin form cannot send without a CORS preflight we never answer) and
-    # a same-origin Origin header are accepted.
+    # a same-origin Origin header are accepted.  Browsers send Origin on every POST, so a
+    # request without one is not from a page: a script (or a proxy stripping the header)
+    # is refused too, rather than trusted.
     if request.content_type != "application/json":
         return _error(415, f"Content-Type = {request.content_type!r}: must be application/json")
     origin = request.headers.get("Origin")
-    if origin is not None and origin != f"{request.scheme}://{request.host}":
+    if origin is None:
+        return _error(403, "Origin header missing: commands are accepted only from this dashboard's own page")
+    if origin != f"{request.scheme}://{request.host}":
         return _error(403, f"Origin = {origin!r}: commands are accepted only from this dashboard's own page")
     status = bridge.last_status or {}
     if not bridge.alive.get(bridge.rig, False):
@@ -186,15 +190,17 @@ def make_app(hub: Hub, bridge: Bridge, controls: bool = False) -> web.Applicatio
 
 
 async def serve(connect: str, host: str, port: int, rig: str | None, controls: bool, rate_hz: float,
-                window_s: float, ready=None, stop: asyncio.Event | None = None) -> None:
-    """Open the zenoh session, serve until ``stop`` is set (or the task is cancelled)."""
-    hub = Hub(rate_hz=rate_hz, window_s=window_s)
+                window_s: float, ready=None, stop: asyncio.Event | None = None, wait_s: float = 0.0,
+                max_events: int = 10000) -> None:
+    """Serve the page, open the zenoh session (retrying for ``wait_s``: the page says "service
+    gone" meanwhile), serve until ``stop`` is set (or the task is cancelled).  Raises
+    ``ServiceUnreachable`` when no session opened within ``wait_s``."""
+    hub = Hub(rate_hz=rate_hz, window_s=window_s, max_events=max_events)
     bridge = Bridge(hub, connect, rig)
-    loop = asyncio.get_running_loop()
-    bridge.open(loop)
     app = make_app(hub, bridge, controls)
     runner = web.AppRunner(app, shutdown_timeout=2.0)
     await runner.setup()
+    opener = stopper = None
     try:
         site = web.TCPSite(runner, host, port)
         await site.start()
@@ -202,7 +208,19 @@ async def serve(connect: str, host: str, port: int, rig: str | None, controls: b
         if ready is not None:
             ready({"url": f"http://{host}:{bound}/", "port": bound})
         stop = stop or asyncio.Event()
-        await stop.wait()
+        opener = asyncio.create_task(bridge.open(wait_s))
+        stopper = asyncio.create_task(stop.wait())
+        done, _ = await asyncio.wait({opener, stopper}, return_when=asyncio.FIRST_COMPLETED)
+        if opener in done:
+            opener.result()                  # ServiceUnreachable propagates
+            await stopper
     finally:
+        for task in (opener, stopper):
+            if task is not None and not task.done():
+                task.cancel()
+                try:
+                    await task
+                except asyncio.CancelledError:
+                    pass
         await runner.cleanup()
         await bridge.close()
