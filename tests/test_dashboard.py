@@ -441,6 +441,8 @@ def test_docs_quote_the_published_probe_figures_and_screenshot():
     assert " ".join(figs["command"].split()[3:]) in " ".join(doc.split())   # the command that made them
     # what the published run showed (the targets)
     assert 0.0 < p["latency_ms_p95"] < 200.0 and p["events_missing"] == [] and p["fault_shown_s_max"] < 1.0
+    assert p["point_spacing_ms_min"] >= 1000.0 / p["rate_hz"] - 1e-3 and all(n > 0 for n in p["points_new_in_1s"])
+    assert p["service"]["faults"][0]["fault"] == "overtemp_T1" and p["fault_trigger"]["command"] == "reference"
     runs = figs["bench_loop"]["runs"]
     assert [r["attached"] for r in runs] == [False, True] * figs["bench_loop"]["repeats"]
     for r in runs:

@@ -1,11 +1,11 @@
 """The dashboard end to end in a real headless browser, and ``bench loop`` with it attached.
 
-``run_probe`` starts ``orca-ctrl run`` on the sim rig (a zenoh JSON5 file with
-``timestamping`` on, so every sample carries its publish time), ``orca-ctrl dashboard``
-against it and headless Chromium (Debian's ``chromium``, driven by Playwright) with
-several pages; it measures what the page sees: new points, publish-to-page latency,
-how long an injected fault takes to show, whether every logged event reached every
-page.  The browser test asserts on it; ``python -m orca_ctrl.dashboard.probe`` writes
+``run_probe`` starts ``orca-ctrl dashboard``, headless Chromium (Debian's ``chromium``,
+driven by Playwright) with several pages on it, then ``orca-ctrl run`` on the sim rig (a
+zenoh JSON5 file with ``timestamping`` on, so every sample carries its publish time); it
+measures what the page sees: new points and their spacing, publish-to-page latency, how
+long a fault the service raises (after the pages are live) takes to show, whether every
+logged event reached every page.  The browser test asserts on it; ``python -m orca_ctrl.dashboard.probe`` writes
 the figures (and the screenshot) published in docs/dashboard.md.
 
 ``bench_attached`` runs ``orca-ctrl bench loop --json`` without and with a dashboard
@@ -27,14 +27,18 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 BROWSER_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 CHROMIUM_PATHS = ("/usr/bin/chromium", "/usr/bin/chromium-browser")
 ROOT = Path(__file__).resolve().parents[2]
 
-PROBE_KEYS = ("pages", "points_per_page", "points_new_in_1s", "latency_ms_p50", "latency_ms_p95", "latency_ms_max",
-              "latency_samples", "rx_latency_ms_p95", "zenoh_hop_ms_p50", "zenoh_hop_ms_p95", "fault_shown_s", "fault_shown_s_max", "events_logged_after_attach",
-              "events_missing", "hub", "bridge", "service", "screenshot", "command")
+PROBE_KEYS = ("pages", "rate_hz", "points_per_page", "points_new_in_1s", "points_window_s", "point_spacing_ms_min",
+              "latency_ms_p50", "latency_ms_p95", "latency_ms_max", "latency_samples", "rx_latency_ms_p95",
+              "zenoh_hop_ms_p50", "zenoh_hop_ms_p95", "fault_trigger", "fault_shown_s", "fault_shown_s_max",
+              "fault_raised_to_shown_s", "events_logged_after_attach", "events_missing", "hub", "bridge", "service",
+              "screenshot", "command", "dashboard_waited")
 
 
 def chromium_path() -> str | None:
@@ -62,26 +66,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> None:
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"process exited ({proc.returncode}) before listening on {port}")
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return
-        except OSError:
-            time.sleep(0.05)
-    raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout_s} s")
-
-
-def _pctl(a: list[float], q: float) -> float | None:
-    if not a:
-        return None
-    s = sorted(a)
-    return s[min(len(s) - 1, int(q * len(s)))]
 
 
 class _Stderr:
@@ -145,41 +129,64 @@ def _stop(proc: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
         proc.wait(5)
 
 
-def run_probe(workdir: str | Path, fault_at_s: float = 15.0, after_fault_s: float = 1.0, pages: int = 2,
-              screenshot: str | Path | None = None, command_ref: float | None = 0.02,
-              viewport: tuple[int, int] = (1400, 1000), startup_timeout_s: float = 90.0) -> dict:
-    """One service + one dashboard + ``pages`` browser pages; returns the figures (PROBE_KEYS).
+def _until(cond, timeout_s: float, what: str, poll_s: float = 0.1):
+    """Poll ``cond()`` until it returns a true value (returned); RuntimeError naming ``what``
+    after ``timeout_s``.  Every wait of the probe is one of these: a slow host makes the run
+    longer, never out of order."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = cond()
+        if v:
+            return v
+        if time.monotonic() >= t_end:
+            raise RuntimeError(f"{what}: not within {timeout_s:g} s")
+        time.sleep(poll_s)
 
-    The service serves until stopped (``--duration 0``) with a fault injected at ``fault_at_s``
-    of its run time; the pages must be live before then (else RuntimeError: the host was too
-    slow for the chosen time).  ``after_fault_s`` after the fault shows the service is stopped.
 
-    ``command_ref``: with a value, the service accepts commands, the dashboard offers controls
-    and the first page sets that reference through its form (None: controls stay off)."""
+def _pct(a, q: float) -> float | None:
+    return float(np.percentile(a, q)) if len(a) else None
+
+
+def _http_json(url: str):
+    import urllib.request
+
+    with urllib.request.urlopen(url, timeout=10) as r:
+        return json.loads(r.read())
+
+
+def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1.0, pages: int = 2,
+              screenshot: str | Path | None = None, command_ref: float = 0.02, rate_hz: float = 30.0,
+              viewport: tuple[int, int] = (1400, 1000), timeout_s: float = 120.0) -> dict:
+    """One dashboard + ``pages`` browser pages + one service; returns the figures (PROBE_KEYS).
+
+    The order makes every step wait for the one before, so host load stretches the run and
+    cannot reorder it: the dashboard starts first (it waits for the service, ``--wait-s``)
+    and the pages open on it; then the service starts (sim rig, serving until stopped,
+    commands on); once every page draws points, new points are counted for a second, the
+    first page sets ``command_ref`` through its form, the pages stay live ``live_s`` more;
+    then the fault: the first page sets the reference to the service's lowest allowed one
+    (``telemetry.ref_min``, full contraction the wire cannot reach), the controller drives
+    the output at its limit and the service's safety check trips ``overtemp_T1`` (the
+    service's own fault path, raised after the pages are live, whatever the load).
+    ``after_fault_s`` after it shows on every page the service is stopped, and the pages are
+    read once they show its ``stopped`` event and have hidden the controls."""
     from playwright.sync_api import sync_playwright
 
     wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
     zport, hport = free_port(), free_port()
-    conf = zenoh_files(wd, zport, commands=command_ref is not None)
+    conf = zenoh_files(wd, zport, commands=True)
     t0 = time.monotonic()
     timings: dict = {}
-    svc = _popen(["run", "--rig", "sim", "--duration", "0", "--config", str(conf), "--log",
-                  str(wd / "runs"), "--inject", f"overtemp@{fault_at_s:g}", "--json"])
-    svc_err = _Stderr(svc)
-    dash = None
+    url = f"http://127.0.0.1:{hport}/"
     out: dict = {}
+    dash = _popen(["dashboard", "--connect", f"tcp/127.0.0.1:{zport}", "--port", str(hport), "--rig", "sim",
+                   "--controls", "--rate-hz", f"{rate_hz:g}", "--wait-s", f"{timeout_s:g}"])
+    dash_err = _Stderr(dash)
+    svc = None
     try:
-        _wait_port(zport, startup_timeout_s, svc)
-        timings["service_listening_s"] = time.monotonic() - t0
-        dash_args = ["dashboard", "--connect", f"tcp/127.0.0.1:{zport}", "--port", str(hport), "--rig", "sim"]
-        if command_ref is not None:
-            dash_args.append("--controls")
-        dash = _popen(dash_args)
-        dash_err = _Stderr(dash)
-        attached_wall = dash_err.first("dashboard: serving", 60.0, dash)
+        dash_err.first("dashboard: serving", timeout_s, dash)
         timings["dashboard_serving_s"] = time.monotonic() - t0
-        url = f"http://127.0.0.1:{hport}/"
         with sync_playwright() as p:
             browser = _launch(p)
             try:
@@ -189,52 +196,64 @@ def run_probe(workdir: str | Path, fault_at_s: float = 15.0, after_fault_s: floa
                     ctx = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]})
                     pg = ctx.new_page()
                     pg.on("pageerror", lambda e: errors.append(str(e)))
-                    pg.goto(url, timeout=20_000)
+                    pg.goto(url, timeout=timeout_s * 1000)
                     pgs.append(pg)
 
                 def stats(pg):
                     return pg.evaluate("window.orcaDash.stats()")
 
-                # every page draws new points
-                t_end = time.monotonic() + 20
-                while time.monotonic() < t_end and min(stats(pg)["points"] for pg in pgs) < 10:
-                    time.sleep(0.1)
+                # the pages are up on a dashboard still waiting for its service
+                _until(lambda: all(stats(pg)["connected"] for pg in pgs), timeout_s, "pages connected to the dashboard")
+                def first_attempt():
+                    st = _http_json(url + "api/stats")
+                    return st["bridge"]["connect_attempts"] >= 1 and st
+
+                waiting = _until(first_attempt, timeout_s, "the dashboard's first connect attempt")
+                out["dashboard_waited"] = {"connected": waiting["bridge"]["connected"],
+                                           "connect_attempts": waiting["bridge"]["connect_attempts"]}
+                timings["pages_open_s"] = time.monotonic() - t0
+                svc = _popen(["run", "--rig", "sim", "--duration", "0", "--config", str(conf), "--log",
+                              str(wd / "runs"), "--json"])
+                svc_err = _Stderr(svc)
+                # every page draws live points
+                def live_everywhere():
+                    if svc.poll() is not None:
+                        raise RuntimeError(f"service exited ({svc.returncode}):\n{svc_err.text()[-3000:]}")
+                    return min(stats(pg)["livePoints"] for pg in pgs) >= 10
+
+                _until(live_everywhere, timeout_s, "live points on every page")
                 timings["pages_live_s"] = time.monotonic() - t0
-                live_t = max(stats(pg)["lastT"] or 0.0 for pg in pgs)
-                timings["pages_live_at_run_t_s"] = live_t
-                before = [stats(pg)["points"] for pg in pgs]
+                before = [stats(pg) for pg in pgs]
                 time.sleep(1.0)
-                after = [stats(pg)["points"] for pg in pgs]
-                out["points_new_in_1s"] = [a - b for a, b in zip(after, before)]
-                out["command"] = None
-                if command_ref is not None:
-                    out["command"] = _command_through_page(pgs[0], stats, command_ref)
-                ready_t = max(stats(pg)["lastT"] or 0.0 for pg in pgs)
-                if ready_t >= fault_at_s:
-                    raise RuntimeError(f"the pages were ready only at run time {ready_t:.1f} s, after the fault "
-                                       f"at {fault_at_s:g} s: the host is too slow for this fault time")
-                # the injected fault on every page
-                t_end = time.monotonic() + fault_at_s + 30
-                while time.monotonic() < t_end:
-                    if all(any(e["kind"] == "fault" and e.get("shown") for e in stats(pg)["events"]) for pg in pgs):
-                        break
-                    time.sleep(0.1)
+                after = [stats(pg) for pg in pgs]
+                out["points_new_in_1s"] = [a["livePoints"] - b["livePoints"] for a, b in zip(after, before)]
+                out["points_window_s"] = [(a["nowMs"] - b["nowMs"]) / 1000 for a, b in zip(after, before)]
+                out["command"] = _command_through_page(pgs[0], stats, command_ref, timeout_s)
+                time.sleep(live_s)
+                # the fault, raised by the service's safety check after the pages are live
+                ref_min = float(pgs[0].get_attribute("#ref-value", "min"))
+                out["fault_trigger"] = {"command": "reference", "value": ref_min}
+                pgs[0].fill("#ref-value", repr(ref_min))
+                pgs[0].click("#btn-ref")
+                _until(lambda: all(any(e["kind"] == "fault" and e.get("shown") for e in stats(pg)["events"])
+                                   for pg in pgs), timeout_s, "the fault on every page")
                 timings["fault_on_pages_s"] = time.monotonic() - t0
                 if screenshot is not None:
                     pgs[0].screenshot(path=str(screenshot), full_page=True)
-                    out["screenshot"] = str(screenshot)
-                else:
-                    out["screenshot"] = None
-                # the service is stopped (its last events still come), then the pages are read
+                out["screenshot"] = str(screenshot) if screenshot is not None else None
+                # the service is stopped; its last events still come, then it is gone
                 time.sleep(after_fault_s)
                 svc.send_signal(signal.SIGINT)
-                svc.wait(60)
-                time.sleep(1.0)
-                final = [stats(pg) for pg in pgs]
-                import urllib.request
+                svc.wait(timeout_s)
+                def stopped_everywhere():
+                    sts = [stats(pg) for pg in pgs]
+                    done = all(any(e["kind"] == "stopped" for e in st["events"]) and not st["controlsShown"]
+                               for st in sts)
+                    return done and sts
 
-                with urllib.request.urlopen(url + "api/stats", timeout=5) as r:
-                    server_stats = json.loads(r.read())
+                final = _until(stopped_everywhere, timeout_s, "the stopped event and the controls hidden on every page")
+                timings["stopped_on_pages_s"] = time.monotonic() - t0
+                server_stats = _http_json(url + "api/stats")
                 if errors:
                     raise RuntimeError(f"page errors: {errors}")
             finally:
@@ -250,63 +269,67 @@ def run_probe(workdir: str | Path, fault_at_s: float = 15.0, after_fault_s: floa
     from orca_ctrl.runlog import read_events
 
     logged = read_events(summary["log_path"])
-    # events emitted after the dashboard's session was up must all be on every page
-    after_attach = [e for e in logged if (e.get("wall") or 0) > attached_wall + 0.05]
+    # every event the service emitted after the dashboard's first state sample was published
+    # must be on every page (the dashboard subscribes to events before state)
+    first_pub = server_stats["bridge"]["first_state_pub"]
+    after_first = [e for e in logged if first_pub is not None and (e.get("wall") or 0.0) >= first_pub]
     missing = []
     for i, st in enumerate(final):
         seen = {(e["kind"], e["t"], e["wall"]) for e in st["events"]}
-        missing += [{"page": i, **e} for e in after_attach if (e["kind"], e.get("t"), e.get("wall")) not in seen]
+        missing += [{"page": i, **e} for e in after_first if (e["kind"], e.get("t"), e.get("wall")) not in seen]
     lat = [v for st in final for v in st["drawLatMs"]]
     rx = [v for st in final for v in st["rxLatMs"]]
     hop = [v for st in final for v in st["hopLatMs"]]
-    shown = []
+    shown, raised_shown = [], []
     for st in final:
         f = next((e for e in st["events"] if e["kind"] == "fault"), None)
-        shown.append(None if f is None or not f.get("shown") else f["shown"] - f["wall"])
+        ok = f is not None and f.get("shown") is not None
+        # from the service's publish of the fault event (its zenoh timestamp, as the dashboard
+        # received it); from the loop's raising it (the event's wall) beside it
+        shown.append(f["shown"] - (f["pub"] if f.get("pub") is not None else f["wall"]) if ok else None)
+        raised_shown.append(f["shown"] - f["wall"] if ok else None)
+    spacing = [float(np.min(np.diff(st["outT"]))) * 1000 for st in final if len(st["outT"]) > 1]
     out.update({
         "pages": pages,
-        "points_per_page": [st["points"] for st in final],
-        "latency_ms_p50": _pctl(lat, 0.50), "latency_ms_p95": _pctl(lat, 0.95),
+        "rate_hz": rate_hz,
+        "points_per_page": [st["livePoints"] for st in final],
+        "point_spacing_ms_min": min(spacing) if spacing else None,
+        "latency_ms_p50": _pct(lat, 50), "latency_ms_p95": _pct(lat, 95),
         "latency_ms_max": max(lat) if lat else None, "latency_samples": len(lat),
-        "rx_latency_ms_p95": _pctl(rx, 0.95),
+        "rx_latency_ms_p95": _pct(rx, 95),
         # of which service publish -> dashboard process (zenoh, over loopback)
-        "zenoh_hop_ms_p50": _pctl(hop, 0.50), "zenoh_hop_ms_p95": _pctl(hop, 0.95),
+        "zenoh_hop_ms_p50": _pct(hop, 50), "zenoh_hop_ms_p95": _pct(hop, 95),
         "fault_shown_s": shown,
-        "fault_shown_s_max": max(s for s in shown if s is not None) if all(s is not None for s in shown) else None,
-        "events_logged_after_attach": len(after_attach),
+        "fault_shown_s_max": max(shown) if shown and all(v is not None for v in shown) else None,
+        "fault_raised_to_shown_s": raised_shown,
+        "events_logged_after_attach": len(after_first),
         "events_missing": missing,
         "hub": server_stats["hub"], "bridge": server_stats["bridge"],
         "service": {k: summary.get(k) for k in ("ticks", "missed_deadlines", "lateness_us_p99", "published",
                                                  "dropped_telemetry", "faults")},
         "chart_points_last": [st["chartPoints"] for st in final],
         "controls_shown": [st["controlsShown"] for st in final],
+        "stopped_seen": [any(e["kind"] == "stopped" for e in st["events"]) for st in final],
         "banner": final[0]["bannerText"],
         "timings": {**timings, "total_s": time.monotonic() - t0},
     })
     return out
 
 
-def _command_through_page(pg, stats, value: float) -> dict:
-    """Fill the reference form, click Set; wait for the service's command_applied event and
-    a state sample carrying the new reference."""
-    t_end = time.monotonic() + 10
-    while time.monotonic() < t_end and not stats(pg)["controlsShown"]:
-        time.sleep(0.1)
-    shown = stats(pg)["controlsShown"]
-    if not shown:
-        return {"controls_shown": False}
+def _command_through_page(pg, stats, value: float, timeout_s: float) -> dict:
+    """Fill the reference form, click Set; wait for the service's command_applied event with
+    that value and a state sample carrying the new reference."""
+    _until(lambda: stats(pg)["controlsShown"], timeout_s, "the controls on the page")
     pg.fill("#ref-value", repr(value))
     pg.click("#btn-ref")
-    applied = None
-    ref_seen = None
-    t_end = time.monotonic() + 10
-    while time.monotonic() < t_end and (applied is None or ref_seen is None):
+
+    def applied_and_seen():
         st = pg.evaluate("({ev: window.orcaDash.stats().events, ref: window.orcaDash.lastRef()})")
-        applied = next((e for e in st["ev"] if e["kind"] == "command_applied"), None)
-        if st["ref"] is not None and abs(st["ref"] - value) < 1e-12:
-            ref_seen = st["ref"]
-        time.sleep(0.1)
-    return {"controls_shown": True, "value": value, "applied": applied is not None, "state_ref": ref_seen,
+        applied = any(e["kind"] == "command_applied" for e in st["ev"])
+        return applied and st["ref"] is not None and abs(st["ref"] - value) < 1e-12 and st
+
+    st = _until(applied_and_seen, timeout_s, f"reference {value} applied and in the state")
+    return {"controls_shown": True, "value": value, "applied": True, "state_ref": st["ref"],
             "result_text": pg.inner_text("#cmd-result")}
 
 
@@ -353,7 +376,7 @@ def _bench(duration_s: float, attach: bool, workdir: Path) -> dict:
                         time.sleep(0.5)
                     st = pg.evaluate("window.orcaDash.stats()")
                     info["page_points"] = st["points"]
-                    info["page_latency_ms_p95"] = _pctl(st["drawLatMs"], 0.95)
+                    info["page_latency_ms_p95"] = _pct(st["drawLatMs"], 95)
                 finally:
                     browser.close()
             import urllib.request
@@ -400,8 +423,8 @@ def main(argv: list[str] | None = None) -> int:
                                  description="measure the dashboard in headless Chromium (docs/dashboard.md)")
     ap.add_argument("--out", required=True, help="JSON file for the figures")
     ap.add_argument("--screenshot", help="PNG of the first page after the fault")
-    ap.add_argument("--fault-at-s", type=float, default=30.0)
-    ap.add_argument("--after-fault-s", type=float, default=3.0)
+    ap.add_argument("--live-s", type=float, default=20.0, help="s the pages stay live after the command, before the fault")
+    ap.add_argument("--after-fault-s", type=float, default=3.0, help="s between the fault shown and stopping the service")
     ap.add_argument("--bench-duration-s", type=float, default=0.0, help=">0: also bench loop without/with the dashboard")
     ap.add_argument("--bench-repeats", type=int, default=1)
     a = ap.parse_args(argv)
@@ -413,18 +436,13 @@ def main(argv: list[str] | None = None) -> int:
 
     with tempfile.TemporaryDirectory(prefix="orca-dash-probe-") as tmp:
         res = {"command": f"python -m orca_ctrl.dashboard.probe {' '.join(argv if argv is not None else sys.argv[1:])}",
-               "probe": run_probe(tmp, fault_at_s=a.fault_at_s, after_fault_s=a.after_fault_s,
-                                  screenshot=a.screenshot)}
+               "probe": run_probe(tmp, live_s=a.live_s, after_fault_s=a.after_fault_s, screenshot=a.screenshot)}
     if a.bench_duration_s > 0:
         res["bench_loop"] = bench_attached(a.bench_duration_s, a.bench_repeats)
     Path(a.out).write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
     print(json.dumps({"latency_ms_p95": res["probe"]["latency_ms_p95"],
                       "fault_shown_s_max": res["probe"]["fault_shown_s_max"]}))
     return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 def _f(v, fmt="{:.0f}"):
@@ -443,11 +461,17 @@ def docs_tables(figures: dict) -> str:
         f"| publish → received by the page, p95 | {_f(p['rx_latency_ms_p95'])} ms |",
         (f"| of which publish → dashboard process (zenoh), p50 / p95 | {_f(p['zenoh_hop_ms_p50'], '{:.1f}')} / "
         f"{_f(p['zenoh_hop_ms_p95'], '{:.1f}')} ms |"),
-        f"| injected fault raised → shown, per page | {', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_shown_s'])} |",
-        f"| new points per page in 1 s (30 Hz throttle) | {', '.join(str(n) for n in p['points_new_in_1s'])} |",
+        (f"| fault event published by the service → shown, per page | "
+         f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_shown_s'])} |"),
+        (f"| fault raised by the loop → shown, per page | "
+         f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_raised_to_shown_s'])} |"),
+        (f"| new points per page in about 1 s ({_f(p['rate_hz'], '{:g}')} Hz throttle), over the page's own "
+         f"seconds | {', '.join(f'{n} in {w:.2f} s' for n, w in zip(p['points_new_in_1s'], p['points_window_s']))} |"),
+        (f"| closest two points on a page, by the dashboard's send clock | "
+         f"{_f(p['point_spacing_ms_min'], '{:.1f}')} ms (period {_f(1000 / p['rate_hz'], '{:.1f}')} ms) |"),
         f"| state samples in / sent to pages | {p['hub']['states_in']} / {p['hub']['states_out']} |",
-        (f"| events logged after attach / missing on a page | {p['events_logged_after_attach']} / "
-        f"{len(p['events_missing'])} |"),
+        (f"| events logged after the dashboard's first state sample / missing on a page | "
+         f"{p['events_logged_after_attach']} / {len(p['events_missing'])} |"),
         (f"| service: ticks, missed deadlines, published, dropped | {p['service']['ticks']}, "
         f"{p['service']['missed_deadlines']}, {p['service']['published']}, {p['service']['dropped_telemetry']} |"),
     ]
@@ -465,3 +489,7 @@ def docs_tables(figures: dict) -> str:
                 f"{_f(r['lateness_us_max'])} | {_f(r['compute_us_p99'], '{:.1f}')} | "
                 f"{r['published']} / {r['dropped_telemetry']} | {_f(r['fast_realtime_factor'])}x | {att} |")
     return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

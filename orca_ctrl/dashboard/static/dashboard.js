@@ -11,8 +11,8 @@
     window_s: 60, zoneNames: [], czoneNames: [],
     cols: null, dirty: false, charts: [], built: null,
     lastSeq: 0, events: [], faults: [],
-    points: 0, batches: 0, lastT: null, lastState: null,
-    rxLat: [], drawLat: [], hopLat: [], pendingPub: [], pendingShown: [],
+    points: 0, live: 0, batches: 0, lastT: null, lastState: null,
+    rxLat: [], drawLat: [], hopLat: [], outT: [], pendingPub: [], pendingShown: [],
     es: null, connected: false, reconnects: 0,
   };
 
@@ -227,7 +227,7 @@
   }
 
   function eventText(ev) {
-    const skip = new Set(["kind", "t", "wall", "schema", "_seq", "_pub", "_rx", "_shown", "_added"]);
+    const skip = new Set(["kind", "t", "wall", "schema", "_seq", "_pub", "_rx", "_shown", "_added", "_out"]);
     const rest = Object.keys(ev).filter((k) => !skip.has(k)).map((k) => k + "=" + fmt(ev[k])).join(" ");
     return (ev.t === null || ev.t === undefined ? "" : "t=" + Number(ev.t).toFixed(3) + " s  ") + ev.kind + "  " + rest;
   }
@@ -299,6 +299,8 @@
       S.batches++;
       for (const p of pts) {
         push(p);
+        S.live++;
+        if (typeof p._out === "number") S.outT.push(p._out);    // the dashboard's send time (its own clock)
         if (typeof p._pub === "number") {
           S.rxLat.push(now - p._pub * 1000);
           if (typeof p._rx === "number") S.hopLat.push((p._rx - p._pub) * 1000);
@@ -307,13 +309,14 @@
       }
       if (S.rxLat.length > LAT_KEEP) S.rxLat.splice(0, S.rxLat.length - LAT_KEEP);
       if (S.hopLat.length > LAT_KEEP) S.hopLat.splice(0, S.hopLat.length - LAT_KEEP);
+      if (S.outT.length > LAT_KEEP) S.outT.splice(0, S.outT.length - LAT_KEEP);
     });
   }
 
   // what a test (or a curious operator in the console) can read
   window.orcaDash = {
     stats: () => ({
-      points: S.points, batches: S.batches, lastT: S.lastT, connected: S.connected, reconnects: S.reconnects,
+      nowMs: wallMs(), points: S.points, livePoints: S.live, outT: S.outT.slice(), batches: S.batches, lastT: S.lastT, connected: S.connected, reconnects: S.reconnects,
       chartPoints: S.cols.t.length, rxLatMs: S.rxLat.slice(), drawLatMs: S.drawLat.slice(), hopLatMs: S.hopLat.slice(),
       events: S.events.map((e) => ({ seq: e._seq, kind: e.kind, t: e.t, wall: e.wall, fault: e.fault,
                                     pub: e._pub, rx: e._rx, added: e._added, shown: e._shown })),
