@@ -257,7 +257,10 @@ class CPX400DP:
         except DriverError as e:
             self._fail(e)
             raise
-        self.in_flight = None
+        finally:
+            # whatever happened, no reply is awaited any more: a stale in_flight would make
+            # the next hang's report name this command and time it from this query's start
+            self.in_flight = None
         self.last_query_s = time.perf_counter() - t0
         self.queries += 1
         return reply

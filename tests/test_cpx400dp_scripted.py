@@ -232,6 +232,7 @@ def test_timeout_reopens_and_never_reads_the_stale_reply():
     with pytest.raises(TransportTimeout, match="timeout"):
         _ = d.voltage
     assert d.stale_discarded == 1 and d.resyncs == 1
+    assert d.in_flight is None          # no reply awaited after the failure
     assert d.current == pytest.approx(0.25)   # fresh, not the stale 3.000V
     d.stop()
     fake.assert_done()
@@ -268,6 +269,7 @@ def test_dropped_connection_raises_and_output_off_is_attempted():
     d, fake = started([("I1O?", DROP), REOPEN, ("OP1 0", None), ("OP1?", "0"), ("IFUNLOCK", "0")])
     with pytest.raises(TransportClosed, match="connection lost"):
         _ = d.current
+    assert d.in_flight is None
     d.stop()   # safe_off: write fails on the dead link, reopens, switches off, confirms
     fake.assert_done()
 
@@ -286,6 +288,7 @@ def test_resync_failure_is_noted_on_the_original_error():
     d, fake = started([("V1O?", TIMEOUT), REOPEN_FAIL])
     with pytest.raises(TransportTimeout) as ei:
         _ = d.voltage
+    assert d.in_flight is None
     assert any("resynchronisation failed" in n for n in ei.value.__notes__)
     fake.assert_done()
 
