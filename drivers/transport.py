@@ -62,6 +62,14 @@ def strict_range(field: str, value: Any, lo: float, hi: float, unit: str) -> flo
 
 
 # Transport -----------------------------------------------------------------
+LOOPBACK = "127.0.0.1"
+
+
+def socket_resource(port: int, host: str = LOOPBACK) -> str:
+    """The VISA resource of a raw TCP socket instrument (the CPX400DP's LAN port, or a virtual one)."""
+    return f"TCPIP0::{host}::{int(port)}::SOCKET"
+
+
 def is_serial_resource(resource_name: str) -> bool:
     return resource_name.upper().startswith("ASRL")
 

@@ -294,6 +294,11 @@ class OrcaConfig(_Section):
         if c.drive == "current" and c.I_max > s.max_current_A:
             raise ValueError(f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A")
         _check_actuator(self)
+        if self.rig.kind == "hil" and self.rig.supply_channel != 1:
+            # the virtual supply drives the twin from output 1 (output 2 is open circuit), and
+            # safe-off switches rig.supply_channel: any other channel would leave them apart
+            raise ValueError(f"rig.supply_channel = {self.rig.supply_channel} with rig.kind = 'hil': allowed "
+                             "one of: 1 (the virtual supply's twin is on output 1)")
         if self.rig.kind == "sim":
             period = 1.0 / self.loop.rate_hz
             if self.estimator.kind == "ekf" and self.estimator.measurement == "force":

@@ -1,6 +1,6 @@
 """The ``hil`` rig: the real driver stack against virtual instruments backed by a digital twin.
 
-Owns the assembly (runtime.md "Rig interface", issue 6):
+Owns the assembly (runtime.md "Rig interface"):
 - a virtual CPX400DP (``sim_plant.virtual.cpx400dp_server``) on a free 127.0.0.1
   port, whose load is the twin's wire resistance plus its leads;
 - the digital twin: a plant (``sim_plant.gripper.GripperPlant`` or a
@@ -33,13 +33,12 @@ from typing import Any
 import numpy as np
 
 from drivers.interface import DRIVE_CURRENT, DRIVE_VOLTAGE, S_AGE, S_FORCE, S_STRAIN, S_T, RigFault
-
-LOOPBACK = "127.0.0.1"
+from drivers.transport import LOOPBACK, socket_resource
 
 # What a real rig suffers, injectable on the HIL rig (``HilRig.inject(kind)``): the supply's
 # faults happen in the virtual instrument (the real driver meets them on the socket), the
-# readings' faults in the virtual sensors.  "nan", "stale" and "rigfault" are the loop's
-# older names for reading_nan, loadcell_stale and a rig fault.
+# readings' faults in the virtual sensors.  "nan" and "stale" are the short names the loop's
+# --inject also takes for reading_nan and loadcell_stale; "rigfault" makes read raise.
 HIL_FAULTS = {
     "supply_timeout": "the supply stops answering (every query times out)",
     "supply_garbage": "the supply answers garbage to every query",
@@ -213,14 +212,10 @@ class HilRig:
         self.strain_sensor = _StrainSensor(self.twin, daq_rate_hz)
         self._open = open_cpx400dp
         self._HardwareRig = HardwareRig
-        if drive == DRIVE_CURRENT:
-            u_max = 10.0 if u_max is None else u_max
-            self._kw = dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
-                            max_current_A=u_max, poll_hz=poll_hz, vi_source="daq")
-        else:
-            u_max = 2.0 if u_max is None else u_max
-            self._kw = dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, current_limit_A=current_limit_A,
-                            max_voltage_V=u_max, poll_hz=poll_hz, vi_source="daq")
+        if u_max is None:
+            u_max = 10.0 if drive == DRIVE_CURRENT else 2.0
+        self._kw = hardware_rig_kw(drive, u_max, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
+                                   current_limit_A=current_limit_A, poll_hz=poll_hz)
         self.u_max = u_max
         self.timeout_s = timeout_s
         self.hw = None
@@ -376,35 +371,44 @@ def build_hil_rig(cfg: Any = None, plant: Any = None, **kw: Any) -> HilRig:
             from sim_plant.rig import make_plant
             plant = make_plant(cfg)
     if cfg is not None:
-        c, s = cfg.controller, cfg.safety
         kw.setdefault("port", cfg.rig.hil_port)
         kw.setdefault("timeout_s", cfg.rig.supply_timeout_s)
         kw.setdefault("T0", cfg.plant.T0_C)
-        kw.setdefault("ovp_V", s.max_voltage_V)
-        kw.setdefault("ocp_A", s.max_current_A)
-        if c.drive == "current":
-            kw.setdefault("u_max", c.I_max)
-            kw.setdefault("compliance_V", 0.9 * s.max_voltage_V)
-        else:
-            kw.setdefault("u_max", c.V_sat)
-            kw.setdefault("current_limit_A", 0.95 * s.max_current_A)
+        for k, v in supply_settings(cfg).items():
+            kw.setdefault(k, v)
     return HilRig(plant, **kw)
+
+
+def supply_settings(cfg: Any) -> dict:
+    """Drive, output limit and protection of the HIL supply from the configuration (``HilRig``'s
+    keywords): OVP/OCP at the safety limits, the compliance (current drive) or current limit
+    (voltage drive) just inside them, the output limit the controller's."""
+    c, s = cfg.controller, cfg.safety
+    kw: dict = {"ovp_V": s.max_voltage_V, "ocp_A": s.max_current_A}
+    if c.drive == "current":
+        kw.update(drive=DRIVE_CURRENT, u_max=c.I_max, compliance_V=0.9 * s.max_voltage_V)
+    else:
+        kw.update(drive=DRIVE_VOLTAGE, u_max=c.V_sat, current_limit_A=0.95 * s.max_current_A)
+    return kw
+
+
+def hardware_rig_kw(drive: int, u_max: float, *, ovp_V: float, ocp_A: float, compliance_V: float = 5.0,
+                    current_limit_A: float = 10.0, poll_hz: float = 50.0) -> dict:
+    """``HardwareRig``'s keywords for a HIL rig (in process or external): V/I from the sensors."""
+    if drive == DRIVE_CURRENT:
+        return dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
+                    max_current_A=u_max, poll_hz=poll_hz, vi_source="daq")
+    return dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, current_limit_A=current_limit_A,
+                max_voltage_V=u_max, poll_hz=poll_hz, vi_source="daq")
 
 
 def build_external_hil_rig(cfg: Any) -> "ExternalHilRig":
     """The HIL rig against ``orca-ctrl serve-virtual-rig --port rig.hil_port``: drive, output
     limit and protection from the configuration, as for the in-process virtual rig."""
-    c, s = cfg.controller, cfg.safety
-    if c.drive == "current":
-        drive = DRIVE_CURRENT
-        hw_kw = dict(kind="hil", drive=drive, ovp_V=s.max_voltage_V, ocp_A=s.max_current_A,
-                     compliance_V=0.9 * s.max_voltage_V, max_current_A=c.I_max, poll_hz=50.0, vi_source="daq")
-    else:
-        drive = DRIVE_VOLTAGE
-        hw_kw = dict(kind="hil", drive=drive, ovp_V=s.max_voltage_V, ocp_A=s.max_current_A,
-                     current_limit_A=0.95 * s.max_current_A, max_voltage_V=c.V_sat, poll_hz=50.0,
-                     vi_source="daq")
-    return ExternalHilRig(cfg.rig.hil_port, drive=drive, hw_kw=hw_kw, timeout_s=cfg.rig.supply_timeout_s)
+    kw = supply_settings(cfg)
+    drive, u_max = kw.pop("drive"), kw.pop("u_max")
+    return ExternalHilRig(cfg.rig.hil_port, drive=drive, hw_kw=hardware_rig_kw(drive, u_max, **kw),
+                          timeout_s=cfg.rig.supply_timeout_s)
 
 
 def make_hil_rig(cfg: Any = None) -> HilRig:
@@ -544,7 +548,7 @@ class ExternalHilRig:
 
     @property
     def resource(self) -> str:
-        return f"TCPIP0::{LOOPBACK}::{self.port}::SOCKET"
+        return socket_resource(self.port)
 
     def start(self) -> None:
         from drivers.cpx400dp import open_cpx400dp

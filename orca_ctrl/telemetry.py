@@ -171,7 +171,9 @@ def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = 
     import zenoh
 
     if config_file:
-        return zenoh.Config.from_file(config_file)
+        conf = zenoh.Config.from_file(config_file)
+        bound_rx(conf)
+        return conf
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
@@ -182,6 +184,21 @@ def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = 
     if rig_id is not None:
         conf.insert_json5("access_control", json.dumps(own_keys_acl(rig_id)))
     return conf
+
+
+def bound_rx(conf) -> int:
+    """Cap the session's received message size at SESSION_RX_MAX_MESSAGE_BYTES on top of
+    whatever a configuration file says (a smaller bound in the file is kept): an oversized
+    put must be refused by the transport before it reaches the command handler.  Returns
+    the bound in force."""
+    try:
+        given = json.loads(conf.get_json("transport/link/rx/max_message_size"))
+    except Exception:  # noqa: BLE001 - a file without the key: zenoh's default (1 GB)
+        given = None
+    bound = given if isinstance(given, int) and 0 < given <= SESSION_RX_MAX_MESSAGE_BYTES \
+        else SESSION_RX_MAX_MESSAGE_BYTES
+    conf.insert_json5("transport/link/rx/max_message_size", str(bound))
+    return bound
 
 
 def check_command_exposure(conf, source: str | None) -> None:
@@ -277,7 +294,7 @@ class Telemetry:
         self._queryables: dict[str, Any] = {}
         self._emit = emit
         self._clock = clock
-        self._buckets = {k: TokenBucket(COMMAND_RATE_HZ, COMMAND_BURST) for k in ("reference", "arm", "stop")}
+        self._buckets = {k: TokenBucket(COMMAND_RATE_HZ, COMMAND_BURST) for k in ("reference", "arm")}
         self._rej_window = -math.inf
         self._rej_in_window = 0
         self._rej_suppressed: dict[str, int] = {}
@@ -380,14 +397,16 @@ class Telemetry:
         if not self.cfg.commands_enabled:
             self._reject(kind, raw, "commands are disabled (telemetry.commands_enabled = false)")
             return None
-        if not self._buckets[kind].take(self._clock()):
-            self._reject(kind, raw, f"cmd/{kind}: rate limit, more than {COMMAND_BURST} commands back to back "
-                                    f"or {COMMAND_RATE_HZ:g} per second")
-            return None
         try:
             cmd = validate_command(kind, raw, self.cfg.ref_min, self.cfg.ref_max)
         except ValueError as e:
             self._reject(kind, raw, str(e))
+            return None
+        # Only a valid command takes a token (junk must not use up an operator's allowance),
+        # and a stop is never refused: it only takes the output towards off.
+        if kind != "stop" and not self._buckets[kind].take(self._clock()):
+            self._reject(kind, raw, f"cmd/{kind}: rate limit, more than {COMMAND_BURST} commands back to back "
+                                    f"or {COMMAND_RATE_HZ:g} per second")
             return None
         self.accepted += 1
         self.commands.append(cmd)

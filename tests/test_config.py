@@ -95,6 +95,22 @@ def test_sim_delay_beyond_the_staleness_limit_is_refused_with_the_allowed_range(
     config_from_dict({"plant": {"delay_ticks": 11}, "rig": {"kind": "hardware"}})   # no sim delay there
 
 
+def test_hil_supply_channel_other_than_1_is_refused_and_the_cli_exits_2(tmp_path):
+    # the twin follows output 1 and safe-off switches rig.supply_channel: they must agree
+    for kw in ({}, {"hil_external": True, "hil_port": 9000}):
+        with pytest.raises(ConfigError) as e:
+            config_from_dict({"rig": {"kind": "hil", "supply_channel": 2, **kw}})
+        assert "rig.supply_channel = 2" in str(e.value) and "allowed one of: 1" in str(e.value)
+        assert config_from_dict({"rig": {"kind": "hil", "supply_channel": 1, **kw}}).rig.supply_channel == 1
+    assert config_from_dict({"rig": {"kind": "hardware", "supply_channel": 2}}).rig.supply_channel == 2
+    p = tmp_path / "c.toml"
+    p.write_text('[rig]\nkind = "hil"\nsupply_channel = 2\n')
+    for args in (("run", "--config", str(p), "--duration", "1", "--no-zenoh", "--json"),
+                 ("safe-off", "--config", str(p), "--json")):
+        r = cli(*args)
+        assert r.returncode == 2 and "rig.supply_channel" in r.stderr and r.stdout == "", (args, r.stderr)
+
+
 def test_actuator_model_rejection_is_reported():
     # The plant's own Actuator must accept the truth (with mismatch applied).
     with pytest.raises(ConfigError) as e:

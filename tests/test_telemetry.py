@@ -192,15 +192,15 @@ def test_validate_command_unit():
 
 
 @pytest.mark.parametrize("kind,payload,match", [
-    ("arm", b"", r'needs \{"confirm": true\}'),                  # re-armed the output before
+    ("arm", b"", r'needs \{"confirm": true\}'),
     ("arm", b"{}", r"confirm.*Field required"),
     ("arm", b'{"confirm": 1}', r"confirm = 1"),
     ("arm", b'{"confirm": "true"}', r"confirm = 'true'"),
     ("arm", b'{"confirm": false}', r"confirm = False"),
     ("arm", b"true", r'must be \{"confirm": true\}'),
-    ("reference", b'{"value": false}', r"value = False"),           # was applied as reference 0
+    ("reference", b'{"value": false}', r"value = False"),           # a bool is not a number
     ("reference", b"false", r"JSON object"),
-    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # was accepted
+    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # no coercion from text
     ("reference", b'"0.03"', r"JSON object"),
     ("reference", b"[" * 5000 + b"]" * 5000, r"allowed size \[0, 1024\] bytes"),
     ("reference", b"[" * 500 + b"]" * 500, r"JSON object"),
@@ -263,12 +263,31 @@ def test_every_rejection_reaches_the_event_bus_with_its_reason_and_floods_are_co
     assert sum(e.get("count", 1) for e in evs) == 202
     # the rate limit: a burst is accepted, the rest of it rejected with the reason
     clock["t"] = 10.0
-    got = [tel.handle_command("stop", b"") for _ in range(COMMAND_BURST + 5)]
+    got = [tel.handle_command("reference", b"0.02") for _ in range(COMMAND_BURST + 5)]
     assert sum(g is not None for g in got) == COMMAND_BURST
     clock["t"] = 12.0
     tel._flush_suppressed()
     reasons = " ".join(e["reason"] for e in log_q if e["kind"] == "command_rejected")
     assert "rate limit" in reasons
+
+
+def test_stop_is_never_rate_limited_and_junk_takes_no_allowance():
+    from orca_ctrl.telemetry import COMMAND_BURST
+
+    tel, log_q, clock = _telemetry()
+    clock["t"] = 5.0
+    # far beyond the burst, within one instant: every stop is accepted
+    assert all(tel.handle_command("stop", b"") == {"kind": "stop", "reason": "remote stop"}
+               for _ in range(10 * COMMAND_BURST))
+    # a flood of invalid commands uses none of the allowance of the valid ones
+    for _ in range(10 * COMMAND_BURST):
+        assert tel.handle_command("reference", b'{"value": false}') is None
+        assert tel.handle_command("arm", b"{}") is None
+    assert all(tel.handle_command("reference", b"0.02") is not None for _ in range(COMMAND_BURST))
+    assert tel.handle_command("reference", b"0.02") is None             # the burst is spent now
+    assert tel.handle_command("arm", b'{"confirm": true}') == {"kind": "arm"}
+    assert tel.handle_command("stop", b"") is not None
+    assert tel.accepted == 10 * COMMAND_BURST + COMMAND_BURST + 2
 
 
 def test_disabled_commands_are_rejected_on_the_bus_too():
@@ -316,9 +335,24 @@ def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
 
 
+def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
+    from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
+
+    def bound(text):
+        p = tmp_path / "z.json5"
+        p.write_text(text)
+        return json.loads(make_zenoh_config(config_file=str(p)).get_json("transport/link/rx/max_message_size"))
+
+    assert bound('{mode: "peer"}') == SESSION_RX_MAX_MESSAGE_BYTES                  # left out: bounded
+    assert bound('{transport: {link: {rx: {max_message_size: 1073741824}}}}') == SESSION_RX_MAX_MESSAGE_BYTES
+    assert bound('{transport: {link: {rx: {max_message_size: 4096}}}}') == 4096     # a tighter one is kept
+    deploy = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh-remote.json5"))     # the file itself says so
+    assert json.loads(deploy.get_json("transport/link/rx/max_message_size")) <= SESSION_RX_MAX_MESSAGE_BYTES
+
+
 def test_oversized_payloads_never_reach_the_service_session():
-    # the session bounds what it receives (transport/link/rx/max_message_size): 32 MB puts on
-    # cmd/reference used to reach the command handler and cost the loop its deadlines
+    # the session bounds what it receives (transport/link/rx/max_message_size): huge puts on
+    # cmd/reference must not reach the command handler (each would cost the loop deadlines)
     from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
 
     port = free_port()

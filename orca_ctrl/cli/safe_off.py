@@ -1,6 +1,6 @@
-"""``orca-ctrl safe-off``: the deadman.  Connects to the configured supply, reports what it
-found (identity, output state, readback, limit status), switches the output off and
-confirms it with ``OP<n>?``.
+"""``orca-ctrl safe-off``: the deadman.  Connects to the configured supply, switches the
+output off (the first thing it sends), confirms it with ``OP<n>?`` (each output with
+``--all``), then reports what it found (identity, set points, readback, limit status).
 
 Run by systemd after any exit of the service (``ExecStopPost=``), a kill or a watchdog
 timeout included: the instrument has no watchdog of its own.  Exit 0 when the output
@@ -19,50 +19,64 @@ from orca_ctrl.cli.common import EXIT_FAULT, bad_input, emit
 
 def supply_resource(cfg) -> str | None:
     """The resource safe-off switches: the hardware supply, or an external virtual rig's."""
+    from drivers.transport import socket_resource
+
     r = cfg.rig
     if r.kind == "hardware":
         return r.supply_resource
     if r.kind == "hil" and r.hil_external:
-        return f"TCPIP0::127.0.0.1::{r.hil_port}::SOCKET"
+        return socket_resource(r.hil_port)
     return None
 
 
 def safe_off(resource: str, channel: int, timeout_s: float, all_outputs: bool = False) -> dict:
-    """Switch the output off; never raises.  ``found`` is the state before switching."""
-    from drivers.transport import DriverError, VisaTransport
+    """Switch the output off, then confirm and report; never raises.
 
+    The off command is the first thing sent after connecting: nothing the instrument
+    fails to answer (a muted ``*IDN?``, a frozen readback) can keep it from being sent.
+    A set command has no reply, so an instrument that answers nothing still takes it;
+    the off is then unconfirmed (exit 1).  ``found`` is what the instrument reports once
+    off: its set points (what the service left), readback, limit status, lock.  Each
+    query is tried on its own: one that fails is reported as None with its error.
+    """
+    from drivers.transport import VisaTransport
+
+    outputs = (1, 2) if all_outputs else (channel,)
     out: dict = {"resource": resource, "channel": channel, "idn": None, "found": None,
-                 "output_off_confirmed": False, "error": None}
+                 "output_off_confirmed": False, "outputs_off": {}, "error": None}
+    errors: list[str] = []
     t = VisaTransport(resource, timeout_s)
+
+    def ask(cmd: str) -> str | None:
+        try:
+            return t.query(cmd)
+        except Exception as e:  # noqa: BLE001 - a deadman reports, it does not crash
+            errors.append(f"{cmd}: {e}")
+            return None
+
     try:
         t.open()
-        out["idn"] = t.query("*IDN?")
-        found: dict = {}
-        for key, cmd in (("output_on", f"OP{channel}?"), ("V", f"V{channel}O?"), ("I", f"I{channel}O?"),
-                         ("lsr", f"LSR{channel}?"), ("lock", "IFLOCK?")):
-            try:
-                found[key] = t.query(cmd)
-            except DriverError as e:
-                found[key] = None
-                out["error"] = f"{cmd}: {e}"
-        if found.get("output_on") in ("0", "1"):
-            found["output_on"] = found["output_on"] == "1"
-        out["found"] = found
         t.write("OPALL 0" if all_outputs else f"OP{channel} 0")
-        off = t.query(f"OP{channel}?")
-        out["output_off_confirmed"] = off == "0"
-        if off != "0":
-            eer = t.query("EER?")
-            out["error"] = f"OP{channel}? replied {off!r} after OP{channel} 0 (EER? {eer}: 200 = locked by another interface)"
-    except DriverError as e:
-        out["error"] = str(e)
+        for n in outputs:
+            out["outputs_off"][str(n)] = ask(f"OP{n}?") == "0"
+        out["output_off_confirmed"] = all(out["outputs_off"].values())
+        out["idn"] = ask("*IDN?")
+        out["found"] = {key: ask(cmd) for key, cmd in (
+            ("V_set", f"V{channel}?"), ("I_set", f"I{channel}?"), ("V", f"V{channel}O?"),
+            ("I", f"I{channel}O?"), ("lsr", f"LSR{channel}?"), ("lock", "IFLOCK?"))}
+        if not out["output_off_confirmed"]:
+            eer = ask("EER?")
+            errors.insert(0, f"output(s) {[n for n, ok in out['outputs_off'].items() if not ok]} not confirmed "
+                             f"off after {'OPALL 0' if all_outputs else f'OP{channel} 0'} (EER? {eer}: 200 = "
+                             "locked by another interface)")
     except Exception as e:  # noqa: BLE001 - a deadman reports, it does not crash
-        out["error"] = f"{type(e).__name__}: {e}"
+        errors.insert(0, f"{type(e).__name__}: {e}" if not str(e) else str(e))
     finally:
         try:
             t.close()
         except Exception:  # noqa: BLE001
             pass
+    out["error"] = "; ".join(errors) or None
     return out
 
 
@@ -97,8 +111,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         result = safe_off(res, ch, timeout_s or cfg.rig.supply_timeout_s, all_outputs)
         found = result["found"] or {}
         emit(result, as_json,
-             f"{res} output {ch}: found {'on' if found.get('output_on') else 'off'} "
-             f"(V {found.get('V')}, I {found.get('I')}, LSR {found.get('lsr')}); "
+             f"{res} output {'s 1, 2' if all_outputs else ch}: switched off; set points {found.get('V_set')}, "
+             f"{found.get('I_set')}, LSR {found.get('lsr')}; "
              f"off confirmed: {result['output_off_confirmed']}" + (f"; {result['error']}" if result["error"] else ""))
         if not result["output_off_confirmed"]:
             raise typer.Exit(EXIT_FAULT)

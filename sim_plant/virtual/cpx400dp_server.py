@@ -588,7 +588,9 @@ class VirtualSupplyServer:
 
     @property
     def resource(self) -> str:
-        return f"TCPIP0::{self.host}::{self.port}::SOCKET"
+        from drivers.transport import socket_resource
+
+        return socket_resource(self.port, self.host)
 
     def start(self) -> "VirtualSupplyServer":
         if self._server is not None:
