@@ -215,6 +215,9 @@ class CPX400DP:
         # the query awaiting its reply (None between queries), and since when (monotonic):
         # read from the loop thread to name why the readback stopped
         self.in_flight: str | None = None
+        # a failed query switches the output off before the link is resynchronised (set by
+        # owners for which every driver error is a fault: SupplyWorker)
+        self.off_before_resync = False
         self.in_flight_since = math.nan
 
     # context manager ---------------------------------------------------------
@@ -252,6 +255,7 @@ class CPX400DP:
             reply = self.transport.query(cmd)
         except (TransportTimeout, ReplyError) as e:
             self._fail(e)
+            self._off_first()
             self._try_resync(e)
             raise
         except DriverError as e:
@@ -265,10 +269,23 @@ class CPX400DP:
         self.queries += 1
         return reply
 
+    def _off_first(self) -> None:
+        """With ``off_before_resync``: send OP<n> 0 before resynchronising.  A set command
+        needs no reply, so the instrument takes it even while the link is out of step; the
+        resynchronisation (a reopen and a *IDN? that may time out too) would otherwise
+        delay the off by another timeout.  The caller's safe_off confirms it later."""
+        if not self.off_before_resync:
+            return
+        try:
+            self.transport.write(f"OP{self.channel} 0")
+        except Exception:  # noqa: BLE001 - the confirmed off comes after; this one is a head start
+            pass
+
     def _garbage(self, cmd: str, reply: str, example: str) -> ReplyError:
         e = ReplyError(f"{self.transport.resource_name}: unexpected reply {reply!r} to {cmd!r} "
                        f"(expected like {example!r})")
         self._fail(e)
+        self._off_first()
         self._try_resync(e)
         return e
 
@@ -570,6 +587,7 @@ class SupplyWorker:
         self.lsr_every = int(strict_range("lsr_every", lsr_every, 1, 1000, "polls"))
         self.sync_every = int(strict_range("sync_every", sync_every, 1, 1000, "commands"))
         self.driver = driver
+        driver.off_before_resync = True        # every driver error is a fault here: off first
         self.drive = drive
         self.unit = unit
         self.clock = clock

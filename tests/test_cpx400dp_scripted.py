@@ -392,7 +392,8 @@ def test_worker_setpoint_not_applied_is_a_fault():
 
 
 def test_worker_timeout_fault_resyncs_then_switches_off():
-    w, d, fake, clk = worker([("V1O?", TIMEOUT)] + RESYNC + [("OP1 0", None), ("OP1?", "0")] + STOP)
+    # the off goes out before the resync (a set command needs no reply), then is confirmed
+    w, d, fake, clk = worker([("V1O?", TIMEOUT), ("OP1 0", None)] + RESYNC + [("OP1 0", None), ("OP1?", "0")] + STOP)
     w.step()
     assert w.faulted and "timeout" in w.fault and w.output_off_confirmed is True
     assert w.stats()["errors"] >= 1
@@ -413,9 +414,9 @@ OFF = [("OP1 0", None), ("OP1?", "0")]
 
 
 @pytest.mark.parametrize("fault_steps,match", [
-    ([("V1O?", "#$%")] + RESYNC, "unexpected reply"),
-    ([("V1O?", b"12.0")] + RESYNC, "partial line"),
-    ([("V1O?", b"12.000V\n")] + RESYNC, "ends without"),
+    ([("V1O?", "#$%"), ("OP1 0", None)] + RESYNC, "unexpected reply"),
+    ([("V1O?", b"12.0"), ("OP1 0", None)] + RESYNC, "partial line"),
+    ([("V1O?", b"12.000V\n"), ("OP1 0", None)] + RESYNC, "ends without"),
     ([("V1O?", DROP), REOPEN], "connection lost"),     # off is sent on the reopened link
 ])
 def test_worker_fault_paths_switch_output_off(fault_steps, match):
