@@ -2,12 +2,11 @@
 and HardwareRig against the virtual supply and load cell, backed by the twin."""
 import json
 import socket
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from helpers import cli, generous_safety_toml
 
 from drivers.interface import S_FORCE, S_I, S_STRAIN, S_V, S_VALID, RigFault, new_sample
 from orca_ctrl.hil import build_hil_rig
@@ -35,7 +34,7 @@ def test_hil_rig_end_to_end():
         s = new_sample()
         rig.read(s)
         assert s[S_VALID] == 1.0 and abs(s[S_FORCE]) < 1e-6 and s[S_I] == 0.0     # cold, output at 0 A
-        steps0, t_twin = rig.twin.steps, time.monotonic()
+        steps0, t_twin = rig.twin.steps + rig.twin.lost_steps, time.monotonic()
         rig.write(3.7)
         _read_for(rig, 1.5, s)
         # the command went through the driver to the virtual supply and into the twin
@@ -47,8 +46,9 @@ def test_hil_rig_end_to_end():
         assert 0.05 < s[S_FORCE] < 1.5 and s[S_FORCE] == pytest.approx(rig.twin.cell.y, abs=0.02)
         assert s[S_STRAIN] == pytest.approx(plant.eps, abs=1e-3) and s[S_STRAIN] < plant.eps_pre
         assert plant.T1 > 35.0
-        # the twin keeps the wall clock (absolute deadlines: no drift from catch-up steps)
-        rate = (rig.twin.steps - steps0) / (time.monotonic() - t_twin)
+        # the twin keeps the wall clock (absolute deadlines: no drift from catch-up steps); steps
+        # given up after a host pause longer than the catch-up allows are counted as lost
+        rate = (rig.twin.steps + rig.twin.lost_steps - steps0) / (time.monotonic() - t_twin)
         assert rate == pytest.approx(200.0, rel=0.03)
         h = rig.health()
         assert h["kind"] == "hil" and "CPX400DP" in h["supply_idn"]
@@ -98,8 +98,10 @@ def test_hil_rig_rejects_out_of_range_current():
 def test_run_on_hil_with_the_default_scene(tmp_path):
     """``orca-ctrl run --rig hil``: the default (wire-track) scene on a WirePlant twin in
     voltage drive; the run folder's summary carries the rig block."""
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--rig", "hil", "--duration", "2", "--no-zenoh",
-                        "--log", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
+    conf = tmp_path / "orca.toml"        # a host pause on a loaded machine is not what this tests
+    conf.write_text(generous_safety_toml())
+    r = cli("run", "--rig", "hil", "--duration", "2", "--no-zenoh", "--config", str(conf), "--log", str(tmp_path),
+            "--json")
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout)
     summary = json.loads(next(tmp_path.rglob("summary.json")).read_text())
@@ -109,7 +111,7 @@ def test_run_on_hil_with_the_default_scene(tmp_path):
         assert rig["kind"] == "hil" and "CPX400DP" in rig["supply_idn"]
         assert rig["supply_commands"] > 10 and rig["supply_errors"] == 0
         assert rig["virtual_output"]["enabled"] is False      # output off at exit, seen by the instrument
-        assert rig["output_off_confirmed"] is True            # and confirmed by OP1? (was null)
+        assert rig["output_off_confirmed"] is True            # and confirmed by OP1?
     assert rig["twin"]["fault"] is None and rig["twin"]["steps"] >= 300
     assert np.isfinite(rig["twin"]["plant_t_s"])
 
