@@ -2,12 +2,15 @@
 interval, over the NOTIFY_SOCKET datagram; nothing outside systemd."""
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from helpers import generous_safety_toml
 
 from orca_ctrl.watchdog import Watchdog, from_env
 
@@ -59,8 +62,10 @@ def test_the_service_notifies_systemd_from_its_loop(tmp_path):
     import threading
 
     s, path = listener(tmp_path)
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"}
-    t0 = time.monotonic()
+    interval_s = 1.0            # a kick every 0.5 s: the 10-deep datagram queue never fills
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(int(interval_s * 1e6))}
+    conf = tmp_path / "orca.toml"
+    conf.write_text(generous_safety_toml())       # a host pause is not what this tests
     msgs: list[str] = []
     done = threading.Event()
 
@@ -70,12 +75,20 @@ def test_the_service_notifies_systemd_from_its_loop(tmp_path):
 
     th = threading.Thread(target=read, daemon=True)
     th.start()
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--duration", "2", "--no-zenoh", "--json",
-                        "--log", str(tmp_path / "runs")], cwd=ROOT, env=env, capture_output=True, text=True,
-                       timeout=120)
+    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--duration", "4", "--no-zenoh", "--json",
+                        "--config", str(conf), "--log", str(tmp_path / "runs")], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=120, check=False)
     done.set()
     th.join(2)
+    msgs.extend(drain(s))
     assert r.returncode == 0, r.stderr[-2000:]
-    assert msgs and msgs[0].startswith("READY=1")
+    assert msgs and msgs[0].startswith("READY=1") and "WATCHDOG=1" in msgs[0]
     kicks = sum(m == "WATCHDOG=1" for m in msgs)
-    assert 2 / 0.1 * 0.7 <= kicks <= 2 / 0.1 + 2, (kicks, time.monotonic() - t0)
+    run = Path(json.loads(r.stdout)["log_path"])
+    wall_s = json.loads((run / "summary.json").read_text())["wall_s"]     # the ticks, first to last
+    half = interval_s / 2
+    # never more often than every half interval; at most one kick per half interval lost to
+    # the loop's tick grid, and a host pause costs the kicks it spans (the fake-clock test
+    # above checks the exact cadence)
+    assert 0.5 * wall_s / half <= kicks <= wall_s / half + 1, (kicks, wall_s)
+    assert not any(m.startswith("READY") for m in msgs[1:])
