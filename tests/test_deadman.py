@@ -5,93 +5,64 @@ ExecStopPost= would run it, switches it off -- checked through the virtual suppl
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
 import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
+from helpers import cli, cli_popen, generous_safety_toml, readline_within, wait_until
 
-from drivers.transport import VisaTransport
+from drivers.transport import VisaTransport, socket_resource
+from orca_ctrl.cli.safe_off import safe_off
+from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
 
-ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.timeout(120)
 
 
-def free_port_pair() -> int:
-    for _ in range(50):
-        with socket.socket() as a:
-            a.bind(("127.0.0.1", 0))
-            p = a.getsockname()[1]
-        if p >= 65534:
-            continue
-        try:
-            with socket.socket() as b:
-                b.bind(("127.0.0.1", p + 1))
-            return p
-        except OSError:
-            continue
-    raise RuntimeError("no free port pair")
-
-
-def cli(*args, **kw):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "orca_ctrl", *args], cwd=ROOT, env=env, text=True, **kw)
-
-
-def wait_until(pred, timeout_s):
-    t_end = time.monotonic() + timeout_s
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.05)
-    return None
+def _volts(reply: str) -> float:
+    """``V1 5.250`` (a set point) or ``5.250V`` (a readback) -> 5.25."""
+    return float(reply.split()[-1].rstrip("V"))
 
 
 def test_sigkill_leaves_the_output_on_and_safe_off_switches_it_off(tmp_path):
-    port = free_port_pair()
-    cfg = tmp_path / "orca.toml"
-    cfg.write_text(f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\n'
-                   f'[logging]\ndir = "{tmp_path / "runs"}"\n')
-    rig = cli("serve-virtual-rig", "--port", str(port), "--config", str(cfg), "--json",
-              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # the virtual rig picks its own free port pair and says which: no port is probed here
+    # and then raced for
+    rig = cli_popen("serve-virtual-rig", "--port", "0", "--json", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     svc = None
     try:
-        ready = json.loads(rig.stdout.readline())
-        assert ready["supply_resource"] == f"TCPIP0::127.0.0.1::{port}::SOCKET"
-        svc = cli("run", "--config", str(cfg), "--duration", "0", "--no-zenoh", "--json",
-                  stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        ready = json.loads(readline_within(rig.stdout, 60.0, rig))
+        port = ready["supply_port"]
+        assert ready["sensor_port"] == port + 1 and ready["supply_resource"] == socket_resource(port)
+        cfg = tmp_path / "orca.toml"
+        cfg.write_text(f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\n'
+                       f'[logging]\ndir = "{tmp_path / "runs"}"\n' + generous_safety_toml())
+        svc = cli_popen("run", "--config", str(cfg), "--duration", "0", "--no-zenoh", "--json",
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         probe = VisaTransport(ready["supply_resource"], 1.0)
         probe.open()
 
         def heating():
             try:
-                return probe.query("OP1?") == "1" and float(probe.query("V1O?").rstrip("V")) > 0.05
+                return probe.query("OP1?") == "1" and _volts(probe.query("V1O?")) > 0.05
             except Exception:     # noqa: BLE001 - the service may still be starting
                 return False
 
-        assert wait_until(heating, 60.0), "the service never heated the wire"
+        wait_until(heating, 60.0, procs=(svc, rig), what="the service heating the wire")
+        assert svc.poll() is None, "the service ended before it was killed"
         svc.send_signal(signal.SIGKILL)
         svc.wait(10)
-        time.sleep(0.3)
+        assert svc.returncode == -signal.SIGKILL
         assert probe.query("OP1?") == "1"            # a killed process switches nothing off
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        r = subprocess.run([sys.executable, "-m", "orca_ctrl", "safe-off", "--config", str(cfg), "--json"],
-                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+        r = cli("safe-off", "--config", str(cfg), "--json", timeout=60)
         assert r.returncode == 0, r.stderr[-2000:]
         out = json.loads(r.stdout)
-        assert out["found"]["output_on"] is True and out["output_off_confirmed"] is True
-        assert "CPX400DP" in out["idn"] and float(out["found"]["V"].rstrip("V")) > 0.05
+        assert out["output_off_confirmed"] is True and out["outputs_off"] == {"1": True}
+        assert "CPX400DP" in out["idn"] and _volts(out["found"]["V_set"]) > 0.05   # what the service left
+        assert out["found"]["V"] == "0.000V" and out["error"] is None
         assert probe.query("OP1?") == "0" and probe.query("V1O?") == "0.000V"
         probe.close()
-        # run again: nothing on, still confirmed off, exit 0
-        r = subprocess.run([sys.executable, "-m", "orca_ctrl", "safe-off", "--config", str(cfg), "--json"],
-                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0 and json.loads(r.stdout)["found"]["output_on"] is False
+        # run again: still confirmed off, exit 0
+        r = cli("safe-off", "--config", str(cfg), "--json", timeout=60)
+        assert r.returncode == 0 and json.loads(r.stdout)["output_off_confirmed"] is True, r.stderr
     finally:
         if svc is not None and svc.poll() is None:
             svc.kill()
@@ -102,19 +73,72 @@ def test_sigkill_leaves_the_output_on_and_safe_off_switches_it_off(tmp_path):
             rig.kill()
 
 
+@pytest.fixture
+def supply():
+    with VirtualSupplyServer(lambda: 2.0) as srv:
+        link = VisaTransport(srv.resource, 0.5)
+        link.open()
+        for n in (1, 2):
+            link.write(f"V{n} 3.000")
+            link.write(f"I{n} 0.500")
+            link.write(f"OP{n} 1")
+        assert link.query("OP1?") == "1" and link.query("OP2?") == "1"
+        link.close()
+        yield srv
+
+
+def test_safe_off_switches_off_first_even_when_the_supply_answers_nothing(supply):
+    # a supply that replies to nothing (its *IDN? muted too) still takes the off command:
+    # the output is off at the instrument, reported unconfirmed (exit 1 from the CLI)
+    supply.instrument.fault("timeout")
+    out = safe_off(supply.resource, 1, 0.2)
+    assert supply.instrument.output(1)[2] is False
+    assert supply.instrument.output(2)[2] is True                # only the channel asked for
+    assert out["output_off_confirmed"] is False and out["outputs_off"] == {"1": False}
+    assert out["idn"] is None and "OP1?" in out["error"] and "*IDN?" in out["error"]
+    assert list(supply.instrument.received)[8] == "OP1 0"        # the first thing sent (after the set-up)
+
+
+def test_safe_off_reports_each_query_on_its_own(supply):
+    supply.instrument.inject("mute")          # the first reply (the confirmation) is lost
+    out = safe_off(supply.resource, 2, 0.2)
+    assert supply.instrument.output(2)[2] is False
+    assert out["outputs_off"] == {"2": False} and out["output_off_confirmed"] is False
+    assert "CPX400DP" in out["idn"] and out["found"]["V_set"] == "V2 3.000"   # the rest still asked
+
+
+def test_safe_off_all_confirms_every_output(supply):
+    out = safe_off(supply.resource, 1, 0.5, all_outputs=True)
+    assert out["outputs_off"] == {"1": True, "2": True} and out["output_off_confirmed"] is True
+    assert supply.instrument.output(1)[2] is False and supply.instrument.output(2)[2] is False
+    # one output that does not go off makes the whole unconfirmed
+    link = VisaTransport(supply.resource, 0.5)
+    link.open()
+    link.write("OP2 1")
+    assert link.query("OP2?") == "1"
+    link.close()
+    real = supply.instrument._set_output
+
+    def output_2_stuck(ch, on):
+        if ch != 2:
+            real(ch, on)
+
+    supply.instrument._set_output = output_2_stuck
+    out = safe_off(supply.resource, 1, 0.5, all_outputs=True)
+    assert out["outputs_off"] == {"1": True, "2": False} and out["output_off_confirmed"] is False
+    assert "['2'] not confirmed off after OPALL 0" in out["error"]
+
+
 def test_safe_off_without_a_reachable_supply_exits_1_naming_it(tmp_path):
-    port = free_port_pair()
+    with VirtualSupplyServer() as srv:        # a port that was free a moment ago: nothing listens
+        port = srv.port
     cfg = tmp_path / "orca.toml"
     cfg.write_text(f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\nsupply_timeout_s = 0.2\n')
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "safe-off", "--config", str(cfg), "--json"],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    r = cli("safe-off", "--config", str(cfg), "--json", timeout=60)
     assert r.returncode == 1
     out = json.loads(r.stdout)
     assert out["output_off_confirmed"] is False and str(port) in out["resource"] and out["error"]
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "safe-off", "--json"], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = cli("safe-off", "--json", timeout=60)
     assert r.returncode == 0 and json.loads(r.stdout)["output_off_confirmed"] is None     # sim rig
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "safe-off", "--channel", "3"], cwd=ROOT, env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = cli("safe-off", "--channel", "3", timeout=60)
     assert r.returncode == 2 and "--channel" in r.stderr
