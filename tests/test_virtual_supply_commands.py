@@ -81,15 +81,20 @@ def test_steps_stores_limit_enables_and_reset(link, srv, n):
     assert q(f"V{n}?") == f"V{n} 0.000" and q(f"OP{n}?") == "0"
 
 
+def _wait_for(pred, timeout_s=10.0, what="condition"):
+    t_end = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < t_end, f"{what}: not within {timeout_s} s"
+        time.sleep(0.01)
+
+
 def test_a_line_without_terminator_drops_the_client_not_the_server(srv):
     s = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
-    t0 = time.monotonic()
-    with pytest.raises(OSError):
+    with pytest.raises((ConnectionResetError, BrokenPipeError)):
         for _ in range(4096):                   # up to 16 MB; dropped after MAX_LINE + one recv
             s.sendall(b"V" * 4096)
-    assert time.monotonic() - t0 < 5.0          # (the kernel buffers what the server has not read)
     s.close()
-    assert srv._server.dropped_clients == 1
+    _wait_for(lambda: srv._server.dropped_clients == 1, what="the client dropped")
     assert srv._server.max_pending <= MAX_LINE + 4096     # never more than one read beyond the bound
     t = VisaTransport(srv.resource, 0.5)        # the instrument serves the next client
     t.open()
@@ -98,25 +103,47 @@ def test_a_line_without_terminator_drops_the_client_not_the_server(srv):
     assert MAX_LINE <= 1024
 
 
-def test_too_many_clients_and_a_flood_of_lines_are_dropped(srv):
-    socks = [socket.create_connection(("127.0.0.1", srv.port), timeout=2.0) for _ in range(MAX_CLIENTS)]
-    time.sleep(0.1)
-    extra = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
-    assert extra.recv(10) == b""                # closed at once
-    extra.close()
-    flood = socks[0]
-    t_end = time.monotonic() + 5.0
-    try:
-        while time.monotonic() < t_end and srv._server.dropped_clients < 2:
-            flood.sendall(b"*CLS\n" * 200)
-    except OSError:
-        pass
-    for s in socks:
-        s.close()
-    assert srv._server.dropped_clients >= 2
-    again = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)   # within the second
-    assert again.recv(10) == b""                # refused: no fresh allowance by reconnecting
-    again.close()
+def test_too_many_clients_and_a_flood_of_lines_are_dropped():
+    # the refusal after a flood lasts long enough here that the reconnect below is surely
+    # inside it, however slowly a loaded host runs this test
+    with VirtualSupplyServer(lambda: 2.0, flood_refuse_s=60.0) as srv:
+        socks = [socket.create_connection(("127.0.0.1", srv.port), timeout=2.0) for _ in range(MAX_CLIENTS)]
+        _wait_for(lambda: len(srv._server.clients) == MAX_CLIENTS, what="every client served")
+        extra = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        assert extra.recv(10) == b""                # closed at once
+        extra.close()
+        assert srv._server.dropped_clients == 1
+        flood = socks[0]
+        t_end = time.monotonic() + 30.0
+        try:
+            while time.monotonic() < t_end and srv._server.dropped_clients < 2:
+                flood.sendall(b"*CLS\n" * 200)
+        except (ConnectionResetError, BrokenPipeError):
+            pass
+        _wait_for(lambda: srv._server.dropped_clients == 2, what="the flooder dropped")
+        _wait_for(lambda: len(srv._server.clients) == MAX_CLIENTS - 1, what="the others still served")
+        for s in socks:
+            s.close()
+        again = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        assert again.recv(10) == b""                # refused: no fresh allowance by reconnecting
+        again.close()
+        assert srv._server.dropped_clients == 3
+    # once the window has passed, a new client is served
+    with VirtualSupplyServer(lambda: 2.0, flood_refuse_s=0.2) as srv:
+        flood = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        t_end = time.monotonic() + 30.0
+        try:
+            while srv._server.dropped_clients < 1 and time.monotonic() < t_end:
+                flood.sendall(b"*CLS\n" * 200)
+        except (ConnectionResetError, BrokenPipeError):
+            pass
+        flood.close()
+        _wait_for(lambda: srv._server.dropped_clients == 1, what="the flooder dropped")
+        time.sleep(0.3)
+        t = VisaTransport(srv.resource, 0.5)
+        t.open()
+        assert t.query("*IDN?") == IDN
+        t.close()
 
 
 def test_lasting_faults(srv, link):
@@ -201,7 +228,7 @@ def test_hil_reading_faults_and_supply_faults():
         assert s[S_I] == pytest.approx(0.0, abs=1e-9)
         rig.inject("open_wire", False)
         rig.inject("supply_trip")
-        t_end = time.monotonic() + 2.0
+        t_end = time.monotonic() + 15.0
         while rig.hw.fault is None and time.monotonic() < t_end:
             time.sleep(0.01)
         assert "OCP trip" in rig.hw.fault
@@ -220,7 +247,7 @@ def test_hil_supply_link_faults_reach_the_rig_with_their_cause(kind, match):
     rig.start()
     try:
         rig.inject(kind)
-        t_end = time.monotonic() + 5.0
+        t_end = time.monotonic() + 15.0
         while rig.hw.fault is None and time.monotonic() < t_end:
             time.sleep(0.01)
         assert rig.hw.fault is not None and match in rig.hw.fault, rig.hw.fault

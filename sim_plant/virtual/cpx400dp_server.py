@@ -28,9 +28,16 @@ connection and stops listening, like a pulled cable.
 The TCP side bounds what a client can do: a line longer than ``MAX_LINE`` bytes drops
 that client (the buffer is never re-scanned: only new bytes are searched for the
 terminator), as do more than ``MAX_LINES_PER_S`` lines in a second on one connection (new
-connections are then refused for a second: a flooder that reconnects gets no fresh
-allowance; a connected client is not affected), and at most
+connections are then refused for ``flood_refuse_s``, a second by default: a flooder that
+reconnects gets no fresh allowance; a connected client is not affected), and at most
 ``MAX_CLIENTS`` connections are served.
+
+The refusal cannot tell the flooder from anyone else (every client comes from loopback):
+a real driver that reconnects within the window -- its resynchronisation after a timeout
+or garbage reply reopens the link -- is refused too, its resync fails and its rig faults.
+The driver switches the output off before it reopens (``CPX400DP.off_before_resync``), so
+the refusal costs the run, never the safe state; a test that needs a reconnect soon after a
+flood sets ``flood_refuse_s`` shorter.
 """
 from __future__ import annotations
 
@@ -487,7 +494,7 @@ class _Handler(socketserver.BaseRequestHandler):
                 window_n += len(lines)
                 if window_n > MAX_LINES_PER_S:
                     srv.dropped_clients += 1
-                    srv.flood_until = now + 1.0      # and no new connection for a second
+                    srv.flood_until = now + srv.flood_refuse_s     # and no new connection for a while
                     return
                 for raw in lines:
                     try:
@@ -546,6 +553,7 @@ class _TCPServer(socketserver.ThreadingTCPServer):
         self.dropped_clients = 0
         self.max_pending = 0        # the longest unterminated input held, bytes
         self.flood_until = 0.0      # monotonic time until which new connections are refused
+        self.flood_refuse_s = 1.0   # how long after a flood
 
         super().__init__(addr, _Handler)
 
@@ -568,9 +576,13 @@ class VirtualSupplyServer:
 
     def __init__(self, load: Callable[[], float] | None = None, *, host: str = "127.0.0.1",
                  port: int = 0, on_output: Callable[[float, float, bool], None] | None = None,
-                 reply_delay_s: float = 0.0, instrument: VirtualCPX400DP | None = None) -> None:
+                 reply_delay_s: float = 0.0, instrument: VirtualCPX400DP | None = None,
+                 flood_refuse_s: float = 1.0) -> None:
         if not 0 <= int(port) <= 65535:
             raise ValueError(f"port: {port!r}; allowed range [0, 65535]")
+        if not 0.0 <= flood_refuse_s <= 3600.0:
+            raise ValueError(f"flood_refuse_s: {flood_refuse_s!r} s; allowed range [0, 3600] s")
+        self.flood_refuse_s = float(flood_refuse_s)
         if not 0.0 <= reply_delay_s <= 10.0:
             raise ValueError(f"reply_delay_s: {reply_delay_s!r} s; allowed range [0, 10] s")
         self.instrument = instrument or VirtualCPX400DP(load, on_output)
@@ -598,6 +610,7 @@ class VirtualSupplyServer:
         srv = _TCPServer((self.host, self._port))
         srv.instrument = self.instrument
         srv.reply_delay_s = self.reply_delay_s
+        srv.flood_refuse_s = self.flood_refuse_s
         self._server = srv
         self._thread = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05},
                                         name="virtual-cpx400dp", daemon=True)
