@@ -58,31 +58,82 @@ def _client(port, user=None, pw=None):
     return zenoh.open(k)
 
 
-def _observe(port, observer, publishers, rig="lab"):
-    """Each publisher puts on state and event and declares the liveliness token; what the
-    observer receives, and the tokens it sees."""
+def _until(pred, timeout_s=15.0, what="condition", every=None):
+    """pred()'s first truthy value within timeout_s (``every()`` is called between tries)."""
     import time
 
-    # one subscriber per key: the deploy ACL lets viewers subscribe to those keys, not orca/<rig>/**
-    subs = [observer.declare_subscriber(f"orca/{rig}/{k}", zenoh.handlers.FifoChannel(256))
-            for k in ("state", "event")]
-    time.sleep(0.4)
-    tokens = {}
-    for name, sess in publishers.items():
-        for key in ("state", "event"):
-            sess.put(f"orca/{rig}/{key}", name)
-    time.sleep(0.3)
-    seen_tokens = {}
-    for name, sess in publishers.items():
-        tokens[name] = sess.liveliness().declare_token(f"orca/{rig}/alive")
-        time.sleep(0.3)
-        seen_tokens[name] = len([r for r in observer.liveliness().get(f"orca/{rig}/alive", timeout=1) if r.ok])
-    got = set()
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = pred()
+        if v:
+            return v
+        assert time.monotonic() < t_end, f"{what}: not within {timeout_s} s"
+        if every is not None:
+            every()
+        time.sleep(0.05)
+
+
+def _drain(subs, into):
     for sub in subs:
         while (s := sub.try_recv()) is not None:
-            got.add((str(s.key_expr).rsplit("/", 1)[1], s.payload.to_string()))
+            into.add((str(s.key_expr).rsplit("/", 1)[1], s.payload.to_string()))
+    return into
+
+
+def _observe(observer, service, denied, rig="lab", can_command=()):
+    """The ``denied`` sessions (name -> session) each put on state and event and declare the
+    liveliness token, then the ``service`` does.  Returns what the observer received and the
+    tokens it saw after each declaration.
+
+    Nothing is judged absent after a sleep: each denied session follows what it sent with a
+    round trip through the node that enforces the access control (a liveliness query, which
+    that node answers only after everything the session sent before it), and those in
+    ``can_command`` also with a put on a command key they may publish, awaited at the
+    service.  Only then does the service publish, and its samples, the last on the observer's
+    link, are awaited: a denied sample let through would have arrived before them."""
+    subs = [observer.declare_subscriber(f"orca/{rig}/{k}", zenoh.handlers.FifoChannel(256))
+            for k in ("state", "event")]
+    got: set = set()
+    # the observer's subscriptions are in place once a probe from the service arrives
+    _until(lambda: ("state", "probe") in _drain(subs, got), what="the observer subscribed",
+           every=lambda: service.put(f"orca/{rig}/state", "probe"))
+    markers = service.declare_subscriber(f"orca/{rig}/cmd/marker", zenoh.handlers.FifoChannel(256))
+
+    def marked(name):
+        while (m := markers.try_recv()) is not None:
+            if m.payload.to_string() == name:
+                return True
+        return False
+
+    def round_trip(sess):
+        list(sess.liveliness().get(f"orca/{rig}/alive", timeout=5))
+
+    for name, sess in denied.items():
+        for key in ("state", "event"):
+            sess.put(f"orca/{rig}/{key}", name)
+        round_trip(sess)
+        if name in can_command:
+            _until(lambda name=name: marked(name), what=f"{name}'s allowed put",
+                   every=lambda sess=sess, name=name: sess.put(f"orca/{rig}/cmd/marker", name))
+    tokens, seen_tokens = {}, {}
+
+    def alive():
+        return len([r for r in observer.liveliness().get(f"orca/{rig}/alive", timeout=2) if r.ok])
+
+    for name, sess in denied.items():
+        tokens[name] = sess.liveliness().declare_token(f"orca/{rig}/alive")
+        round_trip(sess)
+        seen_tokens[name] = alive()
+    for key in ("state", "event"):
+        service.put(f"orca/{rig}/{key}", "service")
+    _until(lambda: {("state", "service"), ("event", "service")} <= _drain(subs, got),
+           what="the service's samples")
+    tokens["service"] = service.liveliness().declare_token(f"orca/{rig}/alive")
+    seen_tokens["service"] = _until(alive, what="the service's token")
     for t in tokens.values():
         t.undeclare()
+    markers.undeclare()
+    got.discard(("state", "probe"))
     return got, seen_tokens
 
 
@@ -102,7 +153,8 @@ def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
         try:
             # a viewer or an operator publishing under the service's keys reaches no one;
             # the tokens are declared in order: viewer, operator (none seen), then the service
-            got, tokens = _observe(port, observer, {"viewer": viewer, "operator": operator, "service": svc})
+            got, tokens = _observe(observer, svc, {"viewer": viewer, "operator": operator},
+                                   can_command=("operator",))
             assert got == {("state", "service"), ("event", "service")}
             assert tokens == {"viewer": 0, "operator": 0, "service": 1}
         finally:
@@ -117,17 +169,9 @@ def test_default_session_refuses_other_processes_publishing_under_the_service_ke
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="lab")) as svc:
         attacker, observer = _client(port), _client(port)
         try:
-            got, tokens = _observe(port, observer, {"attacker": attacker, "service": svc})
+            got, tokens = _observe(observer, svc, {"attacker": attacker}, can_command=("attacker",))
             assert got == {("state", "service"), ("event", "service")}
             assert tokens == {"attacker": 0, "service": 1}
-            # commands still reach the service from a local operator
-            sub = svc.declare_subscriber("orca/lab/cmd/stop", zenoh.handlers.FifoChannel(8))
-            import time
-
-            time.sleep(0.3)
-            attacker.put("orca/lab/cmd/stop", "{}")
-            time.sleep(0.3)
-            assert sub.try_recv() is not None
         finally:
             attacker.close()
             observer.close()

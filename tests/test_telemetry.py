@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from helpers import GENEROUS_SAFETY, free_port, generous_safety_toml
+
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.loop import run_service
 from orca_ctrl.telemetry import client_config, validate_command
@@ -39,10 +41,17 @@ with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
 """
 
 
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def until(pred, timeout_s=15.0, what="condition", every=None):
+    """pred()'s first truthy value within timeout_s (``every()`` between tries)."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = pred()
+        if v:
+            return v
+        assert time.monotonic() < t_end, f"{what}: not within {timeout_s} s"
+        if every is not None:
+            every()
+        time.sleep(0.05)
 
 
 @pytest.fixture(autouse=True)
@@ -72,8 +81,10 @@ def service_thread(cfg, **kw):
 
 
 def cfg_for(port, **sections):
+    # generous stall limits: these test telemetry, and a host pause must not end the run in a fault
     base = {"telemetry": {"listen": f"tcp/127.0.0.1:{port}"}, "logging": {"enabled": False},
-            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"}}
+            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"},
+            "safety": dict(GENEROUS_SAFETY)}
     for k, v in sections.items():
         base.setdefault(k, {}).update(v)
     return config_from_dict(base)
@@ -82,7 +93,7 @@ def cfg_for(port, **sections):
 def test_subscriber_process_receives_every_state_field_and_disabled_commands_are_rejected(tmp_path):
     port = free_port()
     conf = tmp_path / "standin.toml"          # telemetry under test, not the EKF
-    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
+    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n' + generous_safety_toml())
     svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json", "--config", str(conf),
                             "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path / "runs")],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -111,19 +122,18 @@ def test_subscriber_process_receives_every_state_field_and_disabled_commands_are
         # commands are off by default: a valid reference is rejected, with an event
         with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
             events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(256))
-            time.sleep(0.3)
-            s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
-            got = None
-            t_end = time.monotonic() + 5
-            while time.monotonic() < t_end and got is None:
-                ev = events.try_recv()
-                if ev is None:
-                    time.sleep(0.02)
-                    continue
-                e = json.loads(ev.payload.to_string())
-                if e["kind"] == "command_rejected":
-                    got = e
-            assert got is not None and "disabled" in got["reason"]
+
+            def rejection():
+                while (ev := events.try_recv()) is not None:
+                    e = json.loads(ev.payload.to_string())
+                    if e["kind"] == "command_rejected":
+                        return e
+                return None
+
+            # sent until one rejection arrives (the first may precede the subscription's route)
+            got = until(rejection, what="a rejection event",
+                        every=lambda: s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02})))
+            assert "disabled" in got["reason"] and got["command"] == "reference"
         svc.send_signal(signal.SIGINT)          # --duration 0 serves until SIGINT/SIGTERM
         out, err = svc.communicate(timeout=60)
     finally:
@@ -141,8 +151,9 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
     with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
         events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(1024))
         states = s.declare_subscriber("orca/sim/state", zenoh.handlers.RingChannel(64))
-        time.sleep(0.5)
-        alive = [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok]
+        until(lambda: states.try_recv() is not None, what="a state sample")   # the routes are in place
+        alive = until(lambda: [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok],
+                      what="the service's liveliness token")
         assert [str(k) for k in alive] == ["orca/sim/alive"]
         status = [json.loads(r.ok.payload.to_string()) for r in s.get("orca/sim/status", timeout=3) if r.ok]
         assert status and status[0]["armed"] is True and status[0]["commands_enabled"] is True
@@ -151,10 +162,9 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
         for bad in ("not json", json.dumps({"value": 0.5}), json.dumps({"valu": 0.02}), json.dumps({"value": "x"})):
             s.put("orca/sim/cmd/reference", bad)
         s.put("orca/sim/cmd/arm", json.dumps({"confirm": False}))
-        time.sleep(0.3)
         s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
         rejected, applied = [], []
-        t_end = time.monotonic() + 5
+        t_end = time.monotonic() + 15
         while time.monotonic() < t_end and not (len(rejected) >= 5 and applied):
             ev = events.try_recv()
             if ev is None:
@@ -169,11 +179,13 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
         reasons = " | ".join(e["reason"] for e in rejected)
         assert "not JSON" in reasons and "out of range [0.0, 0.06]" in reasons and "valu" in reasons
         assert applied and applied[0]["command"] == "reference" and applied[0]["value"] == 0.02
-        time.sleep(0.3)
-        latest = None
-        while (smp := states.try_recv()) is not None:
-            latest = json.loads(smp.payload.to_string())
-        assert latest is not None and latest["ref"] == 0.02
+        def ref_applied():
+            while (smp := states.try_recv()) is not None:
+                if json.loads(smp.payload.to_string())["ref"] == 0.02:
+                    return True
+            return False
+
+        until(ref_applied, what="a state sample with the new reference")
         s.put("orca/sim/cmd/stop", json.dumps({"reason": "test done"}))
         th.join(30)
     summary = box["summary"]
@@ -306,20 +318,21 @@ def test_slow_subscriber_never_delays_the_loop():
         sub["p"] = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, str(port), "0.05", "4"], cwd=ROOT,
                                     stdout=subprocess.PIPE, text=True)
 
-    th, box = service_thread(cfg, duration_s=5.0)
+    # the service outlasts the subscriber's 4 s by as long as a loaded host may take to start it
+    th, box = service_thread(cfg, duration_s=8.0)
     start_sub()
     th.join(60)
     out, _ = sub["p"].communicate(timeout=30)
     received = json.loads(out.splitlines()[-1])["received"]
     s = box["summary"]
-    assert s["ticks"] + s["skipped_ticks"] == 1000      # every slot ran or was skipped after a host stall
+    assert s["ticks"] + s["skipped_ticks"] == 1600      # every slot ran or was skipped after a host stall
     # the subscriber took a fraction of what was published (it sleeps 50 ms per sample) ...
     assert 0 < received < 0.5 * s["published"]
     # ... but every tick was either published or counted as dropped, and the loop kept its pace
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
     # A blocking publish would cost a deadline per sample (50 ms each); host stalls on a loaded
     # 2-core machine cost a few.  The loop-quality figures live in `orca-ctrl bench loop`.
-    assert s["missed_deadlines"] <= 0.1 * s["ticks"]
+    assert s["missed_deadlines"] <= 0.25 * s["ticks"]     # a blocking publish would miss nearly every one
 
 
 def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
@@ -359,12 +372,18 @@ def test_oversized_payloads_never_reach_the_service_session():
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="sim")) as svc:
         sub = svc.declare_subscriber("orca/sim/cmd/reference", zenoh.handlers.RingChannel(16))
         with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as att:
-            time.sleep(0.3)
+            got = []
+
+            def received(payload):
+                while (s := sub.try_recv()) is not None:
+                    got.append(s.payload.to_bytes())
+                return payload in got
+
+            until(lambda: received(b"probe"), what="the route to the service",
+                  every=lambda: att.put("orca/sim/cmd/reference", b"probe"))
+            got.clear()
             for _ in range(3):
                 att.put("orca/sim/cmd/reference", b"x" * (8 * SESSION_RX_MAX_MESSAGE_BYTES))
             att.put("orca/sim/cmd/reference", b"0.02")
-            time.sleep(0.5)
-            got = []
-            while (s := sub.try_recv()) is not None:
-                got.append(s.payload.to_bytes())
-    assert got == [b"0.02"]
+            until(lambda: received(b"0.02"), what="the small put after the oversized ones")
+    assert [g for g in got if g != b"probe"] == [b"0.02"]
