@@ -1,21 +1,16 @@
 """Configuration: defaults, the example file, strict keys, messages naming field/value/range, CLI exit 2."""
 import json
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
 import pytest
+from helpers import cli
 
 from orca_ctrl.config import ConfigError, OrcaConfig, config_from_dict, load_config, to_json, to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "deploy" / "orca.example.toml"
 
-
-def cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
 
 
 def test_defaults_are_the_spec_values():
@@ -195,8 +190,8 @@ def test_cli_run_bad_daq_channel_exits_2(tmp_path, line, field, allowed):
 
 # --- estimator.measurement and the filter's view of the actuator ------------------------------------
 def test_estimator_measurement_field_validated_and_passed_to_the_filter():
-    from orca_ctrl.estimator import DEFAULT_R, make_estimator
     from orca_ctrl import ekf as E
+    from orca_ctrl.estimator import DEFAULT_R, make_estimator
 
     assert load_config().estimator.measurement == "strain"
     with pytest.raises(ConfigError, match=r"estimator\.measurement = 'voltage'.*'strain', 'resistance', 'force'"):

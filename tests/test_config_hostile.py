@@ -4,11 +4,10 @@ naming the field or the file and the allowed range; none crashes or hangs."""
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from helpers import cli
 
 from orca_ctrl.config import (
     MAX_CONFIG_BYTES,
@@ -19,12 +18,6 @@ from orca_ctrl.config import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def cli(*args, timeout=60):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, env=env)
 
 
 def test_binary_toml_is_refused_naming_the_byte(tmp_path):
@@ -69,7 +62,7 @@ def test_oversized_file_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("section,key,value", [
-    ("loop", "rate_hz", True),                    # ran at 1 Hz
+    ("loop", "rate_hz", True),                    # a bool is not the number 1
     ("safety", "max_T1_C", False),
     ("controller", "V_sat", "2.0"),
     ("plant", "n_sheath", 32.5),

@@ -71,5 +71,5 @@ def test_a_two_second_host_stall_is_a_fault_and_the_output_goes_off_that_tick():
     assert f["tick"] == 100 and "2.0" in f["detail"] and "max_tick_gap_s 0.25" in f["detail"]
     assert res.safe_state == {"reached": True, "ticks_after_detection": 0}
     assert rig.safe and rig.u == 0.0
-    # before: one missed deadline, no fault
+    # the late tick is also counted as one missed deadline (the streak limit alone would not fault)
     assert res.stats["missed_deadlines"] == 1

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 import zenoh
-
 from helpers import GENEROUS_SAFETY, free_port, generous_safety_toml
 
 from orca_ctrl.config import config_from_dict
