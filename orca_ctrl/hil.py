@@ -70,7 +70,9 @@ class DigitalTwin:
         self.has_force = hasattr(plant, "F")
         self.cell = LoadCellChannel(dt=self.dt)
         self.instrument = None
-        self.max_catchup = int(max_catchup)
+        if not (isinstance(max_catchup, int) and 1 <= max_catchup <= 1_000_000):
+            raise ValueError(f"max_catchup: {max_catchup!r} steps; allowed range [1, 1000000]")
+        self.max_catchup = max_catchup
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self.steps = 0
@@ -192,13 +194,16 @@ class HilRig:
     def __init__(self, plant: Any, *, drive: int | None = None, u_max: float | None = None,
                  ovp_V: float = 6.0, ocp_A: float = 11.0, compliance_V: float = 5.0,
                  current_limit_A: float = 10.0, poll_hz: float = 50.0, daq_rate_hz: float = 1000.0,
-                 noise_force_N: float = 0.0, port: int = 0, timeout_s: float = 0.5, T0: float | None = None):
+                 noise_force_N: float = 0.0, port: int = 0, timeout_s: float = 0.5, T0: float | None = None,
+                 twin_max_catchup: int = 20):
         from drivers.cpx400dp import open_cpx400dp
         from drivers.hardware_rig import HardwareRig
         from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
         from sim_plant.virtual.load_cell import VirtualLoadCell
 
-        self.twin = DigitalTwin(plant)
+        # twin_max_catchup: twin steps taken at once after a host pause, the rest lost (a
+        # comparison against the sim rig sets it high: the twin then keeps the wall clock)
+        self.twin = DigitalTwin(plant, max_catchup=twin_max_catchup)
         if drive is None:
             drive = DRIVE_CURRENT if self.twin.current_drive else DRIVE_VOLTAGE
         if (drive == DRIVE_CURRENT) != self.twin.current_drive:

@@ -4,6 +4,7 @@ import json
 from pathlib import Path
 
 import zenoh
+from helpers import free_port
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 CI_SYSTEM_PACKAGES = ["apt-get update -q", "DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium"]
@@ -40,14 +41,6 @@ def test_ci_runs_exactly_the_readme_test_command():
 
 
 # --- the access control, live: only the service publishes its keys ------------------------------
-def _free_port():
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _client(port, user=None, pw=None):
     k = zenoh.Config()
     k.insert_json5("mode", '"client"')
@@ -138,7 +131,7 @@ def _observe(observer, service, denied, rig="lab", can_command=()):
 
 
 def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
-    port = _free_port()
+    port = free_port()
     users = tmp_path / "users.txt"
     users.write_text("orca-ctrl:svc-pw\nviewer:view-pw\noperator:op-pw\n")
     c = zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5"))
@@ -165,7 +158,7 @@ def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
 def test_default_session_refuses_other_processes_publishing_under_the_service_keys():
     from orca_ctrl.telemetry import make_zenoh_config
 
-    port = _free_port()
+    port = free_port()
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="lab")) as svc:
         attacker, observer = _client(port), _client(port)
         try:
