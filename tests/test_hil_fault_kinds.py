@@ -32,7 +32,7 @@ KINDS = {
 }
 INJECT_AT_S = 0.4
 DEADLINE_S = 20.0          # loop time to wait for the first fault: a loaded host may be slow
-RUN_ON_S = 1.0             # the loop runs on this long after the fault before it is stopped
+RUN_ON_S = 0.5             # the loop runs on this long after the fault before it is stopped
 OFF_WITHIN_S = 0.2         # the instrument's output off after the fault, at most (40 ticks)
 
 
