@@ -89,7 +89,9 @@ def _wait_for(pred, timeout_s=10.0, what="condition"):
 
 
 def test_a_line_without_terminator_drops_the_client_not_the_server(srv):
-    s = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+    # a long timeout: on a loaded host the server's thread may take a while to read and drop
+    # us, while the kernel's buffers fill and sendall blocks
+    s = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
     with pytest.raises((ConnectionResetError, BrokenPipeError)):
         for _ in range(4096):                   # up to 16 MB; dropped after MAX_LINE + one recv
             s.sendall(b"V" * 4096)
@@ -107,9 +109,9 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped():
     # the refusal after a flood lasts long enough here that the reconnect below is surely
     # inside it, however slowly a loaded host runs this test
     with VirtualSupplyServer(lambda: 2.0, flood_refuse_s=60.0) as srv:
-        socks = [socket.create_connection(("127.0.0.1", srv.port), timeout=2.0) for _ in range(MAX_CLIENTS)]
+        socks = [socket.create_connection(("127.0.0.1", srv.port), timeout=30.0) for _ in range(MAX_CLIENTS)]
         _wait_for(lambda: len(srv._server.clients) == MAX_CLIENTS, what="every client served")
-        extra = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        extra = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
         assert extra.recv(10) == b""                # closed at once
         extra.close()
         assert srv._server.dropped_clients == 1
@@ -130,7 +132,7 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped():
         assert srv._server.dropped_clients == 3
     # once the window has passed, a new client is served
     with VirtualSupplyServer(lambda: 2.0, flood_refuse_s=0.2) as srv:
-        flood = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        flood = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
         t_end = time.monotonic() + 30.0
         try:
             while srv._server.dropped_clients < 1 and time.monotonic() < t_end:
