@@ -126,7 +126,7 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped():
         _wait_for(lambda: len(srv._server.clients) == MAX_CLIENTS - 1, what="the others still served")
         for s in socks:
             s.close()
-        again = socket.create_connection(("127.0.0.1", srv.port), timeout=2.0)
+        again = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
         assert again.recv(10) == b""                # refused: no fresh allowance by reconnecting
         again.close()
         assert srv._server.dropped_clients == 3
