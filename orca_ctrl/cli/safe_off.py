@@ -111,7 +111,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         result = safe_off(res, ch, timeout_s or cfg.rig.supply_timeout_s, all_outputs)
         found = result["found"] or {}
         emit(result, as_json,
-             f"{res} output {'s 1, 2' if all_outputs else ch}: switched off; set points {found.get('V_set')}, "
+             f"{res} output{'s 1, 2' if all_outputs else f' {ch}'}: set points {found.get('V_set')}, "
              f"{found.get('I_set')}, LSR {found.get('lsr')}; "
              f"off confirmed: {result['output_off_confirmed']}" + (f"; {result['error']}" if result["error"] else ""))
         if not result["output_off_confirmed"]:
