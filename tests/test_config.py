@@ -1,21 +1,16 @@
 """Configuration: defaults, the example file, strict keys, messages naming field/value/range, CLI exit 2."""
 import json
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
 import pytest
+from helpers import cli
 
 from orca_ctrl.config import ConfigError, OrcaConfig, config_from_dict, load_config, to_json, to_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "deploy" / "orca.example.toml"
 
-
-def cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
 
 
 def test_defaults_are_the_spec_values():
@@ -93,6 +88,22 @@ def test_sim_delay_beyond_the_staleness_limit_is_refused_with_the_allowed_range(
     config_from_dict({"plant": {"delay_ticks": 10}})
     config_from_dict({"plant": {"delay_ticks": 11}, "safety": {"stale_s": 0.06}})
     config_from_dict({"plant": {"delay_ticks": 11}, "rig": {"kind": "hardware"}})   # no sim delay there
+
+
+def test_hil_supply_channel_other_than_1_is_refused_and_the_cli_exits_2(tmp_path):
+    # the twin follows output 1 and safe-off switches rig.supply_channel: they must agree
+    for kw in ({}, {"hil_external": True, "hil_port": 9000}):
+        with pytest.raises(ConfigError) as e:
+            config_from_dict({"rig": {"kind": "hil", "supply_channel": 2, **kw}})
+        assert "rig.supply_channel = 2" in str(e.value) and "allowed one of: 1" in str(e.value)
+        assert config_from_dict({"rig": {"kind": "hil", "supply_channel": 1, **kw}}).rig.supply_channel == 1
+    assert config_from_dict({"rig": {"kind": "hardware", "supply_channel": 2}}).rig.supply_channel == 2
+    p = tmp_path / "c.toml"
+    p.write_text('[rig]\nkind = "hil"\nsupply_channel = 2\n')
+    for args in (("run", "--config", str(p), "--duration", "1", "--no-zenoh", "--json"),
+                 ("safe-off", "--config", str(p), "--json")):
+        r = cli(*args)
+        assert r.returncode == 2 and "rig.supply_channel" in r.stderr and r.stdout == "", (args, r.stderr)
 
 
 def test_actuator_model_rejection_is_reported():
@@ -179,8 +190,8 @@ def test_cli_run_bad_daq_channel_exits_2(tmp_path, line, field, allowed):
 
 # --- estimator.measurement and the filter's view of the actuator ------------------------------------
 def test_estimator_measurement_field_validated_and_passed_to_the_filter():
-    from orca_ctrl.estimator import DEFAULT_R, make_estimator
     from orca_ctrl import ekf as E
+    from orca_ctrl.estimator import DEFAULT_R, make_estimator
 
     assert load_config().estimator.measurement == "strain"
     with pytest.raises(ConfigError, match=r"estimator\.measurement = 'voltage'.*'strain', 'resistance', 'force'"):

@@ -232,6 +232,7 @@ def test_timeout_reopens_and_never_reads_the_stale_reply():
     with pytest.raises(TransportTimeout, match="timeout"):
         _ = d.voltage
     assert d.stale_discarded == 1 and d.resyncs == 1
+    assert d.in_flight is None          # no reply awaited after the failure
     assert d.current == pytest.approx(0.25)   # fresh, not the stale 3.000V
     d.stop()
     fake.assert_done()
@@ -268,6 +269,7 @@ def test_dropped_connection_raises_and_output_off_is_attempted():
     d, fake = started([("I1O?", DROP), REOPEN, ("OP1 0", None), ("OP1?", "0"), ("IFUNLOCK", "0")])
     with pytest.raises(TransportClosed, match="connection lost"):
         _ = d.current
+    assert d.in_flight is None
     d.stop()   # safe_off: write fails on the dead link, reopens, switches off, confirms
     fake.assert_done()
 
@@ -286,6 +288,7 @@ def test_resync_failure_is_noted_on_the_original_error():
     d, fake = started([("V1O?", TIMEOUT), REOPEN_FAIL])
     with pytest.raises(TransportTimeout) as ei:
         _ = d.voltage
+    assert d.in_flight is None
     assert any("resynchronisation failed" in n for n in ei.value.__notes__)
     fake.assert_done()
 
@@ -389,7 +392,8 @@ def test_worker_setpoint_not_applied_is_a_fault():
 
 
 def test_worker_timeout_fault_resyncs_then_switches_off():
-    w, d, fake, clk = worker([("V1O?", TIMEOUT)] + RESYNC + [("OP1 0", None), ("OP1?", "0")] + STOP)
+    # the off goes out before the resync (a set command needs no reply), then is confirmed
+    w, d, fake, clk = worker([("V1O?", TIMEOUT), ("OP1 0", None)] + RESYNC + [("OP1 0", None), ("OP1?", "0")] + STOP)
     w.step()
     assert w.faulted and "timeout" in w.fault and w.output_off_confirmed is True
     assert w.stats()["errors"] >= 1
@@ -410,9 +414,9 @@ OFF = [("OP1 0", None), ("OP1?", "0")]
 
 
 @pytest.mark.parametrize("fault_steps,match", [
-    ([("V1O?", "#$%")] + RESYNC, "unexpected reply"),
-    ([("V1O?", b"12.0")] + RESYNC, "partial line"),
-    ([("V1O?", b"12.000V\n")] + RESYNC, "ends without"),
+    ([("V1O?", "#$%"), ("OP1 0", None)] + RESYNC, "unexpected reply"),
+    ([("V1O?", b"12.0"), ("OP1 0", None)] + RESYNC, "partial line"),
+    ([("V1O?", b"12.000V\n"), ("OP1 0", None)] + RESYNC, "ends without"),
     ([("V1O?", DROP), REOPEN], "connection lost"),     # off is sent on the reopened link
 ])
 def test_worker_fault_paths_switch_output_off(fault_steps, match):

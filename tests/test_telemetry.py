@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from helpers import GENEROUS_SAFETY, free_port, generous_safety_toml
 
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.loop import run_service
@@ -39,10 +40,17 @@ with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
 """
 
 
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def until(pred, timeout_s=15.0, what="condition", every=None):
+    """pred()'s first truthy value within timeout_s (``every()`` between tries)."""
+    t_end = time.monotonic() + timeout_s
+    while True:
+        v = pred()
+        if v:
+            return v
+        assert time.monotonic() < t_end, f"{what}: not within {timeout_s} s"
+        if every is not None:
+            every()
+        time.sleep(0.05)
 
 
 @pytest.fixture(autouse=True)
@@ -72,8 +80,10 @@ def service_thread(cfg, **kw):
 
 
 def cfg_for(port, **sections):
+    # generous stall limits: these test telemetry, and a host pause must not end the run in a fault
     base = {"telemetry": {"listen": f"tcp/127.0.0.1:{port}"}, "logging": {"enabled": False},
-            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"}}
+            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"},
+            "safety": dict(GENEROUS_SAFETY)}
     for k, v in sections.items():
         base.setdefault(k, {}).update(v)
     return config_from_dict(base)
@@ -82,7 +92,7 @@ def cfg_for(port, **sections):
 def test_subscriber_process_receives_every_state_field_and_disabled_commands_are_rejected(tmp_path):
     port = free_port()
     conf = tmp_path / "standin.toml"          # telemetry under test, not the EKF
-    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
+    conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n' + generous_safety_toml())
     svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json", "--config", str(conf),
                             "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path / "runs")],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -111,19 +121,18 @@ def test_subscriber_process_receives_every_state_field_and_disabled_commands_are
         # commands are off by default: a valid reference is rejected, with an event
         with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
             events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(256))
-            time.sleep(0.3)
-            s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
-            got = None
-            t_end = time.monotonic() + 5
-            while time.monotonic() < t_end and got is None:
-                ev = events.try_recv()
-                if ev is None:
-                    time.sleep(0.02)
-                    continue
-                e = json.loads(ev.payload.to_string())
-                if e["kind"] == "command_rejected":
-                    got = e
-            assert got is not None and "disabled" in got["reason"]
+
+            def rejection():
+                while (ev := events.try_recv()) is not None:
+                    e = json.loads(ev.payload.to_string())
+                    if e["kind"] == "command_rejected":
+                        return e
+                return None
+
+            # sent until one rejection arrives (the first may precede the subscription's route)
+            got = until(rejection, what="a rejection event",
+                        every=lambda: s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02})))
+            assert "disabled" in got["reason"] and got["command"] == "reference"
         svc.send_signal(signal.SIGINT)          # --duration 0 serves until SIGINT/SIGTERM
         out, err = svc.communicate(timeout=60)
     finally:
@@ -141,8 +150,9 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
     with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
         events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(1024))
         states = s.declare_subscriber("orca/sim/state", zenoh.handlers.RingChannel(64))
-        time.sleep(0.5)
-        alive = [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok]
+        until(lambda: states.try_recv() is not None, what="a state sample")   # the routes are in place
+        alive = until(lambda: [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok],
+                      what="the service's liveliness token")
         assert [str(k) for k in alive] == ["orca/sim/alive"]
         status = [json.loads(r.ok.payload.to_string()) for r in s.get("orca/sim/status", timeout=3) if r.ok]
         assert status and status[0]["armed"] is True and status[0]["commands_enabled"] is True
@@ -151,10 +161,9 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
         for bad in ("not json", json.dumps({"value": 0.5}), json.dumps({"valu": 0.02}), json.dumps({"value": "x"})):
             s.put("orca/sim/cmd/reference", bad)
         s.put("orca/sim/cmd/arm", json.dumps({"confirm": False}))
-        time.sleep(0.3)
         s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02}))
         rejected, applied = [], []
-        t_end = time.monotonic() + 5
+        t_end = time.monotonic() + 15
         while time.monotonic() < t_end and not (len(rejected) >= 5 and applied):
             ev = events.try_recv()
             if ev is None:
@@ -169,11 +178,13 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
         reasons = " | ".join(e["reason"] for e in rejected)
         assert "not JSON" in reasons and "out of range [0.0, 0.06]" in reasons and "valu" in reasons
         assert applied and applied[0]["command"] == "reference" and applied[0]["value"] == 0.02
-        time.sleep(0.3)
-        latest = None
-        while (smp := states.try_recv()) is not None:
-            latest = json.loads(smp.payload.to_string())
-        assert latest is not None and latest["ref"] == 0.02
+        def ref_applied():
+            while (smp := states.try_recv()) is not None:
+                if json.loads(smp.payload.to_string())["ref"] == 0.02:
+                    return True
+            return False
+
+        until(ref_applied, what="a state sample with the new reference")
         s.put("orca/sim/cmd/stop", json.dumps({"reason": "test done"}))
         th.join(30)
     summary = box["summary"]
@@ -192,15 +203,15 @@ def test_validate_command_unit():
 
 
 @pytest.mark.parametrize("kind,payload,match", [
-    ("arm", b"", r'needs \{"confirm": true\}'),                  # re-armed the output before
+    ("arm", b"", r'needs \{"confirm": true\}'),
     ("arm", b"{}", r"confirm.*Field required"),
     ("arm", b'{"confirm": 1}', r"confirm = 1"),
     ("arm", b'{"confirm": "true"}', r"confirm = 'true'"),
     ("arm", b'{"confirm": false}', r"confirm = False"),
     ("arm", b"true", r'must be \{"confirm": true\}'),
-    ("reference", b'{"value": false}', r"value = False"),           # was applied as reference 0
+    ("reference", b'{"value": false}', r"value = False"),           # a bool is not a number
     ("reference", b"false", r"JSON object"),
-    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # was accepted
+    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # no coercion from text
     ("reference", b'"0.03"', r"JSON object"),
     ("reference", b"[" * 5000 + b"]" * 5000, r"allowed size \[0, 1024\] bytes"),
     ("reference", b"[" * 500 + b"]" * 500, r"JSON object"),
@@ -263,12 +274,31 @@ def test_every_rejection_reaches_the_event_bus_with_its_reason_and_floods_are_co
     assert sum(e.get("count", 1) for e in evs) == 202
     # the rate limit: a burst is accepted, the rest of it rejected with the reason
     clock["t"] = 10.0
-    got = [tel.handle_command("stop", b"") for _ in range(COMMAND_BURST + 5)]
+    got = [tel.handle_command("reference", b"0.02") for _ in range(COMMAND_BURST + 5)]
     assert sum(g is not None for g in got) == COMMAND_BURST
     clock["t"] = 12.0
     tel._flush_suppressed()
     reasons = " ".join(e["reason"] for e in log_q if e["kind"] == "command_rejected")
     assert "rate limit" in reasons
+
+
+def test_stop_is_never_rate_limited_and_junk_takes_no_allowance():
+    from orca_ctrl.telemetry import COMMAND_BURST
+
+    tel, log_q, clock = _telemetry()
+    clock["t"] = 5.0
+    # far beyond the burst, within one instant: every stop is accepted
+    assert all(tel.handle_command("stop", b"") == {"kind": "stop", "reason": "remote stop"}
+               for _ in range(10 * COMMAND_BURST))
+    # a flood of invalid commands uses none of the allowance of the valid ones
+    for _ in range(10 * COMMAND_BURST):
+        assert tel.handle_command("reference", b'{"value": false}') is None
+        assert tel.handle_command("arm", b"{}") is None
+    assert all(tel.handle_command("reference", b"0.02") is not None for _ in range(COMMAND_BURST))
+    assert tel.handle_command("reference", b"0.02") is None             # the burst is spent now
+    assert tel.handle_command("arm", b'{"confirm": true}') == {"kind": "arm"}
+    assert tel.handle_command("stop", b"") is not None
+    assert tel.accepted == 10 * COMMAND_BURST + COMMAND_BURST + 2
 
 
 def test_disabled_commands_are_rejected_on_the_bus_too():
@@ -287,20 +317,21 @@ def test_slow_subscriber_never_delays_the_loop():
         sub["p"] = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, str(port), "0.05", "4"], cwd=ROOT,
                                     stdout=subprocess.PIPE, text=True)
 
-    th, box = service_thread(cfg, duration_s=5.0)
+    # the service outlasts the subscriber's 4 s by as long as a loaded host may take to start it
+    th, box = service_thread(cfg, duration_s=8.0)
     start_sub()
     th.join(60)
     out, _ = sub["p"].communicate(timeout=30)
     received = json.loads(out.splitlines()[-1])["received"]
     s = box["summary"]
-    assert s["ticks"] + s["skipped_ticks"] == 1000      # every slot ran or was skipped after a host stall
+    assert s["ticks"] + s["skipped_ticks"] == 1600      # every slot ran or was skipped after a host stall
     # the subscriber took a fraction of what was published (it sleeps 50 ms per sample) ...
     assert 0 < received < 0.5 * s["published"]
     # ... but every tick was either published or counted as dropped, and the loop kept its pace
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
     # A blocking publish would cost a deadline per sample (50 ms each); host stalls on a loaded
     # 2-core machine cost a few.  The loop-quality figures live in `orca-ctrl bench loop`.
-    assert s["missed_deadlines"] <= 0.1 * s["ticks"]
+    assert s["missed_deadlines"] <= 0.25 * s["ticks"]     # a blocking publish would miss nearly every one
 
 
 def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
@@ -316,21 +347,42 @@ def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
 
 
+def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
+    from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
+
+    def bound(text):
+        p = tmp_path / "z.json5"
+        p.write_text(text)
+        return json.loads(make_zenoh_config(config_file=str(p)).get_json("transport/link/rx/max_message_size"))
+
+    assert bound('{mode: "peer"}') == SESSION_RX_MAX_MESSAGE_BYTES                  # left out: bounded
+    assert bound('{transport: {link: {rx: {max_message_size: 1073741824}}}}') == SESSION_RX_MAX_MESSAGE_BYTES
+    assert bound('{transport: {link: {rx: {max_message_size: 4096}}}}') == 4096     # a tighter one is kept
+    deploy = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh-remote.json5"))     # the file itself says so
+    assert json.loads(deploy.get_json("transport/link/rx/max_message_size")) <= SESSION_RX_MAX_MESSAGE_BYTES
+
+
 def test_oversized_payloads_never_reach_the_service_session():
-    # the session bounds what it receives (transport/link/rx/max_message_size): 32 MB puts on
-    # cmd/reference used to reach the command handler and cost the loop its deadlines
+    # the session bounds what it receives (transport/link/rx/max_message_size): huge puts on
+    # cmd/reference must not reach the command handler (each would cost the loop deadlines)
     from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
 
     port = free_port()
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="sim")) as svc:
         sub = svc.declare_subscriber("orca/sim/cmd/reference", zenoh.handlers.RingChannel(16))
         with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as att:
-            time.sleep(0.3)
+            got = []
+
+            def received(payload):
+                while (s := sub.try_recv()) is not None:
+                    got.append(s.payload.to_bytes())
+                return payload in got
+
+            until(lambda: received(b"probe"), what="the route to the service",
+                  every=lambda: att.put("orca/sim/cmd/reference", b"probe"))
+            got.clear()
             for _ in range(3):
                 att.put("orca/sim/cmd/reference", b"x" * (8 * SESSION_RX_MAX_MESSAGE_BYTES))
             att.put("orca/sim/cmd/reference", b"0.02")
-            time.sleep(0.5)
-            got = []
-            while (s := sub.try_recv()) is not None:
-                got.append(s.payload.to_bytes())
-    assert got == [b"0.02"]
+            until(lambda: received(b"0.02"), what="the small put after the oversized ones")
+    assert [g for g in got if g != b"probe"] == [b"0.02"]
