@@ -811,6 +811,9 @@ class ControlLoop:
                 if self._stop and self.fault_tick is None:
                     self.safe_tick = tick
                 events.emit("stopped", self.t, reason=self.stop_reason or "duration reached", ticks=tick)
+                if wd is not None:
+                    wd.stopping()       # an orderly stop, not a hang: systemd does not wait out the watchdog
+                    wd.close()
         return self.result()
 
     def result(self) -> LoopResult:
