@@ -45,7 +45,7 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
-from orca_ctrl.zone_selector import ZS_ZONE, select_zone
+from orca_ctrl.zone_selector import select_zone
 from sim_plant.physics.electrothermal import filter_xidot, joule, latent_source
 from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.physics.layout import (
@@ -59,8 +59,15 @@ from sim_plant.physics.layout import (
     S_T1_PREV,
     S_XI_S,
     S_XI_T,
+    S_ZONE,
 )
-from sim_plant.physics.sma import modulus, resistance, sma_advance_in_zone, strain
+from sim_plant.physics.sma import (
+    modulus,
+    resistance,
+    sma_advance,
+    sma_advance_in_zone,
+    strain,
+)
 from sim_plant.physics.thermal import lumped_step
 
 # Small helpers called 8 times per tick are inlined at numba-IR level: a plain call
@@ -68,6 +75,19 @@ from sim_plant.physics.thermal import lumped_step
 # The physics kernel itself, compiled once more from the *same* Python function (no
 # second copy of the model), inlined into f.
 _sma_advance_in_zone = inline_kernel(sma_advance_in_zone.py_func)
+_sma_advance = inline_kernel(sma_advance.py_func)
+
+# who decides the zone of f (c[C_ZONE_MODE])
+ZONE_MODEL = 0       # f's own predicted state, by the plant's rule (sma_advance: classify_zone
+                     # on the sub-stepped path, memory reset, band-end completion): f is the plant
+ZONE_SELECTOR = 1    # the source's selector (zone_selector: 50 Hz low-pass, 0.1 s hold) hands f its zone
+ZONE_MODE_NAMES = ("model", "selector")
+# which zone ekf_update returns, the controller's gain-scheduling zone (c[C_CTL_ZONE])
+CTL_ZONE_MODEL = 0     # the zone f used (the filter's model zone)
+CTL_ZONE_SELECTOR = 1  # the filtered, held selector on the estimate (run beside f in ZONE_MODEL)
+CTL_ZONE_NAMES = ("model", "selector")
+# f's zone argument meaning "decide it from the state as the plant does"
+ZONE_OWN = -1
 
 # process models
 MODEL_SMA = 0        # the lumped SMA actuator (the service)
@@ -79,7 +99,7 @@ MEAS_RESISTANCE = 1  # y = V/I = R_el + R_leads, from sample[S_V], sample[S_I]
 MEAS_FORCE = 2       # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
 MEAS_NAMES = ("strain", "resistance", "force")
 
-from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: E402,F401  (one definition)
+from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: F401  (one definition)
 
 JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
 JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
@@ -100,7 +120,8 @@ W_FD = 32            # finite-difference steps (0: column known to be zero)
 W_T = 33             # [0:2] thermal node scratch, [2] y, [3] R of the current reading
 W_BLIN = 34          # linear model input vector
 W_FLIN = 35          # rows 35..42: linear model matrix
-NW = 43
+W_MODEL = 43         # [0] s, the process model's longest step (the plant's: 5 ms)
+NW = 44
 
 # rows of S
 S_PERSIST = 0
@@ -125,7 +146,9 @@ C_NIS_DIVERGE = 13   # NIS average above this: diverged
 C_JAC = 14           # JAC_*
 C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
 C_ANCHOR = 16        # 1: re-anchor the strain memory on the filter's eps (see f_sma)
-C_MP = 17            # measurement parameters from here (N_MP of them)
+C_ZONE_MODE = 17     # ZONE_MODEL / ZONE_SELECTOR
+C_CTL_ZONE = 18      # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
+C_MP = 19            # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -145,7 +168,9 @@ K_DIVERGED_TICKS = 11
 K_INNOV = 12         # last innovation
 K_ZONE = 13          # zone used by the last prediction
 K_BAD_DT = 14        # ticks skipped for a period outside (0, DT_MAX] s
-N_K = 15
+K_CTL_ZONE = 15      # zone returned by the last tick (the controller's)
+K_ZONE_CHANGES = 16  # changes of the returned zone
+N_K = 17
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
 # tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
@@ -155,11 +180,16 @@ DT_Q = 0.005
 
 
 @inline_kernel
-def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
-    """One lumped-plant step from state x with input u (V or A) in ``zone``.
+def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor, step):
+    """The lumped plant advanced over ``dt`` from state x with input u (V or A) held,
+    in steps of at most about ``step`` s (the plant's own step: the nearest whole number
+    of them, at least one), in ``zone`` or, with ``zone`` = ZONE_OWN, in the zones the
+    plant's own rule finds along each step (``sma_advance``: the very update the plant
+    makes).
 
     ``s`` is a scratch copy of the SMA state (zone memory etc.); it is advanced in
-    place.  Writes f(x) to ``xo``.
+    place.  Writes f(x) to ``xo``; its R_el is the resistance of the last step (what a
+    V/I readback over that step measures).
     """
     T1 = x[X_T1]
     sig = x[X_SIGMA]
@@ -176,14 +206,25 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
     if anchor:
         m0 = strain(T1, sig, s, p)
         s[S_M_EPS] += (eps - m0) * modulus(xi0, p) / modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
-    R = resistance(eps, xi0, p)
-    _, P_in = joule(u, drive, R, p)
-    Q_lat = latent_source(s, p)
+    n = 1
+    if step > 0.0:
+        n = max(1, int(dt / step + 0.5))
+    h_dt = dt / n
     T[0] = T1
     T[1] = x[X_T2]
-    lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps), dt, p)
-    _sma_advance_in_zone(zone, T[0], sig, s, p)
-    filter_xidot(s, xi0, s[S_XI_S] + s[S_XI_T], dt, p)     # the plant's 5 Hz low-pass of dxi/dt
+    R = 0.0
+    for _ in range(n):
+        xi_b = s[S_XI_S] + s[S_XI_T]
+        eps_b = s[S_EPS]
+        R = resistance(eps_b, xi_b, p)
+        _, P_in = joule(u, drive, R, p)
+        Q_lat = latent_source(s, p)
+        lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps_b), h_dt, p)
+        if zone == ZONE_OWN:
+            _sma_advance(T[0], sig, s, p)
+        else:
+            _sma_advance_in_zone(zone, T[0], sig, s, p)
+        filter_xidot(s, xi_b, s[S_XI_S] + s[S_XI_T], h_dt, p)     # the plant's 5 Hz low-pass of dxi/dt
     xo[X_T1] = T[0]
     xo[X_T2] = T[1]
     xo[X_XI_S] = s[S_XI_S]
@@ -209,7 +250,7 @@ def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, anchor):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
     else:
-        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor)
+        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor, W[W_MODEL, 0])
 
 
 @inline_kernel
@@ -472,17 +513,28 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         # a non-positive or absurd period would poison f (rates divide by dt): skip the
         # tick, counted; the estimate and covariance are left as they were
         k[K_BAD_DT] += 1.0
-        return int(zs[ZS_ZONE])
+        return int(k[K_CTL_ZONE])
     model = int(c[C_MODEL])
+    zone = 0
+    ctl_zone = 0
     if model == MODEL_SMA:
-        zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
-    else:
-        zone = 0
-    k[K_ZONE] = zone
+        own = c[C_ZONE_MODE] == ZONE_MODEL
+        if not own or c[C_CTL_ZONE] == CTL_ZONE_SELECTOR:
+            ctl_zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
+        zone = ZONE_OWN if own else ctl_zone
     # predict
     fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL,
                 c[C_ANCHOR] != 0.0)
     copy_row(S, S_PERSIST, S_BASE)
+    if model == MODEL_SMA:
+        if zone == ZONE_OWN:
+            zone = int(S[S_PERSIST, S_ZONE])
+        if c[C_CTL_ZONE] == CTL_ZONE_MODEL:
+            ctl_zone = zone
+    k[K_ZONE] = zone
+    if ctl_zone != k[K_CTL_ZONE]:
+        k[K_ZONE_CHANGES] += 1.0
+    k[K_CTL_ZONE] = ctl_zone
     for i in range(N_X):
         x[i] = W[W_XB, i]
     # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
@@ -506,7 +558,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         s[S_T1_PREV] = x[X_T1]
         s[S_SIG_PREV] = x[X_SIGMA]
     health(W, c, k)
-    return zone
+    return ctl_zone
 
 
 @kernel

@@ -95,6 +95,15 @@ class EKFSettings(BaseModel):
     measurement_params: tuple[float, ...] = Field((), max_length=E.N_MP,
                                                   description="force hook parameters (ekf.force_model); "
                                                   "resistance: [R_leads] (default: the actuator's)")
+    model_step_s: float = Field(0.005, ge=1e-5, le=0.1, description="s, the longest step of the process model: a "
+                                "period is predicted in the nearest whole number of such steps (at least one), as "
+                                "the plant steps its 5 ms through a slower loop's period")
+    zone_mode: Literal["model", "selector"] = Field(
+        "model", description="who decides f's SMA zone: model = f's own predicted state by the plant's rule "
+        "(f is the plant's step); selector = the source's selector (50 Hz low-pass, 0.1 s hold)")
+    controller_zone: Literal["model", "selector"] = Field(
+        "model", description="the zone handed to the controller: model = the zone f used; selector = the "
+        "filtered, held selector on the estimate")
     selector_fc_Hz: float = Field(50.0, ge=0.1, le=1e4, description="zone selector low-pass cut-off, Hz")
     selector_hold_s: float = Field(0.1, ge=0.0, le=10.0, description="minimum hold of a new zone, s")
     selector_deadband_T: float = Field(0.5, ge=0.0, le=1e4, description="deadband of dT1/dt, degC/s")
@@ -181,6 +190,10 @@ class EKFEstimator:
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_ANCHOR] = 1.0 if st.strain_anchor else 0.0
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
+        c[E.C_ZONE_MODE] = E.ZONE_MODE_NAMES.index(st.zone_mode)
+        # with the selector deciding f's zone, the controller gets that same zone
+        c[E.C_CTL_ZONE] = (E.CTL_ZONE_SELECTOR if st.zone_mode == "selector"
+                           else E.CTL_ZONE_NAMES.index(st.controller_zone))
         mp = list(st.measurement_params)
         if st.measurement == "resistance" and not mp:
             mp = [self.p[L.P_R_LEADS]]
@@ -190,6 +203,7 @@ class EKFEstimator:
         W = self.W
         W[E.W_Q] = self.settings.q()
         W[E.W_FD] = self.settings.fd_steps
+        W[E.W_MODEL, 0] = self.settings.model_step_s
 
     # -- protocol -------------------------------------------------------------------
 
@@ -219,7 +233,13 @@ class EKFEstimator:
             x[X_SIGMA] = st.sigma0_MPa
             x[X_H] = st.h0
         np.fill_diagonal(self.P, st.P0_diag)
-        self.zone = int(self.zs[Z.ZS_ZONE])
+        self.zone = self._initial_zone()
+        self.k[E.K_CTL_ZONE] = self.zone
+
+    def _initial_zone(self) -> int:
+        if self.model == E.MODEL_SMA and self.c[E.C_CTL_ZONE] == E.CTL_ZONE_MODEL:
+            return int(self.S[E.S_PERSIST, L.S_ZONE])
+        return int(self.zs[Z.ZS_ZONE])
 
     def update(self, u: float, sample: np.ndarray, dt: float) -> None:
         # one compiled call; the arrays are bound once in _args (attribute lookups cost
@@ -268,7 +288,7 @@ class EKFEstimator:
             "bound_hits": int(k[E.K_BOUND_HITS]), "bad_dt": int(k[E.K_BAD_DT]), "nis_last": float(k[E.K_NIS]),
             "nis_avg": float(k[E.K_NIS_AVG]), "diverged": bool(k[E.K_DIVERGED] != 0.0),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "zone": self.zone,
-            "zone_changes": int(self.zs[Z.ZS_CHANGES]),
+            "zone_changes": int(k[E.K_ZONE_CHANGES]), "zone_mode": self.settings.zone_mode,
         }
 
     def warm(self) -> None:
@@ -284,7 +304,7 @@ class EKFEstimator:
         self.is_spd()
         for a, b in zip((self.W, self.S, self.k, self.zs), saved):
             a[:] = b
-        self.zone = int(self.zs[Z.ZS_ZONE])
+        self.zone = int(self.k[E.K_CTL_ZONE])
 
 
 def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0,
@@ -311,7 +331,7 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     R_leads reach the filter.  ``estimator.eps0`` is not used here (the pass-through
     estimator's): the EKF's initial strain follows from T0 and sigma0 (module docstring).
     """
-    from sim_plant.rig import actuator_kwargs
+    from sim_plant.rig import actuator_kwargs, plant_dt
 
     e = cfg.estimator
     measurement = getattr(e, "measurement", "strain")
@@ -319,6 +339,9 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
             "gate": e.innovation_gate, "drive": cfg.controller.drive}
     if e.R is not None:
         data["R"] = e.R
+    if getattr(cfg.rig, "kind", "hardware") in ("sim", "hil"):
+        # the simulated plant's step: the filter's model steps through a period as the plant does
+        data["model_step_s"] = plant_dt(cfg)
     if measurement == "resistance":
         # the filter takes a V/I reading from the same current floor the safety check uses
         data["I_min_A"] = cfg.safety.current_min_A

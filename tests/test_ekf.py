@@ -105,7 +105,7 @@ def test_a_bad_period_skips_the_tick_and_is_counted():
 
 
 def test_persistent_innovation_is_reacquired_after_the_gate_limit():
-    _, F, B, H, Q, R, x0, P0 = _linear_case(7)
+    _, _F, _B, H, _Q, _R, x0, _P0 = _linear_case(7)
     est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-9), 1e-6, x0, np.eye(N_X) * 1e-6,
                              gate=25.0)
     smp = new_sample()
@@ -121,7 +121,7 @@ def test_persistent_innovation_is_reacquired_after_the_gate_limit():
 
 
 def test_divergence_flag_on_a_persistent_misfit_and_not_on_spikes():
-    _, F, B, H, Q, R, x0, P0 = _linear_case(7)
+    _, _F, _B, H, _Q, _R, x0, _P0 = _linear_case(7)
     args = (np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-12), 1e-6, x0, np.eye(N_X) * 1e-8)
     est = make_linear_filter(*args, gate=25.0)
     smp = new_sample()
@@ -224,33 +224,37 @@ def test_recovery_from_sigma_180_h_30_against_truth_200_15():
     assert e["stats"]["rejected"] == 0
 
 
-def test_jacobian_forward_matches_central_differences():
+def test_jacobian_forward_matches_central_differences_wherever_f_is_smooth():
     est = make_estimator({})
     smp = new_sample()
     smp[S_VALID] = 1.0
     plant = WirePlant(Actuator(), dt=DT)
     ctl = make_controller({"kind": "spi"})
     u = 0.0
-    errs = []
+    errs, smooth = [], []
     for k in range(3000):
         smp[S_STRAIN] = plant.eps
         est.update(u, smp, DT)
         u = ctl.update(0.01 if k < 1500 else 0.03, plant.eps, est.x, est.zone, DT)
         plant.step(u)
         if k % 100 == 50:
-            W1, S1, W2, S2 = est.W.copy(), est.S.copy(), est.W.copy(), est.S.copy()
-            E.fd_jacobian(E.MODEL_SMA, u, 0, est.zone, DT, W1, S1, est.p, False, False)
-            W2[E.W_FD] /= 10.0
-            E.fd_jacobian(E.MODEL_SMA, u, 0, est.zone, DT, W2, S2, est.p, True, False)
-            F1, F2 = W1[E.W_F:E.W_F + N_X], W2[E.W_F:E.W_F + N_X]
-            errs.append(np.linalg.norm(F1 - F2) / np.linalg.norm(F2))
+            F = []
+            for scale, central in ((1.0, False), (-1.0, False), (0.1, True)):
+                W1, S1 = est.W.copy(), est.S.copy()
+                W1[E.W_FD] *= scale
+                E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, False)
+                F.append(W1[E.W_F:E.W_F + N_X].copy())
+            fwd, bwd, cen = F
             # sigma and h are random walks
-            assert F1[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and F1[X_H, X_H] == pytest.approx(1.0)
-    # smooth almost everywhere; the exceptions are steps across a kink of f (an
-    # acceptance switch or a band edge inside the perturbation), where no linearisation
-    # is right
-    errs = np.array(errs)
-    assert np.median(errs) < 1e-5 and np.mean(errs < 1e-4) >= 0.85
+            assert fwd[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and fwd[X_H, X_H] == pytest.approx(1.0)
+            # a kink of f (an acceptance switch: the wire holding at the furthest point of its
+            # transformation; a band edge inside the step) shows as one-sided derivatives
+            # that disagree; there no linearisation is right, elsewhere FD must be exact
+            smooth.append(np.linalg.norm(fwd - bwd) / np.linalg.norm(cen) < 1e-3)
+            errs.append(np.linalg.norm(fwd - cen) / np.linalg.norm(cen))
+    errs, smooth = np.array(errs), np.array(smooth)
+    assert smooth.mean() >= 0.6
+    assert errs[smooth].max() < 1e-4 and np.median(errs) < 1e-5
 
 
 def test_resistance_reading_no_signal_and_propagated_noise():

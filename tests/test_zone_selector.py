@@ -17,7 +17,7 @@ from sim_plant.physics.sma import classify_zone, sma_init
 
 DT = 0.005
 P = Actuator().to_params()
-HOLD_TICKS = int(round(0.1 / DT))
+HOLD_TICKS = round(0.1 / DT)
 
 
 def _run(T1, sig, zp=None):
@@ -117,13 +117,13 @@ def test_zone_change_resets_the_memory_in_the_filter_model():
     assert int(s[L.S_ZONE]) == classify_zone(70.0, 200.0, 1, -1, P)
     # force zone 1 from outside (as the selector would)
     s[L.S_ZONE] = 0
-    E.f_sma(x, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False)
+    E.f_sma(x, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False, DT)
     assert int(s[L.S_ZONE]) == 1
     assert s[L.S_M_T1] == 70.0 and s[L.S_M_SIG] == 200.0
     assert s[L.S_M_XI_S] == 1.0 and s[L.S_M_EPS] == x[4]
     # staying in the zone keeps the memory
     x2 = xo.copy()
-    E.f_sma(x2, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False)
+    E.f_sma(x2, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False, DT)
     assert s[L.S_M_T1] == 70.0
 
 
@@ -131,7 +131,8 @@ def test_estimator_zone_follows_the_selector():
     from drivers.interface import S_STRAIN, S_VALID, new_sample
     from orca_ctrl.estimator import make_estimator
 
-    est = make_estimator({})
+    est = make_estimator({"zone_mode": "selector"})
+    z0 = est.zone
     smp = new_sample()
     smp[S_VALID] = 1.0
     smp[S_STRAIN] = est.x[4]
@@ -144,7 +145,7 @@ def test_estimator_zone_follows_the_selector():
     assert 1 in zones
     gaps, _ = _change_gaps(zones)
     assert gaps.size == 0 or gaps.min() >= HOLD_TICKS
-    assert est.stats()["zone_changes"] == int(np.count_nonzero(np.diff(zones))) + (zones[0] != 0)
+    assert est.stats()["zone_changes"] == int(np.count_nonzero(np.diff(zones))) + (zones[0] != z0)
 
 
 def test_direction_flag_flips_on_a_real_reversal_and_zone_follows_the_path():
