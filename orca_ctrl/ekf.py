@@ -104,6 +104,10 @@ from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noq
 JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
 JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
 
+PREDICT_EKF = 0      # x = f(x), P = F P F' + Q (linearised)
+PREDICT_UKF = 1      # unscented: 2 N_X + 1 sigma points through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+PREDICT_NAMES = ("ekf", "ukf")
+
 # workspace rows of W (each N_X wide)
 W_P = 0              # rows 0..7: covariance
 W_F = 8              # rows 8..15: Jacobian of f
@@ -121,7 +125,9 @@ W_T = 33             # [0:2] thermal node scratch, [2] y, [3] R of the current r
 W_BLIN = 34          # linear model input vector
 W_FLIN = 35          # rows 35..42: linear model matrix
 W_MODEL = 43         # [0] s, the process model's longest step (the plant's: 5 ms)
-NW = 44
+W_UL = 44            # rows 44..51: unscented predict, Cholesky factor of P
+W_US = 52            # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
+NW = W_US + 2 * N_X + 1
 
 # rows of S
 S_PERSIST = 0
@@ -148,7 +154,10 @@ C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
 C_ANCHOR = 16        # 1: re-anchor the strain memory on the filter's eps (see f_sma)
 C_ZONE_MODE = 17     # ZONE_MODEL / ZONE_SELECTOR
 C_CTL_ZONE = 18      # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
-C_MP = 19            # measurement parameters from here (N_MP of them)
+C_PREDICT = 19       # PREDICT_EKF / PREDICT_UKF
+C_JAC_EVERY = 20     # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
+C_UKF_ALPHA = 21     # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
+C_MP = 22            # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -170,7 +179,11 @@ K_ZONE = 13          # zone used by the last prediction
 K_BAD_DT = 14        # ticks skipped for a period outside (0, DT_MAX] s
 K_CTL_ZONE = 15      # zone returned by the last tick (the controller's)
 K_ZONE_CHANGES = 16  # changes of the returned zone
-N_K = 17
+K_JAC_AGE = 17       # ticks since the Jacobian was last computed
+K_JAC_EVALS = 18     # Jacobians computed
+K_UKF_FALLBACK = 19  # unscented predictions replaced by the linearised one (P not positive definite)
+K_JAC_XI = 20        # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
+N_K = 21
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
 # tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
@@ -261,16 +274,20 @@ def copy_row(S, dst, src):
 
 
 @kernel
-def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
-    """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
-    the SMA state after the unperturbed step."""
+def f_base(model, u, drive, zone, dt, W, S, p, anchor):
+    """W[W_XB] = f(W[W_X]); S[S_BASE] the SMA state after the step."""
+    copy_row(S, S_BASE, S_PERSIST)
+    f_eval(model, W[W_X], u, drive, zone, dt, S[S_BASE], p, W, W[W_XB], anchor)
+
+
+@kernel
+def fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor):
+    """F = df/dx by finite differences about W[W_X] (W[W_XB] = f(x) already)."""
     n = N_X
     x = W[W_X]
     xb = W[W_XB]
     xp = W[W_XP]
     fx = W[W_FX]
-    copy_row(S, S_BASE, S_PERSIST)
-    f_eval(model, x, u, drive, zone, dt, S[S_BASE], p, W, xb, anchor)
     for j in range(n):
         d = W[W_FD, j]
         if d == 0.0:
@@ -293,6 +310,85 @@ def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
         else:
             for i in range(n):
                 W[W_F + i, j] = (fx[i] - xb[i]) / d
+
+
+@kernel
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
+    """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
+    the SMA state after the unperturbed step."""
+    f_base(model, u, drive, zone, dt, W, S, p, anchor)
+    fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor)
+
+
+@kernel
+def cholesky_rows(W, r0, L0):
+    """Lower Cholesky factor of the matrix in rows r0.. into rows L0..; False if not
+    positive definite."""
+    n = N_X
+    for i in range(n):
+        for j in range(n):
+            W[L0 + i, j] = 0.0
+    for j in range(n):
+        d = W[r0 + j, j]
+        for l in range(j):
+            d -= W[L0 + j, l] * W[L0 + j, l]
+        if not (d > 0.0):
+            return False
+        d = math.sqrt(d)
+        W[L0 + j, j] = d
+        for i in range(j + 1, n):
+            v = W[r0 + i, j]
+            for l in range(j):
+                v -= W[L0 + i, l] * W[L0 + j, l]
+            W[L0 + i, j] = v / d
+    return True
+
+
+@kernel
+def ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, alpha):
+    """Scaled unscented prediction (beta 2, kappa 0: the points at +-alpha sqrt(n) columns
+    of chol P, weights 1/(2 n alpha^2), the centre 1 - 1/alpha^2 in the mean and
+    3 - alpha^2 - 1/alpha^2 in the covariance).  Each point runs f
+    from the same zone memory; the memory carried on is that of the centre's step (S_BASE,
+    as in the linearised filter).  Returns False (nothing changed but S_BASE / W_XB) if P
+    is not positive definite."""
+    n = N_X
+    f_base(model, u, drive, zone, dt, W, S, p, anchor)
+    if not cholesky_rows(W, W_P, W_UL):
+        return False
+    x = W[W_X]
+    xp = W[W_XP]
+    g = alpha * math.sqrt(float(n))
+    for i in range(n):
+        W[W_US, i] = W[W_XB, i]
+    for k in range(2 * n):
+        col = k % n
+        sgn = 1.0 if k < n else -1.0
+        for i in range(n):
+            xp[i] = x[i] + sgn * g * W[W_UL + i, col]
+        copy_row(S, S_PERT, S_PERSIST)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, W[W_US + 1 + k], anchor)
+    wi = 1.0 / (2.0 * n * alpha * alpha)
+    w0m = 1.0 - 1.0 / (alpha * alpha)
+    w0c = w0m + 3.0 - alpha * alpha
+    for i in range(n):
+        # the mean from differences to the centre (the weights sum to one): no cancellation
+        # of the large centre weight at small alpha
+        acc = 0.0
+        for k in range(2 * n):
+            acc += W[W_US + 1 + k, i] - W[W_US, i]
+        x[i] = W[W_US, i] + acc * wi
+    for i in range(n):
+        for j in range(i, n):
+            d0i = W[W_US, i] - x[i]
+            d0j = W[W_US, j] - x[j]
+            acc = w0c * d0i * d0j
+            for k in range(2 * n):
+                acc += wi * (W[W_US + 1 + k, i] - x[i]) * (W[W_US + 1 + k, j] - x[j])
+            W[W_P + i, j] = acc
+            W[W_P + j, i] = acc
+        W[W_P + i, i] += W[W_Q, i] * q_scale
+    return True
 
 
 @kernel
@@ -523,8 +619,35 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
             ctl_zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
         zone = ZONE_OWN if own else ctl_zone
     # predict
-    fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL,
-                c[C_ANCHOR] != 0.0)
+    drive = int(c[C_DRIVE])
+    anchor = c[C_ANCHOR] != 0.0
+    # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
+    # scales with the period (exactly 1 at 200 Hz)
+    q_scale = dt / DT_Q
+    done = False
+    if c[C_PREDICT] == PREDICT_UKF:
+        done = ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, c[C_UKF_ALPHA])
+        if not done:
+            k[K_UKF_FALLBACK] += 1.0
+    if not done:
+        f_base(model, u, drive, zone, dt, W, S, p, anchor)
+        # the Jacobian is reused for C_JAC_EVERY ticks unless the step changed zone (a new
+        # set of equations) or the transformation started or stopped (the one-way acceptance
+        # switches the fractions' rows on or off); always recomputed when C_JAC_EVERY <= 1
+        z_end = 0.0
+        moving = 0.0
+        if model == MODEL_SMA:
+            z_end = S[S_BASE, S_ZONE]
+            if W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != x[X_XI_S] + x[X_XI_T]:
+                moving = 1.0
+        if (c[C_JAC_EVERY] <= 1.0 or k[K_JAC_AGE] + 1.0 >= c[C_JAC_EVERY] or k[K_JAC_EVALS] == 0.0
+                or z_end != S[S_PERSIST, S_ZONE] or moving != k[K_JAC_XI]):
+            k[K_JAC_XI] = moving
+            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, anchor)
+            k[K_JAC_AGE] = 0.0
+            k[K_JAC_EVALS] += 1.0
+        else:
+            k[K_JAC_AGE] += 1.0
     copy_row(S, S_PERSIST, S_BASE)
     if model == MODEL_SMA:
         if zone == ZONE_OWN:
@@ -535,11 +658,10 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     if ctl_zone != k[K_CTL_ZONE]:
         k[K_ZONE_CHANGES] += 1.0
     k[K_CTL_ZONE] = ctl_zone
-    for i in range(N_X):
-        x[i] = W[W_XB, i]
-    # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
-    # scales with the period (exactly 1 at 200 Hz)
-    cov_predict(W, dt / DT_Q)
+    if not done:
+        for i in range(N_X):
+            x[i] = W[W_XB, i]
+        cov_predict(W, q_scale)
     # correct
     kind = int(c[C_KIND])
     st = read_measurement(kind, sample, c, W[W_T])

@@ -90,6 +90,12 @@ class EKFSettings(BaseModel):
     strain_anchor: bool = Field(False, description="re-anchor the zone memory's strain on the filter's eps each step "
                                 "(the model predicts strain increments; corrections of eps persist)")
     jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
+    jacobian_every: int = Field(1, ge=1, le=1000, description="recompute the Jacobian every this many ticks and at "
+                                "every change of the model zone (1: every tick), ticks")
+    predict: Literal["ekf", "ukf"] = Field("ekf", description="ekf: linearised covariance prediction F P F' + Q; "
+                                           "ukf: unscented (2n + 1 sigma points through f)")
+    ukf_alpha: float = Field(1.0, gt=0.0, le=1.0, description="ukf: spread of the sigma points (alpha, at "
+                             "+-alpha sqrt(n) standard deviations)")
     fd_steps: tuple[float, ...] = Field(DEFAULT_FD, min_length=8, max_length=8,
                                         description="finite-difference steps, state units (0: column known zero)")
     measurement_params: tuple[float, ...] = Field((), max_length=E.N_MP,
@@ -191,6 +197,9 @@ class EKFEstimator:
         c[E.C_ANCHOR] = 1.0 if st.strain_anchor else 0.0
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
         c[E.C_ZONE_MODE] = E.ZONE_MODE_NAMES.index(st.zone_mode)
+        c[E.C_PREDICT] = E.PREDICT_NAMES.index(st.predict)
+        c[E.C_JAC_EVERY] = st.jacobian_every
+        c[E.C_UKF_ALPHA] = st.ukf_alpha
         # with the selector deciding f's zone, the controller gets that same zone
         c[E.C_CTL_ZONE] = (E.CTL_ZONE_SELECTOR if st.zone_mode == "selector"
                            else E.CTL_ZONE_NAMES.index(st.controller_zone))
@@ -285,7 +294,8 @@ class EKFEstimator:
             "updates": int(k[E.K_UPDATES]), "corrected": int(k[E.K_CORRECTED]),
             "rejected": int(k[E.K_REJECTED]), "no_signal": int(k[E.K_NO_SIGNAL]),
             "gated": int(k[E.K_GATED]), "reacquired": int(k[E.K_REACQUIRED]),
-            "bound_hits": int(k[E.K_BOUND_HITS]), "bad_dt": int(k[E.K_BAD_DT]), "nis_last": float(k[E.K_NIS]),
+            "bound_hits": int(k[E.K_BOUND_HITS]), "jacobians": int(k[E.K_JAC_EVALS]),
+            "ukf_fallbacks": int(k[E.K_UKF_FALLBACK]), "bad_dt": int(k[E.K_BAD_DT]), "nis_last": float(k[E.K_NIS]),
             "nis_avg": float(k[E.K_NIS_AVG]), "diverged": bool(k[E.K_DIVERGED] != 0.0),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "zone": self.zone,
             "zone_changes": int(k[E.K_ZONE_CHANGES]), "zone_mode": self.settings.zone_mode,

@@ -10,7 +10,8 @@ timer's own cost, ~50-100 ns, is included: conservative); medians over the ticks
   Python wrapper methods, exactly as the loop calls them;
 - ``ekf_step_us_median``: the compiled ``ekf_update`` kernel called directly;
 - ``filterpy_step_us_median``: FilterPy's ``ExtendedKalmanFilter`` doing the same
-  model and maths: the same zone selector, f (the same physics kernels, called
+  model and maths: f (the same physics kernels, its zone from its own predicted state
+  as the filter's default, or the same selector when the filter runs it; called
   from a Python callable), a forward-difference Jacobian built in Python, FilterPy's
   predict (F P F' + Q) and its Joseph-form update with H and R, then the same state
   bounds.  (No innovation gate on the FilterPy side: it would only add work.)
@@ -57,6 +58,7 @@ def _filterpy_filter(est):
     H[0, 4] = 1.0
     s_persist = S[E.S_PERSIST].copy()
     anchor = bool(c[E.C_ANCHOR])
+    own = c[E.C_ZONE_MODE] == E.ZONE_MODEL
 
     def f(x, u, zone, s_out):
         """The process model as a Python callable (one compiled physics step)."""
@@ -86,7 +88,7 @@ def _filterpy_filter(est):
     def step(u, y, dt):
         nonlocal s_persist
         x = ekf.x[:, 0]
-        zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
+        zone = E.ZONE_OWN if own else select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
         fx = f(x, u, zone, s_base)
         F = np.empty((N_X, N_X))
         for j in range(N_X):
@@ -122,7 +124,7 @@ def _jacobian_accuracy(est, u_prev, y, n_samples: int = 60) -> dict:
     W2, S2 = est.W.copy(), est.S.copy()
     for k in range(len(y)):
         if k % every == every - 1:
-            zone = est.zone
+            zone = E.ZONE_OWN if est.c[E.C_ZONE_MODE] == E.ZONE_MODEL else est.zone
             for central, out in ((False, t_fwd), (True, t_cen)):
                 W2[:] = est.W
                 S2[:] = est.S
@@ -152,7 +154,7 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
     from orca_ctrl.estimator import make_estimator
 
     try:
-        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})    # one core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})    # one core
     except (AttributeError, OSError):
         pass
     u_prev, y, ref = _record(seconds)

@@ -66,7 +66,7 @@ def A_f_star(sigma, p):
     return p[P_A_F] + sigma / p[P_C_A]
 
 
-@kernel
+@inline_kernel
 def classify_zone(T1, sigma, dir_T, dir_sig, p):
     """Model zone of the sigma-T1 plane (0..7).
 
@@ -241,7 +241,7 @@ def resistance(eps, xi, p):
             * (p[P_RHO_A] + xi * (p[P_RHO_M] - p[P_RHO_A])))
 
 
-@kernel
+@inline_kernel
 def _step_to(zone, T1, sigma, s, p):
     old = int(s[S_ZONE])
     if zone != old:
