@@ -42,7 +42,9 @@ from sim_plant.physics.sma import resistance, sma_init
 # slowly enough to average strain noise but fast enough to converge in ~120 s.
 DEFAULT_Q = {
     # strain is measured: the fractions follow from the zone formulas and need almost no
-    # process noise (more lets strain innovations leak into xi and blur the zone logic)
+    # process noise (more lets strain innovations leak into xi and blur the zone logic).
+    # Lower T or sigma/h noise drifts less over an hour but either absorbs a model mismatch or
+    # converges from a wrong start too slowly (docs/control.md, "Q")
     "strain": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
     # V/I sees the fractions through the resistivity: they must be free to follow it
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),

@@ -10,9 +10,19 @@ covariance every tick, the same tick order written out here with the scene's own
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from orca_ctrl.interfaces import STATE_NAMES
+from drivers.interface import S_STRAIN
+from orca_ctrl.controllers import controller_update
+from orca_ctrl.ekf import W_X, ekf_update, is_spd
+from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1
+from sim_plant.physics.jit import kernel
+from sim_plant.physics.plant_kernels import plant_step
+from sim_plant.plant import fill_truth
+
+fill_truth_k = kernel(fill_truth)
 
 # the default scene: the service's square reference (1-3 %, 20 s period, 2 s contracted)
 SCENE = {"low": 1.0, "high": 3.0, "period": 20.0, "activation": 2.0}
@@ -177,3 +187,569 @@ def ladder_markdown(res: dict) -> str:
                 cells.append(f"{e[k]['mean']:.2f} / {e[k]['max']:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+# --- statistical consistency (NEES / NIS) --------------------------------------------------
+# the states whose NEES is reported: T1, T2, sigma, h (the estimated physical quantities; the
+# fractions, strain and R_el follow from them through the model and carry almost no process noise)
+NEES_STATES = (0, 1, 6, 7)
+
+
+def scene_run(plant, est, ctl, params, with_nees: bool = False) -> dict:
+    """The wire-track tick order (read the state at t -> estimator.update with the last command
+    -> controller.update with ref(t) -> plant step) over ``params`` (a TrackParams), for any
+    plant / filter / controller (the scene builds matched ones; the mismatch study does not).
+    Records the estimate and the truth per tick and, ``with_nees``, the NEES of NEES_STATES and
+    the NIS of each reading folded in."""
+    from drivers.interface import S_I, S_V, S_VALID, new_sample
+    from orca_ctrl import ekf as E
+    from orca_ctrl.interfaces import N_X
+    from orca_ctrl.scenes.wire_track import DT, reference
+
+    plant.warm()
+    est.warm()
+    ctl.warm()
+    n = round((params.delay + params.cycles * params.period) / DT)
+    t = np.arange(n) * DT
+    ref = reference(params, t)
+    rng = np.random.default_rng(params.seed)
+    n_eps = rng.standard_normal(n) * params.noise
+    n_V = rng.standard_normal(n) * params.noise_V
+    n_I = rng.standard_normal(n) * params.noise_I
+    idx = np.array(NEES_STATES)
+    nees = np.full(n, np.nan)
+    nis = np.full(n, np.nan)
+    truth = np.empty((n, N_X))
+    x_hat = np.empty((n, N_X))
+    diverged = np.zeros(n, dtype=bool)
+    sample = new_sample()
+    sample[S_VALID] = 1.0
+    x, P, k = est.x, est.P, est.k
+    u = 0.0
+    for i in range(n):
+        plant.truth(truth[i])
+        sample[S_STRAIN] = truth[i, X_EPS] + n_eps[i]
+        sample[S_V] = plant.V + n_V[i]
+        sample[S_I] = plant.I + n_I[i]
+        before = k[E.K_CORRECTED]
+        est.update(u, sample, DT)
+        x_hat[i] = x
+        diverged[i] = k[E.K_DIVERGED] != 0.0
+        if with_nees:
+            if k[E.K_CORRECTED] > before:
+                nis[i] = k[E.K_NIS]
+            e = (x - truth[i])[idx]
+            nees[i] = float(e @ np.linalg.solve(P[np.ix_(idx, idx)], e))
+        u = ctl.update(ref[i], sample[S_STRAIN], x, est.zone, DT)
+        plant.step(u)
+    return {"t": t, "truth": truth, "x_hat": x_hat, "nees": nees, "nis": nis, "diverged": diverged,
+            "stats": est.stats()}
+
+
+def consistency_run(options: dict, seed: int, estimator_overrides: dict | None = None, after_s: float = 20.0) -> dict:
+    """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``."""
+    from orca_ctrl.scenes.wire_track import build, validate_params
+
+    params = validate_params(dict(options, seed=seed))
+    plant, est, ctl = build(params, estimator_overrides)
+    r = scene_run(plant, est, ctl, params, with_nees=True)
+    m = r["t"] >= after_s
+    return {"t": r["t"][m], "nees": r["nees"][m], "nis": r["nis"][m], "stats": r["stats"]}
+
+
+def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
+    """95 % band of the average of ``runs`` independent chi-square(dof) values."""
+    from scipy.stats import chi2
+
+    a = (1.0 - q) / 2.0
+    return (float(chi2.ppf(a, dof * runs) / runs), float(chi2.ppf(1.0 - a, dof * runs) / runs))
+
+
+def _consistency_job(job):
+    opts, seed, ov, after = job
+    r = consistency_run(opts, seed, ov, after)
+    return r["nees"], r["nis"], r["stats"]["diverged_ticks"]
+
+
+def consistency(options: dict, seeds: int, estimator_overrides: dict | None = None, after_s: float = 40.0,
+                workers: int = 1) -> dict:
+    """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
+    (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
+    share of ticks whose ensemble average lies inside its band."""
+    jobs = [(options, s, estimator_overrides, after_s) for s in range(seeds)]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            out = list(ex.map(_consistency_job, jobs))
+    else:
+        out = [_consistency_job(j) for j in jobs]
+    nees = np.array([o[0] for o in out])
+    nis = np.array([o[1] for o in out])
+    an = nees.mean(axis=0)
+    ai = np.nanmean(nis, axis=0)
+    bn = chi2_band(len(NEES_STATES), seeds)
+    bi = chi2_band(1, seeds)
+    return {"seeds": seeds, "nees_dof": len(NEES_STATES),
+            "anees_time_mean": float(an.mean()), "anees_median": float(np.median(an)), "anees_band": bn,
+            "anees_share_in_band": float(np.mean((an > bn[0]) & (an < bn[1]))),
+            "anis_time_mean": float(np.nanmean(ai)), "anis_median": float(np.nanmedian(ai)), "anis_band": bi,
+            "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
+            "diverged_ticks": int(sum(o[2] for o in out))}
+
+
+# the scenes the consistency is shown on (strain sensing), beside the default scene
+Q_SCENES = (
+    ("h 15, 1-3 %, vpi (default scene)", dict(SCENE, controller="vpi", h=15.0)),
+    ("h 5, 1-3 %, spi", dict(SCENE, controller="spi", h=5.0)),
+    ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
+)
+# Q was chosen from these scalings of the previous default (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9,
+# eps 1e-10, R_el 1e-12, sigma 2e-4, h 2e-5): temperatures x Q_T_FACTORS, sigma and h x Q_SH_FACTORS
+Q_BASE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
+Q_T_FACTORS = (1.0, 0.1)
+Q_SH_FACTORS = (1.0, 0.2, 0.05)
+
+
+def _q_job(job):
+    from orca_ctrl.interfaces import X_EPS
+    from orca_ctrl.scenes.wire_track import run_wire_track
+
+    fT, fs, seeds = job
+    q = [b * f for b, f in zip(Q_BASE, (fT, fT, 1, 1, 1, 1, fs, fs))]
+    hour = []
+    for seed in seeds:
+        r = long_run(1.0, seed=seed, chunk_s=600.0, estimator={"Q_diag": q})
+        hour.append({"seed": seed, "sigma_first_10min": r["per_hour"][0]["sigma"]["mean"],
+                     "sigma_last_10min": r["per_hour"][-1]["sigma"]["mean"],
+                     "T1_last_10min": r["per_hour"][-1]["T1"]["mean"]})
+    rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, {"Q_diag": tuple(q)})
+    c = rad.metrics["cycles"][-1]
+    wrong = [_wrong_job((pn, po, 180.0, 30.0), {"Q_diag": tuple(q)}) for pn, po in WRONG_PROTOCOLS]
+    src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0),
+                         {"Q_diag": tuple(q)})
+    return {"T_factor": fT, "sigma_h_factor": fs, "Q_diag": q, "hour": hour,
+            "sigma_last_10min_max": max(h["sigma_last_10min"] for h in hour),
+            "radial_hold_error": max(c["heating"]["steady_error"], c["cooling"]["steady_error"]),
+            "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
+            "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
+            "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"]}
+
+
+def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
+    """Every Q scaling: the correct-start hour of the default service over ``seeds`` (mean |sigma
+    error| in its first and last 10 minutes), the radial-truth 2-cycle hold error (mismatch
+    absorbed early) and the convergence from sigma0 180 / h0 30 on both protocols."""
+    import itertools
+
+    jobs = [(fT, fs, tuple(seeds)) for fT, fs in itertools.product(Q_T_FACTORS, Q_SH_FACTORS)]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            return list(ex.map(_q_job, jobs))
+    return [_q_job(j) for j in jobs]
+
+
+def q_markdown(rows: list[dict]) -> str:
+    from orca_ctrl.estimator import DEFAULT_Q
+
+    lines = ["", ("| Q_T x | Q_σ,h x | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
+             "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa | |"),
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        hr = ", ".join(f"{h['sigma_first_10min']:.1f} → {h['sigma_last_10min']:.1f}" for h in r["hour"])
+        cv = ", ".join("never" if v is None else f"{v:.0f}" for v in r["wrong_start_180_30_converge_s"])
+        chosen = "**default**" if np.allclose(r["Q_diag"], DEFAULT_Q["strain"]) else ""
+        lines.append(f"| {r['T_factor']:g} | {r['sigma_h_factor']:g} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
+                     f"| {r['source_test_sigma_mean']:.2f} | {chosen} |")
+    return "\n".join(lines) + "\n"
+
+
+def consistency_markdown(res: list[dict]) -> str:
+    lines = ["", ("| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band | ANIS time mean / median "
+             "| its band | ticks in band |"), "|---|---|---|---|---|---|---|---|"]
+    for r in res:
+        c = r["result"]
+        lines.append(f"| {r['scene']} | {c['seeds']} | {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
+                     f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
+                     f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
+                     f"| {100 * c['anis_share_in_band']:.0f} % |")
+    return "\n".join(lines) + "\n"
+
+
+# --- convergence from wrong starts ----------------------------------------------------------
+WRONG_SIGMA0 = (150.0, 180.0, 220.0, 250.0)
+WRONG_H0 = (5.0, 30.0, 45.0)
+# converged: from this time on |sigma error| <= 5 MPa and |h error| <= 1.5 W/(m^2 K) (10 % of the true 15)
+CONV_SIGMA = 5.0
+CONV_H = 1.5
+WRONG_PROTOCOLS = (
+    ("source protocol", {"controller": "spi", "delay": 120.0, "activation": 36.0, "period": 120.0, "cycles": 3}),
+    ("default scene", dict(SCENE, controller="vpi", cycles=30)),
+)
+
+
+def converge_time(run) -> float | None:
+    from orca_ctrl.interfaces import X_H, X_SIGMA
+
+    d = run.x_hat - run.truth
+    bad = (np.abs(d[:, X_SIGMA]) > CONV_SIGMA) | (np.abs(d[:, X_H]) > CONV_H)
+    if bad[-1]:
+        return None
+    i = np.nonzero(bad)[0]
+    return 0.0 if i.size == 0 else float(run.t[i[-1] + 1])
+
+
+def _wrong_job(job, estimator_overrides: dict | None = None):
+    from orca_ctrl.scenes.wire_track import run_wire_track
+
+    pname, opts, s0, h0 = job
+    run = run_wire_track(dict(opts, sigma0_estimate=s0, h0_estimate=h0), estimator_overrides)
+    tc = converge_time(run)
+    row = {"protocol": pname, "sigma0": s0, "h0": h0, "converge_s": tc,
+           "diverged_ticks": run.estimator_stats["diverged_ticks"]}
+    row["after"] = errors_after(run, tc) if tc is not None else None
+    row["last_120s"] = errors_after(run, float(run.t[-1]) - 120.0)
+    return row
+
+
+def wrong_starts(workers: int = 1, protocols=WRONG_PROTOCOLS, sigma0=WRONG_SIGMA0, h0=WRONG_H0) -> list[dict]:
+    """Every (sigma0, h0) on every protocol: the time to converge and the errors afterwards."""
+    jobs = [(pn, po, s, h) for pn, po in protocols for s in sigma0 for h in h0]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            return list(ex.map(_wrong_job, jobs))
+    return [_wrong_job(j) for j in jobs]
+
+
+def wrong_start_markdown(rows: list[dict]) -> str:
+    lines = ["", ("| protocol | σ0 MPa | h0 | converged after s | T1 °C after | σ MPa after | h after "
+             "| σ MPa, last 120 s | diverged ticks |"), "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        a = r["after"]
+        cells = [r["protocol"], f"{r['sigma0']:g}", f"{r['h0']:g}",
+                 "never" if r["converge_s"] is None else f"{r['converge_s']:.1f}"]
+        if a is None:
+            cells += ["–", "–", "–"]
+        else:
+            cells += [f"{a[k]['mean']:.2f} / {a[k]['max']:.2f}" for k in ("T1", "sigma", "h")]
+        e = r["last_120s"]["sigma"]
+        cells.append(f"{e['mean']:.2f} / {e['max']:.2f}")
+        cells.append(str(r["diverged_ticks"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# --- long runs --------------------------------------------------------------------------------
+def service_parts(overrides: dict | None = None):
+    """The default service's plant, filter and controller (``orca_ctrl.config`` defaults with the
+    variable PI), built as the service builds them, and its strain-noise std."""
+    from orca_ctrl.config import config_from_dict
+    from orca_ctrl.controllers import make_controller
+    from orca_ctrl.estimator import make_estimator
+    from sim_plant.rig import make_plant
+
+    data = {"controller": {"kind": "vpi"}, "loop": {"pace": "fast"}}
+    for k, v in (overrides or {}).items():
+        data.setdefault(k, {}).update(v)
+    cfg = config_from_dict(data)
+    return make_plant(cfg), make_estimator(cfg), make_controller(cfg), cfg.plant.noise_strain_std, cfg
+
+
+@kernel
+def run_hour(per_hour, dt, lo, hi, period, act, noise, sample, truth, T, s, q, n_wire, faces, halves, vol, work, pp,
+             drive, model, W, S, pe, c, k, zs, zp, cp, cs, spd_every, spd_scratch, acc):  # pragma: no cover - compiled
+    """One hour of the long run.  acc[0]: sum and max |error| of T1, sigma, h ([0:6]), the last
+    command [11] and the tick count [12] carried between hours; acc[1]: NaN ticks, SPD checks,
+    SPD failures."""
+    u = acc[0, 11]
+    tick = int(acc[0, 12])
+    for i in range(per_hour):
+        t = tick * dt
+        fill_truth_k(truth, q, s)
+        sample[S_STRAIN] = truth[X_EPS] + noise[i]
+        zone = ekf_update(u, dt, sample, W, S, pe, c, k, zs, zp)
+        ref = hi
+        if t - period * math.floor(t / period) < act - 1e-9:
+            ref = lo
+        x = W[W_X]
+        u = controller_update(ref, sample[S_STRAIN], x, zone, dt, cp, cs)
+        plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, pp)
+        fill_truth_k(truth, q, s)
+        e0 = abs(x[X_T1] - truth[X_T1])
+        e1 = abs(x[X_SIGMA] - truth[X_SIGMA])
+        e2 = abs(x[X_H] - truth[X_H])
+        if not (math.isfinite(e0) and math.isfinite(e1) and math.isfinite(e2)):
+            acc[1, 0] += 1.0
+        acc[0, 0] += e0
+        acc[0, 1] = max(acc[0, 1], e0)
+        acc[0, 2] += e1
+        acc[0, 3] = max(acc[0, 3], e1)
+        acc[0, 4] += e2
+        acc[0, 5] = max(acc[0, 5], e2)
+        if tick % spd_every == 0:
+            acc[1, 1] += 1.0
+            if not is_spd(W, spd_scratch):
+                acc[1, 2] += 1.0
+        tick += 1
+    acc[0, 11] = u
+    acc[0, 12] = tick
+
+
+def long_run(hours: float, seed: int = 0, spd_every: int = 200, chunk_s: float = 3600.0,
+             estimator: dict | None = None) -> dict:
+    """The default service's square reference (1-3 %, 20 s, 2 s contracted) for ``hours`` of
+    simulated time in the service's tick order (read the state at t, estimator.update with the
+    last command, controller.update, plant step), strain noise from the config, compiled in one
+    kernel.  Per hour: mean and max |error| of T1, sigma, h (the estimate after the tick against
+    the plant after its step); over the run: NaN ticks, P checked symmetric positive definite
+    every ``spd_every`` ticks, the health flag's diverged ticks."""
+    from drivers.interface import S_VALID, new_sample
+    from orca_ctrl import ekf as E
+    from orca_ctrl.interfaces import N_X
+
+    plant, est, ctl, noise, _ = service_parts({"estimator": estimator} if estimator else None)
+    plant.warm()
+    est.warm()
+    ctl.warm()
+    cp, cs = ctl.compiled_stage()
+    W, S, pe, c, k, zs, zp = est.compiled_stage()
+    dt = plant.dt
+    per_hour = round(chunk_s / dt)
+    n_hours = max(1, round(hours * 3600.0 / chunk_s))
+    rng = np.random.default_rng(seed)
+    sample = new_sample()
+    sample[S_VALID] = 1.0
+    truth = np.empty(N_X)
+    scratch = np.zeros((N_X, N_X))
+    rows = []
+    state = np.zeros((2, 13))
+    for hr in range(n_hours):
+        state[0, :6] = 0.0
+        run_hour(per_hour, dt, 0.01, 0.03, 20.0, 2.0, rng.standard_normal(per_hour) * noise, sample, truth,
+                 plant.T, plant.s, plant.q, plant.n_wire, plant.faces, plant.halves, plant.vol, plant.work, plant.p,
+                 plant.drive_code, plant.model_code, W, S, pe, c, k, zs, zp, cp, cs, spd_every, scratch, state)
+        rows.append({"hour": hr + 1, **{name: {"mean": float(state[0, 2 * j] / per_hour), "max": float(state[0, 2 * j + 1])}
+                                        for j, name in enumerate(("T1", "sigma", "h"))}})
+    st = est.stats()
+    return {"hours": hours, "chunk_s": chunk_s, "per_hour": rows, "nan_ticks": int(state[1, 0]), "spd_checks": int(state[1, 1]),
+            "spd_failures": int(state[1, 2]), "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "gated": st["gated"],
+            "reacquired": st["reacquired"], "drift": drift(rows)}
+
+
+# no drift: the last hour's mean |error| within the first hour's (x DRIFT_FACTOR plus a floor
+# below which an error is noise), and the least-squares slope of the hourly means, over the run,
+# smaller than that same allowance
+DRIFT_FACTOR = 1.5
+DRIFT_FLOOR = {"T1": 0.1, "sigma": 0.5, "h": 0.1}
+
+
+def drift(rows: list[dict]) -> dict:
+    out = {}
+    hrs = np.array([r["hour"] for r in rows], dtype=float)
+    for k, floor in DRIFT_FLOOR.items():
+        means = np.array([r[k]["mean"] for r in rows])
+        allow = DRIFT_FACTOR * means[0] + floor
+        slope = float(np.polyfit(hrs, means, 1)[0]) if len(rows) > 2 else 0.0
+        out[k] = {"first_hour_mean": float(means[0]), "last_hour_mean": float(means[-1]), "allowed": float(allow),
+                  "slope_per_hour": slope, "slope_over_run": slope * (len(rows) - 1),
+                  "ok": bool(means[-1] <= allow and abs(slope) * (len(rows) - 1) <= allow)}
+    return out
+
+
+# --- model mismatch and the temperature margin -------------------------------------------------
+# (name, truth model, truth Actuator changes, truth wire (SMAParams) factors); the filter keeps
+# the nominal lumped model of the same geometry and starts at the nominal sigma and h
+MISMATCH = (
+    ("none (twin, with noise)", "lumped", {}, {}),
+    ("radial truth, t_M 1 mm", "radial", {}, {}),
+    ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}),
+    ("radial truth, t_M 4 mm", "radial", {"thickness_mm": 4.0}, {}),
+    ("true h x0.5", "lumped", {"h": 7.5}, {}),
+    ("true h x2", "lumped", {"h": 30.0}, {}),
+    ("C_A +10 %", "lumped", {}, {"C_A": 1.1}),
+    ("C_A -10 %", "lumped", {}, {"C_A": 0.9}),
+    ("C_M +10 %", "lumped", {}, {"C_M": 1.1}),
+    ("C_M -10 %", "lumped", {}, {"C_M": 0.9}),
+    ("eps_L +10 %", "lumped", {}, {"eps_L": 1.1}),
+    ("eps_L -10 %", "lumped", {}, {"eps_L": 0.9}),
+    ("resistivities +10 %", "lumped", {}, {"rho_A": 1.1, "rho_M": 1.1}),
+    ("resistivities -10 %", "lumped", {}, {"rho_A": 0.9, "rho_M": 0.9}),
+)
+# T1 error beyond this without the health flag set is a silent divergence
+SILENT_T1_C = 10.0
+
+
+def _mismatch_job(job):
+    from orca_ctrl.controllers import make_controller
+    from orca_ctrl.estimator import make_estimator
+    from orca_ctrl.scenes.wire_track import DT, TrackParams
+    from sim_plant.actuator import Actuator, SMAParams
+    from sim_plant.plant import WirePlant
+
+    name, model, act_changes, wire_factors, opts = job
+    params = TrackParams(**opts)
+    nominal = Actuator()
+    wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
+    truth_act = Actuator(**dict(act_changes, wire=wire.model_dump() if wire_factors else nominal.wire.model_dump()))
+    filt_act = Actuator(thickness_mm=truth_act.thickness_mm)
+    plant = WirePlant(truth_act, model=model, dt=DT)
+    est = make_estimator({"actuator": filt_act, "R": max(params.noise, 1e-6) ** 2, "T0_C": filt_act.T_amb})
+    ctl = make_controller({"kind": params.controller}, actuator=filt_act)
+    r = scene_run(plant, est, ctl, params)
+    m = r["t"] >= 120.0 - 1e-9
+    d = r["x_hat"] - r["truth"]
+    under = r["truth"][:, X_T1] - r["x_hat"][:, X_T1]          # > 0: the wire hotter than the filter says
+    big = np.abs(d[:, X_T1]) > SILENT_T1_C
+    first_big = int(np.argmax(big)) if big.any() else None
+    first_flag = int(np.argmax(r["diverged"])) if r["diverged"].any() else None
+    silent = first_big is not None and (first_flag is None or first_flag > first_big)
+    return {"case": name, "T1": _err(d[m, X_T1]), "sigma": _err(d[m, X_SIGMA]), "h": _err(d[m, X_H]),
+            "T1_under_max": float(under[m].max()), "true_T1_max": float(r["truth"][:, X_T1].max()),
+            "diverged_ticks": int(r["diverged"].sum()), "silent_divergence": bool(silent)}
+
+
+def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> dict:
+    """Every mismatch case on the default scene (vpi, strain sensing, 300 s; errors after 120 s).
+    The temperature margin is the largest amount by which the true T1 exceeded the estimate in any
+    case, rounded up to the next degree: the service's T1 limit acts on the estimate, so it must sit
+    that far below the highest true T1 the wire may see."""
+    opts = dict(SCENE, controller="vpi", cycles=15) if options is None else options
+    jobs = [(n, m, a, w, opts) for n, m, a, w in cases]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            rows = list(ex.map(_mismatch_job, jobs))
+    else:
+        rows = [_mismatch_job(j) for j in jobs]
+    worst = max(r["T1_under_max"] for r in rows)
+    return {"rows": rows, "T1_margin_C": float(math.ceil(worst)), "worst_T1_under_C": worst,
+            "silent_divergences": sum(r["silent_divergence"] for r in rows)}
+
+
+def mismatch_markdown(res: dict) -> str:
+    lines = ["", "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C | diverged ticks | silent |",
+             "|---|---|---|---|---|---|---|"]
+    for r in res["rows"]:
+        lines.append(f"| {r['case']} | " + " | ".join(f"{r[k]['mean']:.2f} / {r[k]['max']:.2f}" for k in ("T1", "sigma", "h"))
+                     + f" | {r['T1_under_max']:.2f} | {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |")
+    lines.append(f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**.\n")
+    return "\n".join(lines) + "\n"
+
+
+# --- published figures ------------------------------------------------------------------------
+def twin_markdown(rows: list[dict]) -> str:
+    lines = ["", ("| controller | sensing | simulated s | largest relative error (any state, any tick) | max abs T1 error °C "
+             "| ticks in another zone | zone changes | gated |"), "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['controller']} | {r['sensing']} | {r['duration_s']:.0f} | {r['max_rel_error']:.1e} "
+                     f"| {r['max_abs_error']['T1']:.1e} | {r['zone_mismatch_ticks']} | {r['zone_changes']} | {r['gated']} |")
+    return "\n".join(lines) + "\n"
+
+
+def long_markdown(runs: list[dict]) -> str:
+    lines = []
+    for r in runs:
+        first, last = r["per_hour"][0], r["per_hour"][-1]
+        lines.append(f"\n**{r['hours']:g} h** ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
+                     f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
+                     f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}.\n")
+        lines.append("| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |")
+        lines.append("|---|---|---|---|---|---|")
+        for k, unit in (("T1", "°C"), ("sigma", "MPa"), ("h", "W/(m²K)")):
+            d = r["drift"][k]
+            lines.append(f"| {k} {unit} | {first[k]['mean']:.2f} / {first[k]['max']:.2f} | {last[k]['mean']:.2f} / "
+                         f"{last[k]['max']:.2f} | {d['allowed']:.2f} | {d['slope_over_run']:+.2f} | {'yes' if d['ok'] else 'NO'} |")
+    return "\n".join(lines) + "\n"
+
+
+def fast_check() -> dict:
+    """Deterministic figures the docs test recomputes (seconds): a short run of every study's code
+    path.  Published beside the tables, so a change of the code that moves the published numbers
+    moves these too."""
+    from orca_ctrl.scenes.track_table import summarise
+    from orca_ctrl.scenes.wire_track import run_wire_track
+
+    run = run_wire_track(dict(SCENE, controller="vpi", cycles=2))
+    wrong = _wrong_job(("source protocol", {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0,
+                                            "cycles": 1}, 180.0, 30.0))
+    row = summarise({"controller": "vpi", "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": "strain",
+                     "cycles": 2})
+    return {"default_scene_40s": errors_after(run, 0.0), "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
+            "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
+            "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None}}
+
+
+SECTIONS = ("estimator-twin", "estimator-ladder", "estimator-consistency", "estimator-q", "estimator-wrong-start",
+            "estimator-long", "estimator-mismatch")
+
+
+def render(res: dict) -> dict:
+    """Markdown of every section from the results JSON (the docs test renders the same)."""
+    return {"estimator-twin": twin_markdown(res["twin"]), "estimator-ladder": ladder_markdown(res["ladder"]),
+            "estimator-consistency": consistency_markdown(res["consistency"]), "estimator-q": q_markdown(res["q"]),
+            "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
+            "estimator-long": long_markdown(res["long"]), "estimator-mismatch": mismatch_markdown(res["mismatch"])}
+
+
+def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
+    res = {"fast_check": fast_check(), "twin": twin(3600.0)}
+    res["ladder"] = ladder()
+    res["consistency"] = [{"scene": name, "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4,
+                                                                workers=workers)}
+                          for i, (name, opts) in enumerate(Q_SCENES)]
+    res["q"] = q_study(workers=workers)
+    res["wrong_starts"] = wrong_starts(workers=workers)
+    res["long"] = [long_run(h) for h in long_hours]
+    res["mismatch"] = mismatch(workers=workers)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m orca_ctrl.bench.estimator [--write docs/control.md] [--json docs/figures/estimator.json]
+    [--plot docs/figures/estimator_ladder.png] [--workers N]: every estimator study, its tables
+    written between the <!-- estimator-*:begin/end --> markers."""
+    import argparse
+    import json
+    import sys
+
+    from orca_ctrl.scenes.track_table import _replace
+
+    ap = argparse.ArgumentParser(description="estimator studies (docs/control.md)")
+    ap.add_argument("--write", default=None)
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--plot", default=None)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--track-table", default=None, metavar="JSON",
+                    help="also regenerate the controller tables and bench ekf (orca_ctrl.scenes.track_table) into "
+                         "--write, their rows into JSON")
+    a = ap.parse_args(argv)
+    if not 1 <= a.workers <= 64:
+        print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
+        return 2
+    res = run_all(workers=a.workers)
+    md = render(res)
+    for name in SECTIONS:
+        print(md[name])
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=1)
+    if a.plot:
+        plot_ladder(res["ladder"], a.plot)
+    if a.write:
+        with open(a.write) as fh:
+            text = fh.read()
+        for name in SECTIONS:
+            text = _replace(text, name, md[name])
+        with open(a.write, "w") as fh:
+            fh.write(text)
+    if a.track_table:
+        from orca_ctrl.scenes import track_table
+
+        args = ["--workers", str(a.workers), "--json", a.track_table, "--bench"]
+        return track_table.main(args + (["--write", a.write] if a.write else []))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -7,16 +7,16 @@ import typer
 
 from .common import bad_input, emit
 
-NAMES = ("ekf", "plant", "tradeoff", "loop", "supply", "sweep")
+NAMES = ("ekf", "plant", "tradeoff", "loop", "supply", "sweep", "estimator")
 
 
 def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("bench")
     def bench_cmd(
-        name: str = typer.Argument(..., help="ekf | plant | tradeoff | loop | supply | sweep"),
+        name: str = typer.Argument(..., help="ekf | plant | tradeoff | loop | supply | sweep | estimator"),
         duration: float = typer.Option(60.0, "--duration", help="s, loop benchmark length [1, 3600]"),
         thickness_mm: float = typer.Option(4.0, "--thickness-mm", help="mm, tradeoff sheath [0.1, 30]"),
-        plot: Optional[str] = typer.Option(None, "--plot", help="tradeoff: error-vs-cost PNG"),
+        plot: Optional[str] = typer.Option(None, "--plot", help="tradeoff, estimator: error-vs-cost PNG"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
     ):
         """Benchmarks; each quotes medians measured side by side in one run."""
@@ -34,6 +34,12 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             if plot:
                 plot_tradeoff(res, plot)
             human = table(res)
+        elif name == "estimator":
+            from orca_ctrl.bench.estimator import ladder, ladder_markdown, plot_ladder
+            res = ladder()
+            if plot:
+                plot_ladder(res, plot)
+            human = ladder_markdown(res)
         elif name == "ekf":
             from orca_ctrl.bench.ekf import bench_ekf
             res = bench_ekf()
