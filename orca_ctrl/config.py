@@ -92,6 +92,9 @@ class EstimatorConfig(_Section):
                                     "sigma0_MPa through the constitutive law (a strain consistent with its own "
                                     "sigma0 is what lets the first readings correct sigma)")
     innovation_gate: float = Field(25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless")
+    zone_mode: Literal["model", "selector"] = Field(
+        "model", description="who decides the filter model's SMA zone: model = its own predicted state by the "
+        "plant's rule; selector = the source's selector (50 Hz low-pass, 0.1 s hold)")
 
     @field_validator("Q_diag")
     @classmethod

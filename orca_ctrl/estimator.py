@@ -348,7 +348,8 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     e = cfg.estimator
     measurement = getattr(e, "measurement", "strain")
     data = {"measurement": measurement, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
-            "gate": e.innovation_gate, "drive": cfg.controller.drive}
+            "gate": e.innovation_gate, "drive": cfg.controller.drive,
+            "zone_mode": getattr(e, "zone_mode", "model")}
     if e.R is not None:
         data["R"] = e.R
     if getattr(cfg.rig, "kind", "hardware") in ("sim", "hil"):
