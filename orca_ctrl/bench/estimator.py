@@ -474,8 +474,7 @@ def run_hour(per_hour, dt, lo, hi, period, act, noise, sample, truth, T, s, q, n
             ref = lo
         x = W[W_X]
         u = controller_update(ref, sample[S_STRAIN], x, zone, dt, cp, cs)
-        plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, pp)
-        fill_truth_k(truth, q, s)
+        # the estimate of the state at t against the truth at t (read before the step)
         e0 = abs(x[X_T1] - truth[X_T1])
         e1 = abs(x[X_SIGMA] - truth[X_SIGMA])
         e2 = abs(x[X_H] - truth[X_H])
@@ -491,6 +490,7 @@ def run_hour(per_hour, dt, lo, hi, period, act, noise, sample, truth, T, s, q, n
             acc[1, 1] += 1.0
             if not is_spd(W, spd_scratch):
                 acc[1, 2] += 1.0
+        plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, pp)
         tick += 1
     acc[0, 11] = u
     acc[0, 12] = tick
@@ -502,7 +502,7 @@ def long_run(hours: float, seed: int = 0, spd_every: int = 200, chunk_s: float =
     simulated time in the service's tick order (read the state at t, estimator.update with the
     last command, controller.update, plant step), strain noise from the config, compiled in one
     kernel.  Per hour: mean and max |error| of T1, sigma, h (the estimate after the tick against
-    the plant after its step); over the run: NaN ticks, P checked symmetric positive definite
+    the plant at the same t); over the run: NaN ticks, P checked symmetric positive definite
     every ``spd_every`` ticks, the health flag's diverged ticks."""
     from drivers.interface import S_VALID, new_sample
     from orca_ctrl import ekf as E
@@ -651,7 +651,8 @@ def long_markdown(runs: list[dict]) -> str:
     lines = []
     for r in runs:
         first, last = r["per_hour"][0], r["per_hour"][-1]
-        lines.append(f"\n**{r['hours']:g} h** ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
+        q = f", Q_diag {r['Q_diag']}" if "Q_diag" in r else ", default Q"
+        lines.append(f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
                      f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
                      f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}.\n")
         lines.append("| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |")
@@ -700,7 +701,11 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
                           for i, (name, opts) in enumerate(Q_SCENES)]
     res["q"] = q_study(workers=workers)
     res["wrong_starts"] = wrong_starts(workers=workers)
-    res["long"] = [long_run(h) for h in long_hours]
+    # the hour in 10-minute chunks (drift within it), the day in hours; the day once more with
+    # sigma and h's Q x 0.05 (the low-drift setting of the Q study)
+    res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
+    q_low = [b * f for b, f in zip(Q_BASE, (1, 1, 1, 1, 1, 1, 0.05, 0.05))]
+    res["long"].append(dict(long_run(max(long_hours), estimator={"Q_diag": q_low}), Q_diag=q_low))
     res["mismatch"] = mismatch(workers=workers)
     return res
 
