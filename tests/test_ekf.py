@@ -314,3 +314,44 @@ def test_current_drive_model_tracks_a_current_driven_plant():
     assert eps_min < 0.03                        # it did contract
     assert abs(est.x[X_EPS] - plant.eps) < 2e-4
     assert np.mean(errT) < 1.0 and max(errT) < 5.0
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.1])
+def test_unscented_prediction_equals_the_kalman_filter_on_a_linear_model(alpha):
+    rng, F, B, H, Q, R, x0, P0 = _linear_case(11)
+    kf = make_linear_filter(F, B, H, Q, R, x0, P0)
+    ukf = make_linear_filter(F, B, H, Q, R, x0, P0)
+    ukf.c[E.C_PREDICT] = E.PREDICT_UKF
+    ukf.c[E.C_UKF_ALPHA] = alpha
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    for k in range(100):
+        smp[S_FORCE] = rng.normal()
+        kf.update(math.sin(0.1 * k), smp, DT)
+        ukf.update(math.sin(0.1 * k), smp, DT)
+        np.testing.assert_allclose(ukf.x, kf.x, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(ukf.P, kf.P, rtol=1e-7, atol=1e-10)
+    assert ukf.stats()["ukf_fallbacks"] == 0
+
+
+def test_a_reused_jacobian_is_recomputed_every_m_ticks_and_at_every_zone_change():
+    every = make_estimator({"jacobian_every": 1})
+    reused = make_estimator({"jacobian_every": 10})
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    plant = WirePlant(Actuator(), dt=DT)
+    ctl = make_controller({"kind": "spi"})
+    u, changes, zone = 0.0, 0, reused.zone
+    for k in range(2000):
+        smp[S_STRAIN] = plant.eps
+        every.update(u, smp, DT)
+        reused.update(u, smp, DT)
+        changes += reused.zone != zone
+        zone = reused.zone
+        u = ctl.update(0.01 if k < 1000 else 0.03, plant.eps, reused.x, reused.zone, DT)
+        plant.step(u)
+    assert every.stats()["jacobians"] == 2000
+    n = reused.stats()["jacobians"]
+    assert changes >= 2
+    # at least every 10th tick, and at each zone change; far fewer than every tick
+    assert max(2000 // 10, changes) <= n < 2000 // 2

@@ -68,7 +68,8 @@ def fast_now():
     return json.loads(json.dumps(fast_check()))       # as published: through JSON
 
 
-@pytest.mark.parametrize("part", ["default_scene_40s", "twin_20s", "wrong_start_30s", "track_row_2_cycles"])
+@pytest.mark.parametrize("part", ["default_scene_40s", "twin_20s", "wrong_start_30s", "track_row_2_cycles", "long_60s",
+                                  "mismatch_radial_140s", "consistency_1_seed_60s"])
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):
     published = json.loads(EST_JSON.read_text())["fast_check"]
     _close(fast_now[part], published[part], part)

@@ -286,7 +286,9 @@ def consistency(options: dict, seeds: int, estimator_overrides: dict | None = No
     nees = np.array([o[0] for o in out])
     nis = np.array([o[1] for o in out])
     an = nees.mean(axis=0)
-    ai = np.nanmean(nis, axis=0)
+    # ticks without a reading folded in (gated) have no NIS: average over the seeds that have one
+    have = np.sum(~np.isnan(nis), axis=0)
+    ai = np.where(have > 0, np.nansum(nis, axis=0) / np.maximum(have, 1), np.nan)
     bn = chi2_band(len(NEES_STATES), seeds)
     bi = chi2_band(1, seeds)
     return {"seeds": seeds, "nees_dof": len(NEES_STATES),
@@ -676,7 +678,12 @@ def fast_check() -> dict:
                                             "cycles": 1}, 180.0, 30.0))
     row = summarise({"controller": "vpi", "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": "strain",
                      "cycles": 2})
-    return {"default_scene_40s": errors_after(run, 0.0), "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
+    long = long_run(60.0 / 3600.0, chunk_s=60.0)
+    mis = _mismatch_job(("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {},
+                         dict(SCENE, controller="vpi", cycles=7)))
+    cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
+    return {"long_60s": long["per_hour"], "mismatch_radial_140s": mis, "consistency_1_seed_60s": cons,
+            "default_scene_40s": errors_after(run, 0.0), "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
             "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
             "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None}}
 
