@@ -146,7 +146,7 @@ def ladder(protocols=PROTOCOLS, variants=LADDER, replay_s: float = 40.0) -> dict
             row["protocols"][pname] = dict(errors_after(run, t0), diverged_ticks=run.estimator_stats["diverged_ticks"])
         rows.append(row)
     return {"variants": rows, "default": DEFAULT, "protocols": [p[0] for p in protocols],
-            "timing": f"kernel median over a {replay_s:g} s closed-loop replay, one core"}
+            "timing": f"µs per tick: estimator.update (the compiled kernel through its bound entry point), median over a {replay_s:g} s closed-loop replay, one core"}
 
 
 def plot_ladder(res: dict, path: str) -> None:
@@ -164,7 +164,7 @@ def plot_ladder(res: dict, path: str) -> None:
             ax.annotate(r["name"], (r["us_per_tick_median"], e["sigma"]["mean"]), fontsize=7,
                         xytext=(4, 3), textcoords="offset points")
         ax.set_yscale("log")
-        ax.set_xlabel("µs per tick (kernel median)")
+        ax.set_xlabel("µs per tick (estimator.update, median)")
         ax.set_ylabel("mean |σ error|, MPa")
         ax.set_title(pname, fontsize=9)
         ax.grid(alpha=0.3)
