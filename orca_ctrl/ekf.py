@@ -45,7 +45,7 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
-from orca_ctrl.zone_selector import ZS_ZONE, select_zone
+from orca_ctrl.zone_selector import select_zone
 from sim_plant.physics.electrothermal import filter_xidot, joule, latent_source
 from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.physics.layout import (
@@ -59,8 +59,15 @@ from sim_plant.physics.layout import (
     S_T1_PREV,
     S_XI_S,
     S_XI_T,
+    S_ZONE,
 )
-from sim_plant.physics.sma import modulus, resistance, sma_advance_in_zone, strain
+from sim_plant.physics.sma import (
+    modulus,
+    resistance,
+    sma_advance,
+    sma_advance_in_zone,
+    strain,
+)
 from sim_plant.physics.thermal import lumped_step
 
 # Small helpers called 8 times per tick are inlined at numba-IR level: a plain call
@@ -68,6 +75,19 @@ from sim_plant.physics.thermal import lumped_step
 # The physics kernel itself, compiled once more from the *same* Python function (no
 # second copy of the model), inlined into f.
 _sma_advance_in_zone = inline_kernel(sma_advance_in_zone.py_func)
+_sma_advance = inline_kernel(sma_advance.py_func)
+
+# who decides the zone of f (c[C_ZONE_MODE])
+ZONE_MODEL = 0       # f's own predicted state, by the plant's rule (sma_advance: classify_zone
+                     # on the sub-stepped path, memory reset, band-end completion): f is the plant
+ZONE_SELECTOR = 1    # the source's selector (zone_selector: 50 Hz low-pass, 0.1 s hold) hands f its zone
+ZONE_MODE_NAMES = ("model", "selector")
+# which zone ekf_update returns, the controller's gain-scheduling zone (c[C_CTL_ZONE])
+CTL_ZONE_MODEL = 0     # the zone f used (the filter's model zone)
+CTL_ZONE_SELECTOR = 1  # the filtered, held selector on the estimate (run beside f in ZONE_MODEL)
+CTL_ZONE_NAMES = ("model", "selector")
+# f's zone argument meaning "decide it from the state as the plant does"
+ZONE_OWN = -1
 
 # process models
 MODEL_SMA = 0        # the lumped SMA actuator (the service)
@@ -79,10 +99,14 @@ MEAS_RESISTANCE = 1  # y = V/I = R_el + R_leads, from sample[S_V], sample[S_I]
 MEAS_FORCE = 2       # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
 MEAS_NAMES = ("strain", "resistance", "force")
 
-from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: E402,F401  (one definition)
+from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: F401  (one definition)
 
 JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
 JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
+
+PREDICT_EKF = 0      # x = f(x), P = F P F' + Q (linearised)
+PREDICT_UKF = 1      # unscented: 2 N_X + 1 sigma points through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+PREDICT_NAMES = ("ekf", "ukf")
 
 # workspace rows of W (each N_X wide)
 W_P = 0              # rows 0..7: covariance
@@ -100,7 +124,10 @@ W_FD = 32            # finite-difference steps (0: column known to be zero)
 W_T = 33             # [0:2] thermal node scratch, [2] y, [3] R of the current reading
 W_BLIN = 34          # linear model input vector
 W_FLIN = 35          # rows 35..42: linear model matrix
-NW = 43
+W_MODEL = 43         # [0] s, the process model's longest step (the plant's: 5 ms)
+W_UL = 44            # rows 44..51: unscented predict, Cholesky factor of P
+W_US = 52            # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
+NW = W_US + 2 * N_X + 1
 
 # rows of S
 S_PERSIST = 0
@@ -125,7 +152,12 @@ C_NIS_DIVERGE = 13   # NIS average above this: diverged
 C_JAC = 14           # JAC_*
 C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
 C_ANCHOR = 16        # 1: re-anchor the strain memory on the filter's eps (see f_sma)
-C_MP = 17            # measurement parameters from here (N_MP of them)
+C_ZONE_MODE = 17     # ZONE_MODEL / ZONE_SELECTOR
+C_CTL_ZONE = 18      # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
+C_PREDICT = 19       # PREDICT_EKF / PREDICT_UKF
+C_JAC_EVERY = 20     # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
+C_UKF_ALPHA = 21     # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
+C_MP = 22            # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -145,7 +177,13 @@ K_DIVERGED_TICKS = 11
 K_INNOV = 12         # last innovation
 K_ZONE = 13          # zone used by the last prediction
 K_BAD_DT = 14        # ticks skipped for a period outside (0, DT_MAX] s
-N_K = 15
+K_CTL_ZONE = 15      # zone returned by the last tick (the controller's)
+K_ZONE_CHANGES = 16  # changes of the returned zone
+K_JAC_AGE = 17       # ticks since the Jacobian was last computed
+K_JAC_EVALS = 18     # Jacobians computed
+K_UKF_FALLBACK = 19  # unscented predictions replaced by the linearised one (P not positive definite)
+K_JAC_XI = 20        # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
+N_K = 21
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
 # tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
@@ -155,11 +193,16 @@ DT_Q = 0.005
 
 
 @inline_kernel
-def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
-    """One lumped-plant step from state x with input u (V or A) in ``zone``.
+def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor, step):
+    """The lumped plant advanced over ``dt`` from state x with input u (V or A) held,
+    in steps of at most about ``step`` s (the plant's own step: the nearest whole number
+    of them, at least one), in ``zone`` or, with ``zone`` = ZONE_OWN, in the zones the
+    plant's own rule finds along each step (``sma_advance``: the very update the plant
+    makes).
 
     ``s`` is a scratch copy of the SMA state (zone memory etc.); it is advanced in
-    place.  Writes f(x) to ``xo``.
+    place.  Writes f(x) to ``xo``; its R_el is the resistance of the last step (what a
+    V/I readback over that step measures).
     """
     T1 = x[X_T1]
     sig = x[X_SIGMA]
@@ -176,14 +219,25 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor):
     if anchor:
         m0 = strain(T1, sig, s, p)
         s[S_M_EPS] += (eps - m0) * modulus(xi0, p) / modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
-    R = resistance(eps, xi0, p)
-    _, P_in = joule(u, drive, R, p)
-    Q_lat = latent_source(s, p)
+    n = 1
+    if step > 0.0:
+        n = max(1, int(dt / step + 0.5))
+    h_dt = dt / n
     T[0] = T1
     T[1] = x[X_T2]
-    lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps), dt, p)
-    _sma_advance_in_zone(zone, T[0], sig, s, p)
-    filter_xidot(s, xi0, s[S_XI_S] + s[S_XI_T], dt, p)     # the plant's 5 Hz low-pass of dxi/dt
+    R = 0.0
+    for _ in range(n):
+        xi_b = s[S_XI_S] + s[S_XI_T]
+        eps_b = s[S_EPS]
+        R = resistance(eps_b, xi_b, p)
+        _, P_in = joule(u, drive, R, p)
+        Q_lat = latent_source(s, p)
+        lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps_b), h_dt, p)
+        if zone == ZONE_OWN:
+            _sma_advance(T[0], sig, s, p)
+        else:
+            _sma_advance_in_zone(zone, T[0], sig, s, p)
+        filter_xidot(s, xi_b, s[S_XI_S] + s[S_XI_T], h_dt, p)     # the plant's 5 Hz low-pass of dxi/dt
     xo[X_T1] = T[0]
     xo[X_T2] = T[1]
     xo[X_XI_S] = s[S_XI_S]
@@ -209,7 +263,7 @@ def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, anchor):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
     else:
-        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor)
+        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor, W[W_MODEL, 0])
 
 
 @inline_kernel
@@ -220,16 +274,20 @@ def copy_row(S, dst, src):
 
 
 @kernel
-def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
-    """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
-    the SMA state after the unperturbed step."""
+def f_base(model, u, drive, zone, dt, W, S, p, anchor):
+    """W[W_XB] = f(W[W_X]); S[S_BASE] the SMA state after the step."""
+    copy_row(S, S_BASE, S_PERSIST)
+    f_eval(model, W[W_X], u, drive, zone, dt, S[S_BASE], p, W, W[W_XB], anchor)
+
+
+@kernel
+def fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor):
+    """F = df/dx by finite differences about W[W_X] (W[W_XB] = f(x) already)."""
     n = N_X
     x = W[W_X]
     xb = W[W_XB]
     xp = W[W_XP]
     fx = W[W_FX]
-    copy_row(S, S_BASE, S_PERSIST)
-    f_eval(model, x, u, drive, zone, dt, S[S_BASE], p, W, xb, anchor)
     for j in range(n):
         d = W[W_FD, j]
         if d == 0.0:
@@ -252,6 +310,85 @@ def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
         else:
             for i in range(n):
                 W[W_F + i, j] = (fx[i] - xb[i]) / d
+
+
+@kernel
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
+    """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
+    the SMA state after the unperturbed step."""
+    f_base(model, u, drive, zone, dt, W, S, p, anchor)
+    fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor)
+
+
+@kernel
+def cholesky_rows(W, r0, L0):
+    """Lower Cholesky factor of the matrix in rows r0.. into rows L0..; False if not
+    positive definite."""
+    n = N_X
+    for i in range(n):
+        for j in range(n):
+            W[L0 + i, j] = 0.0
+    for j in range(n):
+        d = W[r0 + j, j]
+        for l in range(j):
+            d -= W[L0 + j, l] * W[L0 + j, l]
+        if not (d > 0.0):
+            return False
+        d = math.sqrt(d)
+        W[L0 + j, j] = d
+        for i in range(j + 1, n):
+            v = W[r0 + i, j]
+            for l in range(j):
+                v -= W[L0 + i, l] * W[L0 + j, l]
+            W[L0 + i, j] = v / d
+    return True
+
+
+@kernel
+def ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, alpha):
+    """Scaled unscented prediction (beta 2, kappa 0: the points at +-alpha sqrt(n) columns
+    of chol P, weights 1/(2 n alpha^2), the centre 1 - 1/alpha^2 in the mean and
+    3 - alpha^2 - 1/alpha^2 in the covariance).  Each point runs f
+    from the same zone memory; the memory carried on is that of the centre's step (S_BASE,
+    as in the linearised filter).  Returns False (nothing changed but S_BASE / W_XB) if P
+    is not positive definite."""
+    n = N_X
+    f_base(model, u, drive, zone, dt, W, S, p, anchor)
+    if not cholesky_rows(W, W_P, W_UL):
+        return False
+    x = W[W_X]
+    xp = W[W_XP]
+    g = alpha * math.sqrt(float(n))
+    for i in range(n):
+        W[W_US, i] = W[W_XB, i]
+    for k in range(2 * n):
+        col = k % n
+        sgn = 1.0 if k < n else -1.0
+        for i in range(n):
+            xp[i] = x[i] + sgn * g * W[W_UL + i, col]
+        copy_row(S, S_PERT, S_PERSIST)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, W[W_US + 1 + k], anchor)
+    wi = 1.0 / (2.0 * n * alpha * alpha)
+    w0m = 1.0 - 1.0 / (alpha * alpha)
+    w0c = w0m + 3.0 - alpha * alpha
+    for i in range(n):
+        # the mean from differences to the centre (the weights sum to one): no cancellation
+        # of the large centre weight at small alpha
+        acc = 0.0
+        for k in range(2 * n):
+            acc += W[W_US + 1 + k, i] - W[W_US, i]
+        x[i] = W[W_US, i] + acc * wi
+    for i in range(n):
+        for j in range(i, n):
+            d0i = W[W_US, i] - x[i]
+            d0j = W[W_US, j] - x[j]
+            acc = w0c * d0i * d0j
+            for k in range(2 * n):
+                acc += wi * (W[W_US + 1 + k, i] - x[i]) * (W[W_US + 1 + k, j] - x[j])
+            W[W_P + i, j] = acc
+            W[W_P + j, i] = acc
+        W[W_P + i, i] += W[W_Q, i] * q_scale
+    return True
 
 
 @kernel
@@ -472,22 +609,59 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         # a non-positive or absurd period would poison f (rates divide by dt): skip the
         # tick, counted; the estimate and covariance are left as they were
         k[K_BAD_DT] += 1.0
-        return int(zs[ZS_ZONE])
+        return int(k[K_CTL_ZONE])
     model = int(c[C_MODEL])
+    zone = 0
+    ctl_zone = 0
     if model == MODEL_SMA:
-        zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
-    else:
-        zone = 0
-    k[K_ZONE] = zone
+        own = c[C_ZONE_MODE] == ZONE_MODEL
+        if not own or c[C_CTL_ZONE] == CTL_ZONE_SELECTOR:
+            ctl_zone = select_zone(x[X_T1], x[X_SIGMA], dt, zs, zp, p)
+        zone = ZONE_OWN if own else ctl_zone
     # predict
-    fd_jacobian(model, u, int(c[C_DRIVE]), zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL,
-                c[C_ANCHOR] != 0.0)
-    copy_row(S, S_PERSIST, S_BASE)
-    for i in range(N_X):
-        x[i] = W[W_XB, i]
+    drive = int(c[C_DRIVE])
+    anchor = c[C_ANCHOR] != 0.0
     # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
     # scales with the period (exactly 1 at 200 Hz)
-    cov_predict(W, dt / DT_Q)
+    q_scale = dt / DT_Q
+    done = False
+    if c[C_PREDICT] == PREDICT_UKF:
+        done = ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, c[C_UKF_ALPHA])
+        if not done:
+            k[K_UKF_FALLBACK] += 1.0
+    if not done:
+        f_base(model, u, drive, zone, dt, W, S, p, anchor)
+        # the Jacobian is reused for C_JAC_EVERY ticks unless the step changed zone (a new
+        # set of equations) or the transformation started or stopped (the one-way acceptance
+        # switches the fractions' rows on or off); always recomputed when C_JAC_EVERY <= 1
+        z_end = 0.0
+        moving = 0.0
+        if model == MODEL_SMA:
+            z_end = S[S_BASE, S_ZONE]
+            if W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != x[X_XI_S] + x[X_XI_T]:
+                moving = 1.0
+        if (c[C_JAC_EVERY] <= 1.0 or k[K_JAC_AGE] + 1.0 >= c[C_JAC_EVERY] or k[K_JAC_EVALS] == 0.0
+                or z_end != S[S_PERSIST, S_ZONE] or moving != k[K_JAC_XI]):
+            k[K_JAC_XI] = moving
+            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, anchor)
+            k[K_JAC_AGE] = 0.0
+            k[K_JAC_EVALS] += 1.0
+        else:
+            k[K_JAC_AGE] += 1.0
+    copy_row(S, S_PERSIST, S_BASE)
+    if model == MODEL_SMA:
+        if zone == ZONE_OWN:
+            zone = int(S[S_PERSIST, S_ZONE])
+        if c[C_CTL_ZONE] == CTL_ZONE_MODEL:
+            ctl_zone = zone
+    k[K_ZONE] = zone
+    if ctl_zone != k[K_CTL_ZONE]:
+        k[K_ZONE_CHANGES] += 1.0
+    k[K_CTL_ZONE] = ctl_zone
+    if not done:
+        for i in range(N_X):
+            x[i] = W[W_XB, i]
+        cov_predict(W, q_scale)
     # correct
     kind = int(c[C_KIND])
     st = read_measurement(kind, sample, c, W[W_T])
@@ -506,7 +680,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         s[S_T1_PREV] = x[X_T1]
         s[S_SIG_PREV] = x[X_SIGMA]
     health(W, c, k)
-    return zone
+    return ctl_zone
 
 
 @kernel

@@ -105,7 +105,7 @@ def test_a_bad_period_skips_the_tick_and_is_counted():
 
 
 def test_persistent_innovation_is_reacquired_after_the_gate_limit():
-    _, F, B, H, Q, R, x0, P0 = _linear_case(7)
+    _, _F, _B, H, _Q, _R, x0, _P0 = _linear_case(7)
     est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-9), 1e-6, x0, np.eye(N_X) * 1e-6,
                              gate=25.0)
     smp = new_sample()
@@ -121,7 +121,7 @@ def test_persistent_innovation_is_reacquired_after_the_gate_limit():
 
 
 def test_divergence_flag_on_a_persistent_misfit_and_not_on_spikes():
-    _, F, B, H, Q, R, x0, P0 = _linear_case(7)
+    _, _F, _B, H, _Q, _R, x0, _P0 = _linear_case(7)
     args = (np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-12), 1e-6, x0, np.eye(N_X) * 1e-8)
     est = make_linear_filter(*args, gate=25.0)
     smp = new_sample()
@@ -224,33 +224,37 @@ def test_recovery_from_sigma_180_h_30_against_truth_200_15():
     assert e["stats"]["rejected"] == 0
 
 
-def test_jacobian_forward_matches_central_differences():
+def test_jacobian_forward_matches_central_differences_wherever_f_is_smooth():
     est = make_estimator({})
     smp = new_sample()
     smp[S_VALID] = 1.0
     plant = WirePlant(Actuator(), dt=DT)
     ctl = make_controller({"kind": "spi"})
     u = 0.0
-    errs = []
+    errs, smooth = [], []
     for k in range(3000):
         smp[S_STRAIN] = plant.eps
         est.update(u, smp, DT)
         u = ctl.update(0.01 if k < 1500 else 0.03, plant.eps, est.x, est.zone, DT)
         plant.step(u)
         if k % 100 == 50:
-            W1, S1, W2, S2 = est.W.copy(), est.S.copy(), est.W.copy(), est.S.copy()
-            E.fd_jacobian(E.MODEL_SMA, u, 0, est.zone, DT, W1, S1, est.p, False, False)
-            W2[E.W_FD] /= 10.0
-            E.fd_jacobian(E.MODEL_SMA, u, 0, est.zone, DT, W2, S2, est.p, True, False)
-            F1, F2 = W1[E.W_F:E.W_F + N_X], W2[E.W_F:E.W_F + N_X]
-            errs.append(np.linalg.norm(F1 - F2) / np.linalg.norm(F2))
+            F = []
+            for scale, central in ((1.0, False), (-1.0, False), (0.1, True)):
+                W1, S1 = est.W.copy(), est.S.copy()
+                W1[E.W_FD] *= scale
+                E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, False)
+                F.append(W1[E.W_F:E.W_F + N_X].copy())
+            fwd, bwd, cen = F
             # sigma and h are random walks
-            assert F1[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and F1[X_H, X_H] == pytest.approx(1.0)
-    # smooth almost everywhere; the exceptions are steps across a kink of f (an
-    # acceptance switch or a band edge inside the perturbation), where no linearisation
-    # is right
-    errs = np.array(errs)
-    assert np.median(errs) < 1e-5 and np.mean(errs < 1e-4) >= 0.85
+            assert fwd[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and fwd[X_H, X_H] == pytest.approx(1.0)
+            # a kink of f (an acceptance switch: the wire holding at the furthest point of its
+            # transformation; a band edge inside the step) shows as one-sided derivatives
+            # that disagree; there no linearisation is right, elsewhere FD must be exact
+            smooth.append(np.linalg.norm(fwd - bwd) / np.linalg.norm(cen) < 1e-3)
+            errs.append(np.linalg.norm(fwd - cen) / np.linalg.norm(cen))
+    errs, smooth = np.array(errs), np.array(smooth)
+    assert smooth.mean() >= 0.6
+    assert errs[smooth].max() < 1e-4 and np.median(errs) < 1e-5
 
 
 def test_resistance_reading_no_signal_and_propagated_noise():
@@ -310,3 +314,44 @@ def test_current_drive_model_tracks_a_current_driven_plant():
     assert eps_min < 0.03                        # it did contract
     assert abs(est.x[X_EPS] - plant.eps) < 2e-4
     assert np.mean(errT) < 1.0 and max(errT) < 5.0
+
+
+@pytest.mark.parametrize("alpha", [1.0, 0.1])
+def test_unscented_prediction_equals_the_kalman_filter_on_a_linear_model(alpha):
+    rng, F, B, H, Q, R, x0, P0 = _linear_case(11)
+    kf = make_linear_filter(F, B, H, Q, R, x0, P0)
+    ukf = make_linear_filter(F, B, H, Q, R, x0, P0)
+    ukf.c[E.C_PREDICT] = E.PREDICT_UKF
+    ukf.c[E.C_UKF_ALPHA] = alpha
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    for k in range(100):
+        smp[S_FORCE] = rng.normal()
+        kf.update(math.sin(0.1 * k), smp, DT)
+        ukf.update(math.sin(0.1 * k), smp, DT)
+        np.testing.assert_allclose(ukf.x, kf.x, rtol=1e-8, atol=1e-9)
+        np.testing.assert_allclose(ukf.P, kf.P, rtol=1e-7, atol=1e-10)
+    assert ukf.stats()["ukf_fallbacks"] == 0
+
+
+def test_a_reused_jacobian_is_recomputed_every_m_ticks_and_at_every_zone_change():
+    every = make_estimator({"jacobian_every": 1})
+    reused = make_estimator({"jacobian_every": 10})
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    plant = WirePlant(Actuator(), dt=DT)
+    ctl = make_controller({"kind": "spi"})
+    u, changes, zone = 0.0, 0, reused.zone
+    for k in range(2000):
+        smp[S_STRAIN] = plant.eps
+        every.update(u, smp, DT)
+        reused.update(u, smp, DT)
+        changes += reused.zone != zone
+        zone = reused.zone
+        u = ctl.update(0.01 if k < 1000 else 0.03, plant.eps, reused.x, reused.zone, DT)
+        plant.step(u)
+    assert every.stats()["jacobians"] == 2000
+    n = reused.stats()["jacobians"]
+    assert changes >= 2
+    # at least every 10th tick, and at each zone change; far fewer than every tick
+    assert max(2000 // 10, changes) <= n < 2000 // 2
