@@ -217,3 +217,49 @@ def test_cli_bad_input_exits_2(args, expect):
     r = _cli("scene", "wire-cycles", "--hold-s", "0", *args, "--json")
     assert r.returncode == 2, r.stderr
     assert expect in r.stderr and r.stdout == ""
+
+
+def test_back_to_back_that_never_cools_to_M_f_is_not_sustainable():
+    """An ambient above M_f*: the wire can never finish its martensitic transformation, so no
+    period is sustainable; the run stops after the first cycle and says so."""
+    base = Actuator(thickness_mm=2.0)
+    a = Actuator(thickness_mm=2.0, T_amb=base.M_f_star + 2.0)
+    r = wire_cycles(a, 0.0, 0.0, cycle_t_max=120.0, **FAST)
+    assert r["sustainable"] is False and r["converged"] is False
+    assert r["cycles_run"] == 1 and r["cycles_to_steady"] is None
+    assert r["completed"] is False and r["deactivation_time_s"] is None
+    assert r["min_period_s"] is None and r["max_cycle_rate_per_min"] is None
+    assert r["period_s"] == pytest.approx(120.0, abs=FAST["dt"])
+    # the same actuator at the ordinary ambient cools and is sustainable back to back
+    ok = wire_cycles(base, 0.0, 0.0, **FAST)
+    assert ok["sustainable"] is True and ok["converged"] is True
+
+
+def test_detector_state_carries_the_transformation_not_only_the_temperatures():
+    """A settled temperature field over a martensite fraction that still creeps is not a
+    periodic steady state: the detector must keep cycling (a T-only detector would stop)."""
+    from sim_plant.physics.layout import P_A_F, P_A_S, P_EPS_L, S_EPS, S_XI_S, S_XI_T
+    from sim_plant.plant import WirePlant
+    from sim_plant.scenes.wire_cycles import cycle_state
+
+    plant = WirePlant(Actuator(thickness_mm=2.0), model="radial", dt=0.02, n_sheath=12)
+    plant.reset()
+    span = plant.p[P_A_F] - plant.p[P_A_S]
+    x0 = cycle_state(plant)
+    assert x0.size == plant.T.size + 3
+    assert x0[plant.T.size:] == pytest.approx([plant.s[S_XI_S] * span, plant.s[S_XI_T] * span,
+                                               plant.s[S_EPS] / plant.p[P_EPS_L] * span], rel=1e-12)
+    tol = 0.01
+    t_only, full = SteadyStateDetector(tol), SteadyStateDetector(tol)
+    xi0 = plant.s[S_XI_S]
+    stopped_t, stopped_full = None, None
+    for k in range(200):
+        plant.s[S_XI_S] = xi0 - 0.05 * (1 - 0.9 ** k)     # creeps by 0.5 % of a fraction per cycle, late on
+        if t_only.update(plant.T.copy()) and stopped_t is None:
+            stopped_t = k
+        if full.update(cycle_state(plant)) and stopped_full is None:
+            stopped_full = k
+    assert stopped_t == 1                   # the temperatures never move
+    # the fraction's remaining drift 0.05 * 0.9^k, in degC of transformation, is below tol only late on
+    k_expect = next(k for k in range(1, 200) if 0.05 * 0.9 ** k * span <= tol)
+    assert stopped_full == k_expect

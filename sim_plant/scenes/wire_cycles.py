@@ -6,8 +6,16 @@ period whatever the wire is doing (a driver with a clock); with ``period_s = 0``
 it starts the moment the deactivation ends, T1 <= M_f* (back to back: the fastest
 the actuator can cycle, so that cycle's length is the shortest sustainable period).
 
-Periodic steady state: the thermal field at the start of a cycle is the state of a
-Poincare map; cycling stops when that state moves by at most ``tol_C`` from one cycle
+Periodic steady state: the plant's state at the start of a cycle is the state of a
+Poincare map: the thermal field and the wire's SMA state (detwinned and twinned
+martensite fractions and strain; see ``cycle_state``).  The SMA model is hysteretic, so
+the fractions are not a function of the temperatures, and their coupling back into the
+temperatures (latent heat, resistivity) is weak: a temperature field that has settled
+to ``tol_C`` can sit on a transformation that still creeps from cycle to cycle.  A
+fraction counts in degC as the temperature span of the austenite transformation it
+would take (A_f - A_s per unit fraction), strain as that fraction of the recoverable
+strain eps_L, so one tolerance covers both.  Cycling stops when that state moves by at
+most ``tol_C`` from one cycle
 to the next *and* the distance still to go, extrapolated from the last two changes as
 a geometric series (``d rho / (1 - rho)``, rho = ratio of successive changes), is at
 most ``tol_C`` too.  The second test matters for thick sheaths, whose slow mode
@@ -22,9 +30,12 @@ fixed point to converge to.
 Sustainable (``sustainable``): a period can be held when, at the periodic steady
 state, every cycle finishes activation, the t_H hold and the deactivation
 (T1 <= M_f*, the wire fully martensitic, its stroke complete) within the period.
-Back to back this holds by construction; ``min_period_s`` (activation + hold +
+Back to back it holds whenever the wire cools to M_f* at all: a cycle that does not
+within ``cycle_t_max`` (an ambient above M_f*, or a sheath that cannot shed the heat)
+ends the run at once with ``sustainable`` false: no period is sustainable if the
+fastest one is not.  ``min_period_s`` (activation + hold +
 deactivation time of the steady cycle) says how much of a fixed period is used.
-``null`` when the cycling did not reach a steady state within its limits.
+Otherwise ``null`` when the cycling did not reach a steady state within its limits.
 """
 from __future__ import annotations
 
@@ -36,7 +47,7 @@ from ..actuator import Actuator
 from ..physics import plant_kernels as K
 from ..physics.holding import holding_action
 from ..physics.jit import kernel
-from ..physics.layout import N_S, S_EPS, S_XI_S, S_XI_T
+from ..physics.layout import N_S, P_A_F, P_A_S, P_EPS_L, S_EPS, S_XI_S, S_XI_T
 from ..physics.sma import A_f_star, M_f_star, M_s_star
 from ..plant import WirePlant
 from .model_choice import choose_model
@@ -246,6 +257,18 @@ class SteadyStateDetector:
         return d <= self.tol and self.to_go <= self.tol
 
 
+def cycle_state(plant: WirePlant) -> np.ndarray:
+    """The state the steady-state detector compares from cycle to cycle, in degC: the
+    temperature field, then the martensite fractions and the strain in the degC of the
+    transformation they stand for (see the module docstring)."""
+    p, s = plant.p, plant.s
+    span = p[P_A_F] - p[P_A_S]                 # degC per unit of transformed fraction
+    sma = [s[S_XI_S] * span, s[S_XI_T] * span]
+    if p[P_EPS_L] > 0.0:
+        sma.append(s[S_EPS] / p[P_EPS_L] * span)
+    return np.concatenate([plant.T, sma])
+
+
 def _nan_none(x: float):
     return float(x) if math.isfinite(x) else None
 
@@ -310,10 +333,11 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
     rec_rows = (n_period or n_max) // record_every + 2 if record_every > 0 else 1
     rec = np.zeros((rec_rows, 6))
     det = SteadyStateDetector(tol_C)
-    det.update(plant.T)
+    det.update(cycle_state(plant))
     rows, records = [], []
     t_sim = 0.0
     converged = False
+    stalled = False                     # back to back, a cycle that never cooled to M_f*
     while len(rows) < max_cycles and t_sim < t_max:
         T1s, T2s = plant.T1, plant.T2
         cycle_kernel(V_ACT, float(hold_s), n_period, n_max, K_TC, T_AH, V_ACT, plant.dt, plant.model_code,
@@ -327,8 +351,9 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
         t_sim += row["period_s"]
         rows.append(row)
         if not row["completed"] and period_s == 0.0:
-            break                       # back to back: the wire did not cool to M_f* within cycle_t_max
-        if det.update(plant.T):
+            stalled = True              # the wire did not cool to M_f* within cycle_t_max
+            break
+        if det.update(cycle_state(plant)):
             converged = True
             break
     steady = rows[-1]
@@ -337,7 +362,7 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
         "cycles_to_steady": len(rows) if converged else None,
         "cycles_run": len(rows),
         "converged": converged,
-        "sustainable": (bool(steady["completed"]) if converged else None),
+        "sustainable": False if stalled else (bool(steady["completed"]) if converged else None),
         "min_period_s": (steady["activation_time_s"] + hold_s + steady["deactivation_time_s"]
                          if steady["completed"] and steady["activation_time_s"] is not None else None),
         "period_mode": "back-to-back" if period_s == 0.0 else "fixed",
