@@ -43,12 +43,51 @@ def test_one_colour_range_per_quantity_and_the_contour_where_it_bears(tmp_path):
     assert len(jobs) == 43 + 15
 
 
-def test_log_colour_bars_label_several_values():
-    for lo, hi in ((8.1, 1076.0), (1.06, 341.0), (0.064, 96.8), (2.0, 612.0)):
-        ticks = FG._log_ticks(lo, hi)
-        assert len(ticks) >= 2 * math.log10(hi / lo)      # two or more labelled values a decade
-        assert ticks[0] >= lo and ticks[-1] <= hi
-        assert all(b / a > 1.2 for a, b in itertools.pairwise(ticks))   # no two labels on top of each other
+def test_log_colour_bars_label_several_values(tmp_path):
+    """Every log colour range of the published maps, on a one-panel map (the bar is the same)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ranges, jobs = _jobs(tmp_path)
+    logs = {(lo, hi) for lo, hi in ranges.values() if lo > 0 and hi / lo > 20}
+    assert len(logs) >= 3
+    j0 = jobs[0]
+    for lo, hi in sorted(logs):
+        job = {**j0, "Z": j0["Z"][:1, :1], "rows_v": j0["rows_v"][:1], "cols_v": j0["cols_v"][:1], "hot": None,
+               "plateau": False, "lo": lo, "hi": hi, "dpi": 30}
+        fig = FG.figure(job)
+        try:
+            fig.canvas.draw()
+            cax = fig.axes[-1]
+            ticks = [t for t, lab in zip(cax.get_yticks(), cax.get_yticklabels())
+                     if lo * (1 - 1e-9) <= t <= hi * (1 + 1e-9) and lab.get_text()]
+        finally:
+            plt.close(fig)
+        assert len(ticks) >= 2 * math.log10(hi / lo), (lo, hi, ticks)     # two or more labelled values a decade
+        assert all(b / a > 1.2 for a, b in itertools.pairwise(ticks))     # no two labels on top of each other
+
+
+def _hot(T2_of):
+    """A one-panel hot field over 3 R_c (log) x 3 k_m from T2_of(rc, k)."""
+    xs, ys = np.array([0.2, 0.6, 1.4]), np.array([1e-4, 1e-3, 1e-2])
+    return np.array([[[[T2_of(y, x) for x in xs] for y in ys]]]), xs, ys
+
+
+def test_the_overheating_note_reads_its_side_from_the_data():
+    mf = 56.4
+    hot, xs, ys = _hot(lambda rc, k: 50 + 3 * k - 2 * math.log10(rc))        # hottest at low R_c, high k_m
+    assert FG._hot_side(hot, xs, ys, mf) == "overheating on its low-R_c, high-k_m side"
+    hot, xs, ys = _hot(lambda rc, k: 50 - 3 * k + 2 * math.log10(rc) + 12)   # the other corner
+    assert FG._hot_side(hot, xs, ys, mf) == "overheating on its high-R_c, low-k_m side"
+    hot, xs, ys = _hot(lambda rc, k: 50 + 10 * k)                              # k_m only
+    assert FG._hot_side(hot, xs, ys, mf) == "overheating on its high-k_m side"
+    hot, xs, ys = _hot(lambda rc, k: 40.0)
+    assert FG._hot_side(hot, xs, ys, mf) == "no design on this map reaches it"
+    hot, xs, ys = _hot(lambda rc, k: 60.0)
+    assert FG._hot_side(hot, xs, ys, mf) == "every design on this map reaches it"
+    hot[0, 0, 0, 0] = np.nan                # a cell without a value counts for neither side
+    assert FG._hot_side(hot, xs, ys, mf) == "every design on this map reaches it"
 
 
 def test_a_map_draws_with_its_band_labels(tmp_path):

@@ -52,7 +52,7 @@ def _rows(path) -> list[dict]:
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     code = "import sys; from orca_ctrl.cli import main; sys.argv[0] = 'orca-ctrl'; main()"
-    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([sys.executable, "-c", code, *args], check=False, capture_output=True, text=True, timeout=timeout)
 
 
 def _isolated_app() -> typer.Typer:

@@ -263,3 +263,83 @@ def test_detector_state_carries_the_transformation_not_only_the_temperatures():
     # the fraction's remaining drift 0.05 * 0.9^k, in degC of transformation, is below tol only late on
     k_expect = next(k for k in range(1, 200) if 0.05 * 0.9 ** k * span <= tol)
     assert stopped_full == k_expect
+
+
+# -- limits at their edges: at the limit accepted, one ulp (or one count) beyond refused -----
+
+EDGE_FAST = {"dt": 0.01, "n_sheath": 4, "max_cycles": 1, "t_max": 1.0, "per_cycle": False}
+_A2 = Actuator(thickness_mm=2.0)
+BELOW, ABOVE = -math.inf, math.inf
+# field, limit, direction outside, the other settings of the call
+EDGES = [
+    ("period_s", 0.1, BELOW, {"hold_s": 0.0}),
+    ("period_s", 3600.0, ABOVE, {"hold_s": 0.0}),
+    ("hold_s", 0.0, BELOW, {"period_s": 20.0}),
+    ("hold_s", 600.0, ABOVE, {"period_s": 0.0}),
+    ("t0", -20.0, BELOW, {"hold_s": 0.0, "period_s": 20.0}),
+    ("t0", 80.0, ABOVE, {"hold_s": 0.0, "period_s": 20.0}),
+    ("tol_C", 10.0, ABOVE, {"hold_s": 0.0, "period_s": 20.0}),
+]
+
+
+@pytest.mark.parametrize("field, limit, out, other", EDGES)
+def test_limits_at_just_inside_and_just_outside(field, limit, out, other):
+    inside = np.nextafter(limit, -out)
+    for v in (limit, inside):
+        r = wire_cycles(_A2, **{**other, field: float(v)}, **EDGE_FAST)
+        assert r["cycles_run"] == 1
+    with pytest.raises(ValueError, match=rf"^{field}: .*\[|^{field}: .*\]"):
+        wire_cycles(_A2, **{**other, field: float(np.nextafter(limit, out))}, **EDGE_FAST)
+
+
+def test_open_and_counted_limits():
+    # tol_C is open at 0: the smallest positive value is a tolerance, 0 is not
+    assert wire_cycles(_A2, 0.0, 20.0, tol_C=float(np.nextafter(0.0, 1.0)), **EDGE_FAST)["cycles_run"] == 1
+    with pytest.raises(ValueError, match=r"^tol_C: must be in \(0, 10\] degC"):
+        wire_cycles(_A2, 0.0, 20.0, tol_C=0.0, **EDGE_FAST)
+    # a fixed period just above 0 is neither back to back nor a period of at least 0.1 s
+    with pytest.raises(ValueError, match=r"^period_s: .*\[0\.1, 3600\]"):
+        wire_cycles(_A2, 0.0, float(np.nextafter(0.0, 1.0)), **EDGE_FAST)
+    fast = {k: v for k, v in EDGE_FAST.items() if k != "max_cycles"}
+    for n in (1, 2, 99_999, 100_000):
+        assert wire_cycles(_A2, 0.0, 20.0, max_cycles=n, **fast)["cycles_run"] == 1     # t_max ends it
+    for n in (0, 100_001):
+        with pytest.raises(ValueError, match=r"^max_cycles: must be in \[1, 100000\]"):
+            wire_cycles(_A2, 0.0, 20.0, max_cycles=n, **fast)
+
+
+def _cli_inproc(*args: str):
+    from typer.testing import CliRunner
+
+    from orca_ctrl.cli import app
+    return CliRunner().invoke(app, ["scene", "wire-cycles", *args])
+
+
+CLI_FAST = ("--dt", "0.01", "--n-sheath", "4", "--t-max", "1", "--steady-only", "--json")
+CLI_EDGES = [  # option, limit, direction outside, range as the message prints it, the other options
+    ("--period", 0.1, BELOW, "[0.1, 3600]", ("--hold-s", "0")),
+    ("--period", 3600.0, ABOVE, "[0.1, 3600]", ("--hold-s", "0")),
+    ("--hold-s", 0.0, BELOW, "[0, 600]", ("--period", "20")),
+    ("--hold-s", 600.0, ABOVE, "[0, 600]", ("--period", "min")),
+    ("--t0", -20.0, BELOW, "[-20, 80]", ("--period", "20", "--hold-s", "0")),
+    ("--t0", 80.0, ABOVE, "[-20, 80]", ("--period", "20", "--hold-s", "0")),
+    ("--tol-C", 10.0, ABOVE, "(0, 10]", ("--period", "20", "--hold-s", "0")),
+    ("--max-cycles", 1, BELOW, "[1, 100000]", ("--period", "20", "--hold-s", "0")),
+    ("--max-cycles", 100_000, ABOVE, "[1, 100000]", ("--period", "20", "--hold-s", "0")),
+]
+
+
+@pytest.mark.parametrize("opt, limit, out, rng, other", CLI_EDGES)
+def test_cli_limits_exit_2_naming_the_option_and_range(opt, limit, out, rng, other):
+    if isinstance(limit, int):
+        ok, bad = (limit, limit - int(math.copysign(1, out))), limit + int(math.copysign(1, out))
+    else:
+        ok, bad = (limit, float(np.nextafter(limit, -out))), float(np.nextafter(limit, out))
+    fast = CLI_FAST if opt == "--max-cycles" else ("--max-cycles", "1", *CLI_FAST)
+    for v in ok:
+        r = _cli_inproc(*other, opt, repr(v), *fast)
+        assert r.exit_code == 0, (v, r.output)
+        assert json.loads(r.stdout)["cycles_run"] == 1          # at --t-max 1 or --max-cycles 1
+    r = _cli_inproc(*other, opt, repr(bad), *fast)
+    assert r.exit_code == 2, (bad, r.output)
+    assert opt in r.stderr and rng in r.stderr and r.stdout == ""

@@ -1,8 +1,6 @@
 """Open-loop scenes on the command line: wire-pulse, wire-recovery, wire-cycle, wire-cycles."""
 from __future__ import annotations
 
-from typing import Optional
-
 import typer
 
 from .common import bad_input, emit, validation_message
@@ -48,13 +46,13 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         h: float = typer.Option(15.0, "--h", help="W/(m^2 K), convection [1, 200]"),
         thickness_mm: float = typer.Option(1.0, "--thickness-mm", help="mm, sheath thickness [0.1, 30]"),
         rc: float = typer.Option(1.5e-3, "--rc", help="K m^2/W, contact resistance [1e-6, 0.1]"),
-        k_matrix: Optional[float] = typer.Option(None, "--k-matrix", help="W/(m K), matrix conductivity [0.05, 5]"),
+        k_matrix: float | None = typer.Option(None, "--k-matrix", help="W/(m K), matrix conductivity [0.05, 5]"),
         sigma: float = typer.Option(200.0, "--sigma", help="MPa, wire stress [0, 600]"),
         t_max: float = typer.Option(600.0, "--t-max", help="s, time limit [1, 36000]"),
         compare: bool = typer.Option(False, "--compare", help="also run the other model and compare"),
         n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
         dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),
-        model: str = _MODEL, json: bool = _JSON, plot: Optional[str] = _PLOT,
+        model: str = _MODEL, json: bool = _JSON, plot: str | None = _PLOT,
     ):
         """Open-loop voltage pulse until T1 >= A_f*, then 0 V until T1 <= M_f*."""
         from sim_plant.scenes.wire_pulse import wire_pulse
@@ -79,7 +77,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
                                                "(scenes.md: 50, 100, 125, 150, 200, 300)"),
         rate: float = typer.Option(10.0, "--rate-C-per-min", help="degC/min, ramp rate [0.1, 1000]"),
         model: str = typer.Option("auto", "--model", help="auto only: T1 is imposed, no thermal model runs"),
-        json: bool = _JSON, plot: Optional[str] = _PLOT,
+        json: bool = _JSON, plot: str | None = _PLOT,
     ):
         """Isotonic strain recovery: T1 ramps 20 -> 100 -> 20 degC at constant stress.
 
@@ -112,7 +110,7 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         n_sheath: int = typer.Option(32, "--n-sheath", help="radial sheath cells [1, 512]"),
         dt: float = typer.Option(0.005, "--dt", help="s, step [1e-5, 0.1]"),
         model: str = typer.Option("radial", "--model", help="lumped | radial | auto (default radial: scenes.md runs wire-cycle on the radial model)"),
-        json: bool = _JSON, plot: Optional[str] = _PLOT,
+        json: bool = _JSON, plot: str | None = _PLOT,
     ):
         """Activation (2 V) -> holding (A_H law) -> deactivation -> reset, on the radial model."""
         from sim_plant.scenes.wire_cycle import wire_cycle
@@ -180,7 +178,8 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         except ValueError as e:
             msg = str(e)
             for field, option in (("period_s", "--period"), ("hold_s", "--hold-s"), ("t0", "--t0"),
-                                  ("t_max", "--t-max"), ("dt", "--dt")):
+                                  ("t_max", "--t-max"), ("dt", "--dt"),
+                                  ("tol_C", "--tol-C"), ("max_cycles", "--max-cycles")):
                 if msg.startswith(field + ":"):
                     msg = f"{option} ({field}):" + msg[len(field) + 1:]
             raise bad_input(msg)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -28,25 +27,32 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (1344 "
                                                           "wire-cycles runs: the energy / cycle-rate front) or a TOML grid file"),
         model: str = typer.Option("radial", "--model", help="thermal model: radial | lumped | auto"),
-        scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"),
-        workers: Optional[int] = typer.Option(None, "--workers", help="local cluster: worker processes, 1 thread each [1, 256] (default: CPU count)"),
-        n_sheath: Optional[int] = typer.Option(None, "--n-sheath", help="radial sheath cells (uniform) [1, 512], default 32"),
-        dt: Optional[float] = typer.Option(None, "--dt", help="s, step [1e-5, 0.1], default 0.02"),
-        t_max: Optional[float] = typer.Option(None, "--t-max", help="s, time limit of one run [1, 36000] "
+        scheduler: str | None = typer.Option(None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"),
+        workers: int | None = typer.Option(None, "--workers", help="local cluster: worker processes, 1 thread each [1, 256] (default: CPU count)"),
+        n_sheath: int | None = typer.Option(None, "--n-sheath", help="radial sheath cells (uniform) [1, 512], default 32"),
+        dt: float | None = typer.Option(None, "--dt", help="s, step [1e-5, 0.1], default 0.02"),
+        t_max: float | None = typer.Option(None, "--t-max", help="s, time limit of one run [1, 36000] "
                                               "(default 1800; wire-cycles: simulated time of the whole cycling "
                                               "[1, 360000], default 36000)"),
         tol_C: float = typer.Option(0.01, "--tol-C", help="degC, wire-cycles: periodic steady state tolerance (0, 10]"),
-        figures: Optional[Path] = typer.Option(None, "--figures", help="folder for the (k_m, R_c) maps and summary.md"),
-        limit: Optional[int] = typer.Option(None, "--limit", help="run only the first N points of the grid [1, 10^7]"),
-        batch_size: Optional[int] = typer.Option(None, "--batch-size", help="runs per Dask task [1, 10000] (default: ~24 tasks per worker)"),
+        figures: Path | None = typer.Option(None, "--figures", help="folder for the (k_m, R_c) maps and summary.md"),
+        limit: int | None = typer.Option(None, "--limit", help="run only the first N points of the grid [1, 10^7]"),
+        batch_size: int | None = typer.Option(None, "--batch-size", help="runs per Dask task [1, 10000] (default: ~24 tasks per worker)"),
         retry_failed: bool = typer.Option(False, "--retry-failed", help="rerun rows that recorded an error"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="progress bar on stderr"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
     ):
         """Run a design grid (wire-cycle on the radial model by default) and write one Parquet table."""
         from sim_plant.sweep import grid as G
-        from sim_plant.sweep.runner import (DEFAULT_DT, DEFAULT_N_SHEATH, DEFAULT_T_MAX, DEFAULT_T_MAX_CYCLES, Settings,
-                                            TableConflict, run_sweep)
+        from sim_plant.sweep.runner import (
+            DEFAULT_DT,
+            DEFAULT_N_SHEATH,
+            DEFAULT_T_MAX,
+            DEFAULT_T_MAX_CYCLES,
+            Settings,
+            TableConflict,
+            run_sweep,
+        )
 
         if model not in ("radial", "lumped", "auto"):
             raise bad_input(f"model: must be one of radial, lumped, auto (got {model!r})")

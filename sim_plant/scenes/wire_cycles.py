@@ -315,6 +315,8 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
                          f"[{10 * dt:g}, 3600] s at this step")
     if t0 is not None and not (-20.0 <= t0 <= 80.0):
         raise ValueError(f"t0: must be in [-20, 80] degC (got {t0})")
+    if not (0.0 < tol_C <= 10.0):
+        raise ValueError(f"tol_C: must be in (0, 10] degC (got {tol_C})")
     if not (1 <= max_cycles <= 100_000):
         raise ValueError(f"max_cycles: must be in [1, 100000] (got {max_cycles})")
     if not (1.0 <= t_max <= 360_000.0):

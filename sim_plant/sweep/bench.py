@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .grid import SCENE_GRIDS, thesis_grid
-from .runner import Settings, run_batch, run_sweep, start_cluster, WarmupPlugin
+from .runner import Settings, WarmupPlugin, run_batch, run_sweep, start_cluster
 
 REFERENCE = (32, 0.005)
 # Temperatures are compared in degC (absolute): a relative error of a temperature

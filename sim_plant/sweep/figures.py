@@ -1,11 +1,12 @@
-"""Figures and the generated design summary of a sweep table.
+"""The maps of a sweep table and their index page.
 
 The source's views: maps over (k_m, R_c) (R_c on a log axis) of each metric, one
-panel per (t_M, h) and one PNG per remaining combination (t_H, T_0), with the
-realistic contact band 1-4e-3 K m^2/W marked.  ``summary_markdown`` derives the
-design lessons (which thickness, how much conductivity helps, when a better
-interface hurts, where the sheath overheats) from the table itself: every number in
-it is computed here, none is typed in.
+panel per (t_M, h) and one PNG per remaining combination of the other axes (t_H, T_0
+for wire-cycle; t_H for wire-cycles), with the realistic contact band's edges
+labelled and their cells' values printed, the overheating contour (T2 = M_f*) on
+every map it bears on, and one colour range per quantity across all maps.
+``make_figures`` also writes the index, the summary (computed by ``summary``) and,
+for a wire-cycles table, the energy / cycle-rate front (``front``).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from .grid import REALISTIC_RC, SCENE_GRIDS
+from .png import save_paletted
 
 X, Y = "k_matrix", "rc"
 PANEL_ROWS, PANEL_COLS = "thickness_mm", "h"
@@ -252,13 +254,13 @@ def make_figures(table: str | Path, out_dir: str | Path, dpi: int = 100,
 def index_markdown(jobs_by_scene: dict[str, list[dict[str, Any]]], out: Path, intro: str = "") -> str:
     """The index page: every map, grouped by quantity, with what it shows and its facet."""
     lines = ["# Design-study maps", "",
-             "Generated with the maps by `sim_plant.sweep.figures` (regenerate: see "
+             ("Generated with the maps by `sim_plant.sweep.figures` (regenerate: see "
              "[design-study.md](../design-study.md#reproduce)). Each map is a grid of panels, rows sheath "
              "thickness t_M, columns convection h; inside a panel matrix conductivity k_m runs across and "
              "contact resistance R_c (log) up. Orange lines: the realistic contact band edges, labelled; red "
              "line: the overheating contour (sheath mean temperature T2 = M_f*) wherever it crosses the panel; "
              "the numbers in the band-edge rows are the cell values; grey: no value (never reached). One colour "
-             "range per quantity on every map.", ""]
+             "range per quantity on every map."), ""]
     if intro:
         lines += [intro, ""]
     for scene, jobs in jobs_by_scene.items():
@@ -273,21 +275,49 @@ def index_markdown(jobs_by_scene: dict[str, list[dict[str, Any]]], out: Path, in
     return "\n".join(lines) + "\n"
 
 
-def _log_ticks(lo: float, hi: float) -> list[float]:
-    """1-2-5 ticks inside [lo, hi], with the two ends, so a log colour bar has several labelled values."""
-    ticks = [m * 10.0 ** e for e in range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
-             for m in (1, 2, 5) if lo <= m * 10.0 ** e <= hi]
-    ends = [e for e in (lo, hi) if all(abs(math.log10(e / t)) > 0.1 for t in ticks)]
-    return sorted({*ticks, *ends})
+def _hot_side(hot: np.ndarray, xs: np.ndarray, ys: np.ndarray, mf_star: float) -> str:
+    """Where on this map's panels the overheating field reaches M_f*, read from its cells:
+    toward which end of R_c and of k_m the overheating cells lie, against all cells."""
+    fin = np.isfinite(hot)
+    over = fin & (hot >= mf_star)
+    if not over.any():
+        return "no design on this map reaches it"
+    if over.sum() == fin.sum():
+        return "every design on this map reaches it"
+    lr = np.broadcast_to(np.log10(ys)[:, None], hot.shape)        # cells (panel row, panel column, R_c, k_m)
+    kx = np.broadcast_to(xs[None, :], hot.shape)
+    sides = []
+    for v, name in ((lr, "R_c"), (kx, "k_m")):
+        d = v[over].mean() - v[fin].mean()
+        if abs(d) > 1e-9 * max(1.0, abs(v[fin]).max()):
+            sides.append(f"{'high' if d > 0 else 'low'}-{name}")
+    return f"overheating on its {', '.join(sides)} side" if sides else "overheating where at or above it"
+
+
+def colour_bar_locator():
+    """1-2-5 ticks on a log colour bar (every decade: several labelled values on a bar of one
+    to three decades)."""
+    from matplotlib.ticker import LogLocator
+    return LogLocator(subs=(1.0, 2.0, 5.0), numticks=100)
 
 
 def _draw(job: dict[str, Any]) -> str:
     """One PNG: a (k_m, R_c) map per (t_M, h) panel, one colour scale per quantity."""
+    import matplotlib.pyplot as plt
+    fig = figure(job)
+    fig.savefig(job["path"], dpi=job["dpi"])
+    plt.close(fig)
+    save_paletted(job["path"])
+    return job["path"]
+
+
+def figure(job: dict[str, Any]):
+    """The matplotlib figure of one map job (``_draw`` saves it); its last axes hold the colour bar."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm, Normalize
-    from matplotlib.ticker import FixedLocator, FuncFormatter
+    from matplotlib.ticker import FuncFormatter, NullLocator
 
     Z, xs, ys, metric, mf_star = job["Z"], job["xs"], job["ys"], job["metric"], job["mf_star"]
     rows_v, cols_v, lo, hi = job["rows_v"], job["cols_v"], job["lo"], job["hi"]
@@ -338,11 +368,11 @@ def _draw(job: dict[str, Any]) -> str:
             if j == 0:
                 ax.set_ylabel(LABELS[Y], fontsize=7)
             ax.tick_params(labelsize=7)
-    notes = [f"orange: the realistic contact band R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W, "
-             "its edge rows' values printed"]
+    notes = [(f"orange: the realistic contact band R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W, "
+             "its edge rows' values printed")]
     if job["hot"] is not None:
         hot_name = METRICS[job["hot_field"]][0]
-        notes.append(f"red: {hot_name} = M_f* = {mf_star:.1f} °C (overheating on its low-R_c, high-k_m side)")
+        notes.append(f"red: {hot_name} = M_f* = {mf_star:.1f} °C ({_hot_side(job['hot'], xs, ys, mf_star)})")
     if job["plateau"]:
         notes.append("purple: the highest R_c row, the insulated-wire plateau (values printed)")
     title = metric_label(metric) + (f" — {job['tag']}" if job["tag"] else "")
@@ -351,23 +381,11 @@ def _draw(job: dict[str, Any]) -> str:
     cb = fig.colorbar(mesh, cax=cax)
     cb.set_label(metric_label(metric), fontsize=8)
     if log:
-        cb.ax.yaxis.set_major_locator(FixedLocator(_log_ticks(lo, hi)))
+        cb.ax.yaxis.set_major_locator(colour_bar_locator())
         cb.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}" if v < 1000 else f"{v:.0f}"))
-        cb.ax.yaxis.set_minor_locator(FixedLocator([]))
+        cb.ax.yaxis.set_minor_locator(NullLocator())
     cb.ax.tick_params(labelsize=7)
-    fig.savefig(job["path"], dpi=job["dpi"])
-    plt.close(fig)
-    _palette(job["path"])
-    return job["path"]
-
-
-def _palette(path: str) -> None:
-    """Rewrite a PNG with a 256-colour palette: a third of the size, no visible change for maps
-    drawn from one colour map (the study publishes some sixty of them)."""
-    from PIL import Image
-    with Image.open(path) as im:
-        q = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
-    q.save(path, optimize=True)
+    return fig
 
 
 # -- the generated summary ------------------------------------------------------------

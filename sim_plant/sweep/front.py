@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .grid import REALISTIC_RC
+from .png import save_paletted
 
 RATE, ENERGY = "max_cycle_rate_per_min", "energy_per_cycle_J"
 DUTY_AXES = ("hold_s", "h", "sigma")
@@ -82,21 +83,21 @@ def _fmt(x: float, nd: int = 3) -> str:
 def front_markdown(cols: dict[str, np.ndarray]) -> str:
     """One table per duty: the whole front and the front of the realistic band."""
     out = ["# The energy / cycle-rate front (wire-cycles, back to back, periodic steady state)", "",
-           "Generated from the wire-cycles table by `sim_plant.sweep.front`. Each design (k_m, R_c, t_M) is "
+           ("Generated from the wire-cycles table by `sim_plant.sweep.front`. Each design (k_m, R_c, t_M) is "
            "cycled back to back from 25 °C until its periodic steady state; its cycle rate is 60 / the "
            "shortest sustainable period (activation + hold + deactivation of the steady cycle), its energy the "
            "electrical energy of that cycle. A design is on the front when no other cycles at least as fast "
-           "for at most the same energy.", ""]
+           "for at most the same energy."), ""]
     for duty in duties(cols):
         idx = select(cols, duty)
-        out += [f"## t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K), σ = {duty['sigma']:g} MPa "
-                f"({len(idx)} designs)", ""]
+        out += [(f"## t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K), σ = {duty['sigma']:g} MPa "
+                f"({len(idx)} designs)"), ""]
         for title, band in (("all designs", False),
                             (f"realistic contact band only (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W)", True)):
             rows = front_rows(cols, duty, band)
             out += [f"Front of {title}: {len(rows)} designs.", "",
-                    "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | period [s] | "
-                    "energy per cycle [J] | max sheath mean T2 [°C] | first cycle from 25 °C [J] |",
+                    ("| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | period [s] | "
+                    "energy per cycle [J] | max sheath mean T2 [°C] | first cycle from 25 °C [J] |"),
                     "|---|---|---|---|---|---|---|---|"]
             for r in rows:
                 out.append(f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_fmt(r[RATE])} | "
@@ -161,6 +162,5 @@ def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) ->
     fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.16, wspace=0.2, hspace=0.3)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
-    from .figures import _palette
-    _palette(str(path))
+    save_paletted(str(path))
     return str(path)

@@ -50,7 +50,7 @@ class Axis:
         self.lo_open = lo_open
 
     @classmethod
-    def of_actuator(cls, name: str, field: str, unit: str) -> "Axis":
+    def of_actuator(cls, name: str, field: str, unit: str) -> Axis:
         lo, hi = _actuator_range(field)
         return cls(name, unit, lo, hi, field)
 

@@ -62,14 +62,15 @@ def _g(x, nd: int = 3) -> str:
 
 def reference_markdown(ref: dict[str, Any]) -> str:
     a, s = ref["actuator"], ref["settings"]
-    out = [f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
+    out = [(f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
            f"σ = {a['sigma']:g} MPa), radial model, {s['n_sheath']} sheath cells, {s['dt']:g} s step, cycled from "
-           f"{a['T_amb']:g} °C until the thermal field at the start of a cycle moves by at most {s['tol_C']:g} °C a "
+           f"{a['T_amb']:g} °C until the state at the start of a cycle (temperatures, and the martensite fractions "
+           f"and strain counted in degC of transformation) moves by at most {s['tol_C']:g} °C a "
            "cycle (and the extrapolated distance still to go is as small). \"first → steady\": the first cycle and "
-           "the steady one.", "",
-           "| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
+           "the steady one."), "",
+           ("| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
            "cycle rate [1/min] | energy per cycle, first → steady [J] | deactivation time, first → steady [s] | "
-           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |",
+           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |"),
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in ref["rows"]:
         f, st = r["first"], r["steady"]
@@ -84,8 +85,8 @@ def reference_markdown(ref: dict[str, Any]) -> str:
                    f"{_g(100 * f['stroke'])} → {_g(100 * st['stroke'])} |")
     if ref.get("mesh_check"):
         out += ["", "The same back-to-back cycling (t_H = 0) on finer sheath meshes and a finer step:", "",
-                "| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
-                "T2 at cycle start [°C] | cycles to steady |", "|---|---|---|---|---|---|---|"]
+                ("| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
+                "T2 at cycle start [°C] | cycles to steady |"), "|---|---|---|---|---|---|---|"]
         for r in ref["mesh_check"]:
             st = r["steady"]
             out.append(f"| {r['thickness_mm']:g} | {r['n_sheath']} | {r['dt']:g} | {_g(r['min_period_s'], 4)} | "
@@ -101,8 +102,8 @@ FEATURED = [  # (file, caption) of the maps shown on the design-study page; ever
     ("deactivation_time_s__hold_s_0__t0_56.png", "deactivation time, t_H = 0 s, T_0 = 56 °C"),
     ("T2_after_holding_C__hold_s_10__t0_25.png", "sheath mean temperature after the hold, t_H = 10 s, T_0 = 25 °C"),
     ("reset_time_s__hold_s_0__t0_25.png", "reset time, t_H = 0 s, T_0 = 25 °C"),
-    ("cycles__min_period_s__hold_s_6.png", "shortest sustainable period at the periodic steady state, "
-                                          "t_H = 6 s, back to back"),
+    ("cycles__min_period_s__hold_s_6.png", ("shortest sustainable period at the periodic steady state, "
+                                          "t_H = 6 s, back to back")),
 ]
 
 
@@ -117,8 +118,8 @@ def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str) -> dic
         lines = [f"![energy per cycle against cycle rate]({rel}/front.png)", ""]
         for duty in F.duties(cycles):
             rows = F.front_rows(cycles, duty, band_only=True)
-            lines += [f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
-                      f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):", "",
+            lines += [(f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
+                      f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):"), "",
                       "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | energy per cycle [J] |",
                       "|---|---|---|---|---|"]
             lines += [f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_g(r[F.RATE])} | {_g(r[F.ENERGY])} |"
@@ -127,8 +128,8 @@ def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str) -> dic
         out["front"] = "\n".join(lines).rstrip()
     fs = findings(thesis, cycles)
     out["findings"] = "\n\n".join(
-        ["Medians in the realistic contact band by sheath thickness; each column names the start temperature "
-         "it comes from:", thickness_table(thesis)] + [f.markdown() for f in fs]
+        [("Medians in the realistic contact band by sheath thickness; each column names the start temperature "
+         "it comes from:"), thickness_table(thesis)] + [f.markdown() for f in fs]
         + ["Maps (every one is on the [index page](" + rel + "/index.md)):"]
         + [f"![{cap}]({rel}/{name})" for name, cap in FEATURED])
     return out

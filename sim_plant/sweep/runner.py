@@ -20,9 +20,10 @@ import os
 import shutil
 import time
 import uuid
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -100,7 +101,7 @@ def run_batch(points: list[dict[str, Any]], s: Settings) -> list[dict[str, Any]]
         try:
             r = run_point(params, s)
             err = None
-        except Exception as e:          # a failed run is a row with its error, never a lost row
+        except Exception as e:  # noqa: BLE001 -- a failed run is a row with its error, never a lost row
             r = {m: None for m in metrics} | {"model": None, "finished": False}
             err = f"{type(e).__name__}: {e}"
         rows.append(_row(pt, r, s, err, time.perf_counter() - t))
@@ -364,7 +365,7 @@ def _execute(client, todo, settings, sch, pdir, bs, progress, on_batch, as_compl
             batch = futures.pop(f)
             try:
                 rows = f.result()
-            except Exception as e:      # the worker died with the batch: rows with the error
+            except Exception as e:  # noqa: BLE001 -- the worker died with the batch: rows with the error
                 err = f"batch lost: {type(e).__name__}: {e}"
                 rows = [_row(pt, {m: None for m in SCENE_GRIDS[settings.scene].metrics}
                              | {"model": None, "finished": False}, settings, err, math.nan)
@@ -388,8 +389,15 @@ class _Bar:
 
     def __init__(self, total: int):
         from rich.console import Console
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn,
-                                   TextColumn, TimeElapsedColumn, TimeRemainingColumn)
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            ProgressColumn,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
         from rich.text import Text
 
         class Rate(ProgressColumn):

@@ -75,17 +75,30 @@ def _rng(a) -> tuple[float, float]:
     return (float(a.min()), float(a.max())) if a.size else (math.nan, math.nan)
 
 
+SAME_REL = 0.01        # two figures within 1 % of the larger are the same to the summary
+
+
+def _same(a: float, b: float) -> bool:
+    return abs(a - b) <= SAME_REL * max(abs(a), abs(b))
+
+
 def _more(a: float, b: float, more: str, less: str, same: str = "changes nothing") -> str:
-    """The word for a against b (1 % either way is no change)."""
-    if not (math.isfinite(a) and math.isfinite(b)) or abs(a - b) <= 0.01 * max(abs(a), abs(b)):
+    """The word for a against b (within SAME_REL either way is no change)."""
+    if not (math.isfinite(a) and math.isfinite(b)) or _same(a, b):
         return same
     return more if a > b else less
 
 
 def ranking(values: dict[float, float], unit: str, label: str = "mm") -> tuple[list[float], str]:
-    """Keys ordered by value (smallest first) and the ranking as text."""
+    """Keys ordered by value (smallest first) and the ranking as text: "<" between
+    neighbours that differ, "≈" between neighbours the summary counts as the same."""
     keys = sorted((k for k in values if math.isfinite(values[k])), key=lambda k: values[k])
-    return keys, " < ".join(f"{k:g} {label} ({g(values[k])} {unit})" for k in keys)
+    text = ""
+    for i, k in enumerate(keys):
+        if i:
+            text += " ≈ " if _same(values[keys[i - 1]], values[k]) else " < "
+        text += f"{k:g} {label} ({g(values[k])} {unit})"
+    return keys, text
 
 
 class Tables:
@@ -287,6 +300,25 @@ def _overheating(T: Tables) -> Finding:
     band_hot = int((hot & T.band).sum())
     warm_hot = T.warm & (T2h >= T.Mf_star)
     warm_band_hot = int((warm_hot & T.band).sum())
+    if not hot.any():
+        where = "No run from 25 °C overheats"
+    elif band_hot:
+        where = "The region reaches into the band"
+    elif rc_hot.max() < REALISTIC_RC[0]:
+        where = "The region lies below the band"
+    elif rc_hot.min() > REALISTIC_RC[1]:
+        where = "The region lies above the band"
+    else:
+        where = "The region lies on both sides of the band"
+    if closer == "either":
+        edges = (f"neither edge comes closest at every thickness, the highest T2 after holding being, at the low "
+                 f"(R_c {REALISTIC_RC[0]:g}) / high (R_c {REALISTIC_RC[1]:g}) edge, "
+                 + ", ".join(f"{g(v[0])} / {g(v[1])} °C at {t:g} mm" for t, v in edge.items()))
+    else:
+        i = 0 if closer == "low" else 1
+        edges = (f"the band's {closer} edge (R_c {REALISTIC_RC[i]:g}) comes closest, its highest T2 after holding "
+                 "being " + ", ".join(f"{g(v[i])} °C at {t:g} mm" for t, v in edge.items())
+                 + " (the other edge: " + ", ".join(g(v[1 - i]) + " °C" for v in edge.values()) + ")")
     text = (f"A run overheats when the sheath mean T2 ends the hold at or above M_f* = {T.Mf_star:.1f} °C: the wire "
             "cannot finish its martensitic transformation until the sheath has cooled. From 25 °C, "
             f"{int(hot.sum())} of {n_cold} runs do ({100 * hot.sum() / max(n_cold, 1):.1f} %), "
@@ -294,12 +326,7 @@ def _overheating(T: Tables) -> Finding:
             + (f", all at R_c <= {rc_hot.max():g} K m²/W and k_m >= {c['k_matrix'][hot].min():g} W/(m K)"
                if hot.any() else "")
             + f"; the highest T2 after holding is {g(_max(T2h[T.cold]))} °C. "
-            f"The region lies {'below' if hot.any() and rc_hot.max() < REALISTIC_RC[0] else 'partly inside'} the band: "
-            f"the band's {closer} edge (R_c {REALISTIC_RC[0 if closer == 'low' else 1]:g}) "
-            "comes closest, its highest T2 after holding being "
-            + ", ".join(f"{g(v[0] if closer != 'high' else v[1])} °C at {t:g} mm" for t, v in edge.items())
-            + " (the other edge: " + ", ".join(g(v[1] if closer != "high" else v[0]) + " °C" for v in edge.values())
-            + "); "
+            f"{where}: {edges}; "
             + f"{band_hot} runs in the band overheat from 25 °C. From a 56 °C start, {T.Mf_star - T_WARM:.2f} °C below "
             "M_f*, the hold "
             f"pushes {int(warm_hot.sum())} runs over it, {warm_band_hot} of them in the band.")
@@ -396,8 +423,8 @@ def _steady_cycling(T: Tables) -> list[Finding]:
                         + ")")
             out.append(Finding(
                 f"Repeated cycling at the periodic steady state (t_H = {hold:g} s, h = {h:g} W/(m² K))",
-                f"Cycled back to back until the periodic steady state (the thermal field at the start of a cycle "
-                f"changing by at most the sweep's tolerance, --tol-C, from one cycle to the next; median {', '.join(f'{g(ncyc[t])} cycles at {t:g} mm' for t in T.tms)}), "
+                f"Cycled back to back until the periodic steady state (the state at the start of a cycle, temperatures "
+                f"and the wire's transformation, changing by at most the sweep's tolerance, --tol-C, from one cycle to the next; median {', '.join(f'{g(ncyc[t])} cycles at {t:g} mm' for t in T.tms)}), "
                 f"the shortest sustainable period in the realistic band ranks {text}, and the energy per cycle "
                 f"{e_text}" + hot_text + ".",
                 SOURCE_CYCLING, "agrees" if agrees else "disagrees", why,
@@ -478,10 +505,10 @@ def summary_markdown(cyc: dict[str, np.ndarray], cycles: dict[str, np.ndarray] |
     failed = int(sum(e is not None for e in cyc["error"]))
     out = [f"# Design summary (wire-cycle, {n} runs, {failed} failed"
            + (f"; wire-cycles, {len(cycles['run_id'])} runs" if cycles is not None else "") + ")", "",
-           "Generated from the results tables by `sim_plant.sweep.summary`: every figure and ranking below is "
-           "computed from the tables, and so is each verdict against the source's conclusion.", "",
-           f"Medians in the realistic contact band (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W) over k_m, h "
-           "and t_H, by sheath thickness; each column names the start temperature it comes from:", "",
+           ("Generated from the results tables by `sim_plant.sweep.summary`: every figure and ranking below is "
+           "computed from the tables, and so is each verdict against the source's conclusion."), "",
+           (f"Medians in the realistic contact band (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W) over k_m, h "
+           "and t_H, by sheath thickness; each column names the start temperature it comes from:"), "",
            thickness_table(cyc), ""]
     for f in findings(cyc, cycles):
         out += [f.markdown(), ""]
