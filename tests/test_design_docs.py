@@ -18,6 +18,7 @@ from sim_plant.scenes.wire_cycles import wire_cycles
 from sim_plant.sweep import grid as G
 from sim_plant.sweep import report as R
 from sim_plant.sweep import summary as S
+from sim_plant.sweep.bench_report import load_bench
 from sim_plant.sweep.figures import index_markdown, load, map_jobs
 from sim_plant.sweep.runner import (
     DEFAULT_DT,
@@ -43,7 +44,11 @@ def test_published_text_regenerates_from_the_tables(tables):
     assert (DOCS / "summary.md").read_text() == S.summary_markdown(thesis, cycles)
     ref = json.loads(REF.read_text())
     page = PAGE.read_text()
-    assert R.fill_page(page, R.blocks(thesis, cycles, ref, "design-study")) == page
+    bench = load_bench(DOCS)
+    assert set(bench) == {"accuracy", "grid"}       # the benchmark tables are generated too
+    new = R.blocks(thesis, cycles, ref, "design-study", bench)
+    assert {"mesh-step", "bench-grid"} <= set(new)
+    assert R.fill_page(page, new) == page
     jobs = {"wire-cycle": map_jobs(thesis, DOCS, {}), "wire-cycles": map_jobs(cycles, DOCS, {}, prefix="cycles__")}
     index = (DOCS / "index.md").read_text()
     assert index == index_markdown(jobs, DOCS, intro=(

@@ -55,7 +55,7 @@ def bench_grid(workers_list=(2, 1), out_dir: str | Path | None = None, n_sheath:
         if r["workers"] not in by or r["wall_s"] < by[r["workers"]]["wall_s"]:
             by[r["workers"]] = r
     scaling = (by[1]["wall_s"] / by[2]["wall_s"]) if 1 in by and 2 in by else None
-    return {"n_sheath": s.n_sheath, "dt_s": s.dt, "runs": len(pts), "cpus": os.cpu_count(), "rows": rows,
+    return {"n_sheath": s.n_sheath, "dt_s": s.dt, "runs": len(pts), "cpus": os.cpu_count(), "repeat": repeat, "rows": rows,
             "best": {w: {k: r[k] for k in ("wall_s", "runs_per_s", "cluster_start_s", "compile_s", "worker_cpu_s")}
                      for w, r in by.items()},
             "speedup_2_over_1": scaling,
@@ -100,7 +100,7 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
         entry["speedup_vs_reference"] = cpu[REFERENCE] / cpu[(ns, dt)]
         entry["wall_speedup_vs_reference"] = ref_cost / (entry["cost_ms_per_run"] / 1e3)
         for m in metrics:
-            errs, mismatch = [], 0
+            errs, worst, mismatch = [], (-1.0, None), 0
             for rid, rr in ref.items():
                 a, b = rows[rid][m], rr[m]
                 if (a is None) != (b is None):
@@ -108,20 +108,30 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
                     continue
                 if a is None:
                     continue
-                if m in _ABS_METRICS:
-                    errs.append(abs(a - b))
-                elif b != 0:
-                    errs.append(abs(a - b) / abs(b))
-                elif a != 0:
-                    errs.append(math.inf)
+                e = metric_error(m, a, b)
+                if e is not None:
+                    errs.append(e)
+                    worst = max(worst, (e, rid), key=lambda w: w[0])
             key = m + ("_abs_C" if m in _ABS_METRICS else "_rel")
-            entry[key] = _stats(errs) | {"null_mismatch": mismatch}
+            # the point of the largest error, so a test can recompute it from the point alone
+            entry[key] = _stats(errs) | {"null_mismatch": mismatch,
+                                         "worst_point": pts[int(worst[1])] if worst[1] is not None else None}
             if m == "holding_energy_J":   # tiny holds (high R_c) make large relative errors
                 entry[m + "_abs_J"] = _stats([abs(rows[rid][m] - rr[m]) for rid, rr in ref.items()
                                               if rr[m] is not None and rows[rid][m] is not None])
         table.append(entry)
     return {"points": n_points, "seed": seed, "reference": {"n_sheath": REFERENCE[0], "dt_s": REFERENCE[1]},
             "rows": table}
+
+
+def metric_error(metric: str, a: float, b: float) -> float | None:
+    """The error of ``a`` against the reference ``b``: absolute in degC for temperatures,
+    relative otherwise (None where both are 0)."""
+    if metric in _ABS_METRICS:
+        return abs(a - b)
+    if b != 0:
+        return abs(a - b) / abs(b)
+    return math.inf if a != 0 else None
 
 
 def _stats(errs: list[float]) -> dict[str, float | None]:
@@ -141,7 +151,9 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--dt", type=float, default=None)
     g.add_argument("--limit", type=int, default=None)
     g.add_argument("--repeat", type=int, default=1)
+    g.add_argument("--json-out", default=None, help="also write the JSON to this file (the docs' copy)")
     a = sub.add_parser("accuracy")
+    a.add_argument("--json-out", default=None, help="also write the JSON to this file (the docs' copy)")
     a.add_argument("--points", type=int, default=150)
     a.add_argument("--seed", type=int, default=0)
     a.add_argument("--workers", type=int, default=2)
@@ -152,7 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         r = accuracy(args.points, seed=args.seed, workers=args.workers)
     r["bench_total_s"] = time.perf_counter() - t
-    sys.stdout.write(json.dumps(r, indent=1) + "\n")
+    text = json.dumps(r, indent=1) + "\n"
+    if args.json_out:
+        Path(args.json_out).write_text(text)
+    sys.stdout.write(text)
     return 0
 
 

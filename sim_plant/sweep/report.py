@@ -7,7 +7,8 @@
 ``reference`` cycles the reference actuator at 2, 4 and 15 mm to its periodic steady
 state (the reference mesh and step).  ``docs`` draws every map of both tables with one
 colour range per quantity, the front figure and table, the summary, the index page, and
-rewrites the generated blocks of the design-study page (between ``<!-- BEGIN name -->``
+rewrites the generated blocks of the design-study page (with the benchmark tables from the
+JSONs ``python -m sim_plant.sweep.bench ... --json-out`` wrote into the figures folder) (between ``<!-- BEGIN name -->``
 and ``<!-- END name -->``); the text outside them is left as written.
 """
 from __future__ import annotations
@@ -107,11 +108,22 @@ FEATURED = [  # (file, caption) of the maps shown on the design-study page; ever
 ]
 
 
-def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str) -> dict[str, str]:
-    """The generated blocks of the design-study page (``rel``: the figures folder, relative to the page)."""
+def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str,
+           bench: dict | None = None) -> dict[str, str]:
+    """The generated blocks of the design-study page (``rel``: the figures folder, relative to the page;
+    ``bench``: the benchmark JSONs, ``bench_report.load_bench``)."""
     from . import front as F
+    from .bench_report import grid_markdown, mesh_step_markdown
+    from .grid import thesis_grid
+    from .runner import DEFAULT_DT, DEFAULT_N_SHEATH
     from .summary import findings, thickness_table
     out = {}
+    bench = bench or {}
+    if "accuracy" in bench:
+        out["mesh-step"] = mesh_step_markdown(bench["accuracy"], (DEFAULT_N_SHEATH, DEFAULT_DT),
+                                              len(thesis_grid().points()))
+    if "grid" in bench:
+        out["bench-grid"] = grid_markdown(bench["grid"])
     if ref is not None:
         out["reference-cycling"] = reference_markdown(ref)
     if cycles is not None:
@@ -189,7 +201,8 @@ def make_docs(thesis_path: str | Path, cycles_path: str | Path | None, out_dir: 
     if page:
         p = Path(page)
         rel = Path(out).resolve().relative_to(p.resolve().parent).as_posix()
-        p.write_text(fill_page(p.read_text(), blocks(thesis, cycles, ref, rel)))
+        from .bench_report import load_bench
+        p.write_text(fill_page(p.read_text(), blocks(thesis, cycles, ref, rel, load_bench(out))))
         res["page"] = str(p)
     return res
 
