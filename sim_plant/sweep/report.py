@@ -7,7 +7,8 @@
 ``reference`` cycles the reference actuator at 2, 4 and 15 mm to its periodic steady
 state (the reference mesh and step).  ``docs`` draws every map of both tables with one
 colour range per quantity, the front figure and table, the summary, the index page, and
-rewrites the generated blocks of the design-study page (between ``<!-- BEGIN name -->``
+rewrites the generated blocks of the design-study page (with the benchmark tables from the
+JSONs ``python -m sim_plant.sweep.bench ... --json-out`` wrote into the figures folder) (between ``<!-- BEGIN name -->``
 and ``<!-- END name -->``); the text outside them is left as written.
 """
 from __future__ import annotations
@@ -62,14 +63,15 @@ def _g(x, nd: int = 3) -> str:
 
 def reference_markdown(ref: dict[str, Any]) -> str:
     a, s = ref["actuator"], ref["settings"]
-    out = [f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
+    out = [(f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
            f"σ = {a['sigma']:g} MPa), radial model, {s['n_sheath']} sheath cells, {s['dt']:g} s step, cycled from "
-           f"{a['T_amb']:g} °C until the thermal field at the start of a cycle moves by at most {s['tol_C']:g} °C a "
+           f"{a['T_amb']:g} °C until the state at the start of a cycle (temperatures, and the martensite fractions "
+           f"and strain counted in degC of transformation) moves by at most {s['tol_C']:g} °C a "
            "cycle (and the extrapolated distance still to go is as small). \"first → steady\": the first cycle and "
-           "the steady one.", "",
-           "| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
+           "the steady one."), "",
+           ("| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
            "cycle rate [1/min] | energy per cycle, first → steady [J] | deactivation time, first → steady [s] | "
-           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |",
+           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |"),
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in ref["rows"]:
         f, st = r["first"], r["steady"]
@@ -84,8 +86,8 @@ def reference_markdown(ref: dict[str, Any]) -> str:
                    f"{_g(100 * f['stroke'])} → {_g(100 * st['stroke'])} |")
     if ref.get("mesh_check"):
         out += ["", "The same back-to-back cycling (t_H = 0) on finer sheath meshes and a finer step:", "",
-                "| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
-                "T2 at cycle start [°C] | cycles to steady |", "|---|---|---|---|---|---|---|"]
+                ("| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
+                "T2 at cycle start [°C] | cycles to steady |"), "|---|---|---|---|---|---|---|"]
         for r in ref["mesh_check"]:
             st = r["steady"]
             out.append(f"| {r['thickness_mm']:g} | {r['n_sheath']} | {r['dt']:g} | {_g(r['min_period_s'], 4)} | "
@@ -101,24 +103,35 @@ FEATURED = [  # (file, caption) of the maps shown on the design-study page; ever
     ("deactivation_time_s__hold_s_0__t0_56.png", "deactivation time, t_H = 0 s, T_0 = 56 °C"),
     ("T2_after_holding_C__hold_s_10__t0_25.png", "sheath mean temperature after the hold, t_H = 10 s, T_0 = 25 °C"),
     ("reset_time_s__hold_s_0__t0_25.png", "reset time, t_H = 0 s, T_0 = 25 °C"),
-    ("cycles__min_period_s__hold_s_6.png", "shortest sustainable period at the periodic steady state, "
-                                          "t_H = 6 s, back to back"),
+    ("cycles__min_period_s__hold_s_6.png", ("shortest sustainable period at the periodic steady state, "
+                                          "t_H = 6 s, back to back")),
 ]
 
 
-def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str) -> dict[str, str]:
-    """The generated blocks of the design-study page (``rel``: the figures folder, relative to the page)."""
+def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str,
+           bench: dict | None = None) -> dict[str, str]:
+    """The generated blocks of the design-study page (``rel``: the figures folder, relative to the page;
+    ``bench``: the benchmark JSONs, ``bench_report.load_bench``)."""
     from . import front as F
+    from .bench_report import grid_markdown, mesh_step_markdown
+    from .grid import thesis_grid
+    from .runner import DEFAULT_DT, DEFAULT_N_SHEATH
     from .summary import findings, thickness_table
     out = {}
+    bench = bench or {}
+    if "accuracy" in bench:
+        out["mesh-step"] = mesh_step_markdown(bench["accuracy"], (DEFAULT_N_SHEATH, DEFAULT_DT),
+                                              len(thesis_grid().points()))
+    if "grid" in bench:
+        out["bench-grid"] = grid_markdown(bench["grid"])
     if ref is not None:
         out["reference-cycling"] = reference_markdown(ref)
     if cycles is not None:
         lines = [f"![energy per cycle against cycle rate]({rel}/front.png)", ""]
         for duty in F.duties(cycles):
             rows = F.front_rows(cycles, duty, band_only=True)
-            lines += [f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
-                      f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):", "",
+            lines += [(f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
+                      f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):"), "",
                       "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | energy per cycle [J] |",
                       "|---|---|---|---|---|"]
             lines += [f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_g(r[F.RATE])} | {_g(r[F.ENERGY])} |"
@@ -127,8 +140,8 @@ def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str) -> dic
         out["front"] = "\n".join(lines).rstrip()
     fs = findings(thesis, cycles)
     out["findings"] = "\n\n".join(
-        ["Medians in the realistic contact band by sheath thickness; each column names the start temperature "
-         "it comes from:", thickness_table(thesis)] + [f.markdown() for f in fs]
+        [("Medians in the realistic contact band by sheath thickness; each column names the start temperature "
+         "it comes from:"), thickness_table(thesis)] + [f.markdown() for f in fs]
         + ["Maps (every one is on the [index page](" + rel + "/index.md)):"]
         + [f"![{cap}]({rel}/{name})" for name, cap in FEATURED])
     return out
@@ -188,7 +201,8 @@ def make_docs(thesis_path: str | Path, cycles_path: str | Path | None, out_dir: 
     if page:
         p = Path(page)
         rel = Path(out).resolve().relative_to(p.resolve().parent).as_posix()
-        p.write_text(fill_page(p.read_text(), blocks(thesis, cycles, ref, rel)))
+        from .bench_report import load_bench
+        p.write_text(fill_page(p.read_text(), blocks(thesis, cycles, ref, rel, load_bench(out))))
         res["page"] = str(p)
     return res
 
