@@ -427,7 +427,7 @@ def make_hil_rig(cfg: Any = None) -> HilRig:
 # so a killed or hung service can be observed from outside (the deadman test).
 SENSOR_QUERY = "READ?"
 SENSOR_MAX_LINE = 64
-N_TRUTH = 8
+N_TRUTH = 8          # the twin's sensor line carries the eight true states (the record's first truth slots)
 
 
 class SensorServer:
@@ -592,7 +592,8 @@ class ExternalHilRig:
             self.hw.safe_state()
 
     def truth(self, out: np.ndarray) -> None:
-        out[:] = self.sensors.truth_values
+        out[:N_TRUTH] = self.sensors.truth_values
+        out[N_TRUTH:] = np.nan      # zone, energy and force stay with the twin's process
 
     def health(self) -> dict:
         h = self.hw.health() if self.hw is not None else {"supply_idn": None, "supply_commands": 0, "supply_errors": 0}

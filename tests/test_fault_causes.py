@@ -70,7 +70,7 @@ def test_a_frozen_load_cell_is_stale_not_invalid(tmp_path, monkeypatch):
     s = _run(tmp_path, monkeypatch, _freeze)
     f = s["faults"][0]
     assert f["fault"] == "stale", f
-    assert "frozen" in f["detail"] and "stale_s 0.1 s" in f["detail"]
+    assert "load cell" in f["detail"] and "stopped" in f["detail"] and "stale_s 0.1 s" in f["detail"]
     assert 0.3 < f["t"] < 1.3        # the freeze 0.8 s after the rig started (before a gc pass and t = 0)
 
 
