@@ -1,9 +1,9 @@
 """The gripper-grasp scene (scenes.md): the Orca gripper on its rig, the source's protocol.
 
-Protocol (rig.md): start cold at 25 degC, jaws blocked by the fixtures 8 mm apart;
-constant current until the measured force reaches 1 N (the plain device's calibrated
-current, 1 N in 6 s; the graphene device gets the same current, so the difference
-is the material's); 6 s holding 1 N; power off and release.
+Protocol (rig.md): start cold at 25 degC, jaws open, the fixtures 8 mm apart;
+constant current until the measured force reaches 1 N (each device's own current,
+1 N in 6 s, as the source chose it; ``current_A`` / ``--current`` overrides); 6 s
+holding 1 N; power off and release.
 
 Holding controllers:
 - ``p``: the source's proportional force loop, I = K_p (1 N - F_measured) with
@@ -13,16 +13,19 @@ Holding controllers:
   the force in newtons; the steady error it leaves (I_hold / K_p, a few 10 mN) is
   what a P loop without bias must leave.
 - ``vpi``: our filter + variable PI at 200 Hz.  The EKF (``orca_ctrl.estimator``,
-  force measurement through its affine force hook F = g A0 (sigma - sigma_pre))
+  force measurement through the plant's affine force hook,
+  F = g A0 (sigma - sigma_pre - K_b (eps_pre - eps)), ``GripperPlant.force_hook``)
   estimates the state from the load cell; the force error is mapped to the strain
-  error of the spring model (eps = eps_pre - (sigma - sigma_pre)/K_s), so the
-  variable PI's zone logic and gains act on the same quantity as on the wire
+  error of the contact (eps = eps_c - F / (g A0 K_c), ``GripperPlant.eps_at_force``),
+  so the variable PI's zone logic and gains act on the same quantity as on the wire
   (gains converted from V to A at equal Joule power, see docs/gripper.md).
 
 Metrics (scenes.md), on the plant's true force where a plant exists (sim, HIL twin),
 else on the measured force: time_to_target_s, holding_rms_error_N, energy_J (supply
 energy during grasp and hold, leads included), release_time_s (power off to zero
-force), reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
+force: the load cell's filtered, quantised reading below ``release_threshold_N``;
+on sim and HIL the plant's noise-free reading, on hardware the measured force's),
+reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
 null on hardware, where T1 is not known), peak_force_N.
 """
 from __future__ import annotations
@@ -62,38 +65,43 @@ def make_p_controller(K_p: float = G.K_P_A_PER_N, I_max: float = I_MAX_A):
                             "force_every": P_EVERY})
 
 
+def _check_current(current_A: float | None) -> None:
+    if current_A is not None and not (0.0 < current_A <= 20.0):   # also rejects NaN
+        raise ValueError(f"current_A: {current_A!r} A; allowed range (0, 20] A (CPX400DP output)")
+
+
+def _check_threshold(release_threshold_N: float) -> None:
+    if not (0.0 < release_threshold_N <= 1.0):
+        raise ValueError(f"release_threshold_N: {release_threshold_N!r} N; allowed range (0, 1] N")
+
+
 def force_estimator_settings(device: G.GripperDevice, plant_for_params: G.GripperPlant) -> dict:
     """The filter on force: EKF settings (``orca_ctrl.estimator.EKFSettings`` fields) with the
-    affine force hook F = g A0 (sigma - sigma_pre), and the plant's actuator."""
+    plant's affine force hook (``GripperPlant.force_hook``), and the plant's actuator."""
     d = device
-    gA = d.g * d.A0 * 1e6          # N per MPa
-    mp = [0.0] * (1 + N_X)
-    mp[0] = -gA * d.sigma_pre_MPa
-    mp[1 + X_SIGMA] = gA
-    Q = list((1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4))
+    Q = [1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4]
     Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
-    Q[7] = 0.0             # h: known from the calibration
+    Q[7] = 0.0             # h: from the correlation, not estimated
     return {"measurement": "force", "drive": "current", "Q_diag": tuple(Q), "R": 1e-4, "T0_C": d.T_amb,
             "sigma0_MPa": d.sigma_pre_MPa, "h0": d.h, "xi_S0": 0.0, "xi_T0": 1.0,
-            "measurement_params": tuple(mp), "y_min": -5.0, "y_max": 5.0,
+            "measurement_params": tuple(plant_for_params.force_hook()), "y_min": -5.0, "y_max": 5.0,
             "actuator": plant_for_params.actuator}
 
 
 class SpringForceVPI:
     """Variable PI on force (200 Hz), a Controller: the force error mapped to the strain error
-    of the spring model (eps = eps_pre - (sigma - sigma_pre) / K_s), so the variable PI's
-    zone logic and gains act on the same quantity as on the wire (gains converted from V to
-    A at equal Joule power, docs/gripper.md).  ``update(F_ref, F_measured, x_hat, zone, dt)``."""
+    of the contact (eps = eps_c - F / (g A0 K_c), ``GripperPlant.eps_at_force``), so the
+    variable PI's zone logic and gains act on the same quantity as on the wire (gains
+    converted from V to A at equal Joule power, docs/gripper.md); the force it feeds back
+    is the filter's, through the same force hook the filter measures with.
+    ``update(F_ref, F_measured, x_hat, zone, dt)``."""
 
     def __init__(self, device: G.GripperDevice, plant_for_params: G.GripperPlant, I_max: float = I_MAX_A):
         from orca_ctrl.controllers import VPI_GAINS, make_controller
         from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES
 
-        d = device
-        self.gA = d.g * d.A0 * 1e6
-        self.K_s = d.K_s_MPa
-        self.sigma_pre = d.sigma_pre_MPa
-        self.eps_pre = plant_for_params.eps_pre
+        self.plant = plant_for_params          # the force map: F(x), eps(F)
+        self.mp = np.array(plant_for_params.force_hook())
         gains = {CONTROLLER_ZONE_NAMES[cz]: (kp * A_PER_V, ki * A_PER_V) for cz, (kp, ki) in VPI_GAINS.items()}
         self.ctrl = make_controller({"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains,
                                      "K_TC": 0.5 * A_PER_V}, actuator=plant_for_params.actuator)
@@ -104,8 +112,13 @@ class SpringForceVPI:
         return self.ctrl.controller_zone
 
     def eps_of_force(self, F: float) -> float:
-        """Wire strain the spring model gives at force F."""
-        return self.eps_pre - (F / self.gA) / self.K_s
+        """Wire strain at gripping force F (in contact with the fixtures)."""
+        return self.plant.eps_at_force(F)
+
+    def force_of_state(self, x: np.ndarray) -> float:
+        """N, the force hook at state ``x`` (the filter's force estimate)."""
+        mp = self.mp
+        return float(mp[0] + np.dot(mp[1:], x[:N_X]))
 
     def reset(self) -> None:
         self.ctrl.reset()
@@ -113,8 +126,8 @@ class SpringForceVPI:
     def update(self, F_ref: float, y: float, x_hat: np.ndarray, zone: int, dt: float) -> float:
         x = self.x
         x[:] = x_hat
-        # feedback: the strain the spring implies at the filtered force (sigma estimate)
-        x[X_EPS] = self.eps_pre - (x[X_SIGMA] - self.sigma_pre) / self.K_s
+        # feedback: the strain the contact implies at the filter's force estimate
+        x[X_EPS] = self.plant.eps_at_force(self.force_of_state(x_hat))
         return float(self.ctrl.update(self.eps_of_force(F_ref), math.nan, x, zone, dt))
 
     def warm(self) -> None:
@@ -126,8 +139,14 @@ class SpringForceVPI:
 
 class GripperGraspProtocol(Protocol):
     """The source's grasp (module docstring) as a protocol: constant current until the measured
-    force reaches ``F_ref``, ``hold_s`` of the holding controller, power off until the force is
-    zero and (where a plant exists) the martensitic transformation complete."""
+    force reaches ``F_ref``, ``hold_s`` of the holding controller, power off until released
+    (the load cell's reading below ``release_threshold_N``) and (where a plant exists) the
+    martensitic transformation complete.
+
+    ``current_A``: the constant current, default the device's own (``G.device_current``).
+    The release reading is the plant's noise-free filtered, quantised reading (sim, HIL),
+    taken at each tick's reading; on hardware the measured force through ``G.reading_of``.
+    ``finished`` and ``metrics`` apply the same rule (:meth:`_released`)."""
 
     name = "gripper-grasp"
     feedback = True
@@ -136,7 +155,8 @@ class GripperGraspProtocol(Protocol):
     def __init__(self, matrix: str = "plain", controller: str = "p", *, K_p: float = G.K_P_A_PER_N,
                  F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
                  t_release_max: float = 400.0, noise_force_N: float = 0.0, adc: bool = False, seed: int = 0,
-                 device: G.GripperDevice | None = None, hil_options: dict | None = None, daq: Any = None):
+                 device: G.GripperDevice | None = None, hil_options: dict | None = None, daq: Any = None,
+                 current_A: float | None = None, release_threshold_N: float = G.RELEASE_THRESHOLD_N):
         _check("matrix", matrix, MATRICES)
         _check("controller", controller, CONTROLLERS)
         if not (0.0 <= K_p <= 1000.0):
@@ -147,22 +167,37 @@ class GripperGraspProtocol(Protocol):
             raise ValueError(f"t_grasp_max: {t_grasp_max!r} s; allowed range (0, 3600] s")
         if not (0.0 < t_release_max <= 3600.0):
             raise ValueError(f"t_release_max: {t_release_max!r} s; allowed range (0, 3600] s")
+        _check_current(current_A)
+        _check_threshold(release_threshold_N)
         self.matrix, self.controller = matrix, controller
         self.K_p, self.F_ref, self.hold_s = K_p, F_ref, hold_s
         self.t_grasp_max, self.t_release_max = t_grasp_max, t_release_max
         self.noise_force_N, self.adc, self.seed = noise_force_N, adc, seed
         self.hil_options = dict(hil_options or {})
         self.daq = daq
+        self.release_threshold_N = float(release_threshold_N)
         base = device or G.GripperDevice()
         self.device = base.with_matrix(matrix)
-        self.I_const = G.plain_current(base)      # the plain device's calibrated current, on both devices
-        self.params_plant = G.GripperPlant(self.device)    # the model's parameters (M_f*, the filter's actuator)
+        self.current_set = current_A is not None
+        # the device's own current (1 N in 6 s from cold, as the source chose it) unless set
+        self.I_const = float(current_A) if current_A is not None else G.device_current(self.device)
+        # the model's parameters (M_f*, the filter's actuator and force hook)
+        self.params_plant = self._new_plant()
         self.plant = None                         # the simulated plant (sim, hil), made by build_rig
         # an upper bound: the stop condition ends the run
         self.duration_s = t_grasp_max + hold_s + t_release_max + 1.0
+        self._start()
+
+    def _new_plant(self) -> G.GripperPlant:
+        return G.GripperPlant(self.device, release_threshold_N=self.release_threshold_N)
+
+    def _start(self) -> None:
+        """The per-run state (phases, the release readings taken tick by tick)."""
         self.phase = 1
         self.t_switch = self.t_off = None
-        self._released = self._reset_done = False
+        self.t_release = None
+        self._reset_done = False
+        self._readings: list[float] = []
 
     # -- what the protocol needs ---------------------------------------------------------------
     def config_overrides(self) -> dict:
@@ -171,19 +206,21 @@ class GripperGraspProtocol(Protocol):
     def build_rig(self, cfg):
         from sim_plant.rig import PlantTruthRig
 
+        self._start()
         kind = cfg.rig.kind
         if kind == "sim":
-            self.plant = G.GripperPlant(self.device)
+            self.plant = self._new_plant()
             rig = G.GripperSimRig(self.plant, noise_force_N=self.noise_force_N,
                                   adc_quantum_N=G.ADC_QUANTUM_N if self.adc else 0.0, seed=self.seed)
             return PlantTruthRig(rig, self.plant)
         if kind == "hil":
             from orca_ctrl.hil import build_hil_rig
 
-            self.plant = G.GripperPlant(self.device)
+            self.plant = self._new_plant()
             # the virtual instruments' own protection (OCP 11 A above the 10 A command range)
             hil = build_hil_rig(plant=self.plant, **{"noise_force_N": self.noise_force_N, **self.hil_options})
             return PlantTruthRig(hil, self.plant)
+        self.plant = None
         if self.daq is not None:
             from drivers.hardware_rig import make_rig
 
@@ -204,6 +241,10 @@ class GripperGraspProtocol(Protocol):
         return self.F_ref
 
     def command(self, t: float, sample: np.ndarray) -> float:
+        # the release reading of this tick, at the instant of its reading (the plant's noise-free
+        # filtered, quantised force; none on hardware, where the record's measured force is used)
+        if self.plant is not None:
+            self._readings.append(self.plant.reading)
         if self.phase == 1:
             if sample[S_FORCE] >= self.F_ref:       # the measured force, as the source's rig switched
                 self.phase, self.t_switch = 2, t
@@ -215,6 +256,21 @@ class GripperGraspProtocol(Protocol):
             self.phase, self.t_off = 3, t
         return 0.0
 
+    def _release_readings(self, rows: np.ndarray, first: int = 0) -> np.ndarray:
+        """N, the release reading of rows[first:] (tick by tick): the plant's noise-free reading
+        where a plant exists, else the measured force through ``G.reading_of``."""
+        n = len(rows)
+        if self.plant is not None:
+            out = np.full(n - first, np.nan)
+            got = np.asarray(self._readings[first:n], dtype=float)
+            out[:got.size] = got
+            return out
+        return np.array([G.reading_of(y) for y in rows[first:, COL["y"]]])
+
+    def _released(self, reading: float) -> bool:
+        """The release rule, one reading (``G.is_released``: below ``release_threshold_N``)."""
+        return math.isfinite(reading) and G.is_released(reading, self.release_threshold_N)
+
     def finished(self, row: np.ndarray) -> bool:
         t = row[COL["t"]]
         if row[COL["armed"]] == 0.0:
@@ -223,12 +279,16 @@ class GripperGraspProtocol(Protocol):
             return t >= self.t_grasp_max
         if self.phase != 3:
             return False
-        F = _force(row[None, :])[0]
-        self._released = self._released or F <= 0.0
+        ts = t - self.t_off
+        if self.t_release is None:
+            reading = (self._readings[-1] if self.plant is not None and self._readings
+                       else G.reading_of(row[COL["y"]]))
+            if self._released(reading):
+                self.t_release = ts
         has_truth = math.isfinite(row[COL["true_T1"]])
         if has_truth and not self._reset_done:
             self._reset_done = bool(_reset(row[None, :], self.params_plant.p)[0])
-        return (self._released and (self._reset_done or not has_truth)) or t - self.t_off >= self.t_release_max
+        return (self.t_release is not None and (self._reset_done or not has_truth)) or ts >= self.t_release_max
 
     # -- metrics (from the tick records) ----------------------------------------------------------
     def metrics(self, rows: np.ndarray, context: dict | None = None) -> dict:
@@ -238,7 +298,9 @@ class GripperGraspProtocol(Protocol):
         hit = np.nonzero(F >= self.F_ref)[0]
         out = {"time_to_target_s": float(t[hit[0]]) if hit.size else None, "switch_time_s": self.t_switch,
                "holding_rms_error_N": None, "energy_J": None, "release_time_s": None, "reset_time_s": None,
-               "peak_force_N": float(np.max(F)) if F.size else None, "min_force_after_release_N": None,
+               "contact_lost_s": None, "peak_force_N": float(np.max(F)) if F.size else None,
+               "min_force_after_release_N": None, "current_A": self.I_const,
+               "release_threshold_N": self.release_threshold_N,
                "metrics_on": "true force (plant)" if has_truth else "measured force (load cell)"}
         if self.t_switch is not None:
             hold = (t >= self.t_switch - 1e-9) & (t < (self.t_off if self.t_off is not None else np.inf) - 1e-9)
@@ -251,9 +313,12 @@ class GripperGraspProtocol(Protocol):
             after = slice(k_off, None)
             F_rel, t_rel = F[after], t[after] - self.t_off
             out["min_force_after_release_N"] = float(F_rel.min())
-            rel = np.nonzero(F_rel <= 0.0)[0]
+            readings = self._release_readings(rows, k_off)
+            rel = np.nonzero([self._released(r) for r in readings])[0]
             out["release_time_s"] = float(t_rel[rel[0]]) if rel.size else None
             if has_truth:
+                lost = np.nonzero(F_rel <= 0.0)[0]
+                out["contact_lost_s"] = float(t_rel[lost[0]]) if lost.size else None
                 done = np.nonzero(_reset(rows[after], self.params_plant.p))[0]
                 out["reset_time_s"] = float(t_rel[done[0]]) if done.size else None
         return out
@@ -264,10 +329,12 @@ class GripperGraspProtocol(Protocol):
                                 rows[:, COL["V"]], rows[:, COL["I"]], self._force_estimate(rows)])[::every]
 
     def _force_estimate(self, rows: np.ndarray) -> np.ndarray:
+        """N, the filter's force (the plant's force hook on the recorded estimate; vpi only)."""
         if self.controller != "vpi":
             return np.full(len(rows), np.nan)
-        d = self.device
-        return d.g * d.A0 * 1e6 * (rows[:, COL["sigma"]] - d.sigma_pre_MPa)
+        mp = np.array(self.params_plant.force_hook())
+        x = rows[:, COL["T1"]:COL["T1"] + N_X]
+        return mp[0] + x @ mp[1:]
 
 
 def _force(rows: np.ndarray) -> np.ndarray:
@@ -352,10 +419,16 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
                   seed: int = 0, cfg: Any = None, daq: Any = None, hold_s: float = G.HOLD_S,
                   t_grasp_max: float = 60.0, logging: bool = False, telemetry: bool = False,
                   log_dir: str | None = None, install_signals: bool = False,
+                  current_A: float | None = None, release_threshold_N: float = G.RELEASE_THRESHOLD_N,
                   protocol: GripperGraspProtocol | None = None) -> dict:
     """Run the scene's protocol through the service (safety, run folder where ``logging``,
     telemetry where ``telemetry``, SIGINT/SIGTERM with ``install_signals``); returns the
     metrics (and ``_records`` for the plot) beside the service's ``faults``/``safe_state``.
+
+    ``current_A``: the grasp's constant current, (0, 20] A; default each device's own (1 N
+    in 6 s from cold, as the source chose it).  ``release_threshold_N``, (0, 1] N: release
+    is the load cell's filtered, quantised reading below it (default one ADC step: the
+    reading shows 0).
 
     ``rig="hardware"``: ``drivers.hardware_rig.make_rig`` on ``hardware_config(cfg)`` (the
     CPX400DP at ``rig.supply_resource``, the NI load cell of ``rig.daq_*``, or ``daq``: any
@@ -366,7 +439,8 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     _check("rig", rig, RIGS)
     proto = protocol or GripperGraspProtocol(matrix, controller, K_p=K_p, hold_s=hold_s, t_grasp_max=t_grasp_max,
                                              t_release_max=t_release_max, noise_force_N=noise_force_N, adc=adc,
-                                             seed=seed, device=device, hil_options=hil_options, daq=daq)
+                                             seed=seed, device=device, hil_options=hil_options, daq=daq,
+                                             current_A=current_A, release_threshold_N=release_threshold_N)
     scfg = scene_config(rig, cfg, proto.I_const, logging=logging, telemetry=telemetry, log_dir=log_dir)
     t0 = time.perf_counter()
     res = run_protocol(scfg, proto, install_signals=install_signals)
@@ -385,12 +459,17 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     return {
         "matrix": proto.matrix, "controller": proto.controller, "rig": rig_block,
         "current_A": proto.I_const,
-        "current_note": "calibrated on the plain device (1 N in 6 s); the gnp5 device runs the same current",
+        "current_note": ("set by --current" if proto.current_set else
+                         f"the {proto.matrix} device's own current: 1 N in 6 s from cold, as the source chose it"),
+        "release_threshold_N": proto.release_threshold_N,
+        "release_on": ("measured force (load cell), NI-9223 quantised, below release_threshold_N" if rig == "hardware"
+                       else "load-cell reading (5 Hz RC, NI-9223 quantised) below release_threshold_N"),
         "time_to_target_s": m.get("time_to_target_s"),
         "holding_rms_error_N": m.get("holding_rms_error_N"),
         "energy_J": m.get("energy_J"),
         "release_time_s": m.get("release_time_s"),
         "reset_time_s": m.get("reset_time_s"),
+        "contact_lost_s": m.get("contact_lost_s"),
         "peak_force_N": m.get("peak_force_N"),
         "max_force_N": mf["max_force_N"],
         "min_force_after_release_N": m.get("min_force_after_release_N"),
@@ -439,7 +518,6 @@ def plot(res: dict, path: str) -> None:
 
 
 # --- the results of docs/gripper.md, generated ------------------------------------------
-SOURCE_PLAIN = {"time_to_target_s": 6.0, "max_force_N": 1.5, "release_time_s": 88.0, "reset_time_s": 175.0}
 BEGIN, END = "<!-- BEGIN GENERATED: python -m orca_ctrl.scenes.gripper_grasp --write-docs -->", "<!-- END GENERATED -->"
 
 
@@ -448,45 +526,24 @@ def _f(v, nd=2):
 
 
 def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
-    """The calibration and results tables of docs/gripper.md (sim rig, fast pace)."""
+    """The tables of docs/gripper.md: the model's (``sim_plant.gripper_calibration.report_markdown``),
+    then both devices x both controllers through the service path (sim rig, fast pace)."""
     from sim_plant import gripper_calibration as C
 
-    d = G.GripperDevice()
-    lines = []
-    cal = C.evaluate(d)
-    lines += ["### Calibration (plain device, stored defaults)", "",
-              "| quantity | target (source) | achieved |", "|---|---|---|",
-              f"| constant current, A | chosen for 1 N in 6 s | {cal['current_A']:.4f} |",
-              f"| time to 1 N, s | 6 (by construction) | {_f(cal['time_to_target_s'], 3)} |",
-              f"| maximum force (25 -> 90 degC, blocked), N | about 1.5 | {_f(cal['max_force_N'], 3)} |",
-              f"| zero force after power off, s | 88 | {_f(cal['release_time_s'])} |",
-              f"| full reset after power off, s | about 175 | {_f(cal['reset_time_s'])} |",
-              f"| smallest force after release, N | slightly negative | {_f(cal['min_force_after_release_N'], 3)} |",
-              "", "| parameter | value | how |", "|---|---|---|",
-              f"| g (force per wire force) | {d.g:.6f} | fitted: maximum force 1.5 N (closed form, F linear in g) |",
-              f"| equivalent body thickness, mm | {d.body_thickness_mm:.5f} | fitted: release 88 s, reset 175 s |",
-              f"| effective convection h, W/(m^2 K) | {d.h:.5f} | fitted: release 88 s, reset 175 s |",
-              f"| spring K_s, MPa | {d.K_s_MPa:g} | chosen (see sensitivity) |",
-              f"| bias sigma_pre, MPa | {d.sigma_pre_MPa:g} | chosen, below sigma_s_cr = 36.7 MPa |",
-              f"| wire length, mm | {d.wire_length_mm:g} | chosen (geometry; energy and voltage only) |",
-              f"| R_c, K m^2/W | {d.R_c:g} | reference actuator (physics.md) |",
-              f"| lead loss | {d.lead_loss_fraction:g} | rig.md (series resistance at the cold wire) |",
-              f"| body k, W/(m K): plain / gnp5 | {d.with_matrix('plain').material.k:g} / "
-              f"{d.with_matrix('gnp5').material.k:g} | physics.md table, 0 and 5 wt % |", ""]
-    lines += ["### Results: both devices x both controllers (sim rig)", "",
-              "Same constant current on both devices (the plain device's). Metrics on the plant's true force.", "",
-              "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
-              "| release (F <= 0), s | reset (T1 <= M_f*), s | peak force, N | max force, N |",
-              "|---|---|---|---|---|---|---|---|---|---|",
-              "| source, plain | LabVIEW P, 10 Hz | — | 6 (by construction) | — | — | 88 | about 175 | — | about 1.5 |"]
+    lines = [C.report_markdown(sensitivity_rows=sensitivity), ""]
+    lines += ["### Both devices x both controllers (the scene: sim rig, each device at its own current)", "",
+              "Metrics on the plant's true force; release on the load-cell reading (one ADC step).", "",
+              ("| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
+              "| release, s | reset (T1 <= M_f*), s | peak force, N |"),
+              "|---|---|---|---|---|---|---|---|---|"]
     for m in MATRICES:
         for c in CONTROLLERS:
             r = gripper_grasp(m, c)
             lines.append(f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
                          f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
-                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} | {_f(r['max_force_N'], 3)} |")
-    lines += ["", "With a realistic force channel (5 mN noise after the 5 Hz RC, NI-9223 quantisation 10.2 mN, "
-              "seed 0; `--noise-N 0.005 --adc`):", "",
+                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} |")
+    lines += ["", ("With a realistic force channel for the controllers (5 mN noise after the 5 Hz RC, NI-9223 "
+              "quantisation 10.2 mN, seed 0; `--noise-N 0.005 --adc`):"), "",
               "| device | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s |",
               "|---|---|---|---|---|---|---|"]
     for m in MATRICES:
@@ -494,18 +551,11 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
             r = gripper_grasp(m, c, noise_force_N=0.005, adc=True)
             lines.append(f"| {m} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
                          f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} |")
-    # the rig.md reading: current chosen per device for 6 s
-    d5 = d.with_matrix("gnp5")
-    I5 = G.device_current(d5)
-    r5 = G.source_protocol(d5, I5)
-    lines += ["", "Variant (rig.md: current chosen per device to take 6 s), gnp5 with the P loop: "
-              f"current {I5:.3f} A, time to 1 N {_f(r5['time_to_target_s'], 3)} s, holding RMS "
-              f"{_f(r5['holding_rms_error_N'], 4)} N, energy {_f(r5['energy_J'])} J, release "
-              f"{_f(r5['release_time_s'])} s, reset {_f(r5['reset_time_s'])} s.", ""]
+    lines.append("")
     if hil:
         lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device)", "",
-                  "| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
-                  "| supply commands | supply errors | missed deadlines / ticks |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  ("| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
+                  "| supply commands | supply errors | missed deadlines / ticks |"), "|---|---|---|---|---|---|---|---|---|---|"]
         for c in CONTROLLERS:
             for rig_kind in ("sim", "hil"):
                 r = gripper_grasp("plain", c, rig_kind)
@@ -514,20 +564,9 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
                              f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
                              f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
                              f"{r['missed_deadlines']} / {r['ticks']} |")
-        lines += ["", "What remains between HIL and sim: the supply's 1 mA set-point resolution (`I1 3.695`) and "
-                  "the driver's latency between a set point and the output; twin and loop both keep the wall "
-                  "clock (absolute deadlines).", ""]
-    if sensitivity:
-        lines += ["### Sensitivity to the unfitted choices (refit of g, thickness, h each time; gnp5 predicted)", "",
-                  "| K_s, MPa | sigma_pre, MPa | g | thickness, mm | h | plain: I, A | plain: energy, J | "
-                  "gnp5: time to 1 N, s | gnp5: release, s | gnp5: reset, s |", "|---|---|---|---|---|---|---|---|---|---|"]
-        for row in C.sensitivity():
-            pl, g5 = row["plain"], row["gnp5"]
-            lines.append(f"| {row['K_s_MPa']:g} | {row['sigma_pre_MPa']:g} | {row['g']:.4f} | "
-                         f"{row['body_thickness_mm']:.3f} | {row['h']:.3f} | {pl['current_A']:.3f} | "
-                         f"{_f(pl['energy_J'])} | {_f(g5['time_to_target_s'], 3)} | {_f(g5['release_time_s'])} | "
-                         f"{_f(g5['reset_time_s'])} |")
-        lines.append("")
+        lines += ["", ("What remains between HIL and sim: the supply's 1 mA set-point resolution and the driver's "
+                  "latency between a set point and the output; twin and loop both keep the wall clock (absolute "
+                  "deadlines)."), ""]
     return "\n".join(lines)
 
 
