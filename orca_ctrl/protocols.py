@@ -27,10 +27,10 @@ def _estimator_test():
     return WireTrackProtocol(validate_params(ESTIMATOR_TEST), estimator_test=True)
 
 
-def _gripper_grasp():
+def _gripper_grasp(**options):
     from orca_ctrl.scenes.gripper_grasp import GripperGraspProtocol
 
-    return GripperGraspProtocol()
+    return GripperGraspProtocol(**options)
 
 
 SCENES = {
@@ -42,9 +42,18 @@ SCENES = {
 }
 
 
-def make_protocol(name: str) -> Protocol:
+# the scene options ``orca-ctrl run`` passes through, by scene
+SCENE_OPTIONS = {"gripper-grasp": ("current_A", "release_threshold_N")}
+
+
+def make_protocol(name: str, **options) -> Protocol:
+    """The protocol ``name``; ``options``: its scene options (SCENE_OPTIONS), validated by it."""
     try:
         factory = SCENES[name]
     except KeyError:
         raise ValueError(f"scene = {name!r}: allowed one of: {', '.join(sorted(SCENES))}") from None
-    return factory()
+    extra = sorted(set(options) - set(SCENE_OPTIONS.get(name, ())))
+    if extra:
+        raise ValueError(f"{', '.join(extra)}: not an option of scene {name!r} "
+                         f"(allowed: {', '.join(SCENE_OPTIONS.get(name, ())) or 'none'})")
+    return factory(**options)

@@ -48,6 +48,10 @@ def run_cmd(
     listen: Optional[str] = typer.Option(None, "--listen", help="zenoh listen endpoint (default tcp/127.0.0.1:7447)"),
     commands: bool = typer.Option(False, "--commands", help="accept zenoh commands (telemetry.commands_enabled)"),
     as_json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
+    current: float | None = typer.Option(None, "--current", help="gripper-grasp: A, the grasp's constant "
+                                            "current (0, 20]; default the device's own (1 N in 6 s)"),
+    release_threshold: float | None = typer.Option(None, "--release-threshold-N", help="gripper-grasp: N, "
+                                                      "release = the load cell's reading below this (0, 1]"),
 ) -> None:
     """Run the controller service on a rig (default: the simulated rig, real time, ~60 s)."""
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
@@ -86,7 +90,12 @@ def run_cmd(
 
     try:
         cfg = load_config(config, overrides)
-        protocol = make_protocol(cfg.run.scene)
+        scene_options = {k: v for k, v in (("current_A", current), ("release_threshold_N", release_threshold))
+                         if v is not None}
+        if scene_options and cfg.run.scene != "gripper-grasp":
+            raise bad_input(f"--current / --release-threshold-N: options of scene gripper-grasp only "
+                            f"(got scene = {cfg.run.scene!r})")
+        protocol = make_protocol(cfg.run.scene, **scene_options)
         needs = protocol.config_overrides()
         if needs:
             # what the protocol needs (the estimator test's initial filter), under the options typed
