@@ -58,7 +58,9 @@ def test_a_signal_during_a_hardware_grasp_leaves_output_off_lock_released_log_cl
                 child.kill()
         assert child.returncode == 0, err               # a signal is a clean stop
         assert inst.output(1)[2] is False               # output off
-        after = inst.received[n_before:]
+        received = list(inst.received)                  # a bounded deque on the server
+        assert len(received) < inst.received.maxlen     # nothing dropped: the indices still hold
+        after = received[n_before:]
         assert "OP1 0" in after and "IFUNLOCK" in after
         assert after.index("OP1 0") < after.index("IFUNLOCK")
         assert inst.lock_owner is None
