@@ -5,7 +5,11 @@ tick, ``read`` first catches the plant up to the loop time with the command held
 (zero-order hold, so a late tick does not lose plant time) and then fills the
 sample: the true strain delayed by ``delay_ticks`` plus seeded Gaussian noise, the
 supply voltage and current, a timestamp and the validity flag.  Fault hooks
-(``inject``) make readings NaN, stale, or make ``read`` raise RigFault.
+(``inject``, the kinds in ``SIM_FAULTS``) make the strain reading NaN, spiked or stale,
+open or short the wire (the plant then carries no current and the supply's readback shows
+what an open or a short shows), or make ``read`` raise RigFault.  Each is a flag the read
+and advance kernels take (the IO_* slots and the R_* state), so the compiled tick meets
+them exactly as the Python tick does.
 The plant is the truth (the real actuator); parameter mismatch against the
 filter is applied by whoever builds the actuator (``orca_ctrl.config``).
 """
@@ -50,7 +54,28 @@ _NOISE_BLOCK = 4096
 # costs about 0.06 µs per array): delay-line index, plant time origin, the last sample
 # (for the stale hook), the truth at the last read (drivers.interface TR_* slots), then the
 # delay line, then three noise blocks: strain, V readback, I readback
-R_IDX, R_ORIGIN, R_FROZEN = 0, 1, 2
+R_IDX, R_ORIGIN = 0, 1
+# fault hooks the kernels see: strain added to every reading, the wire's state (LOAD_*), the
+# supply's set point the advance held (for an open or shorted wire's readback), the supply's
+# current limit (voltage drive) and compliance voltage (current drive), the drive
+R_SPIKE, R_LOAD, R_U_SET, R_I_LIMIT, R_V_COMPLIANCE, R_DRIVE_I = 2, 3, 4, 5, 6, 7
+R_FROZEN = 8
+LOAD_OK, LOAD_OPEN, LOAD_SHORT = 0.0, 1.0, 2.0
+R_SHORT_OHM = 1e-6        # a short at the supply's terminals (as the virtual CPX400DP's)
+SPIKE_STRAIN = 1.0        # reading_spike: the strain reading jumps by this and stays
+
+# What the simulated rig suffers (``SimRig.inject``): its sensor's and its wire's faults (it
+# has no supply instrument to lose).  "nan", "stale" and "rigfault": the loop's older names.
+SIM_FAULTS = {
+    "reading_nan": "the strain reading is NaN",
+    "reading_spike": f"the strain reading jumps by {SPIKE_STRAIN:g} (out of range) and stays there",
+    "reading_stale": "the strain reading freezes at its last value (its age grows)",
+    "open_wire": "the wire opens: no current whatever the set point (the supply's voltage at the taps)",
+    "shorted_wire": "the wire is shorted at the supply: about zero volts at the current limit "
+                    "(voltage drive) or the set current (current drive); the wire itself carries none",
+    "rigfault": "the rig raises RigFault on read",
+    "nan": "= reading_nan", "stale": "= reading_stale",
+}
 R_TRUTH = R_FROZEN + N_SAMPLE
 R_HIST = R_TRUTH + N_TRUTH
 # the rig's mutable state as the compiled tick sees it: drivers.interface IO_* slots
@@ -58,17 +83,21 @@ R_HIST = R_TRUTH + N_TRUTH
 
 class SimRig:
     kind = "sim"
+    fault_kinds = tuple(SIM_FAULTS)      # the names ``inject`` takes (for --inject)
     model_choice: str | None = None      # the plant's thermal model, where the rig built it
     model_reason = ""
 
     def __init__(self, plant, noise_strain_std: float = 0.0, delay_ticks: int = 0, seed: int = 0,
                  T0: float = 25.0, drive: int | None = None, period_s: float | None = None,
-                 noise_V_std: float = 0.0, noise_I_std: float = 0.0):
+                 noise_V_std: float = 0.0, noise_I_std: float = 0.0, current_limit_A: float = 10.0,
+                 compliance_V: float = 5.0):
         """``period_s``: the loop's tick period (default: the plant's step).  ``advance`` brings
         the plant to the next tick's time, so the plant keeps the loop's time whatever the
         ratio of the two (a 1 kHz loop over a 5 ms plant steps it every fifth tick).
         ``noise_V_std`` / ``noise_I_std``: Gaussian noise on the supply's V and I readback
-        (V, A), drawn after the strain noise of each block (zero: not drawn)."""
+        (V, A), drawn after the strain noise of each block (zero: not drawn).
+        ``current_limit_A`` / ``compliance_V``: the supply's current limit in voltage drive and
+        its compliance voltage in current drive, what a shorted or open wire's readback shows."""
         for name, v in (("noise_strain_std", noise_strain_std), ("noise_V_std", noise_V_std),
                         ("noise_I_std", noise_I_std)):
             if not (v >= 0.0 and math.isfinite(v)):
@@ -91,6 +120,12 @@ class SimRig:
         self._rng = np.random.default_rng(seed)
         n_hist = self.delay_ticks + 1
         self._rs = np.zeros(R_HIST + n_hist + 3 * _NOISE_BLOCK)
+        for name, v in (("current_limit_A", current_limit_A), ("compliance_V", compliance_V)):
+            if not (v > 0.0 and math.isfinite(v)):
+                raise ValueError(f"{name} = {v!r}: allowed range (0, inf)")
+        self._rs[R_I_LIMIT] = current_limit_A
+        self._rs[R_V_COMPLIANCE] = compliance_V
+        self._rs[R_DRIVE_I] = 1.0 if drive == DRIVE_CURRENT else 0.0
         self._n_hist = n_hist
         # Noise drawn in blocks so read() does not call the generator every tick.
         n0 = R_HIST + n_hist
@@ -136,6 +171,7 @@ class SimRig:
         self._hist[:] = self.plant.eps
         self._rs[R_IDX] = 0.0
         self._rs[R_ORIGIN] = self._t_origin
+        self._rs[R_U_SET] = 0.0
         self._refill()          # first noise block now, not in the first tick
         self._ps = getattr(self.plant, "s", None)   # the plant's state arrays, for the read kernel
         self._pq = getattr(self.plant, "q", None)
@@ -159,7 +195,7 @@ class SimRig:
             # the plant's own arrays (fixed for its lifetime: reset writes into them)
             self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
                                   p.vol, p.work, p.p)
-            self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, 0.0, *self._advance_args)
+            self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, 0.0, self._rs, *self._advance_args)
 
     def arm(self) -> None:
         self.safe = False
@@ -174,8 +210,11 @@ class SimRig:
 
     def health(self) -> dict:
         return {"kind": self.kind, "u": self.u, "safe": self.safe, "reads": self.reads, "steps": self.steps,
-                "plant_t_s": float(self.plant.t), "injected": {"nan": self._nan, "stale": self._stale,
-                                                               "rigfault": self._rigfault}}
+                "plant_t_s": float(self.plant.t),
+                "injected": {"nan": self._nan, "stale": self._stale, "rigfault": self._rigfault,
+                             "spike": bool(self._rs[R_SPIKE] != 0.0),
+                             "open_wire": bool(self._rs[R_LOAD] == LOAD_OPEN),
+                             "shorted_wire": bool(self._rs[R_LOAD] == LOAD_SHORT)}}
 
     # -- fault hooks ---------------------------------------------------------------
     def inject(self, kind: str, on: bool = True) -> None:
@@ -183,14 +222,18 @@ class SimRig:
         self._injected = self._nan or self._stale or self._rigfault
 
     def _set_injection(self, kind: str, on: bool) -> None:
-        if kind == "nan":
+        if kind in ("nan", "reading_nan"):
             self._nan = on
-        elif kind == "stale":
+        elif kind in ("stale", "reading_stale"):
             self._stale = on
         elif kind == "rigfault":
             self._rigfault = on
+        elif kind == "reading_spike":
+            self._rs[R_SPIKE] = SPIKE_STRAIN if on else 0.0
+        elif kind in ("open_wire", "shorted_wire"):
+            self._rs[R_LOAD] = (LOAD_OPEN if kind == "open_wire" else LOAD_SHORT) if on else LOAD_OK
         else:
-            raise ValueError(f"inject kind {kind!r}: allowed one of: nan, stale, rigfault")
+            raise ValueError(f"inject kind {kind!r}: allowed one of: {', '.join(SIM_FAULTS)}")
 
     # -- the loop's calls --------------------------------------------------------------
     def _refill(self) -> None:
@@ -248,9 +291,10 @@ class SimRig:
         i = self._noise_i
         self._noise_i += 1
         out[S_T] = p.t - self._t_origin
-        out[S_STRAIN] = math.nan if self._nan else eps_delayed + self._noise[i]
-        out[S_V] = p.V + self._noise_V[i]
-        out[S_I] = p.I + self._noise_I[i]
+        out[S_STRAIN] = math.nan if self._nan else eps_delayed + self._noise[i] + self._rs[R_SPIKE]
+        V, I = supply_readback(p.V, p.I, self._rs)
+        out[S_V] = V + self._noise_V[i]
+        out[S_I] = I + self._noise_I[i]
         out[S_AGE] = self._age
         out[S_VALID] = 1.0
         self._frozen[:] = out
@@ -266,14 +310,14 @@ class SimRig:
         if self._advance_ep is not None:
             # WirePlant: catch-up and step in one compiled call (the Python catch-up test and
             # plant.step's 13-argument dispatch cost more than the lumped step itself)
-            self.steps += self._advance_ep(self.u, t, self._t_origin, self.period_s, *self._advance_args)
+            self.steps += self._advance_ep(self.u, t, self._t_origin, self.period_s, self._rs, *self._advance_args)
             return
         # the command held (zero-order hold) until the plant reaches the next tick's time,
         # within half a plant step: a late tick is caught up, a plant step longer than the
         # period is taken only on the ticks where it falls due
         p = self.plant
         target = t + self.period_s - 0.5 * p.dt
-        u = self.u
+        u = wire_drive(self.u, self._rs)
         while p.t - self._t_origin < target:
             p.step(u)
             self.steps += 1
@@ -378,13 +422,14 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
     p = cfg.plant
     rig = SimRig(plant, noise_strain_std=p.noise_strain_std, delay_ticks=p.delay_ticks, seed=p.seed,
                   period_s=1.0 / cfg.loop.rate_hz, T0=p.T0_C, noise_V_std=p.noise_V_std,
-                  noise_I_std=p.noise_I_std)
+                  noise_I_std=p.noise_I_std, current_limit_A=0.95 * cfg.safety.max_current_A,
+                  compliance_V=0.9 * cfg.safety.max_voltage_V)
     if model is not None:
         rig.model_choice, rig.model_reason = model
     return rig
 
 
-from sim_plant.physics.jit import compiled_entry, kernel
+from sim_plant.physics.jit import compiled_entry, inline_kernel, kernel
 from sim_plant.physics.layout import S_EPS as _P_EPS
 from sim_plant.physics.layout import S_XI_S as _P_XI_S
 from sim_plant.physics.layout import S_XI_T as _P_XI_T
@@ -406,7 +451,7 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     """Fill a sample from the plant's state arrays (delayed true strain + noise, V and I +
     readback noise) and the plant's truth at the same instant (drivers.interface TR_*
     slots).  ``rs``: the R_* layout."""
-    kst = rs[R_IDX:R_FROZEN]
+    kst = rs[R_IDX:R_ORIGIN + 1]
     frozen = rs[R_FROZEN:R_TRUTH]
     truth = rs[R_TRUTH:R_HIST]
     hist = rs[R_HIST:R_HIST + n_hist]
@@ -430,9 +475,10 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     i = (i + 1) % hist.shape[0]
     kst[0] = i
     out[S_T] = q[_Q_T] - kst[1]
-    out[S_STRAIN] = np.nan if nan_flag else hist[i] + noise[noise_i]
-    out[S_V] = q[_Q_V] + noise_V[noise_i]
-    out[S_I] = q[_Q_I] + noise_I[noise_i]
+    out[S_STRAIN] = np.nan if nan_flag else hist[i] + noise[noise_i] + rs[R_SPIKE]
+    V, I = supply_readback(q[_Q_V], q[_Q_I], rs)
+    out[S_V] = V + noise_V[noise_i]
+    out[S_I] = I + noise_I[noise_i]
     out[S_AGE] = age
     out[S_VALID] = 1.0
     for k in range(out.shape[0]):
@@ -449,11 +495,40 @@ def stale_kernel(out, rs, q, origin):  # pragma: no cover
     out[S_AGE] = (q[_Q_T] - origin) - frozen[S_T]
 
 
+@inline_kernel
+def supply_readback(V, I, rs):  # pragma: no cover
+    """(V, I) the supply reads back: the plant's, or with an open wire no current at the set
+    voltage (voltage drive) or the compliance voltage (current drive, while it asks for
+    current); with a short the current limit (voltage drive) or the set current through
+    R_SHORT_OHM."""
+    load = rs[R_LOAD]
+    if load == LOAD_OK:
+        return V, I
+    u = rs[R_U_SET]
+    current_drive = rs[R_DRIVE_I] != 0.0
+    if load == LOAD_OPEN:
+        if current_drive:
+            return (rs[R_V_COMPLIANCE] if u > 0.0 else 0.0), 0.0
+        return u, 0.0
+    I_s = u if current_drive else min(u / R_SHORT_OHM, rs[R_I_LIMIT])
+    return I_s * R_SHORT_OHM, I_s
+
+
+@inline_kernel
+def wire_drive(u, rs):  # pragma: no cover
+    """The supply's set point ``u`` held for the readback; what the wire carries: nothing
+    while it is open or shorted."""
+    rs[R_U_SET] = u
+    return u if rs[R_LOAD] == LOAD_OK else 0.0
+
+
 @kernel
-def advance_kernel(u, t, origin, period, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work,
+def advance_kernel(u, t, origin, period, rs, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work,
                    p):  # pragma: no cover
     """SimRig.advance for a WirePlant: ``u`` held (zero-order hold) until the plant reaches the
-    next tick's time ``t + period`` within half a plant step ``dt``; returns the steps taken."""
+    next tick's time ``t + period`` within half a plant step ``dt``; returns the steps taken.
+    ``rs``: the read state (the wire's fault hooks: :func:`wire_drive`)."""
+    u = wire_drive(u, rs)
     n = 0
     target = t + period - 0.5 * dt
     while q[_Q_T] - origin < target:

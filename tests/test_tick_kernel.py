@@ -11,7 +11,8 @@ from orca_ctrl.config import config_from_dict
 from orca_ctrl.runtime.service import make_controller, make_estimator
 from orca_ctrl.loop import run_service
 from orca_ctrl.runtime.clocks import VirtualClock
-from orca_ctrl.runtime.loop import INJECTABLE, ControlLoop, parse_injections
+from orca_ctrl.runtime.injection import NEEDS_LOG, kinds_for
+from orca_ctrl.runtime.loop import ControlLoop, parse_injections
 from orca_ctrl.runtime.records import COL, COLUMNS, EventBus, RecordRing
 from orca_ctrl.protocols import SquareReference
 from orca_ctrl.runtime.runlog import read_events, read_ticks
@@ -120,16 +121,23 @@ def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_t
     assert kinds.index("fault") < kinds.index("safe_state")
 
 
-@pytest.mark.parametrize("kind", INJECTABLE)
+# every kind the sim rig takes but the run log's failure (these in-process runs keep no log)
+SIM_KINDS = [k for k in kinds_for("sim") if k not in NEEDS_LOG]
+
+
+@pytest.mark.parametrize("kind", SIM_KINDS)
 def test_every_fault_injection_runs_on_the_compiled_tick_with_the_same_rows(kind):
     """An injected fault (2.0 s into a segment of 200 ticks) on the default path: the compiled
     tick keeps running through it and gives the stage-by-stage rows, events, fault wording,
-    safety, estimator and rig state exactly."""
+    safety, estimator and rig state exactly (the sim rig's wire and sensor faults are flags
+    both ticks' kernels read; the host stall a jump of the virtual clock)."""
     cfg = _cfg()
     a = _run(cfg, compiled=True, seconds=4.0, injections=[f"{kind}@2.0025"])
     b = _run(cfg, compiled=False, seconds=4.0, injections=[f"{kind}@2.0025"])
     assert b["loop"].compiled_segments == 0
-    assert a["loop"].compiled_segments > 20            # through the fault: not stage by stage
+    # through the fault, not stage by stage: two segments before it, more after (a lasting
+    # condition ends a segment at every tick)
+    assert a["loop"].compiled_segments > 2
     _assert_same(a, b)
     f = a["res"].faults
     assert len(f) == 1 and f[0]["t"] >= 2.0025

@@ -44,7 +44,12 @@ def run_cmd(
     pace: Optional[str] = typer.Option(None, "--pace", help="realtime | fast"),
     no_zenoh: bool = typer.Option(False, "--no-zenoh", help="no telemetry/commands"),
     log_dir: Optional[str] = typer.Option(None, "--log", help="parent folder of the run folder (default runs/)"),
-    inject: Optional[List[str]] = typer.Option(None, "--inject", help="FAULT@SECONDS: stale, nan, overtemp, rigfault, deadline"),
+    inject: Optional[List[str]] = typer.Option(
+        None, "--inject", help="KIND@SECONDS, a fault at that loop time (docs/faults.md). Any rig: host_stall, "
+        "log_write_failure, estimator_divergence, overtemp, deadline. sim: reading_nan, reading_spike, "
+        "reading_stale, open_wire, shorted_wire, rigfault. hil: supply_timeout, supply_garbage, "
+        "supply_disconnect, supply_trip, supply_trip_ovp, open_wire, shorted_wire, loadcell_stale, "
+        "reading_nan, reading_spike, rigfault"),
     listen: Optional[str] = typer.Option(None, "--listen", help="zenoh listen endpoint (default tcp/127.0.0.1:7447)"),
     commands: bool = typer.Option(False, "--commands", help="accept zenoh commands (telemetry.commands_enabled)"),
     as_json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
@@ -104,15 +109,23 @@ def run_cmd(
             raise bad_input(str(e)) from None
     if rig is not None and "id" not in cfg.rig.model_fields_set:
         cfg.rig.id = rig           # keys orca/<kind>/... unless the file names the rig
+    if inject and cfg.rig.kind == "hardware":
+        raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
     try:
-        parse_injections(inject)
+        injections = parse_injections(inject, rig=cfg.rig.kind, external=cfg.rig.hil_external)
     except ValueError as e:
         raise bad_input(str(e)) from None
+    from orca_ctrl.runtime.injection import NEEDS_EKF, NEEDS_LOG
+
+    for i in injections:
+        if i.kind in NEEDS_LOG and not cfg.logging.enabled:
+            raise bad_input(f"--inject {i.kind}@{i.at_s:g}: needs the run log (logging.enabled = true)")
+        if i.kind in NEEDS_EKF and cfg.estimator.kind != "ekf":
+            raise bad_input(f"--inject {i.kind}@{i.at_s:g}: needs estimator.kind = 'ekf' "
+                            f"(got {cfg.estimator.kind!r})")
     if cfg.loop.pace == "fast" and cfg.rig.kind != "sim":
         # a virtual clock against instruments (or a wall-clock twin) would drive them unsynchronised
         raise bad_input(f"loop.pace = 'fast': allowed only with rig.kind = 'sim' (got rig.kind = {cfg.rig.kind!r})")
-    if inject and cfg.rig.kind == "hardware":
-        raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
 
     from orca_ctrl.loop import run_service
     from orca_ctrl.runtime.service import RigStartFailed

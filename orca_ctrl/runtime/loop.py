@@ -16,6 +16,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -39,6 +40,13 @@ from drivers.interface import (
 )
 from orca_ctrl.runtime import tick as TK
 from orca_ctrl.runtime.clocks import VirtualClock, WallClock, skip_ahead
+from orca_ctrl.runtime.injection import (  # noqa: F401  (Injection, parse_injections: re-exported)
+    LOOP_FAULTS,
+    NEEDS_LOG,
+    Injection,
+    all_kinds,
+    parse_injections,
+)
 from orca_ctrl.runtime.protocol import Protocol, as_protocol
 from orca_ctrl.runtime.records import (
     N_COLS,
@@ -60,32 +68,8 @@ _is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plai
 log = logging.getLogger("orca_ctrl.runtime.loop")
 
 
-# --- fault injection ----------------------------------------------------------------------
-INJECTABLE = ("stale", "nan", "overtemp", "rigfault", "deadline")
-
-
-@dataclass
-class Injection:
-    kind: str
-    at_s: float
-    active: bool = False
-
-
-def parse_injections(specs: list[str] | None) -> list[Injection]:
-    """``FAULT@SECONDS`` strings -> injections; raises ValueError naming the bad one."""
-    out = []
-    for s in specs or []:
-        kind, sep, at = s.partition("@")
-        if not sep or kind not in INJECTABLE:
-            raise ValueError(f"--inject {s!r}: expected FAULT@SECONDS with FAULT one of: {', '.join(INJECTABLE)}")
-        try:
-            t = float(at)
-        except ValueError:
-            raise ValueError(f"--inject {s!r}: SECONDS = {at!r} is not a number (allowed range [0, inf))") from None
-        if not (t >= 0.0 and math.isfinite(t)):
-            raise ValueError(f"--inject {s!r}: SECONDS = {t} out of range [0, inf)")
-        out.append(Injection(kind, t))
-    return out
+# --- fault injection (orca_ctrl.runtime.injection: the kinds, per rig) ---------------------
+INJECTABLE = all_kinds()      # every kind some rig accepts (parse_injections(..., rig=) narrows it)
 
 
 # --- statistics ---------------------------------------------------------------------------
@@ -168,6 +152,14 @@ class ControlLoop:
         self.ring = ring if ring is not None else RecordRing(4096)
         self.events = events if events is not None else EventBus()
         self.injections = injections or []
+        kinds = getattr(rig, "fault_kinds", None)
+        for inj in self.injections:
+            # a rig that names its kinds takes only those (one without inject() gets the loop's
+            # generic reading faults: nan, stale, rigfault)
+            if inj.kind not in LOOP_FAULTS and kinds is not None and inj.kind not in kinds:
+                raise ValueError(f"--inject {inj.kind}@{inj.at_s:g}: fault kind {inj.kind!r} does not apply on "
+                                 f"the {getattr(rig, 'kind', type(rig).__name__)} rig; allowed: "
+                                 f"{', '.join(list(LOOP_FAULTS) + [k for k in kinds if k not in LOOP_FAULTS])}")
         self.overrun_log_s = overrun_log_s
         self.stats = LoopStats(stats_capacity)
         self.commands = commands if commands is not None else deque(maxlen=64)
@@ -202,7 +194,7 @@ class ControlLoop:
         self._czone = -1
         self._T_inject = 0.0
         self._deadline_inject = 0
-        self._stalled = False
+        self._stalled = False            # a host stall fired this tick: the compiled call runs it alone
         self.status_snapshot: dict = {}
         self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
         self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
@@ -550,18 +542,67 @@ class ControlLoop:
             if not inj.active and t >= inj.at_s:
                 inj.active = True
                 self.events.emit("inject", t, fault=inj.kind)
-                if inj.kind == "overtemp":
+                kind = inj.kind
+                if kind == "overtemp":
                     self._T_inject = 1000.0
-                elif inj.kind == "deadline":
+                elif kind == "deadline":
                     self._deadline_inject = self.safety.cfg.missed_deadline_streak + 1
+                elif kind == "host_stall":
+                    self._stall_host()
+                elif kind == "estimator_divergence":
+                    self._diverge_estimator()
+                elif kind == "log_write_failure":
+                    self._fail_log_writes()
                 else:
                     hook = getattr(self.rig, "inject", None)
                     if hook is not None:
-                        hook(inj.kind)
-                    elif inj.kind == "rigfault":
+                        hook(kind)
+                    elif kind == "rigfault":
                         self._inject_rigfault = True
                     else:
-                        self._inject_sample = inj.kind
+                        self._inject_sample = kind
+
+    def _stall_host(self) -> None:
+        """The loop thread stops for twice the stall limit, between the start of this tick and
+        the next (the next one measures the gap): in real time it sleeps, as a stopped or
+        starved process would; on the virtual clock the time jumps."""
+        gap = 2.0 * self.safety.max_tick_gap_s
+        if self.clock.virtual:
+            self.clock.stall(gap)
+            self._stalled = True     # the compiled tick would run the next ticks on their deadlines
+        else:
+            time.sleep(gap)
+
+    def _diverge_estimator(self) -> None:
+        """The filter's variances negated: an indefinite covariance, as a numerical breakdown
+        leaves it; the estimate itself stays finite, so only the filter's health flag tells."""
+        P = self.estimator.P
+        idx = np.diag_indices_from(P)
+        P[idx] = -np.abs(P[idx]) - 1e-12        # a zero variance turns negative too
+
+    def _log_files(self) -> list:
+        """The run's recorders (the lossless consumers with a file: the run log)."""
+        return [c for c in self.backpressure if getattr(c, "path", None) is not None]
+
+    def _fail_log_writes(self) -> None:
+        """The run log's ticks file fails from now on as a full disk fails it: its descriptor
+        is pointed at /dev/full, so every write the writer makes returns ENOSPC from the kernel
+        (what it wrote before stays in the file).  The writer meets it at its next flush; on the
+        virtual clock that flush is made here (its thread may not run again before the end)."""
+        for c in self._log_files():
+            target = os.path.realpath(c.path)
+            full = os.open("/dev/full", os.O_WRONLY)
+            try:
+                for fd in os.listdir("/proc/self/fd"):
+                    try:
+                        if os.readlink(f"/proc/self/fd/{fd}") == target:
+                            os.dup2(full, int(fd))
+                    except OSError:
+                        continue          # a descriptor closed meanwhile
+            finally:
+                os.close(full)
+            if self.clock.virtual:
+                c.flush()
 
     _inject_rigfault = False
     _inject_sample = ""
@@ -624,6 +665,10 @@ class ControlLoop:
             gc.collect()
             gc.freeze()
             gc.disable()
+        for inj in self.injections:
+            if inj.kind in NEEDS_LOG and not self._log_files():
+                raise ValueError(f"--inject {inj.kind}@{inj.at_s:g}: the run is not recorded (logging.enabled = "
+                                 "false): there is no run log to fail")
         self._health0 = self._rig_counters()
         events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
         wall0 = perf()      # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
@@ -681,7 +726,9 @@ class ControlLoop:
                         # the compiled tick: this tick, and on the virtual clock the next ones too
                         # (up to the next injection, which fires between calls)
                         n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
-                             if segmented and not feedback and not self._deadline_inject else 1)
+                             if segmented and not feedback and not self._deadline_inject and not self._stalled
+                             else 1)
+                        self._stalled = False
                         if n > 1 and has_injections:
                             n = self._before_injection(n, start, deadline, t0)
                         self._put_state(tick, start, deadline, prev_old, t0, t)

@@ -225,7 +225,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         w4 = monotonic_s()
         # write and advance
         io[IO_U] = 0.0 if io[IO_SAFE] != 0.0 else u
-        io[IO_STEPS] += advance_kernel(io[IO_U], t, io[IO_ORIGIN], io[IO_PERIOD], drive, plant_dt, model, T, s, q,
+        io[IO_STEPS] += advance_kernel(io[IO_U], t, io[IO_ORIGIN], io[IO_PERIOD], rs, drive, plant_dt, model, T, s, q,
                                        n_wire, faces, halves, vol, work, pp)
         u_prev = u
         w5 = monotonic_s()
