@@ -19,6 +19,7 @@ from orca_ctrl.runtime.runlog import read_events, read_ticks
 from orca_ctrl.safety import Safety
 from orca_ctrl.runtime.tick import clock_now
 from clocks import ScriptedClock as JitterClock   # late ticks: one compiled tick per call
+from fault_matrix import CAUSES                   # the fault each kind must be reported as
 from sim_plant.rig import make_sim_rig
 
 TIMING = {"lateness_us", "compute_us"}
@@ -141,6 +142,8 @@ def test_every_fault_injection_runs_on_the_compiled_tick_with_the_same_rows(kind
     _assert_same(a, b)
     f = a["res"].faults
     assert len(f) == 1 and f[0]["t"] >= 2.0025
+    fault, words = CAUSES[{"nan": "reading_nan", "stale": "reading_stale"}.get(kind, kind)]
+    assert f[0]["fault"] == fault and words in f[0]["detail"], f[0]
     assert a["res"].safe_state["reached"] and a["res"].safe_state["ticks_after_detection"] == 0
     k = f[0]["tick"]
     assert a["rows"][k, COL["armed"]] == 0.0 and a["rows"][k - 1, COL["armed"]] == 1.0

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 # faults the loop injects itself, whatever the rig
 LOOP_FAULTS = {
-    "host_stall": "the loop thread stops for twice safety.max_tick_gap_s (real time: the thread "
+    "host_stall": "the loop thread stops for 1.25 safety.max_tick_gap_s (real time: the thread "
                   "sleeps; fast pace: the virtual clock jumps)",
     "log_write_failure": "the run log's ticks file fails every write from now on with ENOSPC, as on a "
                          "full disk (its descriptor is pointed at /dev/full)",

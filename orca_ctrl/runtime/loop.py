@@ -194,7 +194,7 @@ class ControlLoop:
         self._czone = -1
         self._T_inject = 0.0
         self._deadline_inject = 0
-        self._stalled = False            # a host stall fired this tick: the compiled call runs it alone
+        self._one_tick = False           # an injection (host stall, log failure) needs this tick run alone
         self.status_snapshot: dict = {}
         self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
         self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
@@ -540,6 +540,8 @@ class ControlLoop:
     def _injections(self, t: float) -> None:
         for inj in self.injections:
             if not inj.active and t >= inj.at_s:
+                if inj.kind == "log_write_failure" and not self._log_recording():
+                    continue          # the disk fills once the log has started: after its first batch
                 inj.active = True
                 self.events.emit("inject", t, fault=inj.kind)
                 kind = inj.kind
@@ -563,13 +565,15 @@ class ControlLoop:
                         self._inject_sample = kind
 
     def _stall_host(self) -> None:
-        """The loop thread stops for twice the stall limit, between the start of this tick and
-        the next (the next one measures the gap): in real time it sleeps, as a stopped or
-        starved process would; on the virtual clock the time jumps."""
-        gap = 2.0 * self.safety.max_tick_gap_s
+        """The loop thread stops for 1.25 times the stall limit, between the start of this tick
+        and the next (the next one measures the gap): in real time it sleeps, as a stopped or
+        starved process would; on the virtual clock the time jumps.  Not much longer: the rig's
+        own threads keep running, and a stall past the supply's readback limit (0.5 s on the
+        hil rig) would meet that check first."""
+        gap = 1.25 * self.safety.max_tick_gap_s
         if self.clock.virtual:
             self.clock.stall(gap)
-            self._stalled = True     # the compiled tick would run the next ticks on their deadlines
+            self._one_tick = True     # the compiled tick would run the next ticks on their deadlines
         else:
             time.sleep(gap)
 
@@ -584,12 +588,21 @@ class ControlLoop:
         """The run's recorders (the lossless consumers with a file: the run log)."""
         return [c for c in self.backpressure if getattr(c, "path", None) is not None]
 
+    def _log_recording(self) -> bool:
+        """Whether every run log has written a batch (in real time its thread writes them; on
+        the virtual clock the loop flushes one when the failure is injected)."""
+        return self.clock.virtual or all(c.rows_written > 0 for c in self._log_files())
+
     def _fail_log_writes(self) -> None:
-        """The run log's ticks file fails from now on as a full disk fails it: its descriptor
-        is pointed at /dev/full, so every write the writer makes returns ENOSPC from the kernel
-        (what it wrote before stays in the file).  The writer meets it at its next flush; on the
-        virtual clock that flush is made here (its thread may not run again before the end)."""
+        """The run log's ticks file fails from now on as a full disk fails it: its descriptor is
+        pointed at /dev/full, so every later write returns ENOSPC from the kernel (what it
+        wrote before stays in the file).  In real time the writer thread meets it at its next
+        flush (the loop thread never writes the log); on the virtual clock (the thread may not
+        run again before the end) the loop flushes what it produced so far first, and again at
+        the next tick, before the tick: that write fails."""
         for c in self._log_files():
+            if self.clock.virtual:
+                c.flush()
             target = os.path.realpath(c.path)
             full = os.open("/dev/full", os.O_WRONLY)
             try:
@@ -601,8 +614,11 @@ class ControlLoop:
                         continue          # a descriptor closed meanwhile
             finally:
                 os.close(full)
-            if self.clock.virtual:
-                c.flush()
+        if self.clock.virtual:
+            self._log_flush_due = True
+            self._one_tick = True          # one tick in the compiled call: the flush comes before the next
+
+    _log_flush_due = False
 
     _inject_rigfault = False
     _inject_sample = ""
@@ -707,6 +723,10 @@ class ControlLoop:
                 dt = start - prev_start           # the measured period, passed to every stage
                 prev_start = start
                 t = start - t0
+                if self._log_flush_due:
+                    self._log_flush_due = False
+                    for c in self._log_files():
+                        c.flush()         # the failing write (an injected log failure): faults here
                 if self._ext_fault is not None:
                     # a run that cannot record is a fault: output off before this tick, and the end
                     code, detail = self._ext_fault
@@ -726,9 +746,9 @@ class ControlLoop:
                         # the compiled tick: this tick, and on the virtual clock the next ones too
                         # (up to the next injection, which fires between calls)
                         n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
-                             if segmented and not feedback and not self._deadline_inject and not self._stalled
+                             if segmented and not feedback and not self._deadline_inject and not self._one_tick
                              else 1)
-                        self._stalled = False
+                        self._one_tick = False
                         if n > 1 and has_injections:
                             n = self._before_injection(n, start, deadline, t0)
                         self._put_state(tick, start, deadline, prev_old, t0, t)
