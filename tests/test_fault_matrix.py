@@ -169,5 +169,9 @@ def test_the_fault_matrix_through_the_cli_is_the_published_one():
     rows = run_matrix(workers=2)
     bad = {f"{r['rig']}/{r['kind']}": must_show(r) for r in rows if must_show(r)}
     assert not bad, bad
-    assert [stable(r) for r in rows] == [stable(r) for r in _published()]
+    published = _published()
+    assert [(r["rig"], r["kind"]) for r in rows] == [(r["rig"], r["kind"]) for r in published]
+    diff = {f"{a['rig']}/{a['kind']}": {k: (v, stable(b)[k]) for k, v in stable(a).items() if v != stable(b)[k]}
+            for a, b in zip(rows, published) if stable(a) != stable(b)}
+    assert not diff, diff                                 # (this run, published)
     assert np.all([r["ticks_detect_to_off"] <= 2 for r in rows])
