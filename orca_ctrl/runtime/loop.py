@@ -56,6 +56,7 @@ F_LOG_WRITE = 100
 LOOP_FAULT_NAMES = {F_LOG_WRITE: "log_write_failed"}
 
 _is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
+_tick_period = TK.tick_period.py_func         # the kernel's period rule, as plain Python
 
 log = logging.getLogger("orca_ctrl.runtime.loop")
 
@@ -632,6 +633,7 @@ class ControlLoop:
             self.t0_perf = t0
         deadline = t0
         prev_start = t0 - period
+        late_prev = 0.0
         tick = 0
         wd = sd_watchdog()          # systemd's watchdog, None outside it
         try:
@@ -659,7 +661,10 @@ class ControlLoop:
                 else:
                     missed_streak = 0
                 prev_old = prev_start
-                dt = start - prev_start           # the measured period, passed to every stage
+                late_old = late_prev
+                # the measured period, passed to every stage (exactly ``period`` on the virtual clock)
+                dt = _tick_period(start, prev_start, late, late_prev, period)
+                late_prev = late
                 prev_start = start
                 t = start - t0
                 if self._ext_fault is not None:
@@ -687,10 +692,12 @@ class ControlLoop:
                         self._put_state(tick, start, deadline, prev_old, t0, t)
                         self._segment_refs(n, start, deadline, t0)
                         ring.claimed = ring.written + n
+                        ls[TK.L_LATE_PREV] = late_old
                         done = tick_entry(n, late, missed_streak, ls, refs, *tick_args)
                         if done > 1:
                             missed_streak = 0
                         tick, deadline, prev_start, t = self._take_state(done, missed_streak)
+                        late_prev = float(ls[TK.L_LATE_PREV])
                         slot += done
                         if segmented:
                             sleep_until(prev_start)       # the virtual clock at the last tick's start

@@ -99,7 +99,8 @@ L_DONE = 16         # ticks run by this call
 L_T = 17            # loop time of the last tick
 L_U_CMD = 18        # the controller's output in the last tick (before the safe state zeroed it)
 L_N_CHG = 19        # zone changes listed in chg
-N_L = 20
+L_LATE_PREV = 20    # lateness of the last tick run (the next tick's period rule, :func:`tick_period`)
+N_L = 21
 
 # a zone change (rows of chg)
 C_J, C_T, C_KIND, C_NEW, C_PREV = range(5)
@@ -115,6 +116,19 @@ def is_zone_event(kind, new, prev):
     if prev < 0:
         return False
     return not (kind == CHG_CONTROLLER_ZONE and new <= CZ_FC and prev <= CZ_FC)
+
+
+@inline_kernel
+def tick_period(start, prev, late, late_prev, period):
+    """s, the period a tick passes to every stage (one rule for both ticks; the loop calls
+    ``py_func``): the measured ``start - prev``, except that a tick on its deadline after a
+    tick on its deadline (the virtual clock's ticks) is exactly one ``period`` after it.  The
+    difference of two accumulated start times carries their round-off (~1e-16 relative),
+    which the plant, stepping its own fixed step, does not have: a filter told that period
+    leaves its own model where the transformation amplifies the difference."""
+    if late == 0.0 and late_prev == 0.0:
+        return period
+    return start - prev
 
 
 @inline_kernel
@@ -177,6 +191,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
     fault = 0
     t = ls[L_T]
     u_cmd = ls[L_U_CMD]
+    late_prev = ls[L_LATE_PREV]
     for j in range(n):
         if j > 0:
             if deadline > start:       # the virtual clock jumps to the deadline
@@ -184,7 +199,8 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
             late = start - deadline
             missed = 0
         w0 = monotonic_s()
-        dt = start - prev
+        dt = tick_period(start, prev, late, late_prev, period)
+        late_prev = late
         prev = start
         t = start - t0
         # read (the rig's fault hooks as its Python read applies them: a rig fault reads nothing)
@@ -269,6 +285,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
     ls[L_T] = t
     ls[L_U_CMD] = u_cmd
     ls[L_N_CHG] = n_chg
+    ls[L_LATE_PREV] = late_prev
     io[IO_NOISE_I] = noise_i
     return done
 
