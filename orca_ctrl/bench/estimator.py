@@ -15,14 +15,10 @@ import math
 import numpy as np
 
 from drivers.interface import S_STRAIN
-from orca_ctrl.controllers import controller_update
-from orca_ctrl.ekf import W_X, ekf_update, is_spd
+from orca_ctrl.ekf import is_spd
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1
-from sim_plant.physics.jit import kernel
-from sim_plant.physics.plant_kernels import plant_step
-from sim_plant.plant import fill_truth
-
-fill_truth_k = kernel(fill_truth)
+from orca_ctrl.runtime.protocol import Protocol, SquareReference
+from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
 
 # the default scene: the service's square reference (1-3 %, 20 s period, 2 s contracted)
 SCENE = {"low": 1.0, "high": 3.0, "period": 20.0, "activation": 2.0}
@@ -104,7 +100,7 @@ def time_variant(overrides: dict, u_prev: np.ndarray, y: np.ndarray) -> float:
     point, as the loop calls it) on the replay, compile excluded."""
     import time
 
-    from drivers.interface import S_STRAIN, S_VALID, new_sample
+    from drivers.interface import S_VALID, new_sample
     from orca_ctrl.estimator import make_estimator
 
     est = make_estimator(dict(overrides))
@@ -195,66 +191,75 @@ def ladder_markdown(res: dict) -> str:
 NEES_STATES = (0, 1, 6, 7)
 
 
-def scene_run(plant, est, ctl, params, with_nees: bool = False) -> dict:
-    """The wire-track tick order (read the state at t -> estimator.update with the last command
-    -> controller.update with ref(t) -> plant step) over ``params`` (a TrackParams), for any
-    plant / filter / controller (the scene builds matched ones; the mismatch study does not).
-    Records the estimate and the truth per tick and, ``with_nees``, the NEES of NEES_STATES and
-    the NIS of each reading folded in."""
-    from drivers.interface import S_I, S_V, S_VALID, new_sample
-    from orca_ctrl import ekf as E
-    from orca_ctrl.interfaces import N_X
-    from orca_ctrl.scenes.wire_track import DT, reference
+class Traced(Protocol):
+    """The wire-track reference of ``params`` (a TrackParams) with a per-tick trace the records
+    do not hold: the filter's health flag and, ``with_nees``, the NEES of NEES_STATES (from the
+    filter's covariance) and the NIS of each reading folded in.  Streamed one tick at a time."""
 
-    plant.warm()
-    est.warm()
-    ctl.warm()
-    n = round((params.delay + params.cycles * params.period) / DT)
-    t = np.arange(n) * DT
-    ref = reference(params, t)
-    rng = np.random.default_rng(params.seed)
-    n_eps = rng.standard_normal(n) * params.noise
-    n_V = rng.standard_normal(n) * params.noise_V
-    n_I = rng.standard_normal(n) * params.noise_I
-    idx = np.array(NEES_STATES)
-    nees = np.full(n, np.nan)
-    nis = np.full(n, np.nan)
-    truth = np.empty((n, N_X))
-    x_hat = np.empty((n, N_X))
-    diverged = np.zeros(n, dtype=bool)
-    sample = new_sample()
-    sample[S_VALID] = 1.0
-    x, P, k = est.x, est.P, est.k
-    u = 0.0
-    for i in range(n):
-        plant.truth(truth[i])
-        sample[S_STRAIN] = truth[i, X_EPS] + n_eps[i]
-        sample[S_V] = plant.V + n_V[i]
-        sample[S_I] = plant.I + n_I[i]
-        before = k[E.K_CORRECTED]
-        est.update(u, sample, DT)
-        x_hat[i] = x
-        diverged[i] = k[E.K_DIVERGED] != 0.0
-        if with_nees:
-            if k[E.K_CORRECTED] > before:
-                nis[i] = k[E.K_NIS]
-            e = (x - truth[i])[idx]
-            nees[i] = float(e @ np.linalg.solve(P[np.ix_(idx, idx)], e))
-        u = ctl.update(ref[i], sample[S_STRAIN], x, est.zone, DT)
-        plant.step(u)
-    return {"t": t, "truth": truth, "x_hat": x_hat, "nees": nees, "nis": nis, "diverged": diverged,
-            "stats": est.stats()}
+    name = "estimator-trace"
+    stream_ticks = 1
+
+    def __init__(self, params, with_nees: bool = False):
+        from orca_ctrl.scenes.wire_track import WireTrackProtocol
+
+        self.track = WireTrackProtocol(params)
+        self.duration_s = self.track.duration_s
+        self.with_nees = with_nees
+        self.rows: list[np.ndarray] = []
+        self.nees: list[float] = []
+        self.nis: list[float] = []
+        self.diverged: list[bool] = []
+        self._corrected = 0.0
+        self._idx = np.array(NEES_STATES)
+
+    def ref(self, t: float) -> float:
+        return self.track.ref(t)
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        return self.track.ref_array(t)
+
+    def stream(self, rows: np.ndarray, estimator) -> None:
+        from orca_ctrl import ekf as E
+
+        k = estimator.k
+        for row in rows:                 # one row a batch (stream_ticks = 1)
+            self.rows.append(row.copy())
+            self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
+            if self.with_nees:
+                self.nis.append(float(k[E.K_NIS]) if k[E.K_CORRECTED] > self._corrected else math.nan)
+                self._corrected = float(k[E.K_CORRECTED])
+                e = (row[C_STATE0:C_STATE0 + 8] - row[C_TRUE0:C_TRUE0 + 8])[self._idx]
+                P = estimator.P
+                self.nees.append(float(e @ np.linalg.solve(P[np.ix_(self._idx, self._idx)], e)))
+
+
+def scene_run(params, estimator_overrides: dict | None = None, with_nees: bool = False, plant_factory=None,
+              actuator: dict | None = None) -> dict:
+    """The wire-track scene of ``params`` through the service (``run_protocol``, sim rig, fast
+    pace) with the per-tick trace of :class:`Traced`.  ``plant_factory(cfg)``: another truth (the
+    mismatch study); ``actuator``: the configured (the filter's) actuator fields changed."""
+    from orca_ctrl.runtime.service import run_protocol
+    from orca_ctrl.scenes.wire_track import estimator_settings, scene_config
+
+    cfg = scene_config(params, actuator=actuator)
+    proto = Traced(params, with_nees)
+    run_protocol(cfg, proto, duration_s=proto.duration_s, telemetry=False, install_signals=False,
+                 plant_factory=plant_factory,
+                 estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})})
+    r = np.array(proto.rows)
+    return {"t": r[:, COL["t"]], "truth": r[:, C_TRUE0:C_TRUE0 + 8], "x_hat": r[:, C_STATE0:C_STATE0 + 8],
+            "nees": np.array(proto.nees) if with_nees else None, "nis": np.array(proto.nis) if with_nees else None,
+            "diverged": np.array(proto.diverged)}
 
 
 def consistency_run(options: dict, seed: int, estimator_overrides: dict | None = None, after_s: float = 20.0) -> dict:
     """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``."""
-    from orca_ctrl.scenes.wire_track import build, validate_params
+    from orca_ctrl.scenes.wire_track import validate_params
 
     params = validate_params(dict(options, seed=seed))
-    plant, est, ctl = build(params, estimator_overrides)
-    r = scene_run(plant, est, ctl, params, with_nees=True)
+    r = scene_run(params, estimator_overrides, with_nees=True)
     m = r["t"] >= after_s
-    return {"t": r["t"][m], "nees": r["nees"][m], "nis": r["nis"][m], "stats": r["stats"]}
+    return {"t": r["t"][m], "nees": r["nees"][m], "nis": r["nis"][m], "diverged_ticks": int(r["diverged"].sum())}
 
 
 def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
@@ -268,7 +273,7 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after = job
     r = consistency_run(opts, seed, ov, after)
-    return r["nees"], r["nis"], r["stats"]["diverged_ticks"]
+    return r["nees"], r["nis"], r["diverged_ticks"]
 
 
 def consistency(options: dict, seeds: int, estimator_overrides: dict | None = None, after_s: float = 40.0,
@@ -313,7 +318,6 @@ Q_SH_FACTORS = (1.0, 0.2, 0.05)
 
 
 def _q_job(job):
-    from orca_ctrl.interfaces import X_EPS
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     fT, fs, seeds = job
@@ -443,100 +447,72 @@ def wrong_start_markdown(rows: list[dict]) -> str:
 
 
 # --- long runs --------------------------------------------------------------------------------
-def service_parts(overrides: dict | None = None):
-    """The default service's plant, filter and controller (``orca_ctrl.config`` defaults with the
-    variable PI), built as the service builds them, and its strain-noise std."""
-    from orca_ctrl.config import config_from_dict
-    from orca_ctrl.controllers import make_controller
-    from orca_ctrl.estimator import make_estimator
-    from sim_plant.rig import make_plant
-
-    data = {"controller": {"kind": "vpi"}, "loop": {"pace": "fast"}}
-    for k, v in (overrides or {}).items():
-        data.setdefault(k, {}).update(v)
-    cfg = config_from_dict(data)
-    return make_plant(cfg), make_estimator(cfg), make_controller(cfg), cfg.plant.noise_strain_std, cfg
-
-
-@kernel
-def run_hour(per_hour, dt, lo, hi, period, act, noise, sample, truth, T, s, q, n_wire, faces, halves, vol, work, pp,
-             drive, model, W, S, pe, c, k, zs, zp, cp, cs, spd_every, spd_scratch, acc):  # pragma: no cover - compiled
-    """One hour of the long run.  acc[0]: sum and max |error| of T1, sigma, h ([0:6]), the last
-    command [11] and the tick count [12] carried between hours; acc[1]: NaN ticks, SPD checks,
-    SPD failures."""
-    u = acc[0, 11]
-    tick = int(acc[0, 12])
-    for i in range(per_hour):
-        t = tick * dt
-        fill_truth_k(truth, q, s)
-        sample[S_STRAIN] = truth[X_EPS] + noise[i]
-        zone = ekf_update(u, dt, sample, W, S, pe, c, k, zs, zp)
-        ref = hi
-        if t - period * math.floor(t / period) < act - 1e-9:
-            ref = lo
-        x = W[W_X]
-        u = controller_update(ref, sample[S_STRAIN], x, zone, dt, cp, cs)
-        # the estimate of the state at t against the truth at t (read before the step)
-        e0 = abs(x[X_T1] - truth[X_T1])
-        e1 = abs(x[X_SIGMA] - truth[X_SIGMA])
-        e2 = abs(x[X_H] - truth[X_H])
-        if not (math.isfinite(e0) and math.isfinite(e1) and math.isfinite(e2)):
-            acc[1, 0] += 1.0
-        acc[0, 0] += e0
-        acc[0, 1] = max(acc[0, 1], e0)
-        acc[0, 2] += e1
-        acc[0, 3] = max(acc[0, 3], e1)
-        acc[0, 4] += e2
-        acc[0, 5] = max(acc[0, 5], e2)
-        if tick % spd_every == 0:
-            acc[1, 1] += 1.0
-            if not is_spd(W, spd_scratch):
-                acc[1, 2] += 1.0
-        plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, pp)
-        tick += 1
-    acc[0, 11] = u
-    acc[0, 12] = tick
-
-
-def long_run(hours: float, seed: int = 0, spd_every: int = 200, chunk_s: float = 3600.0,
-             estimator: dict | None = None) -> dict:
+class LongRun(Protocol):
     """The default service's square reference (1-3 %, 20 s, 2 s contracted) for ``hours`` of
-    simulated time in the service's tick order (read the state at t, estimator.update with the
-    last command, controller.update, plant step), strain noise from the config, compiled in one
-    kernel.  Per hour: mean and max |error| of T1, sigma, h (the estimate after the tick against
-    the plant at the same t); over the run: NaN ticks, P checked symmetric positive definite
-    every ``spd_every`` ticks, the health flag's diverged ticks."""
-    from drivers.interface import S_VALID, new_sample
-    from orca_ctrl import ekf as E
-    from orca_ctrl.interfaces import N_X
+    simulated time, its errors accumulated online (the run outlasts the ring): per chunk of
+    ``chunk_s`` the sum and max |x_hat - x| of T1, sigma, h, the estimate of each tick against
+    the plant at the sample it corrected with (the record's state and truth columns); NaN ticks;
+    P checked symmetric positive definite after every batch of ``stream_ticks`` ticks."""
 
-    plant, est, ctl, noise, _ = service_parts({"estimator": estimator} if estimator else None)
-    plant.warm()
-    est.warm()
-    ctl.warm()
-    cp, cs = ctl.compiled_stage()
-    W, S, pe, c, k, zs, zp = est.compiled_stage()
-    dt = plant.dt
-    per_hour = round(chunk_s / dt)
-    n_hours = max(1, round(hours * 3600.0 / chunk_s))
-    rng = np.random.default_rng(seed)
-    sample = new_sample()
-    sample[S_VALID] = 1.0
-    truth = np.empty(N_X)
-    scratch = np.zeros((N_X, N_X))
-    rows = []
-    state = np.zeros((2, 13))
-    for hr in range(n_hours):
-        state[0, :6] = 0.0
-        run_hour(per_hour, dt, 0.01, 0.03, 20.0, 2.0, rng.standard_normal(per_hour) * noise, sample, truth,
-                 plant.T, plant.s, plant.q, plant.n_wire, plant.faces, plant.halves, plant.vol, plant.work, plant.p,
-                 plant.drive_code, plant.model_code, W, S, pe, c, k, zs, zp, cp, cs, spd_every, scratch, state)
-        rows.append({"hour": hr + 1, **{name: {"mean": float(state[0, 2 * j] / per_hour), "max": float(state[0, 2 * j + 1])}
-                                        for j, name in enumerate(("T1", "sigma", "h"))}})
-    st = est.stats()
-    return {"hours": hours, "chunk_s": chunk_s, "per_hour": rows, "nan_ticks": int(state[1, 0]), "spd_checks": int(state[1, 1]),
-            "spd_failures": int(state[1, 2]), "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "gated": st["gated"],
-            "reacquired": st["reacquired"], "drift": drift(rows)}
+    name = "estimator-long-run"
+    stream_ticks = 200
+
+    def __init__(self, hours: float, chunk_s: float, period_s: float):
+        self.square = SquareReference(low=0.01, high=0.03, period_s=20.0, activation_s=2.0,
+                                      cycles=max(1, round(hours * 3600.0 / 20.0)))
+        self.duration_s = self.square.duration_s
+        self.chunk_ticks = round(chunk_s / period_s)
+        self.n_chunks = max(1, round(self.duration_s / chunk_s))
+        self.sum = np.zeros((self.n_chunks, 3))
+        self.max = np.zeros((self.n_chunks, 3))
+        self.count = np.zeros(self.n_chunks)
+        self.nan_ticks = 0
+        self.spd_checks = 0
+        self.spd_failures = 0
+        self._scratch = np.zeros((8, 8))
+        self._cols = [C_STATE0 + i for i in (X_T1, X_SIGMA, X_H)]
+        self._true = [C_TRUE0 + i for i in (X_T1, X_SIGMA, X_H)]
+
+    def ref(self, t: float) -> float:
+        return self.square.ref(t)
+
+    def ref_array(self, t: np.ndarray) -> np.ndarray:
+        return self.square.ref_array(t)
+
+    def stream(self, rows: np.ndarray, estimator) -> None:
+        chunk = np.minimum(rows[:, COL["tick"]].astype(np.int64) // self.chunk_ticks, self.n_chunks - 1)
+        e = np.abs(rows[:, self._cols] - rows[:, self._true])
+        self.nan_ticks += int(np.count_nonzero(~np.isfinite(e).all(axis=1)))
+        np.add.at(self.sum, chunk, e)
+        np.maximum.at(self.max, chunk, e)
+        np.add.at(self.count, chunk, 1.0)
+        self.spd_checks += 1
+        if not is_spd(estimator.compiled_stage()[0], self._scratch):
+            self.spd_failures += 1
+
+
+def long_run(hours: float, seed: int = 0, chunk_s: float = 3600.0, estimator: dict | None = None) -> dict:
+    """:class:`LongRun` through the service (``run_protocol``, sim rig, fast pace, the default
+    configuration with the variable PI and strain noise seed ``seed``).  Per chunk: mean and max
+    |error| of T1, sigma, h; over the run: NaN ticks, the SPD checks, the health flag's diverged
+    ticks."""
+    from orca_ctrl.config import config_from_dict
+    from orca_ctrl.runtime.service import run_protocol
+
+    data = {"controller": {"kind": "vpi"}, "loop": {"pace": "fast"}, "plant": {"seed": seed},
+            "telemetry": {"enabled": False}, "logging": {"enabled": False}, "rig": {"kind": "sim"}}
+    if estimator:
+        data["estimator"] = dict(estimator)
+    cfg = config_from_dict(data)
+    proto = LongRun(hours, chunk_s, 1.0 / cfg.loop.rate_hz)
+    res = run_protocol(cfg, proto, duration_s=proto.duration_s, telemetry=False, install_signals=False)
+    st = res.summary["estimator"]
+    rows = [{"hour": i + 1, **{name: {"mean": float(proto.sum[i, j] / proto.count[i]), "max": float(proto.max[i, j])}
+                                for j, name in enumerate(("T1", "sigma", "h"))}} for i in range(proto.n_chunks)]
+    return {"hours": hours, "chunk_s": chunk_s, "per_hour": rows, "nan_ticks": proto.nan_ticks,
+            "spd_checks": proto.spd_checks, "spd_failures": proto.spd_failures,
+            "diverged_ticks": st["diverged_ticks"], "gated": st["gated"], "reacquired": st["reacquired"],
+            "drift": drift(rows)}
 
 
 # no drift: the last hour's mean |error| within the first hour's (x DRIFT_FACTOR plus a floor
@@ -583,8 +559,6 @@ SILENT_T1_C = 10.0
 
 
 def _mismatch_job(job):
-    from orca_ctrl.controllers import make_controller
-    from orca_ctrl.estimator import make_estimator
     from orca_ctrl.scenes.wire_track import DT, TrackParams
     from sim_plant.actuator import Actuator, SMAParams
     from sim_plant.plant import WirePlant
@@ -594,11 +568,9 @@ def _mismatch_job(job):
     nominal = Actuator()
     wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
     truth_act = Actuator(**dict(act_changes, wire=wire.model_dump() if wire_factors else nominal.wire.model_dump()))
-    filt_act = Actuator(thickness_mm=truth_act.thickness_mm)
-    plant = WirePlant(truth_act, model=model, dt=DT)
-    est = make_estimator({"actuator": filt_act, "R": max(params.noise, 1e-6) ** 2, "T0_C": filt_act.T_amb})
-    ctl = make_controller({"kind": params.controller}, actuator=filt_act)
-    r = scene_run(plant, est, ctl, params)
+    # the filter: the nominal actuator of the same geometry (the scene's h and sigma)
+    r = scene_run(params, plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
+                  actuator={"thickness_mm": truth_act.thickness_mm})
     m = r["t"] >= 120.0 - 1e-9
     d = r["x_hat"] - r["truth"]
     under = r["truth"][:, X_T1] - r["x_hat"][:, X_T1]          # > 0: the wire hotter than the filter says

@@ -54,6 +54,14 @@ class Protocol:
         under ``estimator`` / ``controller``, the plant model used under ``plant_model``)."""
         return None
 
+    # streaming metrics, for runs longer than the ring keeps: ``stream`` is called (fast pace)
+    # with every batch of at most ``stream_ticks`` new records, oldest first; 0: no stream
+    stream_ticks = 0
+
+    def stream(self, rows: np.ndarray, estimator) -> None:
+        """Fold a batch of new tick records (COLUMNS rows) into the protocol's running metrics;
+        ``estimator`` as it stands after the batch's last tick (its covariance, its counters)."""
+
     def config_overrides(self) -> dict:
         """Configuration the protocol needs (nested dict, as a TOML file would set it)."""
         return {}

@@ -178,6 +178,13 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
                        commands=commands, gc_freeze=cfg.loop.gc_freeze, compiled_tick=cfg.loop.compiled_tick,
                        segment_ticks=cfg.loop.segment_ticks)
     loop.warm()
+    stream = None
+    if protocol.stream_ticks > 0:
+        if cfg.loop.pace != "fast":
+            raise ValueError(f"protocol {protocol.name!r} streams its metrics: loop.pace must be 'fast' "
+                             f"(got {cfg.loop.pace!r})")
+        stream = _ProtocolStream(protocol, ring, est)
+        loop.backpressure.append(stream)
 
     runlog = None
     tel = None
@@ -225,6 +232,8 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             on_ready({"log_path": log_path})
         wall0 = time.perf_counter()
         result = loop.run(duration_s)
+        if stream is not None:
+            stream.flush()             # the rows after the last batch
         run_wall_s = time.perf_counter() - wall0
         wall_s = loop.wall_s
         summary = {
@@ -282,3 +291,24 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             if runlog is not None:
                 runlog.close(summary if summary.get("ticks") is not None else None)
     return ServiceRun(summary, rows)
+
+
+class _ProtocolStream:
+    """A protocol's streaming metrics as a lossless consumer of the ring: on the fast pace the
+    loop drains it inline before the ring could lap it, every ``protocol.stream_ticks`` ticks."""
+
+    def __init__(self, protocol, ring, estimator):
+        if protocol.stream_ticks + 1 > ring.capacity:
+            raise ValueError(f"protocol {protocol.name!r}: stream_ticks = {protocol.stream_ticks}: allowed range "
+                             f"[1, {ring.capacity - 1}] (the ring's capacity)")
+        self.protocol = protocol
+        self.estimator = estimator
+        self.cursor = ring.consumer(max_lag=protocol.stream_ticks + 1)
+
+    def flush(self) -> None:
+        rows = self.cursor.take()
+        if self.cursor.dropped:
+            raise RuntimeError(f"protocol {self.protocol.name!r}: {self.cursor.dropped} tick records lost "
+                               "before its streamed metrics saw them")
+        if len(rows):
+            self.protocol.stream(rows, self.estimator)

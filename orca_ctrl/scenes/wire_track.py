@@ -154,10 +154,11 @@ ESTIMATOR_TEST = {"controller": "spi", "delay": 120.0, "activation": 36.0, "peri
                   "high": 3.0, "cycles": 2, "sigma0_estimate": 180.0, "h0_estimate": 30.0}
 
 
-def scene_config(params: TrackParams, pace: str = "fast"):
+def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None = None):
     """The service configuration of the scene: the true actuator and the sim rig's noise,
     the filter's initial estimates and measurement, the controller; no telemetry, no run
-    folder (``orca-ctrl run --scene`` has both)."""
+    folder (``orca-ctrl run --scene`` has both).  ``actuator``: fields set on top of the
+    scene's (a study whose truth is another plant)."""
     from orca_ctrl.config import load_config
 
     sensing = params.sensing
@@ -168,7 +169,7 @@ def scene_config(params: TrackParams, pace: str = "fast"):
         est["R"] = max(params.noise, 1e-6) ** 2
     return load_config(None, {
         "actuator": {"h": params.h, "sigma_MPa": params.sigma, "k_matrix": params.k_matrix,
-                     "thickness_mm": params.thickness_mm},
+                     "thickness_mm": params.thickness_mm, **(actuator or {})},
         "plant": {"model": params.model, "dt_s": DT, "noise_strain_std": params.noise, "seed": params.seed,
                   "noise_V_std": params.noise_V if sensing == "resistance" else 0.0,
                   "noise_I_std": params.noise_I if sensing == "resistance" else 0.0},
