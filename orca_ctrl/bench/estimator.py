@@ -1,9 +1,11 @@
 """``bench estimator`` and the estimator studies published in docs/control.md.
 
-Every study runs the wire-track scene (``orca_ctrl.scenes.wire_track``: the truth is the
-plant, the filter sees only the noisy measurement) or, where it needs the filter's
-covariance every tick, the same tick order written out here with the scene's own
-``build`` and ``reference``.
+Every study runs through the service (``orca_ctrl.runtime.service.run_protocol``, sim rig,
+fast pace): the wire-track scene (``orca_ctrl.scenes.wire_track``: the truth is the plant,
+the filter sees only the noisy measurement), or a protocol of its own where it needs what the
+records do not hold (:class:`Traced`: the filter's covariance and health flag every tick) or
+a run longer than the ring keeps (:class:`LongRun`: errors accumulated from the streamed
+records).
 
 - ``twin``: the filter's model = the plant's, no noise, correct start: the estimate
   equals the truth to round-off (both controllers, strain and resistance sensing).
