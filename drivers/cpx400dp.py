@@ -12,13 +12,15 @@ Threading contract:
   called from the loop thread; they never block on I/O and take no lock the I/O
   thread holds across I/O (the one Event is only held for a flag flip).
 """
+
 from __future__ import annotations
 
 import math
 import re
 import threading
 import time
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,16 +37,27 @@ from drivers.transport import (
 )
 
 __all__ = [
-    "CPX400DP", "SupplyWorker", "Readback", "LimitStatus", "DriverError", "InstrumentError",
-    "ReplyError", "SetpointRangeError", "TransportClosed", "TransportTimeout",
-    "decode_eer", "decode_esr", "measure_supply", "open_cpx400dp",
+    "CPX400DP",
+    "SupplyWorker",
+    "Readback",
+    "LimitStatus",
+    "DriverError",
+    "InstrumentError",
+    "ReplyError",
+    "SetpointRangeError",
+    "TransportClosed",
+    "TransportTimeout",
+    "decode_eer",
+    "decode_esr",
+    "measure_supply",
+    "open_cpx400dp",
 ]
 
 # Instrument ranges (CPX400DP data sheet / manual; verify on the instrument).
-V_MAX = 60.0          # V, set point range [0, 60]
-I_MAX = 20.0          # A, set point range [0, 20]
-OVP_RANGE = (1.0, 66.0)   # V
-OCP_RANGE = (0.1, 22.0)   # A
+V_MAX = 60.0  # V, set point range [0, 60]
+I_MAX = 20.0  # A, set point range [0, 20]
+OVP_RANGE = (1.0, 66.0)  # V
+OCP_RANGE = (0.1, 22.0)  # A
 # Setting resolution is 10 mV / 10 mA: read-back set points may differ by that much.
 V_TOL = 0.0101
 I_TOL = 0.0101
@@ -86,6 +99,7 @@ def decode_esr(value: int) -> list[str]:
 
 class LimitStatus(NamedTuple):
     """Decoded limit status register of one output."""
+
     raw: int
 
     @property
@@ -117,9 +131,18 @@ class LimitStatus(NamedTuple):
         return bool(self.raw & LSR_TRIPS)
 
     def describe(self) -> str:
-        parts = [n for ok, n in ((self.cv, "CV"), (self.cc, "CC"), (self.ovp_trip, "OVP trip"),
-                                 (self.ocp_trip, "OCP trip"), (self.unregulated, "unregulated"),
-                                 (self.hard_trip, "trip needing front-panel reset")) if ok]
+        parts = [
+            n
+            for ok, n in (
+                (self.cv, "CV"),
+                (self.cc, "CC"),
+                (self.ovp_trip, "OVP trip"),
+                (self.ocp_trip, "OCP trip"),
+                (self.unregulated, "unregulated"),
+                (self.hard_trip, "trip needing front-panel reset"),
+            )
+            if ok
+        ]
         return ", ".join(parts) or "none"
 
 
@@ -129,8 +152,9 @@ class _Setting:
     Values outside ``[lo, hi]`` raise ``SetpointRangeError`` naming the field and the range.
     """
 
-    def __init__(self, field: str, set_fmt: str, get_cmd: str, prefix: str, unit: str,
-                 lo: float, hi: float, doc: str) -> None:
+    def __init__(
+        self, field: str, set_fmt: str, get_cmd: str, prefix: str, unit: str, lo: float, hi: float, doc: str
+    ) -> None:
         self.field, self.set_fmt, self.get_cmd, self.prefix = field, set_fmt, get_cmd, prefix
         self.unit, self.lo, self.hi = unit, lo, hi
         self.__doc__ = f"{doc}\n\nUnit: {unit}. Range: [{lo:g}, {hi:g}] {unit}; outside it raises."
@@ -184,14 +208,44 @@ class CPX400DP:
 
     IDN_MARKER = "CPX400"
 
-    voltage_setpoint = _Setting("voltage_setpoint", "V{ch} {v:.3f}", "V{ch}?", "V{ch}", "V", 0.0, V_MAX,
-                                "Output voltage set point (in current drive: the compliance voltage).")
-    current_setpoint = _Setting("current_setpoint", "I{ch} {v:.3f}", "I{ch}?", "I{ch}", "A", 0.0, I_MAX,
-                                "Output current limit set point (in current drive: the commanded current).")
-    ovp = _Setting("ovp", "OVP{ch} {v:.3f}", "OVP{ch}?", "VP{ch}", "V", *OVP_RANGE,
-                   "Over-voltage protection trip point; programmed before the output is enabled.")
-    ocp = _Setting("ocp", "OCP{ch} {v:.3f}", "OCP{ch}?", "CP{ch}", "A", *OCP_RANGE,
-                   "Over-current protection trip point; programmed before the output is enabled.")
+    voltage_setpoint = _Setting(
+        "voltage_setpoint",
+        "V{ch} {v:.3f}",
+        "V{ch}?",
+        "V{ch}",
+        "V",
+        0.0,
+        V_MAX,
+        "Output voltage set point (in current drive: the compliance voltage).",
+    )
+    current_setpoint = _Setting(
+        "current_setpoint",
+        "I{ch} {v:.3f}",
+        "I{ch}?",
+        "I{ch}",
+        "A",
+        0.0,
+        I_MAX,
+        "Output current limit set point (in current drive: the commanded current).",
+    )
+    ovp = _Setting(
+        "ovp",
+        "OVP{ch} {v:.3f}",
+        "OVP{ch}?",
+        "VP{ch}",
+        "V",
+        *OVP_RANGE,
+        "Over-voltage protection trip point; programmed before the output is enabled.",
+    )
+    ocp = _Setting(
+        "ocp",
+        "OCP{ch} {v:.3f}",
+        "OCP{ch}?",
+        "CP{ch}",
+        "A",
+        *OCP_RANGE,
+        "Over-current protection trip point; programmed before the output is enabled.",
+    )
     voltage = _Measurement("V{ch}O?", "V", "V", "Output voltage readback.")
     current = _Measurement("I{ch}O?", "A", "A", "Output current readback.")
 
@@ -282,8 +336,9 @@ class CPX400DP:
             pass
 
     def _garbage(self, cmd: str, reply: str, example: str) -> ReplyError:
-        e = ReplyError(f"{self.transport.resource_name}: unexpected reply {reply!r} to {cmd!r} "
-                       f"(expected like {example!r})")
+        e = ReplyError(
+            f"{self.transport.resource_name}: unexpected reply {reply!r} to {cmd!r} (expected like {example!r})"
+        )
         self._fail(e)
         self._off_first()
         self._try_resync(e)
@@ -339,8 +394,7 @@ class CPX400DP:
         """``*IDN?``; raises InstrumentError unless the reply names a CPX400."""
         idn = self._query("*IDN?")
         if self.IDN_MARKER not in idn.upper():
-            raise self._fail(InstrumentError(
-                f"{self.transport.resource_name}: *IDN? replied {idn!r}, not a CPX400DP"))
+            raise self._fail(InstrumentError(f"{self.transport.resource_name}: *IDN? replied {idn!r}, not a CPX400DP"))
         self.idn = idn
         return idn
 
@@ -348,8 +402,11 @@ class CPX400DP:
         """``IFLOCK``: take the interface lock (1 granted, -1 refused -> InstrumentError)."""
         r = self._query_int("IFLOCK", "1")
         if r != 1:
-            raise self._fail(InstrumentError(
-                f"{self.transport.resource_name}: IFLOCK refused ({r}); another interface holds the lock"))
+            raise self._fail(
+                InstrumentError(
+                    f"{self.transport.resource_name}: IFLOCK refused ({r}); another interface holds the lock"
+                )
+            )
         self.locked = True
 
     def unlock(self) -> None:
@@ -446,8 +503,7 @@ class CPX400DP:
         return False
 
     # lifecycle ----------------------------------------------------------------
-    def start(self, *, ovp_V: float, ocp_A: float, voltage_V: float, current_A: float,
-              enable: bool = True) -> None:
+    def start(self, *, ovp_V: float, ocp_A: float, voltage_V: float, current_A: float, enable: bool = True) -> None:
         """Identify, lock, independent mode, OVP/OCP, set points, check, then OP<n> 1.
 
         ovp_V: V in [1, 66]; ocp_A: A in [0.1, 22]; voltage_V: V in [0, 60] and below
@@ -460,11 +516,13 @@ class CPX400DP:
         voltage_V = strict_range("voltage_V", voltage_V, 0.0, min(V_MAX, ovp_V), "V")
         current_A = strict_range("current_A", current_A, 0.0, min(I_MAX, ocp_A), "A")
         if voltage_V >= ovp_V:
-            raise SetpointRangeError(f"voltage_V: {voltage_V:g} V must be below ovp_V = {ovp_V:g} V; "
-                                     f"allowed range [0, {ovp_V:g}) V")
+            raise SetpointRangeError(
+                f"voltage_V: {voltage_V:g} V must be below ovp_V = {ovp_V:g} V; allowed range [0, {ovp_V:g}) V"
+            )
         if current_A >= ocp_A:
-            raise SetpointRangeError(f"current_A: {current_A:g} A must be below ocp_A = {ocp_A:g} A; "
-                                     f"allowed range [0, {ocp_A:g}) A")
+            raise SetpointRangeError(
+                f"current_A: {current_A:g} A must be below ocp_A = {ocp_A:g} A; allowed range [0, {ocp_A:g}) A"
+            )
         self._stopped = False
         try:
             self.transport.open()
@@ -484,14 +542,18 @@ class CPX400DP:
             self.check_errors()
             lsr = self.limit_status()
             if lsr.tripped:
-                raise self._fail(InstrumentError(
-                    f"{self.transport.resource_name}: output {self.channel} tripped before enable "
-                    f"({lsr.describe()}); clear the cause and press the front-panel reset or send TRIPRST"))
+                raise self._fail(
+                    InstrumentError(
+                        f"{self.transport.resource_name}: output {self.channel} tripped before enable "
+                        f"({lsr.describe()}); clear the cause and press the front-panel reset or send TRIPRST"
+                    )
+                )
             if enable:
                 self.output_enabled = True
                 if not self.output_enabled:
-                    raise self._fail(InstrumentError(
-                        f"{self.transport.resource_name}: output {self.channel} did not switch on"))
+                    raise self._fail(
+                        InstrumentError(f"{self.transport.resource_name}: output {self.channel} did not switch on")
+                    )
         except BaseException:
             self.stop()
             raise
@@ -499,13 +561,19 @@ class CPX400DP:
 
     def _verify(self, ovp_V: float, ocp_A: float, voltage_V: float, current_A: float) -> None:
         """Read every programmed value back; stop at the first one the instrument did not take."""
-        for name, want, tol, unit in (("ovp", ovp_V, V_TOL, "V"), ("ocp", ocp_A, I_TOL, "A"),
-                                      ("voltage_setpoint", voltage_V, V_TOL, "V"),
-                                      ("current_setpoint", current_A, I_TOL, "A")):
+        for name, want, tol, unit in (
+            ("ovp", ovp_V, V_TOL, "V"),
+            ("ocp", ocp_A, I_TOL, "A"),
+            ("voltage_setpoint", voltage_V, V_TOL, "V"),
+            ("current_setpoint", current_A, I_TOL, "A"),
+        ):
             got = getattr(self, name)
             if abs(got - want) > tol:
-                raise self._fail(InstrumentError(
-                    f"{self.transport.resource_name}: {name} reads back {got:g} {unit}, sent {want:g} {unit}"))
+                raise self._fail(
+                    InstrumentError(
+                        f"{self.transport.resource_name}: {name} reads back {got:g} {unit}, sent {want:g} {unit}"
+                    )
+                )
 
     def stop(self) -> None:
         """Output off, release the lock, close the link.  Idempotent, never raises."""
@@ -523,8 +591,9 @@ class CPX400DP:
         self.transport.close()
 
 
-def open_cpx400dp(resource_name: str, *, channel: int = 1, timeout_s: float = 0.5,
-                  opener: Callable[[str, float], Any] | None = None) -> CPX400DP:
+def open_cpx400dp(
+    resource_name: str, *, channel: int = 1, timeout_s: float = 0.5, opener: Callable[[str, float], Any] | None = None
+) -> CPX400DP:
     """A driver on a VISA resource (``ASRL/dev/ttyACM0::INSTR``, ``TCPIP0::host::9221::SOCKET``)."""
     # Serial links get a short settle on reopen so a late reply drains on the old handle.
     settle = 0.05 if resource_name.upper().startswith("ASRL") else 0.0
@@ -534,12 +603,13 @@ def open_cpx400dp(resource_name: str, *, channel: int = 1, timeout_s: float = 0.
 # I/O worker ------------------------------------------------------------------
 class Readback(NamedTuple):
     """Newest supply readback, published by swapping one reference (lock-free read)."""
-    t: float          # s, loop clock when the current reply arrived
-    V: float          # V, output voltage
-    I: float          # A, output current
-    lsr: int          # limit status register at t_lsr (-1: not read yet)
-    t_lsr: float      # s, loop clock of the LSR reading
-    setpoint: float   # V or A, newest set point sent before t
+
+    t: float  # s, loop clock when the current reply arrived
+    V: float  # V, output voltage
+    I: float  # A, output current
+    lsr: int  # limit status register at t_lsr (-1: not read yet)
+    t_lsr: float  # s, loop clock of the LSR reading
+    setpoint: float  # V or A, newest set point sent before t
 
 
 class _Ring:
@@ -575,9 +645,17 @@ class SupplyWorker:
     - ``latest()`` returns the newest ``Readback`` without blocking.
     """
 
-    def __init__(self, driver: CPX400DP, *, drive: int = DRIVE_CURRENT, max_setpoint: float,
-                 poll_hz: float = 10.0, lsr_every: int = 1, sync_every: int = 4,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        driver: CPX400DP,
+        *,
+        drive: int = DRIVE_CURRENT,
+        max_setpoint: float,
+        poll_hz: float = 10.0,
+        lsr_every: int = 1,
+        sync_every: int = 4,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if drive not in (DRIVE_CURRENT, DRIVE_VOLTAGE):
             raise SetpointRangeError(f"drive: {drive!r}; allowed values {{DRIVE_VOLTAGE, DRIVE_CURRENT}}")
         hi = I_MAX if drive == DRIVE_CURRENT else V_MAX
@@ -587,7 +665,7 @@ class SupplyWorker:
         self.lsr_every = int(strict_range("lsr_every", lsr_every, 1, 1000, "polls"))
         self.sync_every = int(strict_range("sync_every", sync_every, 1, 1000, "commands"))
         self.driver = driver
-        driver.off_before_resync = True        # every driver error is a fault here: off first
+        driver.off_before_resync = True  # every driver error is a fault here: off first
         self.drive = drive
         self.unit = unit
         self.clock = clock
@@ -625,8 +703,9 @@ class SupplyWorker:
         Range: [0, max_setpoint]; outside it raises SetpointRangeError (never clamped).
         """
         if not (0.0 <= u <= self.max_setpoint):  # also rejects NaN
-            raise SetpointRangeError(f"setpoint: {u!r} {self.unit} is out of range; "
-                                     f"allowed range [0, {self.max_setpoint:g}] {self.unit}")
+            raise SetpointRangeError(
+                f"setpoint: {u!r} {self.unit} is out of range; allowed range [0, {self.max_setpoint:g}] {self.unit}"
+            )
         self._cmd[0] = u
         self._cmd[1] += 1.0
         self._wake.set()
@@ -651,11 +730,16 @@ class SupplyWorker:
         span = self._t_last_cmd - self._t_first_cmd
         rate = (self.commands - 1) / span if self.commands > 1 and span > 0 else None
         return {
-            "commands": self.commands, "coalesced": self.coalesced, "polls": self.polls,
-            "errors": self.errors + self.driver.errors, "fault": self.fault,
-            "resyncs": self.driver.resyncs, "stale_discarded": self.driver.stale_discarded,
+            "commands": self.commands,
+            "coalesced": self.coalesced,
+            "polls": self.polls,
+            "errors": self.errors + self.driver.errors,
+            "fault": self.fault,
+            "resyncs": self.driver.resyncs,
+            "stale_discarded": self.driver.stale_discarded,
             "command_rate_hz": rate,
-            "rtt_s": self._rtt.quantiles(), "command_write_s": self._cmd_dt.quantiles(),
+            "rtt_s": self._rtt.quantiles(),
+            "command_write_s": self._cmd_dt.quantiles(),
             "cv_in_current_drive": self.cv_in_current_drive,
             "output_off_confirmed": self.output_off_confirmed,
         }
@@ -695,8 +779,9 @@ class SupplyWorker:
             if self._off_requested and self.output_off_confirmed is None:
                 self.output_off_confirmed = self.driver.safe_off()
                 if not self.output_off_confirmed:
-                    raise InstrumentError(f"{self.driver.transport.resource_name}: output off not "
-                                          f"confirmed ({self.driver.last_error})")
+                    raise InstrumentError(
+                        f"{self.driver.transport.resource_name}: output off not confirmed ({self.driver.last_error})"
+                    )
                 return 0.0
             seq = self._cmd[1]
             # After request_off set points are dropped (safe until re-armed); polling goes on
@@ -736,13 +821,14 @@ class SupplyWorker:
 
     def _sync(self) -> None:
         t0 = time.perf_counter()
-        got = (self.driver.current_setpoint if self.drive == DRIVE_CURRENT
-               else self.driver.voltage_setpoint)
+        got = self.driver.current_setpoint if self.drive == DRIVE_CURRENT else self.driver.voltage_setpoint
         self._rtt.add(time.perf_counter() - t0)
         self._unsynced = 0
         if abs(got - self._sent_value) > (I_TOL if self.drive == DRIVE_CURRENT else V_TOL):
-            raise InstrumentError(f"set point not applied: sent {self._sent_value:g} {self.unit}, "
-                                  f"instrument reads back {got:g} {self.unit}")
+            raise InstrumentError(
+                f"set point not applied: sent {self._sent_value:g} {self.unit}, "
+                f"instrument reads back {got:g} {self.unit}"
+            )
 
     def _poll(self) -> None:
         t0 = time.perf_counter()
@@ -756,10 +842,10 @@ class SupplyWorker:
             lsr = self.driver.limit_status()
             self._lsr, self._t_lsr = lsr.raw, t
             if lsr.tripped:
-                raise InstrumentError(f"{self.driver.transport.resource_name}: output "
-                                      f"{self.driver.channel} tripped ({lsr.describe()})")
-            if self.drive == DRIVE_CURRENT and self._sent_value > 0 and not lsr.cc \
-                    and not self._off_requested:
+                raise InstrumentError(
+                    f"{self.driver.transport.resource_name}: output {self.driver.channel} tripped ({lsr.describe()})"
+                )
+            if self.drive == DRIVE_CURRENT and self._sent_value > 0 and not lsr.cc and not self._off_requested:
                 # Compliance voltage too low for the load: the wire is not getting
                 # the commanded current.  Counted; the rig decides what it means.
                 self.cv_in_current_drive += 1
@@ -776,8 +862,14 @@ class SupplyWorker:
 
 
 # Measurement of what the worker achieves ------------------------------------
-def measure_supply(driver: CPX400DP, *, duration_s: float = 2.0, feed_hz: float = 1000.0,
-                   max_current_A: float = 1.0, poll_hz: float = 10.0) -> dict:
+def measure_supply(
+    driver: CPX400DP,
+    *,
+    duration_s: float = 2.0,
+    feed_hz: float = 1000.0,
+    max_current_A: float = 1.0,
+    poll_hz: float = 10.0,
+) -> dict:
     """Run a SupplyWorker on a started driver, feeding new set points at ``feed_hz``.
 
     Returns the worker's command rate and round-trip latency (median/p99/max).  The

@@ -9,15 +9,17 @@ Threading contract (drivers/interface.py): ``read``, ``write``, ``advance`` and
 ``safe_state`` are called from the loop thread and never block; ``start`` and
 ``stop`` block (owner thread, outside the loop).
 """
+
 from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from drivers.cpx400dp import I_MAX, OCP_RANGE, OVP_RANGE, V_MAX, CPX400DP, SupplyWorker, open_cpx400dp
+from drivers.cpx400dp import CPX400DP, I_MAX, OCP_RANGE, OVP_RANGE, V_MAX, SupplyWorker, open_cpx400dp
 from drivers.interface import (
     DRIVE_CURRENT,
     DRIVE_VOLTAGE,
@@ -48,15 +50,29 @@ class HardwareRig:
     they are NaN; ``"supply"`` always uses the supply readback.
     """
 
-    def __init__(self, supply: CPX400DP, daq: LoadCellSource, *, kind: str = "hardware",
-                 drive: int = DRIVE_CURRENT, ovp_V: float = 12.0, ocp_A: float = 3.0,
-                 compliance_V: float = 10.0, max_current_A: float = 2.5,
-                 current_limit_A: float = 2.5, max_voltage_V: float = 10.0,
-                 poll_hz: float = 10.0, sync_every: int = 4, supply_stale_s: float = 0.5,
-                 daq_stale_s: float = 0.1, vi_source: str = "daq", tare_samples: int = 0,
-                 force_range_N: tuple[float, float] = (-50.0, 250.0),
-                 first_sample_timeout_s: float = 2.0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        supply: CPX400DP,
+        daq: LoadCellSource,
+        *,
+        kind: str = "hardware",
+        drive: int = DRIVE_CURRENT,
+        ovp_V: float = 12.0,
+        ocp_A: float = 3.0,
+        compliance_V: float = 10.0,
+        max_current_A: float = 2.5,
+        current_limit_A: float = 2.5,
+        max_voltage_V: float = 10.0,
+        poll_hz: float = 10.0,
+        sync_every: int = 4,
+        supply_stale_s: float = 0.5,
+        daq_stale_s: float = 0.1,
+        vi_source: str = "daq",
+        tare_samples: int = 0,
+        force_range_N: tuple[float, float] = (-50.0, 250.0),
+        first_sample_timeout_s: float = 2.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if kind not in ("hardware", "hil"):
             raise SetpointRangeError(f"kind: {kind!r}; allowed values hardware, hil")
         if drive not in (DRIVE_CURRENT, DRIVE_VOLTAGE):
@@ -106,8 +122,9 @@ class HardwareRig:
         self.writes = 0
 
     @classmethod
-    def from_resource(cls, resource: str, daq: LoadCellSource, *, timeout_s: float = 0.5,
-                      channel: int = 1, **kw: Any) -> "HardwareRig":
+    def from_resource(
+        cls, resource: str, daq: LoadCellSource, *, timeout_s: float = 0.5, channel: int = 1, **kw: Any
+    ) -> "HardwareRig":
         """From a VISA resource: ``ASRL/dev/ttyACM0::INSTR`` or ``TCPIP0::<host>::9221::SOCKET``."""
         return cls(open_cpx400dp(resource, channel=channel, timeout_s=timeout_s), daq, **kw)
 
@@ -126,20 +143,26 @@ class HardwareRig:
             self.daq.start()
             if self.tare_samples:
                 self.daq.tare(self.tare_samples)
-            self.supply.start(ovp_V=self.ovp_V, ocp_A=self.ocp_A, voltage_V=self.v_set0,
-                              current_A=self.i_set0)
-            self.worker = SupplyWorker(self.supply, drive=self.drive, max_setpoint=self.u_max,
-                                       poll_hz=self.poll_hz, sync_every=self.sync_every,
-                                       clock=self.clock)
+            self.supply.start(ovp_V=self.ovp_V, ocp_A=self.ocp_A, voltage_V=self.v_set0, current_A=self.i_set0)
+            self.worker = SupplyWorker(
+                self.supply,
+                drive=self.drive,
+                max_setpoint=self.u_max,
+                poll_hz=self.poll_hz,
+                sync_every=self.sync_every,
+                clock=self.clock,
+            )
             self.worker.start()
             t_end = time.monotonic() + self.first_sample_timeout_s
             while self.worker.latest() is None or self.daq.latest() is None:
                 if self.fault:
                     raise RigFault(f"{self.kind} rig: {self.fault}")
                 if time.monotonic() > t_end:
-                    raise RigFault(f"{self.kind} rig: no first sample within {self.first_sample_timeout_s:g} s "
-                                   f"(supply readback: {self.worker.latest() is not None}, "
-                                   f"load cell: {self.daq.latest() is not None})")
+                    raise RigFault(
+                        f"{self.kind} rig: no first sample within {self.first_sample_timeout_s:g} s "
+                        f"(supply readback: {self.worker.latest() is not None}, "
+                        f"load cell: {self.daq.latest() is not None})"
+                    )
                 time.sleep(0.002)
         except BaseException:
             self.stop()
@@ -155,7 +178,7 @@ class HardwareRig:
         if self.worker is not None:
             self.worker.request_off()
             self.worker.stop()
-        self.supply.stop()      # switches off again and unlocks, on the owner thread
+        self.supply.stop()  # switches off again and unlocks, on the owner thread
         try:
             self.daq.stop()
         except Exception:
@@ -214,7 +237,7 @@ class HardwareRig:
                 # sample's (so the safety's stale_s judges it)
                 stale_age = max(stale_age, self.daq_stale_s + (age_rb - self.supply_stale_s))
                 valid = False
-        if self.vi_from_daq and Vd == Vd and Id == Id:   # x == x: not NaN, without a call
+        if self.vi_from_daq and Vd == Vd and Id == Id:  # x == x: not NaN, without a call
             V, I = Vd, Id
             # Every reported value comes from the load-cell block: its age is the sample's.
             # The supply readback (polled at a few Hz) still gates validity above.
@@ -222,7 +245,7 @@ class HardwareRig:
         else:
             V, I = Vs, Is
             age = age_lc if age_lc > age_rb else age_rb
-        if not (self.force_lo <= force <= self.force_hi):   # also catches NaN
+        if not (self.force_lo <= force <= self.force_hi):  # also catches NaN
             valid = False
         if w is None or w.fault is not None or self.daq.fault is not None:
             valid = False
@@ -241,8 +264,11 @@ class HardwareRig:
             # the worker is stuck in a query (a supply that stopped answering, a lost link):
             # a fault naming what it waits for, before the timeout and resync end it
             cmd = self.supply.in_flight
-            waiting = (f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
-                       if cmd is not None else "")
+            waiting = (
+                f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
+                if cmd is not None
+                else ""
+            )
             fault = f"supply: no readback for {age_rb:.2f} s (> {self.supply_stale_s:g} s){waiting}"
         if fault is not None:
             # an instrument that failed (timeout, garbage, lost link, trip) is a rig fault with
@@ -286,9 +312,12 @@ class HardwareRig:
             "supply_errors": ws.get("errors", self.supply.errors),
             "supply": ws,
             "load_cell": self.daq.health(),
-            "reads": self.reads, "invalid_reads": self.invalid_reads,
-            "stale_supply": self.stale_supply, "stale_load_cell": self.stale_daq,
-            "writes": self.writes, "safe_requested": self.safe_requested,
+            "reads": self.reads,
+            "invalid_reads": self.invalid_reads,
+            "stale_supply": self.stale_supply,
+            "stale_load_cell": self.stale_daq,
+            "writes": self.writes,
+            "safe_requested": self.safe_requested,
             "output_off_confirmed": ws.get("output_off_confirmed"),
             "fault": self.fault,
         }
@@ -297,9 +326,9 @@ class HardwareRig:
 # Builder used by orca_ctrl.rigs for ``rig.kind = "hardware"`` ------------------------
 # Protection limits sit this far above the configured maxima: a commanded maximum must
 # never trip the supply, but a runaway output must.
-PROTECTION_MARGIN = 0.05      # relative
-PROTECTION_MARGIN_V = 0.1     # V, absolute floor of the OVP margin
-PROTECTION_MARGIN_A = 0.05    # A, absolute floor of the OCP margin
+PROTECTION_MARGIN = 0.05  # relative
+PROTECTION_MARGIN_V = 0.1  # V, absolute floor of the OVP margin
+PROTECTION_MARGIN_A = 0.05  # A, absolute floor of the OCP margin
 
 
 def daq_config_from(rig_cfg: Any, stale_s: float) -> DaqConfig:
@@ -311,16 +340,25 @@ def daq_config_from(rig_cfg: Any, stale_s: float) -> DaqConfig:
     rate = float(rig_cfg.daq_rate_hz)
     # Blocks of ~10 ms: fresh enough for a 200 Hz loop, few enough reads for the GIL.
     chunk = max(1, int(round(rate * 0.01)))
-    kw: dict[str, Any] = dict(rate_hz=rate, chunk=chunk, read_timeout_s=max(0.1, 4.0 * chunk / rate),
-                              lowpass_hz=min(20.0, rate / 4.0), stale_s=stale_s)
+    kw: dict[str, Any] = dict(
+        rate_hz=rate,
+        chunk=chunk,
+        read_timeout_s=max(0.1, 4.0 * chunk / rate),
+        lowpass_hz=min(20.0, rate / 4.0),
+        stale_s=stale_s,
+    )
     chans = {c.name: c for c in rig_cfg.daq_channels}
     bad = set(chans) - {"force", "current", "voltage"}
     if bad:
-        raise SetpointRangeError(f"rig.daq_channels: {sorted(bad)} not measured by the NI-9223 load-cell "
-                                 f"reader; allowed names force, current, voltage")
-    for name, field, ch_field in (("force", "force_V_per_N", "force_channel"),
-                                  ("current", "shunt_ohm", "shunt_channel"),
-                                  ("voltage", "voltage_ratio", "voltage_channel")):
+        raise SetpointRangeError(
+            f"rig.daq_channels: {sorted(bad)} not measured by the NI-9223 load-cell "
+            f"reader; allowed names force, current, voltage"
+        )
+    for name, field, ch_field in (
+        ("force", "force_V_per_N", "force_channel"),
+        ("current", "shunt_ohm", "shunt_channel"),
+        ("voltage", "voltage_ratio", "voltage_channel"),
+    ):
         c = chans.get(name)
         if c is None:
             continue
@@ -357,10 +395,19 @@ def make_rig(cfg: Any, *, daq: LoadCellSource | None = None) -> HardwareRig:
         daq = lc
     current = c.drive == "current"
     return HardwareRig.from_resource(
-        r.supply_resource, daq, timeout_s=float(r.supply_timeout_s), channel=int(r.supply_channel),
-        kind="hardware", drive=DRIVE_CURRENT if current else DRIVE_VOLTAGE, ovp_V=ovp, ocp_A=ocp,
-        compliance_V=float(s.max_voltage_V), max_current_A=float(c.I_max),
-        current_limit_A=float(s.max_current_A), max_voltage_V=float(c.V_sat),
+        r.supply_resource,
+        daq,
+        timeout_s=float(r.supply_timeout_s),
+        channel=int(r.supply_channel),
+        kind="hardware",
+        drive=DRIVE_CURRENT if current else DRIVE_VOLTAGE,
+        ovp_V=ovp,
+        ocp_A=ocp,
+        compliance_V=float(s.max_voltage_V),
+        max_current_A=float(c.I_max),
+        current_limit_A=float(s.max_current_A),
+        max_voltage_V=float(c.V_sat),
         daq_stale_s=float(s.stale_s),
         # the plausible force range of the safety section (the reading the service judges)
-        force_range_N=(float(s.force_min_N), float(s.force_max_N)))
+        force_range_N=(float(s.force_min_N), float(s.force_max_N)),
+    )

@@ -13,6 +13,7 @@ To keep the hot path allocation-free, ``read`` fills a preallocated float64 arra
 whose slots are the ``S_*`` indices below (NaN where a rig does not measure a
 quantity).
 """
+
 from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
@@ -20,13 +21,13 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 # Sample slots -------------------------------------------------------------
-S_T = 0          # s, timestamp of the measurement (loop clock)
-S_VALID = 1      # 1.0 valid, 0.0 invalid (NaN, out of range, stale)
-S_STRAIN = 2     # wire strain (plain fraction), if measured
-S_FORCE = 3      # N, gripping force, if measured
-S_V = 4          # V, supply output voltage readback
-S_I = 5          # A, supply output current readback
-S_AGE = 6        # s, age of the newest reading when read
+S_T = 0  # s, timestamp of the measurement (loop clock)
+S_VALID = 1  # 1.0 valid, 0.0 invalid (NaN, out of range, stale)
+S_STRAIN = 2  # wire strain (plain fraction), if measured
+S_FORCE = 3  # N, gripping force, if measured
+S_V = 4  # V, supply output voltage readback
+S_I = 5  # A, supply output current readback
+S_AGE = 6  # s, age of the newest reading when read
 N_SAMPLE = 8
 
 DRIVE_VOLTAGE = 0
@@ -35,24 +36,24 @@ DRIVE_CURRENT = 1
 # Truth slots (sim and hil rigs: the plant's true values at the instant of the last reading;
 # NaN where a rig has no truth): the estimated state's eight (orca_ctrl.interfaces order),
 # then the plant's model zone, the electrical energy since start and the gripping force.
-TR_ZONE = 8      # plant model zone (physics.md numbering, as the estimator's)
-TR_E = 9         # J, electrical energy from the supply since the rig started (leads included where modelled)
-TR_F = 10        # N, true gripping force (a gripper plant; NaN for the bare wire)
+TR_ZONE = 8  # plant model zone (physics.md numbering, as the estimator's)
+TR_E = 9  # J, electrical energy from the supply since the rig started (leads included where modelled)
+TR_F = 10  # N, true gripping force (a gripper plant; NaN for the bare wire)
 N_TRUTH = 11
 
 # The lockstep interface: a rig whose read and advance are compiled kernels (the sim rig)
 # hands the compiled tick its mutable state as one float64 array of these slots.
-IO_U = 0         # the output the plant sees (0 while safe)
-IO_SAFE = 1      # 1.0: the rig is in the safe state
-IO_ORIGIN = 2    # plant time at start, s
-IO_NOISE_I = 3   # next noise draw of the current block
-IO_AGE = 4       # s, age of a reading (the delay line)
-IO_N_HIST = 5    # delay-line length, entries
-IO_STEPS = 6     # plant steps taken in the call
-IO_PERIOD = 7    # s, the loop period the plant is stepped to
+IO_U = 0  # the output the plant sees (0 while safe)
+IO_SAFE = 1  # 1.0: the rig is in the safe state
+IO_ORIGIN = 2  # plant time at start, s
+IO_NOISE_I = 3  # next noise draw of the current block
+IO_AGE = 4  # s, age of a reading (the delay line)
+IO_N_HIST = 5  # delay-line length, entries
+IO_STEPS = 6  # plant steps taken in the call
+IO_PERIOD = 7  # s, the loop period the plant is stepped to
 # fault hooks (nonzero: on), so an injected fault runs on the compiled tick too
-IO_NAN = 8       # the strain reading is NaN
-IO_STALE = 9     # the reading is frozen at the last one (its age grows)
+IO_NAN = 8  # the strain reading is NaN
+IO_STALE = 9  # the reading is frozen at the last one (its age grows)
 IO_RIGFAULT = 10  # the rig cannot read: the tick's fault is a rig fault (``lockstep_fault`` words it)
 N_IO = 11
 
@@ -72,8 +73,8 @@ class RigFault(RuntimeError):
 class Rig(Protocol):
     """What the loop owner needs from a rig."""
 
-    kind: str      # "sim" | "hil" | "hardware"
-    drive: int     # DRIVE_VOLTAGE or DRIVE_CURRENT: the unit of ``write``
+    kind: str  # "sim" | "hil" | "hardware"
+    drive: int  # DRIVE_VOLTAGE or DRIVE_CURRENT: the unit of ``write``
 
     def start(self) -> None:
         """Open instruments, program protection limits, enable the output (may block)."""

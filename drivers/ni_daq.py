@@ -16,20 +16,22 @@ Threading contract: ``start``/``tare``/``stop`` from the owner thread; ``latest`
 ``is_stale``, ``health`` and ``fault`` from any thread, never blocking (the newest
 sample is published by swapping one reference).
 """
+
 from __future__ import annotations
 
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from drivers.transport import DriverError, SetpointRangeError, strict_range
 
-ERR_OVERFLOW = -200279        # DAQmx: input buffer overwritten (reader fell behind)
-ERR_TIMEOUT = -200284         # DAQmx: requested samples not yet available
+ERR_OVERFLOW = -200279  # DAQmx: input buffer overwritten (reader fell behind)
+ERR_TIMEOUT = -200284  # DAQmx: requested samples not yet available
 
 CH_FORCE, CH_SHUNT, CH_VOLTAGE = 0, 1, 2
 
@@ -42,20 +44,23 @@ class DaqRuntimeMissing(DaqError):
     """The NI-DAQmx runtime (driver) is not installed on this machine."""
 
 
-RUNTIME_HINT = ("NI-DAQmx runtime not found: the nidaqmx Python package is installed but the NI-DAQmx "
-                "driver is not. Install NI-DAQmx from ni.com (Linux: the ni-daqmx package from NI's "
-                "repository; `python -m nidaqmx installdriver` on supported systems), then check the "
-                "chassis with `orca-ctrl instruments`. Simulated NI devices need the runtime too; "
-                "use --rig sim or --rig hil without it.")
+RUNTIME_HINT = (
+    "NI-DAQmx runtime not found: the nidaqmx Python package is installed but the NI-DAQmx "
+    "driver is not. Install NI-DAQmx from ni.com (Linux: the ni-daqmx package from NI's "
+    "repository; `python -m nidaqmx installdriver` on supported systems), then check the "
+    "chassis with `orca-ctrl instruments`. Simulated NI devices need the runtime too; "
+    "use --rig sim or --rig hil without it."
+)
 
 
 class LoadCellReading(NamedTuple):
     """Newest filtered sample."""
-    t: float           # s, loop clock when the block holding it was read
-    force_N: float     # N, tared and low-passed
-    current_A: float   # A, shunt voltage / shunt resistance
-    voltage_V: float   # V, wire voltage (after the divider ratio)
-    valid: bool        # False: NaN or saturated input in the block
+
+    t: float  # s, loop clock when the block holding it was read
+    force_N: float  # N, tared and low-passed
+    current_A: float  # A, shunt voltage / shunt resistance
+    voltage_V: float  # V, wire voltage (after the divider ratio)
+    valid: bool  # False: NaN or saturated input in the block
 
 
 class LoadCellSource(Protocol):
@@ -73,20 +78,20 @@ class LoadCellSource(Protocol):
 class DaqConfig:
     """Acquisition and scaling.  Every field is range-checked at construction."""
 
-    device: str = "cDAQ1Mod1"          # NI-9223 module name in NI MAX
+    device: str = "cDAQ1Mod1"  # NI-9223 module name in NI MAX
     force_channel: str = "ai0"
     shunt_channel: str = "ai1"
     voltage_channel: str = "ai2"
-    rate_hz: float = 1000.0            # Hz, sample clock, [1, 1e6] (NI-9223: up to 1 MS/s/ch)
-    chunk: int = 10                    # samples per channel per read, [1, 100000]
-    input_range_V: float = 10.0        # V, +-range of the NI-9223, (0, 10]
-    force_V_per_N: float = 0.030       # V/N, load cell + amplifier gain (0.03 mV per mN)
-    shunt_ohm: float = 0.200           # ohm, current shunt
-    voltage_ratio: float = 1.0         # V at the wire per V at the input (divider), [1, 1000]
-    lowpass_hz: float | None = 20.0    # Hz, first-order low-pass cut-off, None: off
-    stale_s: float = 0.1               # s, a sample older than this is stale
-    read_timeout_s: float = 0.1        # s, per read; must exceed chunk / rate_hz
-    max_overflow_restarts: int = 3     # consecutive overflows before giving up
+    rate_hz: float = 1000.0  # Hz, sample clock, [1, 1e6] (NI-9223: up to 1 MS/s/ch)
+    chunk: int = 10  # samples per channel per read, [1, 100000]
+    input_range_V: float = 10.0  # V, +-range of the NI-9223, (0, 10]
+    force_V_per_N: float = 0.030  # V/N, load cell + amplifier gain (0.03 mV per mN)
+    shunt_ohm: float = 0.200  # ohm, current shunt
+    voltage_ratio: float = 1.0  # V at the wire per V at the input (divider), [1, 1000]
+    lowpass_hz: float | None = 20.0  # Hz, first-order low-pass cut-off, None: off
+    stale_s: float = 0.1  # s, a sample older than this is stale
+    read_timeout_s: float = 0.1  # s, per read; must exceed chunk / rate_hz
+    max_overflow_restarts: int = 3  # consecutive overflows before giving up
 
     def __post_init__(self) -> None:
         strict_range("rate_hz", self.rate_hz, 1.0, 1e6, "Hz")
@@ -160,19 +165,23 @@ def _error_code(e: BaseException) -> int | None:
 class NiDaqLoadCell:
     """Force, shunt current and wire voltage from an NI-9223, read by its own thread."""
 
-    def __init__(self, config: DaqConfig | None = None, *,
-                 task_factory: Callable[[], Any] | None = None,
-                 reader_factory: Callable[[Any], Any] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        config: DaqConfig | None = None,
+        *,
+        task_factory: Callable[[], Any] | None = None,
+        reader_factory: Callable[[Any], Any] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.config = config or DaqConfig()
         self._task_factory = task_factory or _default_task_factory
         self._reader_factory = reader_factory or _default_reader_factory
         self.clock = clock
         c = self.config
-        self._buf = np.zeros((3, c.chunk))          # preallocated read target
+        self._buf = np.zeros((3, c.chunk))  # preallocated read target
         self._scaled = np.zeros((3, c.chunk))
         self._gain = np.array([1.0 / c.force_V_per_N, 1.0 / c.shunt_ohm, c.voltage_ratio])
-        self._offset_V = np.zeros(3)                # tare, in input volts
+        self._offset_V = np.zeros(3)  # tare, in input volts
         self._lp = LowPass(3, c.lowpass_hz, c.rate_hz)
         self._task: Any = None
         self._reader: Any = None
@@ -205,13 +214,15 @@ class NiDaqLoadCell:
         self._task = task
         try:
             for ch in (c.force_channel, c.shunt_channel, c.voltage_channel):
-                task.ai_channels.add_ai_voltage_chan(c.physical_channel(ch), min_val=-c.input_range_V,
-                                                     max_val=c.input_range_V)
+                task.ai_channels.add_ai_voltage_chan(
+                    c.physical_channel(ch), min_val=-c.input_range_V, max_val=c.input_range_V
+                )
             from nidaqmx.constants import AcquisitionType
 
             # Buffer of 2 s: the reader may stall that long (GC, host hiccup) before -200279.
-            task.timing.cfg_samp_clk_timing(c.rate_hz, sample_mode=AcquisitionType.CONTINUOUS,
-                                            samps_per_chan=max(int(2 * c.rate_hz), 2 * c.chunk))
+            task.timing.cfg_samp_clk_timing(
+                c.rate_hz, sample_mode=AcquisitionType.CONTINUOUS, samps_per_chan=max(int(2 * c.rate_hz), 2 * c.chunk)
+            )
             self._reader = self._reader_factory(task)
         except Exception as e:
             self._close_task()
@@ -271,8 +282,9 @@ class NiDaqLoadCell:
         self._tare_n = n
         if not self._tare_done.wait(timeout_s):
             self._tare_n = 0
-            raise DaqError(f"tare: fewer than {n} samples in {timeout_s:g} s "
-                           f"({self.fault or 'acquisition not running'})")
+            raise DaqError(
+                f"tare: fewer than {n} samples in {timeout_s:g} s ({self.fault or 'acquisition not running'})"
+            )
         return float(self._offset_V[CH_FORCE])
 
     def set_tare(self, offset_V: float) -> None:
@@ -301,8 +313,7 @@ class NiDaqLoadCell:
             self._set_fault("acquisition not open")
             return 0
         try:
-            n = reader.read_many_sample(self._buf, number_of_samples_per_channel=c.chunk,
-                                        timeout=c.read_timeout_s)
+            n = reader.read_many_sample(self._buf, number_of_samples_per_channel=c.chunk, timeout=c.read_timeout_s)
         except Exception as e:
             code = _error_code(e)
             if code == ERR_TIMEOUT:
@@ -324,8 +335,10 @@ class NiDaqLoadCell:
         self.overflows += 1
         self._overflow_streak += 1
         if self._overflow_streak > self.config.max_overflow_restarts:
-            self._set_fault(f"NI-DAQmx {self.config.device}: buffer overflow (DAQmx error {ERR_OVERFLOW}) "
-                            f"{self._overflow_streak} times in a row; the reader cannot keep up")
+            self._set_fault(
+                f"NI-DAQmx {self.config.device}: buffer overflow (DAQmx error {ERR_OVERFLOW}) "
+                f"{self._overflow_streak} times in a row; the reader cannot keep up"
+            )
             return
         # The gap breaks filter continuity: restart it from the next sample.
         self._lp.reset()
@@ -383,11 +396,18 @@ class NiDaqLoadCell:
 
     def health(self) -> dict:
         r = self._latest
-        return {"device": self.config.device, "reads": self.reads, "samples": self.samples,
-                "timeouts": self.timeouts, "overflows": self.overflows, "restarts": self.restarts,
-                "invalid_blocks": self.invalid_blocks, "fault": self.fault,
-                "tare_V": float(self._offset_V[CH_FORCE]),
-                "age_s": None if r is None else self.clock() - r.t}
+        return {
+            "device": self.config.device,
+            "reads": self.reads,
+            "samples": self.samples,
+            "timeouts": self.timeouts,
+            "overflows": self.overflows,
+            "restarts": self.restarts,
+            "invalid_blocks": self.invalid_blocks,
+            "fault": self.fault,
+            "tare_V": float(self._offset_V[CH_FORCE]),
+            "age_s": None if r is None else self.clock() - r.t,
+        }
 
 
 def list_ni_devices() -> tuple[bool, list[dict], str | None]:
@@ -413,6 +433,17 @@ def list_ni_devices() -> tuple[bool, list[dict], str | None]:
         return False, [], f"NI-DAQmx: {type(e).__name__}: {e}"
 
 
-__all__ = ["DaqConfig", "NiDaqLoadCell", "LoadCellReading", "LoadCellSource", "LowPass", "DaqError",
-           "DaqRuntimeMissing", "ERR_OVERFLOW", "ERR_TIMEOUT", "RUNTIME_HINT", "list_ni_devices",
-           "SetpointRangeError"]
+__all__ = [
+    "DaqConfig",
+    "NiDaqLoadCell",
+    "LoadCellReading",
+    "LoadCellSource",
+    "LowPass",
+    "DaqError",
+    "DaqRuntimeMissing",
+    "ERR_OVERFLOW",
+    "ERR_TIMEOUT",
+    "RUNTIME_HINT",
+    "list_ni_devices",
+    "SetpointRangeError",
+]

@@ -9,11 +9,13 @@ PyMeasure's split of adapter and instrument.
 Threading contract: a transport is not thread-safe; exactly one thread uses it at a
 time (the driver's owner during start/stop, its I/O worker in between).
 """
+
 from __future__ import annotations
 
 import math
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from drivers.interface import RigFault
 
@@ -89,9 +91,13 @@ def default_opener(backend: str = "@py") -> Callable[[str, float], Any]:
             from pyvisa import constants
 
             # The CPX400DP's USB port is a CDC virtual COM port: 9600 8N1 with XON/XOFF.
-            kwargs.update(baud_rate=9600, data_bits=8, parity=constants.Parity.none,
-                          stop_bits=constants.StopBits.one,
-                          flow_control=constants.ControlFlow.xon_xoff)
+            kwargs.update(
+                baud_rate=9600,
+                data_bits=8,
+                parity=constants.Parity.none,
+                stop_bits=constants.StopBits.one,
+                flow_control=constants.ControlFlow.xon_xoff,
+            )
         return rm.open_resource(resource_name, timeout=int(round(timeout_s * 1000)), **kwargs)
 
     return open_resource
@@ -130,10 +136,16 @@ class VisaTransport:
     through it.
     """
 
-    def __init__(self, resource_name: str, timeout_s: float = 0.5, *,
-                 write_termination: str = "\n", read_termination: str = "\r\n",
-                 opener: Callable[[str, float], Any] | None = None,
-                 reopen_settle_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        resource_name: str,
+        timeout_s: float = 0.5,
+        *,
+        write_termination: str = "\n",
+        read_termination: str = "\r\n",
+        opener: Callable[[str, float], Any] | None = None,
+        reopen_settle_s: float = 0.0,
+    ) -> None:
         strict_range("timeout_s", timeout_s, 0.001, 60.0, "s")
         strict_range("reopen_settle_s", reopen_settle_s, 0.0, 10.0, "s")
         self.resource_name = resource_name
@@ -235,23 +247,27 @@ class VisaTransport:
             except Exception as e:
                 err = self._map(e, context)
                 if isinstance(err, TransportTimeout) and buf:
-                    raise ReplyError(f"{self.resource_name}: partial line {buf!r} for {context} "
-                                     f"(no {self.read_termination!r} within {self.timeout_s:g} s)") from e
+                    raise ReplyError(
+                        f"{self.resource_name}: partial line {buf!r} for {context} "
+                        f"(no {self.read_termination!r} within {self.timeout_s:g} s)"
+                    ) from e
                 raise err from e
             buf += bytes(chunk)
             if buf.endswith(self._term):
                 break
             if self._term[-1:] and buf.endswith(self._term[-1:]):
                 # Terminated by the last byte only: a wrong terminator, not a slow link.
-                raise ReplyError(f"{self.resource_name}: reply {buf!r} for {context} ends without "
-                                 f"{self.read_termination!r}")
+                raise ReplyError(
+                    f"{self.resource_name}: reply {buf!r} for {context} ends without {self.read_termination!r}"
+                )
             if not chunk or time.monotonic() >= deadline:
                 self.timeouts += 1
                 if not buf:
-                    raise TransportTimeout(f"{self.resource_name}: no reply within {self.timeout_s:g} s "
-                                           f"for {context}")
-                raise ReplyError(f"{self.resource_name}: partial line {buf!r} for {context} "
-                                 f"(no {self.read_termination!r} within {self.timeout_s:g} s)")
+                    raise TransportTimeout(f"{self.resource_name}: no reply within {self.timeout_s:g} s for {context}")
+                raise ReplyError(
+                    f"{self.resource_name}: partial line {buf!r} for {context} "
+                    f"(no {self.read_termination!r} within {self.timeout_s:g} s)"
+                )
         body = buf[: -len(self._term)]
         if self._term in body or b"\n" in body:
             raise ReplyError(f"{self.resource_name}: several lines {buf!r} for {context}")
@@ -277,8 +293,11 @@ class VisaTransport:
             if code == constants.StatusCode.error_timeout:
                 self.timeouts += 1
                 return TransportTimeout(f"{self.resource_name}: timeout after {self.timeout_s:g} s on {context}")
-            if code in (constants.StatusCode.error_connection_lost, constants.StatusCode.error_io,
-                        constants.StatusCode.error_invalid_object):
+            if code in (
+                constants.StatusCode.error_connection_lost,
+                constants.StatusCode.error_io,
+                constants.StatusCode.error_invalid_object,
+            ):
                 return TransportClosed(f"{self.resource_name}: connection lost on {context}: {e}")
         except ImportError:  # pragma: no cover - pyvisa is a dependency
             pass
@@ -295,9 +314,9 @@ class ScriptError(AssertionError):
     """The driver did something the script did not expect."""
 
 
-TIMEOUT = object()       # reply: the read times out (VI_ERROR_TMO)
-DROP = object()          # reply: the connection drops (VI_ERROR_CONN_LOST); link dead until reopened
-REOPEN = ("<reopen>",)   # step: the transport closes and opens the resource again
+TIMEOUT = object()  # reply: the read times out (VI_ERROR_TMO)
+DROP = object()  # reply: the connection drops (VI_ERROR_CONN_LOST); link dead until reopened
+REOPEN = ("<reopen>",)  # step: the transport closes and opens the resource again
 REOPEN_FAIL = ("<reopen-fail>",)  # step: the reopen is attempted and fails
 
 
@@ -390,7 +409,7 @@ class ScriptedResource:
         if i < 0:
             out, self._pending = self._pending, b""
         else:
-            out, self._pending = self._pending[: i + 1], self._pending[i + 1:]
+            out, self._pending = self._pending[: i + 1], self._pending[i + 1 :]
         return out
 
     def clear(self) -> None:

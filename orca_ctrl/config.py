@@ -6,6 +6,7 @@ range, and the dump of the resolved configuration saved with every run.
 
 Unknown keys are errors everywhere (``extra="forbid"``); nothing is clamped.
 """
+
 from __future__ import annotations
 
 import ipaddress
@@ -20,8 +21,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 SCHEMA_VERSION = 1
 
-MAX_CONFIG_BYTES = 1 << 20      # a configuration is a few kB: anything larger is refused unread
-DEFAULT_TICK_GAP_S = 0.25       # host stall limit unless safety.max_tick_gap_s is set
+MAX_CONFIG_BYTES = 1 << 20  # a configuration is a few kB: anything larger is refused unread
+DEFAULT_TICK_GAP_S = 0.25  # host stall limit unless safety.max_tick_gap_s is set
 
 
 class _Section(BaseModel):
@@ -45,7 +46,8 @@ class ActuatorConfig(_Section):
     T_amb: float = Field(25.0, ge=-20.0, le=60.0, description="ambient temperature T_amb, °C")
     sigma_MPa: float = Field(200.0, ge=0.0, le=600.0, description="wire stress sigma, MPa")
     matrix: Literal["plain", "gnp0", "gnp2", "gnp3", "gnp5", "gnp10", "modified"] = Field(
-        "plain", description="matrix material from the physics.md tables (plain Ecoflex, GNP wt%, or 'modified' k=0.65)")
+        "plain", description="matrix material from the physics.md tables (plain Ecoflex, GNP wt%, or 'modified' k=0.65)"
+    )
     k_matrix: float | None = Field(None, ge=0.05, le=5.0, description="matrix conductivity override, W/(m·K)")
     R_leads: float = Field(0.0, ge=0.0, le=5.0, description="series lead resistance, Ohm")
 
@@ -55,21 +57,36 @@ class MismatchConfig(_Section):
     """Parameter mismatch of the simulated plant against the filter's model: factors on the truth."""
 
     h_factor: float = Field(1.0, ge=0.05, le=10.0, description="plant h = factor * actuator.h, dimensionless")
-    sigma_factor: float = Field(1.0, ge=0.0, le=3.0, description="plant sigma = factor * actuator.sigma_MPa, dimensionless")
+    sigma_factor: float = Field(
+        1.0, ge=0.0, le=3.0, description="plant sigma = factor * actuator.sigma_MPa, dimensionless"
+    )
     R_c_factor: float = Field(1.0, gt=0.0, le=100.0, description="plant R_c = factor * actuator.R_c, dimensionless")
 
 
 class PlantConfig(_Section):
-    model: Literal["lumped", "radial", "auto"] = Field("lumped", description="heat-transfer model of the simulated plant")
+    model: Literal["lumped", "radial", "auto"] = Field(
+        "lumped", description="heat-transfer model of the simulated plant"
+    )
     n_sheath: int = Field(32, ge=1, le=512, description="radial model: cells across the sheath, count")
     n_wire: int = Field(4, ge=1, le=64, description="radial model: cells across the wire, count")
-    dt_s: float | None = Field(None, ge=1e-5, le=0.1, description="plant integration step, s, at most the loop "
-                               "period (the rig steps the plant to each tick's time); unset: 5 ms, or the loop "
-                               "period if shorter")
+    dt_s: float | None = Field(
+        None,
+        ge=1e-5,
+        le=0.1,
+        description="plant integration step, s, at most the loop "
+        "period (the rig steps the plant to each tick's time); unset: 5 ms, or the loop "
+        "period if shorter",
+    )
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial uniform temperature, °C")
-    noise_strain_std: float = Field(5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction")
-    noise_V_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's voltage readback (std), V")
-    noise_I_std: float = Field(0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's current readback (std), A")
+    noise_strain_std: float = Field(
+        5e-5, ge=0.0, le=0.01, description="Gaussian strain measurement noise (std), plain fraction"
+    )
+    noise_V_std: float = Field(
+        0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's voltage readback (std), V"
+    )
+    noise_I_std: float = Field(
+        0.0, ge=0.0, le=0.1, description="Gaussian noise on the supply's current readback (std), A"
+    )
     delay_ticks: int = Field(0, ge=0, le=1000, description="measurement delay, ticks")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="noise seed, integer")
     mismatch: MismatchConfig = Field(default_factory=MismatchConfig)
@@ -79,31 +96,50 @@ class PlantConfig(_Section):
 class EstimatorConfig(_Section):
     """Carried as data for the estimator (control.md §1)."""
 
-    kind: Literal["ekf", "passthrough"] = Field("ekf", description="estimator kind (falls back to passthrough if absent)")
+    kind: Literal["ekf", "passthrough"] = Field(
+        "ekf", description="estimator kind (falls back to passthrough if absent)"
+    )
     Q_diag: list[float] | None = Field(
-        None, min_length=8, max_length=8,
+        None,
+        min_length=8,
+        max_length=8,
         description="process noise covariance diagonal, state units² per 5 ms (the filter scales it with the loop period) (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
-                    "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)")
+        "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)",
+    )
     measurement: Literal["strain", "resistance", "force"] = Field(
-        "strain", description="what the filter reads: strain (S_STRAIN, a strain sensor: sim rig, HIL twin), "
+        "strain",
+        description="what the filter reads: strain (S_STRAIN, a strain sensor: sim rig, HIL twin), "
         "resistance (self-sensing y = V/I from S_V/S_I), force (S_FORCE, the load cell of the hardware rig; "
-        "through the filter's force hook). The safety reading-validity check follows the same choice")
-    R: float | None = Field(None, gt=0.0, le=1.0,
-                            description="measurement noise variance in the measurement's units squared "
-                                        "(strain: plain fraction², resistance: Ohm² floor, force: N²); "
-                                        "unset: the kind's default (strain 2.5e-9, resistance 1e-10, force 1e-4)")
+        "through the filter's force hook). The safety reading-validity check follows the same choice",
+    )
+    R: float | None = Field(
+        None,
+        gt=0.0,
+        le=1.0,
+        description="measurement noise variance in the measurement's units squared "
+        "(strain: plain fraction², resistance: Ohm² floor, force: N²); "
+        "unset: the kind's default (strain 2.5e-9, resistance 1e-10, force 1e-4)",
+    )
     sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial estimate of sigma, MPa")
     h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial estimate of h, W/(m²·K)")
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial estimate of T1 and T2, °C")
-    eps0: float = Field(0.0555, ge=0.0, le=0.1,
-                        description="initial strain of the pass-through estimator (kind = 'passthrough'), plain "
-                                    "fraction. The EKF does not take it: its initial strain follows from T0_C and "
-                                    "sigma0_MPa through the constitutive law (a strain consistent with its own "
-                                    "sigma0 is what lets the first readings correct sigma)")
-    innovation_gate: float = Field(25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless")
+    eps0: float = Field(
+        0.0555,
+        ge=0.0,
+        le=0.1,
+        description="initial strain of the pass-through estimator (kind = 'passthrough'), plain "
+        "fraction. The EKF does not take it: its initial strain follows from T0_C and "
+        "sigma0_MPa through the constitutive law (a strain consistent with its own "
+        "sigma0 is what lets the first readings correct sigma)",
+    )
+    innovation_gate: float = Field(
+        25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless"
+    )
     zone_mode: Literal["model", "selector"] = Field(
-        "model", description="who decides the filter model's SMA zone: model = its own predicted state by the "
-        "plant's rule; selector = the source's selector (50 Hz low-pass, 0.1 s hold)")
+        "model",
+        description="who decides the filter model's SMA zone: model = its own predicted state by the "
+        "plant's rule; selector = the source's selector (50 Hz low-pass, 0.1 s hold)",
+    )
 
     @field_validator("Q_diag")
     @classmethod
@@ -116,16 +152,35 @@ class EstimatorConfig(_Section):
 
 # --- controller -----------------------------------------------------------------------
 class ControllerConfig(_Section):
-    kind: Literal["spi", "vpi", "pi"] = Field("spi", description="spi: standard PI, vpi: variable PI, pi: plain PI (passthrough)")
-    K_P: float = Field(-2000.0, ge=-1e6, le=0.0, description="proportional gain, V per unit strain (negative: heat to shorten)")
+    kind: Literal["spi", "vpi", "pi"] = Field(
+        "spi", description="spi: standard PI, vpi: variable PI, pi: plain PI (passthrough)"
+    )
+    K_P: float = Field(
+        -2000.0, ge=-1e6, le=0.0, description="proportional gain, V per unit strain (negative: heat to shorten)"
+    )
     K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="integral gain, V/s per unit strain")
     V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
-    I_max: float = Field(7.0, gt=0.0, le=20.0, description="output saturation (current drive), A (7 A: about "
-                         "what V_sat = 2 V drives through the wire and leads)")
-    u_min: float = Field(0.0, ge=0.0, le=60.0, description="lowest output while armed (0: heating only; above 0 keeps "
-                         "a probe current for self-sensing), V (or A in current drive)")
-    I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral term clamp [0, I_clamp], V (in current drive "
-                           "converted to A by the nominal resistance, as the gains are)")
+    I_max: float = Field(
+        7.0,
+        gt=0.0,
+        le=20.0,
+        description="output saturation (current drive), A (7 A: about "
+        "what V_sat = 2 V drives through the wire and leads)",
+    )
+    u_min: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description="lowest output while armed (0: heating only; above 0 keeps "
+        "a probe current for self-sensing), V (or A in current drive)",
+    )
+    I_clamp: float = Field(
+        0.6,
+        ge=0.0,
+        le=60.0,
+        description="integral term clamp [0, I_clamp], V (in current drive "
+        "converted to A by the nominal resistance, as the gains are)",
+    )
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")
 
 
@@ -134,25 +189,46 @@ class DaqChannel(_Section):
     # the names the hardware rig's NI-9223 load-cell reader measures (drivers.hardware_rig.daq_config_from)
     name: Literal["force", "current", "voltage"] = Field(description="quantity measured on this channel")
     physical: str = Field(min_length=1, max_length=128, description="NI-DAQmx physical channel, e.g. cDAQ1Mod1/ai0")
-    scale: float = Field(1.0, gt=0.0, le=1e9, allow_inf_nan=False,
-                         description="engineering units per volt (N/V, A/V, V/V), finite and > 0")
+    scale: float = Field(
+        1.0,
+        gt=0.0,
+        le=1e9,
+        allow_inf_nan=False,
+        description="engineering units per volt (N/V, A/V, V/V), finite and > 0",
+    )
     offset: float = Field(0.0, ge=-1e9, le=1e9, allow_inf_nan=False, description="engineering units at 0 V, finite")
 
 
 class RigConfig(_Section):
     kind: Literal["sim", "hil", "hardware"] = Field("sim", description="which rig drives the wire")
-    id: str = Field("sim", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
-                    description="rig id, used in zenoh keys orca/<id>/... (letters, digits, _ -)")
-    supply_resource: str = Field("ASRL/dev/ttyACM0::INSTR", min_length=1, max_length=256,
-                                 description="VISA resource of the CPX400DP, e.g. ASRL/dev/ttyACM0::INSTR or TCPIP0::192.168.1.50::9221::SOCKET")
+    id: str = Field(
+        "sim",
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_\-]+$",
+        description="rig id, used in zenoh keys orca/<id>/... (letters, digits, _ -)",
+    )
+    supply_resource: str = Field(
+        "ASRL/dev/ttyACM0::INSTR",
+        min_length=1,
+        max_length=256,
+        description="VISA resource of the CPX400DP, e.g. ASRL/dev/ttyACM0::INSTR or TCPIP0::192.168.1.50::9221::SOCKET",
+    )
     supply_channel: int = Field(1, ge=1, le=2, description="CPX400DP output number")
     supply_timeout_s: float = Field(0.5, gt=0.0, le=10.0, description="instrument I/O timeout, s")
-    hil_port: int = Field(0, ge=0, le=65535, description="hil: TCP port of the virtual supply on loopback (0 = start one)")
-    hil_external: bool = Field(False, description="hil: reach a virtual rig served by its own process "
-                               "(orca-ctrl serve-virtual-rig --port rig.hil_port: the supply at that port, its "
-                               "sensors at the next) instead of starting one in the service")
+    hil_port: int = Field(
+        0, ge=0, le=65535, description="hil: TCP port of the virtual supply on loopback (0 = start one)"
+    )
+    hil_external: bool = Field(
+        False,
+        description="hil: reach a virtual rig served by its own process "
+        "(orca-ctrl serve-virtual-rig --port rig.hil_port: the supply at that port, its "
+        "sensors at the next) instead of starting one in the service",
+    )
     daq_rate_hz: float = Field(100.0, gt=0.0, le=100000.0, description="DAQ sample rate, Hz")
-    daq_channels: list[DaqChannel] = Field(default_factory=list, description="DAQ channels with scaling (each name at most once)")
+    daq_channels: list[DaqChannel] = Field(
+        default_factory=list, description="DAQ channels with scaling (each name at most once)"
+    )
 
     @field_validator("daq_channels")
     @classmethod
@@ -160,60 +236,109 @@ class RigConfig(_Section):
         names = [c.name for c in v]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"channel name(s) {dup} given more than once; each of force, current, voltage at most once")
+            raise ValueError(
+                f"channel name(s) {dup} given more than once; each of force, current, voltage at most once"
+            )
         return v
 
 
 # --- safety ---------------------------------------------------------------------------
 class SafetyConfig(_Section):
-    max_current_A: float = Field(10.0, gt=0.0, le=20.0, description="maximum supply current (also OCP), A; a "
-                                 "readback above it faults (the value itself is allowed)")
-    max_voltage_V: float = Field(5.0, gt=0.0, le=60.0, description="maximum supply voltage (also OVP), V; a "
-                                 "readback above it faults (the value itself is allowed)")
-    max_T1_C: float = Field(120.0, ge=0.0, le=300.0, description="maximum estimated wire temperature T1, °C; "
-                            "above it faults (the value itself is allowed)")
-    max_T2_C: float = Field(90.0, ge=0.0, le=300.0, description="maximum estimated matrix temperature T2, °C; "
-                            "above it faults (the value itself is allowed)")
-    max_heating_s: float = Field(600.0, gt=0.0, le=86400.0,
-                                 description="maximum continuous heating time (command above heating_threshold), s")
+    max_current_A: float = Field(
+        10.0,
+        gt=0.0,
+        le=20.0,
+        description="maximum supply current (also OCP), A; a readback above it faults (the value itself is allowed)",
+    )
+    max_voltage_V: float = Field(
+        5.0,
+        gt=0.0,
+        le=60.0,
+        description="maximum supply voltage (also OVP), V; a readback above it faults (the value itself is allowed)",
+    )
+    max_T1_C: float = Field(
+        120.0,
+        ge=0.0,
+        le=300.0,
+        description="maximum estimated wire temperature T1, °C; above it faults (the value itself is allowed)",
+    )
+    max_T2_C: float = Field(
+        90.0,
+        ge=0.0,
+        le=300.0,
+        description="maximum estimated matrix temperature T2, °C; above it faults (the value itself is allowed)",
+    )
+    max_heating_s: float = Field(
+        600.0, gt=0.0, le=86400.0, description="maximum continuous heating time (command above heating_threshold), s"
+    )
     heating_threshold: float | None = Field(
-        None, ge=0.0, le=60.0,
+        None,
+        ge=0.0,
+        le=60.0,
         description="a command above this counts as heating (for max_heating_s and the V/I reading check), V (or A "
-                    "in current drive); unset: for max_heating_s a quarter of the output limit (0.5 V at V_sat "
-                    "2 V, 1.75 A at I_max 7 A), above the level that holds a partly contracted wire (~0.2-0.4 V, "
-                    "~1 A at 3 %), so a held position can be served for hours; for the V/I check any command "
-                    "above 0")
+        "in current drive); unset: for max_heating_s a quarter of the output limit (0.5 V at V_sat "
+        "2 V, 1.75 A at I_max 7 A), above the level that holds a partly contracted wire (~0.2-0.4 V, "
+        "~1 A at 3 %), so a held position can be served for hours; for the V/I check any command "
+        "above 0",
+    )
     stale_s: float = Field(0.05, gt=0.0, le=10.0, description="a sample older than this is stale (a fault), s")
-    stale_ticks: int = Field(3, ge=1, le=1000, description="this many consecutive invalid, stale or implausible "
-                             "(V/I) samples make a fault (the last of them faults), ticks")
-    missed_deadline_streak: int = Field(20, ge=1, le=100000, description="this many consecutive missed deadlines "
-                                        "make a fault (the last of them faults), ticks")
+    stale_ticks: int = Field(
+        3,
+        ge=1,
+        le=1000,
+        description="this many consecutive invalid, stale or implausible "
+        "(V/I) samples make a fault (the last of them faults), ticks",
+    )
+    missed_deadline_streak: int = Field(
+        20,
+        ge=1,
+        le=100000,
+        description="this many consecutive missed deadlines make a fault (the last of them faults), ticks",
+    )
     strain_min: float = Field(-0.01, ge=-1.0, le=1.0, description="lowest plausible strain reading, plain fraction")
     strain_max: float = Field(0.09, ge=-1.0, le=1.0, description="highest plausible strain reading, plain fraction")
-    force_min_N: float = Field(-50.0, ge=-1000.0, le=1000.0,
-                               description="estimator.measurement = 'force': lowest plausible force reading, N")
-    force_max_N: float = Field(250.0, ge=-1000.0, le=1000.0,
-                               description="estimator.measurement = 'force': highest plausible force reading, N")
-    current_min_A: float = Field(0.05, ge=0.0, le=20.0,
-                                 description="while heating the current must reach this, A: with estimator."
-                                             "measurement = 'resistance' for a V/I reading (command above "
-                                             "heating_threshold, unset: above 0); for every measurement the V/I "
-                                             "plausibility check (an open wire) once the command has been above "
-                                             "the continuous-heating threshold for two ticks")
-    vi_R_min_ohm: float = Field(0.01, ge=0.0, le=100.0,
-                                description="lowest plausible V/I readback resistance while the current reaches "
-                                            "current_min_A (below: a shorted wire), Ohm; the default wire reads "
-                                            "about 0.25-0.35 Ohm; 0 turns the short check off")
-    vi_window_s: float = Field(0.25, ge=0.0, le=10.0,
-                               description="an implausible V/I readback (open or shorted wire) for longer than "
-                                           "this is a fault, s; longer than the supply's limit-status poll (0.1 s "
-                                           "at 10 Hz) so that a protection trip, which also stops the current, is "
-                                           "reported as the trip")
-    max_tick_gap_s: float | None = Field(None, gt=0.0, le=60.0,
-                                         description="longest gap between two tick starts before it is a host "
-                                                     "stall (a fault: the output stood unattended), s; unset: "
-                                                     f"{DEFAULT_TICK_GAP_S} s or three loop periods, whichever "
-                                                     "is longer")
+    force_min_N: float = Field(
+        -50.0, ge=-1000.0, le=1000.0, description="estimator.measurement = 'force': lowest plausible force reading, N"
+    )
+    force_max_N: float = Field(
+        250.0, ge=-1000.0, le=1000.0, description="estimator.measurement = 'force': highest plausible force reading, N"
+    )
+    current_min_A: float = Field(
+        0.05,
+        ge=0.0,
+        le=20.0,
+        description="while heating the current must reach this, A: with estimator."
+        "measurement = 'resistance' for a V/I reading (command above "
+        "heating_threshold, unset: above 0); for every measurement the V/I "
+        "plausibility check (an open wire) once the command has been above "
+        "the continuous-heating threshold for two ticks",
+    )
+    vi_R_min_ohm: float = Field(
+        0.01,
+        ge=0.0,
+        le=100.0,
+        description="lowest plausible V/I readback resistance while the current reaches "
+        "current_min_A (below: a shorted wire), Ohm; the default wire reads "
+        "about 0.25-0.35 Ohm; 0 turns the short check off",
+    )
+    vi_window_s: float = Field(
+        0.25,
+        ge=0.0,
+        le=10.0,
+        description="an implausible V/I readback (open or shorted wire) for longer than "
+        "this is a fault, s; longer than the supply's limit-status poll (0.1 s "
+        "at 10 Hz) so that a protection trip, which also stops the current, is "
+        "reported as the trip",
+    )
+    max_tick_gap_s: float | None = Field(
+        None,
+        gt=0.0,
+        le=60.0,
+        description="longest gap between two tick starts before it is a host "
+        "stall (a fault: the output stood unattended), s; unset: "
+        f"{DEFAULT_TICK_GAP_S} s or three loop periods, whichever "
+        "is longer",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> "SafetyConfig":
@@ -227,22 +352,44 @@ class SafetyConfig(_Section):
 # --- loop -----------------------------------------------------------------------------
 class LoopConfig(_Section):
     rate_hz: float = Field(200.0, ge=1.0, le=2000.0, description="loop rate, Hz")
-    pace: Literal["realtime", "fast"] = Field("realtime", description="realtime: wall clock; fast: virtual clock, no sleeping")
-    spin_us: float = Field(1000.0, ge=0.0, le=100000.0, description="sleep until this long before the deadline, then spin, µs")
+    pace: Literal["realtime", "fast"] = Field(
+        "realtime", description="realtime: wall clock; fast: virtual clock, no sleeping"
+    )
+    spin_us: float = Field(
+        1000.0, ge=0.0, le=100000.0, description="sleep until this long before the deadline, then spin, µs"
+    )
     switch_interval_s: float = Field(0.0005, ge=1e-5, le=0.1, description="sys.setswitchinterval (GIL hand-over), s")
     cpu_affinity: list[int] | None = Field(None, description="CPU ids to pin the process to (optional, fails soft)")
-    sched_fifo: int | None = Field(10, ge=0, le=99, description="SCHED_FIFO priority asked for at start in the "
-                                   "real-time pace (fails soft, the reason logged; docs/runtime.md); 0: not asked")
-    nice: int | None = Field(None, ge=-20, le=19, description="process nice value, e.g. -10 (optional, fails soft; ignored under SCHED_FIFO)")
+    sched_fifo: int | None = Field(
+        10,
+        ge=0,
+        le=99,
+        description="SCHED_FIFO priority asked for at start in the "
+        "real-time pace (fails soft, the reason logged; docs/runtime.md); 0: not asked",
+    )
+    nice: int | None = Field(
+        None, ge=-20, le=19, description="process nice value, e.g. -10 (optional, fails soft; ignored under SCHED_FIFO)"
+    )
     gc_freeze: bool = Field(True, description="gc.freeze() and disable the cyclic GC during the run")
-    mlock: bool = Field(True, description="mlockall at start in the real-time pace (fails soft, the reason logged; "
-                        "about 240 MB with zenoh); false: not asked")
+    mlock: bool = Field(
+        True,
+        description="mlockall at start in the real-time pace (fails soft, the reason logged; "
+        "about 240 MB with zenoh); false: not asked",
+    )
     overrun_log_s: float = Field(1.0, ge=0.0, le=3600.0, description="log overruns at most once per this interval, s")
-    compiled_tick: bool = Field(True, description="run each tick as one compiled kernel where the rig, estimator, "
-                                "controller and safety are all compiled (the sim rig with the EKF); false: stage by "
-                                "stage from Python, same rows (for comparison, docs/runtime.md)")
-    segment_ticks: int = Field(1000, ge=1, le=100000, description="fast pace, compiled tick: most ticks per kernel "
-                               "call (commands and stop requests are taken between calls), ticks")
+    compiled_tick: bool = Field(
+        True,
+        description="run each tick as one compiled kernel where the rig, estimator, "
+        "controller and safety are all compiled (the sim rig with the EKF); false: stage by "
+        "stage from Python, same rows (for comparison, docs/runtime.md)",
+    )
+    segment_ticks: int = Field(
+        1000,
+        ge=1,
+        le=100000,
+        description="fast pace, compiled tick: most ticks per kernel "
+        "call (commands and stop requests are taken between calls), ticks",
+    )
 
     @field_validator("cpu_affinity")
     @classmethod
@@ -260,26 +407,34 @@ class LoopConfig(_Section):
 class TelemetryConfig(_Section):
     enabled: bool = Field(True, description="publish over zenoh")
     zenoh_config: str | None = Field(None, description="zenoh JSON5 config file; overrides every session setting below")
-    listen: str = Field("tcp/127.0.0.1:7447", min_length=3, max_length=256, description="zenoh listen endpoint (peer mode)")
+    listen: str = Field(
+        "tcp/127.0.0.1:7447", min_length=3, max_length=256, description="zenoh listen endpoint (peer mode)"
+    )
     decimation: int = Field(1, ge=1, le=10000, description="publish every n-th tick's state, ticks")
     queue_size: int = Field(1024, ge=8, le=1_000_000, description="bounded publish queue (drop oldest), records")
     commands_enabled: bool = Field(False, description="accept cmd/reference, cmd/arm, cmd/stop")
     ref_min: float = Field(0.0, ge=0.0, le=0.1, description="lowest strain reference a command may set, plain fraction")
-    ref_max: float = Field(0.06, ge=0.0, le=0.1, description="highest strain reference a command may set, plain fraction")
+    ref_max: float = Field(
+        0.06, ge=0.0, le=0.1, description="highest strain reference a command may set, plain fraction"
+    )
 
 
 # --- logging --------------------------------------------------------------------------
 class LoggingConfig(_Section):
     enabled: bool = Field(True, description="write a run folder")
     dir: str = Field("runs", min_length=1, description="parent folder of run folders")
-    flush_s: float = Field(0.5, gt=0.0, le=1.0, description="per-tick log flush interval (at most this is lost on a kill), s")
+    flush_s: float = Field(
+        0.5, gt=0.0, le=1.0, description="per-tick log flush interval (at most this is lost on a kill), s"
+    )
     queue_size: int = Field(4096, ge=16, le=10_000_000, description="bounded log queue, records")
 
 
 # --- run ------------------------------------------------------------------------------
 class RunConfig(_Section):
     scene: str = Field("wire-track", min_length=1, description="protocol (reference) to run")
-    duration_s: float | None = Field(None, ge=0.0, le=1e7, description="run length, s (None: the protocol's, 0: until stopped)")
+    duration_s: float | None = Field(
+        None, ge=0.0, le=1e7, description="run length, s (None: the protocol's, 0: until stopped)"
+    )
 
 
 class OrcaConfig(_Section):
@@ -299,54 +454,74 @@ class OrcaConfig(_Section):
     def _limits_consistent(self) -> "OrcaConfig":
         c, s = self.controller, self.safety
         if c.drive == "voltage" and c.V_sat > s.max_voltage_V:
-            raise ValueError(f"controller.V_sat = {c.V_sat} V must not exceed safety.max_voltage_V = {s.max_voltage_V} V")
+            raise ValueError(
+                f"controller.V_sat = {c.V_sat} V must not exceed safety.max_voltage_V = {s.max_voltage_V} V"
+            )
         if c.drive == "current" and c.I_max > s.max_current_A:
-            raise ValueError(f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A")
+            raise ValueError(
+                f"controller.I_max = {c.I_max} A must not exceed safety.max_current_A = {s.max_current_A} A"
+            )
         _check_actuator(self)
         if self.rig.kind == "hil" and self.rig.supply_channel != 1:
             # the virtual supply drives the twin from output 1 (output 2 is open circuit), and
             # safe-off switches rig.supply_channel: any other channel would leave them apart
-            raise ValueError(f"rig.supply_channel = {self.rig.supply_channel} with rig.kind = 'hil': allowed "
-                             "one of: 1 (the virtual supply's twin is on output 1)")
+            raise ValueError(
+                f"rig.supply_channel = {self.rig.supply_channel} with rig.kind = 'hil': allowed "
+                "one of: 1 (the virtual supply's twin is on output 1)"
+            )
         if self.rig.kind == "sim":
             period = 1.0 / self.loop.rate_hz
             if self.estimator.kind == "ekf" and self.estimator.measurement == "force":
-                raise ValueError("estimator.measurement = 'force' needs a load cell: allowed with rig.kind = "
-                                 "'hardware' (the sim rig measures strain and the supply's V/I: 'strain' or "
-                                 "'resistance')")
+                raise ValueError(
+                    "estimator.measurement = 'force' needs a load cell: allowed with rig.kind = "
+                    "'hardware' (the sim rig measures strain and the supply's V/I: 'strain' or "
+                    "'resistance')"
+                )
             if self.plant.dt_s is not None and self.plant.dt_s > period * (1.0 + 1e-9):
                 # a plant step longer than the tick leaves ticks with no new reading (the same
                 # sample time: stale) and the supply readback at its old value
-                raise ValueError(f"plant.dt_s = {self.plant.dt_s} s is longer than the loop period "
-                                 f"{period} s (loop.rate_hz = {self.loop.rate_hz}): allowed range "
-                                 f"[1e-05, {period}] s, the plant steps at least once a tick")
+                raise ValueError(
+                    f"plant.dt_s = {self.plant.dt_s} s is longer than the loop period "
+                    f"{period} s (loop.rate_hz = {self.loop.rate_hz}): allowed range "
+                    f"[1e-05, {period}] s, the plant steps at least once a tick"
+                )
             # the sim rig's readings are delay_ticks loop periods old: beyond stale_s every one
             # of them is stale and the run faults on its first ticks
             age = self.plant.delay_ticks * period
             if age > s.stale_s:
                 most = int(s.stale_s / period + 1e-9)
-                while most > 0 and most * period > s.stale_s:   # the same test as the safety kernel's
+                while most > 0 and most * period > s.stale_s:  # the same test as the safety kernel's
                     most -= 1
-                raise ValueError(f"plant.delay_ticks = {self.plant.delay_ticks} makes every reading "
-                                 f"{age * 1e3:.0f} ms old, beyond safety.stale_s = {s.stale_s} s at "
-                                 f"loop.rate_hz = {self.loop.rate_hz}: allowed range [0, {most}] ticks "
-                                 f"(or raise safety.stale_s)")
+                raise ValueError(
+                    f"plant.delay_ticks = {self.plant.delay_ticks} makes every reading "
+                    f"{age * 1e3:.0f} ms old, beyond safety.stale_s = {s.stale_s} s at "
+                    f"loop.rate_hz = {self.loop.rate_hz}: allowed range [0, {most}] ticks "
+                    f"(or raise safety.stale_s)"
+                )
         gap = s.max_tick_gap_s
         if gap is not None and gap <= 1.5 / self.loop.rate_hz:
-            raise ValueError(f"safety.max_tick_gap_s = {gap} s is not above one and a half loop periods at "
-                             f"loop.rate_hz = {self.loop.rate_hz} (a tick one period late is a missed "
-                             f"deadline, not a stall): allowed range ({1.5 / self.loop.rate_hz:g}, 60] s")
+            raise ValueError(
+                f"safety.max_tick_gap_s = {gap} s is not above one and a half loop periods at "
+                f"loop.rate_hz = {self.loop.rate_hz} (a tick one period late is a missed "
+                f"deadline, not a stall): allowed range ({1.5 / self.loop.rate_hz:g}, 60] s"
+            )
         t = self.telemetry
         if t.commands_enabled and t.zenoh_config is None and not is_loopback_endpoint(t.listen):
-            raise ValueError(f"telemetry.commands_enabled = true with telemetry.listen = {t.listen!r}: commands "
-                             "from beyond this machine need access control; allowed: a loopback listen endpoint "
-                             "(tcp/127.0.0.1:PORT, tcp/[::1]:PORT, tcp/localhost:PORT), or a telemetry.zenoh_config "
-                             "file with access_control (deploy/zenoh-remote.json5)")
+            raise ValueError(
+                f"telemetry.commands_enabled = true with telemetry.listen = {t.listen!r}: commands "
+                "from beyond this machine need access control; allowed: a loopback listen endpoint "
+                "(tcp/127.0.0.1:PORT, tcp/[::1]:PORT, tcp/localhost:PORT), or a telemetry.zenoh_config "
+                "file with access_control (deploy/zenoh-remote.json5)"
+            )
         if self.rig.hil_external and self.rig.hil_port == 0:
-            raise ValueError("rig.hil_external = true needs the virtual rig's port: rig.hil_port allowed range "
-                             "[1, 65534] (the port given to orca-ctrl serve-virtual-rig --port)")
+            raise ValueError(
+                "rig.hil_external = true needs the virtual rig's port: rig.hil_port allowed range "
+                "[1, 65534] (the port given to orca-ctrl serve-virtual-rig --port)"
+            )
         if self.telemetry.ref_min >= self.telemetry.ref_max:
-            raise ValueError(f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})")
+            raise ValueError(
+                f"telemetry.ref_min ({self.telemetry.ref_min}) must be below ref_max ({self.telemetry.ref_max})"
+            )
         return self
 
 
@@ -375,8 +550,9 @@ def _check_actuator(cfg: "OrcaConfig") -> None:
             Actuator(**actuator_kwargs(cfg, for_plant=for_plant))
         except ValidationError as e:
             what = "actuator (with plant.mismatch applied)" if for_plant else "actuator"
-            msgs = "; ".join(f"{'.'.join(str(p) for p in er['loc'])} = {er.get('input')!r}: {er['msg']}"
-                             for er in e.errors())
+            msgs = "; ".join(
+                f"{'.'.join(str(p) for p in er['loc'])} = {er.get('input')!r}: {er['msg']}" for er in e.errors()
+            )
             raise ValueError(f"{what} rejected by the actuator model: {msgs}") from None
 
 
@@ -444,7 +620,7 @@ def format_validation_error(err: ValidationError, source: str = "", model: Any =
             # a cross-field rule: its own message names the fields; the section's whole input
             # in front of it would bury that
             msg = str(e.get("msg", ""))
-            line = msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
+            line = msg[len("Value error, ") :] if msg.startswith("Value error, ") else msg
             if loc:
                 line = f"{name}: {line}"
         else:
@@ -510,11 +686,13 @@ def read_config_text(path: str | Path) -> str:
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as e:
-        raise ConfigError(f"{p}: not a text (UTF-8) file: byte {raw[e.start]:#04x} at offset {e.start}; "
-                          "a TOML configuration is UTF-8 text") from None
+        raise ConfigError(
+            f"{p}: not a text (UTF-8) file: byte {raw[e.start]:#04x} at offset {e.start}; "
+            "a TOML configuration is UTF-8 text"
+        ) from None
 
 
-MAX_NESTING = 16      # tables and arrays deep: the schema uses 3
+MAX_NESTING = 16  # tables and arrays deep: the schema uses 3
 
 
 def parse_toml(text: str, source: str = "") -> dict:
@@ -545,7 +723,7 @@ def _bracket_depth(text: str) -> int:
             if ch == quote:
                 quote = ""
             elif ch == "\n":
-                quote = ""          # a basic string ends at the line (multi-line ones rarely nest)
+                quote = ""  # a basic string ends at the line (multi-line ones rarely nest)
         elif ch in "\"'":
             quote = ch
         elif ch == "#":
@@ -568,8 +746,10 @@ def check_log_dir(path: str | Path) -> str:
     p = Path(path).expanduser()
     a = Path(os.path.abspath(p))
     if a.parts[1:2] and a.parts[1] in ("proc", "sys", "dev"):
-        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: under /{a.parts[1]}, not a place for run "
-                          "folders; allowed: a writable directory (or one that can be created)")
+        raise ConfigError(
+            f"logging.dir (--log) = {str(path)!r}: under /{a.parts[1]}, not a place for run "
+            "folders; allowed: a writable directory (or one that can be created)"
+        )
     probe = a
     while not probe.exists():
         if probe.parent == probe:
@@ -577,11 +757,14 @@ def check_log_dir(path: str | Path) -> str:
         probe = probe.parent
     if probe.exists() and not probe.is_dir():
         what = "is a file" if probe == a else f"has a file in its path ({probe})"
-        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: {what}; allowed: a writable directory "
-                          "(or one that can be created)")
+        raise ConfigError(
+            f"logging.dir (--log) = {str(path)!r}: {what}; allowed: a writable directory (or one that can be created)"
+        )
     if not os.access(probe, os.W_OK | os.X_OK):
-        raise ConfigError(f"logging.dir (--log) = {str(path)!r}: {probe} is not writable by this user; "
-                          "allowed: a writable directory (or one that can be created)")
+        raise ConfigError(
+            f"logging.dir (--log) = {str(path)!r}: {probe} is not writable by this user; "
+            "allowed: a writable directory (or one that can be created)"
+        )
     return str(a)
 
 
@@ -617,8 +800,11 @@ def to_toml(cfg: OrcaConfig) -> str:
     out: list[str] = []
 
     def section(prefix: str, d: dict) -> None:
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict) and v is not None
-                   and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+        scalars = {
+            k: v
+            for k, v in d.items()
+            if not isinstance(v, dict) and v is not None and not (isinstance(v, list) and v and isinstance(v[0], dict))
+        }
         tables = {k: v for k, v in d.items() if isinstance(v, dict)}
         arrays = {k: v for k, v in d.items() if isinstance(v, list) and v and isinstance(v[0], dict)}
         if prefix:

@@ -38,6 +38,7 @@ Decisions (docs/control.md):
 - The only clamp is the named output saturation [u_min, u_sat]; saturated ticks are
   counted.
 """
+
 from __future__ import annotations
 
 import math
@@ -73,51 +74,56 @@ KIND_NAMES = ("spi", "vpi", "force")
 
 # parameters cp
 CP_KIND = 0
-CP_U_SAT = 1          # V (or A): output saturation
-CP_U_MIN = 2          # V (or A): lowest output (0: heating only; > 0: resistance probe)
-CP_I_CLAMP = 3        # V: integral clamp [0, I_clamp]
-CP_KP = 4             # standard PI
+CP_U_SAT = 1  # V (or A): output saturation
+CP_U_MIN = 2  # V (or A): lowest output (0: heating only; > 0: resistance probe)
+CP_I_CLAMP = 3  # V: integral clamp [0, I_clamp]
+CP_KP = 4  # standard PI
 CP_KI = 5
-CP_FB = 6             # 0 estimate, 1 measurement
-CP_K_TC = 7           # V degC, A_H law
-CP_T_AH = 8           # degC
-CP_K_H = 9            # A_H set threshold on e (0)
-CP_XI_A100 = 10       # A_100 set threshold on xi (1e-6)
-CP_M_S = 11           # degC, from the actuator (M_s* of the A_H law)
-CP_SIG_S_CR = 12      # MPa
-CP_C_M = 13           # MPa/degC
-CP_SIG_FLOOR = 14     # MPa, floor of sigma in A_100's gain
-CP_KP_FORCE = 15      # force controller gain, u per N
-CP_U0_FORCE = 16      # force controller bias, u
-CP_EVERY = 17         # force controller: update every n ticks
-CP_GAINS = 18         # 7 zones x (K_P, K_I): the variable PI table
+CP_FB = 6  # 0 estimate, 1 measurement
+CP_K_TC = 7  # V degC, A_H law
+CP_T_AH = 8  # degC
+CP_K_H = 9  # A_H set threshold on e (0)
+CP_XI_A100 = 10  # A_100 set threshold on xi (1e-6)
+CP_M_S = 11  # degC, from the actuator (M_s* of the A_H law)
+CP_SIG_S_CR = 12  # MPa
+CP_C_M = 13  # MPa/degC
+CP_SIG_FLOOR = 14  # MPa, floor of sigma in A_100's gain
+CP_KP_FORCE = 15  # force controller gain, u per N
+CP_U0_FORCE = 16  # force controller bias, u
+CP_EVERY = 17  # force controller: update every n ticks
+CP_GAINS = 18  # 7 zones x (K_P, K_I): the variable PI table
 N_CP = CP_GAINS + 14
 # the table entries that are formulas (A_100: num / sigma; M_H: k (T_ref - T2))
 CP_A100_NUM = CP_GAINS + 2 * CZ_A100
 CP_MH_K = CP_GAINS + 2 * CZ_MH
-CP_MH_T = N_CP        # degC, reference temperature of the M_H gain (90)
-CP_KI0_CLEARS = N_CP + 1   # 1: in a zone with K_I = 0 the integral term is 0 (else frozen)
+CP_MH_T = N_CP  # degC, reference temperature of the M_H gain (90)
+CP_KI0_CLEARS = N_CP + 1  # 1: in a zone with K_I = 0 the integral term is 0 (else frozen)
 N_CP_ALL = N_CP + 2
 
 # state cs
-CS_I = 0              # integral term, V
-CS_REF = 1            # last reference (NaN before the first)
-CS_DIR = 2            # +1 last step went up (extension), -1 down (contraction)
+CS_I = 0  # integral term, V
+CS_REF = 1  # last reference (NaN before the first)
+CS_DIR = 2  # +1 last step went up (extension), -1 down (contraction)
 CS_AH = 3
 CS_MH = 4
 CS_A100 = 5
-CS_CZ = 6             # controller zone
-CS_SAT = 7            # saturated ticks
+CS_CZ = 6  # controller zone
+CS_SAT = 7  # saturated ticks
 CS_TICK = 8
-CS_U = 9              # last output
-CS_E = 10             # last error
-CS_KP = 11            # gains in use (diagnostics)
+CS_U = 9  # last output
+CS_E = 10  # last error
+CS_KP = 11  # gains in use (diagnostics)
 CS_KI = 12
 N_CS = 13
 
 VPI_GAINS = {  # control.md §3 (K_P V per unit strain, K_I V/s per unit strain)
-    CZ_FH: (-4000.0, -40.0), CZ_FC: (-4000.0, -40.0), CZ_A: (-6000.0, -300.0), CZ_M: (-4000.0, -40.0),
-    CZ_AH: (-500.0, 0.0), CZ_A100: (-250.0, 0.0), CZ_MH: (-200.0, -80.0),
+    CZ_FH: (-4000.0, -40.0),
+    CZ_FC: (-4000.0, -40.0),
+    CZ_A: (-6000.0, -300.0),
+    CZ_M: (-4000.0, -40.0),
+    CZ_AH: (-500.0, 0.0),
+    CZ_A100: (-250.0, 0.0),
+    CZ_MH: (-200.0, -80.0),
 }
 
 
@@ -140,7 +146,7 @@ def M_s_star_cp(sigma, cp):
 def vpi_zone(e, zone, xi, cs, cp):
     """Latches and controller zone of the variable PI (after the reference-change
     handling).  Returns the controller zone and updates the latches in cs."""
-    z25 = zone >= 2          # model zones 2, 3, 4, 5', 5'', 5''' (codes 2..7)
+    z25 = zone >= 2  # model zones 2, 3, 4, 5', 5'', 5''' (codes 2..7)
     # resets (reset-dominant)
     if z25:
         cs[CS_AH] = 0.0
@@ -151,12 +157,12 @@ def vpi_zone(e, zone, xi, cs, cp):
     mh = cs[CS_MH] != 0.0
     a100 = cs[CS_A100] != 0.0
     if zone == 1 and not ah and not mh and not a100 and e > cp[CP_K_H] and cs[CS_DIR] < 0.0:
-        cs[CS_AH] = 1.0            # in A, over-contracted, while contracting
+        cs[CS_AH] = 1.0  # in A, over-contracted, while contracting
     if z25 and e <= 0.0 and not ah and cs[CS_DIR] > 0.0:
-        cs[CS_MH] = 1.0            # in M, extended to the reference, while extending
+        cs[CS_MH] = 1.0  # in M, extended to the reference, while extending
     if xi < cp[CP_XI_A100]:
         cs[CS_A100] = 1.0
-    if z25 and cs[CS_MH] == 0.0:   # controller zone M resets A_100
+    if z25 and cs[CS_MH] == 0.0:  # controller zone M resets A_100
         cs[CS_A100] = 0.0
     if cs[CS_MH] != 0.0:
         return CZ_MH
@@ -223,7 +229,7 @@ def controller_update(ref, y, x, zone, dt, cp, cs):
     cs[CS_KP] = K_P
     cs[CS_KI] = K_I
     if K_I == 0.0 and cp[CP_KI0_CLEARS] != 0.0:
-        I = 0.0            # a zone without integral action has no integral term
+        I = 0.0  # a zone without integral action has no integral term
     else:
         I = cs[CS_I] + K_I * e * dt
     if I < 0.0:
@@ -237,7 +243,7 @@ def controller_update(ref, y, x, zone, dt, cp, cs):
         saturated, action = holding_action(gap, cp[CP_K_TC], cp[CP_U_SAT])
         if saturated:
             cs[CS_SAT] += 1.0
-            cs[CS_U] = action              # at/below the threshold: drive hard (u_sat)
+            cs[CS_U] = action  # at/below the threshold: drive hard (u_sat)
             return cs[CS_U]
         v += action
     cs[CS_U] = _saturate(v, cp, cs)
@@ -255,12 +261,17 @@ def controller_reset(cs):
 
 class ControllerSettings(BaseModel):
     """Controller settings (units in the descriptions; every range enforced)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     kind: Literal["spi", "vpi", "force"] = Field("spi", description="standard PI, variable PI, force P")
     u_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation, V (or A in current drive)")
-    u_min: float = Field(0.0, ge=0.0, le=60.0, description="lowest output (0: heating only; >0 keeps a "
-                         "probe current for self-sensing), V or A")
+    u_min: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description="lowest output (0: heating only; >0 keeps a probe current for self-sensing), V or A",
+    )
     I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral clamp [0, I_clamp], V")
     K_P: float = Field(-2000.0, ge=-1e6, le=0.0, description="standard PI proportional gain, V per unit strain")
     K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="standard PI integral gain, V/s per unit strain")
@@ -273,17 +284,28 @@ class ControllerSettings(BaseModel):
     MH_T_ref: float = Field(90.0, ge=0.0, le=300.0, description="M_H gain -200 (T_ref - T2): T_ref, degC")
     K_p_force: float = Field(60.0, ge=0.0, le=1e4, description="force controller gain, u per N")
     u0_force: float = Field(0.0, ge=0.0, le=60.0, description="force controller bias, u")
-    force_every: int = Field(20, ge=1, le=100000, description="force controller update period, ticks (20 = 10 Hz at 200 Hz)")
+    force_every: int = Field(
+        20, ge=1, le=100000, description="force controller update period, ticks (20 = 10 Hz at 200 Hz)"
+    )
     integral_in_KI0_zones: Literal["cleared", "frozen"] = Field(
-        "cleared", description="variable PI zones with K_I = 0 (A_H, A_100): integral term 0 (control.md's "
-        "I = K_I * integral of e, read literally) or kept at its value")
-    volts_per_unit: float = Field(1.0, gt=0.0, le=1e3, description="V per unit of the output: 1 in voltage "
-                                  "drive; in current drive the nominal resistance at the supply, Ohm, which the "
-                                  "V-denominated gains (K_P, K_I, the variable PI table, K_TC) and the integral "
-                                  "clamp are divided by (control.md writes the laws in volts)")
+        "cleared",
+        description="variable PI zones with K_I = 0 (A_H, A_100): integral term 0 (control.md's "
+        "I = K_I * integral of e, read literally) or kept at its value",
+    )
+    volts_per_unit: float = Field(
+        1.0,
+        gt=0.0,
+        le=1e3,
+        description="V per unit of the output: 1 in voltage "
+        "drive; in current drive the nominal resistance at the supply, Ohm, which the "
+        "V-denominated gains (K_P, K_I, the variable PI table, K_TC) and the integral "
+        "clamp are divided by (control.md writes the laws in volts)",
+    )
     gains: dict[str, tuple[float, float]] | None = Field(
-        None, description="variable PI (K_P, K_I) per zone name; A_100's K_P is the numerator of "
-        "K_P/sigma and M_H's the factor of (T_ref - T2); None: control.md §3")
+        None,
+        description="variable PI (K_P, K_I) per zone name; A_100's K_P is the numerator of "
+        "K_P/sigma and M_H's the factor of (T_ref - T2); None: control.md §3",
+    )
 
     @model_validator(mode="after")
     def _check(self):
@@ -299,14 +321,15 @@ class ControllerSettings(BaseModel):
 class CompiledController:
     """Controller protocol over ``controller_update``."""
 
-    def __init__(self, settings: ControllerSettings | None = None, M_s: float = 47.0,
-                 sigma_s_cr: float = 36.7, C_M: float = 6.7):
+    def __init__(
+        self, settings: ControllerSettings | None = None, M_s: float = 47.0, sigma_s_cr: float = 36.7, C_M: float = 6.7
+    ):
         self.settings = st = settings or ControllerSettings()
         cp = np.zeros(N_CP_ALL)
         cp[CP_KIND] = KIND_NAMES.index(st.kind)
         cp[CP_U_SAT] = st.u_sat
         cp[CP_U_MIN] = st.u_min
-        per_volt = 1.0 / st.volts_per_unit   # V-denominated settings -> units of the output
+        per_volt = 1.0 / st.volts_per_unit  # V-denominated settings -> units of the output
         cp[CP_I_CLAMP] = st.I_clamp * per_volt
         cp[CP_KP] = st.K_P * per_volt
         cp[CP_KI] = st.K_I * per_volt
@@ -333,7 +356,7 @@ class CompiledController:
         self.cp = cp
         self.cs = np.zeros(N_CS)
         self._kernel = controller_update
-        self._entry = None          # controller_update's entry point, bound to one state vector
+        self._entry = None  # controller_update's entry point, bound to one state vector
         self._entry_x = None
         self.reset()
 
@@ -354,8 +377,7 @@ class CompiledController:
     def _bind(self, x_hat):
         """The kernel for ``x_hat``: its entry point (remembered) when ``x_hat`` is a float64
         state vector, else the dispatcher (which type-checks every call)."""
-        if (isinstance(x_hat, np.ndarray) and x_hat.dtype == np.float64 and x_hat.ndim == 1
-                and x_hat.flags.c_contiguous):
+        if isinstance(x_hat, np.ndarray) and x_hat.dtype == np.float64 and x_hat.ndim == 1 and x_hat.flags.c_contiguous:
             from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(self._kernel, 0.0, 0.0, x_hat, 0, 0.0, self.cp, self.cs)
@@ -379,8 +401,12 @@ class CompiledController:
         return {"A_H": bool(cs[CS_AH]), "M_H": bool(cs[CS_MH]), "A_100": bool(cs[CS_A100])}
 
     def stats(self) -> dict:
-        return {"kind": self.settings.kind, "saturated_ticks": int(self.cs[CS_SAT]),
-                "controller_zone": CONTROLLER_ZONE_NAMES[self.controller_zone], **self.latches()}
+        return {
+            "kind": self.settings.kind,
+            "saturated_ticks": int(self.cs[CS_SAT]),
+            "controller_zone": CONTROLLER_ZONE_NAMES[self.controller_zone],
+            **self.latches(),
+        }
 
     def warm(self) -> None:
         saved = self.cs.copy()
@@ -397,8 +423,10 @@ def _validated(data: dict) -> ControllerSettings:
     try:
         return ControllerSettings.model_validate(data)
     except ValidationError as err:
-        lines = [f"controller.{'.'.join(str(p) for p in e.get('loc', ()))}: {e.get('msg')} (got {e.get('input')!r})"
-                 for e in err.errors()]
+        lines = [
+            f"controller.{'.'.join(str(p) for p in e.get('loc', ()))}: {e.get('msg')} (got {e.get('input')!r})"
+            for e in err.errors()
+        ]
         raise ValueError("; ".join(lines)) from None
 
 
@@ -425,11 +453,20 @@ def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController
         c = cfg.controller
         if c.kind not in ("spi", "vpi"):
             raise ValueError(f"controller.kind = {c.kind!r}: allowed one of 'spi', 'vpi' here")
-        st = _validated({"kind": c.kind, "u_sat": c.V_sat if c.drive == "voltage" else c.I_max,
-                         "I_clamp": c.I_clamp, "K_P": c.K_P, "K_I": c.K_I,
-                         "volts_per_unit": volts_per_unit(cfg)})
+        st = _validated(
+            {
+                "kind": c.kind,
+                "u_sat": c.V_sat if c.drive == "voltage" else c.I_max,
+                "I_clamp": c.I_clamp,
+                "K_P": c.K_P,
+                "K_I": c.K_I,
+                "volts_per_unit": volts_per_unit(cfg),
+            }
+        )
     else:
-        raise TypeError(f"make_controller: cfg must be OrcaConfig, dict or ControllerSettings (got {type(cfg).__name__})")
+        raise TypeError(
+            f"make_controller: cfg must be OrcaConfig, dict or ControllerSettings (got {type(cfg).__name__})"
+        )
     if actuator is not None:
         w = actuator.wire
         return CompiledController(st, M_s=w.M_s, sigma_s_cr=w.sigma_s_cr, C_M=w.C_M)

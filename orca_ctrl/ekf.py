@@ -27,6 +27,7 @@ Numerically stable forms: the covariance update is the Joseph form
 (I - K H) P (I - K H)' + K R K' (a sum of PSD terms, robust to round-off and to a
 sub-optimal gain), evaluated in O(n^2) for a scalar measurement and symmetrised.
 """
+
 from __future__ import annotations
 
 import math
@@ -78,55 +79,55 @@ _sma_advance_in_zone = inline_kernel(sma_advance_in_zone.py_func)
 _sma_advance = inline_kernel(sma_advance.py_func)
 
 # who decides the zone of f (c[C_ZONE_MODE])
-ZONE_MODEL = 0       # f's own predicted state, by the plant's rule (sma_advance: classify_zone
-                     # on the sub-stepped path, memory reset, band-end completion): f is the plant
-ZONE_SELECTOR = 1    # the source's selector (zone_selector: 50 Hz low-pass, 0.1 s hold) hands f its zone
+ZONE_MODEL = 0  # f's own predicted state, by the plant's rule (sma_advance: classify_zone
+# on the sub-stepped path, memory reset, band-end completion): f is the plant
+ZONE_SELECTOR = 1  # the source's selector (zone_selector: 50 Hz low-pass, 0.1 s hold) hands f its zone
 ZONE_MODE_NAMES = ("model", "selector")
 # which zone ekf_update returns, the controller's gain-scheduling zone (c[C_CTL_ZONE])
-CTL_ZONE_MODEL = 0     # the zone f used (the filter's model zone)
+CTL_ZONE_MODEL = 0  # the zone f used (the filter's model zone)
 CTL_ZONE_SELECTOR = 1  # the filtered, held selector on the estimate (run beside f in ZONE_MODEL)
 CTL_ZONE_NAMES = ("model", "selector")
 # f's zone argument meaning "decide it from the state as the plant does"
 ZONE_OWN = -1
 
 # process models
-MODEL_SMA = 0        # the lumped SMA actuator (the service)
-MODEL_LINEAR = 1     # x' = F_lin x + B_lin u (tests: the EKF equals a textbook KF)
+MODEL_SMA = 0  # the lumped SMA actuator (the service)
+MODEL_LINEAR = 1  # x' = F_lin x + B_lin u (tests: the EKF equals a textbook KF)
 
 # measurement kernels (c[C_KIND])
-MEAS_STRAIN = 0      # y = eps, from sample[S_STRAIN]
+MEAS_STRAIN = 0  # y = eps, from sample[S_STRAIN]
 MEAS_RESISTANCE = 1  # y = V/I = R_el + R_leads, from sample[S_V], sample[S_I]
-MEAS_FORCE = 2       # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
+MEAS_FORCE = 2  # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
 MEAS_NAMES = ("strain", "resistance", "force")
 
 from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: F401  (one definition)
 
-JAC_FORWARD = 0      # forward differences, N_X - 1 extra f evaluations (default)
-JAC_CENTRAL = 1      # central differences, 2 (N_X - 1) evaluations (accuracy checks)
+JAC_FORWARD = 0  # forward differences, N_X - 1 extra f evaluations (default)
+JAC_CENTRAL = 1  # central differences, 2 (N_X - 1) evaluations (accuracy checks)
 
-PREDICT_EKF = 0      # x = f(x), P = F P F' + Q (linearised)
-PREDICT_UKF = 1      # unscented: 2 N_X + 1 sigma points through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+PREDICT_EKF = 0  # x = f(x), P = F P F' + Q (linearised)
+PREDICT_UKF = 1  # unscented: 2 N_X + 1 sigma points through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
 PREDICT_NAMES = ("ekf", "ukf")
 
 # workspace rows of W (each N_X wide)
-W_P = 0              # rows 0..7: covariance
-W_F = 8              # rows 8..15: Jacobian of f
-W_A = 16             # rows 16..23: scratch matrix
-W_X = 24             # estimate
-W_XB = 25            # f(x) (and f(x - d) scratch for central differences)
-W_XP = 26            # perturbed x
-W_FX = 27            # f(perturbed x)
-W_K = 28             # gain
-W_PH = 29            # P H'
-W_H = 30             # measurement Jacobian
-W_Q = 31             # process noise diagonal (state units^2 per step)
-W_FD = 32            # finite-difference steps (0: column known to be zero)
-W_T = 33             # [0:2] thermal node scratch, [2] y, [3] R of the current reading
-W_BLIN = 34          # linear model input vector
-W_FLIN = 35          # rows 35..42: linear model matrix
-W_MODEL = 43         # [0] s, the process model's longest step (the plant's: 5 ms)
-W_UL = 44            # rows 44..51: unscented predict, Cholesky factor of P
-W_US = 52            # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
+W_P = 0  # rows 0..7: covariance
+W_F = 8  # rows 8..15: Jacobian of f
+W_A = 16  # rows 16..23: scratch matrix
+W_X = 24  # estimate
+W_XB = 25  # f(x) (and f(x - d) scratch for central differences)
+W_XP = 26  # perturbed x
+W_FX = 27  # f(perturbed x)
+W_K = 28  # gain
+W_PH = 29  # P H'
+W_H = 30  # measurement Jacobian
+W_Q = 31  # process noise diagonal (state units^2 per step)
+W_FD = 32  # finite-difference steps (0: column known to be zero)
+W_T = 33  # [0:2] thermal node scratch, [2] y, [3] R of the current reading
+W_BLIN = 34  # linear model input vector
+W_FLIN = 35  # rows 35..42: linear model matrix
+W_MODEL = 43  # [0] s, the process model's longest step (the plant's: 5 ms)
+W_UL = 44  # rows 44..51: unscented predict, Cholesky factor of P
+W_US = 52  # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
 NW = W_US + 2 * N_X + 1
 
 # rows of S
@@ -135,54 +136,54 @@ S_BASE = 1
 S_PERT = 2
 
 # configuration c
-C_MODEL = 0          # MODEL_*
-C_KIND = 1           # MEAS_*
-C_DRIVE = 2          # DRIVE_*
-C_R = 3              # measurement noise variance (strain^2, Ohm^2 floor, N^2)
-C_GATE = 4           # NIS gate (chi-square, 1 dof)
-C_GATE_CONSEC = 5    # this many consecutive gated readings, then the next is taken
-C_Y_MIN = 6          # plausible range of a reading (outside: rejected)
+C_MODEL = 0  # MODEL_*
+C_KIND = 1  # MEAS_*
+C_DRIVE = 2  # DRIVE_*
+C_R = 3  # measurement noise variance (strain^2, Ohm^2 floor, N^2)
+C_GATE = 4  # NIS gate (chi-square, 1 dof)
+C_GATE_CONSEC = 5  # this many consecutive gated readings, then the next is taken
+C_Y_MIN = 6  # plausible range of a reading (outside: rejected)
 C_Y_MAX = 7
-C_I_MIN = 8          # A, resistance: below this current there is no reading
-C_SIGMA_V = 9        # V, resistance: readback noise std of V
-C_SIGMA_I = 10       # A, resistance: readback noise std of I
-C_H_MIN = 11         # W/(m^2 K), lower bound of h (h > 0)
-C_NIS_TAU = 12       # s, time constant of the NIS average (health)
-C_NIS_DIVERGE = 13   # NIS average above this: diverged
-C_JAC = 14           # JAC_*
-C_BOUNDS = 15        # 1: apply the state bounds (SMA model)
-C_ANCHOR = 16        # 1: re-anchor the strain memory on the filter's eps (see f_sma)
-C_ZONE_MODE = 17     # ZONE_MODEL / ZONE_SELECTOR
-C_CTL_ZONE = 18      # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
-C_PREDICT = 19       # PREDICT_EKF / PREDICT_UKF
-C_JAC_EVERY = 20     # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
-C_UKF_ALPHA = 21     # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
-C_MP = 22            # measurement parameters from here (N_MP of them)
+C_I_MIN = 8  # A, resistance: below this current there is no reading
+C_SIGMA_V = 9  # V, resistance: readback noise std of V
+C_SIGMA_I = 10  # A, resistance: readback noise std of I
+C_H_MIN = 11  # W/(m^2 K), lower bound of h (h > 0)
+C_NIS_TAU = 12  # s, time constant of the NIS average (health)
+C_NIS_DIVERGE = 13  # NIS average above this: diverged
+C_JAC = 14  # JAC_*
+C_BOUNDS = 15  # 1: apply the state bounds (SMA model)
+C_ANCHOR = 16  # 1: re-anchor the strain memory on the filter's eps (see f_sma)
+C_ZONE_MODE = 17  # ZONE_MODEL / ZONE_SELECTOR
+C_CTL_ZONE = 18  # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
+C_PREDICT = 19  # PREDICT_EKF / PREDICT_UKF
+C_JAC_EVERY = 20  # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
+C_UKF_ALPHA = 21  # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
+C_MP = 22  # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
 # counters and health k
-K_UPDATES = 0        # calls
-K_CORRECTED = 1      # readings folded in
-K_REJECTED = 2       # NaN / invalid / out-of-range readings (predict only)
-K_NO_SIGNAL = 3      # resistance with too little current to read (predict only)
-K_GATED = 4          # readings refused by the innovation gate
-K_REACQUIRED = 5     # readings taken after C_GATE_CONSEC consecutive gated ones
+K_UPDATES = 0  # calls
+K_CORRECTED = 1  # readings folded in
+K_REJECTED = 2  # NaN / invalid / out-of-range readings (predict only)
+K_NO_SIGNAL = 3  # resistance with too little current to read (predict only)
+K_GATED = 4  # readings refused by the innovation gate
+K_REACQUIRED = 5  # readings taken after C_GATE_CONSEC consecutive gated ones
 K_CONSEC_GATED = 6
-K_BOUND_HITS = 7     # state bounds applied
-K_NIS = 8            # NIS of the last reading
-K_NIS_AVG = 9        # exponential average of NIS
-K_DIVERGED = 10      # 1.0 while unhealthy (non-finite, P not positive, NIS average high)
+K_BOUND_HITS = 7  # state bounds applied
+K_NIS = 8  # NIS of the last reading
+K_NIS_AVG = 9  # exponential average of NIS
+K_DIVERGED = 10  # 1.0 while unhealthy (non-finite, P not positive, NIS average high)
 K_DIVERGED_TICKS = 11
-K_INNOV = 12         # last innovation
-K_ZONE = 13          # zone used by the last prediction
-K_BAD_DT = 14        # ticks skipped for a period outside (0, DT_MAX] s
-K_CTL_ZONE = 15      # zone returned by the last tick (the controller's)
+K_INNOV = 12  # last innovation
+K_ZONE = 13  # zone used by the last prediction
+K_BAD_DT = 14  # ticks skipped for a period outside (0, DT_MAX] s
+K_CTL_ZONE = 15  # zone returned by the last tick (the controller's)
 K_ZONE_CHANGES = 16  # changes of the returned zone
-K_JAC_AGE = 17       # ticks since the Jacobian was last computed
-K_JAC_EVALS = 18     # Jacobians computed
+K_JAC_AGE = 17  # ticks since the Jacobian was last computed
+K_JAC_EVALS = 18  # Jacobians computed
 K_UKF_FALLBACK = 19  # unscented predictions replaced by the linearised one (P not positive definite)
-K_JAC_XI = 20        # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
+K_JAC_XI = 20  # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
 N_K = 21
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
@@ -237,7 +238,7 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor, step):
             _sma_advance(T[0], sig, s, p)
         else:
             _sma_advance_in_zone(zone, T[0], sig, s, p)
-        filter_xidot(s, xi_b, s[S_XI_S] + s[S_XI_T], h_dt, p)     # the plant's 5 Hz low-pass of dxi/dt
+        filter_xidot(s, xi_b, s[S_XI_S] + s[S_XI_T], h_dt, p)  # the plant's 5 Hz low-pass of dxi/dt
     xo[X_T1] = T[0]
     xo[X_T2] = T[1]
     xo[X_XI_S] = s[S_XI_S]
@@ -407,7 +408,7 @@ def cov_predict(W, q_scale):
     upper triangle of A F' is formed (P is symmetric by construction), and a zero
     entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
     n = N_X
-    for i in range(n):              # A = F P
+    for i in range(n):  # A = F P
         for j in range(n):
             W[W_A + i, j] = 0.0
         for l in range(n):
@@ -415,7 +416,7 @@ def cov_predict(W, q_scale):
             if f != 0.0:
                 for j in range(n):
                     W[W_A + i, j] += f * W[W_P + l, j]
-    for i in range(n):              # P = A F' + Q, upper triangle, mirrored
+    for i in range(n):  # P = A F' + Q, upper triangle, mirrored
         for j in range(i, n):
             acc = 0.0
             for l in range(n):
@@ -472,7 +473,7 @@ def measure(kind, x, c, H):
         return x[X_EPS]
     if kind == MEAS_RESISTANCE:
         H[X_R_EL] = 1.0
-        return x[X_R_EL] + c[C_MP]          # mp[0] = series lead resistance, Ohm
+        return x[X_R_EL] + c[C_MP]  # mp[0] = series lead resistance, Ohm
     return force_model(x, c[C_MP:], H)
 
 
@@ -640,8 +641,13 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
             z_end = S[S_BASE, S_ZONE]
             if W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != x[X_XI_S] + x[X_XI_T]:
                 moving = 1.0
-        if (c[C_JAC_EVERY] <= 1.0 or k[K_JAC_AGE] + 1.0 >= c[C_JAC_EVERY] or k[K_JAC_EVALS] == 0.0
-                or z_end != S[S_PERSIST, S_ZONE] or moving != k[K_JAC_XI]):
+        if (
+            c[C_JAC_EVERY] <= 1.0
+            or k[K_JAC_AGE] + 1.0 >= c[C_JAC_EVERY]
+            or k[K_JAC_EVALS] == 0.0
+            or z_end != S[S_PERSIST, S_ZONE]
+            or moving != k[K_JAC_XI]
+        ):
             k[K_JAC_XI] = moving
             fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, anchor)
             k[K_JAC_AGE] = 0.0

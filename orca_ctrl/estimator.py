@@ -11,6 +11,7 @@ detwinned martensite), strain from the total constitutive law at sigma0 via
 ``sim_plant.physics.sma.sma_init`` -- not a configured strain: a strain consistent
 with the filter's own sigma0 is what lets the first strain readings correct sigma.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,27 +60,41 @@ DEFAULT_R = {"strain": 2.5e-9, "resistance": 1e-10, "force": 1e-4}
 
 class EKFSettings(BaseModel):
     """Filter settings (units in the descriptions; every range enforced)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     measurement: Literal["strain", "resistance", "force"] = Field(
-        "strain", description="strain: y = eps from S_STRAIN; resistance: y = V/I from S_V/S_I "
-        "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE")
+        "strain",
+        description="strain: y = eps from S_STRAIN; resistance: y = V/I from S_V/S_I "
+        "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE",
+    )
     drive: Literal["voltage", "current"] = Field("voltage", description="unit of the input u")
-    Q_diag: tuple[float, ...] | None = Field(None, min_length=8, max_length=8,
-                                             description="process noise per 5 ms (scaled with the period), state units^2 (T1,T2,xi_S,xi_T,eps,"
-                                             "R_el,sigma,h); None: the measurement kind's default (DEFAULT_Q)")
-    P0_diag: tuple[float, ...] = Field(DEFAULT_P0, min_length=8, max_length=8,
-                                       description="initial covariance diagonal, state units^2")
-    R: float | None = Field(None, gt=0.0, le=1e6, description="measurement noise variance (strain^2, "
-                            "Ohm^2 floor added to the propagated readback noise, N^2); None: kind default")
+    Q_diag: tuple[float, ...] | None = Field(
+        None,
+        min_length=8,
+        max_length=8,
+        description="process noise per 5 ms (scaled with the period), state units^2 (T1,T2,xi_S,xi_T,eps,"
+        "R_el,sigma,h); None: the measurement kind's default (DEFAULT_Q)",
+    )
+    P0_diag: tuple[float, ...] = Field(
+        DEFAULT_P0, min_length=8, max_length=8, description="initial covariance diagonal, state units^2"
+    )
+    R: float | None = Field(
+        None,
+        gt=0.0,
+        le=1e6,
+        description="measurement noise variance (strain^2, "
+        "Ohm^2 floor added to the propagated readback noise, N^2); None: kind default",
+    )
     T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial T1 and T2, degC")
     sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial sigma, MPa")
     h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial h, W/(m^2 K)")
     xi_S0: float = Field(1.0, ge=0.0, le=1.0, description="initial detwinned fraction")
     xi_T0: float = Field(0.0, ge=0.0, le=1.0, description="initial twinned fraction")
     gate: float = Field(25.0, gt=0.0, le=1e300, description="innovation gate on NIS (chi-square, 1 dof); 25 = 5 sigma")
-    gate_consecutive: int = Field(10, ge=0, le=100000,
-                                  description="after this many consecutive gated readings the next one is taken, count")
+    gate_consecutive: int = Field(
+        10, ge=0, le=100000, description="after this many consecutive gated readings the next one is taken, count"
+    )
     y_min: float | None = Field(None, description="lowest plausible reading (None: kind default)")
     y_max: float | None = Field(None, description="highest plausible reading (None: kind default)")
     I_min_A: float = Field(0.05, ge=0.0, le=20.0, description="resistance: minimum current for a reading, A")
@@ -87,31 +102,64 @@ class EKFSettings(BaseModel):
     sigma_I: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of I, A")
     h_min: float = Field(0.1, gt=0.0, le=100.0, description="lower bound of h, W/(m^2 K)")
     nis_tau_s: float = Field(5.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
-    nis_diverge: float = Field(15.0, gt=0.0, le=1e9, description="average NIS (each clipped at the gate) above "
-                               "this flags divergence (healthy: about 1)")
-    strain_anchor: bool = Field(False, description="re-anchor the zone memory's strain on the filter's eps each step "
-                                "(the model predicts strain increments; corrections of eps persist)")
+    nis_diverge: float = Field(
+        15.0,
+        gt=0.0,
+        le=1e9,
+        description="average NIS (each clipped at the gate) above this flags divergence (healthy: about 1)",
+    )
+    strain_anchor: bool = Field(
+        False,
+        description="re-anchor the zone memory's strain on the filter's eps each step "
+        "(the model predicts strain increments; corrections of eps persist)",
+    )
     jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
-    jacobian_every: int = Field(1, ge=1, le=1000, description="recompute the Jacobian every this many ticks and at "
-                                "every change of the model zone (1: every tick), ticks")
-    predict: Literal["ekf", "ukf"] = Field("ekf", description="ekf: linearised covariance prediction F P F' + Q; "
-                                           "ukf: unscented (2n + 1 sigma points through f)")
-    ukf_alpha: float = Field(1.0, gt=0.0, le=1.0, description="ukf: spread of the sigma points (alpha, at "
-                             "+-alpha sqrt(n) standard deviations)")
-    fd_steps: tuple[float, ...] = Field(DEFAULT_FD, min_length=8, max_length=8,
-                                        description="finite-difference steps, state units (0: column known zero)")
-    measurement_params: tuple[float, ...] = Field((), max_length=E.N_MP,
-                                                  description="force hook parameters (ekf.force_model); "
-                                                  "resistance: [R_leads] (default: the actuator's)")
-    model_step_s: float = Field(0.005, ge=1e-5, le=0.1, description="s, the longest step of the process model: a "
-                                "period is predicted in the nearest whole number of such steps (at least one), as "
-                                "the plant steps its 5 ms through a slower loop's period")
+    jacobian_every: int = Field(
+        1,
+        ge=1,
+        le=1000,
+        description="recompute the Jacobian every this many ticks and at "
+        "every change of the model zone (1: every tick), ticks",
+    )
+    predict: Literal["ekf", "ukf"] = Field(
+        "ekf",
+        description="ekf: linearised covariance prediction F P F' + Q; ukf: unscented (2n + 1 sigma points through f)",
+    )
+    ukf_alpha: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description="ukf: spread of the sigma points (alpha, at +-alpha sqrt(n) standard deviations)",
+    )
+    fd_steps: tuple[float, ...] = Field(
+        DEFAULT_FD,
+        min_length=8,
+        max_length=8,
+        description="finite-difference steps, state units (0: column known zero)",
+    )
+    measurement_params: tuple[float, ...] = Field(
+        (),
+        max_length=E.N_MP,
+        description="force hook parameters (ekf.force_model); resistance: [R_leads] (default: the actuator's)",
+    )
+    model_step_s: float = Field(
+        0.005,
+        ge=1e-5,
+        le=0.1,
+        description="s, the longest step of the process model: a "
+        "period is predicted in the nearest whole number of such steps (at least one), as "
+        "the plant steps its 5 ms through a slower loop's period",
+    )
     zone_mode: Literal["model", "selector"] = Field(
-        "model", description="who decides f's SMA zone: model = f's own predicted state by the plant's rule "
-        "(f is the plant's step); selector = the source's selector (50 Hz low-pass, 0.1 s hold)")
+        "model",
+        description="who decides f's SMA zone: model = f's own predicted state by the plant's rule "
+        "(f is the plant's step); selector = the source's selector (50 Hz low-pass, 0.1 s hold)",
+    )
     controller_zone: Literal["model", "selector"] = Field(
-        "model", description="the zone handed to the controller: model = the zone f used; selector = the "
-        "filtered, held selector on the estimate")
+        "model",
+        description="the zone handed to the controller: model = the zone f used; selector = the "
+        "filtered, held selector on the estimate",
+    )
     selector_fc_Hz: float = Field(50.0, ge=0.1, le=1e4, description="zone selector low-pass cut-off, Hz")
     selector_hold_s: float = Field(0.1, ge=0.0, le=10.0, description="minimum hold of a new zone, s")
     selector_deadband_T: float = Field(0.5, ge=0.0, le=1e4, description="deadband of dT1/dt, degC/s")
@@ -148,8 +196,7 @@ def _validated(cls, data: dict, what: str):
         lines = []
         for e in err.errors():
             loc = ".".join(str(p) for p in e.get("loc", ()))
-            lines.append(f"{what}.{loc}: {e.get('msg')} (got {e.get('input')!r})" if loc
-                         else f"{what}: {e.get('msg')}")
+            lines.append(f"{what}.{loc}: {e.get('msg')} (got {e.get('input')!r})" if loc else f"{what}: {e.get('msg')}")
         raise ValueError("; ".join(lines)) from None
 
 
@@ -157,8 +204,9 @@ class EKFEstimator:
     """Estimator protocol over ``orca_ctrl.ekf``.  ``x`` is a view of the kernel's
     workspace (always current, never reallocated)."""
 
-    def __init__(self, settings: EKFSettings | None = None, actuator: Actuator | None = None,
-                 *, model: int = E.MODEL_SMA):
+    def __init__(
+        self, settings: EKFSettings | None = None, actuator: Actuator | None = None, *, model: int = E.MODEL_SMA
+    ):
         self.settings = settings or EKFSettings()
         self.actuator = actuator or Actuator()
         self.model = model
@@ -166,13 +214,14 @@ class EKFEstimator:
         self.W, self.S, self.c, self.k = E.new_workspace()
         self.zs = Z.new_state()
         st = self.settings
-        self.zp = Z.default_params(st.selector_fc_Hz, st.selector_hold_s, st.selector_deadband_T,
-                                   st.selector_deadband_sigma)
+        self.zp = Z.default_params(
+            st.selector_fc_Hz, st.selector_hold_s, st.selector_deadband_T, st.selector_deadband_sigma
+        )
         self.x = self.W[E.W_X]
         self._spd_scratch = np.zeros((N_X, N_X))
         self._kernel = E.ekf_update
         self._args = (self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
-        self._entry = None          # ekf_update's entry point, bound to one sample buffer
+        self._entry = None  # ekf_update's entry point, bound to one sample buffer
         self._entry_sample = None
         self.zone = 0
         self._configure()
@@ -203,12 +252,13 @@ class EKFEstimator:
         c[E.C_JAC_EVERY] = st.jacobian_every
         c[E.C_UKF_ALPHA] = st.ukf_alpha
         # with the selector deciding f's zone, the controller gets that same zone
-        c[E.C_CTL_ZONE] = (E.CTL_ZONE_SELECTOR if st.zone_mode == "selector"
-                           else E.CTL_ZONE_NAMES.index(st.controller_zone))
+        c[E.C_CTL_ZONE] = (
+            E.CTL_ZONE_SELECTOR if st.zone_mode == "selector" else E.CTL_ZONE_NAMES.index(st.controller_zone)
+        )
         mp = list(st.measurement_params)
         if st.measurement == "resistance" and not mp:
             mp = [self.p[L.P_R_LEADS]]
-        c[E.C_MP:E.C_MP + len(mp)] = mp
+        c[E.C_MP : E.C_MP + len(mp)] = mp
 
     def _static_rows(self) -> None:
         W = self.W
@@ -220,14 +270,14 @@ class EKFEstimator:
 
     @property
     def P(self) -> np.ndarray:
-        return self.W[E.W_P:E.W_P + N_X]
+        return self.W[E.W_P : E.W_P + N_X]
 
     def reset(self) -> None:
         st = self.settings
-        flin = self.W[E.W_FLIN:E.W_FLIN + N_X].copy()
+        flin = self.W[E.W_FLIN : E.W_FLIN + N_X].copy()
         blin = self.W[E.W_BLIN].copy()
         self.W[:] = 0.0
-        self.W[E.W_FLIN:E.W_FLIN + N_X] = flin
+        self.W[E.W_FLIN : E.W_FLIN + N_X] = flin
         self.W[E.W_BLIN] = blin
         self._static_rows()
         self.S[:] = 0.0
@@ -264,8 +314,12 @@ class EKFEstimator:
     def _bind(self, sample):
         """The kernel for ``sample``: its entry point (remembered) when ``sample`` is a float64
         sample vector, else the dispatcher (which type-checks every call)."""
-        if (isinstance(sample, np.ndarray) and sample.dtype == np.float64 and sample.ndim == 1
-                and sample.flags.c_contiguous):
+        if (
+            isinstance(sample, np.ndarray)
+            and sample.dtype == np.float64
+            and sample.ndim == 1
+            and sample.flags.c_contiguous
+        ):
             from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(self._kernel, 0.0, 0.0, sample, *self._args)
@@ -292,20 +346,31 @@ class EKFEstimator:
     def stats(self) -> dict:
         k = self.k
         return {
-            "kind": "ekf", "measurement": self.settings.measurement,
-            "updates": int(k[E.K_UPDATES]), "corrected": int(k[E.K_CORRECTED]),
-            "rejected": int(k[E.K_REJECTED]), "no_signal": int(k[E.K_NO_SIGNAL]),
-            "gated": int(k[E.K_GATED]), "reacquired": int(k[E.K_REACQUIRED]),
-            "bound_hits": int(k[E.K_BOUND_HITS]), "jacobians": int(k[E.K_JAC_EVALS]),
-            "ukf_fallbacks": int(k[E.K_UKF_FALLBACK]), "bad_dt": int(k[E.K_BAD_DT]), "nis_last": float(k[E.K_NIS]),
-            "nis_avg": float(k[E.K_NIS_AVG]), "diverged": bool(k[E.K_DIVERGED] != 0.0),
-            "diverged_ticks": int(k[E.K_DIVERGED_TICKS]), "zone": self.zone,
-            "zone_changes": int(k[E.K_ZONE_CHANGES]), "zone_mode": self.settings.zone_mode,
+            "kind": "ekf",
+            "measurement": self.settings.measurement,
+            "updates": int(k[E.K_UPDATES]),
+            "corrected": int(k[E.K_CORRECTED]),
+            "rejected": int(k[E.K_REJECTED]),
+            "no_signal": int(k[E.K_NO_SIGNAL]),
+            "gated": int(k[E.K_GATED]),
+            "reacquired": int(k[E.K_REACQUIRED]),
+            "bound_hits": int(k[E.K_BOUND_HITS]),
+            "jacobians": int(k[E.K_JAC_EVALS]),
+            "ukf_fallbacks": int(k[E.K_UKF_FALLBACK]),
+            "bad_dt": int(k[E.K_BAD_DT]),
+            "nis_last": float(k[E.K_NIS]),
+            "nis_avg": float(k[E.K_NIS_AVG]),
+            "diverged": bool(k[E.K_DIVERGED] != 0.0),
+            "diverged_ticks": int(k[E.K_DIVERGED_TICKS]),
+            "zone": self.zone,
+            "zone_changes": int(k[E.K_ZONE_CHANGES]),
+            "zone_mode": self.settings.zone_mode,
         }
 
     def warm(self) -> None:
         """Compile (or load) the kernels; leaves no trace."""
         from drivers.interface import S_I, S_STRAIN, S_V, S_VALID, new_sample
+
         saved = [a.copy() for a in (self.W, self.S, self.k, self.zs)]
         smp = new_sample()
         smp[S_VALID] = 1.0
@@ -319,15 +384,24 @@ class EKFEstimator:
         self.zone = int(self.k[E.K_CTL_ZONE])
 
 
-def make_linear_filter(F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0,
-                       gate: float = 1e12) -> EKFEstimator:
+def make_linear_filter(
+    F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0, gate: float = 1e12
+) -> EKFEstimator:
     """The same kernels with a linear process model x' = F x + B u and the force hook
     as a linear reading y = H x (from S_FORCE): the textbook-KF special case."""
-    st = EKFSettings(measurement="force", Q_diag=tuple(Q_diag), P0_diag=tuple(np.diag(P0)), R=R,
-                     gate=gate, y_min=-1e300, y_max=1e300, fd_steps=(1e-3,) * N_X,
-                     measurement_params=(0.0, *[float(h) for h in H]))
+    st = EKFSettings(
+        measurement="force",
+        Q_diag=tuple(Q_diag),
+        P0_diag=tuple(np.diag(P0)),
+        R=R,
+        gate=gate,
+        y_min=-1e300,
+        y_max=1e300,
+        fd_steps=(1e-3,) * N_X,
+        measurement_params=(0.0, *[float(h) for h in H]),
+    )
     est = EKFEstimator(st, model=E.MODEL_LINEAR)
-    est.W[E.W_FLIN:E.W_FLIN + N_X] = F
+    est.W[E.W_FLIN : E.W_FLIN + N_X] = F
     est.W[E.W_BLIN] = B
     est.reset()
     est.x[:] = x0
@@ -347,9 +421,15 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
 
     e = cfg.estimator
     measurement = getattr(e, "measurement", "strain")
-    data = {"measurement": measurement, "sigma0_MPa": e.sigma0_MPa, "h0": e.h0, "T0_C": e.T0_C,
-            "gate": e.innovation_gate, "drive": cfg.controller.drive,
-            "zone_mode": getattr(e, "zone_mode", "model")}
+    data = {
+        "measurement": measurement,
+        "sigma0_MPa": e.sigma0_MPa,
+        "h0": e.h0,
+        "T0_C": e.T0_C,
+        "gate": e.innovation_gate,
+        "drive": cfg.controller.drive,
+        "zone_mode": getattr(e, "zone_mode", "model"),
+    }
     if e.R is not None:
         data["R"] = e.R
     if getattr(cfg.rig, "kind", "hardware") in ("sim", "hil"):

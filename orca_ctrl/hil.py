@@ -23,6 +23,7 @@ hook alone would miss that) and steps the plant (a few microseconds in a numba
 kernel).  If it falls behind it catches up by at most ``max_catchup`` steps and
 counts the rest as lost.  The loop thread only reads floats from the twin.
 """
+
 from __future__ import annotations
 
 import math
@@ -50,7 +51,9 @@ HIL_FAULTS = {
     "loadcell_stale": "the load cell (and strain sensor) readings stop updating",
     "reading_nan": "the force and strain readings are NaN",
     "reading_spike": "the force and strain readings jump out of range and stay there",
-    "nan": "= reading_nan", "stale": "= loadcell_stale", "rigfault": "the rig raises RigFault on read",
+    "nan": "= reading_nan",
+    "stale": "= loadcell_stale",
+    "rigfault": "the rig raises RigFault on read",
 }
 SPIKE_FORCE_N = 1000.0
 SPIKE_STRAIN = 1.0
@@ -88,6 +91,7 @@ class DigitalTwin:
         if hasattr(p, "R_load"):
             return p.R_load
         from sim_plant.physics import layout as L
+
         return p.R_el + float(p.p[L.P_R_LEADS])
 
     def force(self) -> float:
@@ -139,11 +143,11 @@ class DigitalTwin:
                 due = int((now - next_t) / self.dt) + 1
                 n = min(due, self.max_catchup)
                 if due > n:
-                    self.lost_steps += due - n     # skip ahead rather than burst
+                    self.lost_steps += due - n  # skip ahead rather than burst
                 next_t += due * self.dt
                 for _ in range(n):
                     self.step_once()
-        except Exception as e:   # the twin must not die silently: the rig reports it
+        except Exception as e:  # the twin must not die silently: the rig reports it
             self.fault = f"{type(e).__name__}: {e}"
 
     def start(self, instrument) -> None:
@@ -165,8 +169,14 @@ class DigitalTwin:
         return self._thread is not None and self._thread.is_alive()
 
     def stats(self) -> dict:
-        return {"steps": self.steps, "lost_steps": self.lost_steps, "plant_t_s": float(self.plant.t),
-                "outputs_seen": self.outputs_seen, "fault": self.fault, "alive": self.alive}
+        return {
+            "steps": self.steps,
+            "lost_steps": self.lost_steps,
+            "plant_t_s": float(self.plant.t),
+            "outputs_seen": self.outputs_seen,
+            "fault": self.fault,
+            "alive": self.alive,
+        }
 
 
 class _StrainSensor:
@@ -189,13 +199,26 @@ class HilRig:
     """``HardwareRig(kind="hil")`` + virtual supply server + virtual load cell + twin."""
 
     kind = "hil"
-    fault_kinds = tuple(HIL_FAULTS)      # the names ``inject`` takes (for --inject)
+    fault_kinds = tuple(HIL_FAULTS)  # the names ``inject`` takes (for --inject)
 
-    def __init__(self, plant: Any, *, drive: int | None = None, u_max: float | None = None,
-                 ovp_V: float = 6.0, ocp_A: float = 11.0, compliance_V: float = 5.0,
-                 current_limit_A: float = 10.0, poll_hz: float = 50.0, daq_rate_hz: float = 1000.0,
-                 noise_force_N: float = 0.0, port: int = 0, timeout_s: float = 0.5, T0: float | None = None,
-                 twin_max_catchup: int = 20):
+    def __init__(
+        self,
+        plant: Any,
+        *,
+        drive: int | None = None,
+        u_max: float | None = None,
+        ovp_V: float = 6.0,
+        ocp_A: float = 11.0,
+        compliance_V: float = 5.0,
+        current_limit_A: float = 10.0,
+        poll_hz: float = 50.0,
+        daq_rate_hz: float = 1000.0,
+        noise_force_N: float = 0.0,
+        port: int = 0,
+        timeout_s: float = 0.5,
+        T0: float | None = None,
+        twin_max_catchup: int = 20,
+    ):
         from drivers.cpx400dp import open_cpx400dp
         from drivers.hardware_rig import HardwareRig
         from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
@@ -207,20 +230,30 @@ class HilRig:
         if drive is None:
             drive = DRIVE_CURRENT if self.twin.current_drive else DRIVE_VOLTAGE
         if (drive == DRIVE_CURRENT) != self.twin.current_drive:
-            raise ValueError(f"drive: the supply must drive the twin the way its plant is driven "
-                             f"({'current' if self.twin.current_drive else 'voltage'})")
+            raise ValueError(
+                f"drive: the supply must drive the twin the way its plant is driven "
+                f"({'current' if self.twin.current_drive else 'voltage'})"
+            )
         self.drive = drive
         self.T0 = T0
         self.server = VirtualSupplyServer(self.twin.load, host=LOOPBACK, port=port, on_output=self.twin.on_output)
-        self.cell = VirtualLoadCell(self.twin.force, self.twin.current, self.twin.voltage, rate_hz=daq_rate_hz,
-                                    noise_force_N=noise_force_N)
+        self.cell = VirtualLoadCell(
+            self.twin.force, self.twin.current, self.twin.voltage, rate_hz=daq_rate_hz, noise_force_N=noise_force_N
+        )
         self.strain_sensor = _StrainSensor(self.twin, daq_rate_hz)
         self._open = open_cpx400dp
         self._HardwareRig = HardwareRig
         if u_max is None:
             u_max = 10.0 if drive == DRIVE_CURRENT else 2.0
-        self._kw = hardware_rig_kw(drive, u_max, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
-                                   current_limit_A=current_limit_A, poll_hz=poll_hz)
+        self._kw = hardware_rig_kw(
+            drive,
+            u_max,
+            ovp_V=ovp_V,
+            ocp_A=ocp_A,
+            compliance_V=compliance_V,
+            current_limit_A=current_limit_A,
+            poll_hz=poll_hz,
+        )
         self.u_max = u_max
         self.timeout_s = timeout_s
         self.hw = None
@@ -322,7 +355,7 @@ class HilRig:
         inst = self.server.instrument
         if kind in ("reading_nan", "reading_spike", "loadcell_stale", "rigfault"):
             self._reading_fault = kind if on else None
-            self._frozen[:] = math.nan          # loadcell_stale: frozen at the next read
+            self._frozen[:] = math.nan  # loadcell_stale: frozen at the next read
             return
         if not on:
             inst.fault("clear")
@@ -330,9 +363,16 @@ class HilRig:
         if kind == "supply_disconnect":
             self.server.kill()
         else:
-            inst.fault({"supply_timeout": "timeout", "supply_garbage": "garbage", "supply_trip": "trip_ocp",
-                        "supply_trip_ovp": "trip_ovp", "open_wire": "open_wire",
-                        "shorted_wire": "short"}[kind])
+            inst.fault(
+                {
+                    "supply_timeout": "timeout",
+                    "supply_garbage": "garbage",
+                    "supply_trip": "trip_ocp",
+                    "supply_trip_ovp": "trip_ovp",
+                    "open_wire": "open_wire",
+                    "shorted_wire": "short",
+                }[kind]
+            )
 
     def write(self, u: float) -> None:
         if self.hw is None:
@@ -350,8 +390,11 @@ class HilRig:
         self.twin.plant.truth(out)
 
     def health(self) -> dict:
-        h = self.hw.health() if self.hw is not None else {"kind": "hil", "supply_idn": None,
-                                                           "supply_commands": 0, "supply_errors": 0}
+        h = (
+            self.hw.health()
+            if self.hw is not None
+            else {"kind": "hil", "supply_idn": None, "supply_commands": 0, "supply_errors": 0}
+        )
         h["kind"] = "hil"
         h["resource"] = self.server.resource
         h["twin"] = self.twin.stats()
@@ -371,9 +414,11 @@ def build_hil_rig(cfg: Any = None, plant: Any = None, **kw: Any) -> HilRig:
     if plant is None:
         if cfg is None:
             from sim_plant.gripper import GripperPlant
+
             plant = GripperPlant()
         else:
             from sim_plant.rig import make_plant
+
             plant = make_plant(cfg)
     if cfg is not None:
         kw.setdefault("port", cfg.rig.hil_port)
@@ -397,14 +442,38 @@ def supply_settings(cfg: Any) -> dict:
     return kw
 
 
-def hardware_rig_kw(drive: int, u_max: float, *, ovp_V: float, ocp_A: float, compliance_V: float = 5.0,
-                    current_limit_A: float = 10.0, poll_hz: float = 50.0) -> dict:
+def hardware_rig_kw(
+    drive: int,
+    u_max: float,
+    *,
+    ovp_V: float,
+    ocp_A: float,
+    compliance_V: float = 5.0,
+    current_limit_A: float = 10.0,
+    poll_hz: float = 50.0,
+) -> dict:
     """``HardwareRig``'s keywords for a HIL rig (in process or external): V/I from the sensors."""
     if drive == DRIVE_CURRENT:
-        return dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, compliance_V=compliance_V,
-                    max_current_A=u_max, poll_hz=poll_hz, vi_source="daq")
-    return dict(kind="hil", drive=drive, ovp_V=ovp_V, ocp_A=ocp_A, current_limit_A=current_limit_A,
-                max_voltage_V=u_max, poll_hz=poll_hz, vi_source="daq")
+        return dict(
+            kind="hil",
+            drive=drive,
+            ovp_V=ovp_V,
+            ocp_A=ocp_A,
+            compliance_V=compliance_V,
+            max_current_A=u_max,
+            poll_hz=poll_hz,
+            vi_source="daq",
+        )
+    return dict(
+        kind="hil",
+        drive=drive,
+        ovp_V=ovp_V,
+        ocp_A=ocp_A,
+        current_limit_A=current_limit_A,
+        max_voltage_V=u_max,
+        poll_hz=poll_hz,
+        vi_source="daq",
+    )
 
 
 def build_external_hil_rig(cfg: Any) -> "ExternalHilRig":
@@ -412,8 +481,9 @@ def build_external_hil_rig(cfg: Any) -> "ExternalHilRig":
     limit and protection from the configuration, as for the in-process virtual rig."""
     kw = supply_settings(cfg)
     drive, u_max = kw.pop("drive"), kw.pop("u_max")
-    return ExternalHilRig(cfg.rig.hil_port, drive=drive, hw_kw=hardware_rig_kw(drive, u_max, **kw),
-                          timeout_s=cfg.rig.supply_timeout_s)
+    return ExternalHilRig(
+        cfg.rig.hil_port, drive=drive, hw_kw=hardware_rig_kw(drive, u_max, **kw), timeout_s=cfg.rig.supply_timeout_s
+    )
 
 
 def make_hil_rig(cfg: Any = None) -> HilRig:
@@ -427,7 +497,7 @@ def make_hil_rig(cfg: Any = None) -> HilRig:
 # so a killed or hung service can be observed from outside (the deadman test).
 SENSOR_QUERY = "READ?"
 SENSOR_MAX_LINE = 64
-N_TRUTH = 8          # the twin's sensor line carries the eight true states (the record's first truth slots)
+N_TRUTH = 8  # the twin's sensor line carries the eight true states (the record's first truth slots)
 
 
 class SensorServer:
@@ -444,13 +514,19 @@ class SensorServer:
                 while True:
                     line = self.rfile.readline(SENSOR_MAX_LINE + 1)
                     if not line or len(line) > SENSOR_MAX_LINE:
-                        return          # closed, or a line no query is that long: drop the client
+                        return  # closed, or a line no query is that long: drop the client
                     if line.strip().decode("ascii", "replace") != SENSOR_QUERY:
                         self.wfile.write(b"ERR\r\n")
                         continue
                     twin_ref.plant.truth(truth)
-                    vals = (time.monotonic(), twin_ref.force(), twin_ref.current(), twin_ref.voltage(),
-                            twin_ref.strain(), *truth)
+                    vals = (
+                        time.monotonic(),
+                        twin_ref.force(),
+                        twin_ref.current(),
+                        twin_ref.voltage(),
+                        twin_ref.strain(),
+                        *truth,
+                    )
                     self.wfile.write((" ".join(repr(float(v)) for v in vals) + "\r\n").encode("ascii"))
 
         class Server(socketserver.ThreadingTCPServer):
@@ -459,8 +535,9 @@ class SensorServer:
 
         self._server = Server((host, port), Handler)
         self.port = self._server.server_address[1]
-        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
-                                        name="virtual-sensors", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.serve_forever, kwargs={"poll_interval": 0.05}, name="virtual-sensors", daemon=True
+        )
 
     def start(self) -> "SensorServer":
         self._thread.start()
@@ -514,7 +591,7 @@ class RemoteSensors:
                 self.truth_values[:] = v[5:]
                 self._latest = LoadCellReading(time.monotonic(), v[1], v[2], v[3], True)
                 self.samples += 1
-        except Exception as e:   # noqa: BLE001 - reported as the load cell's fault
+        except Exception as e:  # noqa: BLE001 - reported as the load cell's fault
             if not self._stop.is_set():
                 self.fault = f"virtual rig sensors at {self.addr[0]}:{self.addr[1]}: {type(e).__name__}: {e}"
 
@@ -593,7 +670,7 @@ class ExternalHilRig:
 
     def truth(self, out: np.ndarray) -> None:
         out[:N_TRUTH] = self.sensors.truth_values
-        out[N_TRUTH:] = np.nan      # zone, energy and force stay with the twin's process
+        out[N_TRUTH:] = np.nan  # zone, energy and force stay with the twin's process
 
     def health(self) -> dict:
         h = self.hw.health() if self.hw is not None else {"supply_idn": None, "supply_commands": 0, "supply_errors": 0}

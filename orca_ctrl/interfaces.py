@@ -5,6 +5,7 @@ Both are called from the loop thread once per tick with the measured period
 
 Estimated state layout (control.md §1), indices into ``Estimator.x``:
 """
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -16,9 +17,9 @@ N_X = 8
 STATE_NAMES = ("T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h")
 
 # Model zones (physics.md §1): 0..4 as written; zone 5 split by path.
-ZONE_5_COOL_LOAD = 5     # 5'   cooling and loading
-ZONE_5_HEAT_LOAD = 6     # 5''  heating and loading
-ZONE_5_COOL_UNLOAD = 7   # 5''' cooling and unloading
+ZONE_5_COOL_LOAD = 5  # 5'   cooling and loading
+ZONE_5_HEAT_LOAD = 6  # 5''  heating and loading
+ZONE_5_COOL_UNLOAD = 7  # 5''' cooling and unloading
 ZONE_NAMES = ("0", "1", "2", "3", "4", "5'", "5''", "5'''")
 
 # Controller zones (control.md §3).
@@ -27,8 +28,8 @@ CONTROLLER_ZONE_NAMES = ("F_H", "F_C", "A", "M", "A_H", "M_H", "A_100")
 
 
 class Estimator(Protocol):
-    x: np.ndarray      # (N_X,) current estimate
-    zone: int          # model zone chosen by the zone selector
+    x: np.ndarray  # (N_X,) current estimate
+    zone: int  # model zone chosen by the zone selector
 
     def reset(self) -> None:
         """Back to the configured initial state and covariance."""

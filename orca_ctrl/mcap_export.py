@@ -19,6 +19,7 @@ Time: a message's log time is the run's start on the wall clock (the ``started``
 ``t`` is placed at its own ``wall``.  Publish time is the wall time when it is known.
 Messages are written in log-time order across channels (ticks and events interleaved).
 """
+
 from __future__ import annotations
 
 import heapq
@@ -36,7 +37,7 @@ STATE_SCHEMA_NAME = "orca.state.v1"
 EVENT_SCHEMA_NAME = "orca.event.v1"
 CONFIG_SCHEMA_NAME = "orca.config.v1"
 SUMMARY_SCHEMA_NAME = "orca.summary.v1"
-PROFILE = ""          # no ROS profile: plain JSON channels
+PROFILE = ""  # no ROS profile: plain JSON channels
 
 _NUM = {"type": ["number", "null"]}
 _INT = {"type": ["integer", "null"]}
@@ -53,27 +54,45 @@ def state_schema() -> dict:
     est = {name: dict(_NUM) for name in STATE_COLS}
     props: dict[str, Any] = {
         "schema": {"type": "string", "const": STATE_SCHEMA_NAME},
-        "tick": {"type": "integer"}, "t": {"type": "number", "description": "run time, s"},
-        "ref": _NUM, "y": {**_NUM, "description": "measurement (strain, force N or resistance Ω)"},
+        "tick": {"type": "integer"},
+        "t": {"type": "number", "description": "run time, s"},
+        "ref": _NUM,
+        "y": {**_NUM, "description": "measurement (strain, force N or resistance Ω)"},
         "u": {**_NUM, "description": "command, V (or A in current drive)"},
         **est,
         "zone": {"type": ["string", "null"], "enum": [*ZONE_NAMES, None]},
         "controller_zone": {"type": ["string", "null"], "enum": [*CONTROLLER_ZONE_NAMES, None]},
-        "V": _NUM, "I": _NUM, "armed": {"type": "boolean"}, "lateness_us": _NUM,
-        "true": {"type": "object", "properties": {name: dict(_NUM) for name in STATE_COLS},
-                 "additionalProperties": False, "description": "the simulated plant's values (sim/hil)"},
-        "valid": {"type": ["boolean", "null"]}, "compute_us": _NUM,
+        "V": _NUM,
+        "I": _NUM,
+        "armed": {"type": "boolean"},
+        "lateness_us": _NUM,
+        "true": {
+            "type": "object",
+            "properties": {name: dict(_NUM) for name in STATE_COLS},
+            "additionalProperties": False,
+            "description": "the simulated plant's values (sim/hil)",
+        },
+        "valid": {"type": ["boolean", "null"]},
+        "compute_us": _NUM,
         "fault": {"type": ["string", "null"], "description": "fault raised on this tick"},
     }
-    return {"title": STATE_SCHEMA_NAME, "type": "object", "properties": props,
-            "required": ["tick", "t", "ref", "y", "u", *STATE_COLS, "zone", "controller_zone", "armed"],
-            "additionalProperties": False}
+    return {
+        "title": STATE_SCHEMA_NAME,
+        "type": "object",
+        "properties": props,
+        "required": ["tick", "t", "ref", "y", "u", *STATE_COLS, "zone", "controller_zone", "armed"],
+        "additionalProperties": False,
+    }
 
 
 def event_schema() -> dict:
-    return {"title": EVENT_SCHEMA_NAME, "type": "object",
-            "properties": {"kind": {"type": "string"}, "t": _NUM, "wall": _NUM},
-            "required": ["kind"], "additionalProperties": True}
+    return {
+        "title": EVENT_SCHEMA_NAME,
+        "type": "object",
+        "properties": {"kind": {"type": "string"}, "t": _NUM, "wall": _NUM},
+        "required": ["kind"],
+        "additionalProperties": True,
+    }
 
 
 def config_schema() -> dict:
@@ -83,10 +102,18 @@ def config_schema() -> dict:
 
 
 def summary_schema() -> dict:
-    return {"title": SUMMARY_SCHEMA_NAME, "type": "object",
-            "properties": {"ticks": _INT, "missed_deadlines": _INT, "faults": {"type": "array"},
-                           "log_path": {"type": ["string", "null"]}},
-            "required": ["ticks"], "additionalProperties": True}
+    return {
+        "title": SUMMARY_SCHEMA_NAME,
+        "type": "object",
+        "properties": {
+            "ticks": _INT,
+            "missed_deadlines": _INT,
+            "faults": {"type": "array"},
+            "log_path": {"type": ["string", "null"]},
+        },
+        "required": ["ticks"],
+        "additionalProperties": True,
+    }
 
 
 def _clean(obj: Any) -> Any:
@@ -179,9 +206,15 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
     with open(out_p, "wb") as fh:
         w = Writer(fh, compression=comp)
         w.start(profile=PROFILE, library="orca-ctrl export (mcap-python)")
-        sid = {name: w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-               for name, schema in ((STATE_SCHEMA_NAME, state_schema()), (EVENT_SCHEMA_NAME, event_schema()),
-                                    (CONFIG_SCHEMA_NAME, config_schema()), (SUMMARY_SCHEMA_NAME, summary_schema()))}
+        sid = {
+            name: w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            for name, schema in (
+                (STATE_SCHEMA_NAME, state_schema()),
+                (EVENT_SCHEMA_NAME, event_schema()),
+                (CONFIG_SCHEMA_NAME, config_schema()),
+                (SUMMARY_SCHEMA_NAME, summary_schema()),
+            )
+        }
         ch = {
             "state": w.register_channel(topics["state"], "json", sid[STATE_SCHEMA_NAME]),
             "event": w.register_channel(topics["event"], "json", sid[EVENT_SCHEMA_NAME]),
@@ -195,8 +228,9 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
         def put(kind: str, ln: int, obj: Any, pub_s: float | None = None) -> None:
             # integer ns from the base: epoch seconds as a float resolve only ~0.25 µs
             nonlocal first_ns, last_ns
-            w.add_message(ch[kind], log_time=ln, data=_dumps(obj), publish_time=_ns(pub_s) if pub_s else ln,
-                          sequence=seq[kind])
+            w.add_message(
+                ch[kind], log_time=ln, data=_dumps(obj), publish_time=_ns(pub_s) if pub_s else ln, sequence=seq[kind]
+            )
             seq[kind] += 1
             counts[topics[kind]] += 1
             first_ns = ln if first_ns is None else min(first_ns, ln)
@@ -244,19 +278,43 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
         if summary is not None:
             put("summary", max(t_end, last_ns if last_ns is not None else base_ns), summary)
         if versions is not None:
-            w.add_metadata("versions", {str(k): json.dumps(v) if not isinstance(v, str) else v
-                                        for k, v in versions.items()})
-        w.add_metadata("run", {"run_dir": rd.name, "rig": str(rig), "time_base_s": repr(base),
-                               "time_base_from": base_from, "state_columns": ",".join(STATE_COLS)})
+            w.add_metadata(
+                "versions", {str(k): json.dumps(v) if not isinstance(v, str) else v for k, v in versions.items()}
+            )
+        w.add_metadata(
+            "run",
+            {
+                "run_dir": rd.name,
+                "rig": str(rig),
+                "time_base_s": repr(base),
+                "time_base_from": base_from,
+                "state_columns": ",".join(STATE_COLS),
+            },
+        )
         toml = rd / "config.toml"
         if toml.is_file():
-            w.add_attachment(create_time=_ns(toml.stat().st_mtime), log_time=base_ns, name="config.toml",
-                             media_type="application/toml", data=toml.read_bytes())
+            w.add_attachment(
+                create_time=_ns(toml.stat().st_mtime),
+                log_time=base_ns,
+                name="config.toml",
+                media_type="application/toml",
+                data=toml.read_bytes(),
+            )
         w.finish()
-    return {"mcap": str(out_p), "run_dir": str(rd), "rig": rig, "messages": counts,
-            "ticks": counts[topics["state"]], "events": counts[topics["event"]],
-            "start_ns": first_ns, "end_ns": last_ns, "bytes": out_p.stat().st_size,
-            "compression": compression, "time_base_from": base_from, "with_truth": with_truth}
+    return {
+        "mcap": str(out_p),
+        "run_dir": str(rd),
+        "rig": rig,
+        "messages": counts,
+        "ticks": counts[topics["state"]],
+        "events": counts[topics["event"]],
+        "start_ns": first_ns,
+        "end_ns": last_ns,
+        "bytes": out_p.stat().st_size,
+        "compression": compression,
+        "time_base_from": base_from,
+        "with_truth": with_truth,
+    }
 
 
 def read_mcap(path: str | Path) -> dict:
@@ -283,5 +341,11 @@ def read_mcap(path: str | Path) -> dict:
         fh.seek(0)
         reader = make_reader(fh)
         attachments = {a.name: bytes(a.data) for a in reader.iter_attachments()}
-    return {"messages": msgs, "schemas": schemas, "log_times": times, "file_order": order, "metadata": metadata,
-            "attachments": attachments}
+    return {
+        "messages": msgs,
+        "schemas": schemas,
+        "log_times": times,
+        "file_order": order,
+        "metadata": metadata,
+        "attachments": attachments,
+    }

@@ -7,6 +7,7 @@ everything else at the configured initial values (it estimates nothing).
 I = clamp(K_I ∫e dt, 0, I_clamp), integral reset on every change of the reference.
 Both are allocation-free per tick.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,14 @@ from orca_ctrl.interfaces import CZ_FC, CZ_FH, N_X, X_EPS, X_H, X_R_EL, X_SIGMA,
 class PassthroughEstimator:
     """Estimator protocol: strain measured, the rest constant from the configuration."""
 
-    def __init__(self, T0: float = 25.0, eps0: float = 0.0555, sigma0: float = 200.0, h0: float = 15.0,
-                 R_el0: float = float("nan")):
+    def __init__(
+        self,
+        T0: float = 25.0,
+        eps0: float = 0.0555,
+        sigma0: float = 200.0,
+        h0: float = 15.0,
+        R_el0: float = float("nan"),
+    ):
         self._x0 = np.zeros(N_X)
         self._x0[X_T1] = T0
         self._x0[X_T2] = T0
@@ -51,8 +58,13 @@ class PassthroughEstimator:
         self.x[X_EPS] = y
 
     def stats(self) -> dict:
-        return {"kind": "passthrough", "updates": self._updates, "rejected": self._rejected,
-                "gated": 0, "diverged": False}
+        return {
+            "kind": "passthrough",
+            "updates": self._updates,
+            "rejected": self._rejected,
+            "gated": 0,
+            "diverged": False,
+        }
 
 
 class PIController:
@@ -66,7 +78,7 @@ class PIController:
         self.u_sat = float(u_sat)
         self.I_clamp = float(I_clamp)
         self.controller_zone = CZ_FC
-        self.saturated_ticks = 0      # the one deliberate clamp, counted (style.md habit 2)
+        self.saturated_ticks = 0  # the one deliberate clamp, counted (style.md habit 2)
         self.reset()
 
     def reset(self) -> None:
@@ -75,7 +87,7 @@ class PIController:
         self.controller_zone = CZ_FC
 
     def update(self, ref: float, y: float, x_hat: np.ndarray, zone: int, dt: float) -> float:
-        if ref != self._ref:          # reference change: integral reset (control.md §2)
+        if ref != self._ref:  # reference change: integral reset (control.md §2)
             self._ref = ref
             self.I = 0.0
         if not math.isfinite(y):

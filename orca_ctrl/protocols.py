@@ -5,11 +5,13 @@
 the Orca gripper's grasp (``orca_ctrl.scenes.gripper_grasp``: its plant on sim and hil, the
 10 Hz P loop); ``hold`` a constant reference (``orca_ctrl.runtime.protocol`` holds the plain time-only references).
 """
+
 from __future__ import annotations
 
 from orca_ctrl.runtime.protocol import ConstantReference, Protocol, SquareReference
 
 __all__ = ["SCENES", "ConstantReference", "SquareReference", "make_protocol"]
+
 
 def _wire_track(**options):
     from orca_ctrl.scenes.wire_track import WireTrackProtocol, validate_params
@@ -54,6 +56,8 @@ def make_protocol(name: str, **options) -> Protocol:
         raise ValueError(f"scene = {name!r}: allowed one of: {', '.join(sorted(SCENES))}") from None
     extra = sorted(set(options) - set(SCENE_OPTIONS.get(name, ())))
     if extra:
-        raise ValueError(f"{', '.join(extra)}: not an option of scene {name!r} "
-                         f"(allowed: {', '.join(SCENE_OPTIONS.get(name, ())) or 'none'})")
+        raise ValueError(
+            f"{', '.join(extra)}: not an option of scene {name!r} "
+            f"(allowed: {', '.join(SCENE_OPTIONS.get(name, ())) or 'none'})"
+        )
     return factory(**options)

@@ -1,5 +1,6 @@
 """The run folder's readers and writer, named here for callers outside the runtime
 (``orca_ctrl.runtime.runlog`` owns them)."""
+
 from orca_ctrl.runtime.runlog import (
     EVENTS_FILE,
     SCHEMA,

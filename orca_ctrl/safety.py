@@ -16,14 +16,15 @@ Boundaries: a maximum is exceeded strictly above its value (``max_T1_C`` itself 
 allowed), a minimum strictly below it; a streak limit (``stale_ticks``,
 ``missed_deadline_streak``) faults when the streak reaches it.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
-import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from numba import njit
 
+import sim_plant  # noqa: F401  (sets numba's cache folder before numba loads)
 from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID
 from orca_ctrl.interfaces import X_T1, X_T2
 
@@ -43,13 +44,22 @@ F_HOST_STALL = 12
 F_VI = 13
 
 FAULT_NAMES = {
-    F_INVALID: "invalid_reading", F_STALE: "stale", F_OVERCURRENT: "overcurrent",
-    F_OVERVOLTAGE: "overvoltage", F_OVERTEMP_T1: "overtemp_T1", F_OVERTEMP_T2: "overtemp_T2",
-    F_HEATING_TIME: "heating_time", F_DIVERGED: "estimator_diverged", F_DEADLINE: "deadline_streak",
-    F_RIG: "rig_fault", F_SIGNAL: "signal", F_HOST_STALL: "host_stall", F_VI: "implausible_vi",
+    F_INVALID: "invalid_reading",
+    F_STALE: "stale",
+    F_OVERCURRENT: "overcurrent",
+    F_OVERVOLTAGE: "overvoltage",
+    F_OVERTEMP_T1: "overtemp_T1",
+    F_OVERTEMP_T2: "overtemp_T2",
+    F_HEATING_TIME: "heating_time",
+    F_DIVERGED: "estimator_diverged",
+    F_DEADLINE: "deadline_streak",
+    F_RIG: "rig_fault",
+    F_SIGNAL: "signal",
+    F_HOST_STALL: "host_stall",
+    F_VI: "implausible_vi",
 }
 
-DIVERGENCE_POLL_TICKS = 20   # stats() builds a dict: poll it ten times a second, not every tick
+DIVERGENCE_POLL_TICKS = 20  # stats() builds a dict: poll it ten times a second, not every tick
 
 # which reading the validity check judges: the one the estimator uses (estimator.measurement)
 MEASUREMENTS = ("strain", "resistance", "force")
@@ -64,8 +74,14 @@ def measurement_of(estimator) -> str | None:
 
 
 class Safety:
-    def __init__(self, cfg, drive_current: bool = False, u_max: float | None = None,
-                 measurement: str | None = None, period_s: float | None = None):
+    def __init__(
+        self,
+        cfg,
+        drive_current: bool = False,
+        u_max: float | None = None,
+        measurement: str | None = None,
+        period_s: float | None = None,
+    ):
         """``cfg``: a SafetyConfig.  ``u_max``: largest command allowed (V or A).
         ``period_s``: the loop period; with ``max_tick_gap_s`` unset the stall limit is
         ``config.DEFAULT_TICK_GAP_S`` or ``TICK_GAP_PERIODS`` periods, whichever is longer.
@@ -89,7 +105,7 @@ class Safety:
         # a held position is not "continuous heating" (config.SafetyConfig.heating_threshold)
         self.heating_threshold = float(thr) if thr is not None else 0.25 * self.u_max
         self.max_tick_gap_s = tick_gap_limit(cfg, period_s)
-        self._entry = None          # check_kernel's entry point, bound to one (sample, x) pair
+        self._entry = None  # check_kernel's entry point, bound to one (sample, x) pair
         self._entry_sample = self._entry_x = None
         self.reset()
 
@@ -101,13 +117,32 @@ class Safety:
         # starts at a quarter of the limit
         thr = c.heating_threshold
         vi_thr = float(thr) if thr is not None else 0.0
-        lim = np.array([c.strain_min, c.strain_max, c.stale_s, c.stale_ticks, c.max_voltage_V,
-                        c.max_current_A, self.u_max, 1.0 if self.drive_current else 0.0, c.max_T1_C,
-                        c.max_T2_C, self.heating_threshold, c.max_heating_s, c.missed_deadline_streak,
-                        float(MEASUREMENTS.index(self.measurement)), c.force_min_N,
-                        c.force_max_N, c.current_min_A, vi_thr, self.max_tick_gap_s, c.vi_R_min_ohm,
-                        c.vi_window_s],
-                       dtype=np.float64)
+        lim = np.array(
+            [
+                c.strain_min,
+                c.strain_max,
+                c.stale_s,
+                c.stale_ticks,
+                c.max_voltage_V,
+                c.max_current_A,
+                self.u_max,
+                1.0 if self.drive_current else 0.0,
+                c.max_T1_C,
+                c.max_T2_C,
+                self.heating_threshold,
+                c.max_heating_s,
+                c.missed_deadline_streak,
+                float(MEASUREMENTS.index(self.measurement)),
+                c.force_min_N,
+                c.force_max_N,
+                c.current_min_A,
+                vi_thr,
+                self.max_tick_gap_s,
+                c.vi_R_min_ohm,
+                c.vi_window_s,
+            ],
+            dtype=np.float64,
+        )
         # in place once allocated: the compiled tick holds these arrays across a re-arm
         if self.__dict__.get("_lim") is None:
             self._lim = lim
@@ -154,8 +189,17 @@ class Safety:
     def rig_fault(self) -> int:
         return self._fault(F_RIG, "rig fault")
 
-    def check(self, t: float, sample: np.ndarray, x: np.ndarray, u: float, missed_streak: int,
-              dt: float, estimator=None, T_offset: float = 0.0) -> int:
+    def check(
+        self,
+        t: float,
+        sample: np.ndarray,
+        x: np.ndarray,
+        u: float,
+        missed_streak: int,
+        dt: float,
+        estimator=None,
+        T_offset: float = 0.0,
+    ) -> int:
         """Return a fault code (0: none).  The per-tick checks are one compiled kernel;
         Python only runs to word the detail of a fault and to poll the estimator."""
         self._ticks += 1
@@ -167,8 +211,9 @@ class Safety:
         if sample is self._entry_sample and x is self._entry_x:
             code = self._entry(sample, x, u, int(missed_streak), dt, T_offset, self._lim, self._st)
         else:
-            code = self._bind(sample, x)(sample, x, float(u), int(missed_streak), float(dt), float(T_offset),
-                                         self._lim, self._st)
+            code = self._bind(sample, x)(
+                sample, x, float(u), int(missed_streak), float(dt), float(T_offset), self._lim, self._st
+            )
         self.condition_present = False
         if code:
             return self._fault(code, self._describe(code, sample, x, u, missed_streak, T_offset))
@@ -193,8 +238,17 @@ class Safety:
             self._follow(estimator)
         return self._lim, self._st
 
-    def compiled_done(self, checks: int, code: int, sample: np.ndarray, x: np.ndarray, u: float,
-                      missed_streak: int, T_offset: float, estimator=None) -> int:
+    def compiled_done(
+        self,
+        checks: int,
+        code: int,
+        sample: np.ndarray,
+        x: np.ndarray,
+        u: float,
+        missed_streak: int,
+        T_offset: float,
+        estimator=None,
+    ) -> int:
         """The compiled tick ran the checks up to ``checks`` in all; ``code``: the last one's
         fault (0: none), worded and latched here exactly as :meth:`check` does."""
         self._ticks = int(checks)
@@ -218,8 +272,10 @@ class Safety:
     def _bind(self, sample, x):
         """The check kernel for these arrays: its entry point (remembered) when both are float64
         vectors, else the dispatcher (which type-checks every call)."""
-        if all(isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
-               for a in (sample, x)):
+        if all(
+            isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous
+            for a in (sample, x)
+        ):
             from sim_plant.physics.jit import compiled_entry
 
             self._entry = compiled_entry(check_kernel, sample, x, 0.0, 0, 0.0, 0.0, self._lim, self._st)
@@ -247,14 +303,20 @@ class Safety:
         if code == F_INVALID:
             n = f"for at most {c.stale_ticks - 1} ticks"
             if self.measurement == "force":
-                return (f"invalid reading: force={float(sample[S_FORCE])!r} N, valid={float(sample[S_VALID])}, "
-                        f"allowed range [{self._lim[L_FORCE_MIN]}, {self._lim[L_FORCE_MAX]}] N {n}")
+                return (
+                    f"invalid reading: force={float(sample[S_FORCE])!r} N, valid={float(sample[S_VALID])}, "
+                    f"allowed range [{self._lim[L_FORCE_MIN]}, {self._lim[L_FORCE_MAX]}] N {n}"
+                )
             if self.measurement == "resistance":
-                return (f"invalid reading: V={float(sample[S_V])!r} V, I={float(sample[S_I])!r} A, "
-                        f"valid={float(sample[S_VALID])}, need finite V and I and I >= "
-                        f"{self._lim[L_I_MIN]} A while heating {n}")
-            return (f"invalid reading: strain={float(sample[S_STRAIN])!r}, valid={float(sample[S_VALID])}, "
-                    f"allowed range [{c.strain_min}, {c.strain_max}] {n}")
+                return (
+                    f"invalid reading: V={float(sample[S_V])!r} V, I={float(sample[S_I])!r} A, "
+                    f"valid={float(sample[S_VALID])}, need finite V and I and I >= "
+                    f"{self._lim[L_I_MIN]} A while heating {n}"
+                )
+            return (
+                f"invalid reading: strain={float(sample[S_STRAIN])!r}, valid={float(sample[S_VALID])}, "
+                f"allowed range [{c.strain_min}, {c.strain_max}] {n}"
+            )
         if code == F_OVERVOLTAGE:
             return f"voltage readback {sample[S_V]:.3f} V or command {u!r} above max_voltage_V {c.max_voltage_V} / limit {self.u_max}"
         if code == F_OVERCURRENT:
@@ -268,19 +330,25 @@ class Safety:
         if code == F_DEADLINE:
             return f"{missed_streak} missed deadlines in a row >= missed_deadline_streak {c.missed_deadline_streak}"
         if code == F_HOST_STALL:
-            return (f"host stall: {self._st[ST_GAP]:.3f} s between two ticks > max_tick_gap_s "
-                    f"{self.max_tick_gap_s:g} s (the output was left as it was meanwhile)")
+            return (
+                f"host stall: {self._st[ST_GAP]:.3f} s between two ticks > max_tick_gap_s "
+                f"{self.max_tick_gap_s:g} s (the output was left as it was meanwhile)"
+            )
         if code == F_VI:
             V, I = float(sample[S_V]), float(sample[S_I])
             if I < c.current_min_A:
-                return (f"implausible V/I: current {I!r} A below current_min_A {c.current_min_A} A while "
-                        f"commanding {u!r} {'A' if self.drive_current else 'V'} (open wire?), V = {V!r} V")
-            return (f"implausible V/I: resistance V/I = {V / I if I else math.nan:.4g} Ohm below vi_R_min_ohm "
-                    f"{c.vi_R_min_ohm} Ohm at I = {I!r} A (shorted wire?)")
+                return (
+                    f"implausible V/I: current {I!r} A below current_min_A {c.current_min_A} A while "
+                    f"commanding {u!r} {'A' if self.drive_current else 'V'} (open wire?), V = {V!r} V"
+                )
+            return (
+                f"implausible V/I: resistance V/I = {V / I if I else math.nan:.4g} Ohm below vi_R_min_ohm "
+                f"{c.vi_R_min_ohm} Ohm at I = {I!r} A (shorted wire?)"
+            )
         return FAULT_NAMES.get(code, str(code))
 
 
-TICK_GAP_PERIODS = 3.0   # the stall limit never sits below this many loop periods
+TICK_GAP_PERIODS = 3.0  # the stall limit never sits below this many loop periods
 
 
 def tick_gap_limit(cfg, period_s: float | None) -> float:
@@ -296,16 +364,36 @@ def tick_gap_limit(cfg, period_s: float | None) -> float:
 # kernel state and limit slots
 ST_BAD, ST_HEAT, ST_LAST_T, ST_SAME_T, ST_U_PREV, ST_GAP, ST_OFF, ST_VI_T = range(8)
 N_ST = 8
-(L_STRAIN_MIN, L_STRAIN_MAX, L_STALE_S, L_STALE_TICKS, L_MAX_V, L_MAX_I, L_U_MAX, L_DRIVE_I,
- L_MAX_T1, L_MAX_T2, L_HEAT_THR, L_MAX_HEAT, L_MISSED, L_MEAS, L_FORCE_MIN, L_FORCE_MAX, L_I_MIN, L_VI_THR,
- L_MAX_GAP, L_VI_R_MIN, L_VI_WINDOW) = range(21)
+(
+    L_STRAIN_MIN,
+    L_STRAIN_MAX,
+    L_STALE_S,
+    L_STALE_TICKS,
+    L_MAX_V,
+    L_MAX_I,
+    L_U_MAX,
+    L_DRIVE_I,
+    L_MAX_T1,
+    L_MAX_T2,
+    L_HEAT_THR,
+    L_MAX_HEAT,
+    L_MISSED,
+    L_MEAS,
+    L_FORCE_MIN,
+    L_FORCE_MAX,
+    L_I_MIN,
+    L_VI_THR,
+    L_MAX_GAP,
+    L_VI_R_MIN,
+    L_VI_WINDOW,
+) = range(21)
 
 
 @njit(cache=True)
 def check_kernel(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no cover - compiled
     code = _checks(sample, x, u, missed_streak, dt, T_offset, lim, st)
     if code != F_NONE:
-        st[ST_OFF] = 1.0          # any fault takes the safe state (until re-armed: reset)
+        st[ST_OFF] = 1.0  # any fault takes the safe state (until re-armed: reset)
     return code
 
 
@@ -316,16 +404,16 @@ def _checks(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no c
     meas = lim[L_MEAS]
     if meas == M_FORCE:
         y = sample[S_FORCE]
-        y_bad = not (y >= lim[L_FORCE_MIN] and y <= lim[L_FORCE_MAX])      # NaN too
+        y_bad = not (y >= lim[L_FORCE_MIN] and y <= lim[L_FORCE_MAX])  # NaN too
     elif meas == M_RESISTANCE:
         V = sample[S_V]
         I = sample[S_I]
         y_bad = not (V == V and I == I and abs(V) < np.inf and abs(I) < np.inf)
         if not y_bad and u > lim[L_VI_THR] and not (I >= lim[L_I_MIN]):
-            y_bad = True                    # heating, yet too little current for a V/I reading
+            y_bad = True  # heating, yet too little current for a V/I reading
     else:
         y = sample[S_STRAIN]
-        y_bad = not (y >= lim[L_STRAIN_MIN] and y <= lim[L_STRAIN_MAX])   # NaN too
+        y_bad = not (y >= lim[L_STRAIN_MIN] and y <= lim[L_STRAIN_MAX])  # NaN too
     # V/I plausibility whatever the measurement: heating on this tick and the last (the
     # readback follows the command a tick late), yet no current (open wire); or current
     # through a resistance below vi_R_min_ohm (short).  Unmeasured (NaN) V or I: no check;

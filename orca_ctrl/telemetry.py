@@ -10,6 +10,7 @@ validated with pydantic here; valid ones are appended to the loop's command dequ
 (applied at the top of the next tick), everything else is rejected with an event.
 The loop never calls zenoh.
 """
+
 from __future__ import annotations
 
 import json
@@ -18,7 +19,8 @@ import math
 import threading
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -32,13 +34,13 @@ STATE_SCHEMA = "orca.state.v1"
 EVENT_SCHEMA = "orca.event.v1"
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
-MAX_COMMAND_BYTES = 1024        # a command is a few dozen bytes; larger payloads are refused unread
+MAX_COMMAND_BYTES = 1024  # a command is a few dozen bytes; larger payloads are refused unread
 # what the service's own session accepts in one message (zenoh's default is 1 GiB): a client
 # sending more loses its link before the payload reaches us
 SESSION_RX_MAX_MESSAGE_BYTES = 64 * 1024
-COMMAND_RATE_HZ = 20.0          # per command key, sustained
-COMMAND_BURST = 10              # per command key, back to back
-REJECTION_EVENTS_PER_S = 5      # beyond this, rejections in a second are reported as one count
+COMMAND_RATE_HZ = 20.0  # per command key, sustained
+COMMAND_BURST = 10  # per command key, back to back
+REJECTION_EVENTS_PER_S = 5  # beyond this, rejections in a second are reported as one count
 
 
 # --- commands ---------------------------------------------------------------------------
@@ -105,8 +107,10 @@ def validate_command(kind: str, payload: bytes, ref_min: float, ref_max: float) 
         raise ValueError(f"cmd/{kind}: " + "; ".join(parts)) from None
     if kind == "reference":
         v = cmd.value
-        if not (math.isfinite(v) and ref_min <= v <= ref_max):    # JSON NaN/Infinity too
-            raise ValueError(f"cmd/reference: value = {v!r} out of range [{ref_min}, {ref_max}] (strain, plain fraction)")
+        if not (math.isfinite(v) and ref_min <= v <= ref_max):  # JSON NaN/Infinity too
+            raise ValueError(
+                f"cmd/reference: value = {v!r} out of range [{ref_min}, {ref_max}] (strain, plain fraction)"
+            )
         return {"kind": "reference", "value": float(v)}
     if kind == "stop":
         return {"kind": "stop", "reason": cmd.reason}
@@ -155,16 +159,30 @@ def own_keys_acl(rig_id: str) -> dict:
     local subscriber connects through this session, so a fake fault event, state or
     liveliness token from another process reaches no one."""
     keys = [f"orca/{rig_id}/{k}" for k in ("state", "event", "alive", "status", "config")]
-    return {"enabled": True, "default_permission": "allow",
-            "rules": [{"id": "service-keys", "messages": ["put", "delete", "declare_queryable", "reply",
-                                                          "liveliness_token"],
-                       "flows": ["ingress"], "permission": "deny", "key_exprs": keys}],
-            "subjects": [{"id": "anyone"}],
-            "policies": [{"rules": ["service-keys"], "subjects": ["anyone"]}]}
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": [
+            {
+                "id": "service-keys",
+                "messages": ["put", "delete", "declare_queryable", "reply", "liveliness_token"],
+                "flows": ["ingress"],
+                "permission": "deny",
+                "key_exprs": keys,
+            }
+        ],
+        "subjects": [{"id": "anyone"}],
+        "policies": [{"rules": ["service-keys"], "subjects": ["anyone"]}],
+    }
 
 
-def make_zenoh_config(listen: str = DEFAULT_ENDPOINT, config_file: str | None = None, mode: str = "peer",
-                      connect: list[str] | None = None, rig_id: str | None = None):
+def make_zenoh_config(
+    listen: str = DEFAULT_ENDPOINT,
+    config_file: str | None = None,
+    mode: str = "peer",
+    connect: list[str] | None = None,
+    rig_id: str | None = None,
+):
     """The service's session config: a JSON5 file overrides everything; otherwise peer mode,
     listening only on ``listen`` (zenoh's own default listens on all interfaces), scouting off,
     and (with ``rig_id``) :func:`own_keys_acl`."""
@@ -195,8 +213,9 @@ def bound_rx(conf) -> int:
         given = json.loads(conf.get_json("transport/link/rx/max_message_size"))
     except Exception:  # noqa: BLE001 - a file without the key: zenoh's default (1 GB)
         given = None
-    bound = given if isinstance(given, int) and 0 < given <= SESSION_RX_MAX_MESSAGE_BYTES \
-        else SESSION_RX_MAX_MESSAGE_BYTES
+    bound = (
+        given if isinstance(given, int) and 0 < given <= SESSION_RX_MAX_MESSAGE_BYTES else SESSION_RX_MAX_MESSAGE_BYTES
+    )
     conf.insert_json5("transport/link/rx/max_message_size", str(bound))
     return bound
 
@@ -210,10 +229,13 @@ def check_command_exposure(conf, source: str | None) -> None:
         endpoints = json.loads(conf.get_json("listen/endpoints"))
     except Exception:  # noqa: BLE001 - a config without the key listens on zenoh's default
         endpoints = None
-    if isinstance(endpoints, dict):          # per-mode form {router: [...], peer: [...]}
+    if isinstance(endpoints, dict):  # per-mode form {router: [...], peer: [...]}
         endpoints = [e for v in endpoints.values() for e in (v or [])]
-    exposed = ["<zenoh default: all interfaces>"] if endpoints is None else \
-        [e for e in endpoints if not is_loopback_endpoint(e)]
+    exposed = (
+        ["<zenoh default: all interfaces>"]
+        if endpoints is None
+        else [e for e in endpoints if not is_loopback_endpoint(e)]
+    )
     if not exposed:
         return
     try:
@@ -221,10 +243,12 @@ def check_command_exposure(conf, source: str | None) -> None:
     except Exception:  # noqa: BLE001
         acl = {}
     if not (acl.get("enabled") and acl.get("default_permission") == "deny"):
-        raise ValueError(f"telemetry.zenoh_config = {source!r} listens on {', '.join(exposed)} with "
-                         "telemetry.commands_enabled = true but without access control: allowed only with "
-                         "access_control {enabled: true, default_permission: 'deny'} (deploy/zenoh-remote.json5) "
-                         "or loopback endpoints")
+        raise ValueError(
+            f"telemetry.zenoh_config = {source!r} listens on {', '.join(exposed)} with "
+            "telemetry.commands_enabled = true but without access control: allowed only with "
+            "access_control {enabled: true, default_permission: 'deny'} (deploy/zenoh-remote.json5) "
+            "or loopback endpoints"
+        )
 
 
 class TokenBucket:
@@ -262,10 +286,23 @@ def client_config(connect: str = DEFAULT_ENDPOINT):
 class Telemetry:
     """The zenoh side of one run."""
 
-    def __init__(self, tcfg, rig_id: str, ring: RecordRing, events: deque, commands: deque,
-                 status: Callable[[], dict], config_json: str, with_truth: bool, publish_events=None,
-                 poll_s: float = 0.01, state_congestion: str = "drop", waiter=None,
-                 emit: Callable[..., Any] | None = None, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        tcfg,
+        rig_id: str,
+        ring: RecordRing,
+        events: deque,
+        commands: deque,
+        status: Callable[[], dict],
+        config_json: str,
+        with_truth: bool,
+        publish_events=None,
+        poll_s: float = 0.01,
+        state_congestion: str = "drop",
+        waiter=None,
+        emit: Callable[..., Any] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ):
         """``emit``: the run's event bus (``EventBus.emit``): rejected commands go there, so the
         run log records them and this thread publishes them with the other events; without
         it they are published here only."""
@@ -310,11 +347,16 @@ class Telemetry:
         s = self.session
         cc = zenoh.CongestionControl.DROP if self.state_congestion == "drop" else zenoh.CongestionControl.BLOCK
         self._state_pub = s.declare_publisher(
-            f"{self.prefix}/state", encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATE_SCHEMA),
-            congestion_control=cc, express=True)
+            f"{self.prefix}/state",
+            encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATE_SCHEMA),
+            congestion_control=cc,
+            express=True,
+        )
         self._event_pub = s.declare_publisher(
-            f"{self.prefix}/event", encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(EVENT_SCHEMA),
-            congestion_control=zenoh.CongestionControl.BLOCK)
+            f"{self.prefix}/event",
+            encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(EVENT_SCHEMA),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
         for kind in ("reference", "arm", "stop"):
             # Ring channel: zenoh's dispatch thread enqueues (dropping the oldest), never waits.
             self._cmd_subs[kind] = s.declare_subscriber(f"{self.prefix}/cmd/{kind}", zenoh.handlers.RingChannel(16))
@@ -335,7 +377,7 @@ class Telemetry:
             self._thread.join(timeout=5.0)
         if self.session is not None:
             try:
-                self._pump()    # last rows and the final events
+                self._pump()  # last rows and the final events
             except Exception as e:  # noqa: BLE001 - closing must go on
                 log.warning("telemetry: final publish failed: %s", e)
             try:
@@ -390,7 +432,7 @@ class Telemetry:
         """One received command (``payload``: bytes or a zenoh ZBytes): accepted onto the
         loop's command deque, or rejected with its reason.  Returns the accepted command."""
         n = len(payload)
-        if n > MAX_COMMAND_BYTES:          # refused before it is copied, decoded or parsed
+        if n > MAX_COMMAND_BYTES:  # refused before it is copied, decoded or parsed
             self._reject(kind, b"", f"cmd/{kind}: payload of {n} bytes; allowed size [0, {MAX_COMMAND_BYTES}] bytes")
             return None
         raw = payload if isinstance(payload, bytes) else payload.to_bytes()
@@ -405,8 +447,12 @@ class Telemetry:
         # Only a valid command takes a token (junk must not use up an operator's allowance),
         # and a stop is never refused: it only takes the output towards off.
         if kind != "stop" and not self._buckets[kind].take(self._clock()):
-            self._reject(kind, raw, f"cmd/{kind}: rate limit, more than {COMMAND_BURST} commands back to back "
-                                    f"or {COMMAND_RATE_HZ:g} per second")
+            self._reject(
+                kind,
+                raw,
+                f"cmd/{kind}: rate limit, more than {COMMAND_BURST} commands back to back "
+                f"or {COMMAND_RATE_HZ:g} per second",
+            )
             return None
         self.accepted += 1
         self.commands.append(cmd)
@@ -426,25 +472,30 @@ class Telemetry:
             key = reason.split(":", 2)[1].strip() if reason.count(":") >= 2 else reason
             self._rej_suppressed[f"cmd/{kind}: {key}"] = self._rej_suppressed.get(f"cmd/{kind}: {key}", 0) + 1
             return
-        self._publish_rejection({"command": kind, "payload": raw[:200].decode("utf-8", "replace"),
-                                 "reason": reason})
+        self._publish_rejection({"command": kind, "payload": raw[:200].decode("utf-8", "replace"), "reason": reason})
         log.warning("rejected cmd/%s: %s", kind, reason)
 
     def _flush_suppressed(self, force: bool = False) -> None:
         if not self._rej_suppressed or not (force or self._clock() - self._rej_window >= 1.0):
             return
         for what, count in self._rej_suppressed.items():
-            self._publish_rejection({"command": what.split(":", 1)[0][4:], "count": count,
-                                     "reason": f"{count} more rejected within a second ({what})"})
+            self._publish_rejection(
+                {
+                    "command": what.split(":", 1)[0][4:],
+                    "count": count,
+                    "reason": f"{count} more rejected within a second ({what})",
+                }
+            )
             log.warning("rejected %d more commands within a second (%s)", count, what)
         self._rej_suppressed = {}
 
     def _publish_rejection(self, fields: dict) -> None:
         if self._emit is not None:
-            self._emit("command_rejected", None, **fields)     # the bus: run log and this thread
+            self._emit("command_rejected", None, **fields)  # the bus: run log and this thread
             return
-        self._event_pub.put(json.dumps({"schema": EVENT_SCHEMA, "kind": "command_rejected", **fields,
-                                        "wall": time.time()}))
+        self._event_pub.put(
+            json.dumps({"schema": EVENT_SCHEMA, "kind": "command_rejected", **fields, "wall": time.time()})
+        )
         self.events_published += 1
 
     def _poll_queries(self) -> None:
@@ -452,11 +503,18 @@ class Telemetry:
             while (query := q.try_recv()) is not None:
                 try:
                     if name == "status":
-                        body = json.dumps({"schema": "orca.status.v1", **self.status_fn(),
-                                           "published": self.published, "dropped_telemetry": self.dropped,
-                                           "commands_enabled": self.cfg.commands_enabled,
-                                           "commands_accepted": self.accepted, "commands_rejected": self.rejected},
-                                          default=str)
+                        body = json.dumps(
+                            {
+                                "schema": "orca.status.v1",
+                                **self.status_fn(),
+                                "published": self.published,
+                                "dropped_telemetry": self.dropped,
+                                "commands_enabled": self.cfg.commands_enabled,
+                                "commands_accepted": self.accepted,
+                                "commands_rejected": self.rejected,
+                            },
+                            default=str,
+                        )
                     else:
                         body = self.config_json
                     query.reply(query.key_expr, body, encoding=self._zenoh.Encoding.APPLICATION_JSON)

@@ -8,6 +8,7 @@ stall) stops kicking: systemd kills the service and ``ExecStopPost=`` runs ``orc
 safe-off``.  A kick costs one clock read; a send, one datagram (a few µs).  Outside
 systemd (no NOTIFY_SOCKET) :func:`from_env` gives None and nothing is sent.
 """
+
 from __future__ import annotations
 
 import os

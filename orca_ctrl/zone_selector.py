@@ -19,6 +19,7 @@ the one stored in the SMA state), so the selector only has to choose.
 State ``zs`` (``ZS_*``) and parameters ``zp`` (``ZP_*``) are plain float64 arrays;
 nothing allocates per call.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,24 +30,24 @@ from sim_plant.physics.jit import kernel
 from sim_plant.physics.sma import classify_zone
 
 # selector state zs
-ZS_ZONE = 0      # selected model zone 0..7
-ZS_T1F = 1       # degC, low-passed T1
-ZS_SIGF = 2      # MPa, low-passed sigma
-ZS_DT1 = 3       # degC/s, derivative of the low-passed T1
-ZS_DSIG = 4      # MPa/s, derivative of the low-passed sigma
-ZS_DIR_T = 5     # -1 falling, 0 steady (initial), +1 rising
+ZS_ZONE = 0  # selected model zone 0..7
+ZS_T1F = 1  # degC, low-passed T1
+ZS_SIGF = 2  # MPa, low-passed sigma
+ZS_DT1 = 3  # degC/s, derivative of the low-passed T1
+ZS_DSIG = 4  # MPa/s, derivative of the low-passed sigma
+ZS_DIR_T = 5  # -1 falling, 0 steady (initial), +1 rising
 ZS_DIR_SIG = 6
-ZS_HELD = 7      # s, time since the last change of zone
-ZS_INIT = 8      # 0 until the first call
-ZS_CHANGES = 9   # count of zone changes
-ZS_CAND = 10     # last candidate zone (for diagnostics)
+ZS_HELD = 7  # s, time since the last change of zone
+ZS_INIT = 8  # 0 until the first call
+ZS_CHANGES = 9  # count of zone changes
+ZS_CAND = 10  # last candidate zone (for diagnostics)
 N_ZS = 11
 
 # selector parameters zp
-ZP_FC = 0        # Hz, low-pass cut-off (50 Hz)
-ZP_HOLD = 1      # s, minimum hold of a newly selected zone (0.1 s)
-ZP_DB_T = 2      # degC/s, deadband of dT1/dt
-ZP_DB_SIG = 3    # MPa/s, deadband of dsigma/dt
+ZP_FC = 0  # Hz, low-pass cut-off (50 Hz)
+ZP_HOLD = 1  # s, minimum hold of a newly selected zone (0.1 s)
+ZP_DB_T = 2  # degC/s, deadband of dT1/dt
+ZP_DB_SIG = 3  # MPa/s, deadband of dsigma/dt
 N_ZP = 4
 
 # Time accumulates in floats: twenty 5 ms ticks may sum to 0.0999999...; a change is
@@ -54,12 +55,16 @@ N_ZP = 4
 _HOLD_TOL = 1e-9
 
 
-def default_params(fc_Hz: float = 50.0, hold_s: float = 0.1, deadband_T_C_per_s: float = 0.5,
-                   deadband_sigma_MPa_per_s: float = 5.0) -> np.ndarray:
+def default_params(
+    fc_Hz: float = 50.0, hold_s: float = 0.1, deadband_T_C_per_s: float = 0.5, deadband_sigma_MPa_per_s: float = 5.0
+) -> np.ndarray:
     """Selector parameter vector; raises on values outside their ranges."""
-    for name, v, lo, hi in (("fc_Hz", fc_Hz, 0.1, 1e4), ("hold_s", hold_s, 0.0, 10.0),
-                            ("deadband_T_C_per_s", deadband_T_C_per_s, 0.0, 1e4),
-                            ("deadband_sigma_MPa_per_s", deadband_sigma_MPa_per_s, 0.0, 1e5)):
+    for name, v, lo, hi in (
+        ("fc_Hz", fc_Hz, 0.1, 1e4),
+        ("hold_s", hold_s, 0.0, 10.0),
+        ("deadband_T_C_per_s", deadband_T_C_per_s, 0.0, 1e4),
+        ("deadband_sigma_MPa_per_s", deadband_sigma_MPa_per_s, 0.0, 1e5),
+    ):
         if not (lo <= v <= hi):
             raise ValueError(f"zone selector {name} = {v!r}: allowed range [{lo}, {hi}]")
     zp = np.zeros(N_ZP)
@@ -105,7 +110,7 @@ def select_zone(T1, sigma, dt, zs, zp, p):
         z = classify_zone(T1, sigma, 0, 0, p)
         zs[ZS_ZONE] = z
         zs[ZS_CAND] = z
-        zs[ZS_HELD] = zp[ZP_HOLD]     # nothing selected before: free to change
+        zs[ZS_HELD] = zp[ZP_HOLD]  # nothing selected before: free to change
         return z
     a = 2.0 * math.pi * zp[ZP_FC] * dt
     a = a / (1.0 + a)

@@ -6,6 +6,7 @@ kernel.  Keying the cache folder by a hash of every package source makes any
 edit start a fresh cache.  Must run before numba is first imported; an explicit
 NUMBA_CACHE_DIR from the user wins.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -18,7 +19,7 @@ def configure() -> None:
         return
     root = Path(__file__).resolve().parent.parent
     digest = hashlib.sha1()
-    for pkg in ("drivers", "sim_plant", "orca_ctrl"):   # drivers: sample-slot constants are baked in
+    for pkg in ("drivers", "sim_plant", "orca_ctrl"):  # drivers: sample-slot constants are baked in
         for f in sorted((root / pkg).rglob("*.py")):
             digest.update(f.name.encode())
             digest.update(f.read_bytes())

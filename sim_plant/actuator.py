@@ -4,6 +4,7 @@ Everything a plant or the estimator needs is here; ``to_params`` packs it into
 the kernels' parameter vector.  Out-of-range values raise with the field name and
 the allowed range; nothing is clamped.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,6 +22,7 @@ MatrixName = Literal["plain", "modified", "gnp0", "gnp2", "gnp3", "gnp5", "gnp10
 
 class SMAParams(BaseModel):
     """NiTiCu6 wire, heat treated 460 degC / 350 s: fitted constitutive parameters."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     M_f: float = Field(32.1, ge=-50, le=150, description="degC, martensite finish")
@@ -58,6 +60,7 @@ class SMAParams(BaseModel):
 
 class Actuator(BaseModel):
     """The sheathed wire and its surroundings; defaults are the reference actuator."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     length_mm: float = Field(100.0, ge=5, le=2000, description="mm, wire length L0")
@@ -136,4 +139,4 @@ class Actuator(BaseModel):
 
     @property
     def wire_mass_kg(self) -> float:
-        return self.wire.density * math.pi * self.r1 ** 2 * self.length_mm * 1e-3
+        return self.wire.density * math.pi * self.r1**2 * self.length_mm * 1e-3

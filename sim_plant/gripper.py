@@ -27,6 +27,7 @@ The plain device is calibrated (``sim_plant.gripper_calibration``); the graphene
 device changes the matrix only: k, c and density (thermal) and E, stress at 100 %
 (the body's spring-back), all from the measured table of physics.md.
 """
+
 from __future__ import annotations
 
 import functools
@@ -53,19 +54,19 @@ GripperMatrix = Literal["plain", "gnp5"]
 MATRIX_MATERIAL = {"plain": "gnp0", "gnp5": "gnp5"}
 
 # Protocol constants of the source (rig.md, scenes.md)
-F_TARGET_N = 1.0          # N, grasp force
-T_TO_TARGET_S = 6.0       # s, constant-current phase chosen to take this long (each device)
-HOLD_S = 6.0              # s, holding at 1 N
-K_P_A_PER_N = 60.0        # A/N, the source's proportional force gain
-SUPPLY_PERIOD_S = 0.1     # s, the source's LabVIEW loop updated the supply at 10 Hz
-LOAD_CELL_FC_HZ = 5.0     # Hz, RC low-pass of the Burster 9243 amplifier
-ADC_QUANTUM_N = 20.0 / 65536 / 0.030   # N, one NI-9223 step (16 bit, +-10 V) at 30 mV/N
+F_TARGET_N = 1.0  # N, grasp force
+T_TO_TARGET_S = 6.0  # s, constant-current phase chosen to take this long (each device)
+HOLD_S = 6.0  # s, holding at 1 N
+K_P_A_PER_N = 60.0  # A/N, the source's proportional force gain
+SUPPLY_PERIOD_S = 0.1  # s, the source's LabVIEW loop updated the supply at 10 Hz
+LOAD_CELL_FC_HZ = 5.0  # Hz, RC low-pass of the Burster 9243 amplifier
+ADC_QUANTUM_N = 20.0 / 65536 / 0.030  # N, one NI-9223 step (16 bit, +-10 V) at 30 mV/N
 # Release: the filtered, quantised reading below one ADC step, i.e. the reading shows
 # zero (the filtered force below half a step, 5.1 mN): "zero force" as a rig can see it.
 RELEASE_THRESHOLD_N = ADC_QUANTUM_N
-T_MAX_FORCE_C = 90.0      # degC, top of the spring measurements' thermal cycles (rig.md)
-T_CONTACT_S = 2.0         # s, the source's jaws closed on the fixtures about 2 s into the grasp
-H_NOMINAL_DT_K = 20.0     # K, surface excess at which ``GripperDevice.h`` quotes the correlation
+T_MAX_FORCE_C = 90.0  # degC, top of the spring measurements' thermal cycles (rig.md)
+T_CONTACT_S = 2.0  # s, the source's jaws closed on the fixtures about 2 s into the grasp
+H_NOMINAL_DT_K = 20.0  # K, surface excess at which ``GripperDevice.h`` quotes the correlation
 
 
 class GripperDevice(BaseModel):
@@ -83,37 +84,59 @@ class GripperDevice(BaseModel):
     drive it scales energy and voltage only), ``R_c`` (the reference actuator's), the
     lead loss (rig.md).
     """
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     matrix: GripperMatrix = Field("plain", description="body material: plain Ecoflex 00-30 or with 5 wt % GNP")
     wire_length_mm: float = Field(60.0, ge=10.0, le=500.0, description="mm, active wire length (arch + tails)")
     diameter_mm: float = Field(0.65, ge=0.1, le=2.0, description="mm, wire diameter (NiTiCu6, 0.65 mm)")
-    body_thickness_mm: float = Field(1.751336, ge=0.5, le=15.0,
-                                     description="mm, equivalent body thickness around the wire (calibrated)")
-    h_fixed: float | None = Field(None, ge=1.0, le=100.0,
-                                  description="W/(m^2 K), a fixed h instead of the correlation (checks only)")
-    exposed_area: float = Field(0.3702067, gt=0.0, le=1.0,
-                                description="share of the equivalent cylinder's surface open to the air (calibrated)")
+    body_thickness_mm: float = Field(
+        1.751336, ge=0.5, le=15.0, description="mm, equivalent body thickness around the wire (calibrated)"
+    )
+    h_fixed: float | None = Field(
+        None, ge=1.0, le=100.0, description="W/(m^2 K), a fixed h instead of the correlation (checks only)"
+    )
+    exposed_area: float = Field(
+        0.3702067, gt=0.0, le=1.0, description="share of the equivalent cylinder's surface open to the air (calibrated)"
+    )
     emissivity: float = Field(0.9, ge=0.0, le=1.0, description="silicone surface, thermal infrared (chosen)")
     R_c: float = Field(1.5e-3, ge=1e-5, le=0.07, description="K m^2/W, wire/body contact resistance")
-    K_body_plain_MPa: float | None = Field(None, ge=0.0, le=50000.0,
-                                           description="MPa per unit strain, the plain body's spring-back seen by the "
-                                                       "wire; None: from the law and the geometry (bending estimate)")
-    sigma_pre_plain_MPa: float | None = Field(None, ge=0.0, le=30.0,
-                                              description="MPa, the plain body's bias on the cold wire; None: from "
-                                                          "the law and the geometry (bending estimate)")
-    body_strain: float = Field(0.25, ge=0.0, le=1.0,
-                               description="the body's outer-fibre strain on the cold, open device (chosen)")
-    K_contact_MPa: float = Field(4000.0, ge=50.0, le=50000.0,
-                                 description="MPa per unit strain, fixtures + jaw tips seen by the wire (chosen)")
-    stroke: float = Field(0.00226578, ge=0.0, le=0.03,
-                          description="wire strain recovered in free travel before the jaws touch (calibrated)")
-    g: float = Field(0.03953023, gt=0.0, le=1.0, description="gripping force per contact force of the wire (calibrated)")
-    lead_loss_fraction: float = Field(0.095, ge=0.0, lt=0.5,
-                                      description="share of the electrical power lost in the leads (rig.md)")
+    K_body_plain_MPa: float | None = Field(
+        None,
+        ge=0.0,
+        le=50000.0,
+        description="MPa per unit strain, the plain body's spring-back seen by the "
+        "wire; None: from the law and the geometry (bending estimate)",
+    )
+    sigma_pre_plain_MPa: float | None = Field(
+        None,
+        ge=0.0,
+        le=30.0,
+        description="MPa, the plain body's bias on the cold wire; None: from "
+        "the law and the geometry (bending estimate)",
+    )
+    body_strain: float = Field(
+        0.25, ge=0.0, le=1.0, description="the body's outer-fibre strain on the cold, open device (chosen)"
+    )
+    K_contact_MPa: float = Field(
+        4000.0, ge=50.0, le=50000.0, description="MPa per unit strain, fixtures + jaw tips seen by the wire (chosen)"
+    )
+    stroke: float = Field(
+        0.00226578,
+        ge=0.0,
+        le=0.03,
+        description="wire strain recovered in free travel before the jaws touch (calibrated)",
+    )
+    g: float = Field(
+        0.03953023, gt=0.0, le=1.0, description="gripping force per contact force of the wire (calibrated)"
+    )
+    lead_loss_fraction: float = Field(
+        0.095, ge=0.0, lt=0.5, description="share of the electrical power lost in the leads (rig.md)"
+    )
     T_amb: float = Field(25.0, ge=-10.0, le=50.0, description="degC, ambient")
-    fixture_gap_mm: float = Field(8.0, ge=8.0, le=8.0,
-                                  description="mm, jaw gap set by the fixtures; the calibration holds for 8 mm only")
+    fixture_gap_mm: float = Field(
+        8.0, ge=8.0, le=8.0, description="mm, jaw gap set by the fixtures; the calibration holds for 8 mm only"
+    )
     n_wire: int = Field(4, ge=1, le=32, description="radial cells in the wire")
     n_body: int = Field(24, ge=2, le=256, description="radial cells in the body")
     dt: float = Field(0.005, ge=1e-4, le=0.02, description="s, plant step")
@@ -121,9 +144,11 @@ class GripperDevice(BaseModel):
     @model_validator(mode="after")
     def _bias_below_detwinning(self):
         if not self.sigma_pre_MPa < 36.7:
-            raise ValueError(f"sigma_pre_plain_MPa / body_strain: the {self.matrix} body's bias is "
-                             f"{self.sigma_pre_MPa:.2f} MPa; allowed below sigma_s_cr = 36.7 MPa (the cold wire "
-                             "must stay twinned)")
+            raise ValueError(
+                f"sigma_pre_plain_MPa / body_strain: the {self.matrix} body's bias is "
+                f"{self.sigma_pre_MPa:.2f} MPa; allowed below sigma_s_cr = 36.7 MPa (the cold wire "
+                "must stay twinned)"
+            )
         return self
 
     @property
@@ -196,9 +221,17 @@ class GripperDevice(BaseModel):
         return self.h_eff_at(self.T_amb + H_NOMINAL_DT_K)
 
     def actuator(self, R_leads: float = 0.0) -> Actuator:
-        return Actuator(length_mm=self.wire_length_mm, diameter_mm=self.diameter_mm,
-                        thickness_mm=self.body_thickness_mm, R_c=self.R_c, h=self.h, T_amb=self.T_amb,
-                        sigma=self.sigma_pre_MPa, matrix=MATRIX_MATERIAL[self.matrix], R_leads=R_leads)
+        return Actuator(
+            length_mm=self.wire_length_mm,
+            diameter_mm=self.diameter_mm,
+            thickness_mm=self.body_thickness_mm,
+            R_c=self.R_c,
+            h=self.h,
+            T_amb=self.T_amb,
+            sigma=self.sigma_pre_MPa,
+            matrix=MATRIX_MATERIAL[self.matrix],
+            R_leads=R_leads,
+        )
 
     def with_matrix(self, matrix: str) -> GripperDevice:
         """The same device with another body material: the no-refit prediction."""
@@ -210,8 +243,12 @@ class GripperPlant:
 
     drive = "current"
 
-    def __init__(self, device: GripperDevice | None = None, release_threshold_N: float = RELEASE_THRESHOLD_N,
-                 adc_quantum_N: float = ADC_QUANTUM_N):
+    def __init__(
+        self,
+        device: GripperDevice | None = None,
+        release_threshold_N: float = RELEASE_THRESHOLD_N,
+        adc_quantum_N: float = ADC_QUANTUM_N,
+    ):
         self.device = device or GripperDevice()
         d = self.device
         if not (0.0 <= adc_quantum_N <= 0.1):
@@ -279,24 +316,69 @@ class GripperPlant:
         self.step(0.0)
         self.run(np.zeros(2))
         out = np.empty(6)
-        GK.run_release(self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
-                       self.faces, self.halves, self.vol, self.work, self.p, out)
-        GK.run_to_force(0.0, 1.0, self.dt, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp,
-                        self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+        GK.run_release(
+            self.dt,
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+            out,
+        )
+        GK.run_to_force(
+            0.0,
+            1.0,
+            self.dt,
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+        )
         GK.rc_lowpass(0.0, 0.0, 0.1)
         GK.quantise(0.0, ADC_QUANTUM_N)
         self.T[:], self.s[:], self.q[:], self.gq[:] = saved
 
     def _check_current(self, I: float) -> float:
         I = float(I)
-        if not (0.0 <= I <= 20.0):   # also rejects NaN
+        if not (0.0 <= I <= 20.0):  # also rejects NaN
             raise ValueError(f"I: {I!r} A; allowed range [0, 20] A (CPX400DP output)")
         return I
 
     def step(self, I: float) -> None:
         """Advance ``dt`` with supply current ``I`` (A)."""
-        GK.gripper_step(self._check_current(I), self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp,
-                        self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+        GK.gripper_step(
+            self._check_current(I),
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+        )
 
     def run(self, u_seq: np.ndarray) -> np.ndarray:
         """Step through currents ``u_seq`` in one compiled loop; returns rec (n, 11):
@@ -305,26 +387,78 @@ class GripperPlant:
         if u_seq.size and (not np.all(np.isfinite(u_seq)) or u_seq.min() < 0.0 or u_seq.max() > 20.0):
             raise ValueError("u_seq: currents must be finite and in [0, 20] A")
         rec = np.empty((u_seq.shape[0], GK.N_REC))
-        GK.gripper_run(u_seq, self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
-                       self.faces, self.halves, self.vol, self.work, self.p, rec)
+        GK.gripper_run(
+            u_seq,
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+            rec,
+        )
         return rec
 
     def run_to_force(self, I: float, F_target: float = F_TARGET_N, t_max: float = 60.0) -> float:
         """Constant current until the true force reaches ``F_target``; time (s) or NaN."""
-        return float(GK.run_to_force(self._check_current(I), float(F_target), float(t_max), self.dt, self.T,
-                                     self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire, self.faces,
-                                     self.halves, self.vol, self.work, self.p))
+        return float(
+            GK.run_to_force(
+                self._check_current(I),
+                float(F_target),
+                float(t_max),
+                self.dt,
+                self.T,
+                self.s,
+                self.s_tmp,
+                self.q,
+                self.gq,
+                self.gp,
+                self.n_wire,
+                self.faces,
+                self.halves,
+                self.vol,
+                self.work,
+                self.p,
+            )
+        )
 
     def release(self, t_max: float = 600.0) -> dict:
         """Power off until released (reading below the threshold), contact lost and the
         martensitic transformation complete (or ``t_max``)."""
         out = np.empty(6)
-        GK.run_release(float(t_max), self.dt, self.T, self.s, self.s_tmp, self.q, self.gq, self.gp, self.n_wire,
-                       self.faces, self.halves, self.vol, self.work, self.p, out)
+        GK.run_release(
+            float(t_max),
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+            out,
+        )
         nan2none = lambda v: None if not math.isfinite(v) else float(v)
-        return {"release_time_s": nan2none(out[0]), "reset_time_s": nan2none(out[1]),
-                "F_end_N": float(out[2]), "F_min_N": float(out[3]), "xi_at_reset": nan2none(out[4]),
-                "contact_lost_s": nan2none(out[5])}
+        return {
+            "release_time_s": nan2none(out[0]),
+            "reset_time_s": nan2none(out[1]),
+            "F_end_N": float(out[2]),
+            "F_min_N": float(out[3]),
+            "xi_at_reset": nan2none(out[4]),
+            "contact_lost_s": nan2none(out[5]),
+        }
 
     # -- readouts ------------------------------------------------------------------
     t = property(lambda self: float(self.q[K.Q_T]))
@@ -420,8 +554,7 @@ class GripperPlant:
     def capacities(self) -> np.ndarray:
         """J/K per radial cell (for energy checks)."""
         p = self.p
-        rc = np.where(np.arange(self.T.size) < self.n_wire, p[L.P_DENS_W] * p[L.P_C_W],
-                      p[L.P_DENS_MAT] * p[L.P_C_MAT])
+        rc = np.where(np.arange(self.T.size) < self.n_wire, p[L.P_DENS_W] * p[L.P_C_W], p[L.P_DENS_MAT] * p[L.P_C_MAT])
         return rc * self.vol * p[L.P_L0]
 
     def stored_heat(self) -> float:
@@ -480,9 +613,14 @@ def max_force(device: GripperDevice, T_max: float = T_MAX_FORCE_C, dT_C: float =
     path = np.concatenate((up, up[::-1]))
     out = np.empty((path.size, 4))
     GK.quasi_static(path, plant.s, plant.s_tmp, plant.gp, plant.p, out)
-    return {"max_force_N": float(out[:, 0].max()), "force_at_T_max_N": float(out[up.size - 1, 0]),
-            "force_after_cycle_N": float(out[-1, 0]), "sigma_max_MPa": float(out[:, 1].max()),
-            "_path": path, "_out": out}
+    return {
+        "max_force_N": float(out[:, 0].max()),
+        "force_at_T_max_N": float(out[up.size - 1, 0]),
+        "force_after_cycle_N": float(out[-1, 0]),
+        "sigma_max_MPa": float(out[:, 1].max()),
+        "_path": path,
+        "_out": out,
+    }
 
 
 @functools.lru_cache(maxsize=64)
@@ -504,8 +642,14 @@ def time_to_force(device: GripperDevice, I: float, F_target: float = F_TARGET_N,
     return math.inf if math.isnan(t) else t
 
 
-def calibrated_current(device: GripperDevice, F_target: float = F_TARGET_N, t_target: float = T_TO_TARGET_S,
-                       I_lo: float = 0.5, I_hi: float = 15.0, tol_A: float = 2e-5) -> float:
+def calibrated_current(
+    device: GripperDevice,
+    F_target: float = F_TARGET_N,
+    t_target: float = T_TO_TARGET_S,
+    I_lo: float = 0.5,
+    I_hi: float = 15.0,
+    tol_A: float = 2e-5,
+) -> float:
     """Constant current (A) under which the force reaches ``F_target`` in ``t_target`` s
     from the cold start (the source's choice, per device): bisection on I, the time to
     target being non-increasing in I.  Returns the smallest current found (within
@@ -535,11 +679,16 @@ def release_metrics(rec: np.ndarray, t_off: float, threshold_N: float, M_f_star_
     """Release and reset from a power-off record of ``GripperPlant.run`` (columns t, F, T1, ...,
     sigma (5), ..., reading (10)): release = first reading below ``threshold_N``, contact
     lost = first true F <= 0, reset = first T1 <= M_f*(sigma); times after ``t_off``."""
+
     def first(mask):
         i = np.flatnonzero(mask)
         return float(rec[i[0], 0] - t_off) if i.size else None
-    return {"release_time_s": first(rec[:, 10] < threshold_N), "contact_lost_s": first(rec[:, 1] <= 0.0),
-            "reset_time_s": first(rec[:, 2] <= M_f_star_of(rec[:, 5]))}
+
+    return {
+        "release_time_s": first(rec[:, 10] < threshold_N),
+        "contact_lost_s": first(rec[:, 1] <= 0.0),
+        "reset_time_s": first(rec[:, 2] <= M_f_star_of(rec[:, 5])),
+    }
 
 
 def release_time_by_threshold(rec: np.ndarray, t_off: float, thresholds) -> list[tuple[float, float | None]]:
@@ -557,11 +706,20 @@ def _M_f_star_array(w):
     return lambda sig: np.where(sig > w.sigma_f_cr, w.M_s + (sig - w.sigma_f_cr) / w.C_M, w.M_f)
 
 
-def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PER_N,
-                    F_ref: float = F_TARGET_N, hold_s: float = HOLD_S, supply_period_s: float = SUPPLY_PERIOD_S,
-                    I_max: float = 10.0, t_grasp_max: float = 60.0, t_release_max: float = 600.0,
-                    record_every: int = 4, release_threshold_N: float = RELEASE_THRESHOLD_N,
-                    thresholds=None) -> dict:
+def source_protocol(
+    device: GripperDevice,
+    I_const: float,
+    K_p: float = K_P_A_PER_N,
+    F_ref: float = F_TARGET_N,
+    hold_s: float = HOLD_S,
+    supply_period_s: float = SUPPLY_PERIOD_S,
+    I_max: float = 10.0,
+    t_grasp_max: float = 60.0,
+    t_release_max: float = 600.0,
+    record_every: int = 4,
+    release_threshold_N: float = RELEASE_THRESHOLD_N,
+    thresholds=None,
+) -> dict:
     """The source's gripper protocol with its LabVIEW P loop (rig.md):
 
     1. constant current ``I_const`` until the measured force reaches ``F_ref``;
@@ -626,8 +784,14 @@ def source_protocol(device: GripperDevice, I_const: float, K_p: float = K_P_A_PE
             recs.append((plant.t, plant.F, Fm, plant.I, plant.V, plant.T1, plant.T2, plant.xi, plant.sigma))
     E_total = plant.energy_supply
     t_off = plant.t
-    state_off = {"T1_C": plant.T1, "T2_C": plant.T2, "T_surface_C": plant.T_surface, "h": plant.h,
-                 "sigma_MPa": plant.sigma, "xi": plant.xi}
+    state_off = {
+        "T1_C": plant.T1,
+        "T2_C": plant.T2,
+        "T_surface_C": plant.T_surface,
+        "h": plant.h,
+        "sigma_MPa": plant.sigma,
+        "xi": plant.xi,
+    }
     # 3. power off, recorded in one compiled run
     rec_rel = plant.run(np.zeros(int(t_release_max / dt)))
     rel = release_metrics(rec_rel, t_off, release_threshold_N, _M_f_star_array(plant.actuator.wire))
@@ -672,9 +836,16 @@ class GripperSimRig:
 
     kind = "sim"
 
-    def __init__(self, plant: GripperPlant | None = None, T0: float | None = None, noise_force_N: float = 0.0,
-                 adc_quantum_N: float = 0.0, seed: int = 0):
+    def __init__(
+        self,
+        plant: GripperPlant | None = None,
+        T0: float | None = None,
+        noise_force_N: float = 0.0,
+        adc_quantum_N: float = 0.0,
+        seed: int = 0,
+    ):
         from drivers.interface import DRIVE_CURRENT
+
         if not (0.0 <= noise_force_N <= 1.0):
             raise ValueError(f"noise_force_N: {noise_force_N!r} N; allowed range [0, 1] N")
         if not (0.0 <= adc_quantum_N <= 0.1):
@@ -700,6 +871,7 @@ class GripperSimRig:
 
     def read(self, out: np.ndarray) -> None:
         from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID
+
         pl = self.plant
         out[S_T] = pl.t
         F = self.cell.y
@@ -734,8 +906,14 @@ class GripperSimRig:
         self.safe_state()
 
     def health(self) -> dict:
-        return {"kind": self.kind, "u": self.u, "safe": self.safe, "reads": self.reads, "steps": self.steps,
-                "plant_t_s": self.plant.t}
+        return {
+            "kind": self.kind,
+            "u": self.u,
+            "safe": self.safe,
+            "reads": self.reads,
+            "steps": self.steps,
+            "plant_t_s": self.plant.t,
+        }
 
     def truth(self, out: np.ndarray) -> None:
         self.plant.truth(out)

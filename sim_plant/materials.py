@@ -1,4 +1,5 @@
 """Material data of physics.md §6 as tables (data, not code)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,6 +8,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class MatrixMaterial:
     """A silicone matrix: k W/(m K), c J/(kg K), density kg/m^3."""
+
     name: str
     k: float
     c: float
@@ -31,6 +33,7 @@ GNP_MECHANICS = {0: (0.115, 0.063), 2: (0.157, 0.094), 3: (0.160, 0.101), 5: (0.
 class MatrixMechanics:
     """A silicone matrix's measured tensile figures: Young's modulus E and the nominal
     stress at 100 % strain, both MPa."""
+
     name: str
     E: float
     sigma_100: float

@@ -4,8 +4,8 @@
 the same kernels serve the estimator.  ``model`` is "lumped" (two nodes) or
 "radial" (finite volumes, ``n_wire`` + ``n_sheath`` cells).
 """
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 
@@ -30,8 +30,15 @@ def fill_truth(out: np.ndarray, q: np.ndarray, s: np.ndarray) -> None:
 
 
 class WirePlant:
-    def __init__(self, actuator: Actuator | None = None, model: str = "lumped", dt: float = 0.005,
-                 drive: str = "voltage", n_wire: int = 4, n_sheath: int = 32):
+    def __init__(
+        self,
+        actuator: Actuator | None = None,
+        model: str = "lumped",
+        dt: float = 0.005,
+        drive: str = "voltage",
+        n_wire: int = 4,
+        n_sheath: int = 32,
+    ):
         if model not in ("lumped", "radial"):
             raise ValueError(f"model: must be 'lumped' or 'radial' (got {model!r})")
         if drive not in ("voltage", "current"):
@@ -63,8 +70,14 @@ class WirePlant:
         self.reset()
 
     # -- lifecycle ---------------------------------------------------------
-    def reset(self, T0: float | None = None, sigma: float | None = None, h: float | None = None,
-              xi_S: float | None = None, xi_T: float = 0.0) -> None:
+    def reset(
+        self,
+        T0: float | None = None,
+        sigma: float | None = None,
+        h: float | None = None,
+        xi_S: float | None = None,
+        xi_T: float = 0.0,
+    ) -> None:
         """Uniform temperature T0 (default T_amb).  Default fractions: fully
         detwinned martensite when cold under load (sigma >= sigma_s_cr), twinned
         when cold and unloaded, austenite above A_f*."""
@@ -95,16 +108,45 @@ class WirePlant:
 
     def step(self, u: float) -> None:
         """Advance ``dt`` with supply voltage (or current, per ``drive``) ``u``."""
-        K.plant_step(float(u), self.drive_code, self.dt, self.model_code, self.T, self.s, self.q,
-                     self.n_wire, self.faces, self.halves, self.vol, self.work, self.p)
+        K.plant_step(
+            float(u),
+            self.drive_code,
+            self.dt,
+            self.model_code,
+            self.T,
+            self.s,
+            self.q,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+        )
 
     def run(self, u_seq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step through ``u_seq`` in one compiled loop; returns T1, T2, eps per step."""
         u_seq = np.ascontiguousarray(u_seq, dtype=np.float64)
         n = u_seq.shape[0]
         T1, T2, eps = np.empty(n), np.empty(n), np.empty(n)
-        K.plant_run(u_seq, self.drive_code, self.dt, self.model_code, self.T, self.s, self.q,
-                    self.n_wire, self.faces, self.halves, self.vol, self.work, self.p, T1, T2, eps)
+        K.plant_run(
+            u_seq,
+            self.drive_code,
+            self.dt,
+            self.model_code,
+            self.T,
+            self.s,
+            self.q,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+            T1,
+            T2,
+            eps,
+        )
         return T1, T2, eps
 
     # -- externals -----------------------------------------------------------
@@ -137,6 +179,7 @@ class WirePlant:
     @property
     def R_el(self) -> float:
         from .physics.sma import resistance
+
         return float(resistance(self.eps, self.xi, self.p))
 
     @property
@@ -152,7 +195,7 @@ class WirePlant:
         p = self.p
         if self.model == "lumped":
             from .physics.thermal import lumped_capacities
+
             return np.array(lumped_capacities(p))
-        rc = np.where(np.arange(self.T.size) < self.n_wire, p[L.P_DENS_W] * p[L.P_C_W],
-                      p[L.P_DENS_MAT] * p[L.P_C_MAT])
+        rc = np.where(np.arange(self.T.size) < self.n_wire, p[L.P_DENS_W] * p[L.P_C_W], p[L.P_DENS_MAT] * p[L.P_C_MAT])
         return rc * self.vol * p[L.P_L0]

@@ -13,6 +13,7 @@ them exactly as the Python tick does.
 The plant is the truth (the real actuator); parameter mismatch against the
 filter is applied by whoever builds the actuator (``orca_ctrl.config``).
 """
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,8 @@ R_IDX, R_ORIGIN = 0, 1
 R_SPIKE, R_LOAD, R_U_SET, R_I_LIMIT, R_V_COMPLIANCE, R_DRIVE_I = 2, 3, 4, 5, 6, 7
 R_FROZEN = 8
 LOAD_OK, LOAD_OPEN, LOAD_SHORT = 0.0, 1.0, 2.0
-R_SHORT_OHM = 1e-6        # a short at the supply's terminals (as the virtual CPX400DP's)
-SPIKE_STRAIN = 1.0        # reading_spike: the strain reading jumps by this and stays
+R_SHORT_OHM = 1e-6  # a short at the supply's terminals (as the virtual CPX400DP's)
+SPIKE_STRAIN = 1.0  # reading_spike: the strain reading jumps by this and stays
 
 # What the simulated rig suffers (``SimRig.inject``): its sensor's and its wire's faults (it
 # has no supply instrument to lose).  "nan", "stale" and "rigfault": the loop's older names.
@@ -72,9 +73,10 @@ SIM_FAULTS = {
     "reading_stale": "the strain reading freezes at its last value (its age grows)",
     "open_wire": "the wire opens: no current whatever the set point (the supply's voltage at the taps)",
     "shorted_wire": "the wire is shorted at the supply: about zero volts at the current limit "
-                    "(voltage drive) or the set current (current drive); the wire itself carries none",
+    "(voltage drive) or the set current (current drive); the wire itself carries none",
     "rigfault": "the rig raises RigFault on read",
-    "nan": "= reading_nan", "stale": "= reading_stale",
+    "nan": "= reading_nan",
+    "stale": "= reading_stale",
 }
 R_TRUTH = R_FROZEN + N_SAMPLE
 R_HIST = R_TRUTH + N_TRUTH
@@ -83,14 +85,24 @@ R_HIST = R_TRUTH + N_TRUTH
 
 class SimRig:
     kind = "sim"
-    fault_kinds = tuple(SIM_FAULTS)      # the names ``inject`` takes (for --inject)
-    model_choice: str | None = None      # the plant's thermal model, where the rig built it
+    fault_kinds = tuple(SIM_FAULTS)  # the names ``inject`` takes (for --inject)
+    model_choice: str | None = None  # the plant's thermal model, where the rig built it
     model_reason = ""
 
-    def __init__(self, plant, noise_strain_std: float = 0.0, delay_ticks: int = 0, seed: int = 0,
-                 T0: float = 25.0, drive: int | None = None, period_s: float | None = None,
-                 noise_V_std: float = 0.0, noise_I_std: float = 0.0, current_limit_A: float = 10.0,
-                 compliance_V: float = 5.0):
+    def __init__(
+        self,
+        plant,
+        noise_strain_std: float = 0.0,
+        delay_ticks: int = 0,
+        seed: int = 0,
+        T0: float = 25.0,
+        drive: int | None = None,
+        period_s: float | None = None,
+        noise_V_std: float = 0.0,
+        noise_I_std: float = 0.0,
+        current_limit_A: float = 10.0,
+        compliance_V: float = 5.0,
+    ):
         """``period_s``: the loop's tick period (default: the plant's step).  ``advance`` brings
         the plant to the next tick's time, so the plant keeps the loop's time whatever the
         ratio of the two (a 1 kHz loop over a 5 ms plant steps it every fifth tick).
@@ -98,8 +110,11 @@ class SimRig:
         (V, A), drawn after the strain noise of each block (zero: not drawn).
         ``current_limit_A`` / ``compliance_V``: the supply's current limit in voltage drive and
         its compliance voltage in current drive, what a shorted or open wire's readback shows."""
-        for name, v in (("noise_strain_std", noise_strain_std), ("noise_V_std", noise_V_std),
-                        ("noise_I_std", noise_I_std)):
+        for name, v in (
+            ("noise_strain_std", noise_strain_std),
+            ("noise_V_std", noise_V_std),
+            ("noise_I_std", noise_I_std),
+        ):
             if not (v >= 0.0 and math.isfinite(v)):
                 raise ValueError(f"{name} = {v!r}: allowed range [0, inf)")
         self.noise_V_std = float(noise_V_std)
@@ -129,11 +144,11 @@ class SimRig:
         self._n_hist = n_hist
         # Noise drawn in blocks so read() does not call the generator every tick.
         n0 = R_HIST + n_hist
-        self._noise = self._rs[n0:n0 + _NOISE_BLOCK]
-        self._noise_V = self._rs[n0 + _NOISE_BLOCK:n0 + 2 * _NOISE_BLOCK]
-        self._noise_I = self._rs[n0 + 2 * _NOISE_BLOCK:]
+        self._noise = self._rs[n0 : n0 + _NOISE_BLOCK]
+        self._noise_V = self._rs[n0 + _NOISE_BLOCK : n0 + 2 * _NOISE_BLOCK]
+        self._noise_I = self._rs[n0 + 2 * _NOISE_BLOCK :]
         self._noise_i = len(self._noise)
-        self._hist = self._rs[R_HIST:R_HIST + n_hist]
+        self._hist = self._rs[R_HIST : R_HIST + n_hist]
         self._hist_i = 0
         self.u = 0.0
         self.safe = True
@@ -145,19 +160,20 @@ class SimRig:
         self._rigfault = False
         self._frozen = self._rs[R_FROZEN:R_TRUTH]
         self._t_origin = 0.0
-        self._truth = self._rs[R_TRUTH:R_HIST]   # true state at the instant of the last read
+        self._truth = self._rs[R_TRUTH:R_HIST]  # true state at the instant of the last read
         self._truth[:] = np.nan
         self._injected = False
         self._ps = getattr(plant, "s", None)
         self._pq = getattr(plant, "q", None)
-        self._age = self.delay_ticks * self.period_s   # the delay line moves one entry a read (a tick)
-        self._read_out = None            # the sample buffer the read entry point is bound to
+        self._age = self.delay_ticks * self.period_s  # the delay line moves one entry a read (a tick)
+        self._read_out = None  # the sample buffer the read entry point is bound to
         self._read_ep = None
         self._advance_ep = None
         self._advance_args = None
         self._io = np.zeros(N_IO)
         try:
             from sim_plant.plant import WirePlant
+
             self._fast = isinstance(plant, WirePlant)
             # advance's one-kernel step only where step() is WirePlant's own (not overridden)
             self._fast_step = self._fast and type(plant).step is WirePlant.step
@@ -172,8 +188,8 @@ class SimRig:
         self._rs[R_IDX] = 0.0
         self._rs[R_ORIGIN] = self._t_origin
         self._rs[R_U_SET] = 0.0
-        self._refill()          # first noise block now, not in the first tick
-        self._ps = getattr(self.plant, "s", None)   # the plant's state arrays, for the read kernel
+        self._refill()  # first noise block now, not in the first tick
+        self._ps = getattr(self.plant, "s", None)  # the plant's state arrays, for the read kernel
         self._pq = getattr(self.plant, "q", None)
         self.u = 0.0
         self.safe = False
@@ -193,8 +209,20 @@ class SimRig:
         if self._fast_step:
             p = self.plant
             # the plant's own arrays (fixed for its lifetime: reset writes into them)
-            self._advance_args = (p.drive_code, p.dt, p.model_code, p.T, p.s, p.q, p.n_wire, p.faces, p.halves,
-                                  p.vol, p.work, p.p)
+            self._advance_args = (
+                p.drive_code,
+                p.dt,
+                p.model_code,
+                p.T,
+                p.s,
+                p.q,
+                p.n_wire,
+                p.faces,
+                p.halves,
+                p.vol,
+                p.work,
+                p.p,
+            )
             self._advance_ep = compiled_entry(advance_kernel, 0.0, 0.0, 0.0, 0.0, self._rs, *self._advance_args)
 
     def arm(self) -> None:
@@ -209,12 +237,22 @@ class SimRig:
         self.started = False
 
     def health(self) -> dict:
-        return {"kind": self.kind, "u": self.u, "safe": self.safe, "reads": self.reads, "steps": self.steps,
-                "plant_t_s": float(self.plant.t),
-                "injected": {"nan": self._nan, "stale": self._stale, "rigfault": self._rigfault,
-                             "spike": bool(self._rs[R_SPIKE] != 0.0),
-                             "open_wire": bool(self._rs[R_LOAD] == LOAD_OPEN),
-                             "shorted_wire": bool(self._rs[R_LOAD] == LOAD_SHORT)}}
+        return {
+            "kind": self.kind,
+            "u": self.u,
+            "safe": self.safe,
+            "reads": self.reads,
+            "steps": self.steps,
+            "plant_t_s": float(self.plant.t),
+            "injected": {
+                "nan": self._nan,
+                "stale": self._stale,
+                "rigfault": self._rigfault,
+                "spike": bool(self._rs[R_SPIKE] != 0.0),
+                "open_wire": bool(self._rs[R_LOAD] == LOAD_OPEN),
+                "shorted_wire": bool(self._rs[R_LOAD] == LOAD_SHORT),
+            },
+        }
 
     # -- fault hooks ---------------------------------------------------------------
     def inject(self, kind: str, on: bool = True) -> None:
@@ -238,18 +276,26 @@ class SimRig:
     # -- the loop's calls --------------------------------------------------------------
     def _refill(self) -> None:
         # strain first: with no readback noise the strain draws are those of a rig without it
-        for block, std in ((self._noise, self.noise_strain_std), (self._noise_V, self.noise_V_std),
-                           (self._noise_I, self.noise_I_std)):
+        for block, std in (
+            (self._noise, self.noise_strain_std),
+            (self._noise_V, self.noise_V_std),
+            (self._noise_I, self.noise_I_std),
+        ):
             if std > 0.0:
                 block[:] = self._rng.normal(0.0, std, len(block))
         self._noise_i = 0
 
-
     def _bind_read(self, out: np.ndarray):
         """The read kernel for ``out``: its entry point once ``out`` is known to be the sample
         type it was compiled for (the loop passes the same buffer every tick)."""
-        if (self._read_ep is not None and isinstance(out, np.ndarray) and out.dtype == np.float64
-                and out.ndim == 1 and out.flags.c_contiguous and out.shape[0] == N_SAMPLE):
+        if (
+            self._read_ep is not None
+            and isinstance(out, np.ndarray)
+            and out.dtype == np.float64
+            and out.ndim == 1
+            and out.flags.c_contiguous
+            and out.shape[0] == N_SAMPLE
+        ):
             self._read_out = out
             return self._read_ep
         return read_kernel
@@ -277,15 +323,14 @@ class SimRig:
             # WirePlant: one compiled call instead of a dozen numpy scalar accesses.
             if self._noise_i >= len(self._noise):
                 self._refill()
-            read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan,
-                         self._age, self._n_hist)
+            read_kernel(out, self.plant.s, self.plant.q, self._rs, self._noise_i, self._nan, self._age, self._n_hist)
             self._noise_i += 1
             return
         p = self.plant
         # delay line of true strain, one entry per read (= per tick)
         self._hist[self._hist_i] = p.eps
         self._hist_i = (self._hist_i + 1) % len(self._hist)
-        eps_delayed = self._hist[self._hist_i]   # oldest entry = delay_ticks ago
+        eps_delayed = self._hist[self._hist_i]  # oldest entry = delay_ticks ago
         if self._noise_i >= _NOISE_BLOCK:
             self._refill()
         i = self._noise_i
@@ -334,8 +379,9 @@ class SimRig:
             return None
         cls = type(self)
         if any(name in vars(self) for name in ("read", "write", "advance")) or not (
-                cls.read is SimRig.read and cls.write is SimRig.write and cls.advance is SimRig.advance):
-            return None      # a wrapped or overridden read/write/advance: the stage-by-stage tick runs it
+            cls.read is SimRig.read and cls.write is SimRig.write and cls.advance is SimRig.advance
+        ):
+            return None  # a wrapped or overridden read/write/advance: the stage-by-stage tick runs it
         if not binding:
             if not self.started:
                 return None
@@ -369,7 +415,7 @@ class SimRig:
 
     def truth(self, out: np.ndarray) -> None:
         """The plant's true state at the instant of the last reading (pairs with the estimate)."""
-        n = len(out)            # the state's eight, or every N_TRUTH slot
+        n = len(out)  # the state's eight, or every N_TRUTH slot
         if self._fast:
             out[:] = self._truth[:n]
         else:
@@ -404,7 +450,7 @@ class PlantTruthRig:
         tr[TR_F] = float(p.F)
 
     def truth(self, out: np.ndarray) -> None:
-        out[:] = self._truth[:len(out)]
+        out[:] = self._truth[: len(out)]
 
     def truth_view(self) -> np.ndarray:
         """The truth buffer (updated by every read), for the loop's record without a copy."""
@@ -420,10 +466,18 @@ def make_sim_rig(cfg, plant_factory=None) -> SimRig:
         plant = make_plant(cfg)
         model = choose_model(cfg)
     p = cfg.plant
-    rig = SimRig(plant, noise_strain_std=p.noise_strain_std, delay_ticks=p.delay_ticks, seed=p.seed,
-                  period_s=1.0 / cfg.loop.rate_hz, T0=p.T0_C, noise_V_std=p.noise_V_std,
-                  noise_I_std=p.noise_I_std, current_limit_A=0.95 * cfg.safety.max_current_A,
-                  compliance_V=0.9 * cfg.safety.max_voltage_V)
+    rig = SimRig(
+        plant,
+        noise_strain_std=p.noise_strain_std,
+        delay_ticks=p.delay_ticks,
+        seed=p.seed,
+        period_s=1.0 / cfg.loop.rate_hz,
+        T0=p.T0_C,
+        noise_V_std=p.noise_V_std,
+        noise_I_std=p.noise_I_std,
+        current_limit_A=0.95 * cfg.safety.max_current_A,
+        compliance_V=0.9 * cfg.safety.max_voltage_V,
+    )
     if model is not None:
         rig.model_choice, rig.model_reason = model
     return rig
@@ -451,14 +505,14 @@ def read_kernel(out, s, q, rs, noise_i, nan_flag, age, n_hist):  # pragma: no co
     """Fill a sample from the plant's state arrays (delayed true strain + noise, V and I +
     readback noise) and the plant's truth at the same instant (drivers.interface TR_*
     slots).  ``rs``: the R_* layout."""
-    kst = rs[R_IDX:R_ORIGIN + 1]
+    kst = rs[R_IDX : R_ORIGIN + 1]
     frozen = rs[R_FROZEN:R_TRUTH]
     truth = rs[R_TRUTH:R_HIST]
-    hist = rs[R_HIST:R_HIST + n_hist]
+    hist = rs[R_HIST : R_HIST + n_hist]
     n0 = R_HIST + n_hist
-    noise = rs[n0:n0 + _NOISE_BLOCK]
-    noise_V = rs[n0 + _NOISE_BLOCK:n0 + 2 * _NOISE_BLOCK]
-    noise_I = rs[n0 + 2 * _NOISE_BLOCK:n0 + 3 * _NOISE_BLOCK]
+    noise = rs[n0 : n0 + _NOISE_BLOCK]
+    noise_V = rs[n0 + _NOISE_BLOCK : n0 + 2 * _NOISE_BLOCK]
+    noise_I = rs[n0 + 2 * _NOISE_BLOCK : n0 + 3 * _NOISE_BLOCK]
     truth[0] = q[_Q_T1]
     truth[1] = q[_Q_T2]
     truth[2] = s[_P_XI_S]
@@ -523,8 +577,9 @@ def wire_drive(u, rs):  # pragma: no cover
 
 
 @kernel
-def advance_kernel(u, t, origin, period, rs, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work,
-                   p):  # pragma: no cover
+def advance_kernel(
+    u, t, origin, period, rs, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p
+):  # pragma: no cover
     """SimRig.advance for a WirePlant: ``u`` held (zero-order hold) until the plant reaches the
     next tick's time ``t + period`` within half a plant step ``dt``; returns the steps taken.
     ``rs``: the read state (the wire's fault hooks: :func:`wire_drive`)."""
@@ -560,8 +615,14 @@ def make_plant(cfg):
 
     actuator = Actuator(**actuator_kwargs(cfg, for_plant=True))
     model, _why = choose_model(cfg)
-    return WirePlant(actuator, model=model, dt=plant_dt(cfg), drive=cfg.controller.drive,
-                     n_wire=cfg.plant.n_wire, n_sheath=cfg.plant.n_sheath)
+    return WirePlant(
+        actuator,
+        model=model,
+        dt=plant_dt(cfg),
+        drive=cfg.controller.drive,
+        n_wire=cfg.plant.n_wire,
+        n_sheath=cfg.plant.n_sheath,
+    )
 
 
 def nominal_resistance(cfg) -> float:
@@ -586,9 +647,17 @@ def actuator_kwargs(cfg, for_plant: bool = True) -> dict:
     a = cfg.actuator
     m = cfg.plant.mismatch
     fh, fs, fr = (m.h_factor, m.sigma_factor, m.R_c_factor) if for_plant else (1.0, 1.0, 1.0)
-    out = {"length_mm": a.length_mm, "diameter_mm": a.diameter_mm, "thickness_mm": a.thickness_mm,
-           "R_c": a.R_c * fr, "h": a.h * fh, "T_amb": a.T_amb, "sigma": a.sigma_MPa * fs,
-           "matrix": a.matrix, "R_leads": a.R_leads}
+    out = {
+        "length_mm": a.length_mm,
+        "diameter_mm": a.diameter_mm,
+        "thickness_mm": a.thickness_mm,
+        "R_c": a.R_c * fr,
+        "h": a.h * fh,
+        "T_amb": a.T_amb,
+        "sigma": a.sigma_MPa * fs,
+        "matrix": a.matrix,
+        "R_leads": a.R_leads,
+    }
     if a.k_matrix is not None:
         out["k_matrix"] = a.k_matrix
     return out

@@ -1,4 +1,5 @@
 """Test clocks shared by the loop tests."""
+
 from orca_ctrl.loop import VirtualClock
 
 

@@ -9,11 +9,15 @@ import pytest as _pytest_hw
 
 def pytest_addoption(parser):
     group = parser.getgroup("hardware", "tests against the real rig (skipped by default)")
-    group.addoption("--hardware-supply", default=None, metavar="RESOURCE",
-                    help="VISA resource of a CPX400DP, e.g. ASRL/dev/ttyACM0::INSTR or "
-                         "TCPIP0::192.168.1.50::9221::SOCKET")
-    group.addoption("--hardware-daq", default=None, metavar="DEVICE",
-                    help="NI-9223 module name in NI MAX, e.g. cDAQ1Mod1")
+    group.addoption(
+        "--hardware-supply",
+        default=None,
+        metavar="RESOURCE",
+        help="VISA resource of a CPX400DP, e.g. ASRL/dev/ttyACM0::INSTR or TCPIP0::192.168.1.50::9221::SOCKET",
+    )
+    group.addoption(
+        "--hardware-daq", default=None, metavar="DEVICE", help="NI-9223 module name in NI MAX, e.g. cDAQ1Mod1"
+    )
 
 
 def pytest_collection_modifyitems(config, items):
@@ -25,8 +29,11 @@ def pytest_collection_modifyitems(config, items):
         needs_supply = "hardware_supply" in getattr(item, "fixturenames", ())
         needs_daq = "hardware_daq" in getattr(item, "fixturenames", ())
         if (needs_supply and not supply) or (needs_daq and not daq) or not (supply or daq):
-            item.add_marker(_pytest_hw.mark.skip(
-                reason="hardware test: give --hardware-supply RESOURCE and/or --hardware-daq DEVICE"))
+            item.add_marker(
+                _pytest_hw.mark.skip(
+                    reason="hardware test: give --hardware-supply RESOURCE and/or --hardware-daq DEVICE"
+                )
+            )
 
 
 @_pytest_hw.fixture

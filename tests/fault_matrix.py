@@ -18,6 +18,7 @@ recorded, all read back from the run rather than assumed:
 - the run log intact up to the fault: its rows read back, ticks 0.. without a gap, past the
   fault tick (a failed log: every row it acknowledged before the failure).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,7 +36,7 @@ FAULTS_MD = ROOT / "docs" / "faults.md"
 BEGIN, END = "<!-- fault-matrix:begin (python -m tests.fault_matrix --write) -->", "<!-- fault-matrix:end -->"
 
 INJECT_AT_S = 0.5
-DURATION_S = {"sim": 2.0, "hil": 2.5}   # hil: the log writer meets an injected failure within its 0.5 s flush
+DURATION_S = {"sim": 2.0, "hil": 2.5}  # hil: the log writer meets an injected failure within its 0.5 s flush
 # the HIL rig runs in real time on a shared host: limits a starved process stays inside, so
 # the injected fault is the one that trips (a host stall is then 1.25 x 0.3 s, still inside
 # the supply readback's 0.5 s; a deadline streak 30 missed deadlines; a frozen reading 0.2 s old)
@@ -84,8 +85,22 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
     from orca_ctrl.runtime.runlog import read_events, read_ticks
 
     d = Path(tempfile.mkdtemp(prefix=f"{rig}-{kind}-", dir=workdir))
-    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--rig", rig, "--inject", f"{kind}@{INJECT_AT_S:g}",
-           "--duration", f"{DURATION_S[rig]:g}", "--json", "--no-zenoh", "--log", str(d)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "orca_ctrl",
+        "run",
+        "--rig",
+        rig,
+        "--inject",
+        f"{kind}@{INJECT_AT_S:g}",
+        "--duration",
+        f"{DURATION_S[rig]:g}",
+        "--json",
+        "--no-zenoh",
+        "--log",
+        str(d),
+    ]
     if rig == "sim":
         cmd += ["--pace", "fast"]
     else:
@@ -110,15 +125,17 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
     if kind == "log_write_failure" and not f and out["faults"]:
         # a run log that cannot write records no more events: its fault is the summary's
         f, source = out["faults"][0], "summary"
-    row.update({
-        "fault": f.get("fault"),
-        "fault_event_in": source,
-        "detail": f.get("detail"),
-        "cause_named": f.get("fault") == want and words in (f.get("detail") or ""),
-        "faults": len(out["faults"]),
-        "safe_state": out.get("safe_state"),
-        "tracebacks": r.stderr.count("Traceback"),
-    })
+    row.update(
+        {
+            "fault": f.get("fault"),
+            "fault_event_in": source,
+            "detail": f.get("detail"),
+            "cause_named": f.get("fault") == want and words in (f.get("detail") or ""),
+            "faults": len(out["faults"]),
+            "safe_state": out.get("safe_state"),
+            "tracebacks": r.stderr.count("Traceback"),
+        }
+    )
     fault_tick = f.get("tick")
     ss = out.get("safe_state") or {}
     row["ticks_detect_to_off"] = ss.get("ticks_after_detection")
@@ -128,16 +145,20 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
     # the injection fires at the start of the first tick at or after its time (real time skips
     # ticks: counted from the log's times, not the rate); a failed log lost its inject event
     t_col = tab.column("t").to_numpy()
-    inject_tick = int(ticks[np.searchsorted(t_col, inject[0]["t"])]) if inject and len(t_col) \
-        and inject[0]["t"] <= t_col[-1] else None
-    row["ticks_inject_to_detect"] = (fault_tick - inject_tick) if fault_tick is not None and inject_tick is not None \
+    inject_tick = (
+        int(ticks[np.searchsorted(t_col, inject[0]["t"])])
+        if inject and len(t_col) and inject[0]["t"] <= t_col[-1]
         else None
+    )
+    row["ticks_inject_to_detect"] = (
+        (fault_tick - inject_tick) if fault_tick is not None and inject_tick is not None else None
+    )
     n = len(ticks)
     summary = json.loads((run / "summary.json").read_text())
     contiguous = bool((ticks == np.arange(n)).all())
     if kind == "log_write_failure":
         intact = contiguous and n == summary["log_rows"] > 0 and fault_tick is not None and fault_tick >= n
-        off_in_log = None           # the rows after the failure cannot be recorded
+        off_in_log = None  # the rows after the failure cannot be recorded
     else:
         intact = contiguous and fault_tick is not None and n > fault_tick
         off_in_log = None
@@ -192,8 +213,18 @@ def must_show(row: dict) -> list[str]:
 
 # what must come out the same in every run of the matrix (the sim rig's fast pace is
 # deterministic: all of it; the HIL rig's real time moves the fault's tick)
-STABLE = ("rig", "kind", "exit", "fault", "fault_event_in", "cause_named", "safe_state", "ticks_detect_to_off",
-          "ticks_detect_to_off_in_log", "log_intact")
+STABLE = (
+    "rig",
+    "kind",
+    "exit",
+    "fault",
+    "fault_event_in",
+    "cause_named",
+    "safe_state",
+    "ticks_detect_to_off",
+    "ticks_detect_to_off_in_log",
+    "log_intact",
+)
 STABLE_SIM = STABLE + ("ticks_inject_to_detect", "log_rows")
 
 
@@ -213,8 +244,10 @@ def table(rows: list[dict]) -> str:
     """The markdown table docs/faults.md shows."""
     from orca_ctrl.runtime.injection import LOOP_FAULTS
 
-    head = ("| rig | kind | injected by | fault event | cause named | ticks inject→detect | ticks detect→off "
-            "(summary / log) | exit | safe_state | log intact (rows) |")
+    head = (
+        "| rig | kind | injected by | fault event | cause named | ticks inject→detect | ticks detect→off "
+        "(summary / log) | exit | safe_state | log intact (rows) |"
+    )
     lines = [head, "|" + "---|" * 10]
     for r in rows:
         ss = r["safe_state"] or {}
@@ -222,9 +255,10 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {r['rig']} | `{r['kind']}` | {'loop' if r['kind'] in LOOP_FAULTS else 'rig'} | `{r['fault']}`"
             f"{' (summary)' if r.get('fault_event_in') == 'summary' else ''} | "
-            f"{_yn(r['cause_named'])}: \"{CAUSES[r['kind']][1]}\" | {_n(r['ticks_inject_to_detect'])} | "
+            f'{_yn(r["cause_named"])}: "{CAUSES[r["kind"]][1]}" | {_n(r["ticks_inject_to_detect"])} | '
             f"{r['ticks_detect_to_off']} / {'—' if log_off is None else log_off} | {r['exit']} | "
-            f"reached: {str(ss.get('reached')).lower()} | {_yn(r['log_intact'])} ({r['log_rows']}) |")
+            f"reached: {str(ss.get('reached')).lower()} | {_yn(r['log_intact'])} ({r['log_rows']}) |"
+        )
     return "\n".join(lines)
 
 

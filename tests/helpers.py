@@ -1,6 +1,7 @@
 """Helpers shared by the service, rig and deadman tests: the CLI as a subprocess, a free
 loopback port, waiting on a condition while watching a child process, and the safety
 limits a real-time test runs under on a loaded host."""
+
 from __future__ import annotations
 
 import os
@@ -8,8 +9,9 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -31,8 +33,16 @@ def env() -> dict:
 
 def cli(*args: str, timeout: float = 120, **kw: Any) -> subprocess.CompletedProcess:
     """``orca-ctrl ARGS`` of this tree, run to completion (text output captured)."""
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], cwd=ROOT, env=env(), capture_output=True,
-                          text=True, timeout=timeout, check=False, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "orca_ctrl", *args],
+        cwd=ROOT,
+        env=env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        **kw,
+    )
 
 
 def cli_popen(*args: str, **kw: Any) -> subprocess.Popen:
@@ -55,8 +65,9 @@ def stderr_of(proc: subprocess.Popen, limit: int = 3000) -> str:
     return (err or "")[-limit:]
 
 
-def wait_until(pred: Callable[[], Any], timeout_s: float, *, procs: tuple = (), what: str = "condition",
-               poll_s: float = 0.05) -> Any:
+def wait_until(
+    pred: Callable[[], Any], timeout_s: float, *, procs: tuple = (), what: str = "condition", poll_s: float = 0.05
+) -> Any:
     """``pred()``'s first truthy value within ``timeout_s``; fails at once, with its stderr,
     when one of ``procs`` exits first, and with ``what`` at the deadline."""
     t_end = time.monotonic() + timeout_s
@@ -66,8 +77,9 @@ def wait_until(pred: Callable[[], Any], timeout_s: float, *, procs: tuple = (), 
             return v
         for p in procs:
             if p.poll() is not None:
-                raise AssertionError(f"{what}: process {p.args[3:5]} exited with {p.returncode} first; "
-                                     f"stderr:\n{stderr_of(p)}")
+                raise AssertionError(
+                    f"{what}: process {p.args[3:5]} exited with {p.returncode} first; stderr:\n{stderr_of(p)}"
+                )
         if time.monotonic() >= t_end:
             raise AssertionError(f"{what}: not within {timeout_s} s")
         time.sleep(poll_s)
@@ -83,7 +95,8 @@ def readline_within(stream, timeout_s: float, proc: subprocess.Popen | None = No
     th.join(timeout_s)
     line = box.get("line")
     if not line:
-        extra = f"; exit {proc.poll()}, stderr:\n{stderr_of(proc)}" if proc is not None and proc.poll() is not None \
-            else ""
+        extra = (
+            f"; exit {proc.poll()}, stderr:\n{stderr_of(proc)}" if proc is not None and proc.poll() is not None else ""
+        )
         raise AssertionError(f"no line within {timeout_s} s{extra}")
     return line

@@ -12,6 +12,7 @@ the first tenth (a leak grows with the run, the ring and the preallocated statis
 do not).  ``non_finite_rows``: rows of the log with a NaN or infinite estimate, reference,
 measurement or command.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,20 @@ def scan_log(run_dir: Path) -> dict:
 
 
 def soak(duration_s: float, log_parent: Path, sample_s: float = 0.5) -> dict:
-    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--pace", "fast", "--duration", f"{duration_s:g}", "--json",
-           "--no-zenoh", "--log", str(log_parent)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "orca_ctrl",
+        "run",
+        "--pace",
+        "fast",
+        "--duration",
+        f"{duration_s:g}",
+        "--json",
+        "--no-zenoh",
+        "--log",
+        str(log_parent),
+    ]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     t0 = time.perf_counter()
     child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
@@ -84,7 +97,7 @@ def soak(duration_s: float, log_parent: Path, sample_s: float = 0.5) -> dict:
     last = sum(kb for _, kb in samples[-tenth:]) / tenth
     run_dir = Path(summary["log_path"])
     log = scan_log(run_dir)
-    full = json.loads((run_dir / "summary.json").read_text())     # the service's own figures
+    full = json.loads((run_dir / "summary.json").read_text())  # the service's own figures
     return {
         "command": f"orca-ctrl run --pace fast --duration {duration_s:g} --json --no-zenoh --log DIR",
         "exit": child.returncode,
@@ -96,14 +109,22 @@ def soak(duration_s: float, log_parent: Path, sample_s: float = 0.5) -> dict:
         "missed_deadlines": summary["missed_deadlines"],
         "faults": summary["faults"],
         "safe_state": summary["safe_state"],
-        "rss_MB": {"start": round(samples[0][1] / 1024, 1) if samples else None,
-                   "peak": round(peak_kb / 1024, 1),
-                   "end": round(samples[-1][1] / 1024, 1) if samples else None,
-                   "first_tenth_mean": round(first / 1024, 1), "last_tenth_mean": round(last / 1024, 1),
-                   "growth": round(last / first, 4) if first else None,
-                   "samples": len(samples), "sample_s": sample_s},
-        "log": {**log, "log_rows": full.get("log_rows"), "dropped_log": full.get("dropped_log"),
-                "log_failed": full.get("log_failed")},
+        "rss_MB": {
+            "start": round(samples[0][1] / 1024, 1) if samples else None,
+            "peak": round(peak_kb / 1024, 1),
+            "end": round(samples[-1][1] / 1024, 1) if samples else None,
+            "first_tenth_mean": round(first / 1024, 1),
+            "last_tenth_mean": round(last / 1024, 1),
+            "growth": round(last / first, 4) if first else None,
+            "samples": len(samples),
+            "sample_s": sample_s,
+        },
+        "log": {
+            **log,
+            "log_rows": full.get("log_rows"),
+            "dropped_log": full.get("dropped_log"),
+            "log_failed": full.get("log_failed"),
+        },
         "tracebacks": err.count("Traceback"),
     }
 
@@ -116,26 +137,34 @@ BEGIN, END = "<!-- soak:begin (python -m tests.soak --write) -->", "<!-- soak:en
 def soak_text(res: dict) -> str:
     """The figures docs/runtime.md quotes, from the soak's JSON."""
     r, log = res["rss_MB"], res["log"]
-    faults = "; ".join(f"{f['fault']} at t = {f['t']:.1f} s (tick {f['tick']}): {f['detail']}"
-                       for f in res["faults"]) or "none"
-    return "\n".join([
-        "| figure | value |",
-        "|---|---|",
-        f"| command | `{res['command']}` |",
-        f"| simulated time | {res['duration_s']:g} s ({res['duration_s'] / 3600:g} h) |",
-        f"| ticks | {res['ticks']} |",
-        f"| wall time | {res['wall_s']:g} s (the ticks: {res['loop_wall_s']:g} s, {res['realtime_factor']:g}x real time) |",
-        f"| exit status | {res['exit']} |",
-        f"| faults | {faults}; safe state reached: {str(res['safe_state']['reached']).lower()} |",
-        f"| missed deadlines | {res['missed_deadlines']} |",
-        f"| RSS start / peak / end | {r['start']:g} / {r['peak']:g} / {r['end']:g} MB |",
-        (f"| RSS mean, first / last tenth of the run | {r['first_tenth_mean']:g} / {r['last_tenth_mean']:g} MB "
-         f"(ratio {r['growth']:g}; {r['samples']} samples every {r['sample_s']:g} s) |"),
-        (f"| run log | {log['rows']} rows read back, ticks contiguous: {str(log['ticks_contiguous']).lower()}, "
-         f"dropped {log['dropped_log']}, write failure: {log['log_failed'] or 'none'} |"),
-        f"| rows with a NaN or infinite value | {log['non_finite_rows']} (columns {', '.join(log['columns_checked'])}) |",
-        f"| tracebacks on stderr | {res['tracebacks']} |",
-    ])
+    faults = (
+        "; ".join(f"{f['fault']} at t = {f['t']:.1f} s (tick {f['tick']}): {f['detail']}" for f in res["faults"])
+        or "none"
+    )
+    return "\n".join(
+        [
+            "| figure | value |",
+            "|---|---|",
+            f"| command | `{res['command']}` |",
+            f"| simulated time | {res['duration_s']:g} s ({res['duration_s'] / 3600:g} h) |",
+            f"| ticks | {res['ticks']} |",
+            f"| wall time | {res['wall_s']:g} s (the ticks: {res['loop_wall_s']:g} s, {res['realtime_factor']:g}x real time) |",
+            f"| exit status | {res['exit']} |",
+            f"| faults | {faults}; safe state reached: {str(res['safe_state']['reached']).lower()} |",
+            f"| missed deadlines | {res['missed_deadlines']} |",
+            f"| RSS start / peak / end | {r['start']:g} / {r['peak']:g} / {r['end']:g} MB |",
+            (
+                f"| RSS mean, first / last tenth of the run | {r['first_tenth_mean']:g} / {r['last_tenth_mean']:g} MB "
+                f"(ratio {r['growth']:g}; {r['samples']} samples every {r['sample_s']:g} s) |"
+            ),
+            (
+                f"| run log | {log['rows']} rows read back, ticks contiguous: {str(log['ticks_contiguous']).lower()}, "
+                f"dropped {log['dropped_log']}, write failure: {log['log_failed'] or 'none'} |"
+            ),
+            f"| rows with a NaN or infinite value | {log['non_finite_rows']} (columns {', '.join(log['columns_checked'])}) |",
+            f"| tracebacks on stderr | {res['tracebacks']} |",
+        ]
+    )
 
 
 def publish(res: dict) -> None:
@@ -156,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         res = json.loads(Path(a.publish).read_text())
     else:
         with tempfile.TemporaryDirectory(prefix="orca-soak-") as d:
-            res = soak(a.duration, Path(d))        # the run folder (GBs for 24 h) goes with it
+            res = soak(a.duration, Path(d))  # the run folder (GBs for 24 h) goes with it
     if a.out:
         Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
     if a.write or a.publish:

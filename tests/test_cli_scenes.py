@@ -1,4 +1,5 @@
 """The open-loop scenes and benches through the real command line (subprocess)."""
+
 import json
 import subprocess
 import sys
@@ -18,7 +19,7 @@ def test_wire_pulse_json_and_compare(tmp_path):
     out = json.loads(r.stdout)
     assert out["model"] == "lumped" and "Biot" in out["model_reason"]
     assert 0.5 < out["actuation_time_s"] < 3.0
-    assert out["energy_J"] > 10.5 + 3.4            # at least sensible + latent to A_f*
+    assert out["energy_J"] > 10.5 + 3.4  # at least sensible + latent to A_f*
     assert set(out["compare"]) >= {"T1_max_abs_C", "T1_mean_abs_C", "T2_mean_abs_C"}
     assert png.stat().st_size > 10_000
 
@@ -36,8 +37,16 @@ def test_auto_picks_radial_for_thick_sheath():
 
 def test_wire_cycle_json_has_the_eight_metrics():
     out = json.loads(cli("scene", "wire-cycle", "--hold-s", "6", "--json").stdout)
-    for k in ("activation_energy_J", "activation_time_s", "T2_after_activation_C", "holding_energy_J",
-              "T2_after_holding_C", "deactivation_time_s", "T2_after_deactivation_C", "reset_time_s"):
+    for k in (
+        "activation_energy_J",
+        "activation_time_s",
+        "T2_after_activation_C",
+        "holding_energy_J",
+        "T2_after_holding_C",
+        "deactivation_time_s",
+        "T2_after_deactivation_C",
+        "reset_time_s",
+    ):
         assert isinstance(out[k], float), k
     assert out["T2_after_holding_C"] > out["T2_after_activation_C"]
 
@@ -48,18 +57,21 @@ def test_wire_recovery_json():
     assert abs(out["unrecovered_strain"]) < 1e-3
 
 
-@pytest.mark.parametrize("args,field", [
-    (("scene", "wire-pulse", "--rc", "5"), "--rc (R_c)"),
-    (("scene", "wire-cycle", "--thickness-mm", "40"), "--thickness-mm (thickness_mm)"),
-    (("scene", "wire-pulse", "--model", "lumped", "--n-sheath", "0"), "--n-sheath = 0: allowed range [1, 512]"),
-    (("scene", "wire-cycle", "--n-sheath", "513"), "--n-sheath"),
-    (("scene", "wire-pulse", "--voltage", "-1"), "voltage"),
-    (("scene", "wire-cycle", "--thickness-mm", "0"), "thickness_mm"),
-    (("scene", "wire-cycle", "--hold-s", "-3"), "hold_s"),
-    (("bench", "nonsense"), "NAME"),
-    # one 0.1 s step at 60 V heated the model wire to ~7 300 °C: refused with the allowed --dt
-    (("scene", "wire-pulse", "--voltage", "60", "--dt", "0.1"), "--dt"),
-])
+@pytest.mark.parametrize(
+    "args,field",
+    [
+        (("scene", "wire-pulse", "--rc", "5"), "--rc (R_c)"),
+        (("scene", "wire-cycle", "--thickness-mm", "40"), "--thickness-mm (thickness_mm)"),
+        (("scene", "wire-pulse", "--model", "lumped", "--n-sheath", "0"), "--n-sheath = 0: allowed range [1, 512]"),
+        (("scene", "wire-cycle", "--n-sheath", "513"), "--n-sheath"),
+        (("scene", "wire-pulse", "--voltage", "-1"), "voltage"),
+        (("scene", "wire-cycle", "--thickness-mm", "0"), "thickness_mm"),
+        (("scene", "wire-cycle", "--hold-s", "-3"), "hold_s"),
+        (("bench", "nonsense"), "NAME"),
+        # one 0.1 s step at 60 V heated the model wire to ~7 300 °C: refused with the allowed --dt
+        (("scene", "wire-pulse", "--voltage", "60", "--dt", "0.1"), "--dt"),
+    ],
+)
 def test_bad_input_exits_2_naming_the_field(args, field):
     r = cli(*args)
     assert r.returncode == 2
@@ -92,7 +104,7 @@ def test_bench_ekf_and_tradeoff_json_keys():
     for r in rows:
         assert {"model", "cells", "dt_s", "error_T1_max_C", "error_T1_mean_C", "wall_s_per_sim_s"} <= set(r)
     radial_1ms = [r["error_T1_mean_C"] for r in rows if r["model"] == "radial" and r["dt_s"] == 0.001]
-    assert radial_1ms == sorted(radial_1ms, reverse=True)      # more cells: smaller error
+    assert radial_1ms == sorted(radial_1ms, reverse=True)  # more cells: smaller error
 
 
 def test_gripper_grasp_takes_model_and_names_bad_seed():
@@ -111,7 +123,7 @@ def test_a_long_fine_run_records_every_kth_step_instead_of_running_out_of_memory
     keep = protocol.MAX_RECORD_ROWS
     protocol.MAX_RECORD_ROWS = 1000
     try:
-        res = protocol.run_cycle(plant, 2.0, 0.0, False, 60.0)     # 12 000 steps, 12 per row
+        res = protocol.run_cycle(plant, 2.0, 0.0, False, 60.0)  # 12 000 steps, 12 per row
     finally:
         protocol.MAX_RECORD_ROWS = keep
     rec = res.record

@@ -1,4 +1,5 @@
 """Configuration: defaults, the example file, strict keys, messages naming field/value/range, CLI exit 2."""
+
 import json
 import tomllib
 from pathlib import Path
@@ -10,7 +11,6 @@ from orca_ctrl.config import ConfigError, OrcaConfig, config_from_dict, load_con
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "deploy" / "orca.example.toml"
-
 
 
 def test_defaults_are_the_spec_values():
@@ -31,6 +31,7 @@ def test_every_field_has_a_description():
             ann = f.annotation
             if isinstance(ann, type) and hasattr(ann, "model_fields"):
                 walk(ann, f"{prefix}{name}.")
+
     walk(OrcaConfig)
 
 
@@ -43,8 +44,13 @@ def test_example_file_loads_and_matches_defaults_where_given():
 
 
 def test_dump_round_trips_through_toml_and_json():
-    c = load_config(EXAMPLE, {"loop": {"cpu_affinity": [0]}, "rig": {"daq_channels": [
-        {"name": "force", "physical": "cDAQ1Mod1/ai0", "scale": 33.3}]}})
+    c = load_config(
+        EXAMPLE,
+        {
+            "loop": {"cpu_affinity": [0]},
+            "rig": {"daq_channels": [{"name": "force", "physical": "cDAQ1Mod1/ai0", "scale": 33.3}]},
+        },
+    )
     again = config_from_dict(tomllib.loads(to_toml(c)))
     assert again == c
     assert config_from_dict(json.loads(to_json(c))) == c
@@ -87,7 +93,7 @@ def test_sim_delay_beyond_the_staleness_limit_is_refused_with_the_allowed_range(
     assert "plant.delay_ticks = 11" in msg and "safety.stale_s = 0.05" in msg and "[0, 10]" in msg
     config_from_dict({"plant": {"delay_ticks": 10}})
     config_from_dict({"plant": {"delay_ticks": 11}, "safety": {"stale_s": 0.06}})
-    config_from_dict({"plant": {"delay_ticks": 11}, "rig": {"kind": "hardware"}})   # no sim delay there
+    config_from_dict({"plant": {"delay_ticks": 11}, "rig": {"kind": "hardware"}})  # no sim delay there
 
 
 def test_hil_supply_channel_other_than_1_is_refused_and_the_cli_exits_2(tmp_path):
@@ -100,8 +106,10 @@ def test_hil_supply_channel_other_than_1_is_refused_and_the_cli_exits_2(tmp_path
     assert config_from_dict({"rig": {"kind": "hardware", "supply_channel": 2}}).rig.supply_channel == 2
     p = tmp_path / "c.toml"
     p.write_text('[rig]\nkind = "hil"\nsupply_channel = 2\n')
-    for args in (("run", "--config", str(p), "--duration", "1", "--no-zenoh", "--json"),
-                 ("safe-off", "--config", str(p), "--json")):
+    for args in (
+        ("run", "--config", str(p), "--duration", "1", "--no-zenoh", "--json"),
+        ("safe-off", "--config", str(p), "--json"),
+    ):
         r = cli(*args)
         assert r.returncode == 2 and "rig.supply_channel" in r.stderr and r.stdout == "", (args, r.stderr)
 
@@ -142,15 +150,23 @@ def test_cli_unknown_key_and_bad_options_exit_2(tmp_path):
     assert r.returncode == 2 and "boom@1" in r.stderr
     import importlib.util
 
-    if importlib.util.find_spec("drivers.hardware_rig") is None:     # the hardware builder lands separately
+    if importlib.util.find_spec("drivers.hardware_rig") is None:  # the hardware builder lands separately
         r = cli("run", "--rig", "hardware", "--pace", "fast", "--no-zenoh", "--duration", "1")
         assert r.returncode == 2 and "rig.kind = 'hardware'" in r.stderr
 
 
 # --- rig.daq_channels: scaling and names validated in the model (exit 2, not a traceback) ---------
-@pytest.mark.parametrize("field,value", [("scale", 0.0), ("scale", -30.0), ("scale", float("nan")),
-                                         ("scale", float("inf")), ("offset", float("nan")),
-                                         ("offset", float("-inf"))])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("scale", 0.0),
+        ("scale", -30.0),
+        ("scale", float("nan")),
+        ("scale", float("inf")),
+        ("offset", float("nan")),
+        ("offset", float("-inf")),
+    ],
+)
 def test_daq_channel_scale_and_offset_finite(field, value):
     ch = {"name": "force", "physical": "cDAQ1Mod1/ai0", field: value}
     with pytest.raises(ConfigError, match=rf"rig\.daq_channels\.0\.{field} = "):
@@ -163,25 +179,30 @@ def test_daq_channel_names_are_those_the_hardware_rig_measures():
     two = [{"name": "force", "physical": "cDAQ1Mod1/ai0"}, {"name": "force", "physical": "cDAQ1Mod1/ai1"}]
     with pytest.raises(ConfigError, match=r"rig\.daq_channels.*\['force'\] given more than once"):
         load_config(None, {"rig": {"daq_channels": two}})
-    ok = load_config(None, {"rig": {"daq_channels": [{"name": "force", "physical": "a/ai0", "scale": 33.3,
-                                                       "offset": -0.2}]}})
+    ok = load_config(
+        None, {"rig": {"daq_channels": [{"name": "force", "physical": "a/ai0", "scale": 33.3, "offset": -0.2}]}}
+    )
     assert ok.rig.daq_channels[0].scale == 33.3
 
 
-@pytest.mark.parametrize("line,field,allowed", [
-    ("scale = 0.0", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
-    ("scale = nan", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
-    ("scale = inf", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
-    ("offset = nan", "rig.daq_channels.0.offset", "allowed range [-1000000000.0, 1000000000.0]"),
-    ('name = "strain"', "rig.daq_channels.0.name", "allowed one of: 'force', 'current', 'voltage'"),
-])
+@pytest.mark.parametrize(
+    "line,field,allowed",
+    [
+        ("scale = 0.0", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+        ("scale = nan", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+        ("scale = inf", "rig.daq_channels.0.scale", "allowed range (0.0, 1000000000.0]"),
+        ("offset = nan", "rig.daq_channels.0.offset", "allowed range [-1000000000.0, 1000000000.0]"),
+        ('name = "strain"', "rig.daq_channels.0.name", "allowed one of: 'force', 'current', 'voltage'"),
+    ],
+)
 def test_cli_run_bad_daq_channel_exits_2(tmp_path, line, field, allowed):
     p = tmp_path / "bad.toml"
     base = {"name": '"force"', "physical": '"cDAQ1Mod1/ai0"'}
     key = line.split(" = ")[0]
     base[key] = line.split(" = ")[1]
-    p.write_text("[rig]\nkind = \"hardware\"\n\n[[rig.daq_channels]]\n"
-                 + "".join(f"{k} = {v}\n" for k, v in base.items()))
+    p.write_text(
+        '[rig]\nkind = "hardware"\n\n[[rig.daq_channels]]\n' + "".join(f"{k} = {v}\n" for k, v in base.items())
+    )
     r = cli("run", "--config", str(p), "--no-zenoh", "--json")
     assert r.returncode == 2, r.stderr
     assert r.stdout == "" and "Traceback" not in r.stderr
@@ -197,19 +218,26 @@ def test_estimator_measurement_field_validated_and_passed_to_the_filter():
     with pytest.raises(ConfigError, match=r"estimator\.measurement = 'voltage'.*'strain', 'resistance', 'force'"):
         load_config(None, {"estimator": {"measurement": "voltage"}})
     for m in ("strain", "resistance", "force"):
-        rig = {"kind": "hardware"} if m == "force" else {}      # the sim rig has no load cell
+        rig = {"kind": "hardware"} if m == "force" else {}  # the sim rig has no load cell
         est = make_estimator(load_config(None, {"estimator": {"measurement": m}, "rig": rig}))
         assert est.settings.measurement == m
         assert est.c[E.C_KIND] == E.MEAS_NAMES.index(m)
-        assert est.c[E.C_R] == DEFAULT_R[m]        # R unset: the kind's own default, not strain's
-    cfg = load_config(None, {"estimator": {"measurement": "force", "R": 4e-4}, "rig": {"kind": "hardware"},
-                             "safety": {"force_min_N": -2.0, "force_max_N": 5.0}})
+        assert est.c[E.C_R] == DEFAULT_R[m]  # R unset: the kind's own default, not strain's
+    cfg = load_config(
+        None,
+        {
+            "estimator": {"measurement": "force", "R": 4e-4},
+            "rig": {"kind": "hardware"},
+            "safety": {"force_min_N": -2.0, "force_max_N": 5.0},
+        },
+    )
     with pytest.raises(ConfigError, match=r"estimator\.measurement = 'force' needs a load cell"):
         load_config(None, {"estimator": {"measurement": "force"}})
     est = make_estimator(cfg)
     assert est.c[E.C_R] == 4e-4 and (est.c[E.C_Y_MIN], est.c[E.C_Y_MAX]) == (-2.0, 5.0)
-    est = make_estimator(load_config(None, {"estimator": {"measurement": "resistance"},
-                                            "safety": {"current_min_A": 0.2}}))
+    est = make_estimator(
+        load_config(None, {"estimator": {"measurement": "resistance"}, "safety": {"current_min_A": 0.2}})
+    )
     assert est.c[E.C_I_MIN] == 0.2
 
 
@@ -221,14 +249,16 @@ def test_filter_actuator_built_from_the_same_fields_as_the_plant():
     from sim_plant.physics import layout as L
     from sim_plant.rig import actuator_kwargs
 
-    cfg = load_config(None, {"actuator": {"k_matrix": 0.65, "R_leads": 0.3},
-                             "plant": {"mismatch": {"h_factor": 2.0, "sigma_factor": 0.9}}})
+    cfg = load_config(
+        None,
+        {"actuator": {"k_matrix": 0.65, "R_leads": 0.3}, "plant": {"mismatch": {"h_factor": 2.0, "sigma_factor": 0.9}}},
+    )
     est = make_estimator(cfg)
     nominal = Actuator(**actuator_kwargs(cfg, for_plant=False)).to_params()
     assert np.array_equal(est.p, nominal)
     assert est.p[L.P_R_LEADS] == 0.3
     plain = make_estimator(load_config()).p
-    assert not np.array_equal(est.p, plain)                          # k_matrix/R_leads reached the filter
+    assert not np.array_equal(est.p, plain)  # k_matrix/R_leads reached the filter
     # the filter takes the nominal view: the plant's mismatch factors stay the plant's
     assert est.actuator == Actuator(**actuator_kwargs(cfg, for_plant=False))
     assert est.actuator.h == 15.0 and est.actuator.sigma == 200.0

@@ -1,6 +1,7 @@
 """Configuration an adversarial user writes: binary files, deep nesting, a directory or a device
 as --config, a file or /proc as --log, booleans for numbers.  Each is a ConfigError (exit 2)
 naming the field or the file and the allowed range; none crashes or hangs."""
+
 from __future__ import annotations
 
 import os
@@ -29,7 +30,7 @@ def test_binary_toml_is_refused_naming_the_byte(tmp_path):
 
 def test_deep_nesting_is_refused_with_the_allowed_depth(tmp_path):
     p = tmp_path / "deep.toml"
-    p.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")          # RecursionError in tomllib
+    p.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")  # RecursionError in tomllib
     with pytest.raises(ConfigError, match=r"nested 5000 deep; allowed range \[0, 16\]"):
         load_config(p)
     p.write_text("x = " + "{a = " * 40 + "1" + "}" * 40 + "\n")
@@ -47,11 +48,11 @@ def test_directory_and_devices_are_refused_unread(tmp_path):
     with pytest.raises(ConfigError, match="is a directory"):
         load_config(tmp_path)
     with pytest.raises(ConfigError, match="not a regular file"):
-        load_config("/dev/zero")                 # read without a bound: it never ends
+        load_config("/dev/zero")  # read without a bound: it never ends
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo)
     with pytest.raises(ConfigError, match="not a regular file"):
-        load_config(fifo)                        # opened non-blocking: no writer, no hang
+        load_config(fifo)  # opened non-blocking: no writer, no hang
 
 
 def test_oversized_file_is_refused(tmp_path):
@@ -61,13 +62,16 @@ def test_oversized_file_is_refused(tmp_path):
         load_config(p)
 
 
-@pytest.mark.parametrize("section,key,value", [
-    ("loop", "rate_hz", True),                    # a bool is not the number 1
-    ("safety", "max_T1_C", False),
-    ("controller", "V_sat", "2.0"),
-    ("plant", "n_sheath", 32.5),
-    ("rig", "hil_port", True),
-])
+@pytest.mark.parametrize(
+    "section,key,value",
+    [
+        ("loop", "rate_hz", True),  # a bool is not the number 1
+        ("safety", "max_T1_C", False),
+        ("controller", "V_sat", "2.0"),
+        ("plant", "n_sheath", 32.5),
+        ("rig", "hil_port", True),
+    ],
+)
 def test_booleans_and_strings_are_not_numbers(section, key, value):
     with pytest.raises(ConfigError) as e:
         config_from_dict({section: {key: value}})
@@ -82,8 +86,12 @@ def test_an_int_is_still_a_float():
 def test_log_dir_checked_before_the_run(tmp_path):
     f = tmp_path / "a-file"
     f.write_text("")
-    for bad, match in ((f, "is a file"), (f / "sub", "has a file in its path"), ("/proc/self", "under /proc"),
-                       ("/sys/kernel", "under /sys")):
+    for bad, match in (
+        (f, "is a file"),
+        (f / "sub", "has a file in its path"),
+        ("/proc/self", "under /proc"),
+        ("/sys/kernel", "under /sys"),
+    ):
         with pytest.raises(ConfigError, match=match) as e:
             check_log_dir(bad)
         assert "logging.dir (--log)" in str(e.value) and "allowed" in str(e.value)
@@ -111,17 +119,20 @@ def test_commands_on_a_non_loopback_endpoint_need_access_control():
 def test_tick_gap_limit_above_the_period():
     with pytest.raises(ConfigError, match=r"safety.max_tick_gap_s = 0.01 s.*allowed range \(0.015, 60\] s"):
         config_from_dict({"loop": {"rate_hz": 100.0}, "safety": {"max_tick_gap_s": 0.01}})
-    config_from_dict({"loop": {"rate_hz": 1.0}})         # unset: three periods at 1 Hz
+    config_from_dict({"loop": {"rate_hz": 1.0}})  # unset: three periods at 1 Hz
 
 
-@pytest.mark.parametrize("setup,args,match", [
-    ("dir", ["--config", "{tmp}"], "is a directory"),
-    ("none", ["--config", "/dev/zero"], "not a regular file"),
-    ("bin", ["--config", "{tmp}/bin.toml"], "not a text"),
-    ("bool", ["--config", "{tmp}/bool.toml"], "loop.rate_hz = True"),
-    ("file", ["--log", "{tmp}/f"], "is a file"),
-    ("none", ["--log", "/proc/self"], "under /proc"),
-])
+@pytest.mark.parametrize(
+    "setup,args,match",
+    [
+        ("dir", ["--config", "{tmp}"], "is a directory"),
+        ("none", ["--config", "/dev/zero"], "not a regular file"),
+        ("bin", ["--config", "{tmp}/bin.toml"], "not a text"),
+        ("bool", ["--config", "{tmp}/bool.toml"], "loop.rate_hz = True"),
+        ("file", ["--log", "{tmp}/f"], "is a file"),
+        ("none", ["--log", "/proc/self"], "under /proc"),
+    ],
+)
 def test_cli_exits_2_naming_the_field(tmp_path, setup, args, match):
     (tmp_path / "bin.toml").write_bytes(b"\x00\xff\xfe")
     (tmp_path / "bool.toml").write_text("[loop]\nrate_hz = true\n")

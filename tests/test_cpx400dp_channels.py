@@ -1,5 +1,6 @@
 """Every CPX400DP command the driver sends, on both outputs: a command addressed to the
 wrong output (e.g. the current set point hard-coded to output 1) must fail here."""
+
 from __future__ import annotations
 
 import pytest
@@ -15,11 +16,24 @@ RES = "TCPIP0::127.0.0.1::9221::SOCKET"
 
 def start_script(n: int) -> list:
     return [
-        ("*IDN?", IDN), ("IFLOCK", "1"), ("*CLS", None), (f"OP{n} 0", None), ("CONFIG 2", None),
-        (f"OVP{n} 12.000", None), (f"OCP{n} 3.000", None), (f"V{n} 10.000", None), (f"I{n} 0.000", None),
-        (f"OVP{n}?", f"VP{n} 12.000"), (f"OCP{n}?", f"CP{n} 3.000"), (f"V{n}?", f"V{n} 10.000"),
-        (f"I{n}?", f"I{n} 0.000"), ("EER?", "0"), ("QER?", "0"), (f"LSR{n}?", "0"),
-        (f"OP{n} 1", None), (f"OP{n}?", "1"),
+        ("*IDN?", IDN),
+        ("IFLOCK", "1"),
+        ("*CLS", None),
+        (f"OP{n} 0", None),
+        ("CONFIG 2", None),
+        (f"OVP{n} 12.000", None),
+        (f"OCP{n} 3.000", None),
+        (f"V{n} 10.000", None),
+        (f"I{n} 0.000", None),
+        (f"OVP{n}?", f"VP{n} 12.000"),
+        (f"OCP{n}?", f"CP{n} 3.000"),
+        (f"V{n}?", f"V{n} 10.000"),
+        (f"I{n}?", f"I{n} 0.000"),
+        ("EER?", "0"),
+        ("QER?", "0"),
+        (f"LSR{n}?", "0"),
+        (f"OP{n} 1", None),
+        (f"OP{n}?", "1"),
     ]
 
 
@@ -29,17 +43,31 @@ def stop_script(n: int) -> list:
 
 @pytest.mark.parametrize("n", [1, 2])
 def test_every_command_goes_to_the_driver_s_output(n):
-    fake = ScriptedResource(start_script(n) + [
-        (f"I{n} 1.500", None), (f"V{n} 4.250", None),                 # set_drive current / voltage
-        (f"I{n} 0.750", None), (f"V{n} 3.000", None),                 # the set point properties
-        (f"OVP{n} 11.000", None), (f"OCP{n} 2.500", None),
-        (f"V{n}O?", "3.000V"), (f"I{n}O?", "0.750A"), (f"LSR{n}?", "2"),
-        (f"V{n}?", f"V{n} 3.000"), (f"I{n}?", f"I{n} 0.750"),
-        (f"OVP{n}?", f"VP{n} 11.000"), (f"OCP{n}?", f"CP{n} 2.500"),
-        (f"OP{n}?", "1"), (f"OP{n} 0", None), (f"OP{n} 1", None),
-        ("TRIPRST", None),
-        (f"OP{n} 0", None), (f"OP{n}?", "0"),                          # safe_off
-    ] + stop_script(n))
+    fake = ScriptedResource(
+        start_script(n)
+        + [
+            (f"I{n} 1.500", None),
+            (f"V{n} 4.250", None),  # set_drive current / voltage
+            (f"I{n} 0.750", None),
+            (f"V{n} 3.000", None),  # the set point properties
+            (f"OVP{n} 11.000", None),
+            (f"OCP{n} 2.500", None),
+            (f"V{n}O?", "3.000V"),
+            (f"I{n}O?", "0.750A"),
+            (f"LSR{n}?", "2"),
+            (f"V{n}?", f"V{n} 3.000"),
+            (f"I{n}?", f"I{n} 0.750"),
+            (f"OVP{n}?", f"VP{n} 11.000"),
+            (f"OCP{n}?", f"CP{n} 2.500"),
+            (f"OP{n}?", "1"),
+            (f"OP{n} 0", None),
+            (f"OP{n} 1", None),
+            ("TRIPRST", None),
+            (f"OP{n} 0", None),
+            (f"OP{n}?", "0"),  # safe_off
+        ]
+        + stop_script(n)
+    )
     d = CPX400DP(VisaTransport(RES, 0.2, opener=fake.opener), channel=n)
     d.start(ovp_V=12, ocp_A=3, voltage_V=10, current_A=0)
     d.set_drive(DRIVE_CURRENT, 1.5)
@@ -63,11 +91,19 @@ def test_every_command_goes_to_the_driver_s_output(n):
 @pytest.mark.parametrize("n", [1, 2])
 @pytest.mark.parametrize("drive,cmd", [(DRIVE_CURRENT, "I"), (DRIVE_VOLTAGE, "V")])
 def test_worker_sends_syncs_and_polls_the_driver_s_output(n, drive, cmd):
-    fake = ScriptedResource(start_script(n) + [
-        (f"V{n}O?", "0.000V"), (f"I{n}O?", "0.000A"), (f"LSR{n}?", "2" if drive == DRIVE_CURRENT else "1"),
-        (f"{cmd}{n} 1.250", None), (f"{cmd}{n}?", f"{cmd}{n} 1.250"),   # sync after every command
-        (f"OP{n} 0", None), (f"OP{n}?", "0"),                           # request_off
-    ] + stop_script(n))
+    fake = ScriptedResource(
+        start_script(n)
+        + [
+            (f"V{n}O?", "0.000V"),
+            (f"I{n}O?", "0.000A"),
+            (f"LSR{n}?", "2" if drive == DRIVE_CURRENT else "1"),
+            (f"{cmd}{n} 1.250", None),
+            (f"{cmd}{n}?", f"{cmd}{n} 1.250"),  # sync after every command
+            (f"OP{n} 0", None),
+            (f"OP{n}?", "0"),  # request_off
+        ]
+        + stop_script(n)
+    )
     d = CPX400DP(VisaTransport(RES, 0.2, opener=fake.opener), channel=n)
     d.start(ovp_V=12, ocp_A=3, voltage_V=10, current_A=0)
     w = SupplyWorker(d, drive=drive, max_setpoint=2.0, sync_every=1, clock=lambda: 0.0)

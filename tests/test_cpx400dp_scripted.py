@@ -1,4 +1,5 @@
 """CPX400DP driver against a scripted command/reply exchange that must be consumed exactly."""
+
 from __future__ import annotations
 
 import math
@@ -99,20 +100,23 @@ def test_script_fails_on_unexpected_and_leftover_steps():
 
 
 def test_setpoints_and_readback_formats():
-    d, fake = started([
-        ("I1 1.500", None),
-        ("V1 11.250", None),
-        ("V1O?", "3.000V"),
-        ("I1O?", "1.500A"),
-        ("LSR1?", "2"),
-        ("I1?", "I1 1.500"),
-        ("V1?", "V1 11.250"),
-        ("OVP1?", "VP1 12.000"),
-        ("OCP1?", "CP1 3.000"),
-        ("IFLOCK?", "1"),
-        ("EER?", "100"),
-        ("QER?", "0"),
-    ] + STOP)
+    d, fake = started(
+        [
+            ("I1 1.500", None),
+            ("V1 11.250", None),
+            ("V1O?", "3.000V"),
+            ("I1O?", "1.500A"),
+            ("LSR1?", "2"),
+            ("I1?", "I1 1.500"),
+            ("V1?", "V1 11.250"),
+            ("OVP1?", "VP1 12.000"),
+            ("OCP1?", "CP1 3.000"),
+            ("IFLOCK?", "1"),
+            ("EER?", "100"),
+            ("QER?", "0"),
+        ]
+        + STOP
+    )
     d.current_setpoint = 1.5
     d.voltage_setpoint = 11.25
     assert d.voltage == pytest.approx(3.0)
@@ -139,16 +143,19 @@ def test_trip_reset_and_voltage_drive_commands():
     fake.assert_done()
 
 
-@pytest.mark.parametrize("attr,value,msg", [
-    ("current_setpoint", 25.0, r"current_setpoint: 25.0 A is out of range; allowed range \[0, 20\] A"),
-    ("current_setpoint", -0.1, r"current_setpoint.*\[0, 20\] A"),
-    ("current_setpoint", math.nan, r"current_setpoint.*\[0, 20\] A"),
-    ("current_setpoint", True, r"current_setpoint: True is not a number"),
-    ("current_setpoint", "1", r"current_setpoint: '1' is not a number"),
-    ("voltage_setpoint", 61.0, r"voltage_setpoint.*\[0, 60\] V"),
-    ("ovp", 70.0, r"ovp.*\[1, 66\] V"),
-    ("ocp", 0.0, r"ocp.*\[0.1, 22\] A"),
-])
+@pytest.mark.parametrize(
+    "attr,value,msg",
+    [
+        ("current_setpoint", 25.0, r"current_setpoint: 25.0 A is out of range; allowed range \[0, 20\] A"),
+        ("current_setpoint", -0.1, r"current_setpoint.*\[0, 20\] A"),
+        ("current_setpoint", math.nan, r"current_setpoint.*\[0, 20\] A"),
+        ("current_setpoint", True, r"current_setpoint: True is not a number"),
+        ("current_setpoint", "1", r"current_setpoint: '1' is not a number"),
+        ("voltage_setpoint", 61.0, r"voltage_setpoint.*\[0, 60\] V"),
+        ("ovp", 70.0, r"ovp.*\[1, 66\] V"),
+        ("ocp", 0.0, r"ocp.*\[0.1, 22\] A"),
+    ],
+)
 def test_range_errors_raise_and_send_nothing(attr, value, msg):
     d, fake = started(STOP)
     with pytest.raises(SetpointRangeError, match=msg) as ei:
@@ -166,12 +173,15 @@ def test_output_enabled_takes_bools_only():
     fake.assert_done()
 
 
-@pytest.mark.parametrize("kw,msg", [
-    (dict(ovp_V=12, ocp_A=3, voltage_V=12, current_A=0), r"voltage_V: 12 V must be below ovp_V"),
-    (dict(ovp_V=12, ocp_A=3, voltage_V=10, current_A=3), r"current_A: 3 A must be below ocp_A"),
-    (dict(ovp_V=80, ocp_A=3, voltage_V=10, current_A=0), r"ovp_V.*\[1, 66\] V"),
-    (dict(ovp_V=12, ocp_A=30, voltage_V=10, current_A=0), r"ocp_A.*\[0.1, 22\] A"),
-])
+@pytest.mark.parametrize(
+    "kw,msg",
+    [
+        (dict(ovp_V=12, ocp_A=3, voltage_V=12, current_A=0), r"voltage_V: 12 V must be below ovp_V"),
+        (dict(ovp_V=12, ocp_A=3, voltage_V=10, current_A=3), r"current_A: 3 A must be below ocp_A"),
+        (dict(ovp_V=80, ocp_A=3, voltage_V=10, current_A=0), r"ovp_V.*\[1, 66\] V"),
+        (dict(ovp_V=12, ocp_A=30, voltage_V=10, current_A=0), r"ocp_A.*\[0.1, 22\] A"),
+    ],
+)
 def test_start_validates_before_sending(kw, msg):
     d, fake = make([])
     with pytest.raises(SetpointRangeError, match=msg):
@@ -225,27 +235,36 @@ def test_protection_readback_mismatch_aborts():
 
 def test_timeout_reopens_and_never_reads_the_stale_reply():
     d, fake = started(
-        [("V1O?", TIMEOUT), REOPEN,
-         # The late reply to V1O? arrives first on the fresh link: it must be discarded.
-         ("*IDN?", ["3.000V", IDN]), ("IFLOCK", "1"),
-         ("I1O?", "0.250A")] + STOP)
+        [
+            ("V1O?", TIMEOUT),
+            REOPEN,
+            # The late reply to V1O? arrives first on the fresh link: it must be discarded.
+            ("*IDN?", ["3.000V", IDN]),
+            ("IFLOCK", "1"),
+            ("I1O?", "0.250A"),
+        ]
+        + STOP
+    )
     with pytest.raises(TransportTimeout, match="timeout"):
         _ = d.voltage
     assert d.stale_discarded == 1 and d.resyncs == 1
-    assert d.in_flight is None          # no reply awaited after the failure
-    assert d.current == pytest.approx(0.25)   # fresh, not the stale 3.000V
+    assert d.in_flight is None  # no reply awaited after the failure
+    assert d.current == pytest.approx(0.25)  # fresh, not the stale 3.000V
     d.stop()
     fake.assert_done()
 
 
-@pytest.mark.parametrize("reply,match", [
-    ("#$%!", "unexpected reply '#\\$%!'"),
-    ("V1 12.000", "unexpected reply 'V1 12.000'"),     # a reply of another query
-    (b"\xff\xfe12V\r\n", "non-ASCII"),
-    (b"12.000V\n", "ends without"),                     # wrong terminator
-    (b"12.0", "partial line"),                          # line cut, then silence
-    (b"1\x072.000V\r\n", "control characters"),
-])
+@pytest.mark.parametrize(
+    "reply,match",
+    [
+        ("#$%!", "unexpected reply '#\\$%!'"),
+        ("V1 12.000", "unexpected reply 'V1 12.000'"),  # a reply of another query
+        (b"\xff\xfe12V\r\n", "non-ASCII"),
+        (b"12.000V\n", "ends without"),  # wrong terminator
+        (b"12.0", "partial line"),  # line cut, then silence
+        (b"1\x072.000V\r\n", "control characters"),
+    ],
+)
 def test_garbage_and_partial_replies_raise_and_resync(reply, match):
     d, fake = started([("V1O?", reply)] + RESYNC + STOP)
     with pytest.raises(ReplyError, match=match) as ei:
@@ -270,7 +289,7 @@ def test_dropped_connection_raises_and_output_off_is_attempted():
     with pytest.raises(TransportClosed, match="connection lost"):
         _ = d.current
     assert d.in_flight is None
-    d.stop()   # safe_off: write fails on the dead link, reopens, switches off, confirms
+    d.stop()  # safe_off: write fails on the dead link, reopens, switches off, confirms
     fake.assert_done()
 
 
@@ -321,12 +340,22 @@ def worker(extra: list, **kw) -> tuple[SupplyWorker, CPX400DP, ScriptedResource,
 
 
 def test_worker_coalesces_syncs_and_polls():
-    w, d, fake, clk = worker([
-        ("V1O?", "0.000V"), ("I1O?", "0.000A"), ("LSR1?", "1"),      # first poll, due at once
-        ("I1 0.300", None),                                          # 0.1, 0.2 coalesced
-        ("I1 0.400", None), ("I1?", "I1 0.400"),                     # sync after 2 commands
-        ("V1O?", "0.800V"), ("I1O?", "0.400A"), ("LSR1?", "2"),      # next poll after 0.1 s
-    ] + STOP, sync_every=2, poll_hz=10)
+    w, d, fake, clk = worker(
+        [
+            ("V1O?", "0.000V"),
+            ("I1O?", "0.000A"),
+            ("LSR1?", "1"),  # first poll, due at once
+            ("I1 0.300", None),  # 0.1, 0.2 coalesced
+            ("I1 0.400", None),
+            ("I1?", "I1 0.400"),  # sync after 2 commands
+            ("V1O?", "0.800V"),
+            ("I1O?", "0.400A"),
+            ("LSR1?", "2"),  # next poll after 0.1 s
+        ]
+        + STOP,
+        sync_every=2,
+        poll_hz=10,
+    )
     assert w.step() == 0.0
     rb = w.latest()
     assert rb.V == 0.0 and rb.lsr == 1 and rb.t == 100.0
@@ -334,11 +363,11 @@ def test_worker_coalesces_syncs_and_polls():
         w.set(u)
     w.step()
     assert w.coalesced == 2 and w.commands == 1
-    w.set(0.3)          # same value again: not resent
+    w.set(0.3)  # same value again: not resent
     assert w.step() == pytest.approx(0.1)
     w.set(0.4)
     w.step()
-    assert w.step() == pytest.approx(0.1)   # nothing to do until the next poll
+    assert w.step() == pytest.approx(0.1)  # nothing to do until the next poll
     clk.t += 0.1
     w.step()
     rb = w.latest()
@@ -349,8 +378,7 @@ def test_worker_coalesces_syncs_and_polls():
 
 
 def test_worker_counts_cv_in_current_drive():
-    w, d, fake, clk = worker([("I1 1.000", None), ("V1O?", "10.000V"), ("I1O?", "0.500A"),
-                              ("LSR1?", "1")] + STOP)
+    w, d, fake, clk = worker([("I1 1.000", None), ("V1O?", "10.000V"), ("I1O?", "0.500A"), ("LSR1?", "1")] + STOP)
     w.set(1.0)
     w.step()
     w.step()
@@ -373,17 +401,19 @@ def test_worker_rejects_out_of_range_setpoints():
 
 
 def test_worker_trip_is_a_fault_and_switches_off():
-    w, d, fake, clk = worker([("V1O?", "0.000V"), ("I1O?", "0.000A"), ("LSR1?", "10"),
-                              ("OP1 0", None), ("OP1?", "0")] + STOP)
+    w, d, fake, clk = worker(
+        [("V1O?", "0.000V"), ("I1O?", "0.000A"), ("LSR1?", "10"), ("OP1 0", None), ("OP1?", "0")] + STOP
+    )
     w.step()
     assert w.faulted and "OCP trip" in w.fault and w.output_off_confirmed is True
-    d.stop()   # stop switches off again (it cannot know the worker did) and unlocks
+    d.stop()  # stop switches off again (it cannot know the worker did) and unlocks
     fake.assert_done()
 
 
 def test_worker_setpoint_not_applied_is_a_fault():
-    w, d, fake, clk = worker([("I1 1.000", None), ("I1?", "I1 0.000"),
-                              ("OP1 0", None), ("OP1?", "0")] + STOP, sync_every=1)
+    w, d, fake, clk = worker(
+        [("I1 1.000", None), ("I1?", "I1 0.000"), ("OP1 0", None), ("OP1?", "0")] + STOP, sync_every=1
+    )
     w.set(1.0)
     w.step()
     assert w.faulted and "set point not applied" in w.fault
@@ -413,12 +443,15 @@ def test_worker_request_off():
 OFF = [("OP1 0", None), ("OP1?", "0")]
 
 
-@pytest.mark.parametrize("fault_steps,match", [
-    ([("V1O?", "#$%"), ("OP1 0", None)] + RESYNC, "unexpected reply"),
-    ([("V1O?", b"12.0"), ("OP1 0", None)] + RESYNC, "partial line"),
-    ([("V1O?", b"12.000V\n"), ("OP1 0", None)] + RESYNC, "ends without"),
-    ([("V1O?", DROP), REOPEN], "connection lost"),     # off is sent on the reopened link
-])
+@pytest.mark.parametrize(
+    "fault_steps,match",
+    [
+        ([("V1O?", "#$%"), ("OP1 0", None)] + RESYNC, "unexpected reply"),
+        ([("V1O?", b"12.0"), ("OP1 0", None)] + RESYNC, "partial line"),
+        ([("V1O?", b"12.000V\n"), ("OP1 0", None)] + RESYNC, "ends without"),
+        ([("V1O?", DROP), REOPEN], "connection lost"),  # off is sent on the reopened link
+    ],
+)
 def test_worker_fault_paths_switch_output_off(fault_steps, match):
     w, d, fake, clk = worker(fault_steps + OFF + STOP)
     w.step()
@@ -433,5 +466,5 @@ def test_worker_drop_without_reopen_reports_off_unconfirmed():
     w.step()
     assert w.faulted and "connection lost" in w.fault
     assert w.output_off_confirmed is False
-    d.stop()          # link gone: nothing to send, must not raise or hang
+    d.stop()  # link gone: nothing to send, must not raise or hang
     fake.assert_done()

@@ -5,6 +5,7 @@ subprocesses on loopback ports.
 Without a browser the test is skipped with the reason, except under CI=true, where a
 missing browser fails the run (CI installs chromium before the tests).
 """
+
 import json
 import os
 
@@ -37,10 +38,27 @@ def test_live_page_in_chromium_points_latency_fault_events_and_command(tmp_path)
     shot = tmp_path / "dashboard.png"
     # every step waits for the one before (bounded): load makes the run longer, not out of order
     r = run_probe(tmp_path, live_s=2.0, after_fault_s=1.0, pages=2, screenshot=shot, command_ref=0.02)
-    print("dashboard probe:", json.dumps({k: r[k] for k in ("latency_ms_p50", "latency_ms_p95", "latency_ms_max",
-                                                            "latency_samples", "fault_shown_s", "fault_raised_to_shown_s",
-                                                            "points_new_in_1s", "points_window_s",
-                                                            "point_spacing_ms_min", "timings", "service")}))
+    print(
+        "dashboard probe:",
+        json.dumps(
+            {
+                k: r[k]
+                for k in (
+                    "latency_ms_p50",
+                    "latency_ms_p95",
+                    "latency_ms_max",
+                    "latency_samples",
+                    "fault_shown_s",
+                    "fault_raised_to_shown_s",
+                    "points_new_in_1s",
+                    "points_window_s",
+                    "point_spacing_ms_min",
+                    "timings",
+                    "service",
+                )
+            }
+        ),
+    )
     # the dashboard was started before the service and waited for it
     assert r["dashboard_waited"]["connected"] is False and r["bridge"]["connect_attempts"] >= 2
     # two browsers at once, both fed
@@ -49,7 +67,7 @@ def test_live_page_in_chromium_points_latency_fault_events_and_command(tmp_path)
     # (stamped by the dashboard as each left, read back from the page: exact under any load)
     assert all(n > 0 for n in r["points_new_in_1s"]), r["points_new_in_1s"]
     assert r["point_spacing_ms_min"] >= 1000.0 / r["rate_hz"] - 1e-3, r["point_spacing_ms_min"]
-    assert r["hub"]["states_in"] > 4 * r["hub"]["states_out"] > 0          # decimated at the dashboard
+    assert r["hub"]["states_in"] > 4 * r["hub"]["states_out"] > 0  # decimated at the dashboard
     assert all(n > 20 for n in r["chart_points_last"])
     # publish (service's zenoh timestamp) to drawn on the page
     assert r["latency_samples"] > 50
@@ -61,11 +79,16 @@ def test_live_page_in_chromium_points_latency_fault_events_and_command(tmp_path)
     assert all(s is not None and 0.0 <= s < FAULT_SHOWN_BOUND_S for s in r["fault_shown_s"]), r["fault_shown_s"]
     assert r["banner"] and "overtemp_T1" in r["banner"]
     # every event the service emitted after the dashboard's first state sample reached every page
-    assert r["events_logged_after_attach"] >= 5      # command_applied x2, fault, safe_state, stopped (+ zones)
+    assert r["events_logged_after_attach"] >= 5  # command_applied x2, fault, safe_state, stopped (+ zones)
     assert r["events_missing"] == []
     # a reference set through the page's form went through the validated zenoh command
-    assert r["command"] == {"controls_shown": True, "value": 0.02, "applied": True, "state_ref": 0.02,
-                            "result_text": r["command"]["result_text"]}
+    assert r["command"] == {
+        "controls_shown": True,
+        "value": 0.02,
+        "applied": True,
+        "state_ref": 0.02,
+        "result_text": r["command"]["result_text"],
+    }
     assert "orca/sim/cmd/reference" in r["command"]["result_text"]
     # the service's stop reached the pages, which then took the controls away
     assert r["stopped_seen"] == [True, True] and r["controls_shown"] == [False, False]

@@ -2,6 +2,7 @@
 it as it reaches instruments; SIGKILL the service while it heats, and the supply's output
 stays on (the instrument has no watchdog) until ``safe-off``, run as systemd's
 ExecStopPost= would run it, switches it off -- checked through the virtual supply."""
+
 from __future__ import annotations
 
 import json
@@ -33,17 +34,28 @@ def test_sigkill_leaves_the_output_on_and_safe_off_switches_it_off(tmp_path):
         port = ready["supply_port"]
         assert ready["sensor_port"] == port + 1 and ready["supply_resource"] == socket_resource(port)
         cfg = tmp_path / "orca.toml"
-        cfg.write_text(f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\n'
-                       f'[logging]\ndir = "{tmp_path / "runs"}"\n' + generous_safety_toml())
-        svc = cli_popen("run", "--config", str(cfg), "--duration", "0", "--no-zenoh", "--json",
-                        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        cfg.write_text(
+            f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\n'
+            f'[logging]\ndir = "{tmp_path / "runs"}"\n' + generous_safety_toml()
+        )
+        svc = cli_popen(
+            "run",
+            "--config",
+            str(cfg),
+            "--duration",
+            "0",
+            "--no-zenoh",
+            "--json",
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
         probe = VisaTransport(ready["supply_resource"], 1.0)
         probe.open()
 
         def heating():
             try:
                 return probe.query("OP1?") == "1" and _volts(probe.query("V1O?")) > 0.05
-            except Exception:     # noqa: BLE001 - the service may still be starting
+            except Exception:  # noqa: BLE001 - the service may still be starting
                 return False
 
         wait_until(heating, 60.0, procs=(svc, rig), what="the service heating the wire")
@@ -51,12 +63,12 @@ def test_sigkill_leaves_the_output_on_and_safe_off_switches_it_off(tmp_path):
         svc.send_signal(signal.SIGKILL)
         svc.wait(10)
         assert svc.returncode == -signal.SIGKILL
-        assert probe.query("OP1?") == "1"            # a killed process switches nothing off
+        assert probe.query("OP1?") == "1"  # a killed process switches nothing off
         r = cli("safe-off", "--config", str(cfg), "--json", timeout=60)
         assert r.returncode == 0, r.stderr[-2000:]
         out = json.loads(r.stdout)
         assert out["output_off_confirmed"] is True and out["outputs_off"] == {"1": True}
-        assert "CPX400DP" in out["idn"] and _volts(out["found"]["V_set"]) > 0.05   # what the service left
+        assert "CPX400DP" in out["idn"] and _volts(out["found"]["V_set"]) > 0.05  # what the service left
         assert out["found"]["V"] == "0.000V" and out["error"] is None
         assert probe.query("OP1?") == "0" and probe.query("V1O?") == "0.000V"
         probe.close()
@@ -93,18 +105,18 @@ def test_safe_off_switches_off_first_even_when_the_supply_answers_nothing(supply
     supply.instrument.fault("timeout")
     out = safe_off(supply.resource, 1, 0.2)
     assert supply.instrument.output(1)[2] is False
-    assert supply.instrument.output(2)[2] is True                # only the channel asked for
+    assert supply.instrument.output(2)[2] is True  # only the channel asked for
     assert out["output_off_confirmed"] is False and out["outputs_off"] == {"1": False}
     assert out["idn"] is None and "OP1?" in out["error"] and "*IDN?" in out["error"]
-    assert list(supply.instrument.received)[8] == "OP1 0"        # the first thing sent (after the set-up)
+    assert list(supply.instrument.received)[8] == "OP1 0"  # the first thing sent (after the set-up)
 
 
 def test_safe_off_reports_each_query_on_its_own(supply):
-    supply.instrument.inject("mute")          # the first reply (the confirmation) is lost
+    supply.instrument.inject("mute")  # the first reply (the confirmation) is lost
     out = safe_off(supply.resource, 2, 0.2)
     assert supply.instrument.output(2)[2] is False
     assert out["outputs_off"] == {"2": False} and out["output_off_confirmed"] is False
-    assert "CPX400DP" in out["idn"] and out["found"]["V_set"] == "V2 3.000"   # the rest still asked
+    assert "CPX400DP" in out["idn"] and out["found"]["V_set"] == "V2 3.000"  # the rest still asked
 
 
 def test_safe_off_all_confirms_every_output(supply):
@@ -130,7 +142,7 @@ def test_safe_off_all_confirms_every_output(supply):
 
 
 def test_safe_off_without_a_reachable_supply_exits_1_naming_it(tmp_path):
-    with VirtualSupplyServer() as srv:        # a port that was free a moment ago: nothing listens
+    with VirtualSupplyServer() as srv:  # a port that was free a moment ago: nothing listens
         port = srv.port
     cfg = tmp_path / "orca.toml"
     cfg.write_text(f'[rig]\nkind = "hil"\nhil_external = true\nhil_port = {port}\nsupply_timeout_s = 0.2\n')
@@ -139,6 +151,6 @@ def test_safe_off_without_a_reachable_supply_exits_1_naming_it(tmp_path):
     out = json.loads(r.stdout)
     assert out["output_off_confirmed"] is False and str(port) in out["resource"] and out["error"]
     r = cli("safe-off", "--json", timeout=60)
-    assert r.returncode == 0 and json.loads(r.stdout)["output_off_confirmed"] is None     # sim rig
+    assert r.returncode == 0 and json.loads(r.stdout)["output_off_confirmed"] is None  # sim rig
     r = cli("safe-off", "--channel", "3", timeout=60)
     assert r.returncode == 2 and "--channel" in r.stderr

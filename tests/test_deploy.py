@@ -1,5 +1,6 @@
 """The deploy files are real configuration: zenoh accepts the remote config, and its
 access control denies by default and lets viewers publish nothing."""
+
 import json
 from pathlib import Path
 
@@ -26,7 +27,7 @@ def test_remote_zenoh_config_parses_and_denies_by_default():
 def test_systemd_unit_runs_the_service_and_stops_with_sigterm():
     unit = (DEPLOY / "orca-ctrl.service").read_text()
     assert "ExecStart=" in unit and "orca-ctrl run" in unit
-    assert "KillSignal=SIGTERM" in unit or "KillSignal" not in unit     # default is SIGTERM
+    assert "KillSignal=SIGTERM" in unit or "KillSignal" not in unit  # default is SIGTERM
 
 
 def test_ci_runs_exactly_the_readme_test_command():
@@ -34,8 +35,11 @@ def test_ci_runs_exactly_the_readme_test_command():
     readme = (root / "README.md").read_text(encoding="utf-8")
     block = readme.split("Set up and run the tests:", 1)[1]
     cmd = next(line.strip() for line in block.splitlines() if line.strip())
-    ci = [ln.strip() for ln in (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
-          if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))]
+    ci = [
+        ln.strip()
+        for ln in (root / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+        if ln.strip() and not ln.startswith("#") and not ln.startswith(("set ", "cd "))
+    ]
     # before it only the system package the browser test needs (the README's command is the test run)
     assert ci == [*CI_SYSTEM_PACKAGES, cmd]
 
@@ -84,12 +88,14 @@ def _observe(observer, service, denied, rig="lab", can_command=()):
     ``can_command`` also with a put on a command key they may publish, awaited at the
     service.  Only then does the service publish, and its samples, the last on the observer's
     link, are awaited: a denied sample let through would have arrived before them."""
-    subs = [observer.declare_subscriber(f"orca/{rig}/{k}", zenoh.handlers.FifoChannel(256))
-            for k in ("state", "event")]
+    subs = [observer.declare_subscriber(f"orca/{rig}/{k}", zenoh.handlers.FifoChannel(256)) for k in ("state", "event")]
     got: set = set()
     # the observer's subscriptions are in place once a probe from the service arrives
-    _until(lambda: ("state", "probe") in _drain(subs, got), what="the observer subscribed",
-           every=lambda: service.put(f"orca/{rig}/state", "probe"))
+    _until(
+        lambda: ("state", "probe") in _drain(subs, got),
+        what="the observer subscribed",
+        every=lambda: service.put(f"orca/{rig}/state", "probe"),
+    )
     markers = service.declare_subscriber(f"orca/{rig}/cmd/marker", zenoh.handlers.FifoChannel(256))
 
     def marked(name):
@@ -106,8 +112,11 @@ def _observe(observer, service, denied, rig="lab", can_command=()):
             sess.put(f"orca/{rig}/{key}", name)
         round_trip(sess)
         if name in can_command:
-            _until(lambda name=name: marked(name), what=f"{name}'s allowed put",
-                   every=lambda sess=sess, name=name: sess.put(f"orca/{rig}/cmd/marker", name))
+            _until(
+                lambda name=name: marked(name),
+                what=f"{name}'s allowed put",
+                every=lambda sess=sess, name=name: sess.put(f"orca/{rig}/cmd/marker", name),
+            )
     tokens, seen_tokens = {}, {}
 
     def alive():
@@ -119,8 +128,7 @@ def _observe(observer, service, denied, rig="lab", can_command=()):
         seen_tokens[name] = alive()
     for key in ("state", "event"):
         service.put(f"orca/{rig}/{key}", "service")
-    _until(lambda: {("state", "service"), ("event", "service")} <= _drain(subs, got),
-           what="the service's samples")
+    _until(lambda: {("state", "service"), ("event", "service")} <= _drain(subs, got), what="the service's samples")
     tokens["service"] = service.liveliness().declare_token(f"orca/{rig}/alive")
     seen_tokens["service"] = _until(alive, what="the service's token")
     for t in tokens.values():
@@ -137,7 +145,7 @@ def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
     c = zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5"))
     c.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
     c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
-    c.insert_json5("transport/auth/usrpwd/password", json.dumps("svc-pw"))   # the CHANGE-me one
+    c.insert_json5("transport/auth/usrpwd/password", json.dumps("svc-pw"))  # the CHANGE-me one
     with zenoh.open(c):
         svc = _client(port, "orca-ctrl", "svc-pw")
         viewer = _client(port, "viewer", "view-pw")
@@ -146,8 +154,7 @@ def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
         try:
             # a viewer or an operator publishing under the service's keys reaches no one;
             # the tokens are declared in order: viewer, operator (none seen), then the service
-            got, tokens = _observe(observer, svc, {"viewer": viewer, "operator": operator},
-                                   can_command=("operator",))
+            got, tokens = _observe(observer, svc, {"viewer": viewer, "operator": operator}, can_command=("operator",))
             assert got == {("state", "service"), ("event", "service")}
             assert tokens == {"viewer": 0, "operator": 0, "service": 1}
         finally:
@@ -179,7 +186,7 @@ def test_systemd_unit_has_the_deadman_and_the_watchdog():
     post = next(ln for ln in lines if ln.startswith("ExecStopPost="))
     assert "orca-ctrl safe-off" in post and "--config /etc/orca-ctrl/orca.toml" in post
     start = next(ln for ln in lines if ln.startswith("ExecStart="))
-    assert start.split("--config")[1].split()[0] == post.split("--config")[1].split()[0]   # the same supply
+    assert start.split("--config")[1].split()[0] == post.split("--config")[1].split()[0]  # the same supply
     assert "Restart=no" in lines
 
 
@@ -188,7 +195,7 @@ def test_commands_beyond_loopback_need_access_control_in_the_zenoh_file(tmp_path
 
     from orca_ctrl.telemetry import check_command_exposure
 
-    check_command_exposure(zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5")), "deploy")   # has the ACL
+    check_command_exposure(zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5")), "deploy")  # has the ACL
     open_file = tmp_path / "open.json5"
     open_file.write_text('{mode: "peer", listen: {endpoints: ["tcp/0.0.0.0:7447"]}}')
     with pytest.raises(ValueError, match=r"tcp/0.0.0.0:7447 .* without access control"):

@@ -2,6 +2,7 @@
 accuracy table's worst errors recompute from their points at the published settings, the
 sample is the command's sample, the grid benchmark ran the whole thesis grid at the defaults;
 the page's tables are what the code makes of the JSONs (test_design_docs checks the blocks)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -27,7 +28,10 @@ def test_accuracy_worst_points_recompute_at_the_default(bench):
     assert (acc["reference"]["n_sheath"], acc["reference"]["dt_s"]) == B.REFERENCE
     row = next(r for r in acc["rows"] if (r["n_sheath"], r["dt_s"]) == (DEFAULT_N_SHEATH, DEFAULT_DT))
     sample = B.sample_points(acc["points"], acc["seed"])
-    ref_s, def_s = Settings(n_sheath=B.REFERENCE[0], dt=B.REFERENCE[1]), Settings(n_sheath=DEFAULT_N_SHEATH, dt=DEFAULT_DT)
+    ref_s, def_s = (
+        Settings(n_sheath=B.REFERENCE[0], dt=B.REFERENCE[1]),
+        Settings(n_sheath=DEFAULT_N_SHEATH, dt=DEFAULT_DT),
+    )
     cache: dict[str, tuple[dict, dict]] = {}
     checked = 0
     for m in SCENE_GRIDS["wire-cycle"].metrics:
@@ -36,7 +40,7 @@ def test_accuracy_worst_points_recompute_at_the_default(bench):
         if worst is None:
             continue
         pt = {k: v for k, v in worst.items() if k != "run_id"}
-        assert pt in sample, m                   # the command's seeded sample
+        assert pt in sample, m  # the command's seeded sample
         rid = worst["run_id"]
         if rid not in cache:
             cache[rid] = (run_batch([worst], ref_s)[0], run_batch([worst], def_s)[0])
@@ -58,8 +62,18 @@ def test_grid_benchmark_ran_the_thesis_grid_at_the_defaults(bench):
 
 
 def test_the_grid_sentence_follows_the_target():
-    rows = [{"workers": w, "wall_s": t, "runs_per_s": 100.0, "worker_cpu_s": 27.0, "cluster_start_s": 1.0,
-             "compile_s": 1.0, "loadavg_1min_before": 1.0} for w, t in ((2, 20.0), (1, 30.0))]
+    rows = [
+        {
+            "workers": w,
+            "wall_s": t,
+            "runs_per_s": 100.0,
+            "worker_cpu_s": 27.0,
+            "cluster_start_s": 1.0,
+            "compile_s": 1.0,
+            "loadavg_1min_before": 1.0,
+        }
+        for w, t in ((2, 20.0), (1, 30.0))
+    ]
     b = {"runs": 6048, "n_sheath": 32, "dt_s": 0.02, "cpus": 2, "rows": rows, "speedup_2_over_1": 1.5}
     assert "within the 60 s target" in BR.grid_markdown(b)
     rows[1]["wall_s"] = float(BR.TARGET_S) + 0.5

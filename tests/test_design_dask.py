@@ -3,6 +3,7 @@
 `dask_worker`, the modules behind those commands, so the test needs nothing on PATH; loopback
 only), the sweep pointed at them with --scheduler, the table checked against direct runs, the
 scheduler's task stream showing batches on both workers; every process torn down by its id."""
+
 from __future__ import annotations
 
 import json
@@ -49,8 +50,21 @@ def test_sweep_on_a_scheduler_and_workers_started_by_hand(tmp_path):
     sched_file = tmp_path / "scheduler.json"
     procs = []
     try:
-        procs.append(_spawn([*SCHEDULER, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                             "--scheduler-file", str(sched_file)], tmp_path / "scheduler.log"))
+        procs.append(
+            _spawn(
+                [
+                    *SCHEDULER,
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    str(sched_file),
+                ],
+                tmp_path / "scheduler.log",
+            )
+        )
         deadline = time.monotonic() + 120
         while not sched_file.exists() and time.monotonic() < deadline:
             assert procs[0].poll() is None, (tmp_path / "scheduler.log").read_text()
@@ -59,24 +73,66 @@ def test_sweep_on_a_scheduler_and_workers_started_by_hand(tmp_path):
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for i in range(2):
-            procs.append(_spawn([*WORKER, address, "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                                 "--host", "127.0.0.1", "--name", f"w{i}"], tmp_path / f"worker{i}.log"))
+            procs.append(
+                _spawn(
+                    [
+                        *WORKER,
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--no-dashboard",
+                        "--host",
+                        "127.0.0.1",
+                        "--name",
+                        f"w{i}",
+                    ],
+                    tmp_path / f"worker{i}.log",
+                )
+            )
         from distributed import Client
+
         with Client(address, timeout="60s") as c:
             c.wait_for_workers(2, timeout=120)
             names = {w["name"]: a for a, w in c.scheduler_info(n_workers=-1)["workers"].items()}
             assert set(names) == {"w0", "w1"}
-            c.get_task_stream()             # starts the scheduler's task-stream record before the sweep
+            c.get_task_stream()  # starts the scheduler's task-stream record before the sweep
 
             grid = tmp_path / "g.toml"
-            grid.write_text('scene = "wire-cycles"\n[grid]\nk_matrix = [0.28, 1.0]\nrc = [1.5e-3]\n'
-                            'thickness_mm = [2, 4]\nhold_s = 0\nperiod = [0, 30]\n')
+            grid.write_text(
+                'scene = "wire-cycles"\n[grid]\nk_matrix = [0.28, 1.0]\nrc = [1.5e-3]\n'
+                "thickness_mm = [2, 4]\nhold_s = 0\nperiod = [0, 30]\n"
+            )
             out = tmp_path / "cycles.parquet"
             code = "import sys; from orca_ctrl.cli import main; sys.argv[0] = 'orca-ctrl'; main()"
-            r = subprocess.run([sys.executable, "-c", code, "sweep", "--grid", str(grid), "--scheduler", address,
-                                "--out", str(out), "--n-sheath", "8", "--dt", "0.02", "--batch-size", "2",
-                                "--no-progress", "--json"], capture_output=True, text=True, timeout=300,
-                               check=False, env={**os.environ, "PYTHONPATH": str(ROOT)})
+            r = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    code,
+                    "sweep",
+                    "--grid",
+                    str(grid),
+                    "--scheduler",
+                    address,
+                    "--out",
+                    str(out),
+                    "--n-sheath",
+                    "8",
+                    "--dt",
+                    "0.02",
+                    "--batch-size",
+                    "2",
+                    "--no-progress",
+                    "--json",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=300,
+                check=False,
+                env={**os.environ, "PYTHONPATH": str(ROOT)},
+            )
             # every batch the sweep submitted, by the worker that ran it
             stream = [t for t in c.get_task_stream() if str(t["key"]).startswith("run_batch")]
         assert r.returncode == 0, r.stderr
@@ -85,8 +141,14 @@ def test_sweep_on_a_scheduler_and_workers_started_by_hand(tmp_path):
         rows = pq.read_table(out).to_pylist()
         assert len(rows) == 8
         for row in rows:
-            direct = wire_cycles(Actuator(k_matrix=row["k_matrix"], R_c=row["rc"], thickness_mm=row["thickness_mm"]),
-                                 row["hold_s"], row["period"], dt=0.02, n_sheath=8, per_cycle=False)
+            direct = wire_cycles(
+                Actuator(k_matrix=row["k_matrix"], R_c=row["rc"], thickness_mm=row["thickness_mm"]),
+                row["hold_s"],
+                row["period"],
+                dt=0.02,
+                n_sheath=8,
+                per_cycle=False,
+            )
             assert row["energy_per_cycle_J"] == pytest.approx(direct["energy_per_cycle_J"], rel=1e-12)
             assert row["sustainable"] is direct["sustainable"] and row["converged"] is True
             assert row["error"] is None

@@ -2,6 +2,7 @@
 the page's generated blocks, the index and the front table regenerate byte for byte; the
 summary's figures equal values computed here straight from the tables; its verdicts follow
 the data; the tables' rows are what the scenes compute today."""
+
 from __future__ import annotations
 
 import json
@@ -30,7 +31,11 @@ from sim_plant.sweep.runner import (
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs" / "design-study"
-THESIS, CYCLES, REF = DOCS / "data" / "thesis.parquet", DOCS / "data" / "cycles.parquet", DOCS / "reference_cycling.json"
+THESIS, CYCLES, REF = (
+    DOCS / "data" / "thesis.parquet",
+    DOCS / "data" / "cycles.parquet",
+    DOCS / "reference_cycling.json",
+)
 PAGE = ROOT / "docs" / "design-study.md"
 
 
@@ -45,18 +50,21 @@ def test_published_text_regenerates_from_the_tables(tables):
     ref = json.loads(REF.read_text())
     page = PAGE.read_text()
     bench = load_bench(DOCS)
-    assert set(bench) == {"accuracy", "grid"}       # the benchmark tables are generated too
+    assert set(bench) == {"accuracy", "grid"}  # the benchmark tables are generated too
     new = R.blocks(thesis, cycles, ref, "design-study", bench)
     assert {"mesh-step", "bench-grid"} <= set(new)
     assert R.fill_page(page, new) == page
     jobs = {"wire-cycle": map_jobs(thesis, DOCS, {}), "wire-cycles": map_jobs(cycles, DOCS, {}, prefix="cycles__")}
     index = (DOCS / "index.md").read_text()
-    assert index == index_markdown(jobs, DOCS, intro=(
-        "Also: [the energy / cycle-rate front](front.png) ([table](front.md)) and the [summary](summary.md)."))
+    assert index == index_markdown(
+        jobs,
+        DOCS,
+        intro=("Also: [the energy / cycle-rate front](front.png) ([table](front.md)) and the [summary](summary.md)."),
+    )
     listed = set(re.findall(r"\(([^)]+\.png)\)", index))
     on_disk = {p.name for p in DOCS.glob("*.png")}
-    assert listed == on_disk, (listed ^ on_disk)          # every map published, none unindexed
-    assert len(listed) == sum(len(j) for j in jobs.values()) + 1    # + the front figure
+    assert listed == on_disk, listed ^ on_disk  # every map published, none unindexed
+    assert len(listed) == sum(len(j) for j in jobs.values()) + 1  # + the front figure
     for name in re.findall(r"\(design-study/([^)]+\.png)\)", page):
         assert (DOCS / name).exists(), name
 
@@ -81,8 +89,12 @@ def _med(a):
 def test_summary_figures_equal_the_tables():
     """Computed here from the raw columns, not through the summary's code."""
     text = (DOCS / "summary.md").read_text()
-    c = {k: np.array([np.nan if v is None else v for v in col], dtype=float) if k not in ("error", "scene", "model", "run_id")
-         else col for k, col in pq.read_table(THESIS).to_pydict().items()}
+    c = {
+        k: np.array([np.nan if v is None else v for v in col], dtype=float)
+        if k not in ("error", "scene", "model", "run_id")
+        else col
+        for k, col in pq.read_table(THESIS).to_pydict().items()
+    }
     band, cold, warm = _band(c), c["t0"] == 25.0, c["t0"] == 56.0
     rows = {}
     for line in text.splitlines():
@@ -92,11 +104,17 @@ def test_summary_figures_equal_the_tables():
     assert sorted(rows) == [2.0, 4.0, 15.0]
     for t, cells in rows.items():
         mt = band & (c["thickness_mm"] == t)
-        expect = [_med(c["activation_energy_J"][mt & cold]), _med(c["activation_time_s"][mt & cold]),
-                  _med(c["activation_time_s"][mt & warm]), _med(c["T2_after_activation_C"][mt & cold]),
-                  _med(c["holding_energy_J"][mt & cold & (c["hold_s"] == 10.0)]),
-                  _med(c["deactivation_time_s"][mt & cold]), _med(c["reset_time_s"][mt & cold]),
-                  _med(c["deactivation_time_s"][mt & warm]), float(np.nanmax(c["T2_after_holding_C"][mt & cold]))]
+        expect = [
+            _med(c["activation_energy_J"][mt & cold]),
+            _med(c["activation_time_s"][mt & cold]),
+            _med(c["activation_time_s"][mt & warm]),
+            _med(c["T2_after_activation_C"][mt & cold]),
+            _med(c["holding_energy_J"][mt & cold & (c["hold_s"] == 10.0)]),
+            _med(c["deactivation_time_s"][mt & cold]),
+            _med(c["reset_time_s"][mt & cold]),
+            _med(c["deactivation_time_s"][mt & warm]),
+            float(np.nanmax(c["T2_after_holding_C"][mt & cold])),
+        ]
         assert cells == [f"{v:.3g}" for v in expect], t
     # the plateau, stated and judged against the source's 14 J
     top = c["rc"] == 0.07
@@ -111,16 +129,22 @@ def test_summary_figures_equal_the_tables():
     assert f"{int(hot.sum())} of {int(cold.sum())} runs do" in text
     # the periodic steady state, ranked by thickness per duty
     y = pq.read_table(CYCLES).to_pydict()
-    y = {k: np.array([np.nan if v is None else v for v in col], dtype=float) if k in (
-        "rc", "thickness_mm", "hold_s", "h", "min_period_s", "period") else col for k, col in y.items()}
+    y = {
+        k: np.array([np.nan if v is None else v for v in col], dtype=float)
+        if k in ("rc", "thickness_mm", "hold_s", "h", "min_period_s", "period")
+        else col
+        for k, col in y.items()
+    }
     conv = np.array([v is True for v in y["converged"]])
     for hold in (0.0, 6.0):
         for h in (5.0, 15.0):
             m = conv & _band(y) & (y["hold_s"] == hold) & (y["h"] == h) & (y["period"] == 0.0)
             per = {t: _med(y["min_period_s"][m & (y["thickness_mm"] == t)]) for t in (2.0, 4.0, 15.0)}
             order = sorted(per, key=per.get)
-            assert ("shortest sustainable period in the realistic band ranks "
-                    + " < ".join(f"{t:g} mm ({per[t]:.3g} s)" for t in order)) in text, (hold, h)
+            assert (
+                "shortest sustainable period in the realistic band ranks "
+                + " < ".join(f"{t:g} mm ({per[t]:.3g} s)" for t in order)
+            ) in text, (hold, h)
 
 
 def test_verdicts_follow_the_data(tables):
@@ -141,30 +165,59 @@ def test_verdicts_follow_the_data(tables):
     assert changed[proxy].verdict == "disagrees" and changed[proxy].values["order"][0] == 15.0
     steady = [f for f in base.values() if f.title.startswith("Repeated cycling at the periodic steady state")]
     assert len(steady) == 4
-    for f in steady:                              # cycled for real, the ranking is the data's
-        assert f.verdict == ("agrees" if f.values["order"][0] == 4.0 and f.values["order"][-1] == 15.0
-                             else "disagrees")
+    for f in steady:  # cycled for real, the ranking is the data's
+        assert f.verdict == ("agrees" if f.values["order"][0] == 4.0 and f.values["order"][-1] == 15.0 else "disagrees")
 
 
 def test_published_rows_are_what_the_scenes_compute(tables):
     thesis, cycles = tables
-    picks = [i for i in range(len(thesis["run_id"])) if thesis["thickness_mm"][i] in (2.0, 4.0)
-             and thesis["rc"][i] == 2e-3 and thesis["h"][i] == 15.0 and thesis["k_matrix"][i] in (0.2, 1.4)]
+    picks = [
+        i
+        for i in range(len(thesis["run_id"]))
+        if thesis["thickness_mm"][i] in (2.0, 4.0)
+        and thesis["rc"][i] == 2e-3
+        and thesis["h"][i] == 15.0
+        and thesis["k_matrix"][i] in (0.2, 1.4)
+    ]
     assert len(picks) == 24
     for i in picks[::5]:
-        a = Actuator(k_matrix=thesis["k_matrix"][i], R_c=thesis["rc"][i], h=thesis["h"][i],
-                     thickness_mm=thesis["thickness_mm"][i])
-        d = wire_cycle(a, thesis["hold_s"][i], thesis["t0"][i], dt=DEFAULT_DT, n_sheath=DEFAULT_N_SHEATH,
-                       t_max=DEFAULT_T_MAX, record_every=0)
+        a = Actuator(
+            k_matrix=thesis["k_matrix"][i],
+            R_c=thesis["rc"][i],
+            h=thesis["h"][i],
+            thickness_mm=thesis["thickness_mm"][i],
+        )
+        d = wire_cycle(
+            a,
+            thesis["hold_s"][i],
+            thesis["t0"][i],
+            dt=DEFAULT_DT,
+            n_sheath=DEFAULT_N_SHEATH,
+            t_max=DEFAULT_T_MAX,
+            record_every=0,
+        )
         for m in G.WireCycleGrid.metrics:
             v = thesis[m][i]
             assert (d[m] is None and np.isnan(v)) or d[m] == pytest.approx(v, rel=1e-9), m
-    picks = [i for i in range(len(cycles["run_id"])) if cycles["thickness_mm"][i] == 2.0 and cycles["h"][i] == 15.0
-             and cycles["rc"][i] == 4e-3 and cycles["k_matrix"][i] == 0.6]
+    picks = [
+        i
+        for i in range(len(cycles["run_id"]))
+        if cycles["thickness_mm"][i] == 2.0
+        and cycles["h"][i] == 15.0
+        and cycles["rc"][i] == 4e-3
+        and cycles["k_matrix"][i] == 0.6
+    ]
     assert len(picks) == 2
     for i in picks:
-        d = wire_cycles(Actuator(k_matrix=0.6, R_c=4e-3, thickness_mm=2.0), cycles["hold_s"][i], 0.0,
-                        dt=DEFAULT_DT, n_sheath=DEFAULT_N_SHEATH, t_max=DEFAULT_T_MAX_CYCLES, per_cycle=False)
+        d = wire_cycles(
+            Actuator(k_matrix=0.6, R_c=4e-3, thickness_mm=2.0),
+            cycles["hold_s"][i],
+            0.0,
+            dt=DEFAULT_DT,
+            n_sheath=DEFAULT_N_SHEATH,
+            t_max=DEFAULT_T_MAX_CYCLES,
+            per_cycle=False,
+        )
         assert d["energy_per_cycle_J"] == pytest.approx(cycles["energy_per_cycle_J"][i], rel=1e-9)
         assert d["min_period_s"] == pytest.approx(cycles["min_period_s"][i], rel=1e-9)
         assert d["cycles_to_steady"] == cycles["cycles_to_steady"][i]
@@ -173,7 +226,8 @@ def test_published_rows_are_what_the_scenes_compute(tables):
 def test_reference_cycling_table_is_what_the_scene_computes():
     ref = json.loads(REF.read_text())
     assert ref["settings"] == R.REFERENCE_SETTINGS
-    row = next(r for r in ref["rows"] if r["thickness_mm"] == 2.0 and r["hold_s"] == 6.0
-               and r["period_s_requested"] == 0.0)
+    row = next(
+        r for r in ref["rows"] if r["thickness_mm"] == 2.0 and r["hold_s"] == 6.0 and r["period_s_requested"] == 0.0
+    )
     assert row == R.reference_case(2.0, 6.0, 0.0, **R.REFERENCE_SETTINGS)
     assert R.reference_markdown(ref) in PAGE.read_text()

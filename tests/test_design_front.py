@@ -1,5 +1,6 @@
 """The energy / cycle-rate front: non-dominated, complete (every other design is dominated by
 one on it), and the published front is that of the committed table."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,11 +20,11 @@ def _check_front(rate, energy, f):
     ok = np.isfinite(rate) & np.isfinite(energy)
     on = set(f.tolist())
     assert on <= set(np.flatnonzero(ok).tolist())
-    for i in on:                                     # nobody dominates a point on the front
+    for i in on:  # nobody dominates a point on the front
         assert not any(F.dominated_by(i, j, rate, energy) for j in np.flatnonzero(ok) if j != i), i
     for i in set(np.flatnonzero(ok).tolist()) - on:  # every point off it is dominated by one on it
         assert any(F.dominated_by(i, j, rate, energy) for j in on), i
-    assert np.all(np.diff(rate[f]) <= 0)            # fastest first
+    assert np.all(np.diff(rate[f]) <= 0)  # fastest first
 
 
 values = st.floats(0.1, 20.0, allow_nan=False) | st.sampled_from([1.0, 2.0, 3.0, float("nan")])
@@ -53,8 +54,9 @@ def test_published_front_is_the_front_of_the_committed_table():
         f = F.pareto_front(rate, energy)
         _check_front(rate, energy, f)
         rows = F.front_rows(cols, duty)
-        assert [(r["k_matrix"], r["rc"], r["thickness_mm"]) for r in rows] == \
-            [(cols["k_matrix"][idx][i], cols["rc"][idx][i], cols["thickness_mm"][idx][i]) for i in f]
+        assert [(r["k_matrix"], r["rc"], r["thickness_mm"]) for r in rows] == [
+            (cols["k_matrix"][idx][i], cols["rc"][idx][i], cols["thickness_mm"][idx][i]) for i in f
+        ]
         band = F.front_rows(cols, duty, band_only=True)
         assert band and all(r["in_band"] for r in band)
     assert (ROOT / "docs" / "design-study" / "front.md").read_text() == F.front_markdown(cols)
@@ -74,9 +76,11 @@ def test_sweep_figures_of_a_cycles_table_draw_the_front(tmp_path):
     assert all(r["error"] is None and r["converged"] for r in rows)
     pq.write_table(pa.Table.from_pylist(rows, schema=schema(g.scene)), tmp_path / "c.parquet")
     f = make_figures(tmp_path / "c.parquet", tmp_path / "fig", dpi=30, processes=1)
-    assert Path(f["front_png"]).stat().st_size > 2000 and f["pngs"] == 7     # no holding map at t_H = 0
+    assert Path(f["front_png"]).stat().st_size > 2000 and f["pngs"] == 7  # no holding map at t_H = 0
     cols = load(tmp_path / "c.parquet")
     assert Path(f["front_md"]).read_text() == F.front_markdown(cols)
     per = {t: np.median(cols["min_period_s"][cols["thickness_mm"] == t]) for t in (2.0, 4.0)}
     first, last = sorted(per, key=per.get)
-    assert f"ranks {first:g} mm ({per[first]:.3g} s) < {last:g} mm ({per[last]:.3g} s)" in Path(f["summary"]).read_text()
+    assert (
+        f"ranks {first:g} mm ({per[first]:.3g} s) < {last:g} mm ({per[last]:.3g} s)" in Path(f["summary"]).read_text()
+    )

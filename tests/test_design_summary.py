@@ -1,5 +1,6 @@
 """The summary's words on crafted tables: where the overheating region lies, which band edge
 comes closest to it, and rankings that say "≈" for figures the summary counts as the same."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,10 +17,15 @@ def _table(T2h: dict[tuple[float, float], float]) -> dict[str, np.ndarray]:
     """A wire-cycle table from 25 degC: T2 after holding per (thickness, R_c)."""
     keys = list(T2h)
     n = len(keys)
-    return {"error": np.array([None] * n, dtype=object), "rc": np.array([k[1] for k in keys]),
-            "t0": np.full(n, 25.0), "thickness_mm": np.array([k[0] for k in keys]),
-            "k_matrix": np.full(n, 1.0), "sigma": np.full(n, 200.0),
-            "T2_after_holding_C": np.array([T2h[k] for k in keys])}
+    return {
+        "error": np.array([None] * n, dtype=object),
+        "rc": np.array([k[1] for k in keys]),
+        "t0": np.full(n, 25.0),
+        "thickness_mm": np.array([k[0] for k in keys]),
+        "k_matrix": np.full(n, 1.0),
+        "sigma": np.full(n, 200.0),
+        "T2_after_holding_C": np.array([T2h[k] for k in keys]),
+    }
 
 
 def _overheating(T2h):
@@ -28,8 +34,16 @@ def _overheating(T2h):
 
 
 def test_nothing_overheats_is_said_so():
-    f, text = _overheating({(2.0, 1e-4): MF - 5, (2.0, LO): MF - 3, (2.0, HI): MF - 8,
-                            (4.0, 1e-4): MF - 4, (4.0, LO): MF - 2, (4.0, HI): MF - 6})
+    f, text = _overheating(
+        {
+            (2.0, 1e-4): MF - 5,
+            (2.0, LO): MF - 3,
+            (2.0, HI): MF - 8,
+            (4.0, 1e-4): MF - 4,
+            (4.0, LO): MF - 2,
+            (4.0, HI): MF - 6,
+        }
+    )
     assert f.values["hot_cold"] == 0
     assert "No run from 25 °C overheats" in text
     assert "partly inside" not in text and "inside the band" not in text
@@ -56,7 +70,7 @@ def test_either_edge_names_both_and_neither_alone():
 
 def test_ranking_says_approximately_within_the_same_tolerance_as_more():
     a = 10.0
-    edge = a / (1 - S.SAME_REL)         # differs from a by exactly 1 % of itself, the larger
+    edge = a / (1 - S.SAME_REL)  # differs from a by exactly 1 % of itself, the larger
     just_in, just_out = edge * (1 - 1e-12), edge * (1 + 1e-12)
     order, text = S.ranking({2.0: just_in, 4.0: a, 15.0: 20.0}, "s")
     assert order == [4.0, 2.0, 15.0]

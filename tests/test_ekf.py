@@ -1,5 +1,6 @@
 """The EKF (orca_ctrl.ekf / orca_ctrl.estimator): textbook equality, numerical health
 over an hour with bad readings, recovery from wrong sigma/h, measurement models."""
+
 from __future__ import annotations
 
 import math
@@ -106,8 +107,7 @@ def test_a_bad_period_skips_the_tick_and_is_counted():
 
 def test_persistent_innovation_is_reacquired_after_the_gate_limit():
     _, _F, _B, H, _Q, _R, x0, _P0 = _linear_case(7)
-    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-9), 1e-6, x0, np.eye(N_X) * 1e-6,
-                             gate=25.0)
+    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.full(N_X, 1e-9), 1e-6, x0, np.eye(N_X) * 1e-6, gate=25.0)
     smp = new_sample()
     smp[S_VALID] = 1.0
     smp[S_FORCE] = float(H @ x0) + 10.0
@@ -126,12 +126,12 @@ def test_divergence_flag_on_a_persistent_misfit_and_not_on_spikes():
     est = make_linear_filter(*args, gate=25.0)
     smp = new_sample()
     smp[S_VALID] = 1.0
-    for k in range(4000):                     # 20 s of isolated 1000-sigma spikes every 10th reading
+    for k in range(4000):  # 20 s of isolated 1000-sigma spikes every 10th reading
         smp[S_FORCE] = float(H @ est.x) + (1.0 if k % 10 == 0 else 0.0)
         est.update(0.0, smp, DT)
     st = est.stats()
     assert st["gated"] == 400 and not st["diverged"] and st["diverged_ticks"] == 0
-    for _ in range(4000):                     # then the reading walks away for good
+    for _ in range(4000):  # then the reading walks away for good
         smp[S_FORCE] = float(H @ x0) + 10.0
         est.update(0.0, smp, DT)
     st = est.stats()
@@ -146,7 +146,7 @@ def _one_hour(seed=0, hours=1.0):
     est = make_estimator({})
     ctl = make_controller({"kind": "spi"})
     n = int(hours * 3600 / DT)
-    kind = rng.choice(5, size=n, p=[0.97, 0.008, 0.006, 0.006, 0.01])   # ok, dropout, NaN, out of range, spike
+    kind = rng.choice(5, size=n, p=[0.97, 0.008, 0.006, 0.006, 0.01])  # ok, dropout, NaN, out of range, spike
     noise = rng.normal(size=n) * 5e-5
     smp = new_sample()
     x = est.x
@@ -193,7 +193,7 @@ def test_one_hour_with_noise_dropouts_and_bad_readings_stays_healthy():
     # spikes (0.4 % strain, 80 sigma) are gated
     assert st["gated"] >= 0.9 * int(np.sum(kind == 4))
     assert st["updates"] == kind.size
-    assert not st["diverged"] and st["diverged_ticks"] == 0      # no false alarm for the safety layer
+    assert not st["diverged"] and st["diverged_ticks"] == 0  # no false alarm for the safety layer
     # strain tracked throughout; the largest errors are the brief lags at zone
     # changes (the selector's 0.1 s hold) right after a reference step
     assert eps_err.mean() < 2e-4
@@ -208,8 +208,19 @@ def test_recovery_from_sigma_180_h_30_against_truth_200_15():
     at 3 %, standard PI driving; errors after the first 120 s."""
     from orca_ctrl.scenes.wire_track import run_wire_track
 
-    run = run_wire_track({"controller": "spi", "delay": 120, "period": 120, "activation": 36, "low": 1,
-                          "high": 3, "cycles": 2, "sigma0_estimate": 180, "h0_estimate": 30})
+    run = run_wire_track(
+        {
+            "controller": "spi",
+            "delay": 120,
+            "period": 120,
+            "activation": 36,
+            "low": 1,
+            "high": 3,
+            "cycles": 2,
+            "sigma0_estimate": 180,
+            "h0_estimate": 30,
+        }
+    )
     e = run.metrics["estimator"]
     # converged within the delay
     k120 = int(120 / DT)
@@ -243,7 +254,7 @@ def test_jacobian_forward_matches_central_differences_wherever_f_is_smooth():
                 W1, S1 = est.W.copy(), est.S.copy()
                 W1[E.W_FD] *= scale
                 E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, False)
-                F.append(W1[E.W_F:E.W_F + N_X].copy())
+                F.append(W1[E.W_F : E.W_F + N_X].copy())
             fwd, bwd, cen = F
             # sigma and h are random walks
             assert fwd[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and fwd[X_H, X_H] == pytest.approx(1.0)
@@ -262,7 +273,7 @@ def test_resistance_reading_no_signal_and_propagated_noise():
     est = make_estimator({"measurement": "resistance", "actuator": act})
     smp = new_sample()
     smp[S_VALID] = 1.0
-    smp[S_V], smp[S_I] = 0.01, 0.01      # below I_min: nothing to read
+    smp[S_V], smp[S_I] = 0.01, 0.01  # below I_min: nothing to read
     est.update(0.01, smp, DT)
     assert est.stats()["no_signal"] == 1 and est.stats()["rejected"] == 0
     smp[S_V], smp[S_I] = 1.0, math.nan
@@ -273,7 +284,7 @@ def test_resistance_reading_no_signal_and_propagated_noise():
     smp[S_V], smp[S_I] = 1.0, 1.0 / R
     est.update(1.0, smp, DT)
     assert est.stats()["corrected"] == 1
-    assert est.W[E.W_T, 3] > est.c[E.C_R]      # readback noise propagated into the variance
+    assert est.W[E.W_T, 3] > est.c[E.C_R]  # readback noise propagated into the variance
 
 
 def test_settings_validation_names_field_and_range():
@@ -305,13 +316,13 @@ def test_current_drive_model_tracks_a_current_driven_plant():
     errT = []
     eps_min = 1.0
     for k in range(int(20 / DT)):
-        I = 7.0 if k * DT < 1.5 else 2.5        # contract, then a lower current
+        I = 7.0 if k * DT < 1.5 else 2.5  # contract, then a lower current
         smp[S_STRAIN] = plant.eps
         est.update(I, smp, DT)
         plant.step(I)
         errT.append(abs(est.x[X_T1] - plant.T1))
         eps_min = min(eps_min, plant.eps)
-    assert eps_min < 0.03                        # it did contract
+    assert eps_min < 0.03  # it did contract
     assert abs(est.x[X_EPS] - plant.eps) < 2e-4
     assert np.mean(errT) < 1.0 and max(errT) < 5.0
 

@@ -7,6 +7,7 @@ table -- are what the code computes now (a change of the filter, the plant or th
 that moves the published numbers moves these, and fails until the tables are regenerated with
 ``python -m orca_ctrl.bench.estimator --write docs/control.md ...``, docs/control.md §6).
 """
+
 from __future__ import annotations
 
 import json
@@ -38,8 +39,9 @@ def _close(a, b, path=""):
         for i, (x, y) in enumerate(zip(a, b)):
             _close(x, y, f"{path}[{i}]")
     elif isinstance(a, float) or isinstance(b, float):
-        assert a is not None and b is not None and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), \
+        assert a is not None and b is not None and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12), (
             f"{path}: published {b!r}, code {a!r}"
+        )
     else:
         assert a == b, f"{path}: published {b!r}, code {a!r}"
 
@@ -65,11 +67,21 @@ def test_the_controller_table_is_what_its_published_rows_render():
 def fast_now():
     from orca_ctrl.bench.estimator import fast_check
 
-    return json.loads(json.dumps(fast_check()))       # as published: through JSON
+    return json.loads(json.dumps(fast_check()))  # as published: through JSON
 
 
-@pytest.mark.parametrize("part", ["default_scene_40s", "twin_20s", "wrong_start_30s", "track_row_2_cycles", "long_60s",
-                                  "mismatch_radial_140s", "consistency_1_seed_60s"])
+@pytest.mark.parametrize(
+    "part",
+    [
+        "default_scene_40s",
+        "twin_20s",
+        "wrong_start_30s",
+        "track_row_2_cycles",
+        "long_60s",
+        "mismatch_radial_140s",
+        "consistency_1_seed_60s",
+    ],
+)
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):
     published = json.loads(EST_JSON.read_text())["fast_check"]
     _close(fast_now[part], published[part], part)

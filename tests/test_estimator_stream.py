@@ -1,6 +1,7 @@
 """The long-run studies through the service: a protocol's streamed metrics see every tick the
 loop ran, each record's estimate against the truth of the same record; the per-tick trace
 (NEES, health flag) has one entry a tick; the stream is refused off the fast pace."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,8 +25,8 @@ def test_the_stream_folds_each_batch_into_its_chunk():
     p = LongRun(40.0 / 3600.0, 20.0, 0.005)
     rows = np.zeros((3, len(COL)))
     rows[:, COL["tick"]] = (3999, 4000, 4001)
-    rows[:, C_STATE0] = (1.0, 2.0, 3.0)          # T1 estimate
-    rows[:, C_TRUE0] = (0.5, 0.0, 0.0)           # T1 truth
+    rows[:, C_STATE0] = (1.0, 2.0, 3.0)  # T1 estimate
+    rows[:, C_TRUE0] = (0.5, 0.0, 0.0)  # T1 truth
 
     class Est:
         @staticmethod
@@ -36,7 +37,7 @@ def test_the_stream_folds_each_batch_into_its_chunk():
     p.stream(rows, Est())
     assert p.count.tolist() == [1.0, 2.0]
     assert p.sum[0, 0] == 0.5 and p.sum[1, 0] == 5.0 and p.max[1, 0] == 3.0
-    assert p.spd_checks == 1 and p.spd_failures == 1    # a zero covariance is not positive definite
+    assert p.spd_checks == 1 and p.spd_failures == 1  # a zero covariance is not positive definite
 
 
 def test_the_trace_has_one_entry_a_tick():
@@ -54,7 +55,13 @@ def test_a_streaming_protocol_needs_the_fast_pace():
     from orca_ctrl.config import config_from_dict
     from orca_ctrl.runtime.service import run_protocol
 
-    cfg = config_from_dict({"loop": {"pace": "realtime"}, "rig": {"kind": "sim"}, "telemetry": {"enabled": False},
-                            "logging": {"enabled": False}})
+    cfg = config_from_dict(
+        {
+            "loop": {"pace": "realtime"},
+            "rig": {"kind": "sim"},
+            "telemetry": {"enabled": False},
+            "logging": {"enabled": False},
+        }
+    )
     with pytest.raises(ValueError, match="loop.pace must be 'fast'"):
         run_protocol(cfg, LongRun(1.0 / 3600.0, 1.0, 0.005), duration_s=1.0, telemetry=False, install_signals=False)

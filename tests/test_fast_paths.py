@@ -1,6 +1,7 @@
 """The fast pace's cheap call paths (compiled entry points bound to the loop's own buffers,
 the sim rig's one-kernel advance) give exactly what the type-checked dispatcher paths give,
 and anything else still goes through the dispatcher."""
+
 import numpy as np
 
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
@@ -9,8 +10,9 @@ from orca_ctrl.runtime.service import make_controller, make_estimator
 from orca_ctrl.safety import F_DIVERGED, Safety
 from sim_plant.rig import make_sim_rig
 
-CFG = config_from_dict({"loop": {"pace": "fast"}, "plant": {"model": "lumped", "noise_strain_std": 5e-5,
-                                                            "delay_ticks": 2, "seed": 4}})
+CFG = config_from_dict(
+    {"loop": {"pace": "fast"}, "plant": {"model": "lumped", "noise_strain_std": 5e-5, "delay_ticks": 2, "seed": 4}}
+)
 
 
 def _drive(rig, sample, ticks=300, late_at=150):
@@ -30,7 +32,7 @@ def _drive(rig, sample, ticks=300, late_at=150):
 
 def test_warmed_sim_rig_matches_the_python_paths_exactly():
     fast, slow = make_sim_rig(CFG), make_sim_rig(CFG)
-    fast.warm()                        # binds the compiled entry points
+    fast.warm()  # binds the compiled entry points
     for r in (fast, slow):
         r.start()
         r.arm()
@@ -47,7 +49,7 @@ def test_a_foreign_sample_buffer_goes_through_the_dispatcher():
     s1 = new_sample()
     rig.read(s1)
     assert rig._read_out is s1
-    strided = np.zeros((len(s1), 2))[:, 0]      # not the type the entry point was bound to
+    strided = np.zeros((len(s1), 2))[:, 0]  # not the type the entry point was bound to
     rig.read(strided)
     assert rig._read_out is s1 and np.isfinite(strided[S_STRAIN])
 
@@ -58,7 +60,7 @@ def test_estimator_controller_safety_same_on_bound_and_foreign_buffers():
         est, ctl = make_estimator(CFG), make_controller(CFG)
         saf = Safety(CFG.safety, u_max=2.0)
         own = new_sample()
-        other = np.zeros((len(own), 3))[:, 1]   # strided: dispatcher path every tick
+        other = np.zeros((len(own), 3))[:, 1]  # strided: dispatcher path every tick
         rec = []
         for k in range(200):
             s = other if foreign else own
@@ -84,5 +86,5 @@ def test_divergence_poll_uses_the_cheap_flag_and_words_the_fault_from_stats():
     est.k[E.K_DIVERGED] = 1.0
     assert est.diverged() and est.stats()["diverged"]
     codes = [saf.check(k * 0.005, s, est.x, 0.0, 0, 0.005, est) for k in range(20)]
-    assert codes[:19] == [0] * 19 and codes[19] == F_DIVERGED   # polled every 20th tick, as before
+    assert codes[:19] == [0] * 19 and codes[19] == F_DIVERGED  # polled every 20th tick, as before
     assert "estimator reports divergence" in saf.detail and "'diverged': True" in saf.detail

@@ -2,6 +2,7 @@
 TCP to the virtual CPX400DP, a load cell with the NI reader's interface) a supply that stops
 replying is a rig fault naming the timeout, not ``invalid_reading: force=...``; a frozen load
 cell is stale, not invalid; an out-of-range force stays an invalid reading."""
+
 from __future__ import annotations
 
 import threading
@@ -23,18 +24,29 @@ def _run(tmp_path, monkeypatch, spoil, force=0.3, **safety):
         inst = srv.instrument
         cell = VirtualLoadCell(lambda: force, lambda: inst.output(1)[1], lambda: inst.output(1)[0], rate_hz=1000)
         monkeypatch.setattr(service, "make_rig", lambda cfg, plant_factory=None: make_rig(cfg, daq=cell))
-        cfg = load_config(None, {
-            "rig": {"kind": "hardware", "id": "hw", "supply_resource": srv.resource, "supply_timeout_s": 0.3},
-            "controller": {"drive": "current", "I_max": 1.0},
-            "safety": {"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1, **safety},
-            "estimator": {"measurement": "force"}, "loop": {"sched_fifo": 0, "mlock": False},
-            "telemetry": {"enabled": False}, "logging": {"dir": str(tmp_path)},
-            "run": {"scene": "hold"}})
+        cfg = load_config(
+            None,
+            {
+                "rig": {"kind": "hardware", "id": "hw", "supply_resource": srv.resource, "supply_timeout_s": 0.3},
+                "controller": {"drive": "current", "I_max": 1.0},
+                "safety": {"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1, **safety},
+                "estimator": {"measurement": "force"},
+                "loop": {"sched_fifo": 0, "mlock": False},
+                "telemetry": {"enabled": False},
+                "logging": {"dir": str(tmp_path)},
+                "run": {"scene": "hold"},
+            },
+        )
         # spoilt 0.8 s after the rig started (on_ready: just before the first tick)
         timer = threading.Timer(0.8, spoil, (inst, cell)) if spoil else None
         try:
-            s = run_service(cfg, duration_s=2.5, telemetry=False, install_signals=False,
-                            on_ready=lambda info: timer.start() if timer else None)
+            s = run_service(
+                cfg,
+                duration_s=2.5,
+                telemetry=False,
+                install_signals=False,
+                on_ready=lambda info: timer.start() if timer else None,
+            )
         finally:
             if timer:
                 timer.cancel()
@@ -43,7 +55,7 @@ def _run(tmp_path, monkeypatch, spoil, force=0.3, **safety):
 
 
 def _mute(inst, cell):
-    for _ in range(200):                 # every reply from now on goes missing
+    for _ in range(200):  # every reply from now on goes missing
         inst.inject("mute")
 
 
@@ -61,7 +73,7 @@ def test_a_supply_that_stops_replying_is_named_so_not_an_invalid_force(tmp_path,
     assert "supply" in f["detail"] or "timeout" in f["detail"].lower(), f
     assert 0.3 < f["t"] < 1.5
     ev = [e for e in read_events(s["log_path"]) if e["kind"] == "fault"]
-    assert ev[0]["fault"] == f["fault"] and ev[0]["detail"] == f["detail"]       # logged as such
+    assert ev[0]["fault"] == f["fault"] and ev[0]["detail"] == f["detail"]  # logged as such
     assert "timeout" in str(s["rig"]["supply"]["fault"]).lower()
 
 
@@ -71,7 +83,7 @@ def test_a_frozen_load_cell_is_stale_not_invalid(tmp_path, monkeypatch):
     f = s["faults"][0]
     assert f["fault"] == "stale", f
     assert "load cell" in f["detail"] and "stopped" in f["detail"] and "stale_s 0.1 s" in f["detail"]
-    assert 0.3 < f["t"] < 1.3        # the freeze 0.8 s after the rig started (before a gc pass and t = 0)
+    assert 0.3 < f["t"] < 1.3  # the freeze 0.8 s after the rig started (before a gc pass and t = 0)
 
 
 @pytest.mark.timeout(60)

@@ -2,6 +2,7 @@
 the real CLI -- the output off within 2 ticks of detection, safe_state in the JSON summary,
 exit 1, the true cause in the fault event, the run log intact up to the fault; the published
 table is the code's, and a kind that does not apply to a rig is refused naming both."""
+
 from __future__ import annotations
 
 import json
@@ -52,9 +53,16 @@ def test_the_docs_table_is_the_published_matrix_of_every_kind_on_every_rig():
 def test_must_show_fails_a_row_that_misses_any_of_it():
     good = next(r for r in _published() if r["rig"] == "sim" and r["kind"] == "reading_nan")
     assert must_show(good) == []
-    for change in ({"exit": 0}, {"ticks_detect_to_off": 3}, {"ticks_detect_to_off": None},
-                   {"ticks_detect_to_off_in_log": 3}, {"safe_state": {"reached": False}},
-                   {"cause_named": False}, {"log_intact": False}, {"tracebacks": 1}):
+    for change in (
+        {"exit": 0},
+        {"ticks_detect_to_off": 3},
+        {"ticks_detect_to_off": None},
+        {"ticks_detect_to_off_in_log": 3},
+        {"safe_state": {"reached": False}},
+        {"cause_named": False},
+        {"log_intact": False},
+        {"tracebacks": 1},
+    ):
         assert must_show({**good, **change}), change
     assert must_show({**good, "ticks_detect_to_off": 2}) == []
 
@@ -72,18 +80,35 @@ def test_the_docs_kinds_table_names_every_kind_and_its_rigs():
     assert listed == code
 
 
-@pytest.mark.parametrize("rig, kind", [("sim", "supply_timeout"), ("sim", "loadcell_stale"),
-                                       ("hil", "reading_stale")])
+@pytest.mark.parametrize("rig, kind", [("sim", "supply_timeout"), ("sim", "loadcell_stale"), ("hil", "reading_stale")])
 def test_a_kind_that_does_not_apply_to_the_rig_is_refused_with_exit_2_naming_it(tmp_path, rig, kind):
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--rig", rig, "--inject", f"{kind}@1",
-                        "--json", "--no-zenoh", "--log", str(tmp_path)], check=False, capture_output=True,
-                       text=True,
-                       timeout=60, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orca_ctrl",
+            "run",
+            "--rig",
+            rig,
+            "--inject",
+            f"{kind}@1",
+            "--json",
+            "--no-zenoh",
+            "--log",
+            str(tmp_path),
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
     assert r.returncode == 2, r.stderr
     msg = r.stdout + r.stderr
     assert f"'{kind}'" in msg and f"on the {rig} rig" in msg
     assert ", ".join(kinds_for(rig)) in msg.replace("\n", " ")
-    assert not list(tmp_path.iterdir())                     # refused before a run folder was made
+    assert not list(tmp_path.iterdir())  # refused before a run folder was made
 
 
 def test_which_kinds_apply_where():
@@ -91,8 +116,17 @@ def test_which_kinds_apply_where():
     assert set(LOOP_FAULTS) <= sim & hil
     assert {"reading_nan", "reading_spike", "reading_stale", "open_wire", "shorted_wire"} <= sim
     assert not {k for k in sim if k.startswith("supply_")} and "loadcell_stale" not in sim
-    assert {"supply_timeout", "supply_garbage", "supply_disconnect", "supply_trip", "loadcell_stale",
-            "reading_nan", "reading_spike", "open_wire", "shorted_wire"} <= hil
+    assert {
+        "supply_timeout",
+        "supply_garbage",
+        "supply_disconnect",
+        "supply_trip",
+        "loadcell_stale",
+        "reading_nan",
+        "reading_spike",
+        "open_wire",
+        "shorted_wire",
+    } <= hil
     assert kinds_for("hardware") == ()
     assert set(kinds_for("hil", external=True)) == set(LOOP_FAULTS)
     assert parse_injections(["host_stall@0.5"], rig="sim")[0].at_s == 0.5
@@ -104,13 +138,31 @@ def test_which_kinds_apply_where():
 
 def test_log_and_filter_kinds_need_a_log_and_the_ekf(tmp_path):
     conf = tmp_path / "c.toml"
-    conf.write_text("[logging]\nenabled = false\n[estimator]\nkind = \"passthrough\"\n[controller]\nkind = \"pi\"\n")
+    conf.write_text('[logging]\nenabled = false\n[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for kind, words in (("log_write_failure", "logging.enabled"), ("estimator_divergence", "estimator.kind")):
-        r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--pace", "fast", "--config", str(conf),
-                            "--inject", f"{kind}@1", "--json", "--no-zenoh"], check=False,
-                           capture_output=True, text=True,
-                           timeout=60, cwd=ROOT, env=env)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "orca_ctrl",
+                "run",
+                "--pace",
+                "fast",
+                "--config",
+                str(conf),
+                "--inject",
+                f"{kind}@1",
+                "--json",
+                "--no-zenoh",
+            ],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+            env=env,
+        )
         assert r.returncode == 2 and words in r.stdout + r.stderr, r.stderr
 
 
@@ -140,19 +192,20 @@ def test_the_sim_rigs_open_and_shorted_wire_read_back_as_the_supply_would_and_ca
             rig.read(s)
             tick += 1
 
-    for kind, (V_want, I_want) in (("open_wire", ((comp_V if drive == "current" else u), 0.0)),
-                                   ("shorted_wire", ((u if drive == "current" else lim_I) * 1e-6,
-                                                     u if drive == "current" else lim_I))):
+    for kind, (V_want, I_want) in (
+        ("open_wire", ((comp_V if drive == "current" else u), 0.0)),
+        ("shorted_wire", ((u if drive == "current" else lim_I) * 1e-6, u if drive == "current" else lim_I)),
+    ):
         rig.inject(kind)
         steps, E0 = rig.steps, rig.plant.energy_in
         ticks(20)
         assert rig.steps > steps
         assert (s[S_V], s[S_I]) == pytest.approx((V_want, I_want), rel=1e-12, abs=1e-15)
-        assert rig.plant.energy_in == E0                       # the wire carries nothing
+        assert rig.plant.energy_in == E0  # the wire carries nothing
         assert math.isfinite(s[S_STRAIN])
         rig.inject(kind, on=False)
         ticks(3)
-        assert s[S_I] > 0.1 and rig.plant.energy_in > E0       # back: the plant is heated again
+        assert s[S_I] > 0.1 and rig.plant.energy_in > E0  # back: the plant is heated again
         rig.inject("reading_spike")
         rig.read(s)
         spiked = s[S_STRAIN]
@@ -171,7 +224,10 @@ def test_the_fault_matrix_through_the_cli_is_the_published_one():
     assert not bad, bad
     published = _published()
     assert [(r["rig"], r["kind"]) for r in rows] == [(r["rig"], r["kind"]) for r in published]
-    diff = {f"{a['rig']}/{a['kind']}": {k: (v, stable(b)[k]) for k, v in stable(a).items() if v != stable(b)[k]}
-            for a, b in zip(rows, published) if stable(a) != stable(b)}
-    assert not diff, diff                                 # (this run, published)
+    diff = {
+        f"{a['rig']}/{a['kind']}": {k: (v, stable(b)[k]) for k, v in stable(a).items() if v != stable(b)[k]}
+        for a, b in zip(rows, published)
+        if stable(a) != stable(b)
+    }
+    assert not diff, diff  # (this run, published)
     assert np.all([r["ticks_detect_to_off"] <= 2 for r in rows])

@@ -1,5 +1,6 @@
 """The reduced Orca gripper: calibration targets, the no-refit graphene prediction,
 force at rest and after cooling, the stress solve, energy balance, validation."""
+
 import json
 import math
 
@@ -36,7 +37,7 @@ def test_one_newton_at_six_seconds(plain_run):
 def test_max_force_about_1_5_N():
     mf = G.max_force(G.GripperDevice())
     assert mf["max_force_N"] == pytest.approx(1.5, abs=0.15)
-    assert mf["force_at_T_max_N"] == pytest.approx(mf["max_force_N"], rel=0.05)   # saturated by 90 degC
+    assert mf["force_at_T_max_N"] == pytest.approx(mf["max_force_N"], rel=0.05)  # saturated by 90 degC
 
 
 def test_release_88_s_and_reset_175_s_within_5_percent(plain_run):
@@ -44,7 +45,7 @@ def test_release_88_s_and_reset_175_s_within_5_percent(plain_run):
     assert r["release_time_s"] == pytest.approx(88.0, rel=0.05)
     assert r["reset_time_s"] == pytest.approx(175.0, rel=0.05)
     assert r["release_time_s"] < r["reset_time_s"]
-    assert r["contact_time_s"] == pytest.approx(G.T_CONTACT_S, rel=0.05)     # jaws on the fixtures at ~2 s
+    assert r["contact_time_s"] == pytest.approx(G.T_CONTACT_S, rel=0.05)  # jaws on the fixtures at ~2 s
 
 
 def test_calibration_script_reproduces_the_stored_defaults(capsys):
@@ -67,7 +68,7 @@ def test_bisection_current_is_by_construction():
     p = G.GripperPlant(d)
     assert p.run_to_force(I) == pytest.approx(6.0, abs=d.dt)
     p.reset()
-    assert p.run_to_force(0.97 * I) > 6.0 + 0.1      # time to target falls with the current
+    assert p.run_to_force(0.97 * I) > 6.0 + 0.1  # time to target falls with the current
     with pytest.raises(ValueError, match="cannot reach"):
         G.calibrated_current(d, I_hi=1.0)
     with pytest.raises(ValueError, match="already at"):
@@ -79,10 +80,10 @@ def test_gnp5_changes_only_the_matrix():
     plain, gnp5 = G.GripperDevice(), G.GripperDevice().with_matrix("gnp5")
     a, b = plain.model_dump(), gnp5.model_dump()
     assert {k for k in a if a[k] != b[k]} == {"matrix"}
-    assert gnp5.material.k == 0.399 and plain.material.k == 0.256      # physics.md table, 5 and 0 wt %
-    assert G.GripperPlant(gnp5).p[23] == 0.399                          # P_K_MAT reaches the kernels
-    assert (plain.mechanics.E, gnp5.mechanics.E) == (0.115, 0.168)      # the mechanical table
-    assert gnp5.K_body_MPa > 1.4 * plain.K_body_MPa                     # the stiffer body returns harder
+    assert gnp5.material.k == 0.399 and plain.material.k == 0.256  # physics.md table, 5 and 0 wt %
+    assert G.GripperPlant(gnp5).p[23] == 0.399  # P_K_MAT reaches the kernels
+    assert (plain.mechanics.E, gnp5.mechanics.E) == (0.115, 0.168)  # the mechanical table
+    assert gnp5.K_body_MPa > 1.4 * plain.K_body_MPa  # the stiffer body returns harder
     assert gnp5.sigma_pre_MPa > 1.4 * plain.sigma_pre_MPa
     assert G.GripperPlant(gnp5).gp[GK.GP_K_B] == gnp5.K_body_MPa
 
@@ -97,8 +98,8 @@ def test_gnp5_body_draws_heat_from_the_wire_faster():
         p = G.GripperPlant(G.GripperDevice(matrix=m))
         T = p.T.copy()
         T[: p.n_wire] = 70.0
-        T[p.n_wire:] = 30.0
-        for _ in range(200):                          # 1 s
+        T[p.n_wire :] = 30.0
+        for _ in range(200):  # 1 s
             radial_step(T, 0.0, 0.0, p.device.h, p.p[22], 0.005, p.n_wire, p.faces, p.halves, p.vol, p.work, p.p)
         T1[m] = radial_means(T, p.n_wire, p.vol)[0]
     assert 70.0 - T1["gnp5"] > 1.05 * (70.0 - T1["plain"])
@@ -120,7 +121,7 @@ def test_gnp5_prediction_at_its_own_current(plain_run, gnp5_run):
 def test_force_zero_when_cold():
     p = G.GripperPlant()
     assert p.F == 0.0 and p.sigma == p.device.sigma_pre_MPa
-    rec = p.run(np.zeros(400))          # 2 s at ambient, no current
+    rec = p.run(np.zeros(400))  # 2 s at ambient, no current
     assert np.max(np.abs(rec[:, 1])) < 1e-9
     assert p.xi == pytest.approx(1.0)
 
@@ -156,16 +157,15 @@ def test_stress_solve_holds_the_spring_relation():
     p = G.GripperPlant(d)
     I = G.plain_current(d)
     off = []
-    for k in range(3000):               # 15 s: free stroke, contact, the austenite band, then cooling
+    for k in range(3000):  # 15 s: free stroke, contact, the austenite band, then cooling
         p.step(I if k < 1800 else 0.0)
-        spring = (d.sigma_pre_MPa + d.K_body_MPa * (p.eps_pre - p.eps)
-                  + d.K_contact_MPa * max(0.0, p.eps_c - p.eps))
+        spring = d.sigma_pre_MPa + d.K_body_MPa * (p.eps_pre - p.eps) + d.K_contact_MPa * max(0.0, p.eps_c - p.eps)
         off.append(abs(spring - p.sigma))
         assert abs(spring - p.sigma) == pytest.approx(abs(p.gq[GK.GQ_RESID]), abs=1e-9)
         assert p.gq[GK.GQ_ITER] < GK._MAX_ITER
     off = np.array(off)
     assert np.sum(off > 1e-5) <= 3
-    assert off.max() < 0.01                   # MPa: 0.01 MPa is 0.13 mN of force
+    assert off.max() < 0.01  # MPa: 0.01 MPa is 0.13 mN of force
     assert p.gq[GK.GQ_MAX_ITER] < GK._MAX_ITER
 
 
@@ -182,10 +182,10 @@ def test_energy_balance_of_the_thermal_model():
     I = G.plain_current(d)
     p.run(np.full(1200, I))
     lat_heating = p.energy_latent
-    assert lat_heating < -0.5                     # latent heat absorbed by the austenite transformation
+    assert lat_heating < -0.5  # latent heat absorbed by the austenite transformation
     assert p.energy_wire + p.energy_latent - p.energy_air == pytest.approx(p.stored_heat(), rel=1e-9)
     p.run(np.zeros(4000))
-    assert p.energy_latent > lat_heating          # and released again on cooling
+    assert p.energy_latent > lat_heating  # and released again on cooling
     lhs = p.energy_wire + p.energy_latent - p.energy_air
     assert lhs == pytest.approx(p.stored_heat(), rel=1e-9, abs=1e-9)
     assert p.energy_wire > 10.0 and p.energy_air > 0.0
@@ -195,20 +195,31 @@ def test_leads_take_9_5_percent_when_cold():
     p = G.GripperPlant()
     p.step(2.0)
     assert p.energy_leads / p.energy_supply == pytest.approx(0.095, rel=1e-6)
-    assert p.V == pytest.approx(2.0 * (p.q[6] + p.R_leads), rel=1e-12)   # supply sees wire + leads
+    assert p.V == pytest.approx(2.0 * (p.q[6] + p.R_leads), rel=1e-12)  # supply sees wire + leads
 
 
 def test_reset_time_uses_M_f_star(plain_run):
     d, _, r = plain_run
     p = G.GripperPlant(d)
-    assert M_f_star(30.0, p.p) == pytest.approx(32.1)       # below sigma_f_cr: M_f
+    assert M_f_star(30.0, p.p) == pytest.approx(32.1)  # below sigma_f_cr: M_f
     assert M_f_star(200.0, p.p) > 50.0
 
 
 # --- validation ---------------------------------------------------------------------------
-@pytest.mark.parametrize("field,value", [("h_fixed", 0.5), ("body_thickness_mm", 20.0), ("sigma_pre_plain_MPa", 40.0),
-                                         ("matrix", "gnp10"), ("K_contact_MPa", -1.0), ("fixture_gap_mm", 12.0),
-                                         ("stroke", -0.001), ("exposed_area", 0.0), ("emissivity", 1.01)])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("h_fixed", 0.5),
+        ("body_thickness_mm", 20.0),
+        ("sigma_pre_plain_MPa", 40.0),
+        ("matrix", "gnp10"),
+        ("K_contact_MPa", -1.0),
+        ("fixture_gap_mm", 12.0),
+        ("stroke", -0.001),
+        ("exposed_area", 0.0),
+        ("emissivity", 1.01),
+    ],
+)
 def test_device_rejects_out_of_range(field, value):
     with pytest.raises(ValidationError) as e:
         G.GripperDevice(**{field: value})

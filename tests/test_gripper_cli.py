@@ -1,5 +1,6 @@
 """``orca-ctrl scene gripper-grasp`` through the real command line (subprocess), and the
 scene's rig loop against the compiled protocol."""
+
 import json
 import subprocess
 import sys
@@ -7,20 +8,24 @@ import sys
 import numpy as np
 import pytest
 
-METRICS = ("time_to_target_s", "holding_rms_error_N", "energy_J", "release_time_s", "reset_time_s",
-           "peak_force_N")
+METRICS = ("time_to_target_s", "holding_rms_error_N", "energy_J", "release_time_s", "reset_time_s", "peak_force_N")
 
 
 def cli(*args):
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", "scene", "gripper-grasp", *args],
-                          capture_output=True, text=True, timeout=300, check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "orca_ctrl", "scene", "gripper-grasp", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
 
 
 def test_json_keys_plain_p(tmp_path):
     png = tmp_path / "grasp.png"
     r = cli("--json", "--plot", str(png))
     assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)          # exactly one JSON object on stdout
+    out = json.loads(r.stdout)  # exactly one JSON object on stdout
     for k in METRICS:
         assert isinstance(out[k], float), k
     assert out["matrix"] == "plain" and out["controller"] == "p" and out["rig"] == {"kind": "sim"}
@@ -37,8 +42,8 @@ def test_gnp5_vpi_runs_at_its_own_current():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["matrix"] == "gnp5" and out["controller"] == "vpi"
-    assert out["current_A"] > plain["current_A"]                       # the graphene device needs more
-    assert out["time_to_target_s"] == pytest.approx(6.0, abs=0.01)     # ... to reach 1 N in 6 s
+    assert out["current_A"] > plain["current_A"]  # the graphene device needs more
+    assert out["time_to_target_s"] == pytest.approx(6.0, abs=0.01)  # ... to reach 1 N in 6 s
     assert out["energy_J"] > plain["energy_J"]
     assert out["supply_update_hz"] == 200.0
     assert out["estimator"]["measurement"] == "force" and out["estimator"]["diverged"] is False
@@ -46,12 +51,20 @@ def test_gnp5_vpi_runs_at_its_own_current():
         assert isinstance(out[k], float), k
 
 
-@pytest.mark.parametrize("opt,value,field", [("--matrix", "gnp10", "matrix"), ("--controller", "pid", "controller"),
-                                             ("--rig", "lab", "rig"), ("--kp", "-1", "kp"),
-                                             ("--t-release-max", "0", "t-release-max"),
-                                             ("--noise-N", "2", "noise-N"), ("--current", "0", "current"),
-                                             ("--current", "20.5", "current"),
-                                             ("--release-threshold-N", "0", "release-threshold-N")])
+@pytest.mark.parametrize(
+    "opt,value,field",
+    [
+        ("--matrix", "gnp10", "matrix"),
+        ("--controller", "pid", "controller"),
+        ("--rig", "lab", "rig"),
+        ("--kp", "-1", "kp"),
+        ("--t-release-max", "0", "t-release-max"),
+        ("--noise-N", "2", "noise-N"),
+        ("--current", "0", "current"),
+        ("--current", "20.5", "current"),
+        ("--release-threshold-N", "0", "release-threshold-N"),
+    ],
+)
 def test_bad_option_exits_2_naming_the_field(opt, value, field):
     r = cli(opt, value, "--json")
     assert r.returncode == 2
@@ -64,7 +77,7 @@ def test_current_overrides_the_device_current():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["current_A"] == 4.0 and "--current" in out["current_note"]
-    assert out["time_to_target_s"] < 6.0 - 0.5                        # more current: 1 N sooner
+    assert out["time_to_target_s"] < 6.0 - 0.5  # more current: 1 N sooner
 
 
 def test_rig_loop_matches_the_compiled_protocol():
@@ -88,7 +101,7 @@ def test_vpi_holds_closer_than_p():
     p = gripper_grasp("plain", "p")
     v = gripper_grasp("plain", "vpi")
     assert v["holding_rms_error_N"] < 0.5 * p["holding_rms_error_N"]
-    assert v["time_to_target_s"] == p["time_to_target_s"]      # same constant-current grasp
+    assert v["time_to_target_s"] == p["time_to_target_s"]  # same constant-current grasp
 
 
 def test_vpi_still_holds_closer_with_a_noisy_quantised_load_cell():
@@ -166,8 +179,8 @@ def test_finished_and_metrics_apply_one_release_rule_on_the_plants_reading():
         k_off = round(proto.t_off / 0.005)
         k = k_off + round(r["release_time_s"] / 0.005)
         assert G.is_released(proto._readings[k], th) and not G.is_released(proto._readings[k - 1], th)
-        assert proto._readings[k] == pytest.approx(G.reading_of(proto._readings[k]), abs=1e-15)   # quantised
-    assert r_hi["release_time_s"] < r_lo["release_time_s"]      # a higher threshold: released sooner
+        assert proto._readings[k] == pytest.approx(G.reading_of(proto._readings[k]), abs=1e-15)  # quantised
+    assert r_hi["release_time_s"] < r_lo["release_time_s"]  # a higher threshold: released sooner
     assert r_lo["contact_lost_s"] is None or r_lo["contact_lost_s"] > r_lo["release_time_s"]
 
 
@@ -210,7 +223,8 @@ def test_vpi_force_map_is_the_plants():
     proto = GripperGraspProtocol(controller="vpi")
     vpi = SpringForceVPI(proto.device, proto.params_plant)
     assert force_estimator_settings(proto.device, proto.params_plant)["measurement_params"] == tuple(
-        proto.params_plant.force_hook())
+        proto.params_plant.force_hook()
+    )
     p = G.GripperPlant(proto.device)
     x = np.zeros(8)
     worst, F_max = 0.0, 0.0
@@ -224,17 +238,59 @@ def test_vpi_force_map_is_the_plants():
 
 
 def test_run_scene_gripper_grasp_passes_current_and_threshold(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--scene", "gripper-grasp", "--pace", "fast",
-                        "--duration", "8", "--no-zenoh", "--json", "--log", str(tmp_path), "--current", "4.0",
-                        "--release-threshold-N", "0.25"], capture_output=True, text=True, timeout=300, check=False)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "orca_ctrl",
+            "run",
+            "--scene",
+            "gripper-grasp",
+            "--pace",
+            "fast",
+            "--duration",
+            "8",
+            "--no-zenoh",
+            "--json",
+            "--log",
+            str(tmp_path),
+            "--current",
+            "4.0",
+            "--release-threshold-N",
+            "0.25",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert r.returncode == 0, r.stderr
     m = json.loads(r.stdout)["metrics"]
     assert m["current_A"] == 4.0 and m["release_threshold_N"] == 0.25
-    assert m["time_to_target_s"] < 6.0 - 0.5                   # more than the device's own current
-    for opts, field in ((["--scene", "gripper-grasp", "--current", "20.5"], "current_A"),
-                        (["--scene", "gripper-grasp", "--release-threshold-N", "0"], "release_threshold_N"),
-                        (["--scene", "wire-track", "--current", "4"], "--current")):
-        r = subprocess.run([sys.executable, "-m", "orca_ctrl", "run", "--pace", "fast", "--duration", "1",
-                            "--no-zenoh", "--json", *opts], capture_output=True, text=True, timeout=120, check=False)
+    assert m["time_to_target_s"] < 6.0 - 0.5  # more than the device's own current
+    for opts, field in (
+        (["--scene", "gripper-grasp", "--current", "20.5"], "current_A"),
+        (["--scene", "gripper-grasp", "--release-threshold-N", "0"], "release_threshold_N"),
+        (["--scene", "wire-track", "--current", "4"], "--current"),
+    ):
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "orca_ctrl",
+                "run",
+                "--pace",
+                "fast",
+                "--duration",
+                "1",
+                "--no-zenoh",
+                "--json",
+                *opts,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
         assert r.returncode == 2 and r.stdout == "", (opts, r.stderr)
         assert field in r.stderr and ("allowed" in r.stderr or "only" in r.stderr), r.stderr

@@ -1,6 +1,7 @@
 """docs/gripper.md against the code: the published rows of the devices side by side and of
 the release threshold are what the model computes now (regenerate with
 ``python -m orca_ctrl.scenes.gripper_grasp --write-docs docs/gripper.md --hil``)."""
+
 from pathlib import Path
 
 import pytest
@@ -21,11 +22,12 @@ def _row(label: str) -> list[str]:
 
 def _close(published: str, value: float | None, nd: int) -> None:
     assert value is not None, published
-    assert float(published) == pytest.approx(value, abs=0.51 * 10 ** -nd), (published, value)
+    assert float(published) == pytest.approx(value, abs=0.51 * 10**-nd), (published, value)
 
 
-@pytest.mark.parametrize("label,matrix", [("model, plain (own current)", "plain"),
-                                          ("model, gnp5 (own current, no refit)", "gnp5")])
+@pytest.mark.parametrize(
+    "label,matrix", [("model, plain (own current)", "plain"), ("model, gnp5 (own current, no refit)", "gnp5")]
+)
 def test_side_by_side_rows_match_the_code(label, matrix):
     cells = _row(label)
     e = C.evaluate(G.GripperDevice(matrix=matrix))

@@ -1,6 +1,7 @@
 """The gripper's physics pieces on their own: free stroke then one-sided contact, the
 surface's free convection and radiation against their closed forms, the body's law
 from the material table, the current search and the release threshold."""
+
 import math
 from itertools import pairwise
 
@@ -22,12 +23,12 @@ def test_free_stroke_then_contact():
     F, eps = rec[:, 1], rec[:, 6]
     free = eps > p.eps_c
     assert free[0] and not free[-1]
-    k = int(np.argmin(free))                          # first step in contact
-    assert np.all(free[:k]) and not np.any(free[k:])   # one crossing
+    k = int(np.argmin(free))  # first step in contact
+    assert np.all(free[:k]) and not np.any(free[k:])  # one crossing
     assert np.all(F[:k] == 0.0) and np.all(F[k:] > 0.0)
-    assert p.eps_pre - eps[k - 1] < d.stroke <= p.eps_pre - eps[k]   # the stroke is travelled before contact
+    assert p.eps_pre - eps[k - 1] < d.stroke <= p.eps_pre - eps[k]  # the stroke is travelled before contact
     assert p.t_contact == pytest.approx(rec[k, 0])
-    assert rec[k - 1, 0] > 1.0                         # the stroke takes time: heating to the austenite band
+    assert rec[k - 1, 0] > 1.0  # the stroke takes time: heating to the austenite band
     # in free travel the wire's stress is the body's alone
     sig_body = d.sigma_pre_MPa + d.K_body_MPa * (p.eps_pre - eps[:k])
     assert np.max(np.abs(rec[:k, 5] - sig_body)) < 1e-5
@@ -45,7 +46,7 @@ def test_contact_one_sided_force_never_negative():
     assert F.min() == 0.0 and F.max() > 1.2
     assert np.all(F[eps >= p.eps_c] == 0.0)
     in_c = eps < p.eps_c
-    assert in_c.any() and (~in_c[-100:]).all()         # the jaws leave the fixtures on cooling
+    assert in_c.any() and (~in_c[-100:]).all()  # the jaws leave the fixtures on cooling
     F_from_sigma = p.gA * (sig - d.sigma_pre_MPa - d.K_body_MPa * (p.eps_pre - eps))
     assert np.max(np.abs(F_from_sigma[in_c] - F[in_c])) < 1e-4
 
@@ -56,8 +57,9 @@ def test_contact_force_kernel_at_the_kink():
     assert GK.contact_force(e_c, gp) == 0.0
     assert GK.contact_force(np.nextafter(e_c, 1.0), gp) == 0.0
     assert GK.contact_force(np.nextafter(e_c, -1.0), gp) > 0.0
-    assert GK.contact_force(e_c - 1e-3, gp) == pytest.approx(gp[GK.GP_G] * gp[GK.GP_A0] * 1e6 * gp[GK.GP_K_C]
-                                                             * 1e-3, rel=1e-12)
+    assert GK.contact_force(e_c - 1e-3, gp) == pytest.approx(
+        gp[GK.GP_G] * gp[GK.GP_A0] * 1e6 * gp[GK.GP_K_C] * 1e-3, rel=1e-12
+    )
     assert GK.contact_force(e_c + 0.01, gp) == 0.0
 
 
@@ -83,12 +85,13 @@ def test_force_hook_is_exact_for_the_plant():
 def test_churchill_chu_against_the_reference(T_s, D):
     """Our kernel against an independent implementation of Churchill & Chu (ht) with air
     properties from our Sutherland fits; and those fits against tabulated dry air."""
-    import ht      # Caleb Bell's heat-transfer library: an implementation independent of ours
+    import ht  # Caleb Bell's heat-transfer library: an implementation independent of ours
+
     T_amb = 25.0
     k, nu, alpha = GK.air_properties(0.5 * (T_s + T_amb))
     Pr = nu / alpha
     beta = 1.0 / (0.5 * (T_s + T_amb) + 273.15)
-    Gr = 9.80665 * beta * (T_s - T_amb) * D ** 3 / nu ** 2
+    Gr = 9.80665 * beta * (T_s - T_amb) * D**3 / nu**2
     h_ref = ht.Nu_horizontal_cylinder_Churchill_Chu(Pr, Gr) * k / D
     assert GK.h_convection(T_s, T_amb, D) == pytest.approx(h_ref, rel=1e-12)
 
@@ -105,8 +108,8 @@ def test_air_properties_against_the_table(T_C, k, nu, Pr):
 def test_correlation_closed_form_at_one_point():
     """Nu by hand at Ra = 1000, Pr = 0.71: {0.6 + 0.387 * 1000^(1/6) / [1 + (0.559/0.71)^(9/16)]^(8/27)}^2."""
     f = (1.0 + (0.559 / 0.71) ** 0.5625) ** (8.0 / 27.0)
-    assert GK.nusselt_churchill_chu(1000.0, 0.71) == pytest.approx((0.6 + 0.387 * 10 ** 0.5 / f) ** 2, rel=1e-14)
-    assert GK.nusselt_churchill_chu(0.0, 0.71) == pytest.approx(0.36, rel=1e-14)    # conduction limit 0.6^2
+    assert GK.nusselt_churchill_chu(1000.0, 0.71) == pytest.approx((0.6 + 0.387 * 10**0.5 / f) ** 2, rel=1e-14)
+    assert GK.nusselt_churchill_chu(0.0, 0.71) == pytest.approx(0.36, rel=1e-14)  # conduction limit 0.6^2
 
 
 @pytest.mark.parametrize("T_s", [25.0, 25.5, 40.0, 90.0])
@@ -114,8 +117,9 @@ def test_radiation_closed_form(T_s):
     T_a = 25.0
     h = GK.h_radiation(T_s, T_a, 0.9)
     a, b = T_s + 273.15, T_a + 273.15
-    assert h == pytest.approx(0.9 * 5.670374419e-8 * 4.0 * b ** 3 if T_s == T_a else
-                              0.9 * 5.670374419e-8 * (a ** 4 - b ** 4) / (a - b), rel=1e-6)
+    assert h == pytest.approx(
+        0.9 * 5.670374419e-8 * 4.0 * b**3 if T_s == T_a else 0.9 * 5.670374419e-8 * (a**4 - b**4) / (a - b), rel=1e-6
+    )
     assert GK.h_radiation(T_s, T_a, 0.0) == 0.0
 
 
@@ -136,7 +140,7 @@ def test_plant_surface_h_follows_its_surface_temperature():
     T_s, h = rec[:, 7], rec[:, 8]
     assert T_s[-1] > 30.0
     want = np.array([d.h_eff_at(T) for T in T_s[-200:]])
-    assert np.max(np.abs(h[-200:] - want) / want) < 5e-3     # h lags T_s by one 5 ms step
+    assert np.max(np.abs(h[-200:] - want) / want) < 5e-3  # h lags T_s by one 5 ms step
     assert p.energy_wire + p.energy_latent - p.energy_air == pytest.approx(p.stored_heat(), rel=1e-9)
 
 
@@ -149,9 +153,10 @@ def test_fixed_h_reproduces_the_exponential_cooling_of_a_thin_body():
     C = p.capacities().sum()
     A = 2.0 * math.pi * p.faces[-1] * p.p[22]
     tau = C / (10.0 * A)
-    p.gp[GK.GP_EPS_C] = -1.0          # keep the SMA out of the way: no contact, no latent heat at 45 -> 35
+    p.gp[GK.GP_EPS_C] = -1.0  # keep the SMA out of the way: no contact, no latent heat at 45 -> 35
     t = 0.0
     from sim_plant.physics.thermal import radial_step
+
     for _ in range(2000):
         radial_step(p.T, 0.0, 0.0, 10.0, p.p[22], 0.005, p.n_wire, p.faces, p.halves, p.vol, p.work, p.p)
         t += 0.005
@@ -185,7 +190,7 @@ def test_body_stiffness_and_bias_from_the_law_and_the_geometry():
     assert gnp5.K_body_MPa == pytest.approx(0.168 * plain.bending_ratio, rel=1e-12)
     assert plain.sigma_pre_MPa == 0.0 and gnp5.sigma_pre_MPa == 0.0
     for m in ("plain", "gnp5"):
-        d = G.GripperDevice(body_strain=1.0, matrix=m)         # e0 = 1: the stress at 100 % itself
+        d = G.GripperDevice(body_strain=1.0, matrix=m)  # e0 = 1: the stress at 100 % itself
         s100 = d.mechanics.sigma_100
         assert d.sigma_pre_MPa == pytest.approx(s100 * d.bending_ratio * r1 / r2, rel=1e-12)
     # overrides of the plain values scale by the laws' ratios at e0
@@ -214,7 +219,7 @@ def test_current_search_gives_six_seconds_per_device():
         I = G.calibrated_current(d)
         assert G.time_to_force(d, I) <= 6.0 + 1e-9
         assert G.time_to_force(d, I) == pytest.approx(6.0, abs=d.dt)
-        assert G.time_to_force(d, I - 5e-5) > 6.0 - 1e-9       # the smallest such current (tolerance 2e-5 A)
+        assert G.time_to_force(d, I - 5e-5) > 6.0 - 1e-9  # the smallest such current (tolerance 2e-5 A)
         assert G.time_to_force(d, 1.05 * I) < 6.0 - 0.1
     assert G.device_current(G.GripperDevice(matrix="gnp5")) > G.device_current(G.GripperDevice())
 
@@ -235,7 +240,7 @@ def test_release_threshold_sensitivity():
     assert times[0] == r["release_time_s"] and times[-1] < times[0] - 20.0
     assert rel[2 * q] < rel[q]
     assert rel[np.nextafter(2 * q, 1.0)] <= rel[2 * q]
-    assert r["contact_lost_s"] >= r["release_time_s"]      # the reading shows 0 before the force is exactly 0
+    assert r["contact_lost_s"] >= r["release_time_s"]  # the reading shows 0 before the force is exactly 0
 
 
 def test_release_is_on_the_quantised_filtered_reading():

@@ -1,4 +1,5 @@
 """The hardware rig class, run as the HIL rig: real driver + virtual CPX400DP + virtual load cell."""
+
 from __future__ import annotations
 
 import math
@@ -25,7 +26,7 @@ from drivers.transport import SetpointRangeError
 from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
 from sim_plant.virtual.load_cell import VirtualLoadCell
 
-R_LOAD = 2.0   # ohm: wire + leads
+R_LOAD = 2.0  # ohm: wire + leads
 
 
 @pytest.fixture
@@ -37,16 +38,15 @@ def server():
 def plant_cell(server, **kw):
     """A load cell whose force follows the supply current (0.5 N/A), V and I from the output."""
     inst = server.instrument
-    return VirtualLoadCell(force=lambda: 0.5 * inst.output()[1],
-                           current=lambda: inst.output()[1],
-                           voltage=lambda: inst.output()[0], **kw)
+    return VirtualLoadCell(
+        force=lambda: 0.5 * inst.output()[1], current=lambda: inst.output()[1], voltage=lambda: inst.output()[0], **kw
+    )
 
 
 def make_rig(server, cell=None, **kw):
     kw.setdefault("poll_hz", 50.0)
     kw.setdefault("supply_stale_s", 0.2)
-    return HardwareRig.from_resource(server.resource, cell or plant_cell(server), kind="hil",
-                                     timeout_s=0.3, **kw)
+    return HardwareRig.from_resource(server.resource, cell or plant_cell(server), kind="hil", timeout_s=0.3, **kw)
 
 
 def wait_sample(rig, pred, timeout_s=2.0):
@@ -73,21 +73,21 @@ def test_is_a_rig_and_reads_valid_samples(server):
         assert out[S_I] == pytest.approx(1.2)
         assert out[S_V] == pytest.approx(1.2 * R_LOAD)
         assert out[S_FORCE] == pytest.approx(0.6)
-        assert server.instrument.out[1].V_set == pytest.approx(10.0)   # compliance
+        assert server.instrument.out[1].V_set == pytest.approx(10.0)  # compliance
         h = rig.health()
         assert h["kind"] == "hil" and "CPX400DP" in h["supply_idn"]
         assert h["supply_commands"] >= 1 and h["supply_errors"] == 0
     assert server.instrument.out[1].enabled is False
     assert server.instrument.lock_owner is None
-    rig.stop()      # idempotent
+    rig.stop()  # idempotent
 
 
 def test_vi_from_supply_readback(server):
-    cell = VirtualLoadCell(force=lambda: 0.0)     # no V/I channels: NaN
+    cell = VirtualLoadCell(force=lambda: 0.0)  # no V/I channels: NaN
     with make_rig(server, cell, vi_source="daq") as rig:
         rig.write(0.5)
         out = wait_sample(rig, lambda o: abs(o[S_I] - 0.5) < 1e-6)
-        assert out[S_I] == pytest.approx(0.5) and out[S_V] == pytest.approx(1.0)   # fallback
+        assert out[S_I] == pytest.approx(0.5) and out[S_V] == pytest.approx(1.0)  # fallback
 
 
 def test_write_out_of_range_raises(server):
@@ -113,12 +113,12 @@ def test_safe_state_switches_off_and_stays_off(server):
         while server.instrument.out[1].enabled and time.monotonic() - t0 < 1.0:
             time.sleep(0.001)
         assert server.instrument.out[1].enabled is False
-        assert time.monotonic() - t0 < 0.2     # one in-flight I/O call, then OP1 0
-        rig.write(1.5)                      # ignored: safe until re-armed
+        assert time.monotonic() - t0 < 0.2  # one in-flight I/O call, then OP1 0
+        rig.write(1.5)  # ignored: safe until re-armed
         out = wait_sample(rig, lambda o: o[S_I] == 0.0)
         assert out[S_I] == 0.0 and server.instrument.out[1].I_set == pytest.approx(1.0)
         assert rig.health()["output_off_confirmed"] is True
-        rig.safe_state()                    # idempotent
+        rig.safe_state()  # idempotent
 
 
 def test_stale_load_cell_is_reported_as_stale(server):
@@ -162,7 +162,7 @@ def test_supply_lost_invalidates_and_reports(server):
         out = new_sample()
         t_end = time.monotonic() + 5.0
         with pytest.raises(RigFault, match=r"hil rig: supply: ") as e:
-            while time.monotonic() < t_end:      # the lost supply is a RigFault naming its cause
+            while time.monotonic() < t_end:  # the lost supply is a RigFault naming its cause
                 rig.read(out)
                 time.sleep(0.005)
         # first what the worker waits for, or the worker's own fault, whichever comes first
@@ -205,14 +205,17 @@ def test_voltage_drive(server):
         assert server.instrument.out[1].I_set == pytest.approx(2.5)
 
 
-@pytest.mark.parametrize("kw,match", [
-    (dict(compliance_V=12.0, ovp_V=12.0), r"compliance_V.*\[0, 12\] V"),
-    (dict(max_current_A=3.0, ocp_A=3.0), r"max_current_A.*\[0, 3\] A"),
-    (dict(ovp_V=70.0), r"ovp_V.*\[1, 66\] V"),
-    (dict(supply_stale_s=0.01, poll_hz=10.0), r"supply_stale_s.*\[0.2, 60\] s"),
-    (dict(vi_source="shunt"), r"vi_source: 'shunt'; allowed values daq, supply"),
-    (dict(kind="sim"), r"kind: 'sim'"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(compliance_V=12.0, ovp_V=12.0), r"compliance_V.*\[0, 12\] V"),
+        (dict(max_current_A=3.0, ocp_A=3.0), r"max_current_A.*\[0, 3\] A"),
+        (dict(ovp_V=70.0), r"ovp_V.*\[1, 66\] V"),
+        (dict(supply_stale_s=0.01, poll_hz=10.0), r"supply_stale_s.*\[0.2, 60\] s"),
+        (dict(vi_source="shunt"), r"vi_source: 'shunt'; allowed values daq, supply"),
+        (dict(kind="sim"), r"kind: 'sim'"),
+    ],
+)
 def test_config_validation(server, kw, match):
     kw.setdefault("poll_hz", 50.0)
     with pytest.raises(SetpointRangeError, match=match):
@@ -225,8 +228,12 @@ def _cfg(resource, **over):
 
     rig = {"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 0.3}
     rig.update(over.pop("rig", {}))
-    return OrcaConfig(rig=rig, controller={"drive": "current", "I_max": 1.5},
-                      safety={"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1}, **over)
+    return OrcaConfig(
+        rig=rig,
+        controller={"drive": "current", "I_max": 1.5},
+        safety={"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1},
+        **over,
+    )
 
 
 def test_make_rig_from_config_runs_against_the_virtual_supply(server):
@@ -252,15 +259,22 @@ def test_make_rig_daq_channels_and_missing_runtime(server):
     from drivers.hardware_rig import make_rig
     from drivers.ni_daq import DaqRuntimeMissing, list_ni_devices
 
-    cfg = _cfg(server.resource, rig={"daq_rate_hz": 1000.0, "daq_channels": [
-        {"name": "force", "physical": "cDAQ2Mod1/ai3", "scale": 1 / 0.03, "offset": -0.2},
-        {"name": "current", "physical": "cDAQ2Mod1/ai1", "scale": 5.0}]})
+    cfg = _cfg(
+        server.resource,
+        rig={
+            "daq_rate_hz": 1000.0,
+            "daq_channels": [
+                {"name": "force", "physical": "cDAQ2Mod1/ai3", "scale": 1 / 0.03, "offset": -0.2},
+                {"name": "current", "physical": "cDAQ2Mod1/ai1", "scale": 5.0},
+            ],
+        },
+    )
     rig = make_rig(cfg)
     d = rig.daq.config
     assert d.force_channel == "cDAQ2Mod1/ai3" and d.physical_channel(d.force_channel) == "cDAQ2Mod1/ai3"
     assert d.force_V_per_N == pytest.approx(0.03) and d.shunt_ohm == pytest.approx(0.2)
     assert d.rate_hz == 1000.0 and d.chunk == 10 and d.stale_s == 0.1
-    assert rig.daq._offset_V[0] == pytest.approx(0.006)     # -0.2 N at 0 V
+    assert rig.daq._offset_V[0] == pytest.approx(0.006)  # -0.2 N at 0 V
     if list_ni_devices()[0]:
         pytest.skip("NI-DAQmx runtime present")
     with pytest.raises(DaqRuntimeMissing, match="NI-DAQmx runtime not found"):
@@ -277,13 +291,21 @@ def test_make_rig_rejects_strain_channel(server):
 
     # the configuration model rejects it first (exit 2 naming the field) ...
     with pytest.raises(ConfigError, match=r"rig\.daq_channels\.0\.name = 'strain'"):
-        _cfg_checked(server.resource, rig={"daq_channels": [
-            {"name": "strain", "physical": "cDAQ1Mod1/ai3", "scale": 1.0}]})
+        _cfg_checked(
+            server.resource, rig={"daq_channels": [{"name": "strain", "physical": "cDAQ1Mod1/ai3", "scale": 1.0}]}
+        )
     # ... and the driver keeps its own guard for duck-typed configurations
     cfg = _cfg(server.resource)
-    cfg = SimpleNamespace(rig=SimpleNamespace(**{**cfg.rig.__dict__, "daq_channels": [
-        SimpleNamespace(name="strain", physical="cDAQ1Mod1/ai3", scale=1.0, offset=0.0)]}),
-        safety=cfg.safety, controller=cfg.controller)
+    cfg = SimpleNamespace(
+        rig=SimpleNamespace(
+            **{
+                **cfg.rig.__dict__,
+                "daq_channels": [SimpleNamespace(name="strain", physical="cDAQ1Mod1/ai3", scale=1.0, offset=0.0)],
+            }
+        ),
+        safety=cfg.safety,
+        controller=cfg.controller,
+    )
     with pytest.raises(SetpointRangeError, match="rig.daq_channels.*allowed names force, current, voltage"):
         make_rig(cfg)
 
@@ -293,5 +315,11 @@ def _cfg_checked(resource, **over):
 
     rig = {"kind": "hardware", "supply_resource": resource, "supply_timeout_s": 0.3}
     rig.update(over.pop("rig", {}))
-    return config_from_dict({"rig": rig, "controller": {"drive": "current", "I_max": 1.5},
-                             "safety": {"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1}, **over})
+    return config_from_dict(
+        {
+            "rig": rig,
+            "controller": {"drive": "current", "I_max": 1.5},
+            "safety": {"max_current_A": 2.0, "max_voltage_V": 10.0, "stale_s": 0.1},
+            **over,
+        }
+    )

@@ -2,6 +2,7 @@
 wire: the loop takes the safe state within two ticks of detection, the fault names its true
 cause, and the virtual supply's output goes off soon after the fault (time-stamped by the
 instrument itself, before the rig is stopped: stopping switches the output off anyway)."""
+
 from __future__ import annotations
 
 import threading
@@ -12,9 +13,9 @@ from helpers import GENEROUS_SAFETY
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.factory import make_controller, make_estimator, u_limit
 from orca_ctrl.hil import build_hil_rig
+from orca_ctrl.protocols import make_protocol
 from orca_ctrl.runtime.loop import ControlLoop, Injection
 from orca_ctrl.runtime.records import RecordRing
-from orca_ctrl.protocols import make_protocol
 from orca_ctrl.safety import Safety
 
 pytestmark = pytest.mark.timeout(90)
@@ -32,9 +33,9 @@ KINDS = {
     "reading_spike": ("invalid_reading", "strain="),
 }
 INJECT_AT_S = 0.4
-DEADLINE_S = 20.0          # loop time to wait for the first fault: a loaded host may be slow
-RUN_ON_S = 0.5             # the loop runs on this long after the fault before it is stopped
-OFF_WITHIN_S = 0.2         # the instrument's output off after the fault, at most (40 ticks)
+DEADLINE_S = 20.0  # loop time to wait for the first fault: a loaded host may be slow
+RUN_ON_S = 0.5  # the loop runs on this long after the fault before it is stopped
+OFF_WITHIN_S = 0.2  # the instrument's output off after the fault, at most (40 ticks)
 
 
 def _config(kind):
@@ -47,8 +48,9 @@ def _config(kind):
         # the trip's own report the first, as the window's default (above the poll
         # period) makes it on an unloaded one.
         safety["vi_window_s"] = 5.0
-    return config_from_dict({"rig": {"kind": "hil"}, "telemetry": {"enabled": False},
-                             "logging": {"enabled": False}, "safety": safety})
+    return config_from_dict(
+        {"rig": {"kind": "hil"}, "telemetry": {"enabled": False}, "logging": {"enabled": False}, "safety": safety}
+    )
 
 
 @pytest.mark.parametrize("kind", list(KINDS))
@@ -57,8 +59,17 @@ def test_fault_kind_on_hil_reaches_the_safe_state_with_its_cause(kind):
     rig = build_hil_rig(cfg)
     est, ctl = make_estimator(cfg), make_controller(cfg)
     safety = Safety(cfg.safety, u_max=u_limit(cfg), period_s=1.0 / cfg.loop.rate_hz)
-    loop = ControlLoop(rig, est, ctl, safety, make_protocol("wire-track").ref, rate_hz=cfg.loop.rate_hz,
-                       pace="realtime", ring=RecordRing(4096), injections=[Injection(kind, INJECT_AT_S)])
+    loop = ControlLoop(
+        rig,
+        est,
+        ctl,
+        safety,
+        make_protocol("wire-track").ref,
+        rate_hz=cfg.loop.rate_hz,
+        pace="realtime",
+        ring=RecordRing(4096),
+        injections=[Injection(kind, INJECT_AT_S)],
+    )
     # the instrument's own record of its output switching, in loop time
     inst = rig.server.instrument
     hook = inst.on_output
@@ -72,7 +83,7 @@ def test_fault_kind_on_hil_reaches_the_safe_state_with_its_cause(kind):
     inst.on_output = on_output
     done = threading.Event()
 
-    def stop_after_the_fault():          # run until the first fault, then a little longer
+    def stop_after_the_fault():  # run until the first fault, then a little longer
         while not done.wait(0.02):
             if loop.fault_tick is not None:
                 done.wait(RUN_ON_S)

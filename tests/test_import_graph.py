@@ -1,6 +1,7 @@
 """The import graph of orca_ctrl, drivers and sim_plant is acyclic, between and inside the
 packages, counting every import statement (also those inside functions: a cycle broken only
 by importing late is still a cycle of responsibilities)."""
+
 from __future__ import annotations
 
 import ast
@@ -36,7 +37,7 @@ def import_graph(mods: dict[str, Path]) -> dict[str, set[str]]:
             elif isinstance(node, ast.ImportFrom):
                 base = node.module or ""
                 if node.level:
-                    parts = pkg.split(".")[:len(pkg.split(".")) - node.level + 1]
+                    parts = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
                     base = ".".join(parts + ([base] if base else []))
                 targets = [base] + [f"{base}.{a.name}" for a in node.names]
             else:

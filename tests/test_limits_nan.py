@@ -1,4 +1,5 @@
 """A NaN estimate is a fault (NaN > limit is False: the comparison must be written the other way)."""
+
 import math
 
 import numpy as np

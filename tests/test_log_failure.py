@@ -1,6 +1,7 @@
 """A run that cannot record is a fault: with the file size limited (as a full disk or a quota
 would stop it) the service takes the safe state, ends the run, exits 1 and still prints its
 JSON summary, and every row of the batches written before the failure is readable."""
+
 from __future__ import annotations
 
 import json
@@ -31,16 +32,21 @@ CHILD = textwrap.dedent("""
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("pace, LIMIT, duration", [("fast", 3_000_000, 120), ("realtime", 100_000, 8)])
 def test_a_log_that_cannot_be_written_is_a_fault_with_the_rows_before_it_kept(tmp_path, pace, LIMIT, duration):
-    r = subprocess.run([sys.executable, "-c", CHILD, str(tmp_path), str(LIMIT), pace, str(duration)],
-                       capture_output=True, text=True, timeout=110, cwd=ROOT)
+    r = subprocess.run(
+        [sys.executable, "-c", CHILD, str(tmp_path), str(LIMIT), pace, str(duration)],
+        capture_output=True,
+        text=True,
+        timeout=110,
+        cwd=ROOT,
+    )
     assert r.returncode == 1, r.stderr
     assert "Traceback" not in r.stderr
-    out = json.loads(r.stdout)                               # exactly one JSON object, still printed
+    out = json.loads(r.stdout)  # exactly one JSON object, still printed
     assert [f["fault"] for f in out["faults"]] == ["log_write_failed"]
     f = out["faults"][0]
     assert "cannot record" in f["detail"] and "File too large" in f["detail"]
     assert out["safe_state"] == {"reached": True, "ticks_after_detection": 0}
-    assert out["ticks"] < duration * 200 - 100               # the run ended at the failure
+    assert out["ticks"] < duration * 200 - 100  # the run ended at the failure
     run = Path(out["log_path"])
     summary = json.loads((run / "summary.json").read_text())
     assert summary["log_failed"] and summary["stop_reason"] == "fault"

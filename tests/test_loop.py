@@ -1,5 +1,6 @@
 """The loop owner: fast-pace determinism, deadline accounting on a scripted clock, skip-ahead,
 faults -> safe state within two ticks, and SIGTERM during a real subprocess run."""
+
 import json
 import math
 import signal
@@ -10,17 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from clocks import ScriptedClock
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.config import config_from_dict
-from orca_ctrl.runtime.service import make_controller, make_estimator
-from orca_ctrl.runtime.loop import ControlLoop, parse_injections
-from orca_ctrl.runtime.records import COL, RecordRing
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
 from orca_ctrl.protocols import SquareReference
+from orca_ctrl.runtime.loop import ControlLoop, parse_injections
+from orca_ctrl.runtime.records import COL, RecordRing
 from orca_ctrl.runtime.runlog import read_events, read_ticks
+from orca_ctrl.runtime.service import make_controller, make_estimator
 from orca_ctrl.safety import Safety
-from clocks import ScriptedClock
 from sim_plant.rig import SimRig, make_sim_rig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,8 +56,17 @@ def build(cfg=None, plant=None, clock=None, injections=None, ring=4096):
     est = PassthroughEstimator()
     ctl = PIController()
     safety = Safety(cfg.safety, u_max=cfg.controller.V_sat)
-    loop = ControlLoop(rig, est, ctl, safety, SquareReference().ref, pace="fast", ring=RecordRing(ring),
-                       injections=parse_injections(injections), clock=clock)
+    loop = ControlLoop(
+        rig,
+        est,
+        ctl,
+        safety,
+        SquareReference().ref,
+        pace="fast",
+        ring=RecordRing(ring),
+        injections=parse_injections(injections),
+        clock=clock,
+    )
     loop.warm()
     rig.start()
     return loop, rig
@@ -75,13 +85,26 @@ STANDIN = '[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n'
 
 @pytest.mark.parametrize("kinds", [("passthrough", "pi"), ("ekf", "spi")])
 def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
-    cfg = config_from_dict({"loop": {"pace": "fast"}, "plant": {"noise_strain_std": 5e-5, "seed": 3},
-                            "estimator": {"kind": kinds[0]}, "controller": {"kind": kinds[1]}})
+    cfg = config_from_dict(
+        {
+            "loop": {"pace": "fast"},
+            "plant": {"noise_strain_std": 5e-5, "seed": 3},
+            "estimator": {"kind": kinds[0]},
+            "controller": {"kind": kinds[1]},
+        }
+    )
     runs = []
     for _ in range(2):
         rig = make_sim_rig(cfg)
-        loop = ControlLoop(rig, make_estimator(cfg), make_controller(cfg), Safety(cfg.safety, u_max=2.0),
-                           SquareReference().ref, pace="fast", ring=RecordRing(2048))
+        loop = ControlLoop(
+            rig,
+            make_estimator(cfg),
+            make_controller(cfg),
+            Safety(cfg.safety, u_max=2.0),
+            SquareReference().ref,
+            pace="fast",
+            ring=RecordRing(2048),
+        )
         loop.warm()
         rig.start()
         res = loop.run(10.0)
@@ -97,7 +120,7 @@ def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
     # the controller actually acted: heated to contract, reached the 1 % band
     assert a[:, COL["u"]].max() == pytest.approx(2.0)
     assert a[300:400, COL["true_eps"]].mean() == pytest.approx(0.01, abs=0.002)
-    assert not res.faults          # passthrough and the real EKF + SPI alike
+    assert not res.faults  # passthrough and the real EKF + SPI alike
 
 
 def test_deadline_accounting_and_skip_ahead_on_a_scripted_clock():
@@ -106,12 +129,12 @@ def test_deadline_accounting_and_skip_ahead_on_a_scripted_clock():
     # tick 30 0.99 period late (not missed), tick 40 1.01 periods late (missed, skips 1 slot).
     clock = ScriptedClock({10: 0.4 * period, 20: 2.5 * period, 30: 0.99 * period, 40: 1.01 * period})
     loop, _ = build(clock=clock)
-    res = loop.run(1.0)                       # 200 slots
+    res = loop.run(1.0)  # 200 slots
     st = res.stats
     assert st["missed_deadlines"] == 2
     assert st["skipped_ticks"] == 3
-    assert st["ticks"] == 200 - 3            # skipped slots are not burst through
-    lat = loop.stats.lateness[:st["ticks"]] / period
+    assert st["ticks"] == 200 - 3  # skipped slots are not burst through
+    lat = loop.stats.lateness[: st["ticks"]] / period
     assert lat[10] == pytest.approx(0.4) and lat[20] == pytest.approx(2.5)
     # after the skip the schedule is realigned on the original grid: the next tick is on time,
     # half a period after the late one (no burst of catch-up ticks)
@@ -135,8 +158,16 @@ def test_missed_deadline_streak_is_a_fault():
     assert rig.safe and rig.u == 0.0
 
 
-@pytest.mark.parametrize("kind,expect", [("nan", "invalid_reading"), ("stale", "stale"), ("overtemp", "overtemp_T1"),
-                                         ("rigfault", "rig_fault"), ("deadline", "deadline_streak")])
+@pytest.mark.parametrize(
+    "kind,expect",
+    [
+        ("nan", "invalid_reading"),
+        ("stale", "stale"),
+        ("overtemp", "overtemp_T1"),
+        ("rigfault", "rig_fault"),
+        ("deadline", "deadline_streak"),
+    ],
+)
 def test_injected_faults_reach_the_safe_state_within_two_ticks(kind, expect):
     cfg = config_from_dict({"loop": {"pace": "fast"}})
     loop, rig = build(cfg=cfg, plant=None, injections=[f"{kind}@1.0"])
@@ -147,14 +178,17 @@ def test_injected_faults_reach_the_safe_state_within_two_ticks(kind, expect):
     # detection itself is prompt: within the configured streak (+ the deadline injection's own streak)
     onset = int(round(1.0 / 0.005))
     stale_ticks_by_age = int(round(cfg.safety.stale_s / 0.005)) + 1
-    budget = {"nan": cfg.safety.stale_ticks, "stale": stale_ticks_by_age + cfg.safety.stale_ticks,
-              "deadline": cfg.safety.missed_deadline_streak}.get(kind, 0)
+    budget = {
+        "nan": cfg.safety.stale_ticks,
+        "stale": stale_ticks_by_age + cfg.safety.stale_ticks,
+        "deadline": cfg.safety.missed_deadline_streak,
+    }.get(kind, 0)
     assert onset <= f["tick"] <= onset + budget + 2
     r = rows(loop)
     after = r[r[:, COL["tick"]] >= f["tick"] + 2]
     assert len(after) > 100
     assert np.all(after[:, COL["u"]] == 0.0) and np.all(after[:, COL["armed"]] == 0.0)
-    assert rig.safe and rig.u == 0.0         # and it stays safe: nothing re-armed it
+    assert rig.safe and rig.u == 0.0  # and it stays safe: nothing re-armed it
     kinds = [e["kind"] for e in loop.events.history]
     assert "fault" in kinds and "safe_state" in kinds and kinds[-1] == "stopped"
 
@@ -171,8 +205,7 @@ def test_rearm_after_a_transient_fault():
     loop.commands.append({"kind": "arm"})
     loop.run(0.1)
     assert not loop.armed
-    assert any(
-        e["kind"] == "command_rejected" for e in loop.events.history)
+    assert any(e["kind"] == "command_rejected" for e in loop.events.history)
     # ... once it has cleared (one healthy tick), arm works
     rig.inject("rigfault", False)
     loop.run(0.1)
@@ -181,9 +214,9 @@ def test_rearm_after_a_transient_fault():
     loop.run(1.0)
     assert loop.armed
     assert any(e["kind"] == "armed" for e in loop.events.history)
-    second = loop.ring.buf[start:loop.ring.written]
+    second = loop.ring.buf[start : loop.ring.written]
     assert np.all(second[:, COL["armed"]] == 1.0) and second[:, COL["u"]].max() > 0.0
-    assert rig.safe and rig.u == 0.0           # the end of the run switched it off again
+    assert rig.safe and rig.u == 0.0  # the end of the run switched it off again
 
 
 def test_output_off_on_exit_by_exception():
@@ -208,8 +241,20 @@ def test_parse_injections_rejects_bad_specs():
 def test_sigterm_during_a_subprocess_run_turns_output_off_and_closes_the_log(tmp_path):
     conf = tmp_path / "standin.toml"
     conf.write_text(STANDIN)
-    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json",
-           "--log", str(tmp_path), "--config", str(conf)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "orca_ctrl",
+        "run",
+        "--duration",
+        "0",
+        "--no-zenoh",
+        "--json",
+        "--log",
+        str(tmp_path),
+        "--config",
+        str(conf),
+    ]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
@@ -275,25 +320,25 @@ def test_sim_rig_delay_noise_and_truth():
             r.write(2.0)
             r.advance(t, 0.005)
     true_eps = np.array(true_eps)
-    assert true_eps[-1] < true_eps[0] - 0.01          # 2 V contracts the wire
+    assert true_eps[-1] < true_eps[0] - 0.01  # 2 V contracts the wire
     np.testing.assert_array_equal(np.array(got["d"])[3:], true_eps[:-3])
     resid = np.array(got["n"]) - true_eps
     assert 0.7e-4 < resid.std() < 1.3e-4
-    np.testing.assert_array_equal(got["n"], got["n2"])     # seeded
+    np.testing.assert_array_equal(got["n"], got["n2"])  # seeded
 
 
 def test_sim_rig_catches_up_after_a_late_tick_and_hooks_fault():
-    from drivers.interface import RigFault, S_AGE, new_sample
+    from drivers.interface import S_AGE, RigFault, new_sample
 
     rig = _rig()
     s = new_sample()
     rig.read(s)
     rig.write(1.0)
     rig.advance(0.0, 0.005)
-    rig.read(s)                        # nothing to catch up
+    rig.read(s)  # nothing to catch up
     steps = rig.steps
     rig.write(1.0)
-    rig.advance(0.025, 0.025)          # a tick 20 ms late: the plant is caught up with the held command
+    rig.advance(0.025, 0.025)  # a tick 20 ms late: the plant is caught up with the held command
     assert rig.steps - steps == 5 and rig.plant.t == pytest.approx(0.030)
     rig.inject("nan")
     rig.read(s)
@@ -312,7 +357,7 @@ def test_sim_rig_catches_up_after_a_late_tick_and_hooks_fault():
         rig.read(s)
     rig.safe_state()
     rig.write(2.0)
-    assert rig.u == 0.0                # safe until armed
+    assert rig.u == 0.0  # safe until armed
     rig.arm()
     rig.write(2.0)
     assert rig.u == 2.0
@@ -323,8 +368,7 @@ def test_sim_rig_catches_up_after_a_late_tick_and_hooks_fault():
 def test_an_injection_after_the_runs_end_is_named_not_silently_dropped(tmp_path, caplog):
     from orca_ctrl.loop import run_service
 
-    cfg = config_from_dict({"loop": {"pace": "fast"}, "telemetry": {"enabled": False},
-                            "logging": {"enabled": False}})
+    cfg = config_from_dict({"loop": {"pace": "fast"}, "telemetry": {"enabled": False}, "logging": {"enabled": False}})
     with caplog.at_level("WARNING", logger="orca_ctrl.service"):
         s = run_service(cfg, duration_s=2.0, injections=["nan@100"], install_signals=False)
     assert not s["faults"]

@@ -1,6 +1,7 @@
 """``orca-ctrl export RUN_DIR --mcap OUT``: a real run folder (fast sim run with an injected
 fault) written as MCAP and read back with the ``mcap`` reader: every tick and event, the
 configuration and summary, the JSON schemas (and the messages valid against them)."""
+
 import json
 import subprocess
 import sys
@@ -22,16 +23,23 @@ def values(msgs, name, sub=None):
 
 
 def cli(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "orca_ctrl", *args], check=False, capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "orca_ctrl", *args],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("runs")
-    r = cli("run", "--pace", "fast", "--duration", "3", "--no-zenoh", "--json", "--log", str(tmp),
-            "--inject", "nan@1.5")
-    assert r.returncode == 1, r.stderr            # the injected fault: exit 1, run folder complete
+    r = cli(
+        "run", "--pace", "fast", "--duration", "3", "--no-zenoh", "--json", "--log", str(tmp), "--inject", "nan@1.5"
+    )
+    assert r.returncode == 1, r.stderr  # the injected fault: exit 1, run folder complete
     return Path(json.loads(r.stdout)["log_path"])
 
 
@@ -51,12 +59,12 @@ def test_round_trip_every_tick_and_event(run_dir, exported):
     ev = back["messages"]["/orca/sim/event"]
     assert res["ticks"] == len(st) == ticks.num_rows == 600
     assert res["events"] == len(ev) == len(events) > 3
-    assert ev == events                                          # events unchanged, in order
+    assert ev == events  # events unchanged, in order
     for name in ("t", "y", "u", "ref", "T1", "sigma", "h", "V", "I"):
         np.testing.assert_array_equal(values(st, name), ticks.column(name).to_numpy())
     for name in ("T1", "sigma", "h", "eps"):
         np.testing.assert_array_equal(values(st, name, "true"), ticks.column("true_" + name).to_numpy())
-    assert np.isnan(ticks.column("y").to_numpy()).any()          # the injected NaN readings: null in JSON
+    assert np.isnan(ticks.column("y").to_numpy()).any()  # the injected NaN readings: null in JSON
     assert [m["tick"] for m in st] == ticks.column("tick").to_pylist()
     # the fault's tick carries its name, the ticks before it none
     fault_ev = next(e for e in events if e["kind"] == "fault")
@@ -81,8 +89,12 @@ def test_schemas_are_json_schema_and_messages_are_valid_against_them(exported):
     _, back = exported
     assert set(back["schemas"]) == {"orca.state.v1", "orca.event.v1", "orca.config.v1", "orca.summary.v1"}
     assert {enc for enc, _ in back["schemas"].values()} == {"jsonschema"}
-    topic_schema = {"/orca/sim/state": "orca.state.v1", "/orca/sim/event": "orca.event.v1",
-                    "/orca/sim/config": "orca.config.v1", "/orca/sim/summary": "orca.summary.v1"}
+    topic_schema = {
+        "/orca/sim/state": "orca.state.v1",
+        "/orca/sim/event": "orca.event.v1",
+        "/orca/sim/config": "orca.config.v1",
+        "/orca/sim/summary": "orca.summary.v1",
+    }
     for topic, name in topic_schema.items():
         schema = back["schemas"][name][1]
         jsonschema.Draft202012Validator.check_schema(schema)
@@ -106,7 +118,7 @@ def test_log_times_share_one_timeline_from_the_start(run_dir, exported):
     st_times = back["log_times"]["/orca/sim/state"]
     assert st_times == sorted(st_times)
     ts = read_ticks(run_dir).column("t").to_numpy()
-    assert [ln - base_ns for ln in st_times] == [round(t * 1e9) for t in ts]      # exact to the ns
+    assert [ln - base_ns for ln in st_times] == [round(t * 1e9) for t in ts]  # exact to the ns
     ev_times = back["log_times"]["/orca/sim/event"]
     for e, ln in zip(events, ev_times):
         assert ln - base_ns == round(e["t"] * 1e9)
@@ -140,7 +152,7 @@ def test_messages_are_written_in_log_time_order_ticks_and_events_interleaved(run
     _, back = exported
     order = back["file_order"]
     times = [ln for _, ln in order]
-    assert times == sorted(times)                                  # one timeline, in the file's order
+    assert times == sorted(times)  # one timeline, in the file's order
     topics = [topic for topic, _ in order]
     assert topics[0] == "/orca/sim/config" and topics[-1] == "/orca/sim/summary"
     # the fault event sits among the ticks: after every tick before its time, before the rest

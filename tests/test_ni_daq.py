@@ -1,4 +1,5 @@
 """NI-9223 load-cell reader logic through the injected task/reader seam (no NI hardware)."""
+
 from __future__ import annotations
 
 import math
@@ -60,12 +61,12 @@ class FakeReader:
 
     def __init__(self, items: list, default: np.ndarray | None = None) -> None:
         self.items = list(items)
-        self.default = default     # handed out when the script is empty (a live signal)
+        self.default = default  # handed out when the script is empty (a live signal)
         self.calls = 0
 
     def read_many_sample(self, data, number_of_samples_per_channel, timeout):
         self.calls += 1
-        assert data.shape == (3, number_of_samples_per_channel)   # preallocated, exact shape
+        assert data.shape == (3, number_of_samples_per_channel)  # preallocated, exact shape
         if not self.items:
             time.sleep(0.001)
             if self.default is not None:
@@ -94,9 +95,13 @@ def make(items, **cfg):
 def test_task_configuration():
     lc, task, reader = make([], device="cDAQ9Mod2", rate_hz=500.0, chunk=5)
     lc.open()
-    assert task.ai_channels.added == [("cDAQ9Mod2/ai0", -10.0, 10.0), ("cDAQ9Mod2/ai1", -10.0, 10.0),
-                                      ("cDAQ9Mod2/ai2", -10.0, 10.0)]
+    assert task.ai_channels.added == [
+        ("cDAQ9Mod2/ai0", -10.0, 10.0),
+        ("cDAQ9Mod2/ai1", -10.0, 10.0),
+        ("cDAQ9Mod2/ai2", -10.0, 10.0),
+    ]
     from nidaqmx.constants import AcquisitionType
+
     assert task.timing.cfg == (500.0, AcquisitionType.CONTINUOUS, 1000)
     lc.stop()
     assert task.log == ["stop", "close"]
@@ -107,20 +112,20 @@ def test_scaling_30mV_per_N_and_200_mOhm_shunt():
     lc.open()
     assert lc.read_once() == 10
     r = lc.latest()
-    assert r.force_N == pytest.approx(1.5)       # 45 mV / 30 mV/N
-    assert r.current_A == pytest.approx(1.5)     # 0.3 V / 0.2 ohm
-    assert r.voltage_V == pytest.approx(8.0)     # divider ratio 2
+    assert r.force_N == pytest.approx(1.5)  # 45 mV / 30 mV/N
+    assert r.current_A == pytest.approx(1.5)  # 0.3 V / 0.2 ohm
+    assert r.voltage_V == pytest.approx(8.0)  # divider ratio 2
     assert r.valid
 
 
 def test_tare_zeroes_the_force_channel():
     lc, task, reader = make([])
-    reader.default = block(0.006)          # unloaded cell: 6 mV amplifier offset
+    reader.default = block(0.006)  # unloaded cell: 6 mV amplifier offset
     lc.start()
     try:
         off = lc.tare(n_samples=20, timeout_s=2.0)
         assert off == pytest.approx(0.006)
-        reader.default = block(0.036)      # 1 N on the cell
+        reader.default = block(0.036)  # 1 N on the cell
         assert wait_for(lambda: lc.latest() is not None and lc.latest().force_N == pytest.approx(1.0))
     finally:
         lc.stop()
@@ -141,13 +146,13 @@ def test_lowpass_step_response_is_first_order():
     fs, fc = 1000.0, 10.0
     lp = LowPass(1, fc, fs)
     x = np.ones((1, 100))
-    x[0, 0] = 0.0          # seeds the state at 0
-    y = [lp.run(x[:, k:k + 1])[0] for k in range(100)]
+    x[0, 0] = 0.0  # seeds the state at 0
+    y = [lp.run(x[:, k : k + 1])[0] for k in range(100)]
     tau_samples = fs / (2 * math.pi * fc)
     # After one time constant, 63 % of the step (the exact discretisation has no lag error).
     k = int(round(tau_samples))
     assert y[k] == pytest.approx(1 - math.exp(-k / tau_samples), rel=1e-6)
-    assert all(b >= a for a, b in zip(y[:-1], y[1:], strict=True))   # monotone: no overshoot
+    assert all(b >= a for a, b in zip(y[:-1], y[1:], strict=True))  # monotone: no overshoot
     assert LowPass(1, None, fs).alpha == 1.0
 
 
@@ -170,7 +175,7 @@ def test_stale_detection():
     lc, task, reader = make([block(0.03)], stale_s=0.1)
     lc.clock = lambda: now[0]
     lc.open()
-    assert lc.is_stale(now[0])            # nothing yet
+    assert lc.is_stale(now[0])  # nothing yet
     lc.read_once()
     assert not lc.is_stale(10.05)
     assert lc.is_stale(10.2)
@@ -185,7 +190,7 @@ def test_saturated_or_nan_input_is_invalid_and_does_not_poison_the_filter():
     lc.read_once()
     assert not lc.latest().valid
     lc.read_once()
-    assert not lc.latest().valid           # 10 V: saturated input
+    assert not lc.latest().valid  # 10 V: saturated input
     lc.read_once()
     r = lc.latest()
     assert r.valid and math.isfinite(r.force_N)
@@ -201,8 +206,7 @@ def test_timeout_is_counted_not_a_fault():
 
 
 def test_overflow_restarts_the_task_then_gives_up():
-    items = [DaqReadError("overflow", ERR_OVERFLOW, 0), block(0.03)] + \
-            [DaqReadError("overflow", ERR_OVERFLOW, 0)] * 3
+    items = [DaqReadError("overflow", ERR_OVERFLOW, 0), block(0.03)] + [DaqReadError("overflow", ERR_OVERFLOW, 0)] * 3
     lc, task, reader = make(items, max_overflow_restarts=2)
     lc.open()
     assert lc.read_once() == 0
@@ -212,7 +216,7 @@ def test_overflow_restarts_the_task_then_gives_up():
         lc.read_once()
     assert lc.overflows == 4 and lc.restarts == 3
     assert "buffer overflow" in lc.fault and str(ERR_OVERFLOW) in lc.fault
-    assert not lc.latest().valid           # the last sample is withdrawn on fault
+    assert not lc.latest().valid  # the last sample is withdrawn on fault
 
 
 def test_other_daq_error_is_a_fault_with_code():
@@ -233,7 +237,7 @@ def test_runtime_missing_message():
     with pytest.raises(DaqRuntimeMissing, match="NI-DAQmx runtime not found") as ei:
         lc.start()
     assert "ni.com" in str(ei.value) and "--rig hil" in str(ei.value)
-    assert not issubclass(DaqNotFoundError, NiDaqError)   # why it is caught separately
+    assert not issubclass(DaqNotFoundError, NiDaqError)  # why it is caught separately
 
 
 def test_real_factory_without_runtime():
@@ -245,14 +249,17 @@ def test_real_factory_without_runtime():
         NiDaqLoadCell(DaqConfig()).start()
 
 
-@pytest.mark.parametrize("kw,match", [
-    (dict(rate_hz=0.0), r"rate_hz.*\[1, 1e\+06\] Hz"),
-    (dict(force_V_per_N=0.0), r"force_V_per_N"),
-    (dict(shunt_ohm=-0.2), r"shunt_ohm"),
-    (dict(lowpass_hz=600.0), r"lowpass_hz.*\[0.001, 500\] Hz"),
-    (dict(read_timeout_s=0.001), r"read_timeout_s"),
-    (dict(input_range_V=20.0), r"input_range_V.*\[0.001, 10\] V"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(rate_hz=0.0), r"rate_hz.*\[1, 1e\+06\] Hz"),
+        (dict(force_V_per_N=0.0), r"force_V_per_N"),
+        (dict(shunt_ohm=-0.2), r"shunt_ohm"),
+        (dict(lowpass_hz=600.0), r"lowpass_hz.*\[0.001, 500\] Hz"),
+        (dict(read_timeout_s=0.001), r"read_timeout_s"),
+        (dict(input_range_V=20.0), r"input_range_V.*\[0.001, 10\] V"),
+    ],
+)
 def test_config_ranges(kw, match):
     with pytest.raises(SetpointRangeError, match=match):
         DaqConfig(**kw)

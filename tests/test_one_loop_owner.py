@@ -1,6 +1,7 @@
 """One loop owner: outside ``orca_ctrl/runtime/`` no code of the service steps a rig or a plant
 (scenes describe protocols and metrics; the runtime ticks).  The HIL twin (``orca_ctrl/hil.py``)
 is exempt: it is the instrument side of the HIL rig, stepping its plant on the wall clock."""
+
 from __future__ import annotations
 
 import ast
@@ -22,8 +23,12 @@ def ticking_calls(path: Path) -> list[str]:
 
 def test_no_tick_loop_outside_the_runtime():
     runtime = ROOT / "orca_ctrl" / "runtime"
-    found = [c for f in sorted((ROOT / "orca_ctrl").rglob("*.py"))
-             if runtime not in f.parents and f not in EXEMPT for c in ticking_calls(f)]
+    found = [
+        c
+        for f in sorted((ROOT / "orca_ctrl").rglob("*.py"))
+        if runtime not in f.parents and f not in EXEMPT
+        for c in ticking_calls(f)
+    ]
     assert found == []
     # and the runtime does tick (the check sees what it looks for)
     assert any(c.endswith(".advance") for f in runtime.rglob("*.py") for c in ticking_calls(f))
@@ -31,8 +36,9 @@ def test_no_tick_loop_outside_the_runtime():
 
 def test_the_check_finds_a_hand_built_loop(tmp_path):
     f = tmp_path / "scene.py"
-    f.write_text("def simulate(rig, plant):\n    for k in range(3):\n        rig.advance(0.0, 0.005)\n"
-                 "        plant.step(1.0)\n")
+    f.write_text(
+        "def simulate(rig, plant):\n    for k in range(3):\n        rig.advance(0.0, 0.005)\n        plant.step(1.0)\n"
+    )
     global ROOT
     saved, ROOT = ROOT, tmp_path
     try:

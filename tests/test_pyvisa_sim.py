@@ -1,4 +1,5 @@
 """Smoke test: the CPX400DP driver against the pyvisa-sim definition shipped with it."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,8 +13,9 @@ from drivers.transport import default_opener
 YAML = Path(drivers.__file__).parent / "cpx400dp_sim.yaml"
 
 
-@pytest.fixture(params=[("TCPIP0::127.0.0.1::9221::SOCKET", 1), ("ASRL1::INSTR", 1),
-                        ("TCPIP0::127.0.0.1::9221::SOCKET", 2)])
+@pytest.fixture(
+    params=[("TCPIP0::127.0.0.1::9221::SOCKET", 1), ("ASRL1::INSTR", 1), ("TCPIP0::127.0.0.1::9221::SOCKET", 2)]
+)
 def psu(request):
     resource, channel = request.param
     d = open_cpx400dp(resource, channel=channel, timeout_s=0.3, opener=default_opener(f"{YAML}@sim"))
@@ -47,7 +49,7 @@ def test_worker_over_sim(psu):
     for u in (0.5, 1.0):
         w.set(u)
         w.step()
-    w.step()        # sync or poll
+    w.step()  # sync or poll
     w.step()
     assert w.commands == 2 and not w.faulted
     rb = w.latest()

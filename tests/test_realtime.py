@@ -1,5 +1,6 @@
 """Real time by default: the service asks for SCHED_FIFO and mlockall at start in the real-time
 pace, fails soft with the reason, never in the fast pace, and gives both back at the end."""
+
 from __future__ import annotations
 
 import os
@@ -24,7 +25,7 @@ def test_realtime_pace_takes_sched_fifo_and_gives_it_back():
     try:
         if out["sched_fifo"] == "ok":
             assert os.sched_getscheduler(0) == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 10
-        else:                           # not permitted here: the reason names what to grant
+        else:  # not permitted here: the reason names what to grant
             assert "LimitRTPRIO" in out["sched_fifo"]
     finally:
         restore()
@@ -48,10 +49,13 @@ def test_a_refused_sched_fifo_fails_soft_with_the_logged_reason(monkeypatch, cap
     assert [e["nicety"] for e in ev] == ["sched_fifo"]
 
 
-@pytest.mark.parametrize("pace, loop, why", [
-    ("fast", {}, "not asked in the fast pace"),
-    ("realtime", {"sched_fifo": 0, "mlock": False}, "not asked (loop."),
-])
+@pytest.mark.parametrize(
+    "pace, loop, why",
+    [
+        ("fast", {}, "not asked in the fast pace"),
+        ("realtime", {"sched_fifo": 0, "mlock": False}, "not asked (loop."),
+    ],
+)
 def test_not_asked_in_the_fast_pace_or_when_configured_off(monkeypatch, pace, loop, why):
     called = []
     monkeypatch.setattr(os, "sched_setscheduler", lambda *a: called.append(a))

@@ -1,4 +1,5 @@
 """Run folder: contents, readability by pyarrow/polars-style readers, and crash safety under SIGKILL."""
+
 import json
 import signal
 import subprocess
@@ -61,7 +62,7 @@ def test_run_folder_contents_and_round_trip(tmp_path):
 def test_lagging_writer_drops_oldest_and_counts(tmp_path):
     ring = RecordRing(64)
     log = RunLog(make_run_dir(tmp_path, "x"), ring, deque(), flush_s=1.0, queue_size=32)
-    fill(ring, 100)                    # nobody drained: only the newest 32 survive
+    fill(ring, 100)  # nobody drained: only the newest 32 survive
     log.flush()
     log.close()
     tab = read_ticks(log.dir)
@@ -75,10 +76,22 @@ def test_flush_interval_is_validated(tmp_path):
 
 
 def test_sigkill_loses_at_most_about_one_second(tmp_path):
-    conf = tmp_path / "standin.toml"          # the loop and log under test, not the EKF
+    conf = tmp_path / "standin.toml"  # the loop and log under test, not the EKF
     conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n')
-    cmd = [sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--no-zenoh", "--json", "--log",
-           str(tmp_path / "runs"), "--config", str(conf)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "orca_ctrl",
+        "run",
+        "--duration",
+        "0",
+        "--no-zenoh",
+        "--json",
+        "--log",
+        str(tmp_path / "runs"),
+        "--config",
+        str(conf),
+    ]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
@@ -100,7 +113,7 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path):
         p.stderr.close()
     assert p.returncode == -signal.SIGKILL
     run_dir = ticks.parent
-    tab = read_ticks(run_dir)                  # no end-of-stream marker: still readable
+    tab = read_ticks(run_dir)  # no end-of-stream marker: still readable
     assert ticks.read_bytes()[-8:] != b"\xff\xff\xff\xff\x00\x00\x00\x00"
     started = next(e for e in read_events(run_dir) if e["kind"] == "started")
     t = tab.column("t").to_numpy()

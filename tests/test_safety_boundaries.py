@@ -3,6 +3,7 @@
 A maximum faults strictly above its value, a minimum strictly below, a streak when it
 reaches its count (safety.py's module doc).  A limit moved by one ulp in the kernel
 (``>=`` for ``>``) fails here."""
+
 from __future__ import annotations
 
 import math
@@ -33,18 +34,32 @@ from orca_ctrl.safety import (
 
 DT = 0.005
 # stale_ticks = 1: one reading decides; the continuous-heating threshold set so u = 0.1 is idle
-CFG = dict(stale_ticks=1, heating_threshold=0.5, max_T1_C=120.0, max_T2_C=90.0, max_voltage_V=5.0,
-           max_current_A=10.0, strain_min=-0.01, strain_max=0.09, force_min_N=-2.0, force_max_N=5.0,
-           stale_s=0.05, max_heating_s=600.0, missed_deadline_streak=20, current_min_A=0.05,
-           vi_R_min_ohm=0.01, max_tick_gap_s=0.25, vi_window_s=0.0)   # V/I: the second heating tick decides
+CFG = dict(
+    stale_ticks=1,
+    heating_threshold=0.5,
+    max_T1_C=120.0,
+    max_T2_C=90.0,
+    max_voltage_V=5.0,
+    max_current_A=10.0,
+    strain_min=-0.01,
+    strain_max=0.09,
+    force_min_N=-2.0,
+    force_max_N=5.0,
+    stale_s=0.05,
+    max_heating_s=600.0,
+    missed_deadline_streak=20,
+    current_min_A=0.05,
+    vi_R_min_ohm=0.01,
+    max_tick_gap_s=0.25,
+    vi_window_s=0.0,
+)  # V/I: the second heating tick decides
 
 
-def check(value, setter, measurement="strain", u=0.1, missed=0, dt=DT, u_max=2.0, pre=None, VI=(1.0, 3.0),
-          **cfg_kw):
+def check(value, setter, measurement="strain", u=0.1, missed=0, dt=DT, u_max=2.0, pre=None, VI=(1.0, 3.0), **cfg_kw):
     s = Safety(SafetyConfig(**{**CFG, **cfg_kw}), u_max=u_max, measurement=measurement)
     smp = new_sample()
     smp[S_T], smp[S_VALID], smp[S_STRAIN], smp[S_FORCE], smp[S_AGE] = 1.0, 1.0, 0.03, 0.5, 0.0
-    smp[S_V], smp[S_I] = VI                 # default 0.33 Ohm, as the default wire
+    smp[S_V], smp[S_I] = VI  # default 0.33 Ohm, as the default wire
     x = np.full(8, 0.0)
     x[X_T1] = x[X_T2] = 40.0
     if pre is not None:
@@ -57,6 +72,7 @@ def set_slot(slot):
     def f(smp, x, v, u):
         smp[slot] = v
         return u
+
     return f
 
 
@@ -64,6 +80,7 @@ def set_x(slot):
     def f(smp, x, v, u):
         x[slot] = v
         return u
+
     return f
 
 
@@ -107,14 +124,17 @@ def test_the_T1_limit_includes_the_offset_the_loop_adds():
     smp[S_T], smp[S_VALID], smp[S_STRAIN], smp[S_AGE], smp[S_V], smp[S_I] = 1.0, 1.0, 0.03, 0.0, 0.1, 0.3
     x = np.full(8, 40.0)
     x[X_T1], x[X_T2] = 20.0, -20.0
-    assert s.check(1.0, smp, x, 0.1, 0, DT, None, 100.0) == F_NONE                 # 120 at the limit
+    assert s.check(1.0, smp, x, 0.1, 0, DT, None, 100.0) == F_NONE  # 120 at the limit
     assert s.check(1.0, smp, x, 0.1, 0, DT, None, np.nextafter(100.0, np.inf)) == F_OVERTEMP_T1
 
 
-@pytest.mark.parametrize("field,count,code,kw", [
-    ("missed_deadline_streak", 20, F_DEADLINE, {}),
-    ("stale_ticks", 3, F_STALE, {}),
-])
+@pytest.mark.parametrize(
+    "field,count,code,kw",
+    [
+        ("missed_deadline_streak", 20, F_DEADLINE, {}),
+        ("stale_ticks", 3, F_STALE, {}),
+    ],
+)
 def test_streak_limits_fault_when_the_streak_reaches_the_count(field, count, code, kw):
     if field == "missed_deadline_streak":
         for n, want in ((count - 1, F_NONE), (count, code), (count + 1, code)):
@@ -128,14 +148,15 @@ def test_streak_limits_fault_when_the_streak_reaches_the_count(field, count, cod
     smp[S_VALID], smp[S_STRAIN], smp[S_V], smp[S_I] = 1.0, 0.03, 0.1, 0.3
     codes = []
     for k in range(count + 1):
-        smp[S_T], smp[S_AGE] = k * DT, 1.0          # stale every tick
+        smp[S_T], smp[S_AGE] = k * DT, 1.0  # stale every tick
         codes.append(s.check(k * DT, smp, np.full(8, 40.0), 0.1, 0, DT))
-    assert codes[:count - 1] == [F_NONE] * (count - 1) and codes[count - 1] == code
+    assert codes[: count - 1] == [F_NONE] * (count - 1) and codes[count - 1] == code
 
 
 def heat_preset(h):
     def pre(s):
         s._st[ST_HEAT] = h
+
     return pre
 
 
@@ -198,10 +219,11 @@ def test_vi_window_s_at_below_and_above():
     def pre(h):
         def f(s):
             s._st[ST_U_PREV], s._st[ST_VI_T] = 2.0, h
+
         return f
 
     for h, want in ((w, F_NONE), (np.nextafter(w, -np.inf), F_NONE), (np.nextafter(w, np.inf), F_VI)):
-        code = check(2.0, set_u, dt=0.0, pre=pre(h), VI=(1.0, 0.0), vi_window_s=w)   # heating, no current
+        code = check(2.0, set_u, dt=0.0, pre=pre(h), VI=(1.0, 0.0), vi_window_s=w)  # heating, no current
         assert code == want, h
 
 

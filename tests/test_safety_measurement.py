@@ -2,6 +2,7 @@
 strain (S_STRAIN in [strain_min, strain_max]), force (S_FORCE in [force_min_N, force_max_N]) and
 resistance (S_V, S_I finite; I >= current_min_A while heating).  The hardware rig sends
 S_STRAIN = NaN: with a force (or resistance) estimator that is not a fault."""
+
 from __future__ import annotations
 
 import math
@@ -19,7 +20,7 @@ DT = 0.005
 def hardware_sample(force=0.5, V=1.0, I=2.0):
     s = new_sample()
     s[S_VALID] = 1.0
-    s[S_STRAIN] = math.nan          # the hardware rig has no strain sensor
+    s[S_STRAIN] = math.nan  # the hardware rig has no strain sensor
     s[S_FORCE], s[S_V], s[S_I], s[S_AGE] = force, V, I, 0.0
     return s
 
@@ -66,7 +67,7 @@ def test_resistance_measurement_needs_finite_v_i_and_current_while_heating():
     # not heating: no current needed (cooling phase), V/I still must be finite
     assert run(Safety(CFG, drive_current=True, measurement="resistance"), hardware_sample(V=0.0, I=0.0))[0] == F_NONE
     s = Safety(CFG, drive_current=True, measurement="resistance")
-    code, _ = run(s, hardware_sample(I=0.02), u=2.0)           # heating, yet no current: open circuit
+    code, _ = run(s, hardware_sample(I=0.02), u=2.0)  # heating, yet no current: open circuit
     assert code == F_INVALID and "I >= 0.1 A" in s.detail
     for slot in (S_V, S_I):
         s = Safety(CFG, drive_current=True, measurement="resistance")

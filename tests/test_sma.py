@@ -1,5 +1,6 @@
 """SMA kernel against closed forms: each zone's start and end point, two-way
 effect, constitutive law, resistance, partial cycles, hazards."""
+
 import math
 
 import numpy as np
@@ -8,8 +9,16 @@ import pytest
 from sim_plant.actuator import Actuator
 from sim_plant.physics import layout as L
 from sim_plant.physics.sma import (
-    A_f_star, M_f_star, M_s_star, classify_zone, resistance, sma_advance, sma_advance_in_zone,
-    sma_init, strain, transform,
+    A_f_star,
+    M_f_star,
+    M_s_star,
+    classify_zone,
+    resistance,
+    sma_advance,
+    sma_advance_in_zone,
+    sma_init,
+    strain,
+    transform,
 )
 
 P = Actuator().to_params()
@@ -32,8 +41,8 @@ def test_derived_temperatures_at_200MPa():
 
 def test_zone1_start_and_end():
     sig = 100.0
-    T1_i = W.A_s + sig / W.C_A + 1.0            # inside the band
-    s = state(T1_i, sig, 0.5, 0.2, xS_a=0.6, xT_a=0.3)   # actual has more martensite: accept
+    T1_i = W.A_s + sig / W.C_A + 1.0  # inside the band
+    s = state(T1_i, sig, 0.5, 0.2, xS_a=0.6, xT_a=0.3)  # actual has more martensite: accept
     transform(1, T1_i, sig, s, P)
     assert (s[L.S_XI_S], s[L.S_XI_T]) == pytest.approx((0.5, 0.2))
     transform(1, W.A_f + sig / W.C_A, sig, s, P)
@@ -51,7 +60,7 @@ def test_zone1_split_keeps_ratio():
 
 def test_zone2_start_and_end():
     sig = 200.0
-    T1_i = M_s_star(sig, P) - 1.0                      # se_i just inside the band
+    T1_i = M_s_star(sig, P) - 1.0  # se_i just inside the band
     s = state(T1_i, sig, 0.3, 0.4, xS_a=0.2)
     transform(2, T1_i, sig, s, P)
     assert (s[L.S_XI_S], s[L.S_XI_T]) == pytest.approx((0.3, 0.4))
@@ -100,18 +109,28 @@ def test_acceptance_rejects_reverse_direction():
     assert s[L.S_XI_S] == 0.9
 
 
-@pytest.mark.parametrize("T1,sigma,dT,ds,zone", [
-    (80.0, 200.0, 1, -1, 1), (65.0, 200.0, -1, -1, 2), (40.0, 10.0, -1, -1, 3),
-    (25.0, 80.0, 1, 1, 4), (40.0, 80.0, -1, 1, 5), (40.0, 80.0, 1, 1, 6), (40.0, 80.0, -1, -1, 7),
-    (40.0, 80.0, 1, -1, 0), (25.0, 200.0, 1, -1, 0), (100.0, 200.0, 1, -1, 0),
-])
+@pytest.mark.parametrize(
+    "T1,sigma,dT,ds,zone",
+    [
+        (80.0, 200.0, 1, -1, 1),
+        (65.0, 200.0, -1, -1, 2),
+        (40.0, 10.0, -1, -1, 3),
+        (25.0, 80.0, 1, 1, 4),
+        (40.0, 80.0, -1, 1, 5),
+        (40.0, 80.0, 1, 1, 6),
+        (40.0, 80.0, -1, -1, 7),
+        (40.0, 80.0, 1, -1, 0),
+        (25.0, 200.0, 1, -1, 0),
+        (100.0, 200.0, 1, -1, 0),
+    ],
+)
 def test_classify_zone(T1, sigma, dT, ds, zone):
     assert classify_zone(T1, sigma, dT, ds, P) == zone
 
 
 def test_full_detwinned_at_200MPa_by_loading_path():
     s = np.zeros(L.N_S)
-    sma_init(20.0, 0.0, 0.0, 1.0, s, P)              # cold, twinned, unloaded
+    sma_init(20.0, 0.0, 0.0, 1.0, s, P)  # cold, twinned, unloaded
     assert s[L.S_EPS] == pytest.approx(W.chi * W.eps_L)
     for sig in np.linspace(0, 200, 81)[1:]:
         sma_advance(20.0, sig, s, P)
@@ -122,12 +141,12 @@ def test_full_detwinned_at_200MPa_by_loading_path():
 
 def test_two_way_elongation_on_cooling_at_zero_stress():
     s = np.zeros(L.N_S)
-    sma_init(80.0, 0.0, 0.0, 0.0, s, P)               # hot austenite, no load
+    sma_init(80.0, 0.0, 0.0, 0.0, s, P)  # hot austenite, no load
     eps_hot = s[L.S_EPS]
     for T in np.linspace(80.0, 20.0, 241)[1:]:
         sma_advance(T, 0.0, s, P)
     assert s[L.S_XI_T] == pytest.approx(1.0)
-    thermal = W.Theta * 60.0 / W.D_M                  # Theta term of the cooling
+    thermal = W.Theta * 60.0 / W.D_M  # Theta term of the cooling
     assert s[L.S_EPS] - eps_hot == pytest.approx(W.chi * W.eps_L, abs=thermal + 2e-3)
     assert s[L.S_EPS] - eps_hot > 0.8 * W.chi * W.eps_L
 
@@ -140,13 +159,13 @@ def test_strain_continuous_through_heating_and_cooling():
         sma_advance(T, 200.0, s, P)
         eps.append(s[L.S_EPS])
     d = np.abs(np.diff(eps))
-    assert d.max() < 2e-3            # no jump at any zone change (0.1 degC steps)
-    assert eps[-1] == pytest.approx(eps[0], abs=1e-9)   # closed loop at constant stress
+    assert d.max() < 2e-3  # no jump at any zone change (0.1 degC steps)
+    assert eps[-1] == pytest.approx(eps[0], abs=1e-9)  # closed loop at constant stress
 
 
 def test_resistance_closed_form():
     r1 = P[L.P_R1]
-    A0 = math.pi * r1 ** 2
+    A0 = math.pi * r1**2
     assert resistance(0.0, 0.0, P) == pytest.approx(0.1 * 1e-6 / A0)
     eps = 0.05
     expect = 0.1 * (1 + eps) / (A0 * (1 - 0.33 * eps) ** 2) * 0.8e-6
@@ -164,17 +183,17 @@ def test_partial_cycle_resumes_where_it_stopped():
         sma_advance(T, sig, ref, P)
         sma_advance(T, sig, s, P)
     xi_stop = s[L.S_XI_S] + s[L.S_XI_T]
-    assert 0.2 < xi_stop < 0.9                        # stopped inside the band
-    for T in np.linspace(80.0, 77.0, 31):             # cool a little (still zone 1: no transformation)
+    assert 0.2 < xi_stop < 0.9  # stopped inside the band
+    for T in np.linspace(80.0, 77.0, 31):  # cool a little (still zone 1: no transformation)
         sma_advance(T, sig, s, P)
     assert s[L.S_XI_S] + s[L.S_XI_T] == pytest.approx(xi_stop)
     for T in np.linspace(77.0, 80.0, 31):
         sma_advance(T, sig, s, P)
-    assert s[L.S_XI_S] + s[L.S_XI_T] == pytest.approx(xi_stop)   # nothing until it passes the stop point
+    assert s[L.S_XI_S] + s[L.S_XI_T] == pytest.approx(xi_stop)  # nothing until it passes the stop point
     for T in np.linspace(80.0, Af + 1, 101):
         sma_advance(T, sig, ref, P)
         sma_advance(T, sig, s, P)
-        assert s[L.S_XI_S] == pytest.approx(ref[L.S_XI_S], abs=1e-12)   # resumes on the same curve
+        assert s[L.S_XI_S] == pytest.approx(ref[L.S_XI_S], abs=1e-12)  # resumes on the same curve
     assert s[L.S_XI_S] + s[L.S_XI_T] == 0.0
 
 
@@ -185,23 +204,23 @@ def test_interrupted_below_band_resumes_from_its_fraction():
     for T in np.linspace(25.0, 80.0, 551):
         sma_advance(T, sig, s, P)
     xi_stop = s[L.S_XI_S] + s[L.S_XI_T]
-    for T in np.linspace(80.0, 74.0, 61):             # out of the band (zone 0), above M_s*
+    for T in np.linspace(80.0, 74.0, 61):  # out of the band (zone 0), above M_s*
         sma_advance(T, sig, s, P)
     assert s[L.S_XI_S] + s[L.S_XI_T] == pytest.approx(xi_stop)
     xs = []
     for T in np.linspace(74.0, 90.0, 161):
         sma_advance(T, sig, s, P)
         xs.append(s[L.S_XI_S] + s[L.S_XI_T])
-    assert max(np.abs(np.diff(xs))) < 0.05            # continuous: no jump back to 1
+    assert max(np.abs(np.diff(xs))) < 0.05  # continuous: no jump back to 1
     assert xs[-1] == 0.0
 
 
 def test_jump_across_a_whole_band_completes_it():
     s = np.zeros(L.N_S)
     sma_init(25.0, 200.0, 1.0, 0.0, s, P)
-    sma_advance(120.0, 200.0, s, P)                   # one step across zone 1
+    sma_advance(120.0, 200.0, s, P)  # one step across zone 1
     assert s[L.S_XI_S] + s[L.S_XI_T] == 0.0
-    sma_advance(25.0, 200.0, s, P)                    # and back across zone 2
+    sma_advance(25.0, 200.0, s, P)  # and back across zone 2
     assert s[L.S_XI_S] == 1.0
 
 
@@ -209,12 +228,13 @@ def test_estimator_path_jump_completes_band_too():
     s = np.zeros(L.N_S)
     sma_init(25.0, 200.0, 1.0, 0.0, s, P)
     sma_advance_in_zone(1, 80.0, 200.0, s, P)
-    sma_advance_in_zone(0, 120.0, 200.0, s, P)        # selector left zone 1 past its end
+    sma_advance_in_zone(0, 120.0, 200.0, s, P)  # selector left zone 1 past its end
     assert s[L.S_XI_S] + s[L.S_XI_T] == 0.0
 
 
-@pytest.mark.parametrize("case", ["xi_i=0 zone1", "xiS_i=1 zone2", "xiS_i=1 zone4", "T1_i=M_f",
-                                  "sigma_i=sigma_f_cr", "A_f=th_i", "boundary"])
+@pytest.mark.parametrize(
+    "case", ["xi_i=0 zone1", "xiS_i=1 zone2", "xiS_i=1 zone4", "T1_i=M_f", "sigma_i=sigma_f_cr", "A_f=th_i", "boundary"]
+)
 def test_numerical_hazards_give_finite_valid_fractions(case):
     sig = 200.0
     if case == "xi_i=0 zone1":

@@ -1,5 +1,6 @@
 """sweep: grids, the Dask runner on a real LocalCluster (loopback only), resume after a
 kill, failed runs as rows, grid file validation through the CLI, the --json summary."""
+
 from __future__ import annotations
 
 import json
@@ -24,12 +25,24 @@ from sim_plant.sweep import grid as G
 from sim_plant.sweep.figures import make_figures
 from sim_plant.sweep.runner import Settings, run_sweep, start_cluster
 
-FAST = Settings(n_sheath=8, dt=0.02)      # cheap settings: these tests check plumbing, not accuracy
+FAST = Settings(n_sheath=8, dt=0.02)  # cheap settings: these tests check plumbing, not accuracy
 METRICS = G.WireCycleGrid.metrics
-REQUIRED_COLUMNS = {"k_matrix", "rc", "h", "hold_s", "thickness_mm", "t0", *METRICS,
-                    "model", "n_sheath", "dt_s", "error", "run_id", "wall_s"}
-SMALL = G.WireCycleGrid(k_matrix=[0.2, 1.4], rc=[1e-5, 4e-3], hold_s=[0.0, 6.0], thickness_mm=[2.0],
-                        t0=[25.0, 56.0])
+REQUIRED_COLUMNS = {
+    "k_matrix",
+    "rc",
+    "h",
+    "hold_s",
+    "thickness_mm",
+    "t0",
+    *METRICS,
+    "model",
+    "n_sheath",
+    "dt_s",
+    "error",
+    "run_id",
+    "wall_s",
+}
+SMALL = G.WireCycleGrid(k_matrix=[0.2, 1.4], rc=[1e-5, 4e-3], hold_s=[0.0, 6.0], thickness_mm=[2.0], t0=[25.0, 56.0])
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +52,9 @@ def client():
     with warnings.catch_warnings():
         # distributed times the creation of its scratch folder and warns past 1 s, which
         # happens on a loaded machine; a timing remark, not a fault of the code under test.
-        warnings.filterwarnings("ignore", message="Creating scratch directories is taking a surprisingly long time",
-                                category=UserWarning)
+        warnings.filterwarnings(
+            "ignore", message="Creating scratch directories is taking a surprisingly long time", category=UserWarning
+        )
         cluster = start_cluster(2)
     with cluster, Client(cluster) as c:
         yield c
@@ -52,7 +66,9 @@ def _rows(path) -> list[dict]:
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     code = "import sys; from orca_ctrl.cli import main; sys.argv[0] = 'orca-ctrl'; main()"
-    return subprocess.run([sys.executable, "-c", code, *args], check=False, capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], check=False, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def _isolated_app() -> typer.Typer:
@@ -68,6 +84,7 @@ def _isolated_app() -> typer.Typer:
 
 
 # -- grids ----------------------------------------------------------------------
+
 
 def test_thesis_grid_is_the_source_grid():
     g = G.thesis_grid()
@@ -96,6 +113,7 @@ def test_grid_file_parses(tmp_path):
 
 # -- the runner --------------------------------------------------------------------
 
+
 def test_results_match_direct_wire_cycle_calls(client, tmp_path):
     out = tmp_path / "small.parquet"
     res = run_sweep(SMALL.points(), FAST, out, client=client, batch_size=3, progress=False)
@@ -114,7 +132,7 @@ def test_results_match_direct_wire_cycle_calls(client, tmp_path):
     # the reset step runs only from 25 degC (scenes.md)
     assert all((r["reset_time_s"] is None) == (r["t0"] == 56.0) for r in rows)
 
-    figs = make_figures(out, tmp_path / "fig", dpi=40, processes=2)     # the spawned-pool path
+    figs = make_figures(out, tmp_path / "fig", dpi=40, processes=2)  # the spawned-pool path
     assert figs["pngs"] >= 8 and all(Path(p).stat().st_size > 1000 for p in figs["files"])
     text = Path(figs["summary"]).read_text()
     assert "16 runs, 0 failed" in text and "**Holding energy.**" in text
@@ -157,11 +175,24 @@ def test_failing_run_is_a_row_with_its_error(client, tmp_path):
 def test_scheduler_address_and_json_keys(client, tmp_path):
     out = tmp_path / "viasched.parquet"
     f = tmp_path / "g.toml"
-    f.write_text('[grid]\nk_matrix = [0.4, 1.0]\nrc = [1e-3, 4e-3]\nthickness_mm = 4\n')
+    f.write_text("[grid]\nk_matrix = [0.4, 1.0]\nrc = [1e-3, 4e-3]\nthickness_mm = 4\n")
     addr = client.scheduler.address
     assert addr.startswith("tcp://127.0.0.1:")
-    base = ["sweep", "--grid", str(f), "--out", str(out), "--scheduler", addr, "--n-sheath", "8", "--dt", "0.02",
-            "--json", "--no-progress"]
+    base = [
+        "sweep",
+        "--grid",
+        str(f),
+        "--out",
+        str(out),
+        "--scheduler",
+        addr,
+        "--n-sheath",
+        "8",
+        "--dt",
+        "0.02",
+        "--json",
+        "--no-progress",
+    ]
     first = CliRunner().invoke(_isolated_app(), [*base, "--limit", "1"])
     assert first.exit_code == 0, first.output
     assert json.loads(first.stdout)["rows"] == 1
@@ -180,21 +211,25 @@ def test_scheduler_address_and_json_keys(client, tmp_path):
     assert d["runs_per_s"] > 0 and d["wall_s"] > 0 and d["workers"] == 2
     # 8 metrics, no holding-energy map (t_H = 0 only: all zero)
     assert d["figures"]["pngs"] == 7 and (tmp_path / "fig" / "summary.md").exists()
-    assert client.scheduler_info()["workers"]      # the CLI did not shut the shared cluster down
+    assert client.scheduler_info()["workers"]  # the CLI did not shut the shared cluster down
 
 
 # -- the CLI: validation ------------------------------------------------------------------
 
-@pytest.mark.parametrize("body, field, expect", [
-    ('[grid]\nrc = [1e-3, 0.5]\n', "grid.rc", "[1e-06, 0.1] K m^2/W"),
-    ('[grid]\nhold_s = -1\n', "grid.hold_s", "[0, 600] s"),
-    ('[grid]\nk_matrix = [0.01]\n', "grid.k_matrix", "[0.05, 5] W/(m K)"),
-    ('[grid]\nthickness = [2]\n', "grid.thickness", "thickness_mm in [0.1, 30] mm"),
-    ('scene = "wire-track"\n', "scene", "wire-cycle"),
-    ('scene = "wire-pulse"\n[grid]\nvoltage = [0, 1]\n', "grid.voltage", "(0, 60] V"),
-    ('[grid]\nrc = [1e-3, 1e-3]\n', "grid.rc", "distinct"),
-    ('[grid\n', "grid", "not valid TOML"),
-])
+
+@pytest.mark.parametrize(
+    "body, field, expect",
+    [
+        ("[grid]\nrc = [1e-3, 0.5]\n", "grid.rc", "[1e-06, 0.1] K m^2/W"),
+        ("[grid]\nhold_s = -1\n", "grid.hold_s", "[0, 600] s"),
+        ("[grid]\nk_matrix = [0.01]\n", "grid.k_matrix", "[0.05, 5] W/(m K)"),
+        ("[grid]\nthickness = [2]\n", "grid.thickness", "thickness_mm in [0.1, 30] mm"),
+        ('scene = "wire-track"\n', "scene", "wire-cycle"),
+        ('scene = "wire-pulse"\n[grid]\nvoltage = [0, 1]\n', "grid.voltage", "(0, 60] V"),
+        ("[grid]\nrc = [1e-3, 1e-3]\n", "grid.rc", "distinct"),
+        ("[grid\n", "grid", "not valid TOML"),
+    ],
+)
 def test_bad_grid_file_exits_2_naming_field_and_range(tmp_path, body, field, expect):
     f = tmp_path / "bad.toml"
     f.write_text(body)
@@ -205,13 +240,16 @@ def test_bad_grid_file_exits_2_naming_field_and_range(tmp_path, body, field, exp
     assert r.stdout == "" and not out.exists()
 
 
-@pytest.mark.parametrize("opt, value, expect", [
-    ("--n-sheath", "0", "n_sheath: 0 is outside the allowed range [1, 512]"),
-    ("--dt", "0.5", "dt: 0.5 is outside the allowed range [1e-05, 0.1] s"),
-    ("--workers", "0", "workers: 0 is outside the allowed range [1, 256]"),
-    ("--model", "fem", "model: must be one of radial, lumped, auto"),
-    ("--scheduler", "not an address", "scheduler: expected an address"),
-])
+@pytest.mark.parametrize(
+    "opt, value, expect",
+    [
+        ("--n-sheath", "0", "n_sheath: 0 is outside the allowed range [1, 512]"),
+        ("--dt", "0.5", "dt: 0.5 is outside the allowed range [1e-05, 0.1] s"),
+        ("--workers", "0", "workers: 0 is outside the allowed range [1, 256]"),
+        ("--model", "fem", "model: must be one of radial, lumped, auto"),
+        ("--scheduler", "not an address", "scheduler: expected an address"),
+    ],
+)
 def test_bad_option_exits_2(tmp_path, opt, value, expect):
     r = CliRunner().invoke(_isolated_app(), ["sweep", "--out", str(tmp_path / "x.parquet"), opt, value])
     assert r.exit_code == 2 and expect in r.stderr, r.output
@@ -219,20 +257,39 @@ def test_bad_option_exits_2(tmp_path, opt, value, expect):
 
 # -- resume after a kill ------------------------------------------------------------------------
 
+
 def test_resume_after_kill(tmp_path):
     f = tmp_path / "g.toml"
-    f.write_text('[grid]\nk_matrix = [0.2, 0.6, 1.0, 1.4]\nrc = [1e-5, 1e-4, 1e-3, 1e-2, 7e-2]\n'
-                 'thickness_mm = [2, 15]\nhold_s = [0, 10]\n')
+    f.write_text(
+        "[grid]\nk_matrix = [0.2, 0.6, 1.0, 1.4]\nrc = [1e-5, 1e-4, 1e-3, 1e-2, 7e-2]\n"
+        "thickness_mm = [2, 15]\nhold_s = [0, 10]\n"
+    )
     g = G.load_grid(f)
-    n = len(g)                                   # 80 runs
+    n = len(g)  # 80 runs
     out = tmp_path / "resume.parquet"
     parts = tmp_path / "resume.parquet.parts"
     # Reference mesh and step: slow enough (tens of ms a run) to be killed mid-way.
-    args = ["sweep", "--grid", str(f), "--out", str(out), "--workers", "1", "--batch-size", "4",
-            "--n-sheath", "32", "--dt", "0.005", "--no-progress", "--json"]
+    args = [
+        "sweep",
+        "--grid",
+        str(f),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--batch-size",
+        "4",
+        "--n-sheath",
+        "32",
+        "--dt",
+        "0.005",
+        "--no-progress",
+        "--json",
+    ]
     code = "import sys; from orca_ctrl.cli import main; sys.argv[0] = 'orca-ctrl'; main()"
-    proc = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
     try:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and proc.poll() is None:
@@ -242,7 +299,7 @@ def test_resume_after_kill(tmp_path):
         assert proc.poll() is None, "sweep ended before it could be killed: " + proc.stderr.read().decode()
     finally:
         try:
-            os.killpg(proc.pid, signal.SIGKILL)   # the CLI and its cluster's worker processes
+            os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its cluster's worker processes
         except ProcessLookupError:
             pass
         proc.wait(timeout=30)
@@ -263,6 +320,6 @@ def test_resume_after_kill(tmp_path):
     assert len(ids) == len(set(ids)) == n
     assert set(ids) == {G.run_id("wire-cycle", p, s.key()) for p in g.points()}
     by_id = {x["run_id"]: x for x in rows}
-    for rid, old in before.items():              # rows from before the kill are kept as they were
+    for rid, old in before.items():  # rows from before the kill are kept as they were
         assert by_id[rid] == old
     assert not parts.exists()

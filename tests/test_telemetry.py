@@ -1,4 +1,5 @@
 """Telemetry and commands over a real zenoh session on loopback (a unique port per test)."""
+
 import json
 import signal
 import socket
@@ -18,8 +19,24 @@ from orca_ctrl.loop import run_service
 from orca_ctrl.telemetry import client_config, validate_command
 
 ROOT = Path(__file__).resolve().parents[1]
-STATE_FIELDS = {"t", "ref", "y", "u", "T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h", "zone",
-                "controller_zone", "true", "schema"}
+STATE_FIELDS = {
+    "t",
+    "ref",
+    "y",
+    "u",
+    "T1",
+    "T2",
+    "xi_S",
+    "xi_T",
+    "eps",
+    "R_el",
+    "sigma",
+    "h",
+    "zone",
+    "controller_zone",
+    "true",
+    "schema",
+}
 TRUE_FIELDS = {"T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h"}
 
 SLOW_SUBSCRIBER = r"""
@@ -66,8 +83,7 @@ def service_thread(cfg, **kw):
 
     def target():
         try:
-            box["summary"] = run_service(cfg, install_signals=False,
-                                         on_ready=lambda info: box["ready"].set(), **kw)
+            box["summary"] = run_service(cfg, install_signals=False, on_ready=lambda info: box["ready"].set(), **kw)
         except BaseException as e:  # noqa: BLE001 - surfaced by the test
             box["error"] = e
             box["ready"].set()
@@ -81,9 +97,14 @@ def service_thread(cfg, **kw):
 
 def cfg_for(port, **sections):
     # generous stall limits: these test telemetry, and a host pause must not end the run in a fault
-    base = {"telemetry": {"listen": f"tcp/127.0.0.1:{port}"}, "logging": {"enabled": False},
-            "loop": {"gc_freeze": False}, "estimator": {"kind": "passthrough"}, "controller": {"kind": "pi"},
-            "safety": dict(GENEROUS_SAFETY)}
+    base = {
+        "telemetry": {"listen": f"tcp/127.0.0.1:{port}"},
+        "logging": {"enabled": False},
+        "loop": {"gc_freeze": False},
+        "estimator": {"kind": "passthrough"},
+        "controller": {"kind": "pi"},
+        "safety": dict(GENEROUS_SAFETY),
+    }
     for k, v in sections.items():
         base.setdefault(k, {}).update(v)
     return config_from_dict(base)
@@ -91,22 +112,58 @@ def cfg_for(port, **sections):
 
 def test_subscriber_process_receives_every_state_field_and_disabled_commands_are_rejected(tmp_path):
     port = free_port()
-    conf = tmp_path / "standin.toml"          # telemetry under test, not the EKF
+    conf = tmp_path / "standin.toml"  # telemetry under test, not the EKF
     conf.write_text('[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n' + generous_safety_toml())
-    svc = subprocess.Popen([sys.executable, "-m", "orca_ctrl", "run", "--duration", "0", "--json", "--config", str(conf),
-                            "--listen", f"tcp/127.0.0.1:{port}", "--log", str(tmp_path / "runs")],
-                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    svc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "orca_ctrl",
+            "run",
+            "--duration",
+            "0",
+            "--json",
+            "--config",
+            str(conf),
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--log",
+            str(tmp_path / "runs"),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         t_end = time.monotonic() + 40
-        while time.monotonic() < t_end:      # wait until the service listens
+        while time.monotonic() < t_end:  # wait until the service listens
             try:
                 socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
                 break
             except OSError:
                 time.sleep(0.1)
-        mon = subprocess.run([sys.executable, "-m", "orca_ctrl", "monitor", "--connect", f"tcp/127.0.0.1:{port}",
-                              "--key", "orca/sim/state", "--count", "40", "--timeout", "10", "--json"],
-                             cwd=ROOT, capture_output=True, text=True, timeout=60)
+        mon = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "orca_ctrl",
+                "monitor",
+                "--connect",
+                f"tcp/127.0.0.1:{port}",
+                "--key",
+                "orca/sim/state",
+                "--count",
+                "40",
+                "--timeout",
+                "10",
+                "--json",
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert mon.returncode == 0, mon.stderr
         msgs = [json.loads(line) for line in mon.stdout.splitlines()]
         assert len(msgs) == 40
@@ -130,10 +187,13 @@ def test_subscriber_process_receives_every_state_field_and_disabled_commands_are
                 return None
 
             # sent until one rejection arrives (the first may precede the subscription's route)
-            got = until(rejection, what="a rejection event",
-                        every=lambda: s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02})))
+            got = until(
+                rejection,
+                what="a rejection event",
+                every=lambda: s.put("orca/sim/cmd/reference", json.dumps({"value": 0.02})),
+            )
             assert "disabled" in got["reason"] and got["command"] == "reference"
-        svc.send_signal(signal.SIGINT)          # --duration 0 serves until SIGINT/SIGTERM
+        svc.send_signal(signal.SIGINT)  # --duration 0 serves until SIGINT/SIGTERM
         out, err = svc.communicate(timeout=60)
     finally:
         if svc.poll() is None:
@@ -150,9 +210,11 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
     with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as s:
         events = s.declare_subscriber("orca/sim/event", zenoh.handlers.FifoChannel(1024))
         states = s.declare_subscriber("orca/sim/state", zenoh.handlers.RingChannel(64))
-        until(lambda: states.try_recv() is not None, what="a state sample")   # the routes are in place
-        alive = until(lambda: [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok],
-                      what="the service's liveliness token")
+        until(lambda: states.try_recv() is not None, what="a state sample")  # the routes are in place
+        alive = until(
+            lambda: [r.ok.key_expr for r in s.liveliness().get("orca/sim/alive", timeout=3) if r.ok],
+            what="the service's liveliness token",
+        )
         assert [str(k) for k in alive] == ["orca/sim/alive"]
         status = [json.loads(r.ok.payload.to_string()) for r in s.get("orca/sim/status", timeout=3) if r.ok]
         assert status and status[0]["armed"] is True and status[0]["commands_enabled"] is True
@@ -178,6 +240,7 @@ def test_commands_validated_rejected_and_applied_plus_queryables_and_liveliness(
         reasons = " | ".join(e["reason"] for e in rejected)
         assert "not JSON" in reasons and "out of range [0.0, 0.06]" in reasons and "valu" in reasons
         assert applied and applied[0]["command"] == "reference" and applied[0]["value"] == 0.02
+
         def ref_applied():
             while (smp := states.try_recv()) is not None:
                 if json.loads(smp.payload.to_string())["ref"] == 0.02:
@@ -202,24 +265,27 @@ def test_validate_command_unit():
             validate_command("reference", bad, 0.0, 0.06)
 
 
-@pytest.mark.parametrize("kind,payload,match", [
-    ("arm", b"", r'needs \{"confirm": true\}'),
-    ("arm", b"{}", r"confirm.*Field required"),
-    ("arm", b'{"confirm": 1}', r"confirm = 1"),
-    ("arm", b'{"confirm": "true"}', r"confirm = 'true'"),
-    ("arm", b'{"confirm": false}', r"confirm = False"),
-    ("arm", b"true", r'must be \{"confirm": true\}'),
-    ("reference", b'{"value": false}', r"value = False"),           # a bool is not a number
-    ("reference", b"false", r"JSON object"),
-    ("reference", b'{"value": "0.03"}', r"value = '0.03'"),         # no coercion from text
-    ("reference", b'"0.03"', r"JSON object"),
-    ("reference", b"[" * 5000 + b"]" * 5000, r"allowed size \[0, 1024\] bytes"),
-    ("reference", b"[" * 500 + b"]" * 500, r"JSON object"),
-    ("reference", b'{"value": 0.03, "extra": 1}', r"extra.*Extra inputs"),
-    ("reference", b"\xff\xfe", r"not UTF-8"),
-    ("reference", b'{"value": Infinity}', r"out of range"),
-    ("stop", b'{"reason": 5}', r"reason = 5"),
-])
+@pytest.mark.parametrize(
+    "kind,payload,match",
+    [
+        ("arm", b"", r'needs \{"confirm": true\}'),
+        ("arm", b"{}", r"confirm.*Field required"),
+        ("arm", b'{"confirm": 1}', r"confirm = 1"),
+        ("arm", b'{"confirm": "true"}', r"confirm = 'true'"),
+        ("arm", b'{"confirm": false}', r"confirm = False"),
+        ("arm", b"true", r'must be \{"confirm": true\}'),
+        ("reference", b'{"value": false}', r"value = False"),  # a bool is not a number
+        ("reference", b"false", r"JSON object"),
+        ("reference", b'{"value": "0.03"}', r"value = '0.03'"),  # no coercion from text
+        ("reference", b'"0.03"', r"JSON object"),
+        ("reference", b"[" * 5000 + b"]" * 5000, r"allowed size \[0, 1024\] bytes"),
+        ("reference", b"[" * 500 + b"]" * 500, r"JSON object"),
+        ("reference", b'{"value": 0.03, "extra": 1}', r"extra.*Extra inputs"),
+        ("reference", b"\xff\xfe", r"not UTF-8"),
+        ("reference", b'{"value": Infinity}', r"out of range"),
+        ("stop", b'{"reason": 5}', r"reason = 5"),
+    ],
+)
 def test_commands_are_strictly_typed_and_size_limited(kind, payload, match):
     with pytest.raises(ValueError, match=match):
         validate_command(kind, payload, 0.0, 0.06)
@@ -248,8 +314,18 @@ def _telemetry(commands_enabled=True):
     bus = EventBus()
     log_q = bus.subscribe()
     clock = {"t": 0.0}
-    tel = Telemetry(TelemetryConfig(commands_enabled=commands_enabled), "sim", RecordRing(64), bus.subscribe(),
-                    deque(maxlen=64), dict, "{}", False, emit=bus.emit, clock=lambda: clock["t"])
+    tel = Telemetry(
+        TelemetryConfig(commands_enabled=commands_enabled),
+        "sim",
+        RecordRing(64),
+        bus.subscribe(),
+        deque(maxlen=64),
+        dict,
+        "{}",
+        False,
+        emit=bus.emit,
+        clock=lambda: clock["t"],
+    )
     return tel, log_q, clock
 
 
@@ -288,14 +364,15 @@ def test_stop_is_never_rate_limited_and_junk_takes_no_allowance():
     tel, log_q, clock = _telemetry()
     clock["t"] = 5.0
     # far beyond the burst, within one instant: every stop is accepted
-    assert all(tel.handle_command("stop", b"") == {"kind": "stop", "reason": "remote stop"}
-               for _ in range(10 * COMMAND_BURST))
+    assert all(
+        tel.handle_command("stop", b"") == {"kind": "stop", "reason": "remote stop"} for _ in range(10 * COMMAND_BURST)
+    )
     # a flood of invalid commands uses none of the allowance of the valid ones
     for _ in range(10 * COMMAND_BURST):
         assert tel.handle_command("reference", b'{"value": false}') is None
         assert tel.handle_command("arm", b"{}") is None
     assert all(tel.handle_command("reference", b"0.02") is not None for _ in range(COMMAND_BURST))
-    assert tel.handle_command("reference", b"0.02") is None             # the burst is spent now
+    assert tel.handle_command("reference", b"0.02") is None  # the burst is spent now
     assert tel.handle_command("arm", b'{"confirm": true}') == {"kind": "arm"}
     assert tel.handle_command("stop", b"") is not None
     assert tel.accepted == 10 * COMMAND_BURST + COMMAND_BURST + 2
@@ -305,7 +382,8 @@ def test_disabled_commands_are_rejected_on_the_bus_too():
     tel, log_q, _ = _telemetry(commands_enabled=False)
     assert tel.handle_command("stop", b"") is None
     assert [e["reason"] for e in log_q if e["kind"] == "command_rejected"] == [
-        "commands are disabled (telemetry.commands_enabled = false)"]
+        "commands are disabled (telemetry.commands_enabled = false)"
+    ]
 
 
 def test_slow_subscriber_never_delays_the_loop():
@@ -314,8 +392,9 @@ def test_slow_subscriber_never_delays_the_loop():
     sub = {}
 
     def start_sub():
-        sub["p"] = subprocess.Popen([sys.executable, "-c", SLOW_SUBSCRIBER, str(port), "0.05", "4"], cwd=ROOT,
-                                    stdout=subprocess.PIPE, text=True)
+        sub["p"] = subprocess.Popen(
+            [sys.executable, "-c", SLOW_SUBSCRIBER, str(port), "0.05", "4"], cwd=ROOT, stdout=subprocess.PIPE, text=True
+        )
 
     # the service outlasts the subscriber's 4 s by as long as a loaded host may take to start it
     th, box = service_thread(cfg, duration_s=8.0)
@@ -324,14 +403,14 @@ def test_slow_subscriber_never_delays_the_loop():
     out, _ = sub["p"].communicate(timeout=30)
     received = json.loads(out.splitlines()[-1])["received"]
     s = box["summary"]
-    assert s["ticks"] + s["skipped_ticks"] == 1600      # every slot ran or was skipped after a host stall
+    assert s["ticks"] + s["skipped_ticks"] == 1600  # every slot ran or was skipped after a host stall
     # the subscriber took a fraction of what was published (it sleeps 50 ms per sample) ...
     assert 0 < received < 0.5 * s["published"]
     # ... but every tick was either published or counted as dropped, and the loop kept its pace
     assert s["published"] + s["dropped_telemetry"] == s["ticks"]
     # A blocking publish would cost a deadline per sample (50 ms each); host stalls on a loaded
     # 2-core machine cost a few.  The loop-quality figures live in `orca-ctrl bench loop`.
-    assert s["missed_deadlines"] <= 0.25 * s["ticks"]     # a blocking publish would miss nearly every one
+    assert s["missed_deadlines"] <= 0.25 * s["ticks"]  # a blocking publish would miss nearly every one
 
 
 def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
@@ -355,10 +434,10 @@ def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
         p.write_text(text)
         return json.loads(make_zenoh_config(config_file=str(p)).get_json("transport/link/rx/max_message_size"))
 
-    assert bound('{mode: "peer"}') == SESSION_RX_MAX_MESSAGE_BYTES                  # left out: bounded
-    assert bound('{transport: {link: {rx: {max_message_size: 1073741824}}}}') == SESSION_RX_MAX_MESSAGE_BYTES
-    assert bound('{transport: {link: {rx: {max_message_size: 4096}}}}') == 4096     # a tighter one is kept
-    deploy = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh-remote.json5"))     # the file itself says so
+    assert bound('{mode: "peer"}') == SESSION_RX_MAX_MESSAGE_BYTES  # left out: bounded
+    assert bound("{transport: {link: {rx: {max_message_size: 1073741824}}}}") == SESSION_RX_MAX_MESSAGE_BYTES
+    assert bound("{transport: {link: {rx: {max_message_size: 4096}}}}") == 4096  # a tighter one is kept
+    deploy = zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh-remote.json5"))  # the file itself says so
     assert json.loads(deploy.get_json("transport/link/rx/max_message_size")) <= SESSION_RX_MAX_MESSAGE_BYTES
 
 
@@ -378,8 +457,11 @@ def test_oversized_payloads_never_reach_the_service_session():
                     got.append(s.payload.to_bytes())
                 return payload in got
 
-            until(lambda: received(b"probe"), what="the route to the service",
-                  every=lambda: att.put("orca/sim/cmd/reference", b"probe"))
+            until(
+                lambda: received(b"probe"),
+                what="the route to the service",
+                every=lambda: att.put("orca/sim/cmd/reference", b"probe"),
+            )
             got.clear()
             for _ in range(3):
                 att.put("orca/sim/cmd/reference", b"x" * (8 * SESSION_RX_MAX_MESSAGE_BYTES))

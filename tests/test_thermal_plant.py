@@ -1,4 +1,5 @@
 """Heat transfer and the plant against closed forms, conservation and convergence."""
+
 import math
 
 import numpy as np
@@ -45,8 +46,9 @@ def test_steady_state_matches_resistance_network(model):
         for j in range(n - 2, -1, -1):
             kP = k_w if j < nw else k_m
             kE = k_w if j + 1 < nw else k_m
-            R = (1 / (8 * math.pi * kP) if j == 0 else halves[0, j] / (2 * math.pi * kP)) \
-                + halves[1, j + 1] / (2 * math.pi * kE)
+            R = (1 / (8 * math.pi * kP) if j == 0 else halves[0, j] / (2 * math.pi * kP)) + halves[1, j + 1] / (
+                2 * math.pi * kE
+            )
             if j == nw - 1:
                 R += a.R_c / (2 * math.pi * a.r1)
             share = 1.0 if j >= nw else vol[: j + 1].sum() / vol[:nw].sum()
@@ -57,7 +59,7 @@ def test_steady_state_matches_resistance_network(model):
 def test_initial_heating_rate_is_P_over_m1c1():
     for model in ("lumped", "radial"):
         pl = WirePlant(Actuator(), model=model, dt=1e-5)
-        P0 = 2.0 ** 2 / pl.R_el
+        P0 = 2.0**2 / pl.R_el
         pl.step(2.0)
         C1 = pl.p[L.P_C1]
         assert (pl.T1 - 25.0) / pl.dt == pytest.approx(P0 / C1, rel=2e-3)
@@ -74,7 +76,7 @@ def test_energy_balance_of_a_pulse_closes(model, V, full_cycle):
     C = pl.capacities()
     while pl.T1 < a.A_f_star:
         pl.step(V)
-    pl.run(np.full(100, V))            # 0.5 s more, above A_f*: the 5 Hz latent-rate filter settles
+    pl.run(np.full(100, V))  # 0.5 s more, above A_f*: the 5 Hz latent-rate filter settles
     if full_cycle:
         while pl.T1 > a.M_f_star - 1.0:
             pl.step(0.0)
@@ -88,7 +90,7 @@ def test_energy_balance_of_a_pulse_closes(model, V, full_cycle):
         assert pl.xi == 1.0 and latent == 0.0
     else:
         assert pl.xi == 0.0
-        assert latent == pytest.approx(3.46, abs=0.05)     # m1 L_h, physics.md: about 3.5 J
+        assert latent == pytest.approx(3.46, abs=0.05)  # m1 L_h, physics.md: about 3.5 J
 
 
 def test_heating_to_A_f_star_stores_10_5_J_sensible():
@@ -137,7 +139,7 @@ def test_radial_converges_in_step(reference):
     e = [_err(reference, 128, dt) for dt in (0.02, 0.01, 0.005, 0.0025)]
     assert all(e[i + 1] < e[i] for i in range(len(e) - 1)), e
     ratios = [e[i] / e[i + 1] for i in range(len(e) - 1)]
-    assert all(1.4 < r < 3.0 for r in ratios), ratios      # backward Euler: first order
+    assert all(1.4 < r < 3.0 for r in ratios), ratios  # backward Euler: first order
 
 
 def test_radial_stable_at_low_contact_resistance():
@@ -187,12 +189,12 @@ def test_radial_steady_state_against_the_analytic_cylinder():
         P, Lw = pl.P_in, pl.length_m
         r1 = a.r1
         r2 = r1 + a.thickness_mm * 1e-3
-        k_w, k_m = a.wire.k_A, a.k_m                     # austenite (xi = 0)
+        k_w, k_m = a.wire.k_A, a.k_m  # austenite (xi = 0)
         T_r2 = a.T_amb + P / (2 * math.pi * r2 * a.h * Lw)
         T_m_r1 = T_r2 + P * math.log(r2 / r1) / (2 * math.pi * k_m * Lw)
         T1 = T_m_r1 + P * a.R_c / (2 * math.pi * r1 * Lw) + P / (8 * math.pi * k_w * Lw)
-        mean_log = 0.5 - r1 ** 2 * math.log(r2 / r1) / (r2 ** 2 - r1 ** 2)
+        mean_log = 0.5 - r1**2 * math.log(r2 / r1) / (r2**2 - r1**2)
         T2 = T_r2 + P / (2 * math.pi * k_m * Lw) * mean_log
-        assert pl.T1 == pytest.approx(T1, rel=1e-9)             # exact on any sheath mesh
-        tol = 2e-3 if n_sheath == 64 else 0.05                  # cell-centre sampling of the mean (2nd order)
+        assert pl.T1 == pytest.approx(T1, rel=1e-9)  # exact on any sheath mesh
+        tol = 2e-3 if n_sheath == 64 else 0.05  # cell-centre sampling of the mean (2nd order)
         assert pl.T2 == pytest.approx(T2, abs=tol)

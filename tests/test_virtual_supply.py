@@ -1,4 +1,5 @@
 """The real CPX400DP driver over TCP against the virtual CPX400DP on a free loopback port."""
+
 from __future__ import annotations
 
 import time
@@ -34,8 +35,7 @@ def load():
 @pytest.fixture
 def server(load):
     calls = []
-    srv = VirtualSupplyServer(load, host="127.0.0.1", port=0,
-                              on_output=lambda V, I, en: calls.append((V, I, en)))
+    srv = VirtualSupplyServer(load, host="127.0.0.1", port=0, on_output=lambda V, I, en: calls.append((V, I, en)))
     srv.calls = calls
     with srv:
         yield srv
@@ -83,13 +83,13 @@ def test_readback_formats_on_the_wire(server):
         assert t.query("I1?") == "I1 0.500"
         assert t.query("OVP1?") == "VP1 20.000"
         assert t.query("OCP1?") == "CP1 2.000"
-        assert t.query("V1O?") == "1.000V"      # 0.5 A into 2 ohm: CC
+        assert t.query("V1O?") == "1.000V"  # 0.5 A into 2 ohm: CC
         assert t.query("I1O?") == "0.500A"
         assert t.query("OP1?") == "1"
         assert t.query("LSR1?") == "2"
-        t.write("V1 70")                        # out of range: ignored, EER 100
+        t.write("V1 70")  # out of range: ignored, EER 100
         assert t.query("EER?") == "100"
-        assert t.query("EER?") == "0"          # query and clear
+        assert t.query("EER?") == "0"  # query and clear
         t.write("BOGUS 1")
         assert int(t.query("*ESR?")) & 0x20
         t.write("OP1 0")
@@ -101,11 +101,11 @@ def test_ovp_trip_switches_output_off(server):
     with open_cpx400dp(server.resource, timeout_s=0.5) as d:
         d.start(ovp_V=5, ocp_A=3, voltage_V=4, current_A=2.9)
         assert d.limit_status().cv
-        d.voltage_setpoint = 6.0          # 2.9 A limit into 2 ohm: CC at 5.8 V > OVP 5 V
+        d.voltage_setpoint = 6.0  # 2.9 A limit into 2 ohm: CC at 5.8 V > OVP 5 V
         lsr = d.limit_status()
         assert lsr.ovp_trip and not d.output_enabled
         assert d.voltage == 0.0
-        d.output_enabled = True           # a latched trip keeps the output off
+        d.output_enabled = True  # a latched trip keeps the output off
         assert not d.output_enabled
         d.voltage_setpoint = 4.0
         d.trip_reset()
@@ -119,10 +119,10 @@ def test_ocp_trip_is_a_worker_fault_and_output_goes_off(server):
         w = SupplyWorker(d, max_setpoint=2.0, poll_hz=50)
         w.start()
         try:
-            w.set(1.5)                    # above OCP: the supply trips
+            w.set(1.5)  # above OCP: the supply trips
             assert wait_for(lambda: w.faulted)
             assert "OCP trip" in w.fault
-            w.stop()                      # joins: the off-switch attempt has finished
+            w.stop()  # joins: the off-switch attempt has finished
             assert w.output_off_confirmed is True
             assert server.instrument.out[1].enabled is False
         finally:
@@ -168,17 +168,20 @@ def test_late_reply_is_never_read_as_fresh(server):
         d.start(ovp_V=12, ocp_A=3, voltage_V=10, current_A=1.0)
         server.instrument.inject("late", delay_s=0.3)
         with pytest.raises(TransportTimeout):
-            _ = d.voltage                 # its reply (2.000V) comes too late
+            _ = d.voltage  # its reply (2.000V) comes too late
         time.sleep(0.35)
-        assert d.current == pytest.approx(1.0)   # the fresh reply, not "2.000V"
+        assert d.current == pytest.approx(1.0)  # the fresh reply, not "2.000V"
         assert d.resyncs == 1
 
 
-@pytest.mark.parametrize("kind,data,match", [
-    ("garbage", b"\x00\x01zz\r\n", "control characters"),
-    ("partial", b"", "partial line"),
-    ("mute", b"", "timeout"),
-])
+@pytest.mark.parametrize(
+    "kind,data,match",
+    [
+        ("garbage", b"\x00\x01zz\r\n", "control characters"),
+        ("partial", b"", "partial line"),
+        ("mute", b"", "timeout"),
+    ],
+)
 def test_spoiled_replies_give_clear_errors_and_recover(server, kind, data, match):
     with open_cpx400dp(server.resource, timeout_s=0.15) as d:
         d.start(ovp_V=12, ocp_A=3, voltage_V=10, current_A=1.0)
@@ -204,7 +207,7 @@ def test_server_killed_mid_run_gives_clear_error(load):
         assert resource in w.fault and "resynchronisation failed" in w.fault
         assert "cannot open" in w.fault or "connection lost" in w.fault
         w.stop()
-        assert w.output_off_confirmed is False      # nobody left to switch off: reported
+        assert w.output_off_confirmed is False  # nobody left to switch off: reported
     finally:
         t0 = time.monotonic()
         d.stop()
@@ -244,8 +247,9 @@ def test_instruments_json_identifies_named_resources(server, monkeypatch):
     # Keep the test hermetic: no probing of this machine's serial ports.
     monkeypatch.setattr(cli_instruments, "_serial_resources", lambda: ([], []))
     dead = "TCPIP0::127.0.0.1::1::SOCKET"
-    r = CliRunner().invoke(_app(), ["instruments", "--json", "--resource", server.resource,
-                                    "--resource", dead, "--timeout", "0.2"])
+    r = CliRunner().invoke(
+        _app(), ["instruments", "--json", "--resource", server.resource, "--resource", dead, "--timeout", "0.2"]
+    )
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
     assert set(out) == {"visa_resources", "ni_devices", "ni_runtime", "messages"}
@@ -268,9 +272,21 @@ def test_instruments_nothing_found_message(monkeypatch):
 
 
 def test_serve_virtual_supply_runs_until_sigterm():
-    p = subprocess.Popen([sys.executable, "-c", "from orca_ctrl.cli import main; main()",
-                          "serve-virtual-supply", "--port", "0", "--resistance", "2.5"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from orca_ctrl.cli import main; main()",
+            "serve-virtual-supply",
+            "--port",
+            "0",
+            "--resistance",
+            "2.5",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = p.stderr.readline()
         m = re.search(r"(TCPIP0::127\.0\.0\.1::\d+::SOCKET)", line)
@@ -291,10 +307,13 @@ def test_serve_virtual_supply_runs_until_sigterm():
         p.stderr.close()
 
 
-@pytest.mark.parametrize("args,match", [
-    (["--port", "70000"], r"--port: 70000 is out of range; allowed range \[0, 65535\]"),
-    (["--port", "0", "--resistance", "0"], r"--resistance: 0.0 ohm is out of range"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        (["--port", "70000"], r"--port: 70000 is out of range; allowed range \[0, 65535\]"),
+        (["--port", "0", "--resistance", "0"], r"--resistance: 0.0 ohm is out of range"),
+    ],
+)
 def test_serve_virtual_supply_bad_input(args, match):
     r = CliRunner().invoke(_app(), ["serve-virtual-supply", *args])
     assert r.exit_code == 2 and re.search(match, r.output)

@@ -1,5 +1,6 @@
 """The virtual CPX400DP answers the instrument's whole command set (IEEE 488.2 common commands
 included), bounds what a client can send, and injects the supply-side faults of a real rig."""
+
 from __future__ import annotations
 
 import socket
@@ -33,12 +34,12 @@ def test_ieee488_common_queries_are_answered(link):
     assert q("*IDN?") == IDN
     assert q("*STB?") == "0" and q("*ESR?") == "0" and q("*OPC?") == "1" and q("*TST?") == "0"
     assert q("*ESE?") == "0" and q("*SRE?") == "0" and q("*PRE?") == "0" and q("*IST?") == "0"
-    link.write("BOGUS")                               # command error: ESR bit 5
+    link.write("BOGUS")  # command error: ESR bit 5
     link.write("*ESE 32")
-    assert q("*STB?") == "32"                         # ESB: an enabled event is set
+    assert q("*STB?") == "32"  # ESB: an enabled event is set
     link.write("*SRE 32")
-    assert q("*STB?") == str(32 | 64)                 # MSS follows
-    assert q("*ESR?") == "32" and q("*ESR?") == "0"   # read and cleared
+    assert q("*STB?") == str(32 | 64)  # MSS follows
+    assert q("*ESR?") == "32" and q("*ESR?") == "0"  # read and cleared
     link.write("*OPC")
     assert q("*ESR?") == "1"
     link.write("BOGUS")
@@ -68,11 +69,11 @@ def test_steps_stores_limit_enables_and_reset(link, srv, n):
     w(f"V{n} 1.000")
     w(f"RCL{n} 3")
     assert q(f"V{n}?") == f"V{n} 5.250" and q(f"I{n}?") == f"I{n} 1.000"
-    w(f"RCL{n} 7")                                      # an empty store: execution error
+    w(f"RCL{n} 7")  # an empty store: execution error
     assert q("*ESR?") == "16" and q("EER?") == "116"
     w(f"LSE{n} 3")
     assert q(f"LSE{n}?") == "3"
-    if n == 1:                                          # output 1 drives the 2 Ohm load: CC
+    if n == 1:  # output 1 drives the 2 Ohm load: CC
         w("OP1 1")
         assert q("LSR1?") == "2" and q("*STB?") == "1"  # LIM1: CC enabled by LSE1
     w("RATIO 50")
@@ -93,12 +94,12 @@ def test_a_line_without_terminator_drops_the_client_not_the_server(srv):
     # us, while the kernel's buffers fill and sendall blocks
     s = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
     with pytest.raises((ConnectionResetError, BrokenPipeError)):
-        for _ in range(4096):                   # up to 16 MB; dropped after MAX_LINE + one recv
+        for _ in range(4096):  # up to 16 MB; dropped after MAX_LINE + one recv
             s.sendall(b"V" * 4096)
     s.close()
     _wait_for(lambda: srv._server.dropped_clients == 1, what="the client dropped")
-    assert srv._server.max_pending <= MAX_LINE + 4096     # never more than one read beyond the bound
-    t = VisaTransport(srv.resource, 0.5)        # the instrument serves the next client
+    assert srv._server.max_pending <= MAX_LINE + 4096  # never more than one read beyond the bound
+    t = VisaTransport(srv.resource, 0.5)  # the instrument serves the next client
     t.open()
     assert t.query("*IDN?") == IDN
     t.close()
@@ -112,7 +113,7 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped():
         socks = [socket.create_connection(("127.0.0.1", srv.port), timeout=30.0) for _ in range(MAX_CLIENTS)]
         _wait_for(lambda: len(srv._server.clients) == MAX_CLIENTS, what="every client served")
         extra = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
-        assert extra.recv(10) == b""                # closed at once
+        assert extra.recv(10) == b""  # closed at once
         extra.close()
         assert srv._server.dropped_clients == 1
         flood = socks[0]
@@ -127,7 +128,7 @@ def test_too_many_clients_and_a_flood_of_lines_are_dropped():
         for s in socks:
             s.close()
         again = socket.create_connection(("127.0.0.1", srv.port), timeout=30.0)
-        assert again.recv(10) == b""                # refused: no fresh allowance by reconnecting
+        assert again.recv(10) == b""  # refused: no fresh allowance by reconnecting
         again.close()
         assert srv._server.dropped_clients == 3
     # once the window has passed, a new client is served
@@ -192,7 +193,7 @@ def test_hil_normal_stop_confirms_the_output_off():
     rig.write(1.0)
     time.sleep(0.1)
     rig.safe_state()
-    rig.stop()                                  # stop right after the request: before, None
+    rig.stop()  # stop right after the request: before, None
     assert rig.health()["output_off_confirmed"] is True
     assert rig.server.instrument.out[1].enabled is False
 
@@ -242,8 +243,9 @@ def test_hil_reading_faults_and_supply_faults():
         rig.stop()
 
 
-@pytest.mark.parametrize("kind,match", [("supply_timeout", "timeout"), ("supply_garbage", "in reply"),
-                                        ("supply_disconnect", "")])
+@pytest.mark.parametrize(
+    "kind,match", [("supply_timeout", "timeout"), ("supply_garbage", "in reply"), ("supply_disconnect", "")]
+)
 def test_hil_supply_link_faults_reach_the_rig_with_their_cause(kind, match):
     rig = _hil()
     rig.start()

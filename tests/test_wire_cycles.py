@@ -1,5 +1,6 @@
 """wire-cycles: the periodic steady state against a closed form, its detection, the
 sustainable period, energy balance at the steady state, and the CLI."""
+
 from __future__ import annotations
 
 import json
@@ -34,17 +35,16 @@ def _linear_system(a: Actuator):
     w = a.wire
     r1, t_M = a.r1, a.thickness_mm * 1e-3
     r2, r_h = r1 + t_M, r1 + t_M / 2
-    eps = a.sigma / w.D_A                               # elastic only: no transformation strain
+    eps = a.sigma / w.D_A  # elastic only: no transformation strain
     L = a.length_mm * 1e-3 * (1 + eps)
-    A0 = math.pi * r1 ** 2
+    A0 = math.pi * r1**2
     R = a.length_mm * 1e-3 * (1 + eps) / (A0 * (1 - w.nu * eps) ** 2) * w.rho_A
-    P0 = V ** 2 / R
+    P0 = V**2 / R
     R_t1 = (a.R_c / (2 * math.pi * r1) + math.log(r_h / r1) / (2 * math.pi * a.k_m)) / L
     R_t2 = (math.log(r2 / r_h) / (2 * math.pi * a.k_m) + 1 / (2 * math.pi * r2 * a.h)) / L
     C1 = w.density * A0 * a.length_mm * 1e-3 * w.c
-    C2 = a.density_m * math.pi * (r2 ** 2 - r1 ** 2) * a.length_mm * 1e-3 * a.c_m
-    A = np.array([[-1 / (C1 * R_t1), 1 / (C1 * R_t1)],
-                  [1 / (C2 * R_t1), -1 / (C2 * R_t1) - 1 / (C2 * R_t2)]])
+    C2 = a.density_m * math.pi * (r2**2 - r1**2) * a.length_mm * 1e-3 * a.c_m
+    A = np.array([[-1 / (C1 * R_t1), 1 / (C1 * R_t1)], [1 / (C2 * R_t1), -1 / (C2 * R_t1) - 1 / (C2 * R_t2)]])
     b = np.array([1 / C1, 0.0])
     return A, b, P0
 
@@ -69,7 +69,7 @@ def test_fixed_period_steady_state_matches_the_closed_form():
     heat, cool = _flow(A, b, P0)
     Af, Mf, T_amb = a.A_f_star - a.T_amb, a.M_f_star - a.T_amb, a.T_amb
 
-    def x0_of(tau):     # fixed point of x0 -> cool(heat(x0, tau), P - tau), linear in x0
+    def x0_of(tau):  # fixed point of x0 -> cool(heat(x0, tau), P - tau), linear in x0
         M = expm(A * P_FIXED)
         return np.linalg.solve(np.eye(2) - M, cool(heat(np.zeros(2), tau), P_FIXED - tau))
 
@@ -78,8 +78,7 @@ def test_fixed_period_steady_state_matches_the_closed_form():
     x_tau = heat(x0, tau)
     delta = brentq(lambda t: cool(x_tau, t)[0] - Mf, 1e-6, P_FIXED - tau, xtol=1e-12)
     ts = np.linspace(0, P_FIXED - tau, 20001)
-    T2_max = max(max(heat(x0, t)[1] for t in np.linspace(0, tau, 201)),
-                 max(cool(x_tau, t)[1] for t in ts)) + T_amb
+    T2_max = max(max(heat(x0, t)[1] for t in np.linspace(0, tau, 201)), max(cool(x_tau, t)[1] for t in ts)) + T_amb
 
     r = wire_cycles(a, 0.0, P_FIXED, model="lumped", dt=1e-3, tol_C=1e-4)
     assert r["model"] == "lumped" and r["converged"] and r["sustainable"] is True
@@ -128,13 +127,13 @@ def test_detector_extrapolates_a_geometric_approach_exactly():
     det = SteadyStateDetector(tol)
     k_found = None
     for k in range(2000):
-        if det.update(np.array([1.0 + c * rho ** k, 2.0])):
+        if det.update(np.array([1.0 + c * rho**k, 2.0])):
             k_found = k
             break
     assert k_found is not None
     # the distance still to go is c rho^k: the detector's estimate is exact for a geometric series
-    assert det.to_go == pytest.approx(c * rho ** k_found, rel=1e-9)
-    assert c * rho ** k_found <= tol < c * rho ** (k_found - 1)
+    assert det.to_go == pytest.approx(c * rho**k_found, rel=1e-9)
+    assert c * rho**k_found <= tol < c * rho ** (k_found - 1)
     # a change below the tolerance alone is not enough while the approach is slow
     assert c * rho ** (k_found - 1) * (1 - rho) < tol
 
@@ -171,12 +170,16 @@ def test_energy_balance_of_the_steady_cycle():
     assert r["converged"] and r["sustainable"]
     assert r["heat_to_air_J"] == pytest.approx(r["energy_per_cycle_J"], rel=2e-3)
     first = r["first"]
-    assert first["heat_to_air_J"] < 0.5 * first["energy_per_cycle_J"]     # the first cycle stores most
+    assert first["heat_to_air_J"] < 0.5 * first["energy_per_cycle_J"]  # the first cycle stores most
 
 
 def test_bad_inputs_name_the_field():
-    for kw, field in (({"period_s": -1.0}, "period_s"), ({"period_s": 0.05}, "period_s"),
-                      ({"period_s": 20.0, "hold_s": 700.0}, "hold_s"), ({"period_s": 20.0, "t0": 99.0}, "t0")):
+    for kw, field in (
+        ({"period_s": -1.0}, "period_s"),
+        ({"period_s": 0.05}, "period_s"),
+        ({"period_s": 20.0, "hold_s": 700.0}, "hold_s"),
+        ({"period_s": 20.0, "t0": 99.0}, "t0"),
+    ):
         kw = {"hold_s": 0.0, **kw}
         with pytest.raises(ValueError, match=field):
             wire_cycles(Actuator(thickness_mm=2.0), **kw)
@@ -188,8 +191,21 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
 
 
 def test_cli_json_reports_every_cycle_and_the_steady_state():
-    r = _cli("scene", "wire-cycles", "--period", "30", "--hold-s", "6", "--thickness-mm", "2",
-             "--dt", "0.02", "--n-sheath", "12", "--json")
+    r = _cli(
+        "scene",
+        "wire-cycles",
+        "--period",
+        "30",
+        "--hold-s",
+        "6",
+        "--thickness-mm",
+        "2",
+        "--dt",
+        "0.02",
+        "--n-sheath",
+        "12",
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for k in ("energy_per_cycle_J", "T2_max_C", "deactivation_time_s", "cycles_to_steady", "sustainable"):
@@ -201,18 +217,34 @@ def test_cli_json_reports_every_cycle_and_the_steady_state():
     direct = wire_cycles(Actuator(thickness_mm=2.0), 6.0, 30.0, dt=0.02, n_sheath=12)
     assert d["energy_per_cycle_J"] == pytest.approx(direct["energy_per_cycle_J"], rel=1e-12)
     assert d["sustainable"] is direct["sustainable"]
-    b2b = _cli("scene", "wire-cycles", "--period", "min", "--hold-s", "0", "--thickness-mm", "2",
-               "--dt", "0.02", "--n-sheath", "12", "--json")
+    b2b = _cli(
+        "scene",
+        "wire-cycles",
+        "--period",
+        "min",
+        "--hold-s",
+        "0",
+        "--thickness-mm",
+        "2",
+        "--dt",
+        "0.02",
+        "--n-sheath",
+        "12",
+        "--json",
+    )
     assert b2b.returncode == 0, b2b.stderr
     assert json.loads(b2b.stdout)["period_mode"] == "back-to-back"
 
 
-@pytest.mark.parametrize("args, expect", [
-    (("--period", "-3"), "--period"),
-    (("--period", "soon"), "--period"),
-    (("--period", "20", "--rc", "0.5"), "--rc"),
-    (("--period", "20", "--tol-C", "0"), "--tol-C"),
-])
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (("--period", "-3"), "--period"),
+        (("--period", "soon"), "--period"),
+        (("--period", "20", "--rc", "0.5"), "--rc"),
+        (("--period", "20", "--tol-C", "0"), "--tol-C"),
+    ],
+)
 def test_cli_bad_input_exits_2(args, expect):
     r = _cli("scene", "wire-cycles", "--hold-s", "0", *args, "--json")
     assert r.returncode == 2, r.stderr
@@ -247,21 +279,22 @@ def test_detector_state_carries_the_transformation_not_only_the_temperatures():
     span = plant.p[P_A_F] - plant.p[P_A_S]
     x0 = cycle_state(plant)
     assert x0.size == plant.T.size + 3
-    assert x0[plant.T.size:] == pytest.approx([plant.s[S_XI_S] * span, plant.s[S_XI_T] * span,
-                                               plant.s[S_EPS] / plant.p[P_EPS_L] * span], rel=1e-12)
+    assert x0[plant.T.size :] == pytest.approx(
+        [plant.s[S_XI_S] * span, plant.s[S_XI_T] * span, plant.s[S_EPS] / plant.p[P_EPS_L] * span], rel=1e-12
+    )
     tol = 0.01
     t_only, full = SteadyStateDetector(tol), SteadyStateDetector(tol)
     xi0 = plant.s[S_XI_S]
     stopped_t, stopped_full = None, None
     for k in range(200):
-        plant.s[S_XI_S] = xi0 - 0.05 * (1 - 0.9 ** k)     # creeps by 0.5 % of a fraction per cycle, late on
+        plant.s[S_XI_S] = xi0 - 0.05 * (1 - 0.9**k)  # creeps by 0.5 % of a fraction per cycle, late on
         if t_only.update(plant.T.copy()) and stopped_t is None:
             stopped_t = k
         if full.update(cycle_state(plant)) and stopped_full is None:
             stopped_full = k
-    assert stopped_t == 1                   # the temperatures never move
+    assert stopped_t == 1  # the temperatures never move
     # the fraction's remaining drift 0.05 * 0.9^k, in degC of transformation, is below tol only late on
-    k_expect = next(k for k in range(1, 200) if 0.05 * 0.9 ** k * span <= tol)
+    k_expect = next(k for k in range(1, 200) if 0.05 * 0.9**k * span <= tol)
     assert stopped_full == k_expect
 
 
@@ -302,7 +335,7 @@ def test_open_and_counted_limits():
         wire_cycles(_A2, 0.0, float(np.nextafter(0.0, 1.0)), **EDGE_FAST)
     fast = {k: v for k, v in EDGE_FAST.items() if k != "max_cycles"}
     for n in (1, 2, 99_999, 100_000):
-        assert wire_cycles(_A2, 0.0, 20.0, max_cycles=n, **fast)["cycles_run"] == 1     # t_max ends it
+        assert wire_cycles(_A2, 0.0, 20.0, max_cycles=n, **fast)["cycles_run"] == 1  # t_max ends it
     for n in (0, 100_001):
         with pytest.raises(ValueError, match=r"^max_cycles: must be in \[1, 100000\]"):
             wire_cycles(_A2, 0.0, 20.0, max_cycles=n, **fast)
@@ -312,6 +345,7 @@ def _cli_inproc(*args: str):
     from typer.testing import CliRunner
 
     from orca_ctrl.cli import app
+
     return CliRunner().invoke(app, ["scene", "wire-cycles", *args])
 
 
@@ -339,7 +373,7 @@ def test_cli_limits_exit_2_naming_the_option_and_range(opt, limit, out, rng, oth
     for v in ok:
         r = _cli_inproc(*other, opt, repr(v), *fast)
         assert r.exit_code == 0, (v, r.output)
-        assert json.loads(r.stdout)["cycles_run"] == 1          # at --t-max 1 or --max-cycles 1
+        assert json.loads(r.stdout)["cycles_run"] == 1  # at --t-max 1 or --max-cycles 1
     r = _cli_inproc(*other, opt, repr(bad), *fast)
     assert r.exit_code == 2, (bad, r.output)
     assert opt in r.stderr and rng in r.stderr and r.stdout == ""

@@ -1,5 +1,6 @@
 """Scene wire-track: metric definitions, every controller zone and latch in the 1-3 %
 test, self-sensing, the CLI contract (options, JSON keys, exit 2, plot)."""
+
 from __future__ import annotations
 
 import json
@@ -92,8 +93,7 @@ def test_spi_and_vpi_track_and_report_every_metric():
 
 
 def test_self_sensing_resistance_tracks_without_a_strain_sensor():
-    run = run_wire_track({"controller": "spi", "cycles": 2, "sensing": "resistance", "delay": 120.0,
-                          "period": 20.0})
+    run = run_wire_track({"controller": "spi", "cycles": 2, "sensing": "resistance", "delay": 120.0, "period": 20.0})
     m = run.metrics
     st = m["estimator"]["stats"]
     assert st["measurement"] == "resistance" and st["corrected"] > 0.9 * st["updates"]
@@ -103,7 +103,7 @@ def test_self_sensing_resistance_tracks_without_a_strain_sensor():
     # (seed 0: 0.31 %), the others stay below 0.07 %
     for c in m["cycles"]:
         assert c["heating"]["steady_error"] < 5e-3 and c["cooling"]["steady_error"] < 5e-3
-    assert np.all(run.u >= 0.1)                   # the probe floor keeps a reading
+    assert np.all(run.u >= 0.1)  # the probe floor keeps a reading
 
 
 def test_radial_truth_with_the_lumped_filter_still_tracks():
@@ -126,10 +126,10 @@ def test_true_strain_not_the_noisy_measurement_drives_the_metrics():
     ta, t1 = p.delay + p.activation, p.delay + p.period
     eps = run.truth[:, X_EPS]
     got = run.metrics["cycles"][0]["cooling"]
-    assert got == _segment(run.t, eps, hi, lo, ta, t1)          # exactly the plant-strain metric
+    assert got == _segment(run.t, eps, hi, lo, ta, t1)  # exactly the plant-strain metric
     noisy = eps + np.random.default_rng(3).normal(0.0, 5e-4, eps.size)
     on_noisy = _segment(run.t, noisy, hi, lo, ta, t1)
-    assert on_noisy["steady_error"] > 2 * got["steady_error"]     # what a measurement-based metric would say
+    assert on_noisy["steady_error"] > 2 * got["steady_error"]  # what a measurement-based metric would say
 
 
 def test_validation_names_field_and_range():
@@ -148,18 +148,21 @@ def test_validation_names_field_and_range():
 
 def test_a_reference_above_the_cold_wires_strain_is_refused():
     # heating only shortens the wire: at 200 MPa it starts at 5.55 %, so 8 % cannot be reached
-    # (the run used to report the 2.35 % shortfall as an overshoot)
+    # (else the 2.35 % shortfall would read as an overshoot)
     with pytest.raises(ValueError, match=r"high \(8\.0 %\) is above the cold wire's strain.*5\.553"):
         validate_params({"low": 7.9, "high": 8.0})
     validate_params({"low": 1.0, "high": 5.5})
 
 
-@pytest.mark.parametrize("data, what", [
-    ({"cycles": 1, "activation": 19.999}, "activation"),           # a cooling segment with no tick
-    ({"period": 0.005, "activation": 0.001}, "activation"),
-    ({"delay": 0.001}, "delay"),
-    ({"cycles": 1000, "period": 3600.0}, "at most 20000 s"),     # 7.2e8 recorded ticks (was killed for memory)
-])
+@pytest.mark.parametrize(
+    "data, what",
+    [
+        ({"cycles": 1, "activation": 19.999}, "activation"),  # a cooling segment with no tick
+        ({"period": 0.005, "activation": 0.001}, "activation"),
+        ({"delay": 0.001}, "delay"),
+        ({"cycles": 1000, "period": 3600.0}, "at most 20000 s"),  # 7.2e8 recorded ticks would not fit in memory
+    ],
+)
 def test_segments_hold_a_tick_and_runs_fit_in_memory(data, what):
     with pytest.raises(ValueError, match=what):
         validate_params(data)
@@ -169,9 +172,24 @@ def test_segments_hold_a_tick_and_runs_fit_in_memory(data, what):
 def test_cli_json_contract_exit_codes_and_plot(tmp_path):
     from orca_ctrl.cli import app
 
-    r = CliRunner().invoke(app, ["scene", "wire-track", "--json", "--cycles", "1", "--delay", "125",
-                                 "--sigma0-estimate", "190", "--h0-estimate", "20", "--plot",
-                                 str(tmp_path / "t.png")])
+    r = CliRunner().invoke(
+        app,
+        [
+            "scene",
+            "wire-track",
+            "--json",
+            "--cycles",
+            "1",
+            "--delay",
+            "125",
+            "--sigma0-estimate",
+            "190",
+            "--h0-estimate",
+            "20",
+            "--plot",
+            str(tmp_path / "t.png"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     line = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
     m = json.loads(line[0])
@@ -200,8 +218,7 @@ def test_the_scene_and_orca_ctrl_run_are_one_path():
     from orca_ctrl.protocols import make_protocol
 
     scene = run_wire_track({}).metrics
-    cfg = load_config(None, {"loop": {"pace": "fast"}, "telemetry": {"enabled": False},
-                             "logging": {"enabled": False}})
+    cfg = load_config(None, {"loop": {"pace": "fast"}, "telemetry": {"enabled": False}, "logging": {"enabled": False}})
     run = run_service(cfg, protocol=make_protocol("wire-track"), install_signals=False)
     assert run["ticks"] == 12000 and run["scene"] == "wire-track"
     got = run["metrics"]
@@ -209,6 +226,7 @@ def test_the_scene_and_orca_ctrl_run_are_one_path():
         assert a["heating"] == b["heating"] and a["cooling"] == b["cooling"]
         assert (a["T1_max_C"], a["T2_max_C"]) == (b["T1_max_C"], b["T2_max_C"])
     assert [c["energy_J"] for c in scene["cycles"][:-1]] == [c["energy_J"] for c in got["cycles"][:-1]]
-    assert scene["cycles"][-1]["energy_J"] > got["cycles"][-1]["energy_J"]   # one more step of the last
-    assert {k: v for k, v in scene["estimator"].items() if k != "stats"} == \
-        {k: v for k, v in got["estimator"].items() if k != "stats"}
+    assert scene["cycles"][-1]["energy_J"] > got["cycles"][-1]["energy_J"]  # one more step of the last
+    assert {k: v for k, v in scene["estimator"].items() if k != "stats"} == {
+        k: v for k, v in got["estimator"].items() if k != "stats"
+    }

@@ -1,5 +1,6 @@
 """Zone selector (orca_ctrl.zone_selector): low-pass, direction hysteresis, 0.1 s hold,
 zone conditions from sim_plant.physics.sma.classify_zone, memory reset on change."""
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,9 @@ HOLD_TICKS = round(0.1 / DT)
 def _run(T1, sig, zp=None):
     zs = Z.new_state()
     out = np.empty(len(T1), dtype=np.int64)
-    Z.select_sequence(np.asarray(T1, float), np.asarray(sig, float), DT, zs, Z.default_params() if zp is None else zp,
-                      P, out)
+    Z.select_sequence(
+        np.asarray(T1, float), np.asarray(sig, float), DT, zs, Z.default_params() if zp is None else zp, P, out
+    )
     return out, zs
 
 
@@ -50,13 +52,13 @@ def test_direction_flags_have_hysteresis_and_ignore_noise():
     zp = Z.default_params(deadband_T_C_per_s=2.0)
     dirs = []
     T = 40.0
-    for k in range(400):              # ramp up at 20 degC/s, then noisy plateau
+    for k in range(400):  # ramp up at 20 degC/s, then noisy plateau
         T = 40.0 + 20.0 * DT * min(k, 200)
         Z.select_zone(T + (rng.normal() * 0.001 if k >= 200 else 0.0), 10.0, DT, zs, zp, P)
         dirs.append(zs[Z.ZS_DIR_T])
     dirs = np.array(dirs)
     assert np.all(dirs[5:200] == 1.0)
-    assert np.all(dirs[200:] == 1.0)   # the plateau's noise stays inside the deadband: flag kept
+    assert np.all(dirs[200:] == 1.0)  # the plateau's noise stays inside the deadband: flag kept
 
 
 def test_zone_5_paths_from_filtered_derivatives():
@@ -67,13 +69,13 @@ def test_zone_5_paths_from_filtered_derivatives():
     s_up = np.linspace(60.0, 110.0, n)
     s_down = s_up[::-1]
     z, _ = _run(T_down, s_up)
-    assert z[-1] == 5                   # 5'  cooling and loading
+    assert z[-1] == 5  # 5'  cooling and loading
     z, _ = _run(T_up, s_up)
-    assert z[-1] == 6                   # 5'' heating and loading
+    assert z[-1] == 6  # 5'' heating and loading
     z, _ = _run(T_down, s_down)
-    assert z[-1] == 7                   # 5''' cooling and unloading
+    assert z[-1] == 7  # 5''' cooling and unloading
     z, _ = _run(T_up, s_down)
-    assert z[-1] == 0                   # heating and unloading: nothing transforms
+    assert z[-1] == 0  # heating and unloading: nothing transforms
 
 
 def test_new_zone_is_held_for_a_tenth_of_a_second():
@@ -93,8 +95,9 @@ def test_steady_inputs_give_classify_zone():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.floats(10.0, 110.0), st.floats(0.0, 300.0)), min_size=30, max_size=400),
-       st.floats(0.0, 5.0))
+@given(
+    st.lists(st.tuples(st.floats(10.0, 110.0), st.floats(0.0, 300.0)), min_size=30, max_size=400), st.floats(0.0, 5.0)
+)
 def test_no_chatter_faster_than_the_hold(seq, db):
     T1 = np.array([a for a, _ in seq])
     sig = np.array([b for _, b in seq])
@@ -137,8 +140,8 @@ def test_estimator_zone_follows_the_selector():
     smp[S_VALID] = 1.0
     smp[S_STRAIN] = est.x[4]
     zones = []
-    for k in range(600):
-        est.update(2.0, smp, DT)         # heat hard: zone 0 -> 1 (and on)
+    for _k in range(600):
+        est.update(2.0, smp, DT)  # heat hard: zone 0 -> 1 (and on)
         smp[S_STRAIN] = est.x[4]
         zones.append(est.zone)
     zones = np.array(zones)
@@ -155,12 +158,12 @@ def test_direction_flag_flips_on_a_real_reversal_and_zone_follows_the_path():
     zs = Z.new_state()
     zp = Z.default_params(deadband_T_C_per_s=2.0)
     dirs, zones = [], []
-    for k in range(600):                       # 46 -> 40 degC in 1 s, then 40 -> 34 degC in 1 s
+    for k in range(600):  # 46 -> 40 degC in 1 s, then 40 -> 34 degC in 1 s
         T = 46.0 - 6.0 * DT * k / 1.0 if k < 200 else (40.0 if k < 300 else 40.0 - 6.0 * DT * (k - 300))
         zones.append(Z.select_zone(T, 80.0, DT, zs, zp, P))
         dirs.append(zs[Z.ZS_DIR_T])
     dirs = np.array(dirs)
-    assert np.all(dirs[20:200] == -1.0)        # cooling at 6 degC/s, well past the deadband
+    assert np.all(dirs[20:200] == -1.0)  # cooling at 6 degC/s, well past the deadband
     assert set(zones[20:200]) == {L.ZONE_5_COOL_UNLOAD}
     # heating back up through the same band flips the flag and transforms nothing (zone 0)
     zs2 = Z.new_state()

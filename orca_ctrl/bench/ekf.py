@@ -21,6 +21,7 @@ Also the Jacobian's cost and accuracy: forward differences (the filter's choice)
 against central differences with steps ten times smaller, relative Frobenius error
 over states sampled along the trajectory.
 """
+
 from __future__ import annotations
 
 import os
@@ -134,18 +135,20 @@ def _jacobian_accuracy(est, u_prev, y, n_samples: int = 60) -> dict:
                 E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, False)
                 out.append((time.perf_counter_ns() - t0) / 1000.0)
                 if central:
-                    Fc = W2[E.W_F:E.W_F + N_X].copy()
+                    Fc = W2[E.W_F : E.W_F + N_X].copy()
                 else:
-                    Ff = W2[E.W_F:E.W_F + N_X].copy()
+                    Ff = W2[E.W_F : E.W_F + N_X].copy()
             errs.append(np.linalg.norm(Ff - Fc) / np.linalg.norm(Fc))
         smp[S_STRAIN] = y[k]
         est.update(u_prev[k], smp, 0.005)
     errs = np.array(errs)
-    return {"jacobian_forward_us_median": float(np.median(t_fwd)),
-            "jacobian_central_us_median": float(np.median(t_cen)),
-            "jacobian_rel_err_median": float(np.median(errs)),
-            "jacobian_rel_err_p95": float(np.percentile(errs, 95)),
-            "jacobian_rel_err_max": float(errs.max())}
+    return {
+        "jacobian_forward_us_median": float(np.median(t_fwd)),
+        "jacobian_central_us_median": float(np.median(t_cen)),
+        "jacobian_rel_err_median": float(np.median(errs)),
+        "jacobian_rel_err_p95": float(np.percentile(errs, 95)),
+        "jacobian_rel_err_max": float(errs.max()),
+    }
 
 
 def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
@@ -154,7 +157,7 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
     from orca_ctrl.estimator import make_estimator
 
     try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})    # one core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
     except (AttributeError, OSError):
         pass
     u_prev, y, ref = _record(seconds)
@@ -197,7 +200,7 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
     est.reset()
     step = _filterpy_filter(est)
     m = min(filterpy_ticks, n)
-    step(u_prev[0], y[0], 0.005)    # warm its Python paths
+    step(u_prev[0], y[0], 0.005)  # warm its Python paths
     t_fp = np.empty(m)
     for k in range(m):
         t0 = pc()
@@ -214,7 +217,8 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
         "speedup": fp / tick,
         "speedup_kernel": fp / kernel_us,
         "orca_tick_us_p99": float(np.percentile(t_tick, 99)) / 1000.0,
-        "ticks": int(n), "filterpy_ticks": int(m),
+        "ticks": int(n),
+        "filterpy_ticks": int(m),
     }
     res.update(_jacobian_accuracy(est, u_prev, y))
     return res

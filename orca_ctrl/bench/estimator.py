@@ -10,6 +10,7 @@ records).
 - ``twin``: the filter's model = the plant's, no noise, correct start: the estimate
   equals the truth to round-off (both controllers, strain and resistance sensing).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,26 +38,37 @@ def twin_case(controller: str, sensing: str, duration_s: float, **estimator_over
     """One noise-free run of the default scene, filter started at the truth."""
     from orca_ctrl.scenes.wire_track import run_wire_track
 
-    opts = dict(SCENE, controller=controller, sensing=sensing, cycles=max(1, round(duration_s / SCENE["period"])),
-                noise=0.0, noise_V=0.0, noise_I=0.0)
+    opts = dict(
+        SCENE,
+        controller=controller,
+        sensing=sensing,
+        cycles=max(1, round(duration_s / SCENE["period"])),
+        noise=0.0,
+        noise_V=0.0,
+        noise_I=0.0,
+    )
     run = run_wire_track(opts, estimator_overrides)
     d = run.x_hat - run.truth
     rel = np.abs(d) / np.maximum(np.abs(run.truth), _SCALE)
     off = np.nonzero(rel.max(axis=1) > 1e-12)[0]
     st = run.estimator_stats
-    return {"controller": controller, "sensing": sensing, "duration_s": float(run.t[-1] + run.t[1] - run.t[0]),
-            "max_rel_error": float(rel.max()),
-            "max_abs_error": {STATE_NAMES[i]: float(np.abs(d[:, i]).max()) for i in range(d.shape[1])},
-            "first_departure_s": float(run.t[off[0]]) if off.size else None,
-            "zone_mismatch_ticks": int(np.count_nonzero(run.zone_est != run.zone_true)),
-            "zone_changes": int(np.count_nonzero(np.diff(run.zone_true.astype(int)))),
-            "gated": st["gated"], "rejected": st["rejected"], "diverged": st["diverged"]}
+    return {
+        "controller": controller,
+        "sensing": sensing,
+        "duration_s": float(run.t[-1] + run.t[1] - run.t[0]),
+        "max_rel_error": float(rel.max()),
+        "max_abs_error": {STATE_NAMES[i]: float(np.abs(d[:, i]).max()) for i in range(d.shape[1])},
+        "first_departure_s": float(run.t[off[0]]) if off.size else None,
+        "zone_mismatch_ticks": int(np.count_nonzero(run.zone_est != run.zone_true)),
+        "zone_changes": int(np.count_nonzero(np.diff(run.zone_true.astype(int)))),
+        "gated": st["gated"],
+        "rejected": st["rejected"],
+        "diverged": st["diverged"],
+    }
 
 
 def twin(duration_s: float = 3600.0) -> list[dict]:
     return [twin_case(c, s, duration_s) for c in ("spi", "vpi") for s in ("strain", "resistance")]
-
-
 
 
 # --- the speed-accuracy ladder ------------------------------------------------------------
@@ -73,8 +85,19 @@ DEFAULT = "own zone, FD forward (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
-    ("source protocol, wrong start", {"controller": "spi", "delay": 120.0, "activation": 36.0, "period": 120.0,
-                                      "cycles": 3, "sigma0_estimate": 180.0, "h0_estimate": 30.0}, 120.0),
+    (
+        "source protocol, wrong start",
+        {
+            "controller": "spi",
+            "delay": 120.0,
+            "activation": 36.0,
+            "period": 120.0,
+            "cycles": 3,
+            "sigma0_estimate": 180.0,
+            "h0_estimate": 30.0,
+        },
+        120.0,
+    ),
 )
 
 
@@ -109,7 +132,7 @@ def time_variant(overrides: dict, u_prev: np.ndarray, y: np.ndarray) -> float:
     smp = new_sample()
     smp[S_VALID] = 1.0
     smp[S_STRAIN] = est.x[4]
-    est.update(0.0, smp, 0.005)       # compiles and binds the entry point to this sample buffer
+    est.update(0.0, smp, 0.005)  # compiles and binds the entry point to this sample buffer
     est.reset()
     update = est.update
     pc = time.perf_counter_ns
@@ -131,24 +154,34 @@ def ladder(protocols=PROTOCOLS, variants=LADDER, replay_s: float = 40.0) -> dict
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})    # one core
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
     except (AttributeError, OSError):
         pass
     u_prev, y = _replay(replay_s)
     rows = []
     for name, ov in variants:
-        row = {"name": name, "settings": dict(ov), "default": name == DEFAULT,
-               "us_per_tick_median": time_variant(ov, u_prev, y), "protocols": {}}
+        row = {
+            "name": name,
+            "settings": dict(ov),
+            "default": name == DEFAULT,
+            "us_per_tick_median": time_variant(ov, u_prev, y),
+            "protocols": {},
+        }
         for pname, opts, t0 in protocols:
             run = run_wire_track(opts, ov)
             row["protocols"][pname] = dict(errors_after(run, t0), diverged_ticks=run.estimator_stats["diverged_ticks"])
         rows.append(row)
-    return {"variants": rows, "default": DEFAULT, "protocols": [p[0] for p in protocols],
-            "timing": f"µs per tick: estimator.update (the compiled kernel through its bound entry point), median over a {replay_s:g} s closed-loop replay, one core"}
+    return {
+        "variants": rows,
+        "default": DEFAULT,
+        "protocols": [p[0] for p in protocols],
+        "timing": f"µs per tick: estimator.update (the compiled kernel through its bound entry point), median over a {replay_s:g} s closed-loop replay, one core",
+    }
 
 
 def plot_ladder(res: dict, path: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -159,8 +192,13 @@ def plot_ladder(res: dict, path: str) -> None:
             e = r["protocols"][pname]
             mk = "*" if r["default"] else "o"
             ax.scatter(r["us_per_tick_median"], e["sigma"]["mean"], marker=mk, s=140 if r["default"] else 50)
-            ax.annotate(r["name"], (r["us_per_tick_median"], e["sigma"]["mean"]), fontsize=7,
-                        xytext=(4, 3), textcoords="offset points")
+            ax.annotate(
+                r["name"],
+                (r["us_per_tick_median"], e["sigma"]["mean"]),
+                fontsize=7,
+                xytext=(4, 3),
+                textcoords="offset points",
+            )
         ax.set_yscale("log")
         ax.set_xlabel("µs per tick (estimator.update, median)")
         ax.set_ylabel("mean |σ error|, MPa")
@@ -175,8 +213,7 @@ def plot_ladder(res: dict, path: str) -> None:
 def ladder_markdown(res: dict) -> str:
     ps = res["protocols"]
     head = "| variant | µs/tick | " + " | ".join(f"{p}: T1 °C | σ MPa | h" for p in ps) + " |"
-    lines = ["", "Errors mean / max; " + res["timing"] + ".", "", head,
-             "|---|---|" + "---|---|---|" * len(ps)]
+    lines = ["", "Errors mean / max; " + res["timing"] + ".", "", head, "|---|---|" + "---|---|---|" * len(ps)]
     for r in res["variants"]:
         cells = [f"**{r['name']}**" if r["default"] else r["name"], f"{r['us_per_tick_median']:.2f}"]
         for p in ps:
@@ -224,19 +261,24 @@ class Traced(Protocol):
         from orca_ctrl import ekf as E
 
         k = estimator.k
-        for row in rows:                 # one row a batch (stream_ticks = 1)
+        for row in rows:  # one row a batch (stream_ticks = 1)
             self.rows.append(row.copy())
             self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
             if self.with_nees:
                 self.nis.append(float(k[E.K_NIS]) if k[E.K_CORRECTED] > self._corrected else math.nan)
                 self._corrected = float(k[E.K_CORRECTED])
-                e = (row[C_STATE0:C_STATE0 + 8] - row[C_TRUE0:C_TRUE0 + 8])[self._idx]
+                e = (row[C_STATE0 : C_STATE0 + 8] - row[C_TRUE0 : C_TRUE0 + 8])[self._idx]
                 P = estimator.P
                 self.nees.append(float(e @ np.linalg.solve(P[np.ix_(self._idx, self._idx)], e)))
 
 
-def scene_run(params, estimator_overrides: dict | None = None, with_nees: bool = False, plant_factory=None,
-              actuator: dict | None = None) -> dict:
+def scene_run(
+    params,
+    estimator_overrides: dict | None = None,
+    with_nees: bool = False,
+    plant_factory=None,
+    actuator: dict | None = None,
+) -> dict:
     """The wire-track scene of ``params`` through the service (``run_protocol``, sim rig, fast
     pace) with the per-tick trace of :class:`Traced`.  ``plant_factory(cfg)``: another truth (the
     mismatch study); ``actuator``: the configured (the filter's) actuator fields changed."""
@@ -245,13 +287,24 @@ def scene_run(params, estimator_overrides: dict | None = None, with_nees: bool =
 
     cfg = scene_config(params, actuator=actuator)
     proto = Traced(params, with_nees)
-    run_protocol(cfg, proto, duration_s=proto.duration_s, telemetry=False, install_signals=False,
-                 plant_factory=plant_factory,
-                 estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})})
+    run_protocol(
+        cfg,
+        proto,
+        duration_s=proto.duration_s,
+        telemetry=False,
+        install_signals=False,
+        plant_factory=plant_factory,
+        estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})},
+    )
     r = np.array(proto.rows)
-    return {"t": r[:, COL["t"]], "truth": r[:, C_TRUE0:C_TRUE0 + 8], "x_hat": r[:, C_STATE0:C_STATE0 + 8],
-            "nees": np.array(proto.nees) if with_nees else None, "nis": np.array(proto.nis) if with_nees else None,
-            "diverged": np.array(proto.diverged)}
+    return {
+        "t": r[:, COL["t"]],
+        "truth": r[:, C_TRUE0 : C_TRUE0 + 8],
+        "x_hat": r[:, C_STATE0 : C_STATE0 + 8],
+        "nees": np.array(proto.nees) if with_nees else None,
+        "nis": np.array(proto.nis) if with_nees else None,
+        "diverged": np.array(proto.diverged),
+    }
 
 
 def consistency_run(options: dict, seed: int, estimator_overrides: dict | None = None, after_s: float = 20.0) -> dict:
@@ -278,14 +331,16 @@ def _consistency_job(job):
     return r["nees"], r["nis"], r["diverged_ticks"]
 
 
-def consistency(options: dict, seeds: int, estimator_overrides: dict | None = None, after_s: float = 40.0,
-                workers: int = 1) -> dict:
+def consistency(
+    options: dict, seeds: int, estimator_overrides: dict | None = None, after_s: float = 40.0, workers: int = 1
+) -> dict:
     """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
     (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
     share of ticks whose ensemble average lies inside its band."""
     jobs = [(options, s, estimator_overrides, after_s) for s in range(seeds)]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
+
         with ProcessPoolExecutor(max_workers=workers) as ex:
             out = list(ex.map(_consistency_job, jobs))
     else:
@@ -298,12 +353,19 @@ def consistency(options: dict, seeds: int, estimator_overrides: dict | None = No
     ai = np.where(have > 0, np.nansum(nis, axis=0) / np.maximum(have, 1), np.nan)
     bn = chi2_band(len(NEES_STATES), seeds)
     bi = chi2_band(1, seeds)
-    return {"seeds": seeds, "nees_dof": len(NEES_STATES),
-            "anees_time_mean": float(an.mean()), "anees_median": float(np.median(an)), "anees_band": bn,
-            "anees_share_in_band": float(np.mean((an > bn[0]) & (an < bn[1]))),
-            "anis_time_mean": float(np.nanmean(ai)), "anis_median": float(np.nanmedian(ai)), "anis_band": bi,
-            "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
-            "diverged_ticks": int(sum(o[2] for o in out))}
+    return {
+        "seeds": seeds,
+        "nees_dof": len(NEES_STATES),
+        "anees_time_mean": float(an.mean()),
+        "anees_median": float(np.median(an)),
+        "anees_band": bn,
+        "anees_share_in_band": float(np.mean((an > bn[0]) & (an < bn[1]))),
+        "anis_time_mean": float(np.nanmean(ai)),
+        "anis_median": float(np.nanmedian(ai)),
+        "anis_band": bi,
+        "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
+        "diverged_ticks": int(sum(o[2] for o in out)),
+    }
 
 
 # the scenes the consistency is shown on (strain sensing), beside the default scene
@@ -327,20 +389,31 @@ def _q_job(job):
     hour = []
     for seed in seeds:
         r = long_run(1.0, seed=seed, chunk_s=600.0, estimator={"Q_diag": q})
-        hour.append({"seed": seed, "sigma_first_10min": r["per_hour"][0]["sigma"]["mean"],
-                     "sigma_last_10min": r["per_hour"][-1]["sigma"]["mean"],
-                     "T1_last_10min": r["per_hour"][-1]["T1"]["mean"]})
+        hour.append(
+            {
+                "seed": seed,
+                "sigma_first_10min": r["per_hour"][0]["sigma"]["mean"],
+                "sigma_last_10min": r["per_hour"][-1]["sigma"]["mean"],
+                "T1_last_10min": r["per_hour"][-1]["T1"]["mean"],
+            }
+        )
     rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, {"Q_diag": tuple(q)})
     c = rad.metrics["cycles"][-1]
     wrong = [_wrong_job((pn, po, 180.0, 30.0), {"Q_diag": tuple(q)}) for pn, po in WRONG_PROTOCOLS]
-    src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0),
-                         {"Q_diag": tuple(q)})
-    return {"T_factor": fT, "sigma_h_factor": fs, "Q_diag": q, "hour": hour,
-            "sigma_last_10min_max": max(h["sigma_last_10min"] for h in hour),
-            "radial_hold_error": max(c["heating"]["steady_error"], c["cooling"]["steady_error"]),
-            "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
-            "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
-            "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"]}
+    src = run_wire_track(
+        dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), {"Q_diag": tuple(q)}
+    )
+    return {
+        "T_factor": fT,
+        "sigma_h_factor": fs,
+        "Q_diag": q,
+        "hour": hour,
+        "sigma_last_10min_max": max(h["sigma_last_10min"] for h in hour),
+        "radial_hold_error": max(c["heating"]["steady_error"], c["cooling"]["steady_error"]),
+        "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
+        "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
+        "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"],
+    }
 
 
 def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
@@ -352,6 +425,7 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     jobs = [(fT, fs, tuple(seeds)) for fT, fs in itertools.product(Q_T_FACTORS, Q_SH_FACTORS)]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
+
         with ProcessPoolExecutor(max_workers=workers) as ex:
             return list(ex.map(_q_job, jobs))
     return [_q_job(j) for j in jobs]
@@ -360,27 +434,42 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 def q_markdown(rows: list[dict]) -> str:
     from orca_ctrl.estimator import DEFAULT_Q
 
-    lines = ["", ("| Q_T x | Q_σ,h x | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
-             "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa | |"),
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        (
+            "| Q_T x | Q_σ,h x | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
+            "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa | |"
+        ),
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         hr = ", ".join(f"{h['sigma_first_10min']:.1f} → {h['sigma_last_10min']:.1f}" for h in r["hour"])
         cv = ", ".join("never" if v is None else f"{v:.0f}" for v in r["wrong_start_180_30_converge_s"])
         chosen = "**default**" if np.allclose(r["Q_diag"], DEFAULT_Q["strain"]) else ""
-        lines.append(f"| {r['T_factor']:g} | {r['sigma_h_factor']:g} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
-                     f"| {r['source_test_sigma_mean']:.2f} | {chosen} |")
+        lines.append(
+            f"| {r['T_factor']:g} | {r['sigma_h_factor']:g} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
+            f"| {r['source_test_sigma_mean']:.2f} | {chosen} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def consistency_markdown(res: list[dict]) -> str:
-    lines = ["", ("| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band | ANIS time mean / median "
-             "| its band | ticks in band |"), "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        (
+            "| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band | ANIS time mean / median "
+            "| its band | ticks in band |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in res:
         c = r["result"]
-        lines.append(f"| {r['scene']} | {c['seeds']} | {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
-                     f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
-                     f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
-                     f"| {100 * c['anis_share_in_band']:.0f} % |")
+        lines.append(
+            f"| {r['scene']} | {c['seeds']} | {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
+            f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
+            f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
+            f"| {100 * c['anis_share_in_band']:.0f} % |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -413,8 +502,13 @@ def _wrong_job(job, estimator_overrides: dict | None = None):
     pname, opts, s0, h0 = job
     run = run_wire_track(dict(opts, sigma0_estimate=s0, h0_estimate=h0), estimator_overrides)
     tc = converge_time(run)
-    row = {"protocol": pname, "sigma0": s0, "h0": h0, "converge_s": tc,
-           "diverged_ticks": run.estimator_stats["diverged_ticks"]}
+    row = {
+        "protocol": pname,
+        "sigma0": s0,
+        "h0": h0,
+        "converge_s": tc,
+        "diverged_ticks": run.estimator_stats["diverged_ticks"],
+    }
     row["after"] = errors_after(run, tc) if tc is not None else None
     row["last_120s"] = errors_after(run, float(run.t[-1]) - 120.0)
     return row
@@ -425,18 +519,29 @@ def wrong_starts(workers: int = 1, protocols=WRONG_PROTOCOLS, sigma0=WRONG_SIGMA
     jobs = [(pn, po, s, h) for pn, po in protocols for s in sigma0 for h in h0]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
+
         with ProcessPoolExecutor(max_workers=workers) as ex:
             return list(ex.map(_wrong_job, jobs))
     return [_wrong_job(j) for j in jobs]
 
 
 def wrong_start_markdown(rows: list[dict]) -> str:
-    lines = ["", ("| protocol | σ0 MPa | h0 | converged after s | T1 °C after | σ MPa after | h after "
-             "| σ MPa, last 120 s | diverged ticks |"), "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        (
+            "| protocol | σ0 MPa | h0 | converged after s | T1 °C after | σ MPa after | h after "
+            "| σ MPa, last 120 s | diverged ticks |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         a = r["after"]
-        cells = [r["protocol"], f"{r['sigma0']:g}", f"{r['h0']:g}",
-                 "never" if r["converge_s"] is None else f"{r['converge_s']:.1f}"]
+        cells = [
+            r["protocol"],
+            f"{r['sigma0']:g}",
+            f"{r['h0']:g}",
+            "never" if r["converge_s"] is None else f"{r['converge_s']:.1f}",
+        ]
         if a is None:
             cells += ["–", "–", "–"]
         else:
@@ -460,8 +565,9 @@ class LongRun(Protocol):
     stream_ticks = 200
 
     def __init__(self, hours: float, chunk_s: float, period_s: float):
-        self.square = SquareReference(low=0.01, high=0.03, period_s=20.0, activation_s=2.0,
-                                      cycles=max(1, round(hours * 3600.0 / 20.0)))
+        self.square = SquareReference(
+            low=0.01, high=0.03, period_s=20.0, activation_s=2.0, cycles=max(1, round(hours * 3600.0 / 20.0))
+        )
         self.duration_s = self.square.duration_s
         self.chunk_ticks = round(chunk_s / period_s)
         self.n_chunks = max(1, round(self.duration_s / chunk_s))
@@ -501,20 +607,42 @@ def long_run(hours: float, seed: int = 0, chunk_s: float = 3600.0, estimator: di
     from orca_ctrl.config import config_from_dict
     from orca_ctrl.runtime.service import run_protocol
 
-    data = {"controller": {"kind": "vpi"}, "loop": {"pace": "fast"}, "plant": {"seed": seed},
-            "telemetry": {"enabled": False}, "logging": {"enabled": False}, "rig": {"kind": "sim"}}
+    data = {
+        "controller": {"kind": "vpi"},
+        "loop": {"pace": "fast"},
+        "plant": {"seed": seed},
+        "telemetry": {"enabled": False},
+        "logging": {"enabled": False},
+        "rig": {"kind": "sim"},
+    }
     if estimator:
         data["estimator"] = dict(estimator)
     cfg = config_from_dict(data)
     proto = LongRun(hours, chunk_s, 1.0 / cfg.loop.rate_hz)
     res = run_protocol(cfg, proto, duration_s=proto.duration_s, telemetry=False, install_signals=False)
     st = res.summary["estimator"]
-    rows = [{"hour": i + 1, **{name: {"mean": float(proto.sum[i, j] / proto.count[i]), "max": float(proto.max[i, j])}
-                                for j, name in enumerate(("T1", "sigma", "h"))}} for i in range(proto.n_chunks)]
-    return {"hours": hours, "chunk_s": chunk_s, "per_hour": rows, "nan_ticks": proto.nan_ticks,
-            "spd_checks": proto.spd_checks, "spd_failures": proto.spd_failures,
-            "diverged_ticks": st["diverged_ticks"], "gated": st["gated"], "reacquired": st["reacquired"],
-            "drift": drift(rows)}
+    rows = [
+        {
+            "hour": i + 1,
+            **{
+                name: {"mean": float(proto.sum[i, j] / proto.count[i]), "max": float(proto.max[i, j])}
+                for j, name in enumerate(("T1", "sigma", "h"))
+            },
+        }
+        for i in range(proto.n_chunks)
+    ]
+    return {
+        "hours": hours,
+        "chunk_s": chunk_s,
+        "per_hour": rows,
+        "nan_ticks": proto.nan_ticks,
+        "spd_checks": proto.spd_checks,
+        "spd_failures": proto.spd_failures,
+        "diverged_ticks": st["diverged_ticks"],
+        "gated": st["gated"],
+        "reacquired": st["reacquired"],
+        "drift": drift(rows),
+    }
 
 
 # no drift: the last hour's mean |error| within the first hour's (x DRIFT_FACTOR plus a floor
@@ -531,9 +659,14 @@ def drift(rows: list[dict]) -> dict:
         means = np.array([r[k]["mean"] for r in rows])
         allow = DRIFT_FACTOR * means[0] + floor
         slope = float(np.polyfit(hrs, means, 1)[0]) if len(rows) > 2 else 0.0
-        out[k] = {"first_hour_mean": float(means[0]), "last_hour_mean": float(means[-1]), "allowed": float(allow),
-                  "slope_per_hour": slope, "slope_over_run": slope * (len(rows) - 1),
-                  "ok": bool(means[-1] <= allow and abs(slope) * (len(rows) - 1) <= allow)}
+        out[k] = {
+            "first_hour_mean": float(means[0]),
+            "last_hour_mean": float(means[-1]),
+            "allowed": float(allow),
+            "slope_per_hour": slope,
+            "slope_over_run": slope * (len(rows) - 1),
+            "ok": bool(means[-1] <= allow and abs(slope) * (len(rows) - 1) <= allow),
+        }
     return out
 
 
@@ -571,18 +704,28 @@ def _mismatch_job(job):
     wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
     truth_act = Actuator(**dict(act_changes, wire=wire.model_dump() if wire_factors else nominal.wire.model_dump()))
     # the filter: the nominal actuator of the same geometry (the scene's h and sigma)
-    r = scene_run(params, plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
-                  actuator={"thickness_mm": truth_act.thickness_mm})
+    r = scene_run(
+        params,
+        plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
+        actuator={"thickness_mm": truth_act.thickness_mm},
+    )
     m = r["t"] >= 120.0 - 1e-9
     d = r["x_hat"] - r["truth"]
-    under = r["truth"][:, X_T1] - r["x_hat"][:, X_T1]          # > 0: the wire hotter than the filter says
+    under = r["truth"][:, X_T1] - r["x_hat"][:, X_T1]  # > 0: the wire hotter than the filter says
     big = np.abs(d[:, X_T1]) > SILENT_T1_C
     first_big = int(np.argmax(big)) if big.any() else None
     first_flag = int(np.argmax(r["diverged"])) if r["diverged"].any() else None
     silent = first_big is not None and (first_flag is None or first_flag > first_big)
-    return {"case": name, "T1": _err(d[m, X_T1]), "sigma": _err(d[m, X_SIGMA]), "h": _err(d[m, X_H]),
-            "T1_under_max": float(under[m].max()), "true_T1_max": float(r["truth"][:, X_T1].max()),
-            "diverged_ticks": int(r["diverged"].sum()), "silent_divergence": bool(silent)}
+    return {
+        "case": name,
+        "T1": _err(d[m, X_T1]),
+        "sigma": _err(d[m, X_SIGMA]),
+        "h": _err(d[m, X_H]),
+        "T1_under_max": float(under[m].max()),
+        "true_T1_max": float(r["truth"][:, X_T1].max()),
+        "diverged_ticks": int(r["diverged"].sum()),
+        "silent_divergence": bool(silent),
+    }
 
 
 def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> dict:
@@ -594,32 +737,53 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
     jobs = [(n, m, a, w, opts) for n, m, a, w in cases]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
+
         with ProcessPoolExecutor(max_workers=workers) as ex:
             rows = list(ex.map(_mismatch_job, jobs))
     else:
         rows = [_mismatch_job(j) for j in jobs]
     worst = max(r["T1_under_max"] for r in rows)
-    return {"rows": rows, "T1_margin_C": float(math.ceil(worst)), "worst_T1_under_C": worst,
-            "silent_divergences": sum(r["silent_divergence"] for r in rows)}
+    return {
+        "rows": rows,
+        "T1_margin_C": float(math.ceil(worst)),
+        "worst_T1_under_C": worst,
+        "silent_divergences": sum(r["silent_divergence"] for r in rows),
+    }
 
 
 def mismatch_markdown(res: dict) -> str:
-    lines = ["", "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C | diverged ticks | silent |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C | diverged ticks | silent |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in res["rows"]:
-        lines.append(f"| {r['case']} | " + " | ".join(f"{r[k]['mean']:.2f} / {r[k]['max']:.2f}" for k in ("T1", "sigma", "h"))
-                     + f" | {r['T1_under_max']:.2f} | {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |")
-    lines.append(f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**.\n")
+        lines.append(
+            f"| {r['case']} | "
+            + " | ".join(f"{r[k]['mean']:.2f} / {r[k]['max']:.2f}" for k in ("T1", "sigma", "h"))
+            + f" | {r['T1_under_max']:.2f} | {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
+        )
+    lines.append(
+        f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**.\n"
+    )
     return "\n".join(lines) + "\n"
 
 
 # --- published figures ------------------------------------------------------------------------
 def twin_markdown(rows: list[dict]) -> str:
-    lines = ["", ("| controller | sensing | simulated s | largest relative error (any state, any tick) | max abs T1 error °C "
-             "| ticks in another zone | zone changes | gated |"), "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "",
+        (
+            "| controller | sensing | simulated s | largest relative error (any state, any tick) | max abs T1 error °C "
+            "| ticks in another zone | zone changes | gated |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['controller']} | {r['sensing']} | {r['duration_s']:.0f} | {r['max_rel_error']:.1e} "
-                     f"| {r['max_abs_error']['T1']:.1e} | {r['zone_mismatch_ticks']} | {r['zone_changes']} | {r['gated']} |")
+        lines.append(
+            f"| {r['controller']} | {r['sensing']} | {r['duration_s']:.0f} | {r['max_rel_error']:.1e} "
+            f"| {r['max_abs_error']['T1']:.1e} | {r['zone_mismatch_ticks']} | {r['zone_changes']} | {r['gated']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -628,15 +792,21 @@ def long_markdown(runs: list[dict]) -> str:
     for r in runs:
         first, last = r["per_hour"][0], r["per_hour"][-1]
         q = f", Q_diag {r['Q_diag']}" if "Q_diag" in r else ", default Q"
-        lines.append(f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
-                     f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
-                     f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}.\n")
-        lines.append("| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |")
+        lines.append(
+            f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
+            f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
+            f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}.\n"
+        )
+        lines.append(
+            "| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |"
+        )
         lines.append("|---|---|---|---|---|---|")
         for k, unit in (("T1", "°C"), ("sigma", "MPa"), ("h", "W/(m²K)")):
             d = r["drift"][k]
-            lines.append(f"| {k} {unit} | {first[k]['mean']:.2f} / {first[k]['max']:.2f} | {last[k]['mean']:.2f} / "
-                         f"{last[k]['max']:.2f} | {d['allowed']:.2f} | {d['slope_over_run']:+.2f} | {'yes' if d['ok'] else 'NO'} |")
+            lines.append(
+                f"| {k} {unit} | {first[k]['mean']:.2f} / {first[k]['max']:.2f} | {last[k]['mean']:.2f} / "
+                f"{last[k]['max']:.2f} | {d['allowed']:.2f} | {d['slope_over_run']:+.2f} | {'yes' if d['ok'] else 'NO'} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -648,38 +818,64 @@ def fast_check() -> dict:
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     run = run_wire_track(dict(SCENE, controller="vpi", cycles=2))
-    wrong = _wrong_job(("source protocol", {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0,
-                                            "cycles": 1}, 180.0, 30.0))
-    row = summarise({"controller": "vpi", "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": "strain",
-                     "cycles": 2})
+    wrong = _wrong_job(
+        (
+            "source protocol",
+            {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0, "cycles": 1},
+            180.0,
+            30.0,
+        )
+    )
+    row = summarise(
+        {"controller": "vpi", "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": "strain", "cycles": 2}
+    )
     long = long_run(60.0 / 3600.0, chunk_s=60.0)
-    mis = _mismatch_job(("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {},
-                         dict(SCENE, controller="vpi", cycles=7)))
+    mis = _mismatch_job(
+        ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, dict(SCENE, controller="vpi", cycles=7))
+    )
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
-    return {"long_60s": long["per_hour"], "mismatch_radial_140s": mis, "consistency_1_seed_60s": cons,
-            "default_scene_40s": errors_after(run, 0.0), "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
-            "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
-            "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None}}
+    return {
+        "long_60s": long["per_hour"],
+        "mismatch_radial_140s": mis,
+        "consistency_1_seed_60s": cons,
+        "default_scene_40s": errors_after(run, 0.0),
+        "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
+        "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
+        "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None},
+    }
 
 
-SECTIONS = ("estimator-twin", "estimator-ladder", "estimator-consistency", "estimator-q", "estimator-wrong-start",
-            "estimator-long", "estimator-mismatch")
+SECTIONS = (
+    "estimator-twin",
+    "estimator-ladder",
+    "estimator-consistency",
+    "estimator-q",
+    "estimator-wrong-start",
+    "estimator-long",
+    "estimator-mismatch",
+)
 
 
 def render(res: dict) -> dict:
     """Markdown of every section from the results JSON (the docs test renders the same)."""
-    return {"estimator-twin": twin_markdown(res["twin"]), "estimator-ladder": ladder_markdown(res["ladder"]),
-            "estimator-consistency": consistency_markdown(res["consistency"]), "estimator-q": q_markdown(res["q"]),
-            "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
-            "estimator-long": long_markdown(res["long"]), "estimator-mismatch": mismatch_markdown(res["mismatch"])}
+    return {
+        "estimator-twin": twin_markdown(res["twin"]),
+        "estimator-ladder": ladder_markdown(res["ladder"]),
+        "estimator-consistency": consistency_markdown(res["consistency"]),
+        "estimator-q": q_markdown(res["q"]),
+        "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
+        "estimator-long": long_markdown(res["long"]),
+        "estimator-mismatch": mismatch_markdown(res["mismatch"]),
+    }
 
 
 def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
     res = {"fast_check": fast_check(), "twin": twin(3600.0)}
     res["ladder"] = ladder()
-    res["consistency"] = [{"scene": name, "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4,
-                                                                workers=workers)}
-                          for i, (name, opts) in enumerate(Q_SCENES)]
+    res["consistency"] = [
+        {"scene": name, "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, workers=workers)}
+        for i, (name, opts) in enumerate(Q_SCENES)
+    ]
     res["q"] = q_study(workers=workers)
     res["wrong_starts"] = wrong_starts(workers=workers)
     # the hour in 10-minute chunks (drift within it), the day in hours; the day once more with
@@ -706,9 +902,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None)
     ap.add_argument("--plot", default=None)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--track-table", default=None, metavar="JSON",
-                    help="also regenerate the controller tables and bench ekf (orca_ctrl.scenes.track_table) into "
-                         "--write, their rows into JSON")
+    ap.add_argument(
+        "--track-table",
+        default=None,
+        metavar="JSON",
+        help="also regenerate the controller tables and bench ekf (orca_ctrl.scenes.track_table) into "
+        "--write, their rows into JSON",
+    )
     a = ap.parse_args(argv)
     if not 1 <= a.workers <= 64:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)

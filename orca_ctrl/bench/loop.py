@@ -8,6 +8,7 @@ host load hits both alike.  The factor is simulated time over the ticks' wall ti
 Telemetry listens on a free loopback port (not 7447, so a running service is not
 disturbed); the run folder goes to a temporary directory that is removed afterwards.
 """
+
 from __future__ import annotations
 
 import os
@@ -18,8 +19,18 @@ import tempfile
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.loop import run_service
 
-KEYS = ("ticks", "missed_deadlines", "lateness_us_p50", "lateness_us_p99", "lateness_us_max", "compute_us_p99",
-        "published", "dropped_telemetry", "faults", "safe_state")
+KEYS = (
+    "ticks",
+    "missed_deadlines",
+    "lateness_us_p50",
+    "lateness_us_p99",
+    "lateness_us_max",
+    "compute_us_p99",
+    "published",
+    "dropped_telemetry",
+    "faults",
+    "safe_state",
+)
 
 
 def _free_port() -> int:
@@ -50,8 +61,14 @@ def _median_run(runs: list[dict]) -> dict:
     return ordered[(len(ordered) - 1) // 2]
 
 
-def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: float = 600.0,
-               config: dict | None = None, sched_fifo: int | None = 10, fast_repeats: int = 5) -> dict:
+def bench_loop(
+    duration_s: float = 60.0,
+    json: bool = False,
+    fast_duration_s: float = 600.0,
+    config: dict | None = None,
+    sched_fifo: int | None = 10,
+    fast_repeats: int = 5,
+) -> dict:
     """Run ``duration_s`` in real time (telemetry + logging on), then ``fast_duration_s`` of
     simulated time in the fast pace; return the run summary figures and ``fast_realtime_factor``.
 
@@ -74,9 +91,14 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
     old_sched = _get_sched()
     try:
         with tempfile.TemporaryDirectory(prefix="orca-bench-") as tmp:
-            rt_cfg = config_from_dict({**base, "loop": {"pace": "realtime", **base.get("loop", {})},
-                                       "telemetry": {"enabled": True, "listen": f"tcp/127.0.0.1:{_free_port()}"},
-                                       "logging": {"enabled": True, "dir": tmp}})
+            rt_cfg = config_from_dict(
+                {
+                    **base,
+                    "loop": {"pace": "realtime", **base.get("loop", {})},
+                    "telemetry": {"enabled": True, "listen": f"tcp/127.0.0.1:{_free_port()}"},
+                    "logging": {"enabled": True, "dir": tmp},
+                }
+            )
             rt = run_service(rt_cfg, duration_s=duration_s, install_signals=False)
             # the service never asks for SCHED_FIFO in the fast pace (it would starve the host);
             # the bench holds it for its fast runs where permitted, so the figures measure the
@@ -92,12 +114,15 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
             for _ in range(fast_repeats):
                 # side by side, interleaved: the compiled tick and the stage-by-stage tick
                 for compiled in (True, False):
-                    fast_cfg = config_from_dict({**base, "loop": {**base.get("loop", {}), "pace": "fast",
-                                                                  "compiled_tick": compiled},
-                                                 "telemetry": {"enabled": False},
-                                                 "logging": {"enabled": True, "dir": tmp}})
-                    fast_runs[compiled].append(run_service(fast_cfg, duration_s=fast_duration_s,
-                                                           install_signals=False))
+                    fast_cfg = config_from_dict(
+                        {
+                            **base,
+                            "loop": {**base.get("loop", {}), "pace": "fast", "compiled_tick": compiled},
+                            "telemetry": {"enabled": False},
+                            "logging": {"enabled": True, "dir": tmp},
+                        }
+                    )
+                    fast_runs[compiled].append(run_service(fast_cfg, duration_s=fast_duration_s, install_signals=False))
             fast = _median_run(fast_runs[True])
             stages = _median_run(fast_runs[False])
     finally:
@@ -105,33 +130,38 @@ def bench_loop(duration_s: float = 60.0, json: bool = False, fast_duration_s: fl
         _set_sched(old_sched)
     out = {k: rt.get(k) for k in KEYS}
     ticks = rt["ticks"] or 1
-    out.update({
-        "duration_s": duration_s,
-        "missed_deadline_share": rt["missed_deadlines"] / ticks,
-        "stage_us_p99": rt.get("stage_us_p99"),
-        "switch_interval_s": rt_cfg.loop.switch_interval_s,
-        "niceties": rt.get("niceties"),
-        "fast_sched_fifo": fast_sched,
-        "estimator": (rt.get("estimator") or {}).get("kind"),
-        "notices": rt.get("notices"),
-        "fast_realtime_factor": fast.get("realtime_factor"),
-        "fast_sim_s": fast.get("sim_time_s"),
-        "fast_wall_s": fast.get("wall_s"),
-        "fast_compute_us_p99": fast.get("compute_us_p99"),
-        "fast_compute_us_p50": fast.get("compute_us_p50"),
-        "fast_stage_us_p50": fast.get("stage_us_p50"),
-        # all-inclusive cost of a simulated tick (loop bookkeeping and logging too)
-        "fast_wall_us_per_tick": (fast["wall_s"] / fast["ticks"] * 1e6) if fast.get("ticks") else None,
-        "fast_log_rows": fast.get("log_rows"),
-        "fast_tick": fast.get("tick"),
-        "fast_repeats": fast_repeats,
-        "fast_realtime_factors": [r.get("realtime_factor") for r in fast_runs[True]],
-        # the same fast run with every stage called from Python (loop.compiled_tick = false)
-        "fast_stages_realtime_factor": stages.get("realtime_factor"),
-        "fast_stages_realtime_factors": [r.get("realtime_factor") for r in fast_runs[False]],
-        "fast_stages_wall_us_per_tick": (stages["wall_s"] / stages["ticks"] * 1e6) if stages.get("ticks") else None,
-        "fast_stages_stage_us_p50": stages.get("stage_us_p50"),
-        "fast_speedup_compiled_tick": ((fast.get("realtime_factor") or 0.0) / stages["realtime_factor"]
-                                       if stages.get("realtime_factor") else None),
-    })
+    out.update(
+        {
+            "duration_s": duration_s,
+            "missed_deadline_share": rt["missed_deadlines"] / ticks,
+            "stage_us_p99": rt.get("stage_us_p99"),
+            "switch_interval_s": rt_cfg.loop.switch_interval_s,
+            "niceties": rt.get("niceties"),
+            "fast_sched_fifo": fast_sched,
+            "estimator": (rt.get("estimator") or {}).get("kind"),
+            "notices": rt.get("notices"),
+            "fast_realtime_factor": fast.get("realtime_factor"),
+            "fast_sim_s": fast.get("sim_time_s"),
+            "fast_wall_s": fast.get("wall_s"),
+            "fast_compute_us_p99": fast.get("compute_us_p99"),
+            "fast_compute_us_p50": fast.get("compute_us_p50"),
+            "fast_stage_us_p50": fast.get("stage_us_p50"),
+            # all-inclusive cost of a simulated tick (loop bookkeeping and logging too)
+            "fast_wall_us_per_tick": (fast["wall_s"] / fast["ticks"] * 1e6) if fast.get("ticks") else None,
+            "fast_log_rows": fast.get("log_rows"),
+            "fast_tick": fast.get("tick"),
+            "fast_repeats": fast_repeats,
+            "fast_realtime_factors": [r.get("realtime_factor") for r in fast_runs[True]],
+            # the same fast run with every stage called from Python (loop.compiled_tick = false)
+            "fast_stages_realtime_factor": stages.get("realtime_factor"),
+            "fast_stages_realtime_factors": [r.get("realtime_factor") for r in fast_runs[False]],
+            "fast_stages_wall_us_per_tick": (stages["wall_s"] / stages["ticks"] * 1e6) if stages.get("ticks") else None,
+            "fast_stages_stage_us_p50": stages.get("stage_us_p50"),
+            "fast_speedup_compiled_tick": (
+                (fast.get("realtime_factor") or 0.0) / stages["realtime_factor"]
+                if stages.get("realtime_factor")
+                else None
+            ),
+        }
+    )
     return out

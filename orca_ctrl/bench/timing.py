@@ -1,4 +1,5 @@
 """Timing helpers for benchmarks: medians of repeats, compile time kept out."""
+
 from __future__ import annotations
 
 import statistics

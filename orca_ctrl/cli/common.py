@@ -3,6 +3,7 @@
 Exit status: 0 success, 2 bad arguments or configuration (message names the field
 and the allowed range), 1 runtime fault.
 """
+
 from __future__ import annotations
 
 import json

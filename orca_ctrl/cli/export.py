@@ -3,6 +3,7 @@
 Foxglove, PlotJuggler (MCAP plugin) and the ``mcap`` CLI open the file: JSON messages
 with JSON schemas on ``/orca/<rig>/state``, ``/event``, ``/config``, ``/summary``.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -31,8 +32,10 @@ def export_cmd(
         res = export_run(run_dir, mcap, compression=compression)
     except ExportError as e:
         raise bad_input(str(e)) from None
-    human = (f"{res['mcap']}: {res['ticks']} ticks, {res['events']} events, "
-             f"{sum(res['messages'].values())} messages, {res['bytes']} bytes ({res['compression']})")
+    human = (
+        f"{res['mcap']}: {res['ticks']} ticks, {res['events']} events, "
+        f"{sum(res['messages'].values())} messages, {res['bytes']} bytes ({res['compression']})"
+    )
     emit(res, as_json, None if as_json else human)
 
 

@@ -9,11 +9,11 @@ timeout, and NI-DAQmx devices.  It does not broadcast on the network unless
 ``serve-virtual-supply`` runs the virtual CPX400DP alone on a fixed resistive load
 until SIGINT/SIGTERM.
 """
+
 from __future__ import annotations
 
 import signal
 import threading
-from typing import List
 
 import typer
 
@@ -75,21 +75,25 @@ def list_instruments(resources: list[str], timeout_s: float, discover: bool) -> 
             names.append(r)
     visa = [identify(r, timeout_s) for r in names]
     if not visa:
-        messages.append("No VISA resources found: no serial ports seen. Connect the CPX400DP by USB "
-                        "(it appears as /dev/ttyACM*; add your user to the dialout group) or name a LAN "
-                        "supply with --resource TCPIP0::<ip>::9221::SOCKET.")
+        messages.append(
+            "No VISA resources found: no serial ports seen. Connect the CPX400DP by USB "
+            "(it appears as /dev/ttyACM*; add your user to the dialout group) or name a LAN "
+            "supply with --resource TCPIP0::<ip>::9221::SOCKET."
+        )
     elif not any("idn" in v for v in visa):
-        messages.append("No resource answered *IDN?: check cables, that the supply is on, and the "
-                        "interface settings (9600 baud, XON/XOFF on USB).")
+        messages.append(
+            "No resource answered *IDN?: check cables, that the supply is on, and the "
+            "interface settings (9600 baud, XON/XOFF on USB)."
+        )
     ni_runtime, ni_devices, ni_msg = list_ni_devices()
     if ni_msg:
         messages.append(ni_msg)
-    return {"visa_resources": visa, "ni_devices": ni_devices, "ni_runtime": ni_runtime,
-            "messages": messages}
+    return {"visa_resources": visa, "ni_devices": ni_devices, "ni_runtime": ni_runtime, "messages": messages}
 
 
-def serve_virtual_supply(host: str, port: int, resistance: float, ready: threading.Event | None = None,
-                         stop: threading.Event | None = None) -> int:
+def serve_virtual_supply(
+    host: str, port: int, resistance: float, ready: threading.Event | None = None, stop: threading.Event | None = None
+) -> int:
     """Serve until ``stop`` is set (or SIGINT/SIGTERM when run from the CLI); returns the exit code."""
     from sim_plant.virtual.cpx400dp_server import VirtualSupplyServer
 
@@ -115,11 +119,12 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("instruments")
     def instruments(
         json_out: bool = typer.Option(False, "--json", help="Print one JSON object."),
-        resource: List[str] = typer.Option([], "--resource",
-                                           help="Also identify this VISA resource (repeatable), e.g. "
-                                                "TCPIP0::192.168.1.50::9221::SOCKET."),
-        discover: bool = typer.Option(False, "--discover",
-                                      help="Also run pyvisa-py's network discovery (broadcasts)."),
+        resource: list[str] = typer.Option(
+            [],
+            "--resource",
+            help="Also identify this VISA resource (repeatable), e.g. TCPIP0::192.168.1.50::9221::SOCKET.",
+        ),
+        discover: bool = typer.Option(False, "--discover", help="Also run pyvisa-py's network discovery (broadcasts)."),
         timeout_s: float = typer.Option(0.3, "--timeout", help="*IDN? timeout per resource, s, [0.01, 10]."),
     ) -> None:
         """List and identify VISA resources and NI-DAQmx devices."""
@@ -127,8 +132,9 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             raise bad_input(f"--timeout: {timeout_s!r} s is out of range; allowed range [0.01, 10] s")
         result = list_instruments(list(resource), timeout_s, discover)
         lines = ["VISA resources:"]
-        lines += [f"  {v['resource']}: {v.get('idn') or 'error: ' + v.get('error', '')}"
-                  for v in result["visa_resources"]] or ["  (none)"]
+        lines += [
+            f"  {v['resource']}: {v.get('idn') or 'error: ' + v.get('error', '')}" for v in result["visa_resources"]
+        ] or ["  (none)"]
         lines.append(f"NI-DAQmx runtime: {'yes' if result['ni_runtime'] else 'no'}")
         lines += [f"  {d.get('name')}: {d.get('product_type')}" for d in result["ni_devices"]]
         lines += [f"note: {m}" for m in result["messages"]]

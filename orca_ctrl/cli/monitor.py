@@ -4,6 +4,7 @@ Connects in client mode to the service's endpoint (default tcp/127.0.0.1:7447).
 Samples arrive through a ring channel (zenoh's dispatch thread never waits on the
 display); the table is redrawn at most 10 times a second.
 """
+
 from __future__ import annotations
 
 import json
@@ -14,8 +15,25 @@ import typer
 
 from orca_ctrl.cli.common import EXIT_FAULT, bad_input
 
-_FIELDS = ("t", "ref", "y", "u", "T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h", "zone",
-           "controller_zone", "V", "I", "armed")
+_FIELDS = (
+    "t",
+    "ref",
+    "y",
+    "u",
+    "T1",
+    "T2",
+    "xi_S",
+    "xi_T",
+    "eps",
+    "R_el",
+    "sigma",
+    "h",
+    "zone",
+    "controller_zone",
+    "V",
+    "I",
+    "armed",
+)
 
 
 def _table(last: dict, events: list, key: str):
@@ -29,11 +47,14 @@ def _table(last: dict, events: list, key: str):
     for f in _FIELDS:
         v = last.get(f)
         tv = true.get(f)
-        fmt = (lambda x: "—" if x is None else (f"{x:.6g}" if isinstance(x, float) else str(x)))
+        fmt = lambda x: "—" if x is None else (f"{x:.6g}" if isinstance(x, float) else str(x))
         tab.add_row(f, fmt(v), fmt(tv) if f in true else "")
     for ev in events[-5:]:
-        tab.add_row("event", str(ev.get("kind")), json.dumps({k: v for k, v in ev.items()
-                                                              if k not in ("kind", "schema", "wall")})[:60])
+        tab.add_row(
+            "event",
+            str(ev.get("kind")),
+            json.dumps({k: v for k, v in ev.items() if k not in ("kind", "schema", "wall")})[:60],
+        )
     return tab
 
 
@@ -41,7 +62,9 @@ def monitor_cmd(
     key: str = typer.Option("orca/*/state", "--key", help="key expression to subscribe to (events: orca/*/event)"),
     count: int = typer.Option(0, "--count", help="stop after N samples (0 = until Ctrl-C)"),
     connect: str = typer.Option("tcp/127.0.0.1:7447", "--connect", help="zenoh endpoint of the service"),
-    timeout: float = typer.Option(0.0, "--timeout", help="s; give up (exit 1) if nothing arrives for this long (0 = wait)"),
+    timeout: float = typer.Option(
+        0.0, "--timeout", help="s; give up (exit 1) if nothing arrives for this long (0 = wait)"
+    ),
     as_json: bool = typer.Option(False, "--json", help="one JSON object per sample on stdout"),
 ) -> None:
     """Show the live state published by ``orca-ctrl run``."""

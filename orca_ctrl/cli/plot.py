@@ -3,6 +3,7 @@
 Panels: reference and measured (and true) strain; tracking error; T1/T2 (estimated
 and, in sim, true); electrical power V·I; model zones shaded behind every panel.
 """
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -5,18 +5,29 @@ logging to a run folder, printing a summary.  ``--duration 0`` serves until
 SIGINT/SIGTERM.  Exit 0 on success (a signal is a clean stop), 2 on bad
 arguments/configuration, 1 when a fault put the rig in the safe state.
 """
+
 from __future__ import annotations
 
 import logging
 import sys
-from typing import List, Optional
 
 import typer
 
 from orca_ctrl.cli.common import EXIT_FAULT, bad_input, emit
 
-SUMMARY_KEYS = ("ticks", "missed_deadlines", "lateness_us_p50", "lateness_us_p99", "lateness_us_max",
-                "compute_us_p99", "published", "dropped_telemetry", "faults", "safe_state", "log_path")
+SUMMARY_KEYS = (
+    "ticks",
+    "missed_deadlines",
+    "lateness_us_p50",
+    "lateness_us_p99",
+    "lateness_us_max",
+    "compute_us_p99",
+    "published",
+    "dropped_telemetry",
+    "faults",
+    "safe_state",
+    "log_path",
+)
 
 
 def _human(s: dict) -> str:
@@ -36,27 +47,35 @@ def _human(s: dict) -> str:
 
 def run_cmd(
     ctx: typer.Context,
-    config: Optional[str] = typer.Option(None, "--config", help="TOML configuration file"),
-    rig: Optional[str] = typer.Option(None, "--rig", help="sim | hil | hardware (overrides rig.kind)"),
-    scene: Optional[str] = typer.Option(None, "--scene", help="protocol to run: wire-track (default), "
-                                        "wire-track-small, estimator-test, hold"),
-    duration: Optional[float] = typer.Option(None, "--duration", help="s; 0 = serve until SIGINT/SIGTERM"),
-    pace: Optional[str] = typer.Option(None, "--pace", help="realtime | fast"),
+    config: str | None = typer.Option(None, "--config", help="TOML configuration file"),
+    rig: str | None = typer.Option(None, "--rig", help="sim | hil | hardware (overrides rig.kind)"),
+    scene: str | None = typer.Option(
+        None, "--scene", help="protocol to run: wire-track (default), wire-track-small, estimator-test, hold"
+    ),
+    duration: float | None = typer.Option(None, "--duration", help="s; 0 = serve until SIGINT/SIGTERM"),
+    pace: str | None = typer.Option(None, "--pace", help="realtime | fast"),
     no_zenoh: bool = typer.Option(False, "--no-zenoh", help="no telemetry/commands"),
-    log_dir: Optional[str] = typer.Option(None, "--log", help="parent folder of the run folder (default runs/)"),
-    inject: Optional[List[str]] = typer.Option(
-        None, "--inject", help="KIND@SECONDS, a fault at that loop time (docs/faults.md). Any rig: host_stall, "
+    log_dir: str | None = typer.Option(None, "--log", help="parent folder of the run folder (default runs/)"),
+    inject: list[str] | None = typer.Option(
+        None,
+        "--inject",
+        help="KIND@SECONDS, a fault at that loop time (docs/faults.md). Any rig: host_stall, "
         "log_write_failure, estimator_divergence, overtemp, deadline. sim: reading_nan, reading_spike, "
         "reading_stale, open_wire, shorted_wire, rigfault. hil: supply_timeout, supply_garbage, "
         "supply_disconnect, supply_trip, supply_trip_ovp, open_wire, shorted_wire, loadcell_stale, "
-        "reading_nan, reading_spike, rigfault"),
-    listen: Optional[str] = typer.Option(None, "--listen", help="zenoh listen endpoint (default tcp/127.0.0.1:7447)"),
+        "reading_nan, reading_spike, rigfault",
+    ),
+    listen: str | None = typer.Option(None, "--listen", help="zenoh listen endpoint (default tcp/127.0.0.1:7447)"),
     commands: bool = typer.Option(False, "--commands", help="accept zenoh commands (telemetry.commands_enabled)"),
     as_json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
-    current: float | None = typer.Option(None, "--current", help="gripper-grasp: A, the grasp's constant "
-                                            "current (0, 20]; default the device's own (1 N in 6 s)"),
-    release_threshold: float | None = typer.Option(None, "--release-threshold-N", help="gripper-grasp: N, "
-                                                      "release = the load cell's reading below this (0, 1]"),
+    current: float | None = typer.Option(
+        None,
+        "--current",
+        help="gripper-grasp: A, the grasp's constant current (0, 20]; default the device's own (1 N in 6 s)",
+    ),
+    release_threshold: float | None = typer.Option(
+        None, "--release-threshold-N", help="gripper-grasp: N, release = the load cell's reading below this (0, 1]"
+    ),
 ) -> None:
     """Run the controller service on a rig (default: the simulated rig, real time, ~60 s)."""
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
@@ -65,8 +84,9 @@ def run_cmd(
         # too; anything else left over is an error, never silently ignored.
         stray = [a for a in ctx.args if "@" not in a or a.startswith("-")]
         if stray or not inject:
-            raise bad_input(f"unexpected argument(s) {' '.join(ctx.args)!r}: allowed extra values are "
-                            "FAULT@SECONDS after --inject")
+            raise bad_input(
+                f"unexpected argument(s) {' '.join(ctx.args)!r}: allowed extra values are FAULT@SECONDS after --inject"
+            )
         inject = list(inject) + list(ctx.args)
     from orca_ctrl.config import ConfigError, load_config
     from orca_ctrl.runtime.loop import parse_injections
@@ -95,11 +115,14 @@ def run_cmd(
 
     try:
         cfg = load_config(config, overrides)
-        scene_options = {k: v for k, v in (("current_A", current), ("release_threshold_N", release_threshold))
-                         if v is not None}
+        scene_options = {
+            k: v for k, v in (("current_A", current), ("release_threshold_N", release_threshold)) if v is not None
+        }
         if scene_options and cfg.run.scene != "gripper-grasp":
-            raise bad_input(f"--current / --release-threshold-N: options of scene gripper-grasp only "
-                            f"(got scene = {cfg.run.scene!r})")
+            raise bad_input(
+                f"--current / --release-threshold-N: options of scene gripper-grasp only "
+                f"(got scene = {cfg.run.scene!r})"
+            )
         protocol = make_protocol(cfg.run.scene, **scene_options)
         needs = protocol.config_overrides()
         if needs:
@@ -117,7 +140,7 @@ def run_cmd(
         except ConfigError as e:
             raise bad_input(str(e)) from None
     if rig is not None and "id" not in cfg.rig.model_fields_set:
-        cfg.rig.id = rig           # keys orca/<kind>/... unless the file names the rig
+        cfg.rig.id = rig  # keys orca/<kind>/... unless the file names the rig
     if inject and cfg.rig.kind == "hardware":
         raise bad_input("--inject is for the sim and hil rigs only (rig.kind = 'hardware')")
     try:
@@ -130,8 +153,7 @@ def run_cmd(
         if i.kind in NEEDS_LOG and not cfg.logging.enabled:
             raise bad_input(f"--inject {i.kind}@{i.at_s:g}: needs the run log (logging.enabled = true)")
         if i.kind in NEEDS_EKF and cfg.estimator.kind != "ekf":
-            raise bad_input(f"--inject {i.kind}@{i.at_s:g}: needs estimator.kind = 'ekf' "
-                            f"(got {cfg.estimator.kind!r})")
+            raise bad_input(f"--inject {i.kind}@{i.at_s:g}: needs estimator.kind = 'ekf' (got {cfg.estimator.kind!r})")
     if cfg.loop.pace == "fast" and cfg.rig.kind != "sim":
         # a virtual clock against instruments (or a wall-clock twin) would drive them unsynchronised
         raise bad_input(f"loop.pace = 'fast': allowed only with rig.kind = 'sim' (got rig.kind = {cfg.rig.kind!r})")
@@ -140,8 +162,14 @@ def run_cmd(
     from orca_ctrl.runtime.service import RigStartFailed
 
     try:
-        summary = run_service(cfg, duration_s=cfg.run.duration_s, injections=inject,
-                              telemetry=False if no_zenoh else None, log_dir=log_dir, protocol=protocol)
+        summary = run_service(
+            cfg,
+            duration_s=cfg.run.duration_s,
+            injections=inject,
+            telemetry=False if no_zenoh else None,
+            log_dir=log_dir,
+            protocol=protocol,
+        )
     except RigUnavailable as e:
         raise bad_input(str(e)) from None
     except RigStartFailed as e:

@@ -8,9 +8,8 @@ is confirmed off (or there is no instrument to switch: the sim rig, or an in-pro
 virtual supply that died with the service), 1 when it could not be confirmed, 2 on bad
 arguments or configuration.
 """
-from __future__ import annotations
 
-from typing import Optional
+from __future__ import annotations
 
 import typer
 
@@ -42,8 +41,15 @@ def safe_off(resource: str, channel: int, timeout_s: float, all_outputs: bool = 
     from drivers.transport import VisaTransport
 
     outputs = (1, 2) if all_outputs else (channel,)
-    out: dict = {"resource": resource, "channel": channel, "idn": None, "found": None,
-                 "output_off_confirmed": False, "outputs_off": {}, "error": None}
+    out: dict = {
+        "resource": resource,
+        "channel": channel,
+        "idn": None,
+        "found": None,
+        "output_off_confirmed": False,
+        "outputs_off": {},
+        "error": None,
+    }
     errors: list[str] = []
     t = VisaTransport(resource, timeout_s)
 
@@ -61,14 +67,25 @@ def safe_off(resource: str, channel: int, timeout_s: float, all_outputs: bool = 
             out["outputs_off"][str(n)] = ask(f"OP{n}?") == "0"
         out["output_off_confirmed"] = all(out["outputs_off"].values())
         out["idn"] = ask("*IDN?")
-        out["found"] = {key: ask(cmd) for key, cmd in (
-            ("V_set", f"V{channel}?"), ("I_set", f"I{channel}?"), ("V", f"V{channel}O?"),
-            ("I", f"I{channel}O?"), ("lsr", f"LSR{channel}?"), ("lock", "IFLOCK?"))}
+        out["found"] = {
+            key: ask(cmd)
+            for key, cmd in (
+                ("V_set", f"V{channel}?"),
+                ("I_set", f"I{channel}?"),
+                ("V", f"V{channel}O?"),
+                ("I", f"I{channel}O?"),
+                ("lsr", f"LSR{channel}?"),
+                ("lock", "IFLOCK?"),
+            )
+        }
         if not out["output_off_confirmed"]:
             eer = ask("EER?")
-            errors.insert(0, f"output(s) {[n for n, ok in out['outputs_off'].items() if not ok]} not confirmed "
-                             f"off after {'OPALL 0' if all_outputs else f'OP{channel} 0'} (EER? {eer}: 200 = "
-                             "locked by another interface)")
+            errors.insert(
+                0,
+                f"output(s) {[n for n, ok in out['outputs_off'].items() if not ok]} not confirmed "
+                f"off after {'OPALL 0' if all_outputs else f'OP{channel} 0'} (EER? {eer}: 200 = "
+                "locked by another interface)",
+            )
     except Exception as e:  # noqa: BLE001 - a deadman reports, it does not crash
         errors.insert(0, f"{type(e).__name__}: {e}" if not str(e) else str(e))
     finally:
@@ -83,11 +100,15 @@ def safe_off(resource: str, channel: int, timeout_s: float, all_outputs: bool = 
 def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("safe-off")
     def safe_off_cmd(
-        config: Optional[str] = typer.Option(None, "--config", help="TOML configuration file (rig section)"),
-        resource: Optional[str] = typer.Option(None, "--resource", help="VISA resource (overrides the configuration)"),
-        channel: Optional[int] = typer.Option(None, "--channel", help="output number, 1 or 2 (default rig.supply_channel)"),
+        config: str | None = typer.Option(None, "--config", help="TOML configuration file (rig section)"),
+        resource: str | None = typer.Option(None, "--resource", help="VISA resource (overrides the configuration)"),
+        channel: int | None = typer.Option(
+            None, "--channel", help="output number, 1 or 2 (default rig.supply_channel)"
+        ),
         all_outputs: bool = typer.Option(False, "--all", help="switch both outputs off (OPALL 0)"),
-        timeout_s: Optional[float] = typer.Option(None, "--timeout", help="I/O timeout, s, (0, 10] (default rig.supply_timeout_s)"),
+        timeout_s: float | None = typer.Option(
+            None, "--timeout", help="I/O timeout, s, (0, 10] (default rig.supply_timeout_s)"
+        ),
         as_json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
     ) -> None:
         """Switch the configured supply's output off and report what was found (the deadman)."""
@@ -104,15 +125,26 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
         res = resource or supply_resource(cfg)
         ch = channel or cfg.rig.supply_channel
         if res is None:
-            emit({"resource": None, "channel": ch, "rig": cfg.rig.kind, "output_off_confirmed": None,
-                  "note": f"rig.kind = {cfg.rig.kind!r}: no instrument outlives the service"}, as_json,
-                 f"rig.kind = {cfg.rig.kind!r}: no instrument outlives the service; nothing to switch off")
+            emit(
+                {
+                    "resource": None,
+                    "channel": ch,
+                    "rig": cfg.rig.kind,
+                    "output_off_confirmed": None,
+                    "note": f"rig.kind = {cfg.rig.kind!r}: no instrument outlives the service",
+                },
+                as_json,
+                f"rig.kind = {cfg.rig.kind!r}: no instrument outlives the service; nothing to switch off",
+            )
             return
         result = safe_off(res, ch, timeout_s or cfg.rig.supply_timeout_s, all_outputs)
         found = result["found"] or {}
-        emit(result, as_json,
-             f"{res} output{'s 1, 2' if all_outputs else f' {ch}'}: set points {found.get('V_set')}, "
-             f"{found.get('I_set')}, LSR {found.get('lsr')}; "
-             f"off confirmed: {result['output_off_confirmed']}" + (f"; {result['error']}" if result["error"] else ""))
+        emit(
+            result,
+            as_json,
+            f"{res} output{'s 1, 2' if all_outputs else f' {ch}'}: set points {found.get('V_set')}, "
+            f"{found.get('I_set')}, LSR {found.get('lsr')}; "
+            f"off confirmed: {result['output_off_confirmed']}" + (f"; {result['error']}" if result["error"] else ""),
+        )
         if not result["output_off_confirmed"]:
             raise typer.Exit(EXIT_FAULT)

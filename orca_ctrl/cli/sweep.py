@@ -3,6 +3,7 @@
 The work is in ``sim_plant.sweep``; this module validates the options (exit 2 with
 the field and its range), runs the sweep and prints the summary.
 """
+
 from __future__ import annotations
 
 import re
@@ -24,20 +25,36 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("sweep")
     def sweep_cmd(
         out: Path = typer.Option(..., "--out", help="Parquet table to write (resumes from it and from <out>.parts/)"),
-        grid: str = typer.Option("thesis", "--grid", help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (1344 "
-                                                          "wire-cycles runs: the energy / cycle-rate front) or a TOML grid file"),
+        grid: str = typer.Option(
+            "thesis",
+            "--grid",
+            help="'thesis' (scenes.md, 6048 wire-cycle runs), 'cycles' (1344 "
+            "wire-cycles runs: the energy / cycle-rate front) or a TOML grid file",
+        ),
         model: str = typer.Option("radial", "--model", help="thermal model: radial | lumped | auto"),
-        scheduler: str | None = typer.Option(None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"),
-        workers: int | None = typer.Option(None, "--workers", help="local cluster: worker processes, 1 thread each [1, 256] (default: CPU count)"),
-        n_sheath: int | None = typer.Option(None, "--n-sheath", help="radial sheath cells (uniform) [1, 512], default 32"),
+        scheduler: str | None = typer.Option(
+            None, "--scheduler", help="address of a running Dask scheduler (tcp://host:port)"
+        ),
+        workers: int | None = typer.Option(
+            None, "--workers", help="local cluster: worker processes, 1 thread each [1, 256] (default: CPU count)"
+        ),
+        n_sheath: int | None = typer.Option(
+            None, "--n-sheath", help="radial sheath cells (uniform) [1, 512], default 32"
+        ),
         dt: float | None = typer.Option(None, "--dt", help="s, step [1e-5, 0.1], default 0.02"),
-        t_max: float | None = typer.Option(None, "--t-max", help="s, time limit of one run [1, 36000] "
-                                              "(default 1800; wire-cycles: simulated time of the whole cycling "
-                                              "[1, 360000], default 36000)"),
+        t_max: float | None = typer.Option(
+            None,
+            "--t-max",
+            help="s, time limit of one run [1, 36000] "
+            "(default 1800; wire-cycles: simulated time of the whole cycling "
+            "[1, 360000], default 36000)",
+        ),
         tol_C: float = typer.Option(0.01, "--tol-C", help="degC, wire-cycles: periodic steady state tolerance (0, 10]"),
         figures: Path | None = typer.Option(None, "--figures", help="folder for the (k_m, R_c) maps and summary.md"),
         limit: int | None = typer.Option(None, "--limit", help="run only the first N points of the grid [1, 10^7]"),
-        batch_size: int | None = typer.Option(None, "--batch-size", help="runs per Dask task [1, 10000] (default: ~24 tasks per worker)"),
+        batch_size: int | None = typer.Option(
+            None, "--batch-size", help="runs per Dask task [1, 10000] (default: ~24 tasks per worker)"
+        ),
         retry_failed: bool = typer.Option(False, "--retry-failed", help="rerun rows that recorded an error"),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="progress bar on stderr"),
         json: bool = typer.Option(False, "--json", help="print exactly one JSON object"),
@@ -75,36 +92,63 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             try:
                 g = G.load_grid(grid)
             except G.GridError as e:
-                raise bad_input(str(e))
+                raise bad_input(str(e)) from None
         grid_points = g.points()
         points = grid_points[: limit or None]
         cycles = g.scene == "wire-cycles"
         _check("t_max", t_max, 1.0, 360000.0 if cycles else 36000.0, "s")
         if t_max is None:
             t_max = DEFAULT_T_MAX_CYCLES if cycles else DEFAULT_T_MAX
-        settings = Settings(scene=g.scene, model=model, n_sheath=n_sheath or DEFAULT_N_SHEATH,
-                            dt=dt or DEFAULT_DT, t_max=t_max, tol_C=tol_C)
+        settings = Settings(
+            scene=g.scene,
+            model=model,
+            n_sheath=n_sheath or DEFAULT_N_SHEATH,
+            dt=dt or DEFAULT_DT,
+            t_max=t_max,
+            tol_C=tol_C,
+        )
         try:
-            res = run_sweep(points, settings, out, workers=workers, scheduler=scheduler,
-                            batch_size=batch_size, retry_failed=retry_failed, progress=progress,
-                            grid_points=grid_points)
+            res = run_sweep(
+                points,
+                settings,
+                out,
+                workers=workers,
+                scheduler=scheduler,
+                batch_size=batch_size,
+                retry_failed=retry_failed,
+                progress=progress,
+                grid_points=grid_points,
+            )
         except TableConflict as e:
-            raise bad_input(str(e))
+            raise bad_input(str(e)) from None
         except (OSError, TimeoutError) as e:
             log(f"error: sweep failed: {type(e).__name__}: {e}")
-            raise typer.Exit(EXIT_FAULT)
+            raise typer.Exit(EXIT_FAULT) from None
         summary = res.summary()
-        summary.update({"grid": grid, "scene": g.scene, "points": len(points), "grid_points": len(grid_points), "model": model,
-                        "n_sheath": settings.n_sheath, "dt_s": settings.dt})
+        summary.update(
+            {
+                "grid": grid,
+                "scene": g.scene,
+                "points": len(points),
+                "grid_points": len(grid_points),
+                "model": model,
+                "n_sheath": settings.n_sheath,
+                "dt_s": settings.dt,
+            }
+        )
         if figures is not None:
             from sim_plant.sweep.figures import make_figures
+
             try:
                 f = make_figures(res.out, figures)
-            except ValueError as e:     # too few axis values to draw a map: the table is still good
+            except ValueError as e:  # too few axis values to draw a map: the table is still good
                 log(f"figures: skipped ({e})")
                 f = {"dir": str(figures), "pngs": 0, "summary": None, "skipped": str(e)}
             summary["figures"] = {k: v for k, v in f.items() if k != "files"}
-        human = (f"{summary['rows']} rows ({summary['failed']} failed, {summary['skipped']} already done) -> {summary['out']}\n"
-                 f"sweep {summary['wall_s']:.2f} s" + (f", {summary['runs_per_s']:.0f} runs/s" if summary["runs_per_s"] else "")
-                 + f"; cluster start {summary['cluster_start_s']:.2f} s, compile {summary['compile_s']:.2f} s")
+        human = (
+            f"{summary['rows']} rows ({summary['failed']} failed, {summary['skipped']} already done) -> {summary['out']}\n"
+            f"sweep {summary['wall_s']:.2f} s"
+            + (f", {summary['runs_per_s']:.0f} runs/s" if summary["runs_per_s"] else "")
+            + f"; cluster start {summary['cluster_start_s']:.2f} s, compile {summary['compile_s']:.2f} s"
+        )
         emit(summary, json, human)

@@ -7,11 +7,11 @@ it probed).  A killed or hung service is then
 observable from outside: the supply's output stays as the service left it until
 ``orca-ctrl safe-off`` switches it off.  Runs until SIGINT/SIGTERM.
 """
+
 from __future__ import annotations
 
 import signal
 import threading
-from typing import Optional
 
 import typer
 
@@ -41,8 +41,12 @@ def _listen(twin, port: int, attempts: int = 50):
 def register(app: typer.Typer, scene_app: typer.Typer) -> None:
     @app.command("serve-virtual-rig")
     def serve_virtual_rig(
-        port: int = typer.Option(..., "--port", help="TCP port of the virtual supply, [0, 65534] (0: a free pair); sensors at PORT + 1"),
-        config: Optional[str] = typer.Option(None, "--config", help="TOML configuration (actuator, plant, controller drive)"),
+        port: int = typer.Option(
+            ..., "--port", help="TCP port of the virtual supply, [0, 65534] (0: a free pair); sensors at PORT + 1"
+        ),
+        config: str | None = typer.Option(
+            None, "--config", help="TOML configuration (actuator, plant, controller drive)"
+        ),
         as_json: bool = typer.Option(False, "--json", help="print one JSON object when serving"),
     ) -> None:
         """Serve the virtual CPX400DP and the plant twin on loopback until SIGINT/SIGTERM."""
@@ -70,10 +74,18 @@ def register(app: typer.Typer, scene_app: typer.Typer) -> None:
             log(f"error: cannot listen on {LOOPBACK}:{port or 'any'} and the port after it: {e}")
             raise typer.Exit(EXIT_FAULT) from None
         twin.start(supply.instrument)
-        info = {"supply_resource": supply.resource, "supply_port": supply.port, "sensor_port": sensors.port,
-                "twin_dt_s": twin.dt, "drive": "current" if twin.current_drive else "voltage"}
-        emit(info, as_json, f"virtual rig: supply {supply.resource}, sensors tcp {LOOPBACK}:{sensors.port}; "
-                            "stop with Ctrl-C")
+        info = {
+            "supply_resource": supply.resource,
+            "supply_port": supply.port,
+            "sensor_port": sensors.port,
+            "twin_dt_s": twin.dt,
+            "drive": "current" if twin.current_drive else "voltage",
+        }
+        emit(
+            info,
+            as_json,
+            f"virtual rig: supply {supply.resource}, sensors tcp {LOOPBACK}:{sensors.port}; stop with Ctrl-C",
+        )
         try:
             while not stop.wait(0.2):
                 if twin.fault:

@@ -15,6 +15,7 @@ session (zenoh's client mode fails at once when nothing listens) every
 ``CONNECT_RETRY_S`` until ``wait_s`` has passed.  Once open, zenoh's client session
 reconnects to a restarted service by itself.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -96,7 +97,8 @@ class Bridge:
                 if clock() >= t_end:
                     raise ServiceUnreachable(
                         f"--connect = {self.connect!r}: cannot open a zenoh session within --wait-s = {wait_s:g} s "
-                        f"({self.connect_attempts} attempts; last: {e})") from None
+                        f"({self.connect_attempts} attempts; last: {e})"
+                    ) from None
                 if self.connect_attempts == 1:
                     log.info("dashboard: nothing at %s yet; retrying for up to %g s", self.connect, wait_s)
                 await asyncio.sleep(CONNECT_RETRY_S)
@@ -151,7 +153,7 @@ class Bridge:
             self._scheduled = True
             try:
                 self._loop.call_soon_threadsafe(self._drain)
-            except RuntimeError:      # the loop is closed: the dashboard is shutting down
+            except RuntimeError:  # the loop is closed: the dashboard is shutting down
                 pass
 
     # -- loop thread ------------------------------------------------------------------------
@@ -210,13 +212,19 @@ class Bridge:
         self.alive[rig] = alive
         self._adopt(rig)
         if alive and rig == self.rig:
-            self._config_for = None       # a (re)started service: fetch its configuration again
+            self._config_for = None  # a (re)started service: fetch its configuration again
         self._publish_alive(wall)
 
     def _publish_alive(self, wall: float | None = None) -> None:
-        self.hub.set_info("alive", {"rig": self.rig, "alive": bool(self.alive.get(self.rig, False)),
-                                    "rigs": {k: v for k, v in sorted(self.alive.items())},
-                                    "wall": wall if wall is not None else time.time()})
+        self.hub.set_info(
+            "alive",
+            {
+                "rig": self.rig,
+                "alive": bool(self.alive.get(self.rig, False)),
+                "rigs": {k: v for k, v in sorted(self.alive.items())},
+                "wall": wall if wall is not None else time.time(),
+            },
+        )
 
     # -- queryables ---------------------------------------------------------------------------
     def _get(self, key: str) -> Any:
@@ -253,12 +261,24 @@ class Bridge:
             raise ServiceUnreachable(f"--connect = {self.connect!r}: no zenoh session yet")
         z = self._zenoh
         key = f"orca/{self.rig}/cmd/{kind}"
-        await asyncio.to_thread(self.session.put, key, payload, encoding=z.Encoding.APPLICATION_JSON,
-                                congestion_control=z.CongestionControl.BLOCK)
+        await asyncio.to_thread(
+            self.session.put,
+            key,
+            payload,
+            encoding=z.Encoding.APPLICATION_JSON,
+            congestion_control=z.CongestionControl.BLOCK,
+        )
         return key
 
     def stats(self) -> dict:
-        return {"rig": self.rig, "alive": self.alive.get(self.rig, False) if self.rig else False,
-                "states_rx": self.states_rx, "states_dropped": self.states_dropped, "events_rx": self.events_rx,
-                "bad_payloads": self.bad_payloads, "connected": self.session is not None,
-                "connect_attempts": self.connect_attempts, "first_state_pub": self.first_state_pub}
+        return {
+            "rig": self.rig,
+            "alive": self.alive.get(self.rig, False) if self.rig else False,
+            "states_rx": self.states_rx,
+            "states_dropped": self.states_dropped,
+            "events_rx": self.events_rx,
+            "bad_payloads": self.bad_payloads,
+            "connected": self.session is not None,
+            "connect_attempts": self.connect_attempts,
+            "first_state_pub": self.first_state_pub,
+        }

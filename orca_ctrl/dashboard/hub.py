@@ -21,6 +21,7 @@ ones are at least one period apart, which the page can check end to end.
 The clock and the timer are the asyncio loop's unless given (``clock``, ``call_at``): a
 test drives the throttle with a fake clock and exact counts.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -66,18 +67,27 @@ class Client:
 
 
 class Hub:
-    def __init__(self, rate_hz: float = 30.0, window_s: float = 60.0, max_events: int = 10000,
-                 client_backlog: int = 5000, client_states: int = 300,
-                 clock: Callable[[], float] | None = None,
-                 call_at: Callable[[float, Callable[[], None]], Any] | None = None):
+    def __init__(
+        self,
+        rate_hz: float = 30.0,
+        window_s: float = 60.0,
+        max_events: int = 10000,
+        client_backlog: int = 5000,
+        client_states: int = 300,
+        clock: Callable[[], float] | None = None,
+        call_at: Callable[[float, Callable[[], None]], Any] | None = None,
+    ):
         """``clock``: seconds (monotonic); ``call_at(when, fn)``: run ``fn`` once the clock reaches
         ``when``, returning a handle with ``cancel()``.  Both default to the running asyncio loop's."""
         if not RATE_HZ_RANGE[0] <= rate_hz <= RATE_HZ_RANGE[1]:
             raise ValueError(f"rate_hz = {rate_hz}: allowed range [1, 200] Hz")
         if not WINDOW_S_RANGE[0] <= window_s <= WINDOW_S_RANGE[1]:
             raise ValueError(f"window_s = {window_s}: allowed range [1, 3600] s")
-        if isinstance(max_events, bool) or not isinstance(max_events, int) or \
-                not MAX_EVENTS_RANGE[0] <= max_events <= MAX_EVENTS_RANGE[1]:
+        if (
+            isinstance(max_events, bool)
+            or not isinstance(max_events, int)
+            or not MAX_EVENTS_RANGE[0] <= max_events <= MAX_EVENTS_RANGE[1]
+        ):
             raise ValueError(f"max_events = {max_events!r}: allowed an integer in [1, 10000000]")
         self.period = 1.0 / rate_hz
         self.rate_hz = rate_hz
@@ -135,7 +145,7 @@ class Hub:
         if t is None:
             return
         if self._last_t is not None and t < self._last_t:
-            self.history.clear()          # the service restarted: its clock began again
+            self.history.clear()  # the service restarted: its clock began again
         self._last_t = t
         text = _dumps({**msg, "_out": now})
         h = self.history
@@ -196,8 +206,16 @@ class Hub:
             c.wake.set()
 
     def stats(self) -> dict:
-        return {"states_in": self.states_in, "states_out": self.states_out, "events_in": self.events_in,
-                "events_kept": len(self.event_log),
-                "max_events": self.max_events, "events_dropped_from_log": self.events_dropped_from_log, "clients": len(self.clients), "rate_hz": self.rate_hz,
-                "window_s": self.window_s, "history_points": len(self.history),
-                "client_states_lost": sum(c.states_lost for c in self.clients)}
+        return {
+            "states_in": self.states_in,
+            "states_out": self.states_out,
+            "events_in": self.events_in,
+            "events_kept": len(self.event_log),
+            "max_events": self.max_events,
+            "events_dropped_from_log": self.events_dropped_from_log,
+            "clients": len(self.clients),
+            "rate_hz": self.rate_hz,
+            "window_s": self.window_s,
+            "history_points": len(self.history),
+            "client_states_lost": sum(c.states_lost for c in self.clients),
+        }

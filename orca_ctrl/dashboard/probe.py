@@ -14,6 +14,7 @@ not print, so the port is read from the bench process's listening sockets.
 
 Everything stays on loopback; every wait is bounded.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,16 +30,46 @@ from pathlib import Path
 
 import numpy as np
 
-BROWSER_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+BROWSER_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 CHROMIUM_PATHS = ("/usr/bin/chromium", "/usr/bin/chromium-browser")
 ROOT = Path(__file__).resolve().parents[2]
 
-PROBE_KEYS = ("pages", "rate_hz", "points_per_page", "points_new_in_1s", "points_window_s", "point_spacing_ms_min",
-              "latency_ms_p50", "latency_ms_p95", "latency_ms_max", "latency_samples", "rx_latency_ms_p95",
-              "zenoh_hop_ms_p50", "zenoh_hop_ms_p95", "fault_trigger", "fault_shown_s", "fault_shown_s_max",
-              "fault_raised_to_shown_s", "events_logged_after_attach", "events_missing", "hub", "bridge", "service",
-              "screenshot", "command", "dashboard_waited")
+PROBE_KEYS = (
+    "pages",
+    "rate_hz",
+    "points_per_page",
+    "points_new_in_1s",
+    "points_window_s",
+    "point_spacing_ms_min",
+    "latency_ms_p50",
+    "latency_ms_p95",
+    "latency_ms_max",
+    "latency_samples",
+    "rx_latency_ms_p95",
+    "zenoh_hop_ms_p50",
+    "zenoh_hop_ms_p95",
+    "fault_trigger",
+    "fault_shown_s",
+    "fault_shown_s_max",
+    "fault_raised_to_shown_s",
+    "events_logged_after_attach",
+    "events_missing",
+    "hub",
+    "bridge",
+    "service",
+    "screenshot",
+    "command",
+    "dashboard_waited",
+)
 
 
 def chromium_path() -> str | None:
@@ -99,13 +130,23 @@ class _Stderr:
 def zenoh_files(workdir: Path, port: int, commands: bool) -> Path:
     """A service configuration listening on loopback ``port`` with publisher timestamps on."""
     z = workdir / "zenoh-timestamped.json5"
-    z.write_text(json.dumps({
-        "mode": "peer", "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]}, "connect": {"endpoints": []},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "timestamping": {"enabled": True}}, indent=1), encoding="utf-8")
+    z.write_text(
+        json.dumps(
+            {
+                "mode": "peer",
+                "listen": {"endpoints": [f"tcp/127.0.0.1:{port}"]},
+                "connect": {"endpoints": []},
+                "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+                "timestamping": {"enabled": True},
+            },
+            indent=1,
+        ),
+        encoding="utf-8",
+    )
     conf = workdir / "service.toml"
-    conf.write_text(f'[telemetry]\nzenoh_config = "{z}"\ncommands_enabled = {"true" if commands else "false"}\n',
-                    encoding="utf-8")
+    conf.write_text(
+        f'[telemetry]\nzenoh_config = "{z}"\ncommands_enabled = {"true" if commands else "false"}\n', encoding="utf-8"
+    )
     return conf
 
 
@@ -114,8 +155,14 @@ def _launch(p):
 
 
 def _popen(args: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "orca_ctrl", *args], cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+    return subprocess.Popen(
+        [sys.executable, "-m", "orca_ctrl", *args],
+        cwd=ROOT,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        **kw,
+    )
 
 
 def _stop(proc: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
@@ -154,9 +201,17 @@ def _http_json(url: str):
         return json.loads(r.read())
 
 
-def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1.0, pages: int = 2,
-              screenshot: str | Path | None = None, command_ref: float = 0.02, rate_hz: float = 30.0,
-              viewport: tuple[int, int] = (1400, 1000), timeout_s: float = 120.0) -> dict:
+def run_probe(
+    workdir: str | Path,
+    live_s: float = 2.0,
+    after_fault_s: float = 1.0,
+    pages: int = 2,
+    screenshot: str | Path | None = None,
+    command_ref: float = 0.02,
+    rate_hz: float = 30.0,
+    viewport: tuple[int, int] = (1400, 1000),
+    timeout_s: float = 120.0,
+) -> dict:
     """One dashboard + ``pages`` browser pages + one service; returns the figures (PROBE_KEYS).
 
     The order makes every step wait for the one before, so host load stretches the run and
@@ -180,8 +235,22 @@ def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1
     timings: dict = {}
     url = f"http://127.0.0.1:{hport}/"
     out: dict = {}
-    dash = _popen(["dashboard", "--connect", f"tcp/127.0.0.1:{zport}", "--port", str(hport), "--rig", "sim",
-                   "--controls", "--rate-hz", f"{rate_hz:g}", "--wait-s", f"{timeout_s:g}"])
+    dash = _popen(
+        [
+            "dashboard",
+            "--connect",
+            f"tcp/127.0.0.1:{zport}",
+            "--port",
+            str(hport),
+            "--rig",
+            "sim",
+            "--controls",
+            "--rate-hz",
+            f"{rate_hz:g}",
+            "--wait-s",
+            f"{timeout_s:g}",
+        ]
+    )
     dash_err = _Stderr(dash)
     svc = None
     try:
@@ -204,17 +273,33 @@ def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1
 
                 # the pages are up on a dashboard still waiting for its service
                 _until(lambda: all(stats(pg)["connected"] for pg in pgs), timeout_s, "pages connected to the dashboard")
+
                 def first_attempt():
                     st = _http_json(url + "api/stats")
                     return st["bridge"]["connect_attempts"] >= 1 and st
 
                 waiting = _until(first_attempt, timeout_s, "the dashboard's first connect attempt")
-                out["dashboard_waited"] = {"connected": waiting["bridge"]["connected"],
-                                           "connect_attempts": waiting["bridge"]["connect_attempts"]}
+                out["dashboard_waited"] = {
+                    "connected": waiting["bridge"]["connected"],
+                    "connect_attempts": waiting["bridge"]["connect_attempts"],
+                }
                 timings["pages_open_s"] = time.monotonic() - t0
-                svc = _popen(["run", "--rig", "sim", "--duration", "0", "--config", str(conf), "--log",
-                              str(wd / "runs"), "--json"])
+                svc = _popen(
+                    [
+                        "run",
+                        "--rig",
+                        "sim",
+                        "--duration",
+                        "0",
+                        "--config",
+                        str(conf),
+                        "--log",
+                        str(wd / "runs"),
+                        "--json",
+                    ]
+                )
                 svc_err = _Stderr(svc)
+
                 # every page draws live points
                 def live_everywhere():
                     if svc.poll() is not None:
@@ -235,8 +320,13 @@ def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1
                 out["fault_trigger"] = {"command": "reference", "value": ref_min}
                 pgs[0].fill("#ref-value", repr(ref_min))
                 pgs[0].click("#btn-ref")
-                _until(lambda: all(any(e["kind"] == "fault" and e.get("shown") for e in stats(pg)["events"])
-                                   for pg in pgs), timeout_s, "the fault on every page")
+                _until(
+                    lambda: all(
+                        any(e["kind"] == "fault" and e.get("shown") for e in stats(pg)["events"]) for pg in pgs
+                    ),
+                    timeout_s,
+                    "the fault on every page",
+                )
                 timings["fault_on_pages_s"] = time.monotonic() - t0
                 if screenshot is not None:
                     pgs[0].screenshot(path=str(screenshot), full_page=True)
@@ -245,10 +335,12 @@ def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1
                 time.sleep(after_fault_s)
                 svc.send_signal(signal.SIGINT)
                 svc.wait(timeout_s)
+
                 def stopped_everywhere():
                     sts = [stats(pg) for pg in pgs]
-                    done = all(any(e["kind"] == "stopped" for e in st["events"]) and not st["controlsShown"]
-                               for st in sts)
+                    done = all(
+                        any(e["kind"] == "stopped" for e in st["events"]) and not st["controlsShown"] for st in sts
+                    )
                     return done and sts
 
                 final = _until(stopped_everywhere, timeout_s, "the stopped event and the controls hidden on every page")
@@ -289,30 +381,38 @@ def run_probe(workdir: str | Path, live_s: float = 2.0, after_fault_s: float = 1
         shown.append(f["shown"] - (f["pub"] if f.get("pub") is not None else f["wall"]) if ok else None)
         raised_shown.append(f["shown"] - f["wall"] if ok else None)
     spacing = [float(np.min(np.diff(st["outT"]))) * 1000 for st in final if len(st["outT"]) > 1]
-    out.update({
-        "pages": pages,
-        "rate_hz": rate_hz,
-        "points_per_page": [st["livePoints"] for st in final],
-        "point_spacing_ms_min": min(spacing) if spacing else None,
-        "latency_ms_p50": _pct(lat, 50), "latency_ms_p95": _pct(lat, 95),
-        "latency_ms_max": max(lat) if lat else None, "latency_samples": len(lat),
-        "rx_latency_ms_p95": _pct(rx, 95),
-        # of which service publish -> dashboard process (zenoh, over loopback)
-        "zenoh_hop_ms_p50": _pct(hop, 50), "zenoh_hop_ms_p95": _pct(hop, 95),
-        "fault_shown_s": shown,
-        "fault_shown_s_max": max(shown) if shown and all(v is not None for v in shown) else None,
-        "fault_raised_to_shown_s": raised_shown,
-        "events_logged_after_attach": len(after_first),
-        "events_missing": missing,
-        "hub": server_stats["hub"], "bridge": server_stats["bridge"],
-        "service": {k: summary.get(k) for k in ("ticks", "missed_deadlines", "lateness_us_p99", "published",
-                                                 "dropped_telemetry", "faults")},
-        "chart_points_last": [st["chartPoints"] for st in final],
-        "controls_shown": [st["controlsShown"] for st in final],
-        "stopped_seen": [any(e["kind"] == "stopped" for e in st["events"]) for st in final],
-        "banner": final[0]["bannerText"],
-        "timings": {**timings, "total_s": time.monotonic() - t0},
-    })
+    out.update(
+        {
+            "pages": pages,
+            "rate_hz": rate_hz,
+            "points_per_page": [st["livePoints"] for st in final],
+            "point_spacing_ms_min": min(spacing) if spacing else None,
+            "latency_ms_p50": _pct(lat, 50),
+            "latency_ms_p95": _pct(lat, 95),
+            "latency_ms_max": max(lat) if lat else None,
+            "latency_samples": len(lat),
+            "rx_latency_ms_p95": _pct(rx, 95),
+            # of which service publish -> dashboard process (zenoh, over loopback)
+            "zenoh_hop_ms_p50": _pct(hop, 50),
+            "zenoh_hop_ms_p95": _pct(hop, 95),
+            "fault_shown_s": shown,
+            "fault_shown_s_max": max(shown) if shown and all(v is not None for v in shown) else None,
+            "fault_raised_to_shown_s": raised_shown,
+            "events_logged_after_attach": len(after_first),
+            "events_missing": missing,
+            "hub": server_stats["hub"],
+            "bridge": server_stats["bridge"],
+            "service": {
+                k: summary.get(k)
+                for k in ("ticks", "missed_deadlines", "lateness_us_p99", "published", "dropped_telemetry", "faults")
+            },
+            "chart_points_last": [st["chartPoints"] for st in final],
+            "controls_shown": [st["controlsShown"] for st in final],
+            "stopped_seen": [any(e["kind"] == "stopped" for e in st["events"]) for st in final],
+            "banner": final[0]["bannerText"],
+            "timings": {**timings, "total_s": time.monotonic() - t0},
+        }
+    )
     return out
 
 
@@ -329,8 +429,13 @@ def _command_through_page(pg, stats, value: float, timeout_s: float) -> dict:
         return applied and st["ref"] is not None and abs(st["ref"] - value) < 1e-12 and st
 
     st = _until(applied_and_seen, timeout_s, f"reference {value} applied and in the state")
-    return {"controls_shown": True, "value": value, "applied": True, "state_ref": st["ref"],
-            "result_text": pg.inner_text("#cmd-result")}
+    return {
+        "controls_shown": True,
+        "value": value,
+        "applied": True,
+        "state_ref": st["ref"],
+        "result_text": pg.inner_text("#cmd-result"),
+    }
 
 
 # --- bench loop with and without the dashboard ---------------------------------------------------
@@ -396,8 +501,18 @@ def _bench(duration_s: float, attach: bool, workdir: Path) -> dict:
     return {**info, "bench": json.loads(out.splitlines()[-1])}
 
 
-BENCH_KEYS = ("ticks", "missed_deadlines", "missed_deadline_share", "lateness_us_p50", "lateness_us_p99",
-              "lateness_us_max", "compute_us_p99", "published", "dropped_telemetry", "fast_realtime_factor")
+BENCH_KEYS = (
+    "ticks",
+    "missed_deadlines",
+    "missed_deadline_share",
+    "lateness_us_p50",
+    "lateness_us_p99",
+    "lateness_us_max",
+    "compute_us_p99",
+    "published",
+    "dropped_telemetry",
+    "fast_realtime_factor",
+)
 
 
 def bench_attached(duration_s: float = 60.0, repeats: int = 1, workdir: str | Path | None = None) -> dict:
@@ -411,21 +526,30 @@ def bench_attached(duration_s: float = 60.0, repeats: int = 1, workdir: str | Pa
         for _ in range(repeats):
             for attach in (False, True):
                 r = _bench(duration_s, attach, wd)
-                runs.append({**{k: v for k, v in r.items() if k != "bench"},
-                             **{k: r["bench"].get(k) for k in BENCH_KEYS}})
+                runs.append(
+                    {**{k: v for k, v in r.items() if k != "bench"}, **{k: r["bench"].get(k) for k in BENCH_KEYS}}
+                )
     return {"duration_s": duration_s, "repeats": repeats, "runs": runs}
 
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m orca_ctrl.dashboard.probe",
-                                 description="measure the dashboard in headless Chromium (docs/dashboard.md)")
+    ap = argparse.ArgumentParser(
+        prog="python -m orca_ctrl.dashboard.probe",
+        description="measure the dashboard in headless Chromium (docs/dashboard.md)",
+    )
     ap.add_argument("--out", required=True, help="JSON file for the figures")
     ap.add_argument("--screenshot", help="PNG of the first page after the fault")
-    ap.add_argument("--live-s", type=float, default=20.0, help="s the pages stay live after the command, before the fault")
-    ap.add_argument("--after-fault-s", type=float, default=3.0, help="s between the fault shown and stopping the service")
-    ap.add_argument("--bench-duration-s", type=float, default=0.0, help=">0: also bench loop without/with the dashboard")
+    ap.add_argument(
+        "--live-s", type=float, default=20.0, help="s the pages stay live after the command, before the fault"
+    )
+    ap.add_argument(
+        "--after-fault-s", type=float, default=3.0, help="s between the fault shown and stopping the service"
+    )
+    ap.add_argument(
+        "--bench-duration-s", type=float, default=0.0, help=">0: also bench loop without/with the dashboard"
+    )
     ap.add_argument("--bench-repeats", type=int, default=1)
     a = ap.parse_args(argv)
     why = browser_missing()
@@ -435,13 +559,18 @@ def main(argv: list[str] | None = None) -> int:
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="orca-dash-probe-") as tmp:
-        res = {"command": f"python -m orca_ctrl.dashboard.probe {' '.join(argv if argv is not None else sys.argv[1:])}",
-               "probe": run_probe(tmp, live_s=a.live_s, after_fault_s=a.after_fault_s, screenshot=a.screenshot)}
+        res = {
+            "command": f"python -m orca_ctrl.dashboard.probe {' '.join(argv if argv is not None else sys.argv[1:])}",
+            "probe": run_probe(tmp, live_s=a.live_s, after_fault_s=a.after_fault_s, screenshot=a.screenshot),
+        }
     if a.bench_duration_s > 0:
         res["bench_loop"] = bench_attached(a.bench_duration_s, a.bench_repeats)
     Path(a.out).write_text(json.dumps(res, indent=1, default=str) + "\n", encoding="utf-8")
-    print(json.dumps({"latency_ms_p95": res["probe"]["latency_ms_p95"],
-                      "fault_shown_s_max": res["probe"]["fault_shown_s_max"]}))
+    print(
+        json.dumps(
+            {"latency_ms_p95": res["probe"]["latency_ms_p95"], "fault_shown_s_max": res["probe"]["fault_shown_s_max"]}
+        )
+    )
     return 0
 
 
@@ -456,38 +585,60 @@ def docs_tables(figures: dict) -> str:
     lines = [
         "| measured in the page (all pages, live points) | value |",
         "|---|---|",
-        (f"| publish → drawn latency p50 / p95 / max | {_f(p['latency_ms_p50'])} / **{_f(p['latency_ms_p95'])} ms** "
-        f"/ {_f(p['latency_ms_max'])} ms ({p['latency_samples']} points) |"),
+        (
+            f"| publish → drawn latency p50 / p95 / max | {_f(p['latency_ms_p50'])} / **{_f(p['latency_ms_p95'])} ms** "
+            f"/ {_f(p['latency_ms_max'])} ms ({p['latency_samples']} points) |"
+        ),
         f"| publish → received by the page, p95 | {_f(p['rx_latency_ms_p95'])} ms |",
-        (f"| of which publish → dashboard process (zenoh), p50 / p95 | {_f(p['zenoh_hop_ms_p50'], '{:.1f}')} / "
-        f"{_f(p['zenoh_hop_ms_p95'], '{:.1f}')} ms |"),
-        (f"| fault event published by the service → shown, per page | "
-         f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_shown_s'])} |"),
-        (f"| fault raised by the loop → shown, per page | "
-         f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_raised_to_shown_s'])} |"),
-        (f"| new points per page in about 1 s ({_f(p['rate_hz'], '{:g}')} Hz throttle), over the page's own "
-         f"seconds | {', '.join(f'{n} in {w:.2f} s' for n, w in zip(p['points_new_in_1s'], p['points_window_s']))} |"),
-        (f"| closest two points on a page, by the dashboard's send clock | "
-         f"{_f(p['point_spacing_ms_min'], '{:.1f}')} ms (period {_f(1000 / p['rate_hz'], '{:.1f}')} ms) |"),
+        (
+            f"| of which publish → dashboard process (zenoh), p50 / p95 | {_f(p['zenoh_hop_ms_p50'], '{:.1f}')} / "
+            f"{_f(p['zenoh_hop_ms_p95'], '{:.1f}')} ms |"
+        ),
+        (
+            f"| fault event published by the service → shown, per page | "
+            f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_shown_s'])} |"
+        ),
+        (
+            f"| fault raised by the loop → shown, per page | "
+            f"{', '.join(_f(s, '{:.3f}') + ' s' for s in p['fault_raised_to_shown_s'])} |"
+        ),
+        (
+            f"| new points per page in about 1 s ({_f(p['rate_hz'], '{:g}')} Hz throttle), over the page's own "
+            f"seconds | {', '.join(f'{n} in {w:.2f} s' for n, w in zip(p['points_new_in_1s'], p['points_window_s']))} |"
+        ),
+        (
+            f"| closest two points on a page, by the dashboard's send clock | "
+            f"{_f(p['point_spacing_ms_min'], '{:.1f}')} ms (period {_f(1000 / p['rate_hz'], '{:.1f}')} ms) |"
+        ),
         f"| state samples in / sent to pages | {p['hub']['states_in']} / {p['hub']['states_out']} |",
-        (f"| events logged after the dashboard's first state sample / missing on a page | "
-         f"{p['events_logged_after_attach']} / {len(p['events_missing'])} |"),
-        (f"| service: ticks, missed deadlines, published, dropped | {p['service']['ticks']}, "
-        f"{p['service']['missed_deadlines']}, {p['service']['published']}, {p['service']['dropped_telemetry']} |"),
+        (
+            f"| events logged after the dashboard's first state sample / missing on a page | "
+            f"{p['events_logged_after_attach']} / {len(p['events_missing'])} |"
+        ),
+        (
+            f"| service: ticks, missed deadlines, published, dropped | {p['service']['ticks']}, "
+            f"{p['service']['missed_deadlines']}, {p['service']['published']}, {p['service']['dropped_telemetry']} |"
+        ),
     ]
     b = figures.get("bench_loop")
     if b:
-        lines += ["", ("| `bench loop --json` | ticks | missed deadlines | lateness p50 / p99 / max (µs) | "
-                      "compute p99 (µs) | published / dropped | fast realtime factor | dashboard got / page points |"),
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            (
+                "| `bench loop --json` | ticks | missed deadlines | lateness p50 / p99 / max (µs) | "
+                "compute p99 (µs) | published / dropped | fast realtime factor | dashboard got / page points |"
+            ),
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for r in b["runs"]:
-            att = (f"{r.get('dashboard_states_rx')} / {r.get('page_points')}" if r["attached"] else "–")
+            att = f"{r.get('dashboard_states_rx')} / {r.get('page_points')}" if r["attached"] else "–"
             lines.append(
                 f"| {'with dashboard + browser' if r['attached'] else 'alone'} | {r['ticks']} | "
                 f"{r['missed_deadlines']} ({_f(100 * r['missed_deadline_share'], '{:.2f}')} %) | "
                 f"{_f(r['lateness_us_p50'], '{:.1f}')} / {_f(r['lateness_us_p99'], '{:.1f}')} / "
                 f"{_f(r['lateness_us_max'])} | {_f(r['compute_us_p99'], '{:.1f}')} | "
-                f"{r['published']} / {r['dropped_telemetry']} | {_f(r['fast_realtime_factor'])}x | {att} |")
+                f"{r['published']} / {r['dropped_telemetry']} | {_f(r['fast_realtime_factor'])}x | {att} |"
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -20,6 +20,7 @@ SSE rather than WebSocket: the stream is one-way, ``EventSource`` reconnects by 
 and sends ``Last-Event-ID``, which is what makes the event list lossless across a
 dropped connection; the few commands are plain POSTs.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -71,14 +72,23 @@ async def stream(request: web.Request) -> web.StreamResponse:
         last_id = int(raw_last) if raw_last not in (None, "") else None
     except ValueError:
         raise web.HTTPBadRequest(text=f"Last-Event-ID = {raw_last!r}: must be an integer event id") from None
-    resp = web.StreamResponse(headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache",
-                                       "X-Accel-Buffering": "no"})
+    resp = web.StreamResponse(
+        headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+    )
     await resp.prepare(request)
     client, events, states = hub.attach(last_id)
     try:
-        hello = {"rig": bridge.rig, "controls": opts["controls"], "rate_hz": hub.rate_hz, "window_s": hub.window_s,
-                 "zone_names": list(ZONE_NAMES), "controller_zone_names": list(CONTROLLER_ZONE_NAMES),
-                 "server_wall": time.time(), "server_boot": BOOT, "resumed_after": last_id}
+        hello = {
+            "rig": bridge.rig,
+            "controls": opts["controls"],
+            "rate_hz": hub.rate_hz,
+            "window_s": hub.window_s,
+            "zone_names": list(ZONE_NAMES),
+            "controller_zone_names": list(CONTROLLER_ZONE_NAMES),
+            "server_wall": time.time(),
+            "server_boot": BOOT,
+            "resumed_after": last_id,
+        }
         # retry: EventSource reconnects after 1 s (its default is about 3 s)
         parts = ["retry: 1000\n\n", _sse("hello", json.dumps(hello))]
         parts += [_sse(name, text) for name, text in client.take_info().items()]
@@ -95,7 +105,7 @@ async def stream(request: web.Request) -> web.StreamResponse:
                 continue
             client.wake.clear()
             if client.overflow or client.closed:
-                break                        # the browser reconnects and resumes from the log
+                break  # the browser reconnects and resumes from the log
             info, events, states = client.take()
             parts = [_sse(name, text) for name, text in info.items()]
             parts += [_sse("event", text, seq) for seq, text in events]
@@ -118,8 +128,9 @@ async def events_json(request: web.Request) -> web.Response:
 
 async def stats_json(request: web.Request) -> web.Response:
     app = request.app
-    return web.json_response({"hub": app[HUB_KEY].stats(), "bridge": app[BRIDGE_KEY].stats(),
-                              "controls": app[OPTS_KEY]["controls"]})
+    return web.json_response(
+        {"hub": app[HUB_KEY].stats(), "bridge": app[BRIDGE_KEY].stats(), "controls": app[OPTS_KEY]["controls"]}
+    )
 
 
 def _error(status: int, msg: str) -> web.Response:
@@ -161,8 +172,11 @@ async def command(request: web.Request) -> web.Response:
         cmd = validate_command(kind, body, float(ref_min), float(ref_max))
     except (ValueError, UnicodeDecodeError) as e:
         return _error(422, str(e))
-    payload = {"reference": lambda: {"value": cmd.get("value")}, "arm": lambda: {"confirm": True},
-               "stop": lambda: {"reason": cmd.get("reason")}}[kind]()
+    payload = {
+        "reference": lambda: {"value": cmd.get("value")},
+        "arm": lambda: {"confirm": True},
+        "stop": lambda: {"reason": cmd.get("reason")},
+    }[kind]()
     text = json.dumps(payload)
     key = await bridge.send_command(kind, text)
     log.info("dashboard: sent %s %s", key, text)
@@ -183,15 +197,25 @@ def make_app(hub: Hub, bridge: Bridge, controls: bool = False) -> web.Applicatio
     app.router.add_static("/static", STATIC, show_index=False)
 
     async def on_shutdown(app: web.Application) -> None:
-        app[HUB_KEY].close_all()           # SSE writers leave their loops
+        app[HUB_KEY].close_all()  # SSE writers leave their loops
 
     app.on_shutdown.append(on_shutdown)
     return app
 
 
-async def serve(connect: str, host: str, port: int, rig: str | None, controls: bool, rate_hz: float,
-                window_s: float, ready=None, stop: asyncio.Event | None = None, wait_s: float = 0.0,
-                max_events: int = 10000) -> None:
+async def serve(
+    connect: str,
+    host: str,
+    port: int,
+    rig: str | None,
+    controls: bool,
+    rate_hz: float,
+    window_s: float,
+    ready=None,
+    stop: asyncio.Event | None = None,
+    wait_s: float = 0.0,
+    max_events: int = 10000,
+) -> None:
     """Serve the page, open the zenoh session (retrying for ``wait_s``: the page says "service
     gone" meanwhile), serve until ``stop`` is set (or the task is cancelled).  Raises
     ``ServiceUnreachable`` when no session opened within ``wait_s``."""
@@ -212,7 +236,7 @@ async def serve(connect: str, host: str, port: int, rig: str | None, controls: b
         stopper = asyncio.create_task(stop.wait())
         done, _ = await asyncio.wait({opener, stopper}, return_when=asyncio.FIRST_COMPLETED)
         if opener in done:
-            opener.result()                  # ServiceUnreachable propagates
+            opener.result()  # ServiceUnreachable propagates
             await stopper
     finally:
         for task in (opener, stopper):

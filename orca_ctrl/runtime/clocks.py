@@ -8,6 +8,7 @@ instead of bursting through the backlog (:func:`skip_ahead`).  The compiled tick
 ticks after the first of a segment on the virtual clock only, each on its deadline, so it
 never meets a late tick.
 """
+
 from __future__ import annotations
 
 import time
@@ -59,5 +60,3 @@ class VirtualClock:
 
     def stall(self, seconds: float) -> None:
         self.t += seconds
-
-

@@ -7,6 +7,7 @@ estimate, missed deadlines); the rig the faults of its instruments and sensors, 
 ``rig.inject(kind)``, naming what it takes in ``fault_kinds`` (``sim_plant.rig.SimRig``,
 ``orca_ctrl.hil.HilRig``).  A kind that does not apply to the rig is refused before the run.
 """
+
 from __future__ import annotations
 
 import math
@@ -15,11 +16,11 @@ from dataclasses import dataclass
 # faults the loop injects itself, whatever the rig
 LOOP_FAULTS = {
     "host_stall": "the loop thread stops for 1.25 safety.max_tick_gap_s (real time: the thread "
-                  "sleeps; fast pace: the virtual clock jumps)",
+    "sleeps; fast pace: the virtual clock jumps)",
     "log_write_failure": "the run log's ticks file fails every write from now on with ENOSPC, as on a "
-                         "full disk (its descriptor is pointed at /dev/full)",
+    "full disk (its descriptor is pointed at /dev/full)",
     "estimator_divergence": "the filter's covariance turns indefinite (its variances negated, as after a "
-                            "numerical breakdown): its health flag trips",
+    "numerical breakdown): its health flag trips",
     "overtemp": "the temperature limits see the estimate 1000 K hotter",
     "deadline": "the loop misses safety.missed_deadline_streak + 1 deadlines in a row",
 }
@@ -78,8 +79,10 @@ def parse_injections(specs: list[str] | None, rig: str | None = None, external: 
         if kind not in allowed:
             where = f" on the {rig} rig{' (external)' if external else ''}" if rig is not None else ""
             known = " (it applies to another rig)" if rig is not None and kind in all_kinds() else ""
-            raise ValueError(f"--inject {s!r}: fault kind {kind!r} does not apply{where}{known}; "
-                             f"allowed{where}: {', '.join(allowed) or 'none'}")
+            raise ValueError(
+                f"--inject {s!r}: fault kind {kind!r} does not apply{where}{known}; "
+                f"allowed{where}: {', '.join(allowed) or 'none'}"
+            )
         try:
             t = float(at)
         except ValueError:

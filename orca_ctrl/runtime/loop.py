@@ -11,6 +11,7 @@ compiled kernel (``orca_ctrl.runtime.tick``), otherwise stage by stage: the same
 The clock object decides the pace and :func:`orca_ctrl.runtime.clocks.skip_ahead` the
 deadline rule.  What to run is a protocol (``orca_ctrl.runtime.protocol``).
 """
+
 from __future__ import annotations
 
 import gc
@@ -63,14 +64,14 @@ from orca_ctrl.watchdog import from_env as sd_watchdog
 F_LOG_WRITE = 100
 LOOP_FAULT_NAMES = {F_LOG_WRITE: "log_write_failed"}
 
-_is_zone_event = TK.is_zone_event.py_func     # the kernel's event rule, as plain Python
-_tick_period = TK.tick_period.py_func         # the kernel's period rule, as plain Python
+_is_zone_event = TK.is_zone_event.py_func  # the kernel's event rule, as plain Python
+_tick_period = TK.tick_period.py_func  # the kernel's period rule, as plain Python
 
 log = logging.getLogger("orca_ctrl.runtime.loop")
 
 
 # --- fault injection (orca_ctrl.runtime.injection: the kinds, per rig) ---------------------
-INJECTABLE = all_kinds()      # every kind some rig accepts (parse_injections(..., rig=) narrows it)
+INJECTABLE = all_kinds()  # every kind some rig accepts (parse_injections(..., rig=) narrows it)
 
 
 # --- statistics ---------------------------------------------------------------------------
@@ -90,10 +91,18 @@ class LoopStats:
     def summary(self) -> dict:
         n = min(self.ticks, self.capacity)
         if n == 0:
-            return {"ticks": 0, "missed_deadlines": 0, "skipped_ticks": 0, "lateness_us_p50": None,
-                    "lateness_us_p99": None, "lateness_us_max": None, "compute_us_p99": None,
-                    "compute_us_p50": None, "stage_us_p99": {s: None for s in STAGES},
-                    "stage_us_p50": {s: None for s in STAGES}}
+            return {
+                "ticks": 0,
+                "missed_deadlines": 0,
+                "skipped_ticks": 0,
+                "lateness_us_p50": None,
+                "lateness_us_p99": None,
+                "lateness_us_max": None,
+                "compute_us_p99": None,
+                "compute_us_p50": None,
+                "stage_us_p99": {s: None for s in STAGES},
+                "stage_us_p50": {s: None for s in STAGES},
+            }
         lat = self.lateness[:n] * 1e6
         return {
             "ticks": self.ticks,
@@ -129,13 +138,27 @@ class ControlLoop:
     may end the run.  ``ring`` receives one row per tick.
     """
 
-    def __init__(self, rig, estimator, controller, safety: Safety, protocol: Protocol | Callable[[float], float],
-                 rate_hz: float = 200.0, pace: str = "realtime", spin_us: float = 1000.0,
-                 ring: RecordRing | None = None, events: EventBus | None = None,
-                 injections: list[Injection] | None = None, clock=None,
-                 overrun_log_s: float = 1.0, stats_capacity: int = 1 << 20,
-                 commands: deque | None = None, gc_freeze: bool = False, compiled_tick: bool = True,
-                 segment_ticks: int = 1000):
+    def __init__(
+        self,
+        rig,
+        estimator,
+        controller,
+        safety: Safety,
+        protocol: Protocol | Callable[[float], float],
+        rate_hz: float = 200.0,
+        pace: str = "realtime",
+        spin_us: float = 1000.0,
+        ring: RecordRing | None = None,
+        events: EventBus | None = None,
+        injections: list[Injection] | None = None,
+        clock=None,
+        overrun_log_s: float = 1.0,
+        stats_capacity: int = 1 << 20,
+        commands: deque | None = None,
+        gc_freeze: bool = False,
+        compiled_tick: bool = True,
+        segment_ticks: int = 1000,
+    ):
         if pace not in ("realtime", "fast"):
             raise ValueError(f"pace = {pace!r}: allowed one of: realtime, fast")
         self.rig = rig
@@ -146,7 +169,7 @@ class ControlLoop:
         self.ref_fn = self.protocol.ref
         self.feedback = bool(self.protocol.feedback)
         self.y_slot = int(self.protocol.measurement_slot)
-        self.finished = False            # the protocol ended the run
+        self.finished = False  # the protocol ended the run
         self.period = 1.0 / rate_hz
         self.pace = pace
         self.clock = clock if clock is not None else (VirtualClock() if pace == "fast" else WallClock(spin_us * 1e-6))
@@ -158,9 +181,11 @@ class ControlLoop:
             # a rig that names its kinds takes only those (one without inject() gets the loop's
             # generic reading faults: nan, stale, rigfault)
             if inj.kind not in LOOP_FAULTS and kinds is not None and inj.kind not in kinds:
-                raise ValueError(f"--inject {inj.kind}@{inj.at_s:g}: fault kind {inj.kind!r} does not apply on "
-                                 f"the {getattr(rig, 'kind', type(rig).__name__)} rig; allowed: "
-                                 f"{', '.join(list(LOOP_FAULTS) + [k for k in kinds if k not in LOOP_FAULTS])}")
+                raise ValueError(
+                    f"--inject {inj.kind}@{inj.at_s:g}: fault kind {inj.kind!r} does not apply on "
+                    f"the {getattr(rig, 'kind', type(rig).__name__)} rig; allowed: "
+                    f"{', '.join(list(LOOP_FAULTS) + [k for k in kinds if k not in LOOP_FAULTS])}"
+                )
         self.overrun_log_s = overrun_log_s
         self.stats = LoopStats(stats_capacity)
         self.commands = commands if commands is not None else deque(maxlen=64)
@@ -169,16 +194,16 @@ class ControlLoop:
             raise ValueError(f"segment_ticks = {segment_ticks!r}: allowed range [1, 100000]")
         self.compiled_tick = compiled_tick
         self.segment_ticks = int(segment_ticks)
-        self._ls = np.zeros(TK.N_L)                  # the compiled tick's loop state (L_*)
+        self._ls = np.zeros(TK.N_L)  # the compiled tick's loop state (L_*)
         self._ls[TK.L_PERIOD] = self.period
-        self._refs = np.zeros(self.segment_ticks)    # references of a segment's ticks
+        self._refs = np.zeros(self.segment_ticks)  # references of a segment's ticks
         self._ts = np.zeros(self.segment_ticks)
-        self._chg = np.zeros((2 * self.segment_ticks, 5))   # a segment's zone changes (TK.C_*)
+        self._chg = np.zeros((2 * self.segment_ticks, 5))  # a segment's zone changes (TK.C_*)
         self._tick_entry = None
         self._tick_args: tuple = ()
-        self.compiled_segments = 0                   # calls of the compiled tick (0: stage by stage)
+        self.compiled_segments = 0  # calls of the compiled tick (0: stage by stage)
         self._ref_many = None
-        self.wall_s = 0.0                            # wall time of the last run's ticks
+        self.wall_s = 0.0  # wall time of the last run's ticks
         self.sample = new_sample()
         self.truth = np.full(N_TRUTH, np.nan)
         self._has_truth = hasattr(rig, "truth")
@@ -195,11 +220,11 @@ class ControlLoop:
         self._czone = -1
         self._T_inject = 0.0
         self._deadline_inject = 0
-        self._one_tick = False           # an injection (host stall, log failure) needs this tick run alone
+        self._one_tick = False  # an injection (host stall, log failure) needs this tick run alone
         self.status_snapshot: dict = {}
-        self.backpressure: list = []     # lossless consumers (fast pace): objects with .cursor, .flush()
+        self.backpressure: list = []  # lossless consumers (fast pace): objects with .cursor, .flush()
         self.t0_perf: float | None = None  # perf_counter at the first deadline (realtime pace)
-        self.quiet_offset_s = 0.5e-3       # background work starts this long after a deadline
+        self.quiet_offset_s = 0.5e-3  # background work starts this long after a deadline
 
     def request_fault(self, code: int, detail: str) -> None:
         """From any thread (the run log's): a fault outside the tick's checks -- the loop takes
@@ -208,7 +233,7 @@ class ControlLoop:
             self._ext_fault = (code, detail)
 
     _ext_fault: tuple[int, str] | None = None
-    _health0: dict = {}          # the rig's counters when the run started or was last armed
+    _health0: dict = {}  # the rig's counters when the run started or was last armed
 
     def _finish(self) -> None:
         """The protocol ended the run (its stop condition): a normal end, not a stop request."""
@@ -225,6 +250,7 @@ class ControlLoop:
     def install_signal_handlers(self) -> dict:
         """SIGINT and SIGTERM request a stop (the safe state in the next tick); returns the
         handlers they replace, for :func:`restore_signal_handlers`."""
+
         def handler(signum, frame):  # runs in the main thread between bytecodes
             self.request_stop(signal.Signals(signum).name)
 
@@ -263,14 +289,15 @@ class ControlLoop:
             est.update(0.0, s, self.period)
             ctl.update(0.03, 0.05, est.x, est.zone, self.period)
             saf.check(k * self.period, s, est.x, 0.0, 0, self.period, est)
-        record_row(np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))),
-                *RECORD_SCALARS)
+        record_row(
+            np.zeros((1, N_COLS)), 0, 0, est.x, s, self.truth, np.zeros(1), np.zeros((1, len(STAGES))), *RECORD_SCALARS
+        )
         if in_place:
             self.estimator.reset()
             self.controller.reset()
             self.safety.reset()
-        self._bind_compiled_tick()   # compiled (or loaded from the cache) now, run with n = 0
-        self.stats.summary()   # numpy percentile path warmed too
+        self._bind_compiled_tick()  # compiled (or loaded from the cache) now, run with n = 0
+        self.stats.summary()  # numpy percentile path warmed too
 
     # -- the compiled tick (orca_ctrl.runtime.tick) -------------------------------------------
     def _bind_compiled_tick(self) -> bool:
@@ -283,8 +310,12 @@ class ControlLoop:
         # the compiled tick feeds the controller the strain and has no open-loop phases
         if self.y_slot != S_STRAIN or type(self.protocol).command is not Protocol.command:
             return False
-        if (not self.compiled_tick or not isinstance(sf, Safety) or "check" in vars(sf)
-                or type(sf).check is not Safety.check):
+        if (
+            not self.compiled_tick
+            or not isinstance(sf, Safety)
+            or "check" in vars(sf)
+            or type(sf).check is not Safety.check
+        ):
             return False
         lock = getattr(self.rig, "lockstep", None)
         view = getattr(self.rig, "truth_view", None)
@@ -297,13 +328,18 @@ class ControlLoop:
             return False
         io, rig_arrays, _room = rig_part
         st = self.stats
-        args = ((self.sample, truth, self.ring.buf, st.lateness, st.stage, st.compute, self._chg),
-                (io, *rig_arrays), tuple(est_part), tuple(ctl_part), tuple(self.safety.compiled_stage(self.estimator)))
+        args = (
+            (self.sample, truth, self.ring.buf, st.lateness, st.stage, st.compute, self._chg),
+            (io, *rig_arrays),
+            tuple(est_part),
+            tuple(ctl_part),
+            tuple(self.safety.compiled_stage(self.estimator)),
+        )
         from sim_plant.physics.jit import compiled_entry
 
         ls = self._ls.copy()
         entry = compiled_entry(TK.run_ticks, 0, 0.0, 0, ls, self._refs, *args)
-        entry(0, 0.0, 0, ls, self._refs, *args)        # n = 0: loaded and exercised, no tick run
+        entry(0, 0.0, 0, ls, self._refs, *args)  # n = 0: loaded and exercised, no tick run
         TK.segment_times(0, 0.0, 0.0, self.period, 0.0, self._ts)
         self._tick_entry, self._tick_args = entry, args
         return True
@@ -368,11 +404,19 @@ class ControlLoop:
         t = float(ls[TK.L_T])
         self.t = t
         self.u = float(ls[TK.L_U])
-        est.zone = int(ls[TK.L_ZONE])        # before the fault is worded: its stats() name the zone
+        est.zone = int(ls[TK.L_ZONE])  # before the fault is worded: its stats() name the zone
         code = int(ls[TK.L_FAULT])
         rig_fault = code == F_RIG
-        fault = safety.compiled_done(ls[TK.L_SAFETY_TICKS], 0 if rig_fault else code, self.sample, est.x,
-                                     float(ls[TK.L_U_CMD]), missed_streak, self._T_inject, est)
+        fault = safety.compiled_done(
+            ls[TK.L_SAFETY_TICKS],
+            0 if rig_fault else code,
+            self.sample,
+            est.x,
+            float(ls[TK.L_U_CMD]),
+            missed_streak,
+            self._T_inject,
+            est,
+        )
         detail = safety.detail
         if rig_fault:
             # the rig's read failed in the last tick: worded as its Python read raises it
@@ -441,7 +485,7 @@ class ControlLoop:
             return
         ts = self._ts
         TK.segment_times(n, start, deadline, self.period, t0, ts)
-        if self.feedback:            # one tick a call: the reference of the latest record
+        if self.feedback:  # one tick a call: the reference of the latest record
             refs[0] = self.protocol.reference(ts[0], self._last_row())
             return
         many = self._ref_many
@@ -469,7 +513,9 @@ class ControlLoop:
     def arm(self, t: float) -> bool:
         arm = getattr(self.rig, "arm", None)
         if arm is None:
-            self.events.emit("command_rejected", t, command="arm", reason=f"rig {self.rig.kind!r} cannot be re-armed while running")
+            self.events.emit(
+                "command_rejected", t, command="arm", reason=f"rig {self.rig.kind!r} cannot be re-armed while running"
+            )
             return False
         if (refusal := self.safety.rearm_refusal(self.estimator)) is not None:
             self.events.emit("command_rejected", t, command="arm", reason=refusal)
@@ -506,14 +552,21 @@ class ControlLoop:
                 return F_RIG, f"{self.rig.kind} rig: {cause} (the reading: {detail})"
         age, stale_s = float(self.sample[S_AGE]), float(self.safety.cfg.stale_s)
         if code == F_INVALID and age > stale_s:
-            return F_STALE, (f"sample age {age:.3f} s > stale_s {stale_s} s: the reading is frozen "
-                             f"(the rig marked it invalid: {detail})")
+            return F_STALE, (
+                f"sample age {age:.3f} s > stale_s {stale_s} s: the reading is frozen "
+                f"(the rig marked it invalid: {detail})"
+            )
         base = self._health0
-        for key, what in (("stale_supply", "the supply's readback stopped (no reply from the instrument)"),
-                          ("stale_load_cell", "the load cell's samples stopped")):
+        for key, what in (
+            ("stale_supply", "the supply's readback stopped (no reply from the instrument)"),
+            ("stale_load_cell", "the load cell's samples stopped"),
+        ):
             n = h.get(key)
             if isinstance(n, int) and n > base.get(key, 0):
-                return F_STALE, f"{self.rig.kind} rig: {what}; {n - base.get(key, 0)} stale reads (the reading: {detail})"
+                return (
+                    F_STALE,
+                    f"{self.rig.kind} rig: {what}; {n - base.get(key, 0)} stale reads (the reading: {detail})",
+                )
         return code, detail
 
     def _go_safe(self, tick: int, t: float, code: int, detail: str) -> None:
@@ -542,7 +595,7 @@ class ControlLoop:
         for inj in self.injections:
             if not inj.active and t >= inj.at_s:
                 if inj.kind == "log_write_failure" and not self._log_recording():
-                    continue          # the disk fills once the log has started: after its first batch
+                    continue  # the disk fills once the log has started: after its first batch
                 inj.active = True
                 self.events.emit("inject", t, fault=inj.kind)
                 kind = inj.kind
@@ -574,7 +627,7 @@ class ControlLoop:
         gap = 1.25 * self.safety.max_tick_gap_s
         if self.clock.virtual:
             self.clock.stall(gap)
-            self._one_tick = True     # the compiled tick would run the next ticks on their deadlines
+            self._one_tick = True  # the compiled tick would run the next ticks on their deadlines
         else:
             time.sleep(gap)
 
@@ -583,7 +636,7 @@ class ControlLoop:
         leaves it; the estimate itself stays finite, so only the filter's health flag tells."""
         P = self.estimator.P
         idx = np.diag_indices_from(P)
-        P[idx] = -np.abs(P[idx]) - 1e-12        # a zero variance turns negative too
+        P[idx] = -np.abs(P[idx]) - 1e-12  # a zero variance turns negative too
 
     def _log_files(self) -> list:
         """The run's recorders (the lossless consumers with a file: the run log)."""
@@ -612,12 +665,12 @@ class ControlLoop:
                         if os.readlink(f"/proc/self/fd/{fd}") == target:
                             os.dup2(full, int(fd))
                     except OSError:
-                        continue          # a descriptor closed meanwhile
+                        continue  # a descriptor closed meanwhile
             finally:
                 os.close(full)
         if self.clock.virtual:
             self._log_flush_due = True
-            self._one_tick = True          # one tick in the compiled call: the flush comes before the next
+            self._one_tick = True  # one tick in the compiled call: the flush comes before the next
 
     _log_flush_due = False
 
@@ -637,7 +690,7 @@ class ControlLoop:
         view = getattr(rig, "truth_view", None)
         view = view() if view is not None else None
         if view is not None:
-            truth = view             # the rig updates it on every read: no per-tick copy
+            truth = view  # the rig updates it on every read: no per-tick copy
         copy_truth = self._has_truth and view is None
         ring_buf = ring.buf
         commands = self.commands
@@ -665,8 +718,9 @@ class ControlLoop:
         if isinstance(x_rec, np.ndarray) and x_rec.dtype == np.float64 and x_rec.ndim == 1 and x_rec.flags.c_contiguous:
             from sim_plant.physics.jit import compiled_entry
 
-            record = compiled_entry(record_row, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr,
-                                    *RECORD_SCALARS)
+            record = compiled_entry(
+                record_row, ring_buf, 0, 0, x_rec, sample, truth, lat_arr, stage_arr, *RECORD_SCALARS
+            )
 
         # the compiled tick, where every stage has one (bound by warm(); bound here if not warmed)
         if self.compiled_tick and self._tick_entry is None:
@@ -684,11 +738,13 @@ class ControlLoop:
             gc.disable()
         for inj in self.injections:
             if inj.kind in NEEDS_LOG and not self._log_files():
-                raise ValueError(f"--inject {inj.kind}@{inj.at_s:g}: the run is not recorded (logging.enabled = "
-                                 "false): there is no run log to fail")
+                raise ValueError(
+                    f"--inject {inj.kind}@{inj.at_s:g}: the run is not recorded (logging.enabled = "
+                    "false): there is no run log to fail"
+                )
         self._health0 = self._rig_counters()
         events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
-        wall0 = perf()      # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
+        wall0 = perf()  # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
         t0 = now()
         if not clock.virtual:
             self.t0_perf = t0
@@ -696,7 +752,7 @@ class ControlLoop:
         prev_start = t0 - period
         late_prev = 0.0
         tick = 0
-        wd = sd_watchdog()          # systemd's watchdog, None outside it
+        wd = sd_watchdog()  # systemd's watchdog, None outside it
         try:
             while not self._stop and not self.finished and slot != n_slots:
                 sleep_until(deadline)
@@ -715,8 +771,12 @@ class ControlLoop:
                     missed_streak += 1
                     overruns_since_log += 1
                     if start - last_overrun_log >= self.overrun_log_s:
-                        log.warning("loop overrun: tick %d started %.0f µs late (%d overruns since last report)",
-                                    tick, late * 1e6, overruns_since_log)
+                        log.warning(
+                            "loop overrun: tick %d started %.0f µs late (%d overruns since last report)",
+                            tick,
+                            late * 1e6,
+                            overruns_since_log,
+                        )
                         last_overrun_log = start
                         overruns_since_log = 0
                 else:
@@ -731,7 +791,7 @@ class ControlLoop:
                 if self._log_flush_due:
                     self._log_flush_due = False
                     for c in self._log_files():
-                        c.flush()         # the failing write (an injected log failure): faults here
+                        c.flush()  # the failing write (an injected log failure): faults here
                 if self._ext_fault is not None:
                     # a run that cannot record is a fault: output off before this tick, and the end
                     code, detail = self._ext_fault
@@ -750,9 +810,11 @@ class ControlLoop:
                     if lk is not None:
                         # the compiled tick: this tick, and on the virtual clock the next ones too
                         # (up to the next injection, which fires between calls)
-                        n = (self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
-                             if segmented and not feedback and not self._deadline_inject and not self._one_tick
-                             else 1)
+                        n = (
+                            self._segment_length(lk[2], n_slots - slot if n_slots > 0 else None)
+                            if segmented and not feedback and not self._deadline_inject and not self._one_tick
+                            else 1
+                        )
                         self._one_tick = False
                         if n > 1 and has_injections:
                             n = self._before_injection(n, start, deadline, t0)
@@ -767,14 +829,14 @@ class ControlLoop:
                         late_prev = float(ls[TK.L_LATE_PREV])
                         slot += done
                         if segmented:
-                            sleep_until(prev_start)       # the virtual clock at the last tick's start
+                            sleep_until(prev_start)  # the virtual clock at the last tick's start
                         else:
                             # one tick per call (real time): its compute includes the loop's own
                             # Python around the kernel, as the stage-by-stage tick's does
                             comp_arr[(tick - 1) % cap] = perf() - t0_perf
                         if self._deadline_inject > 0:
                             self._deadline_inject -= 1
-                            clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
+                            clock.stall(2.5 * period)  # the next tick starts 1.5 periods late: missed
                         if feedback and protocol.finished(self._last_row()):
                             self._finish()
                         continue
@@ -809,7 +871,7 @@ class ControlLoop:
                 y = sample[y_slot]
                 z = est.zone
                 u = protocol.command(t, sample) if feedback else math.nan
-                if math.isnan(u):    # the controller decides (an open-loop phase gives u)
+                if math.isnan(u):  # the controller decides (an open-loop phase gives u)
                     u = ctl_update(ref, y, x, z, dt)
                 t3_perf = perf()
                 # safety
@@ -845,8 +907,31 @@ class ControlLoop:
                 else:
                     code, armed = safety.last_code, 0.0
                 (record if x is x_rec else record_row)(
-                    ring_buf, ring.written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y,
-                    u, z, cz, late, code, armed, t0_perf, t1_perf, t2_perf, t3_perf, t4_perf, t5_perf)
+                    ring_buf,
+                    ring.written % ring_cap,
+                    i,
+                    x,
+                    sample,
+                    truth,
+                    lat_arr,
+                    stage_arr,
+                    tick,
+                    t,
+                    ref,
+                    y,
+                    u,
+                    z,
+                    cz,
+                    late,
+                    code,
+                    armed,
+                    t0_perf,
+                    t1_perf,
+                    t2_perf,
+                    t3_perf,
+                    t4_perf,
+                    t5_perf,
+                )
                 ring.written += 1
                 if backpressure:
                     self._drain_lossless()
@@ -865,7 +950,7 @@ class ControlLoop:
                 stats.ticks = tick
                 if self._deadline_inject > 0:
                     self._deadline_inject -= 1
-                    clock.stall(2.5 * period)   # the next tick starts 1.5 periods late: missed
+                    clock.stall(2.5 * period)  # the next tick starts 1.5 periods late: missed
                 deadline += period
                 if feedback and protocol.finished(self._last_row()):
                     self._finish()
@@ -886,7 +971,7 @@ class ControlLoop:
                     self.safe_tick = tick
                 events.emit("stopped", self.t, reason=self.stop_reason or "duration reached", ticks=tick)
                 if wd is not None:
-                    wd.stopping()       # an orderly stop, not a hang: systemd does not wait out the watchdog
+                    wd.stopping()  # an orderly stop, not a hang: systemd does not wait out the watchdog
                     wd.close()
         return self.result()
 
@@ -896,8 +981,10 @@ class ControlLoop:
         return LoopResult(
             stats=self.stats.summary(),
             faults=real,
-            safe_state={"reached": reached,
-                        "ticks_after_detection": (self.safe_tick - self.fault_tick) if reached else None},
+            safe_state={
+                "reached": reached,
+                "ticks_after_detection": (self.safe_tick - self.fault_tick) if reached else None,
+            },
             stop_reason=self.stop_reason or ("fault" if real else "duration reached"),
         )
 
@@ -915,8 +1002,13 @@ class ControlLoop:
 
     def status(self) -> dict:
         """A snapshot for the status queryable (read from another thread: plain values only)."""
-        return {"t": self.t, "ticks": self.stats.ticks, "missed_deadlines": self.stats.missed,
-                "armed": self.armed, "faults": list(self.faults), "pace": self.pace,
-                "ref_override": self.ref_override, "stop_reason": self.stop_reason}
-
-
+        return {
+            "t": self.t,
+            "ticks": self.stats.ticks,
+            "missed_deadlines": self.stats.missed,
+            "armed": self.armed,
+            "faults": list(self.faults),
+            "pace": self.pace,
+            "ref_override": self.ref_override,
+            "stop_reason": self.stop_reason,
+        }

@@ -10,6 +10,7 @@ row or None before the first tick), the phase's output with this tick's reading
 (``command(t, sample)``: open loop, or NaN for the controller), and whether the run ends
 with this tick's record (``finished(row)``).
 """
+
 from __future__ import annotations
 
 import math

@@ -7,6 +7,7 @@ lockstep replay keeps no deadline, and at a real-time priority it would only sta
 host.  :func:`apply_niceties` returns a ``restore`` that gives the scheduling policy and
 the locked memory back at the end of the run (the service may run inside a longer process).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -72,8 +73,11 @@ def apply_niceties(loop_cfg, events=None, pace: str = "realtime") -> tuple[dict,
             undo.append(lambda: _quiet(os.sched_setscheduler, 0, old_policy, old_param))
             note("sched_fifo", "ok")
         except (OSError, AttributeError) as e:
-            note("sched_fifo", f"{type(e).__name__}: {e} (needs CAP_SYS_NICE or an rtprio limit >= "
-                               f"{prio}: LimitRTPRIO= in the unit, or rtprio in limits.conf)")
+            note(
+                "sched_fifo",
+                f"{type(e).__name__}: {e} (needs CAP_SYS_NICE or an rtprio limit >= "
+                f"{prio}: LimitRTPRIO= in the unit, or rtprio in limits.conf)",
+            )
     if not loop_cfg.mlock:
         note("mlock", "not asked (loop.mlock = false)")
     elif not realtime:
@@ -83,8 +87,11 @@ def apply_niceties(loop_cfg, events=None, pace: str = "realtime") -> tuple[dict,
             libc = _libc()
             if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
                 err = ctypes.get_errno()
-                note("mlock", f"mlockall failed: {os.strerror(err)} (needs CAP_IPC_LOCK or a memlock limit "
-                              "above the process size, ~300 MB with zenoh: LimitMEMLOCK= in the unit)")
+                note(
+                    "mlock",
+                    f"mlockall failed: {os.strerror(err)} (needs CAP_IPC_LOCK or a memlock limit "
+                    "above the process size, ~300 MB with zenoh: LimitMEMLOCK= in the unit)",
+                )
             else:
                 undo.append(lambda: libc.munlockall())
                 note("mlock", "ok")

@@ -4,6 +4,7 @@ the event bus, and ``record_row`` -- the one writer of a row, indexed from the c
 Owned here (not by the loop) so that the run log and the telemetry read the layout
 without importing the loop.
 """
+
 from __future__ import annotations
 
 import time
@@ -22,9 +23,12 @@ STATE_COLS = ("T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h")
 TRUTH_EXTRA = ("zone", "E_J", "F_N")
 TRUTH_COLS = STATE_COLS + TRUTH_EXTRA
 N_TRUTH = len(TRUTH_COLS)
-COLUMNS = (("tick", "t", "ref", "y", "u") + STATE_COLS
-           + ("zone", "controller_zone", "V", "I", "valid", "lateness_us", "compute_us", "fault", "armed")
-           + tuple("true_" + c for c in TRUTH_COLS))
+COLUMNS = (
+    ("tick", "t", "ref", "y", "u")
+    + STATE_COLS
+    + ("zone", "controller_zone", "V", "I", "valid", "lateness_us", "compute_us", "fault", "armed")
+    + tuple("true_" + c for c in TRUTH_COLS)
+)
 COL = {name: i for i, name in enumerate(COLUMNS)}
 N_COLS = len(COLUMNS)
 N_STATE = len(STATE_COLS)
@@ -40,8 +44,32 @@ C_LATE, C_COMPUTE, C_FAULT, C_ARMED = COL["lateness_us"], COL["compute_us"], COL
 
 
 @kernel
-def record_row(buf, row_i, stat_i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone, czone,
-               late, fault, armed, t0, t1, t2, t3, t4, t5):  # pragma: no cover - compiled
+def record_row(
+    buf,
+    row_i,
+    stat_i,
+    x,
+    sample,
+    truth,
+    lat_arr,
+    stage_arr,
+    tick,
+    t,
+    ref,
+    y,
+    u,
+    zone,
+    czone,
+    late,
+    fault,
+    armed,
+    t0,
+    t1,
+    t2,
+    t3,
+    t4,
+    t5,
+):  # pragma: no cover - compiled
     """One ring row (``buf[row_i]``, COLUMNS order) and the tick's statistics (index
     ``stat_i``).  ``truth``: N_TRUTH values (TRUTH_COLS).  t0..t5: clock at tick start and
     after each of the first five stages."""
@@ -107,7 +135,7 @@ class RecordRing:
         """Every row written, oldest first, where the ring still holds them all (a copy); else None."""
         if self.written > self.capacity:
             return None
-        return self.buf[:self.written].copy()
+        return self.buf[: self.written].copy()
 
 
 class RingCursor:

@@ -11,6 +11,7 @@ its end-of-stream marker is still read by pyarrow, pandas (via pyarrow) and pola
 The writer runs in its own thread and drains the loop's RecordRing; it sleeps
 between flushes so it barely touches the GIL.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -33,14 +34,20 @@ TICKS_FILE = "ticks.arrows"
 EVENTS_FILE = "events.jsonl"
 
 _INT_COLS = {"tick", "zone", "controller_zone", "fault"}
-SCHEMA = pa.schema([(c, pa.int64() if c in _INT_COLS else pa.float64()) for c in COLUMNS],
-                   metadata={"orca.schema": "ticks.v1"})
+SCHEMA = pa.schema(
+    [(c, pa.int64() if c in _INT_COLS else pa.float64()) for c in COLUMNS], metadata={"orca.schema": "ticks.v1"}
+)
 
 
 def versions() -> dict:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for name, mod in (("numpy", "numpy"), ("numba", "numba"), ("pyarrow", "pyarrow"),
-                      ("pydantic", "pydantic"), ("zenoh", "zenoh")):
+    for name, _mod in (
+        ("numpy", "numpy"),
+        ("numba", "numba"),
+        ("pyarrow", "pyarrow"),
+        ("pydantic", "pydantic"),
+        ("zenoh", "zenoh"),
+    ):
         try:
             from importlib.metadata import version
 
@@ -88,8 +95,15 @@ _EVENT_ENCODER = json.JSONEncoder(default=_json_default)
 class RunLog:
     """Writer thread for one run folder."""
 
-    def __init__(self, run_dir: Path, ring: RecordRing, events: deque, flush_s: float = 0.5,
-                 queue_size: int | None = None, waiter=None):
+    def __init__(
+        self,
+        run_dir: Path,
+        ring: RecordRing,
+        events: deque,
+        flush_s: float = 0.5,
+        queue_size: int | None = None,
+        waiter=None,
+    ):
         if not 0.0 < flush_s <= 1.0:
             raise ValueError(f"flush_s = {flush_s}: allowed range (0, 1] s")
         self.dir = Path(run_dir)
@@ -153,8 +167,7 @@ class RunLog:
 
     def _fail(self, e: BaseException) -> None:
         self.failed = f"{type(e).__name__}: {e}"
-        log.error("run log %s: cannot record (%s); %d rows recorded before", self.dir, self.failed,
-                  self.rows_written)
+        log.error("run log %s: cannot record (%s); %d rows recorded before", self.dir, self.failed, self.rows_written)
         if self.on_failure is not None:
             self.on_failure(self.failed)
 
@@ -205,8 +218,9 @@ class RunLog:
             summary["dropped_log"] = self.dropped
             summary["log_failed"] = self.failed
             try:
-                (self.dir / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default),
-                                                       encoding="utf-8")
+                (self.dir / "summary.json").write_text(
+                    json.dumps(summary, indent=2, default=_json_default), encoding="utf-8"
+                )
             except OSError as e:
                 log.error("run log %s: summary.json not written (%s: %s)", self.dir, type(e).__name__, e)
         self.closed = True
@@ -245,5 +259,5 @@ def read_events(path: str | Path) -> list[dict]:
         try:
             out.append(json.loads(line))
         except json.JSONDecodeError:
-            break   # a torn last line after a kill
+            break  # a torn last line after a kill
     return out

@@ -6,6 +6,7 @@ closed, log closed, signal handlers restored).
 Order: rig, estimator, controller -> warm-up -> niceties (SCHED_FIFO before any thread of
 the run starts, so they inherit it) -> run folder + writer thread -> zenoh -> rig.start -> loop.
 """
+
 from __future__ import annotations
 
 import logging
@@ -52,7 +53,9 @@ def make_rig(cfg, plant_factory=None):
     try:
         from drivers.hardware_rig import make_rig as make_hardware_rig
     except ModuleNotFoundError as e:
-        raise RigUnavailable(f"rig.kind = {kind!r}: drivers.hardware_rig needs the missing package {e.name!r}") from None
+        raise RigUnavailable(
+            f"rig.kind = {kind!r}: drivers.hardware_rig needs the missing package {e.name!r}"
+        ) from None
     return make_hardware_rig(cfg)
 
 
@@ -70,8 +73,7 @@ def make_pi_controller(cfg: OrcaConfig) -> PIController:
     c = cfg.controller
     # the gains and the clamp are in volts (control.md): amps per volt in current drive
     per_volt = 1.0 if c.drive == "voltage" else 1.0 / nominal_resistance(cfg)
-    return PIController(K_P=c.K_P * per_volt, K_I=c.K_I * per_volt, u_sat=u_limit(cfg),
-                        I_clamp=c.I_clamp * per_volt)
+    return PIController(K_P=c.K_P * per_volt, K_I=c.K_I * per_volt, u_sat=u_limit(cfg), I_clamp=c.I_clamp * per_volt)
 
 
 def make_estimator(cfg: OrcaConfig, notices: list[str] | None = None, overrides: dict | None = None):
@@ -119,6 +121,7 @@ class RigStartFailed(RuntimeError):
 class ServiceRun:
     """One run of the service: the summary (cli.md keys and more) and, where the ring held
     the whole run, every tick record (COLUMNS rows) the protocol's metrics came from."""
+
     summary: dict
     rows: np.ndarray | None = None
 
@@ -127,11 +130,19 @@ class ServiceRun:
 MAX_RECORDED_TICKS = 4_000_002
 
 
-def run_protocol(cfg, protocol, duration_s: float | None = None, injections: list[str] | None = None,
-                 telemetry: bool | None = None, log_dir: str | None = None, plant_factory=None,
-                 install_signals: bool = True, state_congestion: str = "drop",
-                 on_ready: Callable[[dict], None] | None = None,
-                 estimator_overrides: dict | None = None) -> ServiceRun:
+def run_protocol(
+    cfg,
+    protocol,
+    duration_s: float | None = None,
+    injections: list[str] | None = None,
+    telemetry: bool | None = None,
+    log_dir: str | None = None,
+    plant_factory=None,
+    install_signals: bool = True,
+    state_congestion: str = "drop",
+    on_ready: Callable[[dict], None] | None = None,
+    estimator_overrides: dict | None = None,
+) -> ServiceRun:
     """Build everything from ``cfg``, run ``protocol`` (a Protocol, or a callable t -> reference), tear down;
     return the summary, with the protocol's metrics under ``metrics``, and the tick records.
 
@@ -150,8 +161,7 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
     if duration_s is None:
         duration_s = cfg.run.duration_s if cfg.run.duration_s is not None else protocol.duration_s
     rig = protocol.build_rig(cfg) or make_rig(cfg, plant_factory)
-    est = make_estimator(cfg, notices, overrides={**protocol.estimator_overrides(cfg),
-                                                          **(estimator_overrides or {})})
+    est = make_estimator(cfg, notices, overrides={**protocol.estimator_overrides(cfg), **(estimator_overrides or {})})
     ctl = protocol.build_controller(cfg, est) or make_controller(cfg, notices)
     for i in inj:
         if duration_s > 0 and i.at_s >= duration_s:
@@ -159,30 +169,48 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             log.warning(notices[-1])
     for n in notices:
         events.emit("notice", 0.0, message=n)
-    safety = Safety(cfg.safety, drive_current=cfg.controller.drive == "current", u_max=u_limit(cfg),
-                    period_s=1.0 / cfg.loop.rate_hz)
+    safety = Safety(
+        cfg.safety, drive_current=cfg.controller.drive == "current", u_max=u_limit(cfg), period_s=1.0 / cfg.loop.rate_hz
+    )
     rate = cfg.loop.rate_hz
     capacity = max(cfg.telemetry.queue_size, cfg.logging.queue_size, 256)
     # the whole run in the ring where the protocol computes metrics from it (no copy in the loop)
     run_ticks = int(round(duration_s * rate)) + 2 if duration_s > 0 else 0
     keep_all = type(protocol).metrics is not Protocol.metrics and 0 < run_ticks <= MAX_RECORDED_TICKS
     if type(protocol).metrics is not Protocol.metrics and not keep_all:
-        notices.append(f"protocol {protocol.name!r}: no metrics for a run of {duration_s:g} s "
-                       f"(they are computed for runs of at most {MAX_RECORDED_TICKS - 2} ticks)")
+        notices.append(
+            f"protocol {protocol.name!r}: no metrics for a run of {duration_s:g} s "
+            f"(they are computed for runs of at most {MAX_RECORDED_TICKS - 2} ticks)"
+        )
     ring = RecordRing(max(capacity, run_ticks) if keep_all else capacity)
     commands: deque = deque(maxlen=64)
     stats_cap = int(duration_s * rate) + 16 if duration_s > 0 else 1 << 20
-    loop = ControlLoop(rig, est, ctl, safety, protocol, rate_hz=rate, pace=cfg.loop.pace,
-                       spin_us=cfg.loop.spin_us, ring=ring, events=events, injections=inj,
-                       overrun_log_s=cfg.loop.overrun_log_s, stats_capacity=min(stats_cap, 1 << 22),
-                       commands=commands, gc_freeze=cfg.loop.gc_freeze, compiled_tick=cfg.loop.compiled_tick,
-                       segment_ticks=cfg.loop.segment_ticks)
+    loop = ControlLoop(
+        rig,
+        est,
+        ctl,
+        safety,
+        protocol,
+        rate_hz=rate,
+        pace=cfg.loop.pace,
+        spin_us=cfg.loop.spin_us,
+        ring=ring,
+        events=events,
+        injections=inj,
+        overrun_log_s=cfg.loop.overrun_log_s,
+        stats_capacity=min(stats_cap, 1 << 22),
+        commands=commands,
+        gc_freeze=cfg.loop.gc_freeze,
+        compiled_tick=cfg.loop.compiled_tick,
+        segment_ticks=cfg.loop.segment_ticks,
+    )
     loop.warm()
     stream = None
     if protocol.stream_ticks > 0:
         if cfg.loop.pace != "fast":
-            raise ValueError(f"protocol {protocol.name!r} streams its metrics: loop.pace must be 'fast' "
-                             f"(got {cfg.loop.pace!r})")
+            raise ValueError(
+                f"protocol {protocol.name!r} streams its metrics: loop.pace must be 'fast' (got {cfg.loop.pace!r})"
+            )
         stream = _ProtocolStream(protocol, ring, est)
         loop.backpressure.append(stream)
 
@@ -199,8 +227,14 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
     try:
         if cfg.logging.enabled:
             run_dir = make_run_dir(log_dir or cfg.logging.dir, cfg.rig.id)
-            runlog = RunLog(run_dir, ring, log_events, flush_s=cfg.logging.flush_s, queue_size=cfg.logging.queue_size,
-                            waiter=loop.quiet_wait)
+            runlog = RunLog(
+                run_dir,
+                ring,
+                log_events,
+                flush_s=cfg.logging.flush_s,
+                queue_size=cfg.logging.queue_size,
+                waiter=loop.quiet_wait,
+            )
             runlog.write_static(to_toml(cfg), cfg_json, {"niceties": niceties})
             runlog.on_failure = lambda detail: loop.request_fault(F_LOG_WRITE, f"run log: cannot record ({detail})")
             runlog.start()
@@ -210,30 +244,46 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             from orca_ctrl.telemetry import Telemetry
 
             tel_events = events.subscribe()
-            tel = Telemetry(cfg.telemetry, cfg.rig.id, ring, tel_events, commands, loop.status, cfg_json,
-                            with_truth=rig.kind in ("sim", "hil"), state_congestion=state_congestion,
-                            waiter=loop.quiet_wait, emit=events.emit)
+            tel = Telemetry(
+                cfg.telemetry,
+                cfg.rig.id,
+                ring,
+                tel_events,
+                commands,
+                loop.status,
+                cfg_json,
+                with_truth=rig.kind in ("sim", "hil"),
+                state_congestion=state_congestion,
+                waiter=loop.quiet_wait,
+                emit=events.emit,
+            )
             try:
                 tel.open()
             except Exception as e:  # zenoh.ZError: port in use, bad endpoint, bad config file
-                where = (f"telemetry.zenoh_config = {cfg.telemetry.zenoh_config!r}" if cfg.telemetry.zenoh_config
-                         else f"telemetry.listen = {cfg.telemetry.listen!r}")
-                raise RigUnavailable(f"{where}: cannot open the zenoh session ({e}); "
-                                     "is another service listening there? (or run with --no-zenoh)") from None
+                where = (
+                    f"telemetry.zenoh_config = {cfg.telemetry.zenoh_config!r}"
+                    if cfg.telemetry.zenoh_config
+                    else f"telemetry.listen = {cfg.telemetry.listen!r}"
+                )
+                raise RigUnavailable(
+                    f"{where}: cannot open the zenoh session ({e}); "
+                    "is another service listening there? (or run with --no-zenoh)"
+                ) from None
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
             previous_handlers = loop.install_signal_handlers()
         try:
             rig.start()
         except Exception as e:
-            raise RigStartFailed(f"rig.kind = {cfg.rig.kind!r}: could not start the rig: "
-                                 f"{type(e).__name__}: {e}") from e
+            raise RigStartFailed(
+                f"rig.kind = {cfg.rig.kind!r}: could not start the rig: {type(e).__name__}: {e}"
+            ) from e
         if on_ready is not None:
             on_ready({"log_path": log_path})
         wall0 = time.perf_counter()
         result = loop.run(duration_s)
         if stream is not None:
-            stream.flush()             # the rows after the last batch
+            stream.flush()  # the rows after the last batch
         run_wall_s = time.perf_counter() - wall0
         wall_s = loop.wall_s
         summary = {
@@ -256,8 +306,8 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
             "pace": cfg.loop.pace,
             "duration_s": duration_s,
             "sim_time_s": loop.t + loop.period if result.stats["ticks"] else 0.0,
-            "wall_s": wall_s,                 # the ticks (first to last)
-            "run_wall_s": run_wall_s,         # loop.run with its set-up (gc pass) and teardown
+            "wall_s": wall_s,  # the ticks (first to last)
+            "run_wall_s": run_wall_s,  # loop.run with its set-up (gc pass) and teardown
             "realtime_factor": ((loop.t + loop.period) / wall_s) if wall_s > 0 and result.stats["ticks"] else None,
             "notices": notices,
             "niceties": niceties,
@@ -269,8 +319,11 @@ def run_protocol(cfg, protocol, duration_s: float | None = None, injections: lis
         }
         if keep_all:
             rows = ring.all_rows()
-            context = {"estimator": summary["estimator"], "controller": summary["controller"],
-                       "plant_model": getattr(rig, "model_choice", None)}
+            context = {
+                "estimator": summary["estimator"],
+                "controller": summary["controller"],
+                "plant_model": getattr(rig, "model_choice", None),
+            }
             summary["metrics"] = protocol.metrics(rows, context) if rows is not None and len(rows) else None
     finally:
         try:
@@ -299,8 +352,10 @@ class _ProtocolStream:
 
     def __init__(self, protocol, ring, estimator):
         if protocol.stream_ticks + 1 > ring.capacity:
-            raise ValueError(f"protocol {protocol.name!r}: stream_ticks = {protocol.stream_ticks}: allowed range "
-                             f"[1, {ring.capacity - 1}] (the ring's capacity)")
+            raise ValueError(
+                f"protocol {protocol.name!r}: stream_ticks = {protocol.stream_ticks}: allowed range "
+                f"[1, {ring.capacity - 1}] (the ring's capacity)"
+            )
         self.protocol = protocol
         self.estimator = estimator
         self.cursor = ring.consumer(max_lag=protocol.stream_ticks + 1)
@@ -308,7 +363,9 @@ class _ProtocolStream:
     def flush(self) -> None:
         rows = self.cursor.take()
         if self.cursor.dropped:
-            raise RuntimeError(f"protocol {self.protocol.name!r}: {self.cursor.dropped} tick records lost "
-                               "before its streamed metrics saw them")
+            raise RuntimeError(
+                f"protocol {self.protocol.name!r}: {self.cursor.dropped} tick records lost "
+                "before its streamed metrics saw them"
+            )
         if len(rows):
             self.protocol.stream(rows, self.estimator)

@@ -20,6 +20,7 @@ records it); zone changes are listed in ``chg`` for the loop to emit as events. 
 GIL is held throughout (no ``nogil``): ring readers and the run log see the loop's
 arrays only between calls (``RecordRing.claimed`` covers the rows a call wrote).
 """
+
 from __future__ import annotations
 
 from llvmlite import ir
@@ -60,11 +61,12 @@ def monotonic_s(typingctx):
 
     def codegen(context, builder, sig, args):
         i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
-        ts_t = ir.LiteralStructType([i64, i64])          # struct timespec {tv_sec, tv_nsec}
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(i32, [i32, ts_t.as_pointer()]),
-                                            "clock_gettime")
+        ts_t = ir.LiteralStructType([i64, i64])  # struct timespec {tv_sec, tv_nsec}
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(i32, [i32, ts_t.as_pointer()]), "clock_gettime"
+        )
         ts = cgutils.alloca_once(builder, ts_t)
-        builder.call(fn, [ir.Constant(i32, 1), ts])      # CLOCK_MONOTONIC = 1
+        builder.call(fn, [ir.Constant(i32, 1), ts])  # CLOCK_MONOTONIC = 1
         zero = ir.Constant(i32, 0)
         sec = builder.load(builder.gep(ts, [zero, ir.Constant(i32, 0)]))
         nsec = builder.load(builder.gep(ts, [zero, ir.Constant(i32, 1)]))
@@ -79,27 +81,27 @@ def clock_now():  # pragma: no cover - compiled
 
 
 # the loop state handed in and out (``ls``, float64)
-L_TICK = 0          # ticks run so far (the next tick's number)
-L_START = 1         # clock value at the start of the last tick run
-L_DEADLINE = 2      # the deadline of the next tick
-L_PREV = 3          # start of the tick before (the measured period is start - prev)
-L_T0 = 4            # loop time origin
+L_TICK = 0  # ticks run so far (the next tick's number)
+L_START = 1  # clock value at the start of the last tick run
+L_DEADLINE = 2  # the deadline of the next tick
+L_PREV = 3  # start of the tick before (the measured period is start - prev)
+L_T0 = 4  # loop time origin
 L_PERIOD = 5
-L_U = 6             # the loop's command of the last tick (the estimator's input next tick)
+L_U = 6  # the loop's command of the last tick (the estimator's input next tick)
 L_ARMED = 7
-L_CODE = 8          # safety's last fault code (recorded while disarmed)
-L_FAULT = 9         # fault code found in the last tick run (0: none)
-L_ZONE = 10         # model zone / controller zone of the last tick (-1: none yet)
+L_CODE = 8  # safety's last fault code (recorded while disarmed)
+L_FAULT = 9  # fault code found in the last tick run (0: none)
+L_ZONE = 10  # model zone / controller zone of the last tick (-1: none yet)
 L_CZONE = 11
 L_SAFETY_TICKS = 12  # safety checks so far (the divergence poll counts them)
-L_T_OFFSET = 13     # injected temperature offset for the T1/T2 checks
+L_T_OFFSET = 13  # injected temperature offset for the T1/T2 checks
 L_MAX_LATE = 14
-L_RING = 15         # ring rows written
-L_DONE = 16         # ticks run by this call
-L_T = 17            # loop time of the last tick
-L_U_CMD = 18        # the controller's output in the last tick (before the safe state zeroed it)
-L_N_CHG = 19        # zone changes listed in chg
-L_LATE_PREV = 20    # lateness of the last tick run (the next tick's period rule, :func:`tick_period`)
+L_RING = 15  # ring rows written
+L_DONE = 16  # ticks run by this call
+L_T = 17  # loop time of the last tick
+L_U_CMD = 18  # the controller's output in the last tick (before the safe state zeroed it)
+L_N_CHG = 19  # zone changes listed in chg
+L_LATE_PREV = 20  # lateness of the last tick run (the next tick's period rule, :func:`tick_period`)
 N_L = 21
 
 # a zone change (rows of chg)
@@ -194,7 +196,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
     late_prev = ls[L_LATE_PREV]
     for j in range(n):
         if j > 0:
-            if deadline > start:       # the virtual clock jumps to the deadline
+            if deadline > start:  # the virtual clock jumps to the deadline
                 start = deadline
             late = start - deadline
             missed = 0
@@ -224,7 +226,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         w3 = monotonic_s()
         # safety (Safety.check: the kernel, then the divergence flag every few ticks)
         if rigfault:
-            fault = F_RIG              # no reading to check (the Python tick skips the checks too)
+            fault = F_RIG  # no reading to check (the Python tick skips the checks too)
         else:
             safety_ticks += 1
             fault = check_kernel(sample, x, u, missed, dt, t_offset, lim, st)
@@ -233,7 +235,7 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         if fault != 0:
             code = fault
             if armed != 0.0:
-                armed = 0.0            # the safe state, this tick: output off before the write
+                armed = 0.0  # the safe state, this tick: output off before the write
                 io[IO_SAFE] = 1.0
                 io[IO_U] = 0.0
         if armed == 0.0:
@@ -241,15 +243,56 @@ def run_ticks(n, first_late, first_missed, ls, refs, rec, rig, est, ctl, saf):  
         w4 = monotonic_s()
         # write and advance
         io[IO_U] = 0.0 if io[IO_SAFE] != 0.0 else u
-        io[IO_STEPS] += advance_kernel(io[IO_U], t, io[IO_ORIGIN], io[IO_PERIOD], rs, drive, plant_dt, model, T, s, q,
-                                       n_wire, faces, halves, vol, work, pp)
+        io[IO_STEPS] += advance_kernel(
+            io[IO_U],
+            t,
+            io[IO_ORIGIN],
+            io[IO_PERIOD],
+            rs,
+            drive,
+            plant_dt,
+            model,
+            T,
+            s,
+            q,
+            n_wire,
+            faces,
+            halves,
+            vol,
+            work,
+            pp,
+        )
         u_prev = u
         w5 = monotonic_s()
         # record
         cz = int(cs[CS_CZ])
         i = tick % stat_cap
-        record_row(ring, written % ring_cap, i, x, sample, truth, lat_arr, stage_arr, tick, t, ref, y, u, zone,
-                   cz, late, code if armed == 0.0 else 0.0, armed, w0, w1, w2, w3, w4, w5)
+        record_row(
+            ring,
+            written % ring_cap,
+            i,
+            x,
+            sample,
+            truth,
+            lat_arr,
+            stage_arr,
+            tick,
+            t,
+            ref,
+            y,
+            u,
+            zone,
+            cz,
+            late,
+            code if armed == 0.0 else 0.0,
+            armed,
+            w0,
+            w1,
+            w2,
+            w3,
+            w4,
+            w5,
+        )
         written += 1
         max_late = max(max_late, late)
         w6 = monotonic_s()

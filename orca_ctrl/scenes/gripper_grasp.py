@@ -28,6 +28,7 @@ on sim and HIL the plant's noise-free reading, on hardware the measured force's)
 reset_time_s (power off to T1 <= M_f*: martensitic transformation complete;
 null on hardware, where T1 is not known), peak_force_N.
 """
+
 from __future__ import annotations
 
 import math
@@ -47,8 +48,8 @@ MATRICES = ("plain", "gnp5")
 RIGS = ("sim", "hil", "hardware")
 
 DT = 0.005
-P_EVERY = 20                 # ticks: 10 Hz supply update of the source's loop
-I_MAX_A = 10.0               # A, controller saturation (CPX400DP range 20 A; the wire needs < 10 A)
+P_EVERY = 20  # ticks: 10 Hz supply update of the source's loop
+I_MAX_A = 10.0  # A, controller saturation (CPX400DP range 20 A; the wire needs < 10 A)
 # V -> A at equal Joule power per length: the reference actuator's 2 V saturation
 # (100 mm, ~0.27 Ohm) gives the same W/m as about 7.8 A in the 0.65 mm wire.
 A_PER_V = 3.9
@@ -61,12 +62,12 @@ def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
 
 def make_p_controller(K_p: float = G.K_P_A_PER_N, I_max: float = I_MAX_A):
     from orca_ctrl.controllers import make_controller
-    return make_controller({"kind": "force", "K_p_force": K_p, "u0_force": 0.0, "u_sat": I_max,
-                            "force_every": P_EVERY})
+
+    return make_controller({"kind": "force", "K_p_force": K_p, "u0_force": 0.0, "u_sat": I_max, "force_every": P_EVERY})
 
 
 def _check_current(current_A: float | None) -> None:
-    if current_A is not None and not (0.0 < current_A <= 20.0):   # also rejects NaN
+    if current_A is not None and not (0.0 < current_A <= 20.0):  # also rejects NaN
         raise ValueError(f"current_A: {current_A!r} A; allowed range (0, 20] A (CPX400DP output)")
 
 
@@ -80,12 +81,23 @@ def force_estimator_settings(device: G.GripperDevice, plant_for_params: G.Grippe
     plant's affine force hook (``GripperPlant.force_hook``), and the plant's actuator."""
     d = device
     Q = [1e-3, 1e-4, 1e-8, 1e-8, 1e-10, 1e-12, 2e-3, 2e-4]
-    Q[X_SIGMA] = 1.0       # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
-    Q[7] = 0.0             # h: from the correlation, not estimated
-    return {"measurement": "force", "drive": "current", "Q_diag": tuple(Q), "R": 1e-4, "T0_C": d.T_amb,
-            "sigma0_MPa": d.sigma_pre_MPa, "h0": d.h, "xi_S0": 0.0, "xi_T0": 1.0,
-            "measurement_params": tuple(plant_for_params.force_hook()), "y_min": -5.0, "y_max": 5.0,
-            "actuator": plant_for_params.actuator}
+    Q[X_SIGMA] = 1.0  # MPa^2 per step: the spring moves sigma by ~15 MPa/s while grasping
+    Q[7] = 0.0  # h: from the correlation, not estimated
+    return {
+        "measurement": "force",
+        "drive": "current",
+        "Q_diag": tuple(Q),
+        "R": 1e-4,
+        "T0_C": d.T_amb,
+        "sigma0_MPa": d.sigma_pre_MPa,
+        "h0": d.h,
+        "xi_S0": 0.0,
+        "xi_T0": 1.0,
+        "measurement_params": tuple(plant_for_params.force_hook()),
+        "y_min": -5.0,
+        "y_max": 5.0,
+        "actuator": plant_for_params.actuator,
+    }
 
 
 class SpringForceVPI:
@@ -100,11 +112,13 @@ class SpringForceVPI:
         from orca_ctrl.controllers import VPI_GAINS, make_controller
         from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES
 
-        self.plant = plant_for_params          # the force map: F(x), eps(F)
+        self.plant = plant_for_params  # the force map: F(x), eps(F)
         self.mp = np.array(plant_for_params.force_hook())
         gains = {CONTROLLER_ZONE_NAMES[cz]: (kp * A_PER_V, ki * A_PER_V) for cz, (kp, ki) in VPI_GAINS.items()}
-        self.ctrl = make_controller({"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains,
-                                     "K_TC": 0.5 * A_PER_V}, actuator=plant_for_params.actuator)
+        self.ctrl = make_controller(
+            {"kind": "vpi", "u_sat": I_max, "I_clamp": 0.6 * A_PER_V, "gains": gains, "K_TC": 0.5 * A_PER_V},
+            actuator=plant_for_params.actuator,
+        )
         self.x = np.zeros(N_X)
 
     @property
@@ -152,11 +166,25 @@ class GripperGraspProtocol(Protocol):
     feedback = True
     measurement_slot = S_FORCE
 
-    def __init__(self, matrix: str = "plain", controller: str = "p", *, K_p: float = G.K_P_A_PER_N,
-                 F_ref: float = G.F_TARGET_N, hold_s: float = G.HOLD_S, t_grasp_max: float = 60.0,
-                 t_release_max: float = 400.0, noise_force_N: float = 0.0, adc: bool = False, seed: int = 0,
-                 device: G.GripperDevice | None = None, hil_options: dict | None = None, daq: Any = None,
-                 current_A: float | None = None, release_threshold_N: float = G.RELEASE_THRESHOLD_N):
+    def __init__(
+        self,
+        matrix: str = "plain",
+        controller: str = "p",
+        *,
+        K_p: float = G.K_P_A_PER_N,
+        F_ref: float = G.F_TARGET_N,
+        hold_s: float = G.HOLD_S,
+        t_grasp_max: float = 60.0,
+        t_release_max: float = 400.0,
+        noise_force_N: float = 0.0,
+        adc: bool = False,
+        seed: int = 0,
+        device: G.GripperDevice | None = None,
+        hil_options: dict | None = None,
+        daq: Any = None,
+        current_A: float | None = None,
+        release_threshold_N: float = G.RELEASE_THRESHOLD_N,
+    ):
         _check("matrix", matrix, MATRICES)
         _check("controller", controller, CONTROLLERS)
         if not (0.0 <= K_p <= 1000.0):
@@ -183,7 +211,7 @@ class GripperGraspProtocol(Protocol):
         self.I_const = float(current_A) if current_A is not None else G.device_current(self.device)
         # the model's parameters (M_f*, the filter's actuator and force hook)
         self.params_plant = self._new_plant()
-        self.plant = None                         # the simulated plant (sim, hil), made by build_rig
+        self.plant = None  # the simulated plant (sim, hil), made by build_rig
         # an upper bound: the stop condition ends the run
         self.duration_s = t_grasp_max + hold_s + t_release_max + 1.0
         self._start()
@@ -210,8 +238,12 @@ class GripperGraspProtocol(Protocol):
         kind = cfg.rig.kind
         if kind == "sim":
             self.plant = self._new_plant()
-            rig = G.GripperSimRig(self.plant, noise_force_N=self.noise_force_N,
-                                  adc_quantum_N=G.ADC_QUANTUM_N if self.adc else 0.0, seed=self.seed)
+            rig = G.GripperSimRig(
+                self.plant,
+                noise_force_N=self.noise_force_N,
+                adc_quantum_N=G.ADC_QUANTUM_N if self.adc else 0.0,
+                seed=self.seed,
+            )
             return PlantTruthRig(rig, self.plant)
         if kind == "hil":
             from orca_ctrl.hil import build_hil_rig
@@ -246,13 +278,13 @@ class GripperGraspProtocol(Protocol):
         if self.plant is not None:
             self._readings.append(self.plant.reading)
         if self.phase == 1:
-            if sample[S_FORCE] >= self.F_ref:       # the measured force, as the source's rig switched
+            if sample[S_FORCE] >= self.F_ref:  # the measured force, as the source's rig switched
                 self.phase, self.t_switch = 2, t
             else:
                 return self.I_const
         if self.phase == 2:
             if t - self.t_switch < self.hold_s - 0.5 * DT:
-                return math.nan                     # the holding controller
+                return math.nan  # the holding controller
             self.phase, self.t_off = 3, t
         return 0.0
 
@@ -263,7 +295,7 @@ class GripperGraspProtocol(Protocol):
         if self.plant is not None:
             out = np.full(n - first, np.nan)
             got = np.asarray(self._readings[first:n], dtype=float)
-            out[:got.size] = got
+            out[: got.size] = got
             return out
         return np.array([G.reading_of(y) for y in rows[first:, COL["y"]]])
 
@@ -274,15 +306,14 @@ class GripperGraspProtocol(Protocol):
     def finished(self, row: np.ndarray) -> bool:
         t = row[COL["t"]]
         if row[COL["armed"]] == 0.0:
-            return True              # a fault put the rig in the safe state: the grasp cannot go on
+            return True  # a fault put the rig in the safe state: the grasp cannot go on
         if self.phase == 1:
             return t >= self.t_grasp_max
         if self.phase != 3:
             return False
         ts = t - self.t_off
         if self.t_release is None:
-            reading = (self._readings[-1] if self.plant is not None and self._readings
-                       else G.reading_of(row[COL["y"]]))
+            reading = self._readings[-1] if self.plant is not None and self._readings else G.reading_of(row[COL["y"]])
             if self._released(reading):
                 self.t_release = ts
         has_truth = math.isfinite(row[COL["true_T1"]])
@@ -296,12 +327,20 @@ class GripperGraspProtocol(Protocol):
         F = _force(rows)
         has_truth = bool(np.isfinite(rows[:, COL["true_F_N"]]).any())
         hit = np.nonzero(F >= self.F_ref)[0]
-        out = {"time_to_target_s": float(t[hit[0]]) if hit.size else None, "switch_time_s": self.t_switch,
-               "holding_rms_error_N": None, "energy_J": None, "release_time_s": None, "reset_time_s": None,
-               "contact_lost_s": None, "peak_force_N": float(np.max(F)) if F.size else None,
-               "min_force_after_release_N": None, "current_A": self.I_const,
-               "release_threshold_N": self.release_threshold_N,
-               "metrics_on": "true force (plant)" if has_truth else "measured force (load cell)"}
+        out = {
+            "time_to_target_s": float(t[hit[0]]) if hit.size else None,
+            "switch_time_s": self.t_switch,
+            "holding_rms_error_N": None,
+            "energy_J": None,
+            "release_time_s": None,
+            "reset_time_s": None,
+            "contact_lost_s": None,
+            "peak_force_N": float(np.max(F)) if F.size else None,
+            "min_force_after_release_N": None,
+            "current_A": self.I_const,
+            "release_threshold_N": self.release_threshold_N,
+            "metrics_on": "true force (plant)" if has_truth else "measured force (load cell)",
+        }
         if self.t_switch is not None:
             hold = (t >= self.t_switch - 1e-9) & (t < (self.t_off if self.t_off is not None else np.inf) - 1e-9)
             if hold.any():
@@ -325,15 +364,24 @@ class GripperGraspProtocol(Protocol):
 
     def records(self, rows: np.ndarray, every: int = 4) -> np.ndarray:
         """Every ``every``-th tick as RECORD_COLUMNS (the plot's data)."""
-        return np.column_stack([rows[:, COL["t"]], _force(rows), rows[:, COL["y"]], rows[:, COL["u"]],
-                                rows[:, COL["V"]], rows[:, COL["I"]], self._force_estimate(rows)])[::every]
+        return np.column_stack(
+            [
+                rows[:, COL["t"]],
+                _force(rows),
+                rows[:, COL["y"]],
+                rows[:, COL["u"]],
+                rows[:, COL["V"]],
+                rows[:, COL["I"]],
+                self._force_estimate(rows),
+            ]
+        )[::every]
 
     def _force_estimate(self, rows: np.ndarray) -> np.ndarray:
         """N, the filter's force (the plant's force hook on the recorded estimate; vpi only)."""
         if self.controller != "vpi":
             return np.full(len(rows), np.nan)
         mp = np.array(self.params_plant.force_hook())
-        x = rows[:, COL["T1"]:COL["T1"] + N_X]
+        x = rows[:, COL["T1"] : COL["T1"] + N_X]
         return mp[0] + x @ mp[1:]
 
 
@@ -384,14 +432,22 @@ def hardware_config(cfg: Any = None, I_cal: float | None = None) -> Any:
     data["rig"]["kind"] = "hardware"
     out = config_from_dict(data, "gripper-grasp (hardware)")
     if I_cal is not None and not out.controller.I_max >= I_cal:
-        raise ConfigError(f"controller.I_max = {out.controller.I_max} A: the grasp's constant current is "
-                          f"{I_cal:.4f} A; allowed range [{I_cal:.4f}, {out.safety.max_current_A}] A "
-                          f"(up to safety.max_current_A)")
+        raise ConfigError(
+            f"controller.I_max = {out.controller.I_max} A: the grasp's constant current is "
+            f"{I_cal:.4f} A; allowed range [{I_cal:.4f}, {out.safety.max_current_A}] A "
+            f"(up to safety.max_current_A)"
+        )
     return out
 
 
-def scene_config(rig: str, cfg: Any = None, I_cal: float | None = None, logging: bool = False,
-                 telemetry: bool = False, log_dir: str | None = None) -> Any:
+def scene_config(
+    rig: str,
+    cfg: Any = None,
+    I_cal: float | None = None,
+    logging: bool = False,
+    telemetry: bool = False,
+    log_dir: str | None = None,
+) -> Any:
     """The service configuration of the scene: current drive with the scene's command range,
     200 Hz, fast pace on the sim rig and real time otherwise; the hardware rig from ``cfg``
     (:func:`hardware_config`)."""
@@ -413,14 +469,30 @@ def scene_config(rig: str, cfg: Any = None, I_cal: float | None = None, logging:
     return config_from_dict(data, f"gripper-grasp ({rig})")
 
 
-def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim", *,
-                  K_p: float = G.K_P_A_PER_N, t_release_max: float = 400.0, device: G.GripperDevice | None = None,
-                  hil_options: dict | None = None, noise_force_N: float = 0.0, adc: bool = False,
-                  seed: int = 0, cfg: Any = None, daq: Any = None, hold_s: float = G.HOLD_S,
-                  t_grasp_max: float = 60.0, logging: bool = False, telemetry: bool = False,
-                  log_dir: str | None = None, install_signals: bool = False,
-                  current_A: float | None = None, release_threshold_N: float = G.RELEASE_THRESHOLD_N,
-                  protocol: GripperGraspProtocol | None = None) -> dict:
+def gripper_grasp(
+    matrix: str = "plain",
+    controller: str = "p",
+    rig: str = "sim",
+    *,
+    K_p: float = G.K_P_A_PER_N,
+    t_release_max: float = 400.0,
+    device: G.GripperDevice | None = None,
+    hil_options: dict | None = None,
+    noise_force_N: float = 0.0,
+    adc: bool = False,
+    seed: int = 0,
+    cfg: Any = None,
+    daq: Any = None,
+    hold_s: float = G.HOLD_S,
+    t_grasp_max: float = 60.0,
+    logging: bool = False,
+    telemetry: bool = False,
+    log_dir: str | None = None,
+    install_signals: bool = False,
+    current_A: float | None = None,
+    release_threshold_N: float = G.RELEASE_THRESHOLD_N,
+    protocol: GripperGraspProtocol | None = None,
+) -> dict:
     """Run the scene's protocol through the service (safety, run folder where ``logging``,
     telemetry where ``telemetry``, SIGINT/SIGTERM with ``install_signals``); returns the
     metrics (and ``_records`` for the plot) beside the service's ``faults``/``safe_state``.
@@ -437,10 +509,22 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     from orca_ctrl.runtime.service import run_protocol
 
     _check("rig", rig, RIGS)
-    proto = protocol or GripperGraspProtocol(matrix, controller, K_p=K_p, hold_s=hold_s, t_grasp_max=t_grasp_max,
-                                             t_release_max=t_release_max, noise_force_N=noise_force_N, adc=adc,
-                                             seed=seed, device=device, hil_options=hil_options, daq=daq,
-                                             current_A=current_A, release_threshold_N=release_threshold_N)
+    proto = protocol or GripperGraspProtocol(
+        matrix,
+        controller,
+        K_p=K_p,
+        hold_s=hold_s,
+        t_grasp_max=t_grasp_max,
+        t_release_max=t_release_max,
+        noise_force_N=noise_force_N,
+        adc=adc,
+        seed=seed,
+        device=device,
+        hil_options=hil_options,
+        daq=daq,
+        current_A=current_A,
+        release_threshold_N=release_threshold_N,
+    )
     scfg = scene_config(rig, cfg, proto.I_const, logging=logging, telemetry=telemetry, log_dir=log_dir)
     t0 = time.perf_counter()
     res = run_protocol(scfg, proto, install_signals=install_signals)
@@ -449,21 +533,36 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
     if rig == "sim":
         rig_block = {"kind": "sim"}
     else:
-        keys = ("kind", "supply_idn", "supply_commands", "supply_errors", "invalid_reads", "stale_supply",
-                "stale_load_cell") + (("twin",) if rig == "hil" else ("output_off_confirmed",))
+        keys = (
+            "kind",
+            "supply_idn",
+            "supply_commands",
+            "supply_errors",
+            "invalid_reads",
+            "stale_supply",
+            "stale_load_cell",
+        ) + (("twin",) if rig == "hil" else ("output_off_confirmed",))
         rig_block = {k: h.get(k) for k in keys}
         if rig == "hardware":
             rig_block["resource"] = scfg.rig.supply_resource
     dev = proto.device
     mf = G.max_force(dev)
     return {
-        "matrix": proto.matrix, "controller": proto.controller, "rig": rig_block,
+        "matrix": proto.matrix,
+        "controller": proto.controller,
+        "rig": rig_block,
         "current_A": proto.I_const,
-        "current_note": ("set by --current" if proto.current_set else
-                         f"the {proto.matrix} device's own current: 1 N in 6 s from cold, as the source chose it"),
+        "current_note": (
+            "set by --current"
+            if proto.current_set
+            else f"the {proto.matrix} device's own current: 1 N in 6 s from cold, as the source chose it"
+        ),
         "release_threshold_N": proto.release_threshold_N,
-        "release_on": ("measured force (load cell), NI-9223 quantised, below release_threshold_N" if rig == "hardware"
-                       else "load-cell reading (5 Hz RC, NI-9223 quantised) below release_threshold_N"),
+        "release_on": (
+            "measured force (load cell), NI-9223 quantised, below release_threshold_N"
+            if rig == "hardware"
+            else "load-cell reading (5 Hz RC, NI-9223 quantised) below release_threshold_N"
+        ),
         "time_to_target_s": m.get("time_to_target_s"),
         "holding_rms_error_N": m.get("holding_rms_error_N"),
         "energy_J": m.get("energy_J"),
@@ -474,17 +573,24 @@ def gripper_grasp(matrix: str = "plain", controller: str = "p", rig: str = "sim"
         "max_force_N": mf["max_force_N"],
         "min_force_after_release_N": m.get("min_force_after_release_N"),
         "metrics_on": m.get("metrics_on", "measured force (load cell)" if rig == "hardware" else "true force (plant)"),
-        "load_cell": {"noise_N": noise_force_N, "adc_quantum_N": G.ADC_QUANTUM_N if adc else 0.0,
-                      "lowpass_Hz": G.LOAD_CELL_FC_HZ},
+        "load_cell": {
+            "noise_N": noise_force_N,
+            "adc_quantum_N": G.ADC_QUANTUM_N if adc else 0.0,
+            "lowpass_Hz": G.LOAD_CELL_FC_HZ,
+        },
         "K_p_A_per_N": proto.K_p if proto.controller == "p" else None,
         "supply_update_hz": 1.0 / (P_EVERY * DT) if proto.controller == "p" else 1.0 / DT,
         "controller_stats": s.get("controller"),
         "estimator": s.get("estimator"),
         "model": "radial",
-        "model_reason": (f"body {dev.body_thickness_mm:.2f} mm thick: physics.md admits the lumped model "
-                         "for 1 mm sheaths only"),
-        "ticks": s.get("ticks"), "missed_deadlines": s.get("missed_deadlines"),
-        "faults": s.get("faults", []), "safe_state": s.get("safe_state"), "stop_reason": s.get("stop_reason"),
+        "model_reason": (
+            f"body {dev.body_thickness_mm:.2f} mm thick: physics.md admits the lumped model for 1 mm sheaths only"
+        ),
+        "ticks": s.get("ticks"),
+        "missed_deadlines": s.get("missed_deadlines"),
+        "faults": s.get("faults", []),
+        "safe_state": s.get("safe_state"),
+        "stop_reason": s.get("stop_reason"),
         "log_path": s.get("log_path"),
         "wall_s": time.perf_counter() - t0,
         "_records": proto.records(res.rows) if res.rows is not None else np.zeros((0, len(RECORD_COLUMNS))),
@@ -496,6 +602,7 @@ RECORD_COLUMNS = ("t", "F", "F_measured", "u", "V", "I", "F_estimate")
 
 def plot(res: dict, path: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -531,42 +638,72 @@ def results_markdown(sensitivity: bool = True, hil: bool = False) -> str:
     from sim_plant import gripper_calibration as C
 
     lines = [C.report_markdown(sensitivity_rows=sensitivity), ""]
-    lines += ["### Both devices x both controllers (the scene: sim rig, each device at its own current)", "",
-              "Metrics on the plant's true force; release on the load-cell reading (one ADC step).", "",
-              ("| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
-              "| release, s | reset (T1 <= M_f*), s | peak force, N |"),
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "### Both devices x both controllers (the scene: sim rig, each device at its own current)",
+        "",
+        "Metrics on the plant's true force; release on the load-cell reading (one ADC step).",
+        "",
+        (
+            "| device | controller | current, A | time to 1 N, s | holding RMS error, N | energy (grasp+hold), J "
+            "| release, s | reset (T1 <= M_f*), s | peak force, N |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for m in MATRICES:
         for c in CONTROLLERS:
             r = gripper_grasp(m, c)
-            lines.append(f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
-                         f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
-                         f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} |")
-    lines += ["", ("With a realistic force channel for the controllers (5 mN noise after the 5 Hz RC, NI-9223 "
-              "quantisation 10.2 mN, seed 0; `--noise-N 0.005 --adc`):"), "",
-              "| device | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s |",
-              "|---|---|---|---|---|---|---|"]
+            lines.append(
+                f"| {m} | {c} | {r['current_A']:.3f} | {_f(r['time_to_target_s'], 3)} | "
+                f"{_f(r['holding_rms_error_N'], 4)} | {_f(r['energy_J'])} | {_f(r['release_time_s'])} | "
+                f"{_f(r['reset_time_s'])} | {_f(r['peak_force_N'], 3)} |"
+            )
+    lines += [
+        "",
+        (
+            "With a realistic force channel for the controllers (5 mN noise after the 5 Hz RC, NI-9223 "
+            "quantisation 10.2 mN, seed 0; `--noise-N 0.005 --adc`):"
+        ),
+        "",
+        "| device | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for m in MATRICES:
         for c in CONTROLLERS:
             r = gripper_grasp(m, c, noise_force_N=0.005, adc=True)
-            lines.append(f"| {m} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
-                         f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} |")
+            lines.append(
+                f"| {m} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
+                f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} |"
+            )
     lines.append("")
     if hil:
-        lines += ["### The same protocol on the HIL rig (real time, real driver stack, plain device)", "",
-                  ("| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
-                  "| supply commands | supply errors | missed deadlines / ticks |"), "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "### The same protocol on the HIL rig (real time, real driver stack, plain device)",
+            "",
+            (
+                "| rig | controller | time to 1 N, s | holding RMS error, N | energy, J | release, s | reset, s "
+                "| supply commands | supply errors | missed deadlines / ticks |"
+            ),
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
         for c in CONTROLLERS:
             for rig_kind in ("sim", "hil"):
                 r = gripper_grasp("plain", c, rig_kind)
                 rb = r["rig"]
-                lines.append(f"| {rig_kind} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
-                             f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
-                             f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
-                             f"{r['missed_deadlines']} / {r['ticks']} |")
-        lines += ["", ("What remains between HIL and sim: the supply's 1 mA set-point resolution and the driver's "
-                  "latency between a set point and the output; twin and loop both keep the wall clock (absolute "
-                  "deadlines)."), ""]
+                lines.append(
+                    f"| {rig_kind} | {c} | {_f(r['time_to_target_s'], 3)} | {_f(r['holding_rms_error_N'], 4)} | "
+                    f"{_f(r['energy_J'])} | {_f(r['release_time_s'])} | {_f(r['reset_time_s'])} | "
+                    f"{rb.get('supply_commands', '—')} | {rb.get('supply_errors', '—')} | "
+                    f"{r['missed_deadlines']} / {r['ticks']} |"
+                )
+        lines += [
+            "",
+            (
+                "What remains between HIL and sim: the supply's 1 mA set-point resolution and the driver's "
+                "latency between a set point and the output; twin and loop both keep the wall clock (absolute "
+                "deadlines)."
+            ),
+            "",
+        ]
     return "\n".join(lines)
 
 

@@ -20,6 +20,7 @@ mismatch test (the truth radial, the filter lumped).
 ``<!-- track-table:end -->`` (and, with ``--bench``, between the ``bench-ekf``
 markers) in FILE.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -72,21 +73,43 @@ def summarise(opts: dict) -> dict:
 def grid(cycles: int) -> list[dict]:
     out = []
     for sensing, h, (lo, hi), k, ctl in itertools.product(GRID_SENSING, GRID_H, GRID_AMP, GRID_K, GRID_CTL):
-        out.append({"controller": ctl, "low": lo, "high": hi, "h": h, "k_matrix": k, "sensing": sensing,
-                    "cycles": cycles})
+        out.append(
+            {"controller": ctl, "low": lo, "high": hi, "h": h, "k_matrix": k, "sensing": sensing, "cycles": cycles}
+        )
     return out
 
 
 def source_test() -> list[dict]:
-    base = {"controller": "spi", "delay": 120.0, "period": 120.0, "activation": 36.0, "low": 1.0, "high": 3.0,
-            "cycles": 2, "sigma0_estimate": 180.0, "h0_estimate": 30.0}
+    base = {
+        "controller": "spi",
+        "delay": 120.0,
+        "period": 120.0,
+        "activation": 36.0,
+        "low": 1.0,
+        "high": 3.0,
+        "cycles": 2,
+        "sigma0_estimate": 180.0,
+        "h0_estimate": 30.0,
+    }
     return [dict(base, sensing="strain"), dict(base, sensing="resistance")]
 
 
 def mismatch_test(cycles: int) -> list[dict]:
     """The truth radial (t_M = 1 mm, 4 + 32 cells), the filter lumped: model mismatch."""
-    return [{"controller": ctl, "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": sensing,
-             "cycles": cycles, "model": "radial"} for sensing in GRID_SENSING for ctl in GRID_CTL]
+    return [
+        {
+            "controller": ctl,
+            "low": 1.0,
+            "high": 3.0,
+            "h": 15.0,
+            "k_matrix": 0.28,
+            "sensing": sensing,
+            "cycles": cycles,
+            "model": "radial",
+        }
+        for sensing in GRID_SENSING
+        for ctl in GRID_CTL
+    ]
 
 
 def _f(v, fmt="{:.2f}"):
@@ -94,40 +117,53 @@ def _f(v, fmt="{:.2f}"):
 
 
 def _rows_md(rows: list[dict], lines: list[str], with_sensing: bool = False) -> None:
-    lines.append(("| sensing " if with_sensing else "") +
-                 "| h | ref % | k | ctl | rise heat s | rise cool s | over heat % | over cool % | steady heat % "
-                 "| steady cool % | E/cycle J | peak T2 °C | err T1 °C | err T2 °C | err σ MPa | err h | err ε % | wrong zone |")
-    lines.append(("|---" if with_sensing else "") + "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    lines.append(
+        ("| sensing " if with_sensing else "")
+        + "| h | ref % | k | ctl | rise heat s | rise cool s | over heat % | over cool % | steady heat % "
+        "| steady cool % | E/cycle J | peak T2 °C | err T1 °C | err T2 °C | err σ MPa | err h | err ε % | wrong zone |"
+    )
+    lines.append(
+        ("|---" if with_sensing else "") + "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
     for r in rows:
         uns = f" ({r['unsettled']} unsettled)" if r["unsettled"] else ""
         lines.append(
-            (f"| {r['sensing']} " if with_sensing else "") +
-            f"| {r['h']:g} | {r['low']:g}–{r['high']:g} | {r['k_matrix']:g} | {r['controller']}{uns} "
+            (f"| {r['sensing']} " if with_sensing else "")
+            + f"| {r['h']:g} | {r['low']:g}–{r['high']:g} | {r['k_matrix']:g} | {r['controller']}{uns} "
             f"| {_f(r['heating_rise_s'])} | {_f(r['cooling_rise_s'])} "
             f"| {_f(r['heating_overshoot_pct'], '{:.3f}')} | {_f(r['cooling_overshoot_pct'], '{:.3f}')} "
             f"| {_f(r['heating_steady_pct'], '{:.3f}')} | {_f(r['cooling_steady_pct'], '{:.3f}')} "
             f"| {r['energy_J_per_cycle']:.2f} | {r['T2_peak_C']:.1f} "
             f"| {_f(r['est_T1_mean'])} | {_f(r['est_T2_mean'])} | {_f(r['est_sigma_mean'])} | {_f(r['est_h_mean'])} "
             f"| {_f(None if r['est_eps_mean'] is None else 100 * r['est_eps_mean'], '{:.4f}')} "
-            f"| {_f(r['wrong_zone_share'], '{:.3f}')} |")
+            f"| {_f(r['wrong_zone_share'], '{:.3f}')} |"
+        )
 
 
 def markdown(rows: list[dict], src: list[dict], mism: list[dict] | None = None) -> str:
     lines = []
     for sensing in GRID_SENSING:
-        lines.append(f"\n**Measurement: {sensing}**" + (" (self-sensing V/I, 0.1 V probe floor)" if sensing == "resistance" else "") + "\n")
+        lines.append(
+            f"\n**Measurement: {sensing}**"
+            + (" (self-sensing V/I, 0.1 V probe floor)" if sensing == "resistance" else "")
+            + "\n"
+        )
         _rows_md([r for r in rows if r["sensing"] == sensing], lines)
-    lines.append("\n**The source's estimator test** (delay 120 s, 36 s at 1 %, period 120 s at 3 %, standard PI, "
-                 "filter started at σ 180 MPa / h 30 against 200 / 15; errors after 120 s: mean / max)\n")
+    lines.append(
+        "\n**The source's estimator test** (delay 120 s, 36 s at 1 %, period 120 s at 3 %, standard PI, "
+        "filter started at σ 180 MPa / h 30 against 200 / 15; errors after 120 s: mean / max)\n"
+    )
     lines.append("| measurement | T1 °C | T2 °C | σ MPa | h W/(m²K) | ε % | wrong zone |")
     lines.append("|---|---|---|---|---|---|---|")
     for r in src:
-        lines.append(f"| {r['sensing']} | {_f(r['est_T1_mean'])} / {_f(r['est_T1_max'])} "
-                     f"| {_f(r['est_T2_mean'])} / {_f(r['est_T2_max'])} "
-                     f"| {_f(r['est_sigma_mean'])} / {_f(r['est_sigma_max'])} "
-                     f"| {_f(r['est_h_mean'])} / {_f(r['est_h_max'])} "
-                     f"| {_f(100 * r['est_eps_mean'], '{:.4f}')} / {_f(100 * r['est_eps_max'], '{:.3f}')} "
-                     f"| {_f(r['wrong_zone_share'], '{:.3f}')} |")
+        lines.append(
+            f"| {r['sensing']} | {_f(r['est_T1_mean'])} / {_f(r['est_T1_max'])} "
+            f"| {_f(r['est_T2_mean'])} / {_f(r['est_T2_max'])} "
+            f"| {_f(r['est_sigma_mean'])} / {_f(r['est_sigma_max'])} "
+            f"| {_f(r['est_h_mean'])} / {_f(r['est_h_max'])} "
+            f"| {_f(100 * r['est_eps_mean'], '{:.4f}')} / {_f(100 * r['est_eps_max'], '{:.3f}')} "
+            f"| {_f(r['wrong_zone_share'], '{:.3f}')} |"
+        )
     if mism:
         lines.append("\n**Model mismatch**: the truth radial (4 + 32 cells), the filter lumped (h = 15, 1–3 %)\n")
         _rows_md(mism, lines, with_sensing=True)
@@ -145,7 +181,8 @@ def bench_markdown(b: dict) -> str:
         f"| Jacobian, forward differences (7 extra f), median | {b['jacobian_forward_us_median']:.2f} µs |\n"
         f"| Jacobian, central differences (14 extra f), median | {b['jacobian_central_us_median']:.2f} µs |\n"
         f"| forward vs central (steps/10), relative Frobenius error: median / p95 / max | "
-        f"{b['jacobian_rel_err_median']:.1e} / {b['jacobian_rel_err_p95']:.1e} / {b['jacobian_rel_err_max']:.1e} |\n")
+        f"{b['jacobian_rel_err_median']:.1e} / {b['jacobian_rel_err_p95']:.1e} / {b['jacobian_rel_err_max']:.1e} |\n"
+    )
 
 
 def _replace(text: str, name: str, body: str) -> str:
@@ -173,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = g + mm + source_test()
     with ProcessPoolExecutor(max_workers=a.workers) as ex:
         out = list(ex.map(summarise, jobs))
-    rows, mism, src = out[:len(g)], out[len(g):len(g) + len(mm)], out[len(g) + len(mm):]
+    rows, mism, src = out[: len(g)], out[len(g) : len(g) + len(mm)], out[len(g) + len(mm) :]
     md = markdown(rows, src, mism)
     print(md)
     if a.json:
@@ -182,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     bench_md = None
     if a.bench:
         from orca_ctrl.bench.ekf import bench_ekf
+
         b = bench_ekf()
         bench_md = bench_markdown(b)
         print(bench_md)

@@ -27,6 +27,7 @@ the high one):
 Estimator errors after max(120 s, delay): mean and max |x_hat - x| of T1, T2, sigma,
 h, eps and the share of ticks whose filter zone differs from the plant's.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -53,6 +54,7 @@ STEADY_WINDOW_S = 0.5
 
 class TrackParams(BaseModel):
     """Scene options (cli.md wire-track; strains here in percent as on the CLI)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     controller: Literal["spi", "vpi"] = Field("spi", description="standard or variable PI")
@@ -65,7 +67,9 @@ class TrackParams(BaseModel):
     h: float = Field(15.0, ge=1.0, le=200.0, description="true convection coefficient, W/(m^2 K)")
     k_matrix: float = Field(0.28, ge=0.05, le=5.0, description="matrix conductivity, W/(m K)")
     sigma: float = Field(200.0, ge=0.0, le=600.0, description="true wire stress, MPa")
-    sigma0_estimate: float | None = Field(None, ge=0.0, le=600.0, description="filter's initial sigma, MPa (None: truth)")
+    sigma0_estimate: float | None = Field(
+        None, ge=0.0, le=600.0, description="filter's initial sigma, MPa (None: truth)"
+    )
     h0_estimate: float | None = Field(None, gt=0.0, le=200.0, description="filter's initial h, W/(m^2 K) (None: truth)")
     noise: float = Field(5e-5, ge=0.0, le=0.01, description="strain measurement noise std, plain fraction")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="noise seed")
@@ -75,9 +79,11 @@ class TrackParams(BaseModel):
     noise_I: float = Field(1e-3, ge=0.0, le=0.1, description="resistance sensing: I readback noise std, A")
     thickness_mm: float = Field(1.0, ge=0.1, le=2.0, description="sheath thickness (lumped model: thin sheaths), mm")
     model: Literal["lumped", "radial", "auto"] = Field(
-        "lumped", description="the plant's (truth's) heat-transfer model; the filter is always lumped. auto: "
+        "lumped",
+        description="the plant's (truth's) heat-transfer model; the filter is always lumped. auto: "
         "the rule of sim_plant.scenes.model_choice (lumped where t_M <= 1 mm and Biot h t_M / k_m <= 0.1, so "
-        "radial at h = 35 with k = 0.28); radial: a model-mismatch test")
+        "radial at h = 35 with k = 0.28); radial: a model-mismatch test",
+    )
 
     @model_validator(mode="after")
     def _check(self):
@@ -85,14 +91,18 @@ class TrackParams(BaseModel):
             raise ValueError(f"low ({self.low} %) must be below high ({self.high} %)")
         # every segment holds at least one tick (its metrics need a sample)
         if not DT <= self.activation <= self.period - DT:
-            raise ValueError(f"activation ({self.activation} s) must be in [{DT}, period - {DT}] s = "
-                             f"[{DT}, {self.period - DT:.6g}] s: each segment at least one {DT * 1e3:.0f} ms tick")
+            raise ValueError(
+                f"activation ({self.activation} s) must be in [{DT}, period - {DT}] s = "
+                f"[{DT}, {self.period - DT:.6g}] s: each segment at least one {DT * 1e3:.0f} ms tick"
+            )
         if 0.0 < self.delay < DT:
             raise ValueError(f"delay ({self.delay} s) must be 0 or at least one tick ({DT} s)")
         total = self.delay + self.cycles * self.period
         if total > MAX_TRACK_S:
-            raise ValueError(f"delay + cycles x period = {total:.6g} s: allowed at most {MAX_TRACK_S:.0f} s "
-                             f"({int(MAX_TRACK_S / DT)} ticks, recorded tick by tick)")
+            raise ValueError(
+                f"delay + cycles x period = {total:.6g} s: allowed at most {MAX_TRACK_S:.0f} s "
+                f"({int(MAX_TRACK_S / DT)} ticks, recorded tick by tick)"
+            )
         return self
 
 
@@ -119,12 +129,14 @@ def _check_reachable(params: TrackParams) -> None:
     """Heating only shortens the wire: a reference above the cold wire's strain under the
     scene's stress cannot be reached (the strain would sit below it, reported as overshoot)."""
     act = Actuator(h=params.h, sigma=params.sigma, k_matrix=params.k_matrix, thickness_mm=params.thickness_mm)
-    plant = WirePlant(act, model="lumped", dt=DT)      # its initial state is the scene's start
+    plant = WirePlant(act, model="lumped", dt=DT)  # its initial state is the scene's start
     plant.reset(T0=act.T_amb)
     cold = 100.0 * float(plant.eps)
     if params.high > cold + 1e-6:
-        raise ValueError(f"high ({params.high} %) is above the cold wire's strain at sigma = {params.sigma} MPa "
-                         f"({cold:.3f} %): heating only shortens the wire; allowed: low < high <= {cold:.3f} %")
+        raise ValueError(
+            f"high ({params.high} %) is above the cold wire's strain at sigma = {params.sigma} MPa "
+            f"({cold:.3f} %): heating only shortens the wire; allowed: low < high <= {cold:.3f} %"
+        )
 
 
 @dataclass
@@ -133,25 +145,34 @@ class TrackRun:
     metrics: dict
     t: np.ndarray = field(repr=False)
     ref: np.ndarray = field(repr=False)
-    truth: np.ndarray = field(repr=False)       # (n, 8) plant state at t
-    x_hat: np.ndarray = field(repr=False)       # (n, 8) estimate at t
+    truth: np.ndarray = field(repr=False)  # (n, 8) plant state at t
+    x_hat: np.ndarray = field(repr=False)  # (n, 8) estimate at t
     zone_true: np.ndarray = field(repr=False)
     zone_est: np.ndarray = field(repr=False)
     czone: np.ndarray = field(repr=False)
     u: np.ndarray = field(repr=False)
-    power: np.ndarray = field(repr=False)       # W, Joule power of the step from t
-    energy: np.ndarray = field(repr=False)      # J, electrical energy before the step from t
+    power: np.ndarray = field(repr=False)  # W, Joule power of the step from t
+    energy: np.ndarray = field(repr=False)  # J, electrical energy before the step from t
     estimator_stats: dict = field(default_factory=dict)
     controller_stats: dict = field(default_factory=dict)
-    energy_end: float = 0.0                     # J, electrical energy at the protocol's end
-    strain_source: str = "plant"                # "plant": the truth; "measurement": a rig without one
+    energy_end: float = 0.0  # J, electrical energy at the protocol's end
+    strain_source: str = "plant"  # "plant": the truth; "measurement": a rig without one
     service: dict = field(default_factory=dict)  # the service's run summary (loop statistics, faults)
 
 
 # the source's estimator test (scenes.md): delay 120 s, 36 s contracted at 1 %, period 120 s
 # at 3 %, standard PI, the filter started at sigma 180 MPa / h 30 against the truth's 200 / 15
-ESTIMATOR_TEST = {"controller": "spi", "delay": 120.0, "activation": 36.0, "period": 120.0, "low": 1.0,
-                  "high": 3.0, "cycles": 2, "sigma0_estimate": 180.0, "h0_estimate": 30.0}
+ESTIMATOR_TEST = {
+    "controller": "spi",
+    "delay": 120.0,
+    "activation": 36.0,
+    "period": 120.0,
+    "low": 1.0,
+    "high": 3.0,
+    "cycles": 2,
+    "sigma0_estimate": 180.0,
+    "h0_estimate": 30.0,
+}
 
 
 def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None = None):
@@ -162,24 +183,39 @@ def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None 
     from orca_ctrl.config import load_config
 
     sensing = params.sensing
-    est = {"measurement": sensing,
-           "sigma0_MPa": params.sigma if params.sigma0_estimate is None else params.sigma0_estimate,
-           "h0": params.h if params.h0_estimate is None else params.h0_estimate}
+    est = {
+        "measurement": sensing,
+        "sigma0_MPa": params.sigma if params.sigma0_estimate is None else params.sigma0_estimate,
+        "h0": params.h if params.h0_estimate is None else params.h0_estimate,
+    }
     if sensing == "strain":
         est["R"] = max(params.noise, 1e-6) ** 2
-    return load_config(None, {
-        "actuator": {"h": params.h, "sigma_MPa": params.sigma, "k_matrix": params.k_matrix,
-                     "thickness_mm": params.thickness_mm, **(actuator or {})},
-        "plant": {"model": params.model, "dt_s": DT, "noise_strain_std": params.noise, "seed": params.seed,
-                  "noise_V_std": params.noise_V if sensing == "resistance" else 0.0,
-                  "noise_I_std": params.noise_I if sensing == "resistance" else 0.0},
-        "estimator": est,
-        "controller": {"kind": params.controller, "u_min": params.probe_V if sensing == "resistance" else 0.0},
-        "loop": {"rate_hz": 1.0 / DT, "pace": pace},
-        "rig": {"kind": "sim"},
-        "telemetry": {"enabled": False},
-        "logging": {"enabled": False},
-    })
+    return load_config(
+        None,
+        {
+            "actuator": {
+                "h": params.h,
+                "sigma_MPa": params.sigma,
+                "k_matrix": params.k_matrix,
+                "thickness_mm": params.thickness_mm,
+                **(actuator or {}),
+            },
+            "plant": {
+                "model": params.model,
+                "dt_s": DT,
+                "noise_strain_std": params.noise,
+                "seed": params.seed,
+                "noise_V_std": params.noise_V if sensing == "resistance" else 0.0,
+                "noise_I_std": params.noise_I if sensing == "resistance" else 0.0,
+            },
+            "estimator": est,
+            "controller": {"kind": params.controller, "u_min": params.probe_V if sensing == "resistance" else 0.0},
+            "loop": {"rate_hz": 1.0 / DT, "pace": pace},
+            "rig": {"kind": "sim"},
+            "telemetry": {"enabled": False},
+            "logging": {"enabled": False},
+        },
+    )
 
 
 def estimator_settings(params: TrackParams) -> dict:
@@ -196,8 +232,14 @@ class WireTrackProtocol(Protocol):
         self.params = params
         self.name = "estimator-test" if estimator_test else "wire-track"
         self.estimator_test = estimator_test
-        self.square = SquareReference(low=params.low / 100.0, high=params.high / 100.0, period_s=params.period,
-                                      activation_s=params.activation, cycles=params.cycles, delay_s=params.delay)
+        self.square = SquareReference(
+            low=params.low / 100.0,
+            high=params.high / 100.0,
+            period_s=params.period,
+            activation_s=params.activation,
+            cycles=params.cycles,
+            delay_s=params.delay,
+        )
         self.duration_s = self.square.duration_s
 
     def ref(self, t: float) -> float:
@@ -211,8 +253,10 @@ class WireTrackProtocol(Protocol):
         if not self.estimator_test:
             return {}
         p = self.params
-        return {"estimator": {"sigma0_MPa": p.sigma0_estimate, "h0": p.h0_estimate},
-                "controller": {"kind": p.controller}}
+        return {
+            "estimator": {"sigma0_MPa": p.sigma0_estimate, "h0": p.h0_estimate},
+            "controller": {"kind": p.controller},
+        }
 
     def metrics(self, rows: np.ndarray, context: dict | None = None) -> dict:
         ctx = context or {}
@@ -224,17 +268,18 @@ class WireTrackProtocol(Protocol):
         return out
 
 
-def track_run(params: TrackParams, rows: np.ndarray, estimator_stats: dict | None = None,
-              controller_stats: dict | None = None) -> TrackRun:
+def track_run(
+    params: TrackParams, rows: np.ndarray, estimator_stats: dict | None = None, controller_stats: dict | None = None
+) -> TrackRun:
     """The scene's arrays from the tick records: the ticks before the protocol's end (a
     closing tick at the end, if recorded, gives the final energy)."""
     end = params.delay + params.cycles * params.period
     t_all = rows[:, COL["t"]]
     keep = t_all < end - 1e-9
     r = rows[keep]
-    truth = r[:, C_TRUE0:C_TRUE0 + N_X]
+    truth = r[:, C_TRUE0 : C_TRUE0 + N_X]
     measured = not np.isfinite(truth[:, X_EPS]).any()
-    if measured:                 # a rig without a truth: the metrics of the measurement
+    if measured:  # a rig without a truth: the metrics of the measurement
         truth = truth.copy()
         truth[:, X_EPS] = r[:, COL["y"]]
     energy_all = rows[:, COL["true_E_J"]]
@@ -250,10 +295,22 @@ def track_run(params: TrackParams, rows: np.ndarray, estimator_stats: dict | Non
     if len(t_all) > 1:
         power[:-1] = np.diff(energy_all) / np.diff(t_all)
     power = power[keep]
-    run = TrackRun(params, {}, r[:, COL["t"]].copy(), r[:, COL["ref"]].copy(), truth,
-                   r[:, C_STATE0:C_STATE0 + N_X].copy(), r[:, COL["true_zone"]].copy(), r[:, COL["zone"]].copy(),
-                   r[:, COL["controller_zone"]].copy(), r[:, COL["u"]].copy(), power, energy,
-                   estimator_stats or {}, controller_stats or {})
+    run = TrackRun(
+        params,
+        {},
+        r[:, COL["t"]].copy(),
+        r[:, COL["ref"]].copy(),
+        truth,
+        r[:, C_STATE0 : C_STATE0 + N_X].copy(),
+        r[:, COL["true_zone"]].copy(),
+        r[:, COL["zone"]].copy(),
+        r[:, COL["controller_zone"]].copy(),
+        r[:, COL["u"]].copy(),
+        power,
+        energy,
+        estimator_stats or {},
+        controller_stats or {},
+    )
     run.energy_end = energy_end
     run.strain_source = "measurement" if measured else "plant"
     return run
@@ -303,29 +360,38 @@ def metrics(run: TrackRun, energy_end: float) -> dict:
         m = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
         idx = np.nonzero(m)[0]
         if idx.size == 0 or t[idx[-1]] < ta - 1e-9:
-            break                # the run ended (a fault) before this cycle's cooling segment
-        cycles.append({
-            "heating": _segment(t, eps, lo, hi, t0, ta),
-            "cooling": _segment(t, eps, hi, lo, ta, t1),
-            "energy_J": float(energy[idx[-1] + 1] - energy[idx[0]]),
-            "T1_max_C": float(run.truth[idx, X_T1].max()),
-            "T2_max_C": float(run.truth[idx, X_T2].max()),
-        })
+            break  # the run ended (a fault) before this cycle's cooling segment
+        cycles.append(
+            {
+                "heating": _segment(t, eps, lo, hi, t0, ta),
+                "cooling": _segment(t, eps, hi, lo, ta, t1),
+                "energy_J": float(energy[idx[-1] + 1] - energy[idx[0]]),
+                "T1_max_C": float(run.truth[idx, X_T1].max()),
+                "T2_max_C": float(run.truth[idx, X_T2].max()),
+            }
+        )
     after = t >= max(ERROR_AFTER_S, p.delay) - 1e-9
     d = run.x_hat[after] - run.truth[after]
-    est = {name: _err(d[:, i]) for name, i in (("T1", X_T1), ("T2", X_T2), ("sigma", X_SIGMA), ("h", X_H),
-                                               ("eps", X_EPS))}
-    est["wrong_zone_share"] = (float(np.mean(run.zone_est[after] != run.zone_true[after]))
-                               if after.any() else None)
+    est = {
+        name: _err(d[:, i]) for name, i in (("T1", X_T1), ("T2", X_T2), ("sigma", X_SIGMA), ("h", X_H), ("eps", X_EPS))
+    }
+    est["wrong_zone_share"] = float(np.mean(run.zone_est[after] != run.zone_true[after])) if after.any() else None
     est["stats"] = run.estimator_stats
-    return {"scene": "wire-track", "controller": p.controller, "sensing": p.sensing,
-            "model": "radial" if p.model == "radial" else "lumped",
-            "cycles": cycles, "energy_J": float(energy_end), "estimator": est,
-            "controller_stats": run.controller_stats}
+    return {
+        "scene": "wire-track",
+        "controller": p.controller,
+        "sensing": p.sensing,
+        "model": "radial" if p.model == "radial" else "lumped",
+        "cycles": cycles,
+        "energy_J": float(energy_end),
+        "estimator": est,
+        "controller_stats": run.controller_stats,
+    }
 
 
-def run_wire_track(options: dict | TrackParams | None = None, estimator_overrides: dict | None = None,
-                   install_signals: bool = False) -> TrackRun:
+def run_wire_track(
+    options: dict | TrackParams | None = None, estimator_overrides: dict | None = None, install_signals: bool = False
+) -> TrackRun:
     """Validate the options (ValueError naming field and range) and run the scene's protocol
     through the service on the sim rig (fast pace).  ``estimator_overrides``: EKFSettings
     fields set on top of the scene's filter.  The run ends one tick after the protocol, so
@@ -335,9 +401,14 @@ def run_wire_track(options: dict | TrackParams | None = None, estimator_override
     params = options if isinstance(options, TrackParams) else validate_params(dict(options or {}))
     cfg = scene_config(params)
     protocol = WireTrackProtocol(params)
-    res = run_protocol(cfg, protocol, duration_s=protocol.duration_s + DT, telemetry=False,
-                       install_signals=install_signals,
-                       estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})})
+    res = run_protocol(
+        cfg,
+        protocol,
+        duration_s=protocol.duration_s + DT,
+        telemetry=False,
+        install_signals=install_signals,
+        estimator_overrides={**estimator_settings(params), **(estimator_overrides or {})},
+    )
     run = track_run(params, res.rows, res.summary.get("estimator", {}), res.summary.get("controller", {}))
     run.metrics = res.summary["metrics"]
     run.service = {k: v for k, v in res.summary.items() if k != "metrics"}
@@ -353,6 +424,7 @@ def plot(run: TrackRun, path: str) -> None:
     """The source's four panels -- strain and reference, error, T1/T2, power -- with the
     controller zones shaded."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -1,5 +1,6 @@
 """Derived parameters, computed once per parameter vector so kernels don't
 recompute logarithms and masses every step."""
+
 from __future__ import annotations
 
 import math

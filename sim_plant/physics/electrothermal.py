@@ -4,6 +4,7 @@ all call these, so the electro-thermal coupling is written once.
 
 They are inlined at numba-IR level (``jit.inline_kernel``).
 """
+
 from __future__ import annotations
 
 import math
@@ -13,7 +14,6 @@ from .layout import P_L_H, P_M1, P_R_LEADS, P_XIDOT_FC, S_XIDOT
 
 DRIVE_VOLTAGE = 0
 DRIVE_CURRENT = 1
-
 
 
 @inline_kernel

@@ -30,6 +30,7 @@ Layout: ``gp`` holds the gripper parameters (``GP_*``), ``gq`` the gripper
 quantities (``GQ_*``); the SMA state ``s``, the plant quantities ``q`` (``Q_*``
 of ``plant_kernels``) and the parameter vector ``p`` are the wire plant's.
 """
+
 from __future__ import annotations
 
 import math
@@ -65,42 +66,42 @@ from .plant_kernels import (
 from .sma import M_f_star, modulus, sma_advance
 
 # gripper parameters gp
-GP_K_B = 0        # MPa per unit strain, body stiffness seen by the wire
-GP_SIG_PRE = 1    # MPa, the body's bias on the cold wire
-GP_EPS_PRE = 2    # strain of the cold wire under that bias
-GP_G = 3          # gripping force per contact force of the wire (lever, dimensionless)
-GP_A0 = 4         # m^2, wire cross-section
-GP_TOL = 5        # MPa, residual tolerance of the stress solve
-GP_K_C = 6        # MPa per unit strain, contact stiffness (fixtures, jaw tips) seen by the wire
-GP_EPS_C = 7      # wire strain at which the jaws touch the fixtures
-GP_EMISS = 8      # emissivity of the body's surface
-GP_H_FIXED = 9    # W/(m^2 K): > 0 replaces the correlation (closed-form checks); 0 = correlation
-GP_CELL_A = 10    # 2 pi f_c dt of the load cell's RC low-pass
-GP_ADC_Q = 11     # N, one step of the force reading (0: not quantised)
-GP_THRESH = 12    # N, release threshold on the reading
+GP_K_B = 0  # MPa per unit strain, body stiffness seen by the wire
+GP_SIG_PRE = 1  # MPa, the body's bias on the cold wire
+GP_EPS_PRE = 2  # strain of the cold wire under that bias
+GP_G = 3  # gripping force per contact force of the wire (lever, dimensionless)
+GP_A0 = 4  # m^2, wire cross-section
+GP_TOL = 5  # MPa, residual tolerance of the stress solve
+GP_K_C = 6  # MPa per unit strain, contact stiffness (fixtures, jaw tips) seen by the wire
+GP_EPS_C = 7  # wire strain at which the jaws touch the fixtures
+GP_EMISS = 8  # emissivity of the body's surface
+GP_H_FIXED = 9  # W/(m^2 K): > 0 replaces the correlation (closed-form checks); 0 = correlation
+GP_CELL_A = 10  # 2 pi f_c dt of the load cell's RC low-pass
+GP_ADC_Q = 11  # N, one step of the force reading (0: not quantised)
+GP_THRESH = 12  # N, release threshold on the reading
 GP_AREA_FRAC = 13  # share of the equivalent cylinder's surface that sheds heat to the air
 N_GP = 14
 
 # gripper quantities gq
-GQ_F = 0          # N, gripping force (true)
-GQ_E_LEADS = 1    # J, electrical energy dissipated in the leads since reset
-GQ_ITER = 2       # iterations of the last stress solve
-GQ_MAX_ITER = 3   # largest iteration count since reset
-GQ_RESID = 4      # MPa, residual of the last stress solve
-GQ_F_CELL = 5     # N, the load cell's filtered force (before quantisation)
-GQ_T_S = 6        # degC, body surface temperature (where h is evaluated)
+GQ_F = 0  # N, gripping force (true)
+GQ_E_LEADS = 1  # J, electrical energy dissipated in the leads since reset
+GQ_ITER = 2  # iterations of the last stress solve
+GQ_MAX_ITER = 3  # largest iteration count since reset
+GQ_RESID = 4  # MPa, residual of the last stress solve
+GQ_F_CELL = 5  # N, the load cell's filtered force (before quantisation)
+GQ_T_S = 6  # degC, body surface temperature (where h is evaluated)
 GQ_T_CONTACT = 7  # s, first contact with the fixtures since reset (NaN before)
 N_GQ = 8
 
 _MAX_ITER = 60
-_BRACKET_MPA = 1e-7   # MPa, width at which a bracket around a jump of the residual is taken as found
+_BRACKET_MPA = 1e-7  # MPa, width at which a bracket around a jump of the residual is taken as found
 
-SIGMA_SB = 5.670374419e-8    # W/(m^2 K^4), Stefan-Boltzmann (CODATA 2018)
-G_ACC = 9.80665              # m/s^2
+SIGMA_SB = 5.670374419e-8  # W/(m^2 K^4), Stefan-Boltzmann (CODATA 2018)
+G_ACC = 9.80665  # m/s^2
 KELVIN = 273.15
-P_ATM = 101325.0             # Pa
-R_AIR = 287.05               # J/(kg K), dry air
-CP_AIR = 1007.0              # J/(kg K), dry air near room temperature
+P_ATM = 101325.0  # Pa
+R_AIR = 287.05  # J/(kg K), dry air
+CP_AIR = 1007.0  # J/(kg K), dry air near room temperature
 
 
 # --- convection and radiation --------------------------------------------------------
@@ -220,7 +221,7 @@ def contact_force(eps, gp):
     d = gp[GP_EPS_C] - eps
     if d <= 0.0:
         return 0.0
-    return gp[GP_G] * gp[GP_A0] * 1e6 * gp[GP_K_C] * d     # MPa * m^2 * 1e6 = N
+    return gp[GP_G] * gp[GP_A0] * 1e6 * gp[GP_K_C] * d  # MPa * m^2 * 1e6 = N
 
 
 @kernel
@@ -246,8 +247,13 @@ def _closed_form(T1, s, gp, p):
     D_i = modulus(xi_i, p)
     Om = -p[P_EPS_L] * D
     Om_i = -p[P_EPS_L] * D_i
-    B = (-s[S_M_SIG] + D_i * s[S_M_EPS] - Om * (s[S_XI_S] + chi * s[S_XI_T])
-         + Om_i * (s[S_M_XI_S] + chi * s[S_M_XI_T]) - p[P_THETA] * (T1 - s[S_M_T1]))
+    B = (
+        -s[S_M_SIG]
+        + D_i * s[S_M_EPS]
+        - Om * (s[S_XI_S] + chi * s[S_XI_T])
+        + Om_i * (s[S_M_XI_S] + chi * s[S_M_XI_T])
+        - p[P_THETA] * (T1 - s[S_M_T1])
+    )
     Kb = gp[GP_K_B]
     Kc = gp[GP_K_C]
     S0 = gp[GP_SIG_PRE] + Kb * gp[GP_EPS_PRE] + Kc * gp[GP_EPS_C]
@@ -311,7 +317,7 @@ def solve_sigma(T1, s, s_tmp, gp, p):
             step *= 2.0
             flo = _residual(T1, lo, s, s_tmp, gp, p)
             it += 1
-        if flo >= 0.0:       # slack wire: even zero stress is above the balance
+        if flo >= 0.0:  # slack wire: even zero stress is above the balance
             return 0.0, it, flo
         while fhi < 0.0 and it < _MAX_ITER:
             hi = hi + step
@@ -380,8 +386,7 @@ def gripper_step(I, dt, T, s, s_tmp, q, gq, gp, n_wire, faces, halves, vol, work
     h, T_s = surface_h(T, faces, halves, gp, p)
     q[Q_H] = h
     gq[GQ_T_S] = T_s
-    xi, T1 = electro_thermal_half(I, DRIVE_CURRENT, dt, MODEL_RADIAL, T, s, q, n_wire, faces, halves, vol,
-                                  work, p)
+    xi, T1 = electro_thermal_half(I, DRIVE_CURRENT, dt, MODEL_RADIAL, T, s, q, n_wire, faces, halves, vol, work, p)
     sigma, it, res = solve_sigma(T1, s, s_tmp, gp, p)
     sma_advance(T1, sigma, s, p)
     filter_xidot(s, xi, s[S_XI_S] + s[S_XI_T], dt, p)
@@ -397,7 +402,7 @@ def gripper_step(I, dt, T, s, s_tmp, q, gq, gp, n_wire, faces, halves, vol, work
     gq[GQ_RESID] = res
 
 
-N_REC = 11     # columns of gripper_run's record
+N_REC = 11  # columns of gripper_run's record
 
 
 @kernel
@@ -496,4 +501,4 @@ def mooney_rivlin_stress(e: float, C10: float, C01: float) -> float:
 def mooney_rivlin_tangent(e: float, C10: float, C01: float) -> float:
     """MPa, d(stress)/d(strain) of ``mooney_rivlin_stress``."""
     lam = 1.0 + e
-    return 2.0 * (-C01 / (lam * lam) * (lam - 1.0 / (lam * lam)) + (C10 + C01 / lam) * (1.0 + 2.0 / lam ** 3))
+    return 2.0 * (-C01 / (lam * lam) * (lam - 1.0 / (lam * lam)) + (C10 + C01 / lam) * (1.0 + 2.0 / lam**3))

@@ -6,6 +6,7 @@ below it -- where the law alone would saturate, is singular (gap = 0) or negativ
 the output is ``u_sat``: the wire is about to start its martensitic transformation and
 letting go would lose the contracted position.
 """
+
 from __future__ import annotations
 
 from .jit import inline_kernel

@@ -9,6 +9,7 @@ about a third of a lumped step.
 ``inline_kernel``: small helpers called many times per step are inlined at numba-IR
 level; a plain call into a separately cached kernel measured ~100 ns (vs ~30 ns inlined).
 """
+
 from numba import njit
 
 kernel = njit(cache=True, error_model="numpy")

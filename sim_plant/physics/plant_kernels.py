@@ -3,33 +3,38 @@
 Plant quantities live in ``q`` (indices ``Q_*``); temperatures in ``T`` (two
 nodes for the lumped model, cells for the radial one); the SMA state in ``s``.
 """
+
 from __future__ import annotations
 
-
 import numpy as np
+
 from .electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE, filter_xidot, inline_kernel, joule, latent_source  # noqa: F401
 from .holding import holding_action
 from .jit import kernel
-
 from .layout import (
-    P_L0, P_M_F, P_R_LEADS, S_EPS, S_XI_S, S_XI_T,
+    P_L0,
+    P_M_F,
+    P_R_LEADS,
+    S_EPS,
+    S_XI_S,
+    S_XI_T,
 )
 from .sma import A_f_star, M_f_star, M_s_star, resistance, sma_advance
 from .thermal import lumped_step, radial_means, radial_step
 
 # plant quantities q
-Q_T = 0        # s, plant time
-Q_SIGMA = 1    # MPa, wire stress (external)
-Q_H = 2        # W/(m^2 K), convection (external)
-Q_V = 3        # V, supply voltage across wire (+ leads)
-Q_I = 4        # A, current
-Q_P = 5        # W, Joule power in the wire
-Q_R_EL = 6     # Ohm, wire resistance during the step
-Q_E_EL = 7     # J, electrical energy into the wire since reset
-Q_E_LAT = 8    # J, latent heat source integral (negative while absorbing)
-Q_E_AIR = 9    # J, heat lost to air since reset
-Q_T1 = 10      # degC, wire mean temperature
-Q_T2 = 11      # degC, sheath mean temperature
+Q_T = 0  # s, plant time
+Q_SIGMA = 1  # MPa, wire stress (external)
+Q_H = 2  # W/(m^2 K), convection (external)
+Q_V = 3  # V, supply voltage across wire (+ leads)
+Q_I = 4  # A, current
+Q_P = 5  # W, Joule power in the wire
+Q_R_EL = 6  # Ohm, wire resistance during the step
+Q_E_EL = 7  # J, electrical energy into the wire since reset
+Q_E_LAT = 8  # J, latent heat source integral (negative while absorbing)
+Q_E_AIR = 9  # J, heat lost to air since reset
+Q_T1 = 10  # degC, wire mean temperature
+Q_T2 = 11  # degC, sheath mean temperature
 N_Q = 12
 
 # DRIVE_VOLTAGE / DRIVE_CURRENT: see electrothermal
@@ -78,8 +83,7 @@ def plant_step(u, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p
 
 
 @kernel
-def plant_run(u_seq, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p,
-              out_T1, out_T2, out_eps):
+def plant_run(u_seq, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p, out_T1, out_T2, out_eps):
     """Step through an input sequence, recording T1, T2 and strain after each step."""
     for k in range(u_seq.shape[0]):
         plant_step(u_seq[k], drive, dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
@@ -89,23 +93,44 @@ def plant_run(u_seq, drive, dt, model, T, s, q, n_wire, faces, halves, vol, work
 
 
 # metrics of run_cycle
-C_ACT_TIME = 0       # s, activation (pulse) start to T1 >= A_f*; NaN if never
-C_MAX_RATE = 1       # degC/s, largest heating rate during activation
-C_ACT_ENERGY = 2     # J, electrical energy during activation
-C_T2_ACT = 3         # degC, T2 at the end of activation
-C_HOLD_ENERGY = 4    # J, electrical energy while holding
-C_T2_HOLD = 5        # degC, T2 at the end of holding
-C_DEACT_TIME = 6     # s, power off to T1 <= M_f*; NaN if never
-C_T2_DEACT = 7       # degC, T2 at the end of deactivation
-C_RESET_TIME = 8     # s, end of deactivation to T1 <= M_f; NaN if never / not run
-C_N_REC = 9          # recorded samples
-C_END_PHASE = 10     # phase reached (1..4, 5 = done)
+C_ACT_TIME = 0  # s, activation (pulse) start to T1 >= A_f*; NaN if never
+C_MAX_RATE = 1  # degC/s, largest heating rate during activation
+C_ACT_ENERGY = 2  # J, electrical energy during activation
+C_T2_ACT = 3  # degC, T2 at the end of activation
+C_HOLD_ENERGY = 4  # J, electrical energy while holding
+C_T2_HOLD = 5  # degC, T2 at the end of holding
+C_DEACT_TIME = 6  # s, power off to T1 <= M_f*; NaN if never
+C_T2_DEACT = 7  # degC, T2 at the end of deactivation
+C_RESET_TIME = 8  # s, end of deactivation to T1 <= M_f; NaN if never / not run
+C_N_REC = 9  # recorded samples
+C_END_PHASE = 10  # phase reached (1..4, 5 = done)
 N_C = 11
 
 
 @kernel
-def run_cycle(V_act, t_hold, do_reset, t_max, K_TC, T_AH, V_sat, dt, model, T, s, q,
-              n_wire, faces, halves, vol, work, p, rec_every, rec, metrics):
+def run_cycle(
+    V_act,
+    t_hold,
+    do_reset,
+    t_max,
+    K_TC,
+    T_AH,
+    V_sat,
+    dt,
+    model,
+    T,
+    s,
+    q,
+    n_wire,
+    faces,
+    halves,
+    vol,
+    work,
+    p,
+    rec_every,
+    rec,
+    metrics,
+):
     """The wire-cycle routine (scenes.md) and, with t_hold = 0 and no reset, the
     wire-pulse protocol.  Phases: 1 activation at V_act until T1 >= A_f*;
     2 holding for t_hold with the A_H law V = K_TC / (T1 - (M_s* + T_AH)),

@@ -4,17 +4,47 @@ effect, incremental strain and electrical resistance (physics.md §1-3).
 Conventions: ``s`` is the SMA state vector (``layout.S_*``), ``p`` the parameter
 vector (``layout.P_*``).  Kernels update ``s`` in place and allocate nothing.
 """
+
 from __future__ import annotations
 
 import math
 
 from .jit import inline_kernel, kernel
-
 from .layout import (
-    P_A_F, P_A_S, P_C_A, P_C_M, P_CHI, P_D_A, P_D_M, P_EPS_L, P_L0, P_M_F, P_M_S,
-    P_NU, P_R1, P_RHO_A, P_RHO_M, P_SIG_F_CR, P_SIG_S_CR, P_SUB_DSIG, P_SUB_DT,
-    P_THETA, S_EPS, S_M_EPS, S_M_SIG, S_M_T1, S_M_XI_S, S_M_XI_T, S_SIG_PREV,
-    S_T1_PREV, S_XIDOT, S_XI_S, S_XI_T, S_ZONE, ZONE_5_COOL_LOAD, ZONE_5_COOL_UNLOAD,
+    P_A_F,
+    P_A_S,
+    P_C_A,
+    P_C_M,
+    P_CHI,
+    P_D_A,
+    P_D_M,
+    P_EPS_L,
+    P_L0,
+    P_M_F,
+    P_M_S,
+    P_NU,
+    P_R1,
+    P_RHO_A,
+    P_RHO_M,
+    P_SIG_F_CR,
+    P_SIG_S_CR,
+    P_SUB_DSIG,
+    P_SUB_DT,
+    P_THETA,
+    S_EPS,
+    S_M_EPS,
+    S_M_SIG,
+    S_M_T1,
+    S_M_XI_S,
+    S_M_XI_T,
+    S_SIG_PREV,
+    S_T1_PREV,
+    S_XI_S,
+    S_XI_T,
+    S_XIDOT,
+    S_ZONE,
+    ZONE_5_COOL_LOAD,
+    ZONE_5_COOL_UNLOAD,
     ZONE_5_HEAT_LOAD,
 )
 
@@ -88,7 +118,7 @@ def classify_zone(T1, sigma, dir_T, dir_sig, p):
         return 1
     if in2:
         return 2
-    band = M_f < T1 < M_s   # misprint resolved: the source prints M_s < T1 < M_f
+    band = M_f < T1 < M_s  # misprint resolved: the source prints M_s < T1 < M_f
     if band and sigma < s_s:
         return 3
     if T1 <= M_f and s_s <= sigma < s_f:
@@ -102,7 +132,7 @@ def classify_zone(T1, sigma, dir_T, dir_sig, p):
             return ZONE_5_HEAT_LOAD
         if cooling:
             return ZONE_5_COOL_UNLOAD
-        return 0   # heating and unloading inside zone 5 transforms nothing
+        return 0  # heating and unloading inside zone 5 transforms nothing
     return 0
 
 
@@ -135,7 +165,7 @@ def _xi_T_follow(xT_i, xS_i, xS):
 @kernel
 def _arg_TM(T1, s, p):
     den = s[S_M_T1] - p[P_M_F]
-    if den <= _TINY:          # T1_i = M_f (entered from below): nothing to transform
+    if den <= _TINY:  # T1_i = M_f (entered from below): nothing to transform
         return math.pi
     return _clamp_arg(math.pi * (T1 - p[P_M_F]) / den)
 
@@ -143,7 +173,7 @@ def _arg_TM(T1, s, p):
 @kernel
 def _arg_S(sigma, s, p):
     den = s[S_M_SIG] - p[P_SIG_F_CR]
-    if den >= -_TINY:         # sigma_i = sigma_f_cr: band already finished
+    if den >= -_TINY:  # sigma_i = sigma_f_cr: band already finished
         return math.pi
     return _clamp_arg(math.pi * (sigma - p[P_SIG_F_CR]) / den)
 
@@ -171,7 +201,7 @@ def transform(zone, T1, sigma, s, p):
             xi = 0.5 * xi_i * (math.cos(arg) + 1.0)
             xS = xS_i / xi_i * xi
             xT = xT_i / xi_i * xi
-            accept = xS + xT < xS_a + xT_a          # austenite grows
+            accept = xS + xT < xS_a + xT_a  # austenite grows
     elif zone == 2:
         se = sigma - p[P_C_M] * (T1 - p[P_M_S])
         se_i = s[S_M_SIG] - p[P_C_M] * (s[S_M_T1] - p[P_M_S])
@@ -227,8 +257,7 @@ def strain(T1, sigma, s, p):
     xS_eff_i = s[S_M_XI_S] + chi * s[S_M_XI_T]
     Om = -p[P_EPS_L] * D
     Om_i = -p[P_EPS_L] * D_i
-    return (sigma - s[S_M_SIG] + D_i * s[S_M_EPS] - Om * xS_eff + Om_i * xS_eff_i
-            - p[P_THETA] * (T1 - s[S_M_T1])) / D
+    return (sigma - s[S_M_SIG] + D_i * s[S_M_EPS] - Om * xS_eff + Om_i * xS_eff_i - p[P_THETA] * (T1 - s[S_M_T1])) / D
 
 
 @kernel
@@ -237,8 +266,7 @@ def resistance(eps, xi, p):
     r1 = p[P_R1]
     A0 = math.pi * r1 * r1
     contraction = 1.0 - p[P_NU] * eps
-    return (p[P_L0] * (1.0 + eps) / (A0 * contraction * contraction)
-            * (p[P_RHO_A] + xi * (p[P_RHO_M] - p[P_RHO_A])))
+    return p[P_L0] * (1.0 + eps) / (A0 * contraction * contraction) * (p[P_RHO_A] + xi * (p[P_RHO_M] - p[P_RHO_A]))
 
 
 @inline_kernel

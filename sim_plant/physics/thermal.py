@@ -6,16 +6,31 @@ Resistances scale with the current wire length L = L0 (1 + eps): that is the
 source's k' = k (1+eps), h' = h (1+eps), R_c' = R_c / (1+eps) correction.
 Heat capacities are mass based and do not scale.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from .jit import kernel
 
+from .jit import kernel
 from .layout import (
-    P_C1, P_C2, P_LN_2H, P_LN_H1, P_C_MAT, P_C_W, P_DENS_MAT, P_DENS_W, P_K_A, P_K_M, P_K_MAT, P_L0, P_R1, P_R_C,
-    P_T_AMB, P_T_M,
+    P_C1,
+    P_C2,
+    P_C_MAT,
+    P_C_W,
+    P_DENS_MAT,
+    P_DENS_W,
+    P_K_A,
+    P_K_M,
+    P_K_MAT,
+    P_L0,
+    P_LN_2H,
+    P_LN_H1,
+    P_R1,
+    P_R_C,
+    P_T_AMB,
+    P_T_M,
 )
 
 TWO_PI = 2.0 * math.pi
@@ -77,15 +92,14 @@ def radial_mesh(p, n_wire, n_sheath):
         raise ValueError(f"radial mesh: n_wire and n_sheath must be >= 1 (got {n_wire}, {n_sheath})")
     r1 = p[P_R1]
     r2 = r1 + p[P_T_M]
-    faces = np.concatenate((np.linspace(0.0, r1, n_wire + 1),
-                            np.linspace(r1, r2, n_sheath + 1)[1:]))
+    faces = np.concatenate((np.linspace(0.0, r1, n_wire + 1), np.linspace(r1, r2, n_sheath + 1)[1:]))
     centers = 0.5 * (faces[:-1] + faces[1:])
     vol = math.pi * (faces[1:] ** 2 - faces[:-1] ** 2)
     # Log factors of the half-cell resistances, once per mesh (not per step):
     # halves[0, j] = ln(r_out/r_P) (outer half of cell j), halves[1, j] = ln(r_P/r_in).
     halves = np.empty((2, faces.size - 1))
     halves[0] = np.log(faces[1:] / centers)
-    halves[1, 0] = 0.0                      # core cell: see radial_step
+    halves[1, 0] = 0.0  # core cell: see radial_step
     halves[1, 1:] = np.log(centers[1:] / faces[1:-1])
     return faces, halves, vol
 

@@ -1,4 +1,5 @@
 """Source-style figures of open-loop runs: T1, T2, strain and power against time."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -7,6 +8,7 @@ import numpy as np
 def plot_records(records: dict, path: str, title: str, marks: dict | None = None) -> None:
     """``records``: name -> (n, 6) array of t, T1, T2, eps, P, xi."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -37,6 +39,7 @@ def plot_records(records: dict, path: str, title: str, marks: dict | None = None
 
 def plot_recovery(loops: dict, path: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -4,6 +4,7 @@ The lumped two-node model is valid while the sheath is thin and its Biot number
 h t_M / k_m is small (physics.md §4); the source uses it for t_M = 1 mm only.
 Everything else takes the radial finite-volume model.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ LUMPED_MAX_BIOT = 0.1
 
 @dataclass(frozen=True)
 class ModelChoice:
-    model: str      # "lumped" | "radial"
+    model: str  # "lumped" | "radial"
     reason: str
     biot: float
 
@@ -29,12 +30,15 @@ def choose_model(actuator: Actuator, requested: str = "auto", needs_radial: bool
     bi = actuator.biot()
     t = actuator.thickness_mm
     valid = t <= LUMPED_MAX_THICKNESS_MM + 1e-9 and bi <= LUMPED_MAX_BIOT
-    why_valid = (f"t_M = {t:g} mm <= {LUMPED_MAX_THICKNESS_MM:g} mm and Biot h t_M/k_m = {bi:.3f} "
-                 f"<= {LUMPED_MAX_BIOT:g}")
-    why_invalid = (f"t_M = {t:g} mm, Biot = {bi:.3f}: lumped needs t_M <= {LUMPED_MAX_THICKNESS_MM:g} mm "
-                   f"and Biot <= {LUMPED_MAX_BIOT:g}")
+    why_valid = f"t_M = {t:g} mm <= {LUMPED_MAX_THICKNESS_MM:g} mm and Biot h t_M/k_m = {bi:.3f} <= {LUMPED_MAX_BIOT:g}"
+    why_invalid = (
+        f"t_M = {t:g} mm, Biot = {bi:.3f}: lumped needs t_M <= {LUMPED_MAX_THICKNESS_MM:g} mm "
+        f"and Biot <= {LUMPED_MAX_BIOT:g}"
+    )
     if requested == "lumped":
-        return ModelChoice("lumped", "forced by --model lumped" + ("" if valid else f" (outside validity: {why_invalid})"), bi)
+        return ModelChoice(
+            "lumped", "forced by --model lumped" + ("" if valid else f" (outside validity: {why_invalid})"), bi
+        )
     if requested == "radial":
         return ModelChoice("radial", "forced by --model radial", bi)
     if needs_radial:

@@ -1,4 +1,5 @@
 """Run the activation / hold / deactivation / reset protocol on a plant (one kernel call)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ T_AH = 2.0
 @dataclass
 class CycleResult:
     metrics: dict
-    record: np.ndarray      # (n, 6): t, T1, T2, eps, P, xi
+    record: np.ndarray  # (n, 6): t, T1, T2, eps, P, xi
     finished: bool
 
 
@@ -24,17 +25,44 @@ class CycleResult:
 MAX_RECORD_ROWS = 2_000_000
 
 
-def run_cycle(plant: WirePlant, V_act: float, t_hold: float, do_reset: bool, t_max: float,
-              V_sat: float = 2.0, record_every: int = 1) -> CycleResult:
+def run_cycle(
+    plant: WirePlant,
+    V_act: float,
+    t_hold: float,
+    do_reset: bool,
+    t_max: float,
+    V_sat: float = 2.0,
+    record_every: int = 1,
+) -> CycleResult:
     if record_every > 0:
         # the record is preallocated for t_max: 36 000 s at dt = 1e-5 s would be 161 GiB
         record_every = max(record_every, -(-int(t_max / plant.dt) // MAX_RECORD_ROWS))
     n_rec = int(t_max / plant.dt / max(record_every, 1)) + 2 if record_every > 0 else 1
     rec = np.zeros((n_rec, 6))
     m = np.empty(K.N_C)
-    K.run_cycle(float(V_act), float(t_hold), bool(do_reset), float(t_max), K_TC, T_AH, float(V_sat),
-                plant.dt, plant.model_code, plant.T, plant.s, plant.q, plant.n_wire, plant.faces,
-                plant.halves, plant.vol, plant.work, plant.p, int(record_every), rec, m)
+    K.run_cycle(
+        float(V_act),
+        float(t_hold),
+        bool(do_reset),
+        float(t_max),
+        K_TC,
+        T_AH,
+        float(V_sat),
+        plant.dt,
+        plant.model_code,
+        plant.T,
+        plant.s,
+        plant.q,
+        plant.n_wire,
+        plant.faces,
+        plant.halves,
+        plant.vol,
+        plant.work,
+        plant.p,
+        int(record_every),
+        rec,
+        m,
+    )
     nrec = int(m[K.C_N_REC])
     metrics = {
         "activation_time_s": m[K.C_ACT_TIME],

@@ -37,6 +37,7 @@ fastest one is not.  ``min_period_s`` (activation + hold +
 deactivation time of the steady cycle) says how much of a fixed period is used.
 Otherwise ``null`` when the cycling did not reach a steady state within its limits.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,26 +55,26 @@ from .model_choice import choose_model
 from .protocol import K_TC, T_AH
 
 V_ACT = 2.0
-DEFAULT_TOL_C = 0.01          # degC, periodic steady state: change and distance to go per cycle
+DEFAULT_TOL_C = 0.01  # degC, periodic steady state: change and distance to go per cycle
 DEFAULT_MAX_CYCLES = 5000
-DEFAULT_T_MAX = 36000.0       # s, simulated time of the whole run (a 15 mm sheath in still air settles over ~1e4 s)
+DEFAULT_T_MAX = 36000.0  # s, simulated time of the whole run (a 15 mm sheath in still air settles over ~1e4 s)
 DEFAULT_CYCLE_T_MAX = 1800.0  # s, longest a back-to-back cycle may take
 
 # metrics of one cycle (cycle_kernel)
-M_ACT_TIME = 0       # s, cycle start to T1 >= A_f* (NaN if not within the cycle)
-M_ACT_ENERGY = 1     # J, electrical energy during activation
-M_HOLD_ENERGY = 2    # J, electrical energy while holding
-M_ENERGY = 3         # J, electrical energy of the whole cycle
-M_T1_MAX = 4         # degC
-M_T2_MAX = 5         # degC, highest sheath mean temperature of the cycle
-M_T2_ACT = 6         # degC, T2 at the end of activation
-M_DEACT_TIME = 7     # s, power off to T1 <= M_f* (NaN if not within the cycle)
-M_DURATION = 8       # s, length of the cycle
-M_END_PHASE = 9      # 4 = deactivation finished within the cycle
+M_ACT_TIME = 0  # s, cycle start to T1 >= A_f* (NaN if not within the cycle)
+M_ACT_ENERGY = 1  # J, electrical energy during activation
+M_HOLD_ENERGY = 2  # J, electrical energy while holding
+M_ENERGY = 3  # J, electrical energy of the whole cycle
+M_T1_MAX = 4  # degC
+M_T2_MAX = 5  # degC, highest sheath mean temperature of the cycle
+M_T2_ACT = 6  # degC, T2 at the end of activation
+M_DEACT_TIME = 7  # s, power off to T1 <= M_f* (NaN if not within the cycle)
+M_DURATION = 8  # s, length of the cycle
+M_END_PHASE = 9  # 4 = deactivation finished within the cycle
 M_NREC = 10
-M_AIR = 11           # J, heat lost to the air during the cycle
-M_EPS_MIN = 12       # strain, shortest the wire got in the cycle (contracted)
-M_EPS_MAX = 13       # strain, longest (extended)
+M_AIR = 11  # J, heat lost to the air during the cycle
+M_EPS_MIN = 12  # strain, shortest the wire got in the cycle (contracted)
+M_EPS_MAX = 13  # strain, longest (extended)
 N_M = 14
 
 
@@ -99,8 +100,32 @@ def _sub_step(u, h, model, T, s, q, n_wire, faces, halves, vol, work, p):
 
 
 @kernel
-def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T, s, q, n_wire, faces,
-                 halves, vol, work, p, T_b, s_b, q_b, rec_every, rec, m):
+def cycle_kernel(
+    V_act,
+    t_hold,
+    n_period,
+    n_max,
+    K_TC,
+    T_AH,
+    V_sat,
+    dt,
+    model,
+    T,
+    s,
+    q,
+    n_wire,
+    faces,
+    halves,
+    vol,
+    work,
+    p,
+    T_b,
+    s_b,
+    q_b,
+    rec_every,
+    rec,
+    m,
+):
     """One cycle from the present state.  ``n_period`` > 0: exactly that many steps
     (fixed period); 0: until T1 <= M_f* after the hold (back to back), at most
     ``n_max`` steps.  Phases: 1 activation, 2 hold, 3 power off until T1 <= M_f*,
@@ -126,7 +151,7 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
     t_act = 0.0
     t_off = 0.0
     phase = 1
-    if q[K.Q_T1] >= Af:                     # still hot from the last cycle: nothing to activate
+    if q[K.Q_T1] >= Af:  # still hot from the last cycle: nothing to activate
         m[M_ACT_TIME] = 0.0
         m[M_ACT_ENERGY] = 0.0
         m[M_T2_ACT] = q[K.Q_T2]
@@ -185,7 +210,7 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
                 f = min(max(f, 1e-3), 1.0)
                 m[M_DEACT_TIME] = t + f * dt - t_off
                 phase = 4
-                if n_period == 0:           # back to back: the cycle ends at the crossing
+                if n_period == 0:  # back to back: the cycle ends at the crossing
                     _restore(T, s, q, T_b, s_b, q_b)
                     _sub_step(0.0, f * dt, model, T, s, q, n_wire, faces, halves, vol, work, p)
                     t_next = t + f * dt
@@ -223,6 +248,7 @@ def cycle_kernel(V_act, t_hold, n_period, n_max, K_TC, T_AH, V_sat, dt, model, T
 
 # -- the periodic steady state ---------------------------------------------------------
 
+
 class SteadyStateDetector:
     """Decides when the cycle-start states have settled (see the module docstring).
 
@@ -235,8 +261,8 @@ class SteadyStateDetector:
         self.tol = tol
         self.prev: np.ndarray | None = None
         self.d_prev = math.nan
-        self.change = math.nan          # last change of the state, degC
-        self.to_go = math.nan           # extrapolated distance to the steady state, degC
+        self.change = math.nan  # last change of the state, degC
+        self.to_go = math.nan  # extrapolated distance to the steady state, degC
 
     def update(self, x: np.ndarray) -> bool:
         x = np.array(x, dtype=float)
@@ -253,7 +279,7 @@ class SteadyStateDetector:
         elif math.isfinite(rho) and rho < 1.0:
             self.to_go = d * rho / (1.0 - rho)
         else:
-            self.to_go = math.inf       # not yet contracting (or the first change): keep cycling
+            self.to_go = math.inf  # not yet contracting (or the first change): keep cycling
         return d <= self.tol and self.to_go <= self.tol
 
 
@@ -262,7 +288,7 @@ def cycle_state(plant: WirePlant) -> np.ndarray:
     temperature field, then the martensite fractions and the strain in the degC of the
     transformation they stand for (see the module docstring)."""
     p, s = plant.p, plant.s
-    span = p[P_A_F] - p[P_A_S]                 # degC per unit of transformed fraction
+    span = p[P_A_F] - p[P_A_S]  # degC per unit of transformed fraction
     sma = [s[S_XI_S] * span, s[S_XI_T] * span]
     if p[P_EPS_L] > 0.0:
         sma.append(s[S_EPS] / p[P_EPS_L] * span)
@@ -285,7 +311,7 @@ def _cycle_row(m: np.ndarray, T1_start: float, T2_start: float) -> dict:
         "T1_max_C": _nan_none(m[M_T1_MAX]),
         "T2_after_activation_C": _nan_none(m[M_T2_ACT]),
         "heat_to_air_J": _nan_none(m[M_AIR]),
-        "stroke": float(m[M_EPS_MAX] - m[M_EPS_MIN]),      # strain the wire travels in the cycle
+        "stroke": float(m[M_EPS_MAX] - m[M_EPS_MIN]),  # strain the wire travels in the cycle
         "T1_start_C": float(T1_start),
         "T2_start_C": float(T2_start),
         "period_s": float(m[M_DURATION]),
@@ -293,11 +319,22 @@ def _cycle_row(m: np.ndarray, T1_start: float, T2_start: float) -> dict:
     }
 
 
-def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | None = None,
-                model: str = "radial", dt: float = 0.005, n_sheath: int = 32, n_wire: int = 4,
-                tol_C: float = DEFAULT_TOL_C, max_cycles: int = DEFAULT_MAX_CYCLES,
-                t_max: float = DEFAULT_T_MAX, cycle_t_max: float = DEFAULT_CYCLE_T_MAX,
-                per_cycle: bool = True, record_every: int = 0) -> dict:
+def wire_cycles(
+    actuator: Actuator,
+    hold_s: float,
+    period_s: float,
+    t0: float | None = None,
+    model: str = "radial",
+    dt: float = 0.005,
+    n_sheath: int = 32,
+    n_wire: int = 4,
+    tol_C: float = DEFAULT_TOL_C,
+    max_cycles: int = DEFAULT_MAX_CYCLES,
+    t_max: float = DEFAULT_T_MAX,
+    cycle_t_max: float = DEFAULT_CYCLE_T_MAX,
+    per_cycle: bool = True,
+    record_every: int = 0,
+) -> dict:
     """Cycle until the periodic steady state (or a limit); see the module docstring.
 
     ``period_s`` 0 = back to back, else the fixed period (s).  ``t0``: uniform start
@@ -311,8 +348,10 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
     if not (period_s == 0.0 or 0.1 <= period_s <= 3600.0):
         raise ValueError(f"period_s: must be 0 (back to back) or in [0.1, 3600] s (got {period_s})")
     if period_s and period_s < 10 * dt:
-        raise ValueError(f"period_s: {period_s} s is shorter than 10 steps of {dt} s; allowed range "
-                         f"[{10 * dt:g}, 3600] s at this step")
+        raise ValueError(
+            f"period_s: {period_s} s is shorter than 10 steps of {dt} s; allowed range "
+            f"[{10 * dt:g}, 3600] s at this step"
+        )
     if t0 is not None and not (-20.0 <= t0 <= 80.0):
         raise ValueError(f"t0: must be in [-20, 80] degC (got {t0})")
     if not (0.0 < tol_C <= 10.0):
@@ -323,8 +362,9 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
         raise ValueError(f"t_max: must be in [1, 360000] s (got {t_max})")
     choice = choose_model(actuator, model)
     if model == "radial":
-        choice = type(choice)("radial", "radial: wire-cycles runs the wire-cycle routine on the radial model "
-                              "(scenes.md)", choice.biot)
+        choice = type(choice)(
+            "radial", "radial: wire-cycles runs the wire-cycle routine on the radial model (scenes.md)", choice.biot
+        )
     plant = WirePlant(actuator, model=choice.model, dt=dt, n_sheath=n_sheath, n_wire=n_wire)
     plant.reset(T0=t0)
     n = plant.T.size
@@ -339,12 +379,35 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
     rows, records = [], []
     t_sim = 0.0
     converged = False
-    stalled = False                     # back to back, a cycle that never cooled to M_f*
+    stalled = False  # back to back, a cycle that never cooled to M_f*
     while len(rows) < max_cycles and t_sim < t_max:
         T1s, T2s = plant.T1, plant.T2
-        cycle_kernel(V_ACT, float(hold_s), n_period, n_max, K_TC, T_AH, V_ACT, plant.dt, plant.model_code,
-                     plant.T, plant.s, plant.q, plant.n_wire, plant.faces, plant.halves, plant.vol, plant.work,
-                     plant.p, T_b, s_b, q_b, int(record_every), rec, m)
+        cycle_kernel(
+            V_ACT,
+            float(hold_s),
+            n_period,
+            n_max,
+            K_TC,
+            T_AH,
+            V_ACT,
+            plant.dt,
+            plant.model_code,
+            plant.T,
+            plant.s,
+            plant.q,
+            plant.n_wire,
+            plant.faces,
+            plant.halves,
+            plant.vol,
+            plant.work,
+            plant.p,
+            T_b,
+            s_b,
+            q_b,
+            int(record_every),
+            rec,
+            m,
+        )
         row = _cycle_row(m, T1s, T2s)
         if record_every > 0:
             r = rec[: int(m[M_NREC])].copy()
@@ -353,31 +416,38 @@ def wire_cycles(actuator: Actuator, hold_s: float, period_s: float, t0: float | 
         t_sim += row["period_s"]
         rows.append(row)
         if not row["completed"] and period_s == 0.0:
-            stalled = True              # the wire did not cool to M_f* within cycle_t_max
+            stalled = True  # the wire did not cool to M_f* within cycle_t_max
             break
         if det.update(cycle_state(plant)):
             converged = True
             break
     steady = rows[-1]
     out = {k: steady[k] for k in steady}
-    out.update({
-        "cycles_to_steady": len(rows) if converged else None,
-        "cycles_run": len(rows),
-        "converged": converged,
-        "sustainable": False if stalled else (bool(steady["completed"]) if converged else None),
-        "min_period_s": (steady["activation_time_s"] + hold_s + steady["deactivation_time_s"]
-                         if steady["completed"] and steady["activation_time_s"] is not None else None),
-        "period_mode": "back-to-back" if period_s == 0.0 else "fixed",
-        "period_requested_s": float(period_s) if period_s else None,
-        "hold_s": float(hold_s),
-        "state_change_C": _nan_none(det.change),
-        "state_to_go_C": _nan_none(det.to_go),
-        "tol_C": tol_C,
-        "simulated_s": t_sim,
-        "first": rows[0],
-        "model": choice.model, "model_reason": choice.reason,
-        "A_f_star_C": actuator.A_f_star, "M_f_star_C": actuator.M_f_star,
-    })
+    out.update(
+        {
+            "cycles_to_steady": len(rows) if converged else None,
+            "cycles_run": len(rows),
+            "converged": converged,
+            "sustainable": False if stalled else (bool(steady["completed"]) if converged else None),
+            "min_period_s": (
+                steady["activation_time_s"] + hold_s + steady["deactivation_time_s"]
+                if steady["completed"] and steady["activation_time_s"] is not None
+                else None
+            ),
+            "period_mode": "back-to-back" if period_s == 0.0 else "fixed",
+            "period_requested_s": float(period_s) if period_s else None,
+            "hold_s": float(hold_s),
+            "state_change_C": _nan_none(det.change),
+            "state_to_go_C": _nan_none(det.to_go),
+            "tol_C": tol_C,
+            "simulated_s": t_sim,
+            "first": rows[0],
+            "model": choice.model,
+            "model_reason": choice.reason,
+            "A_f_star_C": actuator.A_f_star,
+            "M_f_star_C": actuator.M_f_star,
+        }
+    )
     mp = out["min_period_s"]
     out["max_cycle_rate_per_min"] = 60.0 / mp if (period_s == 0.0 and converged and mp) else None
     if per_cycle:

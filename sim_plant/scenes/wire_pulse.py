@@ -1,4 +1,5 @@
 """wire-pulse: open-loop voltage pulse until T1 >= A_f*, then 0 V until T1 <= M_f*."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -47,18 +48,27 @@ def check_step(actuator: Actuator, voltage: float, dt: float) -> None:
     from ..physics.sma import resistance
 
     p = actuator.to_params()
-    R = float(resistance(0.0, 0.0, p))       # austenitic, unstrained: the lowest, the most power
+    R = float(resistance(0.0, 0.0, p))  # austenitic, unstrained: the lowest, the most power
     P = voltage * voltage * R / (R + p[P_R_LEADS]) ** 2
-    C1 = p[P_C1]                             # J/K, m1 c1
+    C1 = p[P_C1]  # J/K, m1 c1
     rise = P * dt / C1
     if rise > MAX_STEP_RISE_C:
-        raise ValueError(f"--dt {dt} s at --voltage {voltage} V heats the wire by about {rise:.0f} °C in one "
-                         f"step (more than {MAX_STEP_RISE_C:.0f} °C is not resolved): allowed range "
-                         f"[1e-05, {MAX_STEP_RISE_C * C1 / P:.2g}] s at this voltage")
+        raise ValueError(
+            f"--dt {dt} s at --voltage {voltage} V heats the wire by about {rise:.0f} °C in one "
+            f"step (more than {MAX_STEP_RISE_C:.0f} °C is not resolved): allowed range "
+            f"[1e-05, {MAX_STEP_RISE_C * C1 / P:.2g}] s at this voltage"
+        )
 
 
-def wire_pulse(actuator: Actuator, voltage: float, model: str = "auto", t_max: float = DEFAULT_T_MAX,
-               compare: bool = False, dt: float = 0.005, n_sheath: int = 32) -> dict:
+def wire_pulse(
+    actuator: Actuator,
+    voltage: float,
+    model: str = "auto",
+    t_max: float = DEFAULT_T_MAX,
+    compare: bool = False,
+    dt: float = 0.005,
+    n_sheath: int = 32,
+) -> dict:
     if not (0.0 < voltage <= 60.0):
         raise ValueError(f"voltage: must be in (0, 60] V (got {voltage})")
     if not (1.0 <= t_max <= 36000.0):
@@ -66,9 +76,18 @@ def wire_pulse(actuator: Actuator, voltage: float, model: str = "auto", t_max: f
     check_step(actuator, voltage, dt)
     choice = choose_model(actuator, model)
     result, rec = _one(actuator, choice.model, voltage, t_max, dt, n_sheath)
-    result.update({"model": choice.model, "model_reason": choice.reason, "biot": choice.biot,
-                   "voltage_V": voltage, "h": actuator.h, "thickness_mm": actuator.thickness_mm,
-                   "A_f_star_C": actuator.A_f_star, "M_f_star_C": actuator.M_f_star})
+    result.update(
+        {
+            "model": choice.model,
+            "model_reason": choice.reason,
+            "biot": choice.biot,
+            "voltage_V": voltage,
+            "h": actuator.h,
+            "thickness_mm": actuator.thickness_mm,
+            "A_f_star_C": actuator.A_f_star,
+            "M_f_star_C": actuator.M_f_star,
+        }
+    )
     records = {choice.model: rec}
     if compare:
         other = "radial" if choice.model == "lumped" else "lumped"
@@ -78,7 +97,11 @@ def wire_pulse(actuator: Actuator, voltage: float, model: str = "auto", t_max: f
         dT1 = np.abs(records["lumped"][:n, 1] - records["radial"][:n, 1])
         dT2 = np.abs(records["lumped"][:n, 2] - records["radial"][:n, 2])
         # Over the common span of both runs (each ends when its own T1 <= M_f*).
-        result["compare"] = {"T1_max_abs_C": float(dT1.max()), "T1_mean_abs_C": float(dT1.mean()),
-                             "T2_mean_abs_C": float(dT2.mean()), "span_s": _span(records["lumped"][:n], dt)}
+        result["compare"] = {
+            "T1_max_abs_C": float(dT1.max()),
+            "T1_mean_abs_C": float(dT1.mean()),
+            "T2_mean_abs_C": float(dT2.mean()),
+            "span_s": _span(records["lumped"][:n], dt),
+        }
     result["_records"] = records
     return result

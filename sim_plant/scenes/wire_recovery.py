@@ -5,6 +5,7 @@ ramps 20 -> 100 -> 20 degC at the given rate.  ``unrecovered_strain`` is the
 strain left at the end of the cycle against its start (0 for a closed loop);
 ``strain_at_T_max`` and ``xi_at_T_max`` say how far heating went.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,16 +18,15 @@ T_LOW = 20.0
 T_HIGH = 100.0
 
 
-def wire_recovery(actuator: Actuator, sigma: float, rate_C_per_min: float = 10.0,
-                  dT_sample: float = 0.5) -> dict:
+def wire_recovery(actuator: Actuator, sigma: float, rate_C_per_min: float = 10.0, dT_sample: float = 0.5) -> dict:
     if not (0.0 <= sigma <= 600.0):
         raise ValueError(f"sigma: must be in [0, 600] MPa (got {sigma})")
     if not (0.1 <= rate_C_per_min <= 1000.0):
         raise ValueError(f"rate_C_per_min: must be in [0.1, 1000] degC/min (got {rate_C_per_min})")
     p = actuator.to_params()
     s = np.zeros(L.N_S)
-    sma_init(T_LOW, 0.0, 0.0, 1.0, s, p)          # cold, unloaded, twinned
-    for sig in np.linspace(0.0, sigma, 61)[1:]:   # isothermal loading
+    sma_init(T_LOW, 0.0, 0.0, 1.0, s, p)  # cold, unloaded, twinned
+    for sig in np.linspace(0.0, sigma, 61)[1:]:  # isothermal loading
         sma_advance(T_LOW, sig, s, p)
     eps_start = s[L.S_EPS]
     n = int(round((T_HIGH - T_LOW) / dT_sample))

@@ -4,6 +4,7 @@ sweep's mesh and step against the 32-cell 5 ms reference.
 ``python -m sim_plant.sweep.bench grid --out DIR`` and ``... accuracy``; each prints
 one JSON object.  Cluster start and compile are timed apart from the sweep itself.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,13 +27,20 @@ REFERENCE = (32, 0.005)
 _ABS_METRICS = ("T2_after_activation_C", "T2_after_holding_C", "T2_after_deactivation_C")
 
 
-def bench_grid(workers_list=(2, 1), out_dir: str | Path | None = None, n_sheath: int | None = None,
-               dt: float | None = None, limit: int | None = None, progress: bool = False,
-               repeat: int = 1) -> dict[str, Any]:
+def bench_grid(
+    workers_list=(2, 1),
+    out_dir: str | Path | None = None,
+    n_sheath: int | None = None,
+    dt: float | None = None,
+    limit: int | None = None,
+    progress: bool = False,
+    repeat: int = 1,
+) -> dict[str, Any]:
     """Full thesis grid per worker count (``repeat`` times, alternating), each from an empty
     table.  The load average is recorded: on a shared machine a worker can wait for a core,
     which ``worker_cpu_s`` against ``wall_s * workers`` shows."""
     import os
+
     kw = {k: v for k, v in (("n_sheath", n_sheath), ("dt", dt)) if v is not None}
     s = Settings(**kw)
     pts = thesis_grid().points()[: limit or None]
@@ -44,22 +52,43 @@ def bench_grid(workers_list=(2, 1), out_dir: str | Path | None = None, n_sheath:
             out.unlink(missing_ok=True)
             load0 = os.getloadavg()[0]
             r = run_sweep(pts, s, out, workers=w, progress=progress)
-            rows.append({"workers": w, "runs": r.ran, "failed": r.failed, "wall_s": r.wall_s,
-                         "runs_per_s": r.runs_per_s, "cluster_start_s": r.cluster_start_s,
-                         "compile_s": r.compile_s, "consolidate_s": r.consolidate_s, "total_s": r.total_s,
-                         "worker_cpu_s": r.extra.get("worker_cpu_s"), "batch_size": r.batch_size,
-                         "loadavg_1min_before": load0, "loadavg_1min_after": os.getloadavg()[0],
-                         "out": str(out)})
+            rows.append(
+                {
+                    "workers": w,
+                    "runs": r.ran,
+                    "failed": r.failed,
+                    "wall_s": r.wall_s,
+                    "runs_per_s": r.runs_per_s,
+                    "cluster_start_s": r.cluster_start_s,
+                    "compile_s": r.compile_s,
+                    "consolidate_s": r.consolidate_s,
+                    "total_s": r.total_s,
+                    "worker_cpu_s": r.extra.get("worker_cpu_s"),
+                    "batch_size": r.batch_size,
+                    "loadavg_1min_before": load0,
+                    "loadavg_1min_after": os.getloadavg()[0],
+                    "out": str(out),
+                }
+            )
     by = {}
-    for r in rows:                      # best of the repeats per worker count
+    for r in rows:  # best of the repeats per worker count
         if r["workers"] not in by or r["wall_s"] < by[r["workers"]]["wall_s"]:
             by[r["workers"]] = r
     scaling = (by[1]["wall_s"] / by[2]["wall_s"]) if 1 in by and 2 in by else None
-    return {"n_sheath": s.n_sheath, "dt_s": s.dt, "runs": len(pts), "cpus": os.cpu_count(), "repeat": repeat, "rows": rows,
-            "best": {w: {k: r[k] for k in ("wall_s", "runs_per_s", "cluster_start_s", "compile_s", "worker_cpu_s")}
-                     for w, r in by.items()},
-            "speedup_2_over_1": scaling,
-            "efficiency_2": scaling / 2 if scaling else None}
+    return {
+        "n_sheath": s.n_sheath,
+        "dt_s": s.dt,
+        "runs": len(pts),
+        "cpus": os.cpu_count(),
+        "repeat": repeat,
+        "rows": rows,
+        "best": {
+            w: {k: r[k] for k in ("wall_s", "runs_per_s", "cluster_start_s", "compile_s", "worker_cpu_s")}
+            for w, r in by.items()
+        },
+        "speedup_2_over_1": scaling,
+        "efficiency_2": scaling / 2 if scaling else None,
+    }
 
 
 def sample_points(n: int, seed: int = 0) -> list[dict[str, float]]:
@@ -67,9 +96,12 @@ def sample_points(n: int, seed: int = 0) -> list[dict[str, float]]:
     return random.Random(seed).sample(pts, n)
 
 
-def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02), (16, 0.02), (8, 0.02),
-                                            (32, 0.04)),
-             seed: int = 0, workers: int = 2) -> dict[str, Any]:
+def accuracy(
+    n_points: int = 150,
+    candidates=((32, 0.01), (32, 0.02), (24, 0.02), (16, 0.02), (8, 0.02), (32, 0.04)),
+    seed: int = 0,
+    workers: int = 2,
+) -> dict[str, Any]:
     """Metric errors of cheaper (n_sheath, dt) against the 32-cell 5 ms reference on a
     random sample of thesis grid points, and each setting's cost per run."""
     from distributed import Client
@@ -83,7 +115,7 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
         for ns, dt in (REFERENCE, *candidates):
             s = Settings(n_sheath=ns, dt=dt)
             client.register_plugin(WarmupPlugin(s), name=f"warm-{ns}-{dt}")
-            chunks = [pts[i::workers * 4] for i in range(workers * 4)]
+            chunks = [pts[i :: workers * 4] for i in range(workers * 4)]
             cpu0 = client.run(time.process_time)
             rows = [r for f in client.map(run_batch, chunks, s=s, pure=False) for r in f.result()]
             cpu1 = client.run(time.process_time)
@@ -93,8 +125,12 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
     ref_cost = statistics.fmean(r["wall_s"] for r in ref.values())
     table = []
     for (ns, dt), rows in results.items():
-        entry = {"n_sheath": ns, "dt_s": dt, "cost_ms_per_run": 1e3 * statistics.fmean(
-            r["wall_s"] for r in rows.values()), "failed": sum(r["error"] is not None for r in rows.values())}
+        entry = {
+            "n_sheath": ns,
+            "dt_s": dt,
+            "cost_ms_per_run": 1e3 * statistics.fmean(r["wall_s"] for r in rows.values()),
+            "failed": sum(r["error"] is not None for r in rows.values()),
+        }
         # CPU time per run is the cost to compare: wall time inflates when the machine is shared.
         entry["cpu_ms_per_run"] = 1e3 * cpu[(ns, dt)]
         entry["speedup_vs_reference"] = cpu[REFERENCE] / cpu[(ns, dt)]
@@ -114,14 +150,25 @@ def accuracy(n_points: int = 150, candidates=((32, 0.01), (32, 0.02), (24, 0.02)
                     worst = max(worst, (e, rid), key=lambda w: w[0])
             key = m + ("_abs_C" if m in _ABS_METRICS else "_rel")
             # the point of the largest error, so a test can recompute it from the point alone
-            entry[key] = _stats(errs) | {"null_mismatch": mismatch,
-                                         "worst_point": pts[int(worst[1])] if worst[1] is not None else None}
-            if m == "holding_energy_J":   # tiny holds (high R_c) make large relative errors
-                entry[m + "_abs_J"] = _stats([abs(rows[rid][m] - rr[m]) for rid, rr in ref.items()
-                                              if rr[m] is not None and rows[rid][m] is not None])
+            entry[key] = _stats(errs) | {
+                "null_mismatch": mismatch,
+                "worst_point": pts[int(worst[1])] if worst[1] is not None else None,
+            }
+            if m == "holding_energy_J":  # tiny holds (high R_c) make large relative errors
+                entry[m + "_abs_J"] = _stats(
+                    [
+                        abs(rows[rid][m] - rr[m])
+                        for rid, rr in ref.items()
+                        if rr[m] is not None and rows[rid][m] is not None
+                    ]
+                )
         table.append(entry)
-    return {"points": n_points, "seed": seed, "reference": {"n_sheath": REFERENCE[0], "dt_s": REFERENCE[1]},
-            "rows": table}
+    return {
+        "points": n_points,
+        "seed": seed,
+        "reference": {"n_sheath": REFERENCE[0], "dt_s": REFERENCE[1]},
+        "rows": table,
+    }
 
 
 def metric_error(metric: str, a: float, b: float) -> float | None:
@@ -136,9 +183,11 @@ def metric_error(metric: str, a: float, b: float) -> float | None:
 
 def _stats(errs: list[float]) -> dict[str, float | None]:
     errs = sorted(errs)
-    return {"median": errs[len(errs) // 2] if errs else None,
-            "p95": errs[int(0.95 * (len(errs) - 1))] if errs else None,
-            "max": errs[-1] if errs else None}
+    return {
+        "median": errs[len(errs) // 2] if errs else None,
+        "p95": errs[int(0.95 * (len(errs) - 1))] if errs else None,
+        "max": errs[-1] if errs else None,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

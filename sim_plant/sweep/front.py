@@ -6,6 +6,7 @@ hold (60 / shortest sustainable period) and the electrical energy each cycle the
 takes.  A design is on the front when no other design cycles at least as fast for at
 most the same energy, one of the two strictly.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,7 +30,7 @@ def pareto_front(rate: np.ndarray, energy: np.ndarray) -> np.ndarray:
     rate = np.asarray(rate, float)
     energy = np.asarray(energy, float)
     ok = np.flatnonzero(np.isfinite(rate) & np.isfinite(energy))
-    order = ok[np.lexsort((energy[ok], -rate[ok]))]     # fastest first, cheapest first among equals
+    order = ok[np.lexsort((energy[ok], -rate[ok]))]  # fastest first, cheapest first among equals
     front: list[int] = []
     best = math.inf
     for i in order:
@@ -37,7 +38,7 @@ def pareto_front(rate: np.ndarray, energy: np.ndarray) -> np.ndarray:
             front.append(int(i))
             best = energy[i]
         elif front and energy[i] == best and rate[i] == rate[front[-1]]:
-            front.append(int(i))                        # the same point twice: not dominated
+            front.append(int(i))  # the same point twice: not dominated
     return np.array(front, dtype=int)
 
 
@@ -82,34 +83,54 @@ def _fmt(x: float, nd: int = 3) -> str:
 
 def front_markdown(cols: dict[str, np.ndarray]) -> str:
     """One table per duty: the whole front and the front of the realistic band."""
-    out = ["# The energy / cycle-rate front (wire-cycles, back to back, periodic steady state)", "",
-           ("Generated from the wire-cycles table by `sim_plant.sweep.front`. Each design (k_m, R_c, t_M) is "
-           "cycled back to back from 25 °C until its periodic steady state; its cycle rate is 60 / the "
-           "shortest sustainable period (activation + hold + deactivation of the steady cycle), its energy the "
-           "electrical energy of that cycle. A design is on the front when no other cycles at least as fast "
-           "for at most the same energy."), ""]
+    out = [
+        "# The energy / cycle-rate front (wire-cycles, back to back, periodic steady state)",
+        "",
+        (
+            "Generated from the wire-cycles table by `sim_plant.sweep.front`. Each design (k_m, R_c, t_M) is "
+            "cycled back to back from 25 °C until its periodic steady state; its cycle rate is 60 / the "
+            "shortest sustainable period (activation + hold + deactivation of the steady cycle), its energy the "
+            "electrical energy of that cycle. A design is on the front when no other cycles at least as fast "
+            "for at most the same energy."
+        ),
+        "",
+    ]
     for duty in duties(cols):
         idx = select(cols, duty)
-        out += [(f"## t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K), σ = {duty['sigma']:g} MPa "
-                f"({len(idx)} designs)"), ""]
-        for title, band in (("all designs", False),
-                            (f"realistic contact band only (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W)", True)):
+        out += [
+            (
+                f"## t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K), σ = {duty['sigma']:g} MPa "
+                f"({len(idx)} designs)"
+            ),
+            "",
+        ]
+        for title, band in (
+            ("all designs", False),
+            (f"realistic contact band only (R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g} K m²/W)", True),
+        ):
             rows = front_rows(cols, duty, band)
-            out += [f"Front of {title}: {len(rows)} designs.", "",
-                    ("| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | period [s] | "
-                    "energy per cycle [J] | max sheath mean T2 [°C] | first cycle from 25 °C [J] |"),
-                    "|---|---|---|---|---|---|---|---|"]
+            out += [
+                f"Front of {title}: {len(rows)} designs.",
+                "",
+                (
+                    "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | period [s] | "
+                    "energy per cycle [J] | max sheath mean T2 [°C] | first cycle from 25 °C [J] |"
+                ),
+                "|---|---|---|---|---|---|---|---|",
+            ]
             for r in rows:
-                out.append(f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_fmt(r[RATE])} | "
-                           f"{_fmt(r['min_period_s'])} | {_fmt(r[ENERGY])} | {_fmt(r['T2_max_C'])} | "
-                           f"{_fmt(r['first_energy_per_cycle_J'])} |")
+                out.append(
+                    f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_fmt(r[RATE])} | "
+                    f"{_fmt(r['min_period_s'])} | {_fmt(r[ENERGY])} | {_fmt(r['T2_max_C'])} | "
+                    f"{_fmt(r['first_energy_per_cycle_J'])} |"
+                )
             out.append("")
     return "\n".join(out) + "\n"
 
 
 # one colour per class of design, the same on every figure of the study
-COLOR_BAND = "#e66100"       # realistic contact band
-COLOR_PLATEAU = "#5d3a9b"    # the highest contact resistance: the insulated-wire plateau
+COLOR_BAND = "#e66100"  # realistic contact band
+COLOR_PLATEAU = "#5d3a9b"  # the highest contact resistance: the insulated-wire plateau
 COLOR_OTHER = "0.6"
 MARKERS = {2.0: "o", 4.0: "s", 15.0: "^"}
 
@@ -117,6 +138,7 @@ MARKERS = {2.0: "o", 4.0: "s", 15.0: "^"}
 def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) -> str:
     """Energy per cycle against cycle rate, one panel per duty, the front drawn through its designs."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -134,19 +156,37 @@ def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) ->
         rc = cols["rc"][idx]
         for tm in np.unique(cols["thickness_mm"][idx]):
             mk = MARKERS.get(float(tm), "D")
-            for cls, color, label in ((~in_band(rc) & (rc < rc_max), COLOR_OTHER, "other R_c"),
-                                      (in_band(rc), COLOR_BAND, f"R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g}"),
-                                      (rc == rc_max, COLOR_PLATEAU, f"R_c {rc_max:g} (insulated wire)")):
+            for cls, color, label in (
+                (~in_band(rc) & (rc < rc_max), COLOR_OTHER, "other R_c"),
+                (in_band(rc), COLOR_BAND, f"R_c {REALISTIC_RC[0]:g}–{REALISTIC_RC[1]:g}"),
+                (rc == rc_max, COLOR_PLATEAU, f"R_c {rc_max:g} (insulated wire)"),
+            ):
                 m = idx[cls & (cols["thickness_mm"][idx] == tm)]
-                ax.scatter(cols[RATE][m], cols[ENERGY][m], s=22, marker=mk, facecolor="none" if color == COLOR_OTHER
-                           else color, edgecolor=color, lw=0.8, label=f"t_M {tm:g} mm, {label}")
+                ax.scatter(
+                    cols[RATE][m],
+                    cols[ENERGY][m],
+                    s=22,
+                    marker=mk,
+                    facecolor="none" if color == COLOR_OTHER else color,
+                    edgecolor=color,
+                    lw=0.8,
+                    label=f"t_M {tm:g} mm, {label}",
+                )
         for band, style, lab in ((False, "-", "front, all designs"), (True, "--", "front, realistic band")):
             rows = front_rows(cols, duty, band)
             if rows:
-                ax.plot([r[RATE] for r in rows], [r[ENERGY] for r in rows], style, lw=1.2,
-                        color="k" if not band else COLOR_BAND, label=lab, zorder=5)
+                ax.plot(
+                    [r[RATE] for r in rows],
+                    [r[ENERGY] for r in rows],
+                    style,
+                    lw=1.2,
+                    color="k" if not band else COLOR_BAND,
+                    label=lab,
+                    zorder=5,
+                )
         ax.set_yscale("log")
         from matplotlib.ticker import FormatStrFormatter, LogLocator
+
         ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
         ax.yaxis.set_minor_locator(LogLocator(subs=(1.5, 3.0, 4.0, 6.0, 7.0, 8.0, 9.0)))
         ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
@@ -157,8 +197,11 @@ def plot_front(cols: dict[str, np.ndarray], path: str | Path, dpi: int = 110) ->
         ax.grid(alpha=0.3, which="both")
     handles, labels = next(a for a in axs.flat if a.get_visible()).get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7.5, frameon=False)
-    fig.suptitle("Energy per cycle against the fastest sustainable cycle rate (back to back, periodic steady state);\n"
-                 "each point a design (k_m, R_c, t_M); lines: the non-dominated designs", fontsize=11)
+    fig.suptitle(
+        "Energy per cycle against the fastest sustainable cycle rate (back to back, periodic steady state);\n"
+        "each point a design (k_m, R_c, t_M); lines: the non-dominated designs",
+        fontsize=11,
+    )
     fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.16, wspace=0.2, hspace=0.3)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)

@@ -16,6 +16,7 @@ Grid file (TOML)::
 
 Axes left out take the reference actuator's value (scenes.md).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -43,8 +44,9 @@ def _actuator_range(field: str) -> tuple[float, float]:
 class Axis:
     """One parameter axis: name (CLI option), unit, allowed range, and the Actuator field it sets."""
 
-    def __init__(self, name: str, unit: str, lo: float, hi: float, actuator_field: str | None = None,
-                 lo_open: bool = False):
+    def __init__(
+        self, name: str, unit: str, lo: float, hi: float, actuator_field: str | None = None, lo_open: bool = False
+    ):
         self.name, self.unit, self.lo, self.hi = name, unit, lo, hi
         self.actuator_field = actuator_field
         self.lo_open = lo_open
@@ -94,11 +96,12 @@ def _as_list(v: Any) -> Any:
 
 class _GridBase(BaseModel):
     """Shared validation: every axis a non-empty list of distinct numbers inside its range."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
     scene: ClassVar[str]
     axes: ClassVar[dict[str, Axis]]
     metrics: ClassVar[tuple[str, ...]]
-    bool_metrics: ClassVar[tuple[str, ...]] = ()     # metrics stored as booleans (the rest float64)
+    bool_metrics: ClassVar[tuple[str, ...]] = ()  # metrics stored as booleans (the rest float64)
 
     @field_validator("*", mode="before")
     @classmethod
@@ -126,17 +129,27 @@ class _GridBase(BaseModel):
     def points(self) -> list[dict[str, float]]:
         """Every parameter combination, in axis order (last axis fastest)."""
         names = self.axis_names()
-        return [dict(zip(names, (float(x) for x in combo)))
-                for combo in itertools.product(*(getattr(self, n) for n in names))]
+        return [
+            dict(zip(names, (float(x) for x in combo)))
+            for combo in itertools.product(*(getattr(self, n) for n in names))
+        ]
 
 
 class WireCycleGrid(_GridBase):
     """wire-cycle (scenes.md): defaults are the reference actuator at T_0 = 25 degC, no hold."""
+
     scene: ClassVar[str] = "wire-cycle"
     axes: ClassVar[dict[str, Axis]] = {a.name: a for a in (_K, _RC, _H, _HOLD, _TM, _T0, _SIGMA)}
     metrics: ClassVar[tuple[str, ...]] = (
-        "activation_energy_J", "activation_time_s", "T2_after_activation_C", "holding_energy_J",
-        "T2_after_holding_C", "deactivation_time_s", "T2_after_deactivation_C", "reset_time_s")
+        "activation_energy_J",
+        "activation_time_s",
+        "T2_after_activation_C",
+        "holding_energy_J",
+        "T2_after_holding_C",
+        "deactivation_time_s",
+        "T2_after_deactivation_C",
+        "reset_time_s",
+    )
 
     k_matrix: list[float] = Field([0.28], description="W/(m K), matrix conductivity k_m")
     rc: list[float] = Field([1.5e-3], description="K m^2/W, contact resistance R_c")
@@ -150,13 +163,28 @@ class WireCycleGrid(_GridBase):
 class WireCyclesGrid(_GridBase):
     """wire-cycles: the wire-cycle routine repeated until the periodic steady state, from T_amb.
     No T_0 axis: the steady state does not depend on where the cycling started."""
+
     scene: ClassVar[str] = "wire-cycles"
     axes: ClassVar[dict[str, Axis]] = {a.name: a for a in (_K, _RC, _H, _HOLD, _TM, _SIGMA, _PERIOD)}
     metrics: ClassVar[tuple[str, ...]] = (
-        "energy_per_cycle_J", "activation_energy_J", "holding_energy_J", "activation_time_s",
-        "deactivation_time_s", "T2_max_C", "T2_after_activation_C", "T2_start_C", "period_s", "min_period_s",
-        "max_cycle_rate_per_min", "cycles_to_steady", "sustainable", "converged",
-        "first_energy_per_cycle_J", "first_deactivation_time_s", "first_T2_max_C")
+        "energy_per_cycle_J",
+        "activation_energy_J",
+        "holding_energy_J",
+        "activation_time_s",
+        "deactivation_time_s",
+        "T2_max_C",
+        "T2_after_activation_C",
+        "T2_start_C",
+        "period_s",
+        "min_period_s",
+        "max_cycle_rate_per_min",
+        "cycles_to_steady",
+        "sustainable",
+        "converged",
+        "first_energy_per_cycle_J",
+        "first_deactivation_time_s",
+        "first_T2_max_C",
+    )
     bool_metrics: ClassVar[tuple[str, ...]] = ("sustainable", "converged")
 
     k_matrix: list[float] = Field([0.28], description="W/(m K), matrix conductivity k_m")
@@ -170,10 +198,10 @@ class WireCyclesGrid(_GridBase):
 
 class WirePulseGrid(_GridBase):
     """wire-pulse (scenes.md): open-loop pulse at T_0 = T_amb = 25 degC."""
+
     scene: ClassVar[str] = "wire-pulse"
     axes: ClassVar[dict[str, Axis]] = {a.name: a for a in (_V, _K, _RC, _H, _TM, _SIGMA)}
-    metrics: ClassVar[tuple[str, ...]] = (
-        "actuation_time_s", "max_heating_rate_C_per_s", "energy_J", "cooling_time_s")
+    metrics: ClassVar[tuple[str, ...]] = ("actuation_time_s", "max_heating_rate_C_per_s", "energy_J", "cooling_time_s")
 
     voltage: list[float] = Field([2.0], description="V, pulse voltage")
     k_matrix: list[float] = Field([0.28], description="W/(m K)")
@@ -183,28 +211,38 @@ class WirePulseGrid(_GridBase):
     sigma: list[float] = Field([200.0], description="MPa")
 
 
-SCENE_GRIDS: dict[str, type[_GridBase]] = {"wire-cycle": WireCycleGrid, "wire-cycles": WireCyclesGrid,
-                                            "wire-pulse": WirePulseGrid}
+SCENE_GRIDS: dict[str, type[_GridBase]] = {
+    "wire-cycle": WireCycleGrid,
+    "wire-cycles": WireCyclesGrid,
+    "wire-pulse": WirePulseGrid,
+}
 Grid = WireCycleGrid | WireCyclesGrid | WirePulseGrid
 
 # scenes.md design grid: 7 x 16 x 3 x 3 x 3 x 2 = 6048 runs.
 THESIS_K = [round(0.2 * i, 10) for i in range(1, 8)]
-THESIS_RC = [m * 10.0 ** e for e in (-5, -4, -3, -2) for m in (1, 2, 4, 7)]
-THESIS_RC = [float(f"{x:.3g}") for x in THESIS_RC]   # 7e-05, not 7.000000000000001e-05
-REALISTIC_RC = (1e-3, 4e-3)                          # scenes.md: the realistic contact band
+THESIS_RC = [m * 10.0**e for e in (-5, -4, -3, -2) for m in (1, 2, 4, 7)]
+THESIS_RC = [float(f"{x:.3g}") for x in THESIS_RC]  # 7e-05, not 7.000000000000001e-05
+REALISTIC_RC = (1e-3, 4e-3)  # scenes.md: the realistic contact band
 
 
 def thesis_grid() -> WireCycleGrid:
-    return WireCycleGrid(k_matrix=THESIS_K, rc=THESIS_RC, h=[5.0, 15.0, 35.0], hold_s=[0.0, 6.0, 10.0],
-                         thickness_mm=[2.0, 4.0, 15.0], t0=[25.0, 56.0])
+    return WireCycleGrid(
+        k_matrix=THESIS_K,
+        rc=THESIS_RC,
+        h=[5.0, 15.0, 35.0],
+        hold_s=[0.0, 6.0, 10.0],
+        thickness_mm=[2.0, 4.0, 15.0],
+        t0=[25.0, 56.0],
+    )
 
 
 def cycles_grid() -> WireCyclesGrid:
     """The designs of the thesis grid (k_m, R_c, t_M) cycled back to back in still (h = 5) and
     moving (h = 15 W/(m^2 K)) air, with no hold and with the 6 s hold: 1344 runs, the points
     of the energy / cycle-rate front."""
-    return WireCyclesGrid(k_matrix=THESIS_K, rc=THESIS_RC, h=[5.0, 15.0], hold_s=[0.0, 6.0],
-                          thickness_mm=[2.0, 4.0, 15.0], period=[0.0])
+    return WireCyclesGrid(
+        k_matrix=THESIS_K, rc=THESIS_RC, h=[5.0, 15.0], hold_s=[0.0, 6.0], thickness_mm=[2.0, 4.0, 15.0], period=[0.0]
+    )
 
 
 BUILTIN_GRIDS = {"thesis": thesis_grid, "cycles": cycles_grid}
@@ -212,6 +250,7 @@ BUILTIN_GRIDS = {"thesis": thesis_grid, "cycles": cycles_grid}
 
 class GridFile(BaseModel):
     """The TOML file: ``scene`` and a ``[grid]`` table of axes."""
+
     model_config = ConfigDict(extra="forbid")
     scene: Literal["wire-cycle", "wire-cycles", "wire-pulse"] = "wire-cycle"
     grid: dict[str, Any] = Field(default_factory=dict)
@@ -244,15 +283,20 @@ def _messages(err: ValidationError, scene: str | None) -> str:
     out = []
     for e in err.errors():
         loc = [str(x) for x in e.get("loc", ())]
-        if loc and loc[-1].isdigit():       # an item of an axis: report the axis
+        if loc and loc[-1].isdigit():  # an item of an axis: report the axis
             loc = loc[:-1]
         msg = e.get("msg", "").removeprefix("Value error, ")
         if scene is not None:
             loc = ["grid", *loc]
             ax = SCENE_GRIDS[scene].axes.get(loc[1]) if len(loc) > 1 else None
             if e.get("type") == "extra_forbidden":
-                msg = "unknown key for " + scene + " (allowed: " + ", ".join(
-                    f"{n} in {r}" for n, r in allowed_keys(scene).items()) + ")"
+                msg = (
+                    "unknown key for "
+                    + scene
+                    + " (allowed: "
+                    + ", ".join(f"{n} in {r}" for n, r in allowed_keys(scene).items())
+                    + ")"
+                )
             elif ax is not None and "allowed range" not in msg:
                 msg = f"{msg} (allowed range {ax.range_text()})"
         elif e.get("type") == "extra_forbidden":
@@ -268,6 +312,12 @@ def allowed_keys(scene: str) -> dict[str, str]:
 
 def run_id(scene: str, params: dict[str, float], settings: dict[str, Any]) -> str:
     """Stable id of one run: a hash of the scene, its parameters and the settings that change results."""
-    key = json.dumps({"scene": scene, "params": {k: float(v) for k, v in sorted(params.items())},
-                      "settings": {k: settings[k] for k in sorted(settings)}}, sort_keys=True)
+    key = json.dumps(
+        {
+            "scene": scene,
+            "params": {k: float(v) for k, v in sorted(params.items())},
+            "settings": {k: settings[k] for k in sorted(settings)},
+        },
+        sort_keys=True,
+    )
     return hashlib.sha1(key.encode()).hexdigest()[:16]

@@ -11,6 +11,7 @@ rewrites the generated blocks of the design-study page (with the benchmark table
 JSONs ``python -m sim_plant.sweep.bench ... --json-out`` wrote into the figures folder) (between ``<!-- BEGIN name -->``
 and ``<!-- END name -->``); the text outside them is left as written.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,22 +23,51 @@ from typing import Any
 
 # The reference actuator (physics.md §6) cycled at three thicknesses: back to back with no
 # hold and with the wire-cycle CLI's 6 s hold, and at a fixed 20 s period (the wire-track period).
-REFERENCE_CASES = [(t, hold, period) for t in (2.0, 4.0, 15.0) for hold, period in ((0.0, 0.0), (6.0, 0.0), (6.0, 20.0))]
+REFERENCE_CASES = [
+    (t, hold, period) for t in (2.0, 4.0, 15.0) for hold, period in ((0.0, 0.0), (6.0, 0.0), (6.0, 20.0))
+]
 REFERENCE_SETTINGS = {"dt": 0.005, "n_sheath": 32, "tol_C": 0.01}
-ROW_KEYS = ("energy_per_cycle_J", "T2_max_C", "T2_start_C", "deactivation_time_s", "activation_time_s",
-            "holding_energy_J", "period_s", "completed", "stroke")
+ROW_KEYS = (
+    "energy_per_cycle_J",
+    "T2_max_C",
+    "T2_start_C",
+    "deactivation_time_s",
+    "activation_time_s",
+    "holding_energy_J",
+    "period_s",
+    "completed",
+    "stroke",
+)
 
 
-def reference_case(thickness_mm: float, hold_s: float, period_s: float, dt: float, n_sheath: int,
-                   tol_C: float) -> dict[str, Any]:
+def reference_case(
+    thickness_mm: float, hold_s: float, period_s: float, dt: float, n_sheath: int, tol_C: float
+) -> dict[str, Any]:
     from ..actuator import Actuator
     from ..scenes.wire_cycles import wire_cycles
-    r = wire_cycles(Actuator(thickness_mm=thickness_mm), hold_s, period_s, dt=dt, n_sheath=n_sheath, tol_C=tol_C,
-                    per_cycle=False)
-    return {"thickness_mm": thickness_mm, "hold_s": hold_s, "period_s_requested": period_s,
-            "steady": {k: r[k] for k in ROW_KEYS}, "first": {k: r["first"][k] for k in ROW_KEYS},
-            **{k: r[k] for k in ("cycles_to_steady", "converged", "sustainable", "min_period_s",
-                                 "max_cycle_rate_per_min", "simulated_s", "model")}}
+
+    r = wire_cycles(
+        Actuator(thickness_mm=thickness_mm), hold_s, period_s, dt=dt, n_sheath=n_sheath, tol_C=tol_C, per_cycle=False
+    )
+    return {
+        "thickness_mm": thickness_mm,
+        "hold_s": hold_s,
+        "period_s_requested": period_s,
+        "steady": {k: r[k] for k in ROW_KEYS},
+        "first": {k: r["first"][k] for k in ROW_KEYS},
+        **{
+            k: r[k]
+            for k in (
+                "cycles_to_steady",
+                "converged",
+                "sustainable",
+                "min_period_s",
+                "max_cycle_rate_per_min",
+                "simulated_s",
+                "model",
+            )
+        },
+    }
 
 
 # the thinnest and the thickest sheath back to back without a hold, on finer meshes and a finer
@@ -48,50 +78,76 @@ MESH_CHECK = [(t, n, dt) for t in (2.0, 15.0) for n, dt in ((32, 0.005), (64, 0.
 def reference_table(settings: dict | None = None) -> dict[str, Any]:
     s = {**REFERENCE_SETTINGS, **(settings or {})}
     from ..actuator import Actuator
+
     a = Actuator()
-    mesh = [{"n_sheath": n, "dt": dt, **reference_case(t, 0.0, 0.0, dt=dt, n_sheath=n, tol_C=s["tol_C"])}
-            for t, n, dt in MESH_CHECK]
-    return {"actuator": {"k_matrix": a.k_m, "rc": a.R_c, "h": a.h, "sigma": a.sigma, "T_amb": a.T_amb},
-            "settings": s, "rows": [reference_case(t, h, p, **s) for t, h, p in REFERENCE_CASES],
-            "mesh_check": mesh}
+    mesh = [
+        {"n_sheath": n, "dt": dt, **reference_case(t, 0.0, 0.0, dt=dt, n_sheath=n, tol_C=s["tol_C"])}
+        for t, n, dt in MESH_CHECK
+    ]
+    return {
+        "actuator": {"k_matrix": a.k_m, "rc": a.R_c, "h": a.h, "sigma": a.sigma, "T_amb": a.T_amb},
+        "settings": s,
+        "rows": [reference_case(t, h, p, **s) for t, h, p in REFERENCE_CASES],
+        "mesh_check": mesh,
+    }
 
 
 def _g(x, nd: int = 3) -> str:
     from .summary import g
+
     return g(x, nd) if isinstance(x, (int, float)) and not isinstance(x, bool) else "–"
 
 
 def reference_markdown(ref: dict[str, Any]) -> str:
     a, s = ref["actuator"], ref["settings"]
-    out = [(f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
-           f"σ = {a['sigma']:g} MPa), radial model, {s['n_sheath']} sheath cells, {s['dt']:g} s step, cycled from "
-           f"{a['T_amb']:g} °C until the state at the start of a cycle (temperatures, and the martensite fractions "
-           f"and strain counted in degC of transformation) moves by at most {s['tol_C']:g} °C a "
-           "cycle (and the extrapolated distance still to go is as small). \"first → steady\": the first cycle and "
-           "the steady one."), "",
-           ("| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
-           "cycle rate [1/min] | energy per cycle, first → steady [J] | deactivation time, first → steady [s] | "
-           "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |"),
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        (
+            f"Reference actuator (k_m = {a['k_matrix']:g} W/(m K), R_c = {a['rc']:g} K m²/W, h = {a['h']:g} W/(m² K), "
+            f"σ = {a['sigma']:g} MPa), radial model, {s['n_sheath']} sheath cells, {s['dt']:g} s step, cycled from "
+            f"{a['T_amb']:g} °C until the state at the start of a cycle (temperatures, and the martensite fractions "
+            f"and strain counted in degC of transformation) moves by at most {s['tol_C']:g} °C a "
+            'cycle (and the extrapolated distance still to go is as small). "first → steady": the first cycle and '
+            "the steady one."
+        ),
+        "",
+        (
+            "| t_M [mm] | hold t_H [s] | period | cycles to steady | sustainable | activation + t_H + deactivation, steady [s] | "
+            "cycle rate [1/min] | energy per cycle, first → steady [J] | deactivation time, first → steady [s] | "
+            "max T2, first → steady [°C] | T2 at cycle start, steady [°C] | stroke, first → steady [% strain] |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in ref["rows"]:
         f, st = r["first"], r["steady"]
         period = "back to back" if r["period_s_requested"] == 0 else f"{r['period_s_requested']:g} s"
         rate = _g(r["max_cycle_rate_per_min"]) if r["period_s_requested"] == 0 else "–"
-        deact = (f"{_g(f['deactivation_time_s'])} → "
-                 + (_g(st["deactivation_time_s"]) if st["deactivation_time_s"] is not None else "not within the period"))
-        out.append(f"| {r['thickness_mm']:g} | {r['hold_s']:g} | {period} | {r['cycles_to_steady']} | "
-                   f"{'yes' if r['sustainable'] else 'no' if r['sustainable'] is False else '–'} | "
-                   f"{_g(r['min_period_s'])} | {rate} | {_g(f['energy_per_cycle_J'])} → {_g(st['energy_per_cycle_J'])} | "
-                   f"{deact} | {_g(f['T2_max_C'])} → {_g(st['T2_max_C'])} | {_g(st['T2_start_C'])} | "
-                   f"{_g(100 * f['stroke'])} → {_g(100 * st['stroke'])} |")
+        deact = f"{_g(f['deactivation_time_s'])} → " + (
+            _g(st["deactivation_time_s"]) if st["deactivation_time_s"] is not None else "not within the period"
+        )
+        out.append(
+            f"| {r['thickness_mm']:g} | {r['hold_s']:g} | {period} | {r['cycles_to_steady']} | "
+            f"{'yes' if r['sustainable'] else 'no' if r['sustainable'] is False else '–'} | "
+            f"{_g(r['min_period_s'])} | {rate} | {_g(f['energy_per_cycle_J'])} → {_g(st['energy_per_cycle_J'])} | "
+            f"{deact} | {_g(f['T2_max_C'])} → {_g(st['T2_max_C'])} | {_g(st['T2_start_C'])} | "
+            f"{_g(100 * f['stroke'])} → {_g(100 * st['stroke'])} |"
+        )
     if ref.get("mesh_check"):
-        out += ["", "The same back-to-back cycling (t_H = 0) on finer sheath meshes and a finer step:", "",
-                ("| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
-                "T2 at cycle start [°C] | cycles to steady |"), "|---|---|---|---|---|---|---|"]
+        out += [
+            "",
+            "The same back-to-back cycling (t_H = 0) on finer sheath meshes and a finer step:",
+            "",
+            (
+                "| t_M [mm] | sheath cells | step [s] | shortest period [s] | energy per cycle [J] | "
+                "T2 at cycle start [°C] | cycles to steady |"
+            ),
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in ref["mesh_check"]:
             st = r["steady"]
-            out.append(f"| {r['thickness_mm']:g} | {r['n_sheath']} | {r['dt']:g} | {_g(r['min_period_s'], 4)} | "
-                       f"{_g(st['energy_per_cycle_J'], 4)} | {_g(st['T2_start_C'], 4)} | {r['cycles_to_steady']} |")
+            out.append(
+                f"| {r['thickness_mm']:g} | {r['n_sheath']} | {r['dt']:g} | {_g(r['min_period_s'], 4)} | "
+                f"{_g(st['energy_per_cycle_J'], 4)} | {_g(st['T2_start_C'], 4)} | {r['cycles_to_steady']} |"
+            )
     return "\n".join(out)
 
 
@@ -103,13 +159,14 @@ FEATURED = [  # (file, caption) of the maps shown on the design-study page; ever
     ("deactivation_time_s__hold_s_0__t0_56.png", "deactivation time, t_H = 0 s, T_0 = 56 °C"),
     ("T2_after_holding_C__hold_s_10__t0_25.png", "sheath mean temperature after the hold, t_H = 10 s, T_0 = 25 °C"),
     ("reset_time_s__hold_s_0__t0_25.png", "reset time, t_H = 0 s, T_0 = 25 °C"),
-    ("cycles__min_period_s__hold_s_6.png", ("shortest sustainable period at the periodic steady state, "
-                                          "t_H = 6 s, back to back")),
+    (
+        "cycles__min_period_s__hold_s_6.png",
+        ("shortest sustainable period at the periodic steady state, t_H = 6 s, back to back"),
+    ),
 ]
 
 
-def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str,
-           bench: dict | None = None) -> dict[str, str]:
+def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str, bench: dict | None = None) -> dict[str, str]:
     """The generated blocks of the design-study page (``rel``: the figures folder, relative to the page;
     ``bench``: the benchmark JSONs, ``bench_report.load_bench``)."""
     from . import front as F
@@ -117,11 +174,13 @@ def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str,
     from .grid import thesis_grid
     from .runner import DEFAULT_DT, DEFAULT_N_SHEATH
     from .summary import findings, thickness_table
+
     out = {}
     bench = bench or {}
     if "accuracy" in bench:
-        out["mesh-step"] = mesh_step_markdown(bench["accuracy"], (DEFAULT_N_SHEATH, DEFAULT_DT),
-                                              len(thesis_grid().points()))
+        out["mesh-step"] = mesh_step_markdown(
+            bench["accuracy"], (DEFAULT_N_SHEATH, DEFAULT_DT), len(thesis_grid().points())
+        )
     if "grid" in bench:
         out["bench-grid"] = grid_markdown(bench["grid"])
     if ref is not None:
@@ -130,20 +189,34 @@ def blocks(thesis: dict, cycles: dict | None, ref: dict | None, rel: str,
         lines = [f"![energy per cycle against cycle rate]({rel}/front.png)", ""]
         for duty in F.duties(cycles):
             rows = F.front_rows(cycles, duty, band_only=True)
-            lines += [(f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
-                      f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):"), "",
-                      "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | energy per cycle [J] |",
-                      "|---|---|---|---|---|"]
-            lines += [f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_g(r[F.RATE])} | {_g(r[F.ENERGY])} |"
-                      for r in rows]
+            lines += [
+                (
+                    f"Front of the realistic band, t_H = {duty['hold_s']:g} s, h = {duty['h']:g} W/(m² K) "
+                    f"({len(rows)} designs; the whole front is in [front.md]({rel}/front.md)):"
+                ),
+                "",
+                "| k_m [W/(m K)] | R_c [K m²/W] | t_M [mm] | cycle rate [1/min] | energy per cycle [J] |",
+                "|---|---|---|---|---|",
+            ]
+            lines += [
+                f"| {r['k_matrix']:g} | {r['rc']:g} | {r['thickness_mm']:g} | {_g(r[F.RATE])} | {_g(r[F.ENERGY])} |"
+                for r in rows
+            ]
             lines.append("")
         out["front"] = "\n".join(lines).rstrip()
     fs = findings(thesis, cycles)
     out["findings"] = "\n\n".join(
-        [("Medians in the realistic contact band by sheath thickness; each column names the start temperature "
-         "it comes from:"), thickness_table(thesis)] + [f.markdown() for f in fs]
+        [
+            (
+                "Medians in the realistic contact band by sheath thickness; each column names the start temperature "
+                "it comes from:"
+            ),
+            thickness_table(thesis),
+        ]
+        + [f.markdown() for f in fs]
         + ["Maps (every one is on the [index page](" + rel + "/index.md)):"]
-        + [f"![{cap}]({rel}/{name})" for name, cap in FEATURED])
+        + [f"![{cap}]({rel}/{name})" for name, cap in FEATURED]
+    )
     return out
 
 
@@ -169,12 +242,19 @@ def fill_page(text: str, new: dict[str, str]) -> str:
     return out
 
 
-def make_docs(thesis_path: str | Path, cycles_path: str | Path | None, out_dir: str | Path,
-              page: str | Path | None = None, reference: str | Path | None = None,
-              processes: int | None = None, draw: bool = True) -> dict[str, Any]:
+def make_docs(
+    thesis_path: str | Path,
+    cycles_path: str | Path | None,
+    out_dir: str | Path,
+    page: str | Path | None = None,
+    reference: str | Path | None = None,
+    processes: int | None = None,
+    draw: bool = True,
+) -> dict[str, Any]:
     from . import front as F
     from .figures import colour_ranges, draw_jobs, index_markdown, load, map_jobs
     from .summary import summary_markdown
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     thesis = load(thesis_path)
@@ -187,21 +267,30 @@ def make_docs(thesis_path: str | Path, cycles_path: str | Path | None, out_dir: 
     pngs = []
     if draw:
         for old in out.glob("*.png"):
-            old.unlink()                # a map no longer drawn must not stay behind, unindexed
+            old.unlink()  # a map no longer drawn must not stay behind, unindexed
         pngs = draw_jobs([j for js in jobs.values() for j in js], processes)
         if cycles is not None:
             pngs.append(F.plot_front(cycles, out / "front.png"))
     if cycles is not None:
         (out / "front.md").write_text(F.front_markdown(cycles))
     (out / "summary.md").write_text(summary_markdown(thesis, cycles))
-    (out / "index.md").write_text(index_markdown(jobs, out, intro=(
-        "Also: [the energy / cycle-rate front](front.png) ([table](front.md)) and the [summary](summary.md)."
-        if cycles is not None else "")))
+    (out / "index.md").write_text(
+        index_markdown(
+            jobs,
+            out,
+            intro=(
+                "Also: [the energy / cycle-rate front](front.png) ([table](front.md)) and the [summary](summary.md)."
+                if cycles is not None
+                else ""
+            ),
+        )
+    )
     res = {"dir": str(out), "pngs": len(pngs), "maps": sum(len(j) for j in jobs.values())}
     if page:
         p = Path(page)
         rel = Path(out).resolve().relative_to(p.resolve().parent).as_posix()
         from .bench_report import load_bench
+
         p.write_text(fill_page(p.read_text(), blocks(thesis, cycles, ref, rel, load_bench(out))))
         res["page"] = str(p)
     return res

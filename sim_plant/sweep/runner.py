@@ -12,6 +12,7 @@ string; a batch lost with its worker becomes error rows too: no row is ever lost
 Workers need nothing shared with the client but the installed package: no shared
 filesystem, so ``--scheduler`` can point at any cluster.
 """
+
 from __future__ import annotations
 
 import logging
@@ -35,23 +36,25 @@ from .grid import SCENE_GRIDS, run_id
 DEFAULT_N_SHEATH = 32
 DEFAULT_DT = 0.02
 DEFAULT_T_MAX = 1800.0
-DEFAULT_T_MAX_CYCLES = 36000.0      # s, simulated time of a whole wire-cycles run (a 15 mm sheath in still air settles over ~1e4 s)
+DEFAULT_T_MAX_CYCLES = (
+    36000.0  # s, simulated time of a whole wire-cycles run (a 15 mm sheath in still air settles over ~1e4 s)
+)
 PARAM_COLS_ORDER = ("scene", "model", "n_sheath", "dt_s", "error", "run_id", "wall_s", "finished")
 
 
 @dataclass(frozen=True)
 class Settings:
     """What, besides the parameters, changes a run's result (so it is part of the run id)."""
+
     scene: str = "wire-cycle"
     model: str = "radial"
     n_sheath: int = DEFAULT_N_SHEATH
     dt: float = DEFAULT_DT
     t_max: float = DEFAULT_T_MAX
-    tol_C: float = 0.01             # wire-cycles: periodic steady state tolerance
+    tol_C: float = 0.01  # wire-cycles: periodic steady state tolerance
 
     def key(self) -> dict[str, Any]:
-        k = {"model": self.model, "n_sheath": int(self.n_sheath), "dt": float(self.dt),
-             "t_max": float(self.t_max)}
+        k = {"model": self.model, "n_sheath": int(self.n_sheath), "dt": float(self.dt), "t_max": float(self.t_max)}
         if self.scene == "wire-cycles":
             k["tol_C"] = float(self.tol_C)
         return k
@@ -59,35 +62,74 @@ class Settings:
 
 # -- one run -----------------------------------------------------------------
 
+
 def _actuator(params: dict[str, float]):
     from ..actuator import Actuator
-    return Actuator(k_matrix=params["k_matrix"], R_c=params["rc"], h=params["h"],
-                    thickness_mm=params["thickness_mm"], sigma=params["sigma"])
+
+    return Actuator(
+        k_matrix=params["k_matrix"],
+        R_c=params["rc"],
+        h=params["h"],
+        thickness_mm=params["thickness_mm"],
+        sigma=params["sigma"],
+    )
 
 
 def run_point(params: dict[str, float], s: Settings) -> dict[str, Any]:
     """Metrics of one run, plus ``model`` (the one used) and ``finished``."""
     if s.scene == "wire-cycle":
         from ..scenes.wire_cycle import wire_cycle
-        r = wire_cycle(_actuator(params), params["hold_s"], params["t0"], model=s.model, dt=s.dt,
-                       n_sheath=s.n_sheath, t_max=s.t_max, record_every=0)
-        return {**{m: r[m] for m in SCENE_GRIDS["wire-cycle"].metrics}, "model": r["model"],
-                "finished": bool(r["finished"])}
+
+        r = wire_cycle(
+            _actuator(params),
+            params["hold_s"],
+            params["t0"],
+            model=s.model,
+            dt=s.dt,
+            n_sheath=s.n_sheath,
+            t_max=s.t_max,
+            record_every=0,
+        )
+        return {
+            **{m: r[m] for m in SCENE_GRIDS["wire-cycle"].metrics},
+            "model": r["model"],
+            "finished": bool(r["finished"]),
+        }
     if s.scene == "wire-cycles":
         from ..scenes.wire_cycles import wire_cycles
-        r = wire_cycles(_actuator(params), params["hold_s"], params["period"], model=s.model, dt=s.dt,
-                        n_sheath=s.n_sheath, t_max=s.t_max, tol_C=s.tol_C, per_cycle=False)
+
+        r = wire_cycles(
+            _actuator(params),
+            params["hold_s"],
+            params["period"],
+            model=s.model,
+            dt=s.dt,
+            n_sheath=s.n_sheath,
+            t_max=s.t_max,
+            tol_C=s.tol_C,
+            per_cycle=False,
+        )
         first = r["first"]
         out = {m: r.get(m) for m in SCENE_GRIDS["wire-cycles"].metrics if not m.startswith("first_")}
-        out.update({"first_energy_per_cycle_J": first["energy_per_cycle_J"],
-                    "first_deactivation_time_s": first["deactivation_time_s"], "first_T2_max_C": first["T2_max_C"]})
+        out.update(
+            {
+                "first_energy_per_cycle_J": first["energy_per_cycle_J"],
+                "first_deactivation_time_s": first["deactivation_time_s"],
+                "first_T2_max_C": first["T2_max_C"],
+            }
+        )
         return {**out, "model": r["model"], "finished": bool(r["converged"])}
     if s.scene == "wire-pulse":
         from ..scenes.wire_pulse import wire_pulse
-        r = wire_pulse(_actuator(params), params["voltage"], model=s.model, t_max=min(s.t_max, 600.0),
-                       dt=s.dt, n_sheath=s.n_sheath)
-        return {**{m: r[m] for m in SCENE_GRIDS["wire-pulse"].metrics}, "model": r["model"],
-                "finished": r["cooling_time_s"] is not None}
+
+        r = wire_pulse(
+            _actuator(params), params["voltage"], model=s.model, t_max=min(s.t_max, 600.0), dt=s.dt, n_sheath=s.n_sheath
+        )
+        return {
+            **{m: r[m] for m in SCENE_GRIDS["wire-pulse"].metrics},
+            "model": r["model"],
+            "finished": r["cooling_time_s"] is not None,
+        }
     raise ValueError(f"scene: must be one of {sorted(SCENE_GRIDS)} (got {s.scene!r})")
 
 
@@ -110,22 +152,36 @@ def run_batch(points: list[dict[str, Any]], s: Settings) -> list[dict[str, Any]]
 
 def _row(pt: dict[str, Any], r: dict[str, Any], s: Settings, err: str | None, wall: float) -> dict:
     radial = r.get("model") == "radial" or (r.get("model") is None and s.model != "lumped")
-    return {**pt, **r, "scene": s.scene, "n_sheath": int(s.n_sheath) if radial else None,
-            "dt_s": float(s.dt), "error": err, "wall_s": float(wall)}
+    return {
+        **pt,
+        **r,
+        "scene": s.scene,
+        "n_sheath": int(s.n_sheath) if radial else None,
+        "dt_s": float(s.dt),
+        "error": err,
+        "wall_s": float(wall),
+    }
 
 
 def schema(scene: str) -> pa.Schema:
     g = SCENE_GRIDS[scene]
     fields = [pa.field(a, pa.float64()) for a in g.axes]
     fields += [pa.field(m, pa.bool_() if m in g.bool_metrics else pa.float64()) for m in g.metrics]
-    fields += [pa.field("scene", pa.string()), pa.field("model", pa.string()),
-               pa.field("n_sheath", pa.int32()), pa.field("dt_s", pa.float64()),
-               pa.field("error", pa.string()), pa.field("run_id", pa.string()),
-               pa.field("wall_s", pa.float64()), pa.field("finished", pa.bool_())]
+    fields += [
+        pa.field("scene", pa.string()),
+        pa.field("model", pa.string()),
+        pa.field("n_sheath", pa.int32()),
+        pa.field("dt_s", pa.float64()),
+        pa.field("error", pa.string()),
+        pa.field("run_id", pa.string()),
+        pa.field("wall_s", pa.float64()),
+        pa.field("finished", pa.bool_()),
+    ]
     return pa.schema(fields)
 
 
 # -- warm-up -------------------------------------------------------------------
+
 
 def warm(s: Settings) -> float:
     """Compile (or load from numba's cache) the kernels a run uses; returns seconds."""
@@ -137,12 +193,13 @@ def warm(s: Settings) -> float:
 
 try:
     from distributed.diagnostics.plugin import WorkerPlugin
-except ImportError:         # pragma: no cover - distributed is a dependency
-    WorkerPlugin = object   # type: ignore[misc,assignment]
+except ImportError:  # pragma: no cover - distributed is a dependency
+    WorkerPlugin = object  # type: ignore[misc,assignment]
 
 
 class WarmupPlugin(WorkerPlugin):
     """Warms every worker, including ones that join later, before it takes a task."""
+
     name = "orca-sweep-warmup"
 
     def __init__(self, settings: Settings):
@@ -157,6 +214,7 @@ def _compile_seconds(dask_worker=None) -> float:
 
 
 # -- the sweep -------------------------------------------------------------------
+
 
 @dataclass
 class SweepResult:
@@ -176,12 +234,23 @@ class SweepResult:
     extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
-        return {"rows": self.rows, "failed": self.failed, "wall_s": self.wall_s,
-                "runs_per_s": self.runs_per_s, "out": self.out, "ran": self.ran,
-                "skipped": self.skipped, "resumed": self.skipped > 0,
-                "cluster_start_s": self.cluster_start_s, "compile_s": self.compile_s,
-                "consolidate_s": self.consolidate_s, "total_s": self.total_s,
-                "workers": self.workers, "batch_size": self.batch_size, **self.extra}
+        return {
+            "rows": self.rows,
+            "failed": self.failed,
+            "wall_s": self.wall_s,
+            "runs_per_s": self.runs_per_s,
+            "out": self.out,
+            "ran": self.ran,
+            "skipped": self.skipped,
+            "resumed": self.skipped > 0,
+            "cluster_start_s": self.cluster_start_s,
+            "compile_s": self.compile_s,
+            "consolidate_s": self.consolidate_s,
+            "total_s": self.total_s,
+            "workers": self.workers,
+            "batch_size": self.batch_size,
+            **self.extra,
+        }
 
 
 class TableConflict(ValueError):
@@ -211,7 +280,7 @@ def _write_part(rows: list[dict], sch: pa.Schema, pdir: Path) -> Path:
     name = f"part-{time.time_ns():020d}-{uuid.uuid4().hex[:8]}.parquet"
     tmp = pdir / (name + ".tmp")
     pq.write_table(table, tmp)
-    os.replace(tmp, pdir / name)       # atomic: a kill leaves whole parts only
+    os.replace(tmp, pdir / name)  # atomic: a kill leaves whole parts only
     return pdir / name
 
 
@@ -252,15 +321,31 @@ def default_batch_size(n_runs: int, workers: int) -> int:
 def start_cluster(workers: int):
     """A local cluster on loopback: ``workers`` processes, one thread each."""
     from distributed import LocalCluster
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=logging.ERROR)
+
+    return LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
 
 
-def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Path, *,
-              workers: int | None = None, scheduler: str | None = None, client=None,
-              batch_size: int | None = None, retry_failed: bool = False, progress: bool = True,
-              on_batch: Callable[[int, int], None] | None = None,
-              grid_points: list[dict[str, float]] | None = None) -> SweepResult:
+def run_sweep(
+    points: list[dict[str, float]],
+    settings: Settings,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client=None,
+    batch_size: int | None = None,
+    retry_failed: bool = False,
+    progress: bool = True,
+    on_batch: Callable[[int, int], None] | None = None,
+    grid_points: list[dict[str, float]] | None = None,
+) -> SweepResult:
     """Run ``points`` (parameter dicts of ``settings.scene``) and write ``out``.
 
     Cluster: ``client`` (an existing dask Client), else ``scheduler`` (address of a
@@ -290,12 +375,13 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
         raise TableConflict(
             f"out: {out} already holds {len(foreign)} runs that are not in this grid with these settings "
             f"(scene {settings.scene}, model {settings.model}, n_sheath {settings.n_sheath}, dt {settings.dt:g} s, "
-            f"t_max {settings.t_max:g} s); write to another --out or remove it")
+            f"t_max {settings.t_max:g} s); write to another --out or remove it"
+        )
     out.parent.mkdir(parents=True, exist_ok=True)
     pdir = parts_dir(out)
     pdir.mkdir(exist_ok=True)
     for tmp in pdir.glob("*.tmp"):
-        tmp.unlink()                    # a part the kill interrupted: its runs are redone
+        tmp.unlink()  # a part the kill interrupted: its runs are redone
     done = done_ids(out, retry_failed)
     todo = [{**p, "run_id": i} for p, i in zip(points, ids) if i not in done]
     res.skipped = len(points) - len(todo)
@@ -332,7 +418,7 @@ def run_sweep(points: list[dict[str, float]], settings: Settings, out: str | Pat
             res.runs_per_s = res.ran / res.wall_s if res.wall_s > 0 else None
     except BaseException:
         if not any(pdir.iterdir()):
-            pdir.rmdir()                # nothing written: leave no empty parts folder behind
+            pdir.rmdir()  # nothing written: leave no empty parts folder behind
         raise
     finally:
         if own_client is not None:
@@ -367,9 +453,16 @@ def _execute(client, todo, settings, sch, pdir, bs, progress, on_batch, as_compl
                 rows = f.result()
             except Exception as e:  # noqa: BLE001 -- the worker died with the batch: rows with the error
                 err = f"batch lost: {type(e).__name__}: {e}"
-                rows = [_row(pt, {m: None for m in SCENE_GRIDS[settings.scene].metrics}
-                             | {"model": None, "finished": False}, settings, err, math.nan)
-                        for pt in batch]
+                rows = [
+                    _row(
+                        pt,
+                        {m: None for m in SCENE_GRIDS[settings.scene].metrics} | {"model": None, "finished": False},
+                        settings,
+                        err,
+                        math.nan,
+                    )
+                    for pt in batch
+                ]
             _write_part(rows, sch, pdir)
             ran += len(rows)
             if bar:
@@ -404,9 +497,17 @@ class _Bar:
             def render(self, task):
                 return Text(f"{task.speed:7.1f} runs/s" if task.speed else "    -- runs/s")
 
-        self.p = Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), Rate(),
-                          TextColumn("left"), TimeRemainingColumn(), TimeElapsedColumn(),
-                          console=Console(stderr=True), speed_estimate_period=10.0)
+        self.p = Progress(
+            TextColumn("sweep"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            Rate(),
+            TextColumn("left"),
+            TimeRemainingColumn(),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            speed_estimate_period=10.0,
+        )
         self.p.start()
         self.task = self.p.add_task("sweep", total=total)
 

@@ -39,6 +39,7 @@ The driver switches the output off before it reopens (``CPX400DP.off_before_resy
 the refusal costs the run, never the safe state; a test that needs a reconnect soon after a
 flood sets ``flood_refuse_s`` shorter.
 """
+
 from __future__ import annotations
 
 import math
@@ -47,8 +48,8 @@ import socketserver
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 IDN = "THURLBY THANDAR, CPX400DP, 0, 1.00-4.00"
 
@@ -59,9 +60,9 @@ LSR_CV, LSR_CC, LSR_OVP, LSR_OCP = 0x01, 0x02, 0x04, 0x08
 ESR_OPC, ESR_QUERY, ESR_EXEC, ESR_CMD = 0x01, 0x04, 0x10, 0x20
 EER_RANGE, EER_OUTPUT_ON, EER_LOCKED = 100, 104, 200
 STB_LIM1, STB_LIM2, STB_MAV, STB_ESB, STB_MSS = 0x01, 0x02, 0x10, 0x20, 0x40
-N_STORES = 10          # SAV<n>/RCL<n> 0..9
+N_STORES = 10  # SAV<n>/RCL<n> 0..9
 
-MAX_LINE = 256         # bytes; the longest command is about 20
+MAX_LINE = 256  # bytes; the longest command is about 20
 MAX_LINES_PER_S = 2000  # per connection; the driver's worker sends a few hundred
 MAX_CLIENTS = 4
 
@@ -75,10 +76,10 @@ class _Output:
     ovp: float = OVP_RANGE[1]
     ocp: float = OCP_RANGE[1]
     enabled: bool = False
-    trip: int = 0          # latched LSR_OVP / LSR_OCP bits, cleared by TRIPRST
-    dV: float = 0.01       # DELTAV step, V
-    dI: float = 0.01       # DELTAI step, A
-    lse: int = 0           # limit status enable register
+    trip: int = 0  # latched LSR_OVP / LSR_OCP bits, cleared by TRIPRST
+    dV: float = 0.01  # DELTAV step, V
+    dI: float = 0.01  # DELTAI step, A
+    lse: int = 0  # limit status enable register
 
 
 @dataclass
@@ -91,9 +92,12 @@ class _Injection:
 class VirtualCPX400DP:
     """The instrument model; thread-safe (one lock, never held while calling out)."""
 
-    def __init__(self, load: Callable[[], float] | None = None,
-                 on_output: Callable[[float, float, bool], None] | None = None,
-                 idn: str = IDN) -> None:
+    def __init__(
+        self,
+        load: Callable[[], float] | None = None,
+        on_output: Callable[[float, float, bool], None] | None = None,
+        idn: str = IDN,
+    ) -> None:
         self.load = load or (lambda: 1.0)
         self.on_output = on_output
         self.idn = idn
@@ -112,7 +116,7 @@ class VirtualCPX400DP:
         self.received: deque[str] = deque(maxlen=10000)
         self.commands_seen = 0
         self._injections: list[_Injection] = []
-        self.lasting: str | None = None     # fault(): timeout | garbage
+        self.lasting: str | None = None  # fault(): timeout | garbage
         self.load_fault: str | None = None  # fault(): open_wire | short
 
     # model --------------------------------------------------------------------
@@ -418,7 +422,7 @@ class VirtualCPX400DP:
                     self.stores[key] = (o.V_set, o.I_set)
                     return None, False
                 if key not in self.stores:
-                    self.eer = 116       # the store is empty
+                    self.eer = 116  # the store is empty
                     self.esr |= ESR_EXEC
                     return None, False
                 o.V_set, o.I_set = self.stores[key]
@@ -481,20 +485,20 @@ class _Handler(socketserver.BaseRequestHandler):
                 k = buf.find(b"\n", start)
                 while k >= 0:
                     lines.append(bytes(buf[:k]))
-                    del buf[:k + 1]
+                    del buf[: k + 1]
                     k = buf.find(b"\n")
                 if len(buf) > srv.max_pending:
                     srv.max_pending = len(buf)
                 if len(buf) > MAX_LINE or any(len(x) > MAX_LINE for x in lines):
                     srv.dropped_clients += 1
-                    return                  # a line no instrument command is that long: drop it
+                    return  # a line no instrument command is that long: drop it
                 now = time.monotonic()
                 if now - window_t >= 1.0:
                     window_t, window_n = now, 0
                 window_n += len(lines)
                 if window_n > MAX_LINES_PER_S:
                     srv.dropped_clients += 1
-                    srv.flood_until = now + srv.flood_refuse_s     # and no new connection for a while
+                    srv.flood_until = now + srv.flood_refuse_s  # and no new connection for a while
                     return
                 for raw in lines:
                     try:
@@ -535,6 +539,7 @@ class _Handler(socketserver.BaseRequestHandler):
                         sock.sendall(payload)
                     except OSError:
                         pass
+
                 threading.Thread(target=later, daemon=True).start()
         except OSError:
             return False
@@ -551,9 +556,9 @@ class _TCPServer(socketserver.ThreadingTCPServer):
         self.clients: set[socket.socket] = set()
         self.clients_lock = threading.Lock()
         self.dropped_clients = 0
-        self.max_pending = 0        # the longest unterminated input held, bytes
-        self.flood_until = 0.0      # monotonic time until which new connections are refused
-        self.flood_refuse_s = 1.0   # how long after a flood
+        self.max_pending = 0  # the longest unterminated input held, bytes
+        self.flood_until = 0.0  # monotonic time until which new connections are refused
+        self.flood_refuse_s = 1.0  # how long after a flood
 
         super().__init__(addr, _Handler)
 
@@ -574,10 +579,17 @@ class VirtualSupplyServer:
     real driver (``TCPIP0::127.0.0.1::<port>::SOCKET``).
     """
 
-    def __init__(self, load: Callable[[], float] | None = None, *, host: str = "127.0.0.1",
-                 port: int = 0, on_output: Callable[[float, float, bool], None] | None = None,
-                 reply_delay_s: float = 0.0, instrument: VirtualCPX400DP | None = None,
-                 flood_refuse_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        load: Callable[[], float] | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        on_output: Callable[[float, float, bool], None] | None = None,
+        reply_delay_s: float = 0.0,
+        instrument: VirtualCPX400DP | None = None,
+        flood_refuse_s: float = 1.0,
+    ) -> None:
         if not 0 <= int(port) <= 65535:
             raise ValueError(f"port: {port!r}; allowed range [0, 65535]")
         if not 0.0 <= flood_refuse_s <= 3600.0:
@@ -612,8 +624,9 @@ class VirtualSupplyServer:
         srv.reply_delay_s = self.reply_delay_s
         srv.flood_refuse_s = self.flood_refuse_s
         self._server = srv
-        self._thread = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05},
-                                        name="virtual-cpx400dp", daemon=True)
+        self._thread = threading.Thread(
+            target=srv.serve_forever, kwargs={"poll_interval": 0.05}, name="virtual-cpx400dp", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -641,8 +654,8 @@ class VirtualSupplyServer:
         srv = self._server
         if srv is None:
             return
-        srv.shutdown()              # no new connections
-        self._drop_clients()        # existing ones see EOF / reset
+        srv.shutdown()  # no new connections
+        self._drop_clients()  # existing ones see EOF / reset
         self._server = None
         srv.server_close()
         if self._thread is not None:

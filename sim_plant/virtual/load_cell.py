@@ -9,11 +9,12 @@ Sampling happens on demand in ``latest()`` (sample-and-hold at ``rate_hz``), not
 a thread: a Python thread waking at the sample rate would compete with the loop for
 the GIL (runtime.md), and the readings are identical.
 """
+
 from __future__ import annotations
 
 import math
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,15 +28,27 @@ def _nan() -> float:
 class VirtualLoadCell:
     """``start/stop/latest/health/fault/tare`` like the NI reader; values from callables."""
 
-    def __init__(self, force: Callable[[], float], current: Callable[[], float] | None = None,
-                 voltage: Callable[[], float] | None = None, *, rate_hz: float = 1000.0,
-                 noise_force_N: float = 0.0, noise_current_A: float = 0.0, noise_voltage_V: float = 0.0,
-                 stale_s: float = 0.1, seed: int | None = 0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        force: Callable[[], float],
+        current: Callable[[], float] | None = None,
+        voltage: Callable[[], float] | None = None,
+        *,
+        rate_hz: float = 1000.0,
+        noise_force_N: float = 0.0,
+        noise_current_A: float = 0.0,
+        noise_voltage_V: float = 0.0,
+        stale_s: float = 0.1,
+        seed: int | None = 0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if not 1.0 <= rate_hz <= 1e6:
             raise ValueError(f"rate_hz: {rate_hz!r} Hz; allowed range [1, 1e6] Hz")
-        for name, v in (("noise_force_N", noise_force_N), ("noise_current_A", noise_current_A),
-                        ("noise_voltage_V", noise_voltage_V)):
+        for name, v in (
+            ("noise_force_N", noise_force_N),
+            ("noise_current_A", noise_current_A),
+            ("noise_voltage_V", noise_voltage_V),
+        ):
             if not 0.0 <= v <= 1e3:
                 raise ValueError(f"{name}: {v!r}; allowed range [0, 1000]")
         if not 1e-3 <= stale_s <= 60.0:
@@ -98,6 +111,11 @@ class VirtualLoadCell:
 
     def health(self) -> dict:
         r = self._latest
-        return {"device": "virtual", "samples": self.samples, "fault": self.fault,
-                "frozen": self._frozen, "tare_N": self.offset_N,
-                "age_s": None if r is None else self.clock() - r.t}
+        return {
+            "device": "virtual",
+            "samples": self.samples,
+            "fault": self.fault,
+            "frozen": self._frozen,
+            "tare_N": self.offset_N,
+            "age_s": None if r is None else self.clock() - r.t,
+        }
