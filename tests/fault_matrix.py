@@ -175,10 +175,10 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
     return row
 
 
-def run_matrix(workers: int = 2) -> list[dict]:
-    """Every case, ``workers`` child processes at a time (the first alone: it may fill the
-    numba cache, which the others then load)."""
-    todo = cases()
+def run_matrix(workers: int = 2, only: list[tuple[str, str]] | None = None) -> list[dict]:
+    """Every case (or those in ``only``), ``workers`` child processes at a time (the first
+    alone: it may fill the numba cache, which the others then load)."""
+    todo = [c for c in cases() if only is None or c in only]
     with tempfile.TemporaryDirectory(prefix="orca-faults-") as d:
         work = Path(d)
         rows = [run_case(*todo[0], work)]

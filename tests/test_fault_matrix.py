@@ -217,12 +217,18 @@ def test_the_sim_rigs_open_and_shorted_wire_read_back_as_the_supply_would_and_ca
 
 @pytest.mark.timeout(400)
 def test_the_fault_matrix_through_the_cli_is_the_published_one():
-    """~27 short runs of the CLI, two at a time: the must-show of every row, and the rows as
-    published (the sim rig's exactly; the HIL rig's but for its tick counts)."""
-    rows = run_matrix(workers=2)
+    """The sim rows (fast pace: deterministic) through the real CLI, two at a time: the
+    must-show of every row, and the rows exactly as published; of the HIL rows the one whose
+    cause no host timing can pre-empt.  The other HIL rows run in real time on a shared host,
+    where a starved process may meet a timing fault (a supply readback gap) before the
+    injected one: they are published by ``python -m tests.fault_matrix --write`` and each HIL
+    kind is asserted through the loop, with its cause and the instrument's output off, in
+    tests/test_hil_fault_kinds.py."""
+    only = [c for c in cases() if c[0] == "sim"] + [("hil", "overtemp")]
+    rows = run_matrix(workers=2, only=only)
     bad = {f"{r['rig']}/{r['kind']}": must_show(r) for r in rows if must_show(r)}
     assert not bad, bad
-    published = _published()
+    published = [r for r in _published() if (r["rig"], r["kind"]) in only]
     assert [(r["rig"], r["kind"]) for r in rows] == [(r["rig"], r["kind"]) for r in published]
     diff = {
         f"{a['rig']}/{a['kind']}": {k: (v, stable(b)[k]) for k, v in stable(a).items() if v != stable(b)[k]}
