@@ -157,8 +157,8 @@ def export_run(run_dir: str | Path, out: str | Path, compression: str = "zstd") 
     from mcap.writer import CompressionType, Writer
 
     from orca_ctrl.loop import COL, STATE_COLS
-    from orca_ctrl.safety import FAULT_NAMES
-    from orca_ctrl.telemetry import state_message
+    from orca_ctrl.runtime.safety import FAULT_NAMES
+    from orca_ctrl.runtime.telemetry import state_message
 
     rd = Path(run_dir)
     if not rd.is_dir():

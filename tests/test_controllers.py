@@ -311,7 +311,7 @@ def test_current_drive_service_tracks_the_square_reference():
     from orca_ctrl.factory import make_estimator as mk_est
     from orca_ctrl.loop import COL, ControlLoop, RecordRing
     from orca_ctrl.protocols import SquareReference
-    from orca_ctrl.safety import Safety
+    from orca_ctrl.runtime.safety import Safety
     from sim_plant.rig import make_sim_rig
 
     # with the volt gains read as amps and a 2 A ceiling the wire never left 28 degC

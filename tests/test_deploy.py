@@ -163,7 +163,7 @@ def test_deploy_acl_lets_only_the_service_publish_its_keys(tmp_path):
 
 
 def test_default_session_refuses_other_processes_publishing_under_the_service_keys():
-    from orca_ctrl.telemetry import make_zenoh_config
+    from orca_ctrl.runtime.telemetry import make_zenoh_config
 
     port = free_port()
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="lab")) as svc:
@@ -193,7 +193,7 @@ def test_systemd_unit_has_the_deadman_and_the_watchdog():
 def test_commands_beyond_loopback_need_access_control_in_the_zenoh_file(tmp_path):
     import pytest
 
-    from orca_ctrl.telemetry import check_command_exposure
+    from orca_ctrl.runtime.telemetry import check_command_exposure
 
     check_command_exposure(zenoh.Config.from_file(str(DEPLOY / "zenoh-remote.json5")), "deploy")  # has the ACL
     open_file = tmp_path / "open.json5"

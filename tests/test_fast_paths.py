@@ -6,8 +6,8 @@ import numpy as np
 
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
 from orca_ctrl.config import config_from_dict
+from orca_ctrl.runtime.safety import F_DIVERGED, Safety
 from orca_ctrl.runtime.service import make_controller, make_estimator
-from orca_ctrl.safety import F_DIVERGED, Safety
 from sim_plant.rig import make_sim_rig
 
 CFG = config_from_dict(

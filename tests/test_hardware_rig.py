@@ -124,7 +124,7 @@ def test_safe_state_switches_off_and_stays_off(server):
 def test_stale_load_cell_is_reported_as_stale(server):
     # a frozen cell is stale, not invalid: its age says so and the safety words it so
     from orca_ctrl.config import SafetyConfig
-    from orca_ctrl.safety import F_STALE, Safety
+    from orca_ctrl.runtime.safety import F_STALE, Safety
 
     cell = plant_cell(server, stale_s=0.05)
     with make_rig(server, cell, daq_stale_s=0.05) as rig:

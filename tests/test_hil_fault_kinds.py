@@ -16,7 +16,7 @@ from orca_ctrl.hil import build_hil_rig
 from orca_ctrl.protocols import make_protocol
 from orca_ctrl.runtime.loop import ControlLoop, Injection
 from orca_ctrl.runtime.records import RecordRing
-from orca_ctrl.safety import Safety
+from orca_ctrl.runtime.safety import Safety
 
 pytestmark = pytest.mark.timeout(90)
 

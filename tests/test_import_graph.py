@@ -97,7 +97,7 @@ def test_the_three_packages_import_without_a_cycle():
     assert {"orca_ctrl.runtime.loop", "orca_ctrl.runtime.service", "drivers.interface", "sim_plant.rig"} <= set(mods)
     edges = import_graph(mods)
     # the graph is the real one: the edges the layout rests on are seen
-    assert "orca_ctrl.runtime.records" in edges["orca_ctrl.telemetry"]
+    assert "orca_ctrl.runtime.records" in edges["orca_ctrl.runtime.telemetry"]
     assert "orca_ctrl.runtime.service" in edges["orca_ctrl.scenes.wire_track"]
     assert "orca_ctrl.scenes.wire_track" in edges["orca_ctrl.protocols"]
     assert cycles(edges) == []

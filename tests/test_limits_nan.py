@@ -8,7 +8,7 @@ import pytest
 from drivers.interface import S_AGE, S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.interfaces import N_X, X_EPS, X_T1, X_T2
-from orca_ctrl.safety import Safety
+from orca_ctrl.runtime.safety import Safety
 
 CFG = config_from_dict({})
 

@@ -20,8 +20,8 @@ from orca_ctrl.protocols import SquareReference
 from orca_ctrl.runtime.loop import ControlLoop, parse_injections
 from orca_ctrl.runtime.records import COL, RecordRing
 from orca_ctrl.runtime.runlog import read_events, read_ticks
+from orca_ctrl.runtime.safety import Safety
 from orca_ctrl.runtime.service import make_controller, make_estimator
-from orca_ctrl.safety import Safety
 from sim_plant.rig import SimRig, make_sim_rig
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ import pytest
 from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
 from orca_ctrl.config import SafetyConfig
 from orca_ctrl.interfaces import X_T1, X_T2
-from orca_ctrl.safety import (
+from orca_ctrl.runtime.safety import (
     F_DEADLINE,
     F_HEATING_TIME,
     F_HOST_STALL,

@@ -12,7 +12,7 @@ import pytest
 
 from drivers.interface import S_AGE, S_FORCE, S_I, S_STRAIN, S_T, S_V, S_VALID, new_sample
 from orca_ctrl.config import SafetyConfig, load_config
-from orca_ctrl.safety import F_INVALID, F_NONE, Safety
+from orca_ctrl.runtime.safety import F_INVALID, F_NONE, Safety
 
 DT = 0.005
 
@@ -107,7 +107,7 @@ def test_holding_a_partly_contracted_wire_is_not_continuous_heating():
     # unset heating_threshold: a quarter of the output limit.  The default service holds 3 %
     # with 0.2-0.4 V for as long as it runs; a stuck 0.6 V (or more) is still caught
     from orca_ctrl.config import OrcaConfig
-    from orca_ctrl.safety import F_HEATING_TIME, F_NONE
+    from orca_ctrl.runtime.safety import F_HEATING_TIME, F_NONE
 
     cfg = OrcaConfig().safety
     x = np.zeros(8)

@@ -12,7 +12,7 @@ from orca_ctrl.interfaces import X_T1
 from orca_ctrl.loop import ControlLoop, RecordRing
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
 from orca_ctrl.protocols import SquareReference
-from orca_ctrl.safety import F_NONE, F_OVERTEMP_T1, Safety, tick_gap_limit
+from orca_ctrl.runtime.safety import F_NONE, F_OVERTEMP_T1, Safety, tick_gap_limit
 from sim_plant.rig import make_sim_rig
 
 

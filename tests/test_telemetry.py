@@ -16,7 +16,7 @@ from helpers import GENEROUS_SAFETY, free_port, generous_safety_toml
 
 from orca_ctrl.config import config_from_dict
 from orca_ctrl.loop import run_service
-from orca_ctrl.telemetry import client_config, validate_command
+from orca_ctrl.runtime.telemetry import client_config, validate_command
 
 ROOT = Path(__file__).resolve().parents[1]
 STATE_FIELDS = {
@@ -41,7 +41,7 @@ TRUE_FIELDS = {"T1", "T2", "xi_S", "xi_T", "eps", "R_el", "sigma", "h"}
 
 SLOW_SUBSCRIBER = r"""
 import json, os, sys, time, zenoh
-from orca_ctrl.telemetry import client_config
+from orca_ctrl.runtime.telemetry import client_config
 port, delay, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 n = 0
 def cb(sample):
@@ -309,7 +309,7 @@ class _FakeZBytes:
 def _telemetry(commands_enabled=True):
     from orca_ctrl.config import TelemetryConfig
     from orca_ctrl.loop import EventBus, RecordRing
-    from orca_ctrl.telemetry import Telemetry
+    from orca_ctrl.runtime.telemetry import Telemetry
 
     bus = EventBus()
     log_q = bus.subscribe()
@@ -330,7 +330,7 @@ def _telemetry(commands_enabled=True):
 
 
 def test_every_rejection_reaches_the_event_bus_with_its_reason_and_floods_are_counted():
-    from orca_ctrl.telemetry import COMMAND_BURST, REJECTION_EVENTS_PER_S
+    from orca_ctrl.runtime.telemetry import COMMAND_BURST, REJECTION_EVENTS_PER_S
 
     tel, log_q, clock = _telemetry()
     big = _FakeZBytes(32 << 20)
@@ -359,7 +359,7 @@ def test_every_rejection_reaches_the_event_bus_with_its_reason_and_floods_are_co
 
 
 def test_stop_is_never_rate_limited_and_junk_takes_no_allowance():
-    from orca_ctrl.telemetry import COMMAND_BURST
+    from orca_ctrl.runtime.telemetry import COMMAND_BURST
 
     tel, log_q, clock = _telemetry()
     clock["t"] = 5.0
@@ -427,7 +427,7 @@ def test_a_publisher_that_cannot_keep_up_drops_oldest_and_counts():
 
 
 def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
-    from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
+    from orca_ctrl.runtime.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
 
     def bound(text):
         p = tmp_path / "z.json5"
@@ -444,7 +444,7 @@ def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
 def test_oversized_payloads_never_reach_the_service_session():
     # the session bounds what it receives (transport/link/rx/max_message_size): huge puts on
     # cmd/reference must not reach the command handler (each would cost the loop deadlines)
-    from orca_ctrl.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
+    from orca_ctrl.runtime.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
 
     port = free_port()
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="sim")) as svc:

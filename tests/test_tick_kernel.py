@@ -18,9 +18,9 @@ from orca_ctrl.runtime.injection import NEEDS_LOG, kinds_for
 from orca_ctrl.runtime.loop import ControlLoop, parse_injections
 from orca_ctrl.runtime.records import COL, COLUMNS, EventBus, RecordRing
 from orca_ctrl.runtime.runlog import read_events, read_ticks
+from orca_ctrl.runtime.safety import Safety
 from orca_ctrl.runtime.service import make_controller, make_estimator
 from orca_ctrl.runtime.tick import clock_now
-from orca_ctrl.safety import Safety
 from sim_plant.rig import make_sim_rig
 
 TIMING = {"lateness_us", "compute_us"}

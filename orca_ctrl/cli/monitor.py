@@ -74,7 +74,7 @@ def monitor_cmd(
         raise bad_input(f"--timeout = {timeout}: allowed range [0, inf) s")
     import zenoh
 
-    from orca_ctrl.telemetry import client_config
+    from orca_ctrl.runtime.telemetry import client_config
 
     try:
         session = zenoh.open(client_config(connect))

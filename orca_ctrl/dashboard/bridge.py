@@ -83,7 +83,7 @@ class Bridge:
         raises ServiceUnreachable naming the endpoint and the wait."""
         import zenoh
 
-        from orca_ctrl.telemetry import client_config
+        from orca_ctrl.runtime.telemetry import client_config
 
         self._loop = asyncio.get_running_loop()
         self._zenoh = zenoh

@@ -138,7 +138,7 @@ def _error(status: int, msg: str) -> web.Response:
 
 
 async def command(request: web.Request) -> web.Response:
-    from orca_ctrl.telemetry import validate_command
+    from orca_ctrl.runtime.telemetry import validate_command
 
     kind = request.match_info["kind"]
     bridge = request.app[BRIDGE_KEY]

@@ -57,7 +57,7 @@ from orca_ctrl.runtime.records import (
     RecordRing,
     record_row,
 )
-from orca_ctrl.safety import F_INVALID, F_RIG, F_SIGNAL, F_STALE, FAULT_NAMES, Safety
+from orca_ctrl.runtime.safety import F_INVALID, F_RIG, F_SIGNAL, F_STALE, FAULT_NAMES, Safety
 from orca_ctrl.watchdog import from_env as sd_watchdog
 
 # faults the loop itself detects (outside the safety checks' codes)

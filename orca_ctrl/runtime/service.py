@@ -26,7 +26,7 @@ from orca_ctrl.runtime.protocol import Protocol, as_protocol
 from orca_ctrl.runtime.realtime import apply_niceties
 from orca_ctrl.runtime.records import EventBus, RecordRing
 from orca_ctrl.runtime.runlog import RunLog, make_run_dir
-from orca_ctrl.safety import Safety
+from orca_ctrl.runtime.safety import Safety
 from sim_plant.rig import actuator_kwargs, nominal_resistance
 
 log = logging.getLogger("orca_ctrl.service")
@@ -241,7 +241,7 @@ def run_protocol(
             loop.backpressure.append(runlog)
             log_path = str(run_dir.resolve())
         if use_tel:
-            from orca_ctrl.telemetry import Telemetry
+            from orca_ctrl.runtime.telemetry import Telemetry
 
             tel_events = events.subscribe()
             tel = Telemetry(

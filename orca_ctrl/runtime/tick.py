@@ -46,7 +46,7 @@ from orca_ctrl.controllers import CS_CZ, controller_update
 from orca_ctrl.ekf import K_DIVERGED, W_X, ekf_update
 from orca_ctrl.interfaces import CZ_FC
 from orca_ctrl.runtime.records import record_row
-from orca_ctrl.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, F_RIG, check_kernel
+from orca_ctrl.runtime.safety import DIVERGENCE_POLL_TICKS, F_DIVERGED, F_RIG, check_kernel
 from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.rig import advance_kernel, read_kernel, stale_kernel
 

@@ -28,7 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from orca_ctrl.interfaces import CONTROLLER_ZONE_NAMES, ZONE_NAMES
 from orca_ctrl.runtime.records import COL, STATE_COLS, RecordRing
 
-log = logging.getLogger("orca_ctrl.telemetry")
+log = logging.getLogger("orca_ctrl.runtime.telemetry")
 
 STATE_SCHEMA = "orca.state.v1"
 EVENT_SCHEMA = "orca.event.v1"
