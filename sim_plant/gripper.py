@@ -318,38 +318,14 @@ class GripperPlant:
         out = np.empty(6)
         GK.run_release(
             self.dt,
-            self.dt,
-            self.T,
-            self.s,
-            self.s_tmp,
-            self.q,
-            self.gq,
-            self.gp,
-            self.n_wire,
-            self.faces,
-            self.halves,
-            self.vol,
-            self.work,
-            self.p,
+            *self._kernel_args,
             out,
         )
         GK.run_to_force(
             0.0,
             1.0,
             self.dt,
-            self.dt,
-            self.T,
-            self.s,
-            self.s_tmp,
-            self.q,
-            self.gq,
-            self.gp,
-            self.n_wire,
-            self.faces,
-            self.halves,
-            self.vol,
-            self.work,
-            self.p,
+            *self._kernel_args,
         )
         GK.rc_lowpass(0.0, 0.0, 0.1)
         GK.quantise(0.0, ADC_QUANTUM_N)
@@ -365,19 +341,7 @@ class GripperPlant:
         """Advance ``dt`` with supply current ``I`` (A)."""
         GK.gripper_step(
             self._check_current(I),
-            self.dt,
-            self.T,
-            self.s,
-            self.s_tmp,
-            self.q,
-            self.gq,
-            self.gp,
-            self.n_wire,
-            self.faces,
-            self.halves,
-            self.vol,
-            self.work,
-            self.p,
+            *self._kernel_args,
         )
 
     def run(self, u_seq: np.ndarray) -> np.ndarray:
@@ -389,19 +353,7 @@ class GripperPlant:
         rec = np.empty((u_seq.shape[0], GK.N_REC))
         GK.gripper_run(
             u_seq,
-            self.dt,
-            self.T,
-            self.s,
-            self.s_tmp,
-            self.q,
-            self.gq,
-            self.gp,
-            self.n_wire,
-            self.faces,
-            self.halves,
-            self.vol,
-            self.work,
-            self.p,
+            *self._kernel_args,
             rec,
         )
         return rec
@@ -413,19 +365,7 @@ class GripperPlant:
                 self._check_current(I),
                 float(F_target),
                 float(t_max),
-                self.dt,
-                self.T,
-                self.s,
-                self.s_tmp,
-                self.q,
-                self.gq,
-                self.gp,
-                self.n_wire,
-                self.faces,
-                self.halves,
-                self.vol,
-                self.work,
-                self.p,
+                *self._kernel_args,
             )
         )
 
@@ -435,19 +375,7 @@ class GripperPlant:
         out = np.empty(6)
         GK.run_release(
             float(t_max),
-            self.dt,
-            self.T,
-            self.s,
-            self.s_tmp,
-            self.q,
-            self.gq,
-            self.gp,
-            self.n_wire,
-            self.faces,
-            self.halves,
-            self.vol,
-            self.work,
-            self.p,
+            *self._kernel_args,
             out,
         )
         nan2none = lambda v: None if not math.isfinite(v) else float(v)
@@ -501,6 +429,26 @@ class GripperPlant:
     def released(self) -> bool:
         """The release criterion on ``reading`` (below ``release_threshold_N``)."""
         return bool(GK.released(self.reading, self.gp[GK.GP_THRESH]))
+
+    @property
+    def _kernel_args(self) -> tuple:
+        """The step and state arrays every gripper kernel takes, in its order (read at each
+        call: reset fills some arrays anew)."""
+        return (
+            self.dt,
+            self.T,
+            self.s,
+            self.s_tmp,
+            self.q,
+            self.gq,
+            self.gp,
+            self.n_wire,
+            self.faces,
+            self.halves,
+            self.vol,
+            self.work,
+            self.p,
+        )
 
     @property
     def R_el(self) -> float:
