@@ -68,6 +68,7 @@ from sim_plant.physics.sma import (
     sma_advance,
     sma_advance_in_zone,
     strain,
+    strain_partials,
 )
 from sim_plant.physics.thermal import lumped_step
 
@@ -101,6 +102,12 @@ MEAS_FORCE = 2  # y = force_model(x, mp), from sample[S_FORCE] (gripper hook)
 MEAS_NAMES = ("strain", "resistance", "force")
 
 from sim_plant.physics.electrothermal import DRIVE_CURRENT, DRIVE_VOLTAGE  # noqa: F401  (one definition)
+
+# the filter's strain (c[C_EPS_RULE])
+EPS_STATE = 0  # a state of its own, corrected by the reading; the zone memory takes it at a zone entry
+EPS_ANCHOR = 1  # as EPS_STATE, and the memory re-anchored on it every step (the model predicts increments)
+EPS_LAW = 2  # the constitutive law's strain at the estimated (T1, sigma, xi) from the zone memory (default)
+EPS_RULE_NAMES = ("state", "anchor", "law")
 
 JAC_FORWARD = 0  # forward differences, N_X - 1 extra f evaluations (default)
 JAC_CENTRAL = 1  # central differences, 2 (N_X - 1) evaluations (accuracy checks)
@@ -152,7 +159,7 @@ C_NIS_TAU = 12  # s, time constant of the NIS average (health)
 C_NIS_DIVERGE = 13  # NIS average above this: diverged
 C_JAC = 14  # JAC_*
 C_BOUNDS = 15  # 1: apply the state bounds (SMA model)
-C_ANCHOR = 16  # 1: re-anchor the strain memory on the filter's eps (see f_sma)
+C_EPS_RULE = 16  # EPS_*: what the filter's strain is (see f_sma)
 C_ZONE_MODE = 17  # ZONE_MODEL / ZONE_SELECTOR
 C_CTL_ZONE = 18  # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
 C_PREDICT = 19  # PREDICT_EKF / PREDICT_UKF
@@ -194,7 +201,7 @@ DT_Q = 0.005
 
 
 @inline_kernel
-def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor, step):
+def f_sma(x, u, drive, zone, dt, s, p, T, xo, eps_rule, step):
     """The lumped plant advanced over ``dt`` from state x with input u (V or A) held,
     in steps of at most about ``step`` s (the plant's own step: the nearest whole number
     of them, at least one), in ``zone`` or, with ``zone`` = ZONE_OWN, in the zones the
@@ -211,13 +218,22 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, anchor, step):
     eps = x[X_EPS]
     s[S_XI_S] = x[X_XI_S]
     s[S_XI_T] = x[X_XI_T]
-    s[S_EPS] = eps
     s[S_T1_PREV] = T1
     s[S_SIG_PREV] = sig
+    if eps_rule == EPS_LAW:
+        # The plant's strain is its law at its own (T1, sigma, xi) from its memory: the
+        # incremental law keeps the total law eps = (sigma - Theta (T1 - T_ref)) / D(xi)
+        # + eps_L xi_S,eff invariant from a consistent start.  A strain of the filter's own
+        # would let corrections detach it from (T1, sigma, xi) along a direction no reading
+        # sees (the memory carries the offset on); the law keeps the filter on the plant's
+        # invariant, and f does not depend on x[eps] at all.
+        s[S_EPS] = strain(T1, sig, s, p)
+    else:
+        s[S_EPS] = eps
     # Re-anchor the zone memory's strain so that the incremental law returns the
     # filter's strain at the current point: corrections of eps persist, and the model
     # predicts the *change* of strain over the step (eps_next = eps + increment).
-    if anchor:
+    if eps_rule == EPS_ANCHOR:
         m0 = strain(T1, sig, s, p)
         s[S_M_EPS] += (eps - m0) * modulus(xi0, p) / modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
     n = 1
@@ -260,11 +276,11 @@ def f_linear(x, u, W, xo):
 
 
 @inline_kernel
-def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, anchor):
+def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, eps_rule):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
     else:
-        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, anchor, W[W_MODEL, 0])
+        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, eps_rule, W[W_MODEL, 0])
 
 
 @inline_kernel
@@ -275,14 +291,14 @@ def copy_row(S, dst, src):
 
 
 @kernel
-def f_base(model, u, drive, zone, dt, W, S, p, anchor):
+def f_base(model, u, drive, zone, dt, W, S, p, eps_rule):
     """W[W_XB] = f(W[W_X]); S[S_BASE] the SMA state after the step."""
     copy_row(S, S_BASE, S_PERSIST)
-    f_eval(model, W[W_X], u, drive, zone, dt, S[S_BASE], p, W, W[W_XB], anchor)
+    f_eval(model, W[W_X], u, drive, zone, dt, S[S_BASE], p, W, W[W_XB], eps_rule)
 
 
 @kernel
-def fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor):
+def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule):
     """F = df/dx by finite differences about W[W_X] (W[W_XB] = f(x) already)."""
     n = N_X
     x = W[W_X]
@@ -299,13 +315,13 @@ def fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor):
             xp[i] = x[i]
         xp[j] = x[j] + d
         copy_row(S, S_PERT, S_PERSIST)
-        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, fx, anchor)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, fx, eps_rule)
         if central:
             # f(x - d) into the K row (free until the update)
             xm = W[W_K]
             xp[j] = x[j] - d
             copy_row(S, S_PERT, S_PERSIST)
-            f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, xm, anchor)
+            f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, xm, eps_rule)
             for i in range(n):
                 W[W_F + i, j] = (fx[i] - xm[i]) / (2.0 * d)
         else:
@@ -314,11 +330,11 @@ def fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor):
 
 
 @kernel
-def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, anchor):
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, eps_rule):
     """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
     the SMA state after the unperturbed step."""
-    f_base(model, u, drive, zone, dt, W, S, p, anchor)
-    fd_columns(model, u, drive, zone, dt, W, S, p, central, anchor)
+    f_base(model, u, drive, zone, dt, W, S, p, eps_rule)
+    fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule)
 
 
 @kernel
@@ -346,7 +362,7 @@ def cholesky_rows(W, r0, L0):
 
 
 @kernel
-def ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, alpha):
+def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
     """Scaled unscented prediction (beta 2, kappa 0: the points at +-alpha sqrt(n) columns
     of chol P, weights 1/(2 n alpha^2), the centre 1 - 1/alpha^2 in the mean and
     3 - alpha^2 - 1/alpha^2 in the covariance).  Each point runs f
@@ -354,7 +370,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, alpha):
     as in the linearised filter).  Returns False (nothing changed but S_BASE / W_XB) if P
     is not positive definite."""
     n = N_X
-    f_base(model, u, drive, zone, dt, W, S, p, anchor)
+    f_base(model, u, drive, zone, dt, W, S, p, eps_rule)
     if not cholesky_rows(W, W_P, W_UL):
         return False
     x = W[W_X]
@@ -368,7 +384,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, alpha):
         for i in range(n):
             xp[i] = x[i] + sgn * g * W[W_UL + i, col]
         copy_row(S, S_PERT, S_PERSIST)
-        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, W[W_US + 1 + k], anchor)
+        f_eval(model, xp, u, drive, zone, dt, S[S_PERT], p, W, W[W_US + 1 + k], eps_rule)
     wi = 1.0 / (2.0 * n * alpha * alpha)
     w0m = 1.0 - 1.0 / (alpha * alpha)
     w0c = w0m + 3.0 - alpha * alpha
@@ -464,12 +480,17 @@ def force_model(x, mp, H):
 
 
 @inline_kernel
-def measure(kind, x, c, H):
-    """Predicted reading h(x) of the configured kind; fills H = dh/dx."""
+def measure(kind, x, c, H, s, p):
+    """Predicted reading h(x) of the configured kind; fills H = dh/dx.  ``s``: the SMA state
+    (zone memory) the predicted x came with."""
     for j in range(N_X):
         H[j] = 0.0
     if kind == MEAS_STRAIN:
-        H[X_EPS] = 1.0
+        if c[C_EPS_RULE] == EPS_LAW:
+            # x[eps] is the law's strain at x: the reading sees T1, sigma and the fractions
+            H[X_T1], H[X_SIGMA], H[X_XI_S], H[X_XI_T] = strain_partials(x[X_T1], x[X_SIGMA], s, p)
+        else:
+            H[X_EPS] = 1.0
         return x[X_EPS]
     if kind == MEAS_RESISTANCE:
         H[X_R_EL] = 1.0
@@ -538,11 +559,11 @@ def apply_bounds(x, c, k):
 
 
 @kernel
-def correct(kind, y, Rm, dt, W, c, k):
+def correct(kind, y, Rm, dt, W, S, p, c, k):
     """Gated scalar update with the reading y (variance Rm).  Returns True if folded in."""
     n = N_X
     x = W[W_X]
-    hx = measure(kind, x, c, W[W_H])
+    hx = measure(kind, x, c, W[W_H], S[S_PERSIST], p)
     s_inn = Rm
     for i in range(n):
         acc = 0.0
@@ -621,17 +642,17 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         zone = ZONE_OWN if own else ctl_zone
     # predict
     drive = int(c[C_DRIVE])
-    anchor = c[C_ANCHOR] != 0.0
+    eps_rule = int(c[C_EPS_RULE])
     # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
     # scales with the period (exactly 1 at 200 Hz)
     q_scale = dt / DT_Q
     done = False
     if c[C_PREDICT] == PREDICT_UKF:
-        done = ukf_predict(model, u, drive, zone, dt, W, S, p, anchor, q_scale, c[C_UKF_ALPHA])
+        done = ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, c[C_UKF_ALPHA])
         if not done:
             k[K_UKF_FALLBACK] += 1.0
     if not done:
-        f_base(model, u, drive, zone, dt, W, S, p, anchor)
+        f_base(model, u, drive, zone, dt, W, S, p, eps_rule)
         # the Jacobian is reused for C_JAC_EVERY ticks unless the step changed zone (a new
         # set of equations) or the transformation started or stopped (the one-way acceptance
         # switches the fractions' rows on or off); always recomputed when C_JAC_EVERY <= 1
@@ -649,7 +670,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
             or moving != k[K_JAC_XI]
         ):
             k[K_JAC_XI] = moving
-            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, anchor)
+            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, eps_rule)
             k[K_JAC_AGE] = 0.0
             k[K_JAC_EVALS] += 1.0
         else:
@@ -676,12 +697,14 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     elif st == 2:
         k[K_NO_SIGNAL] += 1.0
     else:
-        correct(kind, W[W_T, 2], W[W_T, 3], dt, W, c, k)
+        correct(kind, W[W_T, 2], W[W_T, 3], dt, W, S, p, c, k)
     if c[C_BOUNDS] != 0.0:
         apply_bounds(x, c, k)
         s = S[S_PERSIST]
         s[S_XI_S] = x[X_XI_S]
         s[S_XI_T] = x[X_XI_T]
+        if eps_rule == EPS_LAW:
+            x[X_EPS] = strain(x[X_T1], x[X_SIGMA], s, p)
         s[S_EPS] = x[X_EPS]
         s[S_T1_PREV] = x[X_T1]
         s[S_SIG_PREV] = x[X_SIGMA]

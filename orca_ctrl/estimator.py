@@ -108,10 +108,12 @@ class EKFSettings(BaseModel):
         le=1e9,
         description="average NIS (each clipped at the gate) above this flags divergence (healthy: about 1)",
     )
-    strain_anchor: bool = Field(
-        False,
-        description="re-anchor the zone memory's strain on the filter's eps each step "
-        "(the model predicts strain increments; corrections of eps persist)",
+    eps_rule: Literal["law", "state", "anchor"] = Field(
+        "law",
+        description="the filter's strain: law = the constitutive law's strain at the estimated "
+        "(T1, sigma, xi) from the zone memory, as the plant's is (the reading then corrects those); "
+        "state = a state of its own corrected by the reading; anchor = state, with the zone "
+        "memory's strain re-anchored on it every step",
     )
     jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
     jacobian_every: int = Field(
@@ -245,7 +247,7 @@ class EKFEstimator:
         c[E.C_NIS_TAU] = st.nis_tau_s
         c[E.C_NIS_DIVERGE] = st.nis_diverge
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
-        c[E.C_ANCHOR] = 1.0 if st.strain_anchor else 0.0
+        c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
         c[E.C_ZONE_MODE] = E.ZONE_MODE_NAMES.index(st.zone_mode)
         c[E.C_PREDICT] = E.PREDICT_NAMES.index(st.predict)
@@ -264,6 +266,8 @@ class EKFEstimator:
         W = self.W
         W[E.W_Q] = self.settings.q()
         W[E.W_FD] = self.settings.fd_steps
+        if self.settings.eps_rule == "law" and self.model == E.MODEL_SMA:
+            W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = self.settings.model_step_s
 
     # -- protocol -------------------------------------------------------------------

@@ -253,7 +253,7 @@ def test_jacobian_forward_matches_central_differences_wherever_f_is_smooth():
             for scale, central in ((1.0, False), (-1.0, False), (0.1, True)):
                 W1, S1 = est.W.copy(), est.S.copy()
                 W1[E.W_FD] *= scale
-                E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, False)
+                E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, int(est.c[E.C_EPS_RULE]))
                 F.append(W1[E.W_F : E.W_F + N_X].copy())
             fwd, bwd, cen = F
             # sigma and h are random walks

@@ -58,14 +58,14 @@ def _filterpy_filter(est):
     H = np.zeros((1, N_X))
     H[0, 4] = 1.0
     s_persist = S[E.S_PERSIST].copy()
-    anchor = bool(c[E.C_ANCHOR])
+    eps_rule = int(c[E.C_EPS_RULE])
     own = c[E.C_ZONE_MODE] == E.ZONE_MODEL
 
     def f(x, u, zone, s_out):
         """The process model as a Python callable (one compiled physics step)."""
         s_out[:] = s_persist
         xo = np.empty(N_X)
-        E.f_eval(E.MODEL_SMA, x, u, drive, zone, 0.005, s_out, p, W, xo, anchor)
+        E.f_eval(E.MODEL_SMA, x, u, drive, zone, 0.005, s_out, p, W, xo, eps_rule)
         return xo
 
     class PhysicsEKF(ExtendedKalmanFilter):
@@ -132,7 +132,7 @@ def _jacobian_accuracy(est, u_prev, y, n_samples: int = 60) -> dict:
                 if central:
                     W2[E.W_FD] /= 10.0
                 t0 = time.perf_counter_ns()
-                E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, False)
+                E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, eps_rule)
                 out.append((time.perf_counter_ns() - t0) / 1000.0)
                 if central:
                     Fc = W2[E.W_F : E.W_F + N_X].copy()

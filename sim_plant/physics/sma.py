@@ -260,6 +260,22 @@ def strain(T1, sigma, s, p):
     return (sigma - s[S_M_SIG] + D_i * s[S_M_EPS] - Om * xS_eff + Om_i * xS_eff_i - p[P_THETA] * (T1 - s[S_M_T1])) / D
 
 
+@inline_kernel
+def strain_partials(T1, sigma, s, p):
+    """Partial derivatives of :func:`strain` at (T1, sigma, s[S_XI_S], s[S_XI_T]) with the
+    zone memory held: (d/dT1, d/dsigma, d/dxi_S, d/dxi_T).
+
+    With Omega = -eps_L D the law reads eps = A / D + eps_L (xi_S + chi xi_T), where A holds
+    everything but the current fractions' terms, so the derivatives are closed forms."""
+    chi = p[P_CHI]
+    D = modulus(s[S_XI_S] + s[S_XI_T], p)
+    D_i = modulus(s[S_M_XI_S] + s[S_M_XI_T], p)
+    xS_eff_i = s[S_M_XI_S] + chi * s[S_M_XI_T]
+    A = sigma - s[S_M_SIG] + D_i * s[S_M_EPS] - p[P_EPS_L] * D_i * xS_eff_i - p[P_THETA] * (T1 - s[S_M_T1])
+    dA = -A * (p[P_D_M] - p[P_D_A]) / (D * D)  # d(A / D)/dxi through D(xi)
+    return -p[P_THETA] / D, 1.0 / D, dA + p[P_EPS_L], dA + p[P_EPS_L] * chi
+
+
 @kernel
 def resistance(eps, xi, p):
     """Ohm, wire resistance from strain and martensite fraction (physics.md §3)."""
