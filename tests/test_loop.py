@@ -194,11 +194,9 @@ def test_injected_faults_reach_the_safe_state_within_two_ticks(kind, expect):
 
 
 def test_rearm_after_a_transient_fault():
-    # each loop.run restarts the loop clock while the stand-in plant's time runs on, so after
-    # the first run the plant is not stepped and its V/I readback stands at 0 A: the V/I
-    # (open-wire) check is off here, this test is about re-arming
-    cfg = config_from_dict({"loop": {"pace": "fast"}, "safety": {"current_min_A": 0.0}})
-    loop, rig = build(cfg, injections=["rigfault@0.5"])
+    # the default safety configuration: the V/I (open-wire) check sees the plant stepped
+    # through all four runs, as loop time goes on from one run to the next
+    loop, rig = build(injections=["rigfault@0.5"])
     loop.run(1.0)
     assert not loop.armed
     # an arm while the condition is still present is refused ...
@@ -217,6 +215,43 @@ def test_rearm_after_a_transient_fault():
     second = loop.ring.buf[start : loop.ring.written]
     assert np.all(second[:, COL["armed"]] == 1.0) and second[:, COL["u"]].max() > 0.0
     assert rig.safe and rig.u == 0.0  # the end of the run switched it off again
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_loop_time_goes_on_across_runs(compiled):
+    """A second run continues the first one's loop time, tick numbers and schedule: one
+    period after the first run's last tick, as if it had not paused."""
+    cfg = config_from_dict({"loop": {"pace": "fast", "compiled_tick": compiled}})
+    rig = make_sim_rig(cfg)
+    loop = ControlLoop(
+        rig,
+        make_estimator(cfg),
+        make_controller(cfg),
+        Safety(cfg.safety, u_max=cfg.controller.V_sat, period_s=0.005),
+        SquareReference().ref,
+        pace="fast",
+        ring=RecordRing(4096),
+        compiled_tick=compiled,
+    )
+    loop.warm()
+    rig.start()
+    first = loop.run(1.0)
+    n1 = loop.ring.written
+    rig.arm()  # the end of a run switched the output off
+    second = loop.run(1.0)
+    rec = rows(loop)
+    assert (loop.compiled_segments > 0) == compiled
+    assert first.faults == [] and second.faults == [] and loop.armed
+    assert n1 == 200 and len(rec) == 400 and second.stats["ticks"] == 400
+    t, tick = rec[:, COL["t"]], rec[:, COL["tick"]]
+    assert t[n1] > t[n1 - 1]  # fails if the second run starts its time at 0 again
+    assert t[n1] - t[n1 - 1] == pytest.approx(0.005, abs=1e-12)
+    assert np.array_equal(tick, np.arange(400))
+    assert np.allclose(np.diff(t), 0.005, atol=1e-12)
+    started = [e["t"] for e in loop.events.history if e["kind"] == "started"]
+    assert started == [0.0, pytest.approx(1.0, abs=1e-9)]
+    # the sim plant followed the loop: its time is the loop's, the wire heated in both runs
+    assert rig.plant.t == pytest.approx(t[-1] + 0.005, abs=1e-9)
 
 
 def test_output_off_on_exit_by_exception():

@@ -674,12 +674,31 @@ class ControlLoop:
 
     _log_flush_due = False
 
+    # loop time and the schedule across runs: the time origin (the first run's first deadline)
+    # and the deadline of the tick after the last one run
+    _t_origin: float | None = None
+    _next_deadline = 0.0
+
+    def _schedule(self, now: float) -> tuple[float, float]:
+        """(time origin, first deadline) of a run starting at clock value ``now``.  Loop time,
+        the tick count and the records go on from the run before: the plant, the safety
+        checks and the filter all live in that one time.  On the virtual clock the schedule
+        goes on too (the next deadline); on the wall clock the pause between two runs is no
+        missed deadline, so the schedule starts again at ``now``."""
+        if self._t_origin is None:
+            self._t_origin = now
+            return now, now
+        if self.clock.virtual:
+            return self._t_origin, self._next_deadline
+        return self._t_origin, now
+
     _inject_rigfault = False
     _inject_sample = ""
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, duration_s: float) -> LoopResult:
-        """Run until ``duration_s`` of loop time has passed (0: until stopped)."""
+        """Run for ``duration_s`` of loop time (0: until stopped).  A later call goes on in the
+        same loop time, tick count and records (:meth:`_schedule`)."""
         period = self.period
         clock = self.clock
         now = clock.now
@@ -743,15 +762,14 @@ class ControlLoop:
                     "false): there is no run log to fail"
                 )
         self._health0 = self._rig_counters()
-        events.emit("started", 0.0, pace=self.pace, rate_hz=1.0 / period)
-        wall0 = perf()  # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
-        t0 = now()
+        t0, deadline = self._schedule(now())
         if not clock.virtual:
-            self.t0_perf = t0
-        deadline = t0
-        prev_start = t0 - period
+            self.t0_perf = deadline
+        events.emit("started", deadline - t0, pace=self.pace, rate_hz=1.0 / period)
+        wall0 = perf()  # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
+        prev_start = deadline - period
         late_prev = 0.0
-        tick = 0
+        tick = stats.ticks
         wd = sd_watchdog()  # systemd's watchdog, None outside it
         try:
             while not self._stop and not self.finished and slot != n_slots:
@@ -955,6 +973,7 @@ class ControlLoop:
                 if feedback and protocol.finished(self._last_row()):
                     self._finish()
         finally:
+            self._next_deadline = deadline
             self.wall_s = perf() - wall0
             if self._stop and self.armed:
                 # the stop request arrived after the last tick began (between two ticks, or during
