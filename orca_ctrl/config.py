@@ -17,7 +17,14 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from orca_ctrl.controller_settings import WIRED as CONTROLLER_WIRED
+from orca_ctrl.controller_settings import ControllerSettings
+from orca_ctrl.estimator_settings import WIRED as ESTIMATOR_WIRED
+from orca_ctrl.estimator_settings import EstimatorSettings
+from orca_ctrl.validation import ConfigError, Section, allowed_range  # noqa: F401  (re-exported)
+from orca_ctrl.validation import format_validation_error as _format_validation_error
 
 SCHEMA_VERSION = 1
 
@@ -25,9 +32,7 @@ MAX_CONFIG_BYTES = 1 << 20  # a configuration is a few kB: anything larger is re
 DEFAULT_TICK_GAP_S = 0.25  # host stall limit unless safety.max_tick_gap_s is set
 
 
-class _Section(BaseModel):
-    # strict: no coercion (true is not 1.0, "0.03" is not a number); an int is still a float
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
+_Section = Section
 
 
 # --- actuator -------------------------------------------------------------------------
@@ -92,96 +97,10 @@ class PlantConfig(_Section):
     mismatch: MismatchConfig = Field(default_factory=MismatchConfig)
 
 
-# --- estimator ------------------------------------------------------------------------
-class EstimatorConfig(_Section):
-    """Carried as data for the estimator (control.md §1)."""
-
-    kind: Literal["ekf", "passthrough"] = Field(
-        "ekf", description="estimator kind (falls back to passthrough if absent)"
-    )
-    Q_diag: list[float] | None = Field(
-        None,
-        min_length=8,
-        max_length=8,
-        description="process noise covariance diagonal, state units² per 5 ms (the filter scales it with the loop period) (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); "
-        "unset: the estimator's tuned default for its measurement kind (orca_ctrl.estimator.DEFAULT_Q)",
-    )
-    measurement: Literal["strain", "resistance", "force"] = Field(
-        "strain",
-        description="what the filter reads: strain (S_STRAIN, a strain sensor: sim rig, HIL twin), "
-        "resistance (self-sensing y = V/I from S_V/S_I), force (S_FORCE, the load cell of the hardware rig; "
-        "through the filter's force hook). The safety reading-validity check follows the same choice",
-    )
-    R: float | None = Field(
-        None,
-        gt=0.0,
-        le=1.0,
-        description="measurement noise variance in the measurement's units squared "
-        "(strain: plain fraction², resistance: Ohm² floor, force: N²); "
-        "unset: the kind's default (strain 2.5e-9, resistance 1e-10, force 1e-4)",
-    )
-    sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial estimate of sigma, MPa")
-    h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial estimate of h, W/(m²·K)")
-    T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial estimate of T1 and T2, °C")
-    eps0: float = Field(
-        0.0555,
-        ge=0.0,
-        le=0.1,
-        description="initial strain of the pass-through estimator (kind = 'passthrough'), plain "
-        "fraction. The EKF does not take it: its initial strain follows from T0_C and "
-        "sigma0_MPa through the constitutive law (a strain consistent with its own "
-        "sigma0 is what lets the first readings correct sigma)",
-    )
-    innovation_gate: float = Field(
-        25.0, gt=0.0, le=1e6, description="normalised innovation squared gate, dimensionless"
-    )
-    zone_mode: Literal["model", "selector"] = Field(
-        "model",
-        description="who decides the filter model's SMA zone: model = its own predicted state by the "
-        "plant's rule; selector = the source's selector (50 Hz low-pass, 0.1 s hold)",
-    )
-
-    @field_validator("Q_diag")
-    @classmethod
-    def _q_nonneg(cls, v: list[float] | None) -> list[float] | None:
-        for i, q in enumerate(v or ()):
-            if not (q >= 0.0 and q < 1e6):
-                raise ValueError(f"Q_diag[{i}] = {q!r} must be in [0, 1e6)")
-        return v
-
-
-# --- controller -----------------------------------------------------------------------
-class ControllerConfig(_Section):
-    kind: Literal["spi", "vpi", "pi"] = Field(
-        "spi", description="spi: standard PI, vpi: variable PI, pi: plain PI (passthrough)"
-    )
-    K_P: float = Field(
-        -2000.0, ge=-1e6, le=0.0, description="proportional gain, V per unit strain (negative: heat to shorten)"
-    )
-    K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="integral gain, V/s per unit strain")
-    V_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation (voltage drive), V")
-    I_max: float = Field(
-        7.0,
-        gt=0.0,
-        le=20.0,
-        description="output saturation (current drive), A (7 A: about "
-        "what V_sat = 2 V drives through the wire and leads)",
-    )
-    u_min: float = Field(
-        0.0,
-        ge=0.0,
-        le=60.0,
-        description="lowest output while armed (0: heating only; above 0 keeps "
-        "a probe current for self-sensing), V (or A in current drive)",
-    )
-    I_clamp: float = Field(
-        0.6,
-        ge=0.0,
-        le=60.0,
-        description="integral term clamp [0, I_clamp], V (in current drive "
-        "converted to A by the nominal resistance, as the gains are)",
-    )
-    drive: Literal["voltage", "current"] = Field("voltage", description="unit of the command")
+# --- estimator and controller: their components' own schemas, one each ---------------------
+# (orca_ctrl.estimator_settings, orca_ctrl.controller_settings: every default stated there once)
+EstimatorConfig = EstimatorSettings
+ControllerConfig = ControllerSettings
 
 
 # --- rig ------------------------------------------------------------------------------
@@ -441,8 +360,8 @@ class OrcaConfig(_Section):
     schema_version: int = Field(SCHEMA_VERSION, ge=1, le=SCHEMA_VERSION, description="configuration schema version")
     actuator: ActuatorConfig = Field(default_factory=ActuatorConfig)
     plant: PlantConfig = Field(default_factory=PlantConfig)
-    estimator: EstimatorConfig = Field(default_factory=EstimatorConfig)
-    controller: ControllerConfig = Field(default_factory=ControllerConfig)
+    estimator: EstimatorSettings = Field(default_factory=EstimatorSettings)
+    controller: ControllerSettings = Field(default_factory=ControllerSettings)
     rig: RigConfig = Field(default_factory=RigConfig)
     safety: SafetyConfig = Field(default_factory=SafetyConfig)
     loop: LoopConfig = Field(default_factory=LoopConfig)
@@ -453,6 +372,13 @@ class OrcaConfig(_Section):
     @model_validator(mode="after")
     def _limits_consistent(self) -> "OrcaConfig":
         c, s = self.controller, self.safety
+        _not_in_file("estimator", self.estimator, ESTIMATOR_WIRED)
+        _not_in_file("controller", c, CONTROLLER_WIRED)
+        if c.kind == "force":
+            raise ValueError(
+                "controller.kind = 'force': allowed one of: 'spi', 'vpi', 'pi' (the force controller is "
+                "the gripper scene's own)"
+            )
         if c.drive == "voltage" and c.V_sat > s.max_voltage_V:
             raise ValueError(
                 f"controller.V_sat = {c.V_sat} V must not exceed safety.max_voltage_V = {s.max_voltage_V} V"
@@ -525,6 +451,18 @@ class OrcaConfig(_Section):
         return self
 
 
+def _not_in_file(section: str, settings: Any, wired: dict[str, str]) -> None:
+    """The fields the service sets (``wired``) stay unset in the configuration: the component
+    follows the rest of the configuration there, so a value given in the file would never apply."""
+    for name, source in wired.items():
+        value = getattr(settings, name)
+        if value is not None:
+            raise ValueError(
+                f"{section}.{name} = {value!r}: set by the service from {source}; allowed: unset "
+                "(not a configuration key)"
+            )
+
+
 def is_loopback_endpoint(endpoint: str) -> bool:
     """A zenoh endpoint ``proto/host:port`` on a loopback address (127.0.0.0/8, ::1, localhost)."""
     _, _, addr = endpoint.partition("/")
@@ -550,88 +488,14 @@ def _check_actuator(cfg: "OrcaConfig") -> None:
             Actuator(**actuator_kwargs(cfg, for_plant=for_plant))
         except ValidationError as e:
             what = "actuator (with plant.mismatch applied)" if for_plant else "actuator"
-            msgs = "; ".join(
-                f"{'.'.join(str(p) for p in er['loc'])} = {er.get('input')!r}: {er['msg']}" for er in e.errors()
-            )
+            msgs = _format_validation_error(e, model=Actuator)
             raise ValueError(f"{what} rejected by the actuator model: {msgs}") from None
 
 
-class ConfigError(ValueError):
-    """Bad configuration; the message names the field, the value and the allowed range."""
-
-
-def _field_info(loc: tuple, root: Any = None) -> Any:
-    """The pydantic FieldInfo at ``loc`` in ``root`` (default OrcaConfig), or None."""
-    model: Any = root if root is not None else OrcaConfig
-    info = None
-    for part in loc:
-        if isinstance(part, int) or model is None:
-            continue
-        fields = getattr(model, "model_fields", None)
-        if not fields or part not in fields:
-            return None
-        info = fields[part]
-        ann = info.annotation
-        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-        if model is None:
-            args = getattr(ann, "__args__", ())
-            model = next((a for a in args if isinstance(a, type) and issubclass(a, BaseModel)), None)
-    return info
-
-
-def allowed_range(info: Any) -> str:
-    """'[lo, hi]' style description of a field's bounds from its metadata."""
-    if info is None:
-        return ""
-    lo = hi = None
-    lo_inc = hi_inc = True
-    for m in info.metadata:
-        for attr, inc in (("ge", True), ("gt", False)):
-            if getattr(m, attr, None) is not None:
-                lo, lo_inc = getattr(m, attr), inc
-        for attr, inc in (("le", True), ("lt", False)):
-            if getattr(m, attr, None) is not None:
-                hi, hi_inc = getattr(m, attr), inc
-    if lo is None and hi is None:
-        ann = info.annotation
-        if getattr(ann, "__origin__", None) is Literal:
-            return "one of: " + ", ".join(repr(a) for a in ann.__args__)
-        return ""
-    left = ("[" if lo_inc else "(") + (str(lo) if lo is not None else "-inf")
-    right = (str(hi) if hi is not None else "inf") + ("]" if hi_inc else ")")
-    return f"{left}, {right}"
-
-
-def format_validation_error(err: ValidationError, source: str = "", model: Any = None) -> str:
-    """One line per error: 'section.field = value: message; allowed range [lo, hi] (unit)'.
-
-    The one formatter of validation errors: the configuration's (``model`` unset: OrcaConfig)
-    and any other pydantic model's the CLI validates (``model``: its class)."""
-    lines = []
-    for e in err.errors():
-        loc = tuple(e.get("loc", ()))
-        name = ".".join(str(p) for p in loc) or "<root>"
-        info = _field_info(loc, model)
-        rng = allowed_range(info)
-        desc = getattr(info, "description", None) or ""
-        if e.get("type") == "extra_forbidden":
-            line = f"{name}: unknown key (got {e.get('input')!r})"
-        elif e.get("type") == "value_error" and isinstance(e.get("input"), dict):
-            # a cross-field rule: its own message names the fields; the section's whole input
-            # in front of it would bury that
-            msg = str(e.get("msg", ""))
-            line = msg[len("Value error, ") :] if msg.startswith("Value error, ") else msg
-            if loc:
-                line = f"{name}: {line}"
-        else:
-            line = f"{name} = {e.get('input')!r}: {e.get('msg')}"
-            if rng:
-                line += f"; allowed {rng}" if rng.startswith("one of") else f"; allowed range {rng}"
-            if desc:
-                line += f" ({desc})"
-        lines.append(line)
-    prefix = f"{source}: " if source else ""
-    return prefix + "; ".join(lines)
+def format_validation_error(err: ValidationError, source: str = "", model: Any = None, prefix: str = "") -> str:
+    """The one formatter (:func:`orca_ctrl.validation.format_validation_error`), with the
+    configuration (OrcaConfig) as the model unless another is named."""
+    return _format_validation_error(err, source, model=model if model is not None else OrcaConfig, prefix=prefix)
 
 
 def config_from_dict(data: dict, source: str = "") -> OrcaConfig:

@@ -42,11 +42,12 @@ Decisions (docs/control.md):
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+# the controllers' settings are the [controller] section's schema: one class, every default once
+from orca_ctrl.controller_settings import ControllerSettings, volts_per_unit
 from orca_ctrl.interfaces import (
     CONTROLLER_ZONE_NAMES,
     CZ_A,
@@ -63,6 +64,7 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
+from orca_ctrl.validation import ConfigError, validated
 from sim_plant.physics.holding import holding_action
 from sim_plant.physics.jit import kernel
 from sim_plant.physics.sma import M_s_star_of
@@ -259,65 +261,6 @@ def controller_reset(cs):
     cs[CS_CZ] = CZ_FC
 
 
-class ControllerSettings(BaseModel):
-    """Controller settings (units in the descriptions; every range enforced)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    kind: Literal["spi", "vpi", "force"] = Field("spi", description="standard PI, variable PI, force P")
-    u_sat: float = Field(2.0, gt=0.0, le=60.0, description="output saturation, V (or A in current drive)")
-    u_min: float = Field(
-        0.0,
-        ge=0.0,
-        le=60.0,
-        description="lowest output (0: heating only; >0 keeps a probe current for self-sensing), V or A",
-    )
-    I_clamp: float = Field(0.6, ge=0.0, le=60.0, description="integral clamp [0, I_clamp], V")
-    K_P: float = Field(-2000.0, ge=-1e6, le=0.0, description="standard PI proportional gain, V per unit strain")
-    K_I: float = Field(-40.0, ge=-1e6, le=0.0, description="standard PI integral gain, V/s per unit strain")
-    feedback: Literal["estimate", "measurement"] = Field("estimate", description="strain fed back")
-    K_TC: float = Field(0.5, gt=0.0, le=100.0, description="A_H law constant, V degC")
-    T_AH: float = Field(2.0, ge=0.0, le=50.0, description="A_H margin above M_s*, degC")
-    K_H: float = Field(0.0, ge=-0.1, le=0.1, description="A_H set threshold on e, strain")
-    xi_A100: float = Field(1e-6, gt=0.0, le=0.5, description="A_100 set threshold on xi")
-    sigma_floor: float = Field(1.0, gt=0.0, le=100.0, description="floor of sigma in A_100's gain, MPa")
-    MH_T_ref: float = Field(90.0, ge=0.0, le=300.0, description="M_H gain -200 (T_ref - T2): T_ref, degC")
-    K_p_force: float = Field(60.0, ge=0.0, le=1e4, description="force controller gain, u per N")
-    u0_force: float = Field(0.0, ge=0.0, le=60.0, description="force controller bias, u")
-    force_every: int = Field(
-        20, ge=1, le=100000, description="force controller update period, ticks (20 = 10 Hz at 200 Hz)"
-    )
-    integral_in_KI0_zones: Literal["cleared", "frozen"] = Field(
-        "cleared",
-        description="variable PI zones with K_I = 0 (A_H, A_100): integral term 0 (control.md's "
-        "I = K_I * integral of e, read literally) or kept at its value",
-    )
-    volts_per_unit: float = Field(
-        1.0,
-        gt=0.0,
-        le=1e3,
-        description="V per unit of the output: 1 in voltage "
-        "drive; in current drive the nominal resistance at the supply, Ohm, which the "
-        "V-denominated gains (K_P, K_I, the variable PI table, K_TC) and the integral "
-        "clamp are divided by (control.md writes the laws in volts)",
-    )
-    gains: dict[str, tuple[float, float]] | None = Field(
-        None,
-        description="variable PI (K_P, K_I) per zone name; A_100's K_P is the numerator of "
-        "K_P/sigma and M_H's the factor of (T_ref - T2); None: control.md §3",
-    )
-
-    @model_validator(mode="after")
-    def _check(self):
-        if self.u_min >= self.u_sat:
-            raise ValueError(f"u_min ({self.u_min}) must be below u_sat ({self.u_sat})")
-        if self.gains is not None:
-            for name in self.gains:
-                if name not in CONTROLLER_ZONE_NAMES:
-                    raise ValueError(f"gains: unknown zone {name!r}; allowed one of {CONTROLLER_ZONE_NAMES}")
-        return self
-
-
 class CompiledController:
     """Controller protocol over ``controller_update``."""
 
@@ -325,11 +268,16 @@ class CompiledController:
         self, settings: ControllerSettings | None = None, M_s: float = 47.0, sigma_s_cr: float = 36.7, C_M: float = 6.7
     ):
         self.settings = st = settings or ControllerSettings()
+        if st.kind not in KIND_NAMES:
+            raise ConfigError(
+                f"controller.kind = {st.kind!r}: allowed one of: {', '.join(map(repr, KIND_NAMES))} for a "
+                "compiled controller (the plain PI is orca_ctrl.passthrough.PIController)"
+            )
         cp = np.zeros(N_CP_ALL)
         cp[CP_KIND] = KIND_NAMES.index(st.kind)
-        cp[CP_U_SAT] = st.u_sat
+        cp[CP_U_SAT] = st.limit
         cp[CP_U_MIN] = st.u_min
-        per_volt = 1.0 / st.volts_per_unit  # V-denominated settings -> units of the output
+        per_volt = st.per_volt  # V-denominated settings -> units of the output
         cp[CP_I_CLAMP] = st.I_clamp * per_volt
         cp[CP_KP] = st.K_P * per_volt
         cp[CP_KI] = st.K_I * per_volt
@@ -419,50 +367,29 @@ class CompiledController:
         self.cs[:] = saved
 
 
-def _validated(data: dict) -> ControllerSettings:
-    try:
-        return ControllerSettings.model_validate(data)
-    except ValidationError as err:
-        lines = [
-            f"controller.{'.'.join(str(p) for p in e.get('loc', ()))}: {e.get('msg')} (got {e.get('input')!r})"
-            for e in err.errors()
-        ]
-        raise ValueError("; ".join(lines)) from None
-
-
-def volts_per_unit(cfg: Any) -> float:
-    """1 in voltage drive; the nominal resistance at the supply in current drive."""
-    if cfg.controller.drive == "voltage":
-        return 1.0
-    from sim_plant.rig import nominal_resistance
-
-    return nominal_resistance(cfg)
+def settings_from_config(cfg: Any) -> ControllerSettings:
+    """The ``[controller]`` section (the controllers' own schema) with the fields the service
+    sets (``controller_settings.WIRED``): the output limit of the drive and its volts per unit."""
+    c = cfg.controller
+    if c.kind not in ("spi", "vpi"):
+        raise ConfigError(f"controller.kind = {c.kind!r}: allowed one of 'spi', 'vpi' here")
+    wired = {"u_sat": c.limit, "volts_per_unit": volts_per_unit(cfg)}
+    return validated(ControllerSettings, {**c.model_dump(), **wired}, "controller")
 
 
 def make_controller(cfg: Any = None, actuator: Any = None) -> CompiledController:
     """Build a controller from an ``OrcaConfig`` (controller section), a dict of
     ``ControllerSettings`` fields, or ``ControllerSettings``.  ``actuator`` (an
-    ``sim_plant.actuator.Actuator``) supplies M_s, sigma_s_cr and C_M for M_s*."""
+    ``sim_plant.actuator.Actuator``) supplies M_s, sigma_s_cr and C_M for M_s*.
+    Raises ValueError (a ConfigError) naming the field and its allowed range."""
     if cfg is None:
         st = ControllerSettings()
     elif isinstance(cfg, ControllerSettings):
         st = cfg
     elif isinstance(cfg, dict):
-        st = _validated(dict(cfg))
+        st = validated(ControllerSettings, dict(cfg), "controller")
     elif hasattr(cfg, "controller"):
-        c = cfg.controller
-        if c.kind not in ("spi", "vpi"):
-            raise ValueError(f"controller.kind = {c.kind!r}: allowed one of 'spi', 'vpi' here")
-        st = _validated(
-            {
-                "kind": c.kind,
-                "u_sat": c.V_sat if c.drive == "voltage" else c.I_max,
-                "I_clamp": c.I_clamp,
-                "K_P": c.K_P,
-                "K_I": c.K_I,
-                "volts_per_unit": volts_per_unit(cfg),
-            }
-        )
+        st = settings_from_config(cfg)
     else:
         raise TypeError(
             f"make_controller: cfg must be OrcaConfig, dict or ControllerSettings (got {type(cfg).__name__})"

@@ -1,9 +1,10 @@
 """The estimator the loop calls: a thin Python wrapper over the EKF kernels.
 
-``EKFEstimator`` implements ``orca_ctrl.interfaces.Estimator``: it validates its
-settings, allocates every array once, and each ``update`` is one call of the
-compiled ``ekf_update`` (zone selection + predict + gated Joseph update + bounds +
-health).  ``make_estimator(cfg)`` accepts the service configuration
+``EKFEstimator`` implements ``orca_ctrl.interfaces.Estimator``: it takes validated
+settings (``EKFSettings``, the ``[estimator]`` section's schema in
+``orca_ctrl.estimator_settings``), allocates every array once, and each ``update`` is one
+call of the compiled ``ekf_update`` (zone selection + predict + gated Joseph update +
+bounds + health).  ``make_estimator(cfg)`` accepts the service configuration
 (``orca_ctrl.config.OrcaConfig``), a plain dict, or ``EKFSettings``.
 
 Initial state: T1 = T2 = T0, fractions (xi_S0, xi_T0) (cold loaded wire: fully
@@ -14,17 +15,18 @@ with the filter's own sigma0 is what lets the first strain readings correct sigm
 
 from __future__ import annotations
 
-import math
-from typing import Any, Literal
+import inspect
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from orca_ctrl import ekf as E
 from orca_ctrl import zone_selector as Z
+from orca_ctrl.config import SafetyConfig
+from orca_ctrl.controller_settings import ControllerSettings
+from orca_ctrl.estimator_settings import MAX_MEASUREMENT_PARAMS, EstimatorSettings
 from orca_ctrl.interfaces import (
     N_X,
-    STATE_NAMES,
     X_EPS,
     X_H,
     X_R_EL,
@@ -34,9 +36,11 @@ from orca_ctrl.interfaces import (
     X_XI_S,
     X_XI_T,
 )
+from orca_ctrl.validation import ConfigError, validated
 from sim_plant.actuator import Actuator
 from sim_plant.physics import layout as L
 from sim_plant.physics.sma import resistance, sma_init
+from sim_plant.plant import WirePlant
 
 # Per-step (5 ms) process noise, state units^2: chosen on the wire-track scenes
 # (docs/control.md): temperatures absorb the lumped model's error, sigma and h walk
@@ -58,146 +62,35 @@ DEFAULT_RANGES = {"strain": (-0.01, 0.09), "resistance": (0.01, 100.0), "force":
 DEFAULT_R = {"strain": 2.5e-9, "resistance": 1e-10, "force": 1e-4}
 
 
-class EKFSettings(BaseModel):
-    """Filter settings (units in the descriptions; every range enforced)."""
+# The filter's settings are the [estimator] section's schema: one class, every default once.
+EKFSettings = EstimatorSettings
+if E.N_MP != MAX_MEASUREMENT_PARAMS:  # the schema's bound on measurement_params is the kernel's
+    raise ImportError(f"orca_ctrl.ekf.N_MP = {E.N_MP} != estimator_settings.MAX_MEASUREMENT_PARAMS")
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    measurement: Literal["strain", "resistance", "force"] = Field(
-        "strain",
-        description="strain: y = eps from S_STRAIN; resistance: y = V/I from S_V/S_I "
-        "(self-sensing); force: the gripper hook (ekf.force_model) from S_FORCE",
-    )
-    drive: Literal["voltage", "current"] = Field("voltage", description="unit of the input u")
-    Q_diag: tuple[float, ...] | None = Field(
-        None,
-        min_length=8,
-        max_length=8,
-        description="process noise per 5 ms (scaled with the period), state units^2 (T1,T2,xi_S,xi_T,eps,"
-        "R_el,sigma,h); None: the measurement kind's default (DEFAULT_Q)",
-    )
-    P0_diag: tuple[float, ...] = Field(
-        DEFAULT_P0, min_length=8, max_length=8, description="initial covariance diagonal, state units^2"
-    )
-    R: float | None = Field(
-        None,
-        gt=0.0,
-        le=1e6,
-        description="measurement noise variance (strain^2, "
-        "Ohm^2 floor added to the propagated readback noise, N^2); None: kind default",
-    )
-    T0_C: float = Field(25.0, ge=-40.0, le=150.0, description="initial T1 and T2, degC")
-    sigma0_MPa: float = Field(200.0, ge=0.0, le=600.0, description="initial sigma, MPa")
-    h0: float = Field(15.0, gt=0.0, le=1000.0, description="initial h, W/(m^2 K)")
-    xi_S0: float = Field(1.0, ge=0.0, le=1.0, description="initial detwinned fraction")
-    xi_T0: float = Field(0.0, ge=0.0, le=1.0, description="initial twinned fraction")
-    gate: float = Field(25.0, gt=0.0, le=1e300, description="innovation gate on NIS (chi-square, 1 dof); 25 = 5 sigma")
-    gate_consecutive: int = Field(
-        10, ge=0, le=100000, description="after this many consecutive gated readings the next one is taken, count"
-    )
-    y_min: float | None = Field(None, description="lowest plausible reading (None: kind default)")
-    y_max: float | None = Field(None, description="highest plausible reading (None: kind default)")
-    I_min_A: float = Field(0.05, ge=0.0, le=20.0, description="resistance: minimum current for a reading, A")
-    sigma_V: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of V, V")
-    sigma_I: float = Field(1e-3, ge=0.0, le=1.0, description="resistance: readback noise std of I, A")
-    h_min: float = Field(0.1, gt=0.0, le=100.0, description="lower bound of h, W/(m^2 K)")
-    nis_tau_s: float = Field(5.0, ge=0.0, le=3600.0, description="time constant of the NIS average, s")
-    nis_diverge: float = Field(
-        15.0,
-        gt=0.0,
-        le=1e9,
-        description="average NIS (each clipped at the gate) above this flags divergence (healthy: about 1)",
-    )
-    strain_anchor: bool = Field(
-        False,
-        description="re-anchor the zone memory's strain on the filter's eps each step "
-        "(the model predicts strain increments; corrections of eps persist)",
-    )
-    jacobian: Literal["forward", "central"] = Field("forward", description="finite-difference scheme")
-    jacobian_every: int = Field(
-        1,
-        ge=1,
-        le=1000,
-        description="recompute the Jacobian every this many ticks and at "
-        "every change of the model zone (1: every tick), ticks",
-    )
-    predict: Literal["ekf", "ukf"] = Field(
-        "ekf",
-        description="ekf: linearised covariance prediction F P F' + Q; ukf: unscented (2n + 1 sigma points through f)",
-    )
-    ukf_alpha: float = Field(
-        1.0,
-        gt=0.0,
-        le=1.0,
-        description="ukf: spread of the sigma points (alpha, at +-alpha sqrt(n) standard deviations)",
-    )
-    fd_steps: tuple[float, ...] = Field(
-        DEFAULT_FD,
-        min_length=8,
-        max_length=8,
-        description="finite-difference steps, state units (0: column known zero)",
-    )
-    measurement_params: tuple[float, ...] = Field(
-        (),
-        max_length=E.N_MP,
-        description="force hook parameters (ekf.force_model); resistance: [R_leads] (default: the actuator's)",
-    )
-    model_step_s: float = Field(
-        0.005,
-        ge=1e-5,
-        le=0.1,
-        description="s, the longest step of the process model: a "
-        "period is predicted in the nearest whole number of such steps (at least one), as "
-        "the plant steps its 5 ms through a slower loop's period",
-    )
-    zone_mode: Literal["model", "selector"] = Field(
-        "model",
-        description="who decides f's SMA zone: model = f's own predicted state by the plant's rule "
-        "(f is the plant's step); selector = the source's selector (50 Hz low-pass, 0.1 s hold)",
-    )
-    controller_zone: Literal["model", "selector"] = Field(
-        "model",
-        description="the zone handed to the controller: model = the zone f used; selector = the "
-        "filtered, held selector on the estimate",
-    )
-    selector_fc_Hz: float = Field(50.0, ge=0.1, le=1e4, description="zone selector low-pass cut-off, Hz")
-    selector_hold_s: float = Field(0.1, ge=0.0, le=10.0, description="minimum hold of a new zone, s")
-    selector_deadband_T: float = Field(0.5, ge=0.0, le=1e4, description="deadband of dT1/dt, degC/s")
-    selector_deadband_sigma: float = Field(5.0, ge=0.0, le=1e5, description="deadband of dsigma/dt, MPa/s")
-
-    @model_validator(mode="after")
-    def _check(self):
-        for name in ("Q_diag", "P0_diag", "fd_steps"):
-            for i, v in enumerate(getattr(self, name) or ()):
-                if not (math.isfinite(v) and 0.0 <= v < 1e9):
-                    raise ValueError(f"{name}[{i}] ({STATE_NAMES[i]}) = {v!r}: allowed range [0, 1e9)")
-        for i, v in enumerate(self.P0_diag):
-            if v <= 0.0:
-                raise ValueError(f"P0_diag[{i}] ({STATE_NAMES[i]}) = {v!r}: must be > 0")
-        if self.xi_S0 + self.xi_T0 > 1.0:
-            raise ValueError(f"xi_S0 + xi_T0 = {self.xi_S0 + self.xi_T0}: allowed range [0, 1]")
-        lo, hi = self.ranges()
-        if not lo < hi:
-            raise ValueError(f"y_min ({lo}) must be below y_max ({hi})")
-        return self
-
-    def q(self) -> tuple[float, ...]:
-        return self.Q_diag if self.Q_diag is not None else DEFAULT_Q[self.measurement]
-
-    def ranges(self) -> tuple[float, float]:
-        lo, hi = DEFAULT_RANGES[self.measurement]
-        return (lo if self.y_min is None else self.y_min, hi if self.y_max is None else self.y_max)
+# what the filter takes for a field the service sets (estimator_settings.WIRED) where it is
+# unset, a filter built without a configuration: the owner's own default, stated there once
+_PLANT_STEP_S = inspect.signature(WirePlant).parameters["dt"].default  # the sim plant's step
+_CURRENT_MIN_A = SafetyConfig.model_fields["current_min_A"].default  # the safety check's floor
+_DRIVE = ControllerSettings.model_fields["drive"].default
 
 
-def _validated(cls, data: dict, what: str):
-    try:
-        return cls.model_validate(data)
-    except ValidationError as err:
-        lines = []
-        for e in err.errors():
-            loc = ".".join(str(p) for p in e.get("loc", ()))
-            lines.append(f"{what}.{loc}: {e.get('msg')} (got {e.get('input')!r})" if loc else f"{what}: {e.get('msg')}")
-        raise ValueError("; ".join(lines)) from None
+def q_diag(st: EKFSettings) -> tuple[float, ...]:
+    """The process noise diagonal: the settings' or the measurement kind's tuned default."""
+    return st.Q_diag if st.Q_diag is not None else DEFAULT_Q[st.measurement]
+
+
+def reading_range(st: EKFSettings) -> tuple[float, float]:
+    """(lowest, highest) plausible reading: the settings' or the measurement kind's default."""
+    lo, hi = DEFAULT_RANGES[st.measurement]
+    return (lo if st.y_min is None else st.y_min, hi if st.y_max is None else st.y_max)
+
+
+def _checked(st: EKFSettings) -> EKFSettings:
+    """``st``, its reading range checked with the kind's default filled in."""
+    lo, hi = reading_range(st)
+    if not lo < hi:
+        raise ConfigError(f"estimator: y_min ({lo}) must be below y_max ({hi})")
+    return st
 
 
 class EKFEstimator:
@@ -207,7 +100,7 @@ class EKFEstimator:
     def __init__(
         self, settings: EKFSettings | None = None, actuator: Actuator | None = None, *, model: int = E.MODEL_SMA
     ):
-        self.settings = settings or EKFSettings()
+        self.settings = _checked(settings or EKFSettings())
         self.actuator = actuator or Actuator()
         self.model = model
         self.p = self.actuator.to_params()
@@ -233,12 +126,12 @@ class EKFEstimator:
         kind = E.MEAS_NAMES.index(st.measurement)
         c[E.C_MODEL] = self.model
         c[E.C_KIND] = kind
-        c[E.C_DRIVE] = E.DRIVE_CURRENT if st.drive == "current" else E.DRIVE_VOLTAGE
+        c[E.C_DRIVE] = E.DRIVE_CURRENT if (st.drive or _DRIVE) == "current" else E.DRIVE_VOLTAGE
         c[E.C_R] = st.R if st.R is not None else DEFAULT_R[st.measurement]
-        c[E.C_GATE] = st.gate
+        c[E.C_GATE] = st.innovation_gate
         c[E.C_GATE_CONSEC] = st.gate_consecutive
-        c[E.C_Y_MIN], c[E.C_Y_MAX] = st.ranges()
-        c[E.C_I_MIN] = st.I_min_A
+        c[E.C_Y_MIN], c[E.C_Y_MAX] = reading_range(st)
+        c[E.C_I_MIN] = _CURRENT_MIN_A if st.I_min_A is None else st.I_min_A
         c[E.C_SIGMA_V] = st.sigma_V
         c[E.C_SIGMA_I] = st.sigma_I
         c[E.C_H_MIN] = st.h_min
@@ -262,9 +155,10 @@ class EKFEstimator:
 
     def _static_rows(self) -> None:
         W = self.W
-        W[E.W_Q] = self.settings.q()
-        W[E.W_FD] = self.settings.fd_steps
-        W[E.W_MODEL, 0] = self.settings.model_step_s
+        st = self.settings
+        W[E.W_Q] = q_diag(st)
+        W[E.W_FD] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
+        W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
 
     # -- protocol -------------------------------------------------------------------
 
@@ -293,7 +187,7 @@ class EKFEstimator:
             x[X_R_EL] = resistance(s[L.S_EPS], st.xi_S0 + st.xi_T0, self.p)
             x[X_SIGMA] = st.sigma0_MPa
             x[X_H] = st.h0
-        np.fill_diagonal(self.P, st.P0_diag)
+        np.fill_diagonal(self.P, DEFAULT_P0 if st.P0_diag is None else st.P0_diag)
         self.zone = self._initial_zone()
         self.k[E.K_CTL_ZONE] = self.zone
 
@@ -394,7 +288,7 @@ def make_linear_filter(
         Q_diag=tuple(Q_diag),
         P0_diag=tuple(np.diag(P0)),
         R=R,
-        gate=gate,
+        innovation_gate=gate,
         y_min=-1e300,
         y_max=1e300,
         fd_steps=(1e-3,) * N_X,
@@ -412,6 +306,11 @@ def make_linear_filter(
 def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     """Filter settings and the filter's Actuator from an ``OrcaConfig``.
 
+    The settings are the ``[estimator]`` section (the filter's own schema) with the fields
+    the service sets (``estimator_settings.WIRED``) taken from the rest of the
+    configuration: the controller's drive, the safety check's current floor and reading
+    range (strain and force; resistance keeps the filter's own), and on the simulated rigs
+    the plant's step, so the filter's model steps through a period as the plant does.
     The Actuator comes from the same fields as the plant's (``sim_plant.rig.actuator_kwargs``
     with ``for_plant=False``: the nominal view, without plant.mismatch), so k_matrix and
     R_leads reach the filter.  ``estimator.eps0`` is not used here (the pass-through
@@ -419,42 +318,23 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     """
     from sim_plant.rig import actuator_kwargs, plant_dt
 
-    e = cfg.estimator
-    measurement = getattr(e, "measurement", "strain")
-    data = {
-        "measurement": measurement,
-        "sigma0_MPa": e.sigma0_MPa,
-        "h0": e.h0,
-        "T0_C": e.T0_C,
-        "gate": e.innovation_gate,
-        "drive": cfg.controller.drive,
-        "zone_mode": getattr(e, "zone_mode", "model"),
-    }
-    if e.R is not None:
-        data["R"] = e.R
-    if getattr(cfg.rig, "kind", "hardware") in ("sim", "hil"):
-        # the simulated plant's step: the filter's model steps through a period as the plant does
-        data["model_step_s"] = plant_dt(cfg)
-    if measurement == "resistance":
-        # the filter takes a V/I reading from the same current floor the safety check uses
-        data["I_min_A"] = cfg.safety.current_min_A
-    elif measurement == "force":
-        data["y_min"], data["y_max"] = cfg.safety.force_min_N, cfg.safety.force_max_N
-    if measurement == "strain":
-        data["y_min"], data["y_max"] = cfg.safety.strain_min, cfg.safety.strain_max
-    # Q set explicitly in the file wins; left unset, the filter's tuned default applies
-    # (the schema's placeholder default diverges on the wire-track scenes: docs/control.md)
-    if "Q_diag" in e.model_fields_set and e.Q_diag is not None:
-        data["Q_diag"] = tuple(e.Q_diag)
-    settings = _validated(EKFSettings, data, "estimator")
-    actuator = _validated(Actuator, actuator_kwargs(cfg, for_plant=False), "actuator")
+    e, s = cfg.estimator, cfg.safety
+    wired: dict[str, Any] = {"drive": cfg.controller.drive, "I_min_A": s.current_min_A}
+    if cfg.rig.kind in ("sim", "hil"):
+        wired["model_step_s"] = plant_dt(cfg)
+    if e.measurement == "strain":
+        wired["y_min"], wired["y_max"] = s.strain_min, s.strain_max
+    elif e.measurement == "force":
+        wired["y_min"], wired["y_max"] = s.force_min_N, s.force_max_N
+    settings = validated(EKFSettings, {**e.model_dump(), **wired}, "estimator")
+    actuator = validated(Actuator, actuator_kwargs(cfg, for_plant=False), "actuator")
     return settings, actuator
 
 
 def make_estimator(cfg: Any = None, actuator: Actuator | None = None) -> EKFEstimator:
     """Build the EKF from an ``OrcaConfig``, a dict of ``EKFSettings`` fields (plus an
     optional ``actuator``: an ``Actuator`` or its fields), or ``EKFSettings``.
-    Raises ValueError naming the field and its allowed range."""
+    Raises ValueError (a ConfigError) naming the field and its allowed range."""
     if cfg is None:
         return EKFEstimator(EKFSettings(), actuator)
     if isinstance(cfg, EKFSettings):
@@ -463,8 +343,8 @@ def make_estimator(cfg: Any = None, actuator: Actuator | None = None) -> EKFEsti
         data = dict(cfg)
         act = data.pop("actuator", actuator)
         if isinstance(act, dict):
-            act = _validated(Actuator, act, "actuator")
-        return EKFEstimator(_validated(EKFSettings, data, "estimator"), act)
+            act = validated(Actuator, act, "actuator")
+        return EKFEstimator(validated(EKFSettings, data, "estimator"), act)
     if hasattr(cfg, "estimator") and hasattr(cfg, "actuator"):
         settings, act = _from_orca_config(cfg)
         return EKFEstimator(settings, actuator or act)

@@ -275,3 +275,163 @@ def test_eps0_is_the_passthrough_estimators_and_documented_so():
     est = make_passthrough_estimator(load_config(None, {"estimator": {"kind": "passthrough", "eps0": 0.04}}))
     est.reset()
     assert est.x[X_EPS] == 0.04
+
+
+# --- one schema per component ------------------------------------------------------------------
+def test_the_estimator_and_controller_sections_are_their_components_schemas():
+    from orca_ctrl.controllers import ControllerSettings
+    from orca_ctrl.estimator import EKFSettings
+
+    assert OrcaConfig.model_fields["estimator"].annotation is EKFSettings
+    assert OrcaConfig.model_fields["controller"].annotation is ControllerSettings
+    # the defaults are the components' own: a default configuration is a default settings object
+    assert OrcaConfig().estimator == EKFSettings() and OrcaConfig().controller == ControllerSettings()
+
+
+def test_todays_keys_load_with_their_meaning():
+    """Every [estimator] and [controller] key the schema had keeps its name and meaning."""
+    from orca_ctrl import controllers as C
+    from orca_ctrl import ekf as E
+    from orca_ctrl.estimator import make_estimator
+    from orca_ctrl.runtime.service import make_controller
+
+    est_keys = {
+        "kind": "ekf",
+        "Q_diag": [1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 3e-4, 3e-5],
+        "measurement": "strain",
+        "R": 4e-9,
+        "sigma0_MPa": 180.0,
+        "h0": 20.0,
+        "T0_C": 30.0,
+        "eps0": 0.05,
+        "innovation_gate": 16.0,
+        "zone_mode": "selector",
+    }
+    ctl_keys = {
+        "kind": "vpi",
+        "K_P": -1500.0,
+        "K_I": -30.0,
+        "V_sat": 1.5,
+        "I_max": 6.0,
+        "u_min": 0.1,
+        "I_clamp": 0.5,
+        "drive": "voltage",
+    }
+    toml = "[estimator]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in est_keys.items())
+    toml += "[controller]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in ctl_keys.items())
+    cfg = config_from_dict(tomllib.loads(toml))
+    est = make_estimator(cfg)
+    assert est.settings.Q_diag == tuple(est_keys["Q_diag"])
+    assert list(est.W[E.W_Q]) == est_keys["Q_diag"]
+    assert est.c[E.C_R] == 4e-9 and est.c[E.C_GATE] == 16.0
+    assert est.x[0] == 30.0 and est.x[6] == 180.0 and est.x[7] == 20.0
+    assert est.c[E.C_ZONE_MODE] == E.ZONE_MODE_NAMES.index("selector")
+    ctl = make_controller(cfg)
+    assert ctl.cp[C.CP_KIND] == C.KIND_NAMES.index("vpi")
+    assert (ctl.cp[C.CP_KP], ctl.cp[C.CP_KI], ctl.cp[C.CP_I_CLAMP]) == (-1500.0, -30.0, 0.5)
+    assert (ctl.cp[C.CP_U_SAT], ctl.cp[C.CP_U_MIN]) == (1.5, 0.1)
+    cur = make_controller(config_from_dict({"controller": {**ctl_keys, "drive": "current"}}))
+    assert cur.cp[C.CP_U_SAT] == 6.0
+
+
+def test_the_filter_settings_can_be_given_in_the_file():
+    from orca_ctrl import controllers as C
+    from orca_ctrl import ekf as E
+    from orca_ctrl.estimator import make_estimator
+    from orca_ctrl.runtime.service import make_controller
+
+    cfg = load_config(
+        None,
+        {
+            "estimator": {"jacobian_every": 4, "P0_diag": [2.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 100.0, 50.0]},
+            "controller": {"kind": "vpi", "K_TC": 0.4, "gains": {"A": [-5000.0, -200.0]}},
+        },
+    )
+    est = make_estimator(cfg)
+    assert est.c[E.C_JAC_EVERY] == 4 and est.P[0, 0] == 2.0 and est.P[6, 6] == 100.0
+    ctl = make_controller(cfg)
+    assert ctl.cp[C.CP_K_TC] == 0.4 and ctl.cp[C.CP_GAINS + 2 * 2] == -5000.0
+    assert config_from_dict(tomllib.loads(to_toml(cfg))) == cfg
+
+
+@pytest.mark.parametrize(
+    "section,key,value,source",
+    [
+        ("estimator", "model_step_s", 0.002, "plant.dt_s"),
+        ("estimator", "drive", "current", "controller.drive"),
+        ("estimator", "I_min_A", 0.1, "safety.current_min_A"),
+        ("estimator", "y_min", -0.02, "safety.strain_min"),
+        ("estimator", "y_max", 0.08, "safety.strain_max"),
+        ("controller", "u_sat", 1.0, "V_sat"),
+        ("controller", "volts_per_unit", 0.3, "nominal resistance"),
+    ],
+)
+def test_what_the_service_sets_is_not_a_configuration_key(section, key, value, source):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({section: {key: value}})
+    msg = str(e.value)
+    assert f"{section}.{key} = {value!r}" in msg and "set by the service" in msg and source in msg
+    assert "allowed: unset" in msg
+
+
+def test_the_service_passes_what_it_derives():
+    from orca_ctrl import ekf as E
+    from orca_ctrl.controllers import make_controller
+    from orca_ctrl.estimator import make_estimator
+    from sim_plant.rig import nominal_resistance
+
+    cfg = load_config(
+        None,
+        {
+            "loop": {"rate_hz": 500.0},
+            "plant": {"dt_s": 0.001},
+            "safety": {"strain_min": -0.02, "strain_max": 0.08, "current_min_A": 0.3},
+            "controller": {"drive": "current", "I_max": 5.0},
+        },
+    )
+    est = make_estimator(cfg)
+    assert est.W[E.W_MODEL, 0] == 0.001
+    assert (est.c[E.C_Y_MIN], est.c[E.C_Y_MAX]) == (-0.02, 0.08)
+    assert est.c[E.C_I_MIN] == 0.3 and est.c[E.C_DRIVE] == E.DRIVE_CURRENT
+    assert cfg.estimator.model_step_s is None  # the configuration itself stays as given
+    ctl = make_controller(cfg)
+    assert ctl.settings.u_sat == 5.0 and ctl.settings.volts_per_unit == nominal_resistance(cfg)
+    # the hardware rig has no sim plant: the filter keeps the plant model's own step
+    hw = make_estimator(load_config(None, {"rig": {"kind": "hardware"}, "plant": {"dt_s": 0.001}}))
+    assert hw.W[E.W_MODEL, 0] == 0.005
+
+
+def test_the_force_controller_is_not_a_configuration_choice():
+    with pytest.raises(ConfigError, match=r"controller\.kind = 'force': allowed one of: 'spi', 'vpi', 'pi'"):
+        config_from_dict({"controller": {"kind": "force"}})
+
+
+def test_one_message_format_for_the_file_and_the_components():
+    from orca_ctrl.controllers import make_controller
+    from orca_ctrl.estimator import make_estimator
+
+    h0 = "estimator.h0 = -1.0: Input should be greater than 0; allowed range (0.0, 1000.0] (initial estimate of h"
+    every = "controller.force_every = 0: Input should be greater than or equal to 1; allowed range [1, 100000]"
+    for build, text in (
+        (lambda: make_estimator({"h0": -1.0}), h0),
+        (lambda: load_config(None, {"estimator": {"h0": -1.0}}), h0),
+        (lambda: make_controller({"force_every": 0}), every),
+        (lambda: load_config(None, {"controller": {"force_every": 0}}), every),
+        (lambda: load_config(None, {"controller": {"u_min": 2.0}}), "controller: u_min (2.0) must be below"),
+        (lambda: make_controller({"u_min": 2.0}), "controller: u_min (2.0) must be below"),
+    ):
+        with pytest.raises(ConfigError) as e:
+            build()
+        assert text in str(e.value)
+
+
+def test_the_configuration_imports_no_kernels():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, orca_ctrl.config; "
+        "print(sorted(m for m in ('numpy', 'numba', 'orca_ctrl.ekf', 'orca_ctrl.estimator') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert r.stdout.strip() == "[]"

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orca_ctrl.config import OrcaConfig
+from orca_ctrl.controller_settings import volts_per_unit
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
 from orca_ctrl.runtime.loop import F_LOG_WRITE, ControlLoop, parse_injections
 from orca_ctrl.runtime.protocol import Protocol, as_protocol
@@ -27,7 +28,7 @@ from orca_ctrl.runtime.realtime import apply_niceties
 from orca_ctrl.runtime.records import EventBus, RecordRing
 from orca_ctrl.runtime.runlog import RunLog, make_run_dir
 from orca_ctrl.runtime.safety import Safety
-from sim_plant.rig import actuator_kwargs, nominal_resistance
+from sim_plant.rig import actuator_kwargs
 
 log = logging.getLogger("orca_ctrl.service")
 
@@ -60,8 +61,8 @@ def make_rig(cfg, plant_factory=None):
 
 
 def u_limit(cfg: OrcaConfig) -> float:
-    c = cfg.controller
-    return c.V_sat if c.drive == "voltage" else c.I_max
+    """The output limit in the output's unit: controller.V_sat, or I_max in current drive."""
+    return cfg.controller.limit
 
 
 def make_passthrough_estimator(cfg: OrcaConfig) -> PassthroughEstimator:
@@ -72,7 +73,7 @@ def make_passthrough_estimator(cfg: OrcaConfig) -> PassthroughEstimator:
 def make_pi_controller(cfg: OrcaConfig) -> PIController:
     c = cfg.controller
     # the gains and the clamp are in volts (control.md): amps per volt in current drive
-    per_volt = 1.0 if c.drive == "voltage" else 1.0 / nominal_resistance(cfg)
+    per_volt = 1.0 / volts_per_unit(cfg)
     return PIController(K_P=c.K_P * per_volt, K_I=c.K_I * per_volt, u_sat=u_limit(cfg), I_clamp=c.I_clamp * per_volt)
 
 
@@ -96,20 +97,10 @@ def make_controller(cfg: OrcaConfig, notices: list[str] | None = None):
     """The configured controller, with the filter's actuator (M_s, sigma_s_cr, C_M of its wire)."""
     if cfg.controller.kind == "pi":
         return make_pi_controller(cfg)
-    from orca_ctrl.controllers import CompiledController, ControllerSettings
     from orca_ctrl.controllers import make_controller as make_compiled
     from sim_plant.actuator import Actuator
 
-    act = Actuator(**actuator_kwargs(cfg, for_plant=False))
-    ctl = make_compiled(cfg, actuator=act)
-    if cfg.controller.u_min > 0.0:
-        try:
-            st = ControllerSettings.model_validate({**ctl.settings.model_dump(), "u_min": cfg.controller.u_min})
-        except ValueError as e:
-            raise ValueError(f"controller.u_min = {cfg.controller.u_min}: {e}") from None
-        w = act.wire
-        ctl = CompiledController(st, M_s=w.M_s, sigma_s_cr=w.sigma_s_cr, C_M=w.C_M)
-    return ctl
+    return make_compiled(cfg, actuator=Actuator(**actuator_kwargs(cfg, for_plant=False)))
 
 
 # --- one run ---------------------------------------------------------------------------------

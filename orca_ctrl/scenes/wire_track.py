@@ -34,12 +34,12 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from orca_ctrl.config import allowed_range
 from orca_ctrl.interfaces import N_X, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
+from orca_ctrl.validation import validated
 from sim_plant.actuator import Actuator
 from sim_plant.plant import WirePlant
 
@@ -107,20 +107,7 @@ class TrackParams(BaseModel):
 
 
 def validate_params(data: dict) -> TrackParams:
-    try:
-        params = TrackParams.model_validate(data)
-    except ValidationError as err:
-        lines = []
-        for e in err.errors():
-            loc = ".".join(str(p) for p in e.get("loc", ()))
-            info = TrackParams.model_fields.get(loc)
-            rng = allowed_range(info) if info is not None else ""
-            rng = f"; allowed range {rng}" if rng and not rng.startswith("one of") else ""
-            if loc:
-                lines.append(f"{loc}: {e.get('msg')} (got {e.get('input')!r}){rng}")
-            else:
-                lines.append(f"wire-track: {e.get('msg')}")
-        raise ValueError("; ".join(lines)) from None
+    params = validated(TrackParams, data, source="wire-track")
     _check_reachable(params)
     return params
 
