@@ -2,7 +2,11 @@
 
 Owns the schema (every field with units, a description and its allowed range),
 the loader that turns validation errors into messages naming field, value and
-range, and the dump of the resolved configuration saved with every run.
+range (``orca_ctrl.validation``, the one formatter), and the dump of the resolved
+configuration saved with every run.  The ``[estimator]`` and ``[controller]`` sections
+are their components' own settings (``orca_ctrl.estimator_settings``,
+``orca_ctrl.controller_settings``); the fields the service derives there stay unset in
+the file.
 
 Unknown keys are errors everywhere (``extra="forbid"``); nothing is clamped.
 """
@@ -23,16 +27,14 @@ from orca_ctrl.controller_settings import WIRED as CONTROLLER_WIRED
 from orca_ctrl.controller_settings import ControllerSettings
 from orca_ctrl.estimator_settings import WIRED as ESTIMATOR_WIRED
 from orca_ctrl.estimator_settings import EstimatorSettings
-from orca_ctrl.validation import ConfigError, Section, allowed_range  # noqa: F401  (re-exported)
+from orca_ctrl.validation import ConfigError, allowed_range  # noqa: F401  (re-exported)
+from orca_ctrl.validation import Section as _Section
 from orca_ctrl.validation import format_validation_error as _format_validation_error
 
 SCHEMA_VERSION = 1
 
 MAX_CONFIG_BYTES = 1 << 20  # a configuration is a few kB: anything larger is refused unread
 DEFAULT_TICK_GAP_S = 0.25  # host stall limit unless safety.max_tick_gap_s is set
-
-
-_Section = Section
 
 
 # --- actuator -------------------------------------------------------------------------
