@@ -273,6 +273,9 @@ class CPX400DP:
         # owners for which every driver error is a fault: SupplyWorker)
         self.off_before_resync = False
         self.in_flight_since = math.nan
+        # the outcome of the latest safe_off (None: none yet): the instrument's last word on
+        # whether its output is off, whoever asked (the worker, or stop on the owner thread)
+        self.off_confirmed: bool | None = None
 
     # context manager ---------------------------------------------------------
     def __enter__(self) -> "CPX400DP":
@@ -356,6 +359,11 @@ class CPX400DP:
         if not _INT.match(reply):
             raise self._garbage(cmd, reply, example)
         return int(reply)
+
+    @property
+    def resyncing(self) -> bool:
+        """Whether the link is being reopened and proven in sync after a failed query."""
+        return self._resyncing
 
     def _try_resync(self, cause: Exception) -> None:
         if self._resyncing:
@@ -495,11 +503,13 @@ class CPX400DP:
                     self.transport.reopen()
                 self._write(f"OP{self.channel} 0")
                 if self.transport.query(f"OP{self.channel}?") == "0":
+                    self.off_confirmed = True
                     return True
             except DriverError as e:
                 self._fail(e)
             except Exception as e:  # a bug must not stop the output-off attempt
                 self._fail(DriverError(f"safe_off: {type(e).__name__}: {e}"))
+        self.off_confirmed = False
         return False
 
     # lifecycle ----------------------------------------------------------------
@@ -642,6 +652,11 @@ class SupplyWorker:
       LSR<n>?; a trip or any driver error is a fault: output off, thread ends.
     - ``request_off()``: output off (confirmed by OP<n>?), later set points dropped,
       polling continues; an unconfirmed off is a fault.
+    - After a fault whose off the instrument did not confirm (a link that times out,
+      garbles or is gone), the thread goes on trying ``safe_off`` every
+      ``off_retry_s`` until it is confirmed or the worker is stopped: a link that comes
+      back while the service runs on (a supply answering again, a cable plugged back in)
+      gets its output switched off then, not only at the service's end.
     - ``latest()`` returns the newest ``Readback`` without blocking.
     """
 
@@ -654,10 +669,12 @@ class SupplyWorker:
         poll_hz: float = 10.0,
         lsr_every: int = 1,
         sync_every: int = 4,
+        off_retry_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if drive not in (DRIVE_CURRENT, DRIVE_VOLTAGE):
             raise SetpointRangeError(f"drive: {drive!r}; allowed values {{DRIVE_VOLTAGE, DRIVE_CURRENT}}")
+        self.off_retry_s = strict_range("off_retry_s", off_retry_s, 0.01, 60.0, "s")
         hi = I_MAX if drive == DRIVE_CURRENT else V_MAX
         unit = "A" if drive == DRIVE_CURRENT else "V"
         self.max_setpoint = strict_range("max_setpoint", max_setpoint, 0.0, hi, unit)
@@ -684,6 +701,7 @@ class SupplyWorker:
         self._stop = False
         self._off_requested = False
         self.output_off_confirmed: bool | None = None
+        self.off_retries = 0
         self._thread: threading.Thread | None = None
         self.fault: str | None = None
         self.commands = 0
@@ -742,6 +760,7 @@ class SupplyWorker:
             "command_write_s": self._cmd_dt.quantiles(),
             "cv_in_current_drive": self.cv_in_current_drive,
             "output_off_confirmed": self.output_off_confirmed,
+            "off_retries": self.off_retries,
         }
 
     # thread side ---------------------------------------------------------------
@@ -756,7 +775,8 @@ class SupplyWorker:
         self._stop = True
         self._wake.set()
         if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout_s)
+            # an off retry under way ends first: its two attempts, each waiting one reply
+            self._thread.join(max(timeout_s, 3.0 * getattr(self.driver.transport, "timeout_s", 0.5) + 1.0))
         if self._off_requested and self.output_off_confirmed is None and not self.alive:
             # the thread ended before it took the request (a normal stop right after
             # request_off): switch off here, so the outcome is known, not left None
@@ -769,9 +789,23 @@ class SupplyWorker:
             self._wake.clear()
             delay = self.step()
             if self.faulted:
+                self._retry_off()
                 return
             if delay > 0:
                 self._wake.wait(delay)
+
+    def _retry_off(self) -> None:
+        """After a fault: ``safe_off`` every ``off_retry_s`` until confirmed or stopped."""
+        t_next = time.monotonic() + self.off_retry_s
+        while not self._stop and not self.output_off_confirmed:
+            now = time.monotonic()
+            if now < t_next:
+                self._wake.clear()
+                self._wake.wait(t_next - now)  # stop() sets it
+                continue
+            self.off_retries += 1
+            self.output_off_confirmed = self.driver.safe_off()
+            t_next = time.monotonic() + self.off_retry_s
 
     def step(self) -> float:
         """One unit of I/O; returns seconds until the next scheduled poll (0: more work now)."""

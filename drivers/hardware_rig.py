@@ -264,11 +264,13 @@ class HardwareRig:
             # the worker is stuck in a query (a supply that stopped answering, a lost link):
             # a fault naming what it waits for, before the timeout and resync end it
             cmd = self.supply.in_flight
-            waiting = (
-                f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
-                if cmd is not None
-                else ""
-            )
+            if cmd is not None:
+                waiting = f"; waiting {time.monotonic() - self.supply.in_flight_since:.2f} s for the reply to {cmd!r}"
+            elif self.supply.resyncing:
+                # between queries, reopening the link after a failed one: that failure is the cause
+                waiting = f"; resynchronising the link after: {self.supply.last_error}"
+            else:
+                waiting = ""
             fault = f"supply: no readback for {age_rb:.2f} s (> {self.supply_stale_s:g} s){waiting}"
         if fault is not None:
             # an instrument that failed (timeout, garbage, lost link, trip) is a rig fault with
@@ -302,6 +304,17 @@ class HardwareRig:
             except Exception:
                 pass
 
+    @property
+    def output_off_confirmed(self) -> bool | None:
+        """Whether the instrument confirmed its output off (None: not asked): the latest
+        ``safe_off``'s outcome -- the worker's (and its retries'), or after ``stop`` the
+        driver's own off at the stop, so a supply that answers again before the end is
+        reported off, and one that stopped answering after its off is not."""
+        w = self.worker
+        mine = w.output_off_confirmed if w is not None else None
+        last = getattr(self.supply, "off_confirmed", None) if self._stopped else None
+        return last if last is not None else mine
+
     def health(self) -> dict:
         w = self.worker
         ws = w.stats() if w is not None else {}
@@ -318,7 +331,7 @@ class HardwareRig:
             "stale_load_cell": self.stale_daq,
             "writes": self.writes,
             "safe_requested": self.safe_requested,
-            "output_off_confirmed": ws.get("output_off_confirmed"),
+            "output_off_confirmed": self.output_off_confirmed,
             "fault": self.fault,
         }
 

@@ -254,6 +254,7 @@ class HilRig:
             current_limit_A=current_limit_A,
             poll_hz=poll_hz,
         )
+        self._kw["supply_stale_s"] = readback_gap_s(timeout_s)
         self.u_max = u_max
         self.timeout_s = timeout_s
         self.hw = None
@@ -481,9 +482,18 @@ def build_external_hil_rig(cfg: Any) -> "ExternalHilRig":
     limit and protection from the configuration, as for the in-process virtual rig."""
     kw = supply_settings(cfg)
     drive, u_max = kw.pop("drive"), kw.pop("u_max")
-    return ExternalHilRig(
-        cfg.rig.hil_port, drive=drive, hw_kw=hardware_rig_kw(drive, u_max, **kw), timeout_s=cfg.rig.supply_timeout_s
-    )
+    hw_kw = {**hardware_rig_kw(drive, u_max, **kw), "supply_stale_s": readback_gap_s(cfg.rig.supply_timeout_s)}
+    return ExternalHilRig(cfg.rig.hil_port, drive=drive, hw_kw=hw_kw, timeout_s=cfg.rig.supply_timeout_s)
+
+
+READBACK_GAP_S = 0.5  # the supply readback's age that is a fault, at the least
+
+
+def readback_gap_s(timeout_s: float) -> float:
+    """The supply readback's age that is a fault (``HardwareRig.supply_stale_s``): 0.5 s, or the
+    supply's reply timeout ``rig.supply_timeout_s`` where that is longer -- a reply the
+    configuration allows to take that long is no fault while it is awaited."""
+    return max(READBACK_GAP_S, float(timeout_s))
 
 
 def make_hil_rig(cfg: Any = None) -> HilRig:
