@@ -4,9 +4,10 @@
     python -m tests.fault_matrix --write    # and publish it: docs/fault-matrix.json + docs/faults.md
 
 Each case is one ``orca-ctrl run --rig R --inject KIND@T --json --no-zenoh --log DIR`` child
-process (the sim rig in the fast pace; the HIL rig in real time, with the generous timing
-limits of HIL_CONFIG so that a loaded host cannot cause another fault first).  What is
-recorded, all read back from the run rather than assumed:
+process (the sim rig in the fast pace; the HIL rig in real time, one case at a time, every
+limit generous but the one under test -- ``hil_config`` -- so that a loaded host cannot
+cause another fault first).  What is recorded, all read back from the run rather than
+assumed:
 
 - the fault event of the run log (events.jsonl): its fault and whether its detail names the
   true cause (CAUSES); where the run log itself failed, it records nothing after the failure,
@@ -16,7 +17,9 @@ recorded, all read back from the run rather than assumed:
   run log at or after the fault tick that records the output disarmed at zero);
 - the exit status, ``safe_state`` of the JSON summary;
 - the run log intact up to the fault: its rows read back, ticks 0.. without a gap, past the
-  fault tick (a failed log: every row it acknowledged before the failure).
+  fault tick (a failed log: every row it acknowledged before the failure);
+- on the HIL rig, whether the supply confirmed its output off (``rig.output_off_confirmed``
+  of the JSON summary, after the stop).
 """
 
 from __future__ import annotations
@@ -30,22 +33,47 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+if __package__:  # python -m tests.fault_matrix
+    from tests.helpers import GENEROUS_SAFETY
+else:  # imported by the suite, tests/ on the path
+    from helpers import GENEROUS_SAFETY
+
 ROOT = Path(__file__).resolve().parents[1]
 MATRIX_JSON = ROOT / "docs" / "fault-matrix.json"
 FAULTS_MD = ROOT / "docs" / "faults.md"
 BEGIN, END = "<!-- fault-matrix:begin (python -m tests.fault_matrix --write) -->", "<!-- fault-matrix:end -->"
 
-INJECT_AT_S = 0.5
-DURATION_S = {"sim": 2.0, "hil": 2.5}  # hil: the log writer meets an injected failure within its 0.5 s flush
-# the HIL rig runs in real time on a shared host: limits a starved process stays inside, so
-# the injected fault is the one that trips (a host stall is then 1.25 x 0.3 s, still inside
-# the supply readback's 0.5 s; a deadline streak 30 missed deadlines; a frozen reading 0.2 s old)
-HIL_CONFIG = """
-[safety]
-max_tick_gap_s = 0.3
-missed_deadline_streak = 30
-stale_s = 0.2
-"""
+INJECT_AT_S = {"sim": 0.5, "hil": 0.75}  # hil: past the start-up's first log flush and supply polls
+# hil: 1.25 s after the injection, for the slowest detection (the log writer's next 0.5 s
+# flush, a supply silent for 0.5 s) on a loaded host, and the rows after it
+DURATION_S = {"sim": 2.0, "hil": 2.0}
+
+# The HIL rig runs in real time on a shared host.  Every limit but the one under test is
+# generous (tests/helpers.py GENEROUS_SAFETY, a supply reply timeout and readback gap of
+# 2 s, the V/I window 5 s), so a host that starves the process for a while causes no other
+# fault first; the kind's own limit stays tight (a host stall is then 1.25 x 0.3 s, a deadline
+# streak 30 missed deadlines, a frozen reading 0.2 s old, a supply without readback 0.5 s,
+# an open or shorted wire the V/I window's default 0.25 s).
+HIL_GENEROUS = {**GENEROUS_SAFETY, "vi_window_s": 5.0}
+HIL_SUPPLY_TIMEOUT_S = 2.0
+HIL_UNDER_TEST = {
+    "host_stall": {"max_tick_gap_s": 0.3},
+    "deadline": {"missed_deadline_streak": 30},
+    "loadcell_stale": {"stale_s": 0.2},
+    "open_wire": {"vi_window_s": 0.25},
+    "shorted_wire": {"vi_window_s": 0.25},
+}
+SUPPLY_KINDS = ("supply_timeout", "supply_garbage", "supply_disconnect", "supply_trip", "supply_trip_ovp")
+# the supply cannot confirm its output off: it does not answer, answers garbage, is gone
+OFF_UNCONFIRMABLE = ("supply_timeout", "supply_garbage", "supply_disconnect")
+
+
+def hil_config(kind: str) -> str:
+    """The configuration file of a HIL case: generous limits but the kind's own."""
+    safety = {**HIL_GENEROUS, **HIL_UNDER_TEST.get(kind, {})}
+    timeout = 0.5 if kind in SUPPLY_KINDS else HIL_SUPPLY_TIMEOUT_S
+    return f"[rig]\nsupply_timeout_s = {timeout}\n[safety]\n" + "".join(f"{k} = {v}\n" for k, v in safety.items())
+
 
 # aliases of kinds listed under their own names (sim: nan, stale; hil: nan, stale)
 ALIASES = ("nan", "stale")
@@ -93,7 +121,7 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
         "--rig",
         rig,
         "--inject",
-        f"{kind}@{INJECT_AT_S:g}",
+        f"{kind}@{INJECT_AT_S[rig]:g}",
         "--duration",
         f"{DURATION_S[rig]:g}",
         "--json",
@@ -105,7 +133,7 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
         cmd += ["--pace", "fast"]
     else:
         conf = d / "hil.toml"
-        conf.write_text(HIL_CONFIG)
+        conf.write_text(hil_config(kind))
         cmd += ["--config", str(conf)]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     r = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=240, cwd=ROOT, env=env)
@@ -176,14 +204,21 @@ def run_case(rig: str, kind: str, workdir: Path) -> dict:
 
 
 def run_matrix(workers: int = 2, only: list[tuple[str, str]] | None = None) -> list[dict]:
-    """Every case (or those in ``only``), ``workers`` child processes at a time (the first
-    alone: it may fill the numba cache, which the others then load)."""
+    """Every case (or those in ``only``): the sim rig's ``workers`` child processes at a time
+    (the first alone: it may fill the numba cache, which the others then load), then the HIL
+    rig's one at a time -- beside another child (its start-up imports and loads compiled
+    kernels) a real-time run on two shared cores was starved for up to 2 s, long enough for
+    a natural host stall, supply readback gap or a log flush after the end to come first."""
     todo = [c for c in cases() if only is None or c in only]
+    sim = [c for c in todo if c[0] == "sim"]
+    rows = []
     with tempfile.TemporaryDirectory(prefix="orca-faults-") as d:
         work = Path(d)
-        rows = [run_case(*todo[0], work)]
-        with ThreadPoolExecutor(workers) as ex:
-            rows += list(ex.map(lambda c: run_case(*c, work), todo[1:]))
+        if sim:
+            rows.append(run_case(*sim[0], work))
+            with ThreadPoolExecutor(workers) as ex:
+                rows += list(ex.map(lambda c: run_case(*c, work), sim[1:]))
+        rows += [run_case(*c, work) for c in todo if c[0] != "sim"]
     return rows
 
 
@@ -208,6 +243,12 @@ def must_show(row: dict) -> list[str]:
         bad.append(f"log not intact ({row['log_rows']} rows)")
     if row["tracebacks"]:
         bad.append("traceback on stderr")
+    if row["rig"] == "hil":
+        # the supply's own word on its output: confirmed off, except where it cannot answer --
+        # there the run says so (a run that claimed it would be lying)
+        want = row["kind"] not in OFF_UNCONFIRMABLE
+        if row.get("output_off_confirmed") is not want:
+            bad.append(f"output_off_confirmed {row.get('output_off_confirmed')} (expected {want})")
     return bad
 
 
@@ -224,12 +265,15 @@ STABLE = (
     "ticks_detect_to_off",
     "ticks_detect_to_off_in_log",
     "log_intact",
+    "faults",
+    "tracebacks",
 )
 STABLE_SIM = STABLE + ("ticks_inject_to_detect", "log_rows")
+STABLE_HIL = STABLE + ("output_off_confirmed",)
 
 
 def stable(row: dict) -> dict:
-    return {k: row.get(k) for k in (STABLE_SIM if row["rig"] == "sim" else STABLE)}
+    return {k: row.get(k) for k in (STABLE_SIM if row["rig"] == "sim" else STABLE_HIL)}
 
 
 def _n(v) -> str:
@@ -246,9 +290,9 @@ def table(rows: list[dict]) -> str:
 
     head = (
         "| rig | kind | injected by | fault event | cause named | ticks inject→detect | ticks detect→off "
-        "(summary / log) | exit | safe_state | log intact (rows) |"
+        "(summary / log) | exit | safe_state | supply off confirmed | log intact (rows) |"
     )
-    lines = [head, "|" + "---|" * 10]
+    lines = [head, "|" + "---|" * 11]
     for r in rows:
         ss = r["safe_state"] or {}
         log_off = r["ticks_detect_to_off_in_log"]
@@ -257,7 +301,8 @@ def table(rows: list[dict]) -> str:
             f"{' (summary)' if r.get('fault_event_in') == 'summary' else ''} | "
             f'{_yn(r["cause_named"])}: "{CAUSES[r["kind"]][1]}" | {_n(r["ticks_inject_to_detect"])} | '
             f"{r['ticks_detect_to_off']} / {'—' if log_off is None else log_off} | {r['exit']} | "
-            f"reached: {str(ss.get('reached')).lower()} | {_yn(r['log_intact'])} ({r['log_rows']}) |"
+            f"reached: {str(ss.get('reached')).lower()} | {_yn(r.get('output_off_confirmed'))} | "
+            f"{_yn(r['log_intact'])} ({r['log_rows']}) |"
         )
     return "\n".join(lines)
 

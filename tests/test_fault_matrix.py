@@ -10,6 +10,7 @@ import math
 import os
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -17,9 +18,14 @@ import pytest
 from fault_matrix import (
     CAUSES,
     FAULTS_MD,
+    HIL_GENEROUS,
+    HIL_SUPPLY_TIMEOUT_S,
+    HIL_UNDER_TEST,
     MATRIX_JSON,
+    SUPPLY_KINDS,
     cases,
     docs_section,
+    hil_config,
     must_show,
     run_matrix,
     stable,
@@ -65,6 +71,24 @@ def test_must_show_fails_a_row_that_misses_any_of_it():
     ):
         assert must_show({**good, **change}), change
     assert must_show({**good, "ticks_detect_to_off": 2}) == []
+    # on the HIL rig the supply's own word: confirmed off, or honestly not where it cannot answer
+    rows = {r["kind"]: r for r in _published() if r["rig"] == "hil"}
+    for kind, confirmed in (("reading_nan", True), ("supply_timeout", False), ("supply_disconnect", False)):
+        assert must_show(rows[kind]) == []
+        for wrong in (not confirmed, None):
+            assert must_show({**rows[kind], "output_off_confirmed": wrong}), (kind, wrong)
+
+
+def test_the_hil_cases_keep_every_limit_generous_but_the_one_under_test():
+    for rig, kind in cases():
+        if rig != "hil":
+            continue
+        c = tomllib.loads(hil_config(kind))
+        assert c["safety"] == {**HIL_GENEROUS, **HIL_UNDER_TEST.get(kind, {})}
+        # the supply link is under test for the supply's kinds: its default timeout there
+        assert c["rig"]["supply_timeout_s"] == (0.5 if kind in SUPPLY_KINDS else HIL_SUPPLY_TIMEOUT_S)
+        tight = {k: v for k, v in c["safety"].items() if v != HIL_GENEROUS[k]}
+        assert len(tight) <= 1 and all(v < HIL_GENEROUS[k] for k, v in tight.items()), (kind, tight)
 
 
 def test_the_docs_kinds_table_names_every_kind_and_its_rigs():
@@ -215,21 +239,18 @@ def test_the_sim_rigs_open_and_shorted_wire_read_back_as_the_supply_would_and_ca
     rig.stop()
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 def test_the_fault_matrix_through_the_cli_is_the_published_one():
-    """The sim rows (fast pace: deterministic) through the real CLI, two at a time: the
-    must-show of every row, and the rows exactly as published; of the HIL rows the one whose
-    cause no host timing can pre-empt.  The other HIL rows run in real time on a shared host,
-    where a starved process may meet a timing fault (a supply readback gap) before the
-    injected one: they are published by ``python -m tests.fault_matrix --write`` and each HIL
-    kind is asserted through the loop, with its cause and the instrument's output off, in
-    tests/test_hil_fault_kinds.py."""
-    only = [c for c in cases() if c[0] == "sim"] + [("hil", "overtemp")]
-    rows = run_matrix(workers=2, only=only)
+    """Every kind on every rig through the real CLI (~27 short runs): the must-show of every
+    row, and the rows as published on every field a run must reproduce -- the sim rig's (fast
+    pace: deterministic) all of them, the HIL rig's (real time, every limit generous but the
+    one under test: fault_matrix.hil_config) all but the tick counts the host's timing moves,
+    with the supply's own confirmation of its output off."""
+    rows = run_matrix(workers=2)
     bad = {f"{r['rig']}/{r['kind']}": must_show(r) for r in rows if must_show(r)}
     assert not bad, bad
-    published = [r for r in _published() if (r["rig"], r["kind"]) in only]
-    assert [(r["rig"], r["kind"]) for r in rows] == [(r["rig"], r["kind"]) for r in published]
+    published = _published()
+    assert [(r["rig"], r["kind"]) for r in rows] == [(r["rig"], r["kind"]) for r in published] == cases()
     diff = {
         f"{a['rig']}/{a['kind']}": {k: (v, stable(b)[k]) for k, v in stable(a).items() if v != stable(b)[k]}
         for a, b in zip(rows, published)
