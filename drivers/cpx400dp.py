@@ -649,7 +649,8 @@ class SupplyWorker:
       it queries the set point back (flow control: set commands have no reply, so
       this is how the worker knows the instrument has taken them, and it checks them).
     - Every ``1/poll_hz`` s it reads V<n>O? and I<n>O?, every ``lsr_every`` polls
-      LSR<n>?; a trip or any driver error is a fault: output off, thread ends.
+      LSR<n>?; a trip or any driver error is a fault: output off, thread ends (once
+      the off is confirmed: below).
     - ``request_off()``: output off (confirmed by OP<n>?), later set points dropped,
       polling continues; an unconfirmed off is a fault.
     - After a fault whose off the instrument did not confirm (a link that times out,
