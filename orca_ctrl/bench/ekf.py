@@ -132,7 +132,7 @@ def _jacobian_accuracy(est, u_prev, y, n_samples: int = 60) -> dict:
                 if central:
                     W2[E.W_FD] /= 10.0
                 t0 = time.perf_counter_ns()
-                E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, eps_rule)
+                E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, int(est.c[E.C_EPS_RULE]))
                 out.append((time.perf_counter_ns() - t0) / 1000.0)
                 if central:
                     Fc = W2[E.W_F : E.W_F + N_X].copy()
