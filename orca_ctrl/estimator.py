@@ -42,15 +42,16 @@ from sim_plant.physics import layout as L
 from sim_plant.physics.sma import resistance, sma_init
 from sim_plant.plant import WirePlant
 
-# Per-step (5 ms) process noise, state units^2: chosen on the wire-track scenes
-# (docs/control.md): temperatures absorb the lumped model's error, sigma and h walk
-# slowly enough to average strain noise but fast enough to converge in ~120 s.
+# Per-step (5 ms) process noise, state units^2, chosen by the Q study over a set of scenes
+# (docs/control.md §6.4: the drift of the hour over three seeds and of the day with both
+# controllers, the radial truth's hold error, the convergence from a wrong start on two
+# protocols, the source's estimator test): temperatures absorb the lumped model's error.
 DEFAULT_Q = {
-    # strain is measured: the fractions follow from the zone formulas and need almost no
-    # process noise (more lets strain innovations leak into xi and blur the zone logic).
-    # Lower T or sigma/h noise drifts less over an hour but either absorbs a model mismatch or
-    # converges from a wrong start too slowly (docs/control.md, "Q")
-    "strain": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
+    # strain is measured and is the law's strain at (T1, sigma, xi): the fractions follow from
+    # the zone formulas and need almost no process noise.  sigma and h are constants of the rig,
+    # learnt from their initial uncertainty (P0) as unknown constants are: any random walk given
+    # them lets the weakly observed T1-sigma direction drift (linearly in time, faster with more)
+    "strain": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0),
     # V/I sees the fractions through the resistivity: they must be free to follow it
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),

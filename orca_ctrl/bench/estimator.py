@@ -73,15 +73,20 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 
 # --- the speed-accuracy ladder ------------------------------------------------------------
 # name -> EKFSettings overrides; DEFAULT is the service's filter
+# the previous default process noise (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9, eps 1e-10, R_el 1e-12,
+# sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
+Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
+BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE}
 LADDER = (
-    ("source selector (before)", {"zone_mode": "selector"}),
-    ("own zone, FD forward (default)", {}),
+    ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
+    ("own zone, strain a state (before)", BEFORE),
+    ("own zone, strain from the law, FD forward (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
 )
-DEFAULT = "own zone, FD forward (default)"
+DEFAULT = "own zone, strain from the law, FD forward (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -374,11 +379,11 @@ Q_SCENES = (
     ("h 5, 1-3 %, spi", dict(SCENE, controller="spi", h=5.0)),
     ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
 )
-# Q was chosen from these scalings of the previous default (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9,
-# eps 1e-10, R_el 1e-12, sigma 2e-4, h 2e-5): temperatures x Q_T_FACTORS, sigma and h x Q_SH_FACTORS
-Q_BASE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
-Q_T_FACTORS = (1.0, 0.1)
-Q_SH_FACTORS = (1.0, 0.2, 0.05)
+# Q was chosen from these scalings of the previous default (Q_BEFORE): temperatures x
+# Q_T_FACTORS, sigma and h x Q_SH_FACTORS
+Q_BASE = Q_BEFORE
+Q_T_FACTORS = (1.0, 0.3)
+Q_SH_FACTORS = (1.0, 0.05, 0.005, 0.0)
 
 
 def _q_job(job):
@@ -791,7 +796,7 @@ def long_markdown(runs: list[dict]) -> str:
     lines = []
     for r in runs:
         first, last = r["per_hour"][0], r["per_hour"][-1]
-        q = f", Q_diag {r['Q_diag']}" if "Q_diag" in r else ", default Q"
+        q = f", {r['label']}" if "label" in r else ", the default filter"
         lines.append(
             f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
             f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
@@ -878,11 +883,11 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
     ]
     res["q"] = q_study(workers=workers)
     res["wrong_starts"] = wrong_starts(workers=workers)
-    # the hour in 10-minute chunks (drift within it), the day in hours; the day once more with
-    # sigma and h's Q x 0.05 (the low-drift setting of the Q study)
+    # the hour in 10-minute chunks (drift within it), the day in hours, the day once more with
+    # another noise seed, and the day with the filter before (strain a state, the previous Q)
     res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
-    q_low = [b * f for b, f in zip(Q_BASE, (1, 1, 1, 1, 1, 1, 0.05, 0.05))]
-    res["long"].append(dict(long_run(max(long_hours), estimator={"Q_diag": q_low}), Q_diag=q_low))
+    res["long"].append(dict(long_run(max(long_hours), seed=1), label="noise seed 1"))
+    res["long"].append(dict(long_run(max(long_hours), estimator=BEFORE), label="before: strain a state, previous Q"))
     res["mismatch"] = mismatch(workers=workers)
     return res
 
