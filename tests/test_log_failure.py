@@ -56,4 +56,136 @@ def test_a_log_that_cannot_be_written_is_a_fault_with_the_rows_before_it_kept(tm
     assert (tab.column("tick").to_numpy() == range(summary["log_rows"])).all()
     assert f["tick"] >= summary["log_rows"]
     assert (run / "ticks.arrows").stat().st_size <= LIMIT
+    # the rows the loop produced after the failure are counted, not silently gone
+    assert summary["log_rows"] + summary["log_rows_lost"] + summary["dropped_log"] == out["ticks"]
+    assert summary["log_rows_lost"] > 0
     assert "started" in [e["kind"] for e in read_events(run)]
+
+
+# the disk fills after the last tick: the run log meets it only at its close (the final flush
+# of the queued rows, the end-of-stream marker, the last events)
+CLOSE_CHILD = textwrap.dedent("""
+    import os, sys
+    from orca_ctrl.runtime.loop import ControlLoop
+    from orca_ctrl.cli import app
+    log_dir, which, pace, duration, config, rig = sys.argv[1:7]
+    run = ControlLoop.run
+
+    def run_then_fill_disk(self, duration_s):
+        out = run(self, duration_s)
+        for c in self.backpressure:
+            if getattr(c, "path", None) is None:
+                continue
+            target = os.path.realpath(c.dir / which)
+            full = os.open("/dev/full", os.O_WRONLY)
+            for fd in os.listdir("/proc/self/fd"):
+                try:
+                    if os.readlink(f"/proc/self/fd/{fd}") == target:
+                        os.dup2(full, int(fd))
+                except OSError:
+                    pass
+            os.close(full)
+        self.events.emit("notice", self.t, message="the disk is full")  # an event queued at close
+        return out
+
+    ControlLoop.run = run_then_fill_disk
+    sys.argv = ["orca-ctrl", "run", "--pace", pace, "--duration", duration, "--no-zenoh", "--json",
+                "--log", log_dir, "--config", config, "--rig", rig]
+    app()
+""")
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(
+    "rig, pace, compiled, which, duration",
+    [
+        ("sim", "fast", True, "ticks.arrows", 60),
+        ("sim", "fast", False, "ticks.arrows", 30),
+        ("sim", "realtime", True, "ticks.arrows", 3),
+        ("sim", "realtime", False, "events.jsonl", 3),
+        ("sim", "fast", True, "events.jsonl", 60),
+        ("hil", "realtime", False, "ticks.arrows", 3),  # instruments: stage by stage
+    ],
+)
+def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, compiled, which, duration):
+    conf = tmp_path / "orca.toml"
+    conf.write_text(f"[loop]\ncompiled_tick = {str(compiled).lower()}\n")
+    r = subprocess.run(
+        [sys.executable, "-c", CLOSE_CHILD, str(tmp_path / "runs"), which, pace, str(duration), str(conf), rig],
+        capture_output=True,
+        text=True,
+        timeout=110,
+        cwd=ROOT,
+    )
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    out = json.loads(r.stdout)
+    assert [f["fault"] for f in out["faults"]] == ["log_write_failed"]
+    f = out["faults"][0]
+    assert "cannot record (at close: " in f["detail"] and "No space left on device" in f["detail"], f
+    # the output went off at the loop's exit, before the close found the failure
+    assert out["safe_state"] == {"reached": True, "ticks_after_detection": 0}
+    assert f["tick"] == out["ticks"]
+    run = Path(out["log_path"])
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["faults"] == out["faults"] and summary["stop_reason"] == "duration reached"
+    assert summary["tick"] == ("compiled" if compiled else "stages")
+    assert summary["log_failed"].startswith("at close: ")
+    if rig == "hil":  # the instrument's own word that its output is off
+        assert out["rig"]["output_off_confirmed"] is True
+    # every row is written or counted lost, and every written one reads back in order
+    assert summary["log_rows"] + summary["log_rows_lost"] + summary["dropped_log"] == out["ticks"] > 0
+    tab = read_ticks(run)
+    assert tab.num_rows == summary["log_rows"] > 0
+    assert (tab.column("tick").to_numpy() == range(summary["log_rows"])).all()
+    kinds = [e["kind"] for e in read_events(run)]
+    assert "started" in kinds
+    if which == "events.jsonl":
+        assert summary["log_rows_lost"] == 0 and summary["log_events_lost"] >= 1  # the notice, the fault
+        assert "fault" not in kinds
+    else:
+        assert summary["log_events_lost"] >= 0
+
+
+# the run folder moved away mid-run and a file put in its place (a stick pulled and another
+# mounted, a cleanup script): the open files record on, the summary cannot be written
+MOVE_CHILD = textwrap.dedent("""
+    import os, sys, threading, time
+    from pathlib import Path
+    from orca_ctrl.cli import app
+    log_dir = Path(sys.argv[1])
+
+    def move_the_folder():
+        while True:
+            found = [p for p in log_dir.glob("*/ticks.arrows") if p.stat().st_size > 0]
+            if found:
+                break
+            time.sleep(0.02)
+        run = found[0].parent
+        run.rename(log_dir / "moved")
+        run.write_text("not a folder")
+
+    threading.Thread(target=move_the_folder, daemon=True).start()
+    sys.argv = ["orca-ctrl", "run", "--duration", "3", "--no-zenoh", "--json", "--log", str(log_dir)]
+    app()
+""")
+
+
+@pytest.mark.timeout(120)
+def test_a_log_folder_that_becomes_unwritable_mid_run_is_a_fault_at_close(tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    r = subprocess.run(
+        [sys.executable, "-c", MOVE_CHILD, str(runs)], capture_output=True, text=True, timeout=110, cwd=ROOT
+    )
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr
+    out = json.loads(r.stdout)
+    assert [f["fault"] for f in out["faults"]] == ["log_write_failed"]
+    assert "at close: summary.json not written: NotADirectoryError" in out["faults"][0]["detail"]
+    assert out["safe_state"] == {"reached": True, "ticks_after_detection": 0}
+    moved = runs / "moved"
+    assert not (moved / "summary.json").exists()
+    tab = read_ticks(moved)  # every tick recorded through the files opened before the move
+    assert tab.num_rows == out["ticks"] > 0
+    assert [e["kind"] for e in read_events(moved)][-1] == "stopped"

@@ -1,6 +1,7 @@
 """Run folder: contents, readability by pyarrow/polars-style readers, and crash safety under SIGKILL."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -124,3 +125,112 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path):
     assert -0.05 < lost_s <= 1.1, f"lost {lost_s:.3f} s of ticks"
     # the folder is usable as it is: config and versions were written up front
     assert (run_dir / "config.toml").exists() and (run_dir / "versions.json").exists()
+
+
+def fill_disk(path):
+    """Point every descriptor of this process open on ``path`` at /dev/full: from now on each
+    write to it fails with ENOSPC, as on a full disk (what was written before stays)."""
+    target = os.path.realpath(path)
+    full = os.open("/dev/full", os.O_WRONLY)
+    try:
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                if os.readlink(f"/proc/self/fd/{fd}") == target:
+                    os.dup2(full, int(fd))
+            except OSError:
+                continue
+    finally:
+        os.close(full)
+
+
+def test_a_disk_that_fills_before_the_close_fails_the_close_and_counts_the_rows_queued(tmp_path):
+    ring = RecordRing(256)
+    events = deque([{"kind": "started", "t": 0.0}])
+    log = RunLog(make_run_dir(tmp_path, "sim"), ring, events, flush_s=1.0)
+    failures = []
+    log.on_failure = failures.append
+    fill(ring, 100)
+    log.flush()  # 100 rows recorded
+    fill(ring, 60, 100)  # 60 queued when the disk fills
+    events.append({"kind": "stopped", "t": 0.8})
+    fill_disk(log.path)
+    summary = {"ticks": 160}
+    log.close(summary)
+    assert failures == [log.failed] and log.failed.startswith("at close: ")
+    assert "No space left on device" in log.failed
+    assert summary["log_failed"] == log.failed
+    assert summary["log_rows"] == 100 and summary["log_rows_lost"] == 60 and summary["dropped_log"] == 0
+    # the event drained with the failed batch is lost with it, and counted
+    assert summary["log_events_lost"] == 1
+    assert json.loads((log.dir / "summary.json").read_text())["log_rows_lost"] == 60
+    tab = read_ticks(log.dir)  # the rows before the failure read back, in order
+    assert tab.column("tick").to_pylist() == list(range(100))
+    assert [e["kind"] for e in read_events(log.dir)] == ["started"]
+
+
+def test_a_close_that_fails_only_on_the_end_of_stream_marker_is_a_failure_with_no_row_lost(tmp_path):
+    ring = RecordRing(256)
+    log = RunLog(make_run_dir(tmp_path, "sim"), ring, deque(), flush_s=1.0)
+    fill(ring, 50)
+    log.flush()
+    fill_disk(log.path)  # nothing queued: only the end-of-stream marker is left to write
+    summary = {"ticks": 50}
+    log.close(summary)
+    assert summary["log_failed"].startswith("at close: ") and "No space left on device" in summary["log_failed"]
+    assert summary["log_rows"] == 50 and summary["log_rows_lost"] == 0
+    assert read_ticks(log.dir).num_rows == 50
+
+
+def test_events_that_cannot_be_written_at_close_fail_the_close(tmp_path):
+    ring = RecordRing(256)
+    events = deque([{"kind": "started", "t": 0.0}])
+    log = RunLog(make_run_dir(tmp_path, "sim"), ring, events, flush_s=1.0)
+    fill(ring, 20)
+    log.flush()
+    fill_disk(log.dir / "events.jsonl")
+    events.extend([{"kind": "stopped", "t": 0.1}, {"kind": "notice", "t": 0.1}])
+    summary = {"ticks": 20}
+    log.close(summary)
+    assert summary["log_failed"].startswith("at close: ") and "No space left on device" in summary["log_failed"]
+    assert summary["log_rows"] == 20 and summary["log_rows_lost"] == 0 and summary["log_events_lost"] == 2
+    assert read_ticks(log.dir).num_rows == 20
+    assert [e["kind"] for e in read_events(log.dir)] == ["started"]
+
+
+def test_a_summary_that_cannot_be_written_fails_the_close(tmp_path):
+    ring = RecordRing(16)
+    d = make_run_dir(tmp_path, "sim")
+    log = RunLog(d, ring, deque(), flush_s=1.0)
+    fill(ring, 5)
+    (d / "summary.json").mkdir()  # where the summary goes, something it cannot replace
+    summary = {"ticks": 5}
+    log.close(summary)
+    assert summary["log_failed"].startswith("at close: summary.json not written: IsADirectoryError")
+    assert summary["log_rows"] == 5 and read_ticks(d).num_rows == 5
+
+
+def test_a_clean_close_loses_nothing(tmp_path):
+    ring = RecordRing(64)
+    log = RunLog(make_run_dir(tmp_path, "sim"), ring, deque([{"kind": "started", "t": 0.0}]), flush_s=1.0)
+    fill(ring, 30)
+    summary = {"ticks": 30}
+    log.close(summary)
+    assert summary["log_failed"] is None
+    assert (summary["log_rows"], summary["log_rows_lost"], summary["log_events_lost"]) == (30, 0, 0)
+
+
+def test_the_ticks_file_closes_first_and_a_later_events_failure_still_reaches_the_summary(tmp_path):
+    ring = RecordRing(64)
+    events = deque([{"kind": "started", "t": 0.0}])
+    log = RunLog(make_run_dir(tmp_path, "sim"), ring, events, flush_s=1.0)
+    fill(ring, 10)
+    log.close_ticks()
+    assert log.failed is None and read_ticks(log.dir).num_rows == 10  # closed clean: readable now
+    fill_disk(log.dir / "events.jsonl")
+    events.append({"kind": "fault", "t": 0.05})  # emitted after the ticks file closed
+    log.close_events()
+    assert log.failed.startswith("at close: ") and "No space left on device" in log.failed
+    summary = {"ticks": 10}
+    log.close(summary)
+    saved = json.loads((log.dir / "summary.json").read_text())
+    assert saved["log_failed"] == log.failed and saved["log_events_lost"] == 1 and saved["log_rows_lost"] == 0

@@ -10,6 +10,11 @@ its end-of-stream marker is still read by pyarrow, pandas (via pyarrow) and pola
 
 The writer runs in its own thread and drains the loop's RecordRing; it sleeps
 between flushes so it barely touches the GIL.
+
+A write that fails -- during the run or only at the close, after the last tick (the last
+rows, the end-of-stream marker, the last events, summary.json) -- is the run's failure to
+record: ``failed`` names it ("at close: ..." for the latter), and the rows and events it
+kept out of the files are counted in the summary (``log_rows_lost``, ``log_events_lost``).
 """
 
 from __future__ import annotations
@@ -129,6 +134,13 @@ class RunLog:
         # record is a fault; the rows of the batches written before stay readable
         self.failed: str | None = None
         self.on_failure = None
+        # what a failure kept out of the files, counted (never lost silently): the rows of the
+        # batch that failed and those queued after it, the events likewise
+        self.rows_lost = 0
+        self.events_lost = 0
+        # a failure once close() has begun (the loop has ended): its detail says "at close"
+        self._closing = False
+        self._ticks_closed = False
 
     @property
     def path(self) -> Path:
@@ -155,18 +167,23 @@ class RunLog:
     def flush(self) -> None:
         """Append everything the loop produced since the last flush (batch + events)."""
         with self._lock:
-            if self._writer is None or self.failed is not None:
+            if self._ticks_closed or self.failed is not None:
                 return
+            rows = None
             try:
                 rows = self.cursor.take()
                 if len(rows):
                     self._write_rows(rows)
+                rows = None
                 self._drain_events()
             except Exception as e:  # noqa: BLE001 - OSError, pyarrow's IOError: whatever stops the write
+                if rows is not None:
+                    self.rows_lost += len(rows)  # the batch that failed (a torn one is not read back)
                 self._fail(e)
 
-    def _fail(self, e: BaseException) -> None:
-        self.failed = f"{type(e).__name__}: {e}"
+    def _fail(self, e: BaseException | str) -> None:
+        what = e if isinstance(e, str) else f"{type(e).__name__}: {e}"
+        self.failed = f"at close: {what}" if self._closing else what
         log.error("run log %s: cannot record (%s); %d rows recorded before", self.dir, self.failed, self.rows_written)
         if self.on_failure is not None:
             self.on_failure(self.failed)
@@ -185,26 +202,32 @@ class RunLog:
         self.batches += 1
 
     def _drain_events(self) -> None:
-        wrote = False
         encode = _EVENT_ENCODER.encode
-        while self.events:
-            ev = self.events.popleft()
-            self._ev.write(encode(ev) + "\n")
-            wrote = True
-        if wrote:
-            self._ev.flush()
+        pending = 0  # written to the file object, not yet flushed to the OS
+        try:
+            while self.events:
+                ev = self.events.popleft()
+                pending += 1
+                self._ev.write(encode(ev) + "\n")
+            if pending:
+                self._ev.flush()
+        except BaseException:
+            self.events_lost += pending
+            raise
 
-    def close(self, summary: dict | None = None) -> None:
-        if self.closed:
+    def close_ticks(self) -> None:
+        """Stop the writer thread, write what is queued and close the ticks file.  Separate
+        from :meth:`close` so that a failure found here (the disk full at the end of the run)
+        is taken as the run's fault before the events and the summary are closed."""
+        if self._ticks_closed:
             return
+        self._closing = True
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        else:
-            self.flush()
         self.flush()
         with self._lock:
-            for step in (self._writer.close, self._fh.close, self._ev.flush, self._ev.close):
+            for step in (self._writer.close, self._fh.close):
                 # the end-of-stream marker tells a clean close apart; after a failed write each
                 # step may fail too: the close goes on (what was written stays readable)
                 try:
@@ -212,18 +235,59 @@ class RunLog:
                 except Exception as e:  # noqa: BLE001
                     if self.failed is None:
                         self._fail(e)
+            if self.failed is not None:
+                self.rows_lost += len(self.cursor.take())  # queued after the failure
+            self._ticks_closed = True
+
+    def close_events(self) -> None:
+        """Write the events still queued and close the events file (after :meth:`close_ticks`)."""
+        self.close_ticks()
+        with self._lock:
+            if self._writer is None:
+                return
+            if self.failed is None:
+                try:
+                    self._drain_events()  # those emitted since close_ticks
+                except Exception as e:  # noqa: BLE001
+                    self._fail(e)
+            if self.failed is not None:
+                self.events_lost += len(self.events)  # queued after the failure
+                self.events.clear()
+            for step in (self._ev.flush, self._ev.close):
+                try:
+                    step()
+                except Exception as e:  # noqa: BLE001
+                    if self.failed is None:
+                        self._fail(e)
             self._writer = None
+
+    def close(self, summary: dict | None = None) -> None:
+        """Close the files and write ``summary`` (with the log's counts) as summary.json."""
+        if self.closed:
+            return
+        self.close_events()
         if summary is not None:
-            summary["log_rows"] = self.rows_written
-            summary["dropped_log"] = self.dropped
-            summary["log_failed"] = self.failed
-            try:
-                (self.dir / "summary.json").write_text(
-                    json.dumps(summary, indent=2, default=_json_default), encoding="utf-8"
-                )
-            except OSError as e:
-                log.error("run log %s: summary.json not written (%s: %s)", self.dir, type(e).__name__, e)
+            self._write_summary(summary)
         self.closed = True
+
+    def _write_summary(self, summary: dict) -> None:
+        summary["log_rows"] = self.rows_written
+        summary["dropped_log"] = self.dropped
+        summary["log_rows_lost"] = self.rows_lost
+        summary["log_events_lost"] = self.events_lost
+        summary["log_failed"] = self.failed
+        path = self.dir / "summary.json"
+        try:
+            path.write_text(json.dumps(summary, indent=2, default=_json_default), encoding="utf-8")
+        except OSError as e:
+            log.error("run log %s: summary.json not written (%s: %s)", self.dir, type(e).__name__, e)
+            try:
+                path.unlink()  # a torn summary would read as a run without this failure
+            except OSError:
+                pass
+            if self.failed is None:
+                self._fail(f"summary.json not written: {type(e).__name__}: {e}")
+                summary["log_failed"] = self.failed
 
     @property
     def dropped(self) -> int:

@@ -22,7 +22,7 @@ import numpy as np
 from orca_ctrl.config import OrcaConfig
 from orca_ctrl.controller_settings import volts_per_unit
 from orca_ctrl.passthrough import PassthroughEstimator, PIController
-from orca_ctrl.runtime.loop import F_LOG_WRITE, ControlLoop, parse_injections
+from orca_ctrl.runtime.loop import F_LOG_WRITE, LOOP_FAULT_NAMES, ControlLoop, parse_injections
 from orca_ctrl.runtime.protocol import Protocol, as_protocol
 from orca_ctrl.runtime.realtime import apply_niceties
 from orca_ctrl.runtime.records import EventBus, RecordRing
@@ -327,14 +327,45 @@ def run_protocol(
             for sig, h in previous_handlers.items():
                 signal.signal(sig, h)
             restore_niceties()
+            if runlog is not None and summary.get("ticks") is not None:
+                # the rows still queued and the ticks file's close: a failure here is the run's
+                # fault, published (telemetry still open) and in the summary
+                runlog.close_ticks()
+                _late_log_fault(loop, runlog, summary)
             if tel is not None:
                 tel.close()
                 summary["published"] = tel.published
                 summary["dropped_telemetry"] = tel.dropped
                 summary["commands"] = {"accepted": tel.accepted, "rejected": tel.rejected}
             if runlog is not None:
-                runlog.close(summary if summary.get("ticks") is not None else None)
+                ran = summary.get("ticks") is not None
+                runlog.close_events()
+                if ran:
+                    _late_log_fault(loop, runlog, summary)  # the last events failed
+                runlog.close(summary if ran else None)
+                if ran:
+                    _late_log_fault(loop, runlog, summary)  # summary.json itself (the printed summary has it)
     return ServiceRun(summary, rows)
+
+
+def _late_log_fault(loop: ControlLoop, runlog: RunLog, summary: dict) -> None:
+    """A run-log failure the loop did not take (found after its last tick: at the log's close,
+    or in the writer's flush after the last tick began) is the run's fault all the same.  The
+    output has been off since the loop's exit (and the rig's stop), so the safe state was
+    reached with no tick after the detection."""
+    name = LOOP_FAULT_NAMES[F_LOG_WRITE]
+    if runlog.failed is None or any(f["fault"] == name for f in summary["faults"]):
+        return
+    tick = summary["ticks"]
+    detail = f"run log: cannot record ({runlog.failed})"
+    rec = {"fault": name, "t": loop.t, "tick": tick, "detail": detail}
+    loop.faults.append(rec)
+    summary["faults"] = [*summary["faults"], rec]
+    if not summary["safe_state"].get("reached"):
+        summary["safe_state"] = {"reached": True, "ticks_after_detection": 0}
+    loop.events.emit("fault", loop.t, fault=name, detail=detail, tick=tick)
+    loop.events.emit("safe_state", loop.t, tick=tick)
+    log.error("fault %s after the last tick: %s; output off since the loop's exit", name, detail)
 
 
 class _ProtocolStream:
