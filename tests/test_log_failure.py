@@ -68,7 +68,7 @@ CLOSE_CHILD = textwrap.dedent("""
     import os, sys
     from orca_ctrl.runtime.loop import ControlLoop
     from orca_ctrl.cli import app
-    log_dir, which, pace, duration, config, rig = sys.argv[1:7]
+    log_dir, which, pace, duration, config, rig, when = sys.argv[1:8]
     run = ControlLoop.run
 
     def run_then_fill_disk(self, duration_s):
@@ -85,6 +85,8 @@ CLOSE_CHILD = textwrap.dedent("""
                 except OSError:
                     pass
             os.close(full)
+            if when == "flush":
+                c.flush()  # the writer's flush meets it after the last tick, before the close
         self.events.emit("notice", self.t, message="the disk is full")  # an event queued at close
         return out
 
@@ -97,21 +99,22 @@ CLOSE_CHILD = textwrap.dedent("""
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize(
-    "rig, pace, compiled, which, duration",
+    "rig, pace, compiled, which, duration, when",
     [
-        ("sim", "fast", True, "ticks.arrows", 60),
-        ("sim", "fast", False, "ticks.arrows", 30),
-        ("sim", "realtime", True, "ticks.arrows", 3),
-        ("sim", "realtime", False, "events.jsonl", 3),
-        ("sim", "fast", True, "events.jsonl", 60),
-        ("hil", "realtime", False, "ticks.arrows", 3),  # instruments: stage by stage
+        ("sim", "fast", True, "ticks.arrows", 60, "close"),
+        ("sim", "fast", False, "ticks.arrows", 30, "close"),
+        ("sim", "realtime", True, "ticks.arrows", 3, "close"),
+        ("sim", "realtime", False, "events.jsonl", 3, "close"),
+        ("sim", "fast", True, "events.jsonl", 60, "close"),
+        ("hil", "realtime", False, "ticks.arrows", 3, "close"),  # instruments: stage by stage
+        ("sim", "realtime", True, "ticks.arrows", 3, "flush"),
     ],
 )
-def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, compiled, which, duration):
+def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, compiled, which, duration, when):
     conf = tmp_path / "orca.toml"
     conf.write_text(f"[loop]\ncompiled_tick = {str(compiled).lower()}\n")
     r = subprocess.run(
-        [sys.executable, "-c", CLOSE_CHILD, str(tmp_path / "runs"), which, pace, str(duration), str(conf), rig],
+        [sys.executable, "-c", CLOSE_CHILD, str(tmp_path / "runs"), which, pace, str(duration), str(conf), rig, when],
         capture_output=True,
         text=True,
         timeout=110,
@@ -122,7 +125,9 @@ def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, comp
     out = json.loads(r.stdout)
     assert [f["fault"] for f in out["faults"]] == ["log_write_failed"]
     f = out["faults"][0]
-    assert "cannot record (at close: " in f["detail"] and "No space left on device" in f["detail"], f
+    # found by the close, or by a flush after the last tick: too late for the loop to take it
+    assert f"cannot record ({'at close: ' if when == 'close' else 'OSError: '}" in f["detail"], f
+    assert "No space left on device" in f["detail"], f
     # the output went off at the loop's exit, before the close found the failure
     assert out["safe_state"] == {"reached": True, "ticks_after_detection": 0}
     assert f["tick"] == out["ticks"]
@@ -130,7 +135,7 @@ def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, comp
     summary = json.loads((run / "summary.json").read_text())
     assert summary["faults"] == out["faults"] and summary["stop_reason"] == "duration reached"
     assert summary["tick"] == ("compiled" if compiled else "stages")
-    assert summary["log_failed"].startswith("at close: ")
+    assert summary["log_failed"].startswith("at close: ") == (when == "close")
     if rig == "hil":  # the instrument's own word that its output is off
         assert out["rig"]["output_off_confirmed"] is True
     # every row is written or counted lost, and every written one reads back in order
