@@ -914,15 +914,26 @@ def main(argv: list[str] | None = None) -> int:
         help="also regenerate the controller tables and bench ekf (orca_ctrl.scenes.track_table) into "
         "--write, their rows into JSON",
     )
+    ap.add_argument(
+        "--from-json",
+        default=None,
+        metavar="JSON",
+        help="render the sections from this published JSON instead of running the studies "
+        "(after a change of the tables' wording only)",
+    )
     a = ap.parse_args(argv)
     if not 1 <= a.workers <= 64:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
         return 2
-    res = run_all(workers=a.workers)
+    if a.from_json:
+        with open(a.from_json) as fh:
+            res = json.load(fh)
+    else:
+        res = run_all(workers=a.workers)
     md = render(res)
     for name in SECTIONS:
         print(md[name])
-    if a.json:
+    if a.json and not a.from_json:
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=1)
     if a.plot:
