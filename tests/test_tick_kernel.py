@@ -583,6 +583,9 @@ def test_the_service_tracks_at_the_extremes_of_the_loop_rate(rate):
     for lo, hi in ((15.0, 20.0), (35.0, 40.0)):  # holding 3 %
         m = (t > lo) & (t < hi)
         assert np.mean(np.abs(eps[m] - ref[m])) < 5e-4
-    m = (t > 21.5) & (t < 22.0)  # contracted near 1 % (a 20 Hz loop overshoots to ~0.65 %)
-    assert np.mean(np.abs(eps[m] - 0.01)) < 4e-3
+    # contracted near 1 %: a 20 Hz loop overshoots, to 0.54 % with the filter's strain the law's at
+    # its estimated state (0.75 % with a strain state of its own, which follows each reading more
+    # closely than the law at the corrected state does at one reading per 50 ms)
+    m = (t > 21.5) & (t < 22.0)
+    assert np.mean(np.abs(eps[m] - 0.01)) < 5e-3
     assert np.mean(np.abs(rows[:, COL["T1"]] - rows[:, COL["true_T1"]])) < 4.0
