@@ -35,6 +35,9 @@ SCHEMA_VERSION = 1
 
 MAX_CONFIG_BYTES = 1 << 20  # a configuration is a few kB: anything larger is refused unread
 DEFAULT_TICK_GAP_S = 0.25  # host stall limit unless safety.max_tick_gap_s is set
+# the temperature limits on the estimates (max minus margin) stay above the highest ambient
+# actuator.T_amb allows: at or below it a wire at rest, and its estimate, would fault
+ESTIMATE_LIMIT_FLOOR_C = 60.0
 
 
 # --- actuator -------------------------------------------------------------------------
@@ -181,13 +184,34 @@ class SafetyConfig(_Section):
         120.0,
         ge=0.0,
         le=300.0,
-        description="maximum estimated wire temperature T1, °C; above it faults (the value itself is allowed)",
+        description="maximum TRUE wire temperature T1, °C; the check acts on the estimate, which "
+        "faults strictly above max_T1_C - T1_estimate_margin_C (the value itself is allowed)",
     )
     max_T2_C: float = Field(
         90.0,
         ge=0.0,
         le=300.0,
-        description="maximum estimated matrix temperature T2, °C; above it faults (the value itself is allowed)",
+        description="maximum TRUE matrix temperature T2, °C; the check acts on the estimate, which "
+        "faults strictly above max_T2_C - T2_estimate_margin_C (the value itself is allowed)",
+    )
+    T1_estimate_margin_C: float = Field(
+        10.0,
+        ge=0.0,
+        le=100.0,
+        description="how far the true T1 may sit above the estimated T1, °C: the estimate faults "
+        "above max_T1_C minus this; the default is the estimator study's measured margin "
+        "(docs/control.md §6.7, docs/figures/estimator.json mismatch.T1_margin_C: the largest "
+        "true-above-estimate T1 under plausible model mismatch, 9.4 °C at eps_L -10 %, rounded up)",
+    )
+    T2_estimate_margin_C: float = Field(
+        10.0,
+        ge=0.0,
+        le=100.0,
+        description="how far the true T2 may sit above the estimated T2, °C: the estimate faults "
+        "above max_T2_C minus this; the estimator study publishes no T2 figure, so T2 takes "
+        "T1's 10 °C: the matrix is heated only through the wire, and over the study's "
+        "mismatch cases the largest true-above-estimate T2 stayed below T1's (both worst at "
+        "eps_L -10 %)",
     )
     max_heating_s: float = Field(
         600.0, gt=0.0, le=86400.0, description="maximum continuous heating time (command above heating_threshold), s"
@@ -267,6 +291,17 @@ class SafetyConfig(_Section):
             raise ValueError(f"strain_min ({self.strain_min}) must be below strain_max ({self.strain_max})")
         if self.force_min_N >= self.force_max_N:
             raise ValueError(f"force_min_N ({self.force_min_N}) must be below force_max_N ({self.force_max_N})")
+        for T, hi, m in (
+            ("T1", self.max_T1_C, self.T1_estimate_margin_C),
+            ("T2", self.max_T2_C, self.T2_estimate_margin_C),
+        ):
+            if not hi - m > ESTIMATE_LIMIT_FLOOR_C:
+                raise ValueError(
+                    f"max_{T}_C - {T}_estimate_margin_C = {hi} - {m} = {hi - m:g} °C: the limit on the "
+                    f"estimated {T} must be above {ESTIMATE_LIMIT_FLOOR_C:g} °C (the highest ambient "
+                    f"actuator.T_amb allows: at or below it a wire at rest would fault); allowed range "
+                    f"({ESTIMATE_LIMIT_FLOOR_C:g}, 300] °C"
+                )
         return self
 
 

@@ -31,7 +31,13 @@ def test_nan_temperature_estimate_faults_on_the_first_tick(slot):
 
 
 def test_finite_temperatures_below_the_limits_pass():
-    saf = Safety(CFG.safety, u_max=2.0)
+    # the limits on the estimates: the true maxima less the estimate margins
+    c = CFG.safety
+    saf = Safety(c, u_max=2.0)
     x = np.zeros(N_X)
-    x[X_T1], x[X_T2], x[X_EPS] = CFG.safety.max_T1_C - 1.0, CFG.safety.max_T2_C - 1.0, 0.03
+    x[X_T1], x[X_T2], x[X_EPS] = (
+        c.max_T1_C - c.T1_estimate_margin_C - 1.0,
+        c.max_T2_C - c.T2_estimate_margin_C - 1.0,
+        0.03,
+    )
     assert all(saf.check(k * 0.005, _sample(k), x, 0.5, 0, 0.005) == 0 for k in range(5))

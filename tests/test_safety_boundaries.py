@@ -39,6 +39,8 @@ CFG = dict(
     heating_threshold=0.5,
     max_T1_C=120.0,
     max_T2_C=90.0,
+    T1_estimate_margin_C=10.0,
+    T2_estimate_margin_C=10.0,
     max_voltage_V=5.0,
     max_current_A=10.0,
     strain_min=-0.01,
@@ -102,8 +104,9 @@ LIMITS = [
     ("max_voltage_V", 5.0, set_slot(S_V), +1, F_OVERVOLTAGE, "strain"),
     ("max_current_A", 10.0, set_slot(S_I), +1, F_OVERCURRENT, "strain"),
     ("u_max", 2.0, set_u, +1, F_OVERVOLTAGE, "strain"),
-    ("max_T1_C", 120.0, set_x(X_T1), +1, F_OVERTEMP_T1, "strain"),
-    ("max_T2_C", 90.0, set_x(X_T2), +1, F_OVERTEMP_T2, "strain"),
+    # the temperature maxima bound the true temperatures: the estimate's limit is max - margin
+    ("max_T1_C - T1_estimate_margin_C", 110.0, set_x(X_T1), +1, F_OVERTEMP_T1, "strain"),
+    ("max_T2_C - T2_estimate_margin_C", 80.0, set_x(X_T2), +1, F_OVERTEMP_T2, "strain"),
     ("max_tick_gap_s", 0.25, set_dt, +1, F_HOST_STALL, "strain"),
 ]
 
@@ -124,8 +127,8 @@ def test_the_T1_limit_includes_the_offset_the_loop_adds():
     smp[S_T], smp[S_VALID], smp[S_STRAIN], smp[S_AGE], smp[S_V], smp[S_I] = 1.0, 1.0, 0.03, 0.0, 0.1, 0.3
     x = np.full(8, 40.0)
     x[X_T1], x[X_T2] = 20.0, -20.0
-    assert s.check(1.0, smp, x, 0.1, 0, DT, None, 100.0) == F_NONE  # 120 at the limit
-    assert s.check(1.0, smp, x, 0.1, 0, DT, None, np.nextafter(100.0, np.inf)) == F_OVERTEMP_T1
+    assert s.check(1.0, smp, x, 0.1, 0, DT, None, 90.0) == F_NONE  # 110 at the limit on the estimate
+    assert s.check(1.0, smp, x, 0.1, 0, DT, None, np.nextafter(90.0, np.inf)) == F_OVERTEMP_T1
 
 
 @pytest.mark.parametrize(

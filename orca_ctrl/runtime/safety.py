@@ -4,7 +4,7 @@ Owns the limit checks only; the loop owner acts on a non-zero fault code by call
 ``rig.safe_state()`` in the same tick and latching the fault until re-armed.
 Checks: sample validity/NaN/out-of-range and staleness (after ``stale_ticks``
 consecutive bad samples; per-tick checks in one njit kernel, limits as an array), voltage/current readback and command above the maxima,
-estimated T1/T2 above the maxima, continuous heating too long, estimator
+estimated T1/T2 above the maxima less their estimate margins, continuous heating too long, estimator
 divergence (its ``stats()`` flag, polled at a low rate), missed-deadline streak, a
 host stall (a gap between two tick starts above ``max_tick_gap_s``: the output was
 left as it was for that long), the supply's V/I readback implausible whatever the
@@ -12,8 +12,14 @@ measurement (an open wire draws no current while heating, a short reads a resist
 below ``vi_R_min_ohm``), rig faults (RigFault raised by the rig) and SIGINT/SIGTERM
 (flagged by the loop).
 
-Boundaries: a maximum is exceeded strictly above its value (``max_T1_C`` itself is
-allowed), a minimum strictly below it; a streak limit (``stale_ticks``,
+Temperatures: ``max_T1_C``/``max_T2_C`` bound the TRUE wire/matrix temperature, but no rig
+measures either -- the check sees the estimate (the EKF's; the pass-through estimator holds
+its initial value, so there the check cannot trip and the heating-time and supply limits are
+what stop a wire).  The estimate may sit below the truth (docs/control.md §6.7), so it faults
+strictly above ``max_T1_C - T1_estimate_margin_C`` (likewise T2), a limit computed once.
+
+Boundaries: a maximum is exceeded strictly above its value (``max_T1_C - T1_estimate_margin_C``
+itself is allowed), a minimum strictly below it; a streak limit (``stale_ticks``,
 ``missed_deadline_streak``) faults when the streak reaches it.
 """
 
@@ -127,8 +133,10 @@ class Safety:
                 c.max_current_A,
                 self.u_max,
                 1.0 if self.drive_current else 0.0,
-                c.max_T1_C,
-                c.max_T2_C,
+                # the limits on the estimates: the true maxima less how far the truth may
+                # sit above the estimate
+                c.max_T1_C - c.T1_estimate_margin_C,
+                c.max_T2_C - c.T2_estimate_margin_C,
                 self.heating_threshold,
                 c.max_heating_s,
                 c.missed_deadline_streak,
@@ -322,9 +330,13 @@ class Safety:
         if code == F_OVERCURRENT:
             return f"current readback {sample[S_I]:.3f} A or command {u!r} above max_current_A {c.max_current_A} / limit {self.u_max}"
         if code == F_OVERTEMP_T1:
-            return f"estimated T1 {x[X_T1] + T_offset:.1f} °C > max_T1_C {c.max_T1_C}"
+            return (
+                f"estimated T1 {x[X_T1] + T_offset:.1f} °C + margin {c.T1_estimate_margin_C} °C > max_T1_C {c.max_T1_C}"
+            )
         if code == F_OVERTEMP_T2:
-            return f"estimated T2 {x[X_T2] + T_offset:.1f} °C > max_T2_C {c.max_T2_C}"
+            return (
+                f"estimated T2 {x[X_T2] + T_offset:.1f} °C + margin {c.T2_estimate_margin_C} °C > max_T2_C {c.max_T2_C}"
+            )
         if code == F_HEATING_TIME:
             return f"heating for {self._st[ST_HEAT]:.1f} s > max_heating_s {c.max_heating_s}"
         if code == F_DEADLINE:
@@ -468,7 +480,7 @@ def _checks(sample, x, u, missed_streak, dt, T_offset, lim, st):  # pragma: no c
         return F_OVERCURRENT
     if not (u <= lim[L_U_MAX]):
         return F_OVERCURRENT if lim[L_DRIVE_I] > 0.0 else F_OVERVOLTAGE
-    # estimated temperatures
+    # estimated temperatures against the true maxima less the estimate margins
     # written as not(x <= lim) so that a NaN estimate faults too (NaN > lim is False)
     if not (x[X_T1] + T_offset <= lim[L_MAX_T1]):
         return F_OVERTEMP_T1
