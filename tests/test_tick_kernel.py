@@ -132,13 +132,14 @@ def test_one_tick_per_call_on_a_clock_with_late_and_missed_ticks():
 
 
 def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_the_same():
-    # T1 limit below the heated wire's temperature: overtemp during the first contraction
-    cfg = _cfg(safety={"max_T1_C": 70.0})
+    # T1 limit (80 less the 10 °C estimate margin) below the heated wire's estimated
+    # temperature: overtemp during the first contraction
+    cfg = _cfg(safety={"max_T1_C": 80.0})
     a = _run(cfg, compiled=True, seconds=10.0)
     b = _run(cfg, compiled=False, seconds=10.0)
     _assert_same(a, b)
     f = a["res"].faults
-    assert len(f) == 1 and f[0]["fault"] == "overtemp_T1" and "max_T1_C 70.0" in f[0]["detail"]
+    assert len(f) == 1 and f[0]["fault"] == "overtemp_T1" and "+ margin 10.0 °C > max_T1_C 80.0" in f[0]["detail"]
     rows = a["rows"]
     k = f[0]["tick"]
     assert rows[k, COL["armed"]] == 0.0 and rows[k, COL["u"]] == 0.0 and rows[k - 1, COL["armed"]] == 1.0
@@ -290,7 +291,7 @@ def test_rearm_after_a_fault_continues_the_same_in_both_ticks():
     # compiled tick holds must be the one Safety resets (streaks, heating time).  Commands are
     # taken between calls, so one tick per call here makes the arm land on the same tick as
     # in the stage-by-stage loop (in segments it lands at the next segment's start)
-    cfg = _cfg(safety={"max_T1_C": 70.0})
+    cfg = _cfg(safety={"max_T1_C": 80.0})
     a = _run_with_arm(cfg, True, 16.0, 8.0, segment_ticks=1)
     b = _run_with_arm(cfg, False, 16.0, 8.0)
     _assert_same(a, b)
@@ -304,7 +305,7 @@ def test_rearm_after_a_fault_continues_the_same_in_both_ticks():
 
 
 def test_in_segments_a_command_waits_for_the_segment_end():
-    cfg = _cfg(safety={"max_T1_C": 70.0})
+    cfg = _cfg(safety={"max_T1_C": 80.0})
     a = _run_with_arm(cfg, True, 16.0, 8.0, segment_ticks=1000)
     b = _run_with_arm(cfg, False, 16.0, 8.0)
     t_a = next(e for e in a["events"] if e["kind"] == "armed")["t"]

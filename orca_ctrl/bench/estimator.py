@@ -764,7 +764,9 @@ def mismatch_markdown(res: dict) -> str:
             + f" | {r['T1_under_max']:.2f} | {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
     lines.append(
-        f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**.\n"
+        f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**, "
+        "applied by the safety check as `safety.T1_estimate_margin_C` (the estimated T1 faults above "
+        "`max_T1_C` less the margin; its default must stay at or above this figure).\n"
     )
     return "\n".join(lines) + "\n"
 
