@@ -13,9 +13,9 @@ below ``vi_R_min_ohm``), rig faults (RigFault raised by the rig) and SIGINT/SIGT
 (flagged by the loop).
 
 Temperatures: ``max_T1_C``/``max_T2_C`` bound the TRUE wire/matrix temperature, but no rig
-measures either -- the check sees the estimate (the EKF's; the pass-through estimator holds
-its initial value, so there the check cannot trip and the heating-time and supply limits are
-what stop a wire).  The estimate may sit below the truth (docs/control.md §6.7), so it faults
+measures either (the sim rig's truth stays the plant's) -- the check sees the estimate (the
+EKF's; the pass-through estimator holds its configured initial temperature, so there it judges
+only that, and the heating-time and supply limits are what stop a hot wire).  The estimate may sit below the truth (docs/control.md §6.7), so it faults
 strictly above ``max_T1_C - T1_estimate_margin_C`` (likewise T2), a limit computed once.
 
 Boundaries: a maximum is exceeded strictly above its value (``max_T1_C - T1_estimate_margin_C``
