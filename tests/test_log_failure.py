@@ -65,7 +65,8 @@ def test_a_log_that_cannot_be_written_is_a_fault_with_the_rows_before_it_kept(tm
 # the disk fills after the last tick: the run log meets it only at its close (the final flush
 # of the queued rows, the end-of-stream marker, the last events)
 CLOSE_CHILD = textwrap.dedent("""
-    import os, sys
+    import sys
+    from orca_ctrl.runtime.injection import fill_disk
     from orca_ctrl.runtime.loop import ControlLoop
     from orca_ctrl.cli import app
     log_dir, which, pace, duration, config, rig, when = sys.argv[1:8]
@@ -76,15 +77,7 @@ CLOSE_CHILD = textwrap.dedent("""
         for c in self.backpressure:
             if getattr(c, "path", None) is None:
                 continue
-            target = os.path.realpath(c.dir / which)
-            full = os.open("/dev/full", os.O_WRONLY)
-            for fd in os.listdir("/proc/self/fd"):
-                try:
-                    if os.readlink(f"/proc/self/fd/{fd}") == target:
-                        os.dup2(full, int(fd))
-                except OSError:
-                    pass
-            os.close(full)
+            fill_disk(c.dir / which)
             if when == "flush":
                 c.flush()  # the writer's flush meets it after the last tick, before the close
         self.events.emit("notice", self.t, message="the disk is full")  # an event queued at close

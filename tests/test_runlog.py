@@ -1,7 +1,6 @@
 """Run folder: contents, readability by pyarrow/polars-style readers, and crash safety under SIGKILL."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,6 +16,7 @@ import pytest
 from orca_ctrl.config import OrcaConfig, to_json, to_toml
 from orca_ctrl.loop import COL, COLUMNS, RecordRing
 from orca_ctrl.runlog import RunLog, make_run_dir, read_events, read_ticks
+from orca_ctrl.runtime.injection import fill_disk
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -125,22 +125,6 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path):
     assert -0.05 < lost_s <= 1.1, f"lost {lost_s:.3f} s of ticks"
     # the folder is usable as it is: config and versions were written up front
     assert (run_dir / "config.toml").exists() and (run_dir / "versions.json").exists()
-
-
-def fill_disk(path):
-    """Point every descriptor of this process open on ``path`` at /dev/full: from now on each
-    write to it fails with ENOSPC, as on a full disk (what was written before stays)."""
-    target = os.path.realpath(path)
-    full = os.open("/dev/full", os.O_WRONLY)
-    try:
-        for fd in os.listdir("/proc/self/fd"):
-            try:
-                if os.readlink(f"/proc/self/fd/{fd}") == target:
-                    os.dup2(full, int(fd))
-            except OSError:
-                continue
-    finally:
-        os.close(full)
 
 
 def test_a_disk_that_fills_before_the_close_fails_the_close_and_counts_the_rows_queued(tmp_path):

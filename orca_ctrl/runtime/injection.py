@@ -11,6 +11,7 @@ estimate, missed deadlines); the rig the faults of its instruments and sensors, 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 # faults the loop injects itself, whatever the rig
@@ -91,3 +92,20 @@ def parse_injections(specs: list[str] | None, rig: str | None = None, external: 
             raise ValueError(f"--inject {s!r}: SECONDS = {t} out of range [0, inf)")
         out.append(Injection(kind, t))
     return out
+
+
+def fill_disk(path) -> None:
+    """Every descriptor of this process open on ``path`` pointed at /dev/full: from now on each
+    write to it fails with ENOSPC from the kernel, as on a full disk (what was written before
+    stays in the file)."""
+    target = os.path.realpath(path)
+    full = os.open("/dev/full", os.O_WRONLY)
+    try:
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                if os.readlink(f"/proc/self/fd/{fd}") == target:
+                    os.dup2(full, int(fd))
+            except OSError:
+                continue  # a descriptor closed meanwhile
+    finally:
+        os.close(full)

@@ -17,7 +17,6 @@ from __future__ import annotations
 import gc
 import logging
 import math
-import os
 import signal
 import threading
 import time
@@ -46,6 +45,7 @@ from orca_ctrl.runtime.injection import (  # noqa: F401  (Injection, parse_injec
     NEEDS_LOG,
     Injection,
     all_kinds,
+    fill_disk,
     parse_injections,
 )
 from orca_ctrl.runtime.protocol import Protocol, as_protocol
@@ -657,17 +657,7 @@ class ControlLoop:
         for c in self._log_files():
             if self.clock.virtual:
                 c.flush()
-            target = os.path.realpath(c.path)
-            full = os.open("/dev/full", os.O_WRONLY)
-            try:
-                for fd in os.listdir("/proc/self/fd"):
-                    try:
-                        if os.readlink(f"/proc/self/fd/{fd}") == target:
-                            os.dup2(full, int(fd))
-                    except OSError:
-                        continue  # a descriptor closed meanwhile
-            finally:
-                os.close(full)
+            fill_disk(c.path)
         if self.clock.virtual:
             self._log_flush_due = True
             self._one_tick = True  # one tick in the compiled call: the flush comes before the next
