@@ -80,9 +80,13 @@ class LoopStats:
 
     def __init__(self, capacity: int):
         self.capacity = max(int(capacity), 16)
-        self.lateness = np.zeros(self.capacity)
-        self.stage = np.zeros((self.capacity, len(STAGES)))
-        self.compute = np.zeros(self.capacity)
+        # written through (np.full, not np.zeros) so that the pages are resident before the
+        # first tick: zeros of this size are mapped lazily, so each new page would be faulted
+        # in by the tick that first writes it -- a page fault in the hot path, and a resident
+        # size that climbs for the first `capacity` ticks (up to 256 MiB for 2^22 ticks)
+        self.lateness = np.full(self.capacity, 0.0)
+        self.stage = np.full((self.capacity, len(STAGES)), 0.0)
+        self.compute = np.full(self.capacity, 0.0)
         self.ticks = 0
         self.missed = 0
         self.skipped = 0
