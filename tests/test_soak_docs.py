@@ -1,6 +1,6 @@
 """The 24 simulated-hour soak (docs/runtime.md "Soak"): the published table is the soak's
-JSON (docs/soak.json) and shows no fault, no NaN and flat memory; the same command, run here
-for 30 simulated seconds, gives a clean run whose log reads back whole."""
+JSON (docs/soak.json) and shows no fault, no missed deadline, no NaN and flat memory; the
+same command, run here for 30 simulated seconds, gives a clean run whose log reads back whole."""
 
 from __future__ import annotations
 
@@ -27,13 +27,10 @@ def test_the_docs_quote_the_published_soak_whole_and_without_nan():
     assert not res["faults"] or res["safe_state"] == {"reached": True, "ticks_after_detection": 0}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the published 24 h soak faults at 7.74 h (overtemp_T2, estimated T2 90.7 C > 90 C): docs/runtime.md 'Soak'",
-)
 def test_the_published_soak_is_clean_with_flat_memory():
     res = json.loads(SOAK_JSON.read_text())
     assert res["exit"] == 0 and res["faults"] == [] and not res["safe_state"]["reached"]
+    assert res["missed_deadlines"] == 0
     r = res["rss_MB"]
     assert r["growth"] <= 1.05  # the last tenth's RSS within 5 % of the first's
     assert r["peak"] <= 1.5 * r["start"]
