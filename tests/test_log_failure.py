@@ -118,8 +118,10 @@ def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, comp
     out = json.loads(r.stdout)
     assert [f["fault"] for f in out["faults"]] == ["log_write_failed"]
     f = out["faults"][0]
-    # found by the close, or by a flush after the last tick: too late for the loop to take it
-    assert f"cannot record ({'at close: ' if when == 'close' else 'OSError: '}" in f["detail"], f
+    # found by the close, or by a flush after the last tick: too late for the loop to take it (in
+    # real time the writer thread's own flush may find it between the loop's exit and the close)
+    found = ("at close: ", "OSError: ") if pace == "realtime" else ("at close: " if when == "close" else "OSError: ",)
+    assert any(f"cannot record ({w}" in f["detail"] for w in found), f
     assert "No space left on device" in f["detail"], f
     # the output went off at the loop's exit, before the close found the failure
     assert out["safe_state"] == {"reached": True, "ticks_after_detection": 0}

@@ -37,7 +37,10 @@ def resident_fraction(a: np.ndarray) -> float:
 
 def test_a_fresh_zeros_array_is_not_resident_so_the_check_can_fail():
     # what the statistics were: the measure tells an untouched buffer from a written one
-    a = np.zeros(1 << 22)  # 32 MiB: its own mapping
+    # a fresh anonymous mapping: np.zeros may be served from heap pages an earlier test touched
+    # (glibc raises its mmap threshold after large frees), a new mapping never is
+    buf = mmap.mmap(-1, 8 << 22)
+    a = np.frombuffer(buf, dtype=np.float64)
     assert resident_fraction(a) < 0.1
     a[:] = 0.0
     assert resident_fraction(a) == 1.0
