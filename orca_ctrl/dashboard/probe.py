@@ -420,16 +420,33 @@ def run_probe(
     return out
 
 
+RECLICK_S = 10.0
+
+
 def _command_through_page(pg, stats, value: float, timeout_s: float) -> dict:
     """Fill the reference form, click Set; wait for the service's command_applied event with
     that value and a state sample carrying the new reference."""
     _until(lambda: stats(pg)["controlsShown"], timeout_s, "the controls on the page")
-    pg.fill("#ref-value", repr(value))
-    pg.click("#btn-ref")
+    clicks = {"n": 0, "at": -1e9}
+
+    def click():
+        # a click on a starved host can land before the page's form is wired to the service:
+        # the same reference is set again every RECLICK_S until the service reports it applied
+        pg.fill("#ref-value", repr(value))
+        pg.click("#btn-ref")
+        clicks["n"] += 1
+        clicks["at"] = time.monotonic()
+
+    click()
 
     def applied_and_seen():
         st = pg.evaluate("({ev: window.orcaDash.stats().events, ref: window.orcaDash.lastRef()})")
+        for e in st["ev"]:
+            if e["kind"] in ("command_rejected", "fault"):
+                raise RuntimeError(f"reference {value} not applied: {e}")
         applied = any(e["kind"] == "command_applied" for e in st["ev"])
+        if not applied and time.monotonic() - clicks["at"] > RECLICK_S:
+            click()
         return applied and st["ref"] is not None and abs(st["ref"] - value) < 1e-12 and st
 
     st = _until(applied_and_seen, timeout_s, f"reference {value} applied and in the state")
