@@ -130,7 +130,9 @@ def test_a_log_that_fails_only_at_its_close_is_a_fault(tmp_path, rig, pace, comp
     summary = json.loads((run / "summary.json").read_text())
     assert summary["faults"] == out["faults"] and summary["stop_reason"] == "duration reached"
     assert summary["tick"] == ("compiled" if compiled else "stages")
-    assert summary["log_failed"].startswith("at close: ") == (when == "close")
+    if pace == "fast":  # in real time the writer thread's flush may be the one that finds it
+        assert summary["log_failed"].startswith("at close: ") == (when == "close")
+    assert "No space left on device" in summary["log_failed"]
     if rig == "hil":  # the instrument's own word that its output is off
         assert out["rig"]["output_off_confirmed"] is True
     # every row is written or counted lost, and every written one reads back in order
