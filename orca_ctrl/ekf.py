@@ -135,7 +135,8 @@ W_FLIN = 35  # rows 35..42: linear model matrix
 W_MODEL = 43  # [0] s, the process model's longest step (the plant's: 5 ms)
 W_UL = 44  # rows 44..51: unscented predict, Cholesky factor of P
 W_US = 52  # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
-NW = W_US + 2 * N_X + 1
+W_PMIN = W_US + 2 * N_X + 1  # variance floor per state (0: none), see joseph_update
+NW = W_PMIN + 1
 
 # rows of S
 S_PERSIST = 0
@@ -452,6 +453,17 @@ def joseph_update(W, nu, s_inn, Rm):
     n = N_X
     for i in range(n):
         W[W_K, i] = W[W_PH, i] / s_inn
+        # A state with a variance floor takes only the share of the gain that keeps its
+        # variance at the floor (partial update): with gain g K_i its variance falls by
+        # g (2 - g) a_i^2 / s, so g = 1 - sqrt(1 - r) leaves exactly the floor; once there,
+        # g = 0 (a consider state). The Joseph form below stays exact for the reduced gain.
+        floor = W[W_PMIN, i]
+        if floor > 0.0:
+            drop = W[W_PH, i] * W[W_PH, i] / s_inn
+            room = W[W_P + i, i] - floor
+            if drop > room:
+                r = max(room, 0.0) / drop
+                W[W_K, i] *= 1.0 - math.sqrt(1.0 - r)
         W[W_X, i] += W[W_K, i] * nu
     # A = (I - K H) P = P - K (H P),  H P = a' (P symmetric)
     for i in range(n):

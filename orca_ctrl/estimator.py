@@ -56,6 +56,17 @@ DEFAULT_Q = {
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
 }
+# The variance below which a reading no longer lowers a state's (ekf.joseph_update): the
+# constants sigma and h are learnt from P0 down to it and then held.  Their error does not
+# shrink with the filter's information: the transformations' kinks, linearised, leave an offset
+# of a few tenths of an MPa that further readings move about but do not remove, so a variance
+# falling as 1/t would state a confidence the estimate does not have (chosen over the scenes of
+# docs/control.md §6.4; resistance and force not re-chosen: no floor)
+DEFAULT_P_FLOOR = {
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.25),
+    "resistance": (0.0,) * N_X,
+    "force": (0.0,) * N_X,
+}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
@@ -73,6 +84,11 @@ if E.N_MP != MAX_MEASUREMENT_PARAMS:  # the schema's bound on measurement_params
 _PLANT_STEP_S = inspect.signature(WirePlant).parameters["dt"].default  # the sim plant's step
 _CURRENT_MIN_A = SafetyConfig.model_fields["current_min_A"].default  # the safety check's floor
 _DRIVE = ControllerSettings.model_fields["drive"].default
+
+
+def p_floor(st: EKFSettings) -> tuple[float, ...]:
+    """The variance floor per state: the settings' or the measurement kind's default."""
+    return st.P_floor_diag if st.P_floor_diag is not None else DEFAULT_P_FLOOR[st.measurement]
 
 
 def q_diag(st: EKFSettings) -> tuple[float, ...]:
@@ -159,6 +175,7 @@ class EKFEstimator:
         st = self.settings
         W[E.W_Q] = q_diag(st)
         W[E.W_FD] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
+        W[E.W_PMIN] = p_floor(st)
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:
             W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
@@ -282,13 +299,23 @@ class EKFEstimator:
 
 
 def make_linear_filter(
-    F: np.ndarray, B: np.ndarray, H: np.ndarray, Q_diag, R: float, x0, P0, gate: float = 1e12
+    F: np.ndarray,
+    B: np.ndarray,
+    H: np.ndarray,
+    Q_diag,
+    R: float,
+    x0,
+    P0,
+    gate: float = 1e12,
+    P_floor=None,
 ) -> EKFEstimator:
     """The same kernels with a linear process model x' = F x + B u and the force hook
-    as a linear reading y = H x (from S_FORCE): the textbook-KF special case."""
+    as a linear reading y = H x (from S_FORCE): the textbook-KF special case (with
+    ``P_floor``, the partial update of a variance floor)."""
     st = EKFSettings(
         measurement="force",
         Q_diag=tuple(Q_diag),
+        P_floor_diag=None if P_floor is None else tuple(float(v) for v in P_floor),
         P0_diag=tuple(np.diag(P0)),
         R=R,
         innovation_gate=gate,

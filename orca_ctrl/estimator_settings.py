@@ -60,6 +60,14 @@ class EstimatorSettings(Section):
         max_length=N_STATE,
         description="initial covariance diagonal, state units²; unset: orca_ctrl.estimator.DEFAULT_P0",
     )
+    P_floor_diag: tuple[float, ...] | None = Field(
+        None,
+        min_length=N_STATE,
+        max_length=N_STATE,
+        description="variance floor per state, state units² (0: none): a reading lowers a state's variance "
+        "no further, its gain cut to what keeps the floor (partial update; at the floor the state is "
+        "held, a consider state); unset: the measurement kind's default (orca_ctrl.estimator.DEFAULT_P_FLOOR)",
+    )
     R: float | None = Field(
         None,
         gt=0.0,
@@ -178,7 +186,7 @@ class EstimatorSettings(Section):
         None, description="unit of the input u; set by the service; unset: the controller's default drive"
     )
 
-    @field_validator("Q_diag", "P0_diag", "fd_steps", "measurement_params", mode="before")
+    @field_validator("Q_diag", "P0_diag", "P_floor_diag", "fd_steps", "measurement_params", mode="before")
     @classmethod
     def _sequence(cls, v):
         # a TOML or JSON array arrives as a list; the items stay strictly numbers
@@ -186,7 +194,7 @@ class EstimatorSettings(Section):
 
     @model_validator(mode="after")
     def _check(self):
-        for name in ("Q_diag", "P0_diag", "fd_steps"):
+        for name in ("Q_diag", "P0_diag", "P_floor_diag", "fd_steps"):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({_state_name(i)}) = {v!r}: allowed range [0, 1e9)")

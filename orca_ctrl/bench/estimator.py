@@ -76,10 +76,11 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 # the previous default process noise (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9, eps 1e-10, R_el 1e-12,
 # sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
 Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
-BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE}
+BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
     ("own zone, strain a state (before)", BEFORE),
+    ("own zone, strain from the law, no variance floor", {"P_floor_diag": (0.0,) * 8}),
     ("own zone, strain from the law, FD forward (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
@@ -379,21 +380,39 @@ Q_SCENES = (
     ("h 5, 1-3 %, spi", dict(SCENE, controller="spi", h=5.0)),
     ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
 )
-# Q was chosen from these scalings of the previous default (Q_BEFORE): temperatures x
-# Q_T_FACTORS, sigma and h x Q_SH_FACTORS
-Q_BASE = Q_BEFORE
-Q_T_FACTORS = (1.0, 0.3)
-Q_SH_FACTORS = (1.0, 0.05, 0.005, 0.0)
+# The candidates Q and the variance floor were chosen from (each an [estimator] override): the
+# previous Q, its sigma, h walk scaled down and removed, then variance floors on the constants
+# sigma and h (MPa², (W/(m² K))²) and one with freer fractions and cooler temperatures
+_Q0 = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)  # the strain default's Q (a test checks it)
+
+
+def _floor(s2: float, h2: float) -> tuple[float, ...]:
+    return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s2, h2)
+
+
+Q_CANDIDATES = (
+    ("previous Q (σ, h walk)", {"Q_diag": Q_BEFORE, "P_floor_diag": _floor(0, 0)}),
+    ("σ, h walk x 0.05", {"Q_diag": _Q0[:6] + (1e-5, 1e-6), "P_floor_diag": _floor(0, 0)}),
+    ("σ, h constants, no floor", {"Q_diag": _Q0, "P_floor_diag": _floor(0, 0)}),
+    ("floor σ 0.17, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.03, 0.25)}),
+    ("floor σ 0.25, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.25)}),
+    ("floor σ 0.32, h 0.71", {"Q_diag": _Q0, "P_floor_diag": _floor(0.1, 0.5)}),
+    ("floor σ 0.25, h 1", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 1.0)}),
+    (
+        "floor σ 0.14, h 0.32, Q_T x 0.3, Q_ξ 1e-7",
+        {"Q_diag": (3e-4, 3e-5, 1e-7, 1e-7, 1e-10, 1e-12, 0.0, 0.0), "P_floor_diag": _floor(0.02, 0.1)},
+    ),
+)
+Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
 
 
 def _q_job(job):
     from orca_ctrl.scenes.wire_track import run_wire_track
 
-    fT, fs, seeds = job
-    q = [b * f for b, f in zip(Q_BASE, (fT, fT, 1, 1, 1, 1, fs, fs))]
+    label, ov, seeds = job
     hour = []
     for seed in seeds:
-        r = long_run(1.0, seed=seed, chunk_s=600.0, estimator={"Q_diag": q})
+        r = long_run(1.0, seed=seed, chunk_s=600.0, estimator=ov)
         hour.append(
             {
                 "seed": seed,
@@ -402,32 +421,32 @@ def _q_job(job):
                 "T1_last_10min": r["per_hour"][-1]["T1"]["mean"],
             }
         )
-    rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, {"Q_diag": tuple(q)})
+    rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, ov)
     c = rad.metrics["cycles"][-1]
-    wrong = [_wrong_job((pn, po, 180.0, 30.0), {"Q_diag": tuple(q)}) for pn, po in WRONG_PROTOCOLS]
-    src = run_wire_track(
-        dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), {"Q_diag": tuple(q)}
-    )
+    wrong = [_wrong_job((pn, po, 180.0, 30.0), ov) for pn, po in WRONG_PROTOCOLS]
+    src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), ov)
+    anees = [consistency(dict(opts, cycles=15), Q_NEES_SEEDS, ov) for _, opts in Q_SCENES]
     return {
-        "T_factor": fT,
-        "sigma_h_factor": fs,
-        "Q_diag": q,
+        "label": label,
+        "overrides": {k: list(v) for k, v in ov.items()},
         "hour": hour,
         "sigma_last_10min_max": max(h["sigma_last_10min"] for h in hour),
         "radial_hold_error": max(c["heating"]["steady_error"], c["cooling"]["steady_error"]),
         "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
         "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
         "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"],
+        "anees_time_mean": [a["anees_time_mean"] for a in anees],
+        "anees_band": [a["anees_band"] for a in anees],
+        "anis_time_mean": [a["anis_time_mean"] for a in anees],
     }
 
 
 def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
-    """Every Q scaling: the correct-start hour of the default service over ``seeds`` (mean |sigma
-    error| in its first and last 10 minutes), the radial-truth 2-cycle hold error (mismatch
-    absorbed early) and the convergence from sigma0 180 / h0 30 on both protocols."""
-    import itertools
-
-    jobs = [(fT, fs, tuple(seeds)) for fT, fs in itertools.product(Q_T_FACTORS, Q_SH_FACTORS)]
+    """Every candidate of Q_CANDIDATES: the correct-start hour of the default service over
+    ``seeds`` (mean |sigma error| in its first and last 10 minutes), the radial-truth 2-cycle
+    hold error (mismatch absorbed early), the convergence from sigma0 180 / h0 30 on both
+    protocols, the source's test and the ANEES, ANIS on every scene of Q_SCENES."""
+    jobs = [(label, ov, tuple(seeds)) for label, ov in Q_CANDIDATES]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -437,23 +456,33 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q
 
     lines = [
         "",
         (
-            "| Q_T x | Q_σ,h x | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
-            "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa | |"
+            "| candidate | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
+            "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa "
+            f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) | |"
         ),
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         hr = ", ".join(f"{h['sigma_first_10min']:.1f} → {h['sigma_last_10min']:.1f}" for h in r["hour"])
         cv = ", ".join("never" if v is None else f"{v:.0f}" for v in r["wrong_start_180_30_converge_s"])
-        chosen = "**default**" if np.allclose(r["Q_diag"], DEFAULT_Q["strain"]) else ""
+        an = ", ".join(
+            f"**{a:.1f}**" if b[0] < a < b[1] else f"{a:.1f}" for a, b in zip(r["anees_time_mean"], r["anees_band"])
+        )
+        ov = r["overrides"]
+        chosen = (
+            "**default**"
+            if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"]) and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
+            else ""
+        )
         lines.append(
-            f"| {r['T_factor']:g} | {r['sigma_h_factor']:g} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
-            f"| {r['source_test_sigma_mean']:.2f} | {chosen} |"
+            f"| {r['label']} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
+            f"| {r['source_test_sigma_mean']:.2f} | {an} ({r['anees_band'][0][0]:.2f}–{r['anees_band'][0][1]:.2f}) "
+            f"| {chosen} |"
         )
     return "\n".join(lines) + "\n"
 

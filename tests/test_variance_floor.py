@@ -1,0 +1,213 @@
+"""The variance floor (ekf.joseph_update, ``estimator.P_floor_diag``): a reading lowers a
+floored state's variance to the floor and no further, by the share of the gain that leaves it
+exactly there; the covariance stays the exact covariance of that reduced-gain estimator; the
+other states keep their full gain; at the floor the state is held (a consider state).  And on
+the SMA filter: sigma and h learnt down to their floor, then held, over the default scene."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.interface import S_FORCE, S_VALID, new_sample
+from orca_ctrl import ekf as E
+from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q, EKFSettings, make_linear_filter
+from orca_ctrl.interfaces import N_X, X_H, X_SIGMA
+from orca_ctrl.validation import ConfigError
+
+DT = 0.005  # the tick Q is stated per (no scaling)
+
+
+def _sample(y: float) -> np.ndarray:
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    smp[S_FORCE] = y
+    return smp
+
+
+def _case(seed: int = 5):
+    """Constants (F = I, Q = 0) read through one linear combination: every state correlated."""
+    rng = np.random.default_rng(seed)
+    H = rng.normal(size=N_X)
+    M = rng.normal(size=(N_X, N_X))
+    P0 = M @ M.T + np.eye(N_X)
+    x0 = rng.normal(size=N_X)
+    return rng, np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), 0.05, x0, P0
+
+
+def _reduced_gain_step(x, P, H, R, y, floor):
+    """The reference in numpy: the optimal gain, each floored state's share g = 1 - sqrt(1 - r)
+    where the full drop would pass the floor, the Joseph covariance of that gain."""
+    a = P @ H
+    s = H @ a + R
+    K = a / s
+    for i in range(N_X):
+        if floor[i] > 0.0:
+            drop, room = a[i] ** 2 / s, P[i, i] - floor[i]
+            if drop > room:
+                K[i] *= 1.0 - math.sqrt(1.0 - max(room, 0.0) / drop)
+    x = x + K * (y - H @ x)
+    IKH = np.eye(N_X) - np.outer(K, H)
+    return x, IKH @ P @ IKH.T + R * np.outer(K, K)
+
+
+def test_no_floor_is_the_textbook_update_and_a_floor_the_exact_reduced_gain_covariance():
+    rng, F, B, H, Q, R, x0, P0 = _case()
+    xt = rng.normal(size=N_X)
+    # a reading of another combination every tick (the force hook's parameters), so every
+    # state is informed
+    Hs = rng.normal(size=(200, N_X))
+    ys = Hs @ xt + rng.normal(size=200) * math.sqrt(R)
+    # floors on the two states the readings inform most, at 3x the plain filter's final variance
+    Pp = P0.copy()
+    for H, y in zip(Hs, ys):
+        Pp = _reduced_gain_step(x0, Pp, H, R, y, np.zeros(N_X))[1]
+    shrink = np.diag(Pp) / np.diag(P0)
+    i, j = np.argsort(shrink)[:2]
+    assert shrink[i] < 0.1 and shrink[j] < 0.1
+    floor = np.zeros(N_X)
+    floor[i], floor[j] = 3.0 * Pp[i, i], 3.0 * Pp[j, j]
+    plain = make_linear_filter(F, B, H, Q, R, x0, P0)
+    floored = make_linear_filter(F, B, H, Q, R, x0, P0, P_floor=floor)
+    xr, Pr = x0.copy(), P0.copy()
+    xp, Pp = x0.copy(), P0.copy()
+    reached = np.zeros(N_X, bool)
+    for H, y in zip(Hs, ys):
+        for est in (plain, floored):
+            est.c[E.C_MP + 1 : E.C_MP + 1 + N_X] = H
+        xr, Pr = _reduced_gain_step(xr, Pr, H, R, y, floor)
+        xp, Pp = _reduced_gain_step(xp, Pp, H, R, y, np.zeros(N_X))
+        floored.update(0.0, _sample(y), DT)
+        plain.update(0.0, _sample(y), DT)
+        np.testing.assert_allclose(plain.x, xp, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(plain.P, Pp, rtol=1e-7, atol=1e-10)
+        np.testing.assert_allclose(floored.x, xr, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(floored.P, Pr, rtol=1e-7, atol=1e-10)
+        d = np.diag(floored.P)
+        assert np.all(d[floor > 0] >= floor[floor > 0] * (1 - 1e-9))  # round-off of the Joseph form
+        reached |= np.isclose(d, floor, rtol=1e-9) & (floor > 0)
+        assert np.all(np.linalg.eigvalsh(floored.P) > 0.0)
+    # both floors reached (the plain filter's variances went far below them) and held exactly
+    assert reached[i] and reached[j]
+    np.testing.assert_allclose(np.diag(floored.P)[[i, j]], floor[[i, j]], rtol=1e-9)
+    assert np.all(np.diag(plain.P)[[i, j]] < floor[[i, j]] / 2.9)
+
+
+@pytest.mark.parametrize("where, full", [("at", True), ("just below", True), ("just above", False)])
+def test_the_floor_at_just_below_and_just_above_the_full_update(where, full):
+    """One scalar state read directly: the full update takes P to P R / (P + R).  A floor at
+    that value or just below lets the full gain through; just above it, the gain is cut to the
+    share that lands exactly on the floor."""
+    P, R, nu = 2.0, 0.5, 1.3
+    after = P * R / (P + R)
+    floor_v = {"at": after, "just below": after * (1 - 1e-6), "just above": after * (1 + 1e-6)}[where]
+    H = np.zeros(N_X)
+    H[0] = 1.0
+    P0 = np.eye(N_X)
+    P0[0, 0] = P
+    floor = np.zeros(N_X)
+    floor[0] = floor_v
+    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), R, np.zeros(N_X), P0, P_floor=floor)
+    est.update(0.0, _sample(nu), DT)
+    k_full = P / (P + R)
+    if full:
+        assert est.P[0, 0] == pytest.approx(after, rel=1e-12)
+        assert est.x[0] == pytest.approx(k_full * nu, rel=1e-12)
+    else:
+        g = 1.0 - math.sqrt(1.0 - (P - floor_v) / (P * P / (P + R)))
+        assert 0.99 < g < 1.0
+        assert est.P[0, 0] == pytest.approx(floor_v, rel=1e-12)
+        assert est.x[0] == pytest.approx(g * k_full * nu, rel=1e-12)
+
+
+def test_at_the_floor_the_state_is_held_and_the_others_keep_learning():
+    """A floored state at its floor takes no gain (a consider state): its estimate stays while
+    a correlated, unfloored state read beside it still moves by its full gain."""
+    H = np.zeros(N_X)
+    H[0], H[1] = 1.0, 1.0
+    P0 = np.eye(N_X)
+    P0[0, 1] = P0[1, 0] = 0.3
+    floor = np.zeros(N_X)
+    floor[1] = 1.0  # = P0[1, 1]: already at the floor
+    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), 0.2, np.zeros(N_X), P0, P_floor=floor)
+    x1 = []
+    for y in (0.8, -0.2, 1.5, 0.4):
+        P = est.P.copy()
+        x = est.x.copy()
+        est.update(0.0, _sample(y), DT)
+        s = H @ P @ H + 0.2
+        assert est.x[0] == pytest.approx(x[0] + (P @ H)[0] / s * (y - H @ x), rel=1e-12)
+        x1.append(est.x[1])
+        assert est.P[1, 1] == pytest.approx(1.0, rel=1e-12)
+    assert x1 == [0.0] * 4
+
+
+@pytest.mark.parametrize("bad", [-1e-3, float("nan"), float("inf"), 1e9])
+def test_a_bad_floor_is_refused_naming_the_field_and_the_state(bad):
+    v = [0.0] * N_X
+    v[X_SIGMA] = bad
+    with pytest.raises((ConfigError, ValueError), match=r"P_floor_diag\[6\] \(sigma\).*allowed range \[0, 1e9\)"):
+        EKFSettings(P_floor_diag=tuple(v))
+    with pytest.raises((ConfigError, ValueError), match="P_floor_diag"):
+        EKFSettings(P_floor_diag=(0.0,) * (N_X - 1))
+
+
+def test_the_default_floor_holds_only_the_constants_and_the_study_knows_the_default():
+    from orca_ctrl.bench import estimator as B
+
+    f = DEFAULT_P_FLOOR["strain"]
+    assert [i for i in range(N_X) if f[i] > 0] == [X_SIGMA, X_H]
+    # the Q study's base is the strain default, and the default is one of its candidates
+    assert B._Q0 == DEFAULT_Q["strain"]
+    assert any(
+        tuple(ov["Q_diag"]) == DEFAULT_Q["strain"] and tuple(ov["P_floor_diag"]) == f for _, ov in B.Q_CANDIDATES
+    )
+
+
+def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():
+    """The default filter from a wrong start (sigma 180, h 30) over the default scene: the
+    variances of sigma and h never pass below the floor, reach it, and from then on the two
+    estimates do not move; the estimate has converged by then (within 5 MPa, 1.5 W/(m^2 K))."""
+    from orca_ctrl.bench.estimator import SCENE, Traced
+    from orca_ctrl.runtime.records import C_STATE0, C_TRUE0
+    from orca_ctrl.runtime.service import run_protocol
+    from orca_ctrl.scenes.wire_track import estimator_settings, scene_config, validate_params
+
+    class Var(Traced):
+        def __init__(self, params):
+            super().__init__(params)
+            self.var = []
+
+        def stream(self, rows, estimator):
+            super().stream(rows, estimator)
+            self.var.append(np.diag(estimator.P)[[X_SIGMA, X_H]].copy())
+
+    params = validate_params(dict(SCENE, controller="vpi", cycles=6, sigma0_estimate=180.0, h0_estimate=30.0))
+    proto = Var(params)
+    run_protocol(
+        scene_config(params),
+        proto,
+        duration_s=proto.duration_s,
+        telemetry=False,
+        install_signals=False,
+        estimator_overrides=estimator_settings(params),
+    )
+    var = np.array(proto.var)
+    rows = np.array(proto.rows)
+    est = rows[:, C_STATE0 : C_STATE0 + N_X]
+    true = rows[:, C_TRUE0 : C_TRUE0 + N_X]
+    floor = np.array(DEFAULT_P_FLOOR["strain"])[[X_SIGMA, X_H]]
+    # the forward-difference F of a constant's row is 1 to round-off only (x + d - x != d): the
+    # variance erodes by ~1e-12 a tick, ~4e-8 over this run (1e-4 over a day), never more
+    assert np.all(var >= floor * (1 - 1e-6))
+    for j, i in enumerate((X_SIGMA, X_H)):
+        at = np.flatnonzero(var[:, j] <= floor[j] * (1 + 1e-9))
+        assert at.size, "the floor was never reached"
+        first = at[0]
+        assert first < len(var) - 2000  # held over the last 10 s at least (sigma: from 0.7 s, h: 103 s)
+        # held from the floor on: bounded only by round-off of the zero gain
+        assert np.ptp(est[first:, i]) == 0.0
+    err = np.abs(est[-1] - true[-1])
+    assert err[X_SIGMA] < 5.0 and err[X_H] < 1.5
