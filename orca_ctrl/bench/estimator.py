@@ -253,6 +253,7 @@ class Traced(Protocol):
         self.rows: list[np.ndarray] = []
         self.nees: list[float] = []
         self.nis: list[float] = []
+        self.nees_each: list[np.ndarray] = []  # each state's e_i^2 / P_ii (which state makes the NEES)
         self.diverged: list[bool] = []
         self._corrected = 0.0
         self._idx = np.array(NEES_STATES)
@@ -276,6 +277,7 @@ class Traced(Protocol):
                 e = (row[C_STATE0 : C_STATE0 + 8] - row[C_TRUE0 : C_TRUE0 + 8])[self._idx]
                 P = estimator.P
                 self.nees.append(float(e @ np.linalg.solve(P[np.ix_(self._idx, self._idx)], e)))
+                self.nees_each.append(e * e / np.diag(P)[self._idx])
 
 
 def scene_run(
@@ -309,6 +311,7 @@ def scene_run(
         "x_hat": r[:, C_STATE0 : C_STATE0 + 8],
         "nees": np.array(proto.nees) if with_nees else None,
         "nis": np.array(proto.nis) if with_nees else None,
+        "nees_each": np.array(proto.nees_each) if with_nees else None,
         "diverged": np.array(proto.diverged),
     }
 
@@ -320,7 +323,13 @@ def consistency_run(options: dict, seed: int, estimator_overrides: dict | None =
     params = validate_params(dict(options, seed=seed))
     r = scene_run(params, estimator_overrides, with_nees=True)
     m = r["t"] >= after_s
-    return {"t": r["t"][m], "nees": r["nees"][m], "nis": r["nis"][m], "diverged_ticks": int(r["diverged"].sum())}
+    return {
+        "t": r["t"][m],
+        "nees": r["nees"][m],
+        "nis": r["nis"][m],
+        "nees_each": r["nees_each"][m],
+        "diverged_ticks": int(r["diverged"].sum()),
+    }
 
 
 def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
@@ -334,7 +343,7 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after = job
     r = consistency_run(opts, seed, ov, after)
-    return r["nees"], r["nis"], r["diverged_ticks"]
+    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"]
 
 
 def consistency(
@@ -353,6 +362,7 @@ def consistency(
         out = [_consistency_job(j) for j in jobs]
     nees = np.array([o[0] for o in out])
     nis = np.array([o[1] for o in out])
+    each = np.array([o[3] for o in out])  # (seeds, ticks, states)
     an = nees.mean(axis=0)
     # ticks without a reading folded in (gated) have no NIS: average over the seeds that have one
     have = np.sum(~np.isnan(nis), axis=0)
@@ -366,6 +376,8 @@ def consistency(
         "anees_median": float(np.median(an)),
         "anees_band": bn,
         "anees_share_in_band": float(np.mean((an > bn[0]) & (an < bn[1]))),
+        # each state's own normalised error (1 dof each, ideally 1): the time mean
+        "anees_each_time_mean": [float(v) for v in each.mean(axis=(0, 1))],
         "anis_time_mean": float(np.nanmean(ai)),
         "anis_median": float(np.nanmedian(ai)),
         "anis_band": bi,
@@ -491,16 +503,17 @@ def consistency_markdown(res: list[dict]) -> str:
     lines = [
         "",
         (
-            "| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band | ANIS time mean / median "
-            "| its band | ticks in band |"
+            "| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band "
+            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean / median | its band | ticks in band |"
         ),
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res:
         c = r["result"]
         lines.append(
             f"| {r['scene']} | {c['seeds']} | {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
             f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
+            f"| {' / '.join(f'{v:.2f}' for v in c['anees_each_time_mean'])} "
             f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
             f"| {100 * c['anis_share_in_band']:.0f} % |"
         )
