@@ -394,7 +394,8 @@ Q_SCENES = (
 )
 # The candidates Q and the variance floor were chosen from (each an [estimator] override): the
 # previous Q, its sigma, h walk scaled down and removed, then variance floors on the constants
-# sigma and h (MPa², (W/(m² K))²) and one with freer fractions and cooler temperatures
+# sigma and h (labelled by their standard deviation) and, with the lower floors, cooler
+# temperatures (a smaller Q_T)
 _Q0 = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)  # the strain default's Q (a test checks it)
 
 
@@ -408,11 +409,14 @@ Q_CANDIDATES = (
     ("σ, h constants, no floor", {"Q_diag": _Q0, "P_floor_diag": _floor(0, 0)}),
     ("floor σ 0.17, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.03, 0.25)}),
     ("floor σ 0.25, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.25)}),
-    ("floor σ 0.32, h 0.71", {"Q_diag": _Q0, "P_floor_diag": _floor(0.1, 0.5)}),
-    ("floor σ 0.25, h 1", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 1.0)}),
+    ("floor σ 0.25, h 0.32", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.1)}),
     (
-        "floor σ 0.14, h 0.32, Q_T x 0.3, Q_ξ 1e-7",
-        {"Q_diag": (3e-4, 3e-5, 1e-7, 1e-7, 1e-10, 1e-12, 0.0, 0.0), "P_floor_diag": _floor(0.02, 0.1)},
+        "floor σ 0.14, h 0.32, Q_T x 0.5",
+        {"Q_diag": (5e-4, 5e-5) + _Q0[2:], "P_floor_diag": _floor(0.02, 0.1)},
+    ),
+    (
+        "floor σ 0.14, h 0.32, Q_T x 0.3",
+        {"Q_diag": (3e-4, 3e-5) + _Q0[2:], "P_floor_diag": _floor(0.02, 0.1)},
     ),
 )
 Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
@@ -488,7 +492,8 @@ def q_markdown(rows: list[dict]) -> str:
         ov = r["overrides"]
         chosen = (
             "**default**"
-            if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"]) and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
+            if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+            and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
             else ""
         )
         lines.append(
