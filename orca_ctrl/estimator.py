@@ -63,7 +63,7 @@ DEFAULT_Q = {
 # falling as 1/t would state a confidence the estimate does not have (chosen over the scenes of
 # docs/control.md §6.4; resistance and force not re-chosen: no floor)
 DEFAULT_P_FLOOR = {
-    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.25),
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5),
     "resistance": (0.0,) * N_X,
     "force": (0.0,) * N_X,
 }

@@ -409,6 +409,7 @@ Q_CANDIDATES = (
     ("σ, h constants, no floor", {"Q_diag": _Q0, "P_floor_diag": _floor(0, 0)}),
     ("floor σ 0.17, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.03, 0.25)}),
     ("floor σ 0.25, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.25)}),
+    ("floor σ 0.25, h 0.71", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.5)}),
     ("floor σ 0.25, h 0.32", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.1)}),
     (
         "floor σ 0.14, h 0.32, Q_T x 0.5",
