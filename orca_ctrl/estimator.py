@@ -56,17 +56,16 @@ DEFAULT_Q = {
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
 }
-# The variance below which a reading no longer lowers a state's (ekf.joseph_update): the
-# constants sigma and h are learnt from P0 down to it and then held.  Their error does not
-# shrink with the filter's information: the transformations' kinks, linearised, leave an offset
-# of a few tenths of an MPa that further readings move about but do not remove, so a variance
-# falling as 1/t would state a confidence the estimate does not have (chosen over the scenes of
-# docs/control.md §6.4; resistance and force not re-chosen: no floor)
-DEFAULT_P_FLOOR = {
-    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5),
-    "resistance": (0.0,) * N_X,
-    "force": (0.0,) * N_X,
-}
+# The variance below which a reading no longer lowers a state's (ekf.joseph_update; 0: none).
+# Off by default.  Measured (docs/control.md §6.4): floors on sigma and h bring the NEES from the
+# thousands to near its band (the constants' error does not shrink as 1/t with the filter's
+# information: the transformations' kinks, linearised, leave an offset), but the held constants
+# cost the temperature estimate -- T1 errors of 6-11 degC in most hours of a day, against 1-2
+# without, beyond the service's 10 degC estimate margin -- and one wrong start no longer
+# converges.  Set ``estimator.P_floor_diag`` (e.g. CONSISTENT_P_FLOOR) for a consistent covariance.
+DEFAULT_P_FLOOR = {k: (0.0,) * N_X for k in ("strain", "resistance", "force")}
+CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)  # sigma sd 0.25 MPa, h sd 0.71
+
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)

@@ -1,15 +1,17 @@
-"""Statistical consistency of the default filter (docs/control.md §6.4): a Monte Carlo over
+"""Statistical consistency (docs/control.md §6.4): the filter with the variance floor
+(estimator.CONSISTENT_P_FLOOR; off by default), a Monte Carlo over
 noise seeds on the default scene, the truth deterministic as the plant is.  The time mean of the
 ensemble-averaged NIS lies inside its chi-square 95 % band, that of the NEES of (T1, T2, sigma, h)
 below its upper edge and within 2x of its lower, and no state alone is over-confident.  A filter
-whose constants' variance falls as 1/t (no floor: the ANEES far above the band, 2170 over 300 s
-before the floor) fails, as does one that claims far more uncertainty than it has."""
+whose constants' variance falls as 1/t (no floor, the default: the ANEES far above the band, 2170
+over 300 s) fails, as does one that claims far more uncertainty than it has."""
 
 from __future__ import annotations
 
 import pytest
 
 from orca_ctrl.bench.estimator import SCENE, consistency
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR
 
 SEEDS = 6
 CYCLES = 15  # 300 s: the floor of h is reached after about 100 s
@@ -17,13 +19,14 @@ CYCLES = 15  # 300 s: the floor of h is reached after about 100 s
 
 @pytest.fixture(scope="module")
 def default_scene():
-    return consistency(dict(SCENE, controller="vpi", h=15.0, cycles=CYCLES), SEEDS, workers=2)
+    return consistency(
+        dict(SCENE, controller="vpi", h=15.0, cycles=CYCLES), SEEDS, {"P_floor_diag": CONSISTENT_P_FLOOR}, workers=2
+    )
 
 
 def test_the_nees_of_the_default_scene_is_not_over_confident_and_at_most_2x_conservative(default_scene):
-    """Measured 1.47 against the band 2.07-6.56 (docs/control.md §6.4): the filter claims a
-    little more uncertainty than it has (T1 0.45, T2 0.15, sigma 0.57, h 0.26 each, ideally 1),
-    the safe side of the band.  Asserted: below its upper edge (not over-confident), above half
+    """Near the band's lower edge (docs/control.md §6.4): the filter claims a little more
+    uncertainty than it has (each state's e²/P below 1), the safe side of the band.  Asserted: below its upper edge (not over-confident), above half
     its lower edge, and no single state over-confident."""
     c = default_scene
     lo, hi = c["anees_band"]

@@ -13,7 +13,7 @@ import pytest
 
 from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
-from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q, EKFSettings, make_linear_filter
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, DEFAULT_Q, EKFSettings, make_linear_filter
 from orca_ctrl.interfaces import N_X, X_H, X_SIGMA
 from orca_ctrl.validation import ConfigError
 
@@ -154,20 +154,23 @@ def test_a_bad_floor_is_refused_naming_the_field_and_the_state(bad):
         EKFSettings(P_floor_diag=(0.0,) * (N_X - 1))
 
 
-def test_the_default_floor_holds_only_the_constants_and_the_study_knows_the_default():
+def test_the_floor_is_off_by_default_and_the_study_knows_the_default_and_the_option():
     from orca_ctrl.bench import estimator as B
+    from orca_ctrl.estimator import CONSISTENT_P_FLOOR
 
-    f = DEFAULT_P_FLOOR["strain"]
-    assert [i for i in range(N_X) if f[i] > 0] == [X_SIGMA, X_H]
-    # the Q study's base is the strain default, and the default is one of its candidates
+    assert all(v == 0.0 for f in DEFAULT_P_FLOOR.values() for v in f)
+    assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
+    assert B._FLOOR_071 == CONSISTENT_P_FLOOR
+    # the Q study's base is the strain default, and the default and the option are candidates
     assert B._Q0 == DEFAULT_Q["strain"]
-    assert any(
-        tuple(ov["Q_diag"]) == DEFAULT_Q["strain"] and tuple(ov["P_floor_diag"]) == f for _, ov in B.Q_CANDIDATES
-    )
+    for f in (DEFAULT_P_FLOOR["strain"], CONSISTENT_P_FLOOR):
+        assert any(
+            tuple(ov["Q_diag"]) == DEFAULT_Q["strain"] and tuple(ov["P_floor_diag"]) == f for _, ov in B.Q_CANDIDATES
+        )
 
 
 def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():
-    """The default filter from a wrong start (sigma 180, h 30) over the default scene: the
+    """The floored filter (CONSISTENT_P_FLOOR) from a wrong start (sigma 180, h 30) over the default scene: the
     variances of sigma and h never pass below the floor, reach it, and from then on the two
     estimates do not move; the estimate has converged by then (within 5 MPa, 1.5 W/(m^2 K))."""
     from orca_ctrl.bench.estimator import SCENE, Traced
@@ -192,13 +195,13 @@ def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_sce
         duration_s=proto.duration_s,
         telemetry=False,
         install_signals=False,
-        estimator_overrides=estimator_settings(params),
+        estimator_overrides={**estimator_settings(params), "P_floor_diag": CONSISTENT_P_FLOOR},
     )
     var = np.array(proto.var)
     rows = np.array(proto.rows)
     est = rows[:, C_STATE0 : C_STATE0 + N_X]
     true = rows[:, C_TRUE0 : C_TRUE0 + N_X]
-    floor = np.array(DEFAULT_P_FLOOR["strain"])[[X_SIGMA, X_H]]
+    floor = np.array(CONSISTENT_P_FLOOR)[[X_SIGMA, X_H]]
     # the forward-difference F of a constant's row is 1 to round-off only (x + d - x != d): the
     # variance erodes by ~1e-12 a tick, ~4e-8 over this run (1e-4 over a day), never more
     assert np.all(var >= floor * (1 - 1e-6))
@@ -206,7 +209,7 @@ def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_sce
         at = np.flatnonzero(var[:, j] <= floor[j] * (1 + 1e-9))
         assert at.size, "the floor was never reached"
         first = at[0]
-        assert first < len(var) - 2000  # held over the last 10 s at least (sigma: from 0.7 s, h: 103 s)
+        assert first < len(var) - 2000  # held over the last 10 s at least
         # held from the floor on: bounded only by round-off of the zero gain
         assert np.ptp(est[first:, i]) == 0.0
     err = np.abs(est[-1] - true[-1])

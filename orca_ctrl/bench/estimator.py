@@ -76,12 +76,13 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 # the previous default process noise (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9, eps 1e-10, R_el 1e-12,
 # sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
 Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
+_FLOOR_071 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)  # estimator.CONSISTENT_P_FLOOR (a test checks it)
 BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
     ("own zone, strain a state (before)", BEFORE),
-    ("own zone, strain from the law, no variance floor", {"P_floor_diag": (0.0,) * 8}),
     ("own zone, strain from the law, FD forward (default)", {}),
+    ("own zone, strain from the law, variance floor σ 0.25, h 0.71", {"P_floor_diag": _FLOOR_071}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
@@ -436,6 +437,7 @@ def _q_job(job):
                 "sigma_first_10min": r["per_hour"][0]["sigma"]["mean"],
                 "sigma_last_10min": r["per_hour"][-1]["sigma"]["mean"],
                 "T1_last_10min": r["per_hour"][-1]["T1"]["mean"],
+                "T1_max_after_10min": max(h["T1"]["max"] for h in r["per_hour"][1:]),
             }
         )
     rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, ov)
@@ -473,32 +475,34 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q
+    from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, DEFAULT_Q
 
     lines = [
         "",
         (
-            "| candidate | hour: mean abs σ error, first → last 10 min, per seed, MPa | radial 2-cycle hold error % "
+            "| candidate | hour: mean abs σ error, first → last 10 min, per seed, MPa "
+            "| hour: max abs T1 error after 10 min, per seed, °C | radial 2-cycle hold error % "
             "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa "
             f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) | |"
         ),
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        t1 = ", ".join(f"{h['T1_max_after_10min']:.1f}" for h in r["hour"])
         hr = ", ".join(f"{h['sigma_first_10min']:.1f} → {h['sigma_last_10min']:.1f}" for h in r["hour"])
         cv = ", ".join("never" if v is None else f"{v:.0f}" for v in r["wrong_start_180_30_converge_s"])
         an = ", ".join(
             f"**{a:.1f}**" if b[0] < a < b[1] else f"{a:.1f}" for a, b in zip(r["anees_time_mean"], r["anees_band"])
         )
         ov = r["overrides"]
-        chosen = (
-            "**default**"
-            if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
-            and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
-            else ""
-        )
+        chosen = ""
+        if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"]):
+            if np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"]):
+                chosen = "**default**"
+            elif np.allclose(ov["P_floor_diag"], CONSISTENT_P_FLOOR):
+                chosen = "**floor option**"
         lines.append(
-            f"| {r['label']} | {hr} | {100 * r['radial_hold_error']:.3f} | {cv} "
+            f"| {r['label']} | {hr} | {t1} | {100 * r['radial_hold_error']:.3f} | {cv} "
             f"| {r['source_test_sigma_mean']:.2f} | {an} ({r['anees_band'][0][0]:.2f}–{r['anees_band'][0][1]:.2f}) "
             f"| {chosen} |"
         )
@@ -509,15 +513,16 @@ def consistency_markdown(res: list[dict]) -> str:
     lines = [
         "",
         (
-            "| scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band "
+            "| filter | scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band "
             "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean / median | its band | ticks in band |"
         ),
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res:
         c = r["result"]
         lines.append(
-            f"| {r['scene']} | {c['seeds']} | {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
+            f"| {r.get('filter', 'default')} | {r['scene']} | {c['seeds']} "
+            f"| {c['anees_time_mean']:.2f} / {c['anees_median']:.2f} "
             f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
             f"| {' / '.join(f'{v:.2f}' for v in c['anees_each_time_mean'])} "
             f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
@@ -928,7 +933,12 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
     res = {"fast_check": fast_check(), "twin": twin(3600.0)}
     res["ladder"] = ladder()
     res["consistency"] = [
-        {"scene": name, "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, workers=workers)}
+        {
+            "scene": name,
+            "filter": label,
+            "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, ov, workers=workers),
+        }
+        for label, ov in (("default", None), ("variance floor σ 0.25, h 0.71", {"P_floor_diag": _FLOOR_071}))
         for i, (name, opts) in enumerate(Q_SCENES)
     ]
     res["q"] = q_study(workers=workers)
@@ -938,6 +948,9 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
     res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
     res["long"].append(dict(long_run(max(long_hours), seed=1), label="noise seed 1"))
     res["long"].append(dict(long_run(max(long_hours), estimator=BEFORE), label="before: strain a state, previous Q"))
+    res["long"].append(
+        dict(long_run(max(long_hours), estimator={"P_floor_diag": _FLOOR_071}), label="variance floor σ 0.25, h 0.71")
+    )
     res["mismatch"] = mismatch(workers=workers)
     return res
 
