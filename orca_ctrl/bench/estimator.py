@@ -19,6 +19,7 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -76,7 +77,7 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 # the previous default process noise (per 5 ms: T1 1e-3, T2 1e-4, xi 1e-9, eps 1e-10, R_el 1e-12,
 # sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
 Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
-_FLOOR_071 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)  # estimator.CONSISTENT_P_FLOOR (a test checks it)
+_FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
 BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
@@ -475,7 +476,7 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q
 
     lines = [
         "",
