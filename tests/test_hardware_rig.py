@@ -117,6 +117,11 @@ def test_safe_state_switches_off_and_stays_off(server):
         rig.write(1.5)  # ignored: safe until re-armed
         out = wait_sample(rig, lambda o: o[S_I] == 0.0)
         assert out[S_I] == 0.0 and server.instrument.out[1].I_set == pytest.approx(1.0)
+        # the worker records the confirmation when safe_off's readback returns, which under load
+        # can come after the instrument already shows the output off (None: not yet confirmed)
+        t1 = time.monotonic()
+        while rig.health()["output_off_confirmed"] is None and time.monotonic() - t1 < 2.0:
+            time.sleep(0.001)
         assert rig.health()["output_off_confirmed"] is True
         rig.safe_state()  # idempotent
 
