@@ -60,9 +60,9 @@ DEFAULT_Q = {
 # Off by default.  Measured (docs/control.md §6.4): floors on sigma and h bring the NEES from the
 # thousands to near its band (the constants' error does not shrink as 1/t with the filter's
 # information: the transformations' kinks, linearised, leave an offset), but the held constants
-# cost the temperature estimate -- T1 errors of 6-11 degC in most hours of a day, against 1-2
-# without, beyond the service's 10 degC estimate margin -- and one wrong start no longer
-# converges.  Set ``estimator.P_floor_diag`` (e.g. CONSISTENT_P_FLOOR) for a consistent covariance.
+# cost the temperature estimate -- an hourly max T1 error above 4 degC in 12 of 24 hours of a
+# day, up to 11.1 degC (7 of 24, up to 8.8, without), beyond the service's 10 degC estimate
+# margin -- and one wrong start of 24 no longer converges.  Set ``estimator.P_floor_diag`` (e.g. CONSISTENT_P_FLOOR) for a consistent covariance.
 DEFAULT_P_FLOOR = {k: (0.0,) * N_X for k in ("strain", "resistance", "force")}
 CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)  # sigma sd 0.25 MPa, h sd 0.71
 
