@@ -6,8 +6,13 @@ recorded once and fed to every contender), with compile time excluded (everythin
 is warmed first).  Each tick is timed on its own with ``perf_counter_ns`` (the
 timer's own cost, ~50-100 ns, is included: conservative); medians over the ticks.
 
-- ``orca_tick_us_median``: ``estimator.update`` + ``controller.update`` through the
-  Python wrapper methods, exactly as the loop calls them;
+- ``orca_tick_us_median``: the estimate and control stages of the loop's compiled tick
+  (``orca_ctrl.runtime.tick``, the default service's tick: the simulated rig), i.e.
+  ``ekf_update`` + ``controller_update`` called from compiled code and timed there with
+  CLOCK_MONOTONIC (two clock reads, ~40 ns, included: conservative);
+- ``orca_tick_wrapped_us_median``: ``estimator.update`` + ``controller.update`` through the
+  Python wrapper methods, as the stage-by-stage tick calls them (a rig whose read is not
+  a compiled kernel: the hardware rigs); each call pays ~0.2-0.4 µs of argument unboxing;
 - ``ekf_step_us_median``: the compiled ``ekf_update`` kernel called directly;
 - ``filterpy_step_us_median``: FilterPy's ``ExtendedKalmanFilter`` doing the same
   model and maths: f (the same physics kernels, its zone from its own predicted state
@@ -31,8 +36,24 @@ import numpy as np
 
 from drivers.interface import S_STRAIN, S_VALID, new_sample
 from orca_ctrl import ekf as E
+from orca_ctrl.controllers import controller_update
 from orca_ctrl.interfaces import N_X, X_SIGMA, X_T1
+from orca_ctrl.runtime.tick import monotonic_s
 from orca_ctrl.zone_selector import select_zone
+from sim_plant.physics.jit import kernel
+
+
+@kernel
+def _compiled_ticks(u_prev, y, ref, sample, W, S, p, c, k, zs, zp, cp, cs, out):  # pragma: no cover - compiled
+    """The estimate and control stages as ``runtime.tick.run_ticks`` calls them, each tick
+    timed from compiled code (s)."""
+    x = W[E.W_X]
+    for j in range(y.shape[0]):
+        sample[S_STRAIN] = y[j]
+        w0 = monotonic_s()
+        zone = E.ekf_update(u_prev[j], 0.005, sample, W, S, p, c, k, zs, zp)
+        controller_update(ref[j], y[j], x, zone, 0.005, cp, cs)
+        out[j] = monotonic_s() - w0
 
 
 def _record(seconds: float = 40.0):
@@ -170,7 +191,14 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
     smp[S_VALID] = 1.0
     pc = time.perf_counter_ns
 
-    # 1. the loop's tick through the wrappers
+    # 1. the loop's compiled tick (estimate + control stages); warmed on the replay first
+    t_comp = np.empty(n)
+    for _ in range(2):
+        est.reset()
+        ctl.reset()
+        _compiled_ticks(u_prev, y, ref, smp, est.W, est.S, est.p, est.c, est.k, est.zs, est.zp, ctl.cp, ctl.cs, t_comp)
+
+    # 2. the stage-by-stage tick through the wrappers
     est.reset()
     ctl.reset()
     x = est.x
@@ -184,7 +212,7 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
         ctl.update(r, y[k], x, est.zone, 0.005)
         t_tick[k] = pc() - t0
 
-    # 2. the kernel alone
+    # 3. the kernel alone
     est.reset()
     W, S, p, c, kk, zs, zp = est.W, est.S, est.p, est.c, est.k, est.zs, est.zp
     kern = E.ekf_update
@@ -196,7 +224,7 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
         kern(u, 0.005, smp, W, S, p, c, kk, zs, zp)
         t_kern[k] = pc() - t0
 
-    # 3. FilterPy, same model and maths
+    # 4. FilterPy, same model and maths
     est.reset()
     step = _filterpy_filter(est)
     m = min(filterpy_ticks, n)
@@ -207,7 +235,8 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
         step(u_prev[k], y[k], 0.005)
         t_fp[k] = pc() - t0
 
-    tick = float(np.median(t_tick)) / 1000.0
+    tick = float(np.median(t_comp)) * 1e6
+    wrapped = float(np.median(t_tick)) / 1000.0
     kernel_us = float(np.median(t_kern)) / 1000.0
     fp = float(np.median(t_fp)) / 1000.0
     res = {
@@ -216,7 +245,10 @@ def bench_ekf(seconds: float = 40.0, filterpy_ticks: int = 2000) -> dict:
         "filterpy_step_us_median": fp,
         "speedup": fp / tick,
         "speedup_kernel": fp / kernel_us,
-        "orca_tick_us_p99": float(np.percentile(t_tick, 99)) / 1000.0,
+        "orca_tick_us_p99": float(np.percentile(t_comp, 99)) * 1e6,
+        "orca_tick_wrapped_us_median": wrapped,
+        "orca_tick_wrapped_us_p99": float(np.percentile(t_tick, 99)) / 1000.0,
+        "speedup_wrapped": fp / wrapped,
         "ticks": int(n),
         "filterpy_ticks": int(m),
     }

@@ -173,13 +173,15 @@ def markdown(rows: list[dict], src: list[dict], mism: list[dict] | None = None) 
 def bench_markdown(b: dict) -> str:
     return (
         "\n| figure | value |\n|---|---|\n"
-        f"| orca tick (estimator + zone logic + controller, through the wrappers), median | {b['orca_tick_us_median']:.2f} µs |\n"
+        f"| orca tick (estimator + zone logic + controller in the loop's compiled tick, the default service), median | {b['orca_tick_us_median']:.2f} µs |\n"
         f"| orca tick, p99 | {b['orca_tick_us_p99']:.2f} µs |\n"
+        f"| orca tick through the Python wrappers (the stage-by-stage tick of the hardware rigs), median / p99 | "
+        f"{b['orca_tick_wrapped_us_median']:.2f} / {b['orca_tick_wrapped_us_p99']:.2f} µs |\n"
         f"| EKF kernel alone, median | {b['ekf_step_us_median']:.2f} µs |\n"
         f"| FilterPy ExtendedKalmanFilter, same model and maths, median | {b['filterpy_step_us_median']:.1f} µs |\n"
-        f"| speed-up (FilterPy / orca tick) | {b['speedup']:.1f}× |\n"
-        f"| Jacobian, forward differences (7 extra f), median | {b['jacobian_forward_us_median']:.2f} µs |\n"
-        f"| Jacobian, central differences (14 extra f), median | {b['jacobian_central_us_median']:.2f} µs |\n"
+        f"| speed-up (FilterPy / orca tick; / the wrapped tick) | {b['speedup']:.1f}×; {b['speedup_wrapped']:.1f}× |\n"
+        f"| Jacobian, forward differences (6 extra f: R_el's and eps's columns are zero), median | {b['jacobian_forward_us_median']:.2f} µs |\n"
+        f"| Jacobian, central differences (12 extra f), median | {b['jacobian_central_us_median']:.2f} µs |\n"
         f"| forward vs central (steps/10), relative Frobenius error: median / p95 / max | "
         f"{b['jacobian_rel_err_median']:.1e} / {b['jacobian_rel_err_p95']:.1e} / {b['jacobian_rel_err_max']:.1e} |\n"
     )
