@@ -166,7 +166,8 @@ C_CTL_ZONE = 18  # CTL_ZONE_MODEL / CTL_ZONE_SELECTOR
 C_PREDICT = 19  # PREDICT_EKF / PREDICT_UKF
 C_JAC_EVERY = 20  # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
 C_UKF_ALPHA = 21  # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
-C_MP = 22  # measurement parameters from here (N_MP of them)
+C_FD_SPREAD = 22  # T1's FD step: this many standard deviations, the way T1 moves (0: W_FD's)
+C_MP = 23  # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -299,7 +300,7 @@ def f_base(model, u, drive, zone, dt, W, S, p, eps_rule):
 
 
 @kernel
-def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule):
+def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule, spread=0.0):
     """F = df/dx by finite differences about W[W_X] (W[W_XB] = f(x) already)."""
     n = N_X
     x = W[W_X]
@@ -308,6 +309,14 @@ def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule):
     fx = W[W_FX]
     for j in range(n):
         d = W[W_FD, j]
+        if j == X_T1 and spread > 0.0 and d != 0.0:
+            # T1 decides where a transformation starts and ends (one-sided kinks of f): a
+            # step of `spread` standard deviations, the way T1 moves, puts a kink that lies
+            # within T1's uncertainty into the slope, where a tiny step sees it only on the
+            # tick that crosses it (and the strain's innovations then pile up until it does)
+            d = max(d, spread * math.sqrt(max(W[W_P + j, j], 0.0)))
+            if xb[X_T1] < x[X_T1]:
+                d = -d
         if d == 0.0:
             for i in range(n):
                 W[W_F + i, j] = 0.0
@@ -331,11 +340,11 @@ def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule):
 
 
 @kernel
-def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, eps_rule):
+def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, eps_rule, spread=0.0):
     """F = df/dx by finite differences about W[W_X]; W[W_XB] = f(x) and S[S_BASE]
     the SMA state after the unperturbed step."""
     f_base(model, u, drive, zone, dt, W, S, p, eps_rule)
-    fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule)
+    fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule, spread)
 
 
 @kernel
@@ -682,7 +691,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
             or moving != k[K_JAC_XI]
         ):
             k[K_JAC_XI] = moving
-            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, eps_rule)
+            fd_columns(model, u, drive, zone, dt, W, S, p, int(c[C_JAC]) == JAC_CENTRAL, eps_rule, c[C_FD_SPREAD])
             k[K_JAC_AGE] = 0.0
             k[K_JAC_EVALS] += 1.0
         else:

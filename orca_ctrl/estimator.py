@@ -57,14 +57,32 @@ DEFAULT_Q = {
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
 }
 # The variance below which a reading no longer lowers a state's (ekf.joseph_update; 0: none).
-# Off by default.  Measured (docs/control.md §6.4): floors on sigma and h bring the NEES from the
-# thousands to near its band (the constants' error does not shrink as 1/t with the filter's
-# information: the transformations' kinks, linearised, leave an offset), but the held constants
-# cost the temperature estimate -- an hourly max T1 error above 4 degC in 12 of 24 hours of a
-# day, up to 11.1 degC (7 of 24, up to 8.8, without), beyond the service's 10 degC estimate
-# margin -- and one wrong start of 24 no longer converges.  Set ``estimator.P_floor_diag`` (e.g. CONSISTENT_P_FLOOR) for a consistent covariance.
-DEFAULT_P_FLOOR = {k: (0.0,) * N_X for k in ("strain", "resistance", "force")}
-CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)  # sigma sd 0.25 MPa, h sd 0.71
+# sigma's error does not shrink as 1/t with the filter's information: the transformations'
+# kinks, linearised, leave an offset of a few tenths of an MPa, so without a floor its variance
+# falls far below its error (NEES in the thousands).  Held at sd 0.25 MPa it is consistent
+# (docs/control.md §6.4); h needs none once T1's step spans the kinks (fd_spread_T1), and a
+# floor on h would hold a wrong start's h before it converged.
+DEFAULT_P_FLOOR = {
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.0),
+    "resistance": (0.0,) * N_X,
+    "force": (0.0,) * N_X,
+}
+# T1's Jacobian step in standard deviations of T1 (ekf.fd_columns), the way T1 moves: a kink
+# (a transformation's start or end) within T1's uncertainty is then in the linearisation, where
+# the fixed 1e-3 degC step saw it only on the tick that crossed it.  Chosen on the consistency
+# scenes (docs/control.md §6.4: 1.0-1.5 measured); self-sensing keeps the fixed step (its sigma
+# error doubled with 1.25 on the default scene), the force reading was not re-chosen.
+DEFAULT_FD_SPREAD = {"strain": 1.25, "resistance": 0.0, "force": 0.0}
+# The filter as it was before T1's step spanned the kinks (the studies' comparison row): the same
+# Q, no floor, a fixed T1 step.
+PREVIOUS_STRAIN_FILTER = {
+    "Q_diag": DEFAULT_Q["strain"],
+    "P_floor_diag": (0.0,) * N_X,
+    "fd_spread_T1": 0.0,
+}
+# The floor option of that filter (sigma sd 0.25 MPa, h sd 0.71): consistent on two scenes of
+# three, at the cost of the temperature estimate's transients (docs/control.md §6.4).
+CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
@@ -88,6 +106,11 @@ _DRIVE = ControllerSettings.model_fields["drive"].default
 def p_floor(st: EKFSettings) -> tuple[float, ...]:
     """The variance floor per state: the settings' or the measurement kind's default."""
     return st.P_floor_diag if st.P_floor_diag is not None else DEFAULT_P_FLOOR[st.measurement]
+
+
+def fd_spread(st: EKFSettings) -> float:
+    """T1's Jacobian step in its standard deviations: the settings' or the kind's default."""
+    return st.fd_spread_T1 if st.fd_spread_T1 is not None else DEFAULT_FD_SPREAD[st.measurement]
 
 
 def q_diag(st: EKFSettings) -> tuple[float, ...]:
@@ -160,6 +183,7 @@ class EKFEstimator:
         c[E.C_PREDICT] = E.PREDICT_NAMES.index(st.predict)
         c[E.C_JAC_EVERY] = st.jacobian_every
         c[E.C_UKF_ALPHA] = st.ukf_alpha
+        c[E.C_FD_SPREAD] = fd_spread(st)
         # with the selector deciding f's zone, the controller gets that same zone
         c[E.C_CTL_ZONE] = (
             E.CTL_ZONE_SELECTOR if st.zone_mode == "selector" else E.CTL_ZONE_NAMES.index(st.controller_zone)

@@ -148,6 +148,15 @@ class EstimatorSettings(Section):
         le=1.0,
         description="ukf: spread of the sigma points (alpha, at +-alpha sqrt(n) standard deviations)",
     )
+    fd_spread_T1: float | None = Field(
+        None,
+        ge=0.0,
+        le=3.0,
+        description="T1's finite-difference step as this many of its standard deviations (at least "
+        "its fd_steps entry), taken the way T1 moves over the step, so that the Jacobian sees a "
+        "transformation's start or end that lies within T1's uncertainty (0: the fixed step); unset: "
+        "the measurement kind's default (orca_ctrl.estimator.DEFAULT_FD_SPREAD), sd",
+    )
     fd_steps: tuple[float, ...] | None = Field(
         None,
         min_length=N_STATE,

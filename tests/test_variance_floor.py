@@ -154,19 +154,29 @@ def test_a_bad_floor_is_refused_naming_the_field_and_the_state(bad):
         EKFSettings(P_floor_diag=(0.0,) * (N_X - 1))
 
 
-def test_the_floor_is_off_by_default_and_the_study_knows_the_default_and_the_option():
+def test_the_strain_default_floors_sigma_only_and_the_study_knows_the_default_and_the_previous():
     from orca_ctrl.bench import estimator as B
-    from orca_ctrl.estimator import CONSISTENT_P_FLOOR
+    from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
 
-    assert all(v == 0.0 for f in DEFAULT_P_FLOOR.values() for v in f)
+    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA]
+    assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
+    assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR
-    # the Q study's base is the strain default, and the default and the option are candidates
-    assert B._Q0 == DEFAULT_Q["strain"]
-    for f in (DEFAULT_P_FLOOR["strain"], CONSISTENT_P_FLOOR):
+    # the Q study's base is the strain default's Q (unchanged), and today's default, the
+    # previous one and its floor option are candidates
+    assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == DEFAULT_Q["strain"]
+    assert B._Q1 != B._Q0
+    wanted = (
+        (DEFAULT_Q["strain"], DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
+        (B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], 0.0),
+        (B._Q0, CONSISTENT_P_FLOOR, 0.0),
+    )
+    for q, f, k in wanted:
         assert any(
-            tuple(ov["Q_diag"]) == DEFAULT_Q["strain"] and tuple(ov["P_floor_diag"]) == f for _, ov in B.Q_CANDIDATES
-        )
+            tuple(ov["Q_diag"]) == q and tuple(ov["P_floor_diag"]) == f and ov["fd_spread_T1"] == k
+            for _, ov in B.Q_CANDIDATES
+        ), (q, f, k)
 
 
 def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():

@@ -19,7 +19,8 @@ timer's own cost, ~50-100 ns, is included: conservative); medians over the ticks
   as the filter's default, or the same selector when the filter runs it; called
   from a Python callable), a forward-difference Jacobian built in Python, FilterPy's
   predict (F P F' + Q) and its Joseph-form update with H and R, then the same state
-  bounds.  (No innovation gate on the FilterPy side: it would only add work.)
+  bounds (not the variance floor: FilterPy's update has no partial update; in the orca
+  kernel it is a few comparisons).  (No innovation gate on the FilterPy side: it would only add work.)
 - ``speedup`` = filterpy_step_us_median / orca_tick_us_median.
 
 Also the Jacobian's cost and accuracy: forward differences (the filter's choice)
@@ -81,6 +82,7 @@ def _filterpy_filter(est):
     s_persist = S[E.S_PERSIST].copy()
     eps_rule = int(c[E.C_EPS_RULE])
     own = c[E.C_ZONE_MODE] == E.ZONE_MODEL
+    spread = c[E.C_FD_SPREAD]
 
     def f(x, u, zone, s_out):
         """The process model as a Python callable (one compiled physics step)."""
@@ -117,9 +119,14 @@ def _filterpy_filter(est):
             if fd[j] == 0.0:
                 F[:, j] = 0.0
                 continue
+            d = fd[j]
+            if j == X_T1 and spread > 0.0:  # T1's step in its standard deviations, the way it moves
+                d = max(d, spread * np.sqrt(max(ekf.P[j, j], 0.0)))
+                if fx[X_T1] < x[X_T1]:
+                    d = -d
             xp = x.copy()
-            xp[j] += fd[j]
-            F[:, j] = (f(xp, u, zone, s_tmp) - fx) / fd[j]
+            xp[j] += d
+            F[:, j] = (f(xp, u, zone, s_tmp) - fx) / d
         ekf.F = F
         ekf._fx = fx.reshape(N_X, 1)
         ekf.predict()

@@ -19,7 +19,7 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
-from orca_ctrl.estimator import CONSISTENT_P_FLOOR
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR, PREVIOUS_STRAIN_FILTER
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -78,18 +78,21 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 # sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
 Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
 _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
-BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8}
+PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
+FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
+BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8, "fd_spread_T1": 0.0}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
     ("own zone, strain a state (before)", BEFORE),
-    ("own zone, strain from the law, FD forward (default)", {}),
-    ("own zone, strain from the law, variance floor σ 0.25, h 0.71", {"P_floor_diag": _FLOOR_071}),
+    ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
+    ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25 (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
 )
-DEFAULT = "own zone, strain from the law, FD forward (default)"
+DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -394,33 +397,45 @@ Q_SCENES = (
     ("h 5, 1-3 %, spi", dict(SCENE, controller="spi", h=5.0)),
     ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
 )
-# The candidates Q and the variance floor were chosen from (each an [estimator] override): the
-# previous Q, its sigma, h walk scaled down and removed, then variance floors on the constants
-# sigma and h (labelled by their standard deviation) and, with the lower floors, cooler
-# temperatures (a smaller Q_T)
-_Q0 = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)  # the strain default's Q (a test checks it)
+# The candidates Q, the variance floor and T1's Jacobian step were chosen from (each an
+# [estimator] override): with the fixed T1 step, the previous Q, its sigma, h walk scaled down and
+# removed, variance floors on the constants sigma and h (labelled by their standard deviation)
+# and, with the lower floors, cooler temperatures (a smaller Q_T); then T1's step in its
+# standard deviations (ekf.fd_columns), with and without a floor on sigma, and cooler
+# temperatures with it
+_Q0 = PREVIOUS_STRAIN_FILTER["Q_diag"]  # the strain default's Q, then and now (a test checks it)
+_Q1 = _Q0[:1] + (1e-5,) + _Q0[2:]  # T2's Q a tenth
 
 
 def _floor(s2: float, h2: float) -> tuple[float, ...]:
     return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s2, h2)
 
 
+def _fixed(q: tuple, floor: tuple) -> dict:
+    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": 0.0}
+
+
+def _spread(k: float, q: tuple, floor: tuple) -> dict:
+    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": k}
+
+
 Q_CANDIDATES = (
-    ("previous Q (σ, h walk)", {"Q_diag": Q_BEFORE, "P_floor_diag": _floor(0, 0)}),
-    ("σ, h walk x 0.05", {"Q_diag": _Q0[:6] + (1e-5, 1e-6), "P_floor_diag": _floor(0, 0)}),
-    ("σ, h constants, no floor", {"Q_diag": _Q0, "P_floor_diag": _floor(0, 0)}),
-    ("floor σ 0.17, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.03, 0.25)}),
-    ("floor σ 0.25, h 0.5", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.25)}),
-    ("floor σ 0.25, h 0.71", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.5)}),
-    ("floor σ 0.25, h 0.32", {"Q_diag": _Q0, "P_floor_diag": _floor(0.0625, 0.1)}),
-    (
-        "floor σ 0.14, h 0.32, Q_T x 0.5",
-        {"Q_diag": (5e-4, 5e-5) + _Q0[2:], "P_floor_diag": _floor(0.02, 0.1)},
-    ),
-    (
-        "floor σ 0.14, h 0.32, Q_T x 0.3",
-        {"Q_diag": (3e-4, 3e-5) + _Q0[2:], "P_floor_diag": _floor(0.02, 0.1)},
-    ),
+    ("previous Q (σ, h walk)", _fixed(Q_BEFORE, _floor(0, 0))),
+    ("σ, h walk x 0.05", _fixed(_Q0[:6] + (1e-5, 1e-6), _floor(0, 0))),
+    ("σ, h constants, no floor", _fixed(_Q0, _floor(0, 0))),
+    ("floor σ 0.17, h 0.5", _fixed(_Q0, _floor(0.03, 0.25))),
+    ("floor σ 0.25, h 0.5", _fixed(_Q0, _floor(0.0625, 0.25))),
+    ("floor σ 0.25, h 0.71", _fixed(_Q0, _floor(0.0625, 0.5))),
+    ("floor σ 0.25, h 0.32", _fixed(_Q0, _floor(0.0625, 0.1))),
+    ("floor σ 0.14, h 0.32, Q_T x 0.5", _fixed((5e-4, 5e-5) + _Q0[2:], _floor(0.02, 0.1))),
+    ("floor σ 0.14, h 0.32, Q_T x 0.3", _fixed((3e-4, 3e-5) + _Q0[2:], _floor(0.02, 0.1))),
+    ("T1 step 1.25 sd, no floor", _spread(1.25, _Q0, _floor(0, 0))),
+    ("T1 step 1 sd, floor σ 0.25", _spread(1.0, _Q0, _floor(0.0625, 0))),
+    ("T1 step 1.25 sd, floor σ 0.25", _spread(1.25, _Q0, _floor(0.0625, 0))),
+    ("T1 step 1.5 sd, floor σ 0.25", _spread(1.5, _Q0, _floor(0.0625, 0))),
+    ("T1 step 1.25 sd, floor σ 0.25, Q_T2 x 0.1", _spread(1.25, _Q1, _floor(0.0625, 0))),
+    ("T1 step 1.5 sd, floor σ 0.25, h 0.22, Q_T2 x 0.1", _spread(1.5, _Q1, _floor(0.0625, 0.05))),
+    ("T1 step 1 sd, floor σ 0.25, Q_T x 0.3, 0.1", _spread(1.0, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0))),
 )
 Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
 
@@ -444,16 +459,19 @@ def _q_job(job):
     rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, ov)
     c = rad.metrics["cycles"][-1]
     wrong = [_wrong_job((pn, po, 180.0, 30.0), ov) for pn, po in WRONG_PROTOCOLS]
+    every = [_wrong_job((pn, po, s0, h0), ov) for pn, po in WRONG_PROTOCOLS for s0 in WRONG_SIGMA0 for h0 in WRONG_H0]
     src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), ov)
     anees = [consistency(dict(opts, cycles=15), Q_NEES_SEEDS, ov) for _, opts in Q_SCENES]
     return {
         "label": label,
-        "overrides": {k: list(v) for k, v in ov.items()},
+        "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in ov.items()},
         "hour": hour,
         "sigma_last_10min_max": max(h["sigma_last_10min"] for h in hour),
         "radial_hold_error": max(c["heating"]["steady_error"], c["cooling"]["steady_error"]),
         "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
         "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
+        "wrong_starts_converged": sum(w["converge_s"] is not None for w in every),
+        "wrong_starts": len(every),
         "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"],
         "anees_time_mean": [a["anees_time_mean"] for a in anees],
         "anees_band": [a["anees_band"] for a in anees],
@@ -476,17 +494,18 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_FD_SPREAD, DEFAULT_P_FLOOR, DEFAULT_Q
 
     lines = [
         "",
         (
             "| candidate | hour: mean abs σ error, first → last 10 min, per seed, MPa "
             "| hour: max abs T1 error after 10 min, per seed, °C | radial 2-cycle hold error % "
-            "| σ0 180 / h0 30 converged after s (source, default scene) | source test σ error MPa "
+            "| σ0 180 / h0 30 converged after s (source, default scene) | wrong starts converged "
+            "| source test σ error MPa "
             f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) | |"
         ),
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t1 = ", ".join(f"{h['T1_max_after_10min']:.1f}" for h in r["hour"])
@@ -497,13 +516,20 @@ def q_markdown(rows: list[dict]) -> str:
         )
         ov = r["overrides"]
         chosen = ""
-        if np.allclose(ov["Q_diag"], DEFAULT_Q["strain"]):
-            if np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"]):
-                chosen = "**default**"
-            elif np.allclose(ov["P_floor_diag"], CONSISTENT_P_FLOOR):
-                chosen = "**floor option**"
+        same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
+        if (
+            np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+            and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
+            and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
+        ):
+            chosen = "**default**"
+        elif all(same.values()):
+            chosen = "previous default"
+        elif same["Q_diag"] and same["fd_spread_T1"] and np.allclose(ov["P_floor_diag"], CONSISTENT_P_FLOOR):
+            chosen = "previous floor option"
+        ws = f"{r['wrong_starts_converged']} of {r['wrong_starts']}"
         lines.append(
-            f"| {r['label']} | {hr} | {t1} | {100 * r['radial_hold_error']:.3f} | {cv} "
+            f"| {r['label']} | {hr} | {t1} | {100 * r['radial_hold_error']:.3f} | {cv} | {ws} "
             f"| {r['source_test_sigma_mean']:.2f} | {an} ({r['anees_band'][0][0]:.2f}–{r['anees_band'][0][1]:.2f}) "
             f"| {chosen} |"
         )
@@ -939,7 +965,7 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
             "filter": label,
             "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, ov, workers=workers),
         }
-        for label, ov in (("default", None), ("variance floor σ 0.25, h 0.71", {"P_floor_diag": _FLOOR_071}))
+        for label, ov in (("default", None), ("previous: fixed T1 step, no floor", PREVIOUS))
         for i, (name, opts) in enumerate(Q_SCENES)
     ]
     res["q"] = q_study(workers=workers)
@@ -949,9 +975,7 @@ def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
     res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
     res["long"].append(dict(long_run(max(long_hours), seed=1), label="noise seed 1"))
     res["long"].append(dict(long_run(max(long_hours), estimator=BEFORE), label="before: strain a state, previous Q"))
-    res["long"].append(
-        dict(long_run(max(long_hours), estimator={"P_floor_diag": _FLOOR_071}), label="variance floor σ 0.25, h 0.71")
-    )
+    res["long"].append(dict(long_run(max(long_hours), estimator=PREVIOUS), label="previous: fixed T1 step, no floor"))
     res["mismatch"] = mismatch(workers=workers)
     return res
 
