@@ -199,9 +199,10 @@ class SafetyConfig(_Section):
         ge=0.0,
         le=100.0,
         description="how far the true T1 may sit above the estimated T1, °C: the estimate faults "
-        "above max_T1_C minus this; the default is the estimator study's measured margin "
+        "above max_T1_C minus this; the default covers the estimator study's measured margin "
         "(docs/control.md §6.7, docs/figures/estimator.json mismatch.T1_margin_C: the largest "
-        "true-above-estimate T1 under plausible model mismatch, 9.4 °C at eps_L -10 %, rounded up)",
+        "true-above-estimate T1 under plausible model mismatch, 7.6 °C at eps_L -10 %, 8 rounded "
+        "up) with the earlier filters' 9-10 °C to spare",
     )
     T2_estimate_margin_C: float = Field(
         10.0,
