@@ -80,8 +80,8 @@ PREVIOUS_STRAIN_FILTER = {
     "P_floor_diag": (0.0,) * N_X,
     "fd_spread_T1": 0.0,
 }
-# The floor option of that filter (sigma sd 0.25 MPa, h sd 0.71): consistent on two scenes of
-# three, at the cost of the temperature estimate's transients (docs/control.md §6.4).
+# The floor option of that filter (sigma sd 0.25 MPa, h sd 0.71): inside or near the band on two
+# scenes of three, at the cost of the temperature estimate's transients (docs/control.md §6.4).
 CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
