@@ -411,12 +411,12 @@ def _floor(s2: float, h2: float) -> tuple[float, ...]:
     return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, s2, h2)
 
 
-def _fixed(q: tuple, floor: tuple) -> dict:
-    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": 0.0}
-
-
 def _spread(k: float, q: tuple, floor: tuple) -> dict:
     return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": k}
+
+
+def _fixed(q: tuple, floor: tuple) -> dict:
+    return _spread(0.0, q, floor)
 
 
 Q_CANDIDATES = (
@@ -458,8 +458,8 @@ def _q_job(job):
         )
     rad = run_wire_track({"controller": "spi", "cycles": 2, "model": "radial"}, ov)
     c = rad.metrics["cycles"][-1]
-    wrong = [_wrong_job((pn, po, 180.0, 30.0), ov) for pn, po in WRONG_PROTOCOLS]
     every = [_wrong_job((pn, po, s0, h0), ov) for pn, po in WRONG_PROTOCOLS for s0 in WRONG_SIGMA0 for h0 in WRONG_H0]
+    wrong = [w for w in every if (w["sigma0"], w["h0"]) == (180.0, 30.0)]  # one per protocol, in order
     src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), ov)
     anees = [consistency(dict(opts, cycles=15), Q_NEES_SEEDS, ov) for _, opts in Q_SCENES]
     return {
