@@ -194,6 +194,7 @@ class ControlLoop:
         self.stats = LoopStats(stats_capacity)
         self.commands = commands if commands is not None else deque(maxlen=64)
         self.gc_freeze = gc_freeze
+        self._heap_settled = False  # settle_heap() ran and the cyclic GC is off until run() ends
         if segment_ticks < 1:
             raise ValueError(f"segment_ticks = {segment_ticks!r}: allowed range [1, 100000]")
         self.compiled_tick = compiled_tick
@@ -302,6 +303,29 @@ class ControlLoop:
             self.safety.reset()
         self._bind_compiled_tick()  # compiled (or loaded from the cache) now, run with n = 0
         self.stats.summary()  # numpy percentile path warmed too
+
+    def settle_heap(self) -> None:
+        """With ``gc_freeze``: one full collection, then the heap frozen and the cyclic GC off
+        until :meth:`run` ends.  Idempotent.
+
+        The collection holds the GIL for as long as the heap is large (0.5 s in a long-lived
+        process is ordinary), so the owner calls this *before* the rig starts: an instrument
+        rig's I/O threads then keep their readback fresh from the first sample to the first
+        tick.  :meth:`run` calls it too, for owners that start no rig.
+        """
+        if not self.gc_freeze or self._heap_settled:
+            return
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        self._heap_settled = True
+
+    def release_heap(self) -> None:
+        """Undo :meth:`settle_heap` (the cyclic GC on, the heap unfrozen).  Idempotent."""
+        if self._heap_settled:
+            self._heap_settled = False
+            gc.enable()
+            gc.unfreeze()
 
     # -- the compiled tick (orca_ctrl.runtime.tick) -------------------------------------------
     def _bind_compiled_tick(self) -> bool:
@@ -745,10 +769,7 @@ class ControlLoop:
         # several ticks per call only on the plain virtual clock, whose next tick starts on its
         # deadline by definition (what the kernel assumes); any other clock is asked every tick
         segmented = type(clock) is VirtualClock
-        if self.gc_freeze:
-            gc.collect()
-            gc.freeze()
-            gc.disable()
+        self.settle_heap()
         for inj in self.injections:
             if inj.kind in NEEDS_LOG and not self._log_files():
                 raise ValueError(
@@ -977,9 +998,7 @@ class ControlLoop:
             try:
                 rig.safe_state()
             finally:
-                if self.gc_freeze:
-                    gc.enable()
-                    gc.unfreeze()
+                self.release_heap()
                 if self._stop and self.fault_tick is None:
                     self.safe_tick = tick
                 events.emit("stopped", self.t, reason=self.stop_reason or "duration reached", ticks=tick)

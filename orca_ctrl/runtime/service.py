@@ -263,6 +263,8 @@ def run_protocol(
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
             previous_handlers = loop.install_signal_handlers()
+        # the GC pass holds the GIL: before the rig's threads must keep its samples fresh
+        loop.settle_heap()
         try:
             rig.start()
         except Exception as e:
@@ -324,6 +326,7 @@ def run_protocol(
                 # after stop: an instrument rig's health then confirms the output is off
                 summary["rig"] = rig.health()
         finally:
+            loop.release_heap()  # also when the rig never started (run() releases it otherwise)
             for sig, h in previous_handlers.items():
                 signal.signal(sig, h)
             restore_niceties()
