@@ -218,3 +218,27 @@ def test_the_ticks_file_closes_first_and_a_later_events_failure_still_reaches_th
     log.close(summary)
     saved = json.loads((log.dir / "summary.json").read_text())
     assert saved["log_failed"] == log.failed and saved["log_events_lost"] == 1 and saved["log_rows_lost"] == 0
+
+
+def test_the_first_batch_imports_nothing(tmp_path):
+    """pyarrow imports parts of numpy on its first conversion (70 ms; 0.3 s beside a real-time
+    loop, whose writer thread then held the run's first batch): the run log's set-up makes that
+    conversion, so its first batch in a fresh process loads no module."""
+    child = (
+        "import sys, collections, numpy as np\n"
+        "from pathlib import Path\n"
+        "from orca_ctrl.loop import RecordRing\n"
+        "from orca_ctrl.runlog import RunLog\n"
+        "log = RunLog(Path(sys.argv[1]), RecordRing(64), collections.deque())\n"
+        "ring = log.ring\n"
+        "for k in range(10):\n"
+        "    ring.buf[k][:] = k\n"
+        "ring.written = 10\n"
+        "before = set(sys.modules)\n"
+        "log.flush()\n"
+        "assert log.rows_written == 10, log.rows_written\n"
+        "print(sorted(set(sys.modules) - before))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", child, str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]", r.stdout

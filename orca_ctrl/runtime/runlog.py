@@ -128,6 +128,9 @@ class RunLog:
         self._fh = pa.OSFile(str(self.dir / TICKS_FILE), "wb")
         self._writer = pa.ipc.new_stream(self._fh, SCHEMA)
         self._ev = open(self.dir / EVENTS_FILE, "a", encoding="utf-8")
+        # the first conversion imports what pyarrow loads lazily (numpy.ma: 70 ms, 0.3 s beside a
+        # real-time loop): done here, in the set-up, it does not delay the first batch of the run
+        self._batch(np.zeros((1, len(COLUMNS))))
         self.closed = False
         # a write that failed (disk full, quota, file size limit): nothing more is written, and
         # ``on_failure(detail)`` tells the loop, which takes the safe state -- a run that cannot
@@ -188,7 +191,8 @@ class RunLog:
         if self.on_failure is not None:
             self.on_failure(self.failed)
 
-    def _write_rows(self, rows: np.ndarray) -> None:
+    @staticmethod
+    def _batch(rows: np.ndarray) -> pa.RecordBatch:
         arrays = []
         for i, name in enumerate(COLUMNS):
             col = rows[:, i]
@@ -196,8 +200,10 @@ class RunLog:
                 arrays.append(pa.array(np.nan_to_num(col, nan=-1).astype(np.int64)))
             else:
                 arrays.append(pa.array(col))
-        batch = pa.RecordBatch.from_arrays(arrays, schema=SCHEMA)
-        self._writer.write_batch(batch)
+        return pa.RecordBatch.from_arrays(arrays, schema=SCHEMA)
+
+    def _write_rows(self, rows: np.ndarray) -> None:
+        self._writer.write_batch(self._batch(rows))
         self.rows_written += len(rows)
         self.batches += 1
 
