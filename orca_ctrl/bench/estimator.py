@@ -436,7 +436,15 @@ Q_CANDIDATES = (
     ("T1 step 1.25 sd, floor σ 0.25, Q_T2 x 0.1", _spread(1.25, _Q1, _floor(0.0625, 0))),
     ("T1 step 1.5 sd, floor σ 0.25, h 0.22, Q_T2 x 0.1", _spread(1.5, _Q1, _floor(0.0625, 0.05))),
     ("T1 step 1 sd, floor σ 0.25, Q_T x 0.3, 0.1", _spread(1.0, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0))),
+    ("T1 step 1.25 sd, floor σ 0.25, h 0.32", _spread(1.25, _Q0, _floor(0.0625, 0.1))),
+    (
+        "T1 step 1.25 sd, floor σ 0.25, h 0.32, Q_T x 0.3, 0.1",
+        _spread(1.25, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0.1)),
+    ),
 )
+# the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
+# that the temperatures' process noise stands for
+Q_RADIAL = 2
 Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
 
 
@@ -462,6 +470,7 @@ def _q_job(job):
     wrong = [w for w in every if (w["sigma0"], w["h0"]) == (180.0, 30.0)]  # one per protocol, in order
     src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), ov)
     anees = [consistency(dict(opts, cycles=15), Q_NEES_SEEDS, ov) for _, opts in Q_SCENES]
+    body = _mismatch_job((*MISMATCH[Q_RADIAL], dict(SCENE, controller="vpi", cycles=15), ov))
     return {
         "label": label,
         "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in ov.items()},
@@ -476,6 +485,8 @@ def _q_job(job):
         "anees_time_mean": [a["anees_time_mean"] for a in anees],
         "anees_band": [a["anees_band"] for a in anees],
         "anis_time_mean": [a["anis_time_mean"] for a in anees],
+        "radial_T1_mean": body["T1"]["mean"],
+        "radial_sigma_mean": body["sigma"]["mean"],
     }
 
 
@@ -483,7 +494,8 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     """Every candidate of Q_CANDIDATES: the correct-start hour of the default service over
     ``seeds`` (mean |sigma error| in its first and last 10 minutes), the radial-truth 2-cycle
     hold error (mismatch absorbed early), the convergence from sigma0 180 / h0 30 on both
-    protocols, the source's test and the ANEES, ANIS on every scene of Q_SCENES."""
+    protocols, the source's test, the ANEES, ANIS on every scene of Q_SCENES and the errors
+    against the radial body of MISMATCH[Q_RADIAL] (the default scene, after 120 s)."""
     jobs = [(label, ov, tuple(seeds)) for label, ov in Q_CANDIDATES]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -503,9 +515,10 @@ def q_markdown(rows: list[dict]) -> str:
             "| hour: max abs T1 error after 10 min, per seed, °C | radial 2-cycle hold error % "
             "| σ0 180 / h0 30 converged after s (source, default scene) | wrong starts converged "
             "| source test σ error MPa "
-            f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) | |"
+            f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) "
+            "| radial truth t_M 2 mm: mean abs T1 °C / σ MPa error | |"
         ),
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t1 = ", ".join(f"{h['T1_max_after_10min']:.1f}" for h in r["hour"])
@@ -531,7 +544,7 @@ def q_markdown(rows: list[dict]) -> str:
         lines.append(
             f"| {r['label']} | {hr} | {t1} | {100 * r['radial_hold_error']:.3f} | {cv} | {ws} "
             f"| {r['source_test_sigma_mean']:.2f} | {an} ({r['anees_band'][0][0]:.2f}–{r['anees_band'][0][1]:.2f}) "
-            f"| {chosen} |"
+            f"| {r['radial_T1_mean']:.2f} / {r['radial_sigma_mean']:.2f} | {chosen} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -783,7 +796,7 @@ def _mismatch_job(job):
     from sim_plant.actuator import Actuator, SMAParams
     from sim_plant.plant import WirePlant
 
-    name, model, act_changes, wire_factors, opts = job
+    name, model, act_changes, wire_factors, opts, *ov = job
     params = TrackParams(**opts)
     nominal = Actuator()
     wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
@@ -791,6 +804,7 @@ def _mismatch_job(job):
     # the filter: the nominal actuator of the same geometry (the scene's h and sigma)
     r = scene_run(
         params,
+        ov[0] if ov else None,
         plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
         actuator={"thickness_mm": truth_act.thickness_mm},
     )
@@ -956,27 +970,55 @@ def render(res: dict) -> dict:
     }
 
 
-def run_all(workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0)) -> dict:
-    res = {"fast_check": fast_check(), "twin": twin(3600.0)}
-    res["ladder"] = ladder()
-    res["consistency"] = [
-        {
-            "scene": name,
-            "filter": label,
-            "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, ov, workers=workers),
-        }
-        for label, ov in (("default", None), ("previous: fixed T1 step, no floor", PREVIOUS))
-        for i, (name, opts) in enumerate(Q_SCENES)
-    ]
-    res["q"] = q_study(workers=workers)
-    res["wrong_starts"] = wrong_starts(workers=workers)
-    # the hour in 10-minute chunks (drift within it), the day in hours, the day once more with
-    # another noise seed, and the day with the filter before (strain a state, the previous Q)
-    res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
-    res["long"].append(dict(long_run(max(long_hours), seed=1), label="noise seed 1"))
-    res["long"].append(dict(long_run(max(long_hours), estimator=BEFORE), label="before: strain a state, previous Q"))
-    res["long"].append(dict(long_run(max(long_hours), estimator=PREVIOUS), label="previous: fixed T1 step, no floor"))
-    res["mismatch"] = mismatch(workers=workers)
+STUDIES = ("fast_check", "twin", "ladder", "consistency", "q", "wrong_starts", "long", "mismatch")
+
+
+def run_all(
+    workers: int = 2, seeds: int = 10, long_hours=(1.0, 24.0), only: tuple[str, ...] | None = None, base=None
+) -> dict:
+    """Every study of STUDIES, or those in ``only`` with the others' results kept from ``base``
+    (a published JSON: one study rerun without the hour of the rest)."""
+    for name in only or ():
+        if name not in STUDIES:
+            raise ValueError(f"study {name!r}: allowed one of: {', '.join(STUDIES)}")
+    res = dict(base or {})
+
+    def want(name: str) -> bool:
+        return only is None or name in only
+
+    if want("fast_check"):
+        res["fast_check"] = fast_check()
+    if want("twin"):
+        res["twin"] = twin(3600.0)
+    if want("ladder"):
+        res["ladder"] = ladder()
+    if want("consistency"):
+        res["consistency"] = [
+            {
+                "scene": name,
+                "filter": label,
+                "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, ov, workers=workers),
+            }
+            for label, ov in (("default", None), ("previous: fixed T1 step, no floor", PREVIOUS))
+            for i, (name, opts) in enumerate(Q_SCENES)
+        ]
+    if want("q"):
+        res["q"] = q_study(workers=workers)
+    if want("wrong_starts"):
+        res["wrong_starts"] = wrong_starts(workers=workers)
+    if want("long"):
+        # the hour in 10-minute chunks (drift within it), the day in hours, the day once more with
+        # another noise seed, and the day with the filter before (strain a state, the previous Q)
+        res["long"] = [long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0) for h in long_hours]
+        res["long"].append(dict(long_run(max(long_hours), seed=1), label="noise seed 1"))
+        res["long"].append(
+            dict(long_run(max(long_hours), estimator=BEFORE), label="before: strain a state, previous Q")
+        )
+        res["long"].append(
+            dict(long_run(max(long_hours), estimator=PREVIOUS), label="previous: fixed T1 step, no floor")
+        )
+    if want("mismatch"):
+        res["mismatch"] = mismatch(workers=workers)
     return res
 
 
@@ -1009,19 +1051,34 @@ def main(argv: list[str] | None = None) -> int:
         help="render the sections from this published JSON instead of running the studies "
         "(after a change of the tables' wording only)",
     )
+    ap.add_argument(
+        "--only",
+        default=None,
+        metavar="STUDY[,STUDY]",
+        help=f"with --from-json: rerun these studies ({', '.join(STUDIES)}), the others' results kept from that JSON",
+    )
     a = ap.parse_args(argv)
     if not 1 <= a.workers <= 64:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
         return 2
+    only = tuple(v.strip() for v in a.only.split(",") if v.strip()) if a.only is not None else None
+    if only is not None:
+        bad = [v for v in only if v not in STUDIES]
+        if bad or not only:
+            print(f"error: --only {a.only!r}: allowed a comma list of: {', '.join(STUDIES)}", file=sys.stderr)
+            return 2
+        if not a.from_json:
+            print("error: --only needs --from-json (the results of the studies not rerun)", file=sys.stderr)
+            return 2
+    base = None
     if a.from_json:
         with open(a.from_json) as fh:
-            res = json.load(fh)
-    else:
-        res = run_all(workers=a.workers)
+            base = json.load(fh)
+    res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     md = render(res)
     for name in SECTIONS:
         print(md[name])
-    if a.json and not a.from_json:
+    if a.json and (not a.from_json or only is not None):
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=1)
     if a.plot:
