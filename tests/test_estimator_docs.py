@@ -80,6 +80,7 @@ def fast_now():
         "long_60s",
         "mismatch_radial_140s",
         "consistency_1_seed_60s",
+        "stochastic_twin_1_seed_60s",
     ],
 )
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):

@@ -21,7 +21,16 @@ def test_only_reruns_the_named_study_and_keeps_the_others(tmp_path, monkeypatch)
     ]
     calls = []
     monkeypatch.setattr(B, "q_study", lambda workers=1: calls.append(workers) or rerun)
-    for name in ("fast_check", "twin", "ladder", "wrong_starts", "long_run", "mismatch", "consistency"):
+    for name in (
+        "fast_check",
+        "twin",
+        "ladder",
+        "wrong_starts",
+        "long_run",
+        "mismatch",
+        "consistency",
+        "stochastic_twin",
+    ):
         monkeypatch.setattr(B, name, lambda *a, _n=name, **k: pytest.fail(f"{_n} ran"))
     doc = tmp_path / "control.md"
     doc.write_text((EST_JSON.parent.parent / "control.md").read_text())

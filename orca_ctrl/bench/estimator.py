@@ -321,12 +321,34 @@ def scene_run(
     }
 
 
-def consistency_run(options: dict, seed: int, estimator_overrides: dict | None = None, after_s: float = 20.0) -> dict:
-    """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``."""
+def _noisy_truth(process_noise: tuple[float, float], seed: int):
+    """A plant factory: the configured lumped plant with N(0, q) on T1 and T2 at every step."""
+
+    def factory(cfg):
+        from sim_plant.noisy_plant import NoisyWirePlant
+        from sim_plant.rig import make_plant
+
+        p = make_plant(cfg)
+        q1, q2 = process_noise
+        return NoisyWirePlant(p.actuator, q_T1=q1, q_T2=q2, seed=10_000 + seed, dt=p.dt, drive=p.drive)
+
+    return factory
+
+
+def consistency_run(
+    options: dict,
+    seed: int,
+    estimator_overrides: dict | None = None,
+    after_s: float = 20.0,
+    process_noise: tuple[float, float] | None = None,
+) -> dict:
+    """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``.
+    ``process_noise`` (q_T1, q_T2 per 5 ms step): the truth takes it (NoisyWirePlant)."""
     from orca_ctrl.scenes.wire_track import validate_params
 
     params = validate_params(dict(options, seed=seed))
-    r = scene_run(params, estimator_overrides, with_nees=True)
+    factory = _noisy_truth(process_noise, seed) if process_noise is not None else None
+    r = scene_run(params, estimator_overrides, with_nees=True, plant_factory=factory)
     m = r["t"] >= after_s
     return {
         "t": r["t"][m],
@@ -346,18 +368,24 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 
 
 def _consistency_job(job):
-    opts, seed, ov, after = job
-    r = consistency_run(opts, seed, ov, after)
+    opts, seed, ov, after, noise = job
+    r = consistency_run(opts, seed, ov, after, noise)
     return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"]
 
 
 def consistency(
-    options: dict, seeds: int, estimator_overrides: dict | None = None, after_s: float = 40.0, workers: int = 1
+    options: dict,
+    seeds: int,
+    estimator_overrides: dict | None = None,
+    after_s: float = 40.0,
+    workers: int = 1,
+    process_noise: tuple[float, float] | None = None,
 ) -> dict:
     """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
     (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
-    share of ticks whose ensemble average lies inside its band."""
-    jobs = [(options, s, estimator_overrides, after_s) for s in range(seeds)]
+    share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
+    (consistency_run)."""
+    jobs = [(options, s, estimator_overrides, after_s, process_noise) for s in range(seeds)]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -389,6 +417,24 @@ def consistency(
         "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
         "diverged_ticks": int(sum(o[2] for o in out)),
     }
+
+
+def stochastic_twin(seeds: int = 10, workers: int = 1) -> list[dict]:
+    """The default filter on the default scene whose truth carries temperature process noise:
+    the filter's own Q on T1 and T2 (its stochastic twin), and a tenth of it.  Rows as the
+    consistency table's."""
+    from orca_ctrl.estimator import DEFAULT_Q
+
+    q = DEFAULT_Q["strain"]
+    opts = dict(SCENE, controller="vpi", h=15.0, cycles=15)
+    return [
+        {
+            "scene": f"default scene, truth with {label} on T1, T2",
+            "filter": "default",
+            "result": consistency(opts, seeds, None, workers=workers, process_noise=(f * q[0], f * q[1])),
+        }
+        for label, f in (("the filter's Q", 1.0), ("a tenth of it", 0.1))
+    ]
 
 
 # the scenes the consistency is shown on (strain sensing), beside the default scene
@@ -915,6 +961,7 @@ def fast_check() -> dict:
     """Deterministic figures the docs test recomputes (seconds): a short run of every study's code
     path.  Published beside the tables, so a change of the code that moves the published numbers
     moves these too."""
+    from orca_ctrl.estimator import DEFAULT_Q
     from orca_ctrl.scenes.track_table import summarise
     from orca_ctrl.scenes.wire_track import run_wire_track
 
@@ -935,7 +982,10 @@ def fast_check() -> dict:
         ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, dict(SCENE, controller="vpi", cycles=7))
     )
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
+    q = DEFAULT_Q["strain"]
+    noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
     return {
+        "stochastic_twin_1_seed_60s": noisy,
         "long_60s": long["per_hour"],
         "mismatch_radial_140s": mis,
         "consistency_1_seed_60s": cons,
@@ -950,6 +1000,7 @@ SECTIONS = (
     "estimator-twin",
     "estimator-ladder",
     "estimator-consistency",
+    "estimator-stochastic-twin",
     "estimator-q",
     "estimator-wrong-start",
     "estimator-long",
@@ -963,6 +1014,7 @@ def render(res: dict) -> dict:
         "estimator-twin": twin_markdown(res["twin"]),
         "estimator-ladder": ladder_markdown(res["ladder"]),
         "estimator-consistency": consistency_markdown(res["consistency"]),
+        "estimator-stochastic-twin": consistency_markdown(res["stochastic_twin"]),
         "estimator-q": q_markdown(res["q"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
@@ -970,7 +1022,7 @@ def render(res: dict) -> dict:
     }
 
 
-STUDIES = ("fast_check", "twin", "ladder", "consistency", "q", "wrong_starts", "long", "mismatch")
+STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
 
 
 def run_all(
@@ -1002,6 +1054,8 @@ def run_all(
             for label, ov in (("default", None), ("previous: fixed T1 step, no floor", PREVIOUS))
             for i, (name, opts) in enumerate(Q_SCENES)
         ]
+    if want("stochastic_twin"):
+        res["stochastic_twin"] = stochastic_twin(seeds, workers=workers)
     if want("q"):
         res["q"] = q_study(workers=workers)
     if want("wrong_starts"):

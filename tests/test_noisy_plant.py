@@ -1,0 +1,70 @@
+"""The lumped plant with temperature process noise (sim_plant.noisy_plant): without noise it is
+the lumped plant bit for bit; each step adds exactly sd * N(0, 1) to T1 and T2 (the draws of its
+seed, none used up by warm()); the range of q; and the service runs it stage by stage (its step
+is Python)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_plant.noisy_plant import NoisyWirePlant
+from sim_plant.physics import plant_kernels as K
+from sim_plant.plant import WirePlant
+
+
+def _heat(plant, steps=400, u=6.0):
+    for _ in range(steps):
+        plant.step(u)
+    return plant
+
+
+def test_without_noise_it_is_the_lumped_plant_bit_for_bit():
+    a = _heat(WirePlant())
+    b = _heat(NoisyWirePlant(q_T1=0.0, q_T2=0.0, seed=3))
+    np.testing.assert_array_equal(a.T, b.T)
+    np.testing.assert_array_equal(a.s, b.s)
+    np.testing.assert_array_equal(a.q, b.q)
+
+
+def test_each_step_adds_sd_times_its_seeds_draws_to_t1_and_t2_only():
+    q1, q2 = 1e-3, 1e-4
+    noisy = NoisyWirePlant(q_T1=q1, q_T2=q2, seed=7)
+    noisy.warm()  # uses no draws
+    _heat(noisy, 100)
+    plain = WirePlant()
+    plain.T[:], plain.s[:], plain.q[:] = noisy.T, noisy.s, noisy.q
+    draws = np.random.default_rng(7).standard_normal(2 * 101)[-2:]  # the 101st step's pair
+    noisy.step(6.0)
+    plain.step(6.0)
+    np.testing.assert_array_equal(noisy.s, plain.s)  # the step itself is the lumped one
+    assert noisy.T[0] - plain.T[0] == pytest.approx(np.sqrt(q1) * draws[0], rel=1e-9, abs=1e-15)
+    assert noisy.T[1] - plain.T[1] == pytest.approx(np.sqrt(q2) * draws[1], rel=1e-9, abs=1e-15)
+    assert (noisy.q[K.Q_T1], noisy.q[K.Q_T2]) == (noisy.T[0], noisy.T[1])  # the truth reads them
+
+
+def test_q_range_names_the_field():
+    for ok in (0.0, 1.0):
+        NoisyWirePlant(q_T1=ok, q_T2=ok, seed=0)
+    for name in ("q_T1", "q_T2"):
+        for bad in (-1e-9, 1.0 + 1e-9):
+            kw = {"q_T1": 0.0, "q_T2": 0.0, name: bad}
+            with pytest.raises(ValueError, match=rf"{name}: must be in \[0, 1\]"):
+                NoisyWirePlant(seed=0, **kw)
+
+
+def test_the_service_runs_it_stage_by_stage_and_its_truth_carries_the_noise():
+    from orca_ctrl.config import load_config
+    from orca_ctrl.loop import run_service
+
+    cfg = load_config(None, {"telemetry": {"enabled": False}, "logging": {"enabled": False}, "loop": {"pace": "fast"}})
+    plain = run_service(cfg, duration_s=2.0, telemetry=False, install_signals=False)
+    noisy = run_service(
+        cfg,
+        duration_s=2.0,
+        telemetry=False,
+        install_signals=False,
+        plant_factory=lambda c: NoisyWirePlant(q_T1=1e-3, q_T2=1e-4, seed=1),
+    )
+    assert plain["tick"] == "compiled" and noisy["tick"] == "stages"
+    assert noisy["ticks"] == plain["ticks"] == 400 and noisy["faults"] == []
