@@ -3,9 +3,9 @@ independent N(0, q) increment, the process noise an extended Kalman filter's Q a
 
 A truth drawn from the filter's own stochastic model (its Q on the temperatures) separates what
 the filter's linearisation gets wrong from what its model gets wrong: on the deterministic plant
-any Q > 0 is conservative by construction, on this one a consistent filter's NEES is its
-dimension.  Its ``step`` is Python (the rig then runs the stage-by-stage tick, not the compiled
-one).
+the temperatures' Q is noise the truth does not have, on this one a consistent filter's NEES is
+its dimension.  Its ``step`` is Python (the rig then runs the stage-by-stage tick, not the
+compiled one); ``q`` is per plant step.
 """
 
 from __future__ import annotations
@@ -46,6 +46,10 @@ class NoisyWirePlant(WirePlant):
         self.T[1] += self.sd[1] * w2
         self.q[K.Q_T1] = self.T[0]
         self.q[K.Q_T2] = self.T[1]
+
+    def run(self, u_seq: np.ndarray):
+        """WirePlant's compiled run would step without the noise: refused (step it instead)."""
+        raise NotImplementedError("NoisyWirePlant.run: the compiled run adds no noise; call step() per step")
 
     def warm(self) -> None:
         """As WirePlant's, without using up noise draws."""

@@ -63,3 +63,39 @@ def test_bad_only_is_refused_naming_what_is_allowed(argv, words, capsys):
 def test_run_all_refuses_an_unknown_study():
     with pytest.raises(ValueError, match="study 'day': allowed one of: fast_check"):
         B.run_all(only=("day",))
+
+
+def test_only_needs_json_and_a_base_with_every_study_kept(tmp_path, capsys):
+    assert B.main(["--from-json", str(EST_JSON), "--only", "q"]) == 2
+    assert "--only needs --json" in capsys.readouterr().err
+    base = json.loads(EST_JSON.read_text())
+    del base["ladder"]
+    partial = tmp_path / "partial.json"
+    partial.write_text(json.dumps(base))
+    assert B.main(["--from-json", str(partial), "--only", "q", "--json", str(tmp_path / "o.json")]) == 2
+    assert "no results of ladder (rerun them)" in capsys.readouterr().err
+
+
+def _fast(published, change):
+    def fast_check():
+        d = json.loads(json.dumps(published["fast_check"]))
+        change(d)
+        return d
+
+    return fast_check
+
+
+def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, monkeypatch, capsys):
+    """Rerun on its own, the fast check guards the studies kept: if the code moved one of its
+    published parts, those studies are stale and nothing is written."""
+    published = json.loads(EST_JSON.read_text())
+    out = tmp_path / "estimator.json"
+
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(twin_20s=1e-3)))
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
+    assert "the fast check moved (twin_20s)" in capsys.readouterr().err
+    assert not out.exists()
+    # a part only added (a new study's) keeps the others
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(new_part_1s=1.0)))
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["fast_check"]["new_part_1s"] == 1.0

@@ -97,8 +97,9 @@ def test_a_long_gc_pass_does_not_stale_the_first_readback(tmp_path, monkeypatch)
     """The loop's full collection holds the GIL for as long as the heap is large; a long-lived
     process's takes 0.5 s.  Held for 0.7 s here (more than the readback's 0.5 s limit), it must
     come before the rig starts, so its I/O threads find the first tick's readback fresh.  The
-    supply answers in 20 ms (a real one's link): after a hold the worker's next readback cannot
-    arrive before the first tick, whatever the threads' scheduling."""
+    supply answers in 20 ms (a real one's link), so after a hold the worker's next readback
+    comes well after the first tick (without the delay it could slip in while the loop sleeps to
+    its first deadline, and the old order would pass)."""
     import ctypes
     import gc
 

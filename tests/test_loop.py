@@ -409,3 +409,27 @@ def test_an_injection_after_the_runs_end_is_named_not_silently_dropped(tmp_path,
     assert not s["faults"]
     assert any("nan@100" in n and "will not fire" in n for n in s["notices"])
     assert "will not fire" in caplog.text
+
+
+def test_gc_freeze_holds_the_gc_off_for_the_run_and_gives_it_back_on_every_exit(monkeypatch):
+    """A loop owner that starts no rig of its own gets the GC pass from run(): the cyclic GC is off
+    during the ticks and on again after them, after a set-up that fails before the first tick
+    too."""
+    import gc
+
+    loop, rig = build()
+    loop.gc_freeze = True
+    during = []
+    ref = loop.ref_fn
+    loop.ref_fn = lambda t: during.append(gc.isenabled()) or ref(t)
+    loop.run(0.05)
+    assert during and not any(during)
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+    def broken_schedule(now):
+        raise RuntimeError("no clock")
+
+    monkeypatch.setattr(loop, "_schedule", broken_schedule)
+    with pytest.raises(RuntimeError, match="no clock"):
+        loop.run(0.05)
+    assert gc.isenabled() and gc.get_freeze_count() == 0

@@ -53,7 +53,7 @@ def test_q_range_names_the_field():
                 NoisyWirePlant(seed=0, **kw)
 
 
-def test_the_service_runs_it_stage_by_stage_and_its_truth_carries_the_noise():
+def test_the_service_runs_it_stage_by_stage():
     from orca_ctrl.config import load_config
     from orca_ctrl.loop import run_service
 
@@ -68,3 +68,8 @@ def test_the_service_runs_it_stage_by_stage_and_its_truth_carries_the_noise():
     )
     assert plain["tick"] == "compiled" and noisy["tick"] == "stages"
     assert noisy["ticks"] == plain["ticks"] == 400 and noisy["faults"] == []
+
+
+def test_the_compiled_run_without_noise_is_refused():
+    with pytest.raises(NotImplementedError, match="adds no noise"):
+        NoisyWirePlant(q_T1=1e-3, q_T2=0.0, seed=0).run(np.zeros(3))

@@ -13,6 +13,7 @@ records).
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -329,6 +330,10 @@ def _noisy_truth(process_noise: tuple[float, float], seed: int):
         from sim_plant.rig import make_plant
 
         p = make_plant(cfg)
+        if p.model != "lumped":
+            raise ValueError(
+                f"process noise on the truth: the scene's plant is {p.model!r}; it exists for the lumped one"
+            )
         q1, q2 = process_noise
         return NoisyWirePlant(p.actuator, q_T1=q1, q_T2=q2, seed=10_000 + seed, dt=p.dt, drive=p.drive)
 
@@ -343,7 +348,8 @@ def consistency_run(
     process_noise: tuple[float, float] | None = None,
 ) -> dict:
     """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``.
-    ``process_noise`` (q_T1, q_T2 per 5 ms step): the truth takes it (NoisyWirePlant)."""
+    ``process_noise`` (q_T1, q_T2 per plant step, the filter's 5 ms here): the truth takes it
+    (NoisyWirePlant)."""
     from orca_ctrl.scenes.wire_track import validate_params
 
     params = validate_params(dict(options, seed=seed))
@@ -420,20 +426,26 @@ def consistency(
 
 
 def stochastic_twin(seeds: int = 10, workers: int = 1) -> list[dict]:
-    """The default filter on the default scene whose truth carries temperature process noise:
-    the filter's own Q on T1 and T2 (its stochastic twin), and a tenth of it.  Rows as the
-    consistency table's."""
+    """The default scene whose truth carries temperature process noise: the default filter with
+    its own Q on the truth's T1 and T2 (its stochastic twin) and with a tenth of it, and the
+    filter whose T1, T2 Q is that tenth on its own twin.  Rows as the consistency table's."""
     from orca_ctrl.estimator import DEFAULT_Q
 
     q = DEFAULT_Q["strain"]
+    tenth = {"Q_diag": (0.1 * q[0], 0.1 * q[1]) + tuple(q[2:])}
     opts = dict(SCENE, controller="vpi", h=15.0, cycles=15)
+    rows = (
+        ("default", None, "the default's Q", 1.0),
+        ("default", None, "a tenth of it", 0.1),
+        ("T1's, T2's Q a tenth", tenth, "that tenth", 0.1),
+    )
     return [
         {
             "scene": f"default scene, truth with {label} on T1, T2",
-            "filter": "default",
-            "result": consistency(opts, seeds, None, workers=workers, process_noise=(f * q[0], f * q[1])),
+            "filter": name,
+            "result": consistency(opts, seeds, ov, workers=workers, process_noise=(f * q[0], f * q[1])),
         }
-        for label, f in (("the filter's Q", 1.0), ("a tenth of it", 0.1))
+        for name, ov, label, f in rows
     ]
 
 
@@ -490,7 +502,7 @@ Q_CANDIDATES = (
 )
 # the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
 # that the temperatures' process noise stands for
-Q_RADIAL = 2
+Q_RADIAL = "radial truth, t_M 2 mm"
 Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
 
 
@@ -516,7 +528,8 @@ def _q_job(job):
     wrong = [w for w in every if (w["sigma0"], w["h0"]) == (180.0, 30.0)]  # one per protocol, in order
     src = run_wire_track(dict(WRONG_PROTOCOLS[0][1], cycles=2, sigma0_estimate=180.0, h0_estimate=30.0), ov)
     anees = [consistency(dict(opts, cycles=15), Q_NEES_SEEDS, ov) for _, opts in Q_SCENES]
-    body = _mismatch_job((*MISMATCH[Q_RADIAL], dict(SCENE, controller="vpi", cycles=15), ov))
+    (case,) = [c for c in MISMATCH if c[0] == Q_RADIAL]
+    body = _mismatch_job((*case, dict(SCENE, controller="vpi", cycles=15), ov))
     return {
         "label": label,
         "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in ov.items()},
@@ -541,7 +554,7 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     ``seeds`` (mean |sigma error| in its first and last 10 minutes), the radial-truth 2-cycle
     hold error (mismatch absorbed early), the convergence from sigma0 180 / h0 30 on both
     protocols, the source's test, the ANEES, ANIS on every scene of Q_SCENES and the errors
-    against the radial body of MISMATCH[Q_RADIAL] (the default scene, after 120 s)."""
+    against the radial body of MISMATCH's row Q_RADIAL (the default scene, after 120 s)."""
     jobs = [(label, ov, tuple(seeds)) for label, ov in Q_CANDIDATES]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -842,7 +855,8 @@ def _mismatch_job(job):
     from sim_plant.actuator import Actuator, SMAParams
     from sim_plant.plant import WirePlant
 
-    name, model, act_changes, wire_factors, opts, *ov = job
+    # (name, truth model, actuator changes, wire factors, scene options[, estimator overrides])
+    name, model, act_changes, wire_factors, opts, *overrides = job
     params = TrackParams(**opts)
     nominal = Actuator()
     wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
@@ -850,7 +864,7 @@ def _mismatch_job(job):
     # the filter: the nominal actuator of the same geometry (the scene's h and sigma)
     r = scene_run(
         params,
-        ov[0] if ov else None,
+        overrides[0] if overrides else None,
         plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
         actuator={"thickness_mm": truth_act.thickness_mm},
     )
@@ -1022,6 +1036,18 @@ def render(res: dict) -> dict:
     }
 
 
+def _same(a, b) -> bool:
+    """Equal as published (through JSON), floats to 1e-9 relative."""
+    a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) or isinstance(b, float):
+        return a is not None and b is not None and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
 STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
 
 
@@ -1081,7 +1107,6 @@ def main(argv: list[str] | None = None) -> int:
     [--plot docs/figures/estimator_ladder.png] [--workers N]: every estimator study, its tables
     written between the <!-- estimator-*:begin/end --> markers."""
     import argparse
-    import json
     import sys
 
     from orca_ctrl.scenes.track_table import _replace
@@ -1103,7 +1128,7 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="JSON",
         help="render the sections from this published JSON instead of running the studies "
-        "(after a change of the tables' wording only)",
+        "(after a change of the tables' wording only); with --only, the results kept",
     )
     ap.add_argument(
         "--only",
@@ -1124,11 +1149,29 @@ def main(argv: list[str] | None = None) -> int:
         if not a.from_json:
             print("error: --only needs --from-json (the results of the studies not rerun)", file=sys.stderr)
             return 2
+        if not a.json:
+            print("error: --only needs --json (the merged results the tables are rendered from)", file=sys.stderr)
+            return 2
     base = None
     if a.from_json:
         with open(a.from_json) as fh:
             base = json.load(fh)
+        missing = [s for s in STUDIES if s not in base and (only is None or s not in only)]
+        if missing:
+            print(f"error: --from-json {a.from_json}: no results of {', '.join(missing)} (rerun them)", file=sys.stderr)
+            return 2
     res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
+    if only is not None and "fast_check" in only:
+        # the fast check guards the studies kept: a part it had that moved means the code no
+        # longer gives them (a new part is only added)
+        moved = [k for k, v in base["fast_check"].items() if not _same(res["fast_check"].get(k), v)]
+        if moved:
+            print(
+                f"error: --only: the fast check moved ({', '.join(moved)}): the kept studies are no longer "
+                "what the code gives; rerun them all (no --only)",
+                file=sys.stderr,
+            )
+            return 1
     md = render(res)
     for name in SECTIONS:
         print(md[name])

@@ -769,23 +769,27 @@ class ControlLoop:
         # several ticks per call only on the plain virtual clock, whose next tick starts on its
         # deadline by definition (what the kernel assumes); any other clock is asked every tick
         segmented = type(clock) is VirtualClock
-        self.settle_heap()
         for inj in self.injections:
             if inj.kind in NEEDS_LOG and not self._log_files():
                 raise ValueError(
                     f"--inject {inj.kind}@{inj.at_s:g}: the run is not recorded (logging.enabled = "
                     "false): there is no run log to fail"
                 )
-        self._health0 = self._rig_counters()
-        t0, deadline = self._schedule(now())
-        if not clock.virtual:
-            self.t0_perf = deadline
-        events.emit("started", deadline - t0, pace=self.pace, rate_hz=1.0 / period)
+        self.settle_heap()
+        try:
+            self._health0 = self._rig_counters()
+            t0, deadline = self._schedule(now())
+            if not clock.virtual:
+                self.t0_perf = deadline
+            events.emit("started", deadline - t0, pace=self.pace, rate_hz=1.0 / period)
+            wd = sd_watchdog()  # systemd's watchdog, None outside it
+        except BaseException:
+            self.release_heap()  # the run never began: its finally below does not run
+            raise
         wall0 = perf()  # the ticks' wall time, from here (set-up such as the gc pass before is not a tick's)
         prev_start = deadline - period
         late_prev = 0.0
         tick = stats.ticks
-        wd = sd_watchdog()  # systemd's watchdog, None outside it
         try:
             while not self._stop and not self.finished and slot != n_slots:
                 sleep_until(deadline)

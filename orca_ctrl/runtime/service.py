@@ -263,7 +263,7 @@ def run_protocol(
             tel.start()
         if install_signals and threading.current_thread() is threading.main_thread():
             previous_handlers = loop.install_signal_handlers()
-        # the GC pass holds the GIL: before the rig's threads must keep its samples fresh
+        # the GC pass holds the GIL: it runs before the rig's threads start keeping its samples fresh
         loop.settle_heap()
         try:
             rig.start()
@@ -300,7 +300,7 @@ def run_protocol(
             "duration_s": duration_s,
             "sim_time_s": loop.t + loop.period if result.stats["ticks"] else 0.0,
             "wall_s": wall_s,  # the ticks (first to last)
-            "run_wall_s": run_wall_s,  # loop.run with its set-up (gc pass) and teardown
+            "run_wall_s": run_wall_s,  # loop.run with its set-up and teardown (the gc pass came before the rig started)
             "realtime_factor": ((loop.t + loop.period) / wall_s) if wall_s > 0 and result.stats["ticks"] else None,
             "notices": notices,
             "niceties": niceties,
