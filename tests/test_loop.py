@@ -433,3 +433,25 @@ def test_gc_freeze_holds_the_gc_off_for_the_run_and_gives_it_back_on_every_exit(
     with pytest.raises(RuntimeError, match="no clock"):
         loop.run(0.05)
     assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_two_loops_share_the_process_gc_the_last_to_end_turns_it_back_on():
+    import gc
+
+    from orca_ctrl.runtime import heap
+
+    a, _ = build()
+    b, _ = build()
+    a.gc_freeze = b.gc_freeze = True
+    a.settle_heap()
+    b.settle_heap()
+    b.settle_heap()  # idempotent per loop
+    assert heap.holders() == 2 and not gc.isenabled()
+    a.release_heap()
+    assert not gc.isenabled()  # b still runs
+    a.release_heap()  # idempotent: b's hold stays
+    assert not gc.isenabled() and heap.holders() == 1
+    b.release_heap()
+    assert gc.isenabled() and gc.get_freeze_count() == 0 and heap.holders() == 0
+    with pytest.raises(RuntimeError, match="without a settle"):
+        heap.release()

@@ -14,7 +14,6 @@ deadline rule.  What to run is a protocol (``orca_ctrl.runtime.protocol``).
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
 import signal
@@ -38,6 +37,7 @@ from drivers.interface import (
     RigFault,
     new_sample,
 )
+from orca_ctrl.runtime import heap
 from orca_ctrl.runtime import tick as TK
 from orca_ctrl.runtime.clocks import VirtualClock, WallClock, skip_ahead
 from orca_ctrl.runtime.injection import (  # noqa: F401  (Injection, parse_injections: re-exported)
@@ -315,17 +315,15 @@ class ControlLoop:
         """
         if not self.gc_freeze or self._heap_settled:
             return
-        gc.collect()
-        gc.freeze()
-        gc.disable()
+        heap.settle()
         self._heap_settled = True
 
     def release_heap(self) -> None:
-        """Undo :meth:`settle_heap` (the cyclic GC on, the heap unfrozen).  Idempotent."""
+        """Undo :meth:`settle_heap` (the cyclic GC on, the heap unfrozen, once no other holder
+        of the process's GC (:mod:`orca_ctrl.runtime.heap`) still runs).  Idempotent."""
         if self._heap_settled:
             self._heap_settled = False
-            gc.enable()
-            gc.unfreeze()
+            heap.release()
 
     # -- the compiled tick (orca_ctrl.runtime.tick) -------------------------------------------
     def _bind_compiled_tick(self) -> bool:
