@@ -326,16 +326,23 @@ def _noisy_truth(process_noise: tuple[float, float], seed: int):
     """A plant factory: the configured lumped plant with N(0, q) on T1 and T2 at every step."""
 
     def factory(cfg):
+        from sim_plant.actuator import Actuator
         from sim_plant.noisy_plant import NoisyWirePlant
-        from sim_plant.rig import make_plant
+        from sim_plant.rig import actuator_kwargs, choose_model, plant_dt
 
-        p = make_plant(cfg)
-        if p.model != "lumped":
+        model, _why = choose_model(cfg)
+        if model != "lumped":
             raise ValueError(
-                f"process noise on the truth: the scene's plant is {p.model!r}; it exists for the lumped one"
+                f"process noise on the truth: the scene's plant is {model!r}; it exists for the lumped one"
             )
-        q1, q2 = process_noise
-        return NoisyWirePlant(p.actuator, q_T1=q1, q_T2=q2, seed=10_000 + seed, dt=p.dt, drive=p.drive)
+        return NoisyWirePlant(
+            Actuator(**actuator_kwargs(cfg, for_plant=True)),
+            q_T1=process_noise[0],
+            q_T2=process_noise[1],
+            seed=10_000 + seed,
+            dt=plant_dt(cfg),
+            drive=cfg.controller.drive,
+        )
 
     return factory
 
