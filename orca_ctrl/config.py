@@ -195,24 +195,23 @@ class SafetyConfig(_Section):
         "faults strictly above max_T2_C - T2_estimate_margin_C (the value itself is allowed)",
     )
     T1_estimate_margin_C: float = Field(
-        10.0,
+        12.0,
         ge=0.0,
         le=100.0,
         description="how far the true T1 may sit above the estimated T1, °C: the estimate faults "
         "above max_T1_C minus this; the default covers the estimator study's measured margin "
         "(docs/control.md §6.7, docs/figures/estimator.json mismatch.T1_margin_C: the largest "
-        "true-above-estimate T1 under plausible model mismatch, 7.6 °C at eps_L -10 %, 8 rounded "
-        "up) with the earlier filters' 9-10 °C to spare",
+        "true-above-estimate T1 under plausible model mismatch, rounded up; the worst case a load "
+        "raised 30 % mid-run, which the held sigma cannot follow)",
     )
     T2_estimate_margin_C: float = Field(
         10.0,
         ge=0.0,
         le=100.0,
         description="how far the true T2 may sit above the estimated T2, °C: the estimate faults "
-        "above max_T2_C minus this; the estimator study publishes no T2 figure, so T2 takes "
-        "T1's 10 °C: the matrix is heated only through the wire, and over the study's "
-        "mismatch cases the largest true-above-estimate T2 stayed below T1's (both worst at "
-        "eps_L -10 %)",
+        "above max_T2_C minus this; the default covers the estimator study's measured T2 margin "
+        "(docs/figures/estimator.json mismatch.T2_margin_C, the largest true-above-estimate T2 "
+        "over the same cases, rounded up)",
     )
     max_heating_s: float = Field(
         600.0, gt=0.0, le=86400.0, description="maximum continuous heating time (command above heating_threshold), s"

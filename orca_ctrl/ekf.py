@@ -167,7 +167,9 @@ C_PREDICT = 19  # PREDICT_EKF / PREDICT_UKF
 C_JAC_EVERY = 20  # the Jacobian is recomputed every this many ticks and at every zone change (<= 1: every tick)
 C_UKF_ALPHA = 21  # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
 C_FD_SPREAD = 22  # T1's FD step: this many standard deviations, the way T1 moves (0: W_FD's)
-C_MP = 23  # measurement parameters from here (N_MP of them)
+C_BIAS_TAU = 23  # s, time constant of the mean normalised innovation (health)
+C_BIAS_DIVERGE = 24  # that mean above this in size: diverged (0: not checked)
+C_MP = 25  # measurement parameters from here (N_MP of them)
 N_MP = 16
 N_C = C_MP + N_MP
 
@@ -182,7 +184,7 @@ K_CONSEC_GATED = 6
 K_BOUND_HITS = 7  # state bounds applied
 K_NIS = 8  # NIS of the last reading
 K_NIS_AVG = 9  # exponential average of NIS
-K_DIVERGED = 10  # 1.0 while unhealthy (non-finite, P not positive, NIS average high)
+K_DIVERGED = 10  # 1.0 while unhealthy (non-finite, P not positive, NIS average or innovation mean high)
 K_DIVERGED_TICKS = 11
 K_INNOV = 12  # last innovation
 K_ZONE = 13  # zone used by the last prediction
@@ -193,7 +195,8 @@ K_JAC_AGE = 17  # ticks since the Jacobian was last computed
 K_JAC_EVALS = 18  # Jacobians computed
 K_UKF_FALLBACK = 19  # unscented predictions replaced by the linearised one (P not positive definite)
 K_JAC_XI = 20  # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
-N_K = 21
+K_BIAS = 21  # exponential average of the normalised innovation nu / sqrt(S) (signed)
+N_K = 22
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
 # tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
@@ -580,6 +583,19 @@ def apply_bounds(x, c, k):
 
 
 @kernel
+def _bias_average(z, dt, c, k):
+    """The running mean of the normalised innovation z = nu / sqrt(S) of the readings folded in
+    and of the gated ones after the first of a run (both at the gate: a reading the model cannot
+    explain twice running is a step, not a spike; isolated one-sided spikes must not read as a
+    bias).  A consistent filter's z is zero-mean with unit variance, so its mean over tau holds
+    near 0 (sd about sqrt(dt / 2 tau)); a misfit the state keeps absorbing one way -- a model
+    that goes on predicting wrong, as after a load change the held sigma cannot follow -- biases
+    it while the NIS, z squared, stays near 1."""
+    if c[C_BIAS_TAU] > 0.0:
+        k[K_BIAS] += (z - k[K_BIAS]) * min(1.0, dt / c[C_BIAS_TAU])
+
+
+@kernel
 def correct(kind, y, Rm, dt, W, S, p, c, k):
     """Gated scalar update with the reading y (variance Rm).  Returns True if folded in."""
     n = N_X
@@ -605,6 +621,8 @@ def correct(kind, y, Rm, dt, W, S, p, c, k):
             k[K_GATED] += 1.0
             if c[C_NIS_TAU] > 0.0:
                 k[K_NIS_AVG] += (c[C_GATE] - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
+            if k[K_CONSEC_GATED] >= 2.0:  # a run of them, not an isolated spike: at the gate
+                _bias_average(math.copysign(math.sqrt(c[C_GATE]), nu), dt, c, k)
             return False
         # A persistent innovation is not a spike: take it (re-acquire), clipped to the
         # gate (Huber-type) so a misfit is followed at a bounded rate and can never
@@ -619,6 +637,7 @@ def correct(kind, y, Rm, dt, W, S, p, c, k):
     # changes
     if c[C_NIS_TAU] > 0.0:
         k[K_NIS_AVG] += (nis - k[K_NIS_AVG]) * min(1.0, dt / c[C_NIS_TAU])
+    _bias_average(nu / math.sqrt(s_inn), dt, c, k)
     joseph_update(W, nu, s_inn, Rm)
     k[K_CORRECTED] += 1.0
     return True
@@ -634,6 +653,8 @@ def health(W, c, k):
             if not math.isfinite(W[W_P + i, j]):
                 ok = False
     if k[K_NIS_AVG] > c[C_NIS_DIVERGE]:
+        ok = False
+    if c[C_BIAS_DIVERGE] > 0.0 and abs(k[K_BIAS]) > c[C_BIAS_DIVERGE]:
         ok = False
     if ok:
         k[K_DIVERGED] = 0.0

@@ -85,6 +85,13 @@ PREVIOUS_STRAIN_FILTER = {
 # scenes of three, at the cost of the temperature estimate's transients (docs/control.md §6.4).
 CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
+# The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
+# Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
+# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean barely
+# further than temperature disturbances at the filter's own Q do on its stochastic twin, and a
+# bound of 0.4 tripped hour-long runs of the deterministic truth.  An option for a rig known to
+# be quiet; the mean is reported either way (stats()["innovation_mean"]).
+DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
@@ -112,6 +119,11 @@ def p_floor(st: EKFSettings) -> tuple[float, ...]:
 def fd_spread(st: EKFSettings) -> float:
     """T1's Jacobian step in its standard deviations: the settings' or the kind's default."""
     return st.fd_spread_T1 if st.fd_spread_T1 is not None else DEFAULT_FD_SPREAD[st.measurement]
+
+
+def bias_diverge(st: EKFSettings) -> float:
+    """The health flag's bound on the mean normalised innovation: the settings' or the kind's."""
+    return st.bias_diverge if st.bias_diverge is not None else DEFAULT_BIAS_DIVERGE[st.measurement]
 
 
 def q_diag(st: EKFSettings) -> tuple[float, ...]:
@@ -177,6 +189,8 @@ class EKFEstimator:
         c[E.C_H_MIN] = st.h_min
         c[E.C_NIS_TAU] = st.nis_tau_s
         c[E.C_NIS_DIVERGE] = st.nis_diverge
+        c[E.C_BIAS_TAU] = st.bias_tau_s
+        c[E.C_BIAS_DIVERGE] = bias_diverge(st)
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
@@ -298,6 +312,7 @@ class EKFEstimator:
             "bad_dt": int(k[E.K_BAD_DT]),
             "nis_last": float(k[E.K_NIS]),
             "nis_avg": float(k[E.K_NIS_AVG]),
+            "innovation_mean": float(k[E.K_BIAS]),
             "diverged": bool(k[E.K_DIVERGED] != 0.0),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]),
             "zone": self.zone,

@@ -123,6 +123,18 @@ class EstimatorSettings(Section):
         description="average NIS (each clipped at the gate) above this flags divergence (healthy: about 1), "
         "dimensionless",
     )
+    bias_tau_s: float = Field(
+        5.0, ge=0.0, le=3600.0, description="time constant of the mean normalised innovation, s (0: none)"
+    )
+    bias_diverge: float | None = Field(
+        None,
+        ge=0.0,
+        le=5.0,
+        description="the mean normalised innovation nu/sqrt(S) above this in size flags divergence: a "
+        "one-sided misfit the NIS average does not see (a consistent filter's mean holds near 0; a load "
+        "change the held sigma cannot follow biases it); 0: not checked; unset: the measurement kind's "
+        "default (orca_ctrl.estimator.DEFAULT_BIAS_DIVERGE), dimensionless",
+    )
     eps_rule: Literal["law", "state", "anchor"] = Field(
         "law",
         description="the filter's strain: law = the constitutive law's strain at the estimated "

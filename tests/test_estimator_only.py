@@ -99,3 +99,21 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(new_part_1s=1.0)))
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["fast_check"]["new_part_1s"] == 1.0
+    # so is a figure added to a part, its published figures unchanged
+    out.unlink()
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d["mismatch_radial_140s"].update(new_max=2.0)))
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["fast_check"]["mismatch_radial_140s"]["new_max"] == 2.0
+    # but a published figure of the part that moved is a move, nothing written
+    out.unlink()
+    monkeypatch.setattr(
+        B,
+        "fast_check",
+        _fast(
+            published,
+            lambda d: d["mismatch_radial_140s"]["T1"].update(mean=d["mismatch_radial_140s"]["T1"]["mean"] * 1.01),
+        ),
+    )
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
+    assert "the fast check moved (mismatch_radial_140s)" in capsys.readouterr().err
+    assert not out.exists()

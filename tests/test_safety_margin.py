@@ -88,19 +88,24 @@ def test_an_estimate_inside_the_margin_below_the_maximum_faults(path, name, slot
 
 def test_the_defaults_carry_the_margins():
     c = SafetyConfig()
-    assert (c.max_T1_C, c.T1_estimate_margin_C, c.max_T2_C, c.T2_estimate_margin_C) == (120.0, 10.0, 90.0, 10.0)
+    assert (c.max_T1_C, c.T1_estimate_margin_C, c.max_T2_C, c.T2_estimate_margin_C) == (120.0, 12.0, 90.0, 10.0)
     s = Safety(c, u_max=2.0)
-    smp, x = _inputs(X_T1, 110.5)
+    smp, x = _inputs(X_T1, 108.0)
+    assert s.check(1.0, smp, x, 0.1, 0, DT) == F_NONE
+    smp, x = _inputs(X_T1, 108.5)
     assert s.check(1.0, smp, x, 0.1, 0, DT) == F_OVERTEMP_T1
-    assert s.detail == "estimated T1 110.5 °C + margin 10.0 °C > max_T1_C 120.0"
+    assert s.detail == "estimated T1 108.5 °C + margin 12.0 °C > max_T1_C 120.0"
 
 
-def test_the_default_T1_margin_covers_the_published_measurement():
+@pytest.mark.parametrize("name", ["T1", "T2"])
+def test_the_default_margins_cover_the_published_measurement(name):
     # the estimator study (docs/control.md §6.7): if its measured margin grows, the default must follow
     study = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())["mismatch"]
-    default = SafetyConfig.model_fields["T1_estimate_margin_C"].default
-    assert study["T1_margin_C"] >= study["worst_T1_under_C"]
-    assert default >= study["T1_margin_C"], (default, study["T1_margin_C"])
+    default = SafetyConfig.model_fields[f"{name}_estimate_margin_C"].default
+    worst = max(r[f"{name}_under_max"] for r in study["rows"])
+    assert study[f"worst_{name}_under_C"] == worst
+    assert study[f"{name}_margin_C"] - 1.0 < worst <= study[f"{name}_margin_C"]  # rounded up
+    assert default >= study[f"{name}_margin_C"], (default, study[f"{name}_margin_C"])
 
 
 @pytest.mark.parametrize("name", ["T1", "T2"])

@@ -21,7 +21,7 @@ import numpy as np
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
 from orca_ctrl.estimator import CONSISTENT_P_FLOOR, PREVIOUS_STRAIN_FILTER
-from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1
+from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
 
@@ -261,6 +261,7 @@ class Traced(Protocol):
         self.nis: list[float] = []
         self.nees_each: list[np.ndarray] = []  # each state's e_i^2 / P_ii (which state makes the NEES)
         self.diverged: list[bool] = []
+        self.innovation_mean: list[float] = []  # the health check's mean of nu / sqrt(S)
         self._corrected = 0.0
         self._idx = np.array(NEES_STATES)
 
@@ -277,6 +278,7 @@ class Traced(Protocol):
         for row in rows:  # one row a batch (stream_ticks = 1)
             self.rows.append(row.copy())
             self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
+            self.innovation_mean.append(float(k[E.K_BIAS]))
             if self.with_nees:
                 self.nis.append(float(k[E.K_NIS]) if k[E.K_CORRECTED] > self._corrected else math.nan)
                 self._corrected = float(k[E.K_CORRECTED])
@@ -319,6 +321,7 @@ def scene_run(
         "nis": np.array(proto.nis) if with_nees else None,
         "nees_each": np.array(proto.nees_each) if with_nees else None,
         "diverged": np.array(proto.diverged),
+        "innovation_mean": np.array(proto.innovation_mean),
     }
 
 
@@ -369,6 +372,7 @@ def consistency_run(
         "nis": r["nis"][m],
         "nees_each": r["nees_each"][m],
         "diverged_ticks": int(r["diverged"].sum()),
+        "innovation_mean_max": float(np.abs(r["innovation_mean"]).max()),
     }
 
 
@@ -383,7 +387,7 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after, noise = job
     r = consistency_run(opts, seed, ov, after, noise)
-    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"]
+    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"]
 
 
 def consistency(
@@ -429,6 +433,8 @@ def consistency(
         "anis_band": bi,
         "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
         "diverged_ticks": int(sum(o[2] for o in out)),
+        # the health option's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
+        "innovation_mean_max": float(max(o[4] for o in out)),
     }
 
 
@@ -620,9 +626,10 @@ def consistency_markdown(res: list[dict]) -> str:
         "",
         (
             "| filter | scene | seeds | ANEES (4 dof) time mean / median | its band | ticks in band "
-            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean / median | its band | ticks in band |"
+            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean / median | its band | ticks in band "
+            "| largest mean ν/√S |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res:
         c = r["result"]
@@ -632,7 +639,7 @@ def consistency_markdown(res: list[dict]) -> str:
             f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
             f"| {' / '.join(f'{v:.2f}' for v in c['anees_each_time_mean'])} "
             f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
-            f"| {100 * c['anis_share_in_band']:.0f} % |"
+            f"| {100 * c['anis_share_in_band']:.0f} % | {c['innovation_mean_max']:.2f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -835,23 +842,31 @@ def drift(rows: list[dict]) -> dict:
 
 
 # --- model mismatch and the temperature margin -------------------------------------------------
-# (name, truth model, truth Actuator changes, truth wire (SMAParams) factors); the filter keeps
-# the nominal lumped model of the same geometry and starts at the nominal sigma and h
+# (name, truth model, truth Actuator changes, truth wire (SMAParams) factors, the true stress's
+# factor from LOAD_CHANGE_AT_S on or None); the filter keeps the nominal lumped model of the same
+# geometry and starts at the nominal sigma and h
+LOAD_CHANGE_AT_S = (
+    130.0  # mid-hold of the seventh period: the filter has learnt sigma, the errors are counted (120 s on)
+)
 MISMATCH = (
-    ("none (twin, with noise)", "lumped", {}, {}),
-    ("radial truth, t_M 1 mm", "radial", {}, {}),
-    ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}),
-    ("radial truth, t_M 4 mm", "radial", {"thickness_mm": 4.0}, {}),
-    ("true h x0.5", "lumped", {"h": 7.5}, {}),
-    ("true h x2", "lumped", {"h": 30.0}, {}),
-    ("C_A +10 %", "lumped", {}, {"C_A": 1.1}),
-    ("C_A -10 %", "lumped", {}, {"C_A": 0.9}),
-    ("C_M +10 %", "lumped", {}, {"C_M": 1.1}),
-    ("C_M -10 %", "lumped", {}, {"C_M": 0.9}),
-    ("eps_L +10 %", "lumped", {}, {"eps_L": 1.1}),
-    ("eps_L -10 %", "lumped", {}, {"eps_L": 0.9}),
-    ("resistivities +10 %", "lumped", {}, {"rho_A": 1.1, "rho_M": 1.1}),
-    ("resistivities -10 %", "lumped", {}, {"rho_A": 0.9, "rho_M": 0.9}),
+    ("none (twin, with noise)", "lumped", {}, {}, None),
+    ("radial truth, t_M 1 mm", "radial", {}, {}, None),
+    ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, None),
+    ("radial truth, t_M 4 mm", "radial", {"thickness_mm": 4.0}, {}, None),
+    ("true h x0.5", "lumped", {"h": 7.5}, {}, None),
+    ("true h x2", "lumped", {"h": 30.0}, {}, None),
+    ("C_A +10 %", "lumped", {}, {"C_A": 1.1}, None),
+    ("C_A -10 %", "lumped", {}, {"C_A": 0.9}, None),
+    ("C_M +10 %", "lumped", {}, {"C_M": 1.1}, None),
+    ("C_M -10 %", "lumped", {}, {"C_M": 0.9}, None),
+    ("eps_L +10 %", "lumped", {}, {"eps_L": 1.1}, None),
+    ("eps_L -10 %", "lumped", {}, {"eps_L": 0.9}, None),
+    ("resistivities +10 %", "lumped", {}, {"rho_A": 1.1, "rho_M": 1.1}, None),
+    ("resistivities -10 %", "lumped", {}, {"rho_A": 0.9, "rho_M": 0.9}, None),
+    ("load +15 % at 130 s", "lumped", {}, {}, 1.15),
+    ("load -15 % at 130 s", "lumped", {}, {}, 0.85),
+    ("load +30 % at 130 s", "lumped", {}, {}, 1.3),
+    ("load -30 % at 130 s", "lumped", {}, {}, 0.7),
 )
 # T1 error beyond this without the health flag set is a silent divergence
 SILENT_T1_C = 10.0
@@ -860,10 +875,11 @@ SILENT_T1_C = 10.0
 def _mismatch_job(job):
     from orca_ctrl.scenes.wire_track import DT, TrackParams
     from sim_plant.actuator import Actuator, SMAParams
+    from sim_plant.load_change import LoadChangePlant
     from sim_plant.plant import WirePlant
 
-    # (name, truth model, actuator changes, wire factors, scene options[, estimator overrides])
-    name, model, act_changes, wire_factors, opts, *overrides = job
+    # (name, truth model, actuator changes, wire factors, load factor, scene options[, estimator overrides])
+    name, model, act_changes, wire_factors, load, opts, *overrides = job
     params = TrackParams(**opts)
     nominal = Actuator()
     wire = SMAParams(**{k: getattr(nominal.wire, k) * f for k, f in wire_factors.items()})
@@ -872,24 +888,41 @@ def _mismatch_job(job):
     r = scene_run(
         params,
         overrides[0] if overrides else None,
-        plant_factory=lambda cfg: WirePlant(truth_act, model=model, dt=DT),
+        plant_factory=lambda cfg: (
+            WirePlant(truth_act, model=model, dt=DT)
+            if load is None
+            else LoadChangePlant(
+                truth_act, model=model, dt=DT, sigma_after=load * truth_act.sigma, at_s=LOAD_CHANGE_AT_S
+            )
+        ),
         actuator={"thickness_mm": truth_act.thickness_mm},
     )
-    m = r["t"] >= 120.0 - 1e-9
     d = r["x_hat"] - r["truth"]
     under = r["truth"][:, X_T1] - r["x_hat"][:, X_T1]  # > 0: the wire hotter than the filter says
+    under_T2 = r["truth"][:, X_T2] - r["x_hat"][:, X_T2]  # > 0: the matrix hotter than the filter says
     big = np.abs(d[:, X_T1]) > SILENT_T1_C
     first_big = int(np.argmax(big)) if big.any() else None
     first_flag = int(np.argmax(r["diverged"])) if r["diverged"].any() else None
     silent = first_big is not None and (first_flag is None or first_flag > first_big)
+    # the errors while the filter is trusted: from 120 s on, up to its health flag (the service
+    # then faults, the output off and kept off -- nothing heats the wire on a stale estimate)
+    m = r["t"] >= 120.0 - 1e-9
+    if first_flag is not None:
+        m[first_flag:] = False
     return {
         "case": name,
         "T1": _err(d[m, X_T1]),
         "sigma": _err(d[m, X_SIGMA]),
         "h": _err(d[m, X_H]),
-        "T1_under_max": float(under[m].max()),
+        "T1_under_max": float(under[m].max()) if m.any() else None,
+        "T2_under_max": float(under_T2[m].max()) if m.any() else None,
         "true_T1_max": float(r["truth"][:, X_T1].max()),
         "diverged_ticks": int(r["diverged"].sum()),
+        "flagged_s": float(r["t"][first_flag]) if first_flag is not None else None,
+        # the largest |mean nu / sqrt(S)| while trusted (from the start): the health check's margin
+        "innovation_mean_max": float(
+            np.abs(r["innovation_mean"][: first_flag if first_flag is not None else None]).max()
+        ),
         "silent_divergence": bool(silent),
     }
 
@@ -900,7 +933,7 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
     case, rounded up to the next degree: the service's T1 limit acts on the estimate, so it must sit
     that far below the highest true T1 the wire may see."""
     opts = dict(SCENE, controller="vpi", cycles=15) if options is None else options
-    jobs = [(n, m, a, w, opts) for n, m, a, w in cases]
+    jobs = [(*case, opts) for case in cases]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -908,11 +941,14 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
             rows = list(ex.map(_mismatch_job, jobs))
     else:
         rows = [_mismatch_job(j) for j in jobs]
-    worst = max(r["T1_under_max"] for r in rows)
+    worst = max(r["T1_under_max"] for r in rows if r["T1_under_max"] is not None)
+    worst_T2 = max(r["T2_under_max"] for r in rows if r["T2_under_max"] is not None)
     return {
         "rows": rows,
         "T1_margin_C": float(math.ceil(worst)),
         "worst_T1_under_C": worst,
+        "T2_margin_C": float(math.ceil(worst_T2)),
+        "worst_T2_under_C": worst_T2,
         "silent_divergences": sum(r["silent_divergence"] for r in rows),
     }
 
@@ -920,19 +956,32 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
 def mismatch_markdown(res: dict) -> str:
     lines = [
         "",
-        "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C | diverged ticks | silent |",
-        "|---|---|---|---|---|---|---|",
+        (
+            "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C "
+            "| true T2 above estimate, max °C | largest mean ν/√S | health flag at, s | diverged ticks | silent |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def num(v):
+        return "—" if v is None else f"{v:.2f}"
+
     for r in res["rows"]:
+        errs = (
+            "—" if r[k]["mean"] is None else f"{r[k]['mean']:.2f} / {r[k]['max']:.2f}" for k in ("T1", "sigma", "h")
+        )
         lines.append(
             f"| {r['case']} | "
-            + " | ".join(f"{r[k]['mean']:.2f} / {r[k]['max']:.2f}" for k in ("T1", "sigma", "h"))
-            + f" | {r['T1_under_max']:.2f} | {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
+            + " | ".join(errs)
+            + f" | {num(r['T1_under_max'])} | {num(r['T2_under_max'])} | {num(r.get('innovation_mean_max'))} "
+            + f"| {num(r.get('flagged_s'))} "
+            + f"| {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
     lines.append(
-        f"\nTemperature margin (the largest true-above-estimate T1, rounded up): **{res['T1_margin_C']:.0f} °C**, "
-        "applied by the safety check as `safety.T1_estimate_margin_C` (the estimated T1 faults above "
-        "`max_T1_C` less the margin; its default must stay at or above this figure).\n"
+        f"\nTemperature margins (the largest true-above-estimate temperature, rounded up): "
+        f"**T1 {res['T1_margin_C']:.0f} °C**, **T2 {res['T2_margin_C']:.0f} °C**, applied by the safety check "
+        "as `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` (an estimate faults above "
+        "its maximum less the margin; the defaults must stay at or above these figures).\n"
     )
     return "\n".join(lines) + "\n"
 
@@ -1000,7 +1049,7 @@ def fast_check() -> dict:
     )
     long = long_run(60.0 / 3600.0, chunk_s=60.0)
     mis = _mismatch_job(
-        ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, dict(SCENE, controller="vpi", cycles=7))
+        ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, None, dict(SCENE, controller="vpi", cycles=7))
     )
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
     q = DEFAULT_Q["strain"]
@@ -1053,6 +1102,13 @@ def _same(a, b) -> bool:
     if isinstance(a, float) or isinstance(b, float):
         return a is not None and b is not None and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
     return a == b
+
+
+def _kept(new, published) -> bool:
+    """``new`` gives every value of ``published`` (_same), a key ``new`` adds to a dict no move."""
+    if isinstance(new, dict) and isinstance(published, dict):
+        return published.keys() <= new.keys() and all(_kept(new[k], v) for k, v in published.items())
+    return _same(new, published)
 
 
 STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
@@ -1170,8 +1226,8 @@ def main(argv: list[str] | None = None) -> int:
     res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     if only is not None and "fast_check" in only:
         # the fast check guards the studies kept: a part it had that moved means the code no
-        # longer gives them (a new part is only added)
-        moved = [k for k, v in base["fast_check"].items() if not _same(res["fast_check"].get(k), v)]
+        # longer gives them (a new part, or a new figure in a part, is only added)
+        moved = [k for k, v in base["fast_check"].items() if not _kept(res["fast_check"].get(k), v)]
         if moved:
             print(
                 f"error: --only: the fast check moved ({', '.join(moved)}): the kept studies are no longer "
