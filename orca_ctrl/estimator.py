@@ -89,8 +89,8 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 # Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
 # 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean barely
 # further than temperature disturbances at the filter's own Q do on its stochastic twin, and a
-# bound of 0.4 tripped hour-long runs of the deterministic truth.  An option for a rig known to
-# be quiet; the mean is reported either way (stats()["innovation_mean"]).
+# bound of 0.4 tripped runs of the studies on the deterministic truth.  An option for a rig known
+# to be quiet; the mean is reported either way (stats()["innovation_mean"]).
 DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
