@@ -202,7 +202,7 @@ class SafetyConfig(_Section):
         "above max_T1_C minus this; the default covers the estimator study's measured margin "
         "(docs/control.md §6.7, docs/figures/estimator.json mismatch.T1_margin_C: the largest "
         "true-above-estimate T1 under plausible model mismatch, rounded up; the worst case a load "
-        "raised 30 % mid-run, which the held sigma cannot follow)",
+        "raised 30 % mid-run, which the held sigma cannot follow: a larger rise passes it unflagged)",
     )
     T2_estimate_margin_C: float = Field(
         10.0,

@@ -87,10 +87,10 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
 # The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
 # Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
-# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean barely
-# further than temperature disturbances at the filter's own Q do on its stochastic twin, and a
-# bound of 0.4 tripped runs of the studies on the deterministic truth.  An option for a rig known
-# to be quiet; the mean is reported either way (stats()["innovation_mean"]).
+# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean less than
+# 25 % further than temperature disturbances at the filter's own Q do on its stochastic twin, too
+# thin a gap for a fault that stops the rig.  An option for a rig known to be quiet; the mean is
+# reported either way (stats()["innovation_mean"]).
 DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
@@ -295,6 +295,19 @@ class EKFEstimator:
         """``stats()["diverged"]`` without building the dict (Safety polls it)."""
         return bool(self.k[E.K_DIVERGED] != 0.0)
 
+    def _diverged_cause(self) -> str | None:
+        """Which of ekf.health's checks the flag stands on (its order), None while healthy."""
+        k, c = self.k, self.c
+        if k[E.K_DIVERGED] == 0.0:
+            return None
+        if not (np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)) and np.all(np.diag(self.P) > 0.0)):
+            return "non-finite state or covariance, or a non-positive variance"
+        if k[E.K_NIS_AVG] > c[E.C_NIS_DIVERGE]:
+            return f"NIS average {k[E.K_NIS_AVG]:.3g} > {c[E.C_NIS_DIVERGE]:g}"
+        if c[E.C_BIAS_DIVERGE] > 0.0 and abs(k[E.K_BIAS]) > c[E.C_BIAS_DIVERGE]:
+            return f"innovation mean {k[E.K_BIAS]:+.3g} beyond ±{c[E.C_BIAS_DIVERGE]:g}"
+        return "flagged at the last update"
+
     def stats(self) -> dict:
         k = self.k
         return {
@@ -314,6 +327,7 @@ class EKFEstimator:
             "nis_avg": float(k[E.K_NIS_AVG]),
             "innovation_mean": float(k[E.K_BIAS]),
             "diverged": bool(k[E.K_DIVERGED] != 0.0),
+            "diverged_cause": self._diverged_cause(),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]),
             "zone": self.zone,
             "zone_changes": int(k[E.K_ZONE_CHANGES]),

@@ -215,6 +215,12 @@ class EstimatorSettings(Section):
 
     @model_validator(mode="after")
     def _check(self):
+        if self.bias_diverge is not None and self.bias_diverge > 0.0 and not self.bias_tau_s > 0.0:
+            # the mean is not kept without a time constant: the check would never trip
+            raise ValueError(
+                f"bias_diverge = {self.bias_diverge!r} needs bias_tau_s > 0 (got {self.bias_tau_s!r}): "
+                "allowed range of bias_tau_s (0, 3600] s with the check on"
+            )
         for name in ("Q_diag", "P0_diag", "P_floor_diag", "fd_steps"):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):

@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 
 from .actuator import Actuator
-from .plant import WirePlant
-
-SIGMA_MAX_MPA = 600.0  # WirePlant.set_sigma's range
+from .plant import SIGMA_MAX_MPA, WirePlant
 
 
 class LoadChangePlant(WirePlant):
@@ -40,9 +38,10 @@ class LoadChangePlant(WirePlant):
         super().reset(*args, **kwargs)
 
     def step(self, u: float) -> None:
-        # the step that starts at or after at_s runs under the new load (half a step's
-        # tolerance: t is a sum of dt, not an exact multiple)
-        if not self.changed and self.t >= self.at_s - 0.5 * self.dt:
+        # the first step that starts at or after at_s runs under the new load (t is a sum of
+        # dt, off the grid by its round-off -- 5e-11 s after 130 s: a millionth of a step's
+        # tolerance, so an at_s on the grid is not missed by one step)
+        if not self.changed and self.t >= self.at_s - 1e-6 * self.dt:
             self.set_sigma(self.sigma_after)
             self.changed = True
         super().step(u)
@@ -52,7 +51,7 @@ class LoadChangePlant(WirePlant):
         raise NotImplementedError("LoadChangePlant.run: the compiled run keeps one load; call step() per step")
 
     def warm(self) -> None:
-        """As WirePlant's (its state restored), the change still to come."""
+        """As WirePlant's (its state restored), and whether the change has happened with it."""
         changed = self.changed
         super().warm()
         self.changed = changed

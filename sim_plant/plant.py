@@ -29,6 +29,9 @@ def fill_truth(out: np.ndarray, q: np.ndarray, s: np.ndarray) -> None:
     out[7] = q[K.Q_H]
 
 
+SIGMA_MAX_MPA = 600.0  # the highest wire stress the plant takes
+
+
 class WirePlant:
     def __init__(
         self,
@@ -151,8 +154,8 @@ class WirePlant:
 
     # -- externals -----------------------------------------------------------
     def set_sigma(self, sigma: float) -> None:
-        if not (0.0 <= sigma <= 600.0):
-            raise ValueError(f"sigma: must be in [0, 600] MPa (got {sigma})")
+        if not (0.0 <= sigma <= SIGMA_MAX_MPA):
+            raise ValueError(f"sigma: must be in [0, {SIGMA_MAX_MPA:g}] MPa (got {sigma})")
         self.q[K.Q_SIGMA] = sigma
 
     def set_h(self, h: float) -> None:

@@ -79,6 +79,7 @@ def fast_now():
         "track_row_2_cycles",
         "long_60s",
         "mismatch_radial_140s",
+        "mismatch_load_rise_140s",
         "consistency_1_seed_60s",
         "stochastic_twin_1_seed_60s",
     ],

@@ -104,8 +104,18 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d["mismatch_radial_140s"].update(new_max=2.0)))
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["fast_check"]["mismatch_radial_140s"]["new_max"] == 2.0
-    # but a published figure of the part that moved is a move, nothing written
+    # a part of a study rerun with it guards nothing kept: its move is the rerun's
     out.unlink()
+    monkeypatch.setattr(B, "consistency", lambda *a, **k: published["consistency"][0]["result"])
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(consistency_1_seed_60s={"moved": True})))
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,consistency", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["fast_check"]["consistency_1_seed_60s"] == {"moved": True}
+    monkeypatch.setattr(B, "consistency", lambda *a, **k: pytest.fail("not rerun"))
+    out.unlink()
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
+    assert "the fast check moved (consistency_1_seed_60s)" in capsys.readouterr().err
+    assert not out.exists()
+    # and a published figure of a part that moved is a move, nothing written
     monkeypatch.setattr(
         B,
         "fast_check",

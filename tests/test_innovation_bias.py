@@ -6,7 +6,7 @@ off by default for every reading, with the ranges named; through the service, wi
 raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults within a second,
 before the true wire is further above the estimate than the default margin, and with the default
 the same run is silent; and the published figures carry the reason it is off (a load rise moves
-the mean no further than the filter's own stochastic twin does)."""
+the mean less than 25 % further than the filter's own stochastic twin does)."""
 
 from __future__ import annotations
 
@@ -83,6 +83,33 @@ def test_an_isolated_gated_spike_leaves_it_alone_a_run_counts_at_the_gate():
     assert est.k[E.K_BIAS] < after_ok + (5.0 - after_ok) * DT / 5.0
 
 
+def test_a_re_acquired_reading_counts_at_the_gate():
+    est = _linear(gate=25.0)
+    for _ in range(400):
+        _read(est, 0.0)
+    for _ in range(int(est.c[E.C_GATE_CONSEC])):  # a full run of gated readings
+        _read(est, 10.0)
+    assert est.k[E.K_REACQUIRED] == 0
+    before = est.k[E.K_BIAS]
+    _read(est, 10.0)  # the next is taken, clipped to the gate: z = +sqrt(25), not 10 / sqrt(S)
+    assert est.k[E.K_REACQUIRED] == 1
+    assert est.k[E.K_BIAS] == pytest.approx(before + (5.0 - before) * DT / 5.0, rel=1e-12)
+
+
+def test_the_stats_name_the_check_the_flag_stands_on():
+    est = make_estimator({"bias_diverge": 0.4})
+    assert est.stats()["diverged_cause"] is None
+    est.k[E.K_BIAS] = -0.5
+    E.health(est.W, est.c, est.k)
+    assert est.stats()["diverged_cause"] == "innovation mean -0.5 beyond ±0.4"
+    est.k[E.K_NIS_AVG] = 16.0  # the earlier check in health's order
+    E.health(est.W, est.c, est.k)
+    assert est.stats()["diverged_cause"] == "NIS average 16 > 15"
+    est.P[3, 3] = -1.0
+    E.health(est.W, est.c, est.k)
+    assert est.stats()["diverged_cause"].startswith("non-finite state or covariance")
+
+
 @pytest.mark.parametrize("bound", [0.4, 1.3])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_the_flag_trips_strictly_above_the_bound(bound, sign):
@@ -125,6 +152,13 @@ def test_the_settings_ranges_name_the_field(field, lo, hi):
             make_estimator({field: bad})
 
 
+def test_a_check_without_a_time_constant_is_refused():
+    # the mean is not kept with bias_tau_s = 0: a bound on it would never trip
+    with pytest.raises(ValueError, match=r"bias_diverge = 0.4 needs bias_tau_s > 0"):
+        make_estimator({"bias_diverge": 0.4, "bias_tau_s": 0.0})
+    make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0})  # off: allowed
+
+
 # --- through the service: a load raised 30 % after the filter has learnt sigma -------------------
 def _load_rise(bias_diverge=None):
     from orca_ctrl.bench.estimator import SCENE
@@ -156,7 +190,7 @@ def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(
     summary, t, true_T1, est_T1, u = _load_rise(bias_diverge=0.4)
     faults = summary["faults"]
     assert [f["fault"] for f in faults] == ["estimator_diverged"], faults
-    assert "innovation_mean" in faults[0]["detail"]
+    assert "'diverged_cause': 'innovation mean +" in faults[0]["detail"] and "beyond ±0.4" in faults[0]["detail"]
     k = faults[0]["tick"]
     assert 30.0 < t[k] < 31.0
     assert (u[k:] == 0.0).all()
@@ -172,7 +206,7 @@ def test_with_the_default_the_same_load_rise_is_silent():
 
 def test_the_published_figures_carry_the_reason_the_check_is_off():
     # docs/control.md §1 "Innovation bias", §6.4, §6.7: the load rise the check was meant for moves
-    # the mean no further than temperature disturbances at the filter's own Q do
+    # the mean less than 25 % further than temperature disturbances at the filter's own Q do
     est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())
     rows = {r["case"]: r for r in est["mismatch"]["rows"]}
     rise = rows["load +30 % at 130 s"]
@@ -180,5 +214,6 @@ def test_the_published_figures_carry_the_reason_the_check_is_off():
     assert all(r["flagged_s"] is None for r in rows.values())  # off: nothing flagged by it
     (own,) = [r for r in est["stochastic_twin"] if r["scene"].endswith("the default's Q on T1, T2")]
     assert own["filter"] == "default"
-    # no bound sits 25 % above the stochastic twin's largest mean and 25 % below the rise's
-    assert rise["innovation_mean_max"] / 1.25 < 1.25 * own["result"]["innovation_mean_max"]
+    assert (
+        own["result"]["innovation_mean_max"] < rise["innovation_mean_max"] < 1.25 * own["result"]["innovation_mean_max"]
+    )

@@ -48,6 +48,22 @@ def test_the_step_starting_at_the_change_runs_under_the_new_load():
     assert abs(p.eps - old.eps) > 1e-4
 
 
+def test_a_change_late_in_a_run_is_on_its_step_whatever_the_sum_of_steps_rounds_to():
+    p = LoadChangePlant(sigma_after=260.0, at_s=130.0)
+    _heat(p, 26000, u=0.0)  # t is the sum of 26000 steps: 130 s give or take its round-off
+    assert p.t == pytest.approx(130.0, abs=1e-9) and not p.changed
+    p.step(0.0)
+    assert p.changed
+
+
+def test_an_at_s_off_the_step_grid_changes_the_first_step_starting_after_it():
+    p = LoadChangePlant(sigma_after=260.0, at_s=0.0124)
+    _heat(p, 3)  # steps starting at 0, 0.005, 0.010: before at_s
+    assert p.sigma == 200.0 and not p.changed
+    p.step(6.0)  # starts at 0.015
+    assert p.changed and p.sigma == 260.0
+
+
 def test_a_change_at_zero_applies_from_the_first_step_and_reset_rearms_it():
     p = LoadChangePlant(sigma_after=150.0, at_s=0.0)
     p.warm()

@@ -3,9 +3,10 @@ estimate, which may sit below the truth, so it faults strictly above ``max - mar
 
 At, just below and just above ``max - margin`` for T1 and T2, in the stage-by-stage check and
 in the compiled tick's safety stage; the fault worded with the estimate, the margin and the
-limit; the default T1 margin covers the estimator study's published measurement; and through
-the service, a truth the filter's model does not match (the study's worst case) cannot take
-the true wire above ``max_T1_C`` without a fault -- with the margin ignored, it does."""
+limit; the default margins cover the estimator study's published measurements; and through
+the service, a truth the filter's model does not match (the study's worst constant mismatch,
+with a 10 degC margin) cannot take the true wire above ``max_T1_C`` without a fault -- with the
+margin ignored, it does."""
 
 from __future__ import annotations
 
@@ -130,10 +131,10 @@ def test_the_limit_on_the_estimate_stays_above_the_highest_ambient(name):
     assert getattr(c.safety, f"max_{name}_C") - getattr(c.safety, f"{name}_estimate_margin_C") > ESTIMATE_LIMIT_FLOOR_C
 
 
-# --- through the service: the estimator study's worst mismatch, a strain sheath too short ----
+# --- through the service: the study's worst constant mismatch, a strain sheath too short ----
 def _mismatched_run(margin_C: float, max_T1_C: float = 80.0):
     """One 20 s cycle of the study's default scene, the truth's eps_L 10 % below the filter's
-    (docs/control.md §6.7's worst case), through the service: sim rig, compiled tick."""
+    (docs/control.md §6.7's worst constant mismatch), through the service: sim rig, compiled tick."""
     from orca_ctrl.bench.estimator import SCENE
     from orca_ctrl.runtime.service import run_protocol
     from orca_ctrl.scenes.wire_track import DT as PLANT_DT

@@ -322,6 +322,7 @@ def scene_run(
         "nees_each": np.array(proto.nees_each) if with_nees else None,
         "diverged": np.array(proto.diverged),
         "innovation_mean": np.array(proto.innovation_mean),
+        "armed": r[:, COL["armed"]],
     }
 
 
@@ -372,7 +373,7 @@ def consistency_run(
         "nis": r["nis"][m],
         "nees_each": r["nees_each"][m],
         "diverged_ticks": int(r["diverged"].sum()),
-        "innovation_mean_max": float(np.abs(r["innovation_mean"]).max()),
+        "innovation_mean_max": float(np.abs(r["innovation_mean"][m]).max()) if m.any() else 0.0,
     }
 
 
@@ -639,7 +640,7 @@ def consistency_markdown(res: list[dict]) -> str:
             f"| {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} | {100 * c['anees_share_in_band']:.0f} % "
             f"| {' / '.join(f'{v:.2f}' for v in c['anees_each_time_mean'])} "
             f"| {c['anis_time_mean']:.2f} / {c['anis_median']:.2f} | {c['anis_band'][0]:.2f}–{c['anis_band'][1]:.2f} "
-            f"| {100 * c['anis_share_in_band']:.0f} % | {c['innovation_mean_max']:.2f} |"
+            f"| {100 * c['anis_share_in_band']:.0f} % | {c.get('innovation_mean_max', math.nan):.2f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -845,9 +846,8 @@ def drift(rows: list[dict]) -> dict:
 # (name, truth model, truth Actuator changes, truth wire (SMAParams) factors, the true stress's
 # factor from LOAD_CHANGE_AT_S on or None); the filter keeps the nominal lumped model of the same
 # geometry and starts at the nominal sigma and h
-LOAD_CHANGE_AT_S = (
-    130.0  # mid-hold of the seventh period: the filter has learnt sigma, the errors are counted (120 s on)
-)
+# mid-hold of the seventh period: the filter has learnt sigma, the errors are counted (120 s on)
+LOAD_CHANGE_AT_S = 130.0
 MISMATCH = (
     ("none (twin, with noise)", "lumped", {}, {}, None),
     ("radial truth, t_M 1 mm", "radial", {}, {}, None),
@@ -904,11 +904,15 @@ def _mismatch_job(job):
     first_big = int(np.argmax(big)) if big.any() else None
     first_flag = int(np.argmax(r["diverged"])) if r["diverged"].any() else None
     silent = first_big is not None and (first_flag is None or first_flag > first_big)
-    # the errors while the filter is trusted: from 120 s on, up to its health flag (the service
-    # then faults, the output off and kept off -- nothing heats the wire on a stale estimate)
+    # the errors while the output may heat on the estimate: from 120 s on, up to the tick the
+    # service turned it off after the health flag (safety polls the flag every few ticks; off and
+    # kept off from then, nothing heats the wire on a stale estimate)
     m = r["t"] >= 120.0 - 1e-9
+    live = len(m)
     if first_flag is not None:
-        m[first_flag:] = False
+        off = np.flatnonzero(r["armed"][first_flag:] == 0.0)
+        live = first_flag + (int(off[0]) if off.size else len(m) - first_flag)
+        m[live:] = False
     return {
         "case": name,
         "T1": _err(d[m, X_T1]),
@@ -919,10 +923,8 @@ def _mismatch_job(job):
         "true_T1_max": float(r["truth"][:, X_T1].max()),
         "diverged_ticks": int(r["diverged"].sum()),
         "flagged_s": float(r["t"][first_flag]) if first_flag is not None else None,
-        # the largest |mean nu / sqrt(S)| while trusted (from the start): the health check's margin
-        "innovation_mean_max": float(
-            np.abs(r["innovation_mean"][: first_flag if first_flag is not None else None]).max()
-        ),
+        # the largest |mean nu / sqrt(S)| from the start while the output may heat: the option's statistic
+        "innovation_mean_max": float(np.abs(r["innovation_mean"][:live]).max()) if live > 0 else None,
         "silent_divergence": bool(silent),
     }
 
@@ -941,8 +943,8 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
             rows = list(ex.map(_mismatch_job, jobs))
     else:
         rows = [_mismatch_job(j) for j in jobs]
-    worst = max(r["T1_under_max"] for r in rows if r["T1_under_max"] is not None)
-    worst_T2 = max(r["T2_under_max"] for r in rows if r["T2_under_max"] is not None)
+    worst = max((r["T1_under_max"] for r in rows if r["T1_under_max"] is not None), default=math.inf)
+    worst_T2 = max((r["T2_under_max"] for r in rows if r["T2_under_max"] is not None), default=math.inf)
     return {
         "rows": rows,
         "T1_margin_C": float(math.ceil(worst)),
@@ -973,13 +975,13 @@ def mismatch_markdown(res: dict) -> str:
         lines.append(
             f"| {r['case']} | "
             + " | ".join(errs)
-            + f" | {num(r['T1_under_max'])} | {num(r['T2_under_max'])} | {num(r.get('innovation_mean_max'))} "
+            + f" | {num(r.get('T1_under_max'))} | {num(r.get('T2_under_max'))} | {num(r.get('innovation_mean_max'))} "
             + f"| {num(r.get('flagged_s'))} "
             + f"| {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
     lines.append(
         f"\nTemperature margins (the largest true-above-estimate temperature, rounded up): "
-        f"**T1 {res['T1_margin_C']:.0f} °C**, **T2 {res['T2_margin_C']:.0f} °C**, applied by the safety check "
+        f"**T1 {res['T1_margin_C']:.0f} °C**, **T2 {res.get('T2_margin_C', math.nan):.0f} °C**, applied by the safety check "
         "as `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` (an estimate faults above "
         "its maximum less the margin; the defaults must stay at or above these figures).\n"
     )
@@ -1051,6 +1053,8 @@ def fast_check() -> dict:
     mis = _mismatch_job(
         ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, None, dict(SCENE, controller="vpi", cycles=7))
     )
+    (rise,) = [c for c in MISMATCH if c[0] == "load +30 % at 130 s"]
+    load = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=7)))
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
     q = DEFAULT_Q["strain"]
     noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
@@ -1058,6 +1062,7 @@ def fast_check() -> dict:
         "stochastic_twin_1_seed_60s": noisy,
         "long_60s": long["per_hour"],
         "mismatch_radial_140s": mis,
+        "mismatch_load_rise_140s": load,
         "consistency_1_seed_60s": cons,
         "default_scene_40s": errors_after(run, 0.0),
         "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
@@ -1105,11 +1110,25 @@ def _same(a, b) -> bool:
 
 
 def _kept(new, published) -> bool:
-    """``new`` gives every value of ``published`` (_same), a key ``new`` adds to a dict no move."""
+    """``new`` gives every value of ``published`` (_same); a key ``new`` adds to a dict, also in
+    a list's dicts, is no move."""
     if isinstance(new, dict) and isinstance(published, dict):
         return published.keys() <= new.keys() and all(_kept(new[k], v) for k, v in published.items())
+    if isinstance(new, list) and isinstance(published, list):
+        return len(new) == len(published) and all(_kept(a, b) for a, b in zip(new, published))
     return _same(new, published)
 
+
+# the study a fast-check part is a short run of (a part not named here guards every study)
+FAST_CHECK_STUDY = {
+    "twin_20s": "twin",
+    "wrong_start_30s": "wrong_starts",
+    "long_60s": "long",
+    "mismatch_radial_140s": "mismatch",
+    "mismatch_load_rise_140s": "mismatch",
+    "consistency_1_seed_60s": "consistency",
+    "stochastic_twin_1_seed_60s": "stochastic_twin",
+}
 
 STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
 
@@ -1226,8 +1245,13 @@ def main(argv: list[str] | None = None) -> int:
     res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     if only is not None and "fast_check" in only:
         # the fast check guards the studies kept: a part it had that moved means the code no
-        # longer gives them (a new part, or a new figure in a part, is only added)
-        moved = [k for k, v in base["fast_check"].items() if not _kept(res["fast_check"].get(k), v)]
+        # longer gives them (a new part, or a new figure in a part, is only added); a part of a
+        # study rerun here guards nothing kept
+        moved = [
+            k
+            for k, v in base["fast_check"].items()
+            if not _kept(res["fast_check"].get(k), v) and FAST_CHECK_STUDY.get(k) not in only
+        ]
         if moved:
             print(
                 f"error: --only: the fast check moved ({', '.join(moved)}): the kept studies are no longer "
