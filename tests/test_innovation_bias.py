@@ -217,3 +217,16 @@ def test_the_published_figures_carry_the_reason_the_check_is_off():
     assert (
         own["result"]["innovation_mean_max"] < rise["innovation_mean_max"] < 1.25 * own["result"]["innovation_mean_max"]
     )
+
+
+def test_the_study_counts_the_errors_only_while_the_output_may_heat():
+    # the mismatch study with the check on: after the flag the service switches the output off and
+    # the estimate of a wire left to cool is no one's to trust; the margin figure stops there
+    from orca_ctrl.bench.estimator import MISMATCH, SCENE, _mismatch_job
+
+    (rise,) = [c for c in MISMATCH if c[0] == "load +30 % at 130 s"]
+    on = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=8), {"bias_diverge": 0.4}))
+    assert 130.0 < on["flagged_s"] < 131.0 and on["diverged_ticks"] > 0
+    assert on["T1_under_max"] < 12.0  # up to the output off: the default margin holds
+    assert on["innovation_mean_max"] > 0.4  # the tick that tripped it is counted
+    assert on["T1"]["max"] < 12.0 and not on["silent_divergence"]
