@@ -100,3 +100,24 @@ def readline_within(stream, timeout_s: float, proc: subprocess.Popen | None = No
         )
         raise AssertionError(f"no line within {timeout_s} s{extra}")
     return line
+
+
+def wire_track_through_service(cycles: int, plant_factory, estimator: dict | None = None):
+    """The estimator study's default scene (variable PI) for ``cycles`` periods through the
+    service (sim rig, fast pace), the truth from ``plant_factory``, the scene's estimator
+    settings with ``estimator`` over them: the run (``summary``, ``rows``)."""
+    from orca_ctrl.bench.estimator import SCENE
+    from orca_ctrl.runtime.service import run_protocol
+    from orca_ctrl.scenes.wire_track import TrackParams, WireTrackProtocol, estimator_settings, scene_config
+
+    params = TrackParams(**dict(SCENE, controller="vpi", cycles=cycles))
+    proto = WireTrackProtocol(params)
+    return run_protocol(
+        scene_config(params),
+        proto,
+        duration_s=proto.duration_s,
+        telemetry=False,
+        install_signals=False,
+        plant_factory=plant_factory,
+        estimator_overrides={**estimator_settings(params), **(estimator or {})},
+    )

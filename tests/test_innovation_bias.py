@@ -161,24 +161,16 @@ def test_a_check_without_a_time_constant_is_refused():
 
 # --- through the service: a load raised 30 % after the filter has learnt sigma -------------------
 def _load_rise(bias_diverge=None):
-    from orca_ctrl.bench.estimator import SCENE
+    from helpers import wire_track_through_service
+
     from orca_ctrl.interfaces import X_T1
     from orca_ctrl.runtime.records import C_TRUE0, COL
-    from orca_ctrl.runtime.service import run_protocol
-    from orca_ctrl.scenes.wire_track import TrackParams, WireTrackProtocol, estimator_settings, scene_config
     from sim_plant.load_change import LoadChangePlant
 
-    params = TrackParams(**dict(SCENE, controller="vpi", cycles=3))
-    proto = WireTrackProtocol(params)
-    extra = {} if bias_diverge is None else {"bias_diverge": bias_diverge}
-    run = run_protocol(
-        scene_config(params),
-        proto,
-        duration_s=proto.duration_s,
-        telemetry=False,
-        install_signals=False,
-        plant_factory=lambda c: LoadChangePlant(sigma_after=260.0, at_s=30.0),
-        estimator_overrides={**estimator_settings(params), **extra},
+    run = wire_track_through_service(
+        3,
+        lambda c: LoadChangePlant(sigma_after=260.0, at_s=30.0),
+        None if bias_diverge is None else {"bias_diverge": bias_diverge},
     )
     rows = run.rows
     return run.summary, rows[:, COL["t"]], rows[:, C_TRUE0 + X_T1], rows[:, COL["T1"]], rows[:, COL["u"]]

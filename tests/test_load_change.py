@@ -91,23 +91,12 @@ def test_the_compiled_run_is_refused():
 
 
 def test_the_service_runs_it_stage_by_stage_and_the_truth_carries_the_new_load():
-    from orca_ctrl.bench.estimator import SCENE
+    from helpers import wire_track_through_service
+
     from orca_ctrl.interfaces import X_SIGMA
     from orca_ctrl.runtime.records import C_TRUE0, COL
-    from orca_ctrl.runtime.service import run_protocol
-    from orca_ctrl.scenes.wire_track import TrackParams, WireTrackProtocol, estimator_settings, scene_config
 
-    params = TrackParams(**dict(SCENE, controller="vpi", cycles=1))
-    proto = WireTrackProtocol(params)
-    run = run_protocol(
-        scene_config(params),
-        proto,
-        duration_s=proto.duration_s,
-        telemetry=False,
-        install_signals=False,
-        plant_factory=lambda c: LoadChangePlant(sigma_after=230.0, at_s=10.0),
-        estimator_overrides=estimator_settings(params),
-    )
+    run = wire_track_through_service(1, lambda c: LoadChangePlant(sigma_after=230.0, at_s=10.0))
     assert run.summary["tick"] == "stages" and run.summary["faults"] == []
     t, sigma = run.rows[:, COL["t"]], run.rows[:, C_TRUE0 + X_SIGMA]
     assert (sigma[t < 10.0 - DT] == 200.0).all() and (sigma[t > 10.0 + DT] == 230.0).all()
