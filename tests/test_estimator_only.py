@@ -104,15 +104,22 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d["mismatch_radial_140s"].update(new_max=2.0)))
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["fast_check"]["mismatch_radial_140s"]["new_max"] == 2.0
-    # a part of a study rerun with it guards nothing kept: its move is the rerun's
+    # a part whose studies are all rerun with it guards nothing kept: its move is the rerun's
     out.unlink()
-    monkeypatch.setattr(B, "consistency", lambda *a, **k: published["consistency"][0]["result"])
-    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(consistency_1_seed_60s={"moved": True})))
-    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,consistency", "--json", str(out)]) == 0
-    assert json.loads(out.read_text())["fast_check"]["consistency_1_seed_60s"] == {"moved": True}
-    monkeypatch.setattr(B, "consistency", lambda *a, **k: pytest.fail("not rerun"))
+    monkeypatch.setattr(B, "stochastic_twin", lambda *a, **k: published["stochastic_twin"])
+    monkeypatch.setattr(
+        B, "fast_check", _fast(published, lambda d: d.update(stochastic_twin_1_seed_60s={"moved": True}))
+    )
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,stochastic_twin", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["fast_check"]["stochastic_twin_1_seed_60s"] == {"moved": True}
     out.unlink()
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
+    assert "the fast check moved (stochastic_twin_1_seed_60s)" in capsys.readouterr().err
+    assert not out.exists()
+    # the consistency part guards the Q study too (it runs the consistency of every candidate)
+    monkeypatch.setattr(B, "consistency", lambda *a, **k: published["consistency"][0]["result"])
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(consistency_1_seed_60s={"moved": True})))
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,consistency", "--json", str(out)]) == 1
     assert "the fast check moved (consistency_1_seed_60s)" in capsys.readouterr().err
     assert not out.exists()
     # and a published figure of a part that moved is a move, nothing written

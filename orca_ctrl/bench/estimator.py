@@ -1119,15 +1119,16 @@ def _kept(new, published) -> bool:
     return _same(new, published)
 
 
-# the study a fast-check part is a short run of (a part not named here guards every study)
-FAST_CHECK_STUDY = {
-    "twin_20s": "twin",
-    "wrong_start_30s": "wrong_starts",
-    "long_60s": "long",
-    "mismatch_radial_140s": "mismatch",
-    "mismatch_load_rise_140s": "mismatch",
-    "consistency_1_seed_60s": "consistency",
-    "stochastic_twin_1_seed_60s": "stochastic_twin",
+# the studies a fast-check part is a short run of (the Q study runs the consistency, the wrong
+# starts, the hour and the radial body of each candidate); a part not named here guards every study
+FAST_CHECK_STUDIES = {
+    "twin_20s": {"twin"},
+    "wrong_start_30s": {"wrong_starts", "q"},
+    "long_60s": {"long", "q"},
+    "mismatch_radial_140s": {"mismatch", "q"},
+    "mismatch_load_rise_140s": {"mismatch"},
+    "consistency_1_seed_60s": {"consistency", "q"},
+    "stochastic_twin_1_seed_60s": {"stochastic_twin"},
 }
 
 STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
@@ -1245,12 +1246,12 @@ def main(argv: list[str] | None = None) -> int:
     res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     if only is not None and "fast_check" in only:
         # the fast check guards the studies kept: a part it had that moved means the code no
-        # longer gives them (a new part, or a new figure in a part, is only added); a part of a
-        # study rerun here guards nothing kept
+        # longer gives them (a new part, or a new figure in a part, is only added); a part whose
+        # studies are all rerun here guards nothing kept
         moved = [
             k
             for k, v in base["fast_check"].items()
-            if not _kept(res["fast_check"].get(k), v) and FAST_CHECK_STUDY.get(k) not in only
+            if not _kept(res["fast_check"].get(k), v) and not FAST_CHECK_STUDIES.get(k, {None}) <= set(only)
         ]
         if moved:
             print(
