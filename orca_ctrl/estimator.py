@@ -60,11 +60,11 @@ DEFAULT_Q = {
 # sigma's error does not shrink as 1/t with the filter's information: the transformations'
 # kinks, linearised, leave an offset of a few tenths of an MPa, so without a floor its variance
 # falls far below its error (NEES in the thousands).  Held at sd 0.25 MPa it is consistent
-# (docs/control.md §6.4); h needs none once T1's step spans the kinks (fd_spread_T1): a floor on
-# h (sd 0.32) changes the NEES little, and with the 1.5 sd step and T2's Q a tenth it held two
-# wrong starts' h before they converged.
+# (docs/control.md §6.4).  h keeps an offset of its own where the convection is weak (-0.3
+# W/(m^2 K) at h 5, every seed): without a floor its e²/P grows linearly, 2 in the first ten
+# minutes to 25 in the last of an hour; held at sd 0.32 it stays below 1.
 DEFAULT_P_FLOOR = {
-    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.0),
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.1),
     "resistance": (0.0,) * N_X,
     "force": (0.0,) * N_X,
 }

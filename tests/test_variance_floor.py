@@ -154,12 +154,17 @@ def test_a_bad_floor_is_refused_naming_the_field_and_the_state(bad):
         EKFSettings(P_floor_diag=(0.0,) * (N_X - 1))
 
 
-def test_the_strain_default_floors_sigma_only_and_the_study_knows_the_default_and_the_previous():
+def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_and_the_previous():
     from orca_ctrl.bench import estimator as B
     from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
 
-    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA]
+    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA, X_H]
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
+    assert DEFAULT_P_FLOOR["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
+    # the hour's comparison row differs from the default by h's floor alone
+    (without,) = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
+    assert [i for i in range(N_X) if without["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == [X_H]
+    assert without["P_floor_diag"][X_H] == 0.0
     assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR

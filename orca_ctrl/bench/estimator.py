@@ -388,7 +388,7 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after, noise = job
     r = consistency_run(opts, seed, ov, after, noise)
-    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"]
+    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"]
 
 
 def consistency(
@@ -398,13 +398,16 @@ def consistency(
     after_s: float = 40.0,
     workers: int = 1,
     process_noise: tuple[float, float] | None = None,
+    windows: tuple[tuple[float, float], ...] = (),
 ) -> dict:
     """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
     (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
     share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
-    (consistency_run)."""
+    (consistency_run).  ``windows``: (from_s, to_s) spans whose ANEES, each state's e²/P and
+    ANIS are also reported on their own (a state whose variance keeps falling below its error
+    shows as a growing e²/P, which one mean over the run hides)."""
     jobs = [(options, s, estimator_overrides, after_s, process_noise) for s in range(seeds)]
-    if workers > 1:
+    if workers > 1 and seeds > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=workers) as ex:
@@ -420,6 +423,21 @@ def consistency(
     ai = np.where(have > 0, np.nansum(nis, axis=0) / np.maximum(have, 1), np.nan)
     bn = chi2_band(len(NEES_STATES), seeds)
     bi = chi2_band(1, seeds)
+    t = out[0][5]
+    spans = []
+    for a, b in windows:
+        w = (t >= a) & (t < b)
+        if not w.any():
+            raise ValueError(f"windows: ({a}, {b}) s holds no tick of the run ({t[0]:.1f}-{t[-1]:.1f} s)")
+        spans.append(
+            {
+                "from_s": a,
+                "to_s": b,
+                "anees_time_mean": float(an[w].mean()),
+                "anees_each_time_mean": [float(v) for v in each[:, w].mean(axis=(0, 1))],
+                "anis_time_mean": float(np.nanmean(ai[w])),
+            }
+        )
     return {
         "seeds": seeds,
         "nees_dof": len(NEES_STATES),
@@ -436,6 +454,7 @@ def consistency(
         "diverged_ticks": int(sum(o[2] for o in out)),
         # the health option's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
         "innovation_mean_max": float(max(o[4] for o in out)),
+        **({"windows": spans} if windows else {}),
     }
 
 
@@ -469,6 +488,58 @@ Q_SCENES = (
     ("h 5, 1-3 %, spi", dict(SCENE, controller="spi", h=5.0)),
     ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
 )
+
+# The hour of each consistency scene: a state whose variance keeps falling below an error that
+# stays (an offset the noise and the kinks leave, as sigma's) has an e²/P that grows with time,
+# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter and
+# the one without h's floor (sigma's only).
+HOUR_SEEDS = 3
+HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
+HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
+HOUR_FILTERS = (
+    ("default", None),
+    ("without h's floor (σ's only)", {"P_floor_diag": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.0)}),
+)
+
+
+def _hour_job(job):
+    name, opts, label, ov, seeds = job
+    c = consistency(dict(opts, cycles=HOUR_CYCLES), seeds, ov, windows=HOUR_WINDOWS)
+    return {"scene": name, "filter": label, "result": c}
+
+
+def consistency_hour(seeds: int = HOUR_SEEDS, workers: int = 1) -> list[dict]:
+    """The consistency of HOUR_FILTERS over the hour of every scene of Q_SCENES, per window of
+    HOUR_WINDOWS (consistency's ``windows``)."""
+    jobs = [(name, opts, label, ov, seeds) for label, ov in HOUR_FILTERS for name, opts in Q_SCENES]
+    if workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            return list(ex.map(_hour_job, jobs))
+    return [_hour_job(j) for j in jobs]
+
+
+def consistency_hour_markdown(res: list[dict]) -> str:
+    lines = [
+        "",
+        (
+            "| filter | scene | seeds | window s | ANEES (4 dof) time mean | its band "
+            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res:
+        c = r["result"]
+        for w in c["windows"]:
+            lines.append(
+                f"| {r['filter']} | {r['scene']} | {c['seeds']} | {w['from_s']:.0f}–{w['to_s']:.0f} "
+                f"| {w['anees_time_mean']:.2f} | {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} "
+                f"| {' / '.join(f'{v:.2f}' for v in w['anees_each_time_mean'])} | {w['anis_time_mean']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 # The candidates Q, the variance floor and T1's Jacobian step were chosen from (each an
 # [estimator] override): with the fixed T1 step, the previous Q, its sigma, h walk scaled down and
 # removed, variance floors on the constants sigma and h (labelled by their standard deviation)
@@ -1076,6 +1147,7 @@ SECTIONS = (
     "estimator-ladder",
     "estimator-consistency",
     "estimator-stochastic-twin",
+    "estimator-consistency-hour",
     "estimator-q",
     "estimator-wrong-start",
     "estimator-long",
@@ -1090,6 +1162,7 @@ def render(res: dict) -> dict:
         "estimator-ladder": ladder_markdown(res["ladder"]),
         "estimator-consistency": consistency_markdown(res["consistency"]),
         "estimator-stochastic-twin": consistency_markdown(res["stochastic_twin"]),
+        "estimator-consistency-hour": consistency_hour_markdown(res["consistency_hour"]),
         "estimator-q": q_markdown(res["q"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
@@ -1127,11 +1200,22 @@ FAST_CHECK_STUDIES = {
     "long_60s": {"long", "q"},
     "mismatch_radial_140s": {"mismatch", "q"},
     "mismatch_load_rise_140s": {"mismatch"},
-    "consistency_1_seed_60s": {"consistency", "q"},
+    "consistency_1_seed_60s": {"consistency", "consistency_hour", "q"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
 }
 
-STUDIES = ("fast_check", "twin", "ladder", "consistency", "stochastic_twin", "q", "wrong_starts", "long", "mismatch")
+STUDIES = (
+    "fast_check",
+    "twin",
+    "ladder",
+    "consistency",
+    "stochastic_twin",
+    "consistency_hour",
+    "q",
+    "wrong_starts",
+    "long",
+    "mismatch",
+)
 
 
 def run_all(
@@ -1165,6 +1249,8 @@ def run_all(
         ]
     if want("stochastic_twin"):
         res["stochastic_twin"] = stochastic_twin(seeds, workers=workers)
+    if want("consistency_hour"):
+        res["consistency_hour"] = consistency_hour(workers=workers)
     if want("q"):
         res["q"] = q_study(workers=workers)
     if want("wrong_starts"):
