@@ -6,7 +6,8 @@ off by default for every reading, with the ranges named; through the service, wi
 raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults within a second,
 before the true wire is further above the estimate than the default margin, and with the default
 the same run is silent; and the published figures carry the reason it is off (a load rise moves
-the mean less than 25 % further than the filter's own stochastic twin does)."""
+the mean less than 25 % further than a run it must not flag does: the hour of weak convection,
+the filter's own stochastic twin, a constant mismatch)."""
 
 from __future__ import annotations
 
@@ -196,19 +197,36 @@ def test_with_the_default_the_same_load_rise_is_silent():
     assert (true_T1 - est_T1)[t > 30.0].max() > 10.0  # the true wire that far above its estimate
 
 
+def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
+    """The largest mean nu / sqrt(S) of every published run the check must not flag: the default
+    filter on the consistency scenes (300 s and the hour), on its own stochastic twin, and on every
+    constant mismatch (the load changes are what it is for)."""
+    out = {}
+    for study in ("consistency", "consistency_hour"):
+        for r in est[study]:
+            if r["filter"] == "default":
+                out[f"{study}: {r['scene']}"] = r["result"]["innovation_mean_max"]
+    (own,) = [r for r in est["stochastic_twin"] if r["scene"].endswith("the default's Q on T1, T2")]
+    assert own["filter"] == "default"
+    out["stochastic twin"] = own["result"]["innovation_mean_max"]
+    for r in est["mismatch"]["rows"]:
+        if not r["case"].startswith("load "):
+            out[f"mismatch: {r['case']}"] = r["innovation_mean_max"]
+    return out
+
+
 def test_the_published_figures_carry_the_reason_the_check_is_off():
     # docs/control.md §1 "Innovation bias", §6.4, §6.7: the load rise the check was meant for moves
-    # the mean less than 25 % further than temperature disturbances at the filter's own Q do
+    # the mean less than 25 % further than a run it must not flag does
     est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())
     rows = {r["case"]: r for r in est["mismatch"]["rows"]}
     rise = rows["load +30 % at 130 s"]
     assert rise["silent_divergence"] and rise["flagged_s"] is None
     assert all(r["flagged_s"] is None for r in rows.values())  # off: nothing flagged by it
-    (own,) = [r for r in est["stochastic_twin"] if r["scene"].endswith("the default's Q on T1, T2")]
-    assert own["filter"] == "default"
-    assert (
-        own["result"]["innovation_mean_max"] < rise["innovation_mean_max"] < 1.25 * own["result"]["innovation_mean_max"]
-    )
+    quiet = _quiet_runs_of_the_default(est)
+    assert len(quiet) >= 3 + 3 + 1 + 14, sorted(quiet)
+    loudest = max(quiet.values())
+    assert rise["innovation_mean_max"] < 1.25 * loudest, (rise["innovation_mean_max"], max(quiet, key=quiet.get))
 
 
 def test_the_study_counts_the_errors_only_while_the_output_may_heat():

@@ -87,13 +87,13 @@ LADDER = (
     ("own zone, strain a state (before)", BEFORE),
     ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
     ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
-    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25 (default)", {}),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
 )
-DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25 (default)"
+DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -525,9 +525,9 @@ def consistency_hour_markdown(res: list[dict]) -> str:
         "",
         (
             "| filter | scene | seeds | window s | ANEES (4 dof) time mean | its band "
-            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean |"
+            "| each state's e²/P, T1 / T2 / σ / h | ANIS time mean | largest mean ν/√S, the hour |"
         ),
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res:
         c = r["result"]
@@ -535,7 +535,8 @@ def consistency_hour_markdown(res: list[dict]) -> str:
             lines.append(
                 f"| {r['filter']} | {r['scene']} | {c['seeds']} | {w['from_s']:.0f}–{w['to_s']:.0f} "
                 f"| {w['anees_time_mean']:.2f} | {c['anees_band'][0]:.2f}–{c['anees_band'][1]:.2f} "
-                f"| {' / '.join(f'{v:.2f}' for v in w['anees_each_time_mean'])} | {w['anis_time_mean']:.2f} |"
+                f"| {' / '.join(f'{v:.2f}' for v in w['anees_each_time_mean'])} | {w['anis_time_mean']:.2f} "
+                f"| {c['innovation_mean_max']:.2f} |"
             )
     return "\n".join(lines) + "\n"
 
