@@ -236,6 +236,16 @@ def ladder_markdown(res: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _run_jobs(fn, jobs: list, workers: int) -> list:
+    """``fn`` over ``jobs`` in order, on ``workers`` processes when more than one job and worker."""
+    if workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            return list(ex.map(fn, jobs))
+    return [fn(j) for j in jobs]
+
+
 # --- statistical consistency (NEES / NIS) --------------------------------------------------
 # the states whose NEES is reported: T1, T2, sigma, h (the estimated physical quantities; the
 # fractions, strain and R_el follow from them through the model and carry almost no process noise)
@@ -407,13 +417,7 @@ def consistency(
     ANIS are also reported on their own (a state whose variance keeps falling below its error
     shows as a growing e²/P, which one mean over the run hides)."""
     jobs = [(options, s, estimator_overrides, after_s, process_noise) for s in range(seeds)]
-    if workers > 1 and seeds > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            out = list(ex.map(_consistency_job, jobs))
-    else:
-        out = [_consistency_job(j) for j in jobs]
+    out = _run_jobs(_consistency_job, jobs, workers)
     nees = np.array([o[0] for o in out])
     nis = np.array([o[1] for o in out])
     each = np.array([o[3] for o in out])  # (seeds, ticks, states)
@@ -512,12 +516,7 @@ def consistency_hour(seeds: int = HOUR_SEEDS, workers: int = 1) -> list[dict]:
     """The consistency of HOUR_FILTERS over the hour of every scene of Q_SCENES, per window of
     HOUR_WINDOWS (consistency's ``windows``)."""
     jobs = [(name, opts, label, ov, seeds) for label, ov in HOUR_FILTERS for name, opts in Q_SCENES]
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            return list(ex.map(_hour_job, jobs))
-    return [_hour_job(j) for j in jobs]
+    return _run_jobs(_hour_job, jobs, workers)
 
 
 def consistency_hour_markdown(res: list[dict]) -> str:
@@ -642,12 +641,7 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     protocols, the source's test, the ANEES, ANIS on every scene of Q_SCENES and the errors
     against the radial body of MISMATCH's row Q_RADIAL (the default scene, after 120 s)."""
     jobs = [(label, ov, tuple(seeds)) for label, ov in Q_CANDIDATES]
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            return list(ex.map(_q_job, jobs))
-    return [_q_job(j) for j in jobs]
+    return _run_jobs(_q_job, jobs, workers)
 
 
 def q_markdown(rows: list[dict]) -> str:
@@ -761,12 +755,7 @@ def _wrong_job(job, estimator_overrides: dict | None = None):
 def wrong_starts(workers: int = 1, protocols=WRONG_PROTOCOLS, sigma0=WRONG_SIGMA0, h0=WRONG_H0) -> list[dict]:
     """Every (sigma0, h0) on every protocol: the time to converge and the errors afterwards."""
     jobs = [(pn, po, s, h) for pn, po in protocols for s in sigma0 for h in h0]
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            return list(ex.map(_wrong_job, jobs))
-    return [_wrong_job(j) for j in jobs]
+    return _run_jobs(_wrong_job, jobs, workers)
 
 
 def wrong_start_markdown(rows: list[dict]) -> str:
@@ -1008,13 +997,7 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
     that far below the highest true T1 the wire may see."""
     opts = dict(SCENE, controller="vpi", cycles=15) if options is None else options
     jobs = [(*case, opts) for case in cases]
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            rows = list(ex.map(_mismatch_job, jobs))
-    else:
-        rows = [_mismatch_job(j) for j in jobs]
+    rows = _run_jobs(_mismatch_job, jobs, workers)
     worst = max((r["T1_under_max"] for r in rows if r["T1_under_max"] is not None), default=math.inf)
     worst_T2 = max((r["T2_under_max"] for r in rows if r["T2_under_max"] is not None), default=math.inf)
     return {
