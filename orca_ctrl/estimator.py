@@ -88,8 +88,8 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 # The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
 # Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
 # 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean no further
-# than an hour of weak convection on the filter's own model does (a reading taken into T1 at a
-# step into the cooling band): no bound separates them, for a fault that stops the rig.  An
+# than an hour of weak convection on the filter's own model does (a transient inside the cooling
+# transformation, docs/control.md §1): no bound separates them, for a fault that stops the rig.  An
 # option for a rig known to be quiet; the mean is reported either way (stats()["innovation_mean"]).
 DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
