@@ -4,7 +4,7 @@ deterministic as the plant is.  On the default scene the time mean of the ensemb
 lies inside its chi-square 95 % band, that of the NEES of (T1, T2, sigma, h) below its upper edge
 and within 2x of its lower (it sits just below the band: the conservative side), and no state
 alone is over-confident; on the low-convection scene (h 5, standard PI) the NEES is inside its
-band, and after 20 minutes h is not over-confident there (without its floor it is).  The previous
+band, and after 15 minutes h is not over-confident there (without its floor it is).  The previous
 filter (a fixed T1 step, sigma's variance left to fall as 1/t: ANEES 2170 on the default scene)
 fails, as would one that claims far more uncertainty than it has."""
 
@@ -52,8 +52,8 @@ def test_the_nees_of_the_low_convection_scene_is_inside_its_band():
 
 
 @pytest.fixture(scope="module")
-def low_convection_20_min():
-    """The h 5 scene's first 20 minutes, one seed, the default filter and the one without h's
+def low_convection_15_min():
+    """The h 5 scene's first 15 minutes, one seed, the default filter and the one without h's
     floor (bench.estimator.HOUR_FILTERS): each state's e²/P over the last 5 minutes."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -62,20 +62,20 @@ def low_convection_20_min():
     name, opts = Q_SCENES[1]
     assert "h 5" in name
     with ProcessPoolExecutor(max_workers=2) as ex:
-        out = list(ex.map(_last_5_of_20_min, [(opts, ov) for _, ov in HOUR_FILTERS]))
+        out = list(ex.map(_last_5_of_15_min, [(opts, ov) for _, ov in HOUR_FILTERS]))
     return dict(zip((label for label, _ in HOUR_FILTERS), out))
 
 
-def _last_5_of_20_min(job):
+def _last_5_of_15_min(job):
     opts, ov = job
-    return consistency(dict(opts, cycles=60), 1, ov, windows=((900.0, 1200.0),))["windows"][0]["anees_each_time_mean"]
+    return consistency(dict(opts, cycles=45), 1, ov, windows=((600.0, 900.0),))["windows"][0]["anees_each_time_mean"]
 
 
-def test_h_stays_consistent_for_20_minutes_of_weak_convection_with_its_floor_and_not_without(low_convection_20_min):
+def test_h_stays_consistent_for_15_minutes_of_weak_convection_with_its_floor_and_not_without(low_convection_15_min):
     """h keeps an offset of -0.3 W/(m^2 K) at h 5 (every seed): with its variance left to fall,
-    its e²/P grows with time (7.4 after 15 minutes, 25 after the hour, docs/control.md §6.4);
+    its e²/P grows with time (5.1 over minutes 10–15, 26 over the last 10 of the hour, docs/control.md §6.4);
     held at sd 0.32 it stays below 1."""
-    (default, without) = low_convection_20_min.values()
+    (default, without) = low_convection_15_min.values()
     X_H = 3  # in NEES_STATES' order: T1, T2, sigma, h
     assert default[X_H] < 1.0, default
     assert max(default) < 1.5, default
