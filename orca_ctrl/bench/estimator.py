@@ -20,7 +20,7 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
-from orca_ctrl.estimator import CONSISTENT_P_FLOOR, PREVIOUS_STRAIN_FILTER
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -502,7 +502,7 @@ HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
 HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
 HOUR_FILTERS = (
     ("default", None),
-    ("without h's floor (σ's only)", {"P_floor_diag": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.0)}),
+    ("without h's floor (σ's only)", {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,)}),
 )
 
 
