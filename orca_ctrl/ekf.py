@@ -473,8 +473,10 @@ def joseph_update(W, nu, s_inn, Rm):
         if floor > 0.0:
             drop = W[W_PH, i] * W[W_PH, i] / s_inn
             room = W[W_P + i, i] - floor
-            if drop > room:
-                r = max(room, 0.0) / drop
+            if room <= 0.0:  # at or above the floor's reach (a consider state): 0/0 otherwise
+                W[W_K, i] = 0.0
+            elif drop > room:
+                r = room / drop
                 W[W_K, i] *= 1.0 - math.sqrt(1.0 - r)
         W[W_X, i] += W[W_K, i] * nu
     # A = (I - K H) P = P - K (H P),  H P = a' (P symmetric)

@@ -154,11 +154,44 @@ def test_a_bad_floor_is_refused_naming_the_field_and_the_state(bad):
         EKFSettings(P_floor_diag=(0.0,) * (N_X - 1))
 
 
-def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_and_the_previous():
-    from orca_ctrl.bench import estimator as B
-    from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
+@pytest.mark.parametrize("coupled", [True, False])
+def test_a_floor_above_the_variance_makes_a_consider_state_with_the_exact_covariance(coupled):
+    """A floor out of reach (above the state's variance from the start, as CONSIDER is for a
+    fraction): the state takes no gain on any reading, the others the optimal gain of the filter
+    that knows it, and P stays the Joseph covariance of those gains -- also where the state is
+    not correlated with the reading at all (a gain of 0/0 unless guarded)."""
+    H = np.zeros(N_X)
+    H[0], H[1] = 1.0, 0.7 if coupled else 0.0
+    P0 = np.eye(N_X)
+    if coupled:
+        P0[0, 1] = P0[1, 0] = 0.3
+    floor = np.zeros(N_X)
+    floor[1] = 5.0  # P[1, 1] is 1 and never grows (F = I, Q = 0)
+    R = 0.2
+    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), R, np.zeros(N_X), P0, P_floor=floor)
+    for y in (0.8, -0.2, 1.5, 0.4):
+        P, x = est.P.copy(), est.x.copy()
+        est.update(0.0, _sample(y), DT)
+        s = H @ P @ H + R
+        K = P @ H / s
+        K[1] = 0.0
+        A = np.eye(N_X) - np.outer(K, H)
+        np.testing.assert_allclose(est.x, x + K * (y - H @ x), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(est.P, A @ P @ A.T + R * np.outer(K, K), rtol=1e-12, atol=1e-15)
+        assert est.x[1] == 0.0 and np.all(np.isfinite(est.P))
+    assert est.x[0] != 0.0  # the reading informed the other state
+    # the consider state's variance is what it would be without any reading, the other's fell
+    assert est.P[1, 1] == pytest.approx(1.0, rel=1e-12) and est.P[0, 0] < 0.5
 
-    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA, X_H]
+
+def test_the_strain_default_floors_sigma_and_h_considers_xi_t_and_the_study_knows_the_default_and_the_previous():
+    from orca_ctrl.bench import estimator as B
+    from orca_ctrl.estimator import CONSIDER, CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
+    from orca_ctrl.interfaces import X_XI_T
+
+    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_XI_T, X_SIGMA, X_H]
+    # out of reach of a fraction's variance (at most 1/4 for a value in [0, 1]): never corrected
+    assert DEFAULT_P_FLOOR["strain"][X_XI_T] == CONSIDER > 0.25
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
     assert DEFAULT_P_FLOOR["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
     # the hour's comparison row differs from the default by h's floor alone

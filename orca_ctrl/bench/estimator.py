@@ -87,13 +87,13 @@ LADDER = (
     ("own zone, strain a state (before)", BEFORE),
     ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
     ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
-    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)", {}),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
 )
-DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
+DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -580,6 +580,7 @@ Q_CANDIDATES = (
     ("T1 step 1.5 sd, floor σ 0.25, h 0.22, Q_T2 x 0.1", _spread(1.5, _Q1, _floor(0.0625, 0.05))),
     ("T1 step 1 sd, floor σ 0.25, Q_T x 0.3, 0.1", _spread(1.0, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0))),
     ("T1 step 1.25 sd, floor σ 0.25, h 0.32", _spread(1.25, _Q0, _floor(0.0625, 0.1))),
+    ("T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered", _spread(1.25, _Q0, DEFAULT_P_FLOOR["strain"])),
     (
         "T1 step 1.25 sd, floor σ 0.25, h 0.32, Q_T x 0.3, 0.1",
         _spread(1.25, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0.1)),
