@@ -262,3 +262,28 @@ def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_sce
         assert np.ptp(est[first:, i]) == 0.0
     err = np.abs(est[-1] - true[-1])
     assert err[X_SIGMA] < 5.0 and err[X_H] < 1.5
+
+
+def test_the_default_strain_filter_never_corrects_xi_t_through_its_transformations():
+    """The service's filter on a closed-loop strain record (first contraction, its zone changes):
+    every reading folded in gives xi_T a gain of exactly 0, while xi_S, sigma and T1 take theirs."""
+    from drivers.interface import S_STRAIN
+    from orca_ctrl.bench.ekf import _record
+    from orca_ctrl.estimator import make_estimator
+    from orca_ctrl.interfaces import X_T1, X_XI_S, X_XI_T
+
+    u_prev, y, _ref = _record(20.0)
+    est = make_estimator({})
+    smp = new_sample()
+    smp[S_VALID] = 1.0
+    folded, gain = 0, np.zeros(N_X)
+    for j in range(len(y)):
+        smp[S_STRAIN] = y[j]
+        before = est.k[E.K_CORRECTED]
+        est.update(u_prev[j], smp, DT)
+        if est.k[E.K_CORRECTED] > before:
+            folded += 1
+            assert est.W[E.W_K, X_XI_T] == 0.0, j
+            gain = np.maximum(gain, np.abs(est.W[E.W_K]))
+    assert folded > 0.9 * len(y) and est.stats()["zone_changes"] > 0
+    assert gain[X_XI_S] > 0.0 and gain[X_SIGMA] > 0.0 and gain[X_T1] > 0.0
