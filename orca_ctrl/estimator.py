@@ -64,17 +64,18 @@ DEFAULT_Q = {
 # W/(m^2 K) at h 5, every seed): without a floor its e²/P grows linearly, 2 in the first ten
 # minutes to 25 in the last of an hour; held at sd 0.32 it stays below 1.
 #
-# xi_T is a consider state on strain: no reading moves it (a floor above any variance a fraction
-# in [0, 1] can have, 1/4).  Inside a stress-induced transformation the zone formulas set xi_T
-# from the zone memory alone, so a correction of it is undone at the next step -- or, where the
-# one-way acceptance holds the fractions, kept: a ratchet.  Through the strain it is seen only as
-# chi eps_L, beside xi_S's eps_L, so the readings cannot tell the two apart; a correction put
-# there built a strain-xi_T correlation of the wrong sign, and one low reading then moved xi_S
-# ahead of the truth, the readings were gated and T1 was corrected 3-10 degC off for about 10 s
-# (h 5 scene, hour; docs/control.md §6.4).  Its uncertainty still enters every gain.
+# CONSIDER, a floor above any variance a fraction in [0, 1] can have (1/4), makes a state a consider
+# state: no reading moves it, its uncertainty still enters every gain.  An option for xi_T on strain
+# (P_floor_diag[3]), measured and not the default (docs/control.md §1 "xi_T as a consider state").
+# Inside a stress-induced transformation the zone formulas set xi_T from the zone memory alone, so
+# a correction of it is undone at the next step or, where the one-way acceptance holds the
+# fractions, kept: a ratchet, behind 3-10 degC T1 transients over the hour of weak convection, which
+# the option removes.  Where xi_T itself transforms (zones 3 and 5', cooling below M_s) the readings
+# must correct it, most likely why the option converged later from wrong starts on the source's
+# protocol (the longest cooling) and its T1 errors on the filter's stochastic twin were larger.
 CONSIDER = 1.0
 DEFAULT_P_FLOOR = {
-    "strain": (0.0, 0.0, 0.0, CONSIDER, 0.0, 0.0, 0.0625, 0.1),
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.1),
     "resistance": (0.0,) * N_X,
     "force": (0.0,) * N_X,
 }
@@ -96,13 +97,14 @@ PREVIOUS_STRAIN_FILTER = {
 CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
 # The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
-# On for strain, at 0.5: measured (docs/control.md §1 "Innovation bias"), every run it must not
-# flag -- the consistency scenes over 300 s and the hour, the filter's own stochastic twin, every
-# constant mismatch, the wrong starts -- stays at about half of it or less, while a load raised 30 %
-# mid-run, which puts the true T1 more than 10 degC above its estimate, moves the 5-s mean to 0.8.
-# (Before xi_T was a consider state, an hour of weak convection on the filter's own model reached
-# 0.81 too, and the check was off.)  The other readings were not measured: off.
-DEFAULT_BIAS_DIVERGE = {"strain": 0.5, "resistance": 0.0, "force": 0.0}
+# Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
+# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean no further
+# than an hour of weak convection on the filter's own model does (a transient inside the cooling
+# transformation, docs/control.md §1): no bound separates them, for a fault that stops the rig.  With
+# xi_T a consider state that hour stays at 0.14, but the filter's own stochastic twin reaches 1.14
+# (one seed of ten), as far as the load rise: still no bound.  An option for a rig known to be
+# quiet; the mean is reported either way (stats()["innovation_mean"]).
+DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)

@@ -1,12 +1,13 @@
-"""The health check on the mean normalised innovation (orca_ctrl.ekf._bias_average,
+"""The health option on the mean normalised innovation (orca_ctrl.ekf._bias_average,
 estimator.bias_diverge): the average is exactly the exponential mean of nu / sqrt(S) of the readings
 folded in, an isolated gated spike leaves it alone and a run of gated readings counts at the gate;
-the flag trips strictly above its bound (at, just below, just above, either sign; 0 never); it is on
-by default for strain (0.5) and off for the other readings, with the ranges named; through the
-service, a load raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults
-within a second by default, before the true wire is further above the estimate than the default
-margin, and with the check off the same run is silent; and the published figures carry the reason
-for the bound (every run it must not flag stays below two thirds of it, the load rise is flagged)."""
+the flag trips strictly above its bound (at, just below, just above, either sign; 0 never); it is
+off by default for every reading, with the ranges named; through the service, with it on, a load
+raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults within a second,
+before the true wire is further above the estimate than the default margin, and with the default
+the same run is silent; and the published figures carry the reason it is off (a load rise moves
+the mean less than 25 % further than a run it must not flag does: the hour of weak convection,
+the filter's own stochastic twin, a constant mismatch)."""
 
 from __future__ import annotations
 
@@ -130,7 +131,7 @@ def test_the_flag_trips_strictly_above_the_bound(bound, sign):
 
 
 def test_the_kinds_defaults_reach_the_kernel_and_the_stats():
-    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.5, "resistance": 0.0, "force": 0.0}
+    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.0, "resistance": 0.0, "force": 0.0}
     for kind, bound in DEFAULT_BIAS_DIVERGE.items():
         est = make_estimator({"measurement": kind})
         assert (est.c[E.C_BIAS_DIVERGE], est.c[E.C_BIAS_TAU]) == (bound, 5.0)
@@ -159,7 +160,7 @@ def test_a_check_without_a_time_constant_is_refused():
     make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0})  # off: allowed
 
 
-# --- through the service: a load raised 30 % after the filter has learnt sigma (the study's case) --
+# --- through the service: a load raised 30 % after the filter has learnt sigma -------------------
 def _load_rise(bias_diverge=None):
     from helpers import wire_track_through_service
 
@@ -168,32 +169,32 @@ def _load_rise(bias_diverge=None):
     from sim_plant.load_change import LoadChangePlant
 
     run = wire_track_through_service(
-        8,
-        lambda c: LoadChangePlant(sigma_after=260.0, at_s=130.0),
+        3,
+        lambda c: LoadChangePlant(sigma_after=260.0, at_s=30.0),
         None if bias_diverge is None else {"bias_diverge": bias_diverge},
     )
     rows = run.rows
     return run.summary, rows[:, COL["t"]], rows[:, C_TRUE0 + X_T1], rows[:, COL["T1"]], rows[:, COL["u"]]
 
 
-def test_with_the_default_a_load_rise_faults_within_a_second_inside_the_margin():
+def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin():
     from orca_ctrl.config import SafetyConfig
 
-    summary, t, true_T1, est_T1, u = _load_rise()
+    summary, t, true_T1, est_T1, u = _load_rise(bias_diverge=0.4)
     faults = summary["faults"]
     assert [f["fault"] for f in faults] == ["estimator_diverged"], faults
-    assert "'diverged_cause': 'innovation mean +" in faults[0]["detail"] and "beyond ±0.5" in faults[0]["detail"]
+    assert "'diverged_cause': 'innovation mean +" in faults[0]["detail"] and "beyond ±0.4" in faults[0]["detail"]
     k = faults[0]["tick"]
-    assert 130.0 < t[k] < 131.0
+    assert 30.0 < t[k] < 31.0
     assert (u[k:] == 0.0).all()
     margin = SafetyConfig.model_fields["T1_estimate_margin_C"].default
     assert (true_T1[:k] - est_T1[:k]).max() < margin
 
 
-def test_with_the_check_off_the_same_load_rise_is_silent():
-    summary, t, true_T1, est_T1, _u = _load_rise(bias_diverge=0.0)
+def test_with_the_default_the_same_load_rise_is_silent():
+    summary, t, true_T1, est_T1, _u = _load_rise()
     assert summary["faults"] == []
-    assert (true_T1 - est_T1)[t > 130.0].max() > 10.0  # the true wire that far above its estimate
+    assert (true_T1 - est_T1)[t > 30.0].max() > 10.0  # the true wire that far above its estimate
 
 
 def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
@@ -214,19 +215,18 @@ def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
     return out
 
 
-def test_the_published_figures_carry_the_reason_for_the_bound():
-    # docs/control.md §1 "Innovation bias", §6.4, §6.7: every published run the check must not flag
-    # keeps the mean below two thirds of the bound; the load rise it is for is flagged, in time
+def test_the_published_figures_carry_the_reason_the_check_is_off():
+    # docs/control.md §1 "Innovation bias", §6.4, §6.7: the load rise the check was meant for moves
+    # the mean less than 25 % further than a run it must not flag does
     est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())
-    bound = DEFAULT_BIAS_DIVERGE["strain"]
     rows = {r["case"]: r for r in est["mismatch"]["rows"]}
     rise = rows["load +30 % at 130 s"]
-    assert not rise["silent_divergence"] and 130.0 < rise["flagged_s"] < 131.0
-    assert rise["innovation_mean_max"] > bound  # the tick that tripped it is counted
+    assert rise["silent_divergence"] and rise["flagged_s"] is None
+    assert all(r["flagged_s"] is None for r in rows.values())  # off: nothing flagged by it
     quiet = _quiet_runs_of_the_default(est)
     assert len(quiet) >= 3 + 3 + 1 + 14, sorted(quiet)
-    assert max(quiet.values()) < 2.0 / 3.0 * bound, max(quiet, key=quiet.get)
-    assert all(r["flagged_s"] is None for k, r in rows.items() if not k.startswith("load "))
+    loudest = max(quiet.values())
+    assert rise["innovation_mean_max"] < 1.25 * loudest, (rise["innovation_mean_max"], max(quiet, key=quiet.get))
 
 
 def test_the_study_counts_the_errors_only_while_the_output_may_heat():

@@ -184,14 +184,13 @@ def test_a_floor_above_the_variance_makes_a_consider_state_with_the_exact_covari
     assert est.P[1, 1] == pytest.approx(1.0, rel=1e-12) and est.P[0, 0] < 0.5
 
 
-def test_the_strain_default_floors_sigma_and_h_considers_xi_t_and_the_study_knows_the_default_and_the_previous():
+def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_and_the_previous():
     from orca_ctrl.bench import estimator as B
     from orca_ctrl.estimator import CONSIDER, CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
-    from orca_ctrl.interfaces import X_XI_T
 
-    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_XI_T, X_SIGMA, X_H]
-    # out of reach of a fraction's variance (at most 1/4 for a value in [0, 1]): never corrected
-    assert DEFAULT_P_FLOOR["strain"][X_XI_T] == CONSIDER > 0.25
+    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA, X_H]
+    # the consider option's floor is out of reach of a fraction's variance (at most 1/4 in [0, 1])
+    assert CONSIDER > 0.25
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
     assert DEFAULT_P_FLOOR["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
     # the hour's comparison row differs from the default by h's floor alone
@@ -264,16 +263,21 @@ def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_sce
     assert err[X_SIGMA] < 5.0 and err[X_H] < 1.5
 
 
-def test_the_default_strain_filter_never_corrects_xi_t_through_its_transformations():
-    """The service's filter on a closed-loop strain record (first contraction, its zone changes):
-    every reading folded in gives xi_T a gain of exactly 0, while xi_S, sigma and T1 take theirs."""
+@pytest.mark.parametrize("consider", [True, False])
+def test_xi_t_as_a_consider_state_takes_no_gain_through_the_transformations_and_by_default_it_does(consider):
+    """The service's filter on a closed-loop strain record (first contraction, its zone changes),
+    with xi_T's floor at CONSIDER (the option) or the default's: with the option every reading folded
+    in gives xi_T a gain of exactly 0, by default some give it one; xi_S, sigma and T1 take theirs."""
     from drivers.interface import S_STRAIN
     from orca_ctrl.bench.ekf import _record
-    from orca_ctrl.estimator import make_estimator
+    from orca_ctrl.estimator import CONSIDER, make_estimator
     from orca_ctrl.interfaces import X_T1, X_XI_S, X_XI_T
 
     u_prev, y, _ref = _record(20.0)
-    est = make_estimator({})
+    floor = list(DEFAULT_P_FLOOR["strain"])
+    if consider:
+        floor[X_XI_T] = CONSIDER
+    est = make_estimator({"P_floor_diag": tuple(floor)})
     smp = new_sample()
     smp[S_VALID] = 1.0
     folded, gain = 0, np.zeros(N_X)
@@ -283,7 +287,7 @@ def test_the_default_strain_filter_never_corrects_xi_t_through_its_transformatio
         est.update(u_prev[j], smp, DT)
         if est.k[E.K_CORRECTED] > before:
             folded += 1
-            assert est.W[E.W_K, X_XI_T] == 0.0, j
             gain = np.maximum(gain, np.abs(est.W[E.W_K]))
     assert folded > 0.9 * len(y) and est.stats()["zone_changes"] > 0
+    assert bool(gain[X_XI_T] == 0.0) is consider, gain[X_XI_T]
     assert gain[X_XI_S] > 0.0 and gain[X_SIGMA] > 0.0 and gain[X_T1] > 0.0

@@ -79,26 +79,21 @@ def twin(duration_s: float = 3600.0) -> list[dict]:
 # sigma 2e-4, h 2e-5), before the strain followed the law and sigma and h's noise was re-chosen
 Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
 _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
-# The studies compare estimators, not the health policy: the filters of the past and every variant
-# or candidate of a study run with the innovation-mean check off (the past ones had none), so that
-# one the check would stop, and the output with it, is still measured to the end.  The default, and
-# the default with one setting changed where a study asks what the service would do, run with it.
-_NO_BIAS_CHECK = {"bias_diverge": 0.0}
-PREVIOUS = {**PREVIOUS_STRAIN_FILTER, **_NO_BIAS_CHECK}  # the same Q, a fixed T1 step, no floor
+PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
 FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
-BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8, "fd_spread_T1": 0.0, **_NO_BIAS_CHECK}
+BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8, "fd_spread_T1": 0.0}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
     ("own zone, strain a state (before)", BEFORE),
     ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
     ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
-    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered (default)", {}),
-    ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4, **_NO_BIAS_CHECK}),
-    ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10, **_NO_BIAS_CHECK}),
-    ("own zone, FD central", {"jacobian": "central", **_NO_BIAS_CHECK}),
-    ("own zone, unscented (UKF)", {"predict": "ukf", **_NO_BIAS_CHECK}),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)", {}),
+    ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
+    ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
+    ("own zone, FD central", {"jacobian": "central"}),
+    ("own zone, unscented (UKF)", {"predict": "ukf"}),
 )
-DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered (default)"
+DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -560,7 +555,7 @@ def _floor(s2: float, h2: float) -> tuple[float, ...]:
 
 
 def _spread(k: float, q: tuple, floor: tuple) -> dict:
-    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": k, **_NO_BIAS_CHECK}
+    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": k}
 
 
 def _fixed(q: tuple, floor: tuple) -> dict:
@@ -585,7 +580,6 @@ Q_CANDIDATES = (
     ("T1 step 1.5 sd, floor σ 0.25, h 0.22, Q_T2 x 0.1", _spread(1.5, _Q1, _floor(0.0625, 0.05))),
     ("T1 step 1 sd, floor σ 0.25, Q_T x 0.3, 0.1", _spread(1.0, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0))),
     ("T1 step 1.25 sd, floor σ 0.25, h 0.32", _spread(1.25, _Q0, _floor(0.0625, 0.1))),
-    ("T1 step 1.25 sd, floor σ 0.25, h 0.32, ξ_T considered", _spread(1.25, _Q0, DEFAULT_P_FLOOR["strain"])),
     (
         "T1 step 1.25 sd, floor σ 0.25, h 0.32, Q_T x 0.3, 0.1",
         _spread(1.25, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0.1)),
