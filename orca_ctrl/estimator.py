@@ -70,9 +70,10 @@ DEFAULT_Q = {
 # Inside a stress-induced transformation the zone formulas set xi_T from the zone memory alone, so
 # a correction of it is undone at the next step or, where the one-way acceptance holds the
 # fractions, kept: a ratchet, behind 3-10 degC T1 transients over the hour of weak convection, which
-# the option removes.  Where xi_T itself transforms (zones 3 and 5', cooling below M_s) the readings
-# must correct it, most likely why the option converged later from wrong starts on the source's
-# protocol (the longest cooling) and its T1 errors on the filter's stochastic twin were larger.
+# the option removes.  It loses where the readings must correct the fractions: from a wrong sigma
+# (the memory f transforms from is wrong, and xi_T with it: later convergence on the source's
+# protocol), and where the truth's xi_S ratchets on a temperature dip the linearisation misses
+# (the filter's stochastic twin), a misfit the default parks in xi_T and the option in T1.
 CONSIDER = 1.0
 DEFAULT_P_FLOOR = {
     "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.1),
