@@ -82,6 +82,7 @@ def fast_now():
         "mismatch_load_rise_140s",
         "consistency_1_seed_60s",
         "stochastic_twin_1_seed_60s",
+        "body_1_seed_60s",
     ],
 )
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):

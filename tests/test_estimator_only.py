@@ -30,6 +30,7 @@ def test_only_reruns_the_named_study_and_keeps_the_others(tmp_path, monkeypatch)
         "mismatch",
         "consistency",
         "stochastic_twin",
+        "body_consistency",
     ):
         monkeypatch.setattr(B, name, lambda *a, _n=name, **k: pytest.fail(f"{_n} ran"))
     doc = tmp_path / "control.md"

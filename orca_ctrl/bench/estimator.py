@@ -110,6 +110,13 @@ PROTOCOLS = (
         },
         120.0,
     ),
+    # the body the filter is for: its temperature noise stands for the lumped model's error
+    # against it, which the two twin protocols above do not have (§6.7's row of the same truth)
+    (
+        "default scene, vpi, radial truth t_M 2 mm",
+        dict(SCENE, controller="vpi", cycles=30, model="radial", thickness_mm=2.0),
+        120.0,
+    ),
 )
 
 
@@ -132,30 +139,42 @@ def _replay(seconds: float = 40.0):
     return np.concatenate(([0.0], run.u[:-1])), y
 
 
-def time_variant(overrides: dict, u_prev: np.ndarray, y: np.ndarray) -> float:
+# rounds of the replay per variant in the ladder's timing (the variants in turn in each)
+TIMING_ROUNDS = 10
+
+
+def time_variants(variants: list[dict], u_prev: np.ndarray, y: np.ndarray, rounds: int = TIMING_ROUNDS) -> list[float]:
     """Median µs of one ``estimator.update`` (the compiled kernel through its bound entry
-    point, as the loop calls it) on the replay, compile excluded."""
+    point, as the loop calls it) on the replay for each variant's overrides, compile excluded.
+    Side by side: every variant replays once per round, in turn, and its median is over all its
+    rounds' ticks, so a slow spell of the host falls on every variant alike."""
     import time
 
     from drivers.interface import S_VALID, new_sample
     from orca_ctrl.estimator import make_estimator
 
-    est = make_estimator(dict(overrides))
-    smp = new_sample()
-    smp[S_VALID] = 1.0
-    smp[S_STRAIN] = est.x[4]
-    est.update(0.0, smp, 0.005)  # compiles and binds the entry point to this sample buffer
-    est.reset()
-    update = est.update
+    ests = []
+    for ov in variants:
+        est = make_estimator(dict(ov))
+        smp = new_sample()
+        smp[S_VALID] = 1.0
+        smp[S_STRAIN] = est.x[4]
+        est.update(0.0, smp, 0.005)  # compiles and binds the entry point to this sample buffer
+        ests.append((est, smp))
     pc = time.perf_counter_ns
-    t = np.empty(len(y))
-    for i in range(len(y)):
-        smp[S_STRAIN] = y[i]
-        u = u_prev[i]
-        t0 = pc()
-        update(u, smp, 0.005)
-        t[i] = pc() - t0
-    return float(np.median(t)) / 1000.0
+    ticks = [np.empty(rounds * len(y)) for _ in variants]
+    for r in range(rounds):
+        for (est, smp), t in zip(ests, ticks):
+            est.reset()
+            update = est.update
+            base = r * len(y)
+            for i in range(len(y)):
+                smp[S_STRAIN] = y[i]
+                u = u_prev[i]
+                t0 = pc()
+                update(u, smp, 0.005)
+                t[base + i] = pc() - t0
+    return [float(np.median(t)) / 1000.0 for t in ticks]
 
 
 def ladder(protocols=PROTOCOLS, variants=LADDER, replay_s: float = 40.0) -> dict:
@@ -170,13 +189,14 @@ def ladder(protocols=PROTOCOLS, variants=LADDER, replay_s: float = 40.0) -> dict
     except (AttributeError, OSError):
         pass
     u_prev, y = _replay(replay_s)
+    us = time_variants([ov for _, ov in variants], u_prev, y)
     rows = []
-    for name, ov in variants:
+    for (name, ov), t in zip(variants, us):
         row = {
             "name": name,
             "settings": dict(ov),
             "default": name == DEFAULT,
-            "us_per_tick_median": time_variant(ov, u_prev, y),
+            "us_per_tick_median": t,
             "protocols": {},
         }
         for pname, opts, t0 in protocols:
@@ -187,35 +207,38 @@ def ladder(protocols=PROTOCOLS, variants=LADDER, replay_s: float = 40.0) -> dict
         "variants": rows,
         "default": DEFAULT,
         "protocols": [p[0] for p in protocols],
-        "timing": f"µs per tick: estimator.update (the compiled kernel through its bound entry point), median over a {replay_s:g} s closed-loop replay, one core",
+        "timing": (
+            f"µs per tick: estimator.update (the compiled kernel through its bound entry point), median over "
+            f"{TIMING_ROUNDS} rounds of a {replay_s:g} s closed-loop replay, the variants in turn in each round, one core"
+        ),
     }
 
 
 def plot_ladder(res: dict, path: str) -> None:
+    """Per protocol, mean |σ error| (top) and mean |T1 error| (bottom) against µs per tick."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(res["protocols"]), figsize=(5.5 * len(res["protocols"]), 4.2))
-    axes = np.atleast_1d(axes)
-    for ax, pname in zip(axes, res["protocols"]):
-        for r in res["variants"]:
-            e = r["protocols"][pname]
-            mk = "*" if r["default"] else "o"
-            ax.scatter(r["us_per_tick_median"], e["sigma"]["mean"], marker=mk, s=140 if r["default"] else 50)
-            ax.annotate(
-                r["name"],
-                (r["us_per_tick_median"], e["sigma"]["mean"]),
-                fontsize=7,
-                xytext=(4, 3),
-                textcoords="offset points",
-            )
-        ax.set_yscale("log")
-        ax.set_xlabel("µs per tick (estimator.update, median)")
-        ax.set_ylabel("mean |σ error|, MPa")
-        ax.set_title(pname, fontsize=9)
-        ax.grid(alpha=0.3)
+    n = len(res["protocols"])
+    fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 8.0), squeeze=False)
+    for row, (key, label) in enumerate((("sigma", "mean |σ error|, MPa"), ("T1", "mean |T1 error|, °C"))):
+        for ax, pname in zip(axes[row], res["protocols"]):
+            for r in res["variants"]:
+                # a mean that rounds to zero (σ held where it happened to be right) on the log axis
+                v = max(r["protocols"][pname][key]["mean"], 1e-3)
+                ax.scatter(
+                    r["us_per_tick_median"], v, marker="*" if r["default"] else "o", s=140 if r["default"] else 50
+                )
+                ax.annotate(
+                    r["name"], (r["us_per_tick_median"], v), fontsize=6, xytext=(4, 3), textcoords="offset points"
+                )
+            ax.set_yscale("log")
+            ax.set_xlabel("µs per tick (estimator.update, median)")
+            ax.set_ylabel(label)
+            ax.set_title(pname, fontsize=9)
+            ax.grid(alpha=0.3)
     fig.suptitle("bench estimator: accuracy against cost (★ the service's default)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -333,6 +356,7 @@ def scene_run(
         "diverged": np.array(proto.diverged),
         "innovation_mean": np.array(proto.innovation_mean),
         "armed": r[:, COL["armed"]],
+        "I": r[:, COL["I"]],
     }
 
 
@@ -384,6 +408,9 @@ def consistency_run(
         "nees_each": r["nees_each"][m],
         "diverged_ticks": int(r["diverged"].sum()),
         "innovation_mean_max": float(np.abs(r["innovation_mean"][m]).max()) if m.any() else 0.0,
+        "T1_error": (r["x_hat"][:, X_T1] - r["truth"][:, X_T1])[m],
+        "T1_rate": np.gradient(r["truth"][:, X_T1], r["t"])[m],
+        "output_on": r["I"][m] > OUTPUT_ON_A,
     }
 
 
@@ -398,7 +425,28 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after, noise = job
     r = consistency_run(opts, seed, ov, after, noise)
-    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"]
+    where = (r["T1_error"], r["T1_rate"], r["output_on"])
+    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"], where
+
+
+def _rms(e: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(e * e))) if e.size else None
+
+
+def t1_error_where(out: list) -> dict:
+    """T1's rms error over the seeds' ticks with the output off and on, and per band of the true
+    T1's rate (T1_RATE_BANDS): whether the error is a transient of the operating point (a Q
+    shaped by it could target it) or an offset through the cycle."""
+    e = np.concatenate([o[6][0] for o in out])
+    rate = np.concatenate([o[6][1] for o in out])
+    on = np.concatenate([o[6][2] for o in out])
+    bands = []
+    for lo, hi in T1_RATE_BANDS:
+        w = (rate >= lo) & (rate < hi)
+        # an open end is None (JSON has no infinity)
+        ends = {"from": lo if math.isfinite(lo) else None, "to": hi if math.isfinite(hi) else None}
+        bands.append({**ends, "share": float(w.mean()), "rms": _rms(e[w])})
+    return {"output_off": _rms(e[~on]), "output_on": _rms(e[on]), "on_share": float(on.mean()), "rate_bands": bands}
 
 
 def consistency(
@@ -409,13 +457,15 @@ def consistency(
     workers: int = 1,
     process_noise: tuple[float, float] | None = None,
     windows: tuple[tuple[float, float], ...] = (),
+    where: bool = False,
 ) -> dict:
     """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
     (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
     share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
     (consistency_run).  ``windows``: (from_s, to_s) spans whose ANEES, each state's e²/P and
     ANIS are also reported on their own (a state whose variance keeps falling below its error
-    shows as a growing e²/P, which one mean over the run hides)."""
+    shows as a growing e²/P, which one mean over the run hides).  ``where``: T1's error by the
+    operating point too (t1_error_where)."""
     jobs = [(options, s, estimator_overrides, after_s, process_noise) for s in range(seeds)]
     out = _run_jobs(_consistency_job, jobs, workers)
     nees = np.array([o[0] for o in out])
@@ -459,6 +509,7 @@ def consistency(
         # the health option's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
         "innovation_mean_max": float(max(o[4] for o in out)),
         **({"windows": spans} if windows else {}),
+        **({"T1_error_where": t1_error_where(out)} if where else {}),
     }
 
 
@@ -484,6 +535,63 @@ def stochastic_twin(seeds: int = 10, workers: int = 1) -> list[dict]:
         }
         for name, ov, label, f in rows
     ]
+
+
+# The consistency against the body the filter is for, beside its twin: the default scene with
+# the radial truth (the filter lumped, of the same geometry).  Whether the innovations see the
+# body's error (a Q adapted to them would then tell the two truths apart) and whether T1's error
+# there is a transient of the operating point or an offset through the cycle.
+BODY_TRUTHS = (
+    ("twin (lumped truth)", {}),
+    ("radial truth, t_M 1 mm", {"model": "radial", "thickness_mm": 1.0}),
+    ("radial truth, t_M 2 mm", {"model": "radial", "thickness_mm": 2.0}),
+)
+BODY_SEEDS = 4
+OUTPUT_ON_A = 0.05  # A: the output counts as on above this current
+T1_RATE_BANDS = ((-math.inf, -2.0), (-2.0, -0.5), (-0.5, 0.5), (0.5, 2.0), (2.0, math.inf))  # degC/s
+
+
+def body_consistency(seeds: int = BODY_SEEDS, cycles: int = 15, workers: int = 1) -> list[dict]:
+    """The default filter's consistency on the default scene against each truth of BODY_TRUTHS,
+    with T1's error by the operating point.  Rows as the consistency table's."""
+    opts = dict(SCENE, controller="vpi", h=15.0, cycles=cycles)
+    return [
+        {
+            "scene": f"default scene, {name}",
+            "filter": "default",
+            "result": consistency(dict(opts, **o), seeds, workers=workers, where=True),
+        }
+        for name, o in BODY_TRUTHS
+    ]
+
+
+def body_where_markdown(res: list[dict]) -> str:
+    bands = res[0]["result"]["T1_error_where"]["rate_bands"]
+
+    def edge(v):
+        return "" if v is None else f"{v:+g}"
+
+    heads = [f"{edge(b['from'])}…{edge(b['to'])}" for b in bands]
+    lines = [
+        "",
+        (
+            "T1's rms error, °C, over the seeds' ticks after 40 s: with the output off and on, and per "
+            "band of the true T1's rate, °C/s (the share of ticks in each)."
+        ),
+        "",
+        "| truth | output off | output on (share) | " + " | ".join(heads) + " |",
+        "|---|---|---|" + "---|" * len(bands),
+    ]
+
+    def f(v):
+        return "–" if v is None else f"{v:.2f}"
+
+    for r in res:
+        w = r["result"]["T1_error_where"]
+        cells = [r["scene"], f(w["output_off"]), f"{f(w['output_on'])} ({100 * w['on_share']:.0f} %)"]
+        cells += [f"{f(b['rms'])} ({100 * b['share']:.0f} %)" for b in w["rate_bands"]]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 # the scenes the consistency is shown on (strain sensing), beside the default scene
@@ -1113,8 +1221,10 @@ def fast_check() -> dict:
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
     q = DEFAULT_Q["strain"]
     noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
+    body = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, where=True)
     return {
         "stochastic_twin_1_seed_60s": noisy,
+        "body_1_seed_60s": body,
         "long_60s": long["per_hour"],
         "mismatch_radial_140s": mis,
         "mismatch_load_rise_140s": load,
@@ -1132,6 +1242,7 @@ SECTIONS = (
     "estimator-consistency",
     "estimator-stochastic-twin",
     "estimator-consistency-hour",
+    "estimator-consistency-body",
     "estimator-q",
     "estimator-wrong-start",
     "estimator-long",
@@ -1147,6 +1258,7 @@ def render(res: dict) -> dict:
         "estimator-consistency": consistency_markdown(res["consistency"]),
         "estimator-stochastic-twin": consistency_markdown(res["stochastic_twin"]),
         "estimator-consistency-hour": consistency_hour_markdown(res["consistency_hour"]),
+        "estimator-consistency-body": consistency_markdown(res["body"]) + body_where_markdown(res["body"]),
         "estimator-q": q_markdown(res["q"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
@@ -1186,6 +1298,7 @@ FAST_CHECK_STUDIES = {
     "mismatch_load_rise_140s": {"mismatch"},
     "consistency_1_seed_60s": {"consistency", "consistency_hour", "q"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
+    "body_1_seed_60s": {"body"},
 }
 
 STUDIES = (
@@ -1195,6 +1308,7 @@ STUDIES = (
     "consistency",
     "stochastic_twin",
     "consistency_hour",
+    "body",
     "q",
     "wrong_starts",
     "long",
@@ -1235,6 +1349,8 @@ def run_all(
         res["stochastic_twin"] = stochastic_twin(seeds, workers=workers)
     if want("consistency_hour"):
         res["consistency_hour"] = consistency_hour(workers=workers)
+    if want("body"):
+        res["body"] = body_consistency(workers=workers)
     if want("q"):
         res["q"] = q_study(workers=workers)
     if want("wrong_starts"):
