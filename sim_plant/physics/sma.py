@@ -86,11 +86,6 @@ def M_f_star(sigma, p):
 
 
 @kernel
-def A_s_star(sigma, p):
-    return p[P_A_S] + sigma / p[P_C_A]
-
-
-@kernel
 def A_f_star(sigma, p):
     """degC, end of the austenitic transformation on heating at ``sigma``."""
     return p[P_A_F] + sigma / p[P_C_A]
