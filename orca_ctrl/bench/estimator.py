@@ -391,6 +391,7 @@ def consistency_run(
     estimator_overrides: dict | None = None,
     after_s: float = 20.0,
     process_noise: tuple[float, float] | None = None,
+    where: bool = False,
 ) -> dict:
     """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``.
     ``process_noise`` (q_T1, q_T2 per plant step, the filter's 5 ms here): the truth takes it
@@ -408,9 +409,16 @@ def consistency_run(
         "nees_each": r["nees_each"][m],
         "diverged_ticks": int(r["diverged"].sum()),
         "innovation_mean_max": float(np.abs(r["innovation_mean"][m]).max()) if m.any() else 0.0,
-        "T1_error": (r["x_hat"][:, X_T1] - r["truth"][:, X_T1])[m],
-        "T1_rate": np.gradient(r["truth"][:, X_T1], r["t"])[m],
-        "output_on": r["I"][m] > OUTPUT_ON_A,
+        # T1's error where it happens (t1_error_where), only when asked: the hour's ticks are many
+        "where": (
+            (
+                (r["x_hat"][:, X_T1] - r["truth"][:, X_T1])[m],
+                np.gradient(r["truth"][:, X_T1], r["t"])[m],
+                r["I"][m] > OUTPUT_ON_A,
+            )
+            if where
+            else None
+        ),
     }
 
 
@@ -423,10 +431,9 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 
 
 def _consistency_job(job):
-    opts, seed, ov, after, noise = job
-    r = consistency_run(opts, seed, ov, after, noise)
-    where = (r["T1_error"], r["T1_rate"], r["output_on"])
-    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"], where
+    opts, seed, ov, after, noise, where = job
+    r = consistency_run(opts, seed, ov, after, noise, where)
+    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"], r["where"]
 
 
 def _rms(e: np.ndarray) -> float | None:
@@ -466,7 +473,7 @@ def consistency(
     ANIS are also reported on their own (a state whose variance keeps falling below its error
     shows as a growing e²/P, which one mean over the run hides).  ``where``: T1's error by the
     operating point too (t1_error_where)."""
-    jobs = [(options, s, estimator_overrides, after_s, process_noise) for s in range(seeds)]
+    jobs = [(options, s, estimator_overrides, after_s, process_noise, where) for s in range(seeds)]
     out = _run_jobs(_consistency_job, jobs, workers)
     nees = np.array([o[0] for o in out])
     nis = np.array([o[1] for o in out])
