@@ -18,7 +18,8 @@ Everything is plain float64 arrays, preallocated by the wrapper
 
 - ``W`` (NW, 8) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
   Q diagonal, finite-difference steps, the linear test model (F_lin, B_lin);
-- ``S`` (3, N_S) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
+- ``S`` (3, N_SW) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
+  beyond the SMA state (from ``S_CELLS``) the radial model's cell temperatures;
 - ``c`` (N_C) configuration (measurement kind, R, gate, ranges ...), measurement
   parameters from ``C_MP`` on;
 - ``k`` (N_K) counters and health.
@@ -70,7 +71,7 @@ from sim_plant.physics.sma import (
     strain,
     strain_partials,
 )
-from sim_plant.physics.thermal import lumped_step
+from sim_plant.physics.thermal import lumped_step, radial_means, radial_step
 
 # Small helpers called 8 times per tick are inlined at numba-IR level: a plain call
 # into a separately cached kernel measured ~100 ns each here (vs ~30 ns inlined).
@@ -132,11 +133,24 @@ W_FD = 32  # finite-difference steps (0: column known to be zero)
 W_T = 33  # [0:2] thermal node scratch, [2] y, [3] R of the current reading
 W_BLIN = 34  # linear model input vector
 W_FLIN = 35  # rows 35..42: linear model matrix
-W_MODEL = 43  # [0] s, the process model's longest step (the plant's: 5 ms)
+W_MODEL = 43  # [0] s, the process model's longest step (the plant's: 5 ms); [1] radial cells (0: lumped), [2] of them in the wire
 W_UL = 44  # rows 44..51: unscented predict, Cholesky factor of P
 W_US = 52  # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
 W_PMIN = W_US + 2 * N_X + 1  # variance floor per state (0: none), see joseph_update
-NW = W_PMIN + 1
+# the radial thermal model's mesh (thermal.radial_mesh; W[W_MODEL, 1] cells, 0: lumped)
+W_RF = W_PMIN + 1  # cell faces, m
+W_RH = W_RF + 1  # rows W_RH, W_RH + 1: the half-cells' log factors
+W_RV = W_RH + 2  # cell areas per unit length, m^2
+W_RW = W_RV + 1  # rows W_RW..W_RW + 3: the tridiagonal solve's scratch
+NW = W_RW + 4
+
+# The radial model's cells: faces (n + 1 of them) fit a workspace row.  Their temperatures ride
+# in S beyond the SMA state, carried by f like the zone memory (deterministic, not estimated):
+# the estimated T1 and T2 are their volume means (the plant's T1, T2), and a correction of T1 or
+# T2 shifts the wire's or the sheath's cells by the same amount, keeping the profile's shape.
+N_CELLS_MAX = N_X - 1
+S_CELLS = N_S
+N_SW = N_S + N_CELLS_MAX
 
 # rows of S
 S_PERSIST = 0
@@ -206,17 +220,22 @@ DT_Q = 0.005
 
 
 @inline_kernel
-def f_sma(x, u, drive, zone, dt, s, p, T, xo, eps_rule, step):
-    """The lumped plant advanced over ``dt`` from state x with input u (V or A) held,
-    in steps of at most about ``step`` s (the plant's own step: the nearest whole number
-    of them, at least one), in ``zone`` or, with ``zone`` = ZONE_OWN, in the zones the
-    plant's own rule finds along each step (``sma_advance``: the very update the plant
-    makes).
+def f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule):
+    """The plant advanced over ``dt`` from state x with input u (V or A) held, in steps of
+    at most about W[W_MODEL, 0] s (the plant's own step: the nearest whole number of them,
+    at least one), in ``zone`` or, with ``zone`` = ZONE_OWN, in the zones the plant's own
+    rule finds along each step (``sma_advance``: the very update the plant makes).  The
+    thermal model is the lumped one, or with W[W_MODEL, 1] > 0 the radial one on the mesh
+    in W's rows W_RF.. (its cells in ``s`` from S_CELLS; W[W_MODEL, 2] of them in the wire).
 
     ``s`` is a scratch copy of the SMA state (zone memory etc.); it is advanced in
     place.  Writes f(x) to ``xo``; its R_el is the resistance of the last step (what a
     V/I readback over that step measures).
     """
+    step = W[W_MODEL, 0]
+    ncell = int(W[W_MODEL, 1])
+    n_wire = int(W[W_MODEL, 2])
+    T = W[W_T]
     T1 = x[X_T1]
     sig = x[X_SIGMA]
     xi0 = x[X_XI_S] + x[X_XI_T]
@@ -247,6 +266,12 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, eps_rule, step):
     h_dt = dt / n
     T[0] = T1
     T[1] = x[X_T2]
+    if ncell > 0:
+        cells = s[S_CELLS : S_CELLS + ncell]
+        vol = W[W_RV]
+        m1, m2 = radial_means(cells, n_wire, vol)
+        for j in range(ncell):
+            cells[j] += (T1 - m1) if j < n_wire else (x[X_T2] - m2)
     R = 0.0
     for _ in range(n):
         xi_b = s[S_XI_S] + s[S_XI_T]
@@ -254,7 +279,15 @@ def f_sma(x, u, drive, zone, dt, s, p, T, xo, eps_rule, step):
         R = resistance(eps_b, xi_b, p)
         _, P_in = joule(u, drive, R, p)
         Q_lat = latent_source(s, p)
-        lumped_step(T, P_in + Q_lat, x[X_H], p[P_L0] * (1.0 + eps_b), h_dt, p)
+        L_b = p[P_L0] * (1.0 + eps_b)
+        if ncell > 0:
+            radial_step(
+                cells, P_in + Q_lat, xi_b, x[X_H], L_b, h_dt, n_wire, W[W_RF], W[W_RH : W_RH + 2], vol,
+                W[W_RW : W_RW + 4], p,
+            )  # fmt: skip
+            T[0], T[1] = radial_means(cells, n_wire, vol)
+        else:
+            lumped_step(T, P_in + Q_lat, x[X_H], L_b, h_dt, p)
         if zone == ZONE_OWN:
             _sma_advance(T[0], sig, s, p)
         else:
@@ -285,7 +318,7 @@ def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, eps_rule):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
     else:
-        f_sma(x, u, drive, zone, dt, s, p, W[W_T], xo, eps_rule, W[W_MODEL, 0])
+        f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule)
 
 
 @inline_kernel
@@ -784,4 +817,4 @@ def is_spd(W, scratch):
 
 def new_workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Allocate (W, S, c, k) once."""
-    return np.zeros((NW, N_X)), np.zeros((3, N_S)), np.zeros(N_C), np.zeros(N_K)
+    return np.zeros((NW, N_X)), np.zeros((3, N_SW)), np.zeros(N_C), np.zeros(N_K)

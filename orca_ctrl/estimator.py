@@ -24,7 +24,7 @@ from orca_ctrl import ekf as E
 from orca_ctrl import zone_selector as Z
 from orca_ctrl.config import SafetyConfig
 from orca_ctrl.controller_settings import ControllerSettings
-from orca_ctrl.estimator_settings import MAX_MEASUREMENT_PARAMS, EstimatorSettings
+from orca_ctrl.estimator_settings import MAX_MEASUREMENT_PARAMS, MAX_RADIAL_CELLS, EstimatorSettings
 from orca_ctrl.interfaces import (
     N_X,
     X_EPS,
@@ -40,6 +40,7 @@ from orca_ctrl.validation import ConfigError, validated
 from sim_plant.actuator import Actuator
 from sim_plant.physics import layout as L
 from sim_plant.physics.sma import resistance, sma_init
+from sim_plant.physics.thermal import radial_mesh
 from sim_plant.plant import WirePlant
 
 # Per-step (5 ms) process noise, state units^2, chosen by the Q study over a set of scenes
@@ -117,6 +118,8 @@ DEFAULT_R = {"strain": 2.5e-9, "resistance": 1e-10, "force": 1e-4}
 EKFSettings = EstimatorSettings
 if E.N_MP != MAX_MEASUREMENT_PARAMS:  # the schema's bound on measurement_params is the kernel's
     raise ImportError(f"orca_ctrl.ekf.N_MP = {E.N_MP} != estimator_settings.MAX_MEASUREMENT_PARAMS")
+if E.N_CELLS_MAX != MAX_RADIAL_CELLS:
+    raise ImportError(f"orca_ctrl.ekf.N_CELLS_MAX = {E.N_CELLS_MAX} != estimator_settings.MAX_RADIAL_CELLS")
 
 # what the filter takes for a field the service sets (estimator_settings.WIRED) where it is
 # unset, a filter built without a configuration: the owner's own default, stated there once
@@ -231,6 +234,14 @@ class EKFEstimator:
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:
             W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
+        if st.thermal_model == "radial" and self.model == E.MODEL_SMA:
+            faces, halves, vol = radial_mesh(self.p, st.radial_wire_cells, st.radial_sheath_cells)
+            n = vol.size
+            W[E.W_MODEL, 1] = n
+            W[E.W_MODEL, 2] = st.radial_wire_cells
+            W[E.W_RF, : n + 1] = faces
+            W[E.W_RH : E.W_RH + 2, :n] = halves
+            W[E.W_RV, :n] = vol
 
     # -- protocol -------------------------------------------------------------------
 
@@ -254,6 +265,7 @@ class EKFEstimator:
             sma_init(st.T0_C, st.sigma0_MPa, st.xi_S0, st.xi_T0, s, self.p)
             x = self.x
             x[X_T1] = x[X_T2] = st.T0_C
+            s[E.S_CELLS :] = st.T0_C  # the radial model's cells (unused by the lumped one)
             x[X_XI_S], x[X_XI_T] = st.xi_S0, st.xi_T0
             x[X_EPS] = s[L.S_EPS]
             x[X_R_EL] = resistance(s[L.S_EPS], st.xi_S0 + st.xi_T0, self.p)

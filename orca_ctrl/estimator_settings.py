@@ -20,6 +20,7 @@ from orca_ctrl.validation import Section
 
 N_STATE = 8  # the filter's state: T1, T2, xi_S, xi_T, eps, R_el, sigma, h
 MAX_MEASUREMENT_PARAMS = 16  # the kernel's measurement-parameter slots (orca_ctrl.ekf.N_MP)
+MAX_RADIAL_CELLS = 7  # the radial model's cells the kernel holds (orca_ctrl.ekf.N_CELLS_MAX)
 
 # field -> where the service takes it from; the file may not set these
 WIRED = {
@@ -189,6 +190,16 @@ class EstimatorSettings(Section):
         "number of such steps (at least one), as the plant steps its 5 ms through a slower loop's period; "
         "set by the service; unset: the sim plant's default step",
     )
+    thermal_model: Literal["lumped", "radial"] = Field(
+        "lumped",
+        description="the process model's heat transfer: lumped = the two nodes of physics.md §4 (the sim "
+        "plant's default model); radial = finite volumes (physics.md §5) of radial_wire_cells + "
+        "radial_sheath_cells cells, their shape carried, their means the estimated T1, T2",
+    )
+    radial_wire_cells: int = Field(1, ge=1, le=MAX_RADIAL_CELLS - 1, description="radial model: cells in the wire")
+    radial_sheath_cells: int = Field(
+        6, ge=1, le=MAX_RADIAL_CELLS - 1, description="radial model: cells in the sheath (uniform in r)"
+    )
     zone_mode: Literal["model", "selector"] = Field(
         "model",
         description="who decides the filter model's SMA zone: model = its own predicted state by the "
@@ -228,6 +239,11 @@ class EstimatorSettings(Section):
         for i, v in enumerate(self.P0_diag or ()):
             if v <= 0.0:
                 raise ValueError(f"P0_diag[{i}] ({_state_name(i)}) = {v!r}: must be > 0")
+        if self.radial_wire_cells + self.radial_sheath_cells > MAX_RADIAL_CELLS:
+            raise ValueError(
+                f"radial_wire_cells + radial_sheath_cells = {self.radial_wire_cells + self.radial_sheath_cells}: "
+                f"allowed range [2, {MAX_RADIAL_CELLS}]"
+            )
         if self.xi_S0 + self.xi_T0 > 1.0:
             raise ValueError(f"xi_S0 + xi_T0 = {self.xi_S0 + self.xi_T0}: allowed range [0, 1]")
         if self.y_min is not None and self.y_max is not None and not self.y_min < self.y_max:

@@ -116,17 +116,18 @@ def test_zone_change_resets_the_memory_in_the_filter_model():
     sma_init(70.0, 200.0, 1.0, 0.0, s, P)
     x = np.array([70.0, 50.0, 1.0, 0.0, s[L.S_EPS], 0.3, 200.0, 15.0])
     xo = np.empty(8)
-    T = np.zeros(8)
+    W = np.zeros((E.NW, E.N_X))
+    W[E.W_MODEL, 0] = DT
     assert int(s[L.S_ZONE]) == classify_zone(70.0, 200.0, 1, -1, P)
     # force zone 1 from outside (as the selector would)
     s[L.S_ZONE] = 0
-    E.f_sma(x, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False, DT)
+    E.f_sma(x, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, W, xo, False)
     assert int(s[L.S_ZONE]) == 1
     assert s[L.S_M_T1] == 70.0 and s[L.S_M_SIG] == 200.0
     assert s[L.S_M_XI_S] == 1.0 and s[L.S_M_EPS] == x[4]
     # staying in the zone keeps the memory
     x2 = xo.copy()
-    E.f_sma(x2, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, T, xo, False, DT)
+    E.f_sma(x2, 2.0, E.DRIVE_VOLTAGE, 1, DT, s, P, W, xo, False)
     assert s[L.S_M_T1] == 70.0
 
 

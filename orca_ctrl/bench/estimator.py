@@ -36,12 +36,18 @@ def _err(d: np.ndarray) -> dict:
     return {"mean": float(a.mean()), "max": float(a.max())} if a.size else {"mean": None, "max": None}
 
 
-def twin_case(controller: str, sensing: str, duration_s: float, **estimator_overrides) -> dict:
-    """One noise-free run of the default scene, filter started at the truth."""
+def twin_case(
+    controller: str, sensing: str, duration_s: float, truth: dict | None = None, plant: dict | None = None,
+    **estimator_overrides,
+) -> dict:  # fmt: skip
+    """One noise-free run of the default scene, filter started at the truth.  ``truth``: scene
+    options of another truth (its model, thickness), ``plant``: its [plant] fields (a radial
+    filter's twin is the radial plant on the filter's own mesh)."""
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     opts = dict(
         SCENE,
+        **(truth or {}),
         controller=controller,
         sensing=sensing,
         cycles=max(1, round(duration_s / SCENE["period"])),
@@ -49,7 +55,7 @@ def twin_case(controller: str, sensing: str, duration_s: float, **estimator_over
         noise_V=0.0,
         noise_I=0.0,
     )
-    run = run_wire_track(opts, estimator_overrides)
+    run = run_wire_track(opts, estimator_overrides, plant=plant)
     d = run.x_hat - run.truth
     rel = np.abs(d) / np.maximum(np.abs(run.truth), _SCALE)
     off = np.nonzero(rel.max(axis=1) > 1e-12)[0]

@@ -80,7 +80,8 @@ class TrackParams(BaseModel):
     thickness_mm: float = Field(1.0, ge=0.1, le=2.0, description="sheath thickness (lumped model: thin sheaths), mm")
     model: Literal["lumped", "radial", "auto"] = Field(
         "lumped",
-        description="the plant's (truth's) heat-transfer model; the filter is always lumped. auto: "
+        description="the plant's (truth's) heat-transfer model; the filter's is its own setting "
+        "(estimator thermal_model, lumped by default). auto: "
         "the rule of sim_plant.scenes.model_choice (lumped where t_M <= 1 mm and Biot h t_M / k_m <= 0.1, so "
         "radial at h = 35 with k = 0.28); radial: a model-mismatch test",
     )
@@ -162,11 +163,11 @@ ESTIMATOR_TEST = {
 }
 
 
-def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None = None):
+def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None = None, plant: dict | None = None):
     """The service configuration of the scene: the true actuator and the sim rig's noise,
     the filter's initial estimates and measurement, the controller; no telemetry, no run
-    folder (``orca-ctrl run --scene`` has both).  ``actuator``: fields set on top of the
-    scene's (a study whose truth is another plant)."""
+    folder (``orca-ctrl run --scene`` has both).  ``actuator``, ``plant``: fields set on top
+    of the scene's (a study whose truth is another plant, e.g. another radial mesh)."""
     from orca_ctrl.config import load_config
 
     sensing = params.sensing
@@ -194,6 +195,7 @@ def scene_config(params: TrackParams, pace: str = "fast", actuator: dict | None 
                 "seed": params.seed,
                 "noise_V_std": params.noise_V if sensing == "resistance" else 0.0,
                 "noise_I_std": params.noise_I if sensing == "resistance" else 0.0,
+                **(plant or {}),
             },
             "estimator": est,
             "controller": {"kind": params.controller, "u_min": params.probe_V if sensing == "resistance" else 0.0},
@@ -377,16 +379,20 @@ def metrics(run: TrackRun, energy_end: float) -> dict:
 
 
 def run_wire_track(
-    options: dict | TrackParams | None = None, estimator_overrides: dict | None = None, install_signals: bool = False
+    options: dict | TrackParams | None = None,
+    estimator_overrides: dict | None = None,
+    install_signals: bool = False,
+    plant: dict | None = None,
 ) -> TrackRun:
     """Validate the options (ValueError naming field and range) and run the scene's protocol
     through the service on the sim rig (fast pace).  ``estimator_overrides``: EKFSettings
-    fields set on top of the scene's filter.  The run ends one tick after the protocol, so
-    the last record holds the energy at the end of the last cycle."""
+    fields set on top of the scene's filter; ``plant``: the ``[plant]`` section's fields on top
+    of the scene's (the radial mesh of a study's truth).  The run ends one tick after the
+    protocol, so the last record holds the energy at the end of the last cycle."""
     from orca_ctrl.runtime.service import run_protocol
 
     params = options if isinstance(options, TrackParams) else validate_params(dict(options or {}))
-    cfg = scene_config(params)
+    cfg = scene_config(params, plant=plant)
     protocol = WireTrackProtocol(params)
     res = run_protocol(
         cfg,
