@@ -98,6 +98,8 @@ LADDER = (
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
+    ("own zone, radial model 1 + 3 cells", {"thermal_model": "radial", "radial_sheath_cells": 3}),
+    ("own zone, radial model 1 + 6 cells", {"thermal_model": "radial"}),
 )
 DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
@@ -231,11 +233,16 @@ def plot_ladder(res: dict, path: str) -> None:
     fig, axes = plt.subplots(2, n, figsize=(5.5 * n, 8.0), squeeze=False)
     for row, (key, label) in enumerate((("sigma", "mean |σ error|, MPa"), ("T1", "mean |T1 error|, °C"))):
         for ax, pname in zip(axes[row], res["protocols"]):
-            for r in res["variants"]:
+            colours = plt.get_cmap("tab20").colors  # one per variant (tab10 repeats after ten)
+            for i, r in enumerate(res["variants"]):
                 # a mean that rounds to zero (σ held where it happened to be right) on the log axis
                 v = max(r["protocols"][pname][key]["mean"], 1e-3)
                 ax.scatter(
-                    r["us_per_tick_median"], v, marker="*" if r["default"] else "o", s=140 if r["default"] else 50
+                    r["us_per_tick_median"],
+                    v,
+                    marker="*" if r["default"] else "o",
+                    s=140 if r["default"] else 50,
+                    color=colours[i % len(colours)],
                 )
                 ax.annotate(
                     r["name"], (r["us_per_tick_median"], v), fontsize=6, xytext=(4, 3), textcoords="offset points"
@@ -564,16 +571,23 @@ OUTPUT_ON_A = 0.05  # A: the output counts as on above this current
 T1_RATE_BANDS = ((-math.inf, -2.0), (-2.0, -0.5), (-0.5, 0.5), (0.5, 2.0), (2.0, math.inf))  # degC/s
 
 
+# the filters run against them: the default (lumped) and the one on the radial model (its
+# default mesh, 1 + 6 cells), whose own kind of truth the radial bodies are
+RADIAL_FILTER = {"thermal_model": "radial"}
+BODY_FILTERS = (("default", None), ("radial model, 1 + 6 cells", RADIAL_FILTER))
+
+
 def body_consistency(seeds: int = BODY_SEEDS, cycles: int = 15, workers: int = 1) -> list[dict]:
-    """The default filter's consistency on the default scene against each truth of BODY_TRUTHS,
-    with T1's error by the operating point.  Rows as the consistency table's."""
+    """The consistency of each filter of BODY_FILTERS on the default scene against each truth of
+    BODY_TRUTHS, with T1's error by the operating point.  Rows as the consistency table's."""
     opts = dict(SCENE, controller="vpi", h=15.0, cycles=cycles)
     return [
         {
             "scene": f"default scene, {name}",
-            "filter": "default",
-            "result": consistency(dict(opts, **o), seeds, workers=workers, where=True),
+            "filter": label,
+            "result": consistency(dict(opts, **o), seeds, ov, workers=workers, where=True),
         }
+        for label, ov in BODY_FILTERS
         for name, o in BODY_TRUTHS
     ]
 
@@ -592,8 +606,8 @@ def body_where_markdown(res: list[dict]) -> str:
             "band of the true T1's rate, °C/s (the share of ticks in each)."
         ),
         "",
-        "| truth | output off | output on (share) | " + " | ".join(heads) + " |",
-        "|---|---|---|" + "---|" * len(bands),
+        "| filter | truth | output off | output on (share) | " + " | ".join(heads) + " |",
+        "|---|---|---|---|" + "---|" * len(bands),
     ]
 
     def f(v):
@@ -601,7 +615,7 @@ def body_where_markdown(res: list[dict]) -> str:
 
     for r in res:
         w = r["result"]["T1_error_where"]
-        cells = [r["scene"], f(w["output_off"]), f"{f(w['output_on'])} ({100 * w['on_share']:.0f} %)"]
+        cells = [r["filter"], r["scene"], f(w["output_off"]), f"{f(w['output_on'])} ({100 * w['on_share']:.0f} %)"]
         cells += [f"{f(b['rms'])} ({100 * b['share']:.0f} %)" for b in w["rate_bands"]]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -1235,9 +1249,11 @@ def fast_check() -> dict:
     q = DEFAULT_Q["strain"]
     noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
     body = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, where=True)
+    body_radial = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, RADIAL_FILTER)
     return {
         "stochastic_twin_1_seed_60s": noisy,
         "body_1_seed_60s": body,
+        "body_radial_filter_1_seed_60s": body_radial,
         "long_60s": long["per_hour"],
         "mismatch_radial_140s": mis,
         "mismatch_load_rise_140s": load,
@@ -1312,6 +1328,7 @@ FAST_CHECK_STUDIES = {
     "consistency_1_seed_60s": {"consistency", "consistency_hour", "q"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
     "body_1_seed_60s": {"body"},
+    "body_radial_filter_1_seed_60s": {"body", "ladder"},
 }
 
 STUDIES = (
