@@ -581,14 +581,18 @@ def body_consistency(seeds: int = BODY_SEEDS, cycles: int = 15, workers: int = 1
     """The consistency of each filter of BODY_FILTERS on the default scene against each truth of
     BODY_TRUTHS, with T1's error by the operating point.  Rows as the consistency table's."""
     opts = dict(SCENE, controller="vpi", h=15.0, cycles=cycles)
+    cases = [(f"default scene, {name}", dict(opts, **o)) for name, o in BODY_TRUTHS]
+    # the other two scenes of the consistency table against the radial body: a filter's Q is
+    # chosen over a set of scenes of its own kind of truth
+    cases += [(f"{name}, {BODY_TRUTHS[1][0]}", dict(o, cycles=cycles, **BODY_TRUTHS[1][1])) for name, o in Q_SCENES[1:]]
     return [
         {
-            "scene": f"default scene, {name}",
+            "scene": name,
             "filter": label,
-            "result": consistency(dict(opts, **o), seeds, ov, workers=workers, where=True),
+            "result": consistency(o, seeds, ov, workers=workers, where=True),
         }
         for label, ov in BODY_FILTERS
-        for name, o in BODY_TRUTHS
+        for name, o in cases
     ]
 
 
@@ -967,18 +971,20 @@ class LongRun(Protocol):
             self.spd_failures += 1
 
 
-def long_run(hours: float, seed: int = 0, chunk_s: float = 3600.0, estimator: dict | None = None) -> dict:
+def long_run(
+    hours: float, seed: int = 0, chunk_s: float = 3600.0, estimator: dict | None = None, plant: dict | None = None
+) -> dict:
     """:class:`LongRun` through the service (``run_protocol``, sim rig, fast pace, the default
-    configuration with the variable PI and strain noise seed ``seed``).  Per chunk: mean and max
-    |error| of T1, sigma, h; over the run: NaN ticks, the SPD checks, the health flag's diverged
-    ticks."""
+    configuration with the variable PI and strain noise seed ``seed``; ``plant``: [plant] fields on
+    top, another truth).  Per chunk: mean and max |error| of T1, sigma, h; over the run: NaN
+    ticks, the SPD checks, the health flag's diverged ticks."""
     from orca_ctrl.config import config_from_dict
     from orca_ctrl.runtime.service import run_protocol
 
     data = {
         "controller": {"kind": "vpi"},
         "loop": {"pace": "fast"},
-        "plant": {"seed": seed},
+        "plant": {"seed": seed, **(plant or {})},
         "telemetry": {"enabled": False},
         "logging": {"enabled": False},
         "rig": {"kind": "sim"},
