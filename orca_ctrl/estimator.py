@@ -128,6 +128,19 @@ _CURRENT_MIN_A = SafetyConfig.model_fields["current_min_A"].default  # the safet
 _DRIVE = ControllerSettings.model_fields["drive"].default
 
 
+# The filter's heat transfer where the settings leave it unset, per rig kind: the sim plant's default
+# model on the simulated rigs (the filter is its twin there); on the hardware rig the radial model,
+# whose truth a wire in a real sheath is (docs/control.md §6.4: each filter is consistent on its own
+# kind of truth and over-confident on the other's).  A filter built without a configuration: lumped.
+DEFAULT_THERMAL_MODEL = {"sim": "lumped", "hil": "lumped", "hardware": "radial", None: "lumped"}
+
+
+def thermal_model(st: EKFSettings) -> str:
+    """The filter's heat transfer: the settings' or, unset, lumped (the rig's default is set by
+    ``make_estimator`` from the configuration)."""
+    return st.thermal_model or DEFAULT_THERMAL_MODEL[None]
+
+
 def p_floor(st: EKFSettings) -> tuple[float, ...]:
     """The variance floor per state: the settings' or the measurement kind's default."""
     return st.P_floor_diag if st.P_floor_diag is not None else DEFAULT_P_FLOOR[st.measurement]
@@ -234,7 +247,7 @@ class EKFEstimator:
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:
             W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
-        if st.thermal_model == "radial" and self.model == E.MODEL_SMA:
+        if thermal_model(st) == "radial" and self.model == E.MODEL_SMA:
             faces, halves, vol = radial_mesh(self.p, st.radial_wire_cells, st.radial_sheath_cells)
             n = vol.size
             W[E.W_MODEL, 1] = n
@@ -418,8 +431,9 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     The settings are the ``[estimator]`` section (the filter's own schema) with the fields
     the service sets (``estimator_settings.WIRED``) taken from the rest of the
     configuration: the controller's drive, the safety check's current floor and reading
-    range (strain and force; resistance keeps the filter's own), and on the simulated rigs
-    the plant's step, so the filter's model steps through a period as the plant does.
+    range (strain and force; resistance keeps the filter's own), on the simulated rigs
+    the plant's step, so the filter's model steps through a period as the plant does, and,
+    where the section leaves it unset, the rig's thermal model (DEFAULT_THERMAL_MODEL).
     The Actuator comes from the same fields as the plant's (``sim_plant.rig.actuator_kwargs``
     with ``for_plant=False``: the nominal view, without plant.mismatch), so k_matrix and
     R_leads reach the filter.  ``estimator.eps0`` is not used here (the pass-through
@@ -431,6 +445,8 @@ def _from_orca_config(cfg: Any) -> tuple[EKFSettings, Actuator]:
     wired: dict[str, Any] = {"drive": cfg.controller.drive, "I_min_A": s.current_min_A}
     if cfg.rig.kind in ("sim", "hil"):
         wired["model_step_s"] = plant_dt(cfg)
+    if e.thermal_model is None:
+        wired["thermal_model"] = DEFAULT_THERMAL_MODEL[cfg.rig.kind]
     if e.measurement == "strain":
         wired["y_min"], wired["y_max"] = s.strain_min, s.strain_max
     elif e.measurement == "force":

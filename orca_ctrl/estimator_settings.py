@@ -190,11 +190,13 @@ class EstimatorSettings(Section):
         "number of such steps (at least one), as the plant steps its 5 ms through a slower loop's period; "
         "set by the service; unset: the sim plant's default step",
     )
-    thermal_model: Literal["lumped", "radial"] = Field(
-        "lumped",
+    thermal_model: Literal["lumped", "radial"] | None = Field(
+        None,
         description="the process model's heat transfer: lumped = the two nodes of physics.md §4 (the sim "
         "plant's default model); radial = finite volumes (physics.md §5) of radial_wire_cells + "
-        "radial_sheath_cells cells, their shape carried, their means the estimated T1, T2",
+        "radial_sheath_cells cells, their shape carried, their means the estimated T1, T2; unset: the "
+        "rig's (orca_ctrl.estimator.DEFAULT_THERMAL_MODEL: lumped on the sim and hil rigs, the sim "
+        "plant's twin; radial on the hardware rig, a real sheath)",
     )
     radial_wire_cells: int = Field(1, ge=1, le=MAX_RADIAL_CELLS - 1, description="radial model: cells in the wire")
     radial_sheath_cells: int = Field(

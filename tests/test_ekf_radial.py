@@ -154,3 +154,18 @@ def test_the_radial_filter_is_consistent_against_the_radial_body():
     assert r["diverged_ticks"] == 0
     lumped = consistency(opts, 2)
     assert lumped["anees_time_mean"] > 3.0 * hi
+
+
+@pytest.mark.parametrize(
+    ("rig", "setting", "cells"),
+    [("sim", None, 0), ("hil", None, 0), ("hardware", None, 7), ("hardware", "lumped", 0), ("sim", "radial", 7)],
+)
+def test_the_rig_decides_the_thermal_model_only_where_the_file_leaves_it_unset(rig, setting, cells):
+    from orca_ctrl.config import config_from_dict
+
+    data = {"rig": {"kind": rig}}
+    if setting is not None:
+        data["estimator"] = {"thermal_model": setting}
+    est = make_estimator(config_from_dict(data))
+    assert est.W[E.W_MODEL, 1] == cells
+    assert est.settings.thermal_model == (setting or ("radial" if rig == "hardware" else "lumped"))

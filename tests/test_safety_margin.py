@@ -99,9 +99,11 @@ def test_the_defaults_carry_the_margins():
 
 
 @pytest.mark.parametrize("name", ["T1", "T2"])
-def test_the_default_margins_cover_the_published_measurement(name):
-    # the estimator study (docs/control.md §6.7): if its measured margin grows, the default must follow
-    study = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())["mismatch"]
+@pytest.mark.parametrize("filt", ["mismatch", "mismatch_radial"])
+def test_the_default_margins_cover_the_published_measurement(name, filt):
+    # the estimator study (docs/control.md §6.7), for the default filter and for the radial one: if
+    # a measured margin grows, the default must follow
+    study = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())[filt]
     default = SafetyConfig.model_fields[f"{name}_estimate_margin_C"].default
     worst = max(r[f"{name}_under_max"] for r in study["rows"])
     assert study[f"worst_{name}_under_C"] == worst

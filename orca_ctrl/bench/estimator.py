@@ -1044,6 +1044,22 @@ def drift(rows: list[dict]) -> dict:
     return out
 
 
+# The radial filter against its own kind of truth for hours: the default service with the radial
+# plant (the [plant] default mesh, 4 + 32 cells, t_M 1 mm) and the filter on the radial model
+LONG_BODY_PLANT = {"model": "radial"}
+LONG_BODY_LABEL = "the radial filter (1 + 6 cells) against the radial truth, t_M 1 mm"
+
+
+def long_body(long_hours=(1.0, 24.0)) -> list[dict]:
+    return [
+        dict(
+            long_run(h, chunk_s=600.0 if h <= 1.0 else 3600.0, estimator=RADIAL_FILTER, plant=LONG_BODY_PLANT),
+            label=LONG_BODY_LABEL,
+        )
+        for h in long_hours
+    ]
+
+
 # --- model mismatch and the temperature margin -------------------------------------------------
 # (name, truth model, truth Actuator changes, truth wire (SMAParams) factors, the true stress's
 # factor from LOAD_CHANGE_AT_S on or None); the filter keeps the nominal lumped model of the same
@@ -1131,13 +1147,29 @@ def _mismatch_job(job):
     }
 
 
-def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> dict:
+# The same cases for the radial filter (1 + 6 cells): its truth is the radial plant (4 + 32 cells)
+# of each case's geometry, t_M 1 mm where the case does not set it, so the first row is its
+# nearest twin (another mesh) and the rest are the parameter mismatches on top of the body
+MISMATCH_RADIAL = tuple(
+    ("none (radial truth t_M 1 mm, with noise)" if name.startswith("none") else name, "radial", act, wire, load)
+    for name, _, act, wire, load in MISMATCH
+    if name != "radial truth, t_M 1 mm"
+)
+
+
+def mismatch_radial(workers: int = 1) -> dict:
+    """:func:`mismatch` for the radial filter over MISMATCH_RADIAL: its errors and temperature
+    margins (a rig running it must keep margins at or above these too)."""
+    return mismatch(workers, MISMATCH_RADIAL, estimator=RADIAL_FILTER)
+
+
+def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None, estimator: dict | None = None) -> dict:
     """Every mismatch case on the default scene (vpi, strain sensing, 300 s; errors after 120 s).
     The temperature margin is the largest amount by which the true T1 exceeded the estimate in any
     case, rounded up to the next degree: the service's T1 limit acts on the estimate, so it must sit
     that far below the highest true T1 the wire may see."""
     opts = dict(SCENE, controller="vpi", cycles=15) if options is None else options
-    jobs = [(*case, opts) for case in cases]
+    jobs = [(*case, opts, *((estimator,) if estimator else ())) for case in cases]
     rows = _run_jobs(_mismatch_job, jobs, workers)
     worst = max((r["T1_under_max"] for r in rows if r["T1_under_max"] is not None), default=math.inf)
     worst_T2 = max((r["T2_under_max"] for r in rows if r["T2_under_max"] is not None), default=math.inf)
@@ -1151,7 +1183,7 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None) -> d
     }
 
 
-def mismatch_markdown(res: dict) -> str:
+def mismatch_markdown(res: dict, whose: str | None = None) -> str:
     lines = [
         "",
         (
@@ -1175,6 +1207,14 @@ def mismatch_markdown(res: dict) -> str:
             + f"| {num(r.get('flagged_s'))} "
             + f"| {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
+    if whose is not None:
+        lines.append(
+            f"\n{whose[0].upper()}{whose[1:]} temperature margins (the largest true-above-estimate temperature, "
+            f"rounded up): **T1 {res['T1_margin_C']:.0f} °C**, **T2 {res['T2_margin_C']:.0f} °C**; the "
+            "defaults of `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` must stay at or above "
+            "these figures too.\n"
+        )
+        return "\n".join(lines) + "\n"
     lines.append(
         f"\nTemperature margins (the largest true-above-estimate temperature, rounded up): "
         f"**T1 {res['T1_margin_C']:.0f} °C**, **T2 {res.get('T2_margin_C', math.nan):.0f} °C**, applied by the safety check "
@@ -1256,10 +1296,15 @@ def fast_check() -> dict:
     noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
     body = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, where=True)
     body_radial = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, RADIAL_FILTER)
+    long_radial = long_run(60.0 / 3600.0, chunk_s=60.0, estimator=RADIAL_FILTER, plant=LONG_BODY_PLANT)
+    (rad_c_m,) = [c for c in MISMATCH_RADIAL if c[0] == "C_M -10 %"]
+    mis_radial = _mismatch_job((*rad_c_m, dict(SCENE, controller="vpi", cycles=7), RADIAL_FILTER))
     return {
         "stochastic_twin_1_seed_60s": noisy,
         "body_1_seed_60s": body,
         "body_radial_filter_1_seed_60s": body_radial,
+        "long_body_60s": long_radial["per_hour"],
+        "mismatch_radial_filter_c_m_140s": mis_radial,
         "long_60s": long["per_hour"],
         "mismatch_radial_140s": mis,
         "mismatch_load_rise_140s": load,
@@ -1281,7 +1326,9 @@ SECTIONS = (
     "estimator-q",
     "estimator-wrong-start",
     "estimator-long",
+    "estimator-long-body",
     "estimator-mismatch",
+    "estimator-mismatch-radial",
 )
 
 
@@ -1297,7 +1344,9 @@ def render(res: dict) -> dict:
         "estimator-q": q_markdown(res["q"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
+        "estimator-long-body": long_markdown(res["long_body"]),
         "estimator-mismatch": mismatch_markdown(res["mismatch"]),
+        "estimator-mismatch-radial": mismatch_markdown(res["mismatch_radial"], "the radial filter's"),
     }
 
 
@@ -1335,6 +1384,8 @@ FAST_CHECK_STUDIES = {
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
     "body_1_seed_60s": {"body"},
     "body_radial_filter_1_seed_60s": {"body", "ladder"},
+    "long_body_60s": {"long_body"},
+    "mismatch_radial_filter_c_m_140s": {"mismatch_radial"},
 }
 
 STUDIES = (
@@ -1348,7 +1399,9 @@ STUDIES = (
     "q",
     "wrong_starts",
     "long",
+    "long_body",
     "mismatch",
+    "mismatch_radial",
 )
 
 
@@ -1402,8 +1455,12 @@ def run_all(
         res["long"].append(
             dict(long_run(max(long_hours), estimator=PREVIOUS), label="previous: fixed T1 step, no floor")
         )
+    if want("long_body"):
+        res["long_body"] = long_body(long_hours)
     if want("mismatch"):
         res["mismatch"] = mismatch(workers=workers)
+    if want("mismatch_radial"):
+        res["mismatch_radial"] = mismatch_radial(workers=workers)
     return res
 
 
