@@ -35,6 +35,16 @@ def test_the_radial_filter_equals_its_twin_without_noise(controller, sensing):
     assert r["zone_changes"] >= 2 * 5
 
 
+def test_on_another_mesh_the_radial_filter_equals_the_plant_on_that_mesh():
+    # two cells in the wire: T1 is their volume mean, and the shift moves both
+    mesh = {"radial_wire_cells": 2, "radial_sheath_cells": 5}
+    r = twin_case(
+        "vpi", "strain", 40.0, truth={"model": "radial"}, plant={"n_wire": 2, "n_sheath": 5}, **RADIAL, **mesh
+    )
+    assert r["max_rel_error"] < ROUNDOFF, r["max_abs_error"]
+    assert r["zone_mismatch_ticks"] == 0 and r["zone_changes"] >= 2 * 2
+
+
 def test_the_lumped_filter_is_not_the_radial_plants_twin():
     # the same run with the default (lumped) filter leaves the truth: the test above can fail
     r = twin_case("vpi", "strain", 20.0, truth={"model": "radial"}, plant=OWN_MESH)
@@ -127,6 +137,7 @@ def test_the_mesh_fits_the_kernel_at_seven_cells_and_not_above(wire, sheath, ok)
     if ok:
         est = make_estimator(st)
         assert est.W[E.W_MODEL, 1] == wire + sheath
+        assert est.W[E.W_MODEL, 2] == wire
         assert np.all(np.diff(est.W[E.W_RF, : wire + sheath + 1]) > 0.0)
     else:
         with pytest.raises(
