@@ -60,7 +60,9 @@ def test_the_controller_table_is_what_its_published_rows_render():
     from orca_ctrl.scenes.track_table import markdown
 
     d = json.loads(TRACK_JSON.read_text())
-    assert _section(DOC.read_text(), "track-table") == markdown(d["rows"], d["source_test"], d["mismatch"])
+    assert _section(DOC.read_text(), "track-table") == markdown(
+        d["rows"], d["source_test"], d["mismatch"], d["radial_filter"]
+    )
 
 
 @pytest.fixture(scope="module")

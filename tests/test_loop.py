@@ -83,6 +83,26 @@ def rows(loop):
 STANDIN = '[estimator]\nkind = "passthrough"\n[controller]\nkind = "pi"\n'
 
 
+def _compiled_kernels() -> dict:
+    """Every numba dispatcher of the project's modules -> (signatures, cache hits, cache misses):
+    what a first call changes (a compile, or a load from the on-disk cache)."""
+    from numba.core.registry import CPUDispatcher
+
+    out = {}
+    for name, mod in list(sys.modules.items()):
+        if mod is None or not name.startswith(("orca_ctrl", "sim_plant", "drivers")):
+            continue
+        for attr, obj in list(vars(mod).items()):
+            if isinstance(obj, CPUDispatcher):
+                st = obj.stats
+                out[f"{name}.{attr}"] = (
+                    len(obj.signatures),
+                    sum(st.cache_hits.values()),
+                    sum(st.cache_misses.values()),
+                )
+    return out
+
+
 @pytest.mark.parametrize("kinds", [("passthrough", "pi"), ("ekf", "spi")])
 def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
     cfg = config_from_dict(
@@ -106,11 +126,15 @@ def test_fast_pace_is_deterministic_with_the_real_plant(kinds):
             ring=RecordRing(2048),
         )
         loop.warm()
+        warmed = _compiled_kernels()
         rig.start()
         res = loop.run(10.0)
         assert res.stats["ticks"] == 2000 and res.stats["missed_deadlines"] == 0
-        # warm-up worked: no compile (hundreds of ms) or first-call cost in the first tick
-        assert loop.stats.compute[0] < 2e-3, loop.stats.stage[0]
+        # warm-up worked: no kernel compiled or loaded from the cache during the run (a first call
+        # costs 0.6-5 ms here, as much as a busy shared host's scheduling can: not told by a clock)
+        after = _compiled_kernels()
+        assert {k: v for k, v in after.items() if warmed.get(k) != v} == {}
+        assert loop.stats.compute[0] < 0.1, loop.stats.stage[0]  # a compile: hundreds of ms
         runs.append(rows(loop).copy())
     a, b = runs
     cols = [COL[c] for c in ("t", "ref", "y", "u", "eps", "true_T1", "true_eps")]

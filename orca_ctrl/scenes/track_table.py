@@ -13,8 +13,9 @@ Per configuration: rise times, overshoots and steady errors averaged over cycles
 2..N (the first starts from the cold wire at 5.5 % and is not representative; a
 never-settled segment counts in ``unsettled``), mean energy per cycle over 2..N, peak
 T2 over the run, and the estimator's mean absolute errors after 120 s.
-Also the source's estimator test (sigma0 180, h0 30 against 200 / 15), and a model
-mismatch test (the truth radial, the filter lumped).
+Also the source's estimator test (sigma0 180, h0 30 against 200 / 15), a model
+mismatch test (the truth radial, the filter lumped), and the same truth with the filter
+on the radial model (estimator ``thermal_model = "radial"``).
 
 ``--write FILE`` replaces the text between ``<!-- track-table:begin -->`` and
 ``<!-- track-table:end -->`` (and, with ``--bench``, between the ``bench-ekf``
@@ -44,10 +45,10 @@ def _mean(vals):
     return float(np.mean(vals)) if vals else None
 
 
-def summarise(opts: dict) -> dict:
+def summarise(opts: dict, estimator_overrides: dict | None = None) -> dict:
     from orca_ctrl.scenes.wire_track import run_wire_track
 
-    m = run_wire_track(opts).metrics
+    m = run_wire_track(opts, estimator_overrides).metrics
     cyc = m["cycles"][1:] if len(m["cycles"]) > 1 else m["cycles"]
     row = dict(opts)
     unsettled = 0
@@ -112,6 +113,14 @@ def mismatch_test(cycles: int) -> list[dict]:
     ]
 
 
+# the filter of the radial-truth rows beside the lumped one: the radial model, 1 + 6 cells
+RADIAL_FILTER = {"thermal_model": "radial"}
+
+
+def _summarise_job(job: tuple[dict, dict | None]) -> dict:
+    return summarise(*job)
+
+
 def _f(v, fmt="{:.2f}"):
     return "–" if v is None else fmt.format(v)
 
@@ -140,7 +149,9 @@ def _rows_md(rows: list[dict], lines: list[str], with_sensing: bool = False) -> 
         )
 
 
-def markdown(rows: list[dict], src: list[dict], mism: list[dict] | None = None) -> str:
+def markdown(
+    rows: list[dict], src: list[dict], mism: list[dict] | None = None, radial: list[dict] | None = None
+) -> str:
     lines = []
     for sensing in GRID_SENSING:
         lines.append(
@@ -167,6 +178,12 @@ def markdown(rows: list[dict], src: list[dict], mism: list[dict] | None = None) 
     if mism:
         lines.append("\n**Model mismatch**: the truth radial (4 + 32 cells), the filter lumped (h = 15, 1–3 %)\n")
         _rows_md(mism, lines, with_sensing=True)
+    if radial:
+        lines.append(
+            "\n**The radial filter on the radial truth**: the same truth, the filter on the radial model "
+            "(1 + 6 cells; h = 15, 1–3 %)\n"
+        )
+        _rows_md(radial, lines, with_sensing=True)
     return "\n".join(lines) + "\n"
 
 
@@ -208,16 +225,17 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= a.workers <= 64:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
         return 2
-    g, mm = grid(a.cycles), mismatch_test(a.cycles)
-    jobs = g + mm + source_test()
+    g, mm, st = grid(a.cycles), mismatch_test(a.cycles), source_test()
+    jobs = [(o, None) for o in g + mm + st] + [(o, RADIAL_FILTER) for o in mm]
     with ProcessPoolExecutor(max_workers=a.workers) as ex:
-        out = list(ex.map(summarise, jobs))
-    rows, mism, src = out[: len(g)], out[len(g) : len(g) + len(mm)], out[len(g) + len(mm) :]
-    md = markdown(rows, src, mism)
+        out = list(ex.map(_summarise_job, jobs))
+    n1, n2, n3 = len(g), len(g) + len(mm), len(g) + len(mm) + len(st)
+    rows, mism, src, radial = out[:n1], out[n1:n2], out[n2:n3], out[n3:]
+    md = markdown(rows, src, mism, radial)
     print(md)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"rows": rows, "mismatch": mism, "source_test": src}, fh, indent=1)
+            json.dump({"rows": rows, "mismatch": mism, "source_test": src, "radial_filter": radial}, fh, indent=1)
     bench_md = None
     if a.bench:
         from orca_ctrl.bench.ekf import bench_ekf
