@@ -441,30 +441,44 @@ def test_a_zenoh_config_file_gets_the_rx_bound_on_top(tmp_path):
     assert json.loads(deploy.get_json("transport/link/rx/max_message_size")) <= SESSION_RX_MAX_MESSAGE_BYTES
 
 
-def test_oversized_payloads_never_reach_the_service_session():
-    # the session bounds what it receives (transport/link/rx/max_message_size): huge puts on
-    # cmd/reference must not reach the command handler (each would cost the loop deadlines)
+def test_oversized_payloads_through_the_session_never_become_commands():
+    # The session bounds what it receives (transport/link/rx/max_message_size, 64 KiB) as a first
+    # line only: zenoh drops some oversized messages and delivers others (measured here, 3 trials
+    # each: 2 x 64 KiB never delivered, 8 x 64 KiB every time, 32 x 64 KiB once), and may drop the
+    # link after one.  The guarantee is the command handler's: whatever arrives above 1024 bytes
+    # is refused by its length, unread, and the command after it is taken.
     from orca_ctrl.runtime.telemetry import SESSION_RX_MAX_MESSAGE_BYTES, make_zenoh_config
 
+    tel, log_q, _ = _telemetry()
     port = free_port()
     with zenoh.open(make_zenoh_config(f"tcp/127.0.0.1:{port}", rig_id="sim")) as svc:
         sub = svc.declare_subscriber("orca/sim/cmd/reference", zenoh.handlers.RingChannel(16))
         with zenoh.open(client_config(f"tcp/127.0.0.1:{port}")) as att:
-            got = []
+            arrived, taken = [], []
 
-            def received(payload):
+            def received(marker):
                 while (s := sub.try_recv()) is not None:
-                    got.append(s.payload.to_bytes())
-                return payload in got
+                    arrived.append(len(s.payload))
+                    taken.append(tel.handle_command("reference", s.payload))
+                return marker in arrived
 
             until(
-                lambda: received(b"probe"),
+                lambda: received(len(b"probe")),
                 what="the route to the service",
                 every=lambda: att.put("orca/sim/cmd/reference", b"probe"),
             )
-            got.clear()
-            for _ in range(3):
-                att.put("orca/sim/cmd/reference", b"x" * (8 * SESSION_RX_MAX_MESSAGE_BYTES))
-            att.put("orca/sim/cmd/reference", b"0.02")
-            until(lambda: received(b"0.02"), what="the small put after the oversized ones")
-    assert [g for g in got if g != b"probe"] == [b"0.02"]
+            arrived.clear(), taken.clear(), log_q.clear()
+            for n in (2, 8, 32):
+                att.put("orca/sim/cmd/reference", b"x" * (n * SESSION_RX_MAX_MESSAGE_BYTES))
+            small = b'{"value": 0.02}'
+            # put again until it arrives: a link dropped after an oversized message reconnects
+            until(
+                lambda: received(len(small)),
+                what="the small put after the oversized ones",
+                every=lambda: att.put("orca/sim/cmd/reference", small),
+            )
+    big = [n for n in arrived if n > SESSION_RX_MAX_MESSAGE_BYTES]
+    assert [t for t in taken if t is not None] and all(t == {"kind": "reference", "value": 0.02} for t in taken if t)
+    assert sum(t is None for t in taken) == len(big)  # every oversized one that arrived: refused
+    rejected = [e for e in log_q if e["kind"] == "command_rejected"]
+    assert len(rejected) == len(big) and all("allowed size [0, 1024] bytes" in e["reason"] for e in rejected)

@@ -232,7 +232,8 @@ def test_hil_reading_faults_and_supply_faults():
         rig.inject("open_wire", False)
         rig.inject("supply_trip")
         t_end = time.monotonic() + 15.0
-        while rig.hw.fault is None and time.monotonic() < t_end:
+        # the worker names the fault first, then switches the output off (a reply's wait later)
+        while (rig.hw.fault is None or rig.health()["output_off_confirmed"] is None) and time.monotonic() < t_end:
             time.sleep(0.01)
         assert "OCP trip" in rig.hw.fault
         assert rig.health()["output_off_confirmed"] is True

@@ -206,9 +206,10 @@ def make_zenoh_config(
 
 def bound_rx(conf) -> int:
     """Cap the session's received message size at SESSION_RX_MAX_MESSAGE_BYTES on top of
-    whatever a configuration file says (a smaller bound in the file is kept): an oversized
-    put must be refused by the transport before it reaches the command handler.  Returns
-    the bound in force."""
+    whatever a configuration file says (a smaller bound in the file is kept): the transport
+    drops an oversized put before the command handler sees it -- a first line only, as zenoh
+    lets some larger messages through (tests/test_telemetry.py); the handler refuses them by
+    their length (MAX_COMMAND_BYTES).  Returns the bound in force."""
     try:
         given = json.loads(conf.get_json("transport/link/rx/max_message_size"))
     except Exception:  # noqa: BLE001 - a file without the key: zenoh's default (1 GB)
