@@ -393,12 +393,17 @@ def _force(rows: np.ndarray) -> np.ndarray:
 
 def _supply_energy(rows: np.ndarray) -> np.ndarray:
     """J since the first tick: the plant's supply energy, else the readback's V I over each period
-    (the tick's reading counts its period, as the source's LabVIEW integration did)."""
+    (the tick's reading counts its period, as the source's LabVIEW integration did).  A tick that
+    started after its deadline skipped the deadlines it missed (clocks.skip_ahead); the output
+    held its set point through them, so its reading counts every period since the previous record."""
     E = rows[:, COL["true_E_J"]]
     if np.isfinite(E).all():
         return E
     P = np.nan_to_num(rows[:, COL["V"]] * rows[:, COL["I"]])
-    return np.cumsum(P * DT)
+    periods = np.ones(len(rows))
+    if len(rows) > 1:
+        periods[1:] = np.maximum(np.rint(np.diff(rows[:, COL["t"]]) / DT), 1.0)
+    return np.cumsum(P * periods * DT)
 
 
 def _reset(rows: np.ndarray, p: np.ndarray) -> np.ndarray:
