@@ -88,9 +88,12 @@ def test_gripper_scene_on_the_hardware_rig_through_make_rig():
     # supply energy from the measured V*I (1 ohm): the grasp current until 1 N, then the P loop's hold current
     I_hold = 60.0 * (1.0 - F_ss)
     assert r["energy_J"] == pytest.approx(I * I * R_LOAD * r["time_to_target_s"] + I_hold**2 * R_LOAD * 1.0, rel=0.05)
-    # the loop keeps its schedule; a loaded host delays some ticks (10 of 904 seen under CI's load),
-    # which the real-time figures of `bench loop` measure, not this test
-    assert r["missed_deadlines"] < 0.05 * r["ticks"]
+    # the loop is not starved: a blocking call in the tick (a supply write waiting for its reply)
+    # would miss nearly every deadline. A loaded host delays some ticks -- the in-process virtual
+    # instruments' threads hold the GIL for up to its 5 ms switch interval (10 of 904, then 53 of
+    # 853 seen under CI's load, each ~6 ms late) -- which the real-time figures of `bench loop`
+    # measure, not this test; the metrics above count the skipped deadlines' time
+    assert r["missed_deadlines"] < 0.25 * r["ticks"]
 
 
 def cli(*args):
