@@ -135,6 +135,11 @@ _DRIVE = ControllerSettings.model_fields["drive"].default
 DEFAULT_THERMAL_MODEL = {"sim": "lumped", "hil": "lumped", "hardware": "radial", None: "lumped"}
 
 
+# The filter on the radial model (its default mesh, 1 + 6 cells) as settings overrides: the studies'
+# named point beside the default
+RADIAL_FILTER = {"thermal_model": "radial"}
+
+
 def thermal_model(st: EKFSettings) -> str:
     """The filter's heat transfer: the settings' or, unset, lumped (the rig's default is set by
     ``make_estimator`` from the configuration)."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
-from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER, RADIAL_FILTER
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -99,7 +99,7 @@ LADDER = (
     ("own zone, FD central", {"jacobian": "central"}),
     ("own zone, unscented (UKF)", {"predict": "ukf"}),
     ("own zone, radial model 1 + 3 cells", {"thermal_model": "radial", "radial_sheath_cells": 3}),
-    ("own zone, radial model 1 + 6 cells", {"thermal_model": "radial"}),
+    ("own zone, radial model 1 + 6 cells", RADIAL_FILTER),
 )
 DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
@@ -573,7 +573,6 @@ T1_RATE_BANDS = ((-math.inf, -2.0), (-2.0, -0.5), (-0.5, 0.5), (0.5, 2.0), (2.0,
 
 # the filters run against them: the default (lumped) and the one on the radial model (its
 # default mesh, 1 + 6 cells), whose own kind of truth the radial bodies are
-RADIAL_FILTER = {"thermal_model": "radial"}
 BODY_FILTERS = (("default", None), ("radial model, 1 + 6 cells", RADIAL_FILTER))
 
 
@@ -1207,19 +1206,21 @@ def mismatch_markdown(res: dict, whose: str | None = None) -> str:
             + f"| {num(r.get('flagged_s'))} "
             + f"| {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
-    if whose is not None:
-        lines.append(
-            f"\n{whose[0].upper()}{whose[1:]} temperature margins (the largest true-above-estimate temperature, "
-            f"rounded up): **T1 {res['T1_margin_C']:.0f} °C**, **T2 {res['T2_margin_C']:.0f} °C**; the "
-            "defaults of `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` must stay at or above "
-            "these figures too.\n"
+    if whose is None:
+        lead = "Temperature margins"
+        use = (
+            ", applied by the safety check as `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` "
+            "(an estimate faults above its maximum less the margin; the defaults must stay at or above these figures)"
         )
-        return "\n".join(lines) + "\n"
+    else:
+        lead = f"{whose[0].upper()}{whose[1:]} temperature margins"
+        use = (
+            "; the defaults of `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` must stay at or "
+            "above these figures too"
+        )
     lines.append(
-        f"\nTemperature margins (the largest true-above-estimate temperature, rounded up): "
-        f"**T1 {res['T1_margin_C']:.0f} °C**, **T2 {res.get('T2_margin_C', math.nan):.0f} °C**, applied by the safety check "
-        "as `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` (an estimate faults above "
-        "its maximum less the margin; the defaults must stay at or above these figures).\n"
+        f"\n{lead} (the largest true-above-estimate temperature, rounded up): **T1 {res['T1_margin_C']:.0f} °C**, "
+        f"**T2 {res.get('T2_margin_C', math.nan):.0f} °C**{use}.\n"
     )
     return "\n".join(lines) + "\n"
 

@@ -113,10 +113,6 @@ def mismatch_test(cycles: int) -> list[dict]:
     ]
 
 
-# the filter of the radial-truth rows beside the lumped one: the radial model, 1 + 6 cells
-RADIAL_FILTER = {"thermal_model": "radial"}
-
-
 def _summarise_job(job: tuple[dict, dict | None]) -> dict:
     return summarise(*job)
 
@@ -226,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --workers must be in [1, 64] (got {a.workers})", file=sys.stderr)
         return 2
     g, mm, st = grid(a.cycles), mismatch_test(a.cycles), source_test()
+    from orca_ctrl.estimator import RADIAL_FILTER  # the radial-truth rows' second filter
+
     jobs = [(o, None) for o in g + mm + st] + [(o, RADIAL_FILTER) for o in mm]
     with ProcessPoolExecutor(max_workers=a.workers) as ex:
         out = list(ex.map(_summarise_job, jobs))
