@@ -17,7 +17,7 @@ Everything is plain float64 arrays, preallocated by the wrapper
 (``orca_ctrl.estimator``); no kernel allocates per step.  Layout:
 
 - ``W`` (NW, 8) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
-  Q diagonal, finite-difference steps, the linear test model (F_lin, B_lin);
+  Q diagonals (still and transforming), finite-difference steps, the linear test model (F_lin, B_lin);
 - ``S`` (3, N_SW) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
   beyond the SMA state (from ``S_CELLS``) the radial model's cell temperatures;
 - ``c`` (N_C) configuration (measurement kind, R, gate, ranges ...), measurement
@@ -142,7 +142,8 @@ W_RF = W_PMIN + 1  # cell faces, m
 W_RH = W_RF + 1  # rows W_RH, W_RH + 1: the half-cells' log factors
 W_RV = W_RH + 2  # cell areas per unit length, m^2
 W_RW = W_RV + 1  # rows W_RW..W_RW + 3: the tridiagonal solve's scratch
-NW = W_RW + 4
+W_QX = W_RW + 4  # process noise diagonal over a step in which the fractions move (see q_row)
+NW = W_QX + 1
 
 # The radial model's cells: faces (n + 1 of them) fit a workspace row.  Their temperatures ride
 # in S beyond the SMA state, carried by f like the zone memory (deterministic, not estimated):
@@ -420,6 +421,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
     if not cholesky_rows(W, W_P, W_UL):
         return False
     x = W[W_X]
+    xi_prior = x[X_XI_S] + x[X_XI_T]
     xp = W[W_XP]
     g = alpha * math.sqrt(float(n))
     for i in range(n):
@@ -441,6 +443,8 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
         for k in range(2 * n):
             acc += W[W_US + 1 + k, i] - W[W_US, i]
         x[i] = W[W_US, i] + acc * wi
+    # the noise of a step in which the predicted mean's fractions moved (q_row's rule, on the mean)
+    qr = W_QX if model == MODEL_SMA and x[X_XI_S] + x[X_XI_T] != xi_prior else W_Q
     for i in range(n):
         for j in range(i, n):
             d0i = W[W_US, i] - x[i]
@@ -450,7 +454,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
                 acc += wi * (W[W_US + 1 + k, i] - x[i]) * (W[W_US + 1 + k, j] - x[j])
             W[W_P + i, j] = acc
             W[W_P + j, i] = acc
-        W[W_P + i, i] += W[W_Q, i] * q_scale
+        W[W_P + i, i] += W[qr, i] * q_scale
     return True
 
 
@@ -465,8 +469,17 @@ def symmetrise(W, r0):
 
 
 @kernel
-def cov_predict(W, q_scale):
-    """P <- F P F' + q_scale diag(Q), symmetrised (generic: any F in W[W_F]).  Only the
+def q_row(model, W):
+    """The row of W whose process noise the step from W[W_X] to W[W_XB] takes: W_QX if the
+    fractions moved over it (a transformation advanced), else W_Q."""
+    if model == MODEL_SMA and W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != W[W_X, X_XI_S] + W[W_X, X_XI_T]:
+        return W_QX
+    return W_Q
+
+
+@kernel
+def cov_predict(W, q_scale, qr):
+    """P <- F P F' + q_scale diag(W[qr]), symmetrised (generic: any F in W[W_F]).  Only the
     upper triangle of A F' is formed (P is symmetric by construction), and a zero
     entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
     n = N_X
@@ -485,7 +498,7 @@ def cov_predict(W, q_scale):
                 acc += W[W_A + i, l] * W[W_F + j, l]
             W[W_P + i, j] = acc
             W[W_P + j, i] = acc
-        W[W_P + i, i] += W[W_Q, i] * q_scale
+        W[W_P + i, i] += W[qr, i] * q_scale
 
 
 @kernel
@@ -734,11 +747,10 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         # set of equations) or the transformation started or stopped (the one-way acceptance
         # switches the fractions' rows on or off); always recomputed when C_JAC_EVERY <= 1
         z_end = 0.0
-        moving = 0.0
+        qr = q_row(model, W)
+        moving = 1.0 if qr == W_QX else 0.0
         if model == MODEL_SMA:
             z_end = S[S_BASE, S_ZONE]
-            if W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != x[X_XI_S] + x[X_XI_T]:
-                moving = 1.0
         if (
             c[C_JAC_EVERY] <= 1.0
             or k[K_JAC_AGE] + 1.0 >= c[C_JAC_EVERY]
@@ -765,7 +777,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     if not done:
         for i in range(N_X):
             x[i] = W[W_XB, i]
-        cov_predict(W, q_scale)
+        cov_predict(W, q_scale, qr)
     # correct
     kind = int(c[C_KIND])
     st = read_measurement(kind, sample, c, W[W_T])

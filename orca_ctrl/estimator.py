@@ -46,17 +46,30 @@ from sim_plant.plant import WirePlant
 # Per-step (5 ms) process noise, state units^2, chosen by the Q study over a set of scenes
 # (docs/control.md §6.4: the drift of the hour over three seeds and of the day with both
 # controllers, the radial truth's hold error, the convergence from a wrong start on two
-# protocols, the source's estimator test): temperatures absorb the lumped model's error.
+# protocols, the source's estimator test, the NEES of three scenes).
+Q_STRAIN_UNSHAPED = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)
 DEFAULT_Q = {
     # strain is measured and is the law's strain at (T1, sigma, xi): the fractions follow from
     # the zone formulas and need almost no process noise.  sigma and h are constants of the rig,
     # learnt from their initial uncertainty (P0) as unknown constants are: any random walk given
     # them lets the weakly observed T1-sigma direction drift (linearly in time, faster with more)
-    "strain": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0),
+    "strain": Q_STRAIN_UNSHAPED,
     # V/I sees the fractions through the resistivity: they must be free to follow it
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
 }
+# The noise over a step in which the predicted fractions move (ekf.q_row; Q_diag_transforming).
+# Inside a transformation the strain sees T1 through the fractions, so noise there is followed
+# into T1 and, at the transformation's stop, kept by the one-way acceptance (the ratchet); where
+# the fractions are still the strain does not see T1 and the noise is what T1's variance carries.
+# Shaping the two apart lifts the default scene into its NEES band; the candidates measured so far
+# either lost three wrong starts of 24 or left the h 35 scene below its band, and the default
+# keeps one Q until one is measured on every check (docs/control.md §6.4 "shaped").
+DEFAULT_Q_TRANSFORMING = dict(DEFAULT_Q)
+# The filter on the radial model keeps one Q on strain whatever the lumped filter's shaping: with
+# the shaped candidate on its own three scenes (the radial truth) the weak-convection one went over
+# its band (8.7) and the default one from 2.5 to 6.5 (docs/control.md §6.4).
+RADIAL_Q = {"strain": Q_STRAIN_UNSHAPED}
 # The variance below which a reading no longer lowers a state's (ekf.joseph_update; 0: none).
 # sigma's error does not shrink as 1/t with the filter's information: the transformations'
 # kinks, linearised, leave an offset of a few tenths of an MPa, so without a floor its variance
@@ -90,7 +103,7 @@ DEFAULT_FD_SPREAD = {"strain": 1.25, "resistance": 0.0, "force": 0.0}
 # The filter as it was before T1's step spanned the kinks (the studies' comparison row): the same
 # Q, no floor, a fixed T1 step.
 PREVIOUS_STRAIN_FILTER = {
-    "Q_diag": DEFAULT_Q["strain"],
+    "Q_diag": Q_STRAIN_UNSHAPED,
     "P_floor_diag": (0.0,) * N_X,
     "fd_spread_T1": 0.0,
 }
@@ -162,8 +175,25 @@ def bias_diverge(st: EKFSettings) -> float:
 
 
 def q_diag(st: EKFSettings) -> tuple[float, ...]:
-    """The process noise diagonal: the settings' or the measurement kind's tuned default."""
-    return st.Q_diag if st.Q_diag is not None else DEFAULT_Q[st.measurement]
+    """The process noise diagonal while the fractions are still: the settings' or the tuned
+    default of the measurement kind and thermal model."""
+    if st.Q_diag is not None:
+        return st.Q_diag
+    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
+        return RADIAL_Q[st.measurement]
+    return DEFAULT_Q[st.measurement]
+
+
+def q_diag_transforming(st: EKFSettings) -> tuple[float, ...]:
+    """The process noise over a step in which the fractions move: the settings', else the
+    settings' Q_diag (a Q given alone is the Q of every step), else the tuned default."""
+    if st.Q_diag_transforming is not None:
+        return st.Q_diag_transforming
+    if st.Q_diag is not None:
+        return st.Q_diag
+    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
+        return RADIAL_Q[st.measurement]
+    return DEFAULT_Q_TRANSFORMING[st.measurement]
 
 
 def reading_range(st: EKFSettings) -> tuple[float, float]:
@@ -247,6 +277,7 @@ class EKFEstimator:
         W = self.W
         st = self.settings
         W[E.W_Q] = q_diag(st)
+        W[E.W_QX] = q_diag_transforming(st)
         W[E.W_FD] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
         W[E.W_PMIN] = p_floor(st)
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:

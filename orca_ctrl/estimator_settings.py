@@ -52,8 +52,17 @@ class EstimatorSettings(Section):
         min_length=N_STATE,
         max_length=N_STATE,
         description="process noise covariance diagonal, state units² per 5 ms (the filter scales it with the "
-        "loop period) (T1,T2,xi_S,xi_T,eps,R_el,sigma,h); unset: the estimator's tuned default for its "
-        "measurement kind (orca_ctrl.estimator.DEFAULT_Q)",
+        "loop period) (T1,T2,xi_S,xi_T,eps,R_el,sigma,h), over a step in which the fractions are still (and "
+        "every step if Q_diag_transforming is unset); unset: the estimator's tuned default for its "
+        "measurement kind and thermal model (orca_ctrl.estimator.DEFAULT_Q, RADIAL_Q)",
+    )
+    Q_diag_transforming: tuple[float, ...] | None = Field(
+        None,
+        min_length=N_STATE,
+        max_length=N_STATE,
+        description="process noise covariance diagonal over a step in which the fractions move (a transformation "
+        "advances), state units² per 5 ms, as Q_diag; unset: Q_diag if that is set, else the tuned default "
+        "(orca_ctrl.estimator.DEFAULT_Q_TRANSFORMING, RADIAL_Q)",
     )
     P0_diag: tuple[float, ...] | None = Field(
         None,
@@ -220,7 +229,9 @@ class EstimatorSettings(Section):
         None, description="unit of the input u; set by the service; unset: the controller's default drive"
     )
 
-    @field_validator("Q_diag", "P0_diag", "P_floor_diag", "fd_steps", "measurement_params", mode="before")
+    @field_validator(
+        "Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "fd_steps", "measurement_params", mode="before"
+    )
     @classmethod
     def _sequence(cls, v):
         # a TOML or JSON array arrives as a list; the items stay strictly numbers
@@ -234,7 +245,7 @@ class EstimatorSettings(Section):
                 f"bias_diverge = {self.bias_diverge!r} needs bias_tau_s > 0 (got {self.bias_tau_s!r}): "
                 "allowed range of bias_tau_s (0, 3600] s with the check on"
             )
-        for name in ("Q_diag", "P0_diag", "P_floor_diag", "fd_steps"):
+        for name in ("Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "fd_steps"):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({_state_name(i)}) = {v!r}: allowed range [0, 1e9)")

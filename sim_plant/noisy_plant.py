@@ -4,8 +4,9 @@ independent N(0, q) increment, the process noise an extended Kalman filter's Q a
 A truth drawn from the filter's own stochastic model (its Q on the temperatures) separates what
 the filter's linearisation gets wrong from what its model gets wrong: on the deterministic plant
 the temperatures' Q is noise the truth does not have, on this one a consistent filter's NEES is
-its dimension.  Its ``step`` is Python (the rig then runs the stage-by-stage tick, not the
-compiled one); ``q`` is per plant step.
+its dimension.  ``q_transforming`` (q_T1, q_T2), if given, is the increment's variance over a
+step in which the plant's fractions moved, as the filter's own Q is shaped.  Its ``step`` is
+Python (the rig then runs the stage-by-stage tick, not the compiled one); ``q`` is per plant step.
 """
 
 from __future__ import annotations
@@ -31,19 +32,24 @@ class NoisyWirePlant(WirePlant):
         seed: int,
         dt: float = 0.005,
         drive: str = "voltage",
+        q_transforming: tuple[float, float] | None = None,
     ):
-        for name, q in (("q_T1", q_T1), ("q_T2", q_T2)):
+        qx = (q_T1, q_T2) if q_transforming is None else tuple(q_transforming)
+        for name, q in (("q_T1", q_T1), ("q_T2", q_T2), ("q_transforming[0]", qx[0]), ("q_transforming[1]", qx[1])):
             if not (0.0 <= q <= Q_MAX):
                 raise ValueError(f"{name}: must be in [0, {Q_MAX:g}] °C² per step (got {q!r})")
         super().__init__(actuator, model="lumped", dt=dt, drive=drive)
         self.sd = (math.sqrt(q_T1), math.sqrt(q_T2))
+        self.sd_transforming = (math.sqrt(qx[0]), math.sqrt(qx[1]))
         self._rng = np.random.default_rng(seed)
 
     def step(self, u: float) -> None:
+        xi = self.xi
         super().step(u)
+        sd = self.sd_transforming if self.xi != xi else self.sd
         w1, w2 = self._rng.standard_normal(2)
-        self.T[0] += self.sd[0] * w1
-        self.T[1] += self.sd[1] * w2
+        self.T[0] += sd[0] * w1
+        self.T[1] += sd[1] * w2
         self.q[K.Q_T1] = self.T[0]
         self.q[K.Q_T2] = self.T[1]
 

@@ -96,6 +96,12 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
     assert "the fast check moved (twin_20s)" in capsys.readouterr().err
     assert not out.exists()
+    # refused before the other studies named run (the check takes seconds, a study up to an hour)
+    ran = []
+    monkeypatch.setattr(B, "q_study", lambda *a, **k: ran.append("q") or published["q"])
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,q", "--json", str(out)]) == 1
+    assert ran == [] and not out.exists()
+    assert "the fast check moved (twin_20s)" in capsys.readouterr().err
     # a part only added (a new study's) keeps the others
     monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(new_part_1s=1.0)))
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 0

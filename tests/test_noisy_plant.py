@@ -73,3 +73,34 @@ def test_the_service_runs_it_stage_by_stage():
 def test_the_compiled_run_without_noise_is_refused():
     with pytest.raises(NotImplementedError, match="adds no noise"):
         NoisyWirePlant(q_T1=1e-3, q_T2=0.0, seed=0).run(np.zeros(3))
+
+
+def test_shaped_noise_follows_the_plants_fractions():
+    """With ``q_transforming`` a step in which the plant's fractions moved takes that variance and
+    a still step the other (one pair of draws per step either way, as the filter's Q is shaped)."""
+    q_still, q_moving = (0.0, 0.0), (1e-3, 1e-4)
+    noisy = NoisyWirePlant(q_T1=q_still[0], q_T2=q_still[1], q_transforming=q_moving, seed=5)
+    plain = WirePlant()
+    rng = np.random.default_rng(5)
+    seen = {True: 0, False: 0}
+    for _ in range(1200):  # at 1 V the wire transforms over ~900 of its first 2000 steps
+        plain.T[:], plain.s[:], plain.q[:] = noisy.T, noisy.s, noisy.q
+        xi = noisy.xi
+        noisy.step(1.0)
+        plain.step(1.0)
+        w = rng.standard_normal(2)
+        moved = noisy.xi != xi
+        sd = np.sqrt(q_moving if moved else q_still)
+        np.testing.assert_allclose(noisy.T - plain.T, sd * w, rtol=1e-9, atol=1e-15)
+        seen[moved] += 1
+    assert seen[True] > 50 and seen[False] > 50, seen  # both kinds of step were exercised
+
+
+def test_q_transforming_range_names_the_field():
+    NoisyWirePlant(q_T1=0.0, q_T2=0.0, q_transforming=(1.0, 0.0), seed=0)
+    for i in (0, 1):
+        for bad in (-1e-9, 1.0 + 1e-9):
+            qx = [0.0, 0.0]
+            qx[i] = bad
+            with pytest.raises(ValueError, match=rf"q_transforming\[{i}\]: must be in \[0, 1\]"):
+                NoisyWirePlant(q_T1=0.0, q_T2=0.0, q_transforming=tuple(qx), seed=0)

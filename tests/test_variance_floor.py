@@ -13,7 +13,16 @@ import pytest
 
 from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
-from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, DEFAULT_Q, EKFSettings, make_linear_filter
+from orca_ctrl.estimator import (
+    CONSISTENT_P_FLOOR,
+    DEFAULT_P_FLOOR,
+    DEFAULT_Q,
+    DEFAULT_Q_TRANSFORMING,
+    Q_STRAIN_UNSHAPED,
+    RADIAL_Q,
+    EKFSettings,
+    make_linear_filter,
+)
 from orca_ctrl.interfaces import N_X, X_H, X_SIGMA
 from orca_ctrl.validation import ConfigError
 
@@ -200,20 +209,25 @@ def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_a
     assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR
-    # the Q study's base is the strain default's Q (unchanged), and today's default, the
-    # previous one and its floor option are candidates
-    assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == DEFAULT_Q["strain"]
+    # the Q study's base is the strain filter's one Q before the shaping (the radial filter's
+    # still), and today's default, the default with one Q, the previous one and its floor option
+    # are candidates
+    assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == Q_STRAIN_UNSHAPED == RADIAL_Q["strain"]
     assert B._Q1 != B._Q0
     wanted = (
-        (DEFAULT_Q["strain"], DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
-        (B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], 0.0),
-        (B._Q0, CONSISTENT_P_FLOOR, 0.0),
+        (DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"], DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
+        (B._Q0, B._Q0, DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
+        (B._Q0, B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], 0.0),
+        (B._Q0, B._Q0, CONSISTENT_P_FLOOR, 0.0),
     )
-    for q, f, k in wanted:
+    for q, qx, f, k in wanted:
         assert any(
-            tuple(ov["Q_diag"]) == q and tuple(ov["P_floor_diag"]) == f and ov["fd_spread_T1"] == k
+            tuple(ov["Q_diag"]) == q
+            and tuple(ov.get("Q_diag_transforming", ov["Q_diag"])) == qx
+            and tuple(ov["P_floor_diag"]) == f
+            and ov["fd_spread_T1"] == k
             for _, ov in B.Q_CANDIDATES
-        ), (q, f, k)
+        ), (q, qx, f, k)
 
 
 def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():

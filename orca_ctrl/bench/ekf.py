@@ -76,6 +76,7 @@ def _filterpy_filter(est):
     drive = int(c[E.C_DRIVE])
     fd = W[E.W_FD].copy()
     Q = np.diag(W[E.W_Q])
+    QX = np.diag(W[E.W_QX])  # over a step in which the fractions move (ekf.q_row)
     R = np.array([[c[E.C_R]]])
     H = np.zeros((1, N_X))
     H[0, 4] = 1.0
@@ -128,6 +129,7 @@ def _filterpy_filter(est):
             xp[j] += d
             F[:, j] = (f(xp, u, zone, s_tmp) - fx) / d
         ekf.F = F
+        ekf.Q = QX if fx[2] + fx[3] != x[2] + x[3] else Q
         ekf._fx = fx.reshape(N_X, 1)
         ekf.predict()
         s_persist = s_base.copy()

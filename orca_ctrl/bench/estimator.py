@@ -20,7 +20,12 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
-from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER, RADIAL_FILTER
+from orca_ctrl.estimator import (
+    CONSISTENT_P_FLOOR,
+    DEFAULT_P_FLOOR,
+    PREVIOUS_STRAIN_FILTER,
+    RADIAL_FILTER,
+)
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -373,8 +378,10 @@ def scene_run(
     }
 
 
-def _noisy_truth(process_noise: tuple[float, float], seed: int):
-    """A plant factory: the configured lumped plant with N(0, q) on T1 and T2 at every step."""
+def _noisy_truth(process_noise: tuple[float, ...], seed: int):
+    """A plant factory: the configured lumped plant with N(0, q) on T1 and T2 at every step
+    (``process_noise``: q_T1, q_T2 and, shaped as the filter's Q, q_T1, q_T2 over a step in which
+    the plant's fractions move)."""
 
     def factory(cfg):
         from sim_plant.actuator import Actuator
@@ -390,6 +397,7 @@ def _noisy_truth(process_noise: tuple[float, float], seed: int):
             Actuator(**actuator_kwargs(cfg, for_plant=True)),
             q_T1=process_noise[0],
             q_T2=process_noise[1],
+            q_transforming=tuple(process_noise[2:4]) if len(process_noise) == 4 else None,
             seed=10_000 + seed,
             dt=plant_dt(cfg),
             drive=cfg.controller.drive,
@@ -403,12 +411,12 @@ def consistency_run(
     seed: int,
     estimator_overrides: dict | None = None,
     after_s: float = 20.0,
-    process_noise: tuple[float, float] | None = None,
+    process_noise: tuple[float, ...] | None = None,
     where: bool = False,
 ) -> dict:
     """One run of the scene with ``options`` and noise ``seed``: NEES and NIS after ``after_s``.
-    ``process_noise`` (q_T1, q_T2 per plant step, the filter's 5 ms here): the truth takes it
-    (NoisyWirePlant)."""
+    ``process_noise`` (q_T1, q_T2 per plant step, the filter's 5 ms here, and optionally the two
+    over a step in which the fractions move): the truth takes it (NoisyWirePlant)."""
     from orca_ctrl.scenes.wire_track import validate_params
 
     params = validate_params(dict(options, seed=seed))
@@ -475,7 +483,7 @@ def consistency(
     estimator_overrides: dict | None = None,
     after_s: float = 40.0,
     workers: int = 1,
-    process_noise: tuple[float, float] | None = None,
+    process_noise: tuple[float, ...] | None = None,
     windows: tuple[tuple[float, float], ...] = (),
     where: bool = False,
 ) -> dict:
@@ -537,10 +545,14 @@ def stochastic_twin(seeds: int = 10, workers: int = 1) -> list[dict]:
     """The default scene whose truth carries temperature process noise: the default filter with
     its own Q on the truth's T1 and T2 (its stochastic twin) and with a tenth of it, and the
     filter whose T1, T2 Q is that tenth on its own twin.  Rows as the consistency table's."""
-    from orca_ctrl.estimator import DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_Q, DEFAULT_Q_TRANSFORMING
 
     q = DEFAULT_Q["strain"]
-    tenth = {"Q_diag": (0.1 * q[0], 0.1 * q[1]) + tuple(q[2:])}
+    qx = DEFAULT_Q_TRANSFORMING["strain"]
+    tenth = {
+        "Q_diag": (0.1 * q[0], 0.1 * q[1]) + tuple(q[2:]),
+        "Q_diag_transforming": (0.1 * qx[0], 0.1 * qx[1]) + tuple(qx[2:]),
+    }
     opts = dict(SCENE, controller="vpi", h=15.0, cycles=15)
     rows = (
         ("default", None, "the default's Q", 1.0),
@@ -551,7 +563,9 @@ def stochastic_twin(seeds: int = 10, workers: int = 1) -> list[dict]:
         {
             "scene": f"default scene, truth with {label} on T1, T2",
             "filter": name,
-            "result": consistency(opts, seeds, ov, workers=workers, process_noise=(f * q[0], f * q[1])),
+            "result": consistency(
+                opts, seeds, ov, workers=workers, process_noise=(f * q[0], f * q[1], f * qx[0], f * qx[1])
+            ),
         }
         for name, ov, label, f in rows
     ]
@@ -684,7 +698,7 @@ def consistency_hour_markdown(res: list[dict]) -> str:
 # and, with the lower floors, cooler temperatures (a smaller Q_T); then T1's step in its
 # standard deviations (ekf.fd_columns), with and without a floor on sigma, and cooler
 # temperatures with it
-_Q0 = PREVIOUS_STRAIN_FILTER["Q_diag"]  # the strain default's Q, then and now (a test checks it)
+_Q0 = PREVIOUS_STRAIN_FILTER["Q_diag"]  # the strain filter's Q before it was shaped (a test checks it)
 _Q1 = _Q0[:1] + (1e-5,) + _Q0[2:]  # T2's Q a tenth
 
 
@@ -698,6 +712,15 @@ def _spread(k: float, q: tuple, floor: tuple) -> dict:
 
 def _fixed(q: tuple, floor: tuple) -> dict:
     return _spread(0.0, q, floor)
+
+
+def _shaped(still: tuple[float, float], transforming: tuple[float, float]) -> dict:
+    """The default's step and floors with T1's and T2's Q scaled from _Q0's: ``still`` while the
+    fractions are still, ``transforming`` over a step in which they move."""
+    return {
+        **_spread(1.25, (_Q0[0] * still[0], _Q0[1] * still[1]) + _Q0[2:], _floor(0.0625, 0.1)),
+        "Q_diag_transforming": (_Q0[0] * transforming[0], _Q0[1] * transforming[1]) + _Q0[2:],
+    }
 
 
 Q_CANDIDATES = (
@@ -722,6 +745,9 @@ Q_CANDIDATES = (
         "T1 step 1.25 sd, floor σ 0.25, h 0.32, Q_T x 0.3, 0.1",
         _spread(1.25, (3e-4, 1e-5) + _Q0[2:], _floor(0.0625, 0.1)),
     ),
+    ("… h 0.32, Q_T x 0.5, 0.15", _shaped((0.5, 0.15), (0.5, 0.15))),
+    ("… h 0.32, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _shaped((1.0, 0.3), (0.1, 0.03))),
+    ("… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _shaped((0.5, 0.15), (0.1, 0.03))),
 )
 # the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
 # that the temperatures' process noise stands for
@@ -783,7 +809,7 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import DEFAULT_FD_SPREAD, DEFAULT_P_FLOOR, DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_FD_SPREAD, DEFAULT_P_FLOOR, DEFAULT_Q, DEFAULT_Q_TRANSFORMING
 
     lines = [
         "",
@@ -809,6 +835,7 @@ def q_markdown(rows: list[dict]) -> str:
         same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
         if (
             np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+            and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
             and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
             and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
         ):
@@ -1270,7 +1297,7 @@ def fast_check() -> dict:
     """Deterministic figures the docs test recomputes (seconds): a short run of every study's code
     path.  Published beside the tables, so a change of the code that moves the published numbers
     moves these too."""
-    from orca_ctrl.estimator import DEFAULT_Q
+    from orca_ctrl.estimator import DEFAULT_Q, DEFAULT_Q_TRANSFORMING
     from orca_ctrl.scenes.track_table import summarise
     from orca_ctrl.scenes.wire_track import run_wire_track
 
@@ -1293,8 +1320,8 @@ def fast_check() -> dict:
     (rise,) = [c for c in MISMATCH if c[0] == "load +30 % at 130 s"]
     load = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=7)))
     cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
-    q = DEFAULT_Q["strain"]
-    noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1]))
+    q, qx = DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"]
+    noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1], qx[0], qx[1]))
     body = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, where=True)
     body_radial = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, RADIAL_FILTER)
     long_radial = long_run(60.0 / 3600.0, chunk_s=60.0, estimator=RADIAL_FILTER, plant=LONG_BODY_PLANT)
@@ -1523,15 +1550,16 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             print(f"error: --from-json {a.from_json}: no results of {', '.join(missing)} (rerun them)", file=sys.stderr)
             return 2
-    res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     if only is not None and "fast_check" in only:
         # the fast check guards the studies kept: a part it had that moved means the code no
         # longer gives them (a new part, or a new figure in a part, is only added); a part whose
-        # studies are all rerun here guards nothing kept
+        # studies are all rerun here guards nothing kept.  It takes seconds, so it runs first:
+        # a refusal costs no study's run
+        checked = fast_check()
         moved = [
             k
             for k, v in base["fast_check"].items()
-            if not _kept(res["fast_check"].get(k), v) and not FAST_CHECK_STUDIES.get(k, {None}) <= set(only)
+            if not _kept(checked.get(k), v) and not FAST_CHECK_STUDIES.get(k, {None}) <= set(only)
         ]
         if moved:
             print(
@@ -1540,6 +1568,9 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 1
+        base = dict(base, fast_check=checked)
+        only = tuple(v for v in only if v != "fast_check")
+    res = base if only is None and base is not None else run_all(workers=a.workers, only=only, base=base)
     md = render(res)
     for name in SECTIONS:
         print(md[name])
