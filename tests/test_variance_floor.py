@@ -209,9 +209,8 @@ def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_a
     assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR
-    # the Q study's base is the strain filter's one Q before the shaping (the radial filter's
-    # still), and today's default, the default with one Q, the previous one and its floor option
-    # are candidates
+    # the Q study's base is the strain default's one Q (the radial filter's too), and today's
+    # default (its Q over every step), the previous one and its floor option are candidates
     assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == Q_STRAIN_UNSHAPED == RADIAL_Q["strain"]
     assert B._Q1 != B._Q0
     wanted = (

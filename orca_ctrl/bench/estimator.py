@@ -20,12 +20,7 @@ import numpy as np
 
 from drivers.interface import S_STRAIN
 from orca_ctrl.ekf import is_spd
-from orca_ctrl.estimator import (
-    CONSISTENT_P_FLOOR,
-    DEFAULT_P_FLOOR,
-    PREVIOUS_STRAIN_FILTER,
-    RADIAL_FILTER,
-)
+from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER, RADIAL_FILTER
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
@@ -698,7 +693,7 @@ def consistency_hour_markdown(res: list[dict]) -> str:
 # and, with the lower floors, cooler temperatures (a smaller Q_T); then T1's step in its
 # standard deviations (ekf.fd_columns), with and without a floor on sigma, and cooler
 # temperatures with it
-_Q0 = PREVIOUS_STRAIN_FILTER["Q_diag"]  # the strain filter's Q before it was shaped (a test checks it)
+_Q0 = PREVIOUS_STRAIN_FILTER["Q_diag"]  # the strain default's one Q, then and now (a test checks it)
 _Q1 = _Q0[:1] + (1e-5,) + _Q0[2:]  # T2's Q a tenth
 
 
