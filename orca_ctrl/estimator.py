@@ -174,14 +174,18 @@ def bias_diverge(st: EKFSettings) -> float:
     return st.bias_diverge if st.bias_diverge is not None else DEFAULT_BIAS_DIVERGE[st.measurement]
 
 
+def _tuned_q(st: EKFSettings, lumped: dict) -> tuple[float, ...]:
+    """The tuned default of the measurement kind: the radial filter's one Q where it has its own,
+    else the lumped filter's from ``lumped`` (DEFAULT_Q or DEFAULT_Q_TRANSFORMING)."""
+    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
+        return RADIAL_Q[st.measurement]
+    return lumped[st.measurement]
+
+
 def q_diag(st: EKFSettings) -> tuple[float, ...]:
     """The process noise diagonal while the fractions are still: the settings' or the tuned
     default of the measurement kind and thermal model."""
-    if st.Q_diag is not None:
-        return st.Q_diag
-    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
-        return RADIAL_Q[st.measurement]
-    return DEFAULT_Q[st.measurement]
+    return st.Q_diag if st.Q_diag is not None else _tuned_q(st, DEFAULT_Q)
 
 
 def q_diag_transforming(st: EKFSettings) -> tuple[float, ...]:
@@ -189,11 +193,7 @@ def q_diag_transforming(st: EKFSettings) -> tuple[float, ...]:
     settings' Q_diag (a Q given alone is the Q of every step), else the tuned default."""
     if st.Q_diag_transforming is not None:
         return st.Q_diag_transforming
-    if st.Q_diag is not None:
-        return st.Q_diag
-    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
-        return RADIAL_Q[st.measurement]
-    return DEFAULT_Q_TRANSFORMING[st.measurement]
+    return st.Q_diag if st.Q_diag is not None else _tuned_q(st, DEFAULT_Q_TRANSFORMING)
 
 
 def reading_range(st: EKFSettings) -> tuple[float, float]:
