@@ -198,3 +198,18 @@ def test_radial_steady_state_against_the_analytic_cylinder():
         assert pl.T1 == pytest.approx(T1, rel=1e-9)  # exact on any sheath mesh
         tol = 2e-3 if n_sheath == 64 else 0.05  # cell-centre sampling of the mean (2nd order)
         assert pl.T2 == pytest.approx(T2, abs=tol)
+
+
+@pytest.mark.parametrize("t_M_mm", [1.0, 2.0, 4.0])
+def test_the_radial_mesh_logs_are_libm_s_to_the_bit(t_M_mm):
+    """The half-cell log factors are libm's, value by value: a radial figure must not depend on
+    the CPU (NumPy's SIMD log on AVX-512 differs from libm's in the last bit, and the filter
+    grows that into a different run)."""
+    from sim_plant.physics.thermal import radial_mesh
+
+    p = Actuator(thickness_mm=t_M_mm).to_params()
+    faces, halves, _ = radial_mesh(p, 4, 32)
+    centers = 0.5 * (faces[:-1] + faces[1:])
+    assert halves[0].tolist() == [math.log(float(o) / float(c)) for o, c in zip(faces[1:], centers)]
+    assert halves[1, 0] == 0.0
+    assert halves[1, 1:].tolist() == [math.log(float(c) / float(i)) for c, i in zip(centers[1:], faces[1:-1])]

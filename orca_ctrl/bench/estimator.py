@@ -783,6 +783,9 @@ def _q_job(job):
         "radial_eps_error": float(np.mean(np.abs(rad.x_hat[:, X_EPS] - rad.truth[:, X_EPS]))),
         "wrong_start_180_30_converge_s": [w["converge_s"] for w in wrong],
         "wrong_starts_converged": sum(w["converge_s"] is not None for w in every),
+        # converged is within CONV_H; an h held near that edge by its floor (its variance there
+        # before its error) passes it and is over-confident for good: the worst h at the end
+        "wrong_starts_h_last_120s_max": max(w["last_120s"]["h"]["mean"] for w in every),
         "wrong_starts": len(every),
         "source_test_sigma_mean": errors_after(src, 120.0)["sigma"]["mean"],
         "anees_time_mean": [a["anees_time_mean"] for a in anees],
@@ -797,8 +800,9 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     """Every candidate of Q_CANDIDATES: the correct-start hour of the default service over
     ``seeds`` (mean |sigma error| in its first and last 10 minutes), the radial-truth 2-cycle
     hold error (mismatch absorbed early), the convergence from sigma0 180 / h0 30 on both
-    protocols, the source's test, the ANEES, ANIS on every scene of Q_SCENES and the errors
-    against the radial body of MISMATCH's row Q_RADIAL (the default scene, after 120 s)."""
+    protocols, every wrong start's convergence and its h error at the end, the source's test, the
+    ANEES, ANIS on every scene of Q_SCENES and the errors against the radial body of MISMATCH's
+    row Q_RADIAL (the default scene, after 120 s)."""
     jobs = [(label, ov, tuple(seeds)) for label, ov in Q_CANDIDATES]
     return _run_jobs(_q_job, jobs, workers)
 
@@ -812,11 +816,12 @@ def q_markdown(rows: list[dict]) -> str:
             "| candidate | hour: mean abs σ error, first → last 10 min, per seed, MPa "
             "| hour: max abs T1 error after 10 min, per seed, °C | radial 2-cycle hold error % "
             "| σ0 180 / h0 30 converged after s (source, default scene) | wrong starts converged "
+            "| wrong starts: worst mean abs h error, last 120 s "
             "| source test σ error MPa "
             f"| ANEES time mean per scene ({Q_NEES_SEEDS} seeds; band) "
             "| radial truth t_M 2 mm: mean abs T1 °C / σ MPa error | |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t1 = ", ".join(f"{h['T1_max_after_10min']:.1f}" for h in r["hour"])
@@ -842,6 +847,7 @@ def q_markdown(rows: list[dict]) -> str:
         ws = f"{r['wrong_starts_converged']} of {r['wrong_starts']}"
         lines.append(
             f"| {r['label']} | {hr} | {t1} | {100 * r['radial_hold_error']:.3f} | {cv} | {ws} "
+            f"| {r['wrong_starts_h_last_120s_max']:.2f} "
             f"| {r['source_test_sigma_mean']:.2f} | {an} ({r['anees_band'][0][0]:.2f}–{r['anees_band'][0][1]:.2f}) "
             f"| {r['radial_T1_mean']:.2f} / {r['radial_sigma_mean']:.2f} | {chosen} |"
         )

@@ -97,10 +97,14 @@ def radial_mesh(p, n_wire, n_sheath):
     vol = math.pi * (faces[1:] ** 2 - faces[:-1] ** 2)
     # Log factors of the half-cell resistances, once per mesh (not per step):
     # halves[0, j] = ln(r_out/r_P) (outer half of cell j), halves[1, j] = ln(r_P/r_in).
+    # libm's log element by element, not np.log: NumPy's own SIMD log (on CPUs with AVX-512)
+    # differs from libm's in the last bit, and the filter's linearisation grows a last-bit
+    # difference of the mesh into a visibly different run, so every radial figure would depend
+    # on the CPU it was computed on (measured: a 60 s consistency run 1.68 against 1.65)
     halves = np.empty((2, faces.size - 1))
-    halves[0] = np.log(faces[1:] / centers)
+    halves[0] = [math.log(ro / rp) for ro, rp in zip(faces[1:], centers)]
     halves[1, 0] = 0.0  # core cell: see radial_step
-    halves[1, 1:] = np.log(centers[1:] / faces[1:-1])
+    halves[1, 1:] = [math.log(rp / ri) for rp, ri in zip(centers[1:], faces[1:-1])]
     return faces, halves, vol
 
 
