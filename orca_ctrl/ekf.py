@@ -143,7 +143,8 @@ W_RH = W_RF + 1  # rows W_RH, W_RH + 1: the half-cells' log factors
 W_RV = W_RH + 2  # cell areas per unit length, m^2
 W_RW = W_RV + 1  # rows W_RW..W_RW + 3: the tridiagonal solve's scratch
 W_QX = W_RW + 4  # process noise diagonal over a step in which the fractions move (see q_row)
-NW = W_QX + 1
+W_PLIFT = W_QX + 1  # variance a reading's full update is lifted back to, per state (0: none), see joseph_update
+NW = W_PLIFT + 1
 
 # The radial model's cells: faces (n + 1 of them) fit a workspace row.  Their temperatures ride
 # in S beyond the SMA state, carried by f like the zone memory (deterministic, not estimated):
@@ -537,6 +538,13 @@ def joseph_update(W, nu, s_inn, Rm):
         for j in range(n):
             W[W_P + i, j] = W[W_A + i, j] - ah * W[W_K, j] + Rm * W[W_K, i] * W[W_K, j]
     symmetrise(W, W_P)
+    # A lifted state keeps its full gain and has its variance raised back to the lift where the
+    # update took it below: process noise added on demand (a positive diagonal term, so P stays
+    # positive definite), which keeps the state learning where a floor would hold it.
+    for i in range(n):
+        lift = W[W_PLIFT, i]
+        if W[W_P + i, i] < lift:
+            W[W_P + i, i] = lift
 
 
 @inline_kernel

@@ -94,6 +94,11 @@ DEFAULT_P_FLOOR = {
     "resistance": (0.0,) * N_X,
     "force": (0.0,) * N_X,
 }
+# The variance a reading's full update is lifted back to (ekf.joseph_update; 0: none): the state
+# keeps its whole gain, and process noise is added where the update took its variance below the
+# lift.  Where a floor holds a state whose variance reached it before its error did, the lift keeps
+# it learning: measured on h, an option (docs/control.md §6.4 "h lifted").
+DEFAULT_P_LIFT = {"strain": (0.0,) * N_X, "resistance": (0.0,) * N_X, "force": (0.0,) * N_X}
 # T1's Jacobian step in standard deviations of T1 (ekf.fd_columns), the way T1 moves: a kink
 # (a transformation's start or end) within T1's uncertainty is then in the linearisation, where
 # the fixed 1e-3 degC step saw it only on the tick that crossed it.  Chosen on the consistency
@@ -162,6 +167,12 @@ def thermal_model(st: EKFSettings) -> str:
 def p_floor(st: EKFSettings) -> tuple[float, ...]:
     """The variance floor per state: the settings' or the measurement kind's default."""
     return st.P_floor_diag if st.P_floor_diag is not None else DEFAULT_P_FLOOR[st.measurement]
+
+
+def p_lift(st: EKFSettings) -> tuple[float, ...]:
+    """The variance a reading's full update is lifted back to, per state: the settings' or the
+    measurement kind's default."""
+    return st.P_lift_diag if st.P_lift_diag is not None else DEFAULT_P_LIFT[st.measurement]
 
 
 def fd_spread(st: EKFSettings) -> float:
@@ -280,6 +291,7 @@ class EKFEstimator:
         W[E.W_QX] = q_diag_transforming(st)
         W[E.W_FD] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
         W[E.W_PMIN] = p_floor(st)
+        W[E.W_PLIFT] = p_lift(st)
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:
             W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
@@ -436,14 +448,17 @@ def make_linear_filter(
     P0,
     gate: float = 1e12,
     P_floor=None,
+    P_lift=None,
 ) -> EKFEstimator:
     """The same kernels with a linear process model x' = F x + B u and the force hook
     as a linear reading y = H x (from S_FORCE): the textbook-KF special case (with
-    ``P_floor``, the partial update of a variance floor)."""
+    ``P_floor``, the partial update of a variance floor; with ``P_lift``, the full update
+    lifted back)."""
     st = EKFSettings(
         measurement="force",
         Q_diag=tuple(Q_diag),
         P_floor_diag=None if P_floor is None else tuple(float(v) for v in P_floor),
+        P_lift_diag=None if P_lift is None else tuple(float(v) for v in P_lift),
         P0_diag=tuple(np.diag(P0)),
         R=R,
         innovation_gate=gate,

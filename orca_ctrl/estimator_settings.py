@@ -78,6 +78,14 @@ class EstimatorSettings(Section):
         "no further, its gain cut to what keeps the floor (partial update; at the floor the state is "
         "held, a consider state); unset: the measurement kind's default (orca_ctrl.estimator.DEFAULT_P_FLOOR)",
     )
+    P_lift_diag: tuple[float, ...] | None = Field(
+        None,
+        min_length=N_STATE,
+        max_length=N_STATE,
+        description="variance per state, state units² (0: none), that a reading's update is lifted back to "
+        "where it took the variance below: the state keeps its full gain (process noise added on demand, it "
+        "keeps learning); unset: the measurement kind's default (orca_ctrl.estimator.DEFAULT_P_LIFT)",
+    )
     R: float | None = Field(
         None,
         gt=0.0,
@@ -230,7 +238,14 @@ class EstimatorSettings(Section):
     )
 
     @field_validator(
-        "Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "fd_steps", "measurement_params", mode="before"
+        "Q_diag",
+        "Q_diag_transforming",
+        "P0_diag",
+        "P_floor_diag",
+        "P_lift_diag",
+        "fd_steps",
+        "measurement_params",
+        mode="before",
     )
     @classmethod
     def _sequence(cls, v):
@@ -245,7 +260,7 @@ class EstimatorSettings(Section):
                 f"bias_diverge = {self.bias_diverge!r} needs bias_tau_s > 0 (got {self.bias_tau_s!r}): "
                 "allowed range of bias_tau_s (0, 3600] s with the check on"
             )
-        for name in ("Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "fd_steps"):
+        for name in ("Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "P_lift_diag", "fd_steps"):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({_state_name(i)}) = {v!r}: allowed range [0, 1e9)")

@@ -202,10 +202,14 @@ def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_a
     assert CONSIDER > 0.25
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
     assert DEFAULT_P_FLOOR["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
-    # the hour's comparison row differs from the default by h's floor alone
-    (without,) = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
-    assert [i for i in range(N_X) if without["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == [X_H]
-    assert without["P_floor_diag"][X_H] == 0.0
+    # the hour's comparison rows differ from the default by h's floor alone, the second lifting h
+    # to the floor's value in its place
+    without, lifted = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
+    for ov in (without, lifted):
+        assert [i for i in range(N_X) if ov["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == [X_H]
+        assert ov["P_floor_diag"][X_H] == 0.0
+    assert "P_lift_diag" not in without
+    assert lifted["P_lift_diag"] == (0.0,) * X_H + (DEFAULT_P_FLOOR["strain"][X_H],)
     assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR

@@ -642,14 +642,18 @@ Q_SCENES = (
 
 # The hour of each consistency scene: a state whose variance keeps falling below an error that
 # stays (an offset the noise and the kinks leave, as sigma's) has an e²/P that grows with time,
-# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter and
-# the one without h's floor (sigma's only).
+# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter, the
+# one without h's floor (sigma's only) and the one with h lifted in its place.
 HOUR_SEEDS = 3
 HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
 HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
 HOUR_FILTERS = (
     ("default", None),
     ("without h's floor (σ's only)", {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,)}),
+    (
+        "h lifted to 0.1, not floored",
+        {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (0.1,)},
+    ),
 )
 
 
@@ -718,6 +722,11 @@ def _shaped(still: tuple[float, float], transforming: tuple[float, float]) -> di
     }
 
 
+def _lifted_h(ov: dict, lift: float = 0.1) -> dict:
+    """``ov`` with h's variance lifted back to ``lift`` after each reading in place of its floor."""
+    return {**ov, "P_floor_diag": ov["P_floor_diag"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (lift,)}
+
+
 Q_CANDIDATES = (
     ("previous Q (σ, h walk)", _fixed(Q_BEFORE, _floor(0, 0))),
     ("σ, h walk x 0.05", _fixed(_Q0[:6] + (1e-5, 1e-6), _floor(0, 0))),
@@ -742,6 +751,8 @@ Q_CANDIDATES = (
     ),
     ("… h 0.32, Q_T x 0.5, 0.15", _shaped((0.5, 0.15), (0.5, 0.15))),
     ("… h 0.32, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _shaped((1.0, 0.3), (0.1, 0.03))),
+    ("… h lifted to 0.1 (not floored)", _lifted_h(_spread(1.25, _Q0, _floor(0.0625, 0.1)))),
+    ("… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _lifted_h(_shaped((1.0, 0.3), (0.1, 0.03)))),
     ("… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _shaped((0.5, 0.15), (0.1, 0.03))),
 )
 # the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
@@ -808,7 +819,13 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
 
 
 def q_markdown(rows: list[dict]) -> str:
-    from orca_ctrl.estimator import DEFAULT_FD_SPREAD, DEFAULT_P_FLOOR, DEFAULT_Q, DEFAULT_Q_TRANSFORMING
+    from orca_ctrl.estimator import (
+        DEFAULT_FD_SPREAD,
+        DEFAULT_P_FLOOR,
+        DEFAULT_P_LIFT,
+        DEFAULT_Q,
+        DEFAULT_Q_TRANSFORMING,
+    )
 
     lines = [
         "",
@@ -838,6 +855,7 @@ def q_markdown(rows: list[dict]) -> str:
             and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
             and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
             and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
+            and np.allclose(ov.get("P_lift_diag", DEFAULT_P_LIFT["strain"]), DEFAULT_P_LIFT["strain"])
         ):
             chosen = "**default**"
         elif all(same.values()):
