@@ -53,8 +53,9 @@ def test_the_nees_of_the_low_convection_scene_is_inside_its_band():
 
 @pytest.fixture(scope="module")
 def low_convection_15_min():
-    """The h 5 scene's first 15 minutes, one seed, the default filter and the one without h's
-    floor (bench.estimator.HOUR_FILTERS): each state's e²/P over the last 5 minutes."""
+    """The h 5 scene's first 15 minutes, one seed, the default filter, the one without h's
+    floor and the one with h lifted in its place (bench.estimator.HOUR_FILTERS): each state's
+    e²/P over the last 5 minutes."""
     from concurrent.futures import ProcessPoolExecutor
 
     from orca_ctrl.bench.estimator import HOUR_FILTERS
@@ -74,12 +75,13 @@ def _last_5_of_15_min(job):
 def test_h_stays_consistent_for_15_minutes_of_weak_convection_with_its_floor_and_not_without(low_convection_15_min):
     """h keeps an offset of -0.3 W/(m^2 K) at h 5 (every seed): with its variance left to fall,
     its e²/P grows with time (5.1 over minutes 10–15, 26 over the last 10 of the hour, docs/control.md §6.4);
-    held at sd 0.32 it stays below 1."""
-    (default, without) = low_convection_15_min.values()
+    held at sd 0.32 it stays below 1, and so it does lifted to that variance (learning on)."""
+    default, without, lifted = low_convection_15_min.values()
     X_H = 3  # in NEES_STATES' order: T1, T2, sigma, h
     assert default[X_H] < 1.0, default
     assert max(default) < 1.5, default
     assert without[X_H] > 3.0, without
+    assert lifted[X_H] < 1.0 and max(lifted) < 1.5, lifted
 
 
 def test_the_previous_filter_is_over_confident():
