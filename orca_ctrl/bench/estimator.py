@@ -640,6 +640,12 @@ Q_SCENES = (
     ("h 35, 1-1.2 %, k 0.65, vpi", dict(SCENE, controller="vpi", h=35.0, high=1.2, k_matrix=0.65)),
 )
 
+
+def _lifted_h(ov: dict, lift: float = 0.1) -> dict:
+    """``ov`` with h's variance lifted back to ``lift`` after each reading in place of its floor."""
+    return {**ov, "P_floor_diag": ov["P_floor_diag"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (lift,)}
+
+
 # The hour of each consistency scene: a state whose variance keeps falling below an error that
 # stays (an offset the noise and the kinks leave, as sigma's) has an e²/P that grows with time,
 # which the table's 300 s do not show.  The first and the last 10 minutes, the default filter, the
@@ -650,10 +656,7 @@ HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
 HOUR_FILTERS = (
     ("default", None),
     ("without h's floor (σ's only)", {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,)}),
-    (
-        "h lifted to 0.1, not floored",
-        {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (0.1,)},
-    ),
+    ("h lifted to 0.1, not floored", _lifted_h({"P_floor_diag": DEFAULT_P_FLOOR["strain"]})),
 )
 
 
@@ -720,11 +723,6 @@ def _shaped(still: tuple[float, float], transforming: tuple[float, float]) -> di
         **_spread(1.25, (_Q0[0] * still[0], _Q0[1] * still[1]) + _Q0[2:], _floor(0.0625, 0.1)),
         "Q_diag_transforming": (_Q0[0] * transforming[0], _Q0[1] * transforming[1]) + _Q0[2:],
     }
-
-
-def _lifted_h(ov: dict, lift: float = 0.1) -> dict:
-    """``ov`` with h's variance lifted back to ``lift`` after each reading in place of its floor."""
-    return {**ov, "P_floor_diag": ov["P_floor_diag"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (lift,)}
 
 
 Q_CANDIDATES = (
