@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
+from linear_filter import DT, one_direct_reading, reading
 
-from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
 from orca_ctrl.estimator import (
     CONSISTENT_P_FLOOR,
@@ -25,15 +25,6 @@ from orca_ctrl.estimator import (
 )
 from orca_ctrl.interfaces import N_X, X_H, X_SIGMA
 from orca_ctrl.validation import ConfigError
-
-DT = 0.005  # the tick Q is stated per (no scaling)
-
-
-def _sample(y: float) -> np.ndarray:
-    smp = new_sample()
-    smp[S_VALID] = 1.0
-    smp[S_FORCE] = y
-    return smp
 
 
 def _case(seed: int = 5):
@@ -88,8 +79,8 @@ def test_no_floor_is_the_textbook_update_and_a_floor_the_exact_reduced_gain_cova
             est.c[E.C_MP + 1 : E.C_MP + 1 + N_X] = H
         xr, Pr = _reduced_gain_step(xr, Pr, H, R, y, floor)
         xp, Pp = _reduced_gain_step(xp, Pp, H, R, y, np.zeros(N_X))
-        floored.update(0.0, _sample(y), DT)
-        plain.update(0.0, _sample(y), DT)
+        floored.update(0.0, reading(y), DT)
+        plain.update(0.0, reading(y), DT)
         np.testing.assert_allclose(plain.x, xp, rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(plain.P, Pp, rtol=1e-7, atol=1e-10)
         np.testing.assert_allclose(floored.x, xr, rtol=1e-8, atol=1e-10)
@@ -112,14 +103,7 @@ def test_the_floor_at_just_below_and_just_above_the_full_update(where, full):
     P, R, nu = 2.0, 0.5, 1.3
     after = P * R / (P + R)
     floor_v = {"at": after, "just below": after * (1 - 1e-6), "just above": after * (1 + 1e-6)}[where]
-    H = np.zeros(N_X)
-    H[0] = 1.0
-    P0 = np.eye(N_X)
-    P0[0, 0] = P
-    floor = np.zeros(N_X)
-    floor[0] = floor_v
-    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), R, np.zeros(N_X), P0, P_floor=floor)
-    est.update(0.0, _sample(nu), DT)
+    est = one_direct_reading(P, R, nu, P_floor=floor_v)
     k_full = P / (P + R)
     if full:
         assert est.P[0, 0] == pytest.approx(after, rel=1e-12)
@@ -145,7 +129,7 @@ def test_at_the_floor_the_state_is_held_and_the_others_keep_learning():
     for y in (0.8, -0.2, 1.5, 0.4):
         P = est.P.copy()
         x = est.x.copy()
-        est.update(0.0, _sample(y), DT)
+        est.update(0.0, reading(y), DT)
         s = H @ P @ H + 0.2
         assert est.x[0] == pytest.approx(x[0] + (P @ H)[0] / s * (y - H @ x), rel=1e-12)
         x1.append(est.x[1])
@@ -180,7 +164,7 @@ def test_a_floor_above_the_variance_makes_a_consider_state_with_the_exact_covari
     est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), R, np.zeros(N_X), P0, P_floor=floor)
     for y in (0.8, -0.2, 1.5, 0.4):
         P, x = est.P.copy(), est.x.copy()
-        est.update(0.0, _sample(y), DT)
+        est.update(0.0, reading(y), DT)
         s = H @ P @ H + R
         K = P @ H / s
         K[1] = 0.0
@@ -285,7 +269,7 @@ def test_xi_t_as_a_consider_state_takes_no_gain_through_the_transformations_and_
     """The service's filter on a closed-loop strain record (first contraction, its zone changes),
     with xi_T's floor at CONSIDER (the option) or the default's: with the option every reading folded
     in gives xi_T a gain of exactly 0, by default some give it one; xi_S, sigma and T1 take theirs."""
-    from drivers.interface import S_STRAIN
+    from drivers.interface import S_STRAIN, S_VALID, new_sample
     from orca_ctrl.bench.ekf import _record
     from orca_ctrl.estimator import CONSIDER, make_estimator
     from orca_ctrl.interfaces import X_T1, X_XI_S, X_XI_T

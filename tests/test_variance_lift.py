@@ -9,21 +9,12 @@ import math
 
 import numpy as np
 import pytest
+from linear_filter import DT, one_direct_reading, reading
 
-from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
 from orca_ctrl.estimator import DEFAULT_P_FLOOR, DEFAULT_P_LIFT, EKFSettings, make_estimator, make_linear_filter
 from orca_ctrl.interfaces import N_X, X_H, X_SIGMA
 from orca_ctrl.validation import ConfigError
-
-DT = 0.005
-
-
-def _sample(y: float) -> np.ndarray:
-    smp = new_sample()
-    smp[S_VALID] = 1.0
-    smp[S_FORCE] = y
-    return smp
 
 
 def _lifted_step(x, P, H, R, y, lift):
@@ -63,7 +54,7 @@ def test_a_lift_is_the_full_update_with_the_variance_raised_back_and_p_stays_pos
         est.c[E.C_MP + 1 : E.C_MP + 1 + N_X] = H
         d_before = np.diag(Pr).copy()
         xr, Pr = _lifted_step(xr, Pr, H, R, y, lift)
-        est.update(0.0, _sample(y), DT)
+        est.update(0.0, reading(y), DT)
         np.testing.assert_allclose(est.x, xr, rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(est.P, Pr, rtol=1e-7, atol=1e-10)
         assert np.all(np.diag(est.P)[lift > 0] >= lift[lift > 0])
@@ -81,14 +72,7 @@ def test_the_lift_at_just_below_and_just_above_the_full_update(where, raised):
     P, R, nu = 2.0, 0.5, 1.3
     after = P * R / (P + R)
     lift_v = {"at": after, "just below": after * (1 - 1e-6), "just above": after * (1 + 1e-6)}[where]
-    H = np.zeros(N_X)
-    H[0] = 1.0
-    P0 = np.eye(N_X)
-    P0[0, 0] = P
-    lift = np.zeros(N_X)
-    lift[0] = lift_v
-    est = make_linear_filter(np.eye(N_X), np.zeros(N_X), H, np.zeros(N_X), R, np.zeros(N_X), P0, P_lift=lift)
-    est.update(0.0, _sample(nu), DT)
+    est = one_direct_reading(P, R, nu, P_lift=lift_v)
     assert est.x[0] == pytest.approx(P / (P + R) * nu, rel=1e-12)
     assert est.P[0, 0] == pytest.approx(lift_v if raised else after, rel=1e-12)
     assert bool(est.P[0, 0] > after * (1 + 1e-9)) is raised  # the two differ by 1e-6
@@ -107,8 +91,8 @@ def test_at_its_lift_a_state_keeps_learning_where_at_its_floor_it_is_held():
     floored, lifted = make_linear_filter(*args, P_floor=at), make_linear_filter(*args, P_lift=at)
     for y in (0.8, -0.2, 1.5, 0.4):
         P, x = lifted.P.copy(), lifted.x.copy()
-        floored.update(0.0, _sample(y), DT)
-        lifted.update(0.0, _sample(y), DT)
+        floored.update(0.0, reading(y), DT)
+        lifted.update(0.0, reading(y), DT)
         assert floored.x[1] == 0.0
         assert P[1, 1] == pytest.approx(1.0, rel=1e-12)
         assert lifted.x[1] == pytest.approx(x[1] + (P @ H)[1] / (H @ P @ H + 0.2) * (y - H @ x), rel=1e-12)
