@@ -75,8 +75,8 @@ RADIAL_Q = {"strain": Q_STRAIN_UNSHAPED}
 # kinks, linearised, leave an offset of a few tenths of an MPa, so without a floor its variance
 # falls far below its error (NEES in the thousands).  Held at sd 0.25 MPa it is consistent
 # (docs/control.md §6.4).  h keeps an offset of its own where the convection is weak (-0.3
-# W/(m^2 K) at h 5, every seed): without a floor its e²/P grows linearly, 2 in the first ten
-# minutes to 25 in the last of an hour; held at sd 0.32 it stays below 1.
+# W/(m^2 K) at h 5, every seed): without a floor or a lift its e²/P grows linearly, 2 in the
+# first ten minutes to 25 in the last of an hour; h is lifted (DEFAULT_P_LIFT), not floored.
 #
 # CONSIDER, a floor above any variance a fraction in [0, 1] can have (1/4), makes a state a consider
 # state: no reading moves it, its uncertainty still enters every gain.  An option for xi_T on strain
@@ -90,15 +90,21 @@ RADIAL_Q = {"strain": Q_STRAIN_UNSHAPED}
 # (the filter's stochastic twin), a misfit the default parks in xi_T and the option in T1.
 CONSIDER = 1.0
 DEFAULT_P_FLOOR = {
-    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.1),
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.0),
     "resistance": (0.0,) * N_X,
     "force": (0.0,) * N_X,
 }
 # The variance a reading's full update is lifted back to (ekf.joseph_update; 0: none): the state
 # keeps its whole gain, and process noise is added where the update took its variance below the
-# lift.  Where a floor holds a state whose variance reached it before its error did, the lift keeps
-# it learning: measured on h, an option (docs/control.md §6.4 "h lifted").
-DEFAULT_P_LIFT = {"strain": (0.0,) * N_X, "resistance": (0.0,) * N_X, "force": (0.0,) * N_X}
+# lift.  h on strain, at the variance its floor had (sd 0.32 W/(m^2 K)): from a wrong start h's
+# variance reaches that value before its error does, and a floor then gives h the gain 0 and holds
+# the error (0.76 W/(m^2 K) on the source's protocol from sigma0 180 / h0 5); lifted, h keeps
+# learning (0.24) and the hour of weak convection stays consistent (docs/control.md §6.4 "h lifted").
+DEFAULT_P_LIFT = {
+    "strain": (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1),
+    "resistance": (0.0,) * N_X,
+    "force": (0.0,) * N_X,
+}
 # T1's Jacobian step in standard deviations of T1 (ekf.fd_columns), the way T1 moves: a kink
 # (a transformation's start or end) within T1's uncertainty is then in the linearisation, where
 # the fixed 1e-3 degC step saw it only on the tick that crossed it.  Chosen on the consistency
@@ -106,10 +112,11 @@ DEFAULT_P_LIFT = {"strain": (0.0,) * N_X, "resistance": (0.0,) * N_X, "force": (
 # error doubled with 1.25 on the default scene), the force reading was not re-chosen.
 DEFAULT_FD_SPREAD = {"strain": 1.25, "resistance": 0.0, "force": 0.0}
 # The filter as it was before T1's step spanned the kinks (the studies' comparison row): the same
-# Q, no floor, a fixed T1 step.
+# Q, no floor nor lift, a fixed T1 step.
 PREVIOUS_STRAIN_FILTER = {
     "Q_diag": Q_STRAIN_UNSHAPED,
     "P_floor_diag": (0.0,) * N_X,
+    "P_lift_diag": (0.0,) * N_X,
     "fd_spread_T1": 0.0,
 }
 # The floor option of that filter (sigma sd 0.25 MPa, h sd 0.71): inside or near the band on two

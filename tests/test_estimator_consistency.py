@@ -53,8 +53,8 @@ def test_the_nees_of_the_low_convection_scene_is_inside_its_band():
 
 @pytest.fixture(scope="module")
 def low_convection_15_min():
-    """The h 5 scene's first 15 minutes, one seed, the default filter, the one without h's
-    floor and the one with h lifted in its place (bench.estimator.HOUR_FILTERS): each state's
+    """The h 5 scene's first 15 minutes, one seed, the default filter (h lifted), the one with
+    h floored in its place and the one with neither (bench.estimator.HOUR_FILTERS): each state's
     e²/P over the last 5 minutes."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -72,16 +72,17 @@ def _last_5_of_15_min(job):
     return consistency(dict(opts, cycles=45), 1, ov, windows=((600.0, 900.0),))["windows"][0]["anees_each_time_mean"]
 
 
-def test_h_stays_consistent_for_15_minutes_of_weak_convection_with_its_floor_and_not_without(low_convection_15_min):
+def test_h_stays_consistent_for_15_minutes_of_weak_convection_lifted_or_floored_and_not_without(low_convection_15_min):
     """h keeps an offset of -0.3 W/(m^2 K) at h 5 (every seed): with its variance left to fall,
     its e²/P grows with time (5.1 over minutes 10–15, 26 over the last 10 of the hour, docs/control.md §6.4);
-    held at sd 0.32 it stays below 1, and so it does lifted to that variance (learning on)."""
-    default, without, lifted = low_convection_15_min.values()
+    lifted back to sd 0.32 after each reading (the default, learning on) it stays below 1, and so
+    it does held there by a floor."""
+    lifted, floored, without = low_convection_15_min.values()
     X_H = 3  # in NEES_STATES' order: T1, T2, sigma, h
-    assert default[X_H] < 1.0, default
-    assert max(default) < 1.5, default
+    assert lifted[X_H] < 1.0, lifted
+    assert max(lifted) < 1.5, lifted
     assert without[X_H] > 3.0, without
-    assert lifted[X_H] < 1.0 and max(lifted) < 1.5, lifted
+    assert floored[X_H] < 1.0 and max(floored) < 1.5, floored
 
 
 def test_the_previous_filter_is_over_confident():

@@ -85,6 +85,8 @@ def fast_now():
         "consistency_1_seed_60s",
         "stochastic_twin_1_seed_60s",
         "body_1_seed_60s",
+        "long_360s",
+        "q_candidate_60s",
     ],
 )
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):

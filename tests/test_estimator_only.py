@@ -123,12 +123,25 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check", "--json", str(out)]) == 1
     assert "the fast check moved (stochastic_twin_1_seed_60s)" in capsys.readouterr().err
     assert not out.exists()
-    # the consistency part guards the Q study too (it runs the consistency of every candidate)
+    # the consistency part guards the hour too (the same path, the same default filter)
     monkeypatch.setattr(B, "consistency", lambda *a, **k: published["consistency"][0]["result"])
     monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d.update(consistency_1_seed_60s={"moved": True})))
     assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,consistency", "--json", str(out)]) == 1
     assert "the fast check moved (consistency_1_seed_60s)" in capsys.readouterr().err
     assert not out.exists()
+    # the Q study runs its candidates, not the default: its own part guards it, and the default's
+    # parts do not
+    monkeypatch.setattr(B, "consistency_hour", lambda *a, **k: published["consistency_hour"])
+    only = "fast_check,consistency,consistency_hour"
+    assert B.main(["--from-json", str(EST_JSON), "--only", only, "--json", str(out)]) == 0
+    out.unlink()
+    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d["q_candidate_60s"].update(moved=True)))
+    assert B.main(["--from-json", str(EST_JSON), "--only", only, "--json", str(out)]) == 1
+    assert "the fast check moved (q_candidate_60s)" in capsys.readouterr().err
+    assert not out.exists()
+    monkeypatch.setattr(B, "q_study", lambda *a, **k: published["q"])
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,q", "--json", str(out)]) == 0
+    out.unlink()
     # and a published figure of a part that moved is a move, nothing written
     monkeypatch.setattr(
         B,

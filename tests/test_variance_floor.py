@@ -177,44 +177,67 @@ def test_a_floor_above_the_variance_makes_a_consider_state_with_the_exact_covari
     assert est.P[1, 1] == pytest.approx(1.0, rel=1e-12) and est.P[0, 0] < 0.5
 
 
-def test_the_strain_default_floors_sigma_and_h_and_the_study_knows_the_default_and_the_previous():
+def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default_and_the_previous():
     from orca_ctrl.bench import estimator as B
-    from orca_ctrl.estimator import CONSIDER, CONSISTENT_P_FLOOR, DEFAULT_FD_SPREAD, PREVIOUS_STRAIN_FILTER
+    from orca_ctrl.estimator import (
+        CONSIDER,
+        CONSISTENT_P_FLOOR,
+        DEFAULT_FD_SPREAD,
+        DEFAULT_P_LIFT,
+        PREVIOUS_STRAIN_FILTER,
+    )
 
-    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA, X_H]
+    assert [i for i in range(N_X) if DEFAULT_P_FLOOR["strain"][i] > 0] == [X_SIGMA]
+    assert [i for i in range(N_X) if DEFAULT_P_LIFT["strain"][i] > 0] == [X_H]
     # the consider option's floor is out of reach of a fraction's variance (at most 1/4 in [0, 1])
     assert CONSIDER > 0.25
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
-    assert DEFAULT_P_FLOOR["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
-    # the hour's comparison rows differ from the default by h's floor alone, the second lifting h
-    # to the floor's value in its place
-    without, lifted = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
-    for ov in (without, lifted):
-        assert [i for i in range(N_X) if ov["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == [X_H]
-        assert ov["P_floor_diag"][X_H] == 0.0
-    assert "P_lift_diag" not in without
-    assert lifted["P_lift_diag"] == (0.0,) * X_H + (DEFAULT_P_FLOOR["strain"][X_H],)
-    assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k])
+    assert DEFAULT_P_LIFT["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
+    # the hour's comparison rows differ from the default in h alone: floored at the default's
+    # lift in its place, then neither floored nor lifted; neither lifts anything
+    floored, neither = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
+    assert B.HOUR_FILTERS[0][1] is None
+    for ov in (floored, neither):
+        assert [i for i in range(N_X) if ov["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == (
+            [X_H] if ov is floored else []
+        )
+        assert ov["P_lift_diag"] == (0.0,) * N_X
+    assert floored["P_floor_diag"][X_H] == DEFAULT_P_LIFT["strain"][X_H]
+    assert B.H_FLOORED is floored
+    assert all(v == 0.0 for k in ("resistance", "force") for v in DEFAULT_P_FLOOR[k] + DEFAULT_P_LIFT[k])
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR
     # the Q study's base is the strain default's one Q (the radial filter's too), and today's
-    # default (its Q over every step), the previous one and its floor option are candidates
+    # default (its Q over every step), the one before h was lifted, the previous one and its floor
+    # option are candidates
     assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == Q_STRAIN_UNSHAPED == RADIAL_Q["strain"]
     assert B._Q1 != B._Q0
+    none = (0.0,) * N_X
     wanted = (
-        (DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"], DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
-        (B._Q0, B._Q0, DEFAULT_P_FLOOR["strain"], DEFAULT_FD_SPREAD["strain"]),
-        (B._Q0, B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], 0.0),
-        (B._Q0, B._Q0, CONSISTENT_P_FLOOR, 0.0),
+        (
+            DEFAULT_Q["strain"],
+            DEFAULT_Q_TRANSFORMING["strain"],
+            DEFAULT_P_FLOOR["strain"],
+            DEFAULT_P_LIFT["strain"],
+            DEFAULT_FD_SPREAD["strain"],
+        ),
+        (B._Q0, B._Q0, B.H_FLOORED["P_floor_diag"], none, DEFAULT_FD_SPREAD["strain"]),
+        (B._Q0, B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], none, 0.0),
+        (B._Q0, B._Q0, CONSISTENT_P_FLOOR, none, 0.0),
     )
-    for q, qx, f, k in wanted:
+    for q, qx, f, lift, k in wanted:
         assert any(
             tuple(ov["Q_diag"]) == q
             and tuple(ov.get("Q_diag_transforming", ov["Q_diag"])) == qx
             and tuple(ov["P_floor_diag"]) == f
+            and tuple(ov["P_lift_diag"]) == lift
             and ov["fd_spread_T1"] == k
             for _, ov in B.Q_CANDIDATES
-        ), (q, qx, f, k)
+        ), (q, qx, f, lift, k)
+    # no candidate moves with the default: every setting the candidates differ in is pinned
+    for label, ov in B.Q_CANDIDATES:
+        assert {"Q_diag", "P_floor_diag", "P_lift_diag", "fd_spread_T1"} <= set(ov), label
+    assert PREVIOUS_STRAIN_FILTER["P_lift_diag"] == B.BEFORE["P_lift_diag"] == none
 
 
 def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():

@@ -109,35 +109,42 @@ def test_a_bad_lift_is_refused_naming_the_field_and_the_state(bad):
         EKFSettings(P_lift_diag=(0.0,) * (N_X - 1))
 
 
-def test_no_kind_lifts_by_default_and_a_lift_reaches_the_workspace():
-    assert all(v == (0.0,) * N_X for v in DEFAULT_P_LIFT.values())
-    assert np.all(make_estimator({}).W[E.W_PLIFT] == 0.0)
-    lift = (0.0,) * X_H + (0.1,)
+def test_strain_lifts_h_by_default_no_other_kind_lifts_and_a_lift_reaches_the_workspace():
+    h_lifted = (0.0,) * X_H + (0.1,)
+    assert DEFAULT_P_LIFT == {"strain": h_lifted, "resistance": (0.0,) * N_X, "force": (0.0,) * N_X}
+    # h is lifted, not floored: a floor at or above the lift would hold h as before
+    assert DEFAULT_P_FLOOR["strain"][X_H] == 0.0
+    for kind, lift in DEFAULT_P_LIFT.items():
+        for model in ("lumped", "radial"):  # the radial filter shares the kind's default
+            st = {"measurement": kind, "thermal_model": model}
+            assert tuple(make_estimator(st).W[E.W_PLIFT]) == lift, (kind, model)
+    assert np.all(make_estimator({"P_lift_diag": (0.0,) * N_X}).W[E.W_PLIFT] == 0.0)
+    lift = (0.0,) * X_SIGMA + (0.5, 0.0)
     assert tuple(make_estimator({"P_lift_diag": lift}).W[E.W_PLIFT]) == lift
 
 
 def test_h_lifted_keeps_converging_from_a_wrong_start_where_its_floor_holds_it():
-    """The source protocol from sigma0 180 / h0 5 (the wrong start whose h the default ends
-    furthest from): h's variance reaches its floor 0.1 while h is still 0.76 off, and the floor
-    holds it there; lifted to 0.1 in its place, h keeps learning."""
+    """The source protocol from sigma0 180 / h0 5 (the wrong start whose h the floored filter
+    ends furthest from): h's variance reaches a floor of 0.1 while h is still 0.76 off, and the
+    floor holds it there; lifted to 0.1 in its place (the default), h keeps learning."""
+    from orca_ctrl.bench.estimator import H_FLOORED
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     opts = {"controller": "spi", "delay": 120.0, "activation": 36.0, "period": 120.0, "cycles": 3}
     opts |= {"sigma0_estimate": 180.0, "h0_estimate": 5.0}
-    lift = {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,), "P_lift_diag": (0.0,) * X_H + (0.1,)}
 
     def h_error(run, t):
         m = (run.t > t - 20.0) & (run.t < t)
         return float(np.mean(run.x_hat[m, X_H] - run.truth[m, X_H]))
 
-    floored, lifted = run_wire_track(opts), run_wire_track(opts, lift)
+    floored, lifted = run_wire_track(opts, H_FLOORED), run_wire_track(opts)
     held = [h_error(floored, t) for t in (240.0, 360.0)]
     assert held[0] < -0.7 and held[1] == pytest.approx(held[0], abs=1e-3)
     learnt = [h_error(lifted, t) for t in (240.0, 360.0)]
     assert held[0] < learnt[0] < learnt[1] < 0.0 and learnt[1] > -0.45
 
 
-def test_the_q_study_s_lifted_candidates_differ_from_their_base_by_h_s_floor_alone():
+def test_the_q_study_s_lifted_candidates_differ_from_their_base_in_h_alone():
     from orca_ctrl.bench import estimator as B
 
     cand = dict(B.Q_CANDIDATES)
@@ -150,9 +157,9 @@ def test_the_q_study_s_lifted_candidates_differ_from_their_base_by_h_s_floor_alo
     )
     for base, lifted in pairs:
         a, b = cand[base], cand[lifted]
-        assert a["P_floor_diag"][X_H] == 0.1 and "P_lift_diag" not in a
+        assert a["P_floor_diag"][X_H] == 0.1 and a["P_lift_diag"] == (0.0,) * N_X
         assert b["P_floor_diag"] == a["P_floor_diag"][:X_H] + (0.0,)
         assert b["P_lift_diag"] == (0.0,) * X_H + (0.1,)
         assert {k: v for k, v in b.items() if k not in ("P_floor_diag", "P_lift_diag")} == {
-            k: v for k, v in a.items() if k != "P_floor_diag"
+            k: v for k, v in a.items() if k not in ("P_floor_diag", "P_lift_diag")
         }

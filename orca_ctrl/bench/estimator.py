@@ -87,13 +87,22 @@ Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
 _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
 PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
 FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
-BEFORE = {"eps_rule": "state", "Q_diag": Q_BEFORE, "P_floor_diag": (0.0,) * 8, "fd_spread_T1": 0.0}
+# the default before h was lifted: h's variance floored at the value it is now lifted to
+H_FLOORED = {"P_floor_diag": (0.0,) * 6 + (0.0625, 0.1), "P_lift_diag": (0.0,) * 8}
+BEFORE = {
+    "eps_rule": "state",
+    "Q_diag": Q_BEFORE,
+    "P_floor_diag": (0.0,) * 8,
+    "P_lift_diag": (0.0,) * 8,
+    "fd_spread_T1": 0.0,
+}
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
     ("own zone, strain a state (before)", BEFORE),
     ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
     ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
-    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)", {}),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32", H_FLOORED),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h lifted to 0.1 (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
@@ -101,7 +110,7 @@ LADDER = (
     ("own zone, radial model 1 + 3 cells", {"thermal_model": "radial", "radial_sheath_cells": 3}),
     ("own zone, radial model 1 + 6 cells", RADIAL_FILTER),
 )
-DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32 (default)"
+DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h lifted to 0.1 (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -648,15 +657,15 @@ def _lifted_h(ov: dict, lift: float = 0.1) -> dict:
 
 # The hour of each consistency scene: a state whose variance keeps falling below an error that
 # stays (an offset the noise and the kinks leave, as sigma's) has an e²/P that grows with time,
-# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter, the
-# one without h's floor (sigma's only) and the one with h lifted in its place.
+# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter (h
+# lifted), the one with h floored in its place and the one with neither (sigma's floor only).
 HOUR_SEEDS = 3
 HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
 HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
 HOUR_FILTERS = (
-    ("default", None),
-    ("without h's floor (σ's only)", {"P_floor_diag": DEFAULT_P_FLOOR["strain"][:X_H] + (0.0,)}),
-    ("h lifted to 0.1, not floored", _lifted_h({"P_floor_diag": DEFAULT_P_FLOOR["strain"]})),
+    ("default (h lifted to 0.1)", None),
+    ("h floored at 0.1, not lifted", H_FLOORED),
+    ("neither h's floor nor lift (σ's floor only)", {**H_FLOORED, "P_floor_diag": DEFAULT_P_FLOOR["strain"]}),
 )
 
 
@@ -709,7 +718,8 @@ def _floor(s2: float, h2: float) -> tuple[float, ...]:
 
 
 def _spread(k: float, q: tuple, floor: tuple) -> dict:
-    return {"Q_diag": q, "P_floor_diag": floor, "fd_spread_T1": k}
+    # every setting the candidates differ in, pinned: no candidate moves with the default
+    return {"Q_diag": q, "P_floor_diag": floor, "P_lift_diag": (0.0,) * 8, "fd_spread_T1": k}
 
 
 def _fixed(q: tuple, floor: tuple) -> dict:
@@ -756,6 +766,7 @@ Q_CANDIDATES = (
 # the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
 # that the temperatures' process noise stands for
 Q_RADIAL = "radial truth, t_M 2 mm"
+Q_GUARD = "T1 step 1.25 sd, floor σ 0.25, h 0.32"  # the candidate the fast check runs (fast_check)
 Q_NEES_SEEDS = 4  # per scene, in the study (the consistency table above: 10 on the default scene)
 
 
@@ -845,7 +856,8 @@ def q_markdown(rows: list[dict]) -> str:
         an = ", ".join(
             f"**{a:.1f}**" if b[0] < a < b[1] else f"{a:.1f}" for a, b in zip(r["anees_time_mean"], r["anees_band"])
         )
-        ov = r["overrides"]
+        # a candidate published without a lift ran with none (the default until h was lifted)
+        ov = {"P_lift_diag": (0.0,) * 8, **r["overrides"]}
         chosen = ""
         same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
         if (
@@ -853,7 +865,7 @@ def q_markdown(rows: list[dict]) -> str:
             and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
             and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
             and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
-            and np.allclose(ov.get("P_lift_diag", DEFAULT_P_LIFT["strain"]), DEFAULT_P_LIFT["strain"])
+            and np.allclose(ov["P_lift_diag"], DEFAULT_P_LIFT["strain"])
         ):
             chosen = "**default**"
         elif all(same.values()):
@@ -1344,7 +1356,38 @@ def fast_check() -> dict:
     long_radial = long_run(60.0 / 3600.0, chunk_s=60.0, estimator=RADIAL_FILTER, plant=LONG_BODY_PLANT)
     (rad_c_m,) = [c for c in MISMATCH_RADIAL if c[0] == "C_M -10 %"]
     mis_radial = _mismatch_job((*rad_c_m, dict(SCENE, controller="vpi", cycles=7), RADIAL_FILTER))
+    # the Q study runs its candidates only, each with every setting it differs in pinned: one of
+    # them through the study's paths guards it, where the default's parts move with the default
+    q_ov = dict(Q_CANDIDATES)[Q_GUARD]
+    q_wrong = _wrong_job(
+        (
+            "source protocol",
+            {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0, "cycles": 1},
+            180.0,
+            30.0,
+        ),
+        q_ov,
+    )
     return {
+        # six minutes: h's variance reaches its lift (a minute's parts end before it)
+        "long_360s": long_run(0.1, chunk_s=360.0)["per_hour"],
+        "q_candidate_60s": {
+            "candidate": Q_GUARD,
+            "wrong_start_30s": {"converge_s": q_wrong["converge_s"], "last": q_wrong["last_120s"]},
+            "consistency_1_seed_60s": consistency(dict(SCENE, controller="vpi", cycles=3), 1, q_ov),
+            "long_60s": long_run(60.0 / 3600.0, chunk_s=60.0, estimator=q_ov)["per_hour"],
+            "mismatch_radial_140s": _mismatch_job(
+                (
+                    "radial truth, t_M 2 mm",
+                    "radial",
+                    {"thickness_mm": 2.0},
+                    {},
+                    None,
+                    dict(SCENE, controller="vpi", cycles=7),
+                    q_ov,
+                )
+            ),
+        },
         "stochastic_twin_1_seed_60s": noisy,
         "body_1_seed_60s": body,
         "body_radial_filter_1_seed_60s": body_radial,
@@ -1417,15 +1460,17 @@ def _kept(new, published) -> bool:
     return _same(new, published)
 
 
-# the studies a fast-check part is a short run of (the Q study runs the consistency, the wrong
-# starts, the hour and the radial body of each candidate); a part not named here guards every study
+# the studies a fast-check part is a short run of (the Q study's part: one of its candidates through
+# the consistency, a wrong start, the hour and the radial body); a part not named here guards every
+# study
 FAST_CHECK_STUDIES = {
     "twin_20s": {"twin"},
-    "wrong_start_30s": {"wrong_starts", "q"},
-    "long_60s": {"long", "q"},
-    "mismatch_radial_140s": {"mismatch", "q"},
+    "wrong_start_30s": {"wrong_starts"},
+    "long_60s": {"long"},
+    "mismatch_radial_140s": {"mismatch"},
     "mismatch_load_rise_140s": {"mismatch"},
-    "consistency_1_seed_60s": {"consistency", "consistency_hour", "q"},
+    "consistency_1_seed_60s": {"consistency", "consistency_hour"},
+    "q_candidate_60s": {"q"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
     "body_1_seed_60s": {"body"},
     "body_radial_filter_1_seed_60s": {"body", "ladder"},
