@@ -6,8 +6,9 @@ off by default for every reading, with the ranges named; through the service, wi
 raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults within a second,
 before the true wire is further above the estimate than the default margin, and with the default
 the same run is silent; and the published figures carry the reason it is off (a load rise moves
-the mean less than 25 % further than a run it must not flag does: the hour of weak convection,
-the filter's own stochastic twin, a constant mismatch)."""
+the mean less than 25 % further than a run it must not flag does: the radial filter's day, where a
+ratchet transient moves it further than the rise; the lumped filter's quiet runs stay below half
+of it)."""
 
 from __future__ import annotations
 
@@ -199,12 +200,13 @@ def test_with_the_default_the_same_load_rise_is_silent():
 
 def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
     """The largest mean nu / sqrt(S) of every published run the check must not flag: the default
-    filter on the consistency scenes (300 s and the hour), on its own stochastic twin, and on every
-    constant mismatch (the load changes are what it is for)."""
+    filter on the consistency scenes (300 s and the hour), on its own stochastic twin, on every
+    constant mismatch (the load changes are what it is for), and over the days: the default filter's
+    and the hardware rig's default, the radial filter on its own kind of truth."""
     out = {}
     for study in ("consistency", "consistency_hour"):
         for r in est[study]:
-            if r["filter"] == "default":
+            if r["filter"].split(" (")[0] == "default":  # the hour's label names the default's lift
                 out[f"{study}: {r['scene']}"] = r["result"]["innovation_mean_max"]
     (own,) = [r for r in est["stochastic_twin"] if r["scene"].endswith("the default's Q on T1, T2")]
     assert own["filter"] == "default"
@@ -212,6 +214,10 @@ def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
     for r in est["mismatch"]["rows"]:
         if not r["case"].startswith("load "):
             out[f"mismatch: {r['case']}"] = r["innovation_mean_max"]
+    for study in ("long", "long_body"):
+        for r in est[study]:
+            if r.get("label") in (None, "noise seed 1", est["long_body"][0]["label"]):
+                out[f"{study}: {r['hours']:g} h, {r.get('label', 'default')}"] = r["innovation_mean_max"]
     return out
 
 
@@ -224,9 +230,14 @@ def test_the_published_figures_carry_the_reason_the_check_is_off():
     assert rise["silent_divergence"] and rise["flagged_s"] is None
     assert all(r["flagged_s"] is None for r in rows.values())  # off: nothing flagged by it
     quiet = _quiet_runs_of_the_default(est)
-    assert len(quiet) >= 3 + 3 + 1 + 14, sorted(quiet)
+    assert len(quiet) >= 3 + 3 + 1 + 14 + 3 + 2, sorted(quiet)
     loudest = max(quiet.values())
     assert rise["innovation_mean_max"] < 1.25 * loudest, (rise["innovation_mean_max"], max(quiet, key=quiet.get))
+    # with h lifted, the lumped filter's quiet runs stay below half the rise's mean; the loud one is
+    # the radial filter's day (a ratchet transient, its estimate above the truth)
+    lumped = max(v for k, v in quiet.items() if not k.startswith("long_body"))
+    radial_day = max(v for k, v in quiet.items() if k.startswith("long_body"))
+    assert lumped < 0.5 * rise["innovation_mean_max"] < radial_day, quiet
 
 
 def test_the_study_counts_the_errors_only_while_the_output_may_heat():

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from drivers.interface import S_STRAIN
-from orca_ctrl.ekf import is_spd
+from orca_ctrl.ekf import K_BIAS, is_spd
 from orca_ctrl.estimator import CONSISTENT_P_FLOOR, DEFAULT_P_FLOOR, PREVIOUS_STRAIN_FILTER, RADIAL_FILTER
 from orca_ctrl.interfaces import STATE_NAMES, X_EPS, X_H, X_SIGMA, X_T1, X_T2
 from orca_ctrl.runtime.protocol import Protocol, SquareReference
@@ -986,7 +986,8 @@ class LongRun(Protocol):
     simulated time, its errors accumulated online (the run outlasts the ring): per chunk of
     ``chunk_s`` the sum and max |x_hat - x| of T1, sigma, h, the estimate of each tick against
     the plant at the sample it corrected with (the record's state and truth columns); NaN ticks;
-    P checked symmetric positive definite after every batch of ``stream_ticks`` ticks."""
+    P checked symmetric positive definite and the health option's mean of nu / sqrt(S) read
+    after every batch of ``stream_ticks`` ticks (a 5-s mean read every second)."""
 
     name = "estimator-long-run"
     stream_ticks = 200
@@ -1004,6 +1005,7 @@ class LongRun(Protocol):
         self.nan_ticks = 0
         self.spd_checks = 0
         self.spd_failures = 0
+        self.innovation_mean_max = 0.0
         self._scratch = np.zeros((8, 8))
         self._cols = [C_STATE0 + i for i in (X_T1, X_SIGMA, X_H)]
         self._true = [C_TRUE0 + i for i in (X_T1, X_SIGMA, X_H)]
@@ -1024,6 +1026,7 @@ class LongRun(Protocol):
         self.spd_checks += 1
         if not is_spd(estimator.compiled_stage()[0], self._scratch):
             self.spd_failures += 1
+        self.innovation_mean_max = max(self.innovation_mean_max, abs(float(estimator.k[K_BIAS])))
 
 
 def long_run(
@@ -1032,7 +1035,7 @@ def long_run(
     """:class:`LongRun` through the service (``run_protocol``, sim rig, fast pace, the default
     configuration with the variable PI and strain noise seed ``seed``; ``plant``: [plant] fields on
     top, another truth).  Per chunk: mean and max |error| of T1, sigma, h; over the run: NaN
-    ticks, the SPD checks, the health flag's diverged ticks."""
+    ticks, the SPD checks, the health flag's diverged ticks, the largest |mean nu / sqrt(S)| read."""
     from orca_ctrl.config import config_from_dict
     from orca_ctrl.runtime.service import run_protocol
 
@@ -1070,6 +1073,7 @@ def long_run(
         "diverged_ticks": st["diverged_ticks"],
         "gated": st["gated"],
         "reacquired": st["reacquired"],
+        "innovation_mean_max": proto.innovation_mean_max,
         "drift": drift(rows),
     }
 
@@ -1307,7 +1311,8 @@ def long_markdown(runs: list[dict]) -> str:
         lines.append(
             f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
             f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
-            f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}.\n"
+            f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}, "
+            f"largest mean ν/√S {r['innovation_mean_max']:.2f} (read every second).\n"
         )
         lines.append(
             "| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |"
