@@ -135,7 +135,12 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     only = "fast_check,consistency,consistency_hour"
     assert B.main(["--from-json", str(EST_JSON), "--only", only, "--json", str(out)]) == 0
     out.unlink()
-    monkeypatch.setattr(B, "fast_check", _fast(published, lambda d: d["q_candidate_60s"].update(moved=True)))
+
+    def q_moved(d):
+        w = d["q_candidate_60s"]["wrong_start_30s"]
+        w["converge_s"] += 1.0
+
+    monkeypatch.setattr(B, "fast_check", _fast(published, q_moved))
     assert B.main(["--from-json", str(EST_JSON), "--only", only, "--json", str(out)]) == 1
     assert "the fast check moved (q_candidate_60s)" in capsys.readouterr().err
     assert not out.exists()
