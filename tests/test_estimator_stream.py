@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from orca_ctrl import ekf as E
 from orca_ctrl.bench.estimator import LongRun, long_run, scene_run
 from orca_ctrl.runtime.records import C_STATE0, C_TRUE0, COL
 
@@ -19,6 +20,7 @@ def test_the_long_run_stream_sees_every_tick():
     assert r["spd_checks"] == 40
     for c in r["per_hour"]:
         assert 0.0 < c["T1"]["mean"] <= c["T1"]["max"]
+    assert 0.0 < r["innovation_mean_max"] < 1.0
 
 
 def test_the_stream_folds_each_batch_into_its_chunk():
@@ -29,15 +31,27 @@ def test_the_stream_folds_each_batch_into_its_chunk():
     rows[:, C_TRUE0] = (0.5, 0.0, 0.0)  # T1 truth
 
     class Est:
+        k = np.zeros(E.N_K)
+
         @staticmethod
         def compiled_stage():
             W = np.zeros((200, 8))
             return (W,)
 
-    p.stream(rows, Est())
+    est = Est()
+    est.k[E.K_BIAS] = -0.3
+    p.stream(rows, est)
     assert p.count.tolist() == [1.0, 2.0]
     assert p.sum[0, 0] == 0.5 and p.sum[1, 0] == 5.0 and p.max[1, 0] == 3.0
     assert p.spd_checks == 1 and p.spd_failures == 1  # a zero covariance is not positive definite
+    # the health option's mean, read once a batch, kept in size: the largest of the run
+    assert p.innovation_mean_max == 0.3
+    est.k[E.K_BIAS] = 0.1
+    p.stream(rows[:0], est)
+    assert p.innovation_mean_max == 0.3
+    est.k[E.K_BIAS] = 0.45
+    p.stream(rows[:0], est)
+    assert p.innovation_mean_max == 0.45
 
 
 def test_the_trace_has_one_entry_a_tick():
