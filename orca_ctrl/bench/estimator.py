@@ -87,7 +87,7 @@ Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
 _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
 PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
 FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
-# the default before h was lifted: h's variance floored at the value it is now lifted to
+# the default filter with h's variance floored, at the value it is lifted to, in place of the lift
 H_FLOORED = {"P_floor_diag": (0.0,) * 6 + (0.0625, 0.1), "P_lift_diag": (0.0,) * 8}
 BEFORE = {
     "eps_rule": "state",
@@ -856,7 +856,7 @@ def q_markdown(rows: list[dict]) -> str:
         an = ", ".join(
             f"**{a:.1f}**" if b[0] < a < b[1] else f"{a:.1f}" for a, b in zip(r["anees_time_mean"], r["anees_band"])
         )
-        # a candidate published without a lift ran with none (the default until h was lifted)
+        # a candidate whose published overrides list no lift ran with none
         ov = {"P_lift_diag": (0.0,) * 8, **r["overrides"]}
         chosen = ""
         same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
