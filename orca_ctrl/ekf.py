@@ -184,10 +184,17 @@ C_JAC_EVERY = 20  # the Jacobian is recomputed every this many ticks and at ever
 C_UKF_ALPHA = 21  # unscented spread alpha (points at +-alpha sqrt(n) columns of chol P), (0, 1]
 C_FD_SPREAD = 22  # T1's FD step: this many standard deviations, the way T1 moves (0: W_FD's)
 C_BIAS_TAU = 23  # s, time constant of the mean normalised innovation (health)
-C_BIAS_DIVERGE = 24  # that mean above this in size: diverged (0: not checked)
+C_BIAS_DIVERGE = 24  # that mean beyond this on C_BIAS_SIDE's side: diverged (0: not checked)
 C_MP = 25  # measurement parameters from here (N_MP of them)
 N_MP = 16
-N_C = C_MP + N_MP
+C_BIAS_SIDE = C_MP + N_MP  # BIAS_*: the sign of the mean C_BIAS_DIVERGE bounds
+N_C = C_BIAS_SIDE + 1
+# the bound on the mean normalised innovation acts on its size, or on one sign only: a misfit
+# whose sign tells the dangerous case from a harmless one (a reading above the prediction)
+BIAS_BOTH = 0
+BIAS_POSITIVE = 1
+BIAS_NEGATIVE = 2
+BIAS_SIDE_NAMES = ("both", "positive", "negative")  # index = BIAS_*
 
 # counters and health k
 K_UPDATES = 0  # calls
@@ -700,6 +707,16 @@ def correct(kind, y, Rm, dt, W, S, p, c, k):
 
 
 @kernel
+def _bias_beyond(mean, bound, side):
+    """The mean normalised innovation past ``bound`` on ``side`` (BIAS_*), strictly."""
+    if side == BIAS_POSITIVE:
+        return mean > bound
+    if side == BIAS_NEGATIVE:
+        return -mean > bound
+    return abs(mean) > bound
+
+
+@kernel
 def health(W, c, k):
     ok = True
     for i in range(N_X):
@@ -710,7 +727,7 @@ def health(W, c, k):
                 ok = False
     if k[K_NIS_AVG] > c[C_NIS_DIVERGE]:
         ok = False
-    if c[C_BIAS_DIVERGE] > 0.0 and abs(k[K_BIAS]) > c[C_BIAS_DIVERGE]:
+    if c[C_BIAS_DIVERGE] > 0.0 and _bias_beyond(k[K_BIAS], c[C_BIAS_DIVERGE], c[C_BIAS_SIDE]):
         ok = False
     if ok:
         k[K_DIVERGED] = 0.0

@@ -274,6 +274,7 @@ class EKFEstimator:
         c[E.C_NIS_DIVERGE] = st.nis_diverge
         c[E.C_BIAS_TAU] = st.bias_tau_s
         c[E.C_BIAS_DIVERGE] = bias_diverge(st)
+        c[E.C_BIAS_SIDE] = E.BIAS_SIDE_NAMES.index(st.bias_side)
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
@@ -398,8 +399,9 @@ class EKFEstimator:
             return "non-finite state or covariance, or a non-positive variance"
         if k[E.K_NIS_AVG] > c[E.C_NIS_DIVERGE]:
             return f"NIS average {k[E.K_NIS_AVG]:.3g} > {c[E.C_NIS_DIVERGE]:g}"
-        if c[E.C_BIAS_DIVERGE] > 0.0 and abs(k[E.K_BIAS]) > c[E.C_BIAS_DIVERGE]:
-            return f"innovation mean {k[E.K_BIAS]:+.3g} beyond ±{c[E.C_BIAS_DIVERGE]:g}"
+        if c[E.C_BIAS_DIVERGE] > 0.0 and E._bias_beyond(k[E.K_BIAS], c[E.C_BIAS_DIVERGE], c[E.C_BIAS_SIDE]):
+            sign = {E.BIAS_POSITIVE: "+", E.BIAS_NEGATIVE: "-"}.get(int(c[E.C_BIAS_SIDE]), "±")
+            return f"innovation mean {k[E.K_BIAS]:+.3g} beyond {sign}{c[E.C_BIAS_DIVERGE]:g}"
         return "flagged at the last update"
 
     def stats(self) -> dict:

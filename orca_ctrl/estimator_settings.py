@@ -153,6 +153,12 @@ class EstimatorSettings(Section):
         "change the held sigma cannot follow biases it); 0: not checked; unset: the measurement kind's "
         "default (orca_ctrl.estimator.DEFAULT_BIAS_DIVERGE), dimensionless",
     )
+    bias_side: Literal["both", "positive", "negative"] = Field(
+        "both",
+        description="which sign of the mean normalised innovation bias_diverge bounds: both (its size), "
+        "positive (readings above the prediction: on strain, a load rise the held sigma does not follow "
+        "puts the true wire above the estimate) or negative",
+    )
     eps_rule: Literal["law", "state", "anchor"] = Field(
         "law",
         description="the filter's strain: law = the constitutive law's strain at the estimated "

@@ -114,17 +114,25 @@ def test_the_stats_name_the_check_the_flag_stands_on():
 
 @pytest.mark.parametrize("bound", [0.4, 1.3])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_the_flag_trips_strictly_above_the_bound(bound, sign):
-    est = make_estimator({})
+@pytest.mark.parametrize("side", ["both", "positive", "negative"])
+def test_the_flag_trips_strictly_above_the_bound(bound, sign, side):
+    est = make_estimator({"bias_side": side})
+    assert est.c[E.C_BIAS_SIDE] == E.BIAS_SIDE_NAMES.index(side)
     est.c[E.C_BIAS_DIVERGE] = bound
+    # a one-sided bound never trips on the other sign, however far
+    acts = side == "both" or (side == "positive") == (sign > 0.0)
     for value, tripped in (
         (np.nextafter(bound, 0.0), False),
         (bound, False),
-        (np.nextafter(bound, np.inf), True),
+        (np.nextafter(bound, np.inf), acts),
+        (5.0, acts),
     ):
         est.k[E.K_BIAS] = sign * value
         E.health(est.W, est.c, est.k)
         assert bool(est.k[E.K_DIVERGED]) is tripped, (value, tripped)
+        cause = est.stats()["diverged_cause"]
+        mark = {"both": "±", "positive": "+", "negative": "-"}[side]
+        assert cause == (f"innovation mean {sign * value:+.3g} beyond {mark}{bound:g}" if tripped else None), cause
     est.c[E.C_BIAS_DIVERGE] = 0.0  # not checked
     est.k[E.K_BIAS] = sign * 5.0
     E.health(est.W, est.c, est.k)
@@ -133,6 +141,9 @@ def test_the_flag_trips_strictly_above_the_bound(bound, sign):
 
 def test_the_kinds_defaults_reach_the_kernel_and_the_stats():
     assert DEFAULT_BIAS_DIVERGE == {"strain": 0.0, "resistance": 0.0, "force": 0.0}
+    assert make_estimator({}).c[E.C_BIAS_SIDE] == E.BIAS_BOTH  # the size, unless one sign is asked
+    with pytest.raises(ValueError, match="bias_side.*allowed one of: 'both', 'positive', 'negative'"):
+        make_estimator({"bias_side": "above"})
     for kind, bound in DEFAULT_BIAS_DIVERGE.items():
         est = make_estimator({"measurement": kind})
         assert (est.c[E.C_BIAS_DIVERGE], est.c[E.C_BIAS_TAU]) == (bound, 5.0)
@@ -162,7 +173,7 @@ def test_a_check_without_a_time_constant_is_refused():
 
 
 # --- through the service: a load raised 30 % after the filter has learnt sigma -------------------
-def _load_rise(bias_diverge=None):
+def _load_rise(overrides=None):
     from helpers import wire_track_through_service
 
     from orca_ctrl.interfaces import X_T1
@@ -172,19 +183,26 @@ def _load_rise(bias_diverge=None):
     run = wire_track_through_service(
         3,
         lambda c: LoadChangePlant(sigma_after=260.0, at_s=30.0),
-        None if bias_diverge is None else {"bias_diverge": bias_diverge},
+        overrides,
     )
     rows = run.rows
     return run.summary, rows[:, COL["t"]], rows[:, C_TRUE0 + X_T1], rows[:, COL["T1"]], rows[:, COL["u"]]
 
 
-def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin():
+@pytest.mark.parametrize(
+    "overrides,bound",
+    [
+        ({"bias_diverge": 0.4}, "±0.4"),
+        ({"bias_diverge": 0.5, "bias_side": "positive"}, "+0.5"),  # the rise's readings run above
+    ],
+)
+def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(overrides, bound):
     from orca_ctrl.config import SafetyConfig
 
-    summary, t, true_T1, est_T1, u = _load_rise(bias_diverge=0.4)
+    summary, t, true_T1, est_T1, u = _load_rise(overrides)
     faults = summary["faults"]
     assert [f["fault"] for f in faults] == ["estimator_diverged"], faults
-    assert "'diverged_cause': 'innovation mean +" in faults[0]["detail"] and "beyond ±0.4" in faults[0]["detail"]
+    assert "'diverged_cause': 'innovation mean +" in faults[0]["detail"] and f"beyond {bound}" in faults[0]["detail"]
     k = faults[0]["tick"]
     assert 30.0 < t[k] < 31.0
     assert (u[k:] == 0.0).all()
@@ -192,8 +210,10 @@ def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(
     assert (true_T1[:k] - est_T1[:k]).max() < margin
 
 
-def test_with_the_default_the_same_load_rise_is_silent():
-    summary, t, true_T1, est_T1, _u = _load_rise()
+@pytest.mark.parametrize("overrides", [None, {"bias_diverge": 0.4, "bias_side": "negative"}])
+def test_with_the_default_the_same_load_rise_is_silent(overrides):
+    # and so it is with the bound on the other sign only: the rise's mean is positive
+    summary, t, true_T1, est_T1, _u = _load_rise(overrides)
     assert summary["faults"] == []
     assert (true_T1 - est_T1)[t > 30.0].max() > 10.0  # the true wire that far above its estimate
 
