@@ -125,12 +125,12 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
 # The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
 # Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
-# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean no further
-# than an hour of weak convection on the filter's own model does (a transient inside the cooling
-# transformation, docs/control.md §1): no bound separates them, for a fault that stops the rig.  With
-# xi_T a consider state that hour stays at 0.14, but the filter's own stochastic twin reaches 1.14
-# (one seed of ten), as far as the load rise: still no bound.  An option for a rig known to be
-# quiet; the mean is reported either way (stats()["innovation_mean"]).
+# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean to +0.81;
+# the lumped filter's quiet runs stay at or below 0.27 in size, but the radial filter's day reaches
+# 1.00 in a ratchet transient, on the other sign (-1.00, its estimate above the truth): no bound
+# on the size separates them, a bound on the positive side (bias_side) does on every run measured,
+# and is not the default until every study is regenerated with it.  The mean is reported either
+# way (stats()["innovation_mean"]).
 DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
