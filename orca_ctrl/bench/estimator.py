@@ -1327,6 +1327,34 @@ def long_markdown(runs: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _guard_parts(estimator_overrides: dict | None = None) -> dict:
+    """The fast check's short runs of the wrong start, the hour, the radial body and the
+    consistency, with ``estimator_overrides`` (None: the default filter)."""
+    wrong = _wrong_job(
+        (
+            "source protocol",
+            {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0, "cycles": 1},
+            180.0,
+            30.0,
+        ),
+        estimator_overrides,
+    )
+    body = (
+        "radial truth, t_M 2 mm",
+        "radial",
+        {"thickness_mm": 2.0},
+        {},
+        None,
+        dict(SCENE, controller="vpi", cycles=7),
+    )
+    return {
+        "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
+        "long_60s": long_run(60.0 / 3600.0, chunk_s=60.0, estimator=estimator_overrides)["per_hour"],
+        "mismatch_radial_140s": _mismatch_job((*body, estimator_overrides)),
+        "consistency_1_seed_60s": consistency(dict(SCENE, controller="vpi", cycles=3), 1, estimator_overrides),
+    }
+
+
 def fast_check() -> dict:
     """Deterministic figures the docs test recomputes (seconds): a short run of every study's code
     path.  Published beside the tables, so a change of the code that moves the published numbers
@@ -1336,24 +1364,11 @@ def fast_check() -> dict:
     from orca_ctrl.scenes.wire_track import run_wire_track
 
     run = run_wire_track(dict(SCENE, controller="vpi", cycles=2))
-    wrong = _wrong_job(
-        (
-            "source protocol",
-            {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0, "cycles": 1},
-            180.0,
-            30.0,
-        )
-    )
     row = summarise(
         {"controller": "vpi", "low": 1.0, "high": 3.0, "h": 15.0, "k_matrix": 0.28, "sensing": "strain", "cycles": 2}
     )
-    long = long_run(60.0 / 3600.0, chunk_s=60.0)
-    mis = _mismatch_job(
-        ("radial truth, t_M 2 mm", "radial", {"thickness_mm": 2.0}, {}, None, dict(SCENE, controller="vpi", cycles=7))
-    )
     (rise,) = [c for c in MISMATCH if c[0] == "load +30 % at 130 s"]
     load = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=7)))
-    cons = consistency(dict(SCENE, controller="vpi", cycles=3), 1)
     q, qx = DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"]
     noisy = consistency(dict(SCENE, controller="vpi", cycles=3), 1, process_noise=(q[0], q[1], qx[0], qx[1]))
     body = consistency(dict(SCENE, controller="vpi", cycles=3, **BODY_TRUTHS[2][1]), 1, where=True)
@@ -1363,48 +1378,19 @@ def fast_check() -> dict:
     mis_radial = _mismatch_job((*rad_c_m, dict(SCENE, controller="vpi", cycles=7), RADIAL_FILTER))
     # the Q study runs its candidates only, each with every setting it differs in pinned: one of
     # them through the study's paths guards it, where the default's parts move with the default
-    q_ov = dict(Q_CANDIDATES)[Q_GUARD]
-    q_wrong = _wrong_job(
-        (
-            "source protocol",
-            {"controller": "spi", "delay": 10.0, "activation": 5.0, "period": 20.0, "cycles": 1},
-            180.0,
-            30.0,
-        ),
-        q_ov,
-    )
     return {
         # six minutes: h's variance reaches its lift (a minute's parts end before it)
         "long_360s": long_run(0.1, chunk_s=360.0)["per_hour"],
-        "q_candidate_60s": {
-            "candidate": Q_GUARD,
-            "wrong_start_30s": {"converge_s": q_wrong["converge_s"], "last": q_wrong["last_120s"]},
-            "consistency_1_seed_60s": consistency(dict(SCENE, controller="vpi", cycles=3), 1, q_ov),
-            "long_60s": long_run(60.0 / 3600.0, chunk_s=60.0, estimator=q_ov)["per_hour"],
-            "mismatch_radial_140s": _mismatch_job(
-                (
-                    "radial truth, t_M 2 mm",
-                    "radial",
-                    {"thickness_mm": 2.0},
-                    {},
-                    None,
-                    dict(SCENE, controller="vpi", cycles=7),
-                    q_ov,
-                )
-            ),
-        },
+        "q_candidate_60s": {"candidate": Q_GUARD, **_guard_parts(dict(Q_CANDIDATES)[Q_GUARD])},
+        **_guard_parts(),
         "stochastic_twin_1_seed_60s": noisy,
         "body_1_seed_60s": body,
         "body_radial_filter_1_seed_60s": body_radial,
         "long_body_60s": long_radial["per_hour"],
         "mismatch_radial_filter_c_m_140s": mis_radial,
-        "long_60s": long["per_hour"],
-        "mismatch_radial_140s": mis,
         "mismatch_load_rise_140s": load,
-        "consistency_1_seed_60s": cons,
         "default_scene_40s": errors_after(run, 0.0),
         "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
-        "wrong_start_30s": {"converge_s": wrong["converge_s"], "last": wrong["last_120s"]},
         "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None},
     }
 
