@@ -195,14 +195,15 @@ class SafetyConfig(_Section):
         "faults strictly above max_T2_C - T2_estimate_margin_C (the value itself is allowed)",
     )
     T1_estimate_margin_C: float = Field(
-        12.0,
+        14.0,
         ge=0.0,
         le=100.0,
         description="how far the true T1 may sit above the estimated T1, °C: the estimate faults "
         "above max_T1_C minus this; the default covers the estimator study's measured margin "
         "(docs/control.md §6.7, docs/figures/estimator.json mismatch.T1_margin_C: the largest "
-        "true-above-estimate T1 under plausible model mismatch, rounded up; the worst case a load "
-        "raised 30 % mid-run, which the held sigma cannot follow: a larger rise passes it unflagged)",
+        "true-above-estimate T1 under plausible model mismatch, rounded up, of both filters; the worst "
+        "case a load raised mid-run, which the held sigma cannot follow, up to the output off when the "
+        "innovation-mean check faults it)",
     )
     T2_estimate_margin_C: float = Field(
         10.0,

@@ -112,26 +112,28 @@ DEFAULT_P_LIFT = {
 # error doubled with 1.25 on the default scene), the force reading was not re-chosen.
 DEFAULT_FD_SPREAD = {"strain": 1.25, "resistance": 0.0, "force": 0.0}
 # The filter as it was before T1's step spanned the kinks (the studies' comparison row): the same
-# Q, no floor nor lift, a fixed T1 step.
+# Q, no floor nor lift, a fixed T1 step, no bound on the innovations' mean.
 PREVIOUS_STRAIN_FILTER = {
     "Q_diag": Q_STRAIN_UNSHAPED,
     "P_floor_diag": (0.0,) * N_X,
     "P_lift_diag": (0.0,) * N_X,
     "fd_spread_T1": 0.0,
+    "bias_diverge": 0.0,
 }
 # The floor option of that filter (sigma sd 0.25 MPa, h sd 0.71): inside or near the band on two
 # scenes of three, at the cost of the temperature estimate's transients (docs/control.md §6.4).
 CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 
-# The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked).
-# Off for every reading.  Measured on strain (docs/control.md §1 "Innovation bias"): a load raised
-# 30 % mid-run -- the T1 error past 10 degC it was meant to flag -- moves the 5-s mean to +0.81;
-# the lumped filter's quiet runs stay at or below 0.27 in size, but the radial filter's day reaches
-# 1.00 in a ratchet transient, on the other sign (-1.00, its estimate above the truth): no bound
-# on the size separates them, a bound on the positive side (bias_side) does on every run measured,
-# and is not the default until every study is regenerated with it.  The mean is reported either
-# way (stats()["innovation_mean"]).
-DEFAULT_BIAS_DIVERGE = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
+# The health flag's bound on the running mean of nu / sqrt(S) (ekf._bias_average; 0: not checked)
+# and the sign it bounds.  On strain, +0.4 above 0 (docs/control.md §1 "Innovation bias"): a load
+# raised mid-run, which the held sigma cannot follow, puts the readings above the prediction and the
+# true wire above the estimate (T1 7.5 degC at +15 %, 10 at +30 %), and moves the 5-s mean past
+# +0.4 within half a second at any size of rise from +15 %; every run measured that it must not flag
+# stays at or below +0.26 on that side (the filter's own stochastic twin).  Both signs in size do not separate them: the radial
+# filter's day reaches -1.00 in a ratchet transient, its estimate above the truth (the safe side).
+# Self-sensing and the force reading were not measured: off.
+DEFAULT_BIAS_DIVERGE = {"strain": 0.4, "resistance": 0.0, "force": 0.0}
+DEFAULT_BIAS_SIDE = {"strain": "positive", "resistance": "both", "force": "both"}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
@@ -190,6 +192,11 @@ def fd_spread(st: EKFSettings) -> float:
 def bias_diverge(st: EKFSettings) -> float:
     """The health flag's bound on the mean normalised innovation: the settings' or the kind's."""
     return st.bias_diverge if st.bias_diverge is not None else DEFAULT_BIAS_DIVERGE[st.measurement]
+
+
+def bias_side(st: EKFSettings) -> str:
+    """The sign of the mean normalised innovation the bound applies to: the settings' or the kind's."""
+    return st.bias_side if st.bias_side is not None else DEFAULT_BIAS_SIDE[st.measurement]
 
 
 def _tuned_q(st: EKFSettings, lumped: dict) -> tuple[float, ...]:
@@ -274,7 +281,15 @@ class EKFEstimator:
         c[E.C_NIS_DIVERGE] = st.nis_diverge
         c[E.C_BIAS_TAU] = st.bias_tau_s
         c[E.C_BIAS_DIVERGE] = bias_diverge(st)
-        c[E.C_BIAS_SIDE] = E.BIAS_SIDE_NAMES.index(st.bias_side)
+        if c[E.C_BIAS_DIVERGE] > 0.0 and not st.bias_tau_s > 0.0:
+            # the settings' own check sees only a bound they set; the kind's default bound needs
+            # the mean as much (without a time constant it is not kept, and would never trip)
+            raise ValueError(
+                f"estimator.bias_tau_s = {st.bias_tau_s!r} with the {st.measurement} reading's bound "
+                f"bias_diverge = {c[E.C_BIAS_DIVERGE]:g}: allowed range of bias_tau_s (0, 3600] s with the "
+                "check on (bias_diverge = 0 turns it off)"
+            )
+        c[E.C_BIAS_SIDE] = E.BIAS_SIDE_NAMES.index(bias_side(st))
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0

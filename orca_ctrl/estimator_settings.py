@@ -148,16 +148,17 @@ class EstimatorSettings(Section):
         None,
         ge=0.0,
         le=5.0,
-        description="the mean normalised innovation nu/sqrt(S) above this in size flags divergence: a "
-        "one-sided misfit the NIS average does not see (a consistent filter's mean holds near 0; a load "
-        "change the held sigma cannot follow biases it); 0: not checked; unset: the measurement kind's "
-        "default (orca_ctrl.estimator.DEFAULT_BIAS_DIVERGE), dimensionless",
+        description="the mean normalised innovation nu/sqrt(S) beyond this on the side bias_side names "
+        "flags divergence: a one-sided misfit the NIS average does not see (a consistent filter's mean "
+        "holds near 0; a load change the held sigma cannot follow biases it); 0: not checked; unset: the "
+        "measurement kind's default (orca_ctrl.estimator.DEFAULT_BIAS_DIVERGE), dimensionless",
     )
-    bias_side: Literal["both", "positive", "negative"] = Field(
-        "both",
+    bias_side: Literal["both", "positive", "negative"] | None = Field(
+        None,
         description="which sign of the mean normalised innovation bias_diverge bounds: both (its size), "
         "positive (readings above the prediction: on strain, a load rise the held sigma does not follow "
-        "puts the true wire above the estimate) or negative",
+        "puts the true wire above the estimate) or negative; unset: the measurement kind's default "
+        "(orca_ctrl.estimator.DEFAULT_BIAS_SIDE)",
     )
     eps_rule: Literal["law", "state", "anchor"] = Field(
         "law",

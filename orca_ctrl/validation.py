@@ -57,9 +57,10 @@ def allowed_range(info: Any) -> str:
             if getattr(m, attr, None) is not None:
                 hi, hi_inc = getattr(m, attr), inc
     if lo is None and hi is None:
-        ann = info.annotation
-        if getattr(ann, "__origin__", None) is Literal:
-            return "one of: " + ", ".join(repr(a) for a in ann.__args__)
+        # a Literal, or an optional one (unset: a default chosen elsewhere)
+        for ann in (info.annotation, *getattr(info.annotation, "__args__", ())):
+            if getattr(ann, "__origin__", None) is Literal:
+                return "one of: " + ", ".join(repr(a) for a in ann.__args__)
         return ""
     left = ("[" if lo_inc else "(") + (str(lo) if lo is not None else "-inf")
     right = (str(hi) if hi is not None else "inf") + ("]" if hi_inc else ")")

@@ -48,6 +48,11 @@ def _config(kind):
         # the trip's own report the first, as the window's default (above the poll
         # period) makes it on an unloaded one.
         safety["vi_window_s"] = 5.0
+    if kind == "loadcell_stale":
+        # A strain reading frozen while the wire heats runs above the filter's prediction: the
+        # innovation-mean check faults it too, about half a second on (estimator.bias_diverge).
+        # The kind's own limit tight (as tests/fault_matrix.py has it) names the stale reading first.
+        safety["stale_s"] = 0.2
     return config_from_dict(
         {"rig": {"kind": "hil"}, "telemetry": {"enabled": False}, "logging": {"enabled": False}, "safety": safety}
     )

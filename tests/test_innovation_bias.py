@@ -1,14 +1,14 @@
 """The health option on the mean normalised innovation (orca_ctrl.ekf._bias_average,
 estimator.bias_diverge): the average is exactly the exponential mean of nu / sqrt(S) of the readings
 folded in, an isolated gated spike leaves it alone and a run of gated readings counts at the gate;
-the flag trips strictly above its bound (at, just below, just above, either sign; 0 never); it is
-off by default for every reading, with the ranges named; through the service, with it on, a load
-raised 30 % mid-run -- a T1 error past 10 degC that nothing else flags -- faults within a second,
-before the true wire is further above the estimate than the default margin, and with the default
-the same run is silent; and the published figures carry the reason it is off (a load rise moves
-the mean less than 25 % further than a run it must not flag does: the radial filter's day, where a
-ratchet transient moves it further than the rise; the lumped filter's quiet runs stay below half
-of it)."""
+the flag trips strictly above its bound (at, just below, just above, either sign; 0 never); on
+strain it is on by default, on the positive side only, and off for the other readings, with the
+ranges named; through the service a load raised 30 % mid-run -- a T1 error near 10 degC that
+nothing else flags -- faults within a second, before the true wire is further above the estimate
+than the default margin, and with the check off or on the other sign the same run is silent; and
+the published figures carry the reason for the default (every load rise flagged within a second,
+every run it must not flag below the bound on its side, and the radial filter's day beyond it in
+size, on the other sign)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,13 @@ import pytest
 
 from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
-from orca_ctrl.estimator import DEFAULT_BIAS_DIVERGE, EKFSettings, make_estimator, make_linear_filter
+from orca_ctrl.estimator import (
+    DEFAULT_BIAS_DIVERGE,
+    DEFAULT_BIAS_SIDE,
+    EKFSettings,
+    make_estimator,
+    make_linear_filter,
+)
 from orca_ctrl.interfaces import N_X
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,7 +105,7 @@ def test_a_re_acquired_reading_counts_at_the_gate():
 
 
 def test_the_stats_name_the_check_the_flag_stands_on():
-    est = make_estimator({"bias_diverge": 0.4})
+    est = make_estimator({"bias_diverge": 0.4, "bias_side": "both"})
     assert est.stats()["diverged_cause"] is None
     est.k[E.K_BIAS] = -0.5
     E.health(est.W, est.c, est.k)
@@ -140,13 +146,16 @@ def test_the_flag_trips_strictly_above_the_bound(bound, sign, side):
 
 
 def test_the_kinds_defaults_reach_the_kernel_and_the_stats():
-    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.0, "resistance": 0.0, "force": 0.0}
-    assert make_estimator({}).c[E.C_BIAS_SIDE] == E.BIAS_BOTH  # the size, unless one sign is asked
+    # on strain, the positive side (the readings above the prediction); the others unmeasured: off
+    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.4, "resistance": 0.0, "force": 0.0}
+    assert DEFAULT_BIAS_SIDE == {"strain": "positive", "resistance": "both", "force": "both"}
     with pytest.raises(ValueError, match="bias_side.*allowed one of: 'both', 'positive', 'negative'"):
         make_estimator({"bias_side": "above"})
     for kind, bound in DEFAULT_BIAS_DIVERGE.items():
         est = make_estimator({"measurement": kind})
         assert (est.c[E.C_BIAS_DIVERGE], est.c[E.C_BIAS_TAU]) == (bound, 5.0)
+        assert est.c[E.C_BIAS_SIDE] == E.BIAS_SIDE_NAMES.index(DEFAULT_BIAS_SIDE[kind])
+    assert make_estimator({"bias_side": "both"}).c[E.C_BIAS_SIDE] == E.BIAS_BOTH  # the settings' own
     est = make_estimator({"bias_diverge": 0.7, "bias_tau_s": 2.0})
     assert (est.c[E.C_BIAS_DIVERGE], est.c[E.C_BIAS_TAU]) == (0.7, 2.0)
     est.k[E.K_BIAS] = -0.25
@@ -172,6 +181,20 @@ def test_a_check_without_a_time_constant_is_refused():
     make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0})  # off: allowed
 
 
+def test_the_kinds_default_bound_without_a_time_constant_is_refused_too():
+    # the settings' own check cannot see the kind's default bound; the filter's configuration does
+    from orca_ctrl.config import config_from_dict
+
+    with pytest.raises(
+        ValueError, match=r"estimator.bias_tau_s = 0.0 with the strain reading's bound .*0.4.*\(0, 3600\]"
+    ):
+        make_estimator({"bias_tau_s": 0.0})
+    with pytest.raises(ValueError, match=r"estimator.bias_tau_s"):
+        make_estimator(config_from_dict({"estimator": {"bias_tau_s": 0.0}}))
+    make_estimator({"bias_tau_s": 0.0, "measurement": "resistance"})  # its default is off
+    make_estimator({"bias_tau_s": 1e-9})  # just above: kept
+
+
 # --- through the service: a load raised 30 % after the filter has learnt sigma -------------------
 def _load_rise(overrides=None):
     from helpers import wire_track_through_service
@@ -192,8 +215,9 @@ def _load_rise(overrides=None):
 @pytest.mark.parametrize(
     "overrides,bound",
     [
-        ({"bias_diverge": 0.4}, "±0.4"),
-        ({"bias_diverge": 0.5, "bias_side": "positive"}, "+0.5"),  # the rise's readings run above
+        (None, "+0.4"),  # the default: the rise's readings run above the prediction
+        ({"bias_side": "both"}, "±0.4"),
+        ({"bias_diverge": 0.5}, "+0.5"),
     ],
 )
 def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(overrides, bound):
@@ -210,64 +234,92 @@ def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(
     assert (true_T1[:k] - est_T1[:k]).max() < margin
 
 
-@pytest.mark.parametrize("overrides", [None, {"bias_diverge": 0.4, "bias_side": "negative"}])
-def test_with_the_default_the_same_load_rise_is_silent(overrides):
+@pytest.mark.parametrize("overrides", [{"bias_diverge": 0.0}, {"bias_side": "negative"}])
+def test_with_the_check_off_the_same_load_rise_is_silent(overrides):
     # and so it is with the bound on the other sign only: the rise's mean is positive
     summary, t, true_T1, est_T1, _u = _load_rise(overrides)
     assert summary["faults"] == []
     assert (true_T1 - est_T1)[t > 30.0].max() > 10.0  # the true wire that far above its estimate
 
 
-def _quiet_runs_of_the_default(est: dict) -> dict[str, float]:
-    """The largest mean nu / sqrt(S) of every published run the check must not flag: the default
-    filter on the consistency scenes (300 s and the hour), on its own stochastic twin, on every
-    constant mismatch (the load changes are what it is for), and over the days: the default filter's
-    and the hardware rig's default, the radial filter on its own kind of truth."""
+def _quiet_runs_of_the_default(est: dict) -> dict[str, dict]:
+    """Every published run of a default filter the check must not flag: the default filter on the
+    consistency scenes (300 s and the hour), on its own stochastic twin and against the radial
+    bodies, every constant mismatch of both filters (the load changes are what it is for), and
+    the days of the default filter and of the hardware rig's, the radial one on its own kind of
+    truth.  Each: its largest mean above 0, in size, and its diverged ticks."""
+
+    def entry(r):
+        return {k: r[k] for k in ("innovation_mean_positive_max", "innovation_mean_max", "diverged_ticks")}
+
     out = {}
     for study in ("consistency", "consistency_hour"):
         for r in est[study]:
             if r["filter"].split(" (")[0] == "default":  # the hour's label names the default's lift
-                out[f"{study}: {r['scene']}"] = r["result"]["innovation_mean_max"]
+                out[f"{study}: {r['scene']}"] = entry(r["result"])
     (own,) = [r for r in est["stochastic_twin"] if r["scene"].endswith("the default's Q on T1, T2")]
     assert own["filter"] == "default"
-    out["stochastic twin"] = own["result"]["innovation_mean_max"]
-    for r in est["mismatch"]["rows"]:
-        if not r["case"].startswith("load "):
-            out[f"mismatch: {r['case']}"] = r["innovation_mean_max"]
+    out["stochastic twin"] = entry(own["result"])
+    for r in est["body"]:
+        out[f"body: {r['filter']}, {r['scene']}"] = entry(r["result"])
+    for study in ("mismatch", "mismatch_radial"):
+        for r in est[study]["rows"]:
+            if not r["case"].startswith("load "):
+                out[f"{study}: {r['case']}"] = entry(r)
     for study in ("long", "long_body"):
         for r in est[study]:
             if r.get("label") in (None, "noise seed 1", est["long_body"][0]["label"]):
-                out[f"{study}: {r['hours']:g} h, {r.get('label', 'default')}"] = r["innovation_mean_max"]
+                out[f"{study}: {r['hours']:g} h, {r.get('label', 'default')}"] = entry(r)
     return out
 
 
-def test_the_published_figures_carry_the_reason_the_check_is_off():
-    # docs/control.md §1 "Innovation bias", §6.4, §6.7: the load rise the check was meant for moves
-    # the mean less than 25 % further than a run it must not flag does
+def test_the_published_figures_carry_the_reason_for_the_default():
+    # docs/control.md §1 "Innovation bias", §6.6, §6.7: on its side the bound lies between every
+    # run it must not flag and every load rise; in size it would not (the radial filter's day)
+    from orca_ctrl.bench.estimator import LOAD_CHANGE_AT_S
+
+    bound = DEFAULT_BIAS_DIVERGE["strain"]
     est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())
-    rows = {r["case"]: r for r in est["mismatch"]["rows"]}
-    rise = rows["load +30 % at 130 s"]
-    assert rise["silent_divergence"] and rise["flagged_s"] is None
-    assert all(r["flagged_s"] is None for r in rows.values())  # off: nothing flagged by it
+    for study in ("mismatch", "mismatch_radial"):
+        rows = {r["case"]: r for r in est[study]["rows"]}
+        for step in ("+15", "+30", "+60"):
+            rise = rows[f"load {step} % at {LOAD_CHANGE_AT_S:.0f} s"]
+            flagged = rise["flagged_s"] is not None
+            assert flagged == (rise["innovation_mean_positive_max"] > bound), (study, rise)
+            assert not flagged or LOAD_CHANGE_AT_S < rise["flagged_s"] < LOAD_CHANGE_AT_S + 1.0, (study, rise)
+        # from +30 % flagged by both filters, before the T1 error reaches 10 degC at +30 %; the
+        # lumped filter from +15 % (the radial one's +15 % stays below the bound: covered by the margin)
+        assert rows["load +30 % at 130 s"]["flagged_s"] and not rows["load +30 % at 130 s"]["silent_divergence"]
+        assert rows["load +60 % at 130 s"]["flagged_s"]
+        assert (rows["load +15 % at 130 s"]["flagged_s"] is not None) == (study == "mismatch"), study
+        for step in ("-15", "-30"):  # the estimate above the truth: the safe side, not flagged
+            fall = rows[f"load {step} % at {LOAD_CHANGE_AT_S:.0f} s"]
+            assert fall["flagged_s"] is None and fall["innovation_mean_positive_max"] < bound, (study, fall)
     quiet = _quiet_runs_of_the_default(est)
-    assert len(quiet) >= 3 + 3 + 1 + 14 + 3 + 2, sorted(quiet)
-    loudest = max(quiet.values())
-    assert rise["innovation_mean_max"] < 1.25 * loudest, (rise["innovation_mean_max"], max(quiet, key=quiet.get))
-    # with h lifted, the lumped filter's quiet runs stay below half the rise's mean; the loud one is
-    # the radial filter's day (a ratchet transient, its estimate above the truth)
-    lumped = max(v for k, v in quiet.items() if not k.startswith("long_body"))
-    radial_day = max(v for k, v in quiet.items() if k.startswith("long_body"))
-    assert lumped < 0.5 * rise["innovation_mean_max"] < radial_day, quiet
+    assert len(quiet) >= 3 + 3 + 1 + 10 + 14 + 13 + 3 + 2, sorted(quiet)
+    assert all(q["diverged_ticks"] == 0 for q in quiet.values()), quiet
+    above = {k: q["innovation_mean_positive_max"] for k, q in quiet.items()}
+    assert max(above.values()) < bound, max(above, key=above.get)
+    assert all(r["diverged_ticks"] == 0 for r in est["wrong_starts"])
+    # in size the radial filter's day passes the bound (a ratchet transient, its estimate above
+    # the truth): a bound on both signs would fault a safe day
+    (day,) = [q for k, q in quiet.items() if k.startswith("long_body: 24 h")]
+    assert day["innovation_mean_max"] > bound > day["innovation_mean_positive_max"], day
 
 
 def test_the_study_counts_the_errors_only_while_the_output_may_heat():
     # the mismatch study with the check on: after the flag the service switches the output off and
     # the estimate of a wire left to cool is no one's to trust; the margin figure stops there
-    from orca_ctrl.bench.estimator import MISMATCH, SCENE, _mismatch_job
+    from orca_ctrl.bench.estimator import MISMATCH, SCENE, SILENT_T1_C, _mismatch_job
+    from orca_ctrl.config import SafetyConfig
 
+    margin = SafetyConfig.model_fields["T1_estimate_margin_C"].default
     (rise,) = [c for c in MISMATCH if c[0] == "load +30 % at 130 s"]
-    on = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=8), {"bias_diverge": 0.4}))
+    on = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=8)))  # the default: on
+    off = _mismatch_job((*rise, dict(SCENE, controller="vpi", cycles=8), {"bias_diverge": 0.0}))
     assert 130.0 < on["flagged_s"] < 131.0 and on["diverged_ticks"] > 0
-    assert on["T1_under_max"] < 12.0  # up to the output off: the default margin holds
-    assert on["innovation_mean_max"] > 0.4  # the tick that tripped it is counted
-    assert on["T1"]["max"] < 12.0 and not on["silent_divergence"]
+    assert off["flagged_s"] is None and off["silent_divergence"]  # the same run, the check off
+    # up to the output off: below the default margin, and below the same run's error left on
+    assert on["T1_under_max"] < min(margin, off["T1_under_max"])
+    assert on["innovation_mean_positive_max"] > DEFAULT_BIAS_DIVERGE["strain"]  # the tripping tick counts
+    assert on["T1"]["max"] < SILENT_T1_C and not on["silent_divergence"]

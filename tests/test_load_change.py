@@ -96,7 +96,9 @@ def test_the_service_runs_it_stage_by_stage_and_the_truth_carries_the_new_load()
     from orca_ctrl.interfaces import X_SIGMA
     from orca_ctrl.runtime.records import C_TRUE0, COL
 
-    run = wire_track_through_service(1, lambda c: LoadChangePlant(sigma_after=230.0, at_s=10.0))
+    # the innovation-mean check off: it faults the rise (tests/test_innovation_bias.py); here the
+    # plant's own behaviour over the whole run
+    run = wire_track_through_service(1, lambda c: LoadChangePlant(sigma_after=230.0, at_s=10.0), {"bias_diverge": 0.0})
     assert run.summary["tick"] == "stages" and run.summary["faults"] == []
     t, sigma = run.rows[:, COL["t"]], run.rows[:, C_TRUE0 + X_SIGMA]
     assert (sigma[t < 10.0 - DT] == 200.0).all() and (sigma[t > 10.0 + DT] == 230.0).all()

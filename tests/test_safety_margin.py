@@ -89,13 +89,13 @@ def test_an_estimate_inside_the_margin_below_the_maximum_faults(path, name, slot
 
 def test_the_defaults_carry_the_margins():
     c = SafetyConfig()
-    assert (c.max_T1_C, c.T1_estimate_margin_C, c.max_T2_C, c.T2_estimate_margin_C) == (120.0, 12.0, 90.0, 10.0)
+    assert (c.max_T1_C, c.T1_estimate_margin_C, c.max_T2_C, c.T2_estimate_margin_C) == (120.0, 14.0, 90.0, 10.0)
     s = Safety(c, u_max=2.0)
-    smp, x = _inputs(X_T1, 108.0)
+    smp, x = _inputs(X_T1, 106.0)
     assert s.check(1.0, smp, x, 0.1, 0, DT) == F_NONE
-    smp, x = _inputs(X_T1, 108.5)
+    smp, x = _inputs(X_T1, 106.5)
     assert s.check(1.0, smp, x, 0.1, 0, DT) == F_OVERTEMP_T1
-    assert s.detail == "estimated T1 108.5 °C + margin 12.0 °C > max_T1_C 120.0"
+    assert s.detail == "estimated T1 106.5 °C + margin 14.0 °C > max_T1_C 120.0"
 
 
 @pytest.mark.parametrize("name", ["T1", "T2"])

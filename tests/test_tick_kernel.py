@@ -132,14 +132,19 @@ def test_one_tick_per_call_on_a_clock_with_late_and_missed_ticks():
 
 
 def test_a_fault_in_a_segment_reaches_the_safe_state_in_its_tick_and_is_worded_the_same():
-    # T1 limit (80 less the default 12 °C estimate margin) below the heated wire's estimated
+    # T1 limit (80 less the default estimate margin) below the heated wire's estimated
     # temperature: overtemp during the first contraction
+    from orca_ctrl.config import SafetyConfig
+
+    margin = SafetyConfig.model_fields["T1_estimate_margin_C"].default
     cfg = _cfg(safety={"max_T1_C": 80.0})
     a = _run(cfg, compiled=True, seconds=10.0)
     b = _run(cfg, compiled=False, seconds=10.0)
     _assert_same(a, b)
     f = a["res"].faults
-    assert len(f) == 1 and f[0]["fault"] == "overtemp_T1" and "+ margin 12.0 °C > max_T1_C 80.0" in f[0]["detail"]
+    assert (
+        len(f) == 1 and f[0]["fault"] == "overtemp_T1" and f"+ margin {margin:.1f} °C > max_T1_C 80.0" in f[0]["detail"]
+    )
     rows = a["rows"]
     k = f[0]["tick"]
     assert rows[k, COL["armed"]] == 0.0 and rows[k, COL["u"]] == 0.0 and rows[k - 1, COL["armed"]] == 1.0

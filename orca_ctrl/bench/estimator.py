@@ -95,6 +95,7 @@ BEFORE = {
     "P_floor_diag": (0.0,) * 8,
     "P_lift_diag": (0.0,) * 8,
     "fd_spread_T1": 0.0,
+    "bias_diverge": 0.0,
 }
 LADDER = (
     ("source selector, strain a state (first)", {"zone_mode": "selector", **BEFORE}),
@@ -434,6 +435,8 @@ def consistency_run(
         "nees_each": r["nees_each"][m],
         "diverged_ticks": int(r["diverged"].sum()),
         "innovation_mean_max": float(np.abs(r["innovation_mean"][m]).max()) if m.any() else 0.0,
+        # the side the strain default bounds (estimator.bias_side): the largest mean above 0
+        "innovation_mean_positive_max": float(max(0.0, r["innovation_mean"][m].max())) if m.any() else 0.0,
         # T1's error where it happens (t1_error_where), only when asked: the hour's ticks are many
         "where": (
             (
@@ -458,7 +461,16 @@ def chi2_band(dof: int, runs: int, q: float = 0.95) -> tuple[float, float]:
 def _consistency_job(job):
     opts, seed, ov, after, noise, where = job
     r = consistency_run(opts, seed, ov, after, noise, where)
-    return r["nees"], r["nis"], r["diverged_ticks"], r["nees_each"], r["innovation_mean_max"], r["t"], r["where"]
+    return (
+        r["nees"],
+        r["nis"],
+        r["diverged_ticks"],
+        r["nees_each"],
+        r["innovation_mean_max"],
+        r["t"],
+        r["where"],
+        r["innovation_mean_positive_max"],
+    )
 
 
 def _rms(e: np.ndarray) -> float | None:
@@ -540,6 +552,7 @@ def consistency(
         "diverged_ticks": int(sum(o[2] for o in out)),
         # the health option's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
         "innovation_mean_max": float(max(o[4] for o in out)),
+        "innovation_mean_positive_max": float(max(o[7] for o in out)),
         **({"windows": spans} if windows else {}),
         **({"T1_error_where": t1_error_where(out)} if where else {}),
     }
@@ -718,8 +731,9 @@ def _floor(s2: float, h2: float) -> tuple[float, ...]:
 
 
 def _spread(k: float, q: tuple, floor: tuple) -> dict:
-    # every setting the candidates differ in, pinned: no candidate moves with the default
-    return {"Q_diag": q, "P_floor_diag": floor, "P_lift_diag": (0.0,) * 8, "fd_spread_T1": k}
+    # every setting the candidates differ in, pinned, and the innovation-mean bound off (a fault
+    # would end a candidate's hour): no candidate moves with the default
+    return {"Q_diag": q, "P_floor_diag": floor, "P_lift_diag": (0.0,) * 8, "fd_spread_T1": k, "bias_diverge": 0.0}
 
 
 def _fixed(q: tuple, floor: tuple) -> dict:
@@ -856,8 +870,8 @@ def q_markdown(rows: list[dict]) -> str:
         an = ", ".join(
             f"**{a:.1f}**" if b[0] < a < b[1] else f"{a:.1f}" for a, b in zip(r["anees_time_mean"], r["anees_band"])
         )
-        # a candidate whose published overrides list no lift ran with none
-        ov = {"P_lift_diag": (0.0,) * 8, **r["overrides"]}
+        # a candidate whose published overrides list no lift or bound ran with none
+        ov = {"P_lift_diag": (0.0,) * 8, "bias_diverge": 0.0, **r["overrides"]}
         chosen = ""
         same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
         if (
@@ -1006,6 +1020,7 @@ class LongRun(Protocol):
         self.spd_checks = 0
         self.spd_failures = 0
         self.innovation_mean_max = 0.0
+        self.innovation_mean_positive_max = 0.0
         self._scratch = np.zeros((8, 8))
         self._cols = [C_STATE0 + i for i in (X_T1, X_SIGMA, X_H)]
         self._true = [C_TRUE0 + i for i in (X_T1, X_SIGMA, X_H)]
@@ -1026,7 +1041,9 @@ class LongRun(Protocol):
         self.spd_checks += 1
         if not is_spd(estimator.compiled_stage()[0], self._scratch):
             self.spd_failures += 1
-        self.innovation_mean_max = max(self.innovation_mean_max, abs(float(estimator.k[K_BIAS])))
+        mean = float(estimator.k[K_BIAS])
+        self.innovation_mean_max = max(self.innovation_mean_max, abs(mean))
+        self.innovation_mean_positive_max = max(self.innovation_mean_positive_max, mean)
 
 
 def long_run(
@@ -1074,6 +1091,7 @@ def long_run(
         "gated": st["gated"],
         "reacquired": st["reacquired"],
         "innovation_mean_max": proto.innovation_mean_max,
+        "innovation_mean_positive_max": proto.innovation_mean_positive_max,
         "drift": drift(rows),
     }
 
@@ -1144,6 +1162,9 @@ MISMATCH = (
     ("load -15 % at 130 s", "lumped", {}, {}, 0.85),
     ("load +30 % at 130 s", "lumped", {}, {}, 1.3),
     ("load -30 % at 130 s", "lumped", {}, {}, 0.7),
+    # past it the estimate's error up to the output off no longer grows (by hand, +45 % to +100 %):
+    # the readings are followed at the gate's bounded rate and the check trips at the same tick
+    ("load +60 % at 130 s", "lumped", {}, {}, 1.6),
 )
 # T1 error beyond this without the health flag set is a silent divergence
 SILENT_T1_C = 10.0
@@ -1202,6 +1223,7 @@ def _mismatch_job(job):
         "flagged_s": float(r["t"][first_flag]) if first_flag is not None else None,
         # the largest |mean nu / sqrt(S)| from the start while the output may heat: the option's statistic
         "innovation_mean_max": float(np.abs(r["innovation_mean"][:live]).max()) if live > 0 else None,
+        "innovation_mean_positive_max": float(max(0.0, r["innovation_mean"][:live].max())) if live > 0 else None,
         "silent_divergence": bool(silent),
     }
 
@@ -1247,7 +1269,8 @@ def mismatch_markdown(res: dict, whose: str | None = None) -> str:
         "",
         (
             "| truth differs by | T1 °C | σ MPa | h | true T1 above estimate, max °C "
-            "| true T2 above estimate, max °C | largest mean ν/√S | health flag at, s | diverged ticks | silent |"
+            "| true T2 above estimate, max °C | largest mean ν/√S, size / above 0 | health flag at, s | diverged ticks "
+            "| T1 error past 10 °C before the flag |"
         ),
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -1262,7 +1285,8 @@ def mismatch_markdown(res: dict, whose: str | None = None) -> str:
         lines.append(
             f"| {r['case']} | "
             + " | ".join(errs)
-            + f" | {num(r.get('T1_under_max'))} | {num(r.get('T2_under_max'))} | {num(r.get('innovation_mean_max'))} "
+            + f" | {num(r.get('T1_under_max'))} | {num(r.get('T2_under_max'))} | {num(r.get('innovation_mean_max'))} / "
+            + f"{num(r.get('innovation_mean_positive_max'))} "
             + f"| {num(r.get('flagged_s'))} "
             + f"| {r['diverged_ticks']} | {'yes' if r['silent_divergence'] else 'no'} |"
         )
@@ -1312,7 +1336,8 @@ def long_markdown(runs: list[dict]) -> str:
             f"\n**{r['hours']:g} h**{q} ({len(r['per_hour'])} chunks of {r['chunk_s']:g} s): NaN ticks {r['nan_ticks']}, "
             f"P symmetric positive definite at {r['spd_checks'] - r['spd_failures']} of {r['spd_checks']} checks, "
             f"diverged ticks {r['diverged_ticks']}, gated {r['gated']}, re-acquired {r['reacquired']}, "
-            f"largest mean ν/√S {r['innovation_mean_max']:.2f} (read every second).\n"
+            f"largest mean ν/√S {r['innovation_mean_max']:.2f} in size, "
+            f"{r.get('innovation_mean_positive_max', math.nan):+.2f} above 0 (read every second).\n"
         )
         lines.append(
             "| | first chunk mean / max | last chunk mean / max | allowed (last mean) | slope over the run | no drift |"
