@@ -550,7 +550,7 @@ def consistency(
         "anis_band": bi,
         "anis_share_in_band": float(np.nanmean((ai > bi[0]) & (ai < bi[1]))),
         "diverged_ticks": int(sum(o[2] for o in out)),
-        # the health option's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
+        # the health check's statistic (estimator.bias_diverge): its largest |mean nu / sqrt(S)|
         "innovation_mean_max": float(max(o[4] for o in out)),
         "innovation_mean_positive_max": float(max(o[7] for o in out)),
         **({"windows": spans} if windows else {}),
@@ -1221,7 +1221,7 @@ def _mismatch_job(job):
         "true_T1_max": float(r["truth"][:, X_T1].max()),
         "diverged_ticks": int(r["diverged"].sum()),
         "flagged_s": float(r["t"][first_flag]) if first_flag is not None else None,
-        # the largest |mean nu / sqrt(S)| from the start while the output may heat: the option's statistic
+        # the largest |mean nu / sqrt(S)| from the start while the output may heat: the check's statistic
         "innovation_mean_max": float(np.abs(r["innovation_mean"][:live]).max()) if live > 0 else None,
         "innovation_mean_positive_max": float(max(0.0, r["innovation_mean"][:live].max())) if live > 0 else None,
         "silent_divergence": bool(silent),
