@@ -237,7 +237,9 @@ def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default
     # no candidate moves with the default: every setting the candidates differ in is pinned
     for label, ov in B.Q_CANDIDATES:
         assert {"Q_diag", "P_floor_diag", "P_lift_diag", "fd_spread_T1"} <= set(ov), label
+        assert ov["bias_diverge"] == 0.0, label  # the health check's bound off: no hour ends on a fault
     assert PREVIOUS_STRAIN_FILTER["P_lift_diag"] == B.BEFORE["P_lift_diag"] == none
+    assert PREVIOUS_STRAIN_FILTER["bias_diverge"] == B.BEFORE["bias_diverge"] == 0.0  # as they ran
 
 
 def test_sigma_and_h_are_learnt_down_to_their_floor_then_held_on_the_default_scene():
