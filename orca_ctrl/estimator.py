@@ -128,10 +128,11 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 # and the sign it bounds.  On strain, +0.4 above 0 (docs/control.md §1 "Innovation bias"): a load
 # raised mid-run, which the held sigma cannot follow, puts the readings above the prediction and the
 # true wire above the estimate (T1 7.5 degC at +15 %, 10 at +30 %), and moves the 5-s mean past
-# +0.4 within half a second at any size of rise from +15 %; every run measured that it must not flag
-# stays at or below +0.26 on that side (the filter's own stochastic twin).  Both signs in size do not separate them: the radial
-# filter's day reaches -1.00 in a ratchet transient, its estimate above the truth (the safe side).
-# Self-sensing and the force reading were not measured: off.
+# +0.4 within half a second at any size of rise from +15 %; every run measured that it must not
+# flag stays at or below +0.26 on that side (the filter's own stochastic twin).  A bound on the
+# size would not separate them: the radial filter's day reaches -1.00 in a ratchet transient, its
+# estimate above the truth (the safe side).  Self-sensing and the force reading were not measured:
+# off.
 DEFAULT_BIAS_DIVERGE = {"strain": 0.4, "resistance": 0.0, "force": 0.0}
 DEFAULT_BIAS_SIDE = {"strain": "positive", "resistance": "both", "force": "both"}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
