@@ -62,9 +62,10 @@ DEFAULT_Q = {
 # Inside a transformation the strain sees T1 through the fractions, so noise there is followed
 # into T1 and, at the transformation's stop, kept by the one-way acceptance (the ratchet); where
 # the fractions are still the strain does not see T1 and the noise is what T1's variance carries.
-# Shaping the two apart lifts the default scene into its NEES band; the candidates measured so far
-# either lost three wrong starts of 24 or left the h 35 scene below its band, and the default
-# keeps one Q until one is measured on every check (docs/control.md §6.4 "shaped").
+# Less noise where they move lifts the default scene into its NEES band, and makes the filter trip
+# its health flag on a wire 10 % off its nominal C_A or resistivity, where the default runs through:
+# the innovations' mean of such a wire then reaches a load rise's (docs/control.md §6.4 "Off the
+# nominal wire").  The default keeps one Q, conservative on its twin.
 DEFAULT_Q_TRANSFORMING = dict(DEFAULT_Q)
 # The filter on the radial model keeps one Q on strain whatever the lumped filter's shaping: with
 # the shaped candidate on its own three scenes (the radial truth) the weak-convection one went over

@@ -31,6 +31,7 @@ def test_only_reruns_the_named_study_and_keeps_the_others(tmp_path, monkeypatch)
         "consistency",
         "stochastic_twin",
         "body_consistency",
+        "q_mismatch",
     ):
         monkeypatch.setattr(B, name, lambda *a, _n=name, **k: pytest.fail(f"{_n} ran"))
     doc = tmp_path / "control.md"
@@ -145,7 +146,11 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     assert "the fast check moved (q_candidate_60s)" in capsys.readouterr().err
     assert not out.exists()
     monkeypatch.setattr(B, "q_study", lambda *a, **k: published["q"])
-    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,q", "--json", str(out)]) == 0
+    # the candidates' part guards their mismatch study too: rerun with the Q study, or refused
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,q", "--json", str(out)]) == 1
+    assert "the fast check moved (q_candidate_60s)" in capsys.readouterr().err
+    monkeypatch.setattr(B, "q_mismatch", lambda *a, **k: published["q_mismatch"])
+    assert B.main(["--from-json", str(EST_JSON), "--only", "fast_check,q,q_mismatch", "--json", str(out)]) == 0
     out.unlink()
     # and a published figure of a part that moved is a move, nothing written
     monkeypatch.setattr(

@@ -502,15 +502,18 @@ def consistency(
     process_noise: tuple[float, ...] | None = None,
     windows: tuple[tuple[float, float], ...] = (),
     where: bool = False,
+    first_seed: int = 0,
 ) -> dict:
-    """Monte Carlo over noise seeds 0..seeds-1: the time average of the ensemble-averaged NEES
+    """Monte Carlo over noise seeds first_seed..first_seed+seeds-1: the time average of the ensemble-averaged NEES
     (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
     share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
     (consistency_run).  ``windows``: (from_s, to_s) spans whose ANEES, each state's e²/P and
     ANIS are also reported on their own (a state whose variance keeps falling below its error
     shows as a growing e²/P, which one mean over the run hides).  ``where``: T1's error by the
     operating point too (t1_error_where)."""
-    jobs = [(options, s, estimator_overrides, after_s, process_noise, where) for s in range(seeds)]
+    jobs = [
+        (options, s, estimator_overrides, after_s, process_noise, where) for s in range(first_seed, first_seed + seeds)
+    ]
     out = _run_jobs(_consistency_job, jobs, workers)
     nees = np.array([o[0] for o in out])
     nis = np.array([o[1] for o in out])
@@ -776,6 +779,20 @@ Q_CANDIDATES = (
     ("… h lifted to 0.1 (not floored)", _lifted_h(_spread(1.25, _Q0, _floor(0.0625, 0.1)))),
     ("… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _lifted_h(_shaped((1.0, 0.3), (0.1, 0.03)))),
     ("… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _shaped((0.5, 0.15), (0.1, 0.03))),
+    # the two that lost wrong starts with h floored, lifted: what the twin's band costs off the twin
+    ("… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _lifted_h(_shaped((0.5, 0.15), (0.1, 0.03)))),
+    ("… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.05, 0.015 transforming", _lifted_h(_shaped((0.5, 0.15), (0.05, 0.015)))),
+    # the 1.5 sd step with h lifted, and with half the temperatures' Q where the fractions move
+    ("T1 step 1.5 sd, floor σ 0.25, h lifted to 0.1", _lifted_h(_spread(1.5, _Q0, _floor(0.0625, 0.1)))),
+    (
+        "T1 step 1.5 sd, floor σ 0.25, h lifted to 0.1; Q_T x 0.5 transforming",
+        _lifted_h(
+            {
+                **_spread(1.5, _Q0, _floor(0.0625, 0.1)),
+                "Q_diag_transforming": (_Q0[0] * 0.5, _Q0[1] * 0.5) + _Q0[2:],
+            }
+        ),
+    ),
 )
 # the radial body the candidates are also run against (MISMATCH's row): the lumped model's error
 # that the temperatures' process noise stands for
@@ -1309,6 +1326,114 @@ def mismatch_markdown(res: dict, whose: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --- the Q candidates on a rig whose parameters are off --------------------------------------
+# The Q study runs its candidates on their twin and on one radial body.  A Q that trusts the model
+# more (less temperature noise, above all where the fractions move) meets the twin's NEES band,
+# while a rig's wire differs from its nominal parameters by a few per cent: each candidate over
+# every constant mismatch of MISMATCH (the truth's parameters; the load changes are the bias
+# check's own rows), run as the service runs it (the strain's innovation-mean check at its
+# default), beside the default scene's ANEES over the consistency table's seeds.
+Q_MISMATCH_CANDIDATES = (
+    "T1 step 1.25 sd, floor σ 0.25, h 0.32",
+    "T1 step 1.5 sd, floor σ 0.25",
+    "T1 step 1.25 sd, floor σ 0.25, Q_T2 x 0.1",
+    "T1 step 1.5 sd, floor σ 0.25, h 0.22, Q_T2 x 0.1",
+    "T1 step 1.25 sd, floor σ 0.25, h 0.32, Q_T x 0.3, 0.1",
+    "… h 0.32, Q_T x 0.5, 0.15",
+    "… h 0.32, Q_T x 1, 0.3; x 0.1, 0.03 transforming",
+    "… h lifted to 0.1 (not floored)",
+    "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming",
+    "… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming",
+    "… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming",
+    "… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.05, 0.015 transforming",
+    "T1 step 1.5 sd, floor σ 0.25, h lifted to 0.1",
+    "T1 step 1.5 sd, floor σ 0.25, h lifted to 0.1; Q_T x 0.5 transforming",
+)
+Q_MISMATCH_CASES = tuple(c for c in MISMATCH if c[4] is None and c[0] != MISMATCH[0][0])
+
+
+def _as_served(ov: dict) -> dict:
+    """A candidate with the innovation-mean check the service runs on strain."""
+    from orca_ctrl.estimator import DEFAULT_BIAS_DIVERGE, DEFAULT_BIAS_SIDE
+
+    return {**ov, "bias_diverge": DEFAULT_BIAS_DIVERGE["strain"], "bias_side": DEFAULT_BIAS_SIDE["strain"]}
+
+
+def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
+    """Each candidate of Q_MISMATCH_CANDIDATES over Q_MISMATCH_CASES on the default scene (vpi,
+    300 s, errors after 120 s) and its ANEES there over ``seeds``: which mismatches its health
+    flag trips on (the service then turns the output off), which it lets pass 10 degC silently."""
+    cand = dict(Q_CANDIDATES)
+    opts = dict(SCENE, controller="vpi", cycles=15)
+    jobs = [(*case, opts, _as_served(cand[lab])) for lab in Q_MISMATCH_CANDIDATES for case in Q_MISMATCH_CASES]
+    rows = _run_jobs(_mismatch_job, jobs, workers)
+    n = len(Q_MISMATCH_CASES)
+    out = []
+    for i, label in enumerate(Q_MISMATCH_CANDIDATES):
+        mine = rows[i * n : (i + 1) * n]
+        # the consistency table's seeds and as many others: a few seeds' transients carry the mean
+        c, c2 = (
+            consistency(dict(Q_SCENES[0][1], cycles=15), seeds, _as_served(cand[label]), workers=workers, first_seed=f)
+            for f in (0, seeds)
+        )
+        flags = [r["flagged_s"] for r in mine if r["flagged_s"] is not None]
+        under = [r["T1_under_max"] for r in mine if r["T1_under_max"] is not None]
+        out.append(
+            {
+                "label": label,
+                "default_scene": {
+                    k: c[k]
+                    for k in ("seeds", "anees_time_mean", "anees_band", "anees_each_time_mean", "anis_time_mean")
+                },
+                "default_scene_other_seeds": {
+                    k: c2[k] for k in ("seeds", "anees_time_mean", "anees_each_time_mean", "anis_time_mean")
+                },
+                "cases": n,
+                "flagged": [r["case"] for r in mine if r["flagged_s"] is not None],
+                "first_flag_s": min(flags) if flags else None,
+                "silent": [r["case"] for r in mine if r["silent_divergence"]],
+                "T1_under_max": max(under) if under else None,
+                "innovation_mean_positive_max": max(r["innovation_mean_positive_max"] or 0.0 for r in mine),
+                "rows": mine,
+            }
+        )
+    return out
+
+
+def q_mismatch_markdown(rows: list[dict]) -> str:
+    lines = [
+        "",
+        (
+            "| candidate | default scene: ANEES time mean (seeds; band) / each state's e²/P, T1 / T2 / σ / h "
+            "| the same, the next seeds "
+            "| constant mismatches flagged, of all (the service turns the output off) | first flag at, s "
+            "| T1 error past 10 °C before the flag | true T1 above estimate, max °C, unflagged runs "
+            "| largest mean ν/√S above 0 |"
+        ),
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        c, c2 = r["default_scene"], r["default_scene_other_seeds"]
+        lo, hi = c["anees_band"]
+        a = f"{c['anees_time_mean']:.2f}"
+        a = f"**{a}**" if lo < c["anees_time_mean"] < hi else a
+        each = " / ".join(f"{v:.2f}" for v in c["anees_each_time_mean"])
+        a2 = f"{c2['anees_time_mean']:.2f}"
+        a2 = f"**{a2}**" if lo < c2["anees_time_mean"] < hi else a2
+        each2 = " / ".join(f"{v:.2f}" for v in c2["anees_each_time_mean"])
+        seeds2 = f"{c['seeds']}–{c['seeds'] + c2['seeds'] - 1}"
+        flagged = f"{len(r['flagged'])} of {r['cases']}" + (f" ({', '.join(r['flagged'])})" if r["flagged"] else "")
+        silent = ", ".join(r["silent"]) or "none"
+        first = "—" if r["first_flag_s"] is None else f"{r['first_flag_s']:.1f}"
+        under = "—" if r["T1_under_max"] is None else f"{r['T1_under_max']:.2f}"
+        lines.append(
+            f"| {r['label']} | {a} ({c['seeds']}; {lo:.2f}–{hi:.2f}) / {each} | {a2} (seeds {seeds2}) / {each2} "
+            f"| {flagged} | {first} | {silent} "
+            f"| {under} | {r['innovation_mean_positive_max']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 # --- published figures ------------------------------------------------------------------------
 def twin_markdown(rows: list[dict]) -> str:
     lines = [
@@ -1428,6 +1553,7 @@ SECTIONS = (
     "estimator-consistency-hour",
     "estimator-consistency-body",
     "estimator-q",
+    "estimator-q-mismatch",
     "estimator-wrong-start",
     "estimator-long",
     "estimator-long-body",
@@ -1446,6 +1572,7 @@ def render(res: dict) -> dict:
         "estimator-consistency-hour": consistency_hour_markdown(res["consistency_hour"]),
         "estimator-consistency-body": consistency_markdown(res["body"]) + body_where_markdown(res["body"]),
         "estimator-q": q_markdown(res["q"]),
+        "estimator-q-mismatch": q_mismatch_markdown(res["q_mismatch"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
         "estimator-long-body": long_markdown(res["long_body"]),
@@ -1483,10 +1610,10 @@ FAST_CHECK_STUDIES = {
     "twin_20s": {"twin"},
     "wrong_start_30s": {"wrong_starts"},
     "long_60s": {"long"},
-    "mismatch_radial_140s": {"mismatch"},
-    "mismatch_load_rise_140s": {"mismatch"},
+    "mismatch_radial_140s": {"mismatch", "q_mismatch"},
+    "mismatch_load_rise_140s": {"mismatch", "q_mismatch"},
     "consistency_1_seed_60s": {"consistency", "consistency_hour"},
-    "q_candidate_60s": {"q"},
+    "q_candidate_60s": {"q", "q_mismatch"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
     "body_1_seed_60s": {"body"},
     "body_radial_filter_1_seed_60s": {"body", "ladder"},
@@ -1503,6 +1630,7 @@ STUDIES = (
     "consistency_hour",
     "body",
     "q",
+    "q_mismatch",
     "wrong_starts",
     "long",
     "long_body",
@@ -1548,6 +1676,8 @@ def run_all(
         res["body"] = body_consistency(workers=workers)
     if want("q"):
         res["q"] = q_study(workers=workers)
+    if want("q_mismatch"):
+        res["q_mismatch"] = q_mismatch(seeds, workers=workers)
     if want("wrong_starts"):
         res["wrong_starts"] = wrong_starts(workers=workers)
     if want("long"):

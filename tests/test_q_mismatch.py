@@ -1,0 +1,119 @@
+"""The Q candidates on a rig whose parameters are off (``orca_ctrl.bench.estimator.q_mismatch``,
+docs/control.md §6.4 "Off the nominal wire"): every candidate over the constant mismatches, run
+as the service runs it, beside its ANEES on the default scene.  The published table carries the
+reason the default keeps a Q conservative on its twin, and a short run of the code gives it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orca_ctrl.bench import estimator as B
+from orca_ctrl.estimator import (
+    DEFAULT_BIAS_DIVERGE,
+    DEFAULT_BIAS_SIDE,
+    DEFAULT_FD_SPREAD,
+    DEFAULT_P_FLOOR,
+    DEFAULT_P_LIFT,
+    DEFAULT_Q,
+    DEFAULT_Q_TRANSFORMING,
+)
+
+EST_JSON = Path(__file__).resolve().parent.parent / "docs" / "figures" / "estimator.json"
+DEFAULT_ROW = "… h lifted to 0.1 (not floored)"
+SHAPED_LIFTED = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming"
+
+
+def _is_default(ov: dict) -> bool:
+    return (
+        np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+        and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
+        and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
+        and np.allclose(ov["P_lift_diag"], DEFAULT_P_LIFT["strain"])
+        and ov["fd_spread_T1"] == DEFAULT_FD_SPREAD["strain"]
+    )
+
+
+def test_the_cases_are_the_constant_mismatches_and_the_candidates_the_q_studys():
+    cases = [c[0] for c in B.Q_MISMATCH_CASES]
+    constant = [c[0] for c in B.MISMATCH if c[4] is None][1:]  # the first: the twin itself
+    assert cases == constant and len(cases) == 13
+    assert not any(c.startswith(("load", "none")) for c in cases)
+    cand = dict(B.Q_CANDIDATES)
+    assert all(label in cand for label in B.Q_MISMATCH_CANDIDATES)
+    assert [label for label in B.Q_MISMATCH_CANDIDATES if _is_default(cand[label])] == [DEFAULT_ROW]
+
+
+def test_each_candidate_runs_with_the_services_health_check_and_keeps_its_own_q():
+    ov = dict(B.Q_CANDIDATES)[SHAPED_LIFTED]
+    served = B._as_served(ov)
+    assert ov["bias_diverge"] == 0.0  # the Q study's own runs: off
+    assert served["bias_diverge"] == DEFAULT_BIAS_DIVERGE["strain"] > 0.0
+    assert served["bias_side"] == DEFAULT_BIAS_SIDE["strain"]
+    assert {k: v for k, v in served.items() if not k.startswith("bias_")} == {
+        k: v for k, v in ov.items() if not k.startswith("bias_")
+    }
+
+
+def test_the_published_table_carries_the_reason_for_the_default_q():
+    rows = {r["label"]: r for r in json.loads(EST_JSON.read_text())["q_mismatch"]}
+    assert list(rows) == list(B.Q_MISMATCH_CANDIDATES)
+
+    def in_band(r, run="default_scene"):
+        lo, hi = r["default_scene"]["anees_band"]  # the same seed count, the same band
+        return lo < r[run]["anees_time_mean"] < hi
+
+    for r in rows.values():
+        assert r["default_scene_other_seeds"]["seeds"] == r["default_scene"]["seeds"] == 10, r["label"]
+
+    default = rows[DEFAULT_ROW]
+    assert default["cases"] == 13 and default["flagged"] == [] and default["silent"] == []
+    assert default["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"]
+    assert not in_band(default) and not in_band(default, "default_scene_other_seeds")  # below: conservative
+    # every candidate that meets the twin's band on both sets of seeds trips the flag (the service
+    # turns the output off) on a plausible mismatch of the wire, where the default runs through
+    inside = [r for r in rows.values() if in_band(r) and in_band(r, "default_scene_other_seeds")]
+    assert len(inside) >= 3
+    for r in inside:
+        assert r["flagged"], r["label"]
+        assert r["innovation_mean_positive_max"] > DEFAULT_BIAS_DIVERGE["strain"], r["label"]
+    # and every one that trips on none misses the band on one set at least
+    robust = [r for r in rows.values() if not r["flagged"] and not r["silent"]]
+    assert default in robust and len(robust) >= 5
+    for r in robust:
+        assert not (in_band(r) and in_band(r, "default_scene_other_seeds")), r["label"]
+        assert r["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"], r["label"]
+    # flagged runs are counted as flagged, not as silent: a silent one passed 10 degC first
+    for r in rows.values():
+        for case in r["rows"]:
+            assert (case["case"] in r["flagged"]) == (case["flagged_s"] is not None)
+            assert (case["case"] in r["silent"]) == case["silent_divergence"]
+
+
+def test_published_markdown_marks_the_band_and_lists_what_tripped():
+    rows = json.loads(EST_JSON.read_text())["q_mismatch"]
+    md = B.q_mismatch_markdown(rows)
+    (line,) = [s for s in md.splitlines() if s.startswith(f"| {SHAPED_LIFTED} |")]
+    assert "**" in line.split("|")[2] and "C_A -10 %" in line
+    (line,) = [s for s in md.splitlines() if s.startswith(f"| {DEFAULT_ROW} |")]
+    assert "**" not in line and "| 0 of 13 |" in line
+
+
+@pytest.mark.parametrize("label, flagged", [(SHAPED_LIFTED, True), (DEFAULT_ROW, False)])
+def test_on_a_wire_with_c_a_ten_per_cent_low_the_trusting_q_faults_and_the_default_does_not(label, flagged):
+    # 60 s of the default scene, as the service runs the candidate: the shaped pair's innovations
+    # pass the bound at 40.6 s (published), the default's stay below it
+    (case,) = [c for c in B.Q_MISMATCH_CASES if c[0] == "C_A -10 %"]
+    ov = B._as_served(dict(B.Q_CANDIDATES)[label])
+    r = B._mismatch_job((*case, dict(B.SCENE, controller="vpi", cycles=3), ov))
+    published = {x["label"]: x for x in json.loads(EST_JSON.read_text())["q_mismatch"]}[label]
+    (row,) = [x for x in published["rows"] if x["case"] == "C_A -10 %"]
+    if flagged:
+        assert r["flagged_s"] == pytest.approx(row["flagged_s"], abs=1e-9)
+        assert 40.0 < r["flagged_s"] < 41.0
+    else:
+        assert r["flagged_s"] is None and row["flagged_s"] is None
+        assert r["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"]
