@@ -98,8 +98,10 @@ def test_published_markdown_marks_the_band_and_lists_what_tripped():
     md = B.q_mismatch_markdown(rows)
     (line,) = [s for s in md.splitlines() if s.startswith(f"| {SHAPED_LIFTED} |")]
     assert "**" in line.split("|")[2] and "C_A -10 %" in line
-    (line,) = [s for s in md.splitlines() if s.startswith(f"| {DEFAULT_ROW} |")]
-    assert "**" not in line and "| 0 of 13 |" in line
+    (line,) = [s for s in md.splitlines() if s.startswith(f"| {DEFAULT_ROW} (**default**) |")]
+    cells = line.split("|")
+    assert "**" not in cells[2] + cells[3] and "| 0 of 13 |" in line  # below the band on both sets
+    assert sum("(**default**)" in s for s in md.splitlines()) == 1
 
 
 @pytest.mark.parametrize("label, flagged", [(SHAPED_LIFTED, True), (DEFAULT_ROW, False)])

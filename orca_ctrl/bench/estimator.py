@@ -858,7 +858,8 @@ def q_study(seeds=(1, 2, 3), workers: int = 1) -> list[dict]:
     return _run_jobs(_q_job, jobs, workers)
 
 
-def q_markdown(rows: list[dict]) -> str:
+def _is_default(ov: dict) -> bool:
+    """A candidate's settings are the strain default's (a lift it does not list: none)."""
     from orca_ctrl.estimator import (
         DEFAULT_FD_SPREAD,
         DEFAULT_P_FLOOR,
@@ -867,6 +868,17 @@ def q_markdown(rows: list[dict]) -> str:
         DEFAULT_Q_TRANSFORMING,
     )
 
+    ov = {"P_lift_diag": (0.0,) * 8, **ov}
+    return bool(
+        np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+        and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
+        and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
+        and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
+        and np.allclose(ov["P_lift_diag"], DEFAULT_P_LIFT["strain"])
+    )
+
+
+def q_markdown(rows: list[dict]) -> str:
     lines = [
         "",
         (
@@ -891,13 +903,7 @@ def q_markdown(rows: list[dict]) -> str:
         ov = {"P_lift_diag": (0.0,) * 8, "bias_diverge": 0.0, **r["overrides"]}
         chosen = ""
         same = {k: np.allclose(ov[k], v) for k, v in PREVIOUS.items()}
-        if (
-            np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
-            and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
-            and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
-            and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
-            and np.allclose(ov["P_lift_diag"], DEFAULT_P_LIFT["strain"])
-        ):
+        if _is_default(ov):
             chosen = "**default**"
         elif all(same.values()):
             chosen = "previous default"
@@ -1401,6 +1407,7 @@ def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
 
 
 def q_mismatch_markdown(rows: list[dict]) -> str:
+    cand = dict(Q_CANDIDATES)
     lines = [
         "",
         (
@@ -1426,8 +1433,9 @@ def q_mismatch_markdown(rows: list[dict]) -> str:
         silent = ", ".join(r["silent"]) or "none"
         first = "—" if r["first_flag_s"] is None else f"{r['first_flag_s']:.1f}"
         under = "—" if r["T1_under_max"] is None else f"{r['T1_under_max']:.2f}"
+        label = r["label"] + (" (**default**)" if _is_default(cand[r["label"]]) else "")
         lines.append(
-            f"| {r['label']} | {a} ({c['seeds']}; {lo:.2f}–{hi:.2f}) / {each} | {a2} (seeds {seeds2}) / {each2} "
+            f"| {label} | {a} ({c['seeds']}; {lo:.2f}–{hi:.2f}) / {each} | {a2} (seeds {seeds2}) / {each2} "
             f"| {flagged} | {first} | {silent} "
             f"| {under} | {r['innovation_mean_positive_max']:.2f} |"
         )
