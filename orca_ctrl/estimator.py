@@ -132,10 +132,15 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 # +0.4 within half a second at any size of rise from +15 %; every run measured that it must not
 # flag stays at or below +0.26 on that side (the filter's own stochastic twin).  A bound on the
 # size would not separate them: the radial filter's day reaches -1.00 in a ratchet transient, its
-# estimate above the truth (the safe side).  Self-sensing and the force reading were not measured:
-# off.
-DEFAULT_BIAS_DIVERGE = {"strain": 0.4, "resistance": 0.0, "force": 0.0}
-DEFAULT_BIAS_SIDE = {"strain": "positive", "resistance": "both", "force": "both"}
+# estimate above the truth (the safe side).  On self-sensing, -0.45 below 0: a wire whose
+# resistivities are 10 % below the filter's reads below the prediction, and with no check the
+# true wire ran 250 degC above its estimate (the readings' calibration is the sensor's); the mean
+# passes -0.45 at 0.53 s, the true wire then 8 degC above.  Every self-sensing run measured that
+# it must not flag stays above -0.41 (C_A 10 % high, the estimate above the truth), the controller
+# tables unchanged with it (docs/control.md §6.7 "Self-sensing").  The force reading: not
+# measured, off.
+DEFAULT_BIAS_DIVERGE = {"strain": 0.4, "resistance": 0.45, "force": 0.0}
+DEFAULT_BIAS_SIDE = {"strain": "positive", "resistance": "negative", "force": "both"}
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)

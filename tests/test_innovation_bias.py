@@ -146,9 +146,10 @@ def test_the_flag_trips_strictly_above_the_bound(bound, sign, side):
 
 
 def test_the_kinds_defaults_reach_the_kernel_and_the_stats():
-    # on strain, the positive side (the readings above the prediction); the others unmeasured: off
-    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.4, "resistance": 0.0, "force": 0.0}
-    assert DEFAULT_BIAS_SIDE == {"strain": "positive", "resistance": "both", "force": "both"}
+    # on strain, the positive side (the readings above the prediction); on self-sensing the
+    # negative (the resistance below the prediction); the force reading unmeasured: off
+    assert DEFAULT_BIAS_DIVERGE == {"strain": 0.4, "resistance": 0.45, "force": 0.0}
+    assert DEFAULT_BIAS_SIDE == {"strain": "positive", "resistance": "negative", "force": "both"}
     with pytest.raises(ValueError, match="bias_side.*allowed one of: 'both', 'positive', 'negative'"):
         make_estimator({"bias_side": "above"})
     for kind, bound in DEFAULT_BIAS_DIVERGE.items():
@@ -191,7 +192,9 @@ def test_the_kinds_default_bound_without_a_time_constant_is_refused_too():
         make_estimator({"bias_tau_s": 0.0})
     with pytest.raises(ValueError, match=r"estimator.bias_tau_s"):
         make_estimator(config_from_dict({"estimator": {"bias_tau_s": 0.0}}))
-    make_estimator({"bias_tau_s": 0.0, "measurement": "resistance"})  # its default is off
+    with pytest.raises(ValueError, match=r"estimator.bias_tau_s = 0.0 with the resistance reading's bound"):
+        make_estimator({"bias_tau_s": 0.0, "measurement": "resistance"})
+    make_estimator({"bias_tau_s": 0.0, "measurement": "force"})  # its default is off
     make_estimator({"bias_tau_s": 1e-9})  # just above: kept
 
 
@@ -323,3 +326,44 @@ def test_the_study_counts_the_errors_only_while_the_output_may_heat():
     assert on["T1_under_max"] < min(margin, off["T1_under_max"])
     assert on["innovation_mean_positive_max"] > DEFAULT_BIAS_DIVERGE["strain"]  # the tripping tick counts
     assert on["T1"]["max"] < SILENT_T1_C and not on["silent_divergence"]
+
+
+# --- self-sensing: the resistivities are the sensor's calibration ------------------------------
+def _self_sensing_low_rho(overrides=None):
+    from orca_ctrl.bench import estimator as B
+
+    (case,) = [c for c in B.MISMATCH if c[0] == "resistivities -10 %"]
+    return B._mismatch_job((*case, dict(B.SELF_SENSING, cycles=1), *((overrides,) if overrides else ())))
+
+
+def test_self_sensing_a_wire_whose_resistivities_are_ten_per_cent_low_faults_within_a_second():
+    # docs/control.md §6.7 "Self-sensing": the default's negative-side bound turns the output off
+    # at 0.53 s; with the check off the same 20 s run the true wire past the rig's 120 degC, unflagged
+    on = _self_sensing_low_rho()
+    assert on["flagged_s"] == pytest.approx(0.525, abs=1e-6) and on["true_T1_max"] < 80.0
+    assert on["innovation_mean_max"] > DEFAULT_BIAS_DIVERGE["resistance"]
+    off = _self_sensing_low_rho({"bias_diverge": 0.0})
+    assert off["flagged_s"] is None and off["diverged_ticks"] == 0 and off["true_T1_max"] > 120.0
+    # the bound's side: with it on the positive side only the same wire is not flagged either
+    assert _self_sensing_low_rho({"bias_side": "positive"})["flagged_s"] is None
+
+
+def test_self_sensing_published_figures_and_the_operators_margin():
+    import re
+
+    est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())["mismatch_self_sensing"]
+    rows = {r["case"]: r for r in est["rows"]}
+    flagged = {k for k, r in rows.items() if r["flagged_s"] is not None}
+    assert flagged == {"resistivities -10 %", "load +60 % at 130 s"}
+    assert rows["resistivities -10 %"]["flagged_s"] < 1.0
+    # every constant mismatch but the low resistivities runs through, with no diverged tick
+    quiet = [r for k, r in rows.items() if not k.startswith("load ") and k != "resistivities -10 %"]
+    assert len(quiet) == 13 and all(r["diverged_ticks"] == 0 for r in quiet)
+    # the operator's guide asks a self-sensing rig for at least the measured margins, and the
+    # strain reading's default does not cover them
+    from orca_ctrl.config import SafetyConfig
+
+    text = (ROOT / "deploy" / "OPERATOR.md").read_text()
+    (t1,) = re.findall(r"set `T1_estimate_margin_C = (\d+)` on a\s+self-sensing rig", text)
+    assert float(t1) >= est["T1_margin_C"] > SafetyConfig.model_fields["T1_estimate_margin_C"].default
+    assert est["T2_margin_C"] <= SafetyConfig.model_fields["T2_estimate_margin_C"].default

@@ -1267,6 +1267,16 @@ def mismatch_radial(workers: int = 1) -> dict:
     return mismatch(workers, MISMATCH_RADIAL, estimator=RADIAL_FILTER)
 
 
+# The same cases read by self-sensing (the wire's resistance V/I, the lumped filter): the
+# resistivities are then the sensor's calibration as well as the heat's source.
+SELF_SENSING = dict(SCENE, controller="vpi", cycles=15, sensing="resistance")
+
+
+def mismatch_self_sensing(workers: int = 1) -> dict:
+    """:func:`mismatch` read by self-sensing (SELF_SENSING): its errors and temperature margins."""
+    return mismatch(workers, options=SELF_SENSING)
+
+
 def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None, estimator: dict | None = None) -> dict:
     """Every mismatch case on the default scene (vpi, strain sensing, 300 s; errors after 120 s).
     The temperature margin is the largest amount by which the true T1 exceeded the estimate in any
@@ -1287,7 +1297,7 @@ def mismatch(workers: int = 1, cases=MISMATCH, options: dict | None = None, esti
     }
 
 
-def mismatch_markdown(res: dict, whose: str | None = None) -> str:
+def mismatch_markdown(res: dict, whose: str | None = None, margins_note: str | None = None) -> str:
     lines = [
         "",
         (
@@ -1321,7 +1331,7 @@ def mismatch_markdown(res: dict, whose: str | None = None) -> str:
         )
     else:
         lead = f"{whose[0].upper()}{whose[1:]} temperature margins"
-        use = (
+        use = margins_note or (
             "; the defaults of `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` must stay at or "
             "above these figures too"
         )
@@ -1567,6 +1577,7 @@ SECTIONS = (
     "estimator-long-body",
     "estimator-mismatch",
     "estimator-mismatch-radial",
+    "estimator-mismatch-self-sensing",
 )
 
 
@@ -1586,6 +1597,12 @@ def render(res: dict) -> dict:
         "estimator-long-body": long_markdown(res["long_body"]),
         "estimator-mismatch": mismatch_markdown(res["mismatch"]),
         "estimator-mismatch-radial": mismatch_markdown(res["mismatch_radial"], "the radial filter's"),
+        "estimator-mismatch-self-sensing": mismatch_markdown(
+            res["mismatch_self_sensing"],
+            "self-sensing's",
+            "; a self-sensing rig sets `safety.T1_estimate_margin_C` and `safety.T2_estimate_margin_C` at or "
+            "above these figures (deploy/OPERATOR.md)",
+        ),
     }
 
 
@@ -1618,8 +1635,8 @@ FAST_CHECK_STUDIES = {
     "twin_20s": {"twin"},
     "wrong_start_30s": {"wrong_starts"},
     "long_60s": {"long"},
-    "mismatch_radial_140s": {"mismatch", "q_mismatch"},
-    "mismatch_load_rise_140s": {"mismatch", "q_mismatch"},
+    "mismatch_radial_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing"},
+    "mismatch_load_rise_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing"},
     "consistency_1_seed_60s": {"consistency", "consistency_hour"},
     "q_candidate_60s": {"q", "q_mismatch"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
@@ -1644,6 +1661,7 @@ STUDIES = (
     "long_body",
     "mismatch",
     "mismatch_radial",
+    "mismatch_self_sensing",
 )
 
 
@@ -1705,6 +1723,8 @@ def run_all(
         res["mismatch"] = mismatch(workers=workers)
     if want("mismatch_radial"):
         res["mismatch_radial"] = mismatch_radial(workers=workers)
+    if want("mismatch_self_sensing"):
+        res["mismatch_self_sensing"] = mismatch_self_sensing(workers=workers)
     return res
 
 
