@@ -504,9 +504,9 @@ def consistency(
     where: bool = False,
     first_seed: int = 0,
 ) -> dict:
-    """Monte Carlo over noise seeds first_seed..first_seed+seeds-1: the time average of the ensemble-averaged NEES
-    (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble average, and the
-    share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
+    """Monte Carlo over ``seeds`` noise seeds from ``first_seed``: the time average of the
+    ensemble-averaged NEES (NEES_STATES) and NIS, the chi-square 95 % bands of one tick's ensemble
+    average, and the share of ticks whose ensemble average lies inside its band.  ``process_noise``: the truth's
     (consistency_run).  ``windows``: (from_s, to_s) spans whose ANEES, each state's e²/P and
     ANIS are also reported on their own (a state whose variance keeps falling below its error
     shows as a growing e²/P, which one mean over the run hides).  ``where``: T1's error by the
@@ -1348,7 +1348,7 @@ def mismatch_markdown(res: dict, whose: str | None = None, margins_note: str | N
 # while a rig's wire differs from its nominal parameters by a few per cent: each candidate over
 # every constant mismatch of MISMATCH (the truth's parameters; the load changes are the bias
 # check's own rows), run as the service runs it (the strain's innovation-mean check at its
-# default), beside the default scene's ANEES over the consistency table's seeds.
+# default), beside the default scene's ANEES over the consistency table's seeds and as many more.
 Q_MISMATCH_CANDIDATES = (
     "T1 step 1.25 sd, floor σ 0.25, h 0.32",
     "T1 step 1.5 sd, floor σ 0.25",
