@@ -339,8 +339,11 @@ def _self_sensing_low_rho(overrides=None):
 def test_self_sensing_a_wire_whose_resistivities_are_ten_per_cent_low_faults_within_a_second():
     # docs/control.md §6.7 "Self-sensing": the default's negative-side bound turns the output off
     # at 0.53 s; with the check off the same 20 s run the true wire past the rig's 120 degC, unflagged
+    est = json.loads((ROOT / "docs" / "figures" / "estimator.json").read_text())["mismatch_self_sensing"]
+    (published,) = [r for r in est["rows"] if r["case"] == "resistivities -10 %"]
     on = _self_sensing_low_rho()
-    assert on["flagged_s"] == pytest.approx(0.525, abs=1e-6) and on["true_T1_max"] < 80.0
+    assert on["flagged_s"] == pytest.approx(published["flagged_s"], abs=1e-9) and on["flagged_s"] < 0.6
+    assert on["true_T1_max"] < 80.0
     assert on["innovation_mean_max"] > DEFAULT_BIAS_DIVERGE["resistance"]
     off = _self_sensing_low_rho({"bias_diverge": 0.0})
     assert off["flagged_s"] is None and off["diverged_ticks"] == 0 and off["true_T1_max"] > 120.0

@@ -8,33 +8,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from orca_ctrl.bench import estimator as B
-from orca_ctrl.estimator import (
-    DEFAULT_BIAS_DIVERGE,
-    DEFAULT_BIAS_SIDE,
-    DEFAULT_FD_SPREAD,
-    DEFAULT_P_FLOOR,
-    DEFAULT_P_LIFT,
-    DEFAULT_Q,
-    DEFAULT_Q_TRANSFORMING,
-)
+from orca_ctrl.estimator import DEFAULT_BIAS_DIVERGE, DEFAULT_BIAS_SIDE
 
 EST_JSON = Path(__file__).resolve().parent.parent / "docs" / "figures" / "estimator.json"
 DEFAULT_ROW = "… h lifted to 0.1 (not floored)"
 SHAPED_LIFTED = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming"
-
-
-def _is_default(ov: dict) -> bool:
-    return (
-        np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
-        and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
-        and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
-        and np.allclose(ov["P_lift_diag"], DEFAULT_P_LIFT["strain"])
-        and ov["fd_spread_T1"] == DEFAULT_FD_SPREAD["strain"]
-    )
 
 
 def test_the_cases_are_the_constant_mismatches_and_the_candidates_the_q_studys():
@@ -44,7 +25,7 @@ def test_the_cases_are_the_constant_mismatches_and_the_candidates_the_q_studys()
     assert not any(c.startswith(("load", "none")) for c in cases)
     cand = dict(B.Q_CANDIDATES)
     assert all(label in cand for label in B.Q_MISMATCH_CANDIDATES)
-    assert [label for label in B.Q_MISMATCH_CANDIDATES if _is_default(cand[label])] == [DEFAULT_ROW]
+    assert [label for label in B.Q_MISMATCH_CANDIDATES if B._is_default(cand[label])] == [DEFAULT_ROW]
 
 
 def test_each_candidate_runs_with_the_services_health_check_and_keeps_its_own_q():

@@ -1380,8 +1380,9 @@ def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
     300 s, errors after 120 s) and its ANEES there over ``seeds``: which mismatches its health
     flag trips on (the service then turns the output off), which it lets pass 10 degC silently."""
     cand = dict(Q_CANDIDATES)
+    served = {lab: _as_served(cand[lab]) for lab in Q_MISMATCH_CANDIDATES}
     opts = dict(SCENE, controller="vpi", cycles=15)
-    jobs = [(*case, opts, _as_served(cand[lab])) for lab in Q_MISMATCH_CANDIDATES for case in Q_MISMATCH_CASES]
+    jobs = [(*case, opts, served[lab]) for lab in Q_MISMATCH_CANDIDATES for case in Q_MISMATCH_CASES]
     rows = _run_jobs(_mismatch_job, jobs, workers)
     n = len(Q_MISMATCH_CASES)
     out = []
@@ -1389,7 +1390,7 @@ def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
         mine = rows[i * n : (i + 1) * n]
         # the consistency table's seeds and as many others: a few seeds' transients carry the mean
         c, c2 = (
-            consistency(dict(Q_SCENES[0][1], cycles=15), seeds, _as_served(cand[label]), workers=workers, first_seed=f)
+            consistency(dict(Q_SCENES[0][1], cycles=15), seeds, served[label], workers=workers, first_seed=f)
             for f in (0, seeds)
         )
         flags = [r["flagged_s"] for r in mine if r["flagged_s"] is not None]
