@@ -1,7 +1,8 @@
 """Extended Kalman filter kernels over the 8-state SMA actuator model (control.md §1).
 
 State x (``orca_ctrl.interfaces.X_*``): T1, T2 (degC), xi_S, xi_T, eps, R_el (Ohm),
-sigma (MPa), h (W/(m^2 K)).  The process model ``f`` is one step of the lumped plant
+sigma (MPa), h (W/(m^2 K)); beyond them, as an option, factors on the wire's C_A and
+resistivities (N_XA, W_WIRE below: the wire learnt).  The process model ``f`` is one step of the lumped plant
 built from the physics kernels of ``sim_plant.physics`` (never a second copy):
 resistance -> Joule power (voltage or current drive) -> latent heat -> ``lumped_step``
 -> ``sma_advance_in_zone`` in the zone chosen by ``orca_ctrl.zone_selector``; sigma and
@@ -16,7 +17,7 @@ period.  It is computed from (eps, xi), so f's column for R_el is zero (skipped)
 Everything is plain float64 arrays, preallocated by the wrapper
 (``orca_ctrl.estimator``); no kernel allocates per step.  Layout:
 
-- ``W`` (NW, 8) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
+- ``W`` (NW, N_XA) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
   Q diagonals (still and transforming), finite-difference steps, the linear test model (F_lin, B_lin);
 - ``S`` (3, N_SW) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
   beyond the SMA state (from ``S_CELLS``) the radial model's cell temperatures;
@@ -51,8 +52,11 @@ from orca_ctrl.zone_selector import select_zone
 from sim_plant.physics.electrothermal import filter_xidot, joule, latent_source
 from sim_plant.physics.jit import inline_kernel, kernel
 from sim_plant.physics.layout import (
+    N_P,
     N_S,
     P_L0,
+    P_RHO_A,
+    P_RHO_M,
     S_EPS,
     S_M_EPS,
     S_M_XI_S,
@@ -110,33 +114,46 @@ EPS_ANCHOR = 1  # as EPS_STATE, and the memory re-anchored on it every step (the
 EPS_LAW = 2  # the constitutive law's strain at the estimated (T1, sigma, xi) from the zone memory (default)
 EPS_RULE_NAMES = ("state", "anchor", "law")
 
-JAC_FORWARD = 0  # forward differences, N_X - 1 extra f evaluations (default)
-JAC_CENTRAL = 1  # central differences, 2 (N_X - 1) evaluations (accuracy checks)
+JAC_FORWARD = 0  # forward differences, one extra f evaluation per column not known zero (default)
+JAC_CENTRAL = 1  # central differences, two per such column (accuracy checks)
 
 PREDICT_EKF = 0  # x = f(x), P = F P F' + Q (linearised)
-PREDICT_UKF = 1  # unscented: 2 N_X + 1 sigma points through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+PREDICT_UKF = (
+    1  # unscented: 2 n + 1 sigma points (n the states carried) through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+)
 PREDICT_NAMES = ("ekf", "ukf")
 
-# workspace rows of W (each N_X wide)
-W_P = 0  # rows 0..7: covariance
-W_F = 8  # rows 8..15: Jacobian of f
-W_A = 16  # rows 16..23: scratch matrix
-W_X = 24  # estimate
-W_XB = 25  # f(x) (and f(x - d) scratch for central differences)
-W_XP = 26  # perturbed x
-W_FX = 27  # f(perturbed x)
-W_K = 28  # gain
-W_PH = 29  # P H'
-W_H = 30  # measurement Jacobian
-W_Q = 31  # process noise diagonal (state units^2 per step)
-W_FD = 32  # finite-difference steps (0: column known to be zero)
-W_T = 33  # [0:2] thermal node scratch, [2] y, [3] R of the current reading
-W_BLIN = 34  # linear model input vector
-W_FLIN = 35  # rows 35..42: linear model matrix
-W_MODEL = 43  # [0] s, the process model's longest step (the plant's: 5 ms); [1] radial cells (0: lumped), [2] of them in the wire
-W_UL = 44  # rows 44..51: unscented predict, Cholesky factor of P
-W_US = 52  # rows 52..68: unscented predict, the 2 N_X + 1 propagated sigma points
-W_PMIN = W_US + 2 * N_X + 1  # variance floor per state (0: none), see joseph_update
+# The wire's parameters the filter may learn as states of its own, beyond the public N_X
+# (EKFSettings.learn_wire_sd; off by default): factors on the nominal values, 1 for the nominal
+# wire, the j-th one at N_X + j scaling the parameter W[W_WIRE, j] names (P_C_A, or P_RHO_A for
+# both resistivities).  They are constants of the rig (no process noise), learnt from their
+# initial uncertainty as sigma and h are.  A transformation whose model is 10 % off is otherwise
+# taken up by the temperatures' process noise (docs/control.md §6.4 "Off the nominal wire").
+N_WIRE_MAX = 2
+N_XA = N_X + N_WIRE_MAX  # the kernel's state width; W[W_MODEL, 3] says how many the filter carries
+
+# workspace rows of W (each N_XA wide)
+W_P = 0  # rows 0..N_XA-1: covariance
+W_F = W_P + N_XA  # Jacobian of f
+W_A = W_F + N_XA  # scratch matrix
+W_X = W_A + N_XA  # estimate
+W_XB = W_X + 1  # f(x) (and f(x - d) scratch for central differences)
+W_XP = W_X + 2  # perturbed x
+W_FX = W_X + 3  # f(perturbed x)
+W_K = W_X + 4  # gain
+W_PH = W_X + 5  # P H'
+W_H = W_X + 6  # measurement Jacobian
+W_Q = W_X + 7  # process noise diagonal (state units^2 per step)
+W_FD = W_X + 8  # finite-difference steps (0: column known to be zero)
+W_T = W_X + 9  # [0:2] thermal node scratch, [2] y, [3] R of the current reading
+W_BLIN = W_X + 10  # linear model input vector
+W_FLIN = W_X + 11  # N_XA rows: linear model matrix
+W_MODEL = (
+    W_FLIN + N_XA
+)  # [0] s, the process model's longest step (the plant's: 5 ms); [1] radial cells (0: lumped), [2] of them in the wire; [3] states carried (N_X, or N_XA learning the wire)
+W_UL = W_MODEL + 1  # N_XA rows: unscented predict, Cholesky factor of P
+W_US = W_UL + N_XA  # 2 N_XA + 1 rows: unscented predict, the propagated sigma points
+W_PMIN = W_US + 2 * N_XA + 1  # variance floor per state (0: none), see joseph_update
 # the radial thermal model's mesh (thermal.radial_mesh; W[W_MODEL, 1] cells, 0: lumped)
 W_RF = W_PMIN + 1  # cell faces, m
 W_RH = W_RF + 1  # rows W_RH, W_RH + 1: the half-cells' log factors
@@ -144,7 +161,8 @@ W_RV = W_RH + 2  # cell areas per unit length, m^2
 W_RW = W_RV + 1  # rows W_RW..W_RW + 3: the tridiagonal solve's scratch
 W_QX = W_RW + 4  # process noise diagonal over a step in which the fractions move (see q_row)
 W_PLIFT = W_QX + 1  # variance a reading's full update is lifted back to, per state (0: none), see joseph_update
-NW = W_PLIFT + 1
+W_WIRE = W_PLIFT + 1  # the parameter (P_*) each learnt wire factor scales
+NW = W_WIRE + 1
 
 # The radial model's cells: faces (n + 1 of them) fit a workspace row.  Their temperatures ride
 # in S beyond the SMA state, carried by f like the zone memory (deterministic, not estimated):
@@ -152,7 +170,10 @@ NW = W_PLIFT + 1
 # T2 shifts the wire's or the sheath's cells by the same amount, keeping the profile's shape.
 N_CELLS_MAX = N_X - 1
 S_CELLS = N_S
-N_SW = N_S + N_CELLS_MAX
+# beyond the cells, the parameters of this f evaluation (the learnt wire's; written by f_eval, not
+# carried from step to step)
+S_PEFF = S_CELLS + N_CELLS_MAX
+N_SW = S_PEFF + N_P
 
 # rows of S
 S_PERSIST = 0
@@ -313,8 +334,14 @@ def f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule):
 
 
 @inline_kernel
+def n_states(W):
+    """The states the filter carries: N_X, or N_XA when it learns the wire (W[W_MODEL, 3])."""
+    return int(W[W_MODEL, 3])
+
+
+@inline_kernel
 def f_linear(x, u, W, xo):
-    n = x.shape[0]
+    n = n_states(W)
     for i in range(n):
         acc = W[W_BLIN, i] * u
         for j in range(n):
@@ -326,14 +353,29 @@ def f_linear(x, u, W, xo):
 def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, eps_rule):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
+    elif n_states(W) > N_X:
+        # the wire of this estimate: its parameters scaled by the learnt factors
+        n = n_states(W)
+        pe = s[S_PEFF : S_PEFF + N_P]
+        for i in range(N_P):
+            pe[i] = p[i]
+        for j in range(N_X, n):
+            i = int(W[W_WIRE, j - N_X])
+            pe[i] = p[i] * x[j]
+            if i == P_RHO_A:
+                pe[P_RHO_M] = p[P_RHO_M] * x[j]
+        f_sma(x, u, drive, zone, dt, s, pe, W, xo, eps_rule)
+        for j in range(N_X, n):
+            xo[j] = x[j]
     else:
         f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule)
 
 
 @inline_kernel
 def copy_row(S, dst, src):
-    # explicit loop: a slice assignment within one array may take a temporary copy
-    for i in range(S.shape[1]):
+    # explicit loop: a slice assignment within one array may take a temporary copy; the
+    # parameters beyond S_PEFF are each evaluation's own (f_eval writes them)
+    for i in range(S_PEFF):
         S[dst, i] = S[src, i]
 
 
@@ -347,7 +389,7 @@ def f_base(model, u, drive, zone, dt, W, S, p, eps_rule):
 @kernel
 def fd_columns(model, u, drive, zone, dt, W, S, p, central, eps_rule, spread=0.0):
     """F = df/dx by finite differences about W[W_X] (W[W_XB] = f(x) already)."""
-    n = N_X
+    n = n_states(W)
     x = W[W_X]
     xb = W[W_XB]
     xp = W[W_XP]
@@ -395,8 +437,8 @@ def fd_jacobian(model, u, drive, zone, dt, W, S, p, central, eps_rule, spread=0.
 @kernel
 def cholesky_rows(W, r0, L0):
     """Lower Cholesky factor of the matrix in rows r0.. into rows L0..; False if not
-    positive definite."""
-    n = N_X
+    positive definite (over the states carried)."""
+    n = n_states(W)
     for i in range(n):
         for j in range(n):
             W[L0 + i, j] = 0.0
@@ -424,7 +466,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
     from the same zone memory; the memory carried on is that of the centre's step (S_BASE,
     as in the linearised filter).  Returns False (nothing changed but S_BASE / W_XB) if P
     is not positive definite."""
-    n = N_X
+    n = n_states(W)
     f_base(model, u, drive, zone, dt, W, S, p, eps_rule)
     if not cholesky_rows(W, W_P, W_UL):
         return False
@@ -468,7 +510,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
 
 @kernel
 def symmetrise(W, r0):
-    n = N_X
+    n = n_states(W)
     for i in range(n):
         for j in range(i + 1, n):
             v = 0.5 * (W[r0 + i, j] + W[r0 + j, i])
@@ -490,7 +532,7 @@ def cov_predict(W, q_scale, qr):
     """P <- F P F' + q_scale diag(W[qr]), symmetrised (generic: any F in W[W_F]).  Only the
     upper triangle of A F' is formed (P is symmetric by construction), and a zero
     entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
-    n = N_X
+    n = n_states(W)
     for i in range(n):  # A = F P
         for j in range(n):
             W[W_A + i, j] = 0.0
@@ -516,7 +558,7 @@ def joseph_update(W, nu, s_inn, Rm):
     W[W_PH] must hold a = P H' and s_inn = H a + R.  The two products with (I - K H)
     are rank-one corrections, so the Joseph form costs O(n^2) here.
     """
-    n = N_X
+    n = n_states(W)
     for i in range(n):
         W[W_K, i] = W[W_PH, i] / s_inn
         # A state with a variance floor takes only the share of the gain that keeps its
@@ -569,8 +611,9 @@ def force_model(x, mp, H):
 @inline_kernel
 def measure(kind, x, c, H, s, p):
     """Predicted reading h(x) of the configured kind; fills H = dh/dx.  ``s``: the SMA state
-    (zone memory) the predicted x came with."""
-    for j in range(N_X):
+    (zone memory) the predicted x came with.  The learnt wire's factors are not read: their
+    H entries stay 0 (they reach the reading through f, in P)."""
+    for j in range(H.shape[0]):
         H[j] = 0.0
     if kind == MEAS_STRAIN:
         if c[C_EPS_RULE] == EPS_LAW:
@@ -661,7 +704,7 @@ def _bias_average(z, dt, c, k):
 @kernel
 def correct(kind, y, Rm, dt, W, S, p, c, k):
     """Gated scalar update with the reading y (variance Rm).  Returns True if folded in."""
-    n = N_X
+    n = n_states(W)
     x = W[W_X]
     hx = measure(kind, x, c, W[W_H], S[S_PERSIST], p)
     s_inn = Rm
@@ -719,10 +762,11 @@ def _bias_beyond(mean, bound, side):
 @kernel
 def health(W, c, k):
     ok = True
-    for i in range(N_X):
+    n = n_states(W)
+    for i in range(n):
         if not math.isfinite(W[W_X, i]) or not (W[W_P + i, i] > 0.0):
             ok = False
-        for j in range(N_X):
+        for j in range(n):
             if not math.isfinite(W[W_P + i, j]):
                 ok = False
     if k[K_NIS_AVG] > c[C_NIS_DIVERGE]:
@@ -800,7 +844,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         k[K_ZONE_CHANGES] += 1.0
     k[K_CTL_ZONE] = ctl_zone
     if not done:
-        for i in range(N_X):
+        for i in range(n_states(W)):
             x[i] = W[W_XB, i]
         cov_predict(W, q_scale, qr)
     # correct
@@ -828,9 +872,9 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
 
 @kernel
 def is_spd(W, scratch):
-    """Cholesky test of P (W rows W_P..) in ``scratch`` (N_X, N_X): True if symmetric
-    positive definite."""
-    n = N_X
+    """Cholesky test of P (W rows W_P..) in ``scratch`` (N_XA, N_XA) over the states carried:
+    True if symmetric positive definite."""
+    n = n_states(W)
     for i in range(n):
         for j in range(n):
             if W[W_P + i, j] != W[W_P + j, i]:
@@ -853,5 +897,7 @@ def is_spd(W, scratch):
 
 
 def new_workspace() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Allocate (W, S, c, k) once."""
-    return np.zeros((NW, N_X)), np.zeros((3, N_SW)), np.zeros(N_C), np.zeros(N_K)
+    """Allocate (W, S, c, k) once: the filter carries the N_X public states."""
+    W = np.zeros((NW, N_XA))
+    W[W_MODEL, 3] = N_X
+    return W, np.zeros((3, N_SW)), np.zeros(N_C), np.zeros(N_K)

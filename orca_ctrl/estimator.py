@@ -144,6 +144,11 @@ DEFAULT_BIAS_SIDE = {"strain": "positive", "resistance": "negative", "force": "b
 DEFAULT_P0 = (1.0, 1.0, 1e-8, 1e-8, 1e-8, 1e-8, 400.0, 100.0)
 # Jacobian steps (state units); R_el's column is known to be zero (f recomputes R).
 DEFAULT_FD = (1e-3, 1e-3, 1e-5, 1e-5, 1e-6, 0.0, 1e-2, 1e-3)
+# the Jacobian step of a learnt wire factor (plain fraction of the nominal)
+_WIRE_FD = 1e-4
+# the wire's parameters the filter may learn (learn_wire_sd's keys) -> the parameter each factor
+# scales (ekf.W_WIRE; P_RHO_A stands for both resistivities)
+WIRE_PARAMS = {"C_A": L.P_C_A, "resistivities": L.P_RHO_A}
 DEFAULT_RANGES = {"strain": (-0.01, 0.09), "resistance": (0.01, 100.0), "force": (-100.0, 100.0)}
 DEFAULT_R = {"strain": 2.5e-9, "resistance": 1e-10, "force": 1e-4}
 
@@ -259,8 +264,8 @@ class EKFEstimator:
         self.zp = Z.default_params(
             st.selector_fc_Hz, st.selector_hold_s, st.selector_deadband_T, st.selector_deadband_sigma
         )
-        self.x = self.W[E.W_X]
-        self._spd_scratch = np.zeros((N_X, N_X))
+        self.x = self.W[E.W_X, :N_X]  # the public state; the learnt wire's factors beyond it
+        self._spd_scratch = np.zeros((E.N_XA, E.N_XA))
         self._kernel = E.ekf_update
         self._args = (self.W, self.S, self.p, self.c, self.k, self.zs, self.zp)
         self._entry = None  # ekf_update's entry point, bound to one sample buffer
@@ -317,11 +322,17 @@ class EKFEstimator:
     def _static_rows(self) -> None:
         W = self.W
         st = self.settings
-        W[E.W_Q] = q_diag(st)
-        W[E.W_QX] = q_diag_transforming(st)
-        W[E.W_FD] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
-        W[E.W_PMIN] = p_floor(st)
-        W[E.W_PLIFT] = p_lift(st)
+        W[E.W_Q, :N_X] = q_diag(st)
+        W[E.W_QX, :N_X] = q_diag_transforming(st)
+        W[E.W_FD, :N_X] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
+        W[E.W_PMIN, :N_X] = p_floor(st)
+        W[E.W_PLIFT, :N_X] = p_lift(st)
+        W[E.W_MODEL, 3] = N_X + len(self.wire_names)
+        for j, name in enumerate(self.wire_names):
+            W[E.W_WIRE, j] = WIRE_PARAMS[name]
+            W[E.W_FD, N_X + j] = _WIRE_FD
+            W[E.W_PMIN, N_X + j] = st.learn_wire_floor_sd.get(name, 0.0) ** 2
+            W[E.W_PLIFT, N_X + j] = st.learn_wire_lift_sd.get(name, 0.0) ** 2
         if st.eps_rule == "law" and self.model == E.MODEL_SMA:
             W[E.W_FD, X_EPS] = 0.0  # f does not depend on x[eps]: its column is zero
         W[E.W_MODEL, 0] = _PLANT_STEP_S if st.model_step_s is None else st.model_step_s
@@ -338,14 +349,34 @@ class EKFEstimator:
 
     @property
     def P(self) -> np.ndarray:
-        return self.W[E.W_P : E.W_P + N_X]
+        return self.W[E.W_P : E.W_P + N_X, :N_X]
+
+    @property
+    def wire_names(self) -> tuple[str, ...]:
+        """The wire's parameters this filter learns as states (learn_wire_sd's keys, WIRE_PARAMS order)."""
+        learn = self.settings.learn_wire_sd or {}
+        return tuple(k for k in WIRE_PARAMS if k in learn) if self.model == E.MODEL_SMA else ()
+
+    @property
+    def learns_wire(self) -> bool:
+        return bool(self.wire_names)
+
+    def wire_factors(self) -> dict[str, tuple[float, float]] | None:
+        """{parameter: (factor on the nominal, its sd)} learnt so far; None if none is learnt."""
+        if not self.learns_wire:
+            return None
+        W = self.W
+        return {
+            name: (float(W[E.W_X, N_X + j]), float(np.sqrt(W[E.W_P + N_X + j, N_X + j])))
+            for j, name in enumerate(self.wire_names)
+        }
 
     def reset(self) -> None:
         st = self.settings
-        flin = self.W[E.W_FLIN : E.W_FLIN + N_X].copy()
+        flin = self.W[E.W_FLIN : E.W_FLIN + E.N_XA].copy()
         blin = self.W[E.W_BLIN].copy()
         self.W[:] = 0.0
-        self.W[E.W_FLIN : E.W_FLIN + N_X] = flin
+        self.W[E.W_FLIN : E.W_FLIN + E.N_XA] = flin
         self.W[E.W_BLIN] = blin
         self._static_rows()
         self.S[:] = 0.0
@@ -363,6 +394,9 @@ class EKFEstimator:
             x[X_SIGMA] = st.sigma0_MPa
             x[X_H] = st.h0
         np.fill_diagonal(self.P, DEFAULT_P0 if st.P0_diag is None else st.P0_diag)
+        for j, name in enumerate(self.wire_names):
+            self.W[E.W_X, N_X + j] = 1.0  # the nominal wire
+            self.W[E.W_P + N_X + j, N_X + j] = st.learn_wire_sd[name] ** 2
         self.zone = self._initial_zone()
         self.k[E.K_CTL_ZONE] = self.zone
 
@@ -450,6 +484,7 @@ class EKFEstimator:
             "zone": self.zone,
             "zone_changes": int(k[E.K_ZONE_CHANGES]),
             "zone_mode": self.settings.zone_mode,
+            **({"wire_factors": self.wire_factors()} if self.learns_wire else {}),
         }
 
     def warm(self) -> None:
@@ -499,8 +534,8 @@ def make_linear_filter(
         measurement_params=(0.0, *[float(h) for h in H]),
     )
     est = EKFEstimator(st, model=E.MODEL_LINEAR)
-    est.W[E.W_FLIN : E.W_FLIN + N_X] = F
-    est.W[E.W_BLIN] = B
+    est.W[E.W_FLIN : E.W_FLIN + N_X, :N_X] = F
+    est.W[E.W_BLIN, :N_X] = B
     est.reset()
     est.x[:] = x0
     est.P[:] = P0

@@ -86,6 +86,23 @@ class EstimatorSettings(Section):
         "where it took the variance below: the state keeps its full gain (process noise added on demand, it "
         "keeps learning); unset: the measurement kind's default (orca_ctrl.estimator.DEFAULT_P_LIFT)",
     )
+    learn_wire_sd: dict[Literal["C_A", "resistivities"], float] | None = Field(
+        None,
+        description="the wire's parameters the filter learns as states of its own (factors on the nominal "
+        "values, constants of the rig: no process noise), each with its initial standard deviation in (0, "
+        "0.5], plain fraction of the nominal: C_A, resistivities (both, one factor); unset: the nominal "
+        "wire's parameters are the model's constants (the default)",
+    )
+    learn_wire_floor_sd: dict[Literal["C_A", "resistivities"], float] = Field(
+        {},
+        description="a learnt wire factor's standard deviation floor, as P_floor_diag: a reading lowers its "
+        "variance no further (held there), plain fraction in [0, 0.5]; only for a parameter learn_wire_sd learns",
+    )
+    learn_wire_lift_sd: dict[Literal["C_A", "resistivities"], float] = Field(
+        {},
+        description="a learnt wire factor's standard deviation a reading's update is lifted back to, as "
+        "P_lift_diag (it keeps learning), plain fraction in [0, 0.5]; only for a parameter learn_wire_sd learns",
+    )
     R: float | None = Field(
         None,
         gt=0.0,
@@ -271,6 +288,15 @@ class EstimatorSettings(Section):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({_state_name(i)}) = {v!r}: allowed range [0, 1e9)")
+        for name, v in (self.learn_wire_sd or {}).items():
+            if not (math.isfinite(v) and 0.0 < v <= 0.5):
+                raise ValueError(f"learn_wire_sd.{name} = {v!r}: allowed range (0, 0.5]")
+        for field in ("learn_wire_floor_sd", "learn_wire_lift_sd"):
+            for name, v in getattr(self, field).items():
+                if not (math.isfinite(v) and 0.0 <= v <= 0.5):
+                    raise ValueError(f"{field}.{name} = {v!r}: allowed range [0, 0.5]")
+                if name not in (self.learn_wire_sd or {}):
+                    raise ValueError(f"{field}.{name}: {name} is not learnt (learn_wire_sd has no {name})")
         for i, v in enumerate(self.P0_diag or ()):
             if v <= 0.0:
                 raise ValueError(f"P0_diag[{i}] ({_state_name(i)}) = {v!r}: must be > 0")

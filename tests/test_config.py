@@ -322,7 +322,7 @@ def test_todays_keys_load_with_their_meaning():
     cfg = config_from_dict(tomllib.loads(toml))
     est = make_estimator(cfg)
     assert est.settings.Q_diag == tuple(est_keys["Q_diag"])
-    assert list(est.W[E.W_Q]) == est_keys["Q_diag"]
+    assert list(est.W[E.W_Q, : E.N_X]) == est_keys["Q_diag"]
     assert est.c[E.C_R] == 4e-9 and est.c[E.C_GATE] == 16.0
     assert est.x[0] == 30.0 and est.x[6] == 180.0 and est.x[7] == 20.0
     assert est.c[E.C_ZONE_MODE] == E.ZONE_MODE_NAMES.index("selector")

@@ -254,7 +254,7 @@ def test_jacobian_forward_matches_central_differences_wherever_f_is_smooth():
                 W1, S1 = est.W.copy(), est.S.copy()
                 W1[E.W_FD] *= scale
                 E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W1, S1, est.p, central, int(est.c[E.C_EPS_RULE]))
-                F.append(W1[E.W_F : E.W_F + N_X].copy())
+                F.append(W1[E.W_F : E.W_F + N_X, :N_X].copy())
             fwd, bwd, cen = F
             # sigma and h are random walks
             assert fwd[X_SIGMA, X_SIGMA] == pytest.approx(1.0) and fwd[X_H, X_H] == pytest.approx(1.0)

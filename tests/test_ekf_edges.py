@@ -123,8 +123,8 @@ def test_xi_T_is_bounded_by_what_xi_S_leaves():
 @pytest.mark.parametrize("kind", ["strain", "resistance", "force"])
 def test_each_reading_gets_its_own_default_process_noise_and_floor(kind):
     est = make_estimator({"measurement": kind})
-    assert tuple(est.W[E.W_Q]) == DEFAULT_Q[kind]
-    assert tuple(est.W[E.W_PMIN]) == DEFAULT_P_FLOOR[kind]
+    assert tuple(est.W[E.W_Q, :N_X]) == DEFAULT_Q[kind]
+    assert tuple(est.W[E.W_PMIN, :N_X]) == DEFAULT_P_FLOOR[kind]
 
 
 def test_a_reading_range_of_zero_width_is_refused_naming_both_ends():

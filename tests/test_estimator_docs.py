@@ -87,6 +87,7 @@ def fast_now():
         "body_1_seed_60s",
         "long_360s",
         "q_candidate_60s",
+        "wire_learnt_c_a_low_140s",
     ],
 )
 def test_the_code_still_gives_the_published_fast_check(part, fast_now):

@@ -133,7 +133,12 @@ def test_a_fast_check_that_moved_refuses_to_keep_the_other_studies(tmp_path, mon
     # the Q study runs its candidates, not the default: its own part guards it, and the default's
     # parts do not
     monkeypatch.setattr(B, "consistency_hour", lambda *a, **k: published["consistency_hour"])
-    only = "fast_check,consistency,consistency_hour"
+    # and the learnt wire's table, whose default row is that filter's (kept, it is refused)
+    partial = "fast_check,consistency,consistency_hour"
+    assert B.main(["--from-json", str(EST_JSON), "--only", partial, "--json", str(out)]) == 1
+    assert "the fast check moved (consistency_1_seed_60s)" in capsys.readouterr().err
+    monkeypatch.setattr(B, "wire_learnt", lambda *a, **k: published["wire_learnt"])
+    only = "fast_check,consistency,consistency_hour,wire_learnt"
     assert B.main(["--from-json", str(EST_JSON), "--only", only, "--json", str(out)]) == 0
     out.unlink()
 

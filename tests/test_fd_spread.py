@@ -20,7 +20,7 @@ def _jac(est, u, spread):
     W, S = est.W.copy(), est.S.copy()
     er = int(est.c[E.C_EPS_RULE])
     E.fd_jacobian(E.MODEL_SMA, u, 0, E.ZONE_OWN, DT, W, S, est.p, False, er, spread)
-    return W[E.W_F : E.W_F + N_X].copy(), W[E.W_XB].copy()
+    return W[E.W_F : E.W_F + N_X, :N_X].copy(), W[E.W_XB, :N_X].copy()
 
 
 def _f(est, x, u):

@@ -69,7 +69,7 @@ def test_a_step_that_moves_the_fractions_takes_the_transforming_q_and_a_still_st
 def test_which_q_each_setting_gives():
     def rows(ov):
         est = make_estimator(ov)
-        return tuple(est.W[E.W_Q]), tuple(est.W[E.W_QX])
+        return tuple(est.W[E.W_Q, :N_X]), tuple(est.W[E.W_QX, :N_X])
 
     # unset, lumped on strain: the default pair, one Q until a shaped one is adopted
     assert rows({}) == (DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"]) == (Q_STRAIN_UNSHAPED,) * 2

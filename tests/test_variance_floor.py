@@ -313,7 +313,7 @@ def test_xi_t_as_a_consider_state_takes_no_gain_through_the_transformations_and_
         est.update(u_prev[j], smp, DT)
         if est.k[E.K_CORRECTED] > before:
             folded += 1
-            gain = np.maximum(gain, np.abs(est.W[E.W_K]))
+            gain = np.maximum(gain, np.abs(est.W[E.W_K, :N_X]))
     assert folded > 0.9 * len(y) and est.stats()["zone_changes"] > 0
     assert bool(gain[X_XI_T] == 0.0) is consider, gain[X_XI_T]
     assert gain[X_XI_S] > 0.0 and gain[X_SIGMA] > 0.0 and gain[X_T1] > 0.0

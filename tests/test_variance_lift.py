@@ -117,10 +117,10 @@ def test_strain_lifts_h_by_default_no_other_kind_lifts_and_a_lift_reaches_the_wo
     for kind, lift in DEFAULT_P_LIFT.items():
         for model in ("lumped", "radial"):  # the radial filter shares the kind's default
             st = {"measurement": kind, "thermal_model": model}
-            assert tuple(make_estimator(st).W[E.W_PLIFT]) == lift, (kind, model)
+            assert tuple(make_estimator(st).W[E.W_PLIFT, :N_X]) == lift, (kind, model)
     assert np.all(make_estimator({"P_lift_diag": (0.0,) * N_X}).W[E.W_PLIFT] == 0.0)
     lift = (0.0,) * X_SIGMA + (0.5, 0.0)
-    assert tuple(make_estimator({"P_lift_diag": lift}).W[E.W_PLIFT]) == lift
+    assert tuple(make_estimator({"P_lift_diag": lift}).W[E.W_PLIFT, :N_X]) == lift
 
 
 def test_h_lifted_keeps_converging_from_a_wrong_start_where_its_floor_holds_it():

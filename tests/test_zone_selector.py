@@ -116,7 +116,7 @@ def test_zone_change_resets_the_memory_in_the_filter_model():
     sma_init(70.0, 200.0, 1.0, 0.0, s, P)
     x = np.array([70.0, 50.0, 1.0, 0.0, s[L.S_EPS], 0.3, 200.0, 15.0])
     xo = np.empty(8)
-    W = np.zeros((E.NW, E.N_X))
+    W = E.new_workspace()[0]
     W[E.W_MODEL, 0] = DT
     assert int(s[L.S_ZONE]) == classify_zone(70.0, 200.0, 1, -1, P)
     # force zone 1 from outside (as the selector would)

@@ -74,9 +74,9 @@ def _filterpy_filter(est):
     W, S, p, c = est.W.copy(), est.S.copy(), est.p, est.c
     zs, zp = est.zs.copy(), est.zp
     drive = int(c[E.C_DRIVE])
-    fd = W[E.W_FD].copy()
-    Q = np.diag(W[E.W_Q])
-    QX = np.diag(W[E.W_QX])  # over a step in which the fractions move (ekf.q_row)
+    fd = W[E.W_FD, :N_X].copy()
+    Q = np.diag(W[E.W_Q, :N_X])
+    QX = np.diag(W[E.W_QX, :N_X])  # over a step in which the fractions move (ekf.q_row)
     R = np.array([[c[E.C_R]]])
     H = np.zeros((1, N_X))
     H[0, 4] = 1.0
@@ -165,9 +165,9 @@ def _jacobian_accuracy(est, u_prev, y, n_samples: int = 60) -> dict:
                 E.fd_jacobian(E.MODEL_SMA, u_prev[k], 0, zone, 0.005, W2, S2, est.p, central, int(est.c[E.C_EPS_RULE]))
                 out.append((time.perf_counter_ns() - t0) / 1000.0)
                 if central:
-                    Fc = W2[E.W_F : E.W_F + N_X].copy()
+                    Fc = W2[E.W_F : E.W_F + N_X, :N_X].copy()
                 else:
-                    Ff = W2[E.W_F : E.W_F + N_X].copy()
+                    Ff = W2[E.W_F : E.W_F + N_X, :N_X].copy()
             errs.append(np.linalg.norm(Ff - Fc) / np.linalg.norm(Fc))
         smp[S_STRAIN] = y[k]
         est.update(u_prev[k], smp, 0.005)

@@ -318,6 +318,7 @@ class Traced(Protocol):
         self.nees_each: list[np.ndarray] = []  # each state's e_i^2 / P_ii (which state makes the NEES)
         self.diverged: list[bool] = []
         self.innovation_mean: list[float] = []  # the health check's mean of nu / sqrt(S)
+        self.wire: list[dict] = []  # the learnt wire's factors and their sd (a filter learning it)
         self._corrected = 0.0
         self._idx = np.array(NEES_STATES)
 
@@ -335,6 +336,8 @@ class Traced(Protocol):
             self.rows.append(row.copy())
             self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
             self.innovation_mean.append(float(k[E.K_BIAS]))
+            if getattr(estimator, "learns_wire", False):
+                self.wire.append(estimator.wire_factors())
             if self.with_nees:
                 self.nis.append(float(k[E.K_NIS]) if k[E.K_CORRECTED] > self._corrected else math.nan)
                 self._corrected = float(k[E.K_CORRECTED])
@@ -380,6 +383,7 @@ def scene_run(
         "innovation_mean": np.array(proto.innovation_mean),
         "armed": r[:, COL["armed"]],
         "I": r[:, COL["I"]],
+        "wire": proto.wire or None,  # per tick {parameter: (factor, sd)}
     }
 
 
@@ -1248,6 +1252,8 @@ def _mismatch_job(job):
         "innovation_mean_max": float(np.abs(r["innovation_mean"][:live]).max()) if live > 0 else None,
         "innovation_mean_positive_max": float(max(0.0, r["innovation_mean"][:live].max())) if live > 0 else None,
         "silent_divergence": bool(silent),
+        # a filter learning the wire: its factors (C_A's, the resistivities') and their sd at the end
+        **({"wire_factors_end": {k: list(v) for k, v in r["wire"][-1].items()}} if r["wire"] else {}),
     }
 
 
@@ -1380,13 +1386,18 @@ def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
     300 s, errors after 120 s) and its ANEES there over ``seeds``: which mismatches its health
     flag trips on (the service then turns the output off), which it lets pass 10 degC silently."""
     cand = dict(Q_CANDIDATES)
-    served = {lab: _as_served(cand[lab]) for lab in Q_MISMATCH_CANDIDATES}
+    return off_nominal({lab: _as_served(cand[lab]) for lab in Q_MISMATCH_CANDIDATES}, seeds, workers)
+
+
+def off_nominal(served: dict[str, dict], seeds: int = 10, workers: int = 1) -> list[dict]:
+    """Each filter of ``served`` (label -> EKFSettings overrides, as the service runs it) over
+    Q_MISMATCH_CASES on the default scene and its ANEES there over two sets of ``seeds``."""
     opts = dict(SCENE, controller="vpi", cycles=15)
-    jobs = [(*case, opts, served[lab]) for lab in Q_MISMATCH_CANDIDATES for case in Q_MISMATCH_CASES]
+    jobs = [(*case, opts, served[lab]) for lab in served for case in Q_MISMATCH_CASES]
     rows = _run_jobs(_mismatch_job, jobs, workers)
     n = len(Q_MISMATCH_CASES)
     out = []
-    for i, label in enumerate(Q_MISMATCH_CANDIDATES):
+    for i, label in enumerate(served):
         mine = rows[i * n : (i + 1) * n]
         # the consistency table's seeds and as many others: a few seeds' transients carry the mean
         c, c2 = (
@@ -1417,8 +1428,15 @@ def q_mismatch(seeds: int = 10, workers: int = 1) -> list[dict]:
     return out
 
 
-def q_mismatch_markdown(rows: list[dict]) -> str:
-    cand = dict(Q_CANDIDATES)
+def q_mismatch_markdown(rows: list[dict], is_default=None) -> str:
+    """The off-nominal table; ``is_default(label)`` marks the default's row (unset: the Q candidate
+    whose settings are the default's)."""
+    if is_default is None:
+        cand = dict(Q_CANDIDATES)
+
+        def is_default(label):
+            return _is_default(cand[label])
+
     lines = [
         "",
         (
@@ -1444,13 +1462,101 @@ def q_mismatch_markdown(rows: list[dict]) -> str:
         silent = ", ".join(r["silent"]) or "none"
         first = "—" if r["first_flag_s"] is None else f"{r['first_flag_s']:.1f}"
         under = "—" if r["T1_under_max"] is None else f"{r['T1_under_max']:.2f}"
-        label = r["label"] + (" (**default**)" if _is_default(cand[r["label"]]) else "")
+        label = r["label"] + (" (**default**)" if is_default(r["label"]) else "")
         lines.append(
             f"| {label} | {a} ({c['seeds']}; {lo:.2f}–{hi:.2f}) / {each} | {a2} (seeds {seeds2}) / {each2} "
             f"| {flagged} | {first} | {silent} "
             f"| {under} | {r['innovation_mean_positive_max']:.2f} |"
         )
     return "\n".join(lines) + "\n"
+
+
+# --- the wire learnt ------------------------------------------------------------------------------
+# The filter's temperature noise covers, among the rest, a transformation whose model is a few per
+# cent off; a filter that learns the wire's C_A and resistivities (estimator.learn_wire_sd, states of
+# their own) could take that up instead.  Each variant over the off-nominal wires and the default
+# scene's two seed sets, as the Q candidates are (off_nominal), with the default's Q: whether the
+# learnt factors let the filter be consistent on its twin without tripping on a wire 10 % off.
+WIRE_LEARNT_CANDIDATES = (
+    ("not learnt (the default)", {}),
+    ("C_A and resistivities, sd 0.05", {"learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05}}),
+    (
+        "… lifted to sd 0.01",
+        {
+            "learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05},
+            "learn_wire_lift_sd": {"C_A": 0.01, "resistivities": 0.01},
+        },
+    ),
+    (
+        "… floored at sd 0.01",
+        {
+            "learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05},
+            "learn_wire_floor_sd": {"C_A": 0.01, "resistivities": 0.01},
+        },
+    ),
+    (
+        "… floored at sd 0.02",
+        {
+            "learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05},
+            "learn_wire_floor_sd": {"C_A": 0.02, "resistivities": 0.02},
+        },
+    ),
+    (
+        "resistivities only, sd 0.05, floored at 0.01",
+        {"learn_wire_sd": {"resistivities": 0.05}, "learn_wire_floor_sd": {"resistivities": 0.01}},
+    ),
+    ("C_A only, sd 0.05, floored at 0.02", {"learn_wire_sd": {"C_A": 0.05}, "learn_wire_floor_sd": {"C_A": 0.02}}),
+    ("C_A only, sd 0.03, floored at 0.015", {"learn_wire_sd": {"C_A": 0.03}, "learn_wire_floor_sd": {"C_A": 0.015}}),
+    ("C_A only, sd 0.03, floored at 0.02", {"learn_wire_sd": {"C_A": 0.03}, "learn_wire_floor_sd": {"C_A": 0.02}}),
+    ("C_A only, sd 0.02, floored at 0.01", {"learn_wire_sd": {"C_A": 0.02}, "learn_wire_floor_sd": {"C_A": 0.01}}),
+)
+# and with the shaped Q that meets the twin's band and trips on C_A and the resistivities 10 % off
+# (the off-nominal table's "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming"): the case
+# the learnt wire was to cure
+WIRE_LEARNT_SHAPED = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming"
+
+
+def wire_learnt(seeds: int = 10, workers: int = 1) -> list[dict]:
+    """:func:`off_nominal` over WIRE_LEARNT_CANDIDATES (the default filter with the wire learnt),
+    each run's learnt factors at its end kept in its rows."""
+    return off_nominal({lab: _as_served(ov) for lab, ov in wire_learnt_candidates()}, seeds, workers)
+
+
+def wire_learnt_candidates() -> tuple[tuple[str, dict], ...]:
+    """WIRE_LEARNT_CANDIDATES and the shaped Q of WIRE_LEARNT_SHAPED with the wire learnt."""
+    shaped = dict(Q_CANDIDATES)[WIRE_LEARNT_SHAPED]
+    both = {"learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05}}
+    floored = {**both, "learn_wire_floor_sd": {"C_A": 0.02, "resistivities": 0.02}}
+    return WIRE_LEARNT_CANDIDATES + (
+        ("shaped Q (x 0.1, 0.03 transforming), C_A and resistivities sd 0.05", {**shaped, **both}),
+        ("… floored at sd 0.02 (shaped Q)", {**shaped, **floored}),
+    )
+
+
+def wire_learnt_markdown(rows: list[dict]) -> str:
+    cand = dict(wire_learnt_candidates())
+    table = q_mismatch_markdown(rows, is_default=lambda label: not cand[label])
+    # where each learning filter ends on the wires whose parameter it learns, 10 % off
+    lines = [
+        "",
+        "| filter | C_A +10 %: C_A factor (sd) | C_A -10 % | resistivities +10 %: their factor (sd) "
+        "| resistivities -10 % |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if "learn_wire_sd" not in cand[r["label"]]:
+            continue
+        by_case = {x["case"]: x.get("wire_factors_end", {}) for x in r["rows"]}
+
+        def end(case, name, by_case=by_case):
+            f = by_case[case].get(name)
+            return "—" if f is None else f"{f[0]:.3f} ({f[1]:.3f})"
+
+        lines.append(
+            f"| {r['label']} | {end('C_A +10 %', 'C_A')} | {end('C_A -10 %', 'C_A')} "
+            f"| {end('resistivities +10 %', 'resistivities')} | {end('resistivities -10 %', 'resistivities')} |"
+        )
+    return table + "\n".join(lines) + "\n"
 
 
 # --- published figures ------------------------------------------------------------------------
@@ -1524,6 +1630,10 @@ def _guard_parts(estimator_overrides: dict | None = None) -> dict:
     }
 
 
+# the wire-learning filter the fast check runs (both factors: every path of the learnt wire)
+WIRE_GUARD = "… floored at sd 0.02"
+
+
 def fast_check() -> dict:
     """Deterministic figures the docs test recomputes (seconds): a short run of every study's code
     path.  Published beside the tables, so a change of the code that moves the published numbers
@@ -1545,6 +1655,9 @@ def fast_check() -> dict:
     long_radial = long_run(60.0 / 3600.0, chunk_s=60.0, estimator=RADIAL_FILTER, plant=LONG_BODY_PLANT)
     (rad_c_m,) = [c for c in MISMATCH_RADIAL if c[0] == "C_M -10 %"]
     mis_radial = _mismatch_job((*rad_c_m, dict(SCENE, controller="vpi", cycles=7), RADIAL_FILTER))
+    (c_a_low,) = [c for c in MISMATCH if c[0] == "C_A -10 %"]
+    learnt = _as_served(dict(WIRE_LEARNT_CANDIDATES)[WIRE_GUARD])
+    wire = _mismatch_job((*c_a_low, dict(SCENE, controller="vpi", cycles=7), learnt))
     # the Q study runs its candidates only, each with every setting it differs in pinned: one of
     # them through the study's paths guards it, where the default's parts move with the default
     return {
@@ -1558,6 +1671,7 @@ def fast_check() -> dict:
         "long_body_60s": long_radial["per_hour"],
         "mismatch_radial_filter_c_m_140s": mis_radial,
         "mismatch_load_rise_140s": load,
+        "wire_learnt_c_a_low_140s": {"candidate": WIRE_GUARD, **wire},
         "default_scene_40s": errors_after(run, 0.0),
         "twin_20s": twin_case("vpi", "strain", 20.0)["max_rel_error"],
         "track_row_2_cycles": {k: v for k, v in row.items() if isinstance(v, (int, float)) or v is None},
@@ -1579,6 +1693,7 @@ SECTIONS = (
     "estimator-mismatch",
     "estimator-mismatch-radial",
     "estimator-mismatch-self-sensing",
+    "estimator-wire-learnt",
 )
 
 
@@ -1593,6 +1708,7 @@ def render(res: dict) -> dict:
         "estimator-consistency-body": consistency_markdown(res["body"]) + body_where_markdown(res["body"]),
         "estimator-q": q_markdown(res["q"]),
         "estimator-q-mismatch": q_mismatch_markdown(res["q_mismatch"]),
+        "estimator-wire-learnt": wire_learnt_markdown(res["wire_learnt"]),
         "estimator-wrong-start": wrong_start_markdown(res["wrong_starts"]),
         "estimator-long": long_markdown(res["long"]),
         "estimator-long-body": long_markdown(res["long_body"]),
@@ -1636,9 +1752,10 @@ FAST_CHECK_STUDIES = {
     "twin_20s": {"twin"},
     "wrong_start_30s": {"wrong_starts"},
     "long_60s": {"long"},
-    "mismatch_radial_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing"},
-    "mismatch_load_rise_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing"},
-    "consistency_1_seed_60s": {"consistency", "consistency_hour"},
+    "mismatch_radial_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing", "wire_learnt"},
+    "mismatch_load_rise_140s": {"mismatch", "q_mismatch", "mismatch_self_sensing", "wire_learnt"},
+    "consistency_1_seed_60s": {"consistency", "consistency_hour", "wire_learnt"},
+    "wire_learnt_c_a_low_140s": {"wire_learnt"},
     "q_candidate_60s": {"q", "q_mismatch"},
     "stochastic_twin_1_seed_60s": {"stochastic_twin"},
     "body_1_seed_60s": {"body"},
@@ -1663,6 +1780,7 @@ STUDIES = (
     "mismatch",
     "mismatch_radial",
     "mismatch_self_sensing",
+    "wire_learnt",
 )
 
 
@@ -1726,6 +1844,8 @@ def run_all(
         res["mismatch_radial"] = mismatch_radial(workers=workers)
     if want("mismatch_self_sensing"):
         res["mismatch_self_sensing"] = mismatch_self_sensing(workers=workers)
+    if want("wire_learnt"):
+        res["wire_learnt"] = wire_learnt(seeds, workers=workers)
     return res
 
 
