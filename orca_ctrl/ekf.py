@@ -335,8 +335,11 @@ def f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule):
 
 @inline_kernel
 def n_states(W):
-    """The states the filter carries: N_X, or N_XA when it learns the wire (W[W_MODEL, 3])."""
-    return int(W[W_MODEL, 3])
+    """The states the filter carries: the public N_X, and the learnt wire's factors W[W_MODEL, 3]
+    counts beyond them (never fewer than N_X: a zeroed workspace is the eight-state filter's, so
+    the health and positive-definiteness checks never pass on an empty matrix)."""
+    n = int(W[W_MODEL, 3])
+    return n if n > N_X else N_X
 
 
 @inline_kernel

@@ -161,3 +161,17 @@ def test_the_published_table_carries_the_reason_the_default_does_not_learn_the_w
     ends = {x["case"]: x["wire_factors_end"]["resistivities"][0] for x in rho["rows"]}
     assert abs(ends["resistivities +10 %"] - 1.1) < 0.01 and abs(ends["resistivities -10 %"] - 0.9) < 0.01
     assert rho["silent"] == ["eps_L +10 %"]
+
+
+def test_a_zeroed_workspace_is_the_eight_state_filters_and_fails_its_checks():
+    """The count of states carried never falls below the eight: a zeroed workspace's covariance
+    is checked over them (and is not positive definite), not over an empty matrix."""
+    W = np.zeros((E.NW, E.N_XA))
+    scratch = np.zeros((E.N_XA, E.N_XA))
+    assert not E.is_spd(W, scratch)
+    W[E.W_P : E.W_P + N_X, :N_X] = np.eye(N_X)
+    assert E.is_spd(W, scratch)  # the eight; the factors' rows are not carried
+    W[E.W_MODEL, 3] = E.N_XA
+    assert not E.is_spd(W, scratch)  # carried, their zero variances fail it
+    W[E.W_P + N_X : E.W_P + E.N_XA, N_X:] = np.eye(E.N_WIRE_MAX)
+    assert E.is_spd(W, scratch)
