@@ -130,6 +130,10 @@ PREDICT_NAMES = ("ekf", "ukf")
 # initial uncertainty as sigma and h are.  A transformation whose model is 10 % off is otherwise
 # taken up by the temperatures' process noise (docs/control.md §6.4 "Off the nominal wire").
 N_WIRE_MAX = 2
+# a learnt factor is kept within these (a bound, counted as the state bounds are): a wire more than
+# half off its nominal is another wire, and f must not see a negative slope or resistivity
+WIRE_FACTOR_MIN = 0.5
+WIRE_FACTOR_MAX = 1.5
 N_XA = N_X + N_WIRE_MAX  # the kernel's state width; W[W_MODEL, 3] says how many the filter carries
 
 # workspace rows of W (each N_XA wide)
@@ -861,6 +865,10 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
         correct(kind, W[W_T, 2], W[W_T, 3], dt, W, S, p, c, k)
     if c[C_BOUNDS] != 0.0:
         apply_bounds(x, c, k)
+        for j in range(N_X, n_states(W)):
+            if x[j] < WIRE_FACTOR_MIN or x[j] > WIRE_FACTOR_MAX:
+                x[j] = min(max(x[j], WIRE_FACTOR_MIN), WIRE_FACTOR_MAX)
+                k[K_BOUND_HITS] += 1.0
         s = S[S_PERSIST]
         s[S_XI_S] = x[X_XI_S]
         s[S_XI_T] = x[X_XI_T]

@@ -175,3 +175,22 @@ def test_a_zeroed_workspace_is_the_eight_state_filters_and_fails_its_checks():
     assert not E.is_spd(W, scratch)  # carried, their zero variances fail it
     W[E.W_P + N_X : E.W_P + E.N_XA, N_X:] = np.eye(E.N_WIRE_MAX)
     assert E.is_spd(W, scratch)
+
+
+@pytest.mark.parametrize(
+    "start, kept, hit",
+    [
+        (E.WIRE_FACTOR_MIN - 1e-6, E.WIRE_FACTOR_MIN, True),
+        (E.WIRE_FACTOR_MIN, E.WIRE_FACTOR_MIN, False),
+        (E.WIRE_FACTOR_MAX, E.WIRE_FACTOR_MAX, False),
+        (E.WIRE_FACTOR_MAX + 1e-6, E.WIRE_FACTOR_MAX, True),
+        (-0.2, E.WIRE_FACTOR_MIN, True),
+    ],
+)
+def test_a_learnt_factor_is_bounded_and_the_bound_counted(start, kept, hit):
+    est = make_estimator({"learn_wire_sd": BOTH})
+    j = N_X + est.wire_names.index("C_A")
+    est.W[E.W_X, j] = start
+    _run(est, 1, u=0.0)  # cold, no current: f leaves the factor where it is
+    assert est.W[E.W_X, j] == kept
+    assert est.stats()["bound_hits"] == (1 if hit else 0)
