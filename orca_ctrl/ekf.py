@@ -152,9 +152,9 @@ W_FD = W_X + 8  # finite-difference steps (0: column known to be zero)
 W_T = W_X + 9  # [0:2] thermal node scratch, [2] y, [3] R of the current reading
 W_BLIN = W_X + 10  # linear model input vector
 W_FLIN = W_X + 11  # N_XA rows: linear model matrix
-W_MODEL = (
-    W_FLIN + N_XA
-)  # [0] s, the process model's longest step (the plant's: 5 ms); [1] radial cells (0: lumped), [2] of them in the wire; [3] states carried (N_X, or N_XA learning the wire)
+# the process model: [0] s, its longest step (the plant's: 5 ms); [1] radial cells (0: lumped), [2]
+# of them in the wire; [3] the states carried (N_X and the learnt wire's factors, see n_states)
+W_MODEL = W_FLIN + N_XA
 W_UL = W_MODEL + 1  # N_XA rows: unscented predict, Cholesky factor of P
 W_US = W_UL + N_XA  # 2 N_XA + 1 rows: unscented predict, the propagated sigma points
 W_PMIN = W_US + 2 * N_XA + 1  # variance floor per state (0: none), see joseph_update
