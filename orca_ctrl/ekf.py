@@ -517,7 +517,14 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
 
 @kernel
 def symmetrise(W, r0):
-    n = n_states(W)
+    if n_states(W) == N_X:  # the eight-state filter: trip counts known to the compiler
+        _symmetrise(W, r0, N_X)
+    else:
+        _symmetrise(W, r0, n_states(W))
+
+
+@inline_kernel
+def _symmetrise(W, r0, n):
     for i in range(n):
         for j in range(i + 1, n):
             v = 0.5 * (W[r0 + i, j] + W[r0 + j, i])
@@ -539,7 +546,14 @@ def cov_predict(W, q_scale, qr):
     """P <- F P F' + q_scale diag(W[qr]), symmetrised (generic: any F in W[W_F]).  Only the
     upper triangle of A F' is formed (P is symmetric by construction), and a zero
     entry of F skips its row of work (F is sparse: R_el's column, the random walks)."""
-    n = n_states(W)
+    if n_states(W) == N_X:  # the eight-state filter: trip counts known to the compiler
+        _cov_predict(W, q_scale, qr, N_X)
+    else:
+        _cov_predict(W, q_scale, qr, n_states(W))
+
+
+@inline_kernel
+def _cov_predict(W, q_scale, qr, n):
     for i in range(n):  # A = F P
         for j in range(n):
             W[W_A + i, j] = 0.0
@@ -565,7 +579,14 @@ def joseph_update(W, nu, s_inn, Rm):
     W[W_PH] must hold a = P H' and s_inn = H a + R.  The two products with (I - K H)
     are rank-one corrections, so the Joseph form costs O(n^2) here.
     """
-    n = n_states(W)
+    if n_states(W) == N_X:  # the eight-state filter: trip counts known to the compiler
+        _joseph_update(W, nu, s_inn, Rm, N_X)
+    else:
+        _joseph_update(W, nu, s_inn, Rm, n_states(W))
+
+
+@inline_kernel
+def _joseph_update(W, nu, s_inn, Rm, n):
     for i in range(n):
         W[W_K, i] = W[W_PH, i] / s_inn
         # A state with a variance floor takes only the share of the gain that keeps its
@@ -593,7 +614,7 @@ def joseph_update(W, nu, s_inn, Rm):
             ah += W[W_A + i, l] * W[W_H, l]
         for j in range(n):
             W[W_P + i, j] = W[W_A + i, j] - ah * W[W_K, j] + Rm * W[W_K, i] * W[W_K, j]
-    symmetrise(W, W_P)
+    _symmetrise(W, W_P, n)
     # A lifted state keeps its full gain and has its variance raised back to the lift where the
     # update took it below: process noise added on demand (a positive diagonal term, so P stays
     # positive definite), which keeps the state learning where a floor would hold it.
