@@ -360,22 +360,23 @@ def f_linear(x, u, W, xo):
 def f_eval(model, x, u, drive, zone, dt, s, p, W, xo, eps_rule):
     if model == MODEL_LINEAR:
         f_linear(x, u, W, xo)
-    elif n_states(W) > N_X:
-        # the wire of this estimate: its parameters scaled by the learnt factors
+    else:
         n = n_states(W)
-        pe = s[S_PEFF : S_PEFF + N_P]
-        for i in range(N_P):
-            pe[i] = p[i]
-        for j in range(N_X, n):
-            i = int(W[W_WIRE, j - N_X])
-            pe[i] = p[i] * x[j]
-            if i == P_RHO_A:
-                pe[P_RHO_M] = p[P_RHO_M] * x[j]
-        f_sma(x, u, drive, zone, dt, s, pe, W, xo, eps_rule)
+        q = p
+        if n > N_X:
+            # the wire of this estimate: its parameters scaled by the learnt factors (the same
+            # array type as p, so f is compiled once here)
+            q = s[S_PEFF : S_PEFF + N_P]
+            for i in range(N_P):
+                q[i] = p[i]
+            for j in range(N_X, n):
+                i = int(W[W_WIRE, j - N_X])
+                q[i] = p[i] * x[j]
+                if i == P_RHO_A:
+                    q[P_RHO_M] = p[P_RHO_M] * x[j]
+        f_sma(x, u, drive, zone, dt, s, q, W, xo, eps_rule)
         for j in range(N_X, n):
             xo[j] = x[j]
-    else:
-        f_sma(x, u, drive, zone, dt, s, p, W, xo, eps_rule)
 
 
 @inline_kernel
