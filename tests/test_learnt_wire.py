@@ -194,3 +194,19 @@ def test_a_learnt_factor_is_bounded_and_the_bound_counted(start, kept, hit):
     _run(est, 1, u=0.0)  # cold, no current: f leaves the factor where it is
     assert est.W[E.W_X, j] == kept
     assert est.stats()["bound_hits"] == (1 if hit else 0)
+
+
+def test_the_service_configuration_sets_the_learnt_wire_and_names_a_bad_entry():
+    import tomllib
+
+    from orca_ctrl.config import config_from_dict
+
+    cfg = config_from_dict(
+        tomllib.loads("[estimator]\nlearn_wire_sd = { C_A = 0.03 }\nlearn_wire_floor_sd = { C_A = 0.02 }\n")
+    )
+    est = make_estimator(cfg)
+    assert est.wire_names == ("C_A",) and est.W[E.W_PMIN, N_X] == pytest.approx(0.02**2)
+    with pytest.raises(ConfigError, match=r"learn_wire_sd\.C_A = 0\.7: allowed range \(0, 0\.5\]"):
+        config_from_dict(tomllib.loads("[estimator]\nlearn_wire_sd = { C_A = 0.7 }\n"))
+    with pytest.raises(ConfigError, match=r"learn_wire_sd.*'C_A' or 'resistivities'"):
+        config_from_dict(tomllib.loads("[estimator]\nlearn_wire_sd = { eps_L = 0.1 }\n"))
