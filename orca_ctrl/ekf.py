@@ -20,7 +20,8 @@ Everything is plain float64 arrays, preallocated by the wrapper
 - ``W`` (NW, N_XA) workspace: P, F, a scratch matrix, x, f(x), perturbed x, K, P H', H,
   Q diagonals (still and transforming), finite-difference steps, the linear test model (F_lin, B_lin);
 - ``S`` (3, N_SW) SMA state: row 0 persistent, rows 1-2 scratch for the f evaluations;
-  beyond the SMA state (from ``S_CELLS``) the radial model's cell temperatures;
+  beyond the SMA state (from ``S_CELLS``) the radial model's cell temperatures, then (from
+  ``S_PEFF``) each evaluation's own parameters when the filter learns the wire;
 - ``c`` (N_C) configuration (measurement kind, R, gate, ranges ...), measurement
   parameters from ``C_MP`` on;
 - ``k`` (N_K) counters and health.
@@ -118,9 +119,8 @@ JAC_FORWARD = 0  # forward differences, one extra f evaluation per column not kn
 JAC_CENTRAL = 1  # central differences, two per such column (accuracy checks)
 
 PREDICT_EKF = 0  # x = f(x), P = F P F' + Q (linearised)
-PREDICT_UKF = (
-    1  # unscented: 2 n + 1 sigma points (n the states carried) through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
-)
+# unscented: 2 n + 1 sigma points (n the states carried) through f (scaled, c[C_UKF_ALPHA], beta 2, kappa 0)
+PREDICT_UKF = 1
 PREDICT_NAMES = ("ekf", "ukf")
 
 # The wire's parameters the filter may learn as states of its own, beyond the public N_X

@@ -318,7 +318,7 @@ class Traced(Protocol):
         self.nees_each: list[np.ndarray] = []  # each state's e_i^2 / P_ii (which state makes the NEES)
         self.diverged: list[bool] = []
         self.innovation_mean: list[float] = []  # the health check's mean of nu / sqrt(S)
-        self.wire: list[dict] = []  # the learnt wire's factors and their sd (a filter learning it)
+        self.wire: dict | None = None  # the learnt wire's factors and their sd at the last tick (a filter learning it)
         self._corrected = 0.0
         self._idx = np.array(NEES_STATES)
 
@@ -337,7 +337,7 @@ class Traced(Protocol):
             self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
             self.innovation_mean.append(float(k[E.K_BIAS]))
             if getattr(estimator, "learns_wire", False):
-                self.wire.append(estimator.wire_factors())
+                self.wire = estimator.wire_factors()
             if self.with_nees:
                 self.nis.append(float(k[E.K_NIS]) if k[E.K_CORRECTED] > self._corrected else math.nan)
                 self._corrected = float(k[E.K_CORRECTED])
@@ -383,7 +383,7 @@ def scene_run(
         "innovation_mean": np.array(proto.innovation_mean),
         "armed": r[:, COL["armed"]],
         "I": r[:, COL["I"]],
-        "wire": proto.wire or None,  # per tick {parameter: (factor, sd)}
+        "wire": proto.wire,  # {parameter: (factor, sd)} at the end, a filter learning the wire
     }
 
 
@@ -1253,7 +1253,7 @@ def _mismatch_job(job):
         "innovation_mean_positive_max": float(max(0.0, r["innovation_mean"][:live].max())) if live > 0 else None,
         "silent_divergence": bool(silent),
         # a filter learning the wire: its factors (C_A's, the resistivities') and their sd at the end
-        **({"wire_factors_end": {k: list(v) for k, v in r["wire"][-1].items()}} if r["wire"] else {}),
+        **({"wire_factors_end": {k: list(v) for k, v in r["wire"].items()}} if r["wire"] else {}),
     }
 
 
