@@ -61,6 +61,9 @@ def test_each_learnt_parameter_is_a_state_starting_at_its_nominal(learn):
 def test_learning_the_wire_keeps_the_twin_exact(sensing):
     # its own model, no noise, the correct start: no innovation, so nothing moves the factors off 1
     r = twin_case("vpi", sensing, 60.0, learn_wire_sd=BOTH)
+    assert set(r["wire_factors"]) == set(BOTH)  # the filter did carry them
+    assert all(f == 1.0 for f, _ in r["wire_factors"].values())
+    assert "wire_factors" not in twin_case("vpi", sensing, 1.0)
     assert r["max_rel_error"] < ROUNDOFF
     assert r["zone_mismatch_ticks"] == 0 and r["gated"] == 0 and not r["diverged"]
     assert r["zone_changes"] >= 2 * 3

@@ -72,6 +72,7 @@ def twin_case(
         "gated": st["gated"],
         "rejected": st["rejected"],
         "diverged": st["diverged"],
+        **({"wire_factors": st["wire_factors"]} if "wire_factors" in st else {}),  # a filter learning the wire
     }
 
 
