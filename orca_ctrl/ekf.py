@@ -166,7 +166,9 @@ W_RW = W_RV + 1  # rows W_RW..W_RW + 3: the tridiagonal solve's scratch
 W_QX = W_RW + 4  # process noise diagonal over a step in which the fractions move (see q_row)
 W_PLIFT = W_QX + 1  # variance a reading's full update is lifted back to, per state (0: none), see joseph_update
 W_WIRE = W_PLIFT + 1  # the parameter (P_*) each learnt wire factor scales
-NW = W_WIRE + 1
+W_QM = W_WIRE + 1  # process noise diagonal the readings' misfit moves a step's noise to (see misfit_row)
+W_QB = W_QM + 1  # scratch: a step's noise blended towards W_QM
+NW = W_QB + 1
 
 # The radial model's cells: faces (n + 1 of them) fit a workspace row.  Their temperatures ride
 # in S beyond the SMA state, carried by f like the zone memory (deterministic, not estimated):
@@ -213,7 +215,12 @@ C_BIAS_DIVERGE = 24  # that mean beyond this on C_BIAS_SIDE's side: diverged (0:
 C_MP = 25  # measurement parameters from here (N_MP of them)
 N_MP = 16
 C_BIAS_SIDE = C_MP + N_MP  # BIAS_*: the sign of the mean C_BIAS_DIVERGE bounds
-N_C = C_BIAS_SIDE + 1
+# the size of the mean normalised innovation (K_BIAS) at which a step's noise starts to move towards
+# W_QM, and at which it is W_QM (C_MISFIT_FULL 0: never, the step's row as it is)
+C_MISFIT_FROM = C_BIAS_SIDE + 1
+C_MISFIT_FULL = C_MISFIT_FROM + 1
+C_MISFIT_RELEASE = C_MISFIT_FULL + 1  # s, the weight on W_QM falls back by 1 over this (0: follows the mean)
+N_C = C_MISFIT_RELEASE + 1
 # the bound on the mean normalised innovation acts on its size, or on one sign only: a misfit
 # whose sign tells the dangerous case from a harmless one (a reading above the prediction)
 BIAS_BOTH = 0
@@ -244,7 +251,8 @@ K_JAC_EVALS = 18  # Jacobians computed
 K_UKF_FALLBACK = 19  # unscented predictions replaced by the linearised one (P not positive definite)
 K_JAC_XI = 20  # 1.0 if the step of the last Jacobian transformed (xi changed), else 0.0
 K_BIAS = 21  # exponential average of the normalised innovation nu / sqrt(S) (signed)
-N_K = 22
+K_MISFIT = 22  # the weight a step's noise gives W_QM, in [0, 1] (see misfit_weight)
+N_K = 23
 
 # s, the longest period the filter predicts over: the slowest loop (loop.rate_hz = 1 Hz) with a
 # tick up to one period late; a longer gap is a stall (the missed-deadline streak's business)
@@ -467,7 +475,7 @@ def cholesky_rows(W, r0, L0):
 
 
 @kernel
-def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
+def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha, health_k):
     """Scaled unscented prediction (beta 2, kappa 0: the points at +-alpha sqrt(n) columns
     of chol P, weights 1/(2 n alpha^2), the centre 1 - 1/alpha^2 in the mean and
     3 - alpha^2 - 1/alpha^2 in the covariance).  Each point runs f
@@ -502,7 +510,7 @@ def ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, alpha):
             acc += W[W_US + 1 + k, i] - W[W_US, i]
         x[i] = W[W_US, i] + acc * wi
     # the noise of a step in which the predicted mean's fractions moved (q_row's rule, on the mean)
-    qr = W_QX if model == MODEL_SMA and x[X_XI_S] + x[X_XI_T] != xi_prior else W_Q
+    qr = misfit_row(W, W_QX if model == MODEL_SMA and x[X_XI_S] + x[X_XI_T] != xi_prior else W_Q, health_k)
     for i in range(n):
         for j in range(i, n):
             d0i = W[W_US, i] - x[i]
@@ -540,6 +548,36 @@ def q_row(model, W):
     if model == MODEL_SMA and W[W_XB, X_XI_S] + W[W_XB, X_XI_T] != W[W_X, X_XI_S] + W[W_X, X_XI_T]:
         return W_QX
     return W_Q
+
+
+@inline_kernel
+def misfit_weight(dt, c, k):
+    """K_MISFIT, the weight a step's noise gives W_QM: 0 while the readings' running mean misfit
+    |K_BIAS| stays below C_MISFIT_FROM, rising linearly to 1 at C_MISFIT_FULL, and held after the
+    mean falls back, released at 1/C_MISFIT_RELEASE per second (0: no hold).  A filter tuned for its
+    model keeps that tuning while the readings agree with it, and takes the robust noise where they
+    keep falling on one side of its prediction (a wire off its nominal, a misfit that stays)."""
+    if not c[C_MISFIT_FULL] > 0.0:
+        k[K_MISFIT] = 0.0
+        return
+    a = (abs(k[K_BIAS]) - c[C_MISFIT_FROM]) / (c[C_MISFIT_FULL] - c[C_MISFIT_FROM])
+    a = min(max(a, 0.0), 1.0)
+    held = 0.0
+    if c[C_MISFIT_RELEASE] > 0.0:
+        held = k[K_MISFIT] - dt / c[C_MISFIT_RELEASE]
+    k[K_MISFIT] = max(a, held)
+
+
+@inline_kernel
+def misfit_row(W, qr, k):
+    """The row of the noise a step takes: ``qr`` (q_row's) moved towards W_QM by K_MISFIT (in
+    W_QB), or ``qr`` itself at weight 0."""
+    a = k[K_MISFIT]
+    if a == 0.0:
+        return qr
+    for i in range(n_states(W)):
+        W[W_QB, i] = W[qr, i] + a * (W[W_QM, i] - W[qr, i])
+    return W_QB
 
 
 @kernel
@@ -834,9 +872,10 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     # Q is tuned per DT_Q (the 200 Hz tick): a random walk's variance grows with time, so it
     # scales with the period (exactly 1 at 200 Hz)
     q_scale = dt / DT_Q
+    misfit_weight(dt, c, k)
     done = False
     if c[C_PREDICT] == PREDICT_UKF:
-        done = ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, c[C_UKF_ALPHA])
+        done = ukf_predict(model, u, drive, zone, dt, W, S, p, eps_rule, q_scale, c[C_UKF_ALPHA], k)
         if not done:
             k[K_UKF_FALLBACK] += 1.0
     if not done:
@@ -875,7 +914,7 @@ def ekf_update(u, dt, sample, W, S, p, c, k, zs, zp):
     if not done:
         for i in range(n_states(W)):
             x[i] = W[W_XB, i]
-        cov_predict(W, q_scale, qr)
+        cov_predict(W, q_scale, misfit_row(W, qr, k))
     # correct
     kind = int(c[C_KIND])
     st = read_measurement(kind, sample, c, W[W_T])

@@ -67,6 +67,11 @@ DEFAULT_Q = {
 # the innovations' mean of such a wire then reaches a load rise's (docs/control.md §6.4 "Off the
 # nominal wire").  The default keeps one Q, conservative on its twin.
 DEFAULT_Q_TRANSFORMING = dict(DEFAULT_Q)
+# The noise a step moves to where the readings keep falling on one side of the prediction
+# (ekf.misfit_row; Q_misfit_diag, Q_misfit_mean): none by default (the default keeps one Q).
+DEFAULT_Q_MISFIT: dict[str, tuple[float, ...] | None] = {"strain": None, "resistance": None, "force": None}
+DEFAULT_Q_MISFIT_MEAN = {"strain": (0.0, 0.0), "resistance": (0.0, 0.0), "force": (0.0, 0.0)}
+DEFAULT_Q_MISFIT_RELEASE_S = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
 # The filter on the radial model keeps one Q on strain whatever the lumped filter's shaping: with
 # the shaped candidate on its own three scenes (the radial truth) the weak-convection one went over
 # its band (8.7) and the default one from 2.5 to 6.5 (docs/control.md §6.4).
@@ -233,6 +238,26 @@ def q_diag_transforming(st: EKFSettings) -> tuple[float, ...]:
     return st.Q_diag if st.Q_diag is not None else _tuned_q(st, DEFAULT_Q_TRANSFORMING)
 
 
+def q_misfit(st: EKFSettings) -> tuple[float, ...]:
+    """The noise a step moves to where the readings' mean misfit passes Q_misfit_mean: the settings',
+    else the kind's default, else the kind's one tuned Q."""
+    if st.Q_misfit_diag is not None:
+        return st.Q_misfit_diag
+    default = DEFAULT_Q_MISFIT[st.measurement]
+    return default if default is not None else _tuned_q(st, DEFAULT_Q)
+
+
+def q_misfit_mean(st: EKFSettings) -> tuple[float, float]:
+    """(from, full) of the mean misfit's blend ((0, 0): off): the settings', else off where the
+    settings give a Q of their own (a Q given is the Q of every step, as for Q_diag_transforming),
+    else the kind's default."""
+    if st.Q_misfit_mean is not None:
+        return st.Q_misfit_mean
+    if st.Q_diag is not None or st.Q_diag_transforming is not None:
+        return (0.0, 0.0)
+    return DEFAULT_Q_MISFIT_MEAN[st.measurement]
+
+
 def reading_range(st: EKFSettings) -> tuple[float, float]:
     """(lowest, highest) plausible reading: the settings' or the measurement kind's default."""
     lo, hi = DEFAULT_RANGES[st.measurement]
@@ -302,6 +327,10 @@ class EKFEstimator:
                 "check on (bias_diverge = 0 turns it off)"
             )
         c[E.C_BIAS_SIDE] = E.BIAS_SIDE_NAMES.index(bias_side(st))
+        c[E.C_MISFIT_FROM], c[E.C_MISFIT_FULL] = q_misfit_mean(st)
+        c[E.C_MISFIT_RELEASE] = (
+            st.Q_misfit_release_s if st.Q_misfit_release_s is not None else DEFAULT_Q_MISFIT_RELEASE_S[st.measurement]
+        )
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0
@@ -324,6 +353,7 @@ class EKFEstimator:
         st = self.settings
         W[E.W_Q, :N_X] = q_diag(st)
         W[E.W_QX, :N_X] = q_diag_transforming(st)
+        W[E.W_QM, :N_X] = q_misfit(st)
         W[E.W_FD, :N_X] = DEFAULT_FD if st.fd_steps is None else st.fd_steps
         W[E.W_PMIN, :N_X] = p_floor(st)
         W[E.W_PLIFT, :N_X] = p_lift(st)
@@ -478,6 +508,7 @@ class EKFEstimator:
             "nis_last": float(k[E.K_NIS]),
             "nis_avg": float(k[E.K_NIS_AVG]),
             "innovation_mean": float(k[E.K_BIAS]),
+            "misfit_weight": float(k[E.K_MISFIT]),
             "diverged": bool(k[E.K_DIVERGED] != 0.0),
             "diverged_cause": self._diverged_cause(),
             "diverged_ticks": int(k[E.K_DIVERGED_TICKS]),

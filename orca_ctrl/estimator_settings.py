@@ -64,6 +64,30 @@ class EstimatorSettings(Section):
         "advances), state units² per 5 ms, as Q_diag; unset: Q_diag if that is set, else the tuned default "
         "(orca_ctrl.estimator.DEFAULT_Q_TRANSFORMING, RADIAL_Q)",
     )
+    Q_misfit_diag: tuple[float, ...] | None = Field(
+        None,
+        min_length=N_STATE,
+        max_length=N_STATE,
+        description="process noise covariance diagonal, state units² per 5 ms, that a step's noise moves to "
+        "where the readings' running mean misfit |nu/sqrt(S)| passes Q_misfit_mean (a wire off the model's "
+        "nominal keeps its innovations on one side); unset: the measurement kind's default "
+        "(orca_ctrl.estimator.DEFAULT_Q_MISFIT), or where that is none the kind's one tuned Q (DEFAULT_Q)",
+    )
+    Q_misfit_mean: tuple[float, float] | None = Field(
+        None,
+        description="[from, full]: the size of the mean normalised innovation (bias_tau_s's running mean) at "
+        "which a step's noise starts to move towards Q_misfit_diag and at which it is Q_misfit_diag, 0 <= from "
+        "< full <= 5, dimensionless; [0, 0]: off; unset: off where Q_diag or Q_diag_transforming is set (a Q "
+        "given is the Q of every step), else the measurement kind's default (orca_ctrl.estimator.DEFAULT_Q_MISFIT_MEAN)",
+    )
+    Q_misfit_release_s: float | None = Field(
+        None,
+        ge=0.0,
+        le=1e6,
+        description="s: once the mean misfit has moved a step's noise towards Q_misfit_diag, the weight is held "
+        "and falls back by its whole over this time (0: it follows the mean); unset: the measurement kind's "
+        "default (orca_ctrl.estimator.DEFAULT_Q_MISFIT_RELEASE_S)",
+    )
     P0_diag: tuple[float, ...] | None = Field(
         None,
         min_length=N_STATE,
@@ -264,6 +288,8 @@ class EstimatorSettings(Section):
     @field_validator(
         "Q_diag",
         "Q_diag_transforming",
+        "Q_misfit_diag",
+        "Q_misfit_mean",
         "P0_diag",
         "P_floor_diag",
         "P_lift_diag",
@@ -284,7 +310,25 @@ class EstimatorSettings(Section):
                 f"bias_diverge = {self.bias_diverge!r} needs bias_tau_s > 0 (got {self.bias_tau_s!r}): "
                 "allowed range of bias_tau_s (0, 3600] s with the check on"
             )
-        for name in ("Q_diag", "Q_diag_transforming", "P0_diag", "P_floor_diag", "P_lift_diag", "fd_steps"):
+        if self.Q_misfit_mean is not None:
+            lo, hi = self.Q_misfit_mean
+            off = lo == 0.0 and hi == 0.0
+            if not off and not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi <= 5.0):
+                raise ValueError(f"Q_misfit_mean = [{lo!r}, {hi!r}]: allowed 0 <= from < full <= 5 (or [0, 0]: off)")
+            if not off and not self.bias_tau_s > 0.0:
+                raise ValueError(
+                    f"Q_misfit_mean = [{lo!r}, {hi!r}] needs bias_tau_s > 0 (got {self.bias_tau_s!r}): "
+                    "allowed range of bias_tau_s (0, 3600] s with the misfit's noise on"
+                )
+        for name in (
+            "Q_diag",
+            "Q_diag_transforming",
+            "Q_misfit_diag",
+            "P0_diag",
+            "P_floor_diag",
+            "P_lift_diag",
+            "fd_steps",
+        ):
             for i, v in enumerate(getattr(self, name) or ()):
                 if not (math.isfinite(v) and 0.0 <= v < 1e9):
                     raise ValueError(f"{name}[{i}] ({_state_name(i)}) = {v!r}: allowed range [0, 1e9)")

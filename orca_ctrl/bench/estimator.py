@@ -319,6 +319,7 @@ class Traced(Protocol):
         self.nees_each: list[np.ndarray] = []  # each state's e_i^2 / P_ii (which state makes the NEES)
         self.diverged: list[bool] = []
         self.innovation_mean: list[float] = []  # the health check's mean of nu / sqrt(S)
+        self.misfit_weight: list[float] = []  # the weight the step's noise gave the misfit's (ekf.misfit_weight)
         self.wire: dict | None = None  # the learnt wire's factors and their sd at the last tick (a filter learning it)
         self._corrected = 0.0
         self._idx = np.array(NEES_STATES)
@@ -337,6 +338,7 @@ class Traced(Protocol):
             self.rows.append(row.copy())
             self.diverged.append(bool(k[E.K_DIVERGED] != 0.0))
             self.innovation_mean.append(float(k[E.K_BIAS]))
+            self.misfit_weight.append(float(k[E.K_MISFIT]))
             if getattr(estimator, "learns_wire", False):
                 self.wire = estimator.wire_factors()
             if self.with_nees:
@@ -382,6 +384,7 @@ def scene_run(
         "nees_each": np.array(proto.nees_each) if with_nees else None,
         "diverged": np.array(proto.diverged),
         "innovation_mean": np.array(proto.innovation_mean),
+        "misfit_weight": np.array(proto.misfit_weight),
         "armed": r[:, COL["armed"]],
         "I": r[:, COL["I"]],
         "wire": proto.wire,  # {parameter: (factor, sd)} at the end, a filter learning the wire
