@@ -47,31 +47,39 @@ from sim_plant.plant import WirePlant
 # (docs/control.md §6.4: the drift of the hour over three seeds and of the day with both
 # controllers, the radial truth's hold error, the convergence from a wrong start on two
 # protocols, the source's estimator test, the NEES of three scenes).
-Q_STRAIN_UNSHAPED = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)
+Q_STRAIN_UNSHAPED = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 0.0, 0.0)  # the one Q
+# The noise over a step in which the predicted fractions move (ekf.q_row; Q_diag_transforming).
+# Inside a transformation the strain sees T1 through the fractions, so noise there is followed
+# into T1 and, at the transformation's stop, kept by the one-way acceptance (the ratchet); where
+# the fractions are still the strain does not see T1 and the noise is what T1's variance carries.
+# On strain a tenth of T1's noise and 3 % of T2's where they move, T2's 30 % where they are still:
+# the default scene inside its NEES band on two sets of 10 seeds (docs/control.md §6.4 "Off the
+# nominal wire").  Alone, that Q trips the health flag on a wire 10 % off its nominal C_A or
+# resistivity, where one Q runs through: it trusts the transformation's model, and C_A and the
+# resistivities are that model.  The misfit's noise below gives such a wire the one Q back.
+Q_STRAIN_STILL = (Q_STRAIN_UNSHAPED[0], Q_STRAIN_UNSHAPED[1] * 0.3) + Q_STRAIN_UNSHAPED[2:]
+Q_STRAIN_TRANSFORMING = (Q_STRAIN_UNSHAPED[0] * 0.1, Q_STRAIN_UNSHAPED[1] * 0.03) + Q_STRAIN_UNSHAPED[2:]
 DEFAULT_Q = {
     # strain is measured and is the law's strain at (T1, sigma, xi): the fractions follow from
     # the zone formulas and need almost no process noise.  sigma and h are constants of the rig,
     # learnt from their initial uncertainty (P0) as unknown constants are: any random walk given
     # them lets the weakly observed T1-sigma direction drift (linearly in time, faster with more)
-    "strain": Q_STRAIN_UNSHAPED,
+    "strain": Q_STRAIN_STILL,
     # V/I sees the fractions through the resistivity: they must be free to follow it
     "resistance": (1e-3, 1e-4, 1e-7, 1e-7, 1e-10, 1e-12, 2e-4, 2e-5),
     "force": (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5),
 }
-# The noise over a step in which the predicted fractions move (ekf.q_row; Q_diag_transforming).
-# Inside a transformation the strain sees T1 through the fractions, so noise there is followed
-# into T1 and, at the transformation's stop, kept by the one-way acceptance (the ratchet); where
-# the fractions are still the strain does not see T1 and the noise is what T1's variance carries.
-# Less noise where they move lifts the default scene into its NEES band, and makes the filter trip
-# its health flag on a wire 10 % off its nominal C_A or resistivity, where the default runs through:
-# the innovations' mean of such a wire then reaches a load rise's (docs/control.md §6.4 "Off the
-# nominal wire").  The default keeps one Q, conservative on its twin.
-DEFAULT_Q_TRANSFORMING = dict(DEFAULT_Q)
+DEFAULT_Q_TRANSFORMING = {**DEFAULT_Q, "strain": Q_STRAIN_TRANSFORMING}
 # The noise a step moves to where the readings keep falling on one side of the prediction
-# (ekf.misfit_row; Q_misfit_diag, Q_misfit_mean): none by default (the default keeps one Q).
-DEFAULT_Q_MISFIT: dict[str, tuple[float, ...] | None] = {"strain": None, "resistance": None, "force": None}
-DEFAULT_Q_MISFIT_MEAN = {"strain": (0.0, 0.0), "resistance": (0.0, 0.0), "force": (0.0, 0.0)}
-DEFAULT_Q_MISFIT_RELEASE_S = {"strain": 0.0, "resistance": 0.0, "force": 0.0}
+# (ekf.misfit_weight, misfit_row; Q_misfit_diag, Q_misfit_mean, Q_misfit_release_s).  On strain the
+# one Q, from a running mean misfit of 0.1 (twice the largest the default scene's hour reaches on
+# its twin, 0.05) to 0.2 (the one Q's own largest over the thirteen off-nominal wires), held and
+# released over 600 s (a wire off its nominal stays off; without the hold the weight fell with the
+# mean between two transformations and the next one tripped the flag: docs/control.md §6.4 "The
+# misfit's noise").  None for the other readings (their one Q is their Q).
+DEFAULT_Q_MISFIT: dict[str, tuple[float, ...] | None] = {"strain": Q_STRAIN_UNSHAPED, "resistance": None, "force": None}
+DEFAULT_Q_MISFIT_MEAN = {"strain": (0.1, 0.2), "resistance": (0.0, 0.0), "force": (0.0, 0.0)}
+DEFAULT_Q_MISFIT_RELEASE_S = {"strain": 600.0, "resistance": 0.0, "force": 0.0}
 # The filter on the radial model keeps one Q on strain whatever the lumped filter's shaping: with
 # the shaped candidate on its own three scenes (the radial truth) the weak-convection one went over
 # its band (8.7) and the default one from 2.5 to 6.5 (docs/control.md §6.4).
@@ -255,6 +263,8 @@ def q_misfit_mean(st: EKFSettings) -> tuple[float, float]:
         return st.Q_misfit_mean
     if st.Q_diag is not None or st.Q_diag_transforming is not None:
         return (0.0, 0.0)
+    if thermal_model(st) == "radial" and st.measurement in RADIAL_Q:
+        return (0.0, 0.0)  # the radial filter's one Q is its Q
     return DEFAULT_Q_MISFIT_MEAN[st.measurement]
 
 

@@ -12,7 +12,15 @@ import pytest
 
 from drivers.interface import S_FORCE, S_VALID, new_sample
 from orca_ctrl import ekf as E
-from orca_ctrl.estimator import EKFSettings, make_estimator, make_linear_filter
+from orca_ctrl.estimator import (
+    DEFAULT_Q,
+    DEFAULT_Q_MISFIT,
+    DEFAULT_Q_TRANSFORMING,
+    Q_STRAIN_UNSHAPED,
+    EKFSettings,
+    make_estimator,
+    make_linear_filter,
+)
 from orca_ctrl.interfaces import N_X
 from orca_ctrl.validation import ConfigError
 
@@ -115,9 +123,30 @@ def test_the_settings_reach_the_kernel():
     est = make_estimator({"Q_misfit_diag": q, "Q_misfit_mean": [0.05, 0.12], "Q_misfit_release_s": 600.0})
     np.testing.assert_array_equal(est.W[E.W_QM, :N_X], q)
     assert (est.c[E.C_MISFIT_FROM], est.c[E.C_MISFIT_FULL], est.c[E.C_MISFIT_RELEASE]) == (0.05, 0.12, 600.0)
-    # the misfit's noise unset: the kind's one tuned Q
+    # the misfit's noise unset: the kind's default, else its one tuned Q
     est = make_estimator({"Q_misfit_mean": [0.05, 0.12]})
-    np.testing.assert_array_equal(est.W[E.W_QM, :N_X], est.W[E.W_Q, :N_X])
+    np.testing.assert_array_equal(est.W[E.W_QM, :N_X], DEFAULT_Q_MISFIT["strain"])
+    est = make_estimator({"measurement": "resistance", "Q_misfit_mean": [0.05, 0.12]})
+    assert DEFAULT_Q_MISFIT["resistance"] is None
+    np.testing.assert_array_equal(est.W[E.W_QM, :N_X], DEFAULT_Q["resistance"])
+
+
+def test_the_default_moves_the_lumped_strain_filter_to_the_one_q_and_no_other():
+    def misfit(ov):
+        est = make_estimator(ov)
+        return tuple(est.c[[E.C_MISFIT_FROM, E.C_MISFIT_FULL, E.C_MISFIT_RELEASE]]), tuple(est.W[E.W_QM, :N_X])
+
+    assert misfit({}) == ((0.1, 0.2, 600.0), Q_STRAIN_UNSHAPED)
+    assert DEFAULT_Q["strain"] != Q_STRAIN_UNSHAPED != DEFAULT_Q_TRANSFORMING["strain"]
+    # off: the other readings, the radial filter (its one Q is its Q), a Q given
+    for ov in (
+        {"measurement": "resistance"},
+        {"measurement": "force"},
+        {"thermal_model": "radial"},
+        {"Q_diag": Q_STRAIN_UNSHAPED},
+        {"Q_diag_transforming": Q_STRAIN_UNSHAPED},
+    ):
+        assert misfit(ov)[0][:2] == (0.0, 0.0), ov
 
 
 @pytest.mark.parametrize(
@@ -165,3 +194,41 @@ def test_a_q_given_alone_is_the_q_of_every_step():
     assert q_misfit_mean(EKFSettings(Q_diag=q)) == (0.0, 0.0)
     assert q_misfit_mean(EKFSettings(Q_diag_transforming=q)) == (0.0, 0.0)
     assert q_misfit_mean(EKFSettings(Q_diag=q, Q_misfit_mean=(0.1, 0.3))) == (0.1, 0.3)
+
+
+def _off_nominal_wire(overrides, cycles=3):
+    """The default scene (vpi) through the service on a wire whose C_A is 10 % below the filter's."""
+    from orca_ctrl.bench import estimator as B
+    from orca_ctrl.scenes.wire_track import DT, TrackParams
+    from sim_plant.actuator import Actuator, SMAParams
+    from sim_plant.plant import WirePlant
+
+    nominal = Actuator()
+    wire = SMAParams(**{"C_A": nominal.wire.C_A * 0.9})
+    truth = Actuator(wire=wire.model_dump())
+    params = TrackParams(**dict(B.SCENE, controller="vpi", cycles=cycles))
+    return B.scene_run(params, overrides, plant_factory=lambda cfg: WirePlant(truth, model="lumped", dt=DT))
+
+
+def test_on_a_wire_off_its_nominal_the_misfit_gives_the_one_q_back_before_the_flag():
+    """The default's shaped Q alone trips the health flag on this wire (its innovations' mean past
+    +0.4 at 40.6 s, docs/control.md §6.4); with the misfit's noise -- the default -- the weight rises
+    once the mean passes 0.1, is held, and the run goes through unflagged."""
+    from orca_ctrl.scenes.wire_track import DT
+
+    alone = _off_nominal_wire({"Q_misfit_mean": (0.0, 0.0)})
+    served = _off_nominal_wire(None)
+    t = served["t"]
+    assert alone["diverged"].any()
+    first = float(alone["t"][np.argmax(alone["diverged"])])
+    assert 30.0 < first < 50.0, first
+    assert not served["diverged"].any()
+    w = served["misfit_weight"]
+    assert w.max() > 0.25  # a good part of the one Q
+    on = int(np.argmax(w > 0.0))
+    m = np.abs(served["innovation_mean"])
+    assert w[on] == pytest.approx(min(1.0, (m[on - 1] - 0.1) / 0.1), rel=1e-12)
+    assert float(t[on]) < first  # before the flag of the filter without it
+    # a tick's weight comes from the mean the tick before left
+    assert abs(served["innovation_mean"][on - 2]) <= 0.1 < abs(served["innovation_mean"][on - 1])
+    assert np.all(np.diff(w[on:]) >= -DT / 600.0 - 1e-12)  # held: it falls no faster than its release

@@ -71,8 +71,14 @@ def test_which_q_each_setting_gives():
         est = make_estimator(ov)
         return tuple(est.W[E.W_Q, :N_X]), tuple(est.W[E.W_QX, :N_X])
 
-    # unset, lumped on strain: the default pair, one Q until a shaped one is adopted
-    assert rows({}) == (DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"]) == (Q_STRAIN_UNSHAPED,) * 2
+    # unset, lumped on strain: the default pair, shaped (T1 a tenth, T2 3 % of the one Q where the
+    # fractions move, T2 30 % where they are still)
+    assert rows({}) == (DEFAULT_Q["strain"], DEFAULT_Q_TRANSFORMING["strain"])
+    still, moving = np.array(rows({})[0]), np.array(rows({})[1])
+    one = np.array(Q_STRAIN_UNSHAPED)
+    np.testing.assert_allclose(still / np.where(one > 0, one, 1.0), [1, 0.3, 1, 1, 1, 1, 0, 0], rtol=1e-12)
+    np.testing.assert_allclose(moving / np.where(one > 0, one, 1.0), [0.1, 0.03, 1, 1, 1, 1, 0, 0], rtol=1e-12)
+    assert still[6] == still[7] == moving[6] == moving[7] == 0.0  # sigma, h: constants of the rig
     # the radial filter keeps one Q on strain
     assert rows({"thermal_model": "radial"}) == (RADIAL_Q["strain"], RADIAL_Q["strain"]) == (Q_STRAIN_UNSHAPED,) * 2
     # a Q given alone is the Q of every step; the transforming one alone leaves the still default

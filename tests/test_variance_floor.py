@@ -193,11 +193,14 @@ def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default
     assert CONSIDER > 0.25
     assert DEFAULT_P_FLOOR["strain"][X_SIGMA] == 0.0625  # sd 0.25 MPa
     assert DEFAULT_P_LIFT["strain"][X_H] == 0.1  # sd 0.32 W/(m^2 K)
-    # the hour's comparison rows differ from the default in h alone: floored at the default's
-    # lift in its place, then neither floored nor lifted; neither lifts anything
-    floored, neither = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
+    # the hour's comparison rows: the previous default (one Q, the misfit's noise off with it), then
+    # that one with h floored at the default's lift in its place, then neither floored nor lifted;
+    # neither lifts anything
+    one_q, floored, neither = [ov for label, ov in B.HOUR_FILTERS if ov is not None]
     assert B.HOUR_FILTERS[0][1] is None
+    assert one_q == B.ONE_Q == {"Q_diag": Q_STRAIN_UNSHAPED}
     for ov in (floored, neither):
+        assert ov["Q_diag"] == Q_STRAIN_UNSHAPED
         assert [i for i in range(N_X) if ov["P_floor_diag"][i] != DEFAULT_P_FLOOR["strain"][i]] == (
             [X_H] if ov is floored else []
         )
@@ -208,8 +211,8 @@ def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default
     assert [i for i in range(N_X) if CONSISTENT_P_FLOOR[i] > 0] == [X_SIGMA, X_H]
     assert B._FLOOR_071 == CONSISTENT_P_FLOOR
     # the Q study's base is the strain default's one Q (the radial filter's too), and today's
-    # default (its Q over every step), the one before h was lifted, the previous one and its floor
-    # option are candidates
+    # default (shaped, its misfit noise the one Q), the previous (one Q, h lifted), the one before h
+    # was lifted, the previous one with the fixed step and its floor option are candidates
     assert B._Q0 == PREVIOUS_STRAIN_FILTER["Q_diag"] == Q_STRAIN_UNSHAPED == RADIAL_Q["strain"]
     assert B._Q1 != B._Q0
     none = (0.0,) * N_X
@@ -221,6 +224,7 @@ def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default
             DEFAULT_P_LIFT["strain"],
             DEFAULT_FD_SPREAD["strain"],
         ),
+        (B._Q0, B._Q0, DEFAULT_P_FLOOR["strain"], DEFAULT_P_LIFT["strain"], DEFAULT_FD_SPREAD["strain"]),
         (B._Q0, B._Q0, B.H_FLOORED["P_floor_diag"], none, DEFAULT_FD_SPREAD["strain"]),
         (B._Q0, B._Q0, PREVIOUS_STRAIN_FILTER["P_floor_diag"], none, 0.0),
         (B._Q0, B._Q0, CONSISTENT_P_FLOOR, none, 0.0),
@@ -234,6 +238,9 @@ def test_the_strain_default_floors_sigma_lifts_h_and_the_study_knows_the_default
             and ov["fd_spread_T1"] == k
             for _, ov in B.Q_CANDIDATES
         ), (q, qx, f, lift, k)
+    # today's default is among them whole, its misfit's noise too
+    assert sum(B._is_default(ov) for _, ov in B.Q_CANDIDATES) == 1
+    assert B._is_default(dict(B.Q_CANDIDATES)[B.MISFIT_CANDIDATE])
     # no candidate moves with the default: every setting the candidates differ in is pinned
     for label, ov in B.Q_CANDIDATES:
         assert {"Q_diag", "P_floor_diag", "P_lift_diag", "fd_spread_T1"} <= set(ov), label

@@ -89,7 +89,9 @@ _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.7
 PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
 FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
 # the default filter with h's variance floored, at the value it is lifted to, in place of the lift
-H_FLOORED = {"P_floor_diag": (0.0,) * 6 + (0.0625, 0.1), "P_lift_diag": (0.0,) * 8}
+# the previous default: one Q on every step, whatever the readings (the misfit's noise off with it)
+ONE_Q = {"Q_diag": PREVIOUS_STRAIN_FILTER["Q_diag"]}
+H_FLOORED = {**ONE_Q, "P_floor_diag": (0.0,) * 6 + (0.0625, 0.1), "P_lift_diag": (0.0,) * 8}
 BEFORE = {
     "eps_rule": "state",
     "Q_diag": Q_BEFORE,
@@ -104,7 +106,8 @@ LADDER = (
     ("own zone, strain from the law, fixed T1 step, no floor (previous)", PREVIOUS),
     ("own zone, strain from the law, previous with floor σ 0.25, h 0.71", FLOOR_OPTION),
     ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h 0.32", H_FLOORED),
-    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h lifted to 0.1 (default)", {}),
+    ("own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h lifted to 0.1, one Q (previous)", ONE_Q),
+    ("own zone, strain from the law, … h lifted, Q shaped by the transformation, one Q on a misfit (default)", {}),
     ("own zone, Jacobian reused <= 4 ticks", {"jacobian_every": 4}),
     ("own zone, Jacobian reused <= 10 ticks", {"jacobian_every": 10}),
     ("own zone, FD central", {"jacobian": "central"}),
@@ -112,7 +115,7 @@ LADDER = (
     ("own zone, radial model 1 + 3 cells", {"thermal_model": "radial", "radial_sheath_cells": 3}),
     ("own zone, radial model 1 + 6 cells", RADIAL_FILTER),
 )
-DEFAULT = "own zone, strain from the law, T1 step 1.25 sd, floor σ 0.25, h lifted to 0.1 (default)"
+DEFAULT = "own zone, strain from the law, … h lifted, Q shaped by the transformation, one Q on a misfit (default)"
 # the protocols every variant runs: (name, wire-track options, errors counted from this time, s)
 PROTOCOLS = (
     ("default scene, vpi", dict(SCENE, controller="vpi", cycles=30), 120.0),
@@ -687,7 +690,8 @@ HOUR_SEEDS = 3
 HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
 HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
 HOUR_FILTERS = (
-    ("default (h lifted to 0.1)", None),
+    ("default", None),
+    ("one Q, h lifted to 0.1 (the previous default)", ONE_Q),
     ("h floored at 0.1, not lifted", H_FLOORED),
     ("neither h's floor nor lift (σ's floor only)", {**H_FLOORED, "P_floor_diag": DEFAULT_P_FLOOR["strain"]}),
 )
@@ -751,6 +755,14 @@ def _fixed(q: tuple, floor: tuple) -> dict:
     return _spread(0.0, q, floor)
 
 
+def _misfit(ov: dict, mean: tuple[float, float] = (0.1, 0.2), release_s: float = 600.0) -> dict:
+    """``ov`` with its noise moved to the one Q where the readings' running mean misfit passes ``mean``."""
+    return {**ov, "Q_misfit_diag": _Q0, "Q_misfit_mean": mean, "Q_misfit_release_s": release_s}
+
+
+MISFIT_CANDIDATE = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming; one Q on a misfit 0.1–0.2, held 600 s"
+
+
 def _shaped(still: tuple[float, float], transforming: tuple[float, float]) -> dict:
     """The default's step and floors with T1's and T2's Q scaled from _Q0's: ``still`` while the
     fractions are still, ``transforming`` over a step in which they move."""
@@ -786,6 +798,7 @@ Q_CANDIDATES = (
     ("… h 0.32, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _shaped((1.0, 0.3), (0.1, 0.03))),
     ("… h lifted to 0.1 (not floored)", _lifted_h(_spread(1.25, _Q0, _floor(0.0625, 0.1)))),
     ("… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming", _lifted_h(_shaped((1.0, 0.3), (0.1, 0.03)))),
+    (MISFIT_CANDIDATE, _misfit(_lifted_h(_shaped((1.0, 0.3), (0.1, 0.03))))),
     ("… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _shaped((0.5, 0.15), (0.1, 0.03))),
     # the two that lost wrong starts with h floored, lifted: what the twin's band costs off the twin
     ("… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming", _lifted_h(_shaped((0.5, 0.15), (0.1, 0.03)))),
@@ -873,11 +886,18 @@ def _is_default(ov: dict) -> bool:
         DEFAULT_P_FLOOR,
         DEFAULT_P_LIFT,
         DEFAULT_Q,
+        DEFAULT_Q_MISFIT,
+        DEFAULT_Q_MISFIT_MEAN,
+        DEFAULT_Q_MISFIT_RELEASE_S,
         DEFAULT_Q_TRANSFORMING,
     )
 
-    ov = {"P_lift_diag": (0.0,) * 8, **ov}
+    ov = {"P_lift_diag": (0.0,) * 8, "Q_misfit_mean": (0.0, 0.0), "Q_misfit_release_s": 0.0, **ov}
     return bool(
+        np.allclose(ov["Q_misfit_mean"], DEFAULT_Q_MISFIT_MEAN["strain"])
+        and np.isclose(ov["Q_misfit_release_s"], DEFAULT_Q_MISFIT_RELEASE_S["strain"])
+        and np.allclose(ov.get("Q_misfit_diag", ov["Q_diag"]), DEFAULT_Q_MISFIT["strain"])
+        and
         np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
         and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
         and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
@@ -1369,6 +1389,7 @@ Q_MISMATCH_CANDIDATES = (
     "… h 0.32, Q_T x 1, 0.3; x 0.1, 0.03 transforming",
     "… h lifted to 0.1 (not floored)",
     "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming",
+    MISFIT_CANDIDATE,
     "… h 0.32, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming",
     "… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.1, 0.03 transforming",
     "… h lifted to 0.1, Q_T x 0.5, 0.15; x 0.05, 0.015 transforming",
@@ -1482,7 +1503,7 @@ def q_mismatch_markdown(rows: list[dict], is_default=None) -> str:
 # scene's two seed sets, as the Q candidates are (off_nominal), with the default's Q: whether the
 # learnt factors let the filter be consistent on its twin without tripping on a wire 10 % off.
 WIRE_LEARNT_CANDIDATES = (
-    ("not learnt (the default)", {}),
+    ("not learnt (one Q, the previous default)", {}),
     ("C_A and resistivities, sd 0.05", {"learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05}}),
     (
         "… lifted to sd 0.01",
@@ -1531,7 +1552,7 @@ def wire_learnt_candidates() -> tuple[tuple[str, dict], ...]:
     shaped = dict(Q_CANDIDATES)[WIRE_LEARNT_SHAPED]
     both = {"learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05}}
     floored = {**both, "learn_wire_floor_sd": {"C_A": 0.02, "resistivities": 0.02}}
-    return WIRE_LEARNT_CANDIDATES + (
+    return tuple((label, {**ONE_Q, **ov}) for label, ov in WIRE_LEARNT_CANDIDATES) + (
         ("shaped Q (x 0.1, 0.03 transforming), C_A and resistivities sd 0.05", {**shaped, **both}),
         ("… floored at sd 0.02 (shaped Q)", {**shaped, **floored}),
     )
@@ -1539,7 +1560,8 @@ def wire_learnt_candidates() -> tuple[tuple[str, dict], ...]:
 
 def wire_learnt_markdown(rows: list[dict]) -> str:
     cand = dict(wire_learnt_candidates())
-    table = q_mismatch_markdown(rows, is_default=lambda label: not cand[label])
+    # every filter here keeps one Q (the default's shaping and misfit off): none is the default
+    table = q_mismatch_markdown(rows, is_default=lambda label: False)
     # where each learning filter ends on the wires whose parameter it learns, 10 % off
     lines = [
         "",
@@ -1814,7 +1836,11 @@ def run_all(
                 "filter": label,
                 "result": consistency(dict(opts, cycles=15), seeds if i == 0 else 4, ov, workers=workers),
             }
-            for label, ov in (("default", None), ("previous: fixed T1 step, no floor", PREVIOUS))
+            for label, ov in (
+                ("default", None),
+                ("one Q (the previous default)", ONE_Q),
+                ("previous: fixed T1 step, no floor", PREVIOUS),
+            )
             for i, (name, opts) in enumerate(Q_SCENES)
         ]
     if want("stochastic_twin"):
