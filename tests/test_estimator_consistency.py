@@ -1,10 +1,11 @@
 """Statistical consistency (docs/control.md §6.4): the default filter (T1's Jacobian step in its
-standard deviations, variance floors on sigma and h), a Monte Carlo over noise seeds, the truth
-deterministic as the plant is.  On the default scene the time mean of the ensemble-averaged NIS
-lies inside its chi-square 95 % band, that of the NEES of (T1, T2, sigma, h) below its upper edge
-and within 2x of its lower (it sits just below the band: the conservative side), and no state
-alone is over-confident; on the low-convection scene (h 5, standard PI) the NEES is inside its
-band, and after 15 minutes h is not over-confident there (without its floor it is).  The previous
+standard deviations, a floor on sigma, h lifted, the temperatures' Q shaped by the transformation
+with the one Q on a misfit), a Monte Carlo over noise seeds, the truth deterministic as the plant
+is.  On the default scene the time means of the ensemble-averaged NIS and NEES of (T1, T2, sigma,
+h) lie inside their chi-square 95 % bands, and no state alone is over-confident, where the one Q
+(the previous default) sits below the band (the conservative side); on the low-convection scene
+(h 5, standard PI) the NEES is below its upper edge and within 2x of its lower, and after 15
+minutes h is not over-confident there (without its floor it is).  The previous
 filter (a fixed T1 step, sigma's variance left to fall as 1/t: ANEES 2170 on the default scene)
 fails, as would one that claims far more uncertainty than it has."""
 
@@ -23,15 +24,18 @@ def default_scene():
     return consistency(dict(SCENE, controller="vpi", h=15.0, cycles=CYCLES), SEEDS, None, workers=2)
 
 
-def test_the_nees_of_the_default_scene_is_not_over_confident_and_at_most_2x_conservative(default_scene):
-    """Near the band's lower edge (docs/control.md §6.4): the filter claims a little more
-    uncertainty than it has, the safe side of the band.  Asserted: below its upper edge (not
-    over-confident), above half its lower edge, and no single state over-confident."""
+def test_the_nees_of_the_default_scene_is_inside_its_band_and_the_one_q_below_it(default_scene):
+    """Inside the band (docs/control.md §6.4: 4.08 over seeds 0-9, 3.55 over 10-19), no single state
+    over-confident; the one Q, the previous default, claims more uncertainty than it has (below)."""
+    from orca_ctrl.bench.estimator import ONE_Q
+
     c = default_scene
     lo, hi = c["anees_band"]
     assert c["diverged_ticks"] == 0
-    assert lo / 2 < c["anees_time_mean"] < hi, c
+    assert lo < c["anees_time_mean"] < hi, c
     assert max(c["anees_each_time_mean"]) < 1.5, c
+    one = consistency(dict(SCENE, controller="vpi", h=15.0, cycles=CYCLES), SEEDS, ONE_Q, workers=2)
+    assert one["anees_time_mean"] < lo, one
 
 
 def test_the_nis_of_the_default_scene_is_inside_its_band(default_scene):
@@ -40,13 +44,13 @@ def test_the_nis_of_the_default_scene_is_inside_its_band(default_scene):
     assert lo < c["anis_time_mean"] < hi, c
 
 
-def test_the_nees_of_the_low_convection_scene_is_inside_its_band():
+def test_the_nees_of_the_low_convection_scene_is_not_over_confident_and_at_most_2x_conservative():
     name, opts = Q_SCENES[1]
     assert "h 5" in name
     c = consistency(dict(opts, cycles=CYCLES), 4, None, workers=2)
     lo, hi = c["anees_band"]
     assert c["diverged_ticks"] == 0
-    assert lo < c["anees_time_mean"] < hi, c
+    assert lo / 2 < c["anees_time_mean"] < hi, c
     lo, hi = c["anis_band"]
     assert lo < c["anis_time_mean"] < hi, c
 
@@ -77,10 +81,11 @@ def test_h_stays_consistent_for_15_minutes_of_weak_convection_lifted_or_floored_
     its e²/P grows with time (5.1 over minutes 10–15, 26 over the last 10 of the hour, docs/control.md §6.4);
     lifted back to sd 0.32 after each reading (the default, learning on) it stays below 1, and so
     it does held there by a floor."""
-    lifted, floored, without = low_convection_15_min.values()
+    lifted, one_q, floored, without = low_convection_15_min.values()
     X_H = 3  # in NEES_STATES' order: T1, T2, sigma, h
-    assert lifted[X_H] < 1.0, lifted
-    assert max(lifted) < 1.5, lifted
+    for each in (lifted, one_q):  # the default's and the previous one's (one Q), both lifted
+        assert each[X_H] < 1.0, each
+        assert max(each) < 1.5, each
     assert without[X_H] > 3.0, without
     assert floored[X_H] < 1.0 and max(floored) < 1.5, floored
 

@@ -24,6 +24,7 @@ from orca_ctrl import ekf as E
 from orca_ctrl.estimator import (
     DEFAULT_BIAS_DIVERGE,
     DEFAULT_BIAS_SIDE,
+    Q_STRAIN_UNSHAPED,
     EKFSettings,
     make_estimator,
     make_linear_filter,
@@ -220,7 +221,9 @@ def _load_rise(overrides=None):
     [
         (None, "+0.4"),  # the default: the rise's readings run above the prediction
         ({"bias_side": "both"}, "±0.4"),
-        ({"bias_diverge": 0.5}, "+0.5"),
+        # a higher bound trips with one Q; the default's misfit noise (the one Q from a mean of 0.2)
+        # holds this early rise's mean at 0.43, below it (docs/control.md §1 "Innovation bias")
+        ({"Q_diag": Q_STRAIN_UNSHAPED, "bias_diverge": 0.5}, "+0.5"),
     ],
 )
 def test_with_the_check_on_a_load_rise_faults_within_a_second_inside_the_margin(overrides, bound):

@@ -136,10 +136,12 @@ def test_the_published_table_carries_the_reason_the_default_does_not_learn_the_w
     cand = dict(B.wire_learnt_candidates())
     rows = {r["label"]: r for r in pub["wire_learnt"]}
     assert list(rows) == list(cand)
-    # the default's row is the off-nominal table's default row, figure for figure: the same filter
-    (q_default,) = [r for r in pub["q_mismatch"] if B._is_default(dict(B.Q_CANDIDATES)[r["label"]])]
-    (default,) = [r for lab, r in rows.items() if not cand[lab]]
-    assert {k: v for k, v in default.items() if k != "label"} == {k: v for k, v in q_default.items() if k != "label"}
+    # the first row, not learnt, is the off-nominal table's one-Q row (the previous default), figure
+    # for figure: every filter here keeps one Q
+    (q_one,) = [r for r in pub["q_mismatch"] if r["label"] == "… h lifted to 0.1 (not floored)"]
+    (default,) = [r for lab, r in rows.items() if cand[lab] == B.ONE_Q]
+    assert {k: v for k, v in default.items() if k != "label"} == {k: v for k, v in q_one.items() if k != "label"}
+    assert all(cand[lab]["Q_diag"] == B.ONE_Q["Q_diag"] for lab, _ in B.WIRE_LEARNT_CANDIDATES)
 
     def in_band(r, run):
         lo, hi = r["default_scene"]["anees_band"]

@@ -1,7 +1,9 @@
 """The Q candidates on a rig whose parameters are off (``orca_ctrl.bench.estimator.q_mismatch``,
 docs/control.md §6.4 "Off the nominal wire"): every candidate over the constant mismatches, run
 as the service runs it, beside its ANEES on the default scene.  The published table carries the
-reason the default keeps a Q conservative on its twin, and a short run of the code gives it."""
+reason for the default: the shaped Q meets the twin's band and, alone, trips on a wire off its
+nominal; with the one Q given back on a misfit (the default) it meets the band and trips on none,
+the only candidate that does both; a short run of the code gives it."""
 
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ from orca_ctrl.bench import estimator as B
 from orca_ctrl.estimator import DEFAULT_BIAS_DIVERGE, DEFAULT_BIAS_SIDE
 
 EST_JSON = Path(__file__).resolve().parent.parent / "docs" / "figures" / "estimator.json"
-DEFAULT_ROW = "… h lifted to 0.1 (not floored)"
+DEFAULT_ROW = B.MISFIT_CANDIDATE
+PREVIOUS_ROW = "… h lifted to 0.1 (not floored)"  # one Q on every step
 SHAPED_LIFTED = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transforming"
 
 
@@ -50,22 +53,28 @@ def test_the_published_table_carries_the_reason_for_the_default_q():
     for r in rows.values():
         assert r["default_scene_other_seeds"]["seeds"] == r["default_scene"]["seeds"] == 10, r["label"]
 
-    default = rows[DEFAULT_ROW]
-    assert default["cases"] == 13 and default["flagged"] == [] and default["silent"] == []
-    assert default["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"]
-    assert not in_band(default) and not in_band(default, "default_scene_other_seeds")  # below: conservative
-    # every candidate that meets the twin's band on both sets of seeds trips the flag (the service
-    # turns the output off) on a plausible mismatch of the wire, where the default runs through
+    default, previous, alone = rows[DEFAULT_ROW], rows[PREVIOUS_ROW], rows[SHAPED_LIFTED]
+    for r in (default, previous):
+        assert r["cases"] == 13 and r["flagged"] == [] and r["silent"] == [], r["label"]
+        assert r["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"], r["label"]
+    assert in_band(default) and in_band(default, "default_scene_other_seeds")
+    assert not in_band(previous) and not in_band(previous, "default_scene_other_seeds")  # below: conservative
+    # the shaped Q alone meets the band with the default's figures there and trips off the nominal
+    assert in_band(alone) and in_band(alone, "default_scene_other_seeds") and alone["flagged"]
+    # every other candidate that meets the twin's band on both sets of seeds trips the flag (the
+    # service turns the output off) on a plausible mismatch of the wire
     inside = [r for r in rows.values() if in_band(r) and in_band(r, "default_scene_other_seeds")]
-    assert len(inside) >= 3
+    assert len(inside) >= 4 and default in inside
     for r in inside:
-        assert r["flagged"], r["label"]
-        assert r["innovation_mean_positive_max"] > DEFAULT_BIAS_DIVERGE["strain"], r["label"]
-    # and every one that trips on none misses the band on one set at least
+        if r is not default:
+            assert r["flagged"], r["label"]
+            assert r["innovation_mean_positive_max"] > DEFAULT_BIAS_DIVERGE["strain"], r["label"]
+    # and every other one that trips on none misses the band on one set at least
     robust = [r for r in rows.values() if not r["flagged"] and not r["silent"]]
-    assert default in robust and len(robust) >= 5
+    assert default in robust and previous in robust and len(robust) >= 6
     for r in robust:
-        assert not (in_band(r) and in_band(r, "default_scene_other_seeds")), r["label"]
+        if r is not default:
+            assert not (in_band(r) and in_band(r, "default_scene_other_seeds")), r["label"]
         assert r["innovation_mean_positive_max"] < DEFAULT_BIAS_DIVERGE["strain"], r["label"]
     # flagged runs are counted as flagged, not as silent: a silent one passed 10 degC first
     for r in rows.values():
@@ -81,14 +90,17 @@ def test_published_markdown_marks_the_band_and_lists_what_tripped():
     assert "**" in line.split("|")[2] and "C_A -10 %" in line
     (line,) = [s for s in md.splitlines() if s.startswith(f"| {DEFAULT_ROW} (**default**) |")]
     cells = line.split("|")
+    assert "**" in cells[2] and "**" in cells[3] and "| 0 of 13 |" in line  # inside the band on both sets
+    (line,) = [s for s in md.splitlines() if s.startswith(f"| {PREVIOUS_ROW} |")]
+    cells = line.split("|")
     assert "**" not in cells[2] + cells[3] and "| 0 of 13 |" in line  # below the band on both sets
     assert sum("(**default**)" in s for s in md.splitlines()) == 1
 
 
-@pytest.mark.parametrize("label, flagged", [(SHAPED_LIFTED, True), (DEFAULT_ROW, False)])
+@pytest.mark.parametrize("label, flagged", [(SHAPED_LIFTED, True), (DEFAULT_ROW, False), (PREVIOUS_ROW, False)])
 def test_on_a_wire_with_c_a_ten_per_cent_low_the_trusting_q_faults_and_the_default_does_not(label, flagged):
     # 60 s of the default scene, as the service runs the candidate: the shaped pair's innovations
-    # pass the bound at 40.6 s (published), the default's stay below it
+    # pass the bound at 40.6 s (published), the default's and the one Q's stay below it
     (case,) = [c for c in B.Q_MISMATCH_CASES if c[0] == "C_A -10 %"]
     ov = B._as_served(dict(B.Q_CANDIDATES)[label])
     r = B._mismatch_job((*case, dict(B.SCENE, controller="vpi", cycles=3), ov))

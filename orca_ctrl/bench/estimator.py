@@ -897,8 +897,7 @@ def _is_default(ov: dict) -> bool:
         np.allclose(ov["Q_misfit_mean"], DEFAULT_Q_MISFIT_MEAN["strain"])
         and np.isclose(ov["Q_misfit_release_s"], DEFAULT_Q_MISFIT_RELEASE_S["strain"])
         and np.allclose(ov.get("Q_misfit_diag", ov["Q_diag"]), DEFAULT_Q_MISFIT["strain"])
-        and
-        np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
+        and np.allclose(ov["Q_diag"], DEFAULT_Q["strain"])
         and np.allclose(ov.get("Q_diag_transforming", ov["Q_diag"]), DEFAULT_Q_TRANSFORMING["strain"])
         and np.allclose(ov["P_floor_diag"], DEFAULT_P_FLOOR["strain"])
         and np.isclose(ov["fd_spread_T1"], DEFAULT_FD_SPREAD["strain"])
