@@ -143,7 +143,8 @@ CONSISTENT_P_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0625, 0.5)
 # raised mid-run, which the held sigma cannot follow, puts the readings above the prediction and the
 # true wire above the estimate (T1 7.5 degC at +15 %, 10 at +30 %), and moves the 5-s mean past
 # +0.4 within half a second at any size of rise from +15 %; every run measured that it must not
-# flag stays at or below +0.26 on that side (the filter's own stochastic twin).  A bound on the
+# flag stays at or below +0.26 on that side (the filter's own stochastic twin, with one Q; with the
+# default's misfit noise +0.22, the off-nominal wires).  A bound on the
 # size would not separate them: the radial filter's day reaches -1.00 in a ratchet transient, its
 # estimate above the truth (the safe side).  On self-sensing, -0.45 below 0: a wire whose
 # resistivities are 10 % below the filter's reads below the prediction, and with no check the
