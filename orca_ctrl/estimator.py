@@ -339,6 +339,14 @@ class EKFEstimator:
             )
         c[E.C_BIAS_SIDE] = E.BIAS_SIDE_NAMES.index(bias_side(st))
         c[E.C_MISFIT_FROM], c[E.C_MISFIT_FULL] = q_misfit_mean(st)
+        if c[E.C_MISFIT_FULL] > 0.0 and not st.bias_tau_s > 0.0:
+            # the kind's default misfit noise reads the same mean: without it the weight would stay
+            # 0 and the shaped Q run without the one Q it falls back to
+            raise ValueError(
+                f"estimator.bias_tau_s = {st.bias_tau_s!r} with the {st.measurement} reading's misfit noise "
+                f"Q_misfit_mean = [{c[E.C_MISFIT_FROM]:g}, {c[E.C_MISFIT_FULL]:g}]: allowed range of bias_tau_s "
+                "(0, 3600] s with it on (Q_misfit_mean = [0, 0] turns it off)"
+            )
         c[E.C_MISFIT_RELEASE] = (
             st.Q_misfit_release_s if st.Q_misfit_release_s is not None else DEFAULT_Q_MISFIT_RELEASE_S[st.measurement]
         )

@@ -180,7 +180,10 @@ def test_a_check_without_a_time_constant_is_refused():
     # the mean is not kept with bias_tau_s = 0: a bound on it would never trip
     with pytest.raises(ValueError, match=r"bias_diverge = 0.4 needs bias_tau_s > 0"):
         make_estimator({"bias_diverge": 0.4, "bias_tau_s": 0.0})
-    make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0})  # off: allowed
+    make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0, "Q_misfit_mean": (0.0, 0.0)})  # off: allowed
+    # the strain default's misfit noise reads the same mean: refused without it, named
+    with pytest.raises(ValueError, match=r"bias_tau_s = 0.0 with the strain reading's misfit noise.*\(0, 3600\]"):
+        make_estimator({"bias_diverge": 0.0, "bias_tau_s": 0.0})
 
 
 def test_the_kinds_default_bound_without_a_time_constant_is_refused_too():
