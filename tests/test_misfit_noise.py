@@ -103,16 +103,28 @@ def test_the_step_takes_the_blended_noise_on_every_state(a):
     assert ref.k[E.K_MISFIT] == 0.0
 
 
-def test_through_a_tick_the_weight_comes_from_the_last_mean_and_the_covariance_takes_it():
+def test_the_blend_starts_from_the_steps_own_row():
+    est = _linear()
+    q_moving = np.linspace(2e-6, 9e-6, N_X)
+    est.W[E.W_QX, :N_X] = q_moving
+    est.k[E.K_MISFIT] = 0.25
+    qr = E.misfit_row(est.W, E.W_QX, est.k)
+    np.testing.assert_allclose(est.W[qr, :N_X], q_moving + 0.25 * (Q_MISFIT - q_moving), rtol=1e-15)
+
+
+@pytest.mark.parametrize("predict", [E.PREDICT_EKF, E.PREDICT_UKF])
+def test_through_a_tick_the_weight_comes_from_the_last_mean_and_the_covariance_takes_it(predict):
     smp = new_sample()
     smp[S_VALID], smp[S_FORCE] = 0.0, 0.0  # no reading: the prediction alone
     est, own = _linear(0.1, 0.2), _linear(0.0, 0.0)
+    est.c[E.C_PREDICT] = own.c[E.C_PREDICT] = predict  # f the identity: either gives P + Q
     est.k[E.K_BIAS] = own.k[E.K_BIAS] = 0.15  # the mean the last readings left: weight 0.5
     P0 = est.P.copy()
     est.update(0.0, smp, DT)
     own.update(0.0, smp, DT)
     assert est.k[E.K_MISFIT] == pytest.approx(0.5, rel=1e-12)
     assert own.k[E.K_MISFIT] == 0.0
+    assert est.k[E.K_UKF_FALLBACK] == own.k[E.K_UKF_FALLBACK] == 0.0  # the unscented path itself ran
     np.testing.assert_allclose(np.diag(est.P), np.diag(P0) + 0.5 * (Q_OWN + Q_MISFIT), rtol=1e-14)
     np.testing.assert_allclose(np.diag(own.P), np.diag(P0) + Q_OWN, rtol=1e-14)
     assert est.stats()["misfit_weight"] == pytest.approx(0.5, rel=1e-12)
