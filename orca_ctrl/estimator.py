@@ -269,6 +269,11 @@ def q_misfit_mean(st: EKFSettings) -> tuple[float, float]:
     return DEFAULT_Q_MISFIT_MEAN[st.measurement]
 
 
+def q_misfit_release_s(st: EKFSettings) -> float:
+    """s over which the misfit's held weight falls back by its whole: the settings' or the kind's."""
+    return st.Q_misfit_release_s if st.Q_misfit_release_s is not None else DEFAULT_Q_MISFIT_RELEASE_S[st.measurement]
+
+
 def reading_range(st: EKFSettings) -> tuple[float, float]:
     """(lowest, highest) plausible reading: the settings' or the measurement kind's default."""
     lo, hi = DEFAULT_RANGES[st.measurement]
@@ -347,9 +352,7 @@ class EKFEstimator:
                 f"Q_misfit_mean = [{c[E.C_MISFIT_FROM]:g}, {c[E.C_MISFIT_FULL]:g}]: allowed range of bias_tau_s "
                 "(0, 3600] s with it on (Q_misfit_mean = [0, 0] turns it off)"
             )
-        c[E.C_MISFIT_RELEASE] = (
-            st.Q_misfit_release_s if st.Q_misfit_release_s is not None else DEFAULT_Q_MISFIT_RELEASE_S[st.measurement]
-        )
+        c[E.C_MISFIT_RELEASE] = q_misfit_release_s(st)
         c[E.C_JAC] = E.JAC_CENTRAL if st.jacobian == "central" else E.JAC_FORWARD
         c[E.C_EPS_RULE] = E.EPS_RULE_NAMES.index(st.eps_rule)
         c[E.C_BOUNDS] = 1.0 if self.model == E.MODEL_SMA else 0.0

@@ -88,9 +88,9 @@ Q_BEFORE = (1e-3, 1e-4, 1e-9, 1e-9, 1e-10, 1e-12, 2e-4, 2e-5)
 _FLOOR_071 = CONSISTENT_P_FLOOR  # the floor option, sigma sd 0.25 MPa, h sd 0.71 W/(m^2 K)
 PREVIOUS = dict(PREVIOUS_STRAIN_FILTER)  # the same Q, a fixed T1 step, no floor
 FLOOR_OPTION = {**PREVIOUS, "P_floor_diag": _FLOOR_071}  # that filter's floor option
-# the default filter with h's variance floored, at the value it is lifted to, in place of the lift
 # the previous default: one Q on every step, whatever the readings (the misfit's noise off with it)
 ONE_Q = {"Q_diag": PREVIOUS_STRAIN_FILTER["Q_diag"]}
+# that filter with h's variance floored, at the value it is lifted to, in place of the lift
 H_FLOORED = {**ONE_Q, "P_floor_diag": (0.0,) * 6 + (0.0625, 0.1), "P_lift_diag": (0.0,) * 8}
 BEFORE = {
     "eps_rule": "state",
@@ -684,8 +684,9 @@ def _lifted_h(ov: dict, lift: float = 0.1) -> dict:
 
 # The hour of each consistency scene: a state whose variance keeps falling below an error that
 # stays (an offset the noise and the kinks leave, as sigma's) has an e²/P that grows with time,
-# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter (h
-# lifted), the one with h floored in its place and the one with neither (sigma's floor only).
+# which the table's 300 s do not show.  The first and the last 10 minutes, the default filter, the
+# previous one (one Q, h lifted), that one with h floored in its place and the one with neither
+# (sigma's floor only).
 HOUR_SEEDS = 3
 HOUR_CYCLES = 180  # 3600 s at the scenes' 20 s period
 HOUR_WINDOWS = ((40.0, 640.0), (3000.0, 3600.0))
@@ -1499,8 +1500,9 @@ def q_mismatch_markdown(rows: list[dict], is_default=None) -> str:
 # The filter's temperature noise covers, among the rest, a transformation whose model is a few per
 # cent off; a filter that learns the wire's C_A and resistivities (estimator.learn_wire_sd, states of
 # their own) could take that up instead.  Each variant over the off-nominal wires and the default
-# scene's two seed sets, as the Q candidates are (off_nominal), with the default's Q: whether the
-# learnt factors let the filter be consistent on its twin without tripping on a wire 10 % off.
+# scene's two seed sets, as the Q candidates are (off_nominal), with one Q (the previous default's,
+# the filter they were measured against): whether the learnt factors let the filter be consistent
+# on its twin without tripping on a wire 10 % off.
 WIRE_LEARNT_CANDIDATES = (
     ("not learnt (one Q, the previous default)", {}),
     ("C_A and resistivities, sd 0.05", {"learn_wire_sd": {"C_A": 0.05, "resistivities": 0.05}}),
@@ -1541,7 +1543,7 @@ WIRE_LEARNT_SHAPED = "… h lifted to 0.1, Q_T x 1, 0.3; x 0.1, 0.03 transformin
 
 
 def wire_learnt(seeds: int = 10, workers: int = 1) -> list[dict]:
-    """:func:`off_nominal` over WIRE_LEARNT_CANDIDATES (the default filter with the wire learnt),
+    """:func:`off_nominal` over :func:`wire_learnt_candidates` (one Q with the wire learnt),
     each run's learnt factors at its end kept in its rows."""
     return off_nominal({lab: _as_served(ov) for lab, ov in wire_learnt_candidates()}, seeds, workers)
 
